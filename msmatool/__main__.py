@@ -1,0 +1,3 @@
+from msmatool.cli import app
+
+app(prog_name="msmatool")

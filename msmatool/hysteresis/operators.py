@@ -1,0 +1,223 @@
+"""Play (backlash) and one-sided dead-zone operators, DESIGN §2.
+
+Array convention: a signal is a 1-D float64 array with time along axis 0; the outputs of a bank
+of ``m`` play operators are an ``(n_samples, m)`` array, one column per threshold.
+
+Each sequential kernel exists twice: a numba kernel (``cache=True``) that the package uses, and a
+plain-numpy reference (``*_reference``) that the tests compare it against.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True)
+def _play_bank_kernel(signal, thresholds, initial_state, out):
+    state = initial_state.copy()
+    n_samples = signal.shape[0]
+    n_plays = thresholds.shape[0]
+    for k in range(n_samples):
+        x = signal[k]
+        for j in range(n_plays):
+            lower = x - thresholds[j]
+            upper = x + thresholds[j]
+            y = state[j]
+            if y < lower:
+                y = lower
+            elif y > upper:
+                y = upper
+            state[j] = y
+            out[k, j] = y
+    return state
+
+
+def _check_bank_args(signal, thresholds, initial_state):
+    signal = np.ascontiguousarray(signal, dtype=np.float64)
+    thresholds = np.ascontiguousarray(thresholds, dtype=np.float64)
+    if signal.ndim != 1:
+        raise ValueError(f"signal must be 1-D, got shape {signal.shape}")
+    if thresholds.ndim != 1 or thresholds.size == 0:
+        raise ValueError("thresholds must be a non-empty 1-D array")
+    if np.any(thresholds < 0):
+        raise ValueError("play thresholds must be >= 0")
+    if initial_state is None:
+        initial_state = np.zeros(thresholds.size)
+    initial_state = np.ascontiguousarray(initial_state, dtype=np.float64)
+    if initial_state.shape != thresholds.shape:
+        raise ValueError(
+            f"initial_state has shape {initial_state.shape}, thresholds {thresholds.shape}"
+        )
+    return signal, thresholds, initial_state
+
+
+def play_bank(signal, thresholds, initial_state=None):
+    """Outputs of a bank of play operators driven by one signal.
+
+    y_k = max(x_k - r, min(x_k + r, y_{k-1})) for every threshold r (DESIGN §2).
+
+    Parameters
+    ----------
+    signal : (n_samples,) array
+        Input signal x, in input units.
+    thresholds : (n_plays,) array
+        Play thresholds r >= 0, input units.
+    initial_state : (n_plays,) array, optional
+        Play states y_{-1}; zero (demagnetized) when omitted.
+
+    Returns
+    -------
+    outputs : (n_samples, n_plays) array
+        Play outputs, input units.
+    final_state : (n_plays,) array
+        States after the last sample, to continue the operators on a later signal.
+    """
+    signal, thresholds, initial_state = _check_bank_args(signal, thresholds, initial_state)
+    out = np.empty((signal.size, thresholds.size))
+    final_state = _play_bank_kernel(signal, thresholds, initial_state, out)
+    return out, final_state
+
+
+def play_bank_reference(signal, thresholds, initial_state=None):
+    """Plain-numpy reference of :func:`play_bank` (one vectorized update per sample)."""
+    signal, thresholds, initial_state = _check_bank_args(signal, thresholds, initial_state)
+    out = np.empty((signal.size, thresholds.size))
+    state = initial_state.copy()
+    for k, x in enumerate(signal):
+        state = np.maximum(x - thresholds, np.minimum(x + thresholds, state))
+        out[k] = state
+    return out, state
+
+
+def deadzone_features(signal, thresholds):
+    """One-sided dead-zone operators S_d applied to a signal, one column per threshold.
+
+    S_d(v) = max(v - d, 0) for d > 0, v for d = 0, min(v - d, 0) for d < 0 (DESIGN §2).
+
+    Parameters
+    ----------
+    signal : (n_samples,) array
+    thresholds : (n_deadzones,) array
+
+    Returns
+    -------
+    (n_samples, n_deadzones) array
+    """
+    signal = np.asarray(signal, dtype=np.float64)
+    thresholds = np.asarray(thresholds, dtype=np.float64)
+    shifted = signal[:, None] - thresholds[None, :]
+    return np.where(
+        thresholds > 0,
+        np.maximum(shifted, 0.0),
+        np.where(thresholds < 0, np.minimum(shifted, 0.0), shifted),
+    )
+
+
+def superposition(signal, thresholds, weights):
+    """Superposition operator S(v) = sum_l w_l S_{d_l}(v) (memoryless, DESIGN §2).
+
+    Parameters
+    ----------
+    signal : (n_samples,) array
+    thresholds, weights : (2L+1,) arrays, thresholds ascending with the middle one 0
+
+    Returns
+    -------
+    (n_samples,) array
+    """
+    return deadzone_features(signal, thresholds) @ np.asarray(weights, dtype=np.float64)
+
+
+@njit(cache=True)
+def _superposition_kernel(signal, thresholds, weights, out):
+    n_dz = thresholds.shape[0]
+    for k in range(signal.shape[0]):
+        v = signal[k]
+        acc = 0.0
+        for l in range(n_dz):
+            d = thresholds[l]
+            if d > 0.0:
+                if v > d:
+                    acc += weights[l] * (v - d)
+            elif d < 0.0:
+                if v < d:
+                    acc += weights[l] * (v - d)
+            else:
+                acc += weights[l] * v
+        out[k] = acc
+
+
+@njit(cache=True)
+def _pim_so_kernel(signal, play_thresholds, play_weights, initial_state, dz_thresholds,
+                   dz_weights, out):
+    state = initial_state.copy()
+    n_plays = play_thresholds.shape[0]
+    n_dz = dz_thresholds.shape[0]
+    for k in range(signal.shape[0]):
+        x = signal[k]
+        v = 0.0
+        for j in range(n_plays):
+            lower = x - play_thresholds[j]
+            upper = x + play_thresholds[j]
+            y = state[j]
+            if y < lower:
+                y = lower
+            elif y > upper:
+                y = upper
+            state[j] = y
+            v += play_weights[j] * y
+        acc = 0.0
+        for l in range(n_dz):
+            d = dz_thresholds[l]
+            if d > 0.0:
+                if v > d:
+                    acc += dz_weights[l] * (v - d)
+            elif d < 0.0:
+                if v < d:
+                    acc += dz_weights[l] * (v - d)
+            else:
+                acc += dz_weights[l] * v
+        out[k] = acc
+    return state
+
+
+def pim_then_superposition(signal, play_thresholds, play_weights, initial_state,
+                           dz_thresholds, dz_weights):
+    """S(PIM[x]): a Prandtl–Ishlinskii operator followed by a superposition operator.
+
+    The fused kernel behind both the MPIM and its inverse (which has the same structure with
+    the operators in the other order, so callers compose it as needed).
+
+    Returns
+    -------
+    output : (n_samples,) array
+    final_state : (n_plays,) array
+    """
+    signal, play_thresholds, initial_state = _check_bank_args(
+        signal, play_thresholds, initial_state
+    )
+    out = np.empty(signal.size)
+    final_state = _pim_so_kernel(
+        signal,
+        play_thresholds,
+        np.ascontiguousarray(play_weights, dtype=np.float64),
+        initial_state,
+        np.ascontiguousarray(dz_thresholds, dtype=np.float64),
+        np.ascontiguousarray(dz_weights, dtype=np.float64),
+        out,
+    )
+    return out, final_state
+
+
+def superposition_fast(signal, thresholds, weights):
+    """Numba version of :func:`superposition` for long signals (no (n, 2L+1) temporary)."""
+    signal = np.ascontiguousarray(signal, dtype=np.float64)
+    out = np.empty(signal.size)
+    _superposition_kernel(
+        signal,
+        np.ascontiguousarray(thresholds, dtype=np.float64),
+        np.ascontiguousarray(weights, dtype=np.float64),
+        out,
+    )
+    return out
