@@ -28,6 +28,7 @@ import numpy as np
 from scipy.optimize import lsq_linear
 
 from msmatool.errors import ConfigError, DataError, SolverError
+from msmatool.hysteresis.evaluate import resolve_warmup
 from msmatool.hysteresis.metrics import FitMetrics, fit_metrics
 from msmatool.hysteresis.mpim import MPIM, PrandtlIshlinskii, Superposition
 from msmatool.hysteresis.operators import deadzone_features, play_bank
@@ -209,23 +210,6 @@ def default_deadzone_thresholds(order: int, max_abs_output: float) -> np.ndarray
     """d'_{±l} = ±l/(L+1) max|x - sigma|, l = 0..L, ascending."""
     positive = np.arange(1, order + 1) / (order + 1) * max_abs_output
     return np.concatenate([-positive[::-1], [0.0], positive])
-
-
-def warmup_until_forgotten(centred_input, thresholds) -> Optional[int]:
-    """First sample from which every play's output no longer depends on its initial state.
-
-    The play is monotone in its state and every state lies in [x_0 - r, x_0 + r] after the first
-    sample, so running the bank from both ends of that interval and finding where they meet
-    bounds the effect of any initial state. Returns None when they never meet.
-    """
-    thresholds = np.asarray(thresholds, dtype=np.float64)
-    first = centred_input[0]
-    low, _ = play_bank(centred_input, thresholds, first - thresholds)
-    high, _ = play_bank(centred_input, thresholds, first + thresholds)
-    met = np.all(low == high, axis=1)
-    if not met.any():
-        return None
-    return int(np.argmax(met))
 
 
 class _Slopes:
@@ -479,16 +463,9 @@ def identify(
     scaled_thresholds = play_thresholds / input_scale
     normalized_input = centred / input_scale
 
-    if settings.warmup_s is None:
-        warmup = warmup_until_forgotten(normalized_input, scaled_thresholds)
-        if warmup is None:
-            warnings.append(
-                "the input never swings far enough for the widest play to forget its initial "
-                "state; fitting from the first sample with the demagnetized state"
-            )
-            warmup = 0
-    else:
-        warmup = int(np.searchsorted(time - time[0], settings.warmup_s - 1e-12 * max(1.0, settings.warmup_s)))
+    warmup, warning = resolve_warmup(time, normalized_input, scaled_thresholds, settings.warmup_s)
+    if warning:
+        warnings.append(warning)
     fit_rows = slice(warmup, n)
     n_fit = n - warmup
     if n_fit < settings.parameter_count + 1:

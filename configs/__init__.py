@@ -1,0 +1,1 @@
+"""Shipped configurations (installed as msmatool.configs)."""

@@ -1,0 +1,498 @@
+"""The msmatool command line: parse, call the library, format. No mathematics here.
+
+Results (JSON, CSV, model files with ``-o -``) go to stdout; progress, summaries and warnings go
+to stderr. Library errors become one line ``Error: ...`` and an exit code (1 data or runtime
+error, 2 usage error, 3 solver failure). Heavy modules are imported inside the commands so that
+``msmatool --help`` stays fast.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import sys
+from pathlib import Path
+from typing import Annotated, Optional
+
+import numpy as np
+import typer
+
+from msmatool import __version__
+from msmatool.errors import DataError, MsmaError
+
+app = typer.Typer(
+    name="msmatool",
+    help="Identify, invert and control hysteretic smart-material actuators "
+    "(modified Prandtl–Ishlinskii model).",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+
+_LOG_PANEL = "Log columns and cleaning"
+_MODEL_PANEL = "Model structure"
+
+# ----------------------------------------------------------------------------- shared options
+InputColumn = Annotated[
+    Optional[str],
+    typer.Option("--input", help="Input (current) column: name or 0-based index. [default: current]",
+                 rich_help_panel=_LOG_PANEL),
+]
+OutputColumn = Annotated[
+    Optional[str],
+    typer.Option("--output", help="Output (displacement) column: name or 0-based index. "
+                 "[default: displacement]", rich_help_panel=_LOG_PANEL),
+]
+TimeColumn = Annotated[
+    Optional[str],
+    typer.Option("--time", help="Time column in s: name or 0-based index. [default: time]",
+                 rich_help_panel=_LOG_PANEL),
+]
+Rate = Annotated[
+    Optional[float],
+    typer.Option("--rate", help="Sampling rate in Hz, for logs without a time column.",
+                 rich_help_panel=_LOG_PANEL),
+]
+NanPolicy = Annotated[
+    Optional[str],
+    typer.Option("--nan", help="NaN or infinite cells: error, drop or interpolate. [default: error]",
+                 rich_help_panel=_LOG_PANEL),
+]
+Resample = Annotated[
+    Optional[bool],
+    typer.Option("--resample/--no-resample", help="Interpolate non-uniform sampling onto a "
+                 "uniform grid instead of failing.", rich_help_panel=_LOG_PANEL),
+]
+InputUnit = Annotated[
+    Optional[str],
+    typer.Option("--input-unit", help="Unit of the input when the header has none. [default: A]",
+                 rich_help_panel=_LOG_PANEL),
+]
+OutputUnit = Annotated[
+    Optional[str],
+    typer.Option("--output-unit", help="Unit of the output when the header has none. "
+                 "[default: um]", rich_help_panel=_LOG_PANEL),
+]
+JsonFlag = Annotated[bool, typer.Option("--json", help="Print the result as JSON on stdout.")]
+Quiet = Annotated[bool, typer.Option("--quiet", "-q", help="No progress or summary on stderr.")]
+ConfigFile = Annotated[
+    Optional[str], typer.Option("--config", "-c", help="TOML file overriding configs/default.toml.")
+]
+
+DEFAULT_UNITS = {"input": "A", "output": "um"}
+
+
+def _handle_errors(command):
+    """Turn library errors into 'Error: ...' on stderr and the error's exit code."""
+
+    @functools.wraps(command)
+    def wrapper(*args, **kwargs):
+        try:
+            return command(*args, **kwargs)
+        except MsmaError as exc:
+            typer.echo(f"Error: {exc}", err=True)
+            raise typer.Exit(exc.exit_code) from None
+        except KeyboardInterrupt:
+            typer.echo("Interrupted.", err=True)
+            raise typer.Exit(130) from None
+
+    return wrapper
+
+
+class _Progress:
+    """Progress on stderr: a rich bar on a terminal, one line per stage otherwise."""
+
+    def __init__(self, label: str, quiet: bool):
+        self.label = label
+        self.quiet = quiet
+        self.stage = None
+        self.bar = None
+        self.task = None
+
+    def __enter__(self):
+        if not self.quiet and sys.stderr.isatty():
+            from rich.console import Console
+            from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+            self.bar = Progress(
+                TextColumn(f"{self.label}: {{task.description}}"),
+                BarColumn(),
+                TextColumn("{task.completed}/{task.total}"),
+                TimeElapsedColumn(),
+                console=Console(stderr=True),
+                transient=True,
+            )
+            self.bar.__enter__()
+        return self
+
+    def __call__(self, stage: str, done: int, total: int):
+        if self.quiet:
+            return
+        if self.bar is not None:
+            if stage != self.stage:
+                self.task = self.bar.add_task(stage, total=total)
+            self.bar.update(self.task, completed=done, total=total)
+        elif stage != self.stage:
+            typer.echo(f"{self.label}: {stage}", err=True)
+        self.stage = stage
+
+    def __exit__(self, *exc):
+        if self.bar is not None:
+            self.bar.__exit__(*exc)
+        return False
+
+
+def _number_list(text: Optional[str], option: str):
+    if text is None:
+        return None
+    values = []
+    for entry in text.split(","):
+        try:
+            values.append(float(entry))
+        except ValueError:
+            raise typer.BadParameter(
+                f"'{entry.strip()}' is not a number (expected e.g. 0,0.5,1)", param_hint=option
+            ) from None
+    return values
+
+
+def _read_signals(source, selectors, time, rate, nan, resample, units=None):
+    from msmatool.formats.logs import extract_signals, read_table
+
+    table = read_table(source, stdin=sys.stdin.buffer if source == "-" else None)
+    return extract_signals(
+        table,
+        selectors,
+        time=time,
+        rate_hz=rate,
+        nan=nan or "error",
+        resample=bool(resample),
+        units=units,
+    )
+
+
+def _emit(text: str, output: Optional[str]):
+    """Write ``text`` to stdout (output None or '-') or atomically to a file."""
+    if output in (None, "-"):
+        sys.stdout.write(text)
+        sys.stdout.flush()
+    else:
+        from msmatool.formats.atomic import write_atomic
+
+        write_atomic(output, text)
+
+
+def _warn(messages, quiet: bool):
+    if not quiet:
+        for message in messages:
+            typer.echo(f"Warning: {message}", err=True)
+
+
+def _check_units(kind: str, found: Optional[str], expected: Optional[str], source: str):
+    if found and expected and found != expected:
+        raise DataError(
+            f"{source}: the {kind} is in {found} but the model's {kind} is in {expected}"
+        )
+
+
+def _metrics_lines(title: str, fit: dict) -> str:
+    rows = [
+        ("samples", f"{fit['samples']}"),
+        ("nrmse", f"{fit['nrmse_percent']:.3f} % of range"),
+        ("max error", f"{fit['max_error_percent_of_range']:.3f} % of range, "
+                      f"{fit['max_error_percent_of_peak']:.3f} % of peak"),
+        ("rms error", f"{fit['rms_error']:.4g}"),
+        ("fit", f"{fit['fit_percent']:.2f} %"),
+    ]
+    width = max(len(name) for name, _ in rows)
+    return "\n".join([title] + [f"  {name:<{width}}  {value}" for name, value in rows])
+
+
+# ----------------------------------------------------------------------------- identify
+@app.command()
+@_handle_errors
+def identify(
+    log: Annotated[str, typer.Argument(help="Lab log (CSV, TSV, .dat/.txt, .mat) or - for stdin.")],
+    output_file: Annotated[
+        Optional[str], typer.Option("--output-file", "-o", help="Model file to write (- for stdout).")
+    ] = None,
+    config: ConfigFile = None,
+    play_order: Annotated[Optional[int], typer.Option(
+        "--play-order", help="N, plays besides the identity play.", rich_help_panel=_MODEL_PANEL)] = None,
+    deadzone_order: Annotated[Optional[int], typer.Option(
+        "--deadzone-order", help="L, dead zones on each side.", rich_help_panel=_MODEL_PANEL)] = None,
+    play_thresholds: Annotated[Optional[str], typer.Option(
+        "--play-thresholds", help="r0,r1,... in input units (r0 = 0).", rich_help_panel=_MODEL_PANEL)] = None,
+    deadzone_thresholds: Annotated[Optional[str], typer.Option(
+        "--deadzone-thresholds", help="Breakpoints d' of the static characteristic in output "
+        "units relative to the offset, ascending, 2L+1 values with 0 in the middle.",
+        rich_help_panel=_MODEL_PANEL)] = None,
+    input_offset: Annotated[Optional[str], typer.Option(
+        "--input-offset", help="i0 in input units, or auto (centre of the input range).",
+        rich_help_panel=_MODEL_PANEL)] = None,
+    warmup: Annotated[Optional[str], typer.Option(
+        "--warmup", help="Seconds excluded from fit and metrics, or auto (until every play has "
+        "forgotten its initial state).")] = None,
+    no_refine: Annotated[bool, typer.Option(
+        "--no-refine", help="Keep the QP solution; skip the output-error refinement.")] = False,
+    input_column: InputColumn = None,
+    output_column: OutputColumn = None,
+    time_column: TimeColumn = None,
+    rate: Rate = None,
+    nan: NanPolicy = None,
+    resample: Resample = None,
+    input_unit: InputUnit = None,
+    output_unit: OutputUnit = None,
+    as_json: JsonFlag = False,
+    quiet: Quiet = False,
+):
+    """Identify an MPIM from a lab log (QP, then output-error refinement)."""
+    from msmatool.formats.config import identification_settings, load_config
+    from msmatool.formats.modelfile import ModelDocument, provenance
+    from msmatool.hysteresis.identify import identify as run_identify
+
+    if as_json and output_file == "-":
+        raise typer.BadParameter("--json and -o - would both write to stdout", param_hint="--json")
+    configuration = load_config(config)
+    section = configuration["identify"]
+    overrides = {
+        "play_order": play_order,
+        "deadzone_order": deadzone_order,
+        "play_thresholds": _number_list(play_thresholds, "--play-thresholds"),
+        "deadzone_thresholds": _number_list(deadzone_thresholds, "--deadzone-thresholds"),
+        "input_offset": input_offset,
+        "warmup_s": warmup,
+        "refine": False if no_refine else None,
+    }
+    if play_thresholds is not None and play_order is None:
+        section.pop("play_order", None)
+    if deadzone_thresholds is not None and deadzone_order is None:
+        section.pop("deadzone_order", None)
+    section.update({k: v for k, v in overrides.items() if v is not None})
+    settings = identification_settings(section)
+    _check_orders(settings, play_order, deadzone_order)
+    log_section = configuration["log"]
+    signals = _read_signals(
+        log,
+        {"input": input_column or "current", "output": output_column or "displacement"},
+        time_column,
+        rate,
+        nan or log_section["nan"],
+        log_section["resample"] if resample is None else resample,
+        units={"input": input_unit, "output": output_unit},
+    )
+    _warn(signals.warnings, quiet)
+    with _Progress("identify", quiet) as progress:
+        result = run_identify(
+            signals.time, signals.values["input"], signals.values["output"], settings, progress
+        )
+    _warn(result.warnings, quiet)
+    units = {role: signals.units[role] or DEFAULT_UNITS[role] for role in ("input", "output")}
+    fit = result.fit_dict()
+    fit["input_range"] = [float(signals.values["input"].min()), float(signals.values["input"].max())]
+    fit["output_range"] = [float(signals.values["output"].min()), float(signals.values["output"].max())]
+    document = ModelDocument(
+        model=result.model,
+        units=units,
+        fit=fit,
+        provenance=provenance(
+            signals.sha256,
+            {
+                "identify": settings.to_dict(),
+                "log": {
+                    "source": signals.source,
+                    "columns": signals.names,
+                    "sample_rate_hz": signals.sample_rate_hz,
+                },
+            },
+        ),
+    )
+    if output_file is not None:
+        _emit(document.to_json(), output_file)
+    if not quiet:
+        typer.echo(_metrics_lines(
+            f"identified N = {settings.play_order}, L = {settings.deadzone_order} from "
+            f"{signals.source} (warm-up {result.warmup_s:g} s, QP {result.status}"
+            + (f", refined in {result.refinement.iterations} iterations" if result.refinement else "")
+            + ")", fit), err=True)
+        if output_file is None:
+            typer.echo("model not saved: give -o FILE to write it", err=True)
+    if as_json:
+        model_path = None if output_file in (None, "-") else str(Path(output_file))
+        _emit(json.dumps({"model": model_path, "fit": document.to_dict()["fit"]}, indent=2) + "\n", None)
+
+
+def _check_orders(settings, play_order, deadzone_order):
+    if play_order is not None and settings.play_thresholds is not None and play_order != settings.play_order:
+        raise typer.BadParameter(
+            f"--play-order {play_order} disagrees with the {len(settings.play_thresholds)} play "
+            f"thresholds given (N = {settings.play_order})", param_hint="--play-order"
+        )
+    if (deadzone_order is not None and settings.deadzone_thresholds is not None
+            and deadzone_order != settings.deadzone_order):
+        raise typer.BadParameter(
+            f"--deadzone-order {deadzone_order} disagrees with the "
+            f"{len(settings.deadzone_thresholds)} dead-zone thresholds given "
+            f"(L = {settings.deadzone_order})", param_hint="--deadzone-order"
+        )
+
+
+# ----------------------------------------------------------------------------- predict
+@app.command()
+@_handle_errors
+def predict(
+    model_file: Annotated[str, typer.Argument(metavar="MODEL", help="Model file (JSON).")],
+    log: Annotated[str, typer.Argument(help="Lab log or - for stdin.")],
+    output_file: Annotated[
+        Optional[str], typer.Option("--output-file", "-o", help="CSV to write [default: stdout].")
+    ] = None,
+    warmup: Annotated[Optional[str], typer.Option(
+        "--warmup", help="Seconds excluded from the metrics, or auto.")] = None,
+    input_column: InputColumn = None,
+    output_column: OutputColumn = None,
+    time_column: TimeColumn = None,
+    rate: Rate = None,
+    nan: NanPolicy = None,
+    resample: Resample = None,
+    as_json: JsonFlag = False,
+    quiet: Quiet = False,
+):
+    """Predict the displacement of a log with a model: CSV time,input,measured,predicted,error."""
+    from msmatool.formats.modelfile import read_model
+    from msmatool.formats.tables import csv_text
+    from msmatool.hysteresis.evaluate import evaluate_model
+
+    document = read_model(model_file)
+    signals = _read_signals(
+        log,
+        {"input": input_column or "current", "output": output_column or "displacement"},
+        time_column, rate, nan, resample,
+    )
+    _warn(signals.warnings, quiet)
+    _check_units("input", signals.units["input"], document.units["input"], signals.source)
+    _check_units("output", signals.units["output"], document.units["output"], signals.source)
+    evaluation = evaluate_model(
+        document.model, signals.time, signals.values["input"], signals.values["output"],
+        warmup_s=_seconds_or_auto(warmup),
+    )
+    if as_json:
+        _emit(json.dumps({"warmup_s": evaluation.warmup_s, "metrics": evaluation.fit.to_dict()},
+                         indent=2) + "\n", None)
+    if output_file is not None or not as_json:
+        _emit(csv_text({
+            "time": signals.time,
+            "input": signals.values["input"],
+            "measured": signals.values["output"],
+            "predicted": evaluation.predicted,
+            "error": signals.values["output"] - evaluation.predicted,
+        }), output_file if output_file is not None else None)
+    if not quiet:
+        typer.echo(_metrics_lines(
+            f"{signals.source} with {model_file} (warm-up {evaluation.warmup_s:g} s)",
+            evaluation.fit.to_dict()), err=True)
+
+
+def _seconds_or_auto(text: Optional[str]) -> Optional[float]:
+    if text is None or text.strip().lower() == "auto":
+        return None
+    try:
+        value = float(text)
+    except ValueError:
+        raise typer.BadParameter(f"'{text}' is neither a number of seconds nor auto",
+                                 param_hint="--warmup") from None
+    if not value >= 0:
+        raise typer.BadParameter(f"must be >= 0, got {text}", param_hint="--warmup")
+    return value
+
+
+# ----------------------------------------------------------------------------- compensate
+@app.command()
+@_handle_errors
+def compensate(
+    model_file: Annotated[str, typer.Argument(metavar="MODEL", help="Model file (JSON).")],
+    trajectory: Annotated[str, typer.Argument(metavar="TRAJ",
+                                              help="Desired displacement (CSV…) or - for stdin.")],
+    output_file: Annotated[
+        Optional[str], typer.Option("--output-file", "-o", help="CSV to write [default: stdout].")
+    ] = None,
+    column: Annotated[Optional[str], typer.Option(
+        "--column", help="Desired-displacement column: name or 0-based index. "
+        "[default: displacement, else desired]")] = None,
+    check: Annotated[bool, typer.Option(
+        "--check", help="Add the round-trip error model(compensator(desired)) - desired.")] = False,
+    time_column: TimeColumn = None,
+    rate: Rate = None,
+    nan: NanPolicy = None,
+    resample: Resample = None,
+    quiet: Quiet = False,
+):
+    """Feedforward compensation: desired displacement -> current through the inverse model."""
+    from msmatool.formats.logs import extract_signals, read_table
+    from msmatool.formats.modelfile import read_model
+    from msmatool.formats.tables import csv_text
+
+    document = read_model(model_file)
+    table = read_table(trajectory, stdin=sys.stdin.buffer if trajectory == "-" else None)
+    if column is None:
+        names = [name.lower() for name in table.names]
+        column = "desired" if "displacement" not in names and "desired" in names else "displacement"
+    signals = extract_signals(table, {"desired": column}, time=time_column, rate_hz=rate,
+                              nan=nan or "error", resample=bool(resample))
+    _warn(signals.warnings, quiet)
+    _check_units("output", signals.units["desired"], document.units["output"], signals.source)
+    desired = signals.values["desired"]
+    current = document.model.inverse().compensate(desired)
+    columns = {"time": signals.time, "desired": desired, "current": current}
+    if check:
+        columns["round_trip_error"] = document.model.predict(current) - desired
+    _emit(csv_text(columns), output_file)
+    if not quiet:
+        output_range = document.fit.get("output_range")
+        if output_range and (desired.min() < output_range[0] or desired.max() > output_range[1]):
+            _warn([f"the desired displacement [{desired.min():g}, {desired.max():g}] leaves the "
+                   f"identified range [{output_range[0]:g}, {output_range[1]:g}]: the model "
+                   "extrapolates there"], quiet)
+        message = (f"compensated {desired.size} samples: current {current.min():.4g} .. "
+                   f"{current.max():.4g} {document.units['input']}")
+        if check:
+            message += f", max round-trip error {np.max(np.abs(columns['round_trip_error'])):.3g} " \
+                       f"{document.units['output']}"
+        typer.echo(message, err=True)
+
+
+# ----------------------------------------------------------------------------- demo
+@app.command()
+@_handle_errors
+def demo(
+    out: Annotated[str, typer.Option("--out", help="Folder for the demo's files (created).")] = "demo-out",
+    as_json: JsonFlag = False,
+    quiet: Quiet = False,
+):
+    """The main job end to end on the shipped demo data: identify, validate, compensate."""
+    from msmatool.demo import run_demo
+
+    folder = Path(out)
+    if folder.exists() and not folder.is_dir():
+        raise DataError(f"{out}: exists and is not a folder")
+    folder.mkdir(parents=True, exist_ok=True)
+    with _Progress("demo", quiet) as progress:
+        summary = run_demo(folder, progress)
+    if as_json:
+        _emit(json.dumps(summary.to_dict(), indent=2) + "\n", None)
+    else:
+        _emit(summary.table() + "\n", None)
+
+
+def _version_callback(value: bool):
+    if value:
+        typer.echo(f"msmatool {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def main(
+    version: Annotated[Optional[bool], typer.Option(
+        "--version", callback=_version_callback, is_eager=True, help="Show the version and exit.")] = None,
+):
+    """Identify, invert and control hysteretic smart-material actuators."""
+

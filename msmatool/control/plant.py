@@ -1,0 +1,166 @@
+"""A simulated MSMA-like actuator, deliberately *not* an MPIM (DESIGN §5).
+
+Current -> displacement through
+
+    v = sum_k rho_k H_{r_k}[sat(i)]                      (a dense, smooth play continuum)
+    u_2 = sigma*(T) + a(T) g(v / v_sat)                  (a smooth, asymmetric saturating envelope)
+    dx/dt = -lambda* x + lambda* u_2                     (first-order dynamics, exact ZOH)
+    measured = x + noise
+
+with g(s) = tanh(s) + c tanh(s)^2 (monotone for |c| < 1/2), play weights rho_k decaying with the
+threshold, and an offset and amplitude that drift with temperature (heating raises the offset).
+A smooth envelope and a dense threshold grid make the characteristic smooth in the current, so
+an integral controller does not limit-cycle on a staircase. The same plant writes the shipped
+demo logs, so identification on those logs is a real fit and not a circular one.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from typing import Optional
+
+import numpy as np
+from scipy.signal import lfilter
+
+from msmatool.errors import ConfigError
+from msmatool.hysteresis.operators import play_bank
+
+
+@dataclass(frozen=True)
+class PlantSettings:
+    """Parameters of :class:`SimulatedActuator` (units in the names).
+
+    Attributes
+    ----------
+    current_limit_a : float
+        Saturation of the driving current, ±A.
+    play_count : int
+        Number of plays in the continuum.
+    max_threshold_a : float
+        Largest play threshold, A.
+    threshold_decay_a : float
+        Play weights decay as exp(-r / threshold_decay_a).
+    envelope_scale : float
+        v_sat of the envelope, in the play continuum's output (A).
+    envelope_asymmetry : float
+        c in g(s) = tanh(s) + c tanh(s)^2, |c| < 0.5.
+    amplitude_um : float
+        a(T_room), half the stroke, um.
+    offset_um : float
+        sigma*(T_room), um.
+    offset_per_kelvin_um : float
+        d sigma*/dT, um/K (positive: heating raises the offset).
+    amplitude_per_kelvin : float
+        Relative change of the stroke per kelvin.
+    room_temperature_c : float
+    bandwidth_per_s : float
+        lambda*, 1/s.
+    noise_rms_um : float
+        Sensor noise, um rms.
+    """
+
+    current_limit_a: float = 2.0
+    play_count: int = 48
+    max_threshold_a: float = 1.6
+    threshold_decay_a: float = 0.8
+    envelope_scale: float = 1.4
+    envelope_asymmetry: float = 0.3
+    amplitude_um: float = 210.0
+    offset_um: float = 260.0
+    offset_per_kelvin_um: float = 0.6
+    amplitude_per_kelvin: float = -0.002
+    room_temperature_c: float = 22.0
+    bandwidth_per_s: float = 250.0
+    noise_rms_um: float = 0.3
+
+    def __post_init__(self):
+        positive = (
+            "current_limit_a",
+            "max_threshold_a",
+            "threshold_decay_a",
+            "envelope_scale",
+            "amplitude_um",
+            "bandwidth_per_s",
+        )
+        for name in positive:
+            if not getattr(self, name) > 0:
+                raise ConfigError(f"plant {name} must be > 0, got {getattr(self, name)}")
+        if self.play_count < 2:
+            raise ConfigError(f"plant play_count must be >= 2, got {self.play_count}")
+        if not abs(self.envelope_asymmetry) < 0.5:
+            raise ConfigError(
+                f"plant envelope_asymmetry must be in (-0.5, 0.5), got {self.envelope_asymmetry}"
+            )
+        if self.noise_rms_um < 0:
+            raise ConfigError(f"plant noise_rms_um must be >= 0, got {self.noise_rms_um}")
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+@dataclass(frozen=True, eq=False)
+class OpenLoopRecord:
+    """What the simulated actuator did: arrays of shape (n_samples,)."""
+
+    time: np.ndarray
+    current: np.ndarray
+    position: np.ndarray
+    measured: np.ndarray
+    temperature: np.ndarray
+
+
+class SimulatedActuator:
+    """The plant of DESIGN §5, configured by :class:`PlantSettings`."""
+
+    def __init__(self, settings: PlantSettings = PlantSettings()):
+        self.settings = settings
+        self.thresholds = np.linspace(0.0, settings.max_threshold_a, settings.play_count)
+        weights = np.exp(-self.thresholds / settings.threshold_decay_a)
+        self.play_weights = weights / weights.sum()
+
+    def static_displacement(self, play_output, temperature_c):
+        """u_2 = sigma*(T) + a(T) g(v / v_sat), um."""
+        s = self.settings
+        heat = np.asarray(temperature_c, dtype=np.float64) - s.room_temperature_c
+        squashed = np.tanh(np.asarray(play_output) / s.envelope_scale)
+        shape = squashed + s.envelope_asymmetry * squashed**2
+        amplitude = s.amplitude_um * (1.0 + s.amplitude_per_kelvin * heat)
+        return s.offset_um + s.offset_per_kelvin_um * heat + amplitude * shape
+
+    def open_loop(
+        self,
+        time,
+        current,
+        temperature_c=None,
+        seed: int = 0,
+        initial_position_um: Optional[float] = None,
+    ) -> OpenLoopRecord:
+        """Drive the actuator with a current signal (uniformly sampled).
+
+        Parameters
+        ----------
+        time : (n,) array, s
+        current : (n,) array, A (saturated at ±current_limit_a)
+        temperature_c : (n,) array or float, optional
+            Temperature profile; room temperature when omitted.
+        seed : int
+            Seed of the sensor noise.
+        initial_position_um : float, optional
+            Position before the first sample; default the static response to the first current.
+        """
+        s = self.settings
+        time = np.asarray(time, dtype=np.float64)
+        current = np.clip(np.asarray(current, dtype=np.float64), -s.current_limit_a, s.current_limit_a)
+        if temperature_c is None:
+            temperature_c = s.room_temperature_c
+        temperature = np.broadcast_to(np.asarray(temperature_c, dtype=np.float64), time.shape).copy()
+        continuum, _ = play_bank(current, self.thresholds)
+        target = self.static_displacement(continuum @ self.play_weights, temperature)
+        dt = float(np.median(np.diff(time)))
+        decay = np.exp(-s.bandwidth_per_s * dt)
+        start = target[0] if initial_position_um is None else initial_position_um
+        # x_{k} = decay x_{k-1} + (1 - decay) u_2,{k-1}: exact for a zero-order-held u_2
+        position, _ = lfilter([0.0, 1.0 - decay], [1.0, -decay], target, zi=[start])
+        rng = np.random.default_rng(seed)
+        measured = position + s.noise_rms_um * rng.standard_normal(time.size)
+        return OpenLoopRecord(time, current, position, measured, temperature)

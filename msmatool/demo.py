@@ -1,0 +1,162 @@
+"""`msmatool demo`: the main job end to end on the shipped demo data.
+
+1. identify an MPIM from the open-loop log (``model.json``);
+2. validate it on a second log it was not fitted to (``validation.csv``);
+3. compensate a desired trajectory with the inverse model (``compensated.csv``) and drive the
+   simulated actuator that made the demo logs with that current, so the feedforward tracking
+   error is measured on the plant and not only through the model.
+
+This module wires library calls to files; the CLI only formats what it returns.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+from msmatool.control.plant import PlantSettings, SimulatedActuator
+from msmatool.formats.atomic import write_atomic
+from msmatool.formats.config import identification_settings, load_config
+from msmatool.formats.logs import extract_signals, read_table
+from msmatool.formats.modelfile import ModelDocument, provenance
+from msmatool.formats.tables import csv_text
+from msmatool.hysteresis.evaluate import evaluate_model
+from msmatool.hysteresis.identify import identify
+
+DEMO_FILES = ("msma_openloop.csv", "msma_validation.csv", "desired_trajectory.csv")
+
+
+def demo_data_path(name: str) -> Path:
+    """Path of a shipped demo file (installed as the package msmatool.demo_data)."""
+    if name not in DEMO_FILES:
+        raise ValueError(f"no demo file {name!r}")
+    return Path(str(resources.files("msmatool.demo_data").joinpath(name)))
+
+
+@dataclass(frozen=True)
+class DemoSummary:
+    """Numbers the demo reports, and the files it wrote."""
+
+    identification: dict
+    validation: dict
+    compensation: dict
+    files: dict
+
+    def to_dict(self) -> dict:
+        return {
+            "identification": self.identification,
+            "validation": self.validation,
+            "compensation": self.compensation,
+            "files": self.files,
+        }
+
+    def table(self) -> str:
+        rows = [
+            ("identification (msma_openloop.csv)", self.identification),
+            ("validation (msma_validation.csv)", self.validation),
+        ]
+        lines = [f"{'':38}{'nrmse %':>9}{'max err % range':>17}{'rms um':>9}{'fit %':>8}"]
+        for label, fit in rows:
+            lines.append(
+                f"{label:38}{fit['nrmse_percent']:9.3f}{fit['max_error_percent_of_range']:17.3f}"
+                f"{fit['rms_error']:9.3f}{fit['fit_percent']:8.2f}"
+            )
+        c = self.compensation
+        lines.append("")
+        lines.append(
+            f"feedforward on the simulated actuator ({c['samples']} samples): tracking rms "
+            f"{c['rms_tracking_error_um']:.3f} um, max {c['max_abs_tracking_error_um']:.3f} um "
+            f"({c['rms_tracking_error_percent_of_range']:.2f} % of the trajectory's range); "
+            f"a linear drive of the same range: rms {c['linear_drive_rms_error_um']:.3f} um"
+        )
+        lines.append("")
+        lines.extend(f"wrote {path}" for path in self.files.values())
+        return "\n".join(lines)
+
+
+def _read(name, selectors):
+    table = read_table(str(demo_data_path(name)))
+    return extract_signals(table, selectors)
+
+
+def run_demo(folder: Path, progress=None) -> DemoSummary:
+    """Run the demo, writing its files into ``folder`` (which must exist)."""
+    report = progress or (lambda stage, done, total: None)
+    folder = Path(folder)
+    settings = identification_settings(load_config(None)["identify"])
+
+    log = _read("msma_openloop.csv", {"input": "current", "output": "displacement"})
+    result = identify(log.time, log.values["input"], log.values["output"], settings, report)
+    fit = result.fit_dict()
+    fit["input_range"] = [float(log.values["input"].min()), float(log.values["input"].max())]
+    fit["output_range"] = [float(log.values["output"].min()), float(log.values["output"].max())]
+    document = ModelDocument(
+        model=result.model,
+        units={"input": log.units["input"], "output": log.units["output"]},
+        fit=fit,
+        provenance=provenance(log.sha256, {"identify": settings.to_dict(), "demo": True}),
+    )
+    files = {"model": str(folder / "model.json")}
+    write_atomic(files["model"], document.to_json())
+
+    report("validation", 0, 1)
+    check = _read("msma_validation.csv", {"input": "current", "output": "displacement"})
+    evaluation = evaluate_model(result.model, check.time, check.values["input"],
+                                check.values["output"])
+    files["validation"] = str(folder / "validation.csv")
+    write_atomic(files["validation"], csv_text({
+        "time": check.time,
+        "input": check.values["input"],
+        "measured": check.values["output"],
+        "predicted": evaluation.predicted,
+        "error": check.values["output"] - evaluation.predicted,
+    }))
+
+    report("compensation", 0, 1)
+    trajectory = _read("desired_trajectory.csv", {"desired": "displacement"})
+    desired = trajectory.values["desired"]
+    current = result.model.inverse().compensate(desired)
+    plant = SimulatedActuator(PlantSettings())
+    # the plant starts from its demagnetized state at zero current, as the demo log did: drive it
+    # there first, then along the compensated current
+    lead_in = np.linspace(0.0, current[0], 250)
+    drive = np.concatenate([lead_in, current])
+    drive_time = np.arange(drive.size) / trajectory.sample_rate_hz
+    record = plant.open_loop(drive_time, drive, seed=3)
+    achieved = record.measured[lead_in.size:]
+    tracking = achieved - desired
+    # the same trajectory through a straight line from the identified current range to the
+    # displacement range: what feedforward without a hysteresis model would do
+    in_lo, in_hi = fit["input_range"]
+    out_lo, out_hi = fit["output_range"]
+    linear = in_lo + (desired - out_lo) * (in_hi - in_lo) / (out_hi - out_lo)
+    linear_record = plant.open_loop(drive_time, np.concatenate([np.linspace(0, linear[0], 250),
+                                                                linear]), seed=3)
+    linear_error = linear_record.measured[lead_in.size:] - desired
+    files["compensation"] = str(folder / "compensated.csv")
+    write_atomic(files["compensation"], csv_text({
+        "time": trajectory.time,
+        "desired": desired,
+        "current": current,
+        "plant_position": achieved,
+        "tracking_error": tracking,
+    }))
+    spread = float(np.ptp(desired))
+    compensation = {
+        "samples": int(desired.size),
+        "rms_tracking_error_um": float(np.sqrt(np.mean(tracking**2))),
+        "max_abs_tracking_error_um": float(np.max(np.abs(tracking))),
+        "rms_tracking_error_percent_of_range": 100.0 * float(np.sqrt(np.mean(tracking**2))) / spread,
+        "linear_drive_rms_error_um": float(np.sqrt(np.mean(linear_error**2))),
+    }
+    report("compensation", 1, 1)
+    return DemoSummary(
+        identification={k: fit[k] for k in ("samples", "nrmse_percent", "max_error_percent_of_range",
+                                             "max_error_percent_of_peak", "rms_error", "fit_percent")},
+        validation=evaluation.fit.to_dict(),
+        compensation=compensation,
+        files=files,
+    )

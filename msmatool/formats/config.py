@@ -1,0 +1,102 @@
+"""TOML configuration files: the packaged defaults, a user's ``-c`` file, and their merge.
+
+Every section and key is checked against the defaults, so a misspelt key is an error and not a
+silently ignored setting.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from importlib import resources
+from pathlib import Path
+from typing import Optional
+
+from msmatool.errors import ConfigError
+
+
+def default_config() -> dict:
+    """The packaged ``configs/default.toml`` as a dict of sections."""
+    text = resources.files("msmatool.configs").joinpath("default.toml").read_text("utf-8")
+    return tomllib.loads(text)
+
+
+_OPTIONAL_KEYS = {"identify": {"play_thresholds", "deadzone_thresholds"}}
+
+
+def load_config(path: Optional[str]) -> dict:
+    """Defaults overridden by the file at ``path`` (if any).
+
+    Raises
+    ------
+    ConfigError
+        Missing or malformed file, unknown section or key, or a value of the wrong type.
+    """
+    merged = {section: dict(values) for section, values in default_config().items()}
+    if path is None:
+        return merged
+    file = Path(path)
+    if not file.is_file():
+        raise ConfigError(f"{path}: no such configuration file")
+    try:
+        user = tomllib.loads(file.read_text("utf-8"))
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{path}: not a valid TOML file ({exc})") from None
+    for section, values in user.items():
+        if section not in merged:
+            raise ConfigError(
+                f"{path}: unknown section [{section}] (known: {', '.join(sorted(merged))})"
+            )
+        if not isinstance(values, dict):
+            raise ConfigError(f"{path}: '{section}' must be a [section]")
+        allowed = set(merged[section]) | _OPTIONAL_KEYS.get(section, set())
+        for key, value in values.items():
+            if key not in allowed:
+                raise ConfigError(
+                    f"{path}: unknown key '{key}' in [{section}] (known: {', '.join(sorted(allowed))})"
+                )
+            default = merged[section].get(key)
+            if default is not None and not _same_kind(default, value):
+                raise ConfigError(
+                    f"{path}: [{section}] {key} = {value!r} has the wrong type "
+                    f"(expected a value like {default!r})"
+                )
+            merged[section][key] = value
+    return merged
+
+
+def _same_kind(default, value) -> bool:
+    if isinstance(default, bool) or isinstance(value, bool):
+        return isinstance(default, bool) and isinstance(value, bool)
+    if isinstance(default, str):
+        # "auto" defaults accept a number too
+        return isinstance(value, (str, int, float))
+    if isinstance(default, (int, float)):
+        return isinstance(value, (int, float))
+    return isinstance(value, type(default))
+
+
+def _auto_or_number(value, key: str):
+    if isinstance(value, str):
+        if value.strip().lower() == "auto":
+            return None
+        try:
+            return float(value)
+        except ValueError:
+            raise ConfigError(f"[identify] {key} must be \"auto\" or a number, got {value!r}") from None
+    return float(value)
+
+
+def identification_settings(section: dict):
+    """IdentificationSettings from a merged ``[identify]`` section."""
+    from msmatool.hysteresis.identify import IdentificationSettings
+
+    values = dict(section)
+    values["input_offset"] = _auto_or_number(values.get("input_offset", "auto"), "input_offset")
+    values["warmup_s"] = _auto_or_number(values.get("warmup_s", "auto"), "warmup_s")
+    for key in ("play_thresholds", "deadzone_thresholds"):
+        if values.get(key) is not None:
+            values[key] = tuple(values[key])
+    try:
+        return IdentificationSettings(**values)
+    except TypeError as exc:
+        raise ConfigError(f"[identify]: {exc}") from None

@@ -1,0 +1,430 @@
+"""Lab logs in: CSV, TSV, whitespace-separated .dat/.txt (sniffed, header optional) and MATLAB
+.mat files, turned into 1-D signals with their units (DESIGN §6).
+
+Every problem is a :class:`~msmatool.errors.DataError` whose message names the file, and where
+it applies the line and the column, so the CLI can print it as it is.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import re
+from dataclasses import dataclass
+from pathlib import Path
+from typing import BinaryIO, Optional
+
+import numpy as np
+
+from msmatool.errors import DataError
+
+NAN_POLICIES = ("error", "drop", "interpolate")
+#: relative spread of the sampling interval accepted as uniform (printed times are rounded)
+UNIFORM_TOLERANCE = 1e-3
+
+_UNIT_PATTERN = re.compile(r"^\s*(?P<name>.*?)\s*[\[(]\s*(?P<unit>[^\])]*?)\s*[\])]\s*$")
+
+
+@dataclass(frozen=True, eq=False)
+class Table:
+    """A numeric table as read from a file: one column per signal.
+
+    Attributes
+    ----------
+    source : str
+        File name as the user gave it (``<stdin>`` for ``-``).
+    names : tuple of str
+        Column names without units (``"0"``, ``"1"``, ... for a headerless file).
+    units : tuple of (str or None)
+        Units parsed from ``name [unit]`` headers.
+    columns : tuple of arrays
+        The values of each column, float64 (NaN where a cell was empty or ``nan``).
+    has_header : bool
+    sha256 : str
+        SHA-256 of the bytes read.
+    line_numbers : callable or None
+        Maps a 0-based data row to its 1-based line in the file (text tables only).
+    """
+
+    source: str
+    names: tuple
+    units: tuple
+    columns: tuple
+    has_header: bool
+    sha256: str
+    line_numbers: Optional[object] = None
+
+    @property
+    def n_rows(self) -> int:
+        return self.columns[0].size if self.columns else 0
+
+    def where(self, row: int) -> str:
+        """'line N' for a text table, 'row N' (1-based) otherwise."""
+        if self.line_numbers is not None:
+            return f"line {self.line_numbers(row)}"
+        return f"row {row + 1}"
+
+    def find(self, selector, role: str) -> int:
+        """Index of the column chosen by name (case-insensitive, units ignored) or 0-based index."""
+        text = str(selector).strip()
+        lowered = [name.lower() for name in self.names]
+        if text.lower() in lowered:
+            return lowered.index(text.lower())
+        if re.fullmatch(r"\d+", text):
+            index = int(text)
+            if index < len(self.names):
+                return index
+            raise DataError(
+                f"{self.source}: no column {index} for the {role} "
+                f"(the file has {len(self.names)} columns, numbered from 0)"
+            )
+        listing = ", ".join(self.names)
+        hint = "" if self.has_header else "; the file has no header, so give a 0-based index"
+        raise DataError(
+            f"{self.source}: no column '{text}' for the {role} (columns: {listing}){hint}"
+        )
+
+
+@dataclass(frozen=True, eq=False)
+class Signals:
+    """Named, uniformly sampled 1-D signals taken from a table.
+
+    Attributes
+    ----------
+    source, sha256 : str
+    time : (n_samples,) array, s
+    values : dict role -> (n_samples,) array
+    names, units : dict role -> str (unit may be None where the file gave none)
+    warnings : tuple of str
+        What was done to the data on the user's request (rows dropped, interpolated, resampled).
+    """
+
+    source: str
+    sha256: str
+    time: np.ndarray
+    values: dict
+    names: dict
+    units: dict
+    warnings: tuple = ()
+
+    @property
+    def sample_rate_hz(self) -> float:
+        return float((self.time.size - 1) / (self.time[-1] - self.time[0]))
+
+
+def _split_name_unit(header: str):
+    match = _UNIT_PATTERN.match(header)
+    if match and match.group("name"):
+        return match.group("name").strip(), match.group("unit").strip() or None
+    return header.strip(), None
+
+
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
+def read_table(source: str, stdin: Optional[BinaryIO] = None) -> Table:
+    """Read a table from a path, or from ``stdin`` when ``source`` is ``-``.
+
+    Raises
+    ------
+    DataError
+        Missing, empty, binary or malformed file.
+    """
+    if source == "-":
+        if stdin is None:
+            raise DataError("no standard input to read '-' from")
+        data = stdin.read()
+        label = "<stdin>"
+        suffix = ""
+    else:
+        path = Path(source)
+        label = source
+        if not path.exists():
+            raise DataError(f"{label}: no such file")
+        if path.is_dir():
+            raise DataError(f"{label}: is a directory, not a log file")
+        data = path.read_bytes()
+        suffix = path.suffix.lower()
+    digest = hashlib.sha256(data).hexdigest()
+    if not data.strip():
+        raise DataError(f"{label}: the file is empty")
+    if suffix == ".mat" or data[:6] == b"MATLAB" or data[:8] == b"\x89HDF\r\n\x1a\n":
+        return _read_mat(data, label, digest)
+    return _read_text(data, label, digest)
+
+
+def _read_mat(data: bytes, label: str, digest: str) -> Table:
+    import scipy.io
+
+    if data[:8] == b"\x89HDF\r\n\x1a\n" or b"MATLAB 7.3" in data[:128]:
+        raise DataError(
+            f"{label}: MATLAB v7.3 (HDF5) files are not supported; save with -v7 in MATLAB"
+        )
+    try:
+        contents = scipy.io.loadmat(io.BytesIO(data), squeeze_me=True)
+    except Exception as exc:  # scipy raises several unrelated types for corrupt files
+        raise DataError(f"{label}: not a readable MATLAB .mat file ({exc})") from None
+    names, columns = [], []
+    for key, value in contents.items():
+        if key.startswith("__"):
+            continue
+        array = np.asarray(value)
+        if not np.issubdtype(array.dtype, np.number):
+            continue
+        if array.ndim == 1:
+            names.append(key)
+            columns.append(array.astype(np.float64))
+        elif array.ndim == 2:
+            # a matrix of signals: one column per signal, named variable[column]
+            matrix = array if array.shape[0] >= array.shape[1] else array.T
+            for index in range(matrix.shape[1]):
+                names.append(f"{key}[{index}]")
+                columns.append(matrix[:, index].astype(np.float64))
+    if not columns:
+        raise DataError(f"{label}: the .mat file holds no numeric vector or matrix")
+    lengths = {column.size for column in columns}
+    if len(lengths) != 1:
+        by_length = ", ".join(f"{n}={c.size}" for n, c in zip(names, columns))
+        raise DataError(f"{label}: the .mat variables have different lengths ({by_length})")
+    return Table(
+        source=label,
+        names=tuple(names),
+        units=tuple([None] * len(names)),
+        columns=tuple(columns),
+        has_header=True,
+        sha256=digest,
+    )
+
+
+def _sniff_delimiter(line: str) -> str:
+    for candidate in ("\t", ",", ";"):
+        if candidate in line:
+            return candidate
+    return r"\s+"
+
+
+def _content_lines(text: str):
+    """(line number, line) of every line that is neither blank nor a # comment."""
+    for number, line in enumerate(text.splitlines(), start=1):
+        stripped = line.strip()
+        if stripped and not stripped.startswith("#"):
+            yield number, line
+
+
+def _read_text(data: bytes, label: str, digest: str) -> Table:
+    import pandas as pd
+
+    zero = data.find(b"\x00")
+    if zero >= 0:
+        raise DataError(f"{label}: not a text table (binary data at byte {zero})")
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise DataError(f"{label}: not a text table (not UTF-8 at byte {exc.start})") from None
+    lines = _content_lines(text)
+    first = next(lines, None)
+    if first is None:
+        raise DataError(f"{label}: the file is empty")
+    first_number, first_line = first
+    delimiter = _sniff_delimiter(first_line)
+    fields = re.split(delimiter, first_line.strip())
+    has_header = not all(_is_number(field) for field in fields)
+    header_line = first_number if has_header else None
+
+    def line_numbers(row: int) -> int:
+        skip = 1 if has_header else 0
+        for index, (number, _) in enumerate(_content_lines(text)):
+            if index == row + skip:
+                return number
+        return -1
+
+    try:
+        frame = pd.read_csv(
+            io.StringIO(text),
+            sep=delimiter,
+            header=0 if has_header else None,
+            comment="#",
+            skip_blank_lines=True,
+            engine="c",
+            skipinitialspace=True,
+        )
+    except pd.errors.ParserError as exc:
+        found = re.search(r"line (\d+)", str(exc))
+        where = f" at line {found.group(1)}" if found else ""
+        raise DataError(f"{label}: rows have different numbers of columns{where}") from None
+    except pd.errors.EmptyDataError:
+        raise DataError(f"{label}: the file is empty") from None
+    if len(frame) == 0:
+        if has_header:
+            raise DataError(f"{label}: the file has a header (line {header_line}) but no data rows")
+        raise DataError(f"{label}: the file has no data rows")
+
+    if has_header:
+        parsed = [_split_name_unit(str(name)) for name in frame.columns]
+        names = tuple(name for name, _ in parsed)
+        units = tuple(unit for _, unit in parsed)
+    else:
+        names = tuple(str(index) for index in range(frame.shape[1]))
+        units = tuple([None] * frame.shape[1])
+
+    columns = []
+    for index, name in enumerate(names):
+        series = frame.iloc[:, index]
+        if series.dtype.kind in "fiu":
+            columns.append(series.to_numpy(dtype=np.float64))
+            continue
+        numeric = pd.to_numeric(series, errors="coerce")
+        bad = numeric.isna() & series.notna()
+        if bad.any():
+            row = int(np.argmax(bad.to_numpy()))
+            table = Table(label, names, units, (), has_header, digest, line_numbers)
+            raise DataError(
+                f"{label}: {table.where(row)}, column '{name}': not a number: "
+                f"{str(series.iloc[row])[:40]!r}"
+            )
+        columns.append(numeric.to_numpy(dtype=np.float64))
+    return Table(
+        source=label,
+        names=names,
+        units=units,
+        columns=tuple(columns),
+        has_header=has_header,
+        sha256=digest,
+        line_numbers=line_numbers,
+    )
+
+
+def extract_signals(
+    table: Table,
+    selectors: dict,
+    time: Optional[str] = None,
+    rate_hz: Optional[float] = None,
+    nan: str = "error",
+    resample: bool = False,
+    units: Optional[dict] = None,
+) -> Signals:
+    """Take uniformly sampled signals from a table.
+
+    Parameters
+    ----------
+    table : Table
+    selectors : dict role -> column name or 0-based index, e.g. ``{"current": "current"}``
+    time : str, optional
+        The time column (s); default the column named ``time`` if there is one.
+    rate_hz : float, optional
+        Sampling rate when the table has no time column.
+    nan : {"error", "drop", "interpolate"}
+        What to do with NaN or infinite cells in the chosen columns.
+    resample : bool
+        Interpolate onto a uniform grid instead of rejecting non-uniform sampling.
+    units : dict role -> str, optional
+        Units that override (or supply) the header's.
+
+    Raises
+    ------
+    DataError
+    """
+    if nan not in NAN_POLICIES:
+        raise DataError(f"unknown NaN policy '{nan}' (choose from {', '.join(NAN_POLICIES)})")
+    if rate_hz is not None and not (np.isfinite(rate_hz) and rate_hz > 0):
+        raise DataError(f"the sampling rate must be > 0 Hz, got {rate_hz:g}")
+    chosen = {role: table.find(selector, role) for role, selector in selectors.items()}
+    time_index = None
+    if time is not None:
+        time_index = table.find(time, "time")
+        if rate_hz is not None:
+            raise DataError(f"{table.source}: give either a time column or --rate, not both")
+    elif rate_hz is None and "time" in [name.lower() for name in table.names]:
+        time_index = [name.lower() for name in table.names].index("time")
+    if time_index is None and rate_hz is None:
+        raise DataError(
+            f"{table.source}: no 'time' column; name one with --time or give the sampling rate "
+            "with --rate HZ"
+        )
+    for role, index in chosen.items():
+        if index == time_index:
+            raise DataError(
+                f"{table.source}: column '{table.names[index]}' cannot be both the time and the {role}"
+            )
+
+    checked = dict(chosen)
+    if time_index is not None:
+        checked["time"] = time_index
+    values = {role: table.columns[index].copy() for role, index in checked.items()}
+    n = table.n_rows
+    notes = []
+
+    bad_rows = np.zeros(n, dtype=bool)
+    for role, index in checked.items():
+        bad = ~np.isfinite(values[role])
+        if bad.any() and (nan == "error" or role == "time"):
+            row = int(np.argmax(bad))
+            what = "empty or NaN" if np.isnan(values[role][row]) else "infinite"
+            hint = "" if role == "time" else " (use --nan drop or --nan interpolate to accept it)"
+            raise DataError(
+                f"{table.source}: {table.where(row)}, column '{table.names[index]}': "
+                f"{what} value{hint}"
+            )
+        bad_rows |= bad
+    if time_index is not None:
+        sample_time = values.pop("time")
+    else:
+        sample_time = np.arange(n) / rate_hz
+    if bad_rows.any():
+        count = int(bad_rows.sum())
+        if nan == "drop":
+            sample_time = sample_time[~bad_rows]
+            values = {role: v[~bad_rows] for role, v in values.items()}
+            notes.append(f"dropped {count} rows with NaN or infinite values")
+        else:
+            good = ~bad_rows
+            if good.sum() < 2:
+                raise DataError(f"{table.source}: fewer than two finite rows to interpolate from")
+            for role, v in values.items():
+                finite = np.isfinite(v)
+                v[~finite] = np.interp(sample_time[~finite], sample_time[finite], v[finite])
+            notes.append(f"interpolated {count} rows with NaN or infinite values")
+    if sample_time.size < 2:
+        raise DataError(f"{table.source}: at least two samples are needed, got {sample_time.size}")
+
+    if time_index is not None:
+        steps = np.diff(sample_time)
+        if np.any(steps <= 0):
+            row = int(np.argmax(steps <= 0)) + 1
+            raise DataError(
+                f"{table.source}: {table.where(row)}, column '{table.names[time_index]}': time "
+                f"does not increase ({sample_time[row - 1]:g} s, then {sample_time[row]:g} s)"
+            )
+        median = float(np.median(steps))
+        deviation = np.abs(steps - median) > UNIFORM_TOLERANCE * median
+        if deviation.any():
+            row = int(np.argmax(deviation)) + 1
+            if not resample:
+                raise DataError(
+                    f"{table.source}: {table.where(row)}, column '{table.names[time_index]}': "
+                    f"non-uniform sampling (step {steps[row - 1]:g} s, median {median:g} s); "
+                    "use --resample to interpolate onto a uniform grid"
+                )
+            count = int(np.floor((sample_time[-1] - sample_time[0]) / median + 1e-9)) + 1
+            grid = sample_time[0] + median * np.arange(count)
+            values = {role: np.interp(grid, sample_time, v) for role, v in values.items()}
+            notes.append(
+                f"resampled {sample_time.size} samples onto {count} at a uniform {median:g} s"
+            )
+            sample_time = grid
+
+    given_units = units or {}
+    return Signals(
+        source=table.source,
+        sha256=table.sha256,
+        time=sample_time,
+        values=values,
+        names={role: table.names[index] for role, index in chosen.items()},
+        units={role: given_units.get(role) or table.units[index] for role, index in chosen.items()},
+        warnings=tuple(notes),
+    )
