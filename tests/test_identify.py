@@ -1,0 +1,161 @@
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from msmatool.errors import ConfigError, DataError
+from msmatool.formats.logs import extract_signals, read_table
+from msmatool.hysteresis.identify import IdentificationSettings, _Slopes, identify
+from msmatool.hysteresis.mpim import MPIM, PrandtlIshlinskii, Superposition
+from msmatool.hysteresis.operators import play_bank
+
+
+def reference_model(input_offset=0.2):
+    return MPIM(
+        play=PrandtlIshlinskii([0.0, 0.3, 0.6, 0.9, 1.2, 1.5], [30.0, 10.0, -5.0, 4.0, -8.0, 2.0]),
+        deadzone=Superposition([-20.0, -9.0, -4.0, 0.0, 5.0, 11.0, 19.0],
+                               [0.3, -0.2, 0.4, 1.2, -0.5, 0.3, -0.4]),
+        offset=3.0,
+        input_offset=input_offset,
+    )
+
+
+def excitation(n=20000, dt=1e-3, input_offset=0.2):
+    t = np.arange(n) * dt
+    current = (input_offset + 1.8 * np.sin(2 * np.pi * 1.3 * t) * np.exp(-t / 15)
+               + 0.3 * np.sin(2 * np.pi * 3.1 * t))
+    return t, current
+
+
+@pytest.mark.parametrize("refine_starts", [1, 4])
+def test_recovers_a_known_mpim_to_round_off(refine_starts):
+    truth = reference_model()
+    t, current = excitation()
+    displacement = truth.predict(current)
+    settings_ = IdentificationSettings(
+        play_thresholds=tuple(truth.play.thresholds),
+        deadzone_thresholds=tuple(truth.deadzone.inverse().thresholds),
+        input_offset=truth.input_offset,
+        refine_starts=refine_starts,
+    )
+    result = identify(t, current, displacement, settings_)
+    assert result.fit.max_error_percent_of_range < 1e-3
+    # the model is recovered up to the scale shared by p and w (w_0 is normalized to 1)
+    ratio = result.model.play.weights / truth.play.weights
+    np.testing.assert_allclose(ratio, ratio[0], rtol=1e-6)
+    assert result.model.offset == pytest.approx(truth.offset, abs=1e-6)
+    # the same model predicts a trajectory it never saw
+    _, other = excitation(5000, input_offset=-0.3)
+    np.testing.assert_allclose(result.model.predict(other), truth.predict(other), atol=1e-6)
+
+
+def test_identification_is_deterministic():
+    truth = reference_model()
+    t, current = excitation(6000)
+    noisy = truth.predict(current) + np.random.default_rng(3).normal(scale=0.5, size=t.size)
+    a = identify(t, current, noisy)
+    b = identify(t, current, noisy)
+    np.testing.assert_array_equal(a.model.play.weights, b.model.play.weights)
+    np.testing.assert_array_equal(a.model.deadzone.weights, b.model.deadzone.weights)
+
+
+def test_refinement_improves_on_the_qp_and_reports_it():
+    truth = reference_model()
+    t, current = excitation(6000)
+    noisy = truth.predict(current) + np.random.default_rng(4).normal(scale=0.2, size=t.size)
+    qp_only = identify(t, current, noisy, IdentificationSettings(refine=False))
+    refined = identify(t, current, noisy)
+    assert qp_only.refinement is None
+    assert qp_only.status == "optimal"
+    assert refined.fit.rms_error <= qp_only.fit.rms_error
+    assert refined.refinement.final_rms <= refined.refinement.initial_rms
+    assert refined.fit_dict()["solver"] == "CLARABEL"
+
+
+@settings(max_examples=15, deadline=None)
+@given(st.integers(0, 2**31 - 1), st.integers(1, 6), st.integers(0, 4))
+def test_identified_model_is_always_invertible(seed, play_order, deadzone_order):
+    """Whatever the data (here: hysteresis-free noise), the constraints keep the model invertible."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(800) * 0.01
+    current = np.cumsum(rng.normal(size=t.size))
+    displacement = rng.normal(size=t.size) * 10 + np.sin(t)
+    settings_ = IdentificationSettings(play_order=play_order, deadzone_order=deadzone_order,
+                                       warmup_s=0.0, refine_starts=2, max_iterations=30)
+    result = identify(t, current, displacement, settings_)
+    eps = settings_.epsilon
+    model = result.model
+    assert model.is_invertible()
+    assert model.inverse().play.is_invertible() and model.inverse().deadzone.is_invertible()
+    # slopes stay above the floor in normalized units
+    input_scale = np.max(np.abs(current - model.input_offset))
+    output_scale = 0.5 * np.ptp(displacement)
+    assert np.all(model.play.partial_sums * input_scale / output_scale >= eps * (1 - 1e-9))
+    probe = np.linspace(-60, 60, 50)
+    np.testing.assert_allclose(model.predict(model.inverse().compensate(probe)), probe,
+                               atol=1e-9 * 120)
+
+
+def test_jacobian_matches_finite_differences_and_model():
+    rng = np.random.default_rng(5)
+    thresholds = np.array([0.0, 0.25, 0.5, 0.75])
+    plays, _ = play_bank(np.sin(np.linspace(0, 20, 400)) * 1.1, thresholds)
+    breaks = np.array([-0.6, -0.35, -0.1, 0.0, 0.2, 0.5, 0.7])
+    slopes = _Slopes(3, 3, breaks)
+    theta = np.concatenate([rng.uniform(0.5, 1.5, 4), rng.uniform(0.4, 2.0, 6), [0.05]])
+    prediction, jac = slopes.predict_and_jacobian(plays, theta)
+    for column in range(theta.size):
+        step = np.zeros_like(theta)
+        step[column] = 1e-6
+        plus, _ = slopes.predict_and_jacobian(plays, theta + step, want_jacobian=False)
+        minus, _ = slopes.predict_and_jacobian(plays, theta - step, want_jacobian=False)
+        np.testing.assert_allclose(jac[:, column], (plus - minus) / 2e-6, atol=1e-6)
+    play_weights, inverse_weights, sigma = slopes.to_weights(theta)
+    model = MPIM(PrandtlIshlinskii(thresholds, play_weights),
+                 Superposition(breaks, inverse_weights).inverse(), offset=sigma)
+    centred = np.sin(np.linspace(0, 20, 400)) * 1.1
+    np.testing.assert_allclose(model.predict(centred), prediction, atol=1e-12)
+
+
+def test_constant_input_is_an_error():
+    t = np.arange(100) * 0.01
+    with pytest.raises(DataError, match="the input is constant"):
+        identify(t, np.ones(100), np.sin(t))
+
+
+def test_too_few_samples_is_an_error():
+    t = np.arange(10) * 0.01
+    with pytest.raises(DataError, match="fewer than the 14 needed for 13 parameters"):
+        identify(t, np.sin(t * 50), np.sin(t * 50), IdentificationSettings(warmup_s=0.0))
+
+
+@pytest.mark.parametrize(
+    "kwargs, message",
+    [
+        (dict(play_thresholds=(0.1, 0.5)), "play thresholds must start at 0"),
+        (dict(deadzone_thresholds=(-1.0, 0.5, 1.0)), "dead-zone thresholds must be 2L\\+1"),
+        (dict(epsilon=0.0), "epsilon must be in \\(0, 1\\)"),
+        (dict(play_order=-1), "play_order must be an integer >= 0"),
+        (dict(warmup_s=-1.0), "warmup must be >= 0 seconds"),
+    ],
+)
+def test_settings_are_validated(kwargs, message):
+    with pytest.raises(ConfigError, match=message):
+        IdentificationSettings(**kwargs)
+
+
+def test_piezo_log_matches_the_published_model(piezo_dir):
+    """Real measured data: N = 5, L = 3, metrics after the first second must at least match the
+    data's authors' own 72-value model (nrmse 0.56 %, max error 2.25 % of range)."""
+    table = read_table(str(piezo_dir / "Model_Vi_Do.dat"))
+    log = extract_signals(table, {"input": "0", "output": "4"}, rate_hz=200.0)
+    result = identify(log.time, log.values["input"], log.values["output"],
+                      IdentificationSettings(play_order=5, deadzone_order=3, warmup_s=1.0))
+    assert result.fit.samples == 8027 - 200
+    assert result.fit.nrmse_percent <= 0.6
+    assert result.fit.max_error_percent_of_range <= 2.5
+    assert result.model.is_invertible()
+    # the exported inverse still round-trips on the measured range
+    desired = log.values["output"]
+    np.testing.assert_allclose(result.model.predict(result.model.inverse().compensate(desired)),
+                               desired, atol=1e-9 * np.ptp(desired))
