@@ -159,3 +159,34 @@ def test_piezo_log_matches_the_published_model(piezo_dir):
     desired = log.values["output"]
     np.testing.assert_allclose(result.model.predict(result.model.inverse().compensate(desired)),
                                desired, atol=1e-9 * np.ptp(desired))
+
+
+def test_compiled_normal_equations_match_the_numpy_reference():
+    rng = np.random.default_rng(6)
+    thresholds = np.array([0.0, 0.2, 0.45, 0.7, 0.9])
+    plays, _ = play_bank(np.cumsum(rng.normal(size=3000)) * 0.05, thresholds)
+    breaks = np.array([-0.7, -0.3, 0.0, 0.25, 0.6])
+    slopes = _Slopes(4, 2, breaks)
+    theta = np.concatenate([rng.uniform(0.5, 1.5, 5), rng.uniform(0.4, 2.0, 4), [0.1]])
+    target = rng.normal(size=3000) * 0.3
+    prediction, jac = slopes.predict_and_jacobian(plays, theta)
+    residual = target - prediction
+    cost, gram, gradient = slopes.normal_equations(plays, target, theta)
+    assert cost == pytest.approx(residual @ residual, rel=1e-12)
+    np.testing.assert_allclose(gram, jac.T @ jac, rtol=1e-10, atol=1e-9)
+    np.testing.assert_allclose(gradient, jac.T @ residual, rtol=1e-10, atol=1e-9)
+
+
+def test_long_logs_are_fitted_on_a_subsample_but_scored_on_all():
+    truth = reference_model()
+    t, current = excitation(30000)
+    displacement = truth.predict(current)
+    settings_ = IdentificationSettings(
+        play_thresholds=tuple(truth.play.thresholds),
+        deadzone_thresholds=tuple(truth.deadzone.inverse().thresholds),
+        input_offset=truth.input_offset, max_fit_samples=5000,
+    )
+    result = identify(t, current, displacement, settings_)
+    assert result.refinement.samples <= 5000
+    assert result.fit.samples == t.size - result.warmup_samples
+    assert result.fit.max_error_percent_of_range < 1e-3

@@ -84,3 +84,20 @@ def test_play_bank_rejects_bad_arguments(bad, message):
     args.update(bad)
     with pytest.raises(ValueError, match=message):
         play_bank(np.zeros(5), args["thresholds"], args["initial_state"])
+
+
+@settings(max_examples=60, deadline=None)
+@given(invertible_pim(), trajectories())
+def test_forgetting_sample_is_where_extreme_initial_states_meet(pim, signal):
+    from msmatool.hysteresis.operators import forgetting_sample
+
+    thresholds, _ = pim
+    low, _ = play_bank_reference(signal, thresholds, signal[0] - thresholds)
+    high, _ = play_bank_reference(signal, thresholds, signal[0] + thresholds)
+    met = np.all(low == high, axis=1)
+    expected = int(np.argmax(met)) if met.any() else None
+    assert forgetting_sample(signal, thresholds) == expected
+    if expected is not None:
+        # from there on, any initial state gives the same outputs
+        middle, _ = play_bank_reference(signal, thresholds, signal[0] + 0.3 * thresholds)
+        np.testing.assert_array_equal(middle[expected:], low[expected:])

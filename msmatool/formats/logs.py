@@ -10,7 +10,8 @@ from __future__ import annotations
 import hashlib
 import io
 import re
-from dataclasses import dataclass
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import BinaryIO, Optional
 
@@ -21,6 +22,7 @@ from msmatool.errors import DataError
 NAN_POLICIES = ("error", "drop", "interpolate")
 #: relative spread of the sampling interval accepted as uniform (printed times are rounded)
 UNIFORM_TOLERANCE = 1e-3
+_SNIFF_BYTES = 65536
 
 _UNIT_PATTERN = re.compile(r"^\s*(?P<name>.*?)\s*[\[(]\s*(?P<unit>[^\])]*?)\s*[\])]\s*$")
 
@@ -150,15 +152,19 @@ def read_table(source: str, stdin: Optional[BinaryIO] = None) -> Table:
             raise DataError(f"{label}: is a directory, not a log file")
         data = path.read_bytes()
         suffix = path.suffix.lower()
-    digest = hashlib.sha256(data).hexdigest()
-    if not data.strip():
+    if not data[:_SNIFF_BYTES].strip() and not data.strip():
         raise DataError(f"{label}: the file is empty")
-    if suffix == ".mat" or data[:6] == b"MATLAB" or data[:8] == b"\x89HDF\r\n\x1a\n":
-        return _read_mat(data, label, digest)
-    return _read_text(data, label, digest)
+    # hashing releases the GIL: let it run beside the parser
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        digest = pool.submit(lambda: hashlib.sha256(data).hexdigest())
+        if suffix == ".mat" or data[:6] == b"MATLAB" or data[:8] == b"\x89HDF\r\n\x1a\n":
+            table = _read_mat(data, label)
+        else:
+            table = _read_text(data, label, None if source == "-" else source)
+        return replace(table, sha256=digest.result())
 
 
-def _read_mat(data: bytes, label: str, digest: str) -> Table:
+def _read_mat(data: bytes, label: str) -> Table:
     import scipy.io
 
     if data[:8] == b"\x89HDF\r\n\x1a\n" or b"MATLAB 7.3" in data[:128]:
@@ -197,7 +203,7 @@ def _read_mat(data: bytes, label: str, digest: str) -> Table:
         units=tuple([None] * len(names)),
         columns=tuple(columns),
         has_header=True,
-        sha256=digest,
+        sha256="",
     )
 
 
@@ -216,18 +222,24 @@ def _content_lines(text: str):
             yield number, line
 
 
-def _read_text(data: bytes, label: str, digest: str) -> Table:
+def _read_text(data: bytes, label: str, path: Optional[str]) -> Table:
+    """Parse text bytes; ``path``, when given, lets pandas read the file itself (faster)."""
     import pandas as pd
 
     zero = data.find(b"\x00")
     if zero >= 0:
         raise DataError(f"{label}: not a text table (binary data at byte {zero})")
+    # the head decides delimiter and header; the whole text is decoded only to name a line
+    head = data[:_SNIFF_BYTES]
     try:
-        text = data.decode("utf-8")
+        head_text = head.decode("utf-8")
     except UnicodeDecodeError as exc:
-        raise DataError(f"{label}: not a text table (not UTF-8 at byte {exc.start})") from None
-    lines = _content_lines(text)
-    first = next(lines, None)
+        if exc.start < len(head) - 4:  # not just a character cut at the sniffing boundary
+            raise DataError(f"{label}: not a text table (not UTF-8 at byte {exc.start})") from None
+        head_text = head[: exc.start].decode("utf-8")
+    first = next(_content_lines(head_text), None)
+    if first is None and len(data) > len(head):
+        first = next(_content_lines(data.decode("utf-8", errors="replace")), None)
     if first is None:
         raise DataError(f"{label}: the file is empty")
     first_number, first_line = first
@@ -238,27 +250,30 @@ def _read_text(data: bytes, label: str, digest: str) -> Table:
 
     def line_numbers(row: int) -> int:
         skip = 1 if has_header else 0
+        text = data.decode("utf-8", errors="replace")
         for index, (number, _) in enumerate(_content_lines(text)):
             if index == row + skip:
                 return number
         return -1
 
     try:
-        frame = pd.read_csv(
-            io.StringIO(text),
-            sep=delimiter,
-            header=0 if has_header else None,
-            comment="#",
-            skip_blank_lines=True,
-            engine="c",
-            skipinitialspace=True,
-        )
+        # only the options this file needs: each one slows pandas' C parser down
+        options = {"header": 0 if has_header else None}
+        if delimiter != ",":
+            options["sep"] = delimiter
+        if b"#" in data:
+            options["comment"] = "#"
+        if delimiter != r"\s+" and (delimiter + " ") in head_text:
+            options["skipinitialspace"] = True
+        frame = pd.read_csv(io.BytesIO(data) if path is None else path, **options)
     except pd.errors.ParserError as exc:
         found = re.search(r"line (\d+)", str(exc))
         where = f" at line {found.group(1)}" if found else ""
         raise DataError(f"{label}: rows have different numbers of columns{where}") from None
     except pd.errors.EmptyDataError:
         raise DataError(f"{label}: the file is empty") from None
+    except UnicodeDecodeError as exc:
+        raise DataError(f"{label}: not a text table (not UTF-8 at byte {exc.start})") from None
     if len(frame) == 0:
         if has_header:
             raise DataError(f"{label}: the file has a header (line {header_line}) but no data rows")
@@ -282,7 +297,7 @@ def _read_text(data: bytes, label: str, digest: str) -> Table:
         bad = numeric.isna() & series.notna()
         if bad.any():
             row = int(np.argmax(bad.to_numpy()))
-            table = Table(label, names, units, (), has_header, digest, line_numbers)
+            table = Table(label, names, units, (), has_header, "", line_numbers)
             raise DataError(
                 f"{label}: {table.where(row)}, column '{name}': not a number: "
                 f"{str(series.iloc[row])[:40]!r}"
@@ -294,7 +309,7 @@ def _read_text(data: bytes, label: str, digest: str) -> Table:
         units=units,
         columns=tuple(columns),
         has_header=has_header,
-        sha256=digest,
+        sha256="",
         line_numbers=line_numbers,
     )
 

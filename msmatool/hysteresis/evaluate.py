@@ -10,35 +10,18 @@ import numpy as np
 from msmatool.errors import DataError
 from msmatool.hysteresis.metrics import FitMetrics, fit_metrics
 from msmatool.hysteresis.mpim import MPIM
-from msmatool.hysteresis.operators import play_bank
-
-
-def warmup_until_forgotten(centred_input, thresholds) -> Optional[int]:
-    """First sample from which every play's output no longer depends on its initial state.
-
-    The play is monotone in its state and every state lies in [x_0 - r, x_0 + r] after the first
-    sample, so running the bank from both ends of that interval and finding where they meet
-    bounds the effect of any initial state. Returns None when they never meet.
-    """
-    thresholds = np.asarray(thresholds, dtype=np.float64)
-    centred_input = np.asarray(centred_input, dtype=np.float64)
-    first = centred_input[0]
-    low, _ = play_bank(centred_input, thresholds, first - thresholds)
-    high, _ = play_bank(centred_input, thresholds, first + thresholds)
-    met = np.all(low == high, axis=1)
-    if not met.any():
-        return None
-    return int(np.argmax(met))
+from msmatool.hysteresis.operators import forgetting_sample
 
 
 def resolve_warmup(time, centred_input, thresholds, warmup_s: Optional[float]):
     """Number of warm-up samples, and a warning (or None).
 
-    ``warmup_s`` None means automatic (:func:`warmup_until_forgotten`); otherwise the samples
-    with time - time[0] < warmup_s.
+    ``warmup_s`` None means automatic: up to the sample from which every play has forgotten its
+    initial state (:func:`~msmatool.hysteresis.operators.forgetting_sample`); otherwise the
+    samples with time - time[0] < warmup_s.
     """
     if warmup_s is None:
-        warmup = warmup_until_forgotten(centred_input, thresholds)
+        warmup = forgetting_sample(centred_input, thresholds)
         if warmup is None:
             return 0, (
                 "the input never swings far enough for the widest play to forget its initial "
@@ -69,7 +52,8 @@ def evaluate_model(model: MPIM, time, current, displacement,
     model : MPIM
     time, current, displacement : (n_samples,) arrays (s, input units, output units)
     warmup_s : float, optional
-        Seconds excluded from the metrics; automatic when None.
+        Seconds excluded from the metrics; automatic when None (until every play has forgotten
+        its initial state, :func:`~msmatool.hysteresis.operators.forgetting_sample`).
 
     Raises
     ------

@@ -25,6 +25,7 @@ from dataclasses import asdict, dataclass, field
 from typing import Callable, Optional
 
 import numpy as np
+from numba import njit
 from scipy.optimize import lsq_linear
 
 from msmatool.errors import ConfigError, DataError, SolverError
@@ -37,7 +38,7 @@ from msmatool.hysteresis.operators import deadzone_features, play_bank
 ProgressCallback = Callable[[str, int, int], None]
 
 _QP_RECENTRING_PASSES = 3
-_MULTISTART_MAX_ROWS = 100_000
+_MULTISTART_MAX_ROWS = 20_000
 
 
 @dataclass(frozen=True)
@@ -70,6 +71,10 @@ class IdentificationSettings:
         model and its inverse have slopes within [epsilon, 1/epsilon] of the nominal gain.
     max_iterations : int
         Levenberg–Marquardt iterations per start.
+    max_fit_samples : int
+        Longer logs are fitted on this many evenly spaced samples after the warm-up (the play
+        states are still computed on every sample, and the metrics use every sample); 0 fits
+        on all of them. The QP and the extra starts use at most 20,000 of those.
     seed : int
         Seed of the random perturbations that make the extra starts.
     """
@@ -84,6 +89,7 @@ class IdentificationSettings:
     refine_starts: int = 4
     epsilon: float = 1e-3
     max_iterations: int = 200
+    max_fit_samples: int = 200_000
     seed: int = 0
 
     def __post_init__(self):
@@ -125,6 +131,8 @@ class IdentificationSettings:
             raise ConfigError(f"epsilon must be in (0, 1), got {self.epsilon}")
         if self.refine_starts < 1:
             raise ConfigError(f"refine_starts must be >= 1, got {self.refine_starts}")
+        if self.max_fit_samples < 0 or int(self.max_fit_samples) != self.max_fit_samples:
+            raise ConfigError(f"max_fit_samples must be an integer >= 0, got {self.max_fit_samples}")
         if self.max_iterations < 1:
             raise ConfigError(f"max_iterations must be >= 1, got {self.max_iterations}")
         if self.warmup_s is not None and not (np.isfinite(self.warmup_s) and self.warmup_s >= 0):
@@ -147,9 +155,11 @@ class IdentificationSettings:
 
 @dataclass(frozen=True)
 class RefinementReport:
-    """What the output-error refinement did: starts tried, iterations and costs of the best."""
+    """What the output-error refinement did: starts tried, samples it was polished on,
+    iterations, and the normalized rms error before and after."""
 
     starts: int
+    samples: int
     iterations: int
     initial_rms: float
     final_rms: float
@@ -212,6 +222,63 @@ def default_deadzone_thresholds(order: int, max_abs_output: float) -> np.ndarray
     return np.concatenate([-positive[::-1], [0.0], positive])
 
 
+@njit(cache=True)
+def _output_error_kernel(plays, target, partial, upper_slopes, lower_slopes, upper_knots,
+                         lower_knots, upper_breaks, lower_breaks, upper_steps, lower_steps,
+                         sigma, want_jacobian, jacobian, residuals):
+    """One pass over the samples: residuals r = target - x_hat, their sum of squares, and, if
+    asked, the rows of the Jacobian d x_hat / d theta (written into ``jacobian``).
+
+    Same model and Jacobian as ``_Slopes.predict_and_jacobian`` (the numpy reference the tests
+    compare with), without its (n, L) temporaries.
+    """
+    n, n_play = plays.shape
+    order = upper_slopes.shape[0] - 1
+    size = n_play + 2 * order + 1
+    cost = 0.0
+    for k in range(n):
+        v = 0.0
+        previous = 0.0
+        for j in range(n_play):
+            v += (partial[j] - previous) * plays[k, j]
+            previous = partial[j]
+        if v >= 0.0:
+            segment = 0
+            while segment < order and upper_knots[segment + 1] <= v:
+                segment += 1
+            slope = upper_slopes[segment]
+            offset = v - upper_knots[segment]
+            prediction = upper_breaks[segment] + offset / slope + sigma
+            column0 = n_play
+            steps = upper_steps
+        else:
+            segment = 0
+            while segment < order and lower_knots[segment + 1] > v:
+                segment += 1
+            slope = lower_slopes[segment]
+            offset = v - lower_knots[segment]
+            prediction = lower_breaks[segment] + offset / slope + sigma
+            column0 = n_play + order
+            steps = lower_steps
+        residual = target[k] - prediction
+        residuals[k] = residual
+        cost += residual * residual
+        if not want_jacobian:
+            continue
+        for j in range(size):
+            jacobian[k, j] = 0.0
+        for j in range(n_play):
+            following = plays[k, j + 1] if j + 1 < n_play else 0.0
+            jacobian[k, j] = (plays[k, j] - following) / slope
+        for m in range(1, segment + 1):
+            if m == segment:
+                jacobian[k, column0 + m - 1] = -offset / (slope * slope)
+            else:
+                jacobian[k, column0 + m - 1] = -steps[m] / slope
+        jacobian[k, size - 1] = 1.0
+    return cost
+
+
 class _Slopes:
     """Layout of the refinement's parameter vector theta (normalized units).
 
@@ -238,6 +305,28 @@ class _Slopes:
     def knots(self, slopes, steps):
         """v-domain images of the breakpoints on one side: k_0 = 0, k_i = k_{i-1} + W_{i-1} step."""
         return np.concatenate([[0.0], np.cumsum(slopes[:-1] * steps)])
+
+    def normal_equations(self, plays, target, theta, want_gram=True):
+        """(cost, J^T J, J^T r) of the output error at theta: a compiled pass for the residuals
+        and Jacobian rows, BLAS for the products (``None, None`` for them without want_gram).
+
+        Parameters
+        ----------
+        plays : (n, N+1) C-contiguous array; target : (n,) array; theta : (size,) array
+        """
+        partial, upper, lower, sigma = self.split(theta)
+        n = target.size
+        jacobian = np.empty((n, self.size)) if want_gram else np.empty((1, self.size))
+        residuals = np.empty(n)
+        cost = _output_error_kernel(
+            plays, target, np.ascontiguousarray(partial), upper, lower,
+            self.knots(upper, self.upper_steps), self.knots(lower, self.lower_steps),
+            self.upper_breaks, self.lower_breaks, self.upper_steps, self.lower_steps,
+            float(sigma), want_gram, jacobian, residuals,
+        )
+        if not want_gram:
+            return cost, None, None
+        return cost, jacobian.T @ jacobian, jacobian.T @ residuals
 
     def predict_and_jacobian(self, plays, theta, want_jacobian=True):
         """Normalized prediction x_hat(theta) and d x_hat / d theta.
@@ -367,15 +456,11 @@ def _bounded_levenberg_marquardt(slopes, plays, target, theta0, lower, upper, ma
     Returns theta, iterations, converged.
     """
     theta = np.clip(theta0, lower, upper)
-    prediction, jac = slopes.predict_and_jacobian(plays, theta)
-    residual = target - prediction
-    cost = residual @ residual
+    cost, gram, gradient = slopes.normal_equations(plays, target, theta)
     mu = 1e-3
     converged = False
     iteration = 0
     for iteration in range(1, max_iterations + 1):
-        gram = jac.T @ jac
-        gradient = jac.T @ residual
         scale = np.sqrt(np.maximum(np.diag(gram), 1e-30))
         factor = _gram_factor(gram)
         # right-hand side c with factor^T c = gradient (least-squares solution on the range)
@@ -390,9 +475,7 @@ def _bounded_levenberg_marquardt(slopes, plays, target, theta0, lower, upper, ma
                 method="bvls",
             ).x
             candidate = theta + step
-            new_prediction, new_jac = slopes.predict_and_jacobian(plays, candidate)
-            new_residual = target - new_prediction
-            new_cost = new_residual @ new_residual
+            new_cost, _, _ = slopes.normal_equations(plays, target, candidate, want_gram=False)
             if new_cost < cost:
                 improved = True
                 break
@@ -401,11 +484,13 @@ def _bounded_levenberg_marquardt(slopes, plays, target, theta0, lower, upper, ma
             converged = True
             break
         reduction = (cost - new_cost) / max(cost, 1e-300)
-        theta, residual, cost, jac = candidate, new_residual, new_cost, new_jac
+        theta = candidate
         mu = max(mu / 3.0, 1e-12)
         if reduction < 1e-13 or np.max(np.abs(step) / (np.abs(theta) + 1e-8)) < 1e-12:
+            cost = new_cost
             converged = True
             break
+        cost, gram, gradient = slopes.normal_equations(plays, target, theta)
     return theta, iteration, converged
 
 
@@ -489,18 +574,23 @@ def identify(
 
     report("play operators", 0, 1)
     plays_all, _ = play_bank(normalized_input, scaled_thresholds)
-    plays = plays_all[fit_rows]
-    target = normalized_output[fit_rows]
+    fit_stride = 1 if settings.max_fit_samples == 0 else max(
+        1, int(np.ceil(n_fit / settings.max_fit_samples)))
+    fine = (np.ascontiguousarray(plays_all[warmup::fit_stride]),
+            np.ascontiguousarray(normalized_output[warmup::fit_stride]))
+    coarse_stride = max(1, int(np.ceil(fine[1].size / _MULTISTART_MAX_ROWS)))
+    coarse = (np.ascontiguousarray(fine[0][::coarse_stride]), fine[1][::coarse_stride].copy())
 
     # --- stage 2: linear-in-the-parameters QP, sigma re-centred from its constant term
     qp = _LinearInParametersQP(settings.play_order, settings.deadzone_order, settings.epsilon)
     sigma = 0.0
-    ones = np.ones((n_fit, 1))
+    qp_plays, qp_target = coarse
+    ones = np.ones((qp_target.size, 1))
     for recentring in range(_QP_RECENTRING_PASSES):
         report("QP", recentring, _QP_RECENTRING_PASSES)
-        features = deadzone_features(target - sigma, scaled_inverse_thresholds)
-        regressors = np.hstack([plays, -features, -ones])
-        gram = regressors.T @ regressors / n_fit
+        features = deadzone_features(qp_target - sigma, scaled_inverse_thresholds)
+        regressors = np.hstack([qp_plays, -features, -ones])
+        gram = regressors.T @ regressors / qp_target.size
         play_weights, inverse_weights, constant, status = qp.solve(gram)
         sigma -= constant
     report("QP", _QP_RECENTRING_PASSES, _QP_RECENTRING_PASSES)
@@ -515,7 +605,7 @@ def identify(
     refinement = None
     if settings.refine:
         theta, refinement = _refine(
-            slopes, plays, target, theta, lower, upper, settings, report
+            slopes, coarse, fine, theta, lower, upper, settings, report
         )
 
     play_weights, inverse_weights, sigma = slopes.to_weights(theta)
@@ -543,12 +633,12 @@ def identify(
     )
 
 
-def _refine(slopes, plays, target, theta_qp, lower, upper, settings, report):
-    """Multi-start output-error refinement; returns (theta, RefinementReport)."""
-    n_fit = target.size
-    stride = max(1, int(np.ceil(n_fit / _MULTISTART_MAX_ROWS)))
-    sub_plays, sub_target = plays[::stride], target[::stride]
+def _refine(slopes, coarse, fine, theta_qp, lower, upper, settings, report):
+    """Multi-start output-error refinement; returns (theta, RefinementReport).
 
+    ``coarse`` and ``fine`` are (plays, target) pairs: the starts run on the coarse rows, the
+    best is polished on the fine rows (the same arrays when the log is short).
+    """
     rng = np.random.default_rng(settings.seed)
     starts = [theta_qp]
     linear = theta_qp.copy()
@@ -560,34 +650,36 @@ def _refine(slopes, plays, target, theta_qp, lower, upper, settings, report):
         starts.append(perturbed)
     starts = starts[: settings.refine_starts]
 
-    def rms(theta, p, t):
-        prediction, _ = slopes.predict_and_jacobian(p, theta, want_jacobian=False)
-        return float(np.sqrt(np.mean((t - prediction) ** 2)))
+    def rms(theta, rows):
+        cost, _, _ = slopes.normal_equations(rows[0], rows[1], theta, want_gram=False)
+        return float(np.sqrt(cost / rows[1].size))
 
-    initial_rms = rms(theta_qp, plays, target)
+    polish = fine[1].size != coarse[1].size
+    initial_rms = rms(theta_qp, fine)
     best = None
-    total = len(starts) + (1 if stride > 1 else 0)
+    total = len(starts) + (1 if polish else 0)
     for index, start in enumerate(starts):
         report("refinement", index, total)
         theta, iterations, converged = _bounded_levenberg_marquardt(
-            slopes, sub_plays, sub_target, start, lower, upper, settings.max_iterations
+            slopes, coarse[0], coarse[1], start, lower, upper, settings.max_iterations
         )
-        cost = rms(theta, sub_plays, sub_target)
+        cost = rms(theta, coarse)
         if best is None or cost < best[0]:
             best = (cost, theta, iterations, converged)
     _, theta, iterations, converged = best
-    if stride > 1:
+    if polish:
         report("refinement", len(starts), total)
         theta, more, converged = _bounded_levenberg_marquardt(
-            slopes, plays, target, theta, lower, upper, settings.max_iterations
+            slopes, fine[0], fine[1], theta, lower, upper, settings.max_iterations
         )
         iterations += more
     report("refinement", total, total)
-    final_rms = rms(theta, plays, target)
+    final_rms = rms(theta, fine)
     if final_rms > initial_rms:
         theta, final_rms = theta_qp, initial_rms
     return theta, RefinementReport(
         starts=len(starts),
+        samples=int(fine[1].size),
         iterations=iterations,
         initial_rms=initial_rms,
         final_rms=final_rms,

@@ -90,6 +90,42 @@ def play_bank_reference(signal, thresholds, initial_state=None):
     return out, state
 
 
+@njit(cache=True)
+def _forgetting_kernel(signal, thresholds):
+    n_plays = thresholds.shape[0]
+    low = signal[0] - thresholds
+    high = signal[0] + thresholds
+    for k in range(signal.shape[0]):
+        x = signal[k]
+        met = True
+        for j in range(n_plays):
+            lo = min(max(low[j], x - thresholds[j]), x + thresholds[j])
+            hi = min(max(high[j], x - thresholds[j]), x + thresholds[j])
+            low[j] = lo
+            high[j] = hi
+            if lo != hi:
+                met = False
+        if met:
+            return k
+    return -1
+
+
+def forgetting_sample(signal, thresholds):
+    """First sample from which a play bank's outputs no longer depend on its initial state.
+
+    The play is monotone in its state, and after the first sample every state lies in
+    [x_0 - r, x_0 + r]; the bank is run from both ends of that interval until they meet.
+
+    Returns
+    -------
+    int or None
+        The sample index, or None when the outputs never meet.
+    """
+    signal, thresholds, _ = _check_bank_args(signal, thresholds, None)
+    sample = _forgetting_kernel(signal, thresholds)
+    return None if sample < 0 else int(sample)
+
+
 def deadzone_features(signal, thresholds):
     """One-sided dead-zone operators S_d applied to a signal, one column per threshold.
 
