@@ -362,6 +362,8 @@ def predict(
     from msmatool.formats.tables import csv_text
     from msmatool.hysteresis.evaluate import evaluate_model
 
+    if as_json and output_file == "-":
+        raise typer.BadParameter("--json and -o - would both write to stdout", param_hint="--json")
     document = read_model(model_file)
     signals = _read_signals(
         log,
@@ -375,6 +377,8 @@ def predict(
         document.model, signals.time, signals.values["input"], signals.values["output"],
         warmup_s=_seconds_or_auto(warmup),
     )
+    if evaluation.warning:
+        _warn([evaluation.warning], quiet)
     if as_json:
         _emit(json.dumps({"warmup_s": evaluation.warmup_s, "metrics": evaluation.fit.to_dict()},
                          indent=2) + "\n", None)

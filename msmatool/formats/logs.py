@@ -234,7 +234,7 @@ def _read_text(data: bytes, label: str, path: Optional[str]) -> Table:
     try:
         head_text = head.decode("utf-8")
     except UnicodeDecodeError as exc:
-        if exc.start < len(head) - 4:  # not just a character cut at the sniffing boundary
+        if len(data) == len(head) or exc.start < len(head) - 4:  # not a character cut at the boundary
             raise DataError(f"{label}: not a text table (not UTF-8 at byte {exc.start})") from None
         head_text = head[: exc.start].decode("utf-8")
     first = next(_content_lines(head_text), None)
@@ -272,8 +272,14 @@ def _read_text(data: bytes, label: str, path: Optional[str]) -> Table:
         raise DataError(f"{label}: rows have different numbers of columns{where}") from None
     except pd.errors.EmptyDataError:
         raise DataError(f"{label}: the file is empty") from None
-    except UnicodeDecodeError as exc:
-        raise DataError(f"{label}: not a text table (not UTF-8 at byte {exc.start})") from None
+    except UnicodeDecodeError:
+        # pandas counts from its own chunk: find the offset in the file
+        try:
+            data.decode("utf-8")
+            where = ""
+        except UnicodeDecodeError as exc:
+            where = f" at byte {exc.start}"
+        raise DataError(f"{label}: not a text table (not UTF-8{where})") from None
     if len(frame) == 0:
         if has_header:
             raise DataError(f"{label}: the file has a header (line {header_line}) but no data rows")
@@ -312,6 +318,22 @@ def _read_text(data: bytes, label: str, path: Optional[str]) -> Table:
         sha256="",
         line_numbers=line_numbers,
     )
+
+
+_SECONDS_PER = {None: 1.0, "s": 1.0, "sec": 1.0, "ms": 1e-3, "us": 1e-6, "µs": 1e-6,
+                "min": 60.0}
+
+
+def _time_scale(table: Table, index: int) -> float:
+    """Seconds per unit of the time column, from its header's unit."""
+    unit = table.units[index]
+    key = unit.lower() if unit else None
+    if key not in _SECONDS_PER:
+        raise DataError(
+            f"{table.source}: column '{table.names[index]}': unknown time unit '{unit}' "
+            f"(known: s, ms, us, min)"
+        )
+    return _SECONDS_PER[key]
 
 
 def extract_signals(
@@ -387,12 +409,16 @@ def extract_signals(
             )
         bad_rows |= bad
     if time_index is not None:
-        sample_time = values.pop("time")
+        sample_time = values.pop("time") * _time_scale(table, time_index)
+        time_label = f"column '{table.names[time_index]}'"
     else:
         sample_time = np.arange(n) / rate_hz
+        time_label = f"time from --rate {rate_hz:g}"
+    source_rows = np.arange(n)  # table row of every kept sample, for messages
     if bad_rows.any():
         count = int(bad_rows.sum())
         if nan == "drop":
+            source_rows = source_rows[~bad_rows]
             sample_time = sample_time[~bad_rows]
             values = {role: v[~bad_rows] for role, v in values.items()}
             notes.append(f"dropped {count} rows with NaN or infinite values")
@@ -407,31 +433,32 @@ def extract_signals(
     if sample_time.size < 2:
         raise DataError(f"{table.source}: at least two samples are needed, got {sample_time.size}")
 
-    if time_index is not None:
-        steps = np.diff(sample_time)
-        if np.any(steps <= 0):
-            row = int(np.argmax(steps <= 0)) + 1
+    # checked for --rate too: dropped rows leave gaps in a rate-made time
+    steps = np.diff(sample_time)
+    if np.any(steps <= 0):
+        sample = int(np.argmax(steps <= 0)) + 1
+        raise DataError(
+            f"{table.source}: {table.where(int(source_rows[sample]))}, {time_label}: time "
+            f"does not increase ({sample_time[sample - 1]:g} s, then {sample_time[sample]:g} s)"
+        )
+    median = float(np.median(steps))
+    deviation = np.abs(steps - median) > UNIFORM_TOLERANCE * median
+    if deviation.any():
+        sample = int(np.argmax(deviation)) + 1
+        if not resample:
+            after_drop = " after dropping rows" if source_rows.size < n else ""
             raise DataError(
-                f"{table.source}: {table.where(row)}, column '{table.names[time_index]}': time "
-                f"does not increase ({sample_time[row - 1]:g} s, then {sample_time[row]:g} s)"
+                f"{table.source}: {table.where(int(source_rows[sample]))}, {time_label}: "
+                f"non-uniform sampling{after_drop} (step {steps[sample - 1]:g} s, median "
+                f"{median:g} s); use --resample to interpolate onto a uniform grid"
             )
-        median = float(np.median(steps))
-        deviation = np.abs(steps - median) > UNIFORM_TOLERANCE * median
-        if deviation.any():
-            row = int(np.argmax(deviation)) + 1
-            if not resample:
-                raise DataError(
-                    f"{table.source}: {table.where(row)}, column '{table.names[time_index]}': "
-                    f"non-uniform sampling (step {steps[row - 1]:g} s, median {median:g} s); "
-                    "use --resample to interpolate onto a uniform grid"
-                )
-            count = int(np.floor((sample_time[-1] - sample_time[0]) / median + 1e-9)) + 1
-            grid = sample_time[0] + median * np.arange(count)
-            values = {role: np.interp(grid, sample_time, v) for role, v in values.items()}
-            notes.append(
-                f"resampled {sample_time.size} samples onto {count} at a uniform {median:g} s"
-            )
-            sample_time = grid
+        count = int(np.floor((sample_time[-1] - sample_time[0]) / median + 1e-9)) + 1
+        grid = sample_time[0] + median * np.arange(count)
+        values = {role: np.interp(grid, sample_time, v) for role, v in values.items()}
+        notes.append(
+            f"resampled {sample_time.size} samples onto {count} at a uniform {median:g} s"
+        )
+        sample_time = grid
 
     given_units = units or {}
     return Signals(

@@ -1,0 +1,55 @@
+"""The measured piezo logs of ../shared/data through the command line (skipped where absent)."""
+
+import json
+
+import numpy as np
+import pandas as pd
+from typer.testing import CliRunner
+
+from msmatool.cli import app
+
+runner = CliRunner()
+
+
+def test_identify_and_compensate_the_piezo_log(piezo_dir, tmp_path):
+    model_path = tmp_path / "piezo.json"
+    result = runner.invoke(app, [
+        "identify", str(piezo_dir / "Model_Vi_Do.dat"), "--input", "0", "--output", "4",
+        "--rate", "200", "--warmup", "1", "--input-unit", "V", "-o", str(model_path), "--json",
+    ])
+    assert result.exit_code == 0, result.stderr
+    fit = json.loads(result.stdout)["fit"]
+    assert fit["nrmse_percent"] <= 0.6
+    assert fit["max_error_percent_of_range"] <= 2.5
+    assert fit["samples"] == 8027 - 200
+    document = json.loads(model_path.read_text())
+    assert document["units"] == {"input": "V", "output": "um"}
+    assert len(document["play"]["weights"]) == 6 and len(document["deadzone"]["weights"]) == 7
+    assert document["input_offset"] == 1.8  # centre of the 0..3.6 V command
+
+    # the desired trajectories of the tracking log, through the inverse and back
+    trajectory = tmp_path / "desired.csv"
+    raw = np.loadtxt(piezo_dir / "Test_Vi_Do_Di.dat")
+    desired = -100.0 + raw[:2000, 8]
+    pd.DataFrame({"time": np.arange(2000) / 200.0, "displacement": desired}).to_csv(
+        trajectory, index=False)
+    result = runner.invoke(app, ["compensate", str(model_path), str(trajectory), "--check"])
+    assert result.exit_code == 0, result.stderr
+    out = pd.read_csv(pd.io.common.StringIO(result.stdout))
+    assert list(out.columns) == ["time", "desired", "current", "round_trip_error"]
+    assert np.max(np.abs(out["round_trip_error"])) <= 1e-9 * np.ptp(desired)
+
+
+def test_predict_the_tracking_log_with_the_model(piezo_dir, tmp_path):
+    model_path = tmp_path / "piezo.json"
+    runner.invoke(app, ["identify", str(piezo_dir / "Model_Vi_Do.dat"), "--input", "0",
+                        "--output", "4", "--rate", "200", "--warmup", "1", "--input-unit", "V",
+                        "-o", str(model_path), "-q"])
+    result = runner.invoke(app, ["predict", str(model_path), str(piezo_dir / "Test_Vi_Do_Di.dat"),
+                                 "--input", "0", "--output", "4", "--rate", "200", "--warmup", "1",
+                                 "--json"])
+    assert result.exit_code == 0, result.stderr
+    metrics = json.loads(result.stdout)["metrics"]
+    # cross-run validation: ramps and holds the model never saw (issue 6 works on this figure)
+    assert metrics["samples"] == 14155 - 200
+    assert metrics["nrmse_percent"] < 5.0
