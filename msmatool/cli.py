@@ -12,6 +12,7 @@ import functools
 import json
 import sys
 from pathlib import Path
+from enum import Enum
 from typing import Annotated, Optional
 
 import numpy as np
@@ -35,17 +36,17 @@ _MODEL_PANEL = "Model structure"
 # ----------------------------------------------------------------------------- shared options
 InputColumn = Annotated[
     Optional[str],
-    typer.Option("--input", help="Input (current) column: name or 0-based index. [default: current]",
+    typer.Option("--input", help="Input (current) column: name or 0-based index. \\[default: current]",
                  rich_help_panel=_LOG_PANEL),
 ]
 OutputColumn = Annotated[
     Optional[str],
     typer.Option("--output", help="Output (displacement) column: name or 0-based index. "
-                 "[default: displacement]", rich_help_panel=_LOG_PANEL),
+                 "\\[default: displacement]", rich_help_panel=_LOG_PANEL),
 ]
 TimeColumn = Annotated[
     Optional[str],
-    typer.Option("--time", help="Time column in s: name or 0-based index. [default: time]",
+    typer.Option("--time", help="Time column in s: name or 0-based index. \\[default: time]",
                  rich_help_panel=_LOG_PANEL),
 ]
 Rate = Annotated[
@@ -53,9 +54,15 @@ Rate = Annotated[
     typer.Option("--rate", help="Sampling rate in Hz, for logs without a time column.",
                  rich_help_panel=_LOG_PANEL),
 ]
+class NanChoice(str, Enum):
+    error = "error"
+    drop = "drop"
+    interpolate = "interpolate"
+
+
 NanPolicy = Annotated[
-    Optional[str],
-    typer.Option("--nan", help="NaN or infinite cells: error, drop or interpolate. [default: error]",
+    Optional[NanChoice],
+    typer.Option("--nan", help="NaN or infinite cells: error, drop or interpolate. \\[default: error]",
                  rich_help_panel=_LOG_PANEL),
 ]
 Resample = Annotated[
@@ -65,13 +72,13 @@ Resample = Annotated[
 ]
 InputUnit = Annotated[
     Optional[str],
-    typer.Option("--input-unit", help="Unit of the input when the header has none. [default: A]",
+    typer.Option("--input-unit", help="Unit of the input when the header has none. \\[default: A]",
                  rich_help_panel=_LOG_PANEL),
 ]
 OutputUnit = Annotated[
     Optional[str],
     typer.Option("--output-unit", help="Unit of the output when the header has none. "
-                 "[default: um]", rich_help_panel=_LOG_PANEL),
+                 "\\[default: um]", rich_help_panel=_LOG_PANEL),
 ]
 JsonFlag = Annotated[bool, typer.Option("--json", help="Print the result as JSON on stdout.")]
 Quiet = Annotated[bool, typer.Option("--quiet", "-q", help="No progress or summary on stderr.")]
@@ -165,7 +172,7 @@ def _read_signals(source, selectors, time, rate, nan, resample, units=None):
         selectors,
         time=time,
         rate_hz=rate,
-        nan=nan or "error",
+        nan=nan.value if isinstance(nan, NanChoice) else (nan or "error"),
         resample=bool(resample),
         units=units,
     )
@@ -260,8 +267,8 @@ def identify(
         "deadzone_order": deadzone_order,
         "play_thresholds": _number_list(play_thresholds, "--play-thresholds"),
         "deadzone_thresholds": _number_list(deadzone_thresholds, "--deadzone-thresholds"),
-        "input_offset": input_offset,
-        "warmup_s": warmup,
+        "input_offset": _number_or_auto(input_offset, "--input-offset"),
+        "warmup_s": _number_or_auto(warmup, "--warmup", minimum=0.0),
         "refine": False if no_refine else None,
     }
     if play_thresholds is not None and play_order is None:
@@ -344,7 +351,7 @@ def predict(
     model_file: Annotated[str, typer.Argument(metavar="MODEL", help="Model file (JSON).")],
     log: Annotated[str, typer.Argument(help="Lab log or - for stdin.")],
     output_file: Annotated[
-        Optional[str], typer.Option("--output-file", "-o", help="CSV to write [default: stdout].")
+        Optional[str], typer.Option("--output-file", "-o", help="CSV to write \\[default: stdout].")
     ] = None,
     warmup: Annotated[Optional[str], typer.Option(
         "--warmup", help="Seconds excluded from the metrics, or auto.")] = None,
@@ -396,17 +403,26 @@ def predict(
             evaluation.fit.to_dict()), err=True)
 
 
-def _seconds_or_auto(text: Optional[str]) -> Optional[float]:
-    if text is None or text.strip().lower() == "auto":
+def _number_or_auto(text: Optional[str], option: str, minimum: Optional[float] = None):
+    """None for an absent option, "auto" for auto, else the number (BadParameter otherwise)."""
+    if text is None:
         return None
+    if text.strip().lower() == "auto":
+        return "auto"
     try:
         value = float(text)
     except ValueError:
-        raise typer.BadParameter(f"'{text}' is neither a number of seconds nor auto",
-                                 param_hint="--warmup") from None
-    if not value >= 0:
-        raise typer.BadParameter(f"must be >= 0, got {text}", param_hint="--warmup")
+        raise typer.BadParameter(f"'{text}' is neither a number nor auto", param_hint=option) from None
+    if not np.isfinite(value) or (minimum is not None and value < minimum):
+        raise typer.BadParameter(f"must be a finite number >= {minimum:g}, got {text}"
+                                 if minimum is not None else f"must be finite, got {text}",
+                                 param_hint=option)
     return value
+
+
+def _seconds_or_auto(text: Optional[str]) -> Optional[float]:
+    value = _number_or_auto(text, "--warmup", minimum=0.0)
+    return None if value in (None, "auto") else value
 
 
 # ----------------------------------------------------------------------------- compensate
@@ -417,11 +433,11 @@ def compensate(
     trajectory: Annotated[str, typer.Argument(metavar="TRAJ",
                                               help="Desired displacement (CSV…) or - for stdin.")],
     output_file: Annotated[
-        Optional[str], typer.Option("--output-file", "-o", help="CSV to write [default: stdout].")
+        Optional[str], typer.Option("--output-file", "-o", help="CSV to write \\[default: stdout].")
     ] = None,
     column: Annotated[Optional[str], typer.Option(
         "--column", help="Desired-displacement column: name or 0-based index. "
-        "[default: displacement, else desired]")] = None,
+        "\\[default: displacement, else desired]")] = None,
     check: Annotated[bool, typer.Option(
         "--check", help="Add the round-trip error model(compensator(desired)) - desired.")] = False,
     time_column: TimeColumn = None,
@@ -441,7 +457,7 @@ def compensate(
         names = [name.lower() for name in table.names]
         column = "desired" if "displacement" not in names and "desired" in names else "displacement"
     signals = extract_signals(table, {"desired": column}, time=time_column, rate_hz=rate,
-                              nan=nan or "error", resample=bool(resample))
+                              nan=nan.value if nan else "error", resample=bool(resample))
     _warn(signals.warnings, quiet)
     _check_units("output", signals.units["desired"], document.units["output"], signals.source)
     desired = signals.values["desired"]

@@ -282,6 +282,24 @@ class TestIdentify:
         assert_usage_error(result, "--play-thresholds", "'x' is not a number")
         assert listing(out) == {}
 
+    @pytest.mark.parametrize("option, value, fragment", [
+        ("--nan", "sometimes", "'sometimes' is not one of"),
+        ("--input-offset", "middle", "'middle' is neither a number nor auto"),
+        ("--warmup", "-1", "must be a finite number >= 0"),
+        ("--warmup", "soon", "'soon' is neither a number nor auto"),
+    ])
+    def test_bad_option_values_are_usage_errors(self, small_log, out, option, value, fragment):
+        result = invoke("identify", small_log, option, value, "-o", out / "m.json")
+        assert_usage_error(result, option, fragment)
+        assert listing(out) == {}
+
+    def test_input_offset_and_warmup_given(self, small_log, out):
+        result = invoke("identify", small_log, "--input-offset", "0.1", "--warmup", "0.01",
+                        "--json")
+        assert_ok(result)
+        document = json.loads(result.stdout)
+        assert document["fit"]["warmup_s"] == pytest.approx(0.01)
+
     def test_play_order_disagreeing_with_thresholds(self, small_log, out):
         result = invoke("identify", small_log, "--play-thresholds", "0,0.5,1", "--play-order", 4,
                         "-o", out / "m.json")
