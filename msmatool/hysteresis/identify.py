@@ -21,6 +21,7 @@ max|x - sigma_0|), which keeps the QP and the refinement well conditioned whatev
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field
 from typing import Callable, Optional
 
@@ -38,7 +39,9 @@ from msmatool.hysteresis.operators import deadzone_features, play_bank
 ProgressCallback = Callable[[str, int, int], None]
 
 _QP_RECENTRING_PASSES = 3
-_MULTISTART_MAX_ROWS = 20_000
+_MULTISTART_MAX_ROWS = 10_000
+#: the refinement stops when an accepted step lowers the cost by less than this fraction
+_RELATIVE_COST_TOLERANCE = 1e-9
 
 
 @dataclass(frozen=True)
@@ -74,7 +77,7 @@ class IdentificationSettings:
     max_fit_samples : int
         Longer logs are fitted on this many evenly spaced samples after the warm-up (the play
         states are still computed on every sample, and the metrics use every sample); 0 fits
-        on all of them. The QP and the extra starts use at most 20,000 of those.
+        on all of them. The QP and the starts use at most 10,000 of those.
     seed : int
         Seed of the random perturbations that make the extra starts.
     """
@@ -89,7 +92,7 @@ class IdentificationSettings:
     refine_starts: int = 4
     epsilon: float = 1e-3
     max_iterations: int = 200
-    max_fit_samples: int = 200_000
+    max_fit_samples: int = 50_000
     seed: int = 0
 
     def __post_init__(self):
@@ -222,7 +225,7 @@ def default_deadzone_thresholds(order: int, max_abs_output: float) -> np.ndarray
     return np.concatenate([-positive[::-1], [0.0], positive])
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _output_error_kernel(plays, target, partial, upper_slopes, lower_slopes, upper_knots,
                          lower_knots, upper_breaks, lower_breaks, upper_steps, lower_steps,
                          sigma, want_jacobian, jacobian, residuals):
@@ -486,7 +489,7 @@ def _bounded_levenberg_marquardt(slopes, plays, target, theta0, lower, upper, ma
         reduction = (cost - new_cost) / max(cost, 1e-300)
         theta = candidate
         mu = max(mu / 3.0, 1e-12)
-        if reduction < 1e-13 or np.max(np.abs(step) / (np.abs(theta) + 1e-8)) < 1e-12:
+        if reduction < _RELATIVE_COST_TOLERANCE or np.max(np.abs(step) / (np.abs(theta) + 1e-8)) < 1e-12:
             cost = new_cost
             converged = True
             break
@@ -656,17 +659,24 @@ def _refine(slopes, coarse, fine, theta_qp, lower, upper, settings, report):
 
     polish = fine[1].size != coarse[1].size
     initial_rms = rms(theta_qp, fine)
-    best = None
     total = len(starts) + (1 if polish else 0)
-    for index, start in enumerate(starts):
-        report("refinement", index, total)
+
+    def run_start(start):
         theta, iterations, converged = _bounded_levenberg_marquardt(
             slopes, coarse[0], coarse[1], start, lower, upper, settings.max_iterations
         )
-        cost = rms(theta, coarse)
-        if best is None or cost < best[0]:
-            best = (cost, theta, iterations, converged)
-    _, theta, iterations, converged = best
+        return rms(theta, coarse), theta, iterations, converged
+
+    # the starts are independent and their kernels release the GIL: two at a time; the best
+    # is chosen in start order, so the result does not depend on which finishes first
+    report("refinement", 0, total)
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        outcomes = []
+        for index, outcome in enumerate(pool.map(run_start, starts), start=1):
+            outcomes.append(outcome)
+            report("refinement", index, total)
+    best = min(range(len(outcomes)), key=lambda index: outcomes[index][0])
+    _, theta, iterations, converged = outcomes[best]
     if polish:
         report("refinement", len(starts), total)
         theta, more, converged = _bounded_levenberg_marquardt(
