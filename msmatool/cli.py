@@ -19,7 +19,7 @@ import numpy as np
 import typer
 
 from msmatool import __version__
-from msmatool.errors import DataError, MsmaError
+from msmatool.errors import ConfigError, DataError, MsmaError
 
 app = typer.Typer(
     name="msmatool",
@@ -189,6 +189,23 @@ def _emit(text: str, output: Optional[str]):
         write_atomic(output, text)
 
 
+def _json(document, indent=2) -> str:
+    """Strict JSON (no NaN or Infinity, which other tools cannot parse)."""
+    return json.dumps(document, indent=indent, allow_nan=False)
+
+
+def _check_output_folder(path: Optional[str]):
+    """Fail before the work, not after it, when an output file cannot be written there."""
+    if path in (None, "-"):
+        return
+    target = Path(path)
+    if target.is_dir():
+        raise DataError(f"{path}: is a directory")
+    folder = target.parent if str(target.parent) else Path(".")
+    if not folder.is_dir():
+        raise DataError(f"{path}: the folder {folder} does not exist")
+
+
 def _warn(messages, quiet: bool):
     if not quiet:
         for message in messages:
@@ -260,8 +277,10 @@ def identify(
 
     if as_json and output_file == "-":
         raise typer.BadParameter("--json and -o - would both write to stdout", param_hint="--json")
+    _check_output_folder(output_file)
     configuration = load_config(config)
     section = configuration["identify"]
+    identification_settings(section)  # a bad configuration file is a data error (exit 1)
     overrides = {
         "play_order": play_order,
         "deadzone_order": deadzone_order,
@@ -276,7 +295,10 @@ def identify(
     if deadzone_thresholds is not None and deadzone_order is None:
         section.pop("deadzone_order", None)
     section.update({k: v for k, v in overrides.items() if v is not None})
-    settings = identification_settings(section)
+    try:
+        settings = identification_settings(section)
+    except ConfigError as exc:  # the file was fine, so a flag is at fault: a usage error
+        raise typer.BadParameter(str(exc)) from None
     _check_orders(settings, play_order, deadzone_order)
     log_section = configuration["log"]
     signals = _read_signals(
@@ -326,7 +348,7 @@ def identify(
             typer.echo("model not saved: give -o FILE to write it", err=True)
     if as_json:
         model_path = None if output_file in (None, "-") else str(Path(output_file))
-        _emit(json.dumps({"model": model_path, "fit": document.to_dict()["fit"]}, indent=2) + "\n", None)
+        _emit(_json({"model": model_path, "fit": document.to_dict()["fit"]}, indent=2) + "\n", None)
 
 
 def _check_orders(settings, play_order, deadzone_order):
@@ -371,6 +393,7 @@ def predict(
 
     if as_json and output_file == "-":
         raise typer.BadParameter("--json and -o - would both write to stdout", param_hint="--json")
+    _check_output_folder(output_file)
     document = read_model(model_file)
     signals = _read_signals(
         log,
@@ -387,7 +410,7 @@ def predict(
     if evaluation.warning:
         _warn([evaluation.warning], quiet)
     if as_json:
-        _emit(json.dumps({"warmup_s": evaluation.warmup_s, "metrics": evaluation.fit.to_dict()},
+        _emit(_json({"warmup_s": evaluation.warmup_s, "metrics": evaluation.fit.to_dict()},
                          indent=2) + "\n", None)
     if output_file is not None or not as_json:
         _emit(csv_text({
@@ -451,6 +474,7 @@ def compensate(
     from msmatool.formats.modelfile import read_model
     from msmatool.formats.tables import csv_text
 
+    _check_output_folder(output_file)
     document = read_model(model_file)
     table = read_table(trajectory, stdin=sys.stdin.buffer if trajectory == "-" else None)
     if column is None:
@@ -497,8 +521,9 @@ def demo(
     folder.mkdir(parents=True, exist_ok=True)
     with _Progress("demo", quiet) as progress:
         summary = run_demo(folder, progress)
+    _warn(summary.warnings, quiet)
     if as_json:
-        _emit(json.dumps(summary.to_dict(), indent=2) + "\n", None)
+        _emit(_json(summary.to_dict(), indent=2) + "\n", None)
     else:
         _emit(summary.table() + "\n", None)
 

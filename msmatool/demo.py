@@ -44,6 +44,7 @@ class DemoSummary:
     validation: dict
     compensation: dict
     files: dict
+    warnings: tuple = ()
 
     def to_dict(self) -> dict:
         return {
@@ -51,6 +52,7 @@ class DemoSummary:
             "validation": self.validation,
             "compensation": self.compensation,
             "files": self.files,
+            "warnings": list(self.warnings),
         }
 
     def table(self) -> str:
@@ -99,15 +101,17 @@ def run_demo(folder: Path, progress=None) -> DemoSummary:
         fit=fit,
         provenance=provenance(log.sha256, {"identify": settings.to_dict(), "demo": True}),
     )
-    files = {"model": str(folder / "model.json")}
-    write_atomic(files["model"], document.to_json())
+    # every file is written at the end, so a run that fails part-way changes nothing
+    outputs = {"model": (folder / "model.json", document.to_json())}
+    warnings = list(log.warnings) + list(result.warnings)
 
     report("validation", 0, 1)
     check = _read("msma_validation.csv", {"input": "current", "output": "displacement"})
     evaluation = evaluate_model(result.model, check.time, check.values["input"],
                                 check.values["output"])
-    files["validation"] = str(folder / "validation.csv")
-    write_atomic(files["validation"], csv_text({
+    if evaluation.warning:
+        warnings.append(f"validation: {evaluation.warning}")
+    outputs["validation"] = (folder / "validation.csv", csv_text({
         "time": check.time,
         "input": check.values["input"],
         "measured": check.values["output"],
@@ -136,8 +140,7 @@ def run_demo(folder: Path, progress=None) -> DemoSummary:
     linear_record = plant.open_loop(drive_time, np.concatenate([np.linspace(0, linear[0], 250),
                                                                 linear]), seed=3)
     linear_error = linear_record.measured[lead_in.size:] - desired
-    files["compensation"] = str(folder / "compensated.csv")
-    write_atomic(files["compensation"], csv_text({
+    outputs["compensation"] = (folder / "compensated.csv", csv_text({
         "time": trajectory.time,
         "desired": desired,
         "current": current,
@@ -152,11 +155,14 @@ def run_demo(folder: Path, progress=None) -> DemoSummary:
         "rms_tracking_error_percent_of_range": 100.0 * float(np.sqrt(np.mean(tracking**2))) / spread,
         "linear_drive_rms_error_um": float(np.sqrt(np.mean(linear_error**2))),
     }
+    for path, text in outputs.values():
+        write_atomic(path, text)
     report("compensation", 1, 1)
     return DemoSummary(
         identification={k: fit[k] for k in ("samples", "nrmse_percent", "max_error_percent_of_range",
                                              "max_error_percent_of_peak", "rms_error", "fit_percent")},
         validation=evaluation.fit.to_dict(),
         compensation=compensation,
-        files=files,
+        files={name: str(path) for name, (path, _) in outputs.items()},
+        warnings=tuple(warnings),
     )

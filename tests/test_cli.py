@@ -306,10 +306,22 @@ class TestIdentify:
         assert_usage_error(result, "--play-order", "disagrees")
         assert listing(out) == {}
 
-    def test_invalid_play_thresholds_are_a_data_error(self, small_log, out):
+    def test_invalid_play_thresholds_are_a_usage_error(self, small_log, out):
         result = invoke("identify", small_log, "--play-thresholds", "0.1,0.5", "-o", out / "m.json")
-        assert_data_error(result, "play thresholds must start at 0 and increase strictly, got 0.1,0.5")
+        assert_usage_error(result, "play thresholds must start at 0 and increase strictly, got 0.1,0.5")
         assert listing(out) == {}
+
+    @pytest.mark.parametrize("flags", [["--play-order", "-1"], ["--deadzone-thresholds", "1,0,2"]])
+    def test_invalid_structure_flags_are_usage_errors(self, small_log, out, flags):
+        result = invoke("identify", small_log, *flags, "-o", out / "m.json")
+        assert result.exit_code == 2, result.stderr
+        assert listing(out) == {}
+
+    def test_missing_output_folder_fails_before_the_fit(self, small_log, out):
+        target = out / "nowhere" / "m.json"
+        result = invoke("identify", small_log, "-o", target)
+        assert_data_error(result, f"{target}: the folder {target.parent} does not exist")
+        assert "identify:" not in result.stderr  # no progress: nothing was fitted
 
     def test_no_refine(self, small_log, out):
         result = invoke("identify", small_log, "--no-refine", "-o", out / "m.json")
@@ -733,7 +745,7 @@ class TestDemo:
         result = invoke("demo", "--out", folder, "--json", "-q")
         assert_ok(result)
         summary = json.loads(result.stdout)
-        assert set(summary) == {"identification", "validation", "compensation", "files"}
+        assert set(summary) == {"identification", "validation", "compensation", "files", "warnings"}
         assert set(summary["files"]) == {"model", "validation", "compensation"}
         for path in summary["files"].values():
             assert Path(path).is_file()

@@ -75,11 +75,13 @@ def test_refinement_improves_on_the_qp_and_reports_it():
 @settings(max_examples=15, deadline=None)
 @given(st.integers(0, 2**31 - 1), st.integers(1, 6), st.integers(0, 4))
 def test_identified_model_is_always_invertible(seed, play_order, deadzone_order):
-    """Whatever the data (here: hysteresis-free noise), the constraints keep the model invertible."""
+    """Whatever the data (here: a noisy, hysteresis-free trend), the constraints keep the model
+    invertible."""
     rng = np.random.default_rng(seed)
     t = np.arange(800) * 0.01
     current = np.cumsum(rng.normal(size=t.size))
-    displacement = rng.normal(size=t.size) * 10 + np.sin(t)
+    trend = 20 * (current - current.mean()) / current.std()
+    displacement = rng.normal(size=t.size) * 10 + trend
     settings_ = IdentificationSettings(play_order=play_order, deadzone_order=deadzone_order,
                                        warmup_s=0.0, refine_starts=2, max_iterations=30)
     result = identify(t, current, displacement, settings_)
@@ -190,3 +192,57 @@ def test_long_logs_are_fitted_on_a_subsample_but_scored_on_all():
     assert result.refinement.samples <= 5000
     assert result.fit.samples == t.size - result.warmup_samples
     assert result.fit.max_error_percent_of_range < 1e-3
+
+
+def test_a_falling_output_is_refused():
+    truth = reference_model()
+    t, current = excitation(4000)
+    with pytest.raises(DataError, match="the output falls as the input rises"):
+        identify(t, current, -truth.predict(current))
+
+
+@pytest.mark.parametrize("signal, message", [
+    ("current", "the current is not finite at sample 7"),
+    ("displacement", "the displacement is not finite at sample 7"),
+])
+def test_non_finite_samples_are_refused(signal, message):
+    t, current = excitation(1000)
+    data = {"current": current, "displacement": reference_model().predict(current)}
+    data[signal] = data[signal].copy()
+    data[signal][7] = np.nan
+    with pytest.raises(DataError, match=message):
+        identify(t, data["current"], data["displacement"])
+
+
+def test_input_offset_outside_the_input_range_is_refused():
+    t, current = excitation(1000)
+    with pytest.raises(ConfigError, match="lies outside the input's range"):
+        identify(t, current, reference_model().predict(current),
+                 IdentificationSettings(input_offset=1e3))
+
+
+def test_unreached_deadzone_segments_copy_their_neighbour():
+    truth = reference_model()
+    t, current = excitation(6000)
+    displacement = truth.predict(current)
+    spread = np.ptp(displacement)
+    far = (-3 * spread, -2 * spread, -0.1 * spread, 0.0, 0.1 * spread, 2 * spread, 3 * spread)
+    result = identify(t, current, displacement, IdentificationSettings(deadzone_thresholds=far))
+    assert any("no sample reaches beyond the dead-zone breakpoint" in w for w in result.warnings)
+    inverse = result.model.deadzone.inverse()
+    upper, lower = inverse.upper_slopes, inverse.lower_slopes
+    assert upper[2] == pytest.approx(upper[1]) and upper[3] == pytest.approx(upper[1])
+    assert lower[2] == pytest.approx(lower[1]) and lower[3] == pytest.approx(lower[1])
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    (dict(refine_starts=2.5), "refine_starts must be an integer >= 1"),
+    (dict(seed=-1), "seed must be an integer >= 0"),
+    (dict(play_order=5.0), "play_order must be an integer >= 0"),
+    (dict(play_thresholds=5), "play_thresholds must be a list of numbers"),
+    (dict(play_thresholds=("a", "b")), "play_thresholds must be a list of numbers"),
+    (dict(refine="yes"), "refine must be true or false"),
+])
+def test_settings_of_the_wrong_type_are_refused(kwargs, message):
+    with pytest.raises(ConfigError, match=message):
+        IdentificationSettings(**kwargs)

@@ -105,3 +105,18 @@ def test_model_arrays_are_read_only():
     model = MPIM(PrandtlIshlinskii([0.0, 1.0], [1.0, 0.5]), Superposition.identity())
     with pytest.raises(ValueError):
         model.play.weights[0] = 3.0
+
+
+def test_unreachable_initial_play_state_is_refused():
+    with pytest.raises(ModelError, match="not one any input history can leave"):
+        PrandtlIshlinskii([0.0, 0.3, 0.6, 0.9], [1.0, 0.5, -0.3, 0.4], [0.0, 0.3, -0.6, 0.9])
+
+
+def test_non_finite_signals_are_refused():
+    from msmatool.errors import DataError
+
+    model = MPIM(PrandtlIshlinskii([0.0, 1.0], [1.0, 0.5]), Superposition.identity())
+    with pytest.raises(DataError, match="the current signal is not finite at sample 2"):
+        model.predict([0.0, 1.0, np.nan, 1.0])
+    with pytest.raises(DataError, match="the displacement signal is not finite at sample 0"):
+        model.inverse().compensate([np.inf, 1.0])

@@ -70,7 +70,9 @@ def _same_kind(default, value) -> bool:
     if isinstance(default, str):
         # "auto" defaults accept a number too
         return isinstance(value, (str, int, float))
-    if isinstance(default, (int, float)):
+    if isinstance(default, int):
+        return isinstance(value, int)
+    if isinstance(default, float):
         return isinstance(value, (int, float))
     return isinstance(value, type(default))
 
@@ -93,9 +95,6 @@ def identification_settings(section: dict):
     values = dict(section)
     values["input_offset"] = _auto_or_number(values.get("input_offset", "auto"), "input_offset")
     values["warmup_s"] = _auto_or_number(values.get("warmup_s", "auto"), "warmup_s")
-    for key in ("play_thresholds", "deadzone_thresholds"):
-        if values.get(key) is not None:
-            values[key] = tuple(values[key])
     try:
         return IdentificationSettings(**values)
     except TypeError as exc:

@@ -107,15 +107,27 @@ def provenance(input_sha256: Optional[str], config: dict) -> dict:
     }
 
 
-def _numbers(block: dict, key: str, where: str, source: str):
+def _numbers(block, key: str, where: str):
+    if not isinstance(block, dict):
+        raise ModelError(f"'{where}' must be an object")
     if key not in block:
-        raise ModelError(f"{source}: the model file has no '{where}.{key}'")
+        raise ModelError(f"the model file has no '{where}.{key}'")
     values = block[key]
-    if not isinstance(values, list) or not all(
-        isinstance(v, (int, float)) and not isinstance(v, bool) for v in values
-    ):
-        raise ModelError(f"{source}: '{where}.{key}' must be a list of numbers")
+    if not isinstance(values, list) or not all(_is_number(v) for v in values):
+        raise ModelError(f"'{where}.{key}' must be a list of numbers")
     return np.array(values, dtype=np.float64)
+
+
+def _is_number(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def _number(document: dict, key: str) -> float:
+    if key not in document:
+        raise ModelError(f"the model file has no '{key}'")
+    if not _is_number(document[key]):
+        raise ModelError(f"'{key}' must be a number, got {document[key]!r}")
+    return float(document[key])
 
 
 def model_from_dict(document: dict, source: str = "model") -> ModelDocument:
@@ -135,45 +147,53 @@ def model_from_dict(document: dict, source: str = "model") -> ModelDocument:
             f"{source}: unsupported schema '{schema}' (this msmatool {__version__} reads {SCHEMA})"
         )
     try:
-        play_block = document["play"]
-        deadzone_block = document["deadzone"]
-        units = document["units"]
-    except KeyError as missing:
-        raise ModelError(f"{source}: the model file has no {missing} block") from None
-    try:
-        model = MPIM(
-            play=PrandtlIshlinskii(
-                _numbers(play_block, "thresholds", "play", source),
-                _numbers(play_block, "weights", "play", source),
-                _numbers(play_block, "initial_state", "play", source),
-            ),
-            deadzone=Superposition(
-                _numbers(deadzone_block, "thresholds", "deadzone", source),
-                _numbers(deadzone_block, "weights", "deadzone", source),
-            ),
-            offset=float(document.get("offset", np.nan)),
-            input_offset=float(document.get("input_offset", np.nan)),
-        )
-    except (TypeError, ValueError) as exc:
-        raise ModelError(f"{source}: malformed model parameters ({exc})") from None
+        return _document(document)
     except ModelError as exc:
         raise ModelError(f"{source}: {exc}") from None
+
+
+def _document(document: dict) -> ModelDocument:
+    for key in ("play", "deadzone", "units"):
+        if key not in document:
+            raise ModelError(f"the model file has no '{key}' block")
+    units = document["units"]
+    if not isinstance(units, dict) or not all(
+        isinstance(units.get(role), str) for role in ("input", "output")
+    ):
+        raise ModelError("'units' must be an object with string 'input' and 'output'")
+    for key in ("fit", "provenance", "inverse"):
+        if key in document and not isinstance(document[key], dict):
+            raise ModelError(f"'{key}' must be an object")
+    play_block, deadzone_block = document["play"], document["deadzone"]
+    model = MPIM(
+        play=PrandtlIshlinskii(
+            _numbers(play_block, "thresholds", "play"),
+            _numbers(play_block, "weights", "play"),
+            _numbers(play_block, "initial_state", "play"),
+        ),
+        deadzone=Superposition(
+            _numbers(deadzone_block, "thresholds", "deadzone"),
+            _numbers(deadzone_block, "weights", "deadzone"),
+        ),
+        offset=_number(document, "offset"),
+        input_offset=_number(document, "input_offset"),
+    )
     if not model.is_invertible():
-        raise ModelError(f"{source}: the model is not invertible")
+        raise ModelError("the model is not invertible")
     if "inverse" in document:
-        _check_inverse(model, document["inverse"], source)
+        _check_inverse(model, document["inverse"])
     known = {"schema", "units", "input_offset", "play", "deadzone", "offset", "inverse", "fit",
              "provenance"}
     return ModelDocument(
         model=model,
-        units={"input": units.get("input"), "output": units.get("output")},
+        units={"input": units["input"], "output": units["output"]},
         fit=document.get("fit", {}),
         provenance=document.get("provenance", {}),
         extra={k: v for k, v in document.items() if k not in known},
     )
 
 
-def _check_inverse(model: MPIM, block: dict, source: str):
+def _check_inverse(model: MPIM, block: dict):
     inverse = model.inverse()
     expected = {
         "deadzone.thresholds": inverse.deadzone.thresholds,
@@ -184,11 +204,11 @@ def _check_inverse(model: MPIM, block: dict, source: str):
     }
     for name, values in expected.items():
         part, key = name.split(".")
-        stored = _numbers(block.get(part, {}), key, f"inverse.{part}", source)
+        stored = _numbers(block.get(part, {}), key, f"inverse.{part}")
         scale = max(1.0, float(np.max(np.abs(values))) if values.size else 1.0)
         if stored.shape != values.shape or np.max(np.abs(stored - values)) > _INVERSE_TOLERANCE * scale:
             raise ModelError(
-                f"{source}: 'inverse.{name}' does not match the analytic inverse of the forward "
+                f"'inverse.{name}' does not match the analytic inverse of the forward "
                 "parameters (was the file edited by hand?)"
             )
 

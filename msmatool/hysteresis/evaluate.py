@@ -58,7 +58,7 @@ def evaluate_model(model: MPIM, time, current, displacement,
     Raises
     ------
     DataError
-        When no sample is left after the warm-up.
+        When no sample is left after the warm-up, or the measured output is constant there.
     """
     time = np.asarray(time, dtype=np.float64)
     displacement = np.asarray(displacement, dtype=np.float64)
@@ -68,6 +68,11 @@ def evaluate_model(model: MPIM, time, current, displacement,
     )
     if warmup >= time.size:
         raise DataError(f"no sample is left after the {warmup_s:g} s warm-up")
+    if np.ptp(displacement[warmup:]) == 0.0:
+        raise DataError(
+            "the measured output is constant after the warm-up: the error metrics relative to its "
+            "range are undefined"
+        )
     return ModelEvaluation(
         predicted=predicted,
         fit=fit_metrics(displacement[warmup:], predicted[warmup:]),

@@ -96,30 +96,49 @@ class IdentificationSettings:
     seed: int = 0
 
     def __post_init__(self):
-        if self.play_thresholds is not None:
-            object.__setattr__(self, "play_thresholds", tuple(float(r) for r in self.play_thresholds))
-            object.__setattr__(self, "play_order", len(self.play_thresholds) - 1)
-        if self.deadzone_thresholds is not None:
-            object.__setattr__(
-                self, "deadzone_thresholds", tuple(float(d) for d in self.deadzone_thresholds)
-            )
-            object.__setattr__(self, "deadzone_order", len(self.deadzone_thresholds) // 2)
+        for name, order in (("play_thresholds", "play_order"),
+                            ("deadzone_thresholds", "deadzone_order")):
+            values = getattr(self, name)
+            if values is None:
+                continue
+            if not isinstance(values, (tuple, list)):
+                raise ConfigError(f"{name} must be a list of numbers, got {values!r}")
+            object.__setattr__(self, name, tuple(values))
+            count = len(values) - 1 if name == "play_thresholds" else len(values) // 2
+            object.__setattr__(self, order, count)
         self.validate()
+        for name in ("play_thresholds", "deadzone_thresholds"):
+            if getattr(self, name) is not None:
+                object.__setattr__(self, name, tuple(float(v) for v in getattr(self, name)))
 
     def validate(self):
-        if int(self.play_order) != self.play_order or self.play_order < 0:
-            raise ConfigError(f"play_order must be an integer >= 0, got {self.play_order}")
-        if int(self.deadzone_order) != self.deadzone_order or self.deadzone_order < 0:
-            raise ConfigError(f"deadzone_order must be an integer >= 0, got {self.deadzone_order}")
+        def integer(name, minimum):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
+                raise ConfigError(f"{name} must be an integer >= {minimum}, got {value!r}")
+
+        def numbers(name, values):
+            if not isinstance(values, (tuple, list)) or not all(
+                isinstance(v, (int, float)) and not isinstance(v, bool) for v in values
+            ):
+                raise ConfigError(f"{name} must be a list of numbers, got {values!r}")
+            return np.array(values, dtype=np.float64)
+
+        integer("play_order", 0)
+        integer("deadzone_order", 0)
+        integer("refine_starts", 1)
+        integer("max_iterations", 1)
+        integer("max_fit_samples", 0)
+        integer("seed", 0)
         if self.play_thresholds is not None:
-            r = np.array(self.play_thresholds)
+            r = numbers("play_thresholds", self.play_thresholds)
             if r.size == 0 or r[0] != 0.0 or np.any(np.diff(r) <= 0) or not np.all(np.isfinite(r)):
                 raise ConfigError(
                     "play thresholds must start at 0 and increase strictly, got "
                     + ",".join(f"{v:g}" for v in r)
                 )
         if self.deadzone_thresholds is not None:
-            d = np.array(self.deadzone_thresholds)
+            d = numbers("deadzone_thresholds", self.deadzone_thresholds)
             if (
                 d.size % 2 != 1
                 or d[d.size // 2] != 0.0
@@ -130,14 +149,14 @@ class IdentificationSettings:
                     "dead-zone thresholds must be 2L+1 strictly increasing values with 0 in the "
                     "middle, got " + ",".join(f"{v:g}" for v in d)
                 )
+        for name in ("epsilon", "warmup_s", "input_offset"):
+            value = getattr(self, name)
+            if value is not None and (isinstance(value, bool) or not isinstance(value, (int, float))):
+                raise ConfigError(f"{name} must be a number, got {value!r}")
         if not 0.0 < self.epsilon < 1.0:
             raise ConfigError(f"epsilon must be in (0, 1), got {self.epsilon}")
-        if self.refine_starts < 1:
-            raise ConfigError(f"refine_starts must be >= 1, got {self.refine_starts}")
-        if self.max_fit_samples < 0 or int(self.max_fit_samples) != self.max_fit_samples:
-            raise ConfigError(f"max_fit_samples must be an integer >= 0, got {self.max_fit_samples}")
-        if self.max_iterations < 1:
-            raise ConfigError(f"max_iterations must be >= 1, got {self.max_iterations}")
+        if not isinstance(self.refine, bool):
+            raise ConfigError(f"refine must be true or false, got {self.refine!r}")
         if self.warmup_s is not None and not (np.isfinite(self.warmup_s) and self.warmup_s >= 0):
             raise ConfigError(f"warmup must be >= 0 seconds, got {self.warmup_s}")
         if self.input_offset is not None and not np.isfinite(self.input_offset):
@@ -167,6 +186,7 @@ class RefinementReport:
     initial_rms: float
     final_rms: float
     converged: bool
+    kept_qp_solution: bool = False
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -378,6 +398,29 @@ class _Slopes:
             jac[:, -1] = 1.0
         return prediction, jac
 
+    def hold_unreached(self, plays, theta):
+        """Give every dead-zone segment that no sample reaches its inner neighbour's slope.
+
+        Such slopes have no data (zero Jacobian columns), so any value fits equally well; copying
+        the neighbour extrapolates the characteristic smoothly instead of leaving an arbitrary
+        value. Returns (theta, breakpoints beyond which nothing was reached).
+        """
+        prediction, _ = self.predict_and_jacobian(plays, theta, want_jacobian=False)
+        relative = prediction - theta[-1]
+        held = theta.copy()
+        unreached = []
+        for column0, breaks, beyond in (
+            (self.n_play, self.upper_breaks, lambda b: relative.max() <= b),
+            (self.n_play + self.order, self.lower_breaks, lambda b: relative.min() >= b),
+        ):
+            for m in range(1, self.order + 1):
+                if beyond(breaks[m]):
+                    if not unreached or unreached[-1] != breaks[m]:
+                        unreached.append(float(breaks[m]))
+                    inner = 1.0 if m == 1 else held[column0 + m - 2]
+                    held[column0 + m - 1] = inner
+        return held, unreached
+
     def from_lip(self, play_weights, inverse_weights, sigma):
         """theta from the QP's (p, w') with w'_0 = 1."""
         L = self.order
@@ -533,12 +576,26 @@ def identify(
     if not (time.shape == current.shape == displacement.shape) or current.ndim != 1:
         raise DataError("time, current and displacement must be 1-D arrays of the same length")
     warnings = []
+    if n == 0:
+        raise DataError("the log is empty")
+    for name, signal in (("time", time), ("current", current), ("displacement", displacement)):
+        if not np.all(np.isfinite(signal)):
+            index = int(np.argmax(~np.isfinite(signal)))
+            raise DataError(f"the {name} is not finite at sample {index} ({signal[index]})")
+    if n > 1 and np.any(np.diff(time) <= 0):
+        index = int(np.argmax(np.diff(time) <= 0)) + 1
+        raise DataError(f"time does not increase at sample {index}")
 
     input_offset = (
         0.5 * (current.max() + current.min())
         if settings.input_offset is None
         else settings.input_offset
     )
+    if not current.min() <= input_offset <= current.max():
+        raise ConfigError(
+            f"the input offset {input_offset:g} lies outside the input's range "
+            f"[{current.min():g}, {current.max():g}]"
+        )
     centred = current - input_offset
     input_scale = float(np.max(np.abs(centred)))
     if np.ptp(current) == 0.0 or input_scale == 0.0:
@@ -565,6 +622,13 @@ def identify(
     measured = displacement[fit_rows]
     if np.ptp(measured) == 0.0:
         raise DataError("the output is constant after the warm-up: there is nothing to fit")
+    if np.ptp(current[fit_rows]) > 0:
+        correlation = float(np.corrcoef(current[fit_rows], measured)[0, 1])
+        if correlation < 0:
+            raise DataError(
+                f"the output falls as the input rises (correlation {correlation:.2f}), but an "
+                "MPIM is increasing: is the sensor's sign flipped? Negate the output column"
+            )
 
     output_center = 0.5 * (measured.max() + measured.min())
     output_scale = 0.5 * float(np.ptp(measured))
@@ -604,11 +668,33 @@ def identify(
     upper = np.full(slopes.size, 1.0 / settings.epsilon)
     lower[-1], upper[-1] = -np.inf, np.inf
     theta = np.clip(theta, lower, upper)
+    if status != "optimal":
+        warnings.append(f"the QP was solved only to status {status}")
+    theta, _ = slopes.hold_unreached(coarse[0], theta)
 
     refinement = None
     if settings.refine:
         theta, refinement = _refine(
             slopes, coarse, fine, theta, lower, upper, settings, report
+        )
+        if not refinement.converged:
+            warnings.append(
+                f"the refinement stopped at max_iterations = {settings.max_iterations} before "
+                "converging"
+            )
+    theta, unreached = slopes.hold_unreached(fine[0], theta)
+    if unreached:
+        breaks = ", ".join(f"{output_scale * b:g}" for b in unreached)
+        warnings.append(
+            f"no sample reaches beyond the dead-zone breakpoint(s) {breaks} (output units "
+            "relative to the offset): the slopes there copy their inner neighbour's"
+        )
+    at_bound = np.isclose(theta[:-1], lower[:-1], rtol=1e-6) | np.isclose(
+        theta[:-1], upper[:-1], rtol=1e-6)
+    if at_bound.any():
+        warnings.append(
+            f"{int(at_bound.sum())} slope(s) sit at their bound (epsilon = {settings.epsilon:g}): "
+            "the compensator's gain reaches 1/epsilon of the nominal there"
         )
 
     play_weights, inverse_weights, sigma = slopes.to_weights(theta)
@@ -685,8 +771,9 @@ def _refine(slopes, coarse, fine, theta_qp, lower, upper, settings, report):
         iterations += more
     report("refinement", total, total)
     final_rms = rms(theta, fine)
-    if final_rms > initial_rms:
-        theta, final_rms = theta_qp, initial_rms
+    kept_qp = final_rms > initial_rms
+    if kept_qp:
+        theta, final_rms, iterations = theta_qp, initial_rms, 0
     return theta, RefinementReport(
         starts=len(starts),
         samples=int(fine[1].size),
@@ -694,4 +781,5 @@ def _refine(slopes, coarse, fine, theta_qp, lower, upper, settings, report):
         initial_rms=initial_rms,
         final_rms=final_rms,
         converged=converged,
+        kept_qp_solution=kept_qp,
     )

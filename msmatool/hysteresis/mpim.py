@@ -13,11 +13,19 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from msmatool.errors import ModelError
+from msmatool.errors import DataError, ModelError
 from msmatool.hysteresis.operators import (
     pim_then_superposition,
     superposition_fast,
 )
+
+
+def _finite_signal(values, name):
+    signal = np.asarray(values, dtype=np.float64)
+    if not np.all(np.isfinite(signal)):
+        index = int(np.argmax(~np.isfinite(signal)))
+        raise DataError(f"the {name} signal is not finite at sample {index} ({signal.flat[index]})")
+    return signal
 
 
 def _frozen_array(values, name):
@@ -64,6 +72,18 @@ class PrandtlIshlinskii:
             raise ModelError(f"the first play threshold must be 0, got {thresholds[0]}")
         if np.any(np.diff(thresholds) <= 0):
             raise ModelError("play thresholds must be strictly increasing")
+        # states that some input history can leave: |h_j - h_{j-1}| <= r_j - r_{j-1} (the
+        # identity play's state h_0 is overwritten by the first sample and is free); only such
+        # states have an exact inverse state
+        gaps = np.abs(np.diff(state[1:])) - np.diff(thresholds[1:])
+        tolerance = 1e-9 * max(1.0, float(np.max(np.abs(state))), float(thresholds[-1]))
+        if gaps.size and np.max(gaps) > tolerance:
+            j = int(np.argmax(gaps)) + 2
+            raise ModelError(
+                f"play initial state is not one any input history can leave: |h_{j} - h_{j - 1}| "
+                f"= {abs(state[j] - state[j - 1]):g} exceeds r_{j} - r_{j - 1} = "
+                f"{thresholds[j] - thresholds[j - 1]:g}"
+            )
         object.__setattr__(self, "thresholds", thresholds)
         object.__setattr__(self, "weights", weights)
         object.__setattr__(self, "initial_state", state)
@@ -255,7 +275,7 @@ class MPIM:
         final_state : (N+1,) array
         """
         state = self.play.initial_state if play_state is None else play_state
-        centred = np.asarray(current, dtype=np.float64) - self.input_offset
+        centred = _finite_signal(current, "current") - self.input_offset
         out, final_state = pim_then_superposition(
             centred,
             self.play.thresholds,
@@ -301,7 +321,7 @@ class InverseMPIM:
         current : (n_samples,) array, input units
         final_state : (N+1,) array, states of the inverse's plays
         """
-        shaped = self.deadzone.apply(np.asarray(displacement, dtype=np.float64) - self.offset)
+        shaped = self.deadzone.apply(_finite_signal(displacement, "displacement") - self.offset)
         centred, final_state = self.play.apply(shaped, play_state)
         return centred + self.input_offset, final_state
 
