@@ -6,8 +6,9 @@ Target (issue 2): identify <= 3x the pandas read time. Three numbers are printed
 - pandas.read_csv of the file (best of --repeat);
 - identify in-process: read + check the log, identify (QP + refinement), write the model file
   (best of --repeat, after one warm-up run so numba's cache and cvxpy's imports are loaded);
-- the `msmatool identify` command as a fresh process (once), which adds interpreter start-up and
-  the imports of numpy, numba, scipy, cvxpy and pandas.
+- both as fresh processes (best of --repeat): `python -c "import pandas; pandas.read_csv(f)"`
+  against `msmatool identify f -o model.json`, which adds the imports of numba, scipy and cvxpy
+  (cvxpy alone imports scipy.stats, about 1 s) and loading the cached numba kernels.
 """
 
 from __future__ import annotations
@@ -79,19 +80,28 @@ def main():
         read_s = best_of(args.repeat, lambda: pd.read_csv(log))
         identify_in_process()  # warm-up: numba cache, cvxpy problem compilation paths
         identify_s = best_of(args.repeat, identify_in_process)
-        start = time.perf_counter()
-        subprocess.run(
-            [sys.executable, "-m", "msmatool", "identify", str(log), "-o",
-             str(Path(folder) / "cli.json"), "--quiet"],
-            check=True,
+        def fresh_process(arguments):
+            start = time.perf_counter()
+            subprocess.run([sys.executable, *arguments], check=True)
+            return time.perf_counter() - start
+
+        pandas_process_s = min(
+            fresh_process(["-c", f"import pandas; pandas.read_csv({str(log)!r})"])
+            for _ in range(args.repeat)
         )
-        cli_s = time.perf_counter() - start
+        cli_s = min(
+            fresh_process(["-m", "msmatool", "identify", str(log), "-o",
+                           str(Path(folder) / "cli.json"), "--quiet"])
+            for _ in range(args.repeat)
+        )
 
     print(f"log: {args.samples} samples, {size_mb:.1f} MB CSV")
     print(f"pandas.read_csv alone           {read_s:7.3f} s")
     print(f"identify (in-process)           {identify_s:7.3f} s   = {identify_s / read_s:5.2f} x read "
           f"(target <= 3x)")
-    print(f"msmatool identify (new process) {cli_s:7.3f} s   = {cli_s / read_s:5.2f} x read")
+    print(f"pandas read (new process)       {pandas_process_s:7.3f} s")
+    print(f"msmatool identify (new process) {cli_s:7.3f} s   = {cli_s / pandas_process_s:5.2f} x "
+          "pandas' new process")
     print(f"fit: nrmse {fit['nrmse_percent']:.3f} %, max error "
           f"{fit['max_error_percent_of_range']:.3f} % of range, "
           f"{fit['refinement']['iterations']} refinement iterations")

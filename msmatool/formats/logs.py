@@ -141,8 +141,11 @@ def read_table(source: str, stdin: Optional[BinaryIO] = None) -> Table:
         if stdin is None:
             raise DataError("no standard input to read '-' from")
         data = stdin.read()
-        label = "<stdin>"
-        suffix = ""
+        label, suffix, path = "<stdin>", "", None
+        head = data[:_SNIFF_BYTES]
+
+        def content() -> bytes:
+            return data
     else:
         path = Path(source)
         label = source
@@ -150,18 +153,29 @@ def read_table(source: str, stdin: Optional[BinaryIO] = None) -> Table:
             raise DataError(f"{label}: no such file")
         if path.is_dir():
             raise DataError(f"{label}: is a directory, not a log file")
-        data = path.read_bytes()
         suffix = path.suffix.lower()
-    if not data[:_SNIFF_BYTES].strip() and not data.strip():
+        with open(path, "rb") as stream:
+            head = stream.read(_SNIFF_BYTES)
+
+        def content() -> bytes:
+            return path.read_bytes()
+    if not head.strip() and not content().strip():
         raise DataError(f"{label}: the file is empty")
-    # hashing releases the GIL: let it run beside the parser
+    # the hash runs beside the parser (hashlib releases the GIL), reading the file itself
     with ThreadPoolExecutor(max_workers=1) as pool:
-        digest = pool.submit(lambda: hashlib.sha256(data).hexdigest())
-        if suffix == ".mat" or data[:6] == b"MATLAB" or data[:8] == b"\x89HDF\r\n\x1a\n":
-            table = _read_mat(data, label)
+        digest = pool.submit(_sha256, data if path is None else path)
+        if suffix == ".mat" or head[:6] == b"MATLAB" or head[:8] == b"\x89HDF\r\n\x1a\n":
+            table = _read_mat(content(), label)
         else:
-            table = _read_text(data, label, None if source == "-" else source)
+            table = _read_text(head, content, label, path)
         return replace(table, sha256=digest.result())
+
+
+def _sha256(source) -> str:
+    if isinstance(source, bytes):
+        return hashlib.sha256(source).hexdigest()
+    with open(source, "rb") as stream:
+        return hashlib.file_digest(stream, "sha256").hexdigest()
 
 
 def _read_mat(data: bytes, label: str) -> Table:
@@ -222,24 +236,25 @@ def _content_lines(text: str):
             yield number, line
 
 
-def _read_text(data: bytes, label: str, path: Optional[str]) -> Table:
-    """Parse text bytes; ``path``, when given, lets pandas read the file itself (faster)."""
+def _read_text(head: bytes, content, label: str, path: Optional[Path]) -> Table:
+    """Parse a text table from its first bytes (``head``, which decide delimiter and header) and
+    the whole content (``content()``, read again only where needed: stdin, or to name a line in
+    an error). With a ``path``, pandas reads the file itself, which is faster."""
     import pandas as pd
 
-    zero = data.find(b"\x00")
+    zero = head.find(b"\x00")
     if zero >= 0:
         raise DataError(f"{label}: not a text table (binary data at byte {zero})")
-    # the head decides delimiter and header; the whole text is decoded only to name a line
-    head = data[:_SNIFF_BYTES]
+    complete = len(head) < _SNIFF_BYTES
     try:
         head_text = head.decode("utf-8")
     except UnicodeDecodeError as exc:
-        if len(data) == len(head) or exc.start < len(head) - 4:  # not a character cut at the boundary
+        if complete or exc.start < len(head) - 4:  # not a character cut at the boundary
             raise DataError(f"{label}: not a text table (not UTF-8 at byte {exc.start})") from None
         head_text = head[: exc.start].decode("utf-8")
     first = next(_content_lines(head_text), None)
-    if first is None and len(data) > len(head):
-        first = next(_content_lines(data.decode("utf-8", errors="replace")), None)
+    if first is None and not complete:
+        first = next(_content_lines(content().decode("utf-8", errors="replace")), None)
     if first is None:
         raise DataError(f"{label}: the file is empty")
     first_number, first_line = first
@@ -250,7 +265,7 @@ def _read_text(data: bytes, label: str, path: Optional[str]) -> Table:
 
     def line_numbers(row: int) -> int:
         skip = 1 if has_header else 0
-        text = data.decode("utf-8", errors="replace")
+        text = content().decode("utf-8", errors="replace")
         for index, (number, _) in enumerate(_content_lines(text)):
             if index == row + skip:
                 return number
@@ -261,11 +276,11 @@ def _read_text(data: bytes, label: str, path: Optional[str]) -> Table:
         options = {"header": 0 if has_header else None}
         if delimiter != ",":
             options["sep"] = delimiter
-        if b"#" in data:
+        if b"#" in head:
             options["comment"] = "#"
         if delimiter != r"\s+" and (delimiter + " ") in head_text:
             options["skipinitialspace"] = True
-        frame = pd.read_csv(io.BytesIO(data) if path is None else path, **options)
+        frame = pd.read_csv(io.BytesIO(content()) if path is None else path, **options)
     except pd.errors.ParserError as exc:
         found = re.search(r"line (\d+)", str(exc))
         where = f" at line {found.group(1)}" if found else ""
@@ -275,7 +290,7 @@ def _read_text(data: bytes, label: str, path: Optional[str]) -> Table:
     except UnicodeDecodeError:
         # pandas counts from its own chunk: find the offset in the file
         try:
-            data.decode("utf-8")
+            content().decode("utf-8")
             where = ""
         except UnicodeDecodeError as exc:
             where = f" at byte {exc.start}"
@@ -441,9 +456,11 @@ def extract_signals(
             f"{table.source}: {table.where(int(source_rows[sample]))}, {time_label}: time "
             f"does not increase ({sample_time[sample - 1]:g} s, then {sample_time[sample]:g} s)"
         )
-    median = float(np.median(steps))
-    deviation = np.abs(steps - median) > UNIFORM_TOLERANCE * median
-    if deviation.any():
+    mean_step = float(sample_time[-1] - sample_time[0]) / steps.size
+    uniform = float(np.max(np.abs(steps - mean_step))) <= 0.5 * UNIFORM_TOLERANCE * mean_step
+    median = mean_step if uniform else float(np.median(steps))
+    deviation = None if uniform else np.abs(steps - median) > UNIFORM_TOLERANCE * median
+    if deviation is not None and deviation.any():
         sample = int(np.argmax(deviation)) + 1
         if not resample:
             after_drop = " after dropping rows" if source_rows.size < n else ""

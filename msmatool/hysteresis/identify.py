@@ -21,6 +21,8 @@ max|x - sigma_0|), which keeps the QP and the refinement well conditioned whatev
 
 from __future__ import annotations
 
+import functools
+import threading
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field
 from typing import Callable, Optional
@@ -38,10 +40,12 @@ from msmatool.hysteresis.operators import deadzone_features, play_bank
 #: progress(stage, completed, total): called by long computations; the CLI draws it on stderr.
 ProgressCallback = Callable[[str, int, int], None]
 
-_QP_RECENTRING_PASSES = 3
+_QP_RECENTRING_PASSES = 2
 _MULTISTART_MAX_ROWS = 10_000
 #: the refinement stops when an accepted step lowers the cost by less than this fraction
 _RELATIVE_COST_TOLERANCE = 1e-9
+#: looser, for starts on the coarse rows that a polish on the fit rows follows
+_START_COST_TOLERANCE = 1e-6
 
 
 @dataclass(frozen=True)
@@ -446,6 +450,12 @@ def _gram_factor(gram):
     return np.sqrt(np.clip(eigenvalues, 0.0, None))[:, None] * eigenvectors.T
 
 
+@functools.lru_cache(maxsize=16)
+def _linear_in_parameters_qp(play_order, deadzone_order, epsilon):
+    """The QP for these orders, built once per process (its data enter only as a parameter)."""
+    return _LinearInParametersQP(play_order, deadzone_order, epsilon)
+
+
 class _LinearInParametersQP:
     """Kuhnen's error model as a cvxpy problem built once and re-solved with new Gram factors."""
 
@@ -453,6 +463,7 @@ class _LinearInParametersQP:
         import cvxpy as cp
 
         self.cp = cp
+        self._lock = threading.Lock()
         n_play = play_order + 1
         L = deadzone_order
         size = n_play + 2 * L + 1 + 1
@@ -477,22 +488,28 @@ class _LinearInParametersQP:
 
     def solve(self, gram):
         cp = self.cp
-        self.factor.value = _gram_factor(gram)
-        try:
-            self.problem.solve(solver=cp.CLARABEL)
-        except cp.error.SolverError as exc:
-            raise SolverError(f"the identification QP failed in Clarabel: {exc}") from None
-        status = self.problem.status
-        if status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or self.theta.value is None:
-            raise SolverError(f"the identification QP was not solved (Clarabel status: {status})")
-        theta = np.asarray(self.theta.value)
+        with self._lock:  # one problem object is shared by every caller in the process
+            self.factor.value = _gram_factor(gram)
+            try:
+                self.problem.solve(solver=cp.CLARABEL)
+            except cp.error.SolverError as exc:
+                raise SolverError(f"the identification QP failed in Clarabel: {exc}") from None
+            status = self.problem.status
+            value = self.theta.value
+            if status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or value is None:
+                raise SolverError(
+                    f"the identification QP was not solved (Clarabel status: {status})"
+                )
+            value = np.array(value)
+        theta = value
         play_weights = theta[: self.n_play]
         inverse_weights = theta[self.n_play : self.n_play + 2 * self.order + 1].copy()
         inverse_weights[self.order] = 1.0
         return play_weights, inverse_weights, float(theta[-1]), status
 
 
-def _bounded_levenberg_marquardt(slopes, plays, target, theta0, lower, upper, max_iterations):
+def _bounded_levenberg_marquardt(slopes, plays, target, theta0, lower, upper, max_iterations,
+                                 tolerance=_RELATIVE_COST_TOLERANCE):
     """Minimize ||target - x_hat(theta)||^2 inside the box [lower, upper].
 
     Each step solves min ||J d - r||^2 + mu ||D d||^2 with lower <= theta + d <= upper exactly
@@ -532,7 +549,7 @@ def _bounded_levenberg_marquardt(slopes, plays, target, theta0, lower, upper, ma
         reduction = (cost - new_cost) / max(cost, 1e-300)
         theta = candidate
         mu = max(mu / 3.0, 1e-12)
-        if reduction < _RELATIVE_COST_TOLERANCE or np.max(np.abs(step) / (np.abs(theta) + 1e-8)) < 1e-12:
+        if reduction < tolerance or np.max(np.abs(step) / (np.abs(theta) + 1e-8)) < 1e-12:
             cost = new_cost
             converged = True
             break
@@ -622,13 +639,6 @@ def identify(
     measured = displacement[fit_rows]
     if np.ptp(measured) == 0.0:
         raise DataError("the output is constant after the warm-up: there is nothing to fit")
-    if np.ptp(current[fit_rows]) > 0:
-        correlation = float(np.corrcoef(current[fit_rows], measured)[0, 1])
-        if correlation < 0:
-            raise DataError(
-                f"the output falls as the input rises (correlation {correlation:.2f}), but an "
-                "MPIM is increasing: is the sensor's sign flipped? Negate the output column"
-            )
 
     output_center = 0.5 * (measured.max() + measured.min())
     output_scale = 0.5 * float(np.ptp(measured))
@@ -647,9 +657,18 @@ def identify(
             np.ascontiguousarray(normalized_output[warmup::fit_stride]))
     coarse_stride = max(1, int(np.ceil(fine[1].size / _MULTISTART_MAX_ROWS)))
     coarse = (np.ascontiguousarray(fine[0][::coarse_stride]), fine[1][::coarse_stride].copy())
+    # on the fit subsample: the sign of a correlation needs no million samples
+    sampled_input = centred[warmup::fit_stride]
+    if np.ptp(sampled_input) > 0:
+        correlation = float(np.corrcoef(sampled_input, fine[1])[0, 1])
+        if correlation < 0:
+            raise DataError(
+                f"the output falls as the input rises (correlation {correlation:.2f}), but an "
+                "MPIM is increasing: is the sensor's sign flipped? Negate the output column"
+            )
 
     # --- stage 2: linear-in-the-parameters QP, sigma re-centred from its constant term
-    qp = _LinearInParametersQP(settings.play_order, settings.deadzone_order, settings.epsilon)
+    qp = _linear_in_parameters_qp(settings.play_order, settings.deadzone_order, settings.epsilon)
     sigma = 0.0
     qp_plays, qp_target = coarse
     ones = np.ones((qp_target.size, 1))
@@ -749,7 +768,8 @@ def _refine(slopes, coarse, fine, theta_qp, lower, upper, settings, report):
 
     def run_start(start):
         theta, iterations, converged = _bounded_levenberg_marquardt(
-            slopes, coarse[0], coarse[1], start, lower, upper, settings.max_iterations
+            slopes, coarse[0], coarse[1], start, lower, upper, settings.max_iterations,
+            _START_COST_TOLERANCE if polish else _RELATIVE_COST_TOLERANCE,
         )
         return rms(theta, coarse), theta, iterations, converged
 
