@@ -198,12 +198,9 @@ def _check_output_folder(path: Optional[str]):
     """Fail before the work, not after it, when an output file cannot be written there."""
     if path in (None, "-"):
         return
-    target = Path(path)
-    if target.is_dir():
-        raise DataError(f"{path}: is a directory")
-    folder = target.parent if str(target.parent) else Path(".")
-    if not folder.is_dir():
-        raise DataError(f"{path}: the folder {folder} does not exist")
+    from msmatool.formats.atomic import check_writable
+
+    check_writable(path)
 
 
 def _warn(messages, quiet: bool):

@@ -10,6 +10,18 @@ from pathlib import Path
 from msmatool.errors import DataError
 
 
+def check_writable(path) -> Path:
+    """Fail early, before any work, when ``path`` cannot be written: it is a directory, or its
+    folder does not exist. Returns the folder."""
+    target = Path(path)
+    if target.is_dir():
+        raise DataError(f"{path}: is a directory")
+    folder = target.parent if str(target.parent) else Path(".")
+    if not folder.is_dir():
+        raise DataError(f"{path}: the folder {folder} does not exist")
+    return folder
+
+
 def write_atomic(path, content) -> None:
     """Write ``content`` (str or bytes) to ``path`` atomically.
 
@@ -19,11 +31,7 @@ def write_atomic(path, content) -> None:
         The target is a directory or its folder does not exist or is not writable.
     """
     target = Path(path)
-    if target.is_dir():
-        raise DataError(f"{path}: is a directory")
-    folder = target.parent if str(target.parent) else Path(".")
-    if not folder.is_dir():
-        raise DataError(f"{path}: the folder {folder} does not exist")
+    folder = check_writable(target)
     data = content.encode("utf-8") if isinstance(content, str) else content
     try:
         handle, temporary = tempfile.mkstemp(dir=folder, prefix=f".{target.name}.", suffix=".tmp")

@@ -13,23 +13,40 @@ import numpy as np
 from numba import njit
 
 
+@njit(cache=True, inline="always")
+def _clamp_play(state, x, threshold):
+    """One play update: max(x - r, min(x + r, y))."""
+    if state < x - threshold:
+        return x - threshold
+    if state > x + threshold:
+        return x + threshold
+    return state
+
+
+@njit(cache=True, inline="always")
+def _superposition_at(v, thresholds, weights):
+    """sum_l w_l S_{d_l}(v) for one value v."""
+    acc = 0.0
+    for l in range(thresholds.shape[0]):
+        d = thresholds[l]
+        if d > 0.0:
+            if v > d:
+                acc += weights[l] * (v - d)
+        elif d < 0.0:
+            if v < d:
+                acc += weights[l] * (v - d)
+        else:
+            acc += weights[l] * v
+    return acc
+
+
 @njit(cache=True)
 def _play_bank_kernel(signal, thresholds, initial_state, out):
     state = initial_state.copy()
-    n_samples = signal.shape[0]
-    n_plays = thresholds.shape[0]
-    for k in range(n_samples):
-        x = signal[k]
-        for j in range(n_plays):
-            lower = x - thresholds[j]
-            upper = x + thresholds[j]
-            y = state[j]
-            if y < lower:
-                y = lower
-            elif y > upper:
-                y = upper
-            state[j] = y
-            out[k, j] = y
+    for k in range(signal.shape[0]):
+        for j in range(thresholds.shape[0]):
+            state[j] = _clamp_play(state[j], signal[k], thresholds[j])
+            out[k, j] = state[j]
     return state
 
 
@@ -167,54 +184,20 @@ def superposition(signal, thresholds, weights):
 
 @njit(cache=True)
 def _superposition_kernel(signal, thresholds, weights, out):
-    n_dz = thresholds.shape[0]
     for k in range(signal.shape[0]):
-        v = signal[k]
-        acc = 0.0
-        for l in range(n_dz):
-            d = thresholds[l]
-            if d > 0.0:
-                if v > d:
-                    acc += weights[l] * (v - d)
-            elif d < 0.0:
-                if v < d:
-                    acc += weights[l] * (v - d)
-            else:
-                acc += weights[l] * v
-        out[k] = acc
+        out[k] = _superposition_at(signal[k], thresholds, weights)
 
 
 @njit(cache=True)
 def _pim_so_kernel(signal, play_thresholds, play_weights, initial_state, dz_thresholds,
                    dz_weights, out):
     state = initial_state.copy()
-    n_plays = play_thresholds.shape[0]
-    n_dz = dz_thresholds.shape[0]
     for k in range(signal.shape[0]):
-        x = signal[k]
         v = 0.0
-        for j in range(n_plays):
-            lower = x - play_thresholds[j]
-            upper = x + play_thresholds[j]
-            y = state[j]
-            if y < lower:
-                y = lower
-            elif y > upper:
-                y = upper
-            state[j] = y
-            v += play_weights[j] * y
-        acc = 0.0
-        for l in range(n_dz):
-            d = dz_thresholds[l]
-            if d > 0.0:
-                if v > d:
-                    acc += dz_weights[l] * (v - d)
-            elif d < 0.0:
-                if v < d:
-                    acc += dz_weights[l] * (v - d)
-            else:
-                acc += dz_weights[l] * v
-        out[k] = acc
+        for j in range(play_thresholds.shape[0]):
+            state[j] = _clamp_play(state[j], signal[k], play_thresholds[j])
+            v += play_weights[j] * state[j]
+        out[k] = _superposition_at(v, dz_thresholds, dz_weights)
     return state
 
 
