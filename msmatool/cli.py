@@ -11,6 +11,7 @@ from __future__ import annotations
 import functools
 import json
 import sys
+from dataclasses import replace
 from pathlib import Path
 from enum import Enum
 from typing import Annotated, Optional
@@ -499,6 +500,189 @@ def compensate(
             message += f", max round-trip error {np.max(np.abs(columns['round_trip_error'])):.3g} " \
                        f"{document.units['output']}"
         typer.echo(message, err=True)
+
+
+# ----------------------------------------------------------------------------- simulate
+ModelOption = Annotated[str, typer.Option("--model", "-m", help="Identified model file (JSON).")]
+NoAdapt = Annotated[bool, typer.Option(
+    "--no-adapt", help="Freeze every estimate at the identified model (static-compensator "
+    "baseline).")]
+
+
+def _control_configuration(config: Optional[str], scenario: Optional[str], dt: Optional[float],
+                           overrides: dict):
+    """Merged configuration, gains, plant and scenario; flags override files."""
+    from msmatool.formats.config import (
+        controller_gains, load_config, plant_settings, scenario_settings,
+    )
+
+    configuration = load_config(config, scenario)
+    if dt is not None:
+        configuration["controller"]["dt_s"] = dt
+    for section, values in overrides.items():
+        configuration[section].update({k: v for k, v in values.items() if v is not None})
+    return (configuration, controller_gains(configuration), plant_settings(configuration),
+            scenario_settings(configuration))
+
+
+def _lambda_from(document) -> Optional[float]:
+    dynamics = document.extra.get("dynamics")
+    if dynamics is None:
+        return None
+    value = dynamics.get("lambda") if isinstance(dynamics, dict) else None
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0:
+        raise DataError(f"the model file's dynamics.lambda must be a number > 0, got {value!r}")
+    return float(value)
+
+
+def _tracking_lines(title: str, metrics: dict) -> str:
+    width = max(len(name) for name in metrics)
+    rows = [f"  {name:<{width}}  {value:.4g}" if isinstance(value, float) else
+            f"  {name:<{width}}  {value}" for name, value in metrics.items()]
+    return "\n".join([title] + rows)
+
+
+@app.command()
+@_handle_errors
+def simulate(
+    model_file: ModelOption,
+    config: ConfigFile = None,
+    scenario: Annotated[Optional[str], typer.Option(
+        "--scenario", help="Built-in scenario: steps (paper scenario 1) or sines (scenario 2, "
+        "with heating and cooling).")] = None,
+    reference_file: Annotated[Optional[str], typer.Option(
+        "--reference", help="Take the reference from this recorded run (CSV…) instead.")] = None,
+    reference_column: Annotated[str, typer.Option(
+        "--reference-column", help="Column of --reference holding the reference.")] = "reference",
+    duration: Annotated[Optional[float], typer.Option("--duration", help="Seconds to simulate.")] = None,
+    dt: Annotated[Optional[float], typer.Option("--dt", help="Controller step, s.")] = None,
+    seed: Annotated[Optional[int], typer.Option("--seed", help="Seed of the sensor noise.")] = None,
+    record_every: Annotated[Optional[int], typer.Option(
+        "--record-every", help="Record one step in this many (replay needs 1).")] = None,
+    no_adapt: NoAdapt = False,
+    output_file: Annotated[Optional[str], typer.Option(
+        "--output-file", "-o", help="Run CSV to write (- for stdout).")] = None,
+    as_json: JsonFlag = False,
+    quiet: Quiet = False,
+):
+    """Simulate the adaptive controller on the simulated actuator."""
+    from msmatool.control.simulation import simulate as run_simulation
+    from msmatool.formats.modelfile import read_model
+    from msmatool.formats.tables import csv_text
+
+    if as_json and output_file == "-":
+        raise typer.BadParameter("--json and -o - would both write to stdout", param_hint="--json")
+    _check_output_folder(output_file)
+    document = read_model(model_file)
+    configuration, gains, plant, scenario_ = _control_configuration(
+        config, scenario, dt, {"scenario": {"duration_s": duration},
+                               "simulate": {"seed": seed, "record_every": record_every}})
+    reference = None
+    if reference_file is not None:
+        signals = _read_signals(reference_file, {"reference": reference_column}, None, None,
+                                None, None)
+        grid = np.arange(signals.time[0], signals.time[-1] + 0.5 * gains.dt_s, gains.dt_s)
+        if duration is not None:
+            grid = grid[grid - grid[0] < duration]
+        reference = np.interp(grid, signals.time, signals.values["reference"])
+    with _Progress("simulate", quiet) as progress:
+        run = run_simulation(
+            document.model, gains, scenario_, plant,
+            seed=configuration["simulate"]["seed"], adapt=not no_adapt,
+            lambda_initial_per_s=_lambda_from(document), reference=reference,
+            record_every=configuration["simulate"]["record_every"], progress=progress,
+        )
+    if output_file is not None:
+        _emit(csv_text(run.table(), digits=17), output_file)
+    if not quiet:
+        label = "fixed compensator" if no_adapt else "adaptive"
+        typer.echo(_tracking_lines(
+            f"{label} controller, {scenario_.kind if reference is None else reference_file}, "
+            f"{run.time.size * configuration['simulate']['record_every']} steps of {gains.dt_s:g} s",
+            run.metrics), err=True)
+    if as_json:
+        path = None if output_file in (None, "-") else output_file
+        _emit(_json({"metrics": run.metrics, "output": path}) + "\n", None)
+
+
+# ----------------------------------------------------------------------------- replay
+@app.command()
+@_handle_errors
+def replay(
+    run_file: Annotated[str, typer.Argument(metavar="RUN", help="Recorded run (CSV…) or -.")],
+    model_file: ModelOption,
+    config: ConfigFile = None,
+    closed_loop: Annotated[bool, typer.Option(
+        "--closed-loop", help="Re-run the recorded reference in closed loop on the simulated "
+        "actuator and compare the tracking with the record.")] = False,
+    no_adapt: NoAdapt = False,
+    output_file: Annotated[Optional[str], typer.Option(
+        "--output-file", "-o", help="CSV to write (- for stdout).")] = None,
+    as_json: JsonFlag = False,
+    quiet: Quiet = False,
+):
+    """Feed a recorded run's reference and measured position through the controller."""
+    from msmatool.control.simulation import replay as run_replay
+    from msmatool.control.simulation import simulate as run_simulation
+    from msmatool.control.simulation import tracking_metrics
+    from msmatool.formats.logs import extract_signals, read_table
+    from msmatool.formats.modelfile import read_model
+    from msmatool.formats.tables import csv_text
+
+    if as_json and output_file == "-":
+        raise typer.BadParameter("--json and -o - would both write to stdout", param_hint="--json")
+    _check_output_folder(output_file)
+    document = read_model(model_file)
+    configuration, gains, plant, scenario_ = _control_configuration(config, None, None, {})
+    table = read_table(run_file, stdin=sys.stdin.buffer if run_file == "-" else None)
+    lowered = [name.lower() for name in table.names]
+    selectors = {"reference": "reference", "position": "position"}
+    if "current" in lowered:
+        selectors["current"] = "current"
+    signals = extract_signals(table, selectors)
+    if "position" in signals.units and signals.units["position"] not in (None, document.units["output"]):
+        raise DataError(f"{signals.source}: the position is in {signals.units['position']} but "
+                        f"the model's output is in {document.units['output']}")
+    lam0 = _lambda_from(document)
+    if closed_loop:
+        dt = float((signals.time[-1] - signals.time[0]) / (signals.time.size - 1))
+        gains = replace(gains, dt_s=dt)
+        with _Progress("replay", quiet) as progress:
+            run = run_simulation(document.model, gains, scenario_, plant,
+                                 seed=configuration["simulate"]["seed"], adapt=not no_adapt,
+                                 lambda_initial_per_s=lam0,
+                                 reference=signals.values["reference"], progress=progress)
+        recorded_desired = (table.columns[table.find("desired", "desired")]
+                            if "desired" in lowered else run.columns["desired"])
+        # both on the measured position: the record has no other
+        recorded = tracking_metrics(signals.time, recorded_desired, signals.values["position"],
+                                    None, float("nan"))
+        recorded.pop("saturation_fraction")
+        simulated = tracking_metrics(run.time, run.columns["desired"], run.columns["position"],
+                                     None, run.metrics["saturation_fraction"])
+        metrics = {"recorded": recorded, "simulated": simulated}
+    else:
+        run = run_replay(document.model, gains, signals.time, signals.values["reference"],
+                         signals.values["position"], adapt=not no_adapt,
+                         lambda_initial_per_s=lam0)
+        metrics = dict(run.metrics)
+        if "current" in signals.values:
+            difference = run.columns["current"] - signals.values["current"]
+            run.columns["recorded_current"] = signals.values["current"]
+            run.columns["current_difference"] = difference
+            metrics["max_abs_current_difference_a"] = float(np.max(np.abs(difference)))
+    if output_file is not None:
+        _emit(csv_text(run.table(), digits=17), output_file)
+    if not quiet:
+        if closed_loop:
+            typer.echo(_tracking_lines("recorded run", metrics["recorded"]), err=True)
+            typer.echo(_tracking_lines("re-run on the simulated actuator", metrics["simulated"]),
+                       err=True)
+        else:
+            typer.echo(_tracking_lines(f"replayed {signals.source}", metrics), err=True)
+    if as_json:
+        path = None if output_file in (None, "-") else output_file
+        _emit(_json({"metrics": metrics, "output": path}) + "\n", None)
 
 
 # ----------------------------------------------------------------------------- demo

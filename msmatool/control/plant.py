@@ -23,7 +23,9 @@ import numpy as np
 from scipy.signal import lfilter
 
 from msmatool.errors import ConfigError
-from msmatool.hysteresis.operators import play_bank
+from numba import njit
+
+from msmatool.hysteresis.operators import play_bank, play_update
 
 
 @dataclass(frozen=True)
@@ -67,8 +69,8 @@ class PlantSettings:
     envelope_asymmetry: float = 0.3
     amplitude_um: float = 210.0
     offset_um: float = 260.0
-    offset_per_kelvin_um: float = 0.6
-    amplitude_per_kelvin: float = -0.002
+    offset_per_kelvin_um: float = 1.0
+    amplitude_per_kelvin: float = -0.008
     room_temperature_c: float = 22.0
     bandwidth_per_s: float = 250.0
     noise_rms_um: float = 0.3
@@ -164,3 +166,43 @@ class SimulatedActuator:
         rng = np.random.default_rng(seed)
         measured = position + s.noise_rms_um * rng.standard_normal(time.size)
         return OpenLoopRecord(time, current, position, measured, temperature)
+
+
+# -- per-sample plant for closed-loop simulation (the same equations as open_loop) ------------
+
+PLANT_CONSTANT_NAMES = (
+    "current_limit", "envelope_scale", "asymmetry", "amplitude", "offset", "offset_per_kelvin",
+    "amplitude_per_kelvin", "room_temperature", "decay",
+)
+
+
+def plant_constants(plant: SimulatedActuator, dt_s: float) -> np.ndarray:
+    """The plant's constants as a flat array for :func:`plant_step` (order: PLANT_CONSTANT_NAMES)."""
+    s = plant.settings
+    return np.array([
+        s.current_limit_a, s.envelope_scale, s.envelope_asymmetry, s.amplitude_um, s.offset_um,
+        s.offset_per_kelvin_um, s.amplitude_per_kelvin, s.room_temperature_c,
+        np.exp(-s.bandwidth_per_s * dt_s),
+    ])
+
+
+@njit(cache=True)
+def plant_step(play_state, position, current, temperature, constants, thresholds, weights):
+    """Advance the actuator by one zero-order-held sample; returns the next true position (um).
+
+    ``play_state`` (the continuum's plays) is updated in place.
+    """
+    limit = constants[0]
+    if current > limit:
+        current = limit
+    elif current < -limit:
+        current = -limit
+    v = 0.0
+    for j in range(thresholds.shape[0]):
+        play_state[j] = play_update(play_state[j], current, thresholds[j])
+        v += weights[j] * play_state[j]
+    heat = temperature - constants[7]
+    squashed = np.tanh(v / constants[1])
+    target = (constants[4] + constants[5] * heat
+              + constants[3] * (1.0 + constants[6] * heat) * (squashed + constants[2] * squashed**2))
+    return constants[8] * position + (1.0 - constants[8]) * target

@@ -16,15 +16,23 @@ from msmatool.errors import ConfigError
 
 def default_config() -> dict:
     """The packaged ``configs/default.toml`` as a dict of sections."""
-    text = resources.files("msmatool.configs").joinpath("default.toml").read_text("utf-8")
-    return tomllib.loads(text)
+    return _packaged("default.toml")
 
 
 _OPTIONAL_KEYS = {"identify": {"play_thresholds", "deadzone_thresholds"}}
 
 
-def load_config(path: Optional[str]) -> dict:
-    """Defaults overridden by the file at ``path`` (if any).
+SCENARIO_FILES = {"steps": "scenario1_steps.toml", "sines": "scenario2_sines.toml"}
+
+
+def _packaged(name: str) -> dict:
+    text = resources.files("msmatool.configs").joinpath(name).read_text("utf-8")
+    return tomllib.loads(text)
+
+
+def load_config(path: Optional[str], scenario: Optional[str] = None) -> dict:
+    """Defaults, overridden by a packaged scenario preset (``steps`` or ``sines``), then by the
+    file at ``path`` (if any).
 
     Raises
     ------
@@ -32,6 +40,13 @@ def load_config(path: Optional[str]) -> dict:
         Missing or malformed file, unknown section or key, or a value of the wrong type.
     """
     merged = {section: dict(values) for section, values in default_config().items()}
+    if scenario is not None:
+        if scenario not in SCENARIO_FILES:
+            raise ConfigError(
+                f"unknown scenario '{scenario}' (choose from {', '.join(SCENARIO_FILES)})"
+            )
+        for section, values in _packaged(SCENARIO_FILES[scenario]).items():
+            merged[section].update(values)
     if path is None:
         return merged
     file = Path(path)
@@ -99,3 +114,31 @@ def identification_settings(section: dict):
         return IdentificationSettings(**values)
     except TypeError as exc:
         raise ConfigError(f"[identify]: {exc}") from None
+
+
+def _build(section_name: str, cls, section: dict):
+    try:
+        return cls(**section)
+    except TypeError as exc:
+        raise ConfigError(f"[{section_name}]: {exc}") from None
+
+
+def controller_gains(configuration: dict):
+    """ControllerGains from the merged ``[controller]`` section."""
+    from msmatool.control.controller import ControllerGains
+
+    return _build("controller", ControllerGains, configuration["controller"])
+
+
+def plant_settings(configuration: dict):
+    """PlantSettings from the merged ``[plant]`` section."""
+    from msmatool.control.plant import PlantSettings
+
+    return _build("plant", PlantSettings, configuration["plant"])
+
+
+def scenario_settings(configuration: dict):
+    """Scenario from the merged ``[scenario]`` section."""
+    from msmatool.control.scenarios import Scenario
+
+    return _build("scenario", Scenario, configuration["scenario"])

@@ -13,8 +13,10 @@ import numpy as np
 from numba import njit
 
 
+# scalar helpers, compiled, shared by the kernels here and by the controller's step
+
 @njit(cache=True, inline="always")
-def _clamp_play(state, x, threshold):
+def play_update(state, x, threshold):
     """One play update: max(x - r, min(x + r, y))."""
     if state < x - threshold:
         return x - threshold
@@ -24,7 +26,7 @@ def _clamp_play(state, x, threshold):
 
 
 @njit(cache=True, inline="always")
-def _superposition_at(v, thresholds, weights):
+def superposition_at(v, thresholds, weights):
     """sum_l w_l S_{d_l}(v) for one value v."""
     acc = 0.0
     for l in range(thresholds.shape[0]):
@@ -45,7 +47,7 @@ def _play_bank_kernel(signal, thresholds, initial_state, out):
     state = initial_state.copy()
     for k in range(signal.shape[0]):
         for j in range(thresholds.shape[0]):
-            state[j] = _clamp_play(state[j], signal[k], thresholds[j])
+            state[j] = play_update(state[j], signal[k], thresholds[j])
             out[k, j] = state[j]
     return state
 
@@ -185,7 +187,7 @@ def superposition(signal, thresholds, weights):
 @njit(cache=True)
 def _superposition_kernel(signal, thresholds, weights, out):
     for k in range(signal.shape[0]):
-        out[k] = _superposition_at(signal[k], thresholds, weights)
+        out[k] = superposition_at(signal[k], thresholds, weights)
 
 
 @njit(cache=True)
@@ -195,9 +197,9 @@ def _pim_so_kernel(signal, play_thresholds, play_weights, initial_state, dz_thre
     for k in range(signal.shape[0]):
         v = 0.0
         for j in range(play_thresholds.shape[0]):
-            state[j] = _clamp_play(state[j], signal[k], play_thresholds[j])
+            state[j] = play_update(state[j], signal[k], play_thresholds[j])
             v += play_weights[j] * state[j]
-        out[k] = _superposition_at(v, dz_thresholds, dz_weights)
+        out[k] = superposition_at(v, dz_thresholds, dz_weights)
     return state
 
 

@@ -1,0 +1,472 @@
+"""The adaptive, Lyapunov-designed tracking controller of the paper (DESIGN §5, eqs. (10)–(27)).
+
+Per sample k, with the measured position x_k and the reference r_k:
+
+    e_M = x - x_D - z,  e_F = e_M + k int(e_M)                                  (filtered error)
+    eta = -b_L if e_F < 0 else b_U                                              (switching term)
+    u   = (alpha r + lam x - k e_M - alpha x - alpha k int(e_M) - eta) / lam    (14)
+    u_1 = sat(u) in [u_L, u_U], the image of the current limits through Gamma_hat + sigma_hat
+    i   = Gamma_hat^{-1}[u_1 - sigma_hat]   (the inverse built from the current estimates)
+
+then the linear filters x_D (reference filter), z (support variable) and int(e_M) advance by
+their exact zero-order-hold discretization over dt, and the estimates by one Euler step of the
+adaptation laws (21)–(26), each followed by a projection:
+
+    w_hat   += dt beta_w  S(p_hat^T H[i]) e_F          (S: the vector of dead-zone outputs)
+    p_hat   += dt beta_p  S_p^T w_hat e_F              (27): S_p^T w = slope(v) H[i]
+    sig_hat += dt beta    e_F
+    lam     -= dt gamma (x - u_1) e_F,     lam >= lambda_min
+    b_L     -= dt gamma_b e_F (e_F < -b0), b_U += dt gamma_b e_F (e_F > b0),  b >= 0
+                                           (b0: the dead-zone modification, see the gains)
+    partial sums of p_hat and slopes of w_hat clipped to >= their floors (invertibility kept).
+
+The paper's single adaptation constant beta (= gamma lambda*) is used for the offset; for the
+weights it is normalized by the squared scale of their regressors (beta_w = beta / R_x^2,
+beta_p = beta / R_i^2 with R_x, R_i the half-ranges of the model's output and input), so that
+every estimate moves the model's output at a comparable rate whatever the units.
+
+The inverse uses the forward play states h (driven by the currents actually sent): the inverse
+play states are h'_i = P_i h_i + sum_{j>i} p_j h_j (DESIGN §3), so the compensator is exact for
+the current estimates at every step, however they change.
+
+The step exists twice: :func:`_controller_step` (numba, used by the simulation loops) and
+:func:`reference_step` (plain Python, for the tests).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+from typing import Optional
+
+import numpy as np
+from numba import njit
+
+from msmatool.errors import ConfigError
+from msmatool.hysteresis.mpim import MPIM
+from msmatool.hysteresis.operators import play_update, superposition_at
+
+
+@dataclass(frozen=True)
+class ControllerGains:
+    """Gains and limits of the adaptive controller (units in the names).
+
+    Attributes
+    ----------
+    alpha_per_s : float
+        alpha > 0: reference-filter bandwidth and error decay rate, 1/s.
+    k_per_s : float
+        k > 0: integral action of the filtered error, 1/s.
+    beta_per_s : float
+        beta >= 0: adaptation rate of the offset (and, normalized, of the weights), 1/s.
+    weights_rate : float
+        Multiplier >= 0 of the normalized weight adaptation (0 adapts only sigma, lambda, b).
+    gamma : float
+        gamma >= 0: adaptation rate of lambda_hat, 1/(s um^2).
+    gamma_b : float
+        gamma_b >= 0: adaptation rate of the bound estimates, 1/s.
+    bound_deadzone_um : float
+        >= 0: the bound estimates adapt only while |e_F| exceeds this (the dead-zone
+        modification: sensor noise alone would otherwise make b_L, b_U grow without end), um.
+    lambda_min_per_s : float
+        Floor of lambda_hat, > 0, 1/s.
+    lambda_initial_per_s : float
+        lambda_hat(0) when the model file has no dynamics block, 1/s.
+    epsilon : float
+        Floor of the partial sums of p_hat and of the slopes of w_hat, relative to their
+        identified values (0 < epsilon < 1).
+    current_min_a, current_max_a : float
+        Current limits, A.
+    dt_s : float
+        Sampling period, s.
+    """
+
+    alpha_per_s: float = 150.0
+    k_per_s: float = 30.0
+    beta_per_s: float = 2.0
+    weights_rate: float = 50.0
+    gamma: float = 1e-4
+    gamma_b: float = 0.5
+    bound_deadzone_um: float = 1.0
+    lambda_min_per_s: float = 10.0
+    lambda_initial_per_s: float = 200.0
+    epsilon: float = 0.05
+    current_min_a: float = -2.0
+    current_max_a: float = 2.0
+    dt_s: float = 5e-4
+
+    def __post_init__(self):
+        for name, value in asdict(self).items():
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise ConfigError(f"controller {name} must be a finite number, got {value!r}")
+        for name in ("alpha_per_s", "k_per_s", "lambda_min_per_s", "lambda_initial_per_s", "dt_s"):
+            if not getattr(self, name) > 0:
+                raise ConfigError(f"controller {name} must be > 0, got {getattr(self, name)}")
+        for name in ("beta_per_s", "weights_rate", "gamma", "gamma_b", "bound_deadzone_um"):
+            if getattr(self, name) < 0:
+                raise ConfigError(f"controller {name} must be >= 0, got {getattr(self, name)}")
+        if not 0 < self.epsilon < 1:
+            raise ConfigError(f"controller epsilon must be in (0, 1), got {self.epsilon}")
+        if not self.current_min_a < self.current_max_a:
+            raise ConfigError(
+                f"controller current_min_a ({self.current_min_a}) must be below current_max_a "
+                f"({self.current_max_a})"
+            )
+        if self.lambda_initial_per_s < self.lambda_min_per_s:
+            raise ConfigError(
+                f"controller lambda_initial_per_s ({self.lambda_initial_per_s}) is below "
+                f"lambda_min_per_s ({self.lambda_min_per_s})"
+            )
+        if self.dt_s * self.alpha_per_s > 0.1:
+            raise ConfigError(
+                f"controller dt_s = {self.dt_s:g} s is not small against 1/alpha = "
+                f"{1 / self.alpha_per_s:g} s (need dt alpha <= 0.1)"
+            )
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+# index of each scalar in the controller's state vector
+XD, Z, INTEGRAL, SIGMA, LAMBDA, B_LOWER, B_UPPER = range(7)
+N_SCALARS = 7
+
+
+@dataclass(frozen=True, eq=False)
+class ControllerSetup:
+    """Everything the step needs, as flat arrays: built once from a model and the gains.
+
+    Attributes
+    ----------
+    play_thresholds : (N+1,) array, A (the model's, fixed)
+    deadzone_thresholds : (2L+1,) array, PIM-output units (the model's, fixed)
+    constants : (16,) array, see :data:`CONSTANT_NAMES`
+    scalars0, play_weights0, deadzone_weights0, play_state0 : initial state
+    """
+
+    play_thresholds: np.ndarray
+    deadzone_thresholds: np.ndarray
+    constants: np.ndarray
+    scalars0: np.ndarray
+    play_weights0: np.ndarray
+    deadzone_weights0: np.ndarray
+    play_state0: np.ndarray
+
+    def initial_state(self, initial_position_um: float):
+        """Fresh copies of (scalars, p_hat, w_hat, play states) with x_D(0) = the position."""
+        scalars = self.scalars0.copy()
+        scalars[XD] = initial_position_um
+        return (scalars, self.play_weights0.copy(), self.deadzone_weights0.copy(),
+                self.play_state0.copy())
+
+
+CONSTANT_NAMES = (
+    "alpha", "k", "beta_sigma", "beta_w", "beta_p", "gamma", "gamma_b", "lambda_min",
+    "play_floor", "deadzone_floor", "current_min", "current_max", "input_offset", "dt",
+    "filter_decay", "adapt", "bound_deadzone",
+)
+
+
+def controller_setup(model: MPIM, gains: ControllerGains, adapt: bool = True,
+                     lambda_initial_per_s: Optional[float] = None) -> ControllerSetup:
+    """Flat arrays for the compiled step from an identified model and the gains.
+
+    ``lambda_initial_per_s`` (from the model file's dynamics block) overrides the gains'.
+    """
+    lam0 = gains.lambda_initial_per_s if lambda_initial_per_s is None else lambda_initial_per_s
+    if not lam0 >= gains.lambda_min_per_s:
+        raise ConfigError(
+            f"the initial lambda {lam0:g} 1/s is below lambda_min_per_s {gains.lambda_min_per_s:g}"
+        )
+    low, high = gains.current_min_a, gains.current_max_a
+    # the model's reach: major-loop tips at the current limits (from the demagnetized state)
+    tips = model.predict(np.array([0.0, high, low, high]))
+    output_scale = 0.5 * abs(tips[3] - tips[2])
+    input_scale = 0.5 * (high - low)
+    if not output_scale > 0:
+        raise ConfigError("the model's output does not change over the current limits")
+    beta = gains.beta_per_s
+    constants = np.array([
+        gains.alpha_per_s, gains.k_per_s, beta,
+        gains.weights_rate * beta / output_scale**2,
+        gains.weights_rate * beta / input_scale**2,
+        gains.gamma, gains.gamma_b, gains.lambda_min_per_s,
+        gains.epsilon * float(np.min(model.play.partial_sums)),
+        gains.epsilon * float(min(model.deadzone.upper_slopes.min(),
+                                  model.deadzone.lower_slopes.min())),
+        low, high, model.input_offset, gains.dt_s,
+        math.exp(-gains.alpha_per_s * gains.dt_s), 1.0 if adapt else 0.0,
+        gains.bound_deadzone_um,
+    ])
+    scalars = np.zeros(N_SCALARS)
+    scalars[SIGMA] = model.offset
+    scalars[LAMBDA] = lam0
+    return ControllerSetup(
+        play_thresholds=model.play.thresholds.copy(),
+        deadzone_thresholds=model.deadzone.thresholds.copy(),
+        constants=constants,
+        scalars0=scalars,
+        play_weights0=model.play.weights.copy(),
+        deadzone_weights0=model.deadzone.weights.copy(),
+        play_state0=model.play.initial_state.copy(),
+    )
+
+
+@njit(cache=True)
+def _clamp(value, low, high):
+    if value < low:
+        return low
+    if value > high:
+        return high
+    return value
+
+
+@njit(cache=True)
+def _pim_output(state, thresholds, weights, centred_current):
+    """Sum_j p_j H_{r_j} after one play update with this current (states not changed)."""
+    v = 0.0
+    for j in range(thresholds.shape[0]):
+        v += weights[j] * play_update(state[j], centred_current, thresholds[j])
+    return v
+
+
+@njit(cache=True)
+def _superposition_inverse(y, thresholds, weights):
+    """v with S(v) = y for an increasing superposition S (walks the segments outwards)."""
+    order = thresholds.shape[0] // 2
+    if y >= 0.0:
+        slope = weights[order]
+        knot_v = 0.0
+        knot_y = 0.0
+        for i in range(1, order + 1):
+            next_y = knot_y + slope * (thresholds[order + i] - knot_v)
+            if y < next_y:
+                break
+            knot_y = next_y
+            knot_v = thresholds[order + i]
+            slope += weights[order + i]
+        return knot_v + (y - knot_y) / slope
+    slope = weights[order]
+    knot_v = 0.0
+    knot_y = 0.0
+    for i in range(1, order + 1):
+        next_y = knot_y + slope * (thresholds[order - i] - knot_v)
+        if y > next_y:
+            break
+        knot_y = next_y
+        knot_v = thresholds[order - i]
+        slope += weights[order - i]
+    return knot_v + (y - knot_y) / slope
+
+
+@njit(cache=True)
+def _pim_inverse(v_target, state, thresholds, weights):
+    """Centred current c with sum_j p_j clamp(h_j, c - r_j, c + r_j) = v_target.
+
+    Analytic inverse (DESIGN §3) started from the inverse play states that correspond to the
+    forward states h: h'_i = P_i h_i + sum_{j>i} p_j h_j, r'_i = P_i r_i - sum_{j<=i} p_j r_j.
+    """
+    n = thresholds.shape[0]
+    tail = 0.0
+    for j in range(n):
+        tail += weights[j] * state[j]
+    partial = 0.0
+    moment = 0.0
+    previous_partial = 0.0
+    current = 0.0
+    for i in range(n):
+        partial += weights[i]
+        moment += weights[i] * thresholds[i]
+        tail -= weights[i] * state[i]
+        inverse_state = partial * state[i] + tail
+        inverse_threshold = partial * thresholds[i] - moment
+        if i == 0:
+            inverse_weight = 1.0 / weights[0]
+        else:
+            inverse_weight = -weights[i] / (partial * previous_partial)
+        current += inverse_weight * _clamp(inverse_state, v_target - inverse_threshold,
+                                           v_target + inverse_threshold)
+        previous_partial = partial
+    return current
+
+
+@njit(cache=True)
+def _project(play_weights, deadzone_weights, play_floor, deadzone_floor):
+    """Clip the partial sums of p_hat and the slopes of w_hat to their floors."""
+    partial = 0.0
+    previous = 0.0
+    for j in range(play_weights.shape[0]):
+        partial += play_weights[j]
+        if partial < play_floor:
+            partial = play_floor
+        play_weights[j] = partial - previous
+        previous = partial
+    order = deadzone_weights.shape[0] // 2
+    if deadzone_weights[order] < deadzone_floor:
+        deadzone_weights[order] = deadzone_floor
+    for direction in (1, -1):
+        slope = deadzone_weights[order]
+        for i in range(1, order + 1):
+            index = order + direction * i
+            if slope + deadzone_weights[index] < deadzone_floor:
+                deadzone_weights[index] = deadzone_floor - slope
+            slope += deadzone_weights[index]
+
+
+@njit(cache=True)
+def _controller_step(scalars, play_weights, deadzone_weights, play_state, play_thresholds,
+                     deadzone_thresholds, constants, reference, measured, out):
+    """One sample of the controller; updates the state in place.
+
+    ``out`` receives (current, u, u_1, e_F, u_L, u_U) of this sample.
+    """
+    alpha = constants[0]
+    k = constants[1]
+    current_min = constants[10]
+    current_max = constants[11]
+    input_offset = constants[12]
+    dt = constants[13]
+    decay = constants[14]
+    sigma = scalars[SIGMA]
+    lam = scalars[LAMBDA]
+
+    e_m = measured - scalars[XD] - scalars[Z]
+    e_f = e_m + k * scalars[INTEGRAL]
+    eta = -scalars[B_LOWER] if e_f < 0.0 else scalars[B_UPPER]
+    u = (alpha * reference + lam * measured - k * e_m - alpha * measured
+         - alpha * k * scalars[INTEGRAL] - eta) / lam
+    u_upper = sigma + superposition_at(
+        _pim_output(play_state, play_thresholds, play_weights, current_max - input_offset),
+        deadzone_thresholds, deadzone_weights)
+    u_lower = sigma + superposition_at(
+        _pim_output(play_state, play_thresholds, play_weights, current_min - input_offset),
+        deadzone_thresholds, deadzone_weights)
+    u_1 = _clamp(u, u_lower, u_upper)
+    v_target = _superposition_inverse(u_1 - sigma, deadzone_thresholds, deadzone_weights)
+    current = _pim_inverse(v_target, play_state, play_thresholds, play_weights) + input_offset
+    current = _clamp(current, current_min, current_max)  # round-off at the limits only
+
+    centred = current - input_offset
+    v = 0.0
+    for j in range(play_thresholds.shape[0]):
+        play_state[j] = play_update(play_state[j], centred, play_thresholds[j])
+        v += play_weights[j] * play_state[j]
+
+    # the linear filters: exact zero-order-hold discretization
+    scalars[XD] = decay * scalars[XD] + (1.0 - decay) * reference
+    scalars[Z] = decay * scalars[Z] + (1.0 - decay) * lam * (u_1 - u) / alpha
+    scalars[INTEGRAL] += e_m * dt
+
+    if constants[15] != 0.0:
+        beta_sigma = constants[2]
+        beta_w = constants[3]
+        beta_p = constants[4]
+        slope = 0.0
+        for l in range(deadzone_thresholds.shape[0]):
+            d = deadzone_thresholds[l]
+            if d > 0.0:
+                active = v > d
+            elif d < 0.0:
+                active = v < d
+            else:
+                active = True
+            if active:
+                slope += deadzone_weights[l]
+                deadzone_weights[l] += dt * beta_w * (v - d) * e_f
+        for j in range(play_thresholds.shape[0]):
+            play_weights[j] += dt * beta_p * slope * play_state[j] * e_f
+        scalars[SIGMA] = sigma + dt * beta_sigma * e_f
+        lam_new = lam - dt * constants[5] * (measured - u_1) * e_f
+        scalars[LAMBDA] = lam_new if lam_new > constants[7] else constants[7]
+        if e_f < -constants[16]:
+            scalars[B_LOWER] -= dt * constants[6] * e_f
+        elif e_f > constants[16]:
+            scalars[B_UPPER] += dt * constants[6] * e_f
+        _project(play_weights, deadzone_weights, constants[8], constants[9])
+
+    out[0] = current
+    out[1] = u
+    out[2] = u_1
+    out[3] = e_f
+    out[4] = u_lower
+    out[5] = u_upper
+
+
+def reference_step(state, setup: ControllerSetup, reference: float, measured: float) -> dict:
+    """Plain-Python twin of :func:`_controller_step`, written from the equations for the tests.
+
+    ``state`` is a dict with ``scalars``, ``p``, ``w``, ``h`` (numpy arrays, updated in place).
+    Returns the sample's current, u, u_1, e_F, u_L, u_U.
+    """
+    c = dict(zip(CONSTANT_NAMES, setup.constants))
+    s = state["scalars"]
+    p, w, h = state["p"], state["w"], state["h"]
+    r_play, d = setup.play_thresholds, setup.deadzone_thresholds
+    order = d.size // 2
+
+    def deadzone(v):
+        return np.where(d > 0, np.maximum(v - d, 0.0), np.where(d < 0, np.minimum(v - d, 0.0), v))
+
+    def plays_after(centred):
+        return np.maximum(centred - r_play, np.minimum(centred + r_play, h))
+
+    e_m = measured - s[XD] - s[Z]
+    e_f = e_m + c["k"] * s[INTEGRAL]
+    eta = -s[B_LOWER] if e_f < 0 else s[B_UPPER]
+    lam, sigma = s[LAMBDA], s[SIGMA]
+    u = (c["alpha"] * reference + lam * measured - c["k"] * e_m - c["alpha"] * measured
+         - c["alpha"] * c["k"] * s[INTEGRAL] - eta) / lam
+    u_upper = sigma + deadzone(p @ plays_after(c["current_max"] - c["input_offset"])) @ w
+    u_lower = sigma + deadzone(p @ plays_after(c["current_min"] - c["input_offset"])) @ w
+    u_1 = min(u_upper, max(u_lower, u))
+
+    # inverse dead zones by the DESIGN §3 formulas, then the inverse PIM from matching states
+    upper = np.cumsum(w[order:])
+    lower = np.cumsum(w[: order + 1][::-1])
+    w_inv = np.empty_like(w)
+    w_inv[order] = 1 / w[order]
+    for i in range(1, order + 1):
+        w_inv[order + i] = -w[order + i] / (upper[i] * upper[i - 1])
+        w_inv[order - i] = -w[order - i] / (lower[i] * lower[i - 1])
+    d_inv = np.array([deadzone(x) @ w for x in d])
+    d_inv[order] = 0.0
+    y = u_1 - sigma
+    v_target = (np.where(d_inv > 0, np.maximum(y - d_inv, 0.0),
+                         np.where(d_inv < 0, np.minimum(y - d_inv, 0.0), y))) @ w_inv
+    partial = np.cumsum(p)
+    p_inv = np.concatenate([[1 / p[0]], -p[1:] / (partial[1:] * partial[:-1])])
+    r_inv = np.array([np.sum(p[: i + 1] * (r_play[i] - r_play[: i + 1])) for i in range(p.size)])
+    tail = np.concatenate([np.cumsum((p * h)[::-1])[::-1][1:], [0.0]])
+    h_inv = partial * h + tail
+    current = p_inv @ np.maximum(v_target - r_inv, np.minimum(v_target + r_inv, h_inv))
+    current = min(c["current_max"], max(c["current_min"], current + c["input_offset"]))
+
+    h[:] = plays_after(current - c["input_offset"])
+    v = p @ h
+    features = deadzone(v)
+    active = np.where(d > 0, v > d, np.where(d < 0, v < d, True))
+    slope = float(w[active].sum())
+
+    s[XD] = c["filter_decay"] * s[XD] + (1 - c["filter_decay"]) * reference
+    s[Z] = c["filter_decay"] * s[Z] + (1 - c["filter_decay"]) * lam * (u_1 - u) / c["alpha"]
+    s[INTEGRAL] += e_m * c["dt"]
+    if c["adapt"]:
+        w += c["dt"] * c["beta_w"] * features * e_f
+        p += c["dt"] * c["beta_p"] * slope * h * e_f
+        s[SIGMA] = sigma + c["dt"] * c["beta_sigma"] * e_f
+        s[LAMBDA] = max(c["lambda_min"], lam - c["dt"] * c["gamma"] * (measured - u_1) * e_f)
+        if e_f < -c["bound_deadzone"]:
+            s[B_LOWER] -= c["dt"] * c["gamma_b"] * e_f
+        elif e_f > c["bound_deadzone"]:
+            s[B_UPPER] += c["dt"] * c["gamma_b"] * e_f
+        partial = np.maximum(np.cumsum(p), c["play_floor"])
+        p[:] = np.diff(partial, prepend=0.0)
+        w[order] = max(w[order], c["deadzone_floor"])
+        for sign in (1, -1):
+            slope_side = w[order]
+            for i in range(1, order + 1):
+                index = order + sign * i
+                if slope_side + w[index] < c["deadzone_floor"]:
+                    w[index] = c["deadzone_floor"] - slope_side
+                slope_side += w[index]
+    return {"current": current, "u": u, "u_1": u_1, "e_F": e_f, "u_L": u_lower, "u_U": u_upper}
