@@ -270,7 +270,7 @@ def identify(
 ):
     """Identify an MPIM from a lab log (QP, then output-error refinement)."""
     from msmatool.formats.config import identification_settings, load_config
-    from msmatool.formats.modelfile import ModelDocument, provenance
+    from msmatool.formats.modelfile import identified_document
     from msmatool.hysteresis.identify import identify as run_identify
 
     if as_json and output_file == "-":
@@ -315,25 +315,12 @@ def identify(
         )
     _warn(result.warnings, quiet)
     units = {role: signals.units[role] or DEFAULT_UNITS[role] for role in ("input", "output")}
-    fit = result.fit_dict()
-    fit["input_range"] = [float(signals.values["input"].min()), float(signals.values["input"].max())]
-    fit["output_range"] = [float(signals.values["output"].min()), float(signals.values["output"].max())]
-    document = ModelDocument(
-        model=result.model,
-        units=units,
-        fit=fit,
-        provenance=provenance(
-            signals.sha256,
-            {
-                "identify": settings.to_dict(),
-                "log": {
-                    "source": signals.source,
-                    "columns": signals.names,
-                    "sample_rate_hz": signals.sample_rate_hz,
-                },
-            },
-        ),
-    )
+    document = identified_document(result, signals, units, {
+        "identify": settings.to_dict(),
+        "log": {"source": signals.source, "columns": signals.names,
+                "sample_rate_hz": signals.sample_rate_hz},
+    })
+    fit = document.fit
     if output_file is not None:
         _emit(document.to_json(), output_file)
     if not quiet:
@@ -598,7 +585,7 @@ def simulate(
         label = "fixed compensator" if no_adapt else "adaptive"
         typer.echo(_tracking_lines(
             f"{label} controller, {scenario_.kind if reference is None else reference_file}, "
-            f"{run.time.size * configuration['simulate']['record_every']} steps of {gains.dt_s:g} s",
+            f"{run.settings['steps']} steps of {gains.dt_s:g} s",
             run.metrics), err=True)
     if as_json:
         path = None if output_file in (None, "-") else output_file

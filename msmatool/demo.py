@@ -4,7 +4,10 @@
 2. validate it on a second log it was not fitted to (``validation.csv``);
 3. compensate a desired trajectory with the inverse model (``compensated.csv``) and drive the
    simulated actuator that made the demo logs with that current, so the feedforward tracking
-   error is measured on the plant and not only through the model.
+   error is measured on the plant and not only through the model;
+4. run the adaptive controller with that model on the simulated actuator: scenario 1 (steps)
+   and scenario 2 (heating and cooling), the latter also with the fixed compensator
+   (``run_*.csv``, every 10th step).
 
 This module wires library calls to files; the CLI only formats what it returns.
 """
@@ -17,11 +20,14 @@ from pathlib import Path
 
 import numpy as np
 
-from msmatool.control.plant import PlantSettings, SimulatedActuator
+from msmatool.control.plant import SimulatedActuator
+from msmatool.control.simulation import simulate
 from msmatool.formats.atomic import write_atomic
-from msmatool.formats.config import identification_settings, load_config
+from msmatool.formats.config import (
+    controller_gains, identification_settings, load_config, plant_settings, scenario_settings,
+)
 from msmatool.formats.logs import extract_signals, read_table
-from msmatool.formats.modelfile import ModelDocument, provenance
+from msmatool.formats.modelfile import identified_document
 from msmatool.formats.tables import csv_text
 from msmatool.hysteresis.evaluate import evaluate_model
 from msmatool.hysteresis.identify import identify
@@ -43,6 +49,7 @@ class DemoSummary:
     identification: dict
     validation: dict
     compensation: dict
+    control: dict
     files: dict
     warnings: tuple = ()
 
@@ -51,6 +58,7 @@ class DemoSummary:
             "identification": self.identification,
             "validation": self.validation,
             "compensation": self.compensation,
+            "control": self.control,
             "files": self.files,
             "warnings": list(self.warnings),
         }
@@ -74,6 +82,19 @@ class DemoSummary:
             f"({c['rms_tracking_error_percent_of_range']:.2f} % of the trajectory's range); "
             f"a linear drive of the same range: rms {c['linear_drive_rms_error_um']:.3f} um"
         )
+        steps, sines, fixed = (self.control["steps"], self.control["sines"],
+                               self.control["sines_no_adapt"])
+        lines.append("")
+        lines.append(
+            f"adaptive control, scenario 1 (steps): steady-state band "
+            f"{steps['steady_state_band']:.3f} um, rms {steps['rms_tracking_error']:.3f} um"
+        )
+        lines.append(
+            f"scenario 2 (heating 80-140 s) rms um: room / heating / cooling  adaptive "
+            f"{sines['rms_room']:.3f} / {sines['rms_heating']:.3f} / {sines['rms_cooling']:.3f}, "
+            f"fixed compensator {fixed['rms_room']:.3f} / {fixed['rms_heating']:.3f} / "
+            f"{fixed['rms_cooling']:.3f}"
+        )
         lines.append("")
         lines.extend(f"wrote {path}" for path in self.files.values())
         return "\n".join(lines)
@@ -88,27 +109,24 @@ def run_demo(folder: Path, progress=None) -> DemoSummary:
     """Run the demo, writing its files into ``folder`` (which must exist)."""
     report = progress or (lambda stage, done, total: None)
     folder = Path(folder)
-    settings = identification_settings(load_config(None)["identify"])
+    configuration = load_config(None)
+    settings = identification_settings(configuration["identify"])
+    plant_settings_ = plant_settings(configuration)
 
     log = _read("msma_openloop.csv", {"input": "current", "output": "displacement"})
     result = identify(log.time, log.values["input"], log.values["output"], settings, report)
-    fit = result.fit_dict()
-    fit["input_range"] = [float(log.values["input"].min()), float(log.values["input"].max())]
-    fit["output_range"] = [float(log.values["output"].min()), float(log.values["output"].max())]
-    document = ModelDocument(
-        model=result.model,
-        units={"input": log.units["input"], "output": log.units["output"]},
-        fit=fit,
-        provenance=provenance(log.sha256, {"identify": settings.to_dict(), "demo": True}),
-    )
+    document = identified_document(result, log, dict(log.units),
+                                   {"identify": settings.to_dict(), "demo": True})
+    fit = document.fit
     # every file is written at the end, so a run that fails part-way changes nothing
     outputs = {"model": (folder / "model.json", document.to_json())}
     warnings = list(log.warnings) + list(result.warnings)
 
     report("validation", 0, 1)
     check = _read("msma_validation.csv", {"input": "current", "output": "displacement"})
+    # the validation log starts demagnetized at zero current, as the model does: no warm-up
     evaluation = evaluate_model(result.model, check.time, check.values["input"],
-                                check.values["output"])
+                                check.values["output"], warmup_s=0.0)
     if evaluation.warning:
         warnings.append(f"validation: {evaluation.warning}")
     outputs["validation"] = (folder / "validation.csv", csv_text({
@@ -123,7 +141,7 @@ def run_demo(folder: Path, progress=None) -> DemoSummary:
     trajectory = _read("desired_trajectory.csv", {"desired": "displacement"})
     desired = trajectory.values["desired"]
     current = result.model.inverse().compensate(desired)
-    plant = SimulatedActuator(PlantSettings())
+    plant = SimulatedActuator(plant_settings_)
     # the plant starts from its demagnetized state at zero current, as the demo log did: drive it
     # there first, then along the compensated current
     lead_in = np.linspace(0.0, current[0], 250)
@@ -155,14 +173,30 @@ def run_demo(folder: Path, progress=None) -> DemoSummary:
         "rms_tracking_error_percent_of_range": 100.0 * float(np.sqrt(np.mean(tracking**2))) / spread,
         "linear_drive_rms_error_um": float(np.sqrt(np.mean(linear_error**2))),
     }
+    report("compensation", 1, 1)
+
+    # the loop the product is for: the identified model drives the adaptive controller on the
+    # simulated actuator, scenario 1 (steps) and scenario 2 (heating), against the fixed
+    # compensator
+    gains = controller_gains(configuration)
+    control = {}
+    for name, adapt in (("steps", True), ("sines", True), ("sines", False)):
+        report(f"simulate {name}{'' if adapt else ' (fixed)'}", 0, 1)
+        scenario = scenario_settings(load_config(None, name))
+        run = simulate(result.model, gains, scenario, plant_settings_, adapt=adapt,
+                       record_every=10)
+        label = name if adapt else f"{name}_no_adapt"
+        control[label] = run.metrics
+        outputs[f"run_{label}"] = (folder / f"run_{label}.csv", csv_text(run.table()))
+
     for path, text in outputs.values():
         write_atomic(path, text)
-    report("compensation", 1, 1)
     return DemoSummary(
         identification={k: fit[k] for k in ("samples", "nrmse_percent", "max_error_percent_of_range",
                                              "max_error_percent_of_peak", "rms_error", "fit_percent")},
         validation=evaluation.fit.to_dict(),
         compensation=compensation,
+        control=control,
         files={name: str(path) for name, (path, _) in outputs.items()},
         warnings=tuple(warnings),
     )

@@ -735,6 +735,7 @@ class TestDemo:
         )
         assert "identification (msma_openloop.csv)" in result.stdout
         assert "validation (msma_validation.csv)" in result.stdout
+        assert "adaptive control, scenario 1 (steps)" in result.stdout
         assert f"wrote {folder / 'model.json'}" in result.stdout
         # progress stays on stderr
         assert "demo:" not in result.stdout
@@ -745,14 +746,19 @@ class TestDemo:
         result = invoke("demo", "--out", folder, "--json", "-q")
         assert_ok(result)
         summary = json.loads(result.stdout)
-        assert set(summary) == {"identification", "validation", "compensation", "files", "warnings"}
-        assert set(summary["files"]) == {"model", "validation", "compensation"}
+        assert set(summary) == {"identification", "validation", "compensation", "control", "files",
+                                "warnings"}
+        assert set(summary["files"]) == {"model", "validation", "compensation", "run_steps",
+                                         "run_sines", "run_sines_no_adapt"}
         for path in summary["files"].values():
             assert Path(path).is_file()
         assert summary["identification"]["fit_percent"] > 80
         assert summary["validation"]["samples"] > 0
         assert (summary["compensation"]["rms_tracking_error_um"]
                 < summary["compensation"]["linear_drive_rms_error_um"])
+        control = summary["control"]
+        assert control["steps"]["steady_state_band"] <= 2.0
+        assert control["sines"]["rms_heating"] <= 0.5 * control["sines_no_adapt"]["rms_heating"]
 
     def test_out_is_a_file(self, tmp_path):
         path = tmp_path / "taken"

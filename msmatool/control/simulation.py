@@ -20,7 +20,7 @@ from msmatool.control.controller import (
 )
 from msmatool.control.plant import PlantSettings, SimulatedActuator, plant_constants, plant_step
 from msmatool.control.scenarios import Scenario
-from msmatool.errors import DataError, MsmaError
+from msmatool.errors import ConfigError, DataError, MsmaError
 from msmatool.hysteresis.mpim import MPIM
 
 # recorded columns before the weight estimates
@@ -156,12 +156,16 @@ class RunResult:
         return pd.DataFrame(self.table())
 
 
+def _one_line(values) -> str:
+    return "[" + ", ".join(f"{v:.4g}" for v in values) + "]"
+
+
 def _divergence_message(time_s, scalars, play_weights, deadzone_weights):
     return (
         f"the loop diverged at t = {time_s:.6g} s (sigma_hat = {scalars[SIGMA]:.6g}, "
         f"lambda_hat = {scalars[LAMBDA]:.6g}, b_L = {scalars[B_LOWER]:.6g}, "
-        f"b_U = {scalars[B_UPPER]:.6g}, p_hat = {np.array2string(play_weights, precision=4)}, "
-        f"w_hat = {np.array2string(deadzone_weights, precision=4)})"
+        f"b_U = {scalars[B_UPPER]:.6g}, p_hat = {_one_line(play_weights)}, "
+        f"w_hat = {_one_line(deadzone_weights)})"
     )
 
 
@@ -207,6 +211,8 @@ def simulate(
     report = progress or (lambda stage, done, total: None)
     if int(record_every) != record_every or record_every < 1:
         raise DataError(f"record_every must be an integer >= 1, got {record_every}")
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ConfigError(f"the seed must be an integer >= 0, got {seed!r}")
     dt = gains.dt_s
     from_scenario = reference is None
     if from_scenario:
@@ -257,7 +263,7 @@ def simulate(
         metrics=metrics,
         settings={"controller": gains.to_dict(), "scenario": scenario.to_dict(),
                   "plant": plant_settings.to_dict(), "seed": seed, "adapt": adapt,
-                  "record_every": record_every},
+                  "record_every": record_every, "steps": n},
     )
 
 

@@ -98,6 +98,26 @@ def _plain(value):
     return value
 
 
+def identified_document(result, log, units: dict, config: dict) -> ModelDocument:
+    """The model file of an identification.
+
+    Parameters
+    ----------
+    result : msmatool.hysteresis.identify.IdentificationResult
+    log : msmatool.formats.logs.Signals
+        The log it was identified from (roles ``input`` and ``output``).
+    units : dict with "input" and "output"
+    config : dict
+        The resolved configuration, stored in the provenance.
+    """
+    fit = result.fit_dict()
+    for role in ("input", "output"):
+        values = log.values[role]
+        fit[f"{role}_range"] = [float(values.min()), float(values.max())]
+    return ModelDocument(model=result.model, units=units, fit=fit,
+                         provenance=provenance(log.sha256, config))
+
+
 def provenance(input_sha256: Optional[str], config: dict) -> dict:
     return {
         "msmatool": __version__,

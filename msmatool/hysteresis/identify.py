@@ -322,6 +322,10 @@ class _Slopes:
         self.lower_steps = np.diff(d[: deadzone_order + 1][::-1])
         self.upper_breaks = d[deadzone_order:]
         self.lower_breaks = d[: deadzone_order + 1][::-1]
+        #: names of theta's entries but sigma: P_i partial sums, W'±_i inverse dead-zone slopes
+        self.names = ([f"P_{j}" for j in range(self.n_play)]
+                      + [f"W'+_{i}" for i in range(1, deadzone_order + 1)]
+                      + [f"W'-_{i}" for i in range(1, deadzone_order + 1)])
 
     def split(self, theta):
         partial = theta[: self.n_play]
@@ -711,9 +715,11 @@ def identify(
     at_bound = np.isclose(theta[:-1], lower[:-1], rtol=1e-6) | np.isclose(
         theta[:-1], upper[:-1], rtol=1e-6)
     if at_bound.any():
+        names = ", ".join(name for name, bound in zip(slopes.names, at_bound) if bound)
         warnings.append(
-            f"{int(at_bound.sum())} slope(s) sit at their bound (epsilon = {settings.epsilon:g}): "
-            "the compensator's gain reaches 1/epsilon of the nominal there"
+            f"slope(s) {names} sit at their bound (epsilon = {settings.epsilon:g}, normalized): "
+            "the characteristic is nearly flat or steep there, and the compensator's gain reaches "
+            "1/epsilon of the nominal"
         )
 
     play_weights, inverse_weights, sigma = slopes.to_weights(theta)

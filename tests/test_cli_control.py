@@ -1,0 +1,628 @@
+"""CLI tests of ``simulate`` and ``replay`` (DESIGN §5–§6) through typer's CliRunner.
+
+Results (JSON, CSV) on stdout, summaries and errors on stderr, exit codes 0 / 1 (data or
+runtime error) / 2 (usage error), atomic output files that a failing run never writes nor
+clobbers. The installed typer keeps stdout and stderr apart, so every test asserts on
+``result.stdout`` and ``result.stderr`` separately.
+
+One model is identified from the shipped demo log per module and one short steps run (3 s at
+the default dt = 5e-4 s) is simulated from it; the other runs are short too, so the whole file
+stays fast.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import re
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from typer.testing import CliRunner
+
+from msmatool.cli import app
+from msmatool.demo import demo_data_path
+
+runner = CliRunner()
+
+OPENLOOP = demo_data_path("msma_openloop.csv")
+DT = 5e-4  # the default controller step
+DURATION = 3.0
+ROWS = int(round(DURATION / DT))
+BASE_HEADER = ("time,reference,desired,position,position_true,current,u,e_F,sigma_hat,"
+               "lambda_hat,b_L,b_U,temperature")
+ESTIMATES = ("sigma_hat", "lambda_hat", "b_L", "b_U")
+METRIC_KEYS = {"rms_tracking_error", "max_abs_tracking_error", "saturation_fraction"}
+SENTINEL = b"an existing file that a failing run must not touch\n"
+
+
+def invoke(*args, input=None):
+    return runner.invoke(app, [str(a) for a in args], input=input)
+
+
+def flat(text: str) -> str:
+    """stderr without rich's box drawing and line wrapping (usage errors are drawn in a panel)."""
+    return " ".join(re.sub(r"[│╭╮╰╯─]", " ", text).split())
+
+
+def assert_ok(result):
+    assert result.exit_code == 0, (result.exit_code, result.stdout, result.stderr,
+                                   repr(result.exception))
+    assert "Traceback" not in result.stderr
+
+
+def assert_data_error(result, expected=None):
+    """Exit 1, nothing on stdout, one line 'Error: ...' on stderr, no traceback."""
+    assert result.exit_code == 1, (result.exit_code, result.stdout, result.stderr,
+                                   repr(result.exception))
+    assert isinstance(result.exception, SystemExit), repr(result.exception)
+    assert "Traceback" not in result.stderr
+    assert result.stdout == ""
+    lines = result.stderr.splitlines()
+    assert len(lines) == 1, result.stderr
+    assert lines[0].startswith("Error: ")
+    if expected is not None:
+        assert lines[0] == f"Error: {expected}"
+    return lines[0]
+
+
+def assert_usage_error(result, *fragments):
+    assert result.exit_code == 2, (result.exit_code, result.stdout, result.stderr)
+    assert isinstance(result.exception, SystemExit), repr(result.exception)
+    assert "Traceback" not in result.stderr
+    assert result.stdout == ""
+    text = flat(result.stderr)
+    assert "Usage:" in text
+    for fragment in fragments:
+        assert fragment in text, text
+
+
+def listing(folder: Path) -> dict:
+    return {path.name: path.read_bytes() for path in sorted(folder.iterdir())}
+
+
+def weight_names(document) -> list:
+    n = len(document["play"]["weights"]) - 1
+    l = (len(document["deadzone"]["weights"]) - 1) // 2
+    return [f"p_hat_{j}" for j in range(n + 1)] + [f"w_hat_{i}" for i in range(-l, l + 1)]
+
+
+def simulate_csv(model, path, *flags):
+    """`simulate -m MODEL -o PATH -q FLAGS` (3 s of steps unless FLAGS say otherwise)."""
+    if "--duration" not in flags and "--reference" not in flags:
+        flags = ("--duration", DURATION) + tuple(flags)
+    result = invoke("simulate", "-m", model["path"], "-o", path, "-q", *flags)
+    assert_ok(result)
+    assert result.stdout == "" and result.stderr == ""
+    return pd.read_csv(path)
+
+
+# ----------------------------------------------------------------------------- fixtures
+@pytest.fixture(scope="module")
+def workdir(tmp_path_factory):
+    return tmp_path_factory.mktemp("cli_control")
+
+
+@pytest.fixture(scope="module")
+def model(workdir):
+    """`identify OPENLOOP -o model.json -q`, run once for the module."""
+    path = workdir / "model.json"
+    result = invoke("identify", OPENLOOP, "-o", path, "-q")
+    assert_ok(result)
+    return {"path": path, "document": json.loads(path.read_text())}
+
+
+@pytest.fixture(scope="module")
+def steps_run(workdir, model):
+    """`simulate -m model.json -o run.csv --json --duration 3` (steps, seed 0)."""
+    path = workdir / "run.csv"
+    result = invoke("simulate", "-m", model["path"], "-o", path, "--json", "--duration", DURATION)
+    assert_ok(result)
+    return {"path": path, "result": result, "frame": pd.read_csv(path),
+            "text": path.read_text()}
+
+
+@pytest.fixture(scope="module")
+def sines_config(workdir):
+    path = workdir / "sines.toml"
+    path.write_text("[scenario]\nheating_start_s = 1\nheating_end_s = 3\ncooling_end_s = 5\n"
+                    "peak_temperature_c = 40\n")
+    return path
+
+
+@pytest.fixture(scope="module")
+def reference_file(workdir):
+    """2 s at 100 Hz: a sine in `reference`, a ramp in `ramp`."""
+    time = np.arange(200) * 0.01
+    frame = pd.DataFrame({"time": time, "reference": 280 + 60 * np.sin(2 * np.pi * time),
+                          "ramp": 240 + 40 * time})
+    path = workdir / "reference.csv"
+    frame.to_csv(path, index=False)
+    return {"path": path, "frame": frame}
+
+
+@pytest.fixture
+def out(tmp_path) -> Path:
+    """An empty folder for a test's output files."""
+    folder = tmp_path / "out"
+    folder.mkdir()
+    return folder
+
+
+# ----------------------------------------------------------------------------- simulate
+class TestSimulate:
+    def test_json_is_one_document_on_stdout(self, steps_run):
+        summary = json.loads(steps_run["result"].stdout)  # exactly one JSON document
+        assert set(summary) == {"metrics", "output"}
+        assert summary["output"] == str(steps_run["path"])
+        metrics = summary["metrics"]
+        assert METRIC_KEYS | {"steady_state_band"} <= set(metrics)
+        for key in METRIC_KEYS | {"steady_state_band"}:
+            assert isinstance(metrics[key], float) and np.isfinite(metrics[key]), key
+        assert 0 <= metrics["saturation_fraction"] <= 1
+        assert 0 < metrics["rms_tracking_error"] <= metrics["max_abs_tracking_error"]
+        # a steps scenario has no temperature phases
+        assert not {"rms_room", "rms_heating", "rms_cooling"} & set(metrics)
+
+    def test_summary_on_stderr(self, steps_run):
+        stderr = steps_run["result"].stderr
+        assert f"adaptive controller, steps, {ROWS} steps of 0.0005 s" in stderr
+        for key in METRIC_KEYS | {"steady_state_band"}:
+            assert key in stderr
+        assert "{" not in stderr
+        assert "Traceback" not in stderr
+
+    def test_csv_header(self, steps_run, model):
+        header = steps_run["text"].splitlines()[0]
+        assert header == ",".join([BASE_HEADER] + weight_names(model["document"]))
+        # N = 5, L = 3: p_hat_0..p_hat_5, w_hat_-3..w_hat_3
+        assert header.endswith(",p_hat_0,p_hat_1,p_hat_2,p_hat_3,p_hat_4,p_hat_5,"
+                               "w_hat_-3,w_hat_-2,w_hat_-1,w_hat_0,w_hat_1,w_hat_2,w_hat_3")
+
+    def test_csv_rows_and_time(self, steps_run):
+        frame = steps_run["frame"]
+        assert len(frame) == ROWS
+        assert frame["time"].iloc[0] == 0.0
+        assert np.allclose(np.diff(frame["time"]), DT, rtol=0, atol=1e-12)
+        assert np.isfinite(frame.to_numpy()).all()
+
+    def test_run_starts_at_the_identified_model(self, steps_run, model):
+        first = steps_run["frame"].iloc[0]
+        document = model["document"]
+        assert first["sigma_hat"] == pytest.approx(document["offset"], rel=1e-12)
+        names = weight_names(document)
+        expected = document["play"]["weights"] + document["deadzone"]["weights"]
+        assert [first[name] for name in names] == pytest.approx(expected, rel=1e-12)
+        assert first["temperature"] == 22.0
+        # steps: the reference is the first level
+        assert first["reference"] == 250.0
+
+    def test_metrics_match_the_csv(self, steps_run):
+        frame = steps_run["frame"]
+        metrics = json.loads(steps_run["result"].stdout)["metrics"]
+        error = frame["position_true"] - frame["desired"]
+        assert metrics["rms_tracking_error"] == pytest.approx(np.sqrt(np.mean(error**2)))
+        assert metrics["max_abs_tracking_error"] == pytest.approx(np.max(np.abs(error)))
+
+    def test_csv_on_stdout(self, model, steps_run):
+        result = invoke("simulate", "-m", model["path"], "-o", "-", "--duration", DURATION)
+        assert_ok(result)
+        assert result.stdout.splitlines()[0] == steps_run["text"].splitlines()[0]
+        frame = pd.read_csv(io.StringIO(result.stdout))
+        pd.testing.assert_frame_equal(frame, steps_run["frame"])
+        assert "adaptive controller, steps" in result.stderr
+        assert not (Path.cwd() / "-").exists()
+
+    def test_json_without_output_file(self, model):
+        result = invoke("simulate", "-m", model["path"], "--json", "-q", "--duration", 0.5)
+        assert_ok(result)
+        summary = json.loads(result.stdout)
+        assert summary["output"] is None
+        assert METRIC_KEYS <= set(summary["metrics"])
+        assert result.stderr == ""
+
+    def test_sines_has_room_phase(self, model):
+        result = invoke("simulate", "-m", model["path"], "--scenario", "sines", "--duration", 5,
+                        "--json", "-q")
+        assert_ok(result)
+        metrics = json.loads(result.stdout)["metrics"]
+        assert METRIC_KEYS <= set(metrics)
+        assert "steady_state_band" not in metrics
+        assert isinstance(metrics["rms_room"], float) and metrics["rms_room"] > 0
+        # 5 s all at room temperature (the preset heats from 80 s): the whole run is the room phase
+        assert metrics["rms_room"] == pytest.approx(metrics["rms_tracking_error"])
+
+    def test_sines_with_heating_and_cooling(self, model, sines_config, out):
+        result = invoke("simulate", "-m", model["path"], "--scenario", "sines", "-c", sines_config,
+                        "--duration", 5, "--json", "-q", "-o", out / "sines.csv")
+        assert_ok(result)
+        metrics = json.loads(result.stdout)["metrics"]
+        for key in ("rms_room", "rms_heating", "rms_cooling"):
+            assert isinstance(metrics[key], float) and np.isfinite(metrics[key]) and metrics[key] > 0
+        frame = pd.read_csv(out / "sines.csv")
+        assert len(frame) == int(round(5 / DT))
+        temperature = frame.set_index("time")["temperature"]
+        assert temperature.iloc[0] == 22.0
+        assert temperature.max() == pytest.approx(40.0, abs=0.02)
+        assert temperature.idxmax() == pytest.approx(3.0, abs=2 * DT)
+        # sum of sinusoids around 300 um, not steps
+        assert frame["reference"].nunique() > 1000
+
+    def test_no_adapt_freezes_every_estimate(self, model, out):
+        frame = simulate_csv(model, out / "fixed.csv", "--no-adapt")
+        assert len(frame) == ROWS
+        for name in ESTIMATES + tuple(weight_names(model["document"])):
+            assert frame[name].nunique() == 1, name
+        document = model["document"]
+        assert frame["sigma_hat"].iloc[0] == pytest.approx(document["offset"], rel=1e-12)
+
+    def test_adaptive_run_changes_the_estimates(self, steps_run, model):
+        frame = steps_run["frame"]
+        for name in ("sigma_hat", "lambda_hat", "b_U"):
+            assert frame[name].nunique() > 1, name
+        names = weight_names(model["document"])
+        assert any(frame[name].nunique() > 1 for name in names if name.startswith("p_hat"))
+        assert any(frame[name].nunique() > 1 for name in names if name.startswith("w_hat"))
+
+    def test_no_adapt_summary(self, model):
+        result = invoke("simulate", "-m", model["path"], "--no-adapt", "--duration", 0.5)
+        assert_ok(result)
+        assert "fixed compensator controller, steps" in result.stderr
+        assert result.stdout == ""
+
+    def test_same_seed_same_csv(self, model, steps_run, out):
+        simulate_csv(model, out / "seed0.csv", "--seed", 0)
+        # seed 0 is the default
+        assert (out / "seed0.csv").read_bytes() == steps_run["path"].read_bytes()
+        simulate_csv(model, out / "seed7a.csv", "--seed", 7)
+        simulate_csv(model, out / "seed7b.csv", "--seed", 7)
+        assert (out / "seed7a.csv").read_bytes() == (out / "seed7b.csv").read_bytes()
+
+    def test_different_seeds_different_noise(self, model, steps_run, out):
+        other = simulate_csv(model, out / "seed1.csv", "--seed", 1)
+        base = steps_run["frame"]
+        assert (other["position"] != base["position"]).mean() > 0.99
+        # the reference does not depend on the seed
+        assert other["reference"].equals(base["reference"])
+
+    def test_record_every(self, model, steps_run, out):
+        frame = simulate_csv(model, out / "every10.csv", "--record-every", 10)
+        assert len(frame) == ROWS // 10
+        assert np.allclose(np.diff(frame["time"]), 10 * DT, rtol=0, atol=1e-12)
+        # the same run, recorded one step in ten
+        full = steps_run["frame"].iloc[::10].reset_index(drop=True)
+        np.testing.assert_allclose(frame.to_numpy(), full.to_numpy(), rtol=1e-12, atol=1e-12)
+
+    def test_record_every_summary_counts_the_steps_simulated(self, model, out):
+        # 3.0005 s = 6001 steps, recorded 601 rows
+        result = invoke("simulate", "-m", model["path"], "--duration", 3.0005,
+                        "--record-every", 10, "-o", out / "every10.csv")
+        assert_ok(result)
+        assert len(pd.read_csv(out / "every10.csv")) == 601
+        assert "6001 steps of 0.0005 s" in result.stderr
+
+    def test_reference_file(self, model, reference_file, out):
+        frame = simulate_csv(model, out / "ref.csv", "--reference", reference_file["path"])
+        given = reference_file["frame"]
+        # the file's span (0 .. 1.99 s) on the controller's grid
+        assert len(frame) == int(round(1.99 / DT)) + 1
+        assert frame["time"].iloc[-1] == pytest.approx(1.99)
+        expected = np.interp(frame["time"], given["time"], given["reference"])
+        np.testing.assert_allclose(frame["reference"], expected, rtol=0, atol=1e-9)
+        # the file's samples themselves are on the grid
+        on_grid = frame.iloc[::20].reset_index(drop=True)
+        np.testing.assert_allclose(on_grid["reference"], given["reference"], rtol=0, atol=1e-9)
+
+    def test_reference_file_json_and_summary(self, model, reference_file):
+        result = invoke("simulate", "-m", model["path"], "--reference", reference_file["path"],
+                        "--json")
+        assert_ok(result)
+        metrics = json.loads(result.stdout)["metrics"]
+        assert METRIC_KEYS <= set(metrics)
+        # not the steps scenario's reference: no steady-state band
+        assert "steady_state_band" not in metrics
+        assert f"adaptive controller, {reference_file['path']}, 3981 steps" in result.stderr
+
+    def test_reference_column(self, model, reference_file, out):
+        frame = simulate_csv(model, out / "ramp.csv", "--reference", reference_file["path"],
+                             "--reference-column", "ramp")
+        given = reference_file["frame"]
+        expected = np.interp(frame["time"], given["time"], given["ramp"])
+        np.testing.assert_allclose(frame["reference"], expected, rtol=0, atol=1e-9)
+
+    def test_reference_file_with_duration(self, model, reference_file, out):
+        frame = simulate_csv(model, out / "ref1s.csv", "--reference", reference_file["path"],
+                             "--duration", 1)
+        assert len(frame) == int(round(1 / DT))
+        assert frame["time"].iloc[-1] < 1.0
+
+    def test_missing_reference_column(self, model, reference_file, out):
+        result = invoke("simulate", "-m", model["path"], "--reference", reference_file["path"],
+                        "--reference-column", "nope", "-o", out / "x.csv")
+        line = assert_data_error(result)
+        assert "'nope'" in line
+        assert listing(out) == {}
+
+    def test_config_overrides_a_controller_gain_and_dt(self, model, out, tmp_path):
+        config = tmp_path / "controller.toml"
+        config.write_text("[controller]\nlambda_initial_per_s = 300.0\ndt_s = 2e-4\n")
+        frame = simulate_csv(model, out / "c.csv", "-c", config)
+        assert frame["lambda_hat"].iloc[0] == 300.0
+        assert len(frame) == int(round(DURATION / 2e-4))
+        assert np.allclose(np.diff(frame["time"]), 2e-4, rtol=0, atol=1e-12)
+
+    def test_gain_from_config_changes_the_run(self, model, steps_run, out, tmp_path):
+        config = tmp_path / "k.toml"
+        config.write_text("[controller]\nk_per_s = 10\n")
+        frame = simulate_csv(model, out / "k.csv", "-c", config)
+        assert len(frame) == ROWS
+        assert not np.allclose(frame["current"], steps_run["frame"]["current"])
+
+    def test_dt_flag(self, model, out):
+        frame = simulate_csv(model, out / "dt.csv", "--dt", 6e-4)
+        assert len(frame) == int(round(DURATION / 6e-4))
+        assert np.allclose(np.diff(frame["time"]), 6e-4, rtol=0, atol=1e-12)
+
+    def test_dt_flag_overrides_the_config_file(self, model, out, tmp_path):
+        config = tmp_path / "dt.toml"
+        config.write_text("[controller]\ndt_s = 2e-4\nlambda_initial_per_s = 300.0\n")
+        frame = simulate_csv(model, out / "dt.csv", "-c", config, "--dt", 6e-4)
+        assert len(frame) == int(round(DURATION / 6e-4))
+        assert frame["lambda_hat"].iloc[0] == 300.0  # the rest of the file still applies
+
+
+# ----------------------------------------------------------------------------- replay
+class TestReplay:
+    def test_replay_reproduces_the_current(self, model, steps_run, out):
+        result = invoke("replay", steps_run["path"], "-m", model["path"], "--json",
+                        "-o", out / "replay.csv")
+        assert_ok(result)
+        summary = json.loads(result.stdout)
+        assert set(summary) == {"metrics", "output"}
+        assert summary["output"] == str(out / "replay.csv")
+        metrics = summary["metrics"]
+        assert METRIC_KEYS | {"max_abs_current_difference_a"} <= set(metrics)
+        assert metrics["max_abs_current_difference_a"] <= 1e-9
+        assert f"replayed {steps_run['path']}" in result.stderr
+        assert "max_abs_current_difference_a" in result.stderr
+        assert "{" not in result.stderr
+
+    def test_replay_csv(self, model, steps_run, out):
+        result = invoke("replay", steps_run["path"], "-m", model["path"], "-q",
+                        "-o", out / "replay.csv")
+        assert_ok(result)
+        assert result.stdout == "" and result.stderr == ""
+        frame = pd.read_csv(out / "replay.csv")
+        run = steps_run["frame"]
+        assert len(frame) == len(run)
+        assert {"time", "reference", "desired", "position", "current", "u", "e_F",
+                "recorded_current", "current_difference", *ESTIMATES} <= set(frame.columns)
+        assert set(weight_names(model["document"])) <= set(frame.columns)
+        np.testing.assert_array_equal(frame["recorded_current"], run["current"])
+        assert np.max(np.abs(frame["current_difference"])) <= 1e-9
+        np.testing.assert_allclose(frame["current"], run["current"], rtol=0, atol=1e-9)
+        np.testing.assert_allclose(frame["sigma_hat"], run["sigma_hat"], rtol=1e-9, atol=1e-9)
+        np.testing.assert_allclose(frame["desired"], run["desired"], rtol=1e-12, atol=1e-9)
+
+    def test_replay_without_a_current_column(self, model, steps_run, out):
+        path = out / "no_current.csv"
+        steps_run["frame"].drop(columns=["current"]).to_csv(path, index=False)
+        result = invoke("replay", path, "-m", model["path"], "--json", "-o", out / "replay.csv")
+        assert_ok(result)
+        metrics = json.loads(result.stdout)["metrics"]
+        assert METRIC_KEYS <= set(metrics)
+        assert "max_abs_current_difference_a" not in metrics
+        assert "max_abs_current_difference_a" not in result.stderr
+        frame = pd.read_csv(out / "replay.csv")
+        assert "current" in frame.columns
+        assert not {"recorded_current", "current_difference"} & set(frame.columns)
+        np.testing.assert_allclose(frame["current"], steps_run["frame"]["current"],
+                                   rtol=0, atol=1e-9)
+
+    def test_replay_from_stdin(self, model, steps_run):
+        file_result = invoke("replay", steps_run["path"], "-m", model["path"], "--json", "-q")
+        assert_ok(file_result)
+        result = invoke("replay", "-", "-m", model["path"], "--json", input=steps_run["text"])
+        assert_ok(result)
+        summary = json.loads(result.stdout)
+        assert summary["output"] is None
+        assert summary["metrics"] == json.loads(file_result.stdout)["metrics"]
+        assert summary["metrics"]["max_abs_current_difference_a"] <= 1e-9
+        assert "replayed <stdin>" in result.stderr
+
+    def test_closed_loop(self, model, steps_run, out):
+        result = invoke("replay", steps_run["path"], "-m", model["path"], "--closed-loop",
+                        "--json", "-o", out / "closed.csv")
+        assert_ok(result)
+        summary = json.loads(result.stdout)
+        assert set(summary) == {"metrics", "output"}
+        assert summary["output"] == str(out / "closed.csv")
+        assert set(summary["metrics"]) == {"recorded", "simulated"}
+        recorded, simulated = summary["metrics"]["recorded"], summary["metrics"]["simulated"]
+        assert {"rms_tracking_error", "max_abs_tracking_error"} <= set(recorded)
+        assert METRIC_KEYS <= set(simulated)
+        for value in list(recorded.values()) + list(simulated.values()):
+            assert np.isfinite(value)
+        # the record was made by the same simulated actuator, seed and gains: the re-run
+        # tracks as the record did
+        assert simulated["rms_tracking_error"] == pytest.approx(recorded["rms_tracking_error"],
+                                                                rel=1e-6)
+        frame = pd.read_csv(out / "closed.csv")
+        assert len(frame) == len(steps_run["frame"])
+        assert frame.columns.tolist() == steps_run["frame"].columns.tolist()
+        assert "recorded run" in result.stderr
+        assert "re-run on the simulated actuator" in result.stderr
+
+    def test_json_with_csv_on_stdout_is_a_usage_error(self, model, steps_run):
+        result = invoke("replay", steps_run["path"], "-m", model["path"], "--json", "-o", "-")
+        assert_usage_error(result, "--json", "would both write to stdout")
+
+    def test_csv_on_stdout(self, model, steps_run):
+        result = invoke("replay", steps_run["path"], "-m", model["path"], "-o", "-", "-q")
+        assert_ok(result)
+        frame = pd.read_csv(io.StringIO(result.stdout))
+        assert len(frame) == ROWS
+        assert np.max(np.abs(frame["current_difference"])) <= 1e-9
+        assert result.stderr == ""
+
+
+# ----------------------------------------------------------------------------- bad input
+@pytest.fixture(scope="module")
+def bad_files(workdir, model, steps_run):
+    folder = workdir / "bad"
+    folder.mkdir()
+    document = dict(model["document"], schema="msmatool.mpim/2")
+    (folder / "schema.json").write_text(json.dumps(document))
+    (folder / "one_sample.csv").write_text("time,reference\n0,250\n")
+    configs = {
+        "alpha0.toml": "[controller]\nalpha_per_s = 0\n",
+        "lambda_min.toml": "[controller]\nlambda_min_per_s = -1\n",
+        "unknown.toml": "[controller]\nalpha = 150.0\n",
+        "dt_large.toml": "[controller]\ndt_s = 1e-3\n",  # dt alpha = 0.15 > 0.1
+        "negative_seed.toml": "[simulate]\nseed = -3\n",
+    }
+    for name, text in configs.items():
+        (folder / name).write_text(text)
+    run = steps_run["frame"].iloc[:200]
+    run.drop(columns=["reference"]).to_csv(folder / "no_reference.csv", index=False)
+    run.drop(columns=["position"]).to_csv(folder / "no_position.csv", index=False)
+    return folder
+
+
+BAD_INPUTS = [
+    # id, arguments ({model}, {run}, {bad} are filled in), what the one error line says
+    ("unknown-scenario", ["simulate", "-m", "{model}", "--scenario", "ramps"],
+     "Error: unknown scenario 'ramps' (choose from steps, sines)"),
+    ("wrong-schema", ["simulate", "-m", "{bad}/schema.json"],
+     "unsupported schema 'msmatool.mpim/2'"),
+    ("one-sample-reference", ["simulate", "-m", "{model}", "--reference", "{bad}/one_sample.csv"],
+     "at least two samples"),
+    ("dt-zero", ["simulate", "-m", "{model}", "--dt", "0"],
+     "Error: controller dt_s must be > 0, got 0.0"),
+    ("dt-negative", ["simulate", "-m", "{model}", "--dt", "-1"],
+     "Error: controller dt_s must be > 0, got -1.0"),
+    ("alpha-zero", ["simulate", "-m", "{model}", "-c", "{bad}/alpha0.toml"],
+     "Error: controller alpha_per_s must be > 0, got 0"),
+    ("lambda-min-negative", ["simulate", "-m", "{model}", "-c", "{bad}/lambda_min.toml"],
+     "Error: controller lambda_min_per_s must be > 0, got -1"),
+    ("unknown-controller-key", ["simulate", "-m", "{model}", "-c", "{bad}/unknown.toml"],
+     "unknown key 'alpha' in [controller]"),
+    ("dt-too-large-for-alpha", ["simulate", "-m", "{model}", "-c", "{bad}/dt_large.toml"],
+     "need dt alpha <= 0.1"),
+    ("replay-without-reference", ["replay", "{bad}/no_reference.csv", "-m", "{model}"],
+     "no column 'reference'"),
+    ("replay-without-position", ["replay", "{bad}/no_position.csv", "-m", "{model}"],
+     "no column 'position'"),
+    ("replay-wrong-schema", ["replay", "{run}", "-m", "{bad}/schema.json"],
+     "unsupported schema 'msmatool.mpim/2'"),
+    ("replay-alpha-zero", ["replay", "{run}", "-m", "{model}", "-c", "{bad}/alpha0.toml"],
+     "Error: controller alpha_per_s must be > 0, got 0"),
+    ("record-every-zero", ["simulate", "-m", "{model}", "--record-every", "0"],
+     "record_every must be an integer >= 1"),
+    ("missing-model", ["simulate", "-m", "{bad}/nope.json"], "no such model file"),
+]
+
+
+def _fill(arguments, model, steps_run, bad_files):
+    values = {"model": model["path"], "run": steps_run["path"], "bad": bad_files}
+    return [a.format(**values) for a in arguments]
+
+
+@pytest.mark.parametrize("arguments, message", [case[1:] for case in BAD_INPUTS],
+                         ids=[case[0] for case in BAD_INPUTS])
+def test_bad_input_writes_nothing(arguments, message, model, steps_run, bad_files, out):
+    args = _fill(arguments, model, steps_run, bad_files)
+    if args[0] == "simulate":
+        args += ["--duration", "0.5"]
+    result = invoke(*args, "-o", out / "new.csv", "--json")
+    line = assert_data_error(result)
+    assert message in line, line
+    assert listing(out) == {}  # no output file, no temporary file left behind
+
+
+@pytest.mark.parametrize("arguments, message", [case[1:] for case in BAD_INPUTS],
+                         ids=[case[0] for case in BAD_INPUTS])
+def test_bad_input_leaves_an_existing_file_untouched(arguments, message, model, steps_run,
+                                                     bad_files, out):
+    (out / "kept.csv").write_bytes(SENTINEL)
+    args = _fill(arguments, model, steps_run, bad_files)
+    if args[0] == "simulate":
+        args += ["--duration", "0.5"]
+    result = invoke(*args, "-o", out / "kept.csv")
+    line = assert_data_error(result)
+    assert message in line, line
+    assert listing(out) == {"kept.csv": SENTINEL}
+
+
+def test_simulate_json_with_csv_on_stdout_is_a_usage_error(model):
+    result = invoke("simulate", "-m", model["path"], "--json", "-o", "-")
+    assert_usage_error(result, "--json", "would both write to stdout")
+
+
+def test_missing_output_folder_fails_before_the_run(model, out):
+    target = out / "nowhere" / "run.csv"
+    result = invoke("simulate", "-m", model["path"], "-o", target, "--duration", 0.5)
+    assert_data_error(result, f"{target}: the folder {target.parent} does not exist")
+
+
+@pytest.mark.parametrize("flags", [["--seed", "-1"], ["-c", "{bad}/negative_seed.toml"]],
+                         ids=["flag", "config"])
+def test_negative_seed(flags, model, steps_run, bad_files, out):
+    args = _fill(["simulate", "-m", "{model}", "--duration", "0.5", *flags], model, steps_run,
+                 bad_files)
+    result = invoke(*args, "-o", out / "run.csv")
+    line = assert_data_error(result)
+    assert "seed" in line
+    assert listing(out) == {}
+
+
+# ----------------------------------------------------------------------------- divergence
+@pytest.fixture(scope="module")
+def divergent_config(workdir):
+    path = workdir / "divergent.toml"
+    path.write_text("[controller]\nbeta_per_s = 1e12\n")  # an absurd offset adaptation rate
+    return path
+
+
+class TestDivergence:
+    def test_simulate_diverges_cleanly(self, model, divergent_config, out):
+        result = invoke("simulate", "-m", model["path"], "-c", divergent_config, "--duration",
+                        DURATION, "-o", out / "run.csv", "--json", "-q")
+        assert result.exit_code == 1, (result.stdout, result.stderr, repr(result.exception))
+        assert isinstance(result.exception, SystemExit), repr(result.exception)
+        assert "Traceback" not in result.stderr
+        assert result.stdout == ""
+        assert result.stderr.startswith("Error: the loop diverged at t = ")
+        assert re.match(r"Error: the loop diverged at t = [0-9.e+-]+ s \(sigma_hat = ",
+                        result.stderr)
+        assert "lambda_hat = " in result.stderr
+        assert result.stderr.count("Error: ") == 1
+        assert listing(out) == {}
+
+    def test_divergence_leaves_an_existing_file_untouched(self, model, divergent_config, out):
+        (out / "run.csv").write_bytes(SENTINEL)
+        result = invoke("simulate", "-m", model["path"], "-c", divergent_config, "--duration",
+                        DURATION, "-o", out / "run.csv", "-q")
+        assert result.exit_code == 1
+        assert result.stderr.startswith("Error: the loop diverged at t = ")
+        assert listing(out) == {"run.csv": SENTINEL}
+
+    def test_simulate_divergence_is_one_line(self, model, divergent_config, out):
+        result = invoke("simulate", "-m", model["path"], "-c", divergent_config, "--duration",
+                        DURATION, "-o", out / "run.csv", "-q")
+        line = assert_data_error(result)
+        assert line.startswith("Error: the loop diverged at t = ")
+        assert "sigma_hat = " in line and "lambda_hat = " in line
+
+    def test_replay_diverges_cleanly(self, model, steps_run, divergent_config, out):
+        result = invoke("replay", steps_run["path"], "-m", model["path"], "-c", divergent_config,
+                        "-o", out / "replay.csv", "--json", "-q")
+        assert result.exit_code == 1, (result.stdout, result.stderr, repr(result.exception))
+        assert isinstance(result.exception, SystemExit)
+        assert "Traceback" not in result.stderr
+        assert result.stdout == ""
+        assert result.stderr.startswith("Error: the loop diverged at t = ")
+        assert "sigma_hat = " in result.stderr and "lambda_hat = " in result.stderr
+        assert listing(out) == {}
