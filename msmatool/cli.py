@@ -672,6 +672,41 @@ def replay(
         _emit(_json({"metrics": metrics, "output": path}) + "\n", None)
 
 
+# ----------------------------------------------------------------------------- export-c
+@app.command("export-c")
+@_handle_errors
+def export_c(
+    model_file: Annotated[str, typer.Argument(metavar="MODEL", help="Model file (JSON).")],
+    output_dir: Annotated[str, typer.Option(
+        "--output-dir", "-o", help="Folder for msma_model.h and msma_model.c (created).")],
+    config: ConfigFile = None,
+    no_adapt: NoAdapt = False,
+    quiet: Quiet = False,
+):
+    """Dependency-free C99 of the model, its inverse and the controller step, for firmware."""
+    import hashlib
+
+    from msmatool.codegen.c import generate_c
+    from msmatool.formats.atomic import write_atomic
+    from msmatool.formats.modelfile import read_model
+
+    folder = Path(output_dir)
+    if folder.exists() and not folder.is_dir():
+        raise DataError(f"{output_dir}: exists and is not a folder")
+    document = read_model(model_file)
+    _, gains, _, _ = _control_configuration(config, None, None, {})
+    sha256 = hashlib.sha256(Path(model_file).read_bytes()).hexdigest()
+    # both files are rendered before either is written
+    files = generate_c(document, gains, sha256, adapt=not no_adapt,
+                       lambda_initial_per_s=_lambda_from(document))
+    folder.mkdir(parents=True, exist_ok=True)
+    for name, text in files.items():
+        write_atomic(folder / name, text)
+    if not quiet:
+        typer.echo(f"wrote {folder / 'msma_model.h'} and {folder / 'msma_model.c'} "
+                   f"(dt = {gains.dt_s:g} s, model SHA-256 {sha256[:12]}…)", err=True)
+
+
 # ----------------------------------------------------------------------------- demo
 @app.command()
 @_handle_errors
