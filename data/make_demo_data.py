@@ -18,6 +18,7 @@ from msmatool.control.plant import PlantSettings, SimulatedActuator
 from msmatool.formats.tables import csv_text
 
 RATE_HZ = 500.0
+STEP_RATE_HZ = 2000.0  # fast enough to resolve the 4 ms time constant
 HERE = Path(__file__).resolve().parent
 
 
@@ -36,6 +37,12 @@ def validation_current(time, rng):
     turning = np.concatenate([[0.0], rng.uniform(-1.0, 1.0, 24) * np.linspace(1.0, 2.0, 24)[::-1]])
     knots = np.linspace(time[0], time[-1], turning.size)
     return np.interp(time, knots, turning)
+
+
+def step_current(time):
+    """Current steps between levels in ±2 A, one per second (for `msmatool dynamics`)."""
+    levels = np.array([0.0, 1.2, -0.8, 0.5, 1.8, -1.5, 0.2, -0.3])
+    return levels[np.minimum((time // 1.0).astype(int), levels.size - 1)]
 
 
 def desired_displacement(time):
@@ -58,6 +65,12 @@ def generate(folder: Path = HERE) -> dict:
     time = np.arange(int(20 * RATE_HZ)) / RATE_HZ
     record = plant.open_loop(time, validation_current(time, rng), seed=2)
     files["msma_validation.csv"] = csv_text(
+        {"time [s]": time, "current [A]": record.current, "displacement [um]": record.measured}
+    )
+
+    time = np.arange(int(8 * STEP_RATE_HZ)) / STEP_RATE_HZ
+    record = plant.open_loop(time, step_current(time), seed=4)
+    files["msma_steps.csv"] = csv_text(
         {"time [s]": time, "current [A]": record.current, "displacement [um]": record.measured}
     )
 

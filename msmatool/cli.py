@@ -672,6 +672,108 @@ def replay(
         _emit(_json({"metrics": metrics, "output": path}) + "\n", None)
 
 
+# ----------------------------------------------------------------------------- dynamics
+@app.command()
+@_handle_errors
+def dynamics(
+    step_log: Annotated[str, typer.Argument(metavar="STEP_LOG",
+                                            help="Step-response log (current steps) or -.")],
+    model_file: ModelOption,
+    output_file: Annotated[Optional[str], typer.Option(
+        "--output-file", "-o", help="Model file to write with the dynamics block (- for stdout).")] = None,
+    warmup: Annotated[Optional[str], typer.Option(
+        "--warmup", help="Seconds at the start left out of the fit.")] = None,
+    input_column: InputColumn = None,
+    output_column: OutputColumn = None,
+    time_column: TimeColumn = None,
+    rate: Rate = None,
+    nan: NanPolicy = None,
+    resample: Resample = None,
+    as_json: JsonFlag = False,
+    quiet: Quiet = False,
+):
+    """Identify lambda* of P(s) = lambda*/(s + lambda*) from a step response, given the model."""
+    from msmatool.control.dynamics import estimate_bandwidth
+    from msmatool.formats.modelfile import read_model
+
+    if as_json and output_file == "-":
+        raise typer.BadParameter("--json and -o - would both write to stdout", param_hint="--json")
+    _check_output_folder(output_file)
+    document = read_model(model_file)
+    signals = _read_signals(
+        step_log,
+        {"input": input_column or "current", "output": output_column or "displacement"},
+        time_column, rate, nan, resample,
+    )
+    _warn(signals.warnings, quiet)
+    _check_units("input", signals.units["input"], document.units["input"], signals.source)
+    _check_units("output", signals.units["output"], document.units["output"], signals.source)
+    fit = estimate_bandwidth(document.model, signals.time, signals.values["input"],
+                             signals.values["output"], warmup_s=_seconds_or_auto(warmup) or 0.0)
+    block = {"lambda": fit.lambda_per_s, "unit": "1/s", "source": signals.source,
+             "input_sha256": signals.sha256,
+             "fit": {k: v for k, v in fit.to_dict().items() if k != "lambda_per_s"}}
+    extra = dict(document.extra)
+    extra["dynamics"] = block
+    updated = replace(document, extra=extra)
+    if output_file is not None:
+        _emit(updated.to_json(), output_file)
+    if not quiet:
+        typer.echo(
+            f"lambda* = {fit.lambda_per_s:.4g} 1/s (time constant {1e3 / fit.lambda_per_s:.3g} ms) "
+            f"from {signals.source}: rms error {fit.rms_error:.4g} {document.units['output']} "
+            f"with dynamics, {fit.rms_error_static:.4g} without", err=True)
+        if output_file is None:
+            typer.echo("model not saved: give -o FILE to write it with the dynamics block", err=True)
+    if as_json:
+        _emit(_json({"lambda": fit.lambda_per_s, "unit": "1/s", "fit": block["fit"],
+                     "model": None if output_file in (None, "-") else output_file}) + "\n", None)
+
+
+# ----------------------------------------------------------------------------- tune
+@app.command()
+@_handle_errors
+def tune(
+    model_file: ModelOption,
+    output_file: Annotated[str, typer.Option(
+        "--output-file", "-o", help="TOML file of the tuned [controller] gains.")],
+    config: ConfigFile = None,
+    scenario: Annotated[Optional[str], typer.Option(
+        "--scenario", help="Tune on this scenario only (steps or sines). [default: both]")] = None,
+    budget: Annotated[Optional[int], typer.Option("--budget", help="Candidates to evaluate.")] = None,
+    seed: Annotated[Optional[int], typer.Option("--seed", help="Seed of the search.")] = None,
+    jobs: Annotated[Optional[int], typer.Option("--jobs", help="Worker processes.")] = None,
+    as_json: JsonFlag = False,
+    quiet: Quiet = False,
+):
+    """Search the controller gains that minimise tracking error on the simulated actuator."""
+    from msmatool.control.tune import tune as run_tune
+    from msmatool.formats.config import gains_toml, load_config, scenario_settings, tune_settings
+    from msmatool.formats.modelfile import read_model
+
+    if output_file == "-" and as_json:
+        raise typer.BadParameter("--json and -o - would both write to stdout", param_hint="--json")
+    _check_output_folder(output_file)
+    document = read_model(model_file)
+    configuration, gains, plant, _ = _control_configuration(config, None, None, {})
+    settings = tune_settings(configuration, budget=budget, seed=seed, jobs=jobs)
+    names = [scenario] if scenario is not None else list(configuration["tune"]["scenarios"])
+    scenarios = [scenario_settings(load_config(config, name)) for name in names]
+    with _Progress("tune", quiet) as progress:
+        result = run_tune(document.model, gains, scenarios, plant, settings, progress)
+    _emit(gains_toml(result.gains, {"cost": result.cost, "default_cost": result.default_cost,
+                                    "scenarios": names, "model": model_file,
+                                    "budget": settings.budget, "seed": settings.seed}),
+          output_file)
+    if not quiet:
+        typer.echo(f"tuned over {', '.join(names)} with {settings.budget} candidates: cost "
+                   f"{result.cost:.4g} (default gains {result.default_cost:.4g})", err=True)
+        for name, value in result.to_dict()["gains"].items():
+            typer.echo(f"  {name} = {value:.4g}", err=True)
+    if as_json:
+        _emit(_json(result.to_dict()) + "\n", None)
+
+
 # ----------------------------------------------------------------------------- export-c
 @app.command("export-c")
 @_handle_errors

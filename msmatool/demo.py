@@ -32,7 +32,8 @@ from msmatool.formats.tables import csv_text
 from msmatool.hysteresis.evaluate import evaluate_model
 from msmatool.hysteresis.identify import identify
 
-DEMO_FILES = ("msma_openloop.csv", "msma_validation.csv", "desired_trajectory.csv")
+DEMO_FILES = ("msma_openloop.csv", "msma_validation.csv", "msma_steps.csv",
+              "desired_trajectory.csv")
 
 
 def demo_data_path(name: str) -> Path:

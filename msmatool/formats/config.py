@@ -75,7 +75,10 @@ def load_config(path: Optional[str], scenario: Optional[str] = None) -> dict:
                     f"{path}: [{section}] {key} = {value!r} has the wrong type "
                     f"(expected a value like {default!r})"
                 )
-            merged[section][key] = value
+            if isinstance(default, dict) and isinstance(value, dict):
+                merged[section][key] = {**default, **value}  # a sub-table overrides key by key
+            else:
+                merged[section][key] = value
     return merged
 
 
@@ -142,3 +145,29 @@ def scenario_settings(configuration: dict):
     from msmatool.control.scenarios import Scenario
 
     return _build("scenario", Scenario, configuration["scenario"])
+
+
+def tune_settings(configuration: dict, budget=None, seed=None, jobs=None):
+    """TuneSettings from the merged ``[tune]`` section (flags given override it)."""
+    from msmatool.control.tune import TuneSettings
+
+    section = {k: v for k, v in configuration["tune"].items() if k != "scenarios"}
+    for key, value in (("budget", budget), ("seed", seed), ("jobs", jobs)):
+        if value is not None:
+            section[key] = value
+    return _build("tune", TuneSettings, section)
+
+
+def gains_toml(gains, note: dict) -> str:
+    """A ``[controller]`` TOML section of every gain, which ``simulate -c`` accepts.
+
+    ``note`` (cost, scenarios, ...) goes into comments at the top.
+    """
+    from dataclasses import asdict
+
+    lines = ["# Controller gains tuned by msmatool tune."]
+    lines += [f"# {key}: {value}" for key, value in note.items()]
+    lines += ["", "[controller]"]
+    for key, value in asdict(gains).items():
+        lines.append(f"{key} = {float(value)!r}")
+    return "\n".join(lines) + "\n"
