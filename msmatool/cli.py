@@ -774,6 +774,88 @@ def tune(
         _emit(_json(result.to_dict()) + "\n", None)
 
 
+# ----------------------------------------------------------------------------- report
+class ReportFormat(str, Enum):
+    html = "html"
+    md = "md"
+    json = "json"
+
+
+@app.command()
+@_handle_errors
+def report(
+    inputs: Annotated[Optional[list[str]], typer.Argument(
+        metavar="[MODEL.json] [LOG] [RUN.csv]...",
+        help="Model files (.json); after a model, the lab log it was identified from; run CSVs "
+        "written by simulate or replay (columns reference, desired, position, current).")] = None,
+    output_file: Annotated[Optional[str], typer.Option(
+        "--output-file", "-o", help="Report file to write [default: stdout].")] = None,
+    output_format: Annotated[ReportFormat, typer.Option(
+        "--format", help="html (one self-contained page), md or json.")] = ReportFormat.html,
+    figures: Annotated[Optional[str], typer.Option(
+        "--figures", help="Also write every figure as a PNG file into this folder.")] = None,
+    title: Annotated[str, typer.Option("--title", help="Title of the report.")] = "msmatool report",
+    config: ConfigFile = None,
+    quiet: Quiet = False,
+):
+    """A report with the paper's figures and the metrics of models and runs."""
+    from msmatool.report.html import build_report
+
+    _check_output_folder(output_file)
+    if figures is not None and Path(figures).exists() and not Path(figures).is_dir():
+        raise DataError(f"{figures}: exists and is not a folder")
+    _, gains, _, _ = _control_configuration(config, None, None, {})
+    models, runs = _report_entries(inputs or [])
+    with _Progress("report", quiet) as progress:
+        progress("figures", 0, 1)
+        built = build_report(models, runs, title=title,
+                             current_limits=(gains.current_min_a, gains.current_max_a))
+        progress("figures", 1, 1)
+    if output_format is ReportFormat.html:
+        text = built.html()
+    elif output_format is ReportFormat.md:
+        text = built.markdown()
+    else:
+        text = _json(built.to_dict()) + "\n"
+    if figures is not None:
+        Path(figures).mkdir(parents=True, exist_ok=True)
+        written = built.write_figures(figures)
+        if not quiet:
+            typer.echo(f"wrote {len(written)} figures into {figures}", err=True)
+    _emit(text, output_file)
+    if not quiet and output_file not in (None, "-"):
+        typer.echo(f"wrote {output_file}: {len(built.figures)} figures, {len(built.tables)} tables",
+                   err=True)
+
+
+def _report_entries(paths):
+    """Models (each with the log that follows it, if any) and runs from the report's inputs."""
+    from msmatool.formats.logs import extract_signals, read_table
+    from msmatool.formats.modelfile import read_model
+    from msmatool.report.html import ModelEntry, RunEntry
+
+    models, runs = [], []
+    for path in paths:
+        if path.lower().endswith(".json"):
+            models.append(ModelEntry(name=Path(path).name, document=read_model(path)))
+            continue
+        table = read_table(path)
+        lowered = [name.lower() for name in table.names]
+        if "reference" in lowered and "position" in lowered:
+            columns = dict(zip(table.names, table.columns))
+            if "time" not in columns:
+                raise DataError(f"{path}: a run needs a 'time' column")
+            runs.append(RunEntry(name=Path(path).name, time=columns.pop("time"), columns=columns))
+            continue
+        if not models or models[-1].has_log:
+            raise DataError(f"{path}: a lab log must follow the model file it belongs to")
+        log = extract_signals(table, {"input": "current", "output": "displacement"})
+        previous = models[-1]
+        models[-1] = ModelEntry(name=previous.name, document=previous.document, time=log.time,
+                                current=log.values["input"], displacement=log.values["output"])
+    return models, runs
+
+
 # ----------------------------------------------------------------------------- export-c
 @app.command("export-c")
 @_handle_errors

@@ -7,7 +7,8 @@
    error is measured on the plant and not only through the model;
 4. run the adaptive controller with that model on the simulated actuator: scenario 1 (steps)
    and scenario 2 (heating and cooling), the latter also with the fixed compensator
-   (``run_*.csv``, every 10th step).
+   (``run_*.csv``, every 10th step);
+5. write the report of all of it (``report.html``: the paper's figures and the metrics).
 
 This module wires library calls to files; the CLI only formats what it returns.
 """
@@ -31,6 +32,7 @@ from msmatool.formats.modelfile import identified_document
 from msmatool.formats.tables import csv_text
 from msmatool.hysteresis.evaluate import evaluate_model
 from msmatool.hysteresis.identify import identify
+from msmatool.report.html import ModelEntry, RunEntry, build_report
 
 DEMO_FILES = ("msma_openloop.csv", "msma_validation.csv", "msma_steps.csv",
               "desired_trajectory.csv")
@@ -181,6 +183,7 @@ def run_demo(folder: Path, progress=None) -> DemoSummary:
     # compensator
     gains = controller_gains(configuration)
     control = {}
+    run_entries = []
     for name, adapt in (("steps", True), ("sines", True), ("sines", False)):
         report(f"simulate {name}{'' if adapt else ' (fixed)'}", 0, 1)
         scenario = scenario_settings(load_config(None, name))
@@ -189,6 +192,17 @@ def run_demo(folder: Path, progress=None) -> DemoSummary:
         label = name if adapt else f"{name}_no_adapt"
         control[label] = run.metrics
         outputs[f"run_{label}"] = (folder / f"run_{label}.csv", csv_text(run.table()))
+        run_entries.append(RunEntry.from_result(f"run_{label}.csv", run))
+
+    # and what a user looks at afterwards: the report of all of it
+    report("report", 0, 1)
+    page = build_report(
+        [ModelEntry(name="model.json", document=document, time=log.time,
+                    current=log.values["input"], displacement=log.values["output"])],
+        run_entries, title="msmatool demo",
+        current_limits=(gains.current_min_a, gains.current_max_a),
+    )
+    outputs["report"] = (folder / "report.html", page.html())
 
     for path, text in outputs.values():
         write_atomic(path, text)

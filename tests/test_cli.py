@@ -725,8 +725,10 @@ class TestDemo:
     def test_files_and_summary(self, demo_run):
         folder, result = demo_run
         assert_ok(result)
-        for name in ("model.json", "validation.csv", "compensated.csv"):
+        for name in ("model.json", "validation.csv", "compensated.csv", "report.html"):
             assert (folder / name).is_file(), name
+        page = (folder / "report.html").read_text()
+        assert page.count("<img ") >= 11 and "<table" in page
         assert json.loads((folder / "model.json").read_text())["schema"] == SCHEMA
         assert read_model(str(folder / "model.json")).model.is_invertible()
         assert (folder / "validation.csv").read_text().splitlines()[0] == PREDICT_HEADER
@@ -749,7 +751,7 @@ class TestDemo:
         assert set(summary) == {"identification", "validation", "compensation", "control", "files",
                                 "warnings"}
         assert set(summary["files"]) == {"model", "validation", "compensation", "run_steps",
-                                         "run_sines", "run_sines_no_adapt"}
+                                         "run_sines", "run_sines_no_adapt", "report"}
         for path in summary["files"].values():
             assert Path(path).is_file()
         assert summary["identification"]["fit_percent"] > 80

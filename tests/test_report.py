@@ -1,0 +1,345 @@
+"""The report layer: figures chosen from the data, the self-contained HTML page, Markdown,
+JSON and the figure files, on the demo's model, open-loop log and runs."""
+
+import base64
+import dataclasses
+import json
+import re
+import shutil
+import subprocess
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from msmatool.control.simulation import RunResult
+from msmatool.demo import demo_data_path, run_demo
+from msmatool.errors import ConfigError, DataError
+from msmatool.formats.modelfile import read_model
+from msmatool.hysteresis.metrics import fit_metrics
+from msmatool.report import ModelEntry, RunEntry, analyse_run, build_report
+from msmatool.report.html import is_step_reference, settled_mask, temperature_phases
+
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+RUNS = ("run_steps", "run_sines", "run_sines_no_adapt")
+EXPECTED_FIGURES = [
+    "fit-model", "inverse-model",
+    "steps-run_steps", "adaptation-run_steps", "current-run_steps",
+    "sines-run_sines", "adaptation-run_sines", "current-run_sines",
+    "sines-run_sines_no_adapt", "adaptation-run_sines_no_adapt", "current-run_sines_no_adapt",
+]
+EXPECTED_TABLES = ["identification", "tracking", "adaptive_vs_fixed"]
+
+
+@pytest.fixture(scope="module")
+def demo(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("report-demo")
+    summary = run_demo(folder)
+    return folder, summary
+
+
+@pytest.fixture(scope="module")
+def model_entry(demo):
+    folder, _ = demo
+    log = pd.read_csv(demo_data_path("msma_openloop.csv"))
+    return ModelEntry("model.json", read_model(str(folder / "model.json")),
+                      time=log["time [s]"].to_numpy(), current=log["current [A]"].to_numpy(),
+                      displacement=log["displacement [um]"].to_numpy())
+
+
+@pytest.fixture(scope="module")
+def tables(demo):
+    folder, _ = demo
+    return {name: pd.read_csv(folder / f"{name}.csv") for name in RUNS}
+
+
+@pytest.fixture(scope="module")
+def run_entries(tables):
+    return [RunEntry.from_table(f"{name}.csv", tables[name]) for name in RUNS]
+
+
+@pytest.fixture(scope="module")
+def report(model_entry, run_entries):
+    return build_report([model_entry], run_entries, title="Demo <report>")
+
+
+@pytest.fixture(scope="module")
+def page(report):
+    return report.html()
+
+
+def test_figures_are_chosen_from_the_data(report):
+    assert [figure.key for figure in report.figures] == EXPECTED_FIGURES
+    assert [table.key for table in report.tables] == EXPECTED_TABLES
+
+
+def test_page_embeds_every_figure_with_its_caption(report, page):
+    images = re.findall(r'<img src="data:image/png;base64,([A-Za-z0-9+/=]+)"', page)
+    assert len(images) == page.count("<img") == len(EXPECTED_FIGURES)
+    captions = re.findall(r"<figcaption>(.*?)</figcaption>", page, flags=re.S)
+    assert len(captions) == len(EXPECTED_FIGURES)
+    for number, (figure, data, caption) in enumerate(zip(report.figures, images, captions), 1):
+        png = base64.b64decode(data, validate=True)
+        assert png.startswith(PNG_SIGNATURE)
+        assert png == figure.png
+        assert caption.startswith(f"Figure {number}. ")
+        assert len(figure.caption) > 60
+        assert f'id="figure-{figure.key}"' in page
+
+
+def test_page_has_every_table(report, page):
+    assert page.count("<table") == len(EXPECTED_TABLES)
+    for number, table in enumerate(report.tables, 1):
+        start = page.index(f'<table id="table-{table.key}">')
+        body = page[start:page.index("</table>", start)]
+        assert f"<caption>Table {number}. " in body
+        assert body.count("<tr>") == len(table.rows) + 1
+        for name in table.header:
+            assert name.replace("_", "_<wbr>") in body
+    assert "Demo &lt;report&gt;" in page and "Demo <report>" not in page
+
+
+def test_page_is_self_contained(page):
+    assert "http://" not in page and "https://" not in page
+    assert "<script" not in page and "<link" not in page and "url(" not in page
+    assert "@import" not in page
+    sources = re.findall(r'src="([^"]*)"', page)
+    assert sources and all(source.startswith("data:image/png;base64,") for source in sources)
+    assert page.startswith("<!DOCTYPE html>") and "<style>" in page
+
+
+def test_captions_state_the_numbers(report, model_entry, demo):
+    _, summary = demo
+    document = model_entry.document
+    start = int(np.searchsorted(model_entry.time - model_entry.time[0],
+                                document.fit["warmup_s"] * (1 - 1e-12)))
+    predicted = document.model.predict(model_entry.current)
+    fit = fit_metrics(model_entry.displacement[start:], predicted[start:])
+    caption = report.figure("fit-model").caption
+    assert f"percent model error 100·max|x − x̂|/max|x| = {fit.max_error_percent_of_peak:.3g} %" \
+        in caption
+    assert f"nrmse {fit.nrmse_percent:.3g} %" in caption
+    # the log is the identification log: the same numbers as the model file's fit block
+    assert fit.nrmse_percent == pytest.approx(document.fit["nrmse_percent"], rel=1e-9)
+
+    band = summary.control["steps"]["steady_state_band"]
+    steps = report.figure("steps-run_steps").caption
+    assert f"max|e_T| = {band:.3g} µm, inside the ±2 µm band" in steps
+    sines = report.figure("sines-run_sines").caption
+    assert "heating starts at 80 s, ends at 140 s" in sines
+    assert "not back to 22 °C by the end of the record" in sines
+    assert "Every estimate is constant" in report.figure("adaptation-run_sines_no_adapt").caption
+    assert "Every estimate is constant" not in report.figure("adaptation-run_sines").caption
+    assert "limits -2 / 2 A" in report.figure("current-run_steps").caption
+    assert "134.5…448 µm" in report.figure("inverse-model").caption
+
+
+def test_tracking_metrics_agree_with_the_simulation(report, demo):
+    _, summary = demo
+    rows = {row["run"]: row for row in report.table("tracking").records()}
+    for name in RUNS:
+        expected = summary.control[name.removeprefix("run_")]
+        row = rows[f"{name}.csv"]
+        assert row["position"] == "position_true"
+        for metric in ("rms_tracking_error", "max_abs_tracking_error", "steady_state_band",
+                       "rms_room", "rms_heating", "rms_cooling"):
+            if metric in expected:
+                assert row[metric] == pytest.approx(expected[metric], rel=1e-6), (name, metric)
+            else:
+                assert row[metric] is None, (name, metric)
+        assert row["saturation_fraction"] == 0.0
+    assert [rows[f"{name}.csv"]["estimates"] for name in RUNS] == ["adaptive", "adaptive",
+                                                                   "fixed"]
+
+
+def test_adaptive_against_fixed_compensator(report):
+    rows = report.table("adaptive_vs_fixed").records()
+    assert {row["metric"] for row in rows} == {"rms_tracking_error", "rms_room", "rms_heating",
+                                                "rms_cooling"}
+    for row in rows:
+        assert (row["adaptive_run"], row["fixed_run"]) == ("run_sines.csv",
+                                                           "run_sines_no_adapt.csv")
+        assert row["ratio"] == pytest.approx(row["adaptive"] / row["fixed"])
+    heating = next(row for row in rows if row["metric"] == "rms_heating")
+    assert heating["ratio"] < 0.5
+
+
+def test_identification_table_is_the_fit_block(report, model_entry):
+    (row,) = report.table("identification").records()
+    fit = model_entry.document.fit
+    assert row["model"] == "model.json" and row["data"] == "identification"
+    for key in ("samples", "nrmse_percent", "max_error_percent_of_range",
+                "max_error_percent_of_peak", "rms_error", "fit_percent"):
+        assert row[key] == fit[key]
+
+
+def test_validation_block_adds_a_row(model_entry):
+    fit = dict(model_entry.document.fit)
+    fit["validation"] = {"samples": 10000, "nrmse_percent": 1.05, "rms_error": 2.7}
+    document = dataclasses.replace(model_entry.document, fit=fit,
+                                   units={"input": "V", "output": "um"})
+    report = build_report([ModelEntry("piezo.json", document)], [])
+    assert [figure.key for figure in report.figures] == ["inverse-piezo"]
+    assert [table.key for table in report.tables] == ["identification"]
+    rows = report.table("identification").records()
+    assert [row["data"] for row in rows] == ["identification", "validation"]
+    assert rows[1]["nrmse_percent"] == 1.05 and rows[1]["fit_percent"] is None
+    assert "V" in report.figure("inverse-piezo").caption.split("current spans")[1]
+
+
+def test_markdown(report):
+    text = report.markdown()
+    assert text.startswith("# Demo <report>\n")
+    for number, figure in enumerate(report.figures, 1):
+        assert f"![{figure.key}](figures/{figure.key}.png)" in text
+        assert f"**Figure {number}.** " in text
+    for number, table in enumerate(report.tables, 1):
+        assert f"**Table {number}.** " in text
+        header = "| " + " | ".join(name.replace("_", "\\_") for name in table.header) + " |"
+        index = text.index(header)
+        lines = text[index:].split("\n\n")[0].splitlines()
+        assert len(lines) == len(table.rows) + 2
+        assert all(line.count(" | ") == len(table.header) - 1 for line in lines[2:])
+    assert "base64" not in text
+
+
+def test_to_dict_is_json_ready(report):
+    data = json.loads(json.dumps(report.to_dict(), allow_nan=False))
+    assert data["title"] == "Demo <report>"
+    assert [figure["key"] for figure in data["figures"]] == EXPECTED_FIGURES
+    assert all(figure["caption"] and figure["file"] == f"figures/{figure['key']}.png"
+               for figure in data["figures"])
+    tables = {table["key"]: table for table in data["tables"]}
+    assert list(tables) == EXPECTED_TABLES
+    tracking = tables["tracking"]
+    assert [row["run"] for row in tracking["rows"]] == [f"{name}.csv" for name in RUNS]
+    assert tracking["rows"][0]["steady_state_band"] > 0
+    assert tracking["rows"][1]["steady_state_band"] is None
+    assert set(tracking["rows"][0]) == set(tracking["columns"])
+
+
+def test_write_figures(report, tmp_path):
+    paths = report.write_figures(tmp_path)
+    assert [path.name for path in paths] == [f"{key}.png" for key in EXPECTED_FIGURES]
+    for path, figure in zip(paths, report.figures):
+        assert path.read_bytes() == figure.png
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(p.name for p in paths)
+    with pytest.raises(DataError, match="no such folder"):
+        report.write_figures(tmp_path / "missing")
+
+
+def test_a_report_needs_a_model_or_a_run():
+    with pytest.raises(DataError, match="a report needs at least one model or run"):
+        build_report([], [])
+
+
+def test_run_missing_a_required_column(tables):
+    table = tables["run_steps"].drop(columns=["desired"])
+    with pytest.raises(DataError, match=r"run 'broken.csv': no 'desired' column \(a run needs "
+                                        r"reference, desired, position, current"):
+        RunEntry.from_table("broken.csv", table)
+    with pytest.raises(DataError, match="no 'time' column"):
+        RunEntry.from_table("broken.csv", tables["run_steps"].drop(columns=["time"]))
+    short = {"time": np.arange(5.0), "reference": np.zeros(5), "desired": np.zeros(5),
+             "position": np.zeros(4), "current": np.zeros(5)}
+    with pytest.raises(DataError, match="'position' has shape"):
+        RunEntry.from_table("short", short)
+    short["position"] = np.array([0, 0, np.nan, 0, 0])
+    with pytest.raises(DataError, match="'position' is not finite at sample 2"):
+        RunEntry.from_table("nan", short)
+
+
+def test_model_entry_needs_the_whole_log(model_entry):
+    with pytest.raises(DataError, match="displacement missing"):
+        ModelEntry("m", model_entry.document, time=model_entry.time,
+                   current=model_entry.current)
+
+
+def test_adaptation_figure_needs_estimates_and_limits_are_checked(tables):
+    table = tables["run_steps"].iloc[:1200]
+    plain = table[["time", "reference", "desired", "position", "current"]]
+    report = build_report([], [RunEntry.from_table("plain", plain)])
+    # no model: units A / um, no estimate column, so no adaptation figure
+    assert [figure.key for figure in report.figures] == ["steps-plain", "current-plain"]
+    (row,) = report.table("tracking").records()
+    assert row["position"] == "position" and row["estimates"] is None
+    assert "µm" in report.figure("steps-plain").caption
+    with pytest.raises(ConfigError, match="current_limits"):
+        build_report([], [RunEntry.from_table("plain", plain)], current_limits=(2.0, -2.0))
+    with pytest.raises(ConfigError, match="settle_s"):
+        build_report([], [RunEntry.from_table("plain", plain)], settle_s=0)
+
+
+def test_svg_figures_are_written_beside_the_pngs(tables, tmp_path):
+    table = tables["run_steps"].iloc[:600][["time", "reference", "desired", "position",
+                                            "current", "sigma_hat"]]
+    report = build_report([], [RunEntry.from_table("short.csv", table)], svg=True)
+    assert [figure.key for figure in report.figures] == ["steps-short", "adaptation-short",
+                                                         "current-short"]
+    assert all(figure.svg.lstrip().startswith("<?xml") for figure in report.figures)
+    names = [path.name for path in report.write_figures(tmp_path)]
+    assert names == [f"{figure.key}.{ext}" for figure in report.figures for ext in ("png", "svg")]
+    # the page still embeds only the PNGs
+    assert "<svg" not in report.html()
+
+
+def test_run_from_a_result_and_saturation(tables):
+    table = tables["run_steps"].iloc[:1200]
+    columns = {name: table[name].to_numpy() for name in table if name != "time"}
+    columns["current"] = np.clip(columns["current"], -0.5, 0.5)
+    run = RunEntry.from_result("clipped", RunResult(table["time"].to_numpy(), columns, {}))
+    analysis = analyse_run(run, current_limits=(-0.5, 0.5))
+    expected = np.mean(np.abs(columns["current"]) >= 0.5)
+    assert expected > 0
+    assert analysis.metrics["saturation_fraction"] == pytest.approx(expected)
+    assert analysis.steps and analysis.phases is None and analysis.fixed_estimates is False
+
+
+def test_detection_on_synthetic_signals():
+    time = np.arange(0, 30, 0.01)
+    rng = np.random.default_rng(4)
+    temperature = np.interp(time, [0, 10, 18, 25, 30], [22, 22, 40, 22, 22])
+    phases = temperature_phases(time, temperature + 0.02 * rng.standard_normal(time.size))
+    assert phases.heating_start_s == pytest.approx(10, abs=0.1)
+    assert phases.heating_end_s == pytest.approx(18, abs=0.1)
+    assert phases.cooling_end_s == pytest.approx(25, abs=0.1) and phases.cooling_end_reached
+    exact = temperature_phases(time, temperature)
+    assert (exact.heating_start_s, exact.heating_end_s, exact.cooling_end_s) == \
+        pytest.approx((10, 18, 25), abs=1e-9)
+    assert temperature_phases(time, np.full(time.size, 22.0)) is None
+    assert temperature_phases(time, 22 + 0.02 * rng.standard_normal(time.size)) is None
+
+    reference = np.where(time < 12, 1.0, 3.0)
+    assert is_step_reference(reference) and not is_step_reference(np.sin(time))
+    settled = settled_mask(time, reference, 1.0)
+    assert not settled[(time >= 12) & (time < 12.99)].any()
+    assert settled[(time >= 1.0) & (time < 12)].all() and settled[time >= 13.0].all()
+
+
+def test_page_renders_in_headless_chromium(page, tmp_path):
+    browser = shutil.which("chromium")
+    if browser is None:
+        pytest.skip("chromium is not installed")
+    probe = """<script>
+window.addEventListener("load", function () {
+  var out = document.createElement("pre");
+  out.id = "image-widths";
+  out.textContent = Array.prototype.map.call(document.images, function (image) {
+    return image.complete ? image.naturalWidth : -1;
+  }).join(",");
+  document.body.appendChild(out);
+});
+</script>"""
+    file = tmp_path / "report.html"
+    file.write_text(page.replace("</body>", probe + "</body>"), encoding="utf-8")
+    result = subprocess.run(
+        [browser, "--headless", "--no-sandbox", "--disable-gpu", "--no-first-run",
+         f"--user-data-dir={tmp_path / 'profile'}", "--virtual-time-budget=10000",
+         "--dump-dom", file.as_uri()],
+        capture_output=True, text=True, timeout=120,
+    )
+    match = re.search(r'<pre id="image-widths">([^<]*)</pre>', result.stdout)
+    assert match, f"no probe output (exit {result.returncode}): {result.stderr[-2000:]}"
+    widths = [int(value) for value in match.group(1).split(",")]
+    assert len(widths) == len(EXPECTED_FIGURES)
+    assert all(width > 0 for width in widths)
