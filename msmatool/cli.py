@@ -806,11 +806,8 @@ def report(
         raise DataError(f"{figures}: exists and is not a folder")
     _, gains, _, _ = _control_configuration(config, None, None, {})
     models, runs = _report_entries(inputs or [])
-    with _Progress("report", quiet) as progress:
-        progress("figures", 0, 1)
-        built = build_report(models, runs, title=title,
-                             current_limits=(gains.current_min_a, gains.current_max_a))
-        progress("figures", 1, 1)
+    built = build_report(models, runs, title=title,
+                         current_limits=(gains.current_min_a, gains.current_max_a))
     if output_format is ReportFormat.html:
         text = built.html()
     elif output_format is ReportFormat.md:

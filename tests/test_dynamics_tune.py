@@ -159,3 +159,51 @@ def test_tune_budget_below_one_is_refused(model_path, tmp_path):
     assert result.exit_code == 1
     assert result.stderr.strip() == "Error: the tune budget must be >= 1, got 0"
     assert not gains_file.exists()
+
+
+def test_report_command(model_path, tmp_path):
+    run = tmp_path / "run.csv"
+    result = runner.invoke(app, ["simulate", "-m", str(model_path), "--duration", "3", "-o",
+                                 str(run), "-q"])
+    assert result.exit_code == 0, result.stderr
+    page = tmp_path / "report.html"
+    figures = tmp_path / "figures"
+    result = runner.invoke(app, ["report", str(model_path), str(demo_data_path("msma_openloop.csv")),
+                                 str(run), "-o", str(page), "--figures", str(figures)])
+    assert result.exit_code == 0, result.stderr
+    text = page.read_text()
+    assert text.startswith("<!DOCTYPE html>") or text.lstrip().lower().startswith("<!doctype html")
+    assert "http://" not in text and "https://" not in text
+    assert text.count("<img ") == len(list(figures.glob("*.png"))) >= 5
+    result = runner.invoke(app, ["report", str(model_path), str(run), "--format", "json"])
+    assert result.exit_code == 0, result.stderr
+    document = json.loads(result.stdout)
+    assert {table["key"] for table in document["tables"]} >= {"identification", "tracking"}
+    result = runner.invoke(app, ["report", str(run), "--format", "md"])
+    assert result.exit_code == 0, result.stderr
+    assert "|" in result.stdout
+
+
+@pytest.mark.parametrize("make_inputs, message", [
+    (lambda tmp: [], "a report needs at least one model or run"),
+    (lambda tmp: [str(demo_data_path("msma_openloop.csv"))],
+     "a lab log must follow the model file it belongs to"),
+])
+def test_report_bad_input(tmp_path, make_inputs, message):
+    page = tmp_path / "report.html"
+    page.write_text("old")
+    result = runner.invoke(app, ["report", *make_inputs(tmp_path), "-o", str(page)])
+    assert result.exit_code == 1
+    assert message in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1
+    assert page.read_text() == "old"
+
+
+def test_report_run_without_the_needed_columns(tmp_path):
+    bad = tmp_path / "run.csv"
+    bad.write_text("time,reference,position\n0,1,1\n0.1,1,1.1\n0.2,1,1.05\n")
+    page = tmp_path / "report.html"
+    result = runner.invoke(app, ["report", str(bad), "-o", str(page)])
+    assert result.exit_code == 1
+    assert "no 'desired', 'current' column" in result.stderr or "no 'desired'" in result.stderr
+    assert not page.exists()
