@@ -107,9 +107,9 @@ def test_estimates_stay_bounded_and_the_compensator_invertible(demo_model):
     p = np.column_stack([c[f"p_hat_{j}"] for j in range(order_p + 1)])
     w = np.column_stack([c[f"w_hat_{l}"] for l in range(-order_w, order_w + 1)])
     assert np.all(np.isfinite(p)) and np.all(np.isfinite(w))
-    floor_p = gains.epsilon * demo_model.play.partial_sums.min()
-    floor_w = gains.epsilon * min(demo_model.deadzone.upper_slopes.min(),
-                                  demo_model.deadzone.lower_slopes.min())
+    floor_p = controller_setup(demo_model, gains).constants[8]
+    floor_w = controller_setup(demo_model, gains).constants[9]
+    assert floor_p <= demo_model.play.partial_sums.min()
     assert np.all(np.cumsum(p, axis=1) >= floor_p * (1 - 1e-12))
     assert np.all(np.cumsum(w[:, order_w:], axis=1) >= floor_w * (1 - 1e-12))
     assert np.all(np.cumsum(w[:, order_w::-1], axis=1) >= floor_w * (1 - 1e-12))
@@ -193,3 +193,31 @@ def test_controller_stays_bounded_on_random_references(demo_model, seed, frequen
     assert np.all(np.isfinite(run.columns["current"]))
     assert np.all(np.abs(run.columns["current"]) <= 2.0)
     assert np.all(run.columns["lambda_hat"] >= ControllerGains().lambda_min_per_s)
+
+
+def test_projection_agrees_with_the_reference_on_the_floor(demo_model):
+    """Gains that pin many estimates to their floors: from the same state, both steps do the
+    same (each step compared from the compiled step's state)."""
+    gains = ControllerGains(weights_rate=5000.0, epsilon=0.5, beta_per_s=5.0)
+    setup = controller_setup(demo_model, gains)
+    scalars, p, w, h = setup.initial_state(260.0)
+    out = np.zeros(6)
+    floors = 0
+    order = w.size // 2
+    for k in range(4000):
+        reference = 300 + 90 * np.sin(k / 150)
+        measured = reference + 25 * np.sin(k / 17)
+        state = {"scalars": scalars.copy(), "p": p.copy(), "w": w.copy(), "h": h.copy()}
+        _controller_step(scalars, p, w, h, setup.play_thresholds, setup.deadzone_thresholds,
+                         setup.constants, reference, measured, out)
+        expected = reference_step(state, setup, reference, measured)
+        assert out[0] == pytest.approx(expected["current"], abs=1e-9)
+        np.testing.assert_allclose(p, state["p"], rtol=1e-12, atol=1e-9)
+        np.testing.assert_allclose(w, state["w"], rtol=1e-12, atol=1e-9)
+        floors += int(np.any(np.isclose(np.cumsum(p), setup.constants[8]))
+                      or np.any(np.isclose(np.cumsum(w[order::-1]), setup.constants[9])))
+        # the projection keeps every partial sum and slope on or above its floor
+        assert np.all(np.cumsum(p) >= setup.constants[8] * (1 - 1e-12))
+        assert np.all(np.cumsum(w[order:]) >= setup.constants[9] * (1 - 1e-12))
+        assert np.all(np.cumsum(w[order::-1]) >= setup.constants[9] * (1 - 1e-12))
+    assert floors > 100  # the floor was really reached

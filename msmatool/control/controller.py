@@ -18,7 +18,8 @@ adaptation laws (21)–(26), each followed by a projection:
     lam     -= dt gamma (x - u_1) e_F,     lam >= lambda_min
     b_L     -= dt gamma_b e_F (e_F < -b0), b_U += dt gamma_b e_F (e_F > b0),  b >= 0
                                            (b0: the dead-zone modification, see the gains)
-    partial sums of p_hat and slopes of w_hat clipped to >= their floors (invertibility kept).
+    every partial sum of p_hat and slope of w_hat clipped to >= its floor independently, and
+    the weights rebuilt from them (projection onto the invertibility set in slope coordinates).
 
 The paper's single adaptation constant beta (= gamma lambda*) is used for the offset; for the
 weights it is normalized by the squared scale of their regressors (beta_w = beta / R_x^2,
@@ -73,8 +74,8 @@ class ControllerGains:
     lambda_initial_per_s : float
         lambda_hat(0) when the model file has no dynamics block, 1/s.
     epsilon : float
-        Floor of the partial sums of p_hat and of the slopes of w_hat, relative to their
-        identified values (0 < epsilon < 1).
+        Floor of the partial sums of p_hat and of the slopes of w_hat: epsilon times the
+        largest identified one, capped at the smallest identified one (0 < epsilon < 1).
     current_min_a, current_max_a : float
         Current limits, A.
     dt_s : float
@@ -167,6 +168,12 @@ CONSTANT_NAMES = (
 )
 
 
+def _floor(epsilon: float, slopes) -> float:
+    """epsilon times the largest identified slope, but never above the smallest one, so the
+    identified model is always admissible and no slope can fall far below what it was."""
+    return float(min(epsilon * np.max(slopes), np.min(slopes)))
+
+
 def controller_setup(model: MPIM, gains: ControllerGains, adapt: bool = True,
                      lambda_initial_per_s: Optional[float] = None) -> ControllerSetup:
     """Flat arrays for the compiled step from an identified model and the gains.
@@ -191,9 +198,9 @@ def controller_setup(model: MPIM, gains: ControllerGains, adapt: bool = True,
         gains.weights_rate * beta / output_scale**2,
         gains.weights_rate * beta / input_scale**2,
         gains.gamma, gains.gamma_b, gains.lambda_min_per_s,
-        gains.epsilon * float(np.min(model.play.partial_sums)),
-        gains.epsilon * float(min(model.deadzone.upper_slopes.min(),
-                                  model.deadzone.lower_slopes.min())),
+        _floor(gains.epsilon, model.play.partial_sums),
+        _floor(gains.epsilon, np.concatenate([model.deadzone.upper_slopes,
+                                              model.deadzone.lower_slopes])),
         low, high, model.input_offset, gains.dt_s,
         math.exp(-gains.alpha_per_s * gains.dt_s), 1.0 if adapt else 0.0,
         gains.bound_deadzone_um,
@@ -292,25 +299,28 @@ def _pim_inverse(v_target, state, thresholds, weights):
 
 @njit(cache=True)
 def _project(play_weights, deadzone_weights, play_floor, deadzone_floor):
-    """Clip the partial sums of p_hat and the slopes of w_hat to their floors."""
+    """Clip onto the invertibility set, in slope coordinates: every partial sum of p_hat and
+    every slope of w_hat is raised to its floor independently, then the weights are rebuilt."""
     partial = 0.0
     previous = 0.0
     for j in range(play_weights.shape[0]):
-        partial += play_weights[j]
-        if partial < play_floor:
-            partial = play_floor
-        play_weights[j] = partial - previous
-        previous = partial
+        partial += play_weights[j]  # the unclipped partial sum P_j
+        clipped = partial if partial > play_floor else play_floor
+        play_weights[j] = clipped - previous
+        previous = clipped
     order = deadzone_weights.shape[0] // 2
-    if deadzone_weights[order] < deadzone_floor:
-        deadzone_weights[order] = deadzone_floor
+    centre = deadzone_weights[order]
+    centre_clipped = centre if centre > deadzone_floor else deadzone_floor
     for direction in (1, -1):
-        slope = deadzone_weights[order]
+        slope = centre
+        previous = centre_clipped
         for i in range(1, order + 1):
             index = order + direction * i
-            if slope + deadzone_weights[index] < deadzone_floor:
-                deadzone_weights[index] = deadzone_floor - slope
-            slope += deadzone_weights[index]
+            slope += deadzone_weights[index]  # the unclipped slope W±_i
+            clipped = slope if slope > deadzone_floor else deadzone_floor
+            deadzone_weights[index] = clipped - previous
+            previous = clipped
+    deadzone_weights[order] = centre_clipped
 
 
 @njit(cache=True)
@@ -461,12 +471,9 @@ def reference_step(state, setup: ControllerSetup, reference: float, measured: fl
             s[B_UPPER] += c["dt"] * c["gamma_b"] * e_f
         partial = np.maximum(np.cumsum(p), c["play_floor"])
         p[:] = np.diff(partial, prepend=0.0)
-        w[order] = max(w[order], c["deadzone_floor"])
-        for sign in (1, -1):
-            slope_side = w[order]
-            for i in range(1, order + 1):
-                index = order + sign * i
-                if slope_side + w[index] < c["deadzone_floor"]:
-                    w[index] = c["deadzone_floor"] - slope_side
-                slope_side += w[index]
+        upper = np.maximum(np.cumsum(w[order:]), c["deadzone_floor"])
+        lower = np.maximum(np.cumsum(w[order::-1]), c["deadzone_floor"])
+        w[order] = upper[0]
+        w[order + 1:] = np.diff(upper)
+        w[:order][::-1] = np.diff(lower)
     return {"current": current, "u": u, "u_1": u_1, "e_F": e_f, "u_L": u_lower, "u_U": u_upper}
