@@ -517,8 +517,9 @@ def _lambda_from(document) -> Optional[float]:
     if dynamics is None:
         return None
     value = dynamics.get("lambda") if isinstance(dynamics, dict) else None
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0:
-        raise DataError(f"the model file's dynamics.lambda must be a number > 0, got {value!r}")
+    if (isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0
+            or not np.isfinite(value)):
+        raise DataError(f"the model file's dynamics.lambda must be a finite number > 0, got {value!r}")
     return float(value)
 
 
@@ -568,6 +569,8 @@ def simulate(
     if reference_file is not None:
         signals = _read_signals(reference_file, {"reference": reference_column}, None, None,
                                 None, None)
+        _check_units("output", signals.units["reference"], document.units["output"],
+                     signals.source)
         grid = np.arange(signals.time[0], signals.time[-1] + 0.5 * gains.dt_s, gains.dt_s)
         if duration is not None:
             grid = grid[grid - grid[0] < duration]
@@ -627,9 +630,8 @@ def replay(
     if "current" in lowered:
         selectors["current"] = "current"
     signals = extract_signals(table, selectors)
-    if "position" in signals.units and signals.units["position"] not in (None, document.units["output"]):
-        raise DataError(f"{signals.source}: the position is in {signals.units['position']} but "
-                        f"the model's output is in {document.units['output']}")
+    for role in ("reference", "position"):
+        _check_units("output", signals.units[role], document.units["output"], signals.source)
     lam0 = _lambda_from(document)
     if closed_loop:
         dt = float((signals.time[-1] - signals.time[0]) / (signals.time.size - 1))
@@ -641,6 +643,9 @@ def replay(
                                  reference=signals.values["reference"], progress=progress)
         recorded_desired = (table.columns[table.find("desired", "desired")]
                             if "desired" in lowered else run.columns["desired"])
+        if not np.all(np.isfinite(recorded_desired)):
+            row = int(np.argmax(~np.isfinite(recorded_desired)))
+            raise DataError(f"{signals.source}: {table.where(row)}, column 'desired': not finite")
         # both on the measured position: the record has no other
         recorded = tracking_metrics(signals.time, recorded_desired, signals.values["position"],
                                     None, float("nan"))
@@ -760,7 +765,8 @@ def tune(
     names = [scenario] if scenario is not None else list(configuration["tune"]["scenarios"])
     scenarios = [scenario_settings(load_config(config, name)) for name in names]
     with _Progress("tune", quiet) as progress:
-        result = run_tune(document.model, gains, scenarios, plant, settings, progress)
+        result = run_tune(document.model, gains, scenarios, plant, settings, progress,
+                          lambda_initial_per_s=_lambda_from(document))
     _emit(gains_toml(result.gains, {"cost": result.cost, "default_cost": result.default_cost,
                                     "scenarios": names, "model": model_file,
                                     "budget": settings.budget, "seed": settings.seed}),
@@ -868,7 +874,7 @@ def export_c(
     import hashlib
 
     from msmatool.codegen.c import generate_c
-    from msmatool.formats.atomic import write_atomic
+    from msmatool.formats.atomic import check_writable, write_atomic
     from msmatool.formats.modelfile import read_model
 
     folder = Path(output_dir)
@@ -880,7 +886,12 @@ def export_c(
     # both files are rendered before either is written
     files = generate_c(document, gains, sha256, adapt=not no_adapt,
                        lambda_initial_per_s=_lambda_from(document))
-    folder.mkdir(parents=True, exist_ok=True)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise DataError(f"{output_dir}: cannot create the folder ({exc.strerror})") from None
+    for name in files:  # both targets checked before either is written
+        check_writable(folder / name)
     for name, text in files.items():
         write_atomic(folder / name, text)
     if not quiet:

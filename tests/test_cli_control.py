@@ -582,7 +582,8 @@ def test_negative_seed(flags, model, steps_run, bad_files, out):
 @pytest.fixture(scope="module")
 def divergent_config(workdir):
     path = workdir / "divergent.toml"
-    path.write_text("[controller]\nbeta_per_s = 1e12\n")  # an absurd offset adaptation rate
+    # absurd adaptation rates: the estimates overflow within a few steps
+    path.write_text("[controller]\nbeta_per_s = 1e300\nweights_rate = 1e300\n")
     return path
 
 

@@ -125,7 +125,9 @@ def test_candidates_respect_the_constraints():
     (dict(budget=0), "the tune budget must be >= 1"),
     (dict(jobs=0), "tune jobs must be >= 1"),
     (dict(bounds={"alpha": (1, 2)}), "unknown gain 'alpha'"),
-    (dict(bounds={"gamma": (0.0, 1.0)}), "must be \\[low, high\\] with 0 < low"),
+    (dict(bounds={"gamma": (0.0, 1.0)}), "finite, with 0 < low <= high"),
+    (dict(bounds={"gamma": (1e-6, float("inf"))}), "finite, with 0 < low <= high"),
+    (dict(bounds={"alpha_per_s": ("a", 2.0)}), "finite, with 0 < low <= high"),
 ])
 def test_tune_settings_are_validated(kwargs, message):
     with pytest.raises(ConfigError, match=message):

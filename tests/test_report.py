@@ -122,7 +122,9 @@ def test_captions_state_the_numbers(report, model_entry, demo):
     # the log is the identification log: the same numbers as the model file's fit block
     assert fit.nrmse_percent == pytest.approx(document.fit["nrmse_percent"], rel=1e-9)
 
-    band = summary.control["steps"]["steady_state_band"]
+    # the run CSVs hold every 10th step: the band the report finds there
+    band = recorded_metrics(run_entries_by_name(report_runs(demo))["run_steps.csv"],
+                            "steps")["steady_state_band"]
     steps = report.figure("steps-run_steps").caption
     assert f"max|e_T| = {band:.3g} µm, inside the ±2 µm band" in steps
     sines = report.figure("sines-run_sines").caption
@@ -134,17 +136,40 @@ def test_captions_state_the_numbers(report, model_entry, demo):
     assert "134.5…448 µm" in report.figure("inverse-model").caption
 
 
+def report_runs(demo):
+    folder, _ = demo
+    return {name: pd.read_csv(folder / f"{name}.csv") for name in RUNS}
+
+
+def run_entries_by_name(frames):
+    return {f"{name}.csv": frame for name, frame in frames.items()}
+
+
+def recorded_metrics(frame, kind):
+    """The simulation's metric function on the CSV's (thinned) samples."""
+    from msmatool.control.simulation import tracking_metrics
+    from msmatool.formats.config import load_config, scenario_settings
+
+    scenario = scenario_settings(load_config(None, kind))
+    return tracking_metrics(frame["time"].to_numpy(), frame["desired"].to_numpy(),
+                            frame["position_true"].to_numpy(), scenario, 0.0)
+
+
 def test_tracking_metrics_agree_with_the_simulation(report, demo):
     _, summary = demo
     rows = {row["run"]: row for row in report.table("tracking").records()}
+    frames = report_runs(demo)
     for name in RUNS:
-        expected = summary.control[name.removeprefix("run_")]
+        simulated = summary.control[name.removeprefix("run_")]  # on every step
+        expected = recorded_metrics(frames[name], "steps" if "steps" in name else "sines")
         row = rows[f"{name}.csv"]
         assert row["position"] == "position_true"
         for metric in ("rms_tracking_error", "max_abs_tracking_error", "steady_state_band",
                        "rms_room", "rms_heating", "rms_cooling"):
-            if metric in expected:
+            if metric in simulated:
+                # the same function on the same samples: equal; on every step: close
                 assert row[metric] == pytest.approx(expected[metric], rel=1e-6), (name, metric)
+                assert row[metric] == pytest.approx(simulated[metric], rel=0.1), (name, metric)
             else:
                 assert row[metric] is None, (name, metric)
         assert row["saturation_fraction"] == 0.0

@@ -26,6 +26,11 @@ def _literal(value: float) -> str:
     return text if ("." in text or "e" in text) else text + ".0"
 
 
+def _comment_text(text) -> str:
+    """Text safe inside a C block comment on one line."""
+    return str(text).replace("*/", "* /").replace("\n", " ").replace("\r", " ")
+
+
 def _array(values) -> str:
     return ", ".join(_literal(v) for v in values)
 
@@ -55,8 +60,8 @@ def generate_c(document: ModelDocument, gains: ControllerGains, model_sha256: st
         "version": __version__,
         "schema": SCHEMA,
         "model_sha256": model_sha256,
-        "input_unit": document.units.get("input"),
-        "output_unit": document.units.get("output"),
+        "input_unit": _comment_text(document.units.get("input")),
+        "output_unit": _comment_text(document.units.get("output")),
         "dt_s": f"{gains.dt_s:g}",
         "dt_literal": _literal(gains.dt_s),
         "play_count": model.play.thresholds.size,

@@ -27,6 +27,8 @@ from msmatool.hysteresis.mpim import MPIM
 BASE_COLUMNS = ("reference", "desired", "position", "position_true", "current", "u", "e_F",
                 "sigma_hat", "lambda_hat", "b_L", "b_U", "temperature")
 _CHUNK = 200_000
+#: longest run (steps) simulated at once: its arrays then take a few GiB at most
+MAX_STEPS = 50_000_000
 
 
 class DivergenceError(MsmaError):
@@ -76,7 +78,7 @@ def _finite_state(scalars, play_weights, deadzone_weights, out):
 def _closed_loop_kernel(scalars, play_weights, deadzone_weights, play_state, play_thresholds,
                         deadzone_thresholds, constants, plant_state, plant_position,
                         plant_consts, plant_thresholds, plant_weights, reference, temperature,
-                        noise, start, stop, record_every, rec, counters):
+                        noise, start, stop, record_every, rec, counters, tracking_error):
     """Run samples start..stop-1; returns the failing sample or -1, and the plant position."""
     out = np.zeros(6)
     saved = np.zeros(scalars.shape[0])
@@ -95,6 +97,7 @@ def _closed_loop_kernel(scalars, play_weights, deadzone_weights, play_state, pla
             return k, position
         if out[1] != out[2]:
             counters[0] += 1
+        tracking_error[k] = position - desired  # e_T on the true position, every step
         if k % record_every == 0:
             _record(rec, k // record_every, saved, saved_p, saved_w, reference[k], measured,
                     position, out, temperature[k], desired)
@@ -217,6 +220,9 @@ def simulate(
     from_scenario = reference is None
     if from_scenario:
         n = int(round(scenario.duration_s / dt))
+        if n > MAX_STEPS:
+            raise DataError(f"{n} steps of {dt:g} s is more than the {MAX_STEPS:.0e} this "
+                            "simulation runs at once: shorten the duration or raise dt")
         time = np.arange(n) * dt
         reference = scenario.reference(time)
     else:
@@ -225,6 +231,9 @@ def simulate(
         time = np.arange(n) * dt
     if n < 2:
         raise DataError(f"the run needs at least two samples, got {n}")
+    if n > MAX_STEPS:
+        raise DataError(f"{n} steps of {dt:g} s is more than the {MAX_STEPS:.0e} this simulation "
+                        "runs at once: shorten the duration or raise dt")
     temperature = scenario.temperature(time)
     plant = SimulatedActuator(plant_settings)
     rng = np.random.default_rng(seed)
@@ -239,6 +248,7 @@ def simulate(
     n_rec = (n - 1) // record_every + 1
     rec = np.empty((n_rec, len(BASE_COLUMNS) + play_weights.size + deadzone_weights.size))
     counters = np.zeros(1, dtype=np.int64)
+    tracking_error = np.empty(n)
     consts = plant_constants(plant, dt)
     for start in range(0, n, _CHUNK):
         report("simulate", start, n)
@@ -247,7 +257,7 @@ def simulate(
             scalars, play_weights, deadzone_weights, play_state, setup.play_thresholds,
             setup.deadzone_thresholds, setup.constants, plant_state, position, consts,
             plant.thresholds, plant.play_weights, reference, temperature, noise, start, stop,
-            record_every, rec, counters)
+            record_every, rec, counters, tracking_error)
         if failed >= 0:
             raise DivergenceError(_divergence_message(time[failed], scalars, play_weights,
                                                       deadzone_weights))
@@ -255,8 +265,9 @@ def simulate(
     names = list(BASE_COLUMNS) + weight_columns(model.play.order, model.deadzone.order)
     columns = {name: rec[:, index] for index, name in enumerate(names)}
     recorded_time = time[::record_every]
-    metrics = tracking_metrics(recorded_time, columns["desired"], columns["position_true"],
-                               scenario, int(counters[0]) / n, steady_state=from_scenario)
+    # the metrics use every step, whatever is recorded
+    metrics = tracking_metrics(time, np.zeros(n), tracking_error, scenario,
+                               int(counters[0]) / n, steady_state=from_scenario)
     return RunResult(
         time=recorded_time,
         columns=columns,

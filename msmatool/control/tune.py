@@ -80,9 +80,11 @@ class TuneSettings:
             if name not in TUNED_GAINS:
                 raise ConfigError(f"tune bounds: unknown gain '{name}' (tuned: {', '.join(TUNED_GAINS)})")
             if (not isinstance(interval, (list, tuple)) or len(interval) != 2
+                    or not all(isinstance(v, (int, float)) and not isinstance(v, bool)
+                               and math.isfinite(v) for v in interval)
                     or not 0 < interval[0] <= interval[1]):
-                raise ConfigError(f"tune bounds for {name} must be [low, high] with 0 < low <= "
-                                  f"high, got {interval!r}")
+                raise ConfigError(f"tune bounds for {name} must be [low, high], finite, with "
+                                  f"0 < low <= high, got {interval!r}")
         object.__setattr__(self, "bounds", {k: tuple(map(float, bounds[k])) for k in TUNED_GAINS
                                             if k in bounds})
 
@@ -139,12 +141,13 @@ def candidate_gains(base: ControllerGains, settings: TuneSettings) -> list:
 
 def evaluate(job) -> tuple:
     """Cost of one candidate: (cost, metrics per scenario). Runs in a worker process."""
-    model, gains, scenarios, plant, settings = job
+    model, gains, scenarios, plant, settings, lambda0 = job
     total = 0.0
     metrics = []
     for scenario in scenarios:
         try:
-            run = simulate(model, gains, scenario, plant, seed=settings.seed)
+            run = simulate(model, gains, scenario, plant, seed=settings.seed,
+                           lambda_initial_per_s=lambda0)
         except DivergenceError:
             return math.inf, None
         current = run.columns["current"]
@@ -160,13 +163,19 @@ def evaluate(job) -> tuple:
 
 def tune(model: MPIM, base: ControllerGains, scenarios: Sequence[Scenario],
          plant: PlantSettings, settings: TuneSettings,
-         progress: Optional[Callable[[str, int, int], None]] = None) -> TuneResult:
-    """Search the gains that minimise the cost; see the module docstring."""
+         progress: Optional[Callable[[str, int, int], None]] = None,
+         lambda_initial_per_s: Optional[float] = None) -> TuneResult:
+    """Search the gains that minimise the cost; see the module docstring.
+
+    ``lambda_initial_per_s`` (the model file's identified lambda*) starts every candidate's
+    lambda_hat.
+    """
     report = progress or (lambda stage, done, total: None)
     if not scenarios:
         raise ConfigError("tune needs at least one scenario")
     candidates = candidate_gains(base, settings)
-    jobs = [(model, gains, tuple(scenarios), plant, settings) for gains in candidates]
+    jobs = [(model, gains, tuple(scenarios), plant, settings, lambda_initial_per_s)
+            for gains in candidates]
     results = []
     report("tune", 0, len(jobs))
     if settings.jobs == 1:

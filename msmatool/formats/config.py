@@ -32,7 +32,8 @@ def _packaged(name: str) -> dict:
 
 def load_config(path: Optional[str], scenario: Optional[str] = None) -> dict:
     """Defaults, overridden by a packaged scenario preset (``steps`` or ``sines``), then by the
-    file at ``path`` (if any).
+    file at ``path`` (if any). The preset's ``kind`` stays: a file can tune a chosen scenario's
+    durations and levels, not turn it into the other one.
 
     Raises
     ------
@@ -47,8 +48,14 @@ def load_config(path: Optional[str], scenario: Optional[str] = None) -> dict:
             )
         for section, values in _packaged(SCENARIO_FILES[scenario]).items():
             merged[section].update(values)
-    if path is None:
-        return merged
+    if path is not None:
+        _merge_file(merged, path)
+    if scenario is not None:
+        merged["scenario"]["kind"] = scenario
+    return merged
+
+
+def _merge_file(merged: dict, path: str) -> None:
     file = Path(path)
     if not file.is_file():
         raise ConfigError(f"{path}: no such configuration file")
@@ -79,7 +86,6 @@ def load_config(path: Optional[str], scenario: Optional[str] = None) -> dict:
                 merged[section][key] = {**default, **value}  # a sub-table overrides key by key
             else:
                 merged[section][key] = value
-    return merged
 
 
 def _same_kind(default, value) -> bool:
