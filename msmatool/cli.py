@@ -195,6 +195,29 @@ def _json(document, indent=2) -> str:
     return json.dumps(document, indent=indent, allow_nan=False)
 
 
+def _one_stdout_user(as_json: bool, output_file: Optional[str]):
+    if as_json and output_file == "-":
+        raise typer.BadParameter("--json and -o - would both write to stdout", param_hint="--json")
+
+
+def _model_and_log(model_file, log, input_column, output_column, time_column, rate, nan,
+                   resample, quiet):
+    """The model file and a current/displacement log in its units (shared by predict and
+    dynamics)."""
+    from msmatool.formats.modelfile import read_model
+
+    document = read_model(model_file)
+    signals = _read_signals(
+        log,
+        {"input": input_column or "current", "output": output_column or "displacement"},
+        time_column, rate, nan, resample,
+    )
+    _warn(signals.warnings, quiet)
+    for role in ("input", "output"):
+        _check_units(role, signals.units[role], document.units[role], signals.source)
+    return document, signals
+
+
 def _check_output_folder(path: Optional[str]):
     """Fail before the work, not after it, when an output file cannot be written there."""
     if path in (None, "-"):
@@ -273,8 +296,7 @@ def identify(
     from msmatool.formats.modelfile import identified_document
     from msmatool.hysteresis.identify import identify as run_identify
 
-    if as_json and output_file == "-":
-        raise typer.BadParameter("--json and -o - would both write to stdout", param_hint="--json")
+    _one_stdout_user(as_json, output_file)
     _check_output_folder(output_file)
     configuration = load_config(config)
     section = configuration["identify"]
@@ -372,22 +394,13 @@ def predict(
     quiet: Quiet = False,
 ):
     """Predict the displacement of a log with a model: CSV time,input,measured,predicted,error."""
-    from msmatool.formats.modelfile import read_model
     from msmatool.formats.tables import csv_text
     from msmatool.hysteresis.evaluate import evaluate_model
 
-    if as_json and output_file == "-":
-        raise typer.BadParameter("--json and -o - would both write to stdout", param_hint="--json")
+    _one_stdout_user(as_json, output_file)
     _check_output_folder(output_file)
-    document = read_model(model_file)
-    signals = _read_signals(
-        log,
-        {"input": input_column or "current", "output": output_column or "displacement"},
-        time_column, rate, nan, resample,
-    )
-    _warn(signals.warnings, quiet)
-    _check_units("input", signals.units["input"], document.units["input"], signals.source)
-    _check_units("output", signals.units["output"], document.units["output"], signals.source)
+    document, signals = _model_and_log(model_file, log, input_column, output_column, time_column,
+                                       rate, nan, resample, quiet)
     evaluation = evaluate_model(
         document.model, signals.time, signals.values["input"], signals.values["output"],
         warmup_s=_seconds_or_auto(warmup),
@@ -558,8 +571,7 @@ def simulate(
     from msmatool.formats.modelfile import read_model
     from msmatool.formats.tables import csv_text
 
-    if as_json and output_file == "-":
-        raise typer.BadParameter("--json and -o - would both write to stdout", param_hint="--json")
+    _one_stdout_user(as_json, output_file)
     _check_output_folder(output_file)
     document = read_model(model_file)
     configuration, gains, plant, scenario_ = _control_configuration(
@@ -619,8 +631,7 @@ def replay(
     from msmatool.formats.modelfile import read_model
     from msmatool.formats.tables import csv_text
 
-    if as_json and output_file == "-":
-        raise typer.BadParameter("--json and -o - would both write to stdout", param_hint="--json")
+    _one_stdout_user(as_json, output_file)
     _check_output_folder(output_file)
     document = read_model(model_file)
     configuration, gains, plant, scenario_ = _control_configuration(config, None, None, {})
@@ -699,20 +710,11 @@ def dynamics(
 ):
     """Identify lambda* of P(s) = lambda*/(s + lambda*) from a step response, given the model."""
     from msmatool.control.dynamics import estimate_bandwidth
-    from msmatool.formats.modelfile import read_model
 
-    if as_json and output_file == "-":
-        raise typer.BadParameter("--json and -o - would both write to stdout", param_hint="--json")
+    _one_stdout_user(as_json, output_file)
     _check_output_folder(output_file)
-    document = read_model(model_file)
-    signals = _read_signals(
-        step_log,
-        {"input": input_column or "current", "output": output_column or "displacement"},
-        time_column, rate, nan, resample,
-    )
-    _warn(signals.warnings, quiet)
-    _check_units("input", signals.units["input"], document.units["input"], signals.source)
-    _check_units("output", signals.units["output"], document.units["output"], signals.source)
+    document, signals = _model_and_log(model_file, step_log, input_column, output_column,
+                                       time_column, rate, nan, resample, quiet)
     fit = estimate_bandwidth(document.model, signals.time, signals.values["input"],
                              signals.values["output"], warmup_s=_seconds_or_auto(warmup) or 0.0)
     block = {"lambda": fit.lambda_per_s, "unit": "1/s", "source": signals.source,
@@ -756,8 +758,7 @@ def tune(
     from msmatool.formats.config import gains_toml, load_config, scenario_settings, tune_settings
     from msmatool.formats.modelfile import read_model
 
-    if output_file == "-" and as_json:
-        raise typer.BadParameter("--json and -o - would both write to stdout", param_hint="--json")
+    _one_stdout_user(as_json, output_file)
     _check_output_folder(output_file)
     document = read_model(model_file)
     configuration, gains, plant, _ = _control_configuration(config, None, None, {})

@@ -15,7 +15,7 @@ import numpy as np
 from numba import njit
 
 from msmatool.control.controller import (
-    B_LOWER, B_UPPER, LAMBDA, SIGMA, XD, ControllerGains, ControllerSetup, _controller_step,
+    B_LOWER, B_UPPER, LAMBDA, SIGMA, ControllerGains, _controller_step,
     controller_setup,
 )
 from msmatool.control.plant import PlantSettings, SimulatedActuator, plant_constants, plant_step
