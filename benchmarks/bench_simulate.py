@@ -6,7 +6,8 @@
    the plain-Python reference step (`msmatool.control.controller.reference_step`) on the same
    steps (timed on --python-steps of them and scaled; the plant is the compiled one in both).
    Target: >= 50x.
-2. Targets, with the model `identify` gives from the shipped demo log and the default gains:
+2. Targets, with the model `identify` gives from the shipped demo log, lambda_hat(0) from
+   `dynamics` on the shipped step log, and the default gains:
    scenario 1 steady-state band <= 2 um (0.3 um rms sensor noise); scenario 2 adaptive
    rms_heating <= 1.5 x rms_room and <= 0.5 x the --no-adapt baseline's rms_heating.
 """
@@ -20,6 +21,7 @@ from dataclasses import replace
 import numpy as np
 
 from msmatool.control.controller import ControllerGains, controller_setup, reference_step
+from msmatool.control.dynamics import estimate_bandwidth
 from msmatool.control.plant import PlantSettings, SimulatedActuator, plant_constants, plant_step
 from msmatool.control.simulation import simulate
 from msmatool.demo import demo_data_path
@@ -56,6 +58,11 @@ def main():
     log = extract_signals(read_table(str(demo_data_path("msma_openloop.csv"))),
                           {"input": "current", "output": "displacement"})
     model = identify(log.time, log.values["input"], log.values["output"]).model
+    steps_log = extract_signals(read_table(str(demo_data_path("msma_steps.csv"))),
+                                {"input": "current", "output": "displacement"})
+    lam = estimate_bandwidth(model, steps_log.time, steps_log.values["input"],
+                             steps_log.values["output"]).lambda_per_s
+    print(f"lambda* from msma_steps.csv: {lam:.4g} 1/s (the plant's: 250)")
     gains = ControllerGains()
     steps_scenario = scenario_settings(load_config(None, "steps"))
     sines_scenario = scenario_settings(load_config(None, "sines"))
@@ -73,11 +80,13 @@ def main():
           f"timed on {args.python_steps} steps)")
     print(f"  speed-up               {python_s / compiled_s:8.0f} x   (target >= 50x)")
 
-    run = simulate(model, gains, steps_scenario)
+    run = simulate(model, gains, steps_scenario, lambda_initial_per_s=lam)
     print(f"scenario 1: steady_state_band {run.metrics['steady_state_band']:.3f} um "
           f"(target <= 2 um), rms {run.metrics['rms_tracking_error']:.3f} um")
-    adaptive = simulate(model, gains, sines_scenario, record_every=10).metrics
-    frozen = simulate(model, gains, sines_scenario, adapt=False, record_every=10).metrics
+    adaptive = simulate(model, gains, sines_scenario, record_every=10,
+                        lambda_initial_per_s=lam).metrics
+    frozen = simulate(model, gains, sines_scenario, adapt=False, record_every=10,
+                      lambda_initial_per_s=lam).metrics
     for label, m in (("adaptive", adaptive), ("--no-adapt", frozen)):
         print(f"scenario 2 {label:10s}: rms room {m['rms_room']:.3f}, heating "
               f"{m['rms_heating']:.3f}, cooling {m['rms_cooling']:.3f} um")

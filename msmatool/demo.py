@@ -1,6 +1,7 @@
 """`msmatool demo`: the main job end to end on the shipped demo data.
 
-1. identify an MPIM from the open-loop log (``model.json``);
+1. identify an MPIM from the open-loop log, and lambda* from the step-response log
+   (``model.json``, with its dynamics block);
 2. validate it on a second log it was not fitted to (``validation.csv``);
 3. compensate a desired trajectory with the inverse model (``compensated.csv``) and drive the
    simulated actuator that made the demo logs with that current, so the feedforward tracking
@@ -15,12 +16,13 @@ This module wires library calls to files; the CLI only formats what it returns.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from importlib import resources
 from pathlib import Path
 
 import numpy as np
 
+from msmatool.control.dynamics import estimate_bandwidth
 from msmatool.control.plant import SimulatedActuator
 from msmatool.control.simulation import simulate
 from msmatool.formats.atomic import write_atomic
@@ -49,6 +51,7 @@ def demo_data_path(name: str) -> Path:
 class DemoSummary:
     """Numbers the demo reports, and the files it wrote."""
 
+    dynamics: dict
     identification: dict
     validation: dict
     compensation: dict
@@ -58,6 +61,7 @@ class DemoSummary:
 
     def to_dict(self) -> dict:
         return {
+            "dynamics": self.dynamics,
             "identification": self.identification,
             "validation": self.validation,
             "compensation": self.compensation,
@@ -78,6 +82,12 @@ class DemoSummary:
                 f"{fit['rms_error']:9.3f}{fit['fit_percent']:8.2f}"
             )
         c = self.compensation
+        lines.append("")
+        lines.append(
+            f"dynamics (msma_steps.csv): lambda* = {self.dynamics['lambda_per_s']:.4g} 1/s, "
+            f"rms error {self.dynamics['rms_error']:.3f} um with it, "
+            f"{self.dynamics['rms_error_static']:.3f} um without"
+        )
         lines.append("")
         lines.append(
             f"feedforward on the simulated actuator ({c['samples']} samples): tracking rms "
@@ -121,6 +131,16 @@ def run_demo(folder: Path, progress=None) -> DemoSummary:
     document = identified_document(result, log, dict(log.units),
                                    {"identify": settings.to_dict(), "demo": True})
     fit = document.fit
+
+    # lambda* from the step-response log, into the model file (the controller starts from it)
+    report("dynamics", 0, 1)
+    steps_log = _read("msma_steps.csv", {"input": "current", "output": "displacement"})
+    dynamics = estimate_bandwidth(result.model, steps_log.time, steps_log.values["input"],
+                                  steps_log.values["output"])
+    document = replace(document, extra={"dynamics": {
+        "lambda": dynamics.lambda_per_s, "unit": "1/s", "source": "msma_steps.csv",
+        "input_sha256": steps_log.sha256,
+        "fit": {k: v for k, v in dynamics.to_dict().items() if k != "lambda_per_s"}}})
     # every file is written at the end, so a run that fails part-way changes nothing
     outputs = {"model": (folder / "model.json", document.to_json())}
     warnings = list(log.warnings) + list(result.warnings)
@@ -188,7 +208,7 @@ def run_demo(folder: Path, progress=None) -> DemoSummary:
         report(f"simulate {name}{'' if adapt else ' (fixed)'}", 0, 1)
         scenario = scenario_settings(load_config(None, name))
         run = simulate(result.model, gains, scenario, plant_settings_, adapt=adapt,
-                       record_every=10)
+                       lambda_initial_per_s=dynamics.lambda_per_s, record_every=10)
         label = name if adapt else f"{name}_no_adapt"
         control[label] = run.metrics
         outputs[f"run_{label}"] = (folder / f"run_{label}.csv", csv_text(run.table()))
@@ -207,6 +227,7 @@ def run_demo(folder: Path, progress=None) -> DemoSummary:
     for path, text in outputs.values():
         write_atomic(path, text)
     return DemoSummary(
+        dynamics=dynamics.to_dict(),
         identification={k: fit[k] for k in ("samples", "nrmse_percent", "max_error_percent_of_range",
                                              "max_error_percent_of_peak", "rms_error", "fit_percent")},
         validation=evaluation.fit.to_dict(),

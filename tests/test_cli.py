@@ -748,7 +748,8 @@ class TestDemo:
         result = invoke("demo", "--out", folder, "--json", "-q")
         assert_ok(result)
         summary = json.loads(result.stdout)
-        assert set(summary) == {"identification", "validation", "compensation", "control", "files",
+        assert set(summary) == {"dynamics", "identification", "validation", "compensation", "control",
+                                "files",
                                 "warnings"}
         assert set(summary["files"]) == {"model", "validation", "compensation", "run_steps",
                                          "run_sines", "run_sines_no_adapt", "report"}

@@ -27,6 +27,18 @@ def demo_model():
     return identify(log.time, log.values["input"], log.values["output"]).model
 
 
+@pytest.fixture(scope="module")
+def demo_lambda(demo_model):
+    """lambda* that `dynamics` finds on the shipped step-response log (the loop identify ->
+    dynamics -> simulate)."""
+    from msmatool.control.dynamics import estimate_bandwidth
+
+    log = extract_signals(read_table(str(demo_data_path("msma_steps.csv"))),
+                          {"input": "current", "output": "displacement"})
+    return estimate_bandwidth(demo_model, log.time, log.values["input"],
+                              log.values["output"]).lambda_per_s
+
+
 def steps():
     return scenario_settings(load_config(None, "steps"))
 
@@ -84,15 +96,21 @@ def test_plant_step_matches_the_open_loop_plant():
         assert position == pytest.approx(record.position[k + 1], abs=1e-9)
 
 
-def test_scenario_1_holds_the_papers_band(demo_model):
-    run = simulate(demo_model, ControllerGains(), steps(), PlantSettings(noise_rms_um=0.3))
+@pytest.mark.parametrize("with_dynamics", [True, False])
+def test_scenario_1_holds_the_papers_band(demo_model, demo_lambda, with_dynamics):
+    run = simulate(demo_model, ControllerGains(), steps(), PlantSettings(noise_rms_um=0.3),
+                   lambda_initial_per_s=demo_lambda if with_dynamics else None)
     assert run.metrics["steady_state_band"] <= 2.0  # the paper's ±2 um
     assert run.metrics["saturation_fraction"] == 0.0
 
 
-def test_scenario_2_adaptation_rejects_heating(demo_model):
-    adaptive = simulate(demo_model, ControllerGains(), sines(), record_every=20)
-    frozen = simulate(demo_model, ControllerGains(), sines(), adapt=False, record_every=20)
+@pytest.mark.parametrize("with_dynamics", [True, False])
+def test_scenario_2_adaptation_rejects_heating(demo_model, demo_lambda, with_dynamics):
+    lam = demo_lambda if with_dynamics else None  # lambda_hat(0) identified, or the config's
+    adaptive = simulate(demo_model, ControllerGains(), sines(), record_every=20,
+                        lambda_initial_per_s=lam)
+    frozen = simulate(demo_model, ControllerGains(), sines(), adapt=False, record_every=20,
+                      lambda_initial_per_s=lam)
     a, f = adaptive.metrics, frozen.metrics
     assert a["rms_heating"] <= 1.5 * a["rms_room"]
     assert a["rms_heating"] <= 0.5 * f["rms_heating"]

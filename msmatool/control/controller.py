@@ -85,7 +85,7 @@ class ControllerGains:
     alpha_per_s: float = 150.0
     k_per_s: float = 30.0
     beta_per_s: float = 2.0
-    weights_rate: float = 50.0
+    weights_rate: float = 20.0
     gamma: float = 1e-4
     gamma_b: float = 0.5
     bound_deadzone_um: float = 1.0
