@@ -908,7 +908,8 @@ def demo(
     as_json: JsonFlag = False,
     quiet: Quiet = False,
 ):
-    """The main job end to end on the shipped demo data: identify, validate, compensate."""
+    """The main job end to end on the shipped demo data: identify, validate, compensate,
+    control on the simulated actuator, report."""
     from msmatool.demo import run_demo
 
     folder = Path(out)

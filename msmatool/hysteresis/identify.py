@@ -41,11 +41,11 @@ from msmatool.hysteresis.operators import deadzone_features, play_bank
 ProgressCallback = Callable[[str, int, int], None]
 
 _QP_RECENTRING_PASSES = 2
-_MULTISTART_MAX_ROWS = 10_000
+_MULTISTART_MAX_ROWS = 5_000
 #: the refinement stops when an accepted step lowers the cost by less than this fraction
 _RELATIVE_COST_TOLERANCE = 1e-9
-#: looser, for starts on the coarse rows that a polish on the fit rows follows
-_START_COST_TOLERANCE = 1e-6
+#: iterations every start gets before only the best one goes on
+_SCREEN_ITERATIONS = 6
 
 
 @dataclass(frozen=True)
@@ -81,7 +81,7 @@ class IdentificationSettings:
     max_fit_samples : int
         Longer logs are fitted on this many evenly spaced samples after the warm-up (the play
         states are still computed on every sample, and the metrics use every sample); 0 fits
-        on all of them. The QP and the starts use at most 10,000 of those.
+        on all of them. The QP and the starts use at most 5,000 of those.
     seed : int
         Seed of the random perturbations that make the extra starts.
     """
@@ -96,7 +96,7 @@ class IdentificationSettings:
     refine_starts: int = 4
     epsilon: float = 1e-3
     max_iterations: int = 200
-    max_fit_samples: int = 50_000
+    max_fit_samples: int = 25_000
     seed: int = 0
 
     def __post_init__(self):
@@ -512,13 +512,25 @@ class _LinearInParametersQP:
         return play_weights, inverse_weights, float(theta[-1]), status
 
 
+def _box_step(gram, gradient, scale, mu, low, high):
+    """The damped Gauss-Newton step (J^T J + mu D^2) d = J^T r when it lies inside the box
+    [low, high] (then it is also the box-constrained minimizer); None when it does not."""
+    try:
+        step = np.linalg.solve(gram + mu * np.diag(scale**2), gradient)
+    except np.linalg.LinAlgError:
+        return None
+    if np.all(step >= low) and np.all(step <= high) and np.all(np.isfinite(step)):
+        return step
+    return None
+
+
 def _bounded_levenberg_marquardt(slopes, plays, target, theta0, lower, upper, max_iterations,
                                  tolerance=_RELATIVE_COST_TOLERANCE):
     """Minimize ||target - x_hat(theta)||^2 inside the box [lower, upper].
 
-    Each step solves min ||J d - r||^2 + mu ||D d||^2 with lower <= theta + d <= upper exactly
-    (a bounded least-squares problem of parameter size on the Gram factor), so no step leaves
-    the invertibility set.
+    Each step solves min ||J d - r||^2 + mu ||D d||^2 with lower <= theta + d <= upper exactly:
+    the unconstrained damped step where it lies in the box, else a bounded least-squares
+    problem of parameter size on the Gram factor (BVLS), so no step leaves the invertibility set.
 
     Returns theta, iterations, converged.
     """
@@ -529,18 +541,22 @@ def _bounded_levenberg_marquardt(slopes, plays, target, theta0, lower, upper, ma
     iteration = 0
     for iteration in range(1, max_iterations + 1):
         scale = np.sqrt(np.maximum(np.diag(gram), 1e-30))
-        factor = _gram_factor(gram)
-        # right-hand side c with factor^T c = gradient (least-squares solution on the range)
-        rhs = np.linalg.lstsq(factor.T, gradient, rcond=None)[0]
+        factor = rhs = None
         improved = False
         while mu < 1e12:
-            system = np.vstack([factor, np.sqrt(mu) * np.diag(scale)])
-            step = lsq_linear(
-                system,
-                np.concatenate([rhs, np.zeros(theta.size)]),
-                bounds=(lower - theta, upper - theta),
-                method="bvls",
-            ).x
+            step = _box_step(gram, gradient, scale, mu, lower - theta, upper - theta)
+            if step is None:
+                if factor is None:
+                    factor = _gram_factor(gram)
+                    # c with factor^T c = gradient (least-squares solution on the range)
+                    rhs = np.linalg.lstsq(factor.T, gradient, rcond=None)[0]
+                system = np.vstack([factor, np.sqrt(mu) * np.diag(scale)])
+                step = lsq_linear(
+                    system,
+                    np.concatenate([rhs, np.zeros(theta.size)]),
+                    bounds=(lower - theta, upper - theta),
+                    method="bvls",
+                ).x
             candidate = theta + step
             new_cost, _, _ = slopes.normal_equations(plays, target, candidate, want_gram=False)
             if new_cost < cost:
@@ -772,24 +788,35 @@ def _refine(slopes, coarse, fine, theta_qp, lower, upper, settings, report):
     initial_rms = rms(theta_qp, fine)
     total = len(starts) + (1 if polish else 0)
 
-    def run_start(start):
+    def screen(start):
         theta, iterations, converged = _bounded_levenberg_marquardt(
-            slopes, coarse[0], coarse[1], start, lower, upper, settings.max_iterations,
-            _START_COST_TOLERANCE if polish else _RELATIVE_COST_TOLERANCE,
+            slopes, coarse[0], coarse[1], start, lower, upper,
+            min(_SCREEN_ITERATIONS, settings.max_iterations), _RELATIVE_COST_TOLERANCE,
         )
         return rms(theta, coarse), theta, iterations, converged
 
-    # the starts are independent and their kernels release the GIL: two at a time; the best
-    # is chosen in start order, so the result does not depend on which finishes first
+    # every start is screened for a few iterations on the coarse rows (two at a time: their
+    # kernels release the GIL), and only the best goes on to convergence: on the fit rows when
+    # the log is long, else on the same rows. The best is chosen in start order, so the result
+    # does not depend on which thread finishes first.
     report("refinement", 0, total)
     with ThreadPoolExecutor(max_workers=2) as pool:
         outcomes = []
-        for index, outcome in enumerate(pool.map(run_start, starts), start=1):
+        for index, outcome in enumerate(pool.map(screen, starts), start=1):
             outcomes.append(outcome)
             report("refinement", index, total)
     best = min(range(len(outcomes)), key=lambda index: outcomes[index][0])
     _, theta, iterations, converged = outcomes[best]
-    if polish:
+    if not converged:
+        rows = fine if polish else coarse
+        if polish:
+            report("refinement", len(starts), total)
+        theta, more, converged = _bounded_levenberg_marquardt(
+            slopes, rows[0], rows[1], theta, lower, upper, settings.max_iterations - iterations
+            if not polish else settings.max_iterations
+        )
+        iterations += more
+    elif polish:
         report("refinement", len(starts), total)
         theta, more, converged = _bounded_levenberg_marquardt(
             slopes, fine[0], fine[1], theta, lower, upper, settings.max_iterations
