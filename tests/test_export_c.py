@@ -209,7 +209,14 @@ def test_single_precision_controller_is_close(exported, tmp_path):
     expected = run_result.columns["current"]
     binary = build(exported, tmp_path, ["-DMSMA_FLOAT"])
     currents = run(binary, "controller", np.column_stack([reference, position]), tmp_path)
-    assert np.max(np.abs(currents - expected)) <= 1e-3 * np.ptp(expected)
+    # the switching term eta jumps between -b_L and b_U where e_F changes sign: where e_F is
+    # within single-precision round-off of 0 (|e_F| < 1e-3 um) either branch is right, and
+    # the two builds may take different ones for that sample
+    ambiguous = np.abs(run_result.columns["e_F"]) < 1e-3
+    assert ambiguous.mean() < 1e-3
+    difference = np.abs(currents - expected)
+    assert np.max(difference[~ambiguous]) <= 1e-3 * np.ptp(expected)
+    assert np.median(difference) <= 1e-5 * np.ptp(expected)
 
 
 def test_bad_inputs(exported, tmp_path):
