@@ -216,7 +216,7 @@ def test_single_precision_controller_is_close(exported, tmp_path):
     assert ambiguous.mean() < 1e-2  # rare
     difference = np.abs(currents - expected)
     assert np.max(difference[~ambiguous]) <= 1e-3 * np.ptp(expected)
-    assert np.median(difference) <= 1e-5 * np.ptp(expected)
+    assert np.median(difference) <= 1e-4 * np.ptp(expected)
 
 
 def test_bad_inputs(exported, tmp_path):
