@@ -509,14 +509,42 @@ NoAdapt = Annotated[bool, typer.Option(
     "baseline).")]
 
 
+GainFlags = Annotated[Optional[list[str]], typer.Option(
+    "--gain", metavar="NAME=VALUE",
+    help="Override one [controller] gain, e.g. --gain alpha_per_s=120 (repeatable).",
+    rich_help_panel="Controller gains")]
+
+
+def _gain_overrides(flags: Optional[list[str]]) -> dict:
+    """{'alpha_per_s': 120.0, ...} from repeated --gain NAME=VALUE (usage errors otherwise)."""
+    from dataclasses import fields
+
+    from msmatool.control.controller import ControllerGains
+
+    known = [f.name for f in fields(ControllerGains)]
+    out = {}
+    for flag in flags or []:
+        name, _, text = flag.partition("=")
+        name = name.strip()
+        if name not in known:
+            raise typer.BadParameter(f"unknown gain '{name}' (known: {', '.join(known)})",
+                                     param_hint="--gain")
+        try:
+            out[name] = float(text)
+        except ValueError:
+            raise typer.BadParameter(f"'{flag}' is not NAME=NUMBER", param_hint="--gain") from None
+    return out
+
+
 def _control_configuration(config: Optional[str], scenario: Optional[str], dt: Optional[float],
-                           overrides: dict):
+                           overrides: dict, gains: Optional[list[str]] = None):
     """Merged configuration, gains, plant and scenario; flags override files."""
     from msmatool.formats.config import (
         controller_gains, load_config, plant_settings, scenario_settings,
     )
 
     configuration = load_config(config, scenario)
+    configuration["controller"].update(_gain_overrides(gains))
     if dt is not None:
         configuration["controller"]["dt_s"] = dt
     for section, values in overrides.items():
@@ -561,6 +589,7 @@ def simulate(
     record_every: Annotated[Optional[int], typer.Option(
         "--record-every", help="Record one step in this many (replay needs 1).")] = None,
     no_adapt: NoAdapt = False,
+    gain: GainFlags = None,
     output_file: Annotated[Optional[str], typer.Option(
         "--output-file", "-o", help="Run CSV to write (- for stdout).")] = None,
     as_json: JsonFlag = False,
@@ -576,7 +605,7 @@ def simulate(
     document = read_model(model_file)
     configuration, gains, plant, scenario_ = _control_configuration(
         config, scenario, dt, {"scenario": {"duration_s": duration},
-                               "simulate": {"seed": seed, "record_every": record_every}})
+                               "simulate": {"seed": seed, "record_every": record_every}}, gain)
     reference = None
     if reference_file is not None:
         signals = _read_signals(reference_file, {"reference": reference_column}, None, None,
@@ -618,6 +647,7 @@ def replay(
         "--closed-loop", help="Re-run the recorded reference in closed loop on the simulated "
         "actuator and compare the tracking with the record.")] = False,
     no_adapt: NoAdapt = False,
+    gain: GainFlags = None,
     output_file: Annotated[Optional[str], typer.Option(
         "--output-file", "-o", help="CSV to write (- for stdout).")] = None,
     as_json: JsonFlag = False,
@@ -634,7 +664,7 @@ def replay(
     _one_stdout_user(as_json, output_file)
     _check_output_folder(output_file)
     document = read_model(model_file)
-    configuration, gains, plant, scenario_ = _control_configuration(config, None, None, {})
+    configuration, gains, plant, scenario_ = _control_configuration(config, None, None, {}, gain)
     table = read_table(run_file, stdin=sys.stdin.buffer if run_file == "-" else None)
     lowered = [name.lower() for name in table.names]
     selectors = {"reference": "reference", "position": "position"}
@@ -750,6 +780,7 @@ def tune(
     budget: Annotated[Optional[int], typer.Option("--budget", help="Candidates to evaluate.")] = None,
     seed: Annotated[Optional[int], typer.Option("--seed", help="Seed of the search.")] = None,
     jobs: Annotated[Optional[int], typer.Option("--jobs", help="Worker processes.")] = None,
+    gain: GainFlags = None,
     as_json: JsonFlag = False,
     quiet: Quiet = False,
 ):
@@ -761,7 +792,7 @@ def tune(
     _one_stdout_user(as_json, output_file)
     _check_output_folder(output_file)
     document = read_model(model_file)
-    configuration, gains, plant, _ = _control_configuration(config, None, None, {})
+    configuration, gains, plant, _ = _control_configuration(config, None, None, {}, gain)
     settings = tune_settings(configuration, budget=budget, seed=seed, jobs=jobs)
     names = [scenario] if scenario is not None else list(configuration["tune"]["scenarios"])
     scenarios = [scenario_settings(load_config(config, name)) for name in names]
@@ -869,6 +900,7 @@ def export_c(
         "--output-dir", "-o", help="Folder for msma_model.h and msma_model.c (created).")],
     config: ConfigFile = None,
     no_adapt: NoAdapt = False,
+    gain: GainFlags = None,
     quiet: Quiet = False,
 ):
     """Dependency-free C99 of the model, its inverse and the controller step, for firmware."""
@@ -882,7 +914,7 @@ def export_c(
     if folder.exists() and not folder.is_dir():
         raise DataError(f"{output_dir}: exists and is not a folder")
     document = read_model(model_file)
-    _, gains, _, _ = _control_configuration(config, None, None, {})
+    _, gains, _, _ = _control_configuration(config, None, None, {}, gain)
     sha256 = hashlib.sha256(Path(model_file).read_bytes()).hexdigest()
     # both files are rendered before either is written
     files = generate_c(document, gains, sha256, adapt=not no_adapt,

@@ -208,3 +208,31 @@ def test_report_run_without_the_needed_columns(tmp_path):
     assert result.exit_code == 1
     assert "no 'desired', 'current' column" in result.stderr or "no 'desired'" in result.stderr
     assert not page.exists()
+
+
+def test_gain_flags_override_the_configuration(model_path, tmp_path):
+    def metrics(*flags):
+        result = runner.invoke(app, ["simulate", "-m", str(model_path), "--duration", "2",
+                                     "--json", "-q", *flags])
+        assert result.exit_code == 0, result.stderr
+        return json.loads(result.stdout)["metrics"]
+
+    config = tmp_path / "gains.toml"
+    config.write_text("[controller]\nalpha_per_s = 120.0\nk_per_s = 40.0\n")
+    from_file = metrics("-c", str(config))
+    from_flags = metrics("--gain", "alpha_per_s=120", "--gain", "k_per_s=40")
+    assert from_file == from_flags
+    assert from_flags != metrics()
+    # the flag wins over the file
+    assert metrics("-c", str(config), "--gain", "alpha_per_s=150", "--gain", "k_per_s=30") == metrics()
+
+
+def test_gain_flags_are_checked(model_path):
+    result = runner.invoke(app, ["simulate", "-m", str(model_path), "--gain", "alpha=3"])
+    assert result.exit_code == 2
+    assert "unknown gain 'alpha'" in result.stderr
+    result = runner.invoke(app, ["simulate", "-m", str(model_path), "--gain", "alpha_per_s=fast"])
+    assert result.exit_code == 2
+    result = runner.invoke(app, ["simulate", "-m", str(model_path), "--gain", "alpha_per_s=0"])
+    assert result.exit_code == 1
+    assert result.stderr.strip() == "Error: controller alpha_per_s must be > 0, got 0.0"
