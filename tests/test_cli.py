@@ -13,21 +13,19 @@ from __future__ import annotations
 import hashlib
 import io
 import json
-import re
 from datetime import datetime
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import pytest
-from typer.testing import CliRunner
 
 from msmatool import __version__
-from msmatool.cli import app
 from msmatool.demo import demo_data_path
 from msmatool.formats.modelfile import SCHEMA, read_model
 
-runner = CliRunner()
+from .cli_helpers import assert_data_error, assert_ok, assert_usage_error, invoke
+
 
 OPENLOOP = demo_data_path("msma_openloop.csv")
 VALIDATION = demo_data_path("msma_validation.csv")
@@ -43,47 +41,6 @@ MODEL_KEYS = {
     "schema", "units", "input_offset", "play", "deadzone", "offset", "inverse", "fit",
     "provenance",
 }
-
-
-def invoke(*args, input=None):
-    return runner.invoke(app, [str(a) for a in args], input=input)
-
-
-def flat(text: str) -> str:
-    """stderr without rich's box drawing and line wrapping (usage errors are drawn in a panel)."""
-    return " ".join(re.sub(r"[│╭╮╰╯─]", " ", text).split())
-
-
-def assert_ok(result):
-    assert result.exit_code == 0, (result.exit_code, result.stdout, result.stderr,
-                                   repr(result.exception))
-    assert "Traceback" not in result.stderr
-
-
-def assert_data_error(result, expected=None):
-    """Exit 1, nothing on stdout, one line 'Error: ...' on stderr, no traceback."""
-    assert result.exit_code == 1, (result.exit_code, result.stdout, result.stderr,
-                                   repr(result.exception))
-    assert isinstance(result.exception, SystemExit), repr(result.exception)
-    assert "Traceback" not in result.stderr
-    assert result.stdout == ""
-    lines = result.stderr.splitlines()
-    assert len(lines) == 1, result.stderr
-    assert lines[0].startswith("Error: ")
-    if expected is not None:
-        assert lines[0] == f"Error: {expected}"
-    return lines[0]
-
-
-def assert_usage_error(result, *fragments):
-    assert result.exit_code == 2, (result.exit_code, result.stdout, result.stderr)
-    assert isinstance(result.exception, SystemExit), repr(result.exception)
-    assert "Traceback" not in result.stderr
-    assert result.stdout == ""
-    text = flat(result.stderr)
-    assert "Usage:" in text
-    for fragment in fragments:
-        assert fragment in text, text
 
 
 def read_csv_text(text: str) -> pd.DataFrame:
