@@ -740,6 +740,7 @@ def dynamics(
 ):
     """Identify lambda* of P(s) = lambda*/(s + lambda*) from a step response, given the model."""
     from msmatool.control.dynamics import estimate_bandwidth
+    from msmatool.formats.modelfile import with_dynamics
 
     _one_stdout_user(as_json, output_file)
     _check_output_folder(output_file)
@@ -747,12 +748,8 @@ def dynamics(
                                        time_column, rate, nan, resample, quiet)
     fit = estimate_bandwidth(document.model, signals.time, signals.values["input"],
                              signals.values["output"], warmup_s=_seconds_or_auto(warmup) or 0.0)
-    block = {"lambda": fit.lambda_per_s, "unit": "1/s", "source": signals.source,
-             "input_sha256": signals.sha256,
-             "fit": {k: v for k, v in fit.to_dict().items() if k != "lambda_per_s"}}
-    extra = dict(document.extra)
-    extra["dynamics"] = block
-    updated = replace(document, extra=extra)
+    updated = with_dynamics(document, fit, signals.source, signals.sha256)
+    block = updated.extra["dynamics"]
     if output_file is not None:
         _emit(updated.to_json(), output_file)
     if not quiet:

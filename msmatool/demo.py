@@ -16,7 +16,7 @@ This module wires library calls to files; the CLI only formats what it returns.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 
@@ -30,7 +30,7 @@ from msmatool.formats.config import (
     controller_gains, identification_settings, load_config, plant_settings, scenario_settings,
 )
 from msmatool.formats.logs import extract_signals, read_table
-from msmatool.formats.modelfile import identified_document
+from msmatool.formats.modelfile import identified_document, with_dynamics
 from msmatool.formats.tables import csv_text
 from msmatool.hysteresis.evaluate import evaluate_model
 from msmatool.hysteresis.identify import identify
@@ -137,10 +137,7 @@ def run_demo(folder: Path, progress=None) -> DemoSummary:
     steps_log = _read("msma_steps.csv", {"input": "current", "output": "displacement"})
     dynamics = estimate_bandwidth(result.model, steps_log.time, steps_log.values["input"],
                                   steps_log.values["output"])
-    document = replace(document, extra={"dynamics": {
-        "lambda": dynamics.lambda_per_s, "unit": "1/s", "source": "msma_steps.csv",
-        "input_sha256": steps_log.sha256,
-        "fit": {k: v for k, v in dynamics.to_dict().items() if k != "lambda_per_s"}}})
+    document = with_dynamics(document, dynamics, "msma_steps.csv", steps_log.sha256)
     # every file is written at the end, so a run that fails part-way changes nothing
     outputs = {"model": (folder / "model.json", document.to_json())}
     warnings = list(log.warnings) + list(result.warnings)

@@ -9,7 +9,7 @@ a stale inverse is refused rather than used).
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import Optional
@@ -116,6 +116,21 @@ def identified_document(result, log, units: dict, config: dict) -> ModelDocument
         fit[f"{role}_range"] = [float(values.min()), float(values.max())]
     return ModelDocument(model=result.model, units=units, fit=fit,
                          provenance=provenance(log.sha256, config))
+
+
+def with_dynamics(document: ModelDocument, fit, source: str,
+                  input_sha256: Optional[str]) -> ModelDocument:
+    """The document with a ``dynamics`` block (added or replaced) from an identified lambda*.
+
+    Parameters
+    ----------
+    fit : msmatool.control.dynamics.DynamicsFit
+    source, input_sha256 : the step-response log it came from
+    """
+    block = {"lambda": fit.lambda_per_s, "unit": "1/s", "source": source,
+             "input_sha256": input_sha256,
+             "fit": {k: v for k, v in fit.to_dict().items() if k != "lambda_per_s"}}
+    return replace(document, extra={**document.extra, "dynamics": block})
 
 
 def provenance(input_sha256: Optional[str], config: dict) -> dict:

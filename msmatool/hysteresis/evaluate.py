@@ -28,8 +28,14 @@ def resolve_warmup(time, centred_input, thresholds, warmup_s: Optional[float]):
                 "state; using every sample from the model's initial state"
             )
         return warmup, None
+    return warmup_samples(time, warmup_s), None
+
+
+def warmup_samples(time, warmup_s: float) -> int:
+    """Number of samples with time - time[0] < warmup_s (printed times are rounded: a sample
+    at warmup_s up to round-off counts as after it)."""
     elapsed = np.asarray(time, dtype=np.float64) - time[0]
-    return int(np.searchsorted(elapsed, warmup_s * (1.0 - 1e-12))), None
+    return int(np.searchsorted(elapsed, warmup_s * (1.0 - 1e-12)))
 
 
 @dataclass(frozen=True, eq=False)

@@ -30,6 +30,7 @@ import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
 from msmatool.errors import DataError  # noqa: E402
+from msmatool.hysteresis.evaluate import warmup_samples  # noqa: E402
 
 #: resolution of the PNGs (pixels per inch)
 DPI = 100
@@ -149,7 +150,7 @@ def model_fit_figure(time, current, measured, predicted, warmup_s: float, units:
     measured = _series(measured, "measured displacement", n)
     predicted = _series(predicted, "predicted displacement", n)
     inp, out = unit_label(units.get("input")), unit_label(units.get("output"))
-    start = int(np.searchsorted(time - time[0], warmup_s * (1.0 - 1e-12)))
+    start = warmup_samples(time, warmup_s)
 
     figure = _new_figure()
     loop, error_axis = figure.subplots(1, 2, width_ratios=(1.0, 1.25))
