@@ -33,6 +33,7 @@ app = typer.Typer(
 
 _LOG_PANEL = "Log columns and cleaning"
 _MODEL_PANEL = "Model structure"
+_VALIDATION_PANEL = "Validation"
 
 # ----------------------------------------------------------------------------- shared options
 InputColumn = Annotated[
@@ -55,6 +56,17 @@ Rate = Annotated[
     typer.Option("--rate", help="Sampling rate in Hz, for logs without a time column.",
                  rich_help_panel=_LOG_PANEL),
 ]
+class ThresholdChoice(str, Enum):
+    uniform = "uniform"
+    quantile = "quantile"
+    optimize = "optimize"
+
+
+class LossChoice(str, Enum):
+    l2 = "l2"
+    huber = "huber"
+
+
 class NanChoice(str, Enum):
     error = "error"
     drop = "drop"
@@ -233,11 +245,11 @@ def _warn(messages, quiet: bool):
             typer.echo(f"Warning: {message}", err=True)
 
 
-def _check_units(kind: str, found: Optional[str], expected: Optional[str], source: str):
+def _check_units(kind: str, found: Optional[str], expected: Optional[str], source: str,
+                 reference: Optional[str] = None):
     if found and expected and found != expected:
-        raise DataError(
-            f"{source}: the {kind} is in {found} but the model's {kind} is in {expected}"
-        )
+        reference = reference or f"the model's {kind}"
+        raise DataError(f"{source}: the {kind} is in {found} but {reference} is in {expected}")
 
 
 def _metrics_lines(title: str, fit: dict) -> str:
@@ -280,6 +292,30 @@ def identify(
         "forgotten its initial state).")] = None,
     no_refine: Annotated[bool, typer.Option(
         "--no-refine", help="Keep the QP solution; skip the output-error refinement.")] = False,
+    thresholds: Annotated[Optional[ThresholdChoice], typer.Option(
+        "--thresholds", help="Place the thresholds uniformly (DESIGN §4), from the log's "
+        "quantiles, or optimize them with the weights. \\[default: uniform]",
+        rich_help_panel=_MODEL_PANEL)] = None,
+    loss: Annotated[Optional[LossChoice], typer.Option(
+        "--loss", help="Loss of the output-error refinement; huber resists sensor glitches. "
+        "\\[default: l2]", rich_help_panel=_MODEL_PANEL)] = None,
+    orders: Annotated[Optional[str], typer.Option(
+        "--orders", help="auto: choose N and L by the validation error ([orders] bounds of "
+        "the configuration); without --validate or --split, validates on the last 30 %.",
+        rich_help_panel=_MODEL_PANEL)] = None,
+    max_play_order: Annotated[Optional[int], typer.Option(
+        "--max-play-order", min=1, help="Largest N that --orders auto tries. \\[default: 12]",
+        rich_help_panel=_MODEL_PANEL)] = None,
+    max_deadzone_order: Annotated[Optional[int], typer.Option(
+        "--max-deadzone-order", min=0, help="Largest L that --orders auto tries. "
+        "\\[default: 6]", rich_help_panel=_MODEL_PANEL)] = None,
+    validate: Annotated[Optional[str], typer.Option(
+        "--validate", metavar="LOG2", help="Evaluate the model on a second log (same columns "
+        "and units; metrics after its warm-up).", rich_help_panel=_VALIDATION_PANEL)] = None,
+    split: Annotated[Optional[float], typer.Option(
+        "--split", metavar="FRACTION", help="Fit on the first FRACTION of the log, validate on "
+        "the rest (the play state carried across the cut).",
+        rich_help_panel=_VALIDATION_PANEL)] = None,
     input_column: InputColumn = None,
     output_column: OutputColumn = None,
     time_column: TimeColumn = None,
@@ -291,13 +327,31 @@ def identify(
     as_json: JsonFlag = False,
     quiet: Quiet = False,
 ):
-    """Identify an MPIM from a lab log (QP, then output-error refinement)."""
-    from msmatool.formats.config import identification_settings, load_config
+    """Identify an MPIM from a lab log (QP, then output-error refinement), optionally
+    validated on held-out data and with the orders chosen by that validation."""
+    from msmatool.formats.config import identification_settings, load_config, order_bounds
     from msmatool.formats.modelfile import identified_document
+    from msmatool.hysteresis import validation as held_out
     from msmatool.hysteresis.identify import identify as run_identify
 
     _one_stdout_user(as_json, output_file)
     _check_output_folder(output_file)
+    if orders is not None and orders.strip().lower() != "auto":
+        raise typer.BadParameter(f"must be auto, got {orders!r} (give --play-order and "
+                                 "--deadzone-order for fixed orders)", param_hint="--orders")
+    if validate is not None and split is not None:
+        raise typer.BadParameter("give either --validate LOG2 or --split FRACTION, not both",
+                                 param_hint="--split")
+    if split is not None and not 0.0 < split < 1.0:
+        raise typer.BadParameter(f"must be a fraction in (0, 1), got {split:g}",
+                                 param_hint="--split")
+    if validate == "-" and log == "-":
+        raise typer.BadParameter("the log and the validation log cannot both be stdin",
+                                 param_hint="--validate")
+    if orders is not None and (play_order is not None or deadzone_order is not None
+                               or play_thresholds is not None or deadzone_thresholds is not None):
+        raise typer.BadParameter("--orders auto chooses N and L itself: drop --play-order, "
+                                 "--deadzone-order and the threshold lists", param_hint="--orders")
     configuration = load_config(config)
     section = configuration["identify"]
     identification_settings(section)  # a bad configuration file is a data error (exit 1)
@@ -309,6 +363,8 @@ def identify(
         "input_offset": _number_or_auto(input_offset, "--input-offset"),
         "warmup_s": _number_or_auto(warmup, "--warmup", minimum=0.0),
         "refine": False if no_refine else None,
+        "threshold_method": thresholds.value if thresholds is not None else None,
+        "loss": loss.value if loss is not None else None,
     }
     if play_thresholds is not None and play_order is None:
         section.pop("play_order", None)
@@ -320,42 +376,103 @@ def identify(
     except ConfigError as exc:  # the file was fine, so a flag is at fault: a usage error
         raise typer.BadParameter(str(exc)) from None
     _check_orders(settings, play_order, deadzone_order)
+    if orders is not None:
+        order_section = dict(configuration["orders"])
+        for key, value in (("play", max_play_order), ("deadzone", max_deadzone_order)):
+            if value is not None:
+                order_section[key] = [order_section[key][0], value]
+        play_orders, deadzone_orders, penalty = order_bounds(order_section)
+        if not play_orders or not deadzone_orders:
+            raise ConfigError(
+                f"the order bounds leave no candidate: N in {order_section['play']}, "
+                f"L in {order_section['deadzone']}")
+        if split is None and validate is None:
+            split = held_out.DEFAULT_ORDERS_SPLIT
     log_section = configuration["log"]
-    signals = _read_signals(
-        log,
-        {"input": input_column or "current", "output": output_column or "displacement"},
-        time_column,
-        rate,
-        nan or log_section["nan"],
-        log_section["resample"] if resample is None else resample,
+    log_options = dict(
+        time=time_column, rate=rate, nan=nan or log_section["nan"],
+        resample=log_section["resample"] if resample is None else resample,
         units={"input": input_unit, "output": output_unit},
     )
+    selectors = {"input": input_column or "current", "output": output_column or "displacement"}
+    signals = _read_signals(log, selectors, **log_options)
     _warn(signals.warnings, quiet)
-    with _Progress("identify", quiet) as progress:
-        result = run_identify(
-            signals.time, signals.values["input"], signals.values["output"], settings, progress
-        )
-    _warn(result.warnings, quiet)
     units = {role: signals.units[role] or DEFAULT_UNITS[role] for role in ("input", "output")}
+    time, current, displacement = (signals.time, signals.values["input"],
+                                   signals.values["output"])
+    fit_log = (time, current, displacement)
+    check = None
+    if validate is not None:
+        second = _read_signals(validate, selectors, **log_options)
+        _warn(second.warnings, quiet)
+        for role in ("input", "output"):
+            _check_units(role, second.units[role] or DEFAULT_UNITS[role], units[role],
+                         second.source, f"the {role} of {signals.source}")
+        warmup_s = settings.warmup_s
+
+        def check(model):
+            return held_out.validate_log(model, second.time, second.values["input"],
+                                         second.values["output"], second.source, warmup_s)
+    elif split is not None:
+        cut = held_out.split_sample(time, split)
+        fit_log = (time[:cut], current[:cut], displacement[:cut])
+
+        def check(model):
+            return held_out.validate_split(model, time, current, displacement, cut,
+                                           signals.source, split)
+    selection = validation = None
+    with _Progress("identify", quiet) as progress:
+        if orders is not None:
+            selection = held_out.select_orders(fit_log, check, settings, play_orders,
+                                               deadzone_orders, penalty, progress)
+            result, validation = selection.result, selection.validation
+            settings = result.settings
+        else:
+            result = run_identify(*fit_log, settings, progress)
+            if check is not None:
+                progress("validation", 0, 1)
+                validation = check(result.model)
+    if selection is not None and not quiet:
+        typer.echo(f"orders tried (score = validation nrmse x (1 + {penalty:g} x parameters), "
+                   f"validated on {_validation_name(validation)}):", err=True)
+        typer.echo(selection.table(), err=True)
+    _warn(result.warnings, quiet)
+    glitch_message = result.glitches.message(units["output"]) if result.glitches else None
+    if glitch_message:
+        _warn([glitch_message], quiet)
     document = identified_document(result, signals, units, {
         "identify": settings.to_dict(),
         "log": {"source": signals.source, "columns": signals.names,
                 "sample_rate_hz": signals.sample_rate_hz},
-    })
+        "validation": None if check is None else (
+            {"split": split} if validate is None else {"log": second.source,
+                                                       "input_sha256": second.sha256}),
+    }, validation=validation, orders=selection)
     fit = document.fit
     if output_file is not None:
         _emit(document.to_json(), output_file)
     if not quiet:
         typer.echo(_metrics_lines(
             f"identified N = {settings.play_order}, L = {settings.deadzone_order} from "
-            f"{signals.source} (warm-up {result.warmup_s:g} s, QP {result.status}"
+            f"{signals.source}" + (f" (first {split:g})" if split is not None else "")
+            + f" (thresholds {settings.threshold_method}, warm-up {result.warmup_s:g} s, "
+            f"QP {result.status}"
             + (f", refined in {result.refinement.iterations} iterations" if result.refinement else "")
             + ")", fit), err=True)
+        if validation is not None:
+            typer.echo(_metrics_lines(f"validated on {_validation_name(validation)}",
+                                      fit["validation"]), err=True)
         if output_file is None:
             typer.echo("model not saved: give -o FILE to write it", err=True)
     if as_json:
         model_path = None if output_file in (None, "-") else str(Path(output_file))
         _emit(_json({"model": model_path, "fit": document.to_dict()["fit"]}, indent=2) + "\n", None)
+
+
+def _validation_name(validation) -> str:
+    if validation.kind == "split":
+        return f"{validation.source} after the cut at {validation.start_s:g} s"
+    return f"{validation.source} (after its {validation.start_s:g} s warm-up)"
 
 
 def _check_orders(settings, play_order, deadzone_order):

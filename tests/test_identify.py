@@ -5,7 +5,8 @@ from hypothesis import strategies as st
 
 from msmatool.errors import ConfigError, DataError
 from msmatool.formats.logs import extract_signals, read_table
-from msmatool.hysteresis.identify import IdentificationSettings, _Slopes, identify
+from msmatool.hysteresis.identify import IdentificationSettings, identify
+from msmatool.hysteresis.output_error import Loss, SlopeLayout
 from msmatool.hysteresis.mpim import MPIM, PrandtlIshlinskii, Superposition
 from msmatool.hysteresis.operators import play_bank
 
@@ -103,7 +104,7 @@ def test_jacobian_matches_finite_differences_and_model():
     thresholds = np.array([0.0, 0.25, 0.5, 0.75])
     plays, _ = play_bank(np.sin(np.linspace(0, 20, 400)) * 1.1, thresholds)
     breaks = np.array([-0.6, -0.35, -0.1, 0.0, 0.2, 0.5, 0.7])
-    slopes = _Slopes(3, 3, breaks)
+    slopes = SlopeLayout(3, 3, breaks)
     theta = np.concatenate([rng.uniform(0.5, 1.5, 4), rng.uniform(0.4, 2.0, 6), [0.05]])
     prediction, jac = slopes.predict_and_jacobian(plays, theta)
     for column in range(theta.size):
@@ -163,17 +164,20 @@ def test_piezo_log_matches_the_published_model(piezo_dir):
                                desired, atol=1e-9 * np.ptp(desired))
 
 
-def test_compiled_normal_equations_match_the_numpy_reference():
+def test_compiled_residuals_and_jacobian_match_the_numpy_reference():
     rng = np.random.default_rng(6)
     thresholds = np.array([0.0, 0.2, 0.45, 0.7, 0.9])
     plays, _ = play_bank(np.cumsum(rng.normal(size=3000)) * 0.05, thresholds)
     breaks = np.array([-0.7, -0.3, 0.0, 0.25, 0.6])
-    slopes = _Slopes(4, 2, breaks)
+    slopes = SlopeLayout(4, 2, breaks)
     theta = np.concatenate([rng.uniform(0.5, 1.5, 5), rng.uniform(0.4, 2.0, 4), [0.1]])
     target = rng.normal(size=3000) * 0.3
     prediction, jac = slopes.predict_and_jacobian(plays, theta)
     residual = target - prediction
-    cost, gram, gradient = slopes.normal_equations(plays, target, theta)
+    compiled_residual, compiled_jac = slopes.residuals(plays, target, theta)
+    np.testing.assert_allclose(compiled_residual, residual, rtol=1e-12, atol=1e-13)
+    np.testing.assert_allclose(compiled_jac, jac, rtol=1e-12, atol=1e-13)
+    cost, gram, gradient = Loss("l2").normal_equations(compiled_residual, compiled_jac)
     assert cost == pytest.approx(residual @ residual, rel=1e-12)
     np.testing.assert_allclose(gram, jac.T @ jac, rtol=1e-10, atol=1e-9)
     np.testing.assert_allclose(gradient, jac.T @ residual, rtol=1e-10, atol=1e-9)

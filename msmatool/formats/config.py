@@ -125,6 +125,23 @@ def identification_settings(section: dict):
         raise ConfigError(f"[identify]: {exc}") from None
 
 
+def order_bounds(section: dict):
+    """(play orders, dead-zone orders, penalty) from the merged ``[orders]`` section."""
+    ranges = []
+    for key in ("play", "deadzone"):
+        bounds = section[key]
+        if (not isinstance(bounds, list) or len(bounds) != 2
+                or not all(isinstance(v, int) and not isinstance(v, bool) for v in bounds)
+                or bounds[0] < (1 if key == "play" else 0)):
+            raise ConfigError(f"[orders] {key} must be two integers [from, to] with from >= "
+                              f"{1 if key == 'play' else 0}, got {bounds!r}")
+        ranges.append(range(bounds[0], bounds[1] + 1))
+    penalty = section["penalty"]
+    if isinstance(penalty, bool) or not isinstance(penalty, (int, float)) or penalty < 0:
+        raise ConfigError(f"[orders] penalty must be a number >= 0, got {penalty!r}")
+    return ranges[0], ranges[1], float(penalty)
+
+
 def _build(section_name: str, cls, section: dict):
     try:
         return cls(**section)

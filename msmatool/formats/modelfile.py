@@ -98,7 +98,8 @@ def _plain(value):
     return value
 
 
-def identified_document(result, log, units: dict, config: dict) -> ModelDocument:
+def identified_document(result, log, units: dict, config: dict, validation=None,
+                        orders=None) -> ModelDocument:
     """The model file of an identification.
 
     Parameters
@@ -109,11 +110,19 @@ def identified_document(result, log, units: dict, config: dict) -> ModelDocument
     units : dict with "input" and "output"
     config : dict
         The resolved configuration, stored in the provenance.
+    validation : msmatool.hysteresis.validation.Validation, optional
+        Becomes the fit block's ``validation`` block.
+    orders : msmatool.hysteresis.validation.OrderSelection, optional
+        Becomes the fit block's ``orders`` block (every candidate tried).
     """
     fit = result.fit_dict()
     for role in ("input", "output"):
         values = log.values[role]
         fit[f"{role}_range"] = [float(values.min()), float(values.max())]
+    if validation is not None:
+        fit["validation"] = validation.to_dict()
+    if orders is not None:
+        fit["orders"] = orders.to_dict()
     return ModelDocument(model=result.model, units=units, fit=fit,
                          provenance=provenance(log.sha256, config))
 

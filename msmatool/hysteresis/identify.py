@@ -1,10 +1,13 @@
 """Identification of an MPIM from a current/displacement log, DESIGN §4.
 
-Three stages:
+Three stages, and a fourth when the thresholds are optimized:
 
-1. thresholds fixed a priori: play thresholds r_j = j/(N+1) max|i - i_0| and the inverse
-   dead-zone breakpoints d'_{±l} = ±l/(L+1) max|x - sigma_0| (output units, relative to sigma),
-   unless the user gives them;
+1. thresholds placed (:mod:`msmatool.hysteresis.thresholds`): ``uniform``, the a-priori rule
+   r_j = j/(N+1) max|i - i_0|, d'_{±l} = ±l/(L+1) max|x - sigma_0| (output units, relative to
+   sigma); ``quantile``, from the input's reversal amplitudes and the output's distribution;
+   or the user's own. With ``optimize`` they are only the start of an outer search of the
+   thresholds whose every candidate gets its weights from the QP of stage 2 (variable
+   projection);
 2. Kuhnen's linear-in-the-parameters error e_k = p^T H[i]_k - w'^T S'(x_k - sigma) - c solved as
    a convex QP (cvxpy + Clarabel) on its Gram matrix, with w'_0 = 1 and the invertibility
    constraints P_i >= eps, W'±_i >= eps as linear inequalities; sigma is re-centred from c and the
@@ -13,7 +16,11 @@ Three stages:
    P_i, the inverse dead-zone slopes W'±_i and sigma (the breakpoints d' stay where they were
    put), by a bounded Levenberg–Marquardt whose every step is a box-constrained least-squares
    problem on the Gram matrix, so the invertibility constraints hold at every iterate. Several
-   seeded starts; the best is kept.
+   seeded starts; the best is kept. The loss is least squares or Huber's;
+4. with ``optimize``, the same refinement over slopes and thresholds together (the thresholds'
+   ordering is a box on their increments).
+
+Residuals beyond 8 robust scales are reported as glitches (sample, time, value).
 
 All work is done in normalized units (centred input / max|i - i_0|, output relative to sigma_0 /
 max|x - sigma_0|), which keeps the QP and the refinement well conditioned whatever the units.
@@ -28,24 +35,32 @@ from dataclasses import asdict, dataclass, field
 from typing import Callable, Optional
 
 import numpy as np
-from numba import njit
-from scipy.optimize import lsq_linear
 
 from msmatool.errors import ConfigError, DataError, SolverError
 from msmatool.hysteresis.evaluate import resolve_warmup
 from msmatool.hysteresis.metrics import FitMetrics, fit_metrics
 from msmatool.hysteresis.mpim import MPIM, PrandtlIshlinskii, Superposition
 from msmatool.hysteresis.operators import deadzone_features, play_bank
+from msmatool.hysteresis.output_error import (
+    JointLayout, Loss, SlopeLayout, bounded_levenberg_marquardt, gram_factor, huber_loss,
+    joint_objective, robust_scale, slope_objective,
+)
+from msmatool.hysteresis.thresholds import (
+    MINIMUM_GAP, THRESHOLD_METHODS, quantile_deadzone_thresholds, quantile_play_thresholds,
+    search_thresholds, uniform_deadzone_thresholds, uniform_play_thresholds,
+)
 
 #: progress(stage, completed, total): called by long computations; the CLI draws it on stderr.
 ProgressCallback = Callable[[str, int, int], None]
 
 _QP_RECENTRING_PASSES = 2
 _MULTISTART_MAX_ROWS = 5_000
-#: the refinement stops when an accepted step lowers the cost by less than this fraction
-_RELATIVE_COST_TOLERANCE = 1e-9
 #: iterations every start gets before only the best one goes on
 _SCREEN_ITERATIONS = 6
+#: residuals beyond this many robust scales are reported as glitches
+GLITCH_SCALES = 8.0
+#: glitches listed by sample in the fit block (all are counted)
+_GLITCHES_LISTED = 20
 
 
 @dataclass(frozen=True)
@@ -59,10 +74,22 @@ class IdentificationSettings:
     deadzone_order : int
         L, dead zones on each side (2L + 1 weights).
     play_thresholds : tuple of float, optional
-        r_0 = 0 < r_1 < ... < r_N in input units; default r_j = j/(N+1) max|i - i_0|.
+        r_0 = 0 < r_1 < ... < r_N in input units; default: placed by ``threshold_method``.
     deadzone_thresholds : tuple of float, optional
         Inverse dead-zone breakpoints d' in output units relative to sigma, ascending, 2L + 1
-        values with the middle one 0; default ±l/(L+1) max|x - sigma_0|.
+        values with the middle one 0; default: placed by ``threshold_method``.
+    threshold_method : {"uniform", "quantile", "optimize"}
+        How thresholds the user did not give are placed (given ones are kept, except that
+        ``optimize`` starts from them): ``uniform``, r_j = j/(N+1)
+        max|i - i_0| and ±l/(L+1) max|x - sigma_0|; ``quantile``, from the input's reversal
+        amplitudes and the output's distribution; ``optimize``, searched (from the better of
+        the two, or from the user's) with the weights solved by the QP for every candidate,
+        then refined jointly with the weights.
+    threshold_evaluations : int
+        Budget of QP solves of the ``optimize`` search.
+    loss : {"l2", "huber"}
+        Loss of the output-error refinement; Huber's threshold is 1.345 robust scales of the
+        QP solution's residuals.
     input_offset : float, optional
         i_0 in input units; default the centre of the input's range.
     warmup_s : float, optional
@@ -98,6 +125,9 @@ class IdentificationSettings:
     max_iterations: int = 200
     max_fit_samples: int = 25_000
     seed: int = 0
+    threshold_method: str = "uniform"
+    threshold_evaluations: int = 300
+    loss: str = "l2"
 
     def __post_init__(self):
         for name, order in (("play_thresholds", "play_order"),
@@ -134,6 +164,13 @@ class IdentificationSettings:
         integer("max_iterations", 1)
         integer("max_fit_samples", 0)
         integer("seed", 0)
+        integer("threshold_evaluations", 1)
+        if self.threshold_method not in THRESHOLD_METHODS:
+            raise ConfigError(
+                f"threshold_method must be one of {', '.join(THRESHOLD_METHODS)}, got "
+                f"{self.threshold_method!r}")
+        if self.loss not in ("l2", "huber"):
+            raise ConfigError(f"loss must be l2 or huber, got {self.loss!r}")
         if self.play_thresholds is not None:
             r = numbers("play_thresholds", self.play_thresholds)
             if r.size == 0 or r[0] != 0.0 or np.any(np.diff(r) <= 0) or not np.all(np.isfinite(r)):
@@ -168,8 +205,12 @@ class IdentificationSettings:
 
     @property
     def parameter_count(self) -> int:
-        """Weights and offset fitted: (N+1) + 2L + 1 (w'_0 is fixed by normalization)."""
-        return self.play_order + 1 + 2 * self.deadzone_order + 1
+        """Values fitted: (N+1) + 2L + 1 weights and offset (w'_0 is fixed by normalization),
+        and the N + 2L thresholds besides r_0 = d'_0 = 0 when they are optimized."""
+        weights = self.play_order + 1 + 2 * self.deadzone_order + 1
+        if self.threshold_method == "optimize":
+            return weights + self.play_order + 2 * self.deadzone_order
+        return weights
 
     def to_dict(self) -> dict:
         out = asdict(self)
@@ -196,6 +237,84 @@ class RefinementReport:
         return asdict(self)
 
 
+@dataclass(frozen=True)
+class ThresholdSearch:
+    """What the ``optimize`` search did: QP solves used, the output-error rms (normalized) of
+    the QP solution at the start thresholds and at the best ones, and the iterations of the
+    final joint refinement of thresholds and slopes."""
+
+    evaluations: int
+    start_rms: float
+    best_rms: float
+    joint_iterations: int
+    joint_converged: bool
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class Glitches:
+    """Samples whose residual (measured - predicted) exceeds ``GLITCH_SCALES`` robust scales.
+
+    Attributes
+    ----------
+    robust_scale : float
+        1.4826 MAD of the residuals after the warm-up, output units.
+    threshold : float
+        GLITCH_SCALES robust scales, output units.
+    count : int
+    samples : tuple of (sample, time_s, measured, residual)
+        The first glitches, at most 20 (sample: 0-based index in the log).
+    """
+
+    robust_scale: float
+    threshold: float
+    count: int
+    samples: tuple
+
+    def to_dict(self) -> dict:
+        return {
+            "robust_scale": self.robust_scale, "threshold": self.threshold, "count": self.count,
+            "samples": [{"sample": int(k), "time_s": float(t), "measured": float(x),
+                         "residual": float(r)} for k, t, x, r in self.samples],
+        }
+
+    def message(self, units: str = "") -> Optional[str]:
+        """One line naming the glitches, or None when there are none."""
+        if self.count == 0:
+            return None
+        unit = f" {units}" if units else ""
+        shown = ", ".join(f"t = {t:g} s (measured {x:.6g}, residual {r:+.3g})"
+                          for _, t, x, r in self.samples[:5])
+        more = f" and {self.count - 5} more" if self.count > 5 else ""
+        return (f"{self.count} sample(s) lie beyond {GLITCH_SCALES:g} robust scales "
+                f"({self.threshold:.3g}{unit}) of the model, sensor glitches?: {shown}{more}")
+
+
+def find_glitches(time, measured, predicted) -> Glitches:
+    """The samples of a comparison whose residual exceeds GLITCH_SCALES robust scales.
+
+    Parameters
+    ----------
+    time, measured, predicted : (n,) arrays (s, output units), the samples compared
+    """
+    residuals = np.asarray(measured) - np.asarray(predicted)
+    scale = robust_scale(residuals)
+    centre = float(np.median(residuals))
+    threshold = GLITCH_SCALES * scale
+    if scale == 0.0:
+        beyond = np.zeros(residuals.size, dtype=bool)
+    else:
+        beyond = np.abs(residuals - centre) > threshold
+    indices = np.nonzero(beyond)[0]
+    return Glitches(
+        robust_scale=scale, threshold=threshold, count=int(indices.size),
+        samples=tuple((int(k), float(time[k]), float(measured[k]), float(residuals[k]))
+                      for k in indices[:_GLITCHES_LISTED]),
+    )
+
+
 @dataclass(frozen=True, eq=False)
 class IdentificationResult:
     """An identified model with its fit.
@@ -214,6 +333,10 @@ class IdentificationResult:
     refinement : RefinementReport or None
     settings : IdentificationSettings
     warnings : tuple of str
+    threshold_search : ThresholdSearch or None
+        Set when the thresholds were optimized.
+    glitches : Glitches or None
+        Residuals beyond 8 robust scales on the fitted samples (sample indices of the log).
     """
 
     model: MPIM
@@ -226,6 +349,8 @@ class IdentificationResult:
     refinement: Optional[RefinementReport]
     settings: IdentificationSettings
     warnings: tuple = field(default=())
+    threshold_search: Optional[ThresholdSearch] = None
+    glitches: Optional[Glitches] = None
 
     def fit_dict(self) -> dict:
         """The model file's ``fit`` block."""
@@ -233,225 +358,15 @@ class IdentificationResult:
         out.update({k: v for k, v in self.fit.to_dict().items() if k != "samples"})
         out["solver"] = self.solver
         out["status"] = self.status
+        out["thresholds"] = self.settings.threshold_method
+        out["loss"] = self.settings.loss
         if self.refinement is not None:
             out["refinement"] = self.refinement.to_dict()
+        if self.threshold_search is not None:
+            out["threshold_search"] = self.threshold_search.to_dict()
+        if self.glitches is not None:
+            out["glitches"] = self.glitches.to_dict()
         return out
-
-
-def default_play_thresholds(order: int, max_abs_centred_input: float) -> np.ndarray:
-    """r_j = j/(N+1) max|i - i_0|, j = 0..N (DESIGN §4)."""
-    return np.arange(order + 1) / (order + 1) * max_abs_centred_input
-
-
-def default_deadzone_thresholds(order: int, max_abs_output: float) -> np.ndarray:
-    """d'_{±l} = ±l/(L+1) max|x - sigma|, l = 0..L, ascending."""
-    positive = np.arange(1, order + 1) / (order + 1) * max_abs_output
-    return np.concatenate([-positive[::-1], [0.0], positive])
-
-
-@njit(cache=True, nogil=True)
-def _output_error_kernel(plays, target, partial, upper_slopes, lower_slopes, upper_knots,
-                         lower_knots, upper_breaks, lower_breaks, upper_steps, lower_steps,
-                         sigma, want_jacobian, jacobian, residuals):
-    """One pass over the samples: residuals r = target - x_hat, their sum of squares, and, if
-    asked, the rows of the Jacobian d x_hat / d theta (written into ``jacobian``).
-
-    Same model and Jacobian as ``_Slopes.predict_and_jacobian`` (the numpy reference the tests
-    compare with), without its (n, L) temporaries.
-    """
-    n, n_play = plays.shape
-    order = upper_slopes.shape[0] - 1
-    size = n_play + 2 * order + 1
-    cost = 0.0
-    for k in range(n):
-        v = 0.0
-        previous = 0.0
-        for j in range(n_play):
-            v += (partial[j] - previous) * plays[k, j]
-            previous = partial[j]
-        if v >= 0.0:
-            segment = 0
-            while segment < order and upper_knots[segment + 1] <= v:
-                segment += 1
-            slope = upper_slopes[segment]
-            offset = v - upper_knots[segment]
-            prediction = upper_breaks[segment] + offset / slope + sigma
-            column0 = n_play
-            steps = upper_steps
-        else:
-            segment = 0
-            while segment < order and lower_knots[segment + 1] > v:
-                segment += 1
-            slope = lower_slopes[segment]
-            offset = v - lower_knots[segment]
-            prediction = lower_breaks[segment] + offset / slope + sigma
-            column0 = n_play + order
-            steps = lower_steps
-        residual = target[k] - prediction
-        residuals[k] = residual
-        cost += residual * residual
-        if not want_jacobian:
-            continue
-        for j in range(size):
-            jacobian[k, j] = 0.0
-        for j in range(n_play):
-            following = plays[k, j + 1] if j + 1 < n_play else 0.0
-            jacobian[k, j] = (plays[k, j] - following) / slope
-        for m in range(1, segment + 1):
-            if m == segment:
-                jacobian[k, column0 + m - 1] = -offset / (slope * slope)
-            else:
-                jacobian[k, column0 + m - 1] = -steps[m] / slope
-        jacobian[k, size - 1] = 1.0
-    return cost
-
-
-class _Slopes:
-    """Layout of the refinement's parameter vector theta (normalized units).
-
-    theta = [P_0..P_N, W'+_1..W'+_L, W'-_1..W'-_L, sigma]; W'±_0 = w'_0 = 1 is fixed.
-    """
-
-    def __init__(self, play_order: int, deadzone_order: int, deadzone_thresholds):
-        self.n_play = play_order + 1
-        self.order = deadzone_order
-        self.size = self.n_play + 2 * deadzone_order + 1
-        d = np.asarray(deadzone_thresholds)
-        # breakpoint increments walking outwards from 0 on each side (negative on the lower side)
-        self.upper_steps = np.diff(d[deadzone_order:])
-        self.lower_steps = np.diff(d[: deadzone_order + 1][::-1])
-        self.upper_breaks = d[deadzone_order:]
-        self.lower_breaks = d[: deadzone_order + 1][::-1]
-        #: names of theta's entries but sigma: P_i partial sums, W'±_i inverse dead-zone slopes
-        self.names = ([f"P_{j}" for j in range(self.n_play)]
-                      + [f"W'+_{i}" for i in range(1, deadzone_order + 1)]
-                      + [f"W'-_{i}" for i in range(1, deadzone_order + 1)])
-
-    def split(self, theta):
-        partial = theta[: self.n_play]
-        upper = np.concatenate([[1.0], theta[self.n_play : self.n_play + self.order]])
-        lower = np.concatenate([[1.0], theta[self.n_play + self.order : self.size - 1]])
-        return partial, upper, lower, theta[-1]
-
-    def knots(self, slopes, steps):
-        """v-domain images of the breakpoints on one side: k_0 = 0, k_i = k_{i-1} + W_{i-1} step."""
-        return np.concatenate([[0.0], np.cumsum(slopes[:-1] * steps)])
-
-    def normal_equations(self, plays, target, theta, want_gram=True):
-        """(cost, J^T J, J^T r) of the output error at theta: a compiled pass for the residuals
-        and Jacobian rows, BLAS for the products (``None, None`` for them without want_gram).
-
-        Parameters
-        ----------
-        plays : (n, N+1) C-contiguous array; target : (n,) array; theta : (size,) array
-        """
-        partial, upper, lower, sigma = self.split(theta)
-        n = target.size
-        jacobian = np.empty((n, self.size)) if want_gram else np.empty((1, self.size))
-        residuals = np.empty(n)
-        cost = _output_error_kernel(
-            plays, target, np.ascontiguousarray(partial), upper, lower,
-            self.knots(upper, self.upper_steps), self.knots(lower, self.lower_steps),
-            self.upper_breaks, self.lower_breaks, self.upper_steps, self.lower_steps,
-            float(sigma), want_gram, jacobian, residuals,
-        )
-        if not want_gram:
-            return cost, None, None
-        return cost, jacobian.T @ jacobian, jacobian.T @ residuals
-
-    def predict_and_jacobian(self, plays, theta, want_jacobian=True):
-        """Normalized prediction x_hat(theta) and d x_hat / d theta.
-
-        Parameters
-        ----------
-        plays : (n, N+1) array of normalized play outputs.
-        theta : (size,) array.
-        """
-        partial, upper, lower, sigma = self.split(theta)
-        weights = np.diff(partial, prepend=0.0)
-        v = plays @ weights
-        prediction = np.empty_like(v)
-        n = v.size
-        jac = np.zeros((n, self.size)) if want_jacobian else None
-        segment_slope = np.empty_like(v)
-        for side, slopes, steps, breaks, column0, is_upper in (
-            (v >= 0, upper, self.upper_steps, self.upper_breaks, self.n_play, True),
-            (v < 0, lower, self.lower_steps, self.lower_breaks, self.n_play + self.order, False),
-        ):
-            knots = self.knots(slopes, steps)
-            vs = v[side]
-            if vs.size == 0:
-                continue
-            if is_upper:
-                segment = np.searchsorted(knots[1:], vs, side="right")
-            else:  # knots descend on the lower side
-                segment = np.searchsorted(-knots[1:], -vs, side="left")
-            slope = slopes[segment]
-            offset_from_knot = vs - knots[segment]
-            prediction[side] = breaks[segment] + offset_from_knot / slope
-            segment_slope[side] = slope
-            if want_jacobian:
-                rows = np.nonzero(side)[0]
-                for m in range(1, self.order + 1):
-                    column = np.where(
-                        segment == m,
-                        -offset_from_knot / slope**2,
-                        np.where(segment > m, -steps[m] / slope if m < steps.size else 0.0, 0.0),
-                    )
-                    jac[rows, column0 + m - 1] = column
-        prediction += sigma
-        if want_jacobian:
-            differences = plays - np.concatenate([plays[:, 1:], np.zeros((n, 1))], axis=1)
-            jac[:, : self.n_play] = differences / segment_slope[:, None]
-            jac[:, -1] = 1.0
-        return prediction, jac
-
-    def hold_unreached(self, plays, theta):
-        """Give every dead-zone segment that no sample reaches its inner neighbour's slope.
-
-        Such slopes have no data (zero Jacobian columns), so any value fits equally well; copying
-        the neighbour extrapolates the characteristic smoothly instead of leaving an arbitrary
-        value. Returns (theta, breakpoints beyond which nothing was reached).
-        """
-        prediction, _ = self.predict_and_jacobian(plays, theta, want_jacobian=False)
-        relative = prediction - theta[-1]
-        held = theta.copy()
-        unreached = []
-        for column0, breaks, beyond in (
-            (self.n_play, self.upper_breaks, lambda b: relative.max() <= b),
-            (self.n_play + self.order, self.lower_breaks, lambda b: relative.min() >= b),
-        ):
-            for m in range(1, self.order + 1):
-                if beyond(breaks[m]):
-                    if not unreached or unreached[-1] != breaks[m]:
-                        unreached.append(float(breaks[m]))
-                    inner = 1.0 if m == 1 else held[column0 + m - 2]
-                    held[column0 + m - 1] = inner
-        return held, unreached
-
-    def from_lip(self, play_weights, inverse_weights, sigma):
-        """theta from the QP's (p, w') with w'_0 = 1."""
-        L = self.order
-        upper = np.cumsum(inverse_weights[L:])[1:]
-        lower = np.cumsum(inverse_weights[: L + 1][::-1])[1:]
-        return np.concatenate([np.cumsum(play_weights), upper, lower, [sigma]])
-
-    def to_weights(self, theta):
-        """(p, w') from theta, w' ordered -L..L."""
-        partial, upper, lower, sigma = self.split(theta)
-        play_weights = np.diff(partial, prepend=0.0)
-        L = self.order
-        inverse_weights = np.empty(2 * L + 1)
-        inverse_weights[L] = 1.0
-        inverse_weights[L + 1 :] = np.diff(upper)
-        inverse_weights[:L][::-1] = np.diff(lower)
-        return play_weights, inverse_weights, sigma
-
-
-def _gram_factor(gram):
-    """R with R^T R = gram (gram symmetric PSD, possibly singular)."""
-    eigenvalues, eigenvectors = np.linalg.eigh(0.5 * (gram + gram.T))
-    return np.sqrt(np.clip(eigenvalues, 0.0, None))[:, None] * eigenvectors.T
 
 
 @functools.lru_cache(maxsize=16)
@@ -493,7 +408,7 @@ class _LinearInParametersQP:
     def solve(self, gram):
         cp = self.cp
         with self._lock:  # one problem object is shared by every caller in the process
-            self.factor.value = _gram_factor(gram)
+            self.factor.value = gram_factor(gram)
             try:
                 self.problem.solve(solver=cp.CLARABEL)
             except cp.error.SolverError as exc:
@@ -510,71 +425,6 @@ class _LinearInParametersQP:
         inverse_weights = theta[self.n_play : self.n_play + 2 * self.order + 1].copy()
         inverse_weights[self.order] = 1.0
         return play_weights, inverse_weights, float(theta[-1]), status
-
-
-def _box_step(gram, gradient, scale, mu, low, high):
-    """The damped Gauss-Newton step (J^T J + mu D^2) d = J^T r when it lies inside the box
-    [low, high] (then it is also the box-constrained minimizer); None when it does not."""
-    try:
-        step = np.linalg.solve(gram + mu * np.diag(scale**2), gradient)
-    except np.linalg.LinAlgError:
-        return None
-    if np.all(step >= low) and np.all(step <= high) and np.all(np.isfinite(step)):
-        return step
-    return None
-
-
-def _bounded_levenberg_marquardt(slopes, plays, target, theta0, lower, upper, max_iterations,
-                                 tolerance=_RELATIVE_COST_TOLERANCE):
-    """Minimize ||target - x_hat(theta)||^2 inside the box [lower, upper].
-
-    Each step solves min ||J d - r||^2 + mu ||D d||^2 with lower <= theta + d <= upper exactly:
-    the unconstrained damped step where it lies in the box, else a bounded least-squares
-    problem of parameter size on the Gram factor (BVLS), so no step leaves the invertibility set.
-
-    Returns theta, iterations, converged.
-    """
-    theta = np.clip(theta0, lower, upper)
-    cost, gram, gradient = slopes.normal_equations(plays, target, theta)
-    mu = 1e-3
-    converged = False
-    iteration = 0
-    for iteration in range(1, max_iterations + 1):
-        scale = np.sqrt(np.maximum(np.diag(gram), 1e-30))
-        factor = rhs = None
-        improved = False
-        while mu < 1e12:
-            step = _box_step(gram, gradient, scale, mu, lower - theta, upper - theta)
-            if step is None:
-                if factor is None:
-                    factor = _gram_factor(gram)
-                    # c with factor^T c = gradient (least-squares solution on the range)
-                    rhs = np.linalg.lstsq(factor.T, gradient, rcond=None)[0]
-                system = np.vstack([factor, np.sqrt(mu) * np.diag(scale)])
-                step = lsq_linear(
-                    system,
-                    np.concatenate([rhs, np.zeros(theta.size)]),
-                    bounds=(lower - theta, upper - theta),
-                    method="bvls",
-                ).x
-            candidate = theta + step
-            new_cost, _, _ = slopes.normal_equations(plays, target, candidate, want_gram=False)
-            if new_cost < cost:
-                improved = True
-                break
-            mu *= 4.0
-        if not improved:
-            converged = True
-            break
-        reduction = (cost - new_cost) / max(cost, 1e-300)
-        theta = candidate
-        mu = max(mu / 3.0, 1e-12)
-        if reduction < tolerance or np.max(np.abs(step) / (np.abs(theta) + 1e-8)) < 1e-12:
-            cost = new_cost
-            converged = True
-            break
-        cost, gram, gradient = slopes.normal_equations(plays, target, theta)
-    return theta, iteration, converged
 
 
 def identify(
@@ -637,18 +487,26 @@ def identify(
     input_scale = float(np.max(np.abs(centred)))
     if np.ptp(current) == 0.0 or input_scale == 0.0:
         raise DataError("the input is constant: there is no hysteresis to identify")
-
-    if settings.play_thresholds is None:
-        play_thresholds = default_play_thresholds(settings.play_order, input_scale)
-    else:
-        play_thresholds = np.array(settings.play_thresholds)
-    scaled_thresholds = play_thresholds / input_scale
     normalized_input = centred / input_scale
+    method = settings.threshold_method
 
-    warmup, warning = resolve_warmup(time, normalized_input, scaled_thresholds, settings.warmup_s)
-    if warning:
-        warnings.append(warning)
-    fit_rows = slice(warmup, n)
+    # --- stage 1: thresholds (normalized); optimize starts from the better of two placements
+    placements = ("uniform", "quantile") if method == "optimize" else (method,)
+    if settings.play_thresholds is not None:
+        play_starts = [np.array(settings.play_thresholds) / input_scale]
+    else:
+        play_starts = [
+            uniform_play_thresholds(settings.play_order, 1.0) if placement == "uniform"
+            else quantile_play_thresholds(settings.play_order, normalized_input)
+            for placement in placements
+        ]
+    warmup = 0
+    for play_start in play_starts:
+        start_warmup, warning = resolve_warmup(time, normalized_input, play_start,
+                                               settings.warmup_s)
+        warmup = max(warmup, start_warmup)
+        if warning and warning not in warnings:
+            warnings.append(warning)
     n_fit = n - warmup
     if n_fit < settings.parameter_count + 1:
         raise DataError(
@@ -656,31 +514,36 @@ def identify(
             f"warm-up, fewer than the {settings.parameter_count + 1} needed for "
             f"{settings.parameter_count} parameters"
         )
-    measured = displacement[fit_rows]
+    measured = displacement[warmup:]
     if np.ptp(measured) == 0.0:
         raise DataError("the output is constant after the warm-up: there is nothing to fit")
 
     output_center = 0.5 * (measured.max() + measured.min())
     output_scale = 0.5 * float(np.ptp(measured))
-    if settings.deadzone_thresholds is None:
-        inverse_thresholds = default_deadzone_thresholds(settings.deadzone_order, output_scale)
-    else:
-        inverse_thresholds = np.array(settings.deadzone_thresholds)
-    scaled_inverse_thresholds = inverse_thresholds / output_scale
     normalized_output = (displacement - output_center) / output_scale
+    if settings.deadzone_thresholds is not None:
+        deadzone_starts = [np.array(settings.deadzone_thresholds) / output_scale]
+    else:
+        deadzone_starts = [
+            uniform_deadzone_thresholds(settings.deadzone_order, 1.0) if placement == "uniform"
+            else quantile_deadzone_thresholds(settings.deadzone_order, normalized_output[warmup:])
+            for placement in placements
+        ]
+    starts = [(play_starts[min(k, len(play_starts) - 1)],
+               deadzone_starts[min(k, len(deadzone_starts) - 1)])
+              for k in range(max(len(play_starts), len(deadzone_starts)))]
 
-    report("play operators", 0, 1)
-    plays_all, _ = play_bank(normalized_input, scaled_thresholds)
     fit_stride = 1 if settings.max_fit_samples == 0 else max(
         1, int(np.ceil(n_fit / settings.max_fit_samples)))
-    fine = (np.ascontiguousarray(plays_all[warmup::fit_stride]),
-            np.ascontiguousarray(normalized_output[warmup::fit_stride]))
-    coarse_stride = max(1, int(np.ceil(fine[1].size / _MULTISTART_MAX_ROWS)))
-    coarse = (np.ascontiguousarray(fine[0][::coarse_stride]), fine[1][::coarse_stride].copy())
+    fine_rows = slice(warmup, n, fit_stride)
+    fine_target = np.ascontiguousarray(normalized_output[fine_rows])
+    coarse_stride = max(1, int(np.ceil(fine_target.size / _MULTISTART_MAX_ROWS)))
+    coarse_rows = slice(warmup, n, fit_stride * coarse_stride)
+    coarse_target = np.ascontiguousarray(normalized_output[coarse_rows])
     # on the fit subsample: the sign of a correlation needs no million samples
-    sampled_input = centred[warmup::fit_stride]
+    sampled_input = centred[fine_rows]
     if np.ptp(sampled_input) > 0:
-        correlation = float(np.corrcoef(sampled_input, fine[1])[0, 1])
+        correlation = float(np.corrcoef(sampled_input, fine_target)[0, 1])
         if correlation < 0:
             raise DataError(
                 f"the output falls as the input rises (correlation {correlation:.2f}), but an "
@@ -689,38 +552,96 @@ def identify(
 
     # --- stage 2: linear-in-the-parameters QP, sigma re-centred from its constant term
     qp = _linear_in_parameters_qp(settings.play_order, settings.deadzone_order, settings.epsilon)
-    sigma = 0.0
-    qp_plays, qp_target = coarse
-    ones = np.ones((qp_target.size, 1))
-    for recentring in range(_QP_RECENTRING_PASSES):
-        report("QP", recentring, _QP_RECENTRING_PASSES)
-        features = deadzone_features(qp_target - sigma, scaled_inverse_thresholds)
-        regressors = np.hstack([qp_plays, -features, -ones])
-        gram = regressors.T @ regressors / qp_target.size
-        play_weights, inverse_weights, constant, status = qp.solve(gram)
-        sigma -= constant
-    report("QP", _QP_RECENTRING_PASSES, _QP_RECENTRING_PASSES)
 
-    slopes = _Slopes(settings.play_order, settings.deadzone_order, scaled_inverse_thresholds)
-    theta = slopes.from_lip(play_weights, inverse_weights, sigma)
-    lower = np.full(slopes.size, settings.epsilon)
-    upper = np.full(slopes.size, 1.0 / settings.epsilon)
-    lower[-1], upper[-1] = -np.inf, np.inf
-    theta = np.clip(theta, lower, upper)
+    def weights_by_qp(play_thresholds, deadzone_thresholds, stage):
+        plays, _ = play_bank(normalized_input, play_thresholds)
+        qp_plays = plays[coarse_rows]
+        ones = np.ones((coarse_target.size, 1))
+        sigma = 0.0
+        for recentring in range(_QP_RECENTRING_PASSES):
+            if stage:
+                report(stage, recentring, _QP_RECENTRING_PASSES)
+            features = deadzone_features(coarse_target - sigma, deadzone_thresholds)
+            regressors = np.hstack([qp_plays, -features, -ones])
+            gram = regressors.T @ regressors / coarse_target.size
+            play_weights, inverse_weights, constant, status = qp.solve(gram)
+            sigma -= constant
+        if stage:
+            report(stage, _QP_RECENTRING_PASSES, _QP_RECENTRING_PASSES)
+        layout = SlopeLayout(settings.play_order, settings.deadzone_order, deadzone_thresholds)
+        theta = np.clip(layout.from_lip(play_weights, inverse_weights, sigma),
+                        *layout.bounds(settings.epsilon))
+        return layout, theta, status, plays
+
+    search = None
+    if method == "optimize":
+        def qp_rms(play_thresholds, deadzone_thresholds):
+            try:
+                layout, theta, _, plays = weights_by_qp(play_thresholds, deadzone_thresholds, None)
+            except SolverError:
+                return np.inf  # this candidate is rejected; the search goes on
+            residuals, _ = layout.residuals(np.ascontiguousarray(plays[coarse_rows]),
+                                            coarse_target, theta, want_jacobian=False)
+            return float(np.sqrt(np.mean(residuals**2)))
+
+        start_rms = min(qp_rms(*start) for start in starts)
+        if not np.isfinite(start_rms):
+            raise SolverError("the identification QP failed at the start thresholds")
+        play_thresholds, deadzone_thresholds, best_rms, used = search_thresholds(
+            qp_rms, starts, settings.play_order, settings.deadzone_order,
+            settings.threshold_evaluations, settings.seed,
+            lambda done, total: report("threshold search", done, total),
+        )
+        search = (used, start_rms, best_rms)
+    else:
+        play_thresholds, deadzone_thresholds = starts[0]
+
+    slopes, theta, status, plays_all = weights_by_qp(play_thresholds, deadzone_thresholds, "QP")
+    lower, upper = slopes.bounds(settings.epsilon)
     if status != "optimal":
         warnings.append(f"the QP was solved only to status {status}")
+    coarse = (np.ascontiguousarray(plays_all[coarse_rows]), coarse_target)
+    fine = (np.ascontiguousarray(plays_all[fine_rows]), fine_target)
     theta, _ = slopes.hold_unreached(coarse[0], theta)
+    if settings.loss == "huber":
+        qp_residuals, _ = slopes.residuals(coarse[0], coarse[1], theta, want_jacobian=False)
+        loss = huber_loss(qp_residuals)
+    else:
+        loss = Loss("l2")
 
     refinement = None
     if settings.refine:
-        theta, refinement = _refine(
-            slopes, coarse, fine, theta, lower, upper, settings, report
-        )
+        theta, refinement = _refine(slopes, coarse, fine, theta, lower, upper, settings, loss,
+                                    report)
         if not refinement.converged:
             warnings.append(
                 f"the refinement stopped at max_iterations = {settings.max_iterations} before "
                 "converging"
             )
+        if method == "optimize":
+            report("joint refinement", 0, 1)
+            joint = JointLayout(settings.play_order, settings.deadzone_order, normalized_input,
+                                fine_rows)
+            joint_lower, joint_upper = joint.bounds(settings.epsilon, MINIMUM_GAP)
+            start = np.clip(joint.pack(theta, play_thresholds, deadzone_thresholds),
+                            joint_lower, joint_upper)
+            evaluate = joint_objective(joint, fine_target, loss)
+            joint_theta, joint_iterations, joint_converged = bounded_levenberg_marquardt(
+                evaluate, start, joint_lower, joint_upper, settings.max_iterations)
+            if evaluate(joint_theta, False)[0] <= evaluate(start, False)[0]:
+                theta, play_thresholds, deadzone_thresholds = joint.unpack(joint_theta)
+                slopes = SlopeLayout(settings.play_order, settings.deadzone_order,
+                                     deadzone_thresholds)
+                plays_all, _ = play_bank(normalized_input, play_thresholds)
+                fine = (np.ascontiguousarray(plays_all[fine_rows]), fine_target)
+            report("joint refinement", 1, 1)
+            search = search + (joint_iterations, joint_converged)
+            if not joint_converged:
+                warnings.append(
+                    f"the joint refinement of thresholds and weights stopped at max_iterations "
+                    f"= {settings.max_iterations} before converging")
+    if search is not None and len(search) == 3:
+        search = search + (0, True)
     theta, unreached = slopes.hold_unreached(fine[0], theta)
     if unreached:
         breaks = ", ".join(f"{output_scale * b:g}" for b in unreached)
@@ -739,19 +660,35 @@ def identify(
         )
 
     play_weights, inverse_weights, sigma = slopes.to_weights(theta)
-    inverse_so = Superposition(scaled_inverse_thresholds * output_scale, inverse_weights)
+    # thresholds the user gave and nothing moved are kept exactly, not rescaled with round-off
+    kept = method != "optimize"
+    model_play_thresholds = (np.array(settings.play_thresholds)
+                             if kept and settings.play_thresholds is not None
+                             else play_thresholds * input_scale)
+    model_deadzone_thresholds = (np.array(settings.deadzone_thresholds)
+                                 if kept and settings.deadzone_thresholds is not None
+                                 else deadzone_thresholds * output_scale)
+    inverse_so = Superposition(model_deadzone_thresholds, inverse_weights)
     model = MPIM(
-        play=PrandtlIshlinskii(play_thresholds, play_weights * output_scale / input_scale),
+        play=PrandtlIshlinskii(model_play_thresholds, play_weights * output_scale / input_scale),
         deadzone=inverse_so.inverse(),
         offset=output_center + output_scale * sigma,
         input_offset=input_offset,
     )
     if not model.is_invertible():
         raise SolverError("identification produced a non-invertible model")
+    if method == "optimize" and settings.warmup_s is None:
+        # the warm-up that `predict` finds for this model, so both report the same samples
+        warmup = max(warmup, resolve_warmup(time, normalized_input, play_thresholds, None)[0])
+        warmup = min(warmup, n - 1)
     predicted = model.predict(current)
+    fit_rows = slice(warmup, n)
+    glitches = find_glitches(time[fit_rows], displacement[fit_rows], predicted[fit_rows])
+    glitches = Glitches(glitches.robust_scale, glitches.threshold, glitches.count, tuple(
+        (k + warmup, t, x, r) for k, t, x, r in glitches.samples))
     return IdentificationResult(
         model=model,
-        fit=fit_metrics(measured, predicted[fit_rows]),
+        fit=fit_metrics(displacement[fit_rows], predicted[fit_rows]),
         predicted=predicted,
         warmup_samples=warmup,
         warmup_s=float(time[warmup] - time[0]) if warmup < n else 0.0,
@@ -760,11 +697,14 @@ def identify(
         refinement=refinement,
         settings=settings,
         warnings=tuple(warnings),
+        threshold_search=None if search is None else ThresholdSearch(*search),
+        glitches=glitches,
     )
 
 
-def _refine(slopes, coarse, fine, theta_qp, lower, upper, settings, report):
-    """Multi-start output-error refinement; returns (theta, RefinementReport).
+def _refine(slopes, coarse, fine, theta_qp, lower, upper, settings, loss, report):
+    """Multi-start output-error refinement at fixed thresholds; returns (theta,
+    RefinementReport).
 
     ``coarse`` and ``fine`` are (plays, target) pairs: the starts run on the coarse rows, the
     best is polished on the fine rows (the same arrays when the log is short).
@@ -779,21 +719,20 @@ def _refine(slopes, coarse, fine, theta_qp, lower, upper, settings, report):
         perturbed[:-1] *= np.exp(rng.normal(scale=0.5, size=theta_qp.size - 1))
         starts.append(perturbed)
     starts = starts[: settings.refine_starts]
+    on_coarse = slope_objective(slopes, coarse[0], coarse[1], loss)
+    on_fine = slope_objective(slopes, fine[0], fine[1], loss)
 
-    def rms(theta, rows):
-        cost, _, _ = slopes.normal_equations(rows[0], rows[1], theta, want_gram=False)
-        return float(np.sqrt(cost / rows[1].size))
+    def rms(theta):
+        residuals, _ = slopes.residuals(fine[0], fine[1], theta, want_jacobian=False)
+        return float(np.sqrt(np.mean(residuals**2)))
 
     polish = fine[1].size != coarse[1].size
-    initial_rms = rms(theta_qp, fine)
     total = len(starts) + (1 if polish else 0)
 
     def screen(start):
-        theta, iterations, converged = _bounded_levenberg_marquardt(
-            slopes, coarse[0], coarse[1], start, lower, upper,
-            min(_SCREEN_ITERATIONS, settings.max_iterations), _RELATIVE_COST_TOLERANCE,
-        )
-        return rms(theta, coarse), theta, iterations, converged
+        theta, iterations, converged = bounded_levenberg_marquardt(
+            on_coarse, start, lower, upper, min(_SCREEN_ITERATIONS, settings.max_iterations))
+        return on_coarse(theta, False)[0], theta, iterations, converged
 
     # every start is screened for a few iterations on the coarse rows (two at a time: their
     # kernels release the GIL), and only the best goes on to convergence: on the fit rows when
@@ -807,32 +746,25 @@ def _refine(slopes, coarse, fine, theta_qp, lower, upper, settings, report):
             report("refinement", index, total)
     best = min(range(len(outcomes)), key=lambda index: outcomes[index][0])
     _, theta, iterations, converged = outcomes[best]
-    if not converged:
-        rows = fine if polish else coarse
-        if polish:
-            report("refinement", len(starts), total)
-        theta, more, converged = _bounded_levenberg_marquardt(
-            slopes, rows[0], rows[1], theta, lower, upper, settings.max_iterations - iterations
-            if not polish else settings.max_iterations
-        )
-        iterations += more
-    elif polish:
+    if polish:
         report("refinement", len(starts), total)
-        theta, more, converged = _bounded_levenberg_marquardt(
-            slopes, fine[0], fine[1], theta, lower, upper, settings.max_iterations
-        )
+        theta, more, converged = bounded_levenberg_marquardt(
+            on_fine, theta, lower, upper, settings.max_iterations)
+        iterations += more
+    elif not converged:
+        theta, more, converged = bounded_levenberg_marquardt(
+            on_coarse, theta, lower, upper, settings.max_iterations - iterations)
         iterations += more
     report("refinement", total, total)
-    final_rms = rms(theta, fine)
-    kept_qp = final_rms > initial_rms
+    kept_qp = on_fine(theta, False)[0] > on_fine(theta_qp, False)[0]
     if kept_qp:
-        theta, final_rms, iterations = theta_qp, initial_rms, 0
+        theta, iterations = theta_qp, 0
     return theta, RefinementReport(
         starts=len(starts),
         samples=int(fine[1].size),
         iterations=iterations,
-        initial_rms=initial_rms,
-        final_rms=final_rms,
+        initial_rms=rms(theta_qp),
+        final_rms=rms(theta),
         converged=converged,
         kept_qp_solution=kept_qp,
     )

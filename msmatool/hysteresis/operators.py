@@ -109,6 +109,98 @@ def play_bank_reference(signal, thresholds, initial_state=None):
     return out, state
 
 
+@njit(cache=True, nogil=True)
+def _play_sensitivity_kernel(signal, thresholds, out, derivative):
+    n_plays = thresholds.shape[0]
+    state = np.zeros(n_plays)
+    slope = np.zeros(n_plays)
+    for k in range(signal.shape[0]):
+        x = signal[k]
+        for j in range(n_plays):
+            if state[j] < x - thresholds[j]:
+                state[j] = x - thresholds[j]
+                slope[j] = -1.0
+            elif state[j] > x + thresholds[j]:
+                state[j] = x + thresholds[j]
+                slope[j] = 1.0
+            out[k, j] = state[j]
+            derivative[k, j] = slope[j]
+
+
+def play_bank_sensitivity(signal, thresholds):
+    """Play outputs from the zero state and their derivatives with respect to the thresholds.
+
+    Where a play is pushed by its input, y_k = x_k -/+ r and dy_k/dr = -/+1; where it holds,
+    y_k = y_{k-1} keeps the derivative of the sample that last moved it (0 before any move,
+    because the initial state 0 does not depend on r).
+
+    Parameters
+    ----------
+    signal : (n_samples,) array
+    thresholds : (n_plays,) array, >= 0
+
+    Returns
+    -------
+    outputs, derivatives : (n_samples, n_plays) arrays
+        y_j and dy_j/dr_j (each play depends on its own threshold only).
+    """
+    signal, thresholds, _ = _check_bank_args(signal, thresholds, None)
+    out = np.empty((signal.size, thresholds.size))
+    derivative = np.empty((signal.size, thresholds.size))
+    _play_sensitivity_kernel(signal, thresholds, out, derivative)
+    return out, derivative
+
+
+@njit(cache=True)
+def _reversal_kernel(signal, tolerance, amplitudes):
+    count = 0
+    anchor = signal[0]  # the last reversal (or the start)
+    extreme = signal[0]  # the running extreme since it
+    direction = 0  # +1 rising, -1 falling, 0 not yet known
+    for k in range(1, signal.shape[0]):
+        x = signal[k]
+        if direction == 0:
+            if abs(x - anchor) > tolerance:
+                direction = 1 if x > anchor else -1
+                extreme = x
+        elif (x - extreme) * direction > 0:
+            extreme = x
+        elif abs(x - extreme) > tolerance:
+            amplitudes[count] = abs(extreme - anchor)
+            count += 1
+            anchor = extreme
+            extreme = x
+            direction = -direction
+    if direction != 0:
+        amplitudes[count] = abs(extreme - anchor)
+        count += 1
+    return count
+
+
+def reversal_amplitudes(signal, tolerance):
+    """Amplitudes of the half-cycles between the signal's reversals (turning points).
+
+    A turning point counts only once the signal has retreated from it by more than
+    ``tolerance``, so noise on a ramp does not make reversals. The last, unfinished half-cycle
+    is included.
+
+    Parameters
+    ----------
+    signal : (n_samples,) array
+    tolerance : float, >= 0, the signal's units
+
+    Returns
+    -------
+    (n_half_cycles,) array, >= 0, the signal's units
+    """
+    signal = np.ascontiguousarray(signal, dtype=np.float64)
+    if signal.ndim != 1 or signal.size == 0:
+        raise ValueError("signal must be a non-empty 1-D array")
+    amplitudes = np.empty(signal.size)
+    count = _reversal_kernel(signal, float(tolerance), amplitudes)
+    return amplitudes[:count].copy()
+
+
 @njit(cache=True)
 def _forgetting_kernel(signal, thresholds):
     n_plays = thresholds.shape[0]

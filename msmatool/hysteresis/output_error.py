@@ -1,0 +1,484 @@
+"""The output-error refinement of DESIGN §4: residuals, Jacobians, losses and a bounded
+Levenberg–Marquardt, all in the identification's normalized units.
+
+Two parameter layouts share one compiled residual/Jacobian kernel:
+
+- :class:`SlopeLayout`, thresholds fixed: theta = [P_0..P_N, W'+_1..W'+_L, W'-_1..W'-_L, sigma],
+  the play partial sums and the inverse dead-zone slopes (W'±_0 = w'_0 = 1) and the offset;
+- :class:`JointLayout`, thresholds free too: theta followed by the threshold increments
+  [r_1 - r_0, .., r_N - r_{N-1}, d'_1 - d'_0, .., d'_L - d'_{L-1}, d'_0 - d'_{-1}, ..,
+  d'_{-L+1} - d'_{-L}], all positive, so a box on them keeps both orderings.
+
+Every constraint of the model (slopes within [epsilon, 1/epsilon], thresholds ordered) is a box
+on these coordinates, and every Levenberg–Marquardt step solves its box-constrained problem
+exactly, so no iterate ever leaves the invertible set.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+from numba import njit
+from scipy.optimize import lsq_linear
+
+from msmatool.hysteresis.operators import play_bank_sensitivity
+
+#: the refinement stops when an accepted step lowers the cost by less than this fraction
+RELATIVE_COST_TOLERANCE = 1e-9
+#: Huber's tuning constant: 95 % efficiency on Gaussian residuals
+HUBER_CONSTANT = 1.345
+#: median absolute deviation to the standard deviation of a Gaussian
+_MAD_TO_SIGMA = 1.482602218505602
+
+
+@njit(cache=True, nogil=True)
+def _output_error_kernel(plays, target, partial, upper_slopes, lower_slopes, upper_knots,
+                         lower_knots, upper_breaks, lower_breaks, upper_steps, lower_steps,
+                         sigma, want_jacobian, play_derivatives, want_thresholds, jacobian,
+                         residuals):
+    """One pass over the samples: residuals r = target - x_hat and, if asked, the rows of the
+    Jacobian d x_hat / d theta (written into ``jacobian``).
+
+    With ``want_thresholds`` the rows continue with d x_hat / d r_1..r_N (from
+    ``play_derivatives``, dy_j/dr_j), then d x_hat / d d'_1..d'_L and d'_{-1}..d'_{-L}.
+    Same model and slope Jacobian as ``SlopeLayout.predict_and_jacobian`` (the numpy reference
+    the tests compare with), without its (n, L) temporaries.
+    """
+    n, n_play = plays.shape
+    order = upper_slopes.shape[0] - 1
+    size = n_play + 2 * order + 1
+    for k in range(n):
+        v = 0.0
+        previous = 0.0
+        for j in range(n_play):
+            v += (partial[j] - previous) * plays[k, j]
+            previous = partial[j]
+        if v >= 0.0:
+            segment = 0
+            while segment < order and upper_knots[segment + 1] <= v:
+                segment += 1
+            slopes = upper_slopes
+            offset = v - upper_knots[segment]
+            prediction = upper_breaks[segment] + offset / slopes[segment] + sigma
+            column0 = n_play
+            steps = upper_steps
+            threshold0 = size + n_play - 1
+        else:
+            segment = 0
+            while segment < order and lower_knots[segment + 1] > v:
+                segment += 1
+            slopes = lower_slopes
+            offset = v - lower_knots[segment]
+            prediction = lower_breaks[segment] + offset / slopes[segment] + sigma
+            column0 = n_play + order
+            steps = lower_steps
+            threshold0 = size + n_play - 1 + order
+        slope = slopes[segment]
+        residuals[k] = target[k] - prediction
+        if not want_jacobian:
+            continue
+        for j in range(jacobian.shape[1]):
+            jacobian[k, j] = 0.0
+        for j in range(n_play):
+            following = plays[k, j + 1] if j + 1 < n_play else 0.0
+            jacobian[k, j] = (plays[k, j] - following) / slope
+        for m in range(1, segment + 1):
+            if m == segment:
+                jacobian[k, column0 + m - 1] = -offset / (slope * slope)
+            else:
+                jacobian[k, column0 + m - 1] = -steps[m] / slope
+        jacobian[k, size - 1] = 1.0
+        if not want_thresholds:
+            continue
+        previous = partial[0]
+        for j in range(1, n_play):
+            jacobian[k, size + j - 1] = (partial[j] - previous) * play_derivatives[k, j] / slope
+            previous = partial[j]
+        # breakpoint m of this side: x_hat = d'_s + (v - knot_s) / W_s with
+        # knot_s = sum_{i<=s} W_{i-1} (d'_i - d'_{i-1})
+        for m in range(1, segment + 1):
+            if m == segment:
+                jacobian[k, threshold0 + m - 1] = 1.0 - slopes[m - 1] / slope
+            else:
+                jacobian[k, threshold0 + m - 1] = -(slopes[m - 1] - slopes[m]) / slope
+
+
+class SlopeLayout:
+    """The refinement's parameter vector with the thresholds fixed (normalized units).
+
+    theta = [P_0..P_N, W'+_1..W'+_L, W'-_1..W'-_L, sigma]; W'±_0 = w'_0 = 1 is fixed.
+
+    Parameters
+    ----------
+    play_order, deadzone_order : int
+        N and L.
+    deadzone_thresholds : (2L+1,) array
+        Inverse dead-zone breakpoints d', ascending, the middle one 0 (normalized output).
+    """
+
+    def __init__(self, play_order: int, deadzone_order: int, deadzone_thresholds):
+        self.n_play = play_order + 1
+        self.order = deadzone_order
+        self.size = self.n_play + 2 * deadzone_order + 1
+        d = np.asarray(deadzone_thresholds, dtype=np.float64)
+        self.deadzone_thresholds = d
+        # breakpoint increments walking outwards from 0 on each side (negative on the lower side)
+        self.upper_steps = np.diff(d[deadzone_order:])
+        self.lower_steps = np.diff(d[: deadzone_order + 1][::-1])
+        self.upper_breaks = np.ascontiguousarray(d[deadzone_order:])
+        self.lower_breaks = np.ascontiguousarray(d[: deadzone_order + 1][::-1])
+        #: names of theta's entries but sigma: P_i partial sums, W'±_i inverse dead-zone slopes
+        self.names = ([f"P_{j}" for j in range(self.n_play)]
+                      + [f"W'+_{i}" for i in range(1, deadzone_order + 1)]
+                      + [f"W'-_{i}" for i in range(1, deadzone_order + 1)])
+
+    def bounds(self, epsilon):
+        """The box [epsilon, 1/epsilon] on every slope; sigma is free."""
+        lower = np.full(self.size, epsilon)
+        upper = np.full(self.size, 1.0 / epsilon)
+        lower[-1], upper[-1] = -np.inf, np.inf
+        return lower, upper
+
+    def split(self, theta):
+        partial = theta[: self.n_play]
+        upper = np.concatenate([[1.0], theta[self.n_play : self.n_play + self.order]])
+        lower = np.concatenate([[1.0], theta[self.n_play + self.order : self.size - 1]])
+        return partial, upper, lower, theta[self.size - 1]
+
+    def knots(self, slopes, steps):
+        """v-domain images of the breakpoints on one side: k_0 = 0, k_i = k_{i-1} + W_{i-1} step."""
+        return np.concatenate([[0.0], np.cumsum(slopes[:-1] * steps)])
+
+    def residuals(self, plays, target, theta, want_jacobian=True, play_derivatives=None):
+        """Residuals target - x_hat(theta) and, if asked, the Jacobian d x_hat / d theta.
+
+        Parameters
+        ----------
+        plays : (n, N+1) C-contiguous array; target : (n,) array; theta : (size,) array
+        play_derivatives : (n, N+1) array, optional
+            dy_j/dr_j; when given, the Jacobian gains the N + 2L columns with respect to the
+            thresholds r_1..r_N, d'_1..d'_L, d'_{-1}..d'_{-L} (in that order).
+
+        Returns
+        -------
+        residuals : (n,) array
+        jacobian : (n, size) or (n, size + N + 2L) array, or None
+        """
+        partial, upper, lower, sigma = self.split(theta)
+        n = target.size
+        with_thresholds = play_derivatives is not None
+        columns = self.size + (self.n_play - 1 + 2 * self.order if with_thresholds else 0)
+        jacobian = np.empty((n, columns)) if want_jacobian else np.empty((1, columns))
+        derivatives = play_derivatives if with_thresholds else np.empty((1, self.n_play))
+        residuals = np.empty(n)
+        _output_error_kernel(
+            plays, target, np.ascontiguousarray(partial), upper, lower,
+            self.knots(upper, self.upper_steps), self.knots(lower, self.lower_steps),
+            self.upper_breaks, self.lower_breaks, self.upper_steps, self.lower_steps,
+            float(sigma), want_jacobian, derivatives, with_thresholds, jacobian, residuals,
+        )
+        return residuals, (jacobian if want_jacobian else None)
+
+    def predict_and_jacobian(self, plays, theta, want_jacobian=True):
+        """Normalized prediction x_hat(theta) and d x_hat / d theta, in plain numpy.
+
+        Parameters
+        ----------
+        plays : (n, N+1) array of normalized play outputs.
+        theta : (size,) array.
+        """
+        partial, upper, lower, sigma = self.split(theta)
+        weights = np.diff(partial, prepend=0.0)
+        v = plays @ weights
+        prediction = np.empty_like(v)
+        n = v.size
+        jac = np.zeros((n, self.size)) if want_jacobian else None
+        segment_slope = np.empty_like(v)
+        for side, slopes, steps, breaks, column0, is_upper in (
+            (v >= 0, upper, self.upper_steps, self.upper_breaks, self.n_play, True),
+            (v < 0, lower, self.lower_steps, self.lower_breaks, self.n_play + self.order, False),
+        ):
+            knots = self.knots(slopes, steps)
+            vs = v[side]
+            if vs.size == 0:
+                continue
+            if is_upper:
+                segment = np.searchsorted(knots[1:], vs, side="right")
+            else:  # knots descend on the lower side
+                segment = np.searchsorted(-knots[1:], -vs, side="left")
+            slope = slopes[segment]
+            offset_from_knot = vs - knots[segment]
+            prediction[side] = breaks[segment] + offset_from_knot / slope
+            segment_slope[side] = slope
+            if want_jacobian:
+                rows = np.nonzero(side)[0]
+                for m in range(1, self.order + 1):
+                    column = np.where(
+                        segment == m,
+                        -offset_from_knot / slope**2,
+                        np.where(segment > m, -steps[m] / slope if m < steps.size else 0.0, 0.0),
+                    )
+                    jac[rows, column0 + m - 1] = column
+        prediction += sigma
+        if want_jacobian:
+            differences = plays - np.concatenate([plays[:, 1:], np.zeros((n, 1))], axis=1)
+            jac[:, : self.n_play] = differences / segment_slope[:, None]
+            jac[:, -1] = 1.0
+        return prediction, jac
+
+    def hold_unreached(self, plays, theta):
+        """Give every dead-zone segment that no sample reaches its inner neighbour's slope.
+
+        Such slopes have no data (zero Jacobian columns), so any value fits equally well; copying
+        the neighbour extrapolates the characteristic smoothly instead of leaving an arbitrary
+        value. Returns (theta, breakpoints beyond which nothing was reached).
+        """
+        prediction, _ = self.predict_and_jacobian(plays, theta, want_jacobian=False)
+        relative = prediction - theta[self.size - 1]
+        held = theta.copy()
+        unreached = []
+        for column0, breaks, beyond in (
+            (self.n_play, self.upper_breaks, lambda b: relative.max() <= b),
+            (self.n_play + self.order, self.lower_breaks, lambda b: relative.min() >= b),
+        ):
+            for m in range(1, self.order + 1):
+                if beyond(breaks[m]):
+                    if not unreached or unreached[-1] != breaks[m]:
+                        unreached.append(float(breaks[m]))
+                    inner = 1.0 if m == 1 else held[column0 + m - 2]
+                    held[column0 + m - 1] = inner
+        return held, unreached
+
+    def from_lip(self, play_weights, inverse_weights, sigma):
+        """theta from the QP's (p, w') with w'_0 = 1."""
+        L = self.order
+        upper = np.cumsum(inverse_weights[L:])[1:]
+        lower = np.cumsum(inverse_weights[: L + 1][::-1])[1:]
+        return np.concatenate([np.cumsum(play_weights), upper, lower, [sigma]])
+
+    def to_weights(self, theta):
+        """(p, w') from theta, w' ordered -L..L."""
+        partial, upper, lower, sigma = self.split(theta)
+        play_weights = np.diff(partial, prepend=0.0)
+        L = self.order
+        inverse_weights = np.empty(2 * L + 1)
+        inverse_weights[L] = 1.0
+        inverse_weights[L + 1 :] = np.diff(upper)
+        inverse_weights[:L][::-1] = np.diff(lower)
+        return play_weights, inverse_weights, sigma
+
+
+class JointLayout:
+    """Slopes, offset and thresholds together: SlopeLayout's theta, then the positive threshold
+    increments (see the module docstring). The plays are recomputed from the input at every
+    evaluation, on every sample, and compared on ``rows``.
+
+    Parameters
+    ----------
+    play_order, deadzone_order : int
+    normalized_input : (n_samples,) array
+        (i - i_0) / max|i - i_0|.
+    rows : slice
+        The samples the residuals are taken on (after the warm-up, possibly strided).
+    """
+
+    def __init__(self, play_order, deadzone_order, normalized_input, rows):
+        self.play_order = play_order
+        self.order = deadzone_order
+        self.input = np.ascontiguousarray(normalized_input, dtype=np.float64)
+        self.rows = rows
+        self.slope_size = play_order + 1 + 2 * deadzone_order + 1
+        self.size = self.slope_size + play_order + 2 * deadzone_order
+
+    def pack(self, theta, play_thresholds, deadzone_thresholds):
+        """Joint vector from slopes theta and ordered thresholds (r_0 = 0, d'_0 = 0)."""
+        L = self.order
+        d = np.asarray(deadzone_thresholds, dtype=np.float64)
+        return np.concatenate([
+            theta, np.diff(play_thresholds), np.diff(d[L:]), -np.diff(d[: L + 1][::-1]),
+        ])
+
+    def unpack(self, joint):
+        """(theta, play thresholds, dead-zone thresholds) from a joint vector."""
+        N, L = self.play_order, self.order
+        increments = joint[self.slope_size :]
+        play_thresholds = np.concatenate([[0.0], np.cumsum(increments[:N])])
+        upper = np.cumsum(increments[N : N + L])
+        lower = -np.cumsum(increments[N + L :])
+        deadzone_thresholds = np.concatenate([lower[::-1], [0.0], upper])
+        return joint[: self.slope_size].copy(), play_thresholds, deadzone_thresholds
+
+    def bounds(self, epsilon, minimum_gap):
+        """Slopes within [epsilon, 1/epsilon]; every threshold increment within
+        [minimum_gap, 2] (the normalized input and output span [-1, 1])."""
+        lower = np.full(self.size, minimum_gap)
+        upper = np.full(self.size, 2.0)
+        slopes = SlopeLayout(self.play_order, self.order, np.zeros(2 * self.order + 1))
+        lower[: self.slope_size], upper[: self.slope_size] = slopes.bounds(epsilon)
+        return lower, upper
+
+    def residuals(self, target, joint, want_jacobian=True):
+        """Residuals on ``rows`` and, if asked, the Jacobian with respect to the joint vector."""
+        theta, play_thresholds, deadzone_thresholds = self.unpack(joint)
+        plays, derivatives = play_bank_sensitivity(self.input, play_thresholds)
+        plays = np.ascontiguousarray(plays[self.rows])
+        derivatives = np.ascontiguousarray(derivatives[self.rows]) if want_jacobian else None
+        slopes = SlopeLayout(self.play_order, self.order, deadzone_thresholds)
+        residuals, jacobian = slopes.residuals(plays, target, theta, want_jacobian, derivatives)
+        if not want_jacobian:
+            return residuals, None
+        # thresholds -> increments: each increment moves every threshold beyond it on its side
+        N, L, start = self.play_order, self.order, self.slope_size
+        for first, count, sign in ((start, N, 1.0), (start + N, L, 1.0), (start + N + L, L, -1.0)):
+            block = jacobian[:, first : first + count]
+            block[:] = sign * np.cumsum(block[:, ::-1], axis=1)[:, ::-1]
+        return residuals, jacobian
+
+
+@dataclass(frozen=True)
+class Loss:
+    """The refinement's loss on the residuals r_k: ``"l2"``, sum r_k^2, or ``"huber"``, with
+    r_k^2 inside |r_k| <= ``threshold`` and 2 threshold |r_k| - threshold^2 outside (the same
+    value and slope at the threshold, so both losses compare on one scale)."""
+
+    kind: str = "l2"
+    threshold: float = np.inf
+
+    def __post_init__(self):
+        if self.kind not in ("l2", "huber"):
+            raise ValueError(f"loss must be l2 or huber, got {self.kind!r}")
+
+    def cost(self, residuals) -> float:
+        if self.kind == "l2" or not np.isfinite(self.threshold):
+            return float(residuals @ residuals)
+        magnitude = np.abs(residuals)
+        inside = magnitude <= self.threshold
+        return float(np.sum(np.where(inside, residuals**2,
+                                     2.0 * self.threshold * magnitude - self.threshold**2)))
+
+    def normal_equations(self, residuals, jacobian):
+        """(cost, J^T W J, J^T W r) with W the loss's weights (1 inside, threshold/|r| outside:
+        iteratively reweighted Gauss–Newton for Huber); the products are None without J."""
+        cost = self.cost(residuals)
+        if jacobian is None:
+            return cost, None, None
+        if self.kind == "l2" or not np.isfinite(self.threshold):
+            return cost, jacobian.T @ jacobian, jacobian.T @ residuals
+        weights = np.minimum(1.0, self.threshold / np.maximum(np.abs(residuals), 1e-300))
+        weighted = jacobian * weights[:, None]
+        return cost, weighted.T @ jacobian, weighted.T @ residuals
+
+
+def robust_scale(residuals) -> float:
+    """1.4826 median |r - median r|: the residuals' standard deviation, unmoved by outliers."""
+    residuals = np.asarray(residuals, dtype=np.float64)
+    return float(_MAD_TO_SIGMA * np.median(np.abs(residuals - np.median(residuals))))
+
+
+def huber_loss(residuals) -> Loss:
+    """Huber loss with its threshold at 1.345 robust scales of the given residuals."""
+    scale = robust_scale(residuals)
+    return Loss("huber", HUBER_CONSTANT * scale if scale > 0 else np.inf)
+
+
+#: evaluate(theta, want_gram) -> (cost, J^T W J or None, J^T W r or None)
+Objective = Callable[[np.ndarray, bool], tuple]
+
+
+def gram_factor(gram):
+    """R with R^T R = gram (gram symmetric PSD, possibly singular)."""
+    eigenvalues, eigenvectors = np.linalg.eigh(0.5 * (gram + gram.T))
+    return np.sqrt(np.clip(eigenvalues, 0.0, None))[:, None] * eigenvectors.T
+
+
+def _box_step(gram, gradient, scale, mu, low, high):
+    """The damped Gauss-Newton step (J^T J + mu D^2) d = J^T r when it lies inside the box
+    [low, high] (then it is also the box-constrained minimizer); None when it does not."""
+    try:
+        step = np.linalg.solve(gram + mu * np.diag(scale**2), gradient)
+    except np.linalg.LinAlgError:
+        return None
+    if np.all(step >= low) and np.all(step <= high) and np.all(np.isfinite(step)):
+        return step
+    return None
+
+
+def bounded_levenberg_marquardt(evaluate: Objective, theta0, lower, upper, max_iterations,
+                                tolerance=RELATIVE_COST_TOLERANCE):
+    """Minimize a least-squares-like cost inside the box [lower, upper].
+
+    Each step solves min ||J d - r||^2 + mu ||D d||^2 with lower <= theta + d <= upper exactly:
+    the unconstrained damped step where it lies in the box, else a bounded least-squares
+    problem of parameter size on the Gram factor (BVLS), so no step leaves the box.
+
+    Parameters
+    ----------
+    evaluate : callable
+        ``evaluate(theta, want_gram)`` -> (cost, J^T W J, J^T W r), the last two None when
+        ``want_gram`` is False.
+    theta0, lower, upper : (size,) arrays
+    max_iterations : int
+
+    Returns
+    -------
+    theta, iterations, converged
+    """
+    theta = np.clip(theta0, lower, upper)
+    cost, gram, gradient = evaluate(theta, True)
+    mu = 1e-3
+    converged = False
+    iteration = 0
+    for iteration in range(1, max_iterations + 1):
+        scale = np.sqrt(np.maximum(np.diag(gram), 1e-30))
+        factor = rhs = None
+        improved = False
+        while mu < 1e12:
+            step = _box_step(gram, gradient, scale, mu, lower - theta, upper - theta)
+            if step is None:
+                if factor is None:
+                    factor = gram_factor(gram)
+                    # c with factor^T c = gradient (least-squares solution on the range)
+                    rhs = np.linalg.lstsq(factor.T, gradient, rcond=None)[0]
+                system = np.vstack([factor, np.sqrt(mu) * np.diag(scale)])
+                step = lsq_linear(
+                    system,
+                    np.concatenate([rhs, np.zeros(theta.size)]),
+                    bounds=(lower - theta, upper - theta),
+                    method="bvls",
+                ).x
+            candidate = np.clip(theta + step, lower, upper)
+            new_cost, _, _ = evaluate(candidate, False)
+            if new_cost < cost:
+                improved = True
+                break
+            mu *= 4.0
+        if not improved:
+            converged = True
+            break
+        reduction = (cost - new_cost) / max(cost, 1e-300)
+        theta = candidate
+        mu = max(mu / 3.0, 1e-12)
+        if reduction < tolerance or np.max(np.abs(step) / (np.abs(theta) + 1e-8)) < 1e-12:
+            cost = new_cost
+            converged = True
+            break
+        cost, gram, gradient = evaluate(theta, True)
+    return theta, iteration, converged
+
+
+def slope_objective(slopes: SlopeLayout, plays, target, loss: Loss) -> Objective:
+    """The output-error objective over the slopes at fixed thresholds."""
+    def evaluate(theta, want_gram=True):
+        residuals, jacobian = slopes.residuals(plays, target, theta, want_gram)
+        return loss.normal_equations(residuals, jacobian)
+    return evaluate
+
+
+def joint_objective(joint: JointLayout, target, loss: Loss) -> Objective:
+    """The output-error objective over slopes and thresholds together."""
+    def evaluate(theta, want_gram=True):
+        residuals, jacobian = joint.residuals(target, theta, want_gram)
+        return loss.normal_equations(residuals, jacobian)
+    return evaluate

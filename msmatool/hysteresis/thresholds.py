@@ -1,0 +1,180 @@
+"""Where the MPIM's thresholds go: the a-priori rule of DESIGN §4, a placement from the log's
+distributions, and the outer search of the thresholds themselves (variable projection).
+
+All thresholds here are normalized like the rest of the identification: play thresholds divide
+max|i - i_0| (so r < 1), inverse dead-zone breakpoints divide the output's half range.
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import numpy as np
+from scipy.optimize import minimize
+
+from msmatool.hysteresis.operators import reversal_amplitudes
+
+#: the ways the thresholds are placed (``identify --thresholds``)
+THRESHOLD_METHODS = ("uniform", "quantile", "optimize")
+#: reversals smaller than this fraction of the input's range are noise, not half-cycles
+_REVERSAL_TOLERANCE = 0.01
+#: thresholds closer than this (normalized) are merged away by the placement
+MINIMUM_GAP = 1e-3
+
+
+def uniform_play_thresholds(order: int, max_abs_centred_input: float) -> np.ndarray:
+    """r_j = j/(N+1) max|i - i_0|, j = 0..N (DESIGN §4)."""
+    return np.arange(order + 1) / (order + 1) * max_abs_centred_input
+
+
+def uniform_deadzone_thresholds(order: int, max_abs_output: float) -> np.ndarray:
+    """d'_{±l} = ±l/(L+1) max|x - sigma|, l = 0..L, ascending."""
+    positive = np.arange(1, order + 1) / (order + 1) * max_abs_output
+    return np.concatenate([-positive[::-1], [0.0], positive])
+
+
+def quantile_play_thresholds(order: int, normalized_input) -> np.ndarray:
+    """Play thresholds from the distribution of the input's reversal amplitudes.
+
+    A play of threshold r moves in a half-cycle of amplitude a only when a > 2r, and by
+    a - 2r. The thresholds are the quantiles at j/(N+1) of that movement, summed over the
+    half-cycles: the density of r is proportional to sum_k a_k [a_k / 2 > r], so each play
+    gets an equal share of the input's travel, and small (noise) reversals weigh little. A log
+    of equal half-cycles gets the uniform thresholds.
+
+    Parameters
+    ----------
+    order : int
+        N.
+    normalized_input : (n_samples,) array
+        (i - i_0) / max|i - i_0|.
+
+    Returns
+    -------
+    (N+1,) array, r_0 = 0, strictly increasing, normalized.
+    """
+    signal = np.asarray(normalized_input, dtype=np.float64)
+    amplitudes = reversal_amplitudes(signal, _REVERSAL_TOLERANCE * np.ptp(signal))
+    half = 0.5 * amplitudes[amplitudes > 0]
+    if order == 0:
+        return np.zeros(1)
+    if half.size == 0:
+        return uniform_play_thresholds(order, 1.0)
+    # the density sum_k a_k [a_k/2 > r] as a mixture of uniform densities on [0, a_k/2]
+    grid = np.linspace(0.0, half.max(), 512)
+    density = (amplitudes[amplitudes > 0][None, :] * (half[None, :] > grid[:, None])).sum(axis=1)
+    cumulative = np.concatenate([[0.0], np.cumsum(0.5 * (density[1:] + density[:-1]))])
+    levels = np.arange(1, order + 1) / (order + 1) * cumulative[-1]
+    thresholds = np.concatenate([[0.0], np.interp(levels, cumulative, grid)])
+    return _spread(thresholds, upper=half.max())
+
+
+def quantile_deadzone_thresholds(order: int, normalized_output) -> np.ndarray:
+    """Inverse dead-zone breakpoints from the output's distribution: on each side of 0, the
+    quantiles at l/(L+1), l = 1..L, of the (normalized) output samples on that side.
+
+    Returns
+    -------
+    (2L+1,) array, ascending, d'_0 = 0, normalized.
+    """
+    output = np.asarray(normalized_output, dtype=np.float64)
+    if order == 0:
+        return np.zeros(1)
+    levels = np.arange(1, order + 1) / (order + 1)
+    sides = []
+    for side in (output[output > 0], -output[output < 0]):
+        if side.size == 0:
+            sides.append(levels.copy())
+            continue
+        sides.append(_spread(np.concatenate([[0.0], np.quantile(side, levels)]),
+                             upper=max(float(side.max()), 1.0))[1:])
+    upper, lower = sides
+    return np.concatenate([-lower[::-1], [0.0], upper])
+
+
+def _spread(thresholds, upper):
+    """Make 0 = t_0 < t_1 < ... strictly increasing with gaps >= MINIMUM_GAP (quantiles of a
+    discrete distribution can coincide), keeping them below ``upper`` where there is room."""
+    out = np.array(thresholds, dtype=np.float64)
+    for j in range(1, out.size):
+        out[j] = max(out[j], out[j - 1] + MINIMUM_GAP)
+    excess = out[-1] - upper
+    if excess > 0 and out.size * MINIMUM_GAP < upper:
+        for j in range(out.size - 1, 0, -1):
+            out[j] = min(out[j], upper - (out.size - 1 - j) * MINIMUM_GAP)
+    return out
+
+
+def log_increments(play_thresholds, deadzone_thresholds, deadzone_order):
+    """The outer search's coordinates: logs of the positive threshold increments (r, then
+    d'_+ outwards, then d'_- outwards)."""
+    L = deadzone_order
+    d = np.asarray(deadzone_thresholds, dtype=np.float64)
+    return np.log(np.concatenate([
+        np.diff(play_thresholds), np.diff(d[L:]), -np.diff(d[: L + 1][::-1])
+    ]))
+
+
+def from_log_increments(z, play_order, deadzone_order):
+    """(play thresholds, dead-zone thresholds) from :func:`log_increments` coordinates."""
+    N, L = play_order, deadzone_order
+    increments = np.exp(np.clip(z, -30.0, 3.0))
+    play = np.concatenate([[0.0], np.cumsum(increments[:N])])
+    upper = np.cumsum(increments[N : N + L])
+    lower = -np.cumsum(increments[N + L :])
+    return play, np.concatenate([lower[::-1], [0.0], upper])
+
+
+def search_thresholds(cost: Callable, starts, play_order, deadzone_order, evaluations, seed,
+                      progress=None):
+    """The outer minimization of ``cost(play_thresholds, deadzone_thresholds)`` over the
+    thresholds (the weights are solved inside ``cost``: variable projection).
+
+    Nelder–Mead in the logs of the threshold increments (so every candidate is ordered), from
+    the best of ``starts``, with a seeded initial simplex; deterministic for a given seed.
+
+    Parameters
+    ----------
+    cost : callable
+        cost(play_thresholds, deadzone_thresholds) -> float, normalized thresholds.
+    starts : list of (play_thresholds, deadzone_thresholds)
+    evaluations : int
+        Budget of cost evaluations (the starts included).
+    progress : callable, optional
+        progress(evaluations done, budget).
+
+    Returns
+    -------
+    play_thresholds, deadzone_thresholds, best cost, evaluations used
+    """
+    N, L = play_order, deadzone_order
+    report = progress or (lambda done, total: None)
+    used = 0
+    best = (np.inf, None)
+
+    def objective(z):
+        nonlocal used, best
+        used += 1
+        value = cost(*from_log_increments(z, N, L))
+        if not np.isfinite(value):
+            value = np.inf
+        if value < best[0]:
+            best = (value, np.array(z))
+        report(min(used, evaluations), evaluations)
+        return value
+
+    points = [log_increments(play, deadzone, L) for play, deadzone in starts]
+    values = [objective(z) for z in points]
+    start = points[int(np.argmin(values))]
+    dimension = start.size
+    if dimension > 0 and evaluations > used:
+        rng = np.random.default_rng(seed)
+        # a simplex of random directions of 0.3 in log-increment (about +-35 % per increment)
+        simplex = np.vstack([start, start + 0.3 * rng.standard_normal((dimension, dimension))])
+        minimize(objective, start, method="Nelder-Mead", options={
+            "initial_simplex": simplex, "maxfev": evaluations - used, "xatol": 1e-4,
+            "fatol": 1e-10 * max(values), "adaptive": dimension > 4,
+        })
+    play, deadzone = from_log_increments(best[1], N, L)
+    report(evaluations, evaluations)
+    return play, deadzone, best[0], used

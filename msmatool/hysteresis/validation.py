@@ -1,0 +1,211 @@
+"""How good a model is on data it was not fitted to: a second log, or the rest of one log
+after a cut; and the choice of the model orders N, L by that validation error.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from typing import Callable, Optional
+
+import numpy as np
+
+from msmatool.errors import ConfigError, DataError
+from msmatool.hysteresis.evaluate import evaluate_model
+from msmatool.hysteresis.metrics import FitMetrics, fit_metrics
+from msmatool.hysteresis.mpim import MPIM
+
+#: progress(stage, completed, total), as in :mod:`msmatool.hysteresis.identify`
+ProgressCallback = Callable[[str, int, int], None]
+
+#: the split used by ``--orders auto`` when no validation data is given
+DEFAULT_ORDERS_SPLIT = 0.7
+
+
+@dataclass(frozen=True)
+class Validation:
+    """A model's metrics on held-out samples.
+
+    Attributes
+    ----------
+    kind : {"log", "split"}
+        A second log, or the samples of the fitted log after the cut.
+    source : str
+        The log's name.
+    fit : FitMetrics
+    start_s : float
+        Time (from the log's first sample) of the first sample compared: the warm-up of a
+        second log, or the cut of a split.
+    split : float or None
+        The fraction fitted, for a split.
+    predicted : (n_samples,) array
+        The model's prediction of the whole log (output units).
+    """
+
+    kind: str
+    source: str
+    fit: FitMetrics
+    start_s: float
+    split: Optional[float] = None
+    predicted: np.ndarray = None
+
+    def to_dict(self) -> dict:
+        """The model file's ``fit.validation`` block: the fit block's metrics and where they
+        come from."""
+        out = {"kind": self.kind, "source": self.source, "samples": self.fit.samples,
+               "start_s": self.start_s}
+        if self.split is not None:
+            out["split"] = self.split
+        out.update({k: v for k, v in self.fit.to_dict().items() if k != "samples"})
+        return out
+
+
+def split_sample(time, fraction: float) -> int:
+    """Index of the first validation sample when the first ``fraction`` of a log is fitted
+    (by time, so a log with gaps splits where a user expects).
+
+    Raises
+    ------
+    ConfigError
+        ``fraction`` outside (0, 1).
+    DataError
+        Either part would be empty.
+    """
+    if isinstance(fraction, bool) or not isinstance(fraction, (int, float)) or not (
+            0.0 < fraction < 1.0):
+        raise ConfigError(f"the split must be a fraction in (0, 1), got {fraction!r}")
+    time = np.asarray(time, dtype=np.float64)
+    cut = int(np.searchsorted(time - time[0], fraction * (time[-1] - time[0])))
+    if cut < 1 or cut >= time.size:
+        raise DataError(f"a split at {fraction:g} leaves no sample on one side of the cut")
+    return cut
+
+
+def validate_split(model: MPIM, time, current, displacement, cut: int, source: str,
+                   fraction: float) -> Validation:
+    """Metrics on the samples from ``cut`` on; the model runs from the log's start, so its
+    play state is carried across the cut (the validation part needs no warm-up)."""
+    displacement = np.asarray(displacement, dtype=np.float64)
+    predicted = model.predict(current)
+    if np.ptp(displacement[cut:]) == 0.0:
+        raise DataError("the measured output is constant after the cut: the validation "
+                        "metrics relative to its range are undefined")
+    return Validation(kind="split", source=source,
+                      fit=fit_metrics(displacement[cut:], predicted[cut:]),
+                      start_s=float(time[cut] - time[0]), split=float(fraction),
+                      predicted=predicted)
+
+
+def validate_log(model: MPIM, time, current, displacement, source: str,
+                 warmup_s: Optional[float]) -> Validation:
+    """Metrics on a second log after its warm-up (its initial state is unknown), the same
+    evaluation as ``predict``."""
+    evaluation = evaluate_model(model, time, current, displacement, warmup_s=warmup_s)
+    return Validation(kind="log", source=source, fit=evaluation.fit,
+                      start_s=evaluation.warmup_s, predicted=evaluation.predicted)
+
+
+@dataclass(frozen=True)
+class OrderCandidate:
+    """One (N, L) tried by :func:`select_orders` and its score (lower is better)."""
+
+    play_order: int
+    deadzone_order: int
+    parameters: int
+    fit_nrmse_percent: float
+    validation_nrmse_percent: float
+    score: float
+
+    def to_dict(self) -> dict:
+        return {"play_order": self.play_order, "deadzone_order": self.deadzone_order,
+                "parameters": self.parameters, "fit_nrmse_percent": self.fit_nrmse_percent,
+                "validation_nrmse_percent": self.validation_nrmse_percent, "score": self.score}
+
+
+@dataclass(frozen=True, eq=False)
+class OrderSelection:
+    """The candidates tried, in order, and the chosen one with its identification and
+    validation."""
+
+    candidates: tuple
+    chosen: int
+    penalty: float
+    result: object  # IdentificationResult of the chosen orders
+    validation: Validation
+
+    def to_dict(self) -> dict:
+        chosen = self.candidates[self.chosen]
+        return {"penalty_per_parameter": self.penalty,
+                "chosen": {"play_order": chosen.play_order,
+                           "deadzone_order": chosen.deadzone_order},
+                "candidates": [c.to_dict() for c in self.candidates]}
+
+    def table(self) -> str:
+        """The candidates as a text table, the chosen one marked."""
+        lines = ["   N   L  params  fit nrmse %  validation nrmse %    score"]
+        for index, c in enumerate(self.candidates):
+            mark = "  <- chosen" if index == self.chosen else ""
+            lines.append(f"{c.play_order:4d}{c.deadzone_order:4d}{c.parameters:8d}"
+                         f"{c.fit_nrmse_percent:13.3f}{c.validation_nrmse_percent:20.3f}"
+                         f"{c.score:9.4f}{mark}")
+        return "\n".join(lines)
+
+
+def order_score(validation_nrmse_percent: float, parameters: int, penalty: float) -> float:
+    """validation nrmse (%) x (1 + penalty x parameters): each parameter must buy a relative
+    improvement of ``penalty`` to be worth keeping."""
+    return validation_nrmse_percent * (1.0 + penalty * parameters)
+
+
+def select_orders(fit_log, validate: Callable, settings, play_orders, deadzone_orders,
+                  penalty: float, progress: Optional[ProgressCallback] = None) -> OrderSelection:
+    """Identify a model for every (N, L) and keep the best by :func:`order_score`.
+
+    Parameters
+    ----------
+    fit_log : (time, current, displacement) arrays the models are identified on
+    validate : callable
+        validate(model) -> Validation on the held-out data.
+    settings : IdentificationSettings
+        Everything but the orders (given thresholds are dropped: their count fixes the orders).
+    play_orders, deadzone_orders : sequences of int
+        The candidate N and L values.
+    penalty : float, >= 0
+        Relative cost of one parameter in the score.
+
+    Raises
+    ------
+    ConfigError
+        No candidate, or a negative penalty.
+    """
+    from msmatool.hysteresis.identify import identify
+
+    pairs = [(int(N), int(L)) for N in play_orders for L in deadzone_orders]
+    if not pairs:
+        raise ConfigError("the order bounds leave no candidate (N, L) to try")
+    if not (np.isfinite(penalty) and penalty >= 0):
+        raise ConfigError(f"the order penalty must be >= 0, got {penalty}")
+    report = progress or (lambda stage, done, total: None)
+    candidates, best = [], None  # only the best identification is kept (they hold arrays)
+    for index, (N, L) in enumerate(pairs):
+        report("orders", index, len(pairs))
+        candidate_settings = replace(settings, play_order=N, deadzone_order=L,
+                                     play_thresholds=None, deadzone_thresholds=None)
+        try:
+            result = identify(*fit_log, candidate_settings)
+        except DataError:
+            continue  # too many parameters for the samples: not a candidate
+        validation = validate(result.model)
+        parameters = candidate_settings.parameter_count
+        candidates.append(OrderCandidate(
+            play_order=N, deadzone_order=L, parameters=parameters,
+            fit_nrmse_percent=result.fit.nrmse_percent,
+            validation_nrmse_percent=validation.fit.nrmse_percent,
+            score=order_score(validation.fit.nrmse_percent, parameters, penalty)))
+        if best is None or candidates[-1].score < candidates[best[0]].score:
+            best = (len(candidates) - 1, result, validation)
+    report("orders", len(pairs), len(pairs))
+    if best is None:
+        raise DataError("no candidate order could be identified on this log")
+    chosen, result, validation = best
+    return OrderSelection(candidates=tuple(candidates), chosen=chosen, penalty=float(penalty),
+                          result=result, validation=validation)
