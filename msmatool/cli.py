@@ -376,8 +376,12 @@ def identify(
     except ConfigError as exc:  # the file was fine, so a flag is at fault: a usage error
         raise typer.BadParameter(str(exc)) from None
     _check_orders(settings, play_order, deadzone_order)
+    if orders is None and (max_play_order is not None or max_deadzone_order is not None):
+        raise typer.BadParameter("--max-play-order and --max-deadzone-order bound --orders "
+                                 "auto: give it too", param_hint="--orders")
     if orders is not None:
         order_section = dict(configuration["orders"])
+        order_bounds(order_section)  # the file's bounds are checked before a flag changes them
         for key, value in (("play", max_play_order), ("deadzone", max_deadzone_order)):
             if value is not None:
                 order_section[key] = [order_section[key][0], value]
@@ -447,7 +451,7 @@ def identify(
         "validation": None if check is None else (
             {"split": split} if validate is None else {"log": second.source,
                                                        "input_sha256": second.sha256}),
-    }, validation=validation, orders=selection)
+    }, validation=validation, orders=selection, fitted_rows=slice(0, fit_log[0].size))
     fit = document.fit
     if output_file is not None:
         _emit(document.to_json(), output_file)

@@ -280,7 +280,15 @@ def _read_text(head: bytes, content, label: str, path: Optional[Path]) -> Table:
             options["comment"] = "#"
         if delimiter != r"\s+" and (delimiter + " ") in head_text:
             options["skipinitialspace"] = True
-        frame = pd.read_csv(io.BytesIO(content()) if path is None else path, **options)
+        source = (lambda: io.BytesIO(content())) if path is None else (lambda: path)
+        try:
+            # all-numeric (the usual log): no type inference, the fastest parse
+            frame = pd.read_csv(source(), dtype=np.float64, **options)
+        except ValueError as exc:
+            if isinstance(exc, (pd.errors.ParserError, UnicodeDecodeError)):
+                raise
+            # a non-numeric cell: parse again with inference, to name the cell below
+            frame = pd.read_csv(source(), **options)
     except pd.errors.ParserError as exc:
         found = re.search(r"line (\d+)", str(exc))
         where = f" at line {found.group(1)}" if found else ""
@@ -407,7 +415,8 @@ def extract_signals(
     checked = dict(chosen)
     if time_index is not None:
         checked["time"] = time_index
-    values = {role: table.columns[index].copy() for role, index in checked.items()}
+    # the table's own arrays (read-only use below; the interpolation copies before it writes)
+    values = {role: table.columns[index] for role, index in checked.items()}
     n = table.n_rows
     notes = []
 
@@ -441,9 +450,11 @@ def extract_signals(
             good = ~bad_rows
             if good.sum() < 2:
                 raise DataError(f"{table.source}: fewer than two finite rows to interpolate from")
-            for role, v in values.items():
+            for role, v in list(values.items()):
                 finite = np.isfinite(v)
+                v = v.copy()
                 v[~finite] = np.interp(sample_time[~finite], sample_time[finite], v[finite])
+                values[role] = v
             notes.append(f"interpolated {count} rows with NaN or infinite values")
     if sample_time.size < 2:
         raise DataError(f"{table.source}: at least two samples are needed, got {sample_time.size}")

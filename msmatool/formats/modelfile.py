@@ -99,7 +99,7 @@ def _plain(value):
 
 
 def identified_document(result, log, units: dict, config: dict, validation=None,
-                        orders=None) -> ModelDocument:
+                        orders=None, fitted_rows: slice = slice(None)) -> ModelDocument:
     """The model file of an identification.
 
     Parameters
@@ -114,10 +114,13 @@ def identified_document(result, log, units: dict, config: dict, validation=None,
         Becomes the fit block's ``validation`` block.
     orders : msmatool.hysteresis.validation.OrderSelection, optional
         Becomes the fit block's ``orders`` block (every candidate tried).
+    fitted_rows : slice
+        The samples of ``log`` the model was fitted on (the first part of a split): the
+        ``input_range`` and ``output_range`` are theirs.
     """
     fit = result.fit_dict()
     for role in ("input", "output"):
-        values = log.values[role]
+        values = log.values[role][fitted_rows]
         fit[f"{role}_range"] = [float(values.min()), float(values.max())]
     if validation is not None:
         fit["validation"] = validation.to_dict()

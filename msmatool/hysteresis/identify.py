@@ -40,7 +40,7 @@ from msmatool.errors import ConfigError, DataError, SolverError
 from msmatool.hysteresis.evaluate import resolve_warmup
 from msmatool.hysteresis.metrics import FitMetrics, fit_metrics
 from msmatool.hysteresis.mpim import MPIM, PrandtlIshlinskii, Superposition
-from msmatool.hysteresis.operators import deadzone_features, play_bank
+from msmatool.hysteresis.operators import deadzone_features, play_bank_rows
 from msmatool.hysteresis.output_error import (
     JointLayout, Loss, SlopeLayout, bounded_levenberg_marquardt, gram_factor, huber_loss,
     joint_objective, robust_scale, slope_objective,
@@ -123,7 +123,7 @@ class IdentificationSettings:
     refine_starts: int = 4
     epsilon: float = 1e-3
     max_iterations: int = 200
-    max_fit_samples: int = 25_000
+    max_fit_samples: int = 15_000
     seed: int = 0
     threshold_method: str = "uniform"
     threshold_evaluations: int = 300
@@ -292,26 +292,34 @@ class Glitches:
                 f"({self.threshold:.3g}{unit}) of the model, sensor glitches?: {shown}{more}")
 
 
-def find_glitches(time, measured, predicted) -> Glitches:
+def find_glitches(time, measured, predicted, rows: slice = slice(None),
+                  scale_rows: Optional[slice] = None) -> Glitches:
     """The samples of a comparison whose residual exceeds GLITCH_SCALES robust scales.
 
     Parameters
     ----------
-    time, measured, predicted : (n,) arrays (s, output units), the samples compared
+    time, measured, predicted : (n,) arrays (s, output units)
+    rows : slice
+        The samples compared (e.g. after the warm-up); sample indices refer to the full arrays.
+    scale_rows : slice, optional
+        The samples the robust scale is estimated on (default ``rows``): an evenly spaced
+        subsample of a long log estimates it as well, at a fraction of the cost of the medians.
     """
     residuals = np.asarray(measured) - np.asarray(predicted)
-    scale = robust_scale(residuals)
-    centre = float(np.median(residuals))
+    sample = residuals[rows if scale_rows is None else scale_rows]
+    scale = robust_scale(sample)
+    centre = float(np.median(sample))
     threshold = GLITCH_SCALES * scale
+    positions = range(residuals.size)[rows]
     if scale == 0.0:
-        beyond = np.zeros(residuals.size, dtype=bool)
+        beyond = np.zeros(0, dtype=np.intp)
     else:
-        beyond = np.abs(residuals - centre) > threshold
-    indices = np.nonzero(beyond)[0]
+        beyond = np.nonzero(np.abs(residuals[rows] - centre) > threshold)[0]
+    listed = [positions[int(k)] for k in beyond[:_GLITCHES_LISTED]]
     return Glitches(
-        robust_scale=scale, threshold=threshold, count=int(indices.size),
-        samples=tuple((int(k), float(time[k]), float(measured[k]), float(residuals[k]))
-                      for k in indices[:_GLITCHES_LISTED]),
+        robust_scale=scale, threshold=threshold, count=int(beyond.size),
+        samples=tuple((k, float(time[k]), float(measured[k]), float(residuals[k]))
+                      for k in listed),
     )
 
 
@@ -553,21 +561,25 @@ def identify(
     # --- stage 2: linear-in-the-parameters QP, sigma re-centred from its constant term
     qp = _linear_in_parameters_qp(settings.play_order, settings.deadzone_order, settings.epsilon)
 
-    def weights_by_qp(play_thresholds, deadzone_thresholds, stage):
-        plays, _ = play_bank(normalized_input, play_thresholds)
-        qp_plays = plays[coarse_rows]
+    # one pass is enough when the refinement fits sigma again
+    qp_passes = 1 if settings.refine else _QP_RECENTRING_PASSES
+
+    def weights_by_qp(play_thresholds, deadzone_thresholds, stage, passes):
+        """(layout, theta, status, plays on the fine rows) at these thresholds."""
+        plays = play_bank_rows(normalized_input, play_thresholds, fine_rows)
+        qp_plays = plays[::coarse_stride]
         ones = np.ones((coarse_target.size, 1))
         sigma = 0.0
-        for recentring in range(_QP_RECENTRING_PASSES):
+        for recentring in range(passes):
             if stage:
-                report(stage, recentring, _QP_RECENTRING_PASSES)
+                report(stage, recentring, passes)
             features = deadzone_features(coarse_target - sigma, deadzone_thresholds)
             regressors = np.hstack([qp_plays, -features, -ones])
             gram = regressors.T @ regressors / coarse_target.size
             play_weights, inverse_weights, constant, status = qp.solve(gram)
             sigma -= constant
         if stage:
-            report(stage, _QP_RECENTRING_PASSES, _QP_RECENTRING_PASSES)
+            report(stage, passes, passes)
         layout = SlopeLayout(settings.play_order, settings.deadzone_order, deadzone_thresholds)
         theta = np.clip(layout.from_lip(play_weights, inverse_weights, sigma),
                         *layout.bounds(settings.epsilon))
@@ -577,10 +589,11 @@ def identify(
     if method == "optimize":
         def qp_rms(play_thresholds, deadzone_thresholds):
             try:
-                layout, theta, _, plays = weights_by_qp(play_thresholds, deadzone_thresholds, None)
+                layout, theta, _, plays = weights_by_qp(play_thresholds, deadzone_thresholds, None,
+                                                       _QP_RECENTRING_PASSES)
             except SolverError:
                 return np.inf  # this candidate is rejected; the search goes on
-            residuals, _ = layout.residuals(np.ascontiguousarray(plays[coarse_rows]),
+            residuals, _ = layout.residuals(np.ascontiguousarray(plays[::coarse_stride]),
                                             coarse_target, theta, want_jacobian=False)
             return float(np.sqrt(np.mean(residuals**2)))
 
@@ -596,12 +609,13 @@ def identify(
     else:
         play_thresholds, deadzone_thresholds = starts[0]
 
-    slopes, theta, status, plays_all = weights_by_qp(play_thresholds, deadzone_thresholds, "QP")
+    slopes, theta, status, fine_plays = weights_by_qp(play_thresholds, deadzone_thresholds, "QP",
+                                                         qp_passes)
     lower, upper = slopes.bounds(settings.epsilon)
     if status != "optimal":
         warnings.append(f"the QP was solved only to status {status}")
-    coarse = (np.ascontiguousarray(plays_all[coarse_rows]), coarse_target)
-    fine = (np.ascontiguousarray(plays_all[fine_rows]), fine_target)
+    coarse = (np.ascontiguousarray(fine_plays[::coarse_stride]), coarse_target)
+    fine = (fine_plays, fine_target)
     theta, _ = slopes.hold_unreached(coarse[0], theta)
     if settings.loss == "huber":
         qp_residuals, _ = slopes.residuals(coarse[0], coarse[1], theta, want_jacobian=False)
@@ -632,8 +646,8 @@ def identify(
                 theta, play_thresholds, deadzone_thresholds = joint.unpack(joint_theta)
                 slopes = SlopeLayout(settings.play_order, settings.deadzone_order,
                                      deadzone_thresholds)
-                plays_all, _ = play_bank(normalized_input, play_thresholds)
-                fine = (np.ascontiguousarray(plays_all[fine_rows]), fine_target)
+                fine = (play_bank_rows(normalized_input, play_thresholds, fine_rows),
+                        fine_target)
             report("joint refinement", 1, 1)
             search = search + (joint_iterations, joint_converged)
             if not joint_converged:
@@ -678,14 +692,13 @@ def identify(
     if not model.is_invertible():
         raise SolverError("identification produced a non-invertible model")
     if method == "optimize" and settings.warmup_s is None:
-        # the warm-up that `predict` finds for this model, so both report the same samples
-        warmup = max(warmup, resolve_warmup(time, normalized_input, play_thresholds, None)[0])
-        warmup = min(warmup, n - 1)
+        # the metrics start where `predict` would for this model (its own thresholds), so both
+        # report the same samples; the fit itself used the longest warm-up of the starts
+        warmup = min(resolve_warmup(time, normalized_input, play_thresholds, None)[0], n - 1)
     predicted = model.predict(current)
     fit_rows = slice(warmup, n)
-    glitches = find_glitches(time[fit_rows], displacement[fit_rows], predicted[fit_rows])
-    glitches = Glitches(glitches.robust_scale, glitches.threshold, glitches.count, tuple(
-        (k + warmup, t, x, r) for k, t, x, r in glitches.samples))
+    glitches = find_glitches(time, displacement, predicted, rows=fit_rows,
+                             scale_rows=slice(warmup, n, fit_stride))
     return IdentificationResult(
         model=model,
         fit=fit_metrics(displacement[fit_rows], predicted[fit_rows]),

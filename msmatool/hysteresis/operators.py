@@ -98,6 +98,41 @@ def play_bank(signal, thresholds, initial_state=None):
     return out, final_state
 
 
+@njit(cache=True, nogil=True)
+def _play_rows_kernel(signal, thresholds, start, stride, out):
+    state = np.zeros(thresholds.shape[0])
+    row = 0
+    for k in range(signal.shape[0]):
+        for j in range(thresholds.shape[0]):
+            state[j] = play_update(state[j], signal[k], thresholds[j])
+        if k >= start and (k - start) % stride == 0:
+            for j in range(thresholds.shape[0]):
+                out[row, j] = state[j]
+            row += 1
+
+
+def play_bank_rows(signal, thresholds, rows: slice):
+    """:func:`play_bank` from the zero state, kept only at ``rows`` (every sample is still run:
+    a play's state depends on the whole history). Saves the (n_samples, n_plays) array when a
+    long log is fitted on a subsample.
+
+    Parameters
+    ----------
+    signal : (n_samples,) array
+    thresholds : (n_plays,) array
+    rows : slice with start >= 0 and step >= 1 (no stop, or stop >= n_samples)
+
+    Returns
+    -------
+    (len(range(n_samples)[rows]), n_plays) array
+    """
+    signal, thresholds, _ = _check_bank_args(signal, thresholds, None)
+    start, stride, count = _row_range(rows, signal.size)
+    out = np.empty((count, thresholds.size))
+    _play_rows_kernel(signal, thresholds, start, stride, out)
+    return out
+
+
 def play_bank_reference(signal, thresholds, initial_state=None):
     """Plain-numpy reference of :func:`play_bank` (one vectorized update per sample)."""
     signal, thresholds, initial_state = _check_bank_args(signal, thresholds, initial_state)
@@ -110,10 +145,11 @@ def play_bank_reference(signal, thresholds, initial_state=None):
 
 
 @njit(cache=True, nogil=True)
-def _play_sensitivity_kernel(signal, thresholds, out, derivative):
+def _play_sensitivity_kernel(signal, thresholds, start, stride, out, derivative):
     n_plays = thresholds.shape[0]
     state = np.zeros(n_plays)
     slope = np.zeros(n_plays)
+    row = 0
     for k in range(signal.shape[0]):
         x = signal[k]
         for j in range(n_plays):
@@ -123,11 +159,21 @@ def _play_sensitivity_kernel(signal, thresholds, out, derivative):
             elif state[j] > x + thresholds[j]:
                 state[j] = x + thresholds[j]
                 slope[j] = 1.0
-            out[k, j] = state[j]
-            derivative[k, j] = slope[j]
+        if k >= start and (k - start) % stride == 0:
+            for j in range(n_plays):
+                out[row, j] = state[j]
+                derivative[row, j] = slope[j]
+            row += 1
 
 
-def play_bank_sensitivity(signal, thresholds):
+def _row_range(rows, n):
+    start, stop, stride = (rows or slice(None)).indices(n)
+    if stop != n or stride < 1:
+        raise ValueError(f"rows must run to the end of the signal with a positive step, got {rows}")
+    return start, stride, len(range(start, stop, stride))
+
+
+def play_bank_sensitivity(signal, thresholds, rows: slice = None):
     """Play outputs from the zero state and their derivatives with respect to the thresholds.
 
     Where a play is pushed by its input, y_k = x_k -/+ r and dy_k/dr = -/+1; where it holds,
@@ -138,16 +184,19 @@ def play_bank_sensitivity(signal, thresholds):
     ----------
     signal : (n_samples,) array
     thresholds : (n_plays,) array, >= 0
+    rows : slice, optional
+        Keep only these samples (as :func:`play_bank_rows`); default all.
 
     Returns
     -------
-    outputs, derivatives : (n_samples, n_plays) arrays
+    outputs, derivatives : (n_rows, n_plays) arrays
         y_j and dy_j/dr_j (each play depends on its own threshold only).
     """
     signal, thresholds, _ = _check_bank_args(signal, thresholds, None)
-    out = np.empty((signal.size, thresholds.size))
-    derivative = np.empty((signal.size, thresholds.size))
-    _play_sensitivity_kernel(signal, thresholds, out, derivative)
+    start, stride, count = _row_range(rows, signal.size)
+    out = np.empty((count, thresholds.size))
+    derivative = np.empty((count, thresholds.size))
+    _play_sensitivity_kernel(signal, thresholds, start, stride, out, derivative)
     return out, derivative
 
 

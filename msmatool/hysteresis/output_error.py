@@ -322,9 +322,8 @@ class JointLayout:
     def residuals(self, target, joint, want_jacobian=True):
         """Residuals on ``rows`` and, if asked, the Jacobian with respect to the joint vector."""
         theta, play_thresholds, deadzone_thresholds = self.unpack(joint)
-        plays, derivatives = play_bank_sensitivity(self.input, play_thresholds)
-        plays = np.ascontiguousarray(plays[self.rows])
-        derivatives = np.ascontiguousarray(derivatives[self.rows]) if want_jacobian else None
+        plays, derivatives = play_bank_sensitivity(self.input, play_thresholds, self.rows)
+        derivatives = derivatives if want_jacobian else None
         slopes = SlopeLayout(self.play_order, self.order, deadzone_thresholds)
         residuals, jacobian = slopes.residuals(plays, target, theta, want_jacobian, derivatives)
         if not want_jacobian:
