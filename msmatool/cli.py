@@ -252,7 +252,7 @@ def _check_units(kind: str, found: Optional[str], expected: Optional[str], sourc
         raise DataError(f"{source}: the {kind} is in {found} but {reference} is in {expected}")
 
 
-def _metrics_lines(title: str, fit: dict) -> str:
+def _metrics_lines(title: str, fit: dict, extra=()) -> str:
     rows = [
         ("samples", f"{fit['samples']}"),
         ("nrmse", f"{fit['nrmse_percent']:.3f} % of range"),
@@ -260,6 +260,7 @@ def _metrics_lines(title: str, fit: dict) -> str:
                       f"{fit['max_error_percent_of_peak']:.3f} % of peak"),
         ("rms error", f"{fit['rms_error']:.4g}"),
         ("fit", f"{fit['fit_percent']:.2f} %"),
+        *extra,
     ]
     width = max(len(name) for name, _ in rows)
     return "\n".join([title] + [f"  {name:<{width}}  {value}" for name, value in rows])
@@ -464,8 +465,11 @@ def identify(
             + (f", refined in {result.refinement.iterations} iterations" if result.refinement else "")
             + ")", fit), err=True)
         if validation is not None:
-            typer.echo(_metrics_lines(f"validated on {_validation_name(validation)}",
-                                      fit["validation"]), err=True)
+            typer.echo(_metrics_lines(
+                f"validated on {_validation_name(validation)}", fit["validation"],
+                [("mean error", f"{validation.mean_error:+.4g} {units['output']} (nrmse "
+                                f"{validation.nrmse_without_mean_error_percent:.3f} % without "
+                                "it: an offset between runs is not hysteresis)")]), err=True)
         if output_file is None:
             typer.echo("model not saved: give -o FILE to write it", err=True)
     if as_json:

@@ -142,7 +142,8 @@ class TestValidateLog:
     def test_validation_block(self, validated, val_log):
         fit = validated["document"]["fit"]
         block = fit["validation"]
-        assert set(block) == METRIC_KEYS | {"kind", "source", "start_s"}
+        assert set(block) == METRIC_KEYS | {"kind", "source", "start_s", "mean_error",
+                                            "nrmse_without_mean_error_percent"}
         assert METRIC_KEYS <= set(fit)
         assert block["kind"] == "log"
         assert block["source"] == str(val_log)
@@ -171,8 +172,12 @@ class TestValidateLog:
         title = f"validated on {val_log} (after its {block['start_s']:g} s warm-up)"
         assert title in lines, result.stderr
         after = lines[lines.index(title) + 1:]
-        assert after[0] == f"  samples    {block['samples']}"
-        assert after[1] == f"  nrmse      {block['nrmse_percent']:.3f} % of range"
+        assert after[0] == f"  samples     {block['samples']}"
+        assert after[1] == f"  nrmse       {block['nrmse_percent']:.3f} % of range"
+        assert after[5] == (
+            f"  mean error  {block['mean_error']:+.4g} um (nrmse "
+            f"{block['nrmse_without_mean_error_percent']:.3f} % without it: an offset between "
+            "runs is not hysteresis)")
         assert "{" not in result.stderr
 
     def test_json_on_stdout(self, validated):
@@ -273,7 +278,8 @@ class TestSplit:
 
     def test_validation_block(self, split, fit_log):
         block = split["document"]["fit"]["validation"]
-        assert set(block) == METRIC_KEYS | {"kind", "source", "start_s", "split"}
+        assert set(block) == METRIC_KEYS | {"kind", "source", "start_s", "split", "mean_error",
+                                            "nrmse_without_mean_error_percent"}
         assert block["kind"] == "split"
         assert block["split"] == 0.7
         assert block["source"] == str(fit_log)
@@ -481,7 +487,8 @@ class TestThresholdMethods:
         run = by_method("optimize")
         search = run["document"]["fit"]["threshold_search"]
         assert set(search) == {"evaluations", "start_rms", "best_rms", "joint_iterations",
-                               "joint_converged"}
+                               "joint_converged", "candidates"}
+        assert 1 <= search["candidates"] <= 3
         assert 1 <= search["evaluations"] <= 20
         assert 0 < search["best_rms"] <= search["start_rms"]
         assert isinstance(search["joint_converged"], bool)

@@ -7,6 +7,8 @@ max|i - i_0|, inverse dead-zone breakpoints d' by the output's half range; the J
 d x_hat / d theta, so the residuals (target - x_hat) move by -J.
 """
 
+from itertools import pairwise
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -20,21 +22,36 @@ from msmatool.hysteresis.identify import IdentificationSettings, identify
 from msmatool.hysteresis.metrics import fit_metrics
 from msmatool.hysteresis.mpim import MPIM, PrandtlIshlinskii, Superposition
 from msmatool.hysteresis.operators import (
-    play_bank, play_bank_sensitivity, reversal_amplitudes,
+    play_bank,
+    play_bank_sensitivity,
+    reversal_amplitudes,
 )
 from msmatool.hysteresis.output_error import (
-    HUBER_CONSTANT, JointLayout, Loss, bounded_levenberg_marquardt, huber_loss, robust_scale,
+    HUBER_CONSTANT,
+    JointLayout,
+    Loss,
+    bounded_levenberg_marquardt,
+    huber_loss,
+    robust_scale,
 )
 from msmatool.hysteresis.thresholds import (
-    MINIMUM_GAP, from_log_increments, log_increments, quantile_deadzone_thresholds,
-    quantile_play_thresholds, search_thresholds, uniform_deadzone_thresholds,
+    MINIMUM_GAP,
+    from_log_increments,
+    log_increments,
+    quantile_deadzone_thresholds,
+    quantile_play_thresholds,
+    search_thresholds,
+    uniform_deadzone_thresholds,
     uniform_play_thresholds,
 )
 from msmatool.hysteresis.validation import (
-    order_score, select_orders, split_sample, validate_log, validate_split,
+    order_score,
+    select_orders,
+    split_sample,
+    validate_log,
+    validate_split,
 )
 from tests.test_identify import excitation, reference_model
-
 
 # --------------------------------------------------------------------------- helpers
 
@@ -152,7 +169,7 @@ def test_play_sensitivity_matches_finite_differences_on_random_walks(seed, incre
 
 def piecewise_linear(turning_points, samples_per_unit=200):
     pieces = [np.array([turning_points[0]])]
-    for a, b in zip(turning_points[:-1], turning_points[1:]):
+    for a, b in pairwise(turning_points):
         count = max(2, int(abs(b - a) * samples_per_unit))
         pieces.append(np.linspace(a, b, count + 1)[1:])
     return np.concatenate(pieces)
@@ -267,8 +284,11 @@ def test_search_thresholds_finds_a_known_minimum_within_its_budget_deterministic
     start_cost = cost(*starts[0])
     seen.clear()
     progress = []
-    play, deadzone, best, used = search_thresholds(
+    outcome = search_thresholds(
         cost, starts, 3, 2, 1000, seed=0, progress=lambda done, total: progress.append(done))
+    play, deadzone, best, used = (outcome.play_thresholds, outcome.deadzone_thresholds,
+                                  outcome.cost, outcome.evaluations)
+    assert outcome.start_cost == start_cost
     assert used == len(seen) <= 1000
     assert progress[-1] == 1000
     assert best < 1e-8 * start_cost
@@ -280,11 +300,44 @@ def test_search_thresholds_finds_a_known_minimum_within_its_budget_deterministic
         assert candidate_play[0] == 0.0 and candidate_deadzone[2] == 0.0
         assert np.all(np.diff(candidate_play) > 0) and np.all(np.diff(candidate_deadzone) > 0)
     again = search_thresholds(cost, starts, 3, 2, 1000, seed=0)
-    np.testing.assert_array_equal(again[0], play)
-    np.testing.assert_array_equal(again[1], deadzone)
+    np.testing.assert_array_equal(again.play_thresholds, play)
+    np.testing.assert_array_equal(again.deadzone_thresholds, deadzone)
     # a small budget is respected
     seen.clear()
-    assert search_thresholds(cost, starts, 3, 2, 12, seed=0)[3] == len(seen) == 12
+    assert search_thresholds(cost, starts, 3, 2, 12, seed=0).evaluations == len(seen) == 12
+
+
+def test_search_thresholds_budget_includes_the_starts():
+    calls = []
+
+    def cost(play, deadzone):
+        calls.append(1)
+        return float(np.sum(play) + np.sum(np.abs(deadzone)))
+
+    starts = [(uniform_play_thresholds(3, 1.0), uniform_deadzone_thresholds(2, 1.0)),
+              (np.array([0.0, 0.1, 0.2, 0.3]), np.array([-0.2, -0.1, 0.0, 0.1, 0.2]))]
+    used = search_thresholds(cost, starts, 3, 2, 1, seed=0).evaluations
+    assert used == len(calls) <= 1
+
+
+def test_identify_places_quantile_thresholds_from_the_log():
+    truth = non_uniform_truth()
+    t, current = non_uniform_excitation(2500)
+    displacement = truth.predict(current)
+    result = identify(t, current, displacement,
+                      IdentificationSettings(threshold_method="quantile", input_offset=0.0,
+                                             refine_starts=1))
+    scale = np.max(np.abs(current))
+    np.testing.assert_allclose(result.model.play.thresholds,
+                               quantile_play_thresholds(5, current / scale) * scale, rtol=1e-12)
+    measured = displacement[result.warmup_samples:]
+    centre, half = 0.5 * (measured.max() + measured.min()), 0.5 * np.ptp(measured)
+    np.testing.assert_allclose(
+        result.model.deadzone.inverse().thresholds,
+        quantile_deadzone_thresholds(3, (measured - centre) / half) * half,
+        rtol=1e-9, atol=1e-9 * half)
+    assert result.fit_dict()["thresholds"] == "quantile"
+    assert result.threshold_search is None
 
 
 # --------------------------------------------------------------------------- 4. joint Jacobian
@@ -435,7 +488,7 @@ def optimized_pair():
     truth = non_uniform_truth()
     t, current = non_uniform_excitation()
     displacement = truth.predict(current)
-    common = dict(input_offset=0.0, refine_starts=2)
+    common = {"input_offset": 0.0, "refine_starts": 2}
     uniform = identify(t, current, displacement, IdentificationSettings(**common))
     optimize = IdentificationSettings(threshold_method="optimize", threshold_evaluations=80,
                                       seed=3, **common)
@@ -445,7 +498,7 @@ def optimized_pair():
 
 
 def test_optimized_thresholds_fit_a_non_uniform_mpim_much_better_than_uniform(optimized_pair):
-    t, current, displacement, uniform, optimized, _ = optimized_pair
+    _, current, displacement, uniform, optimized, _ = optimized_pair
     assert uniform.threshold_search is None
     assert optimized.fit.nrmse_percent < 0.5 * uniform.fit.nrmse_percent
     assert optimized.fit.max_error_percent_of_range < uniform.fit.max_error_percent_of_range
@@ -503,14 +556,14 @@ def outlier_log():
     spoiled = clean.copy()
     burst = np.arange(2000, 2040)
     spoiled[burst] += 60.0
-    given = dict(input_offset=0.0, play_thresholds=tuple(truth.play.thresholds),
-                 deadzone_thresholds=tuple(truth.deadzone.inverse().thresholds),
-                 refine_starts=2)
+    given = {"input_offset": 0.0, "play_thresholds": tuple(truth.play.thresholds),
+             "deadzone_thresholds": tuple(truth.deadzone.inverse().thresholds),
+             "refine_starts": 2}
     return t, current, clean, spoiled, burst, given
 
 
 def test_huber_loss_resists_a_burst_of_outliers_and_the_glitches_name_it(outlier_log):
-    t, current, clean, spoiled, burst, given = outlier_log
+    t, current, _, spoiled, burst, given = outlier_log
     l2 = identify(t, current, spoiled, IdentificationSettings(loss="l2", **given))
     huber = identify(t, current, spoiled, IdentificationSettings(loss="huber", **given))
     assert l2.warmup_samples == huber.warmup_samples < burst[0]
@@ -605,7 +658,7 @@ def test_validate_split_carries_the_play_state_across_the_cut(fitted_reference):
 
 @pytest.mark.parametrize("warmup_s", [None, 0.5])
 def test_validate_log_equals_evaluate_model(fitted_reference, warmup_s):
-    t, current, displacement, _, model = fitted_reference
+    t, _, _, _, model = fitted_reference
     _, other = excitation(4000, input_offset=-0.1)
     measured = reference_model().predict(other)
     other_t = t[:4000]
@@ -659,7 +712,7 @@ def test_select_orders_finds_the_true_orders_and_marks_them_in_the_table():
     selection = select_orders(
         (t[:cut], current[:cut], displacement[:cut]),
         lambda model: validate_split(model, t, current, displacement, cut, "log", 0.7),
-        base, range(0, 5), range(0, 3), penalty=0.01,
+        base, range(5), range(3), penalty=0.01,
         progress=lambda stage, done, total: stages.append((stage, done, total)))
     assert stages[0] == ("orders", 0, 15) and stages[-1] == ("orders", 15, 15)
     assert len(selection.candidates) == 15
@@ -691,9 +744,9 @@ def test_select_orders_finds_the_true_orders_and_marks_them_in_the_table():
 def test_select_orders_refuses_empty_bounds_and_negative_penalties():
     t, current = excitation(500)
     log = (t, current, reference_model().predict(current))
-    never = lambda model: pytest.fail("nothing should be validated")  # noqa: E731
+    never = lambda model: pytest.fail("nothing should be validated")
     with pytest.raises(ConfigError, match=r"the order bounds leave no candidate \(N, L\) to try"):
-        select_orders(log, never, IdentificationSettings(), [], range(0, 3), 0.01)
+        select_orders(log, never, IdentificationSettings(), [], range(3), 0.01)
     with pytest.raises(ConfigError, match="the order bounds leave no candidate"):
         select_orders(log, never, IdentificationSettings(), range(1, 3), range(3, 1), 0.01)
     with pytest.raises(ConfigError, match="the order penalty must be >= 0, got -0.1"):
@@ -708,7 +761,7 @@ def test_optimized_thresholds_on_the_piezo_log(piezo_dir):
     table = read_table(str(piezo_dir / "Model_Vi_Do.dat"))
     log = extract_signals(table, {"input": "0", "output": "4"}, rate_hz=200.0)
     current, displacement = log.values["input"], log.values["output"]
-    common = dict(play_order=5, deadzone_order=3, warmup_s=1.0)
+    common = {"play_order": 5, "deadzone_order": 3, "warmup_s": 1.0}
     uniform = identify(log.time, current, displacement, IdentificationSettings(**common))
     optimized = identify(log.time, current, displacement,
                          IdentificationSettings(threshold_method="optimize", **common))

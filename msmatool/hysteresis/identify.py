@@ -57,6 +57,8 @@ _QP_RECENTRING_PASSES = 2
 _MULTISTART_MAX_ROWS = 5_000
 #: iterations every start gets before only the best one goes on
 _SCREEN_ITERATIONS = 6
+#: Nelder-Mead runs of the optimize search sharing its budget; the best of each is refined
+_OPTIMIZE_RESTARTS = 3
 #: residuals beyond this many robust scales are reported as glitches
 GLITCH_SCALES = 8.0
 #: glitches listed by sample in the fit block (all are counted)
@@ -240,14 +242,16 @@ class RefinementReport:
 @dataclass(frozen=True)
 class ThresholdSearch:
     """What the ``optimize`` search did: QP solves used, the output-error rms (normalized) of
-    the QP solution at the start thresholds and at the best ones, and the iterations of the
-    final joint refinement of thresholds and slopes."""
+    the QP solution at the start thresholds and at the best ones, how many distinct candidates
+    were refined, and the iterations of the kept one's joint refinement of thresholds and
+    slopes."""
 
     evaluations: int
     start_rms: float
     best_rms: float
     joint_iterations: int
     joint_converged: bool
+    candidates: int = 1
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -321,6 +325,22 @@ def find_glitches(time, measured, predicted, rows: slice = slice(None),
         samples=tuple((k, float(time[k]), float(measured[k]), float(residuals[k]))
                       for k in listed),
     )
+
+
+@dataclass(frozen=True, eq=False)
+class _Fitted:
+    """One candidate's outcome inside :func:`identify` (normalized units)."""
+
+    slopes: SlopeLayout
+    theta: np.ndarray
+    play_thresholds: np.ndarray
+    deadzone_thresholds: np.ndarray
+    fine: tuple
+    status: str
+    refinement: Optional[RefinementReport]
+    loss: Loss
+    joint_run: tuple
+    cost: float
 
 
 @dataclass(frozen=True, eq=False)
@@ -585,7 +605,53 @@ def identify(
                         *layout.bounds(settings.epsilon))
         return layout, theta, status, plays
 
-    search = None
+    def fit_at(play_thresholds, deadzone_thresholds, stage_report):
+        """Steps 2-4 at these start thresholds: QP, refinement, and under optimize the joint
+        refinement."""
+        slopes, theta, status, fine_plays = weights_by_qp(
+            play_thresholds, deadzone_thresholds, "QP" if stage_report is report else None,
+            qp_passes)
+        lower, upper = slopes.bounds(settings.epsilon)
+        coarse = (np.ascontiguousarray(fine_plays[::coarse_stride]), coarse_target)
+        fine = (fine_plays, fine_target)
+        theta, _ = slopes.hold_unreached(coarse[0], theta)
+        if settings.loss == "huber":
+            qp_residuals, _ = slopes.residuals(coarse[0], coarse[1], theta, want_jacobian=False)
+            loss = huber_loss(qp_residuals)
+        else:
+            loss = Loss("l2")
+        refinement, joint_run = None, (0, True)
+        if settings.refine:
+            theta, refinement = _refine(slopes, coarse, fine, theta, lower, upper, settings,
+                                        loss, stage_report)
+            if settings.loss == "huber":
+                theta, loss = _rescale_huber(slopes, fine, theta, lower, upper, loss, settings)
+            if method == "optimize":
+                stage_report("joint refinement", 0, 1)
+                joint = JointLayout(settings.play_order, settings.deadzone_order,
+                                    normalized_input, fine_rows)
+                joint_lower, joint_upper = joint.bounds(settings.epsilon, MINIMUM_GAP)
+                start = np.clip(joint.pack(theta, play_thresholds, deadzone_thresholds),
+                                joint_lower, joint_upper)
+                evaluate = joint_objective(joint, fine_target, loss)
+                joint_theta, iterations, converged = bounded_levenberg_marquardt(
+                    evaluate, start, joint_lower, joint_upper, settings.max_iterations)
+                joint_run = (iterations, converged)
+                # against the slopes refined at the searched thresholds themselves (``start``
+                # may have been clipped to the increment bounds)
+                if evaluate(joint_theta, False)[0] <= slope_objective(slopes, *fine, loss)(
+                        theta, False)[0]:
+                    theta, play_thresholds, deadzone_thresholds = joint.unpack(joint_theta)
+                    slopes = SlopeLayout(settings.play_order, settings.deadzone_order,
+                                         deadzone_thresholds)
+                    fine = (play_bank_rows(normalized_input, play_thresholds, fine_rows),
+                            fine_target)
+                stage_report("joint refinement", 1, 1)
+        return _Fitted(slopes=slopes, theta=theta, play_thresholds=play_thresholds,
+                       deadzone_thresholds=deadzone_thresholds, fine=fine, status=status,
+                       refinement=refinement, loss=loss, joint_run=joint_run,
+                       cost=slope_objective(slopes, *fine, loss)(theta, False)[0])
+
     if method == "optimize":
         def qp_rms(play_thresholds, deadzone_thresholds):
             try:
@@ -597,65 +663,43 @@ def identify(
                                             coarse_target, theta, want_jacobian=False)
             return float(np.sqrt(np.mean(residuals**2)))
 
-        start_rms = min(qp_rms(*start) for start in starts)
-        if not np.isfinite(start_rms):
-            raise SolverError("the identification QP failed at the start thresholds")
-        play_thresholds, deadzone_thresholds, best_rms, used = search_thresholds(
+        outcome = search_thresholds(
             qp_rms, starts, settings.play_order, settings.deadzone_order,
             settings.threshold_evaluations, settings.seed,
             lambda done, total: report("threshold search", done, total),
+            restarts=_OPTIMIZE_RESTARTS,
         )
-        search = (used, start_rms, best_rms)
+        if not np.isfinite(outcome.start_cost):
+            raise SolverError("the identification QP failed at the start thresholds")
+        # the search ranks by the QP's error; every run's best is refined (the refinement can
+        # reorder them) and the best refined one is kept
+        fitted = None
+        for index, (play_start, deadzone_start, _) in enumerate(outcome.candidates):
+            report("refining the best thresholds", index, len(outcome.candidates))
+            candidate = fit_at(play_start, deadzone_start, lambda stage, done, total: None)
+            if fitted is None or candidate.cost < fitted.cost:
+                fitted = candidate
+        report("refining the best thresholds", len(outcome.candidates), len(outcome.candidates))
+        search = ThresholdSearch(outcome.evaluations, outcome.start_cost, outcome.cost,
+                                 *fitted.joint_run, candidates=len(outcome.candidates))
     else:
-        play_thresholds, deadzone_thresholds = starts[0]
-
-    slopes, theta, status, fine_plays = weights_by_qp(play_thresholds, deadzone_thresholds, "QP",
-                                                         qp_passes)
+        fitted = fit_at(*starts[0], report)
+        search = None
+    slopes, theta, fine = fitted.slopes, fitted.theta, fitted.fine
+    play_thresholds, deadzone_thresholds = fitted.play_thresholds, fitted.deadzone_thresholds
+    status, refinement = fitted.status, fitted.refinement
     lower, upper = slopes.bounds(settings.epsilon)
     if status != "optimal":
         warnings.append(f"the QP was solved only to status {status}")
-    coarse = (np.ascontiguousarray(fine_plays[::coarse_stride]), coarse_target)
-    fine = (fine_plays, fine_target)
-    theta, _ = slopes.hold_unreached(coarse[0], theta)
-    if settings.loss == "huber":
-        qp_residuals, _ = slopes.residuals(coarse[0], coarse[1], theta, want_jacobian=False)
-        loss = huber_loss(qp_residuals)
-    else:
-        loss = Loss("l2")
-
-    refinement = None
-    if settings.refine:
-        theta, refinement = _refine(slopes, coarse, fine, theta, lower, upper, settings, loss,
-                                    report)
-        if not refinement.converged:
-            warnings.append(
-                f"the refinement stopped at max_iterations = {settings.max_iterations} before "
-                "converging"
-            )
-        if method == "optimize":
-            report("joint refinement", 0, 1)
-            joint = JointLayout(settings.play_order, settings.deadzone_order, normalized_input,
-                                fine_rows)
-            joint_lower, joint_upper = joint.bounds(settings.epsilon, MINIMUM_GAP)
-            start = np.clip(joint.pack(theta, play_thresholds, deadzone_thresholds),
-                            joint_lower, joint_upper)
-            evaluate = joint_objective(joint, fine_target, loss)
-            joint_theta, joint_iterations, joint_converged = bounded_levenberg_marquardt(
-                evaluate, start, joint_lower, joint_upper, settings.max_iterations)
-            if evaluate(joint_theta, False)[0] <= evaluate(start, False)[0]:
-                theta, play_thresholds, deadzone_thresholds = joint.unpack(joint_theta)
-                slopes = SlopeLayout(settings.play_order, settings.deadzone_order,
-                                     deadzone_thresholds)
-                fine = (play_bank_rows(normalized_input, play_thresholds, fine_rows),
-                        fine_target)
-            report("joint refinement", 1, 1)
-            search = search + (joint_iterations, joint_converged)
-            if not joint_converged:
-                warnings.append(
-                    f"the joint refinement of thresholds and weights stopped at max_iterations "
-                    f"= {settings.max_iterations} before converging")
-    if search is not None and len(search) == 3:
-        search = search + (0, True)
+    if refinement is not None and not refinement.converged:
+        warnings.append(
+            f"the refinement stopped at max_iterations = {settings.max_iterations} before "
+            "converging"
+        )
+    if not fitted.joint_run[1]:
+        warnings.append(
+            f"the joint refinement of thresholds and weights stopped at max_iterations "
+            f"= {settings.max_iterations} before converging")
     theta, unreached = slopes.hold_unreached(fine[0], theta)
     if unreached:
         breaks = ", ".join(f"{output_scale * b:g}" for b in unreached)
@@ -710,9 +754,29 @@ def identify(
         refinement=refinement,
         settings=settings,
         warnings=tuple(warnings),
-        threshold_search=None if search is None else ThresholdSearch(*search),
+        threshold_search=search,
         glitches=glitches,
     )
+
+
+#: rounds of re-estimating Huber's threshold from the refined residuals
+_HUBER_ROUNDS = 3
+
+
+def _rescale_huber(slopes, fine, theta, lower, upper, loss, settings):
+    """Re-estimate Huber's threshold from the refined model's residuals and refine again, while
+    it shrinks by more than 10 %: the QP's residuals, which set the first threshold, are
+    widened by the very glitches the loss is meant to ignore."""
+    for _ in range(_HUBER_ROUNDS):
+        residuals, _ = slopes.residuals(fine[0], fine[1], theta, want_jacobian=False)
+        rescaled = huber_loss(residuals)
+        if not rescaled.threshold < 0.9 * loss.threshold:
+            break
+        loss = rescaled
+        theta, _, _ = bounded_levenberg_marquardt(
+            slope_objective(slopes, fine[0], fine[1], loss), theta, lower, upper,
+            settings.max_iterations)
+    return theta, loss
 
 
 def _refine(slopes, coarse, fine, theta_qp, lower, upper, settings, loss, report):

@@ -7,6 +7,7 @@ max|i - i_0| (so r < 1), inverse dead-zone breakpoints divide the output's half 
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
@@ -125,13 +126,41 @@ def from_log_increments(z, play_order, deadzone_order):
     return play, np.concatenate([lower[::-1], [0.0], upper])
 
 
+@dataclass(frozen=True)
+class SearchOutcome:
+    """What :func:`search_thresholds` found (normalized thresholds).
+
+    Attributes
+    ----------
+    play_thresholds, deadzone_thresholds : arrays
+        The best candidate.
+    cost : float
+        Its cost.
+    start_cost : float
+        The cost of the best start.
+    evaluations : int
+        Cost evaluations used.
+    candidates : tuple of (play_thresholds, deadzone_thresholds, cost)
+        The best candidate of every restart, best first.
+    """
+
+    play_thresholds: np.ndarray
+    deadzone_thresholds: np.ndarray
+    cost: float
+    start_cost: float
+    evaluations: int
+    candidates: tuple
+
+
 def search_thresholds(cost: Callable, starts, play_order, deadzone_order, evaluations, seed,
-                      progress=None):
+                      progress=None, restarts: int = 1) -> SearchOutcome:
     """The outer minimization of ``cost(play_thresholds, deadzone_thresholds)`` over the
     thresholds (the weights are solved inside ``cost``: variable projection).
 
     Nelder–Mead in the logs of the threshold increments (so every candidate is ordered), from
-    the best of ``starts``, with a seeded initial simplex; deterministic for a given seed.
+    the best of ``starts``, ``restarts`` times with seeded random initial simplices that share
+    the budget; deterministic for a given seed. A point is never evaluated twice (every
+    simplex's first vertex is the best start).
 
     Parameters
     ----------
@@ -140,41 +169,71 @@ def search_thresholds(cost: Callable, starts, play_order, deadzone_order, evalua
     starts : list of (play_thresholds, deadzone_thresholds)
     evaluations : int
         Budget of cost evaluations (the starts included).
+    seed : int
     progress : callable, optional
         progress(evaluations done, budget).
+    restarts : int
+        Independent Nelder–Mead runs; their best points are the outcome's candidates (a few
+        short runs explore more than one long one, and the refinement that follows can
+        reorder them).
 
     Returns
     -------
-    play_thresholds, deadzone_thresholds, best cost, evaluations used
+    SearchOutcome
     """
     N, L = play_order, deadzone_order
     report = progress or (lambda done, total: None)
     used = 0
-    best = (np.inf, None)
+    seen = {}
+    limit = evaluations  # the evaluation count at which the current run must stop
 
     def objective(z):
-        nonlocal used, best
+        nonlocal used
+        key = np.asarray(z, dtype=np.float64).tobytes()
+        if key in seen:
+            return seen[key]
+        if used >= limit:
+            return np.inf  # this run's budget is spent: Nelder-Mead sees a wall and stops
         used += 1
         value = cost(*from_log_increments(z, N, L))
         if not np.isfinite(value):
             value = np.inf
-        if value < best[0]:
-            best = (value, np.array(z))
-        report(min(used, evaluations), evaluations)
+        seen[key] = value
+        report(used, evaluations)
         return value
 
     points = [log_increments(play, deadzone, L) for play, deadzone in starts]
+    points = points[: max(1, evaluations)]
     values = [objective(z) for z in points]
     start = points[int(np.argmin(values))]
+    start_cost = float(np.min(values))
+    found = [(start_cost, start)]
     dimension = start.size
-    if dimension > 0 and evaluations > used:
-        rng = np.random.default_rng(seed)
-        # a simplex of random directions of 0.3 in log-increment (about +-35 % per increment)
-        simplex = np.vstack([start, start + 0.3 * rng.standard_normal((dimension, dimension))])
-        minimize(objective, start, method="Nelder-Mead", options={
-            "initial_simplex": simplex, "maxfev": evaluations - used, "xatol": 1e-4,
-            "fatol": 1e-10 * max(values), "adaptive": dimension > 4,
-        })
-    play, deadzone = from_log_increments(best[1], N, L)
+    rng = np.random.default_rng(seed)
+    runs = max(1, restarts)
+    if dimension > 0 and np.isfinite(start_cost):
+        found = []
+        for run in range(runs):
+            limit = used + (evaluations - used) // (runs - run)
+            # a simplex of random directions of 0.3 in log-increment (about +-35 % each)
+            simplex = np.vstack([start, start + 0.3 * rng.standard_normal((dimension,
+                                                                             dimension))])
+            if limit > used:
+                result = minimize(objective, start, method="Nelder-Mead", options={
+                    "initial_simplex": simplex,
+                    "maxfev": limit - used + 1,  # +1: the start, cached, costs nothing
+                    "xatol": 1e-4, "fatol": 1e-10 * start_cost, "adaptive": dimension > 4,
+                })
+                vertices = [(objective(z), z) for z in result.final_simplex[0]]
+                found.append(min(vertices, key=lambda entry: entry[0]))
+            else:
+                found.append((start_cost, start))
     report(evaluations, evaluations)
-    return play, deadzone, best[0], used
+    found = [entry for entry in found if np.isfinite(entry[0])]
+    if not found:  # no candidate could be evaluated
+        play, deadzone = starts[0]
+        return SearchOutcome(play, deadzone, np.inf, np.inf, used, ())
+    found.sort(key=lambda entry: entry[0])
+    candidates = tuple((*from_log_increments(z, N, L), float(value)) for value, z in found)
+    play, deadzone, best = candidates[0]
+    return SearchOutcome(play, deadzone, best, start_cost, used, candidates)

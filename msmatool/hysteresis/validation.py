@@ -35,6 +35,12 @@ class Validation:
     start_s : float
         Time (from the log's first sample) of the first sample compared: the warm-up of a
         second log, or the cut of a split.
+    mean_error : float
+        Mean of measured - predicted over the samples compared, output units: an offset
+        between runs (sensor zero, slow drift) that no rate-independent model predicts, and
+        that the adaptive controller's sigma_hat removes online.
+    nrmse_without_mean_error_percent : float
+        The nrmse once that mean is removed: the part of the error the hysteresis model owns.
     split : float or None
         The fraction fitted, for a split.
     predicted : (n_samples,) array
@@ -45,6 +51,8 @@ class Validation:
     source: str
     fit: FitMetrics
     start_s: float
+    mean_error: float
+    nrmse_without_mean_error_percent: float
     split: Optional[float] = None
     predicted: np.ndarray = None
 
@@ -56,7 +64,16 @@ class Validation:
         if self.split is not None:
             out["split"] = self.split
         out.update({k: v for k, v in self.fit.to_dict().items() if k != "samples"})
+        out["mean_error"] = self.mean_error
+        out["nrmse_without_mean_error_percent"] = self.nrmse_without_mean_error_percent
         return out
+
+
+def _offset_diagnostics(measured, predicted):
+    """(mean error, nrmse in % of range without it) of a comparison."""
+    error = np.asarray(measured) - np.asarray(predicted)
+    output_range = float(np.ptp(measured))
+    return float(error.mean()), float(100.0 * np.std(error) / output_range)
 
 
 def split_sample(time, fraction: float) -> int:
@@ -89,10 +106,12 @@ def validate_split(model: MPIM, time, current, displacement, cut: int, source: s
     if np.ptp(displacement[cut:]) == 0.0:
         raise DataError("the measured output is constant after the cut: the validation "
                         "metrics relative to its range are undefined")
+    mean_error, without_mean = _offset_diagnostics(displacement[cut:], predicted[cut:])
     return Validation(kind="split", source=source,
                       fit=fit_metrics(displacement[cut:], predicted[cut:]),
-                      start_s=float(time[cut] - time[0]), split=float(fraction),
-                      predicted=predicted)
+                      start_s=float(time[cut] - time[0]), mean_error=mean_error,
+                      nrmse_without_mean_error_percent=without_mean,
+                      split=float(fraction), predicted=predicted)
 
 
 def validate_log(model: MPIM, time, current, displacement, source: str,
@@ -100,8 +119,13 @@ def validate_log(model: MPIM, time, current, displacement, source: str,
     """Metrics on a second log after its warm-up (its initial state is unknown), the same
     evaluation as ``predict``."""
     evaluation = evaluate_model(model, time, current, displacement, warmup_s=warmup_s)
+    compared = slice(evaluation.warmup_samples, None)
+    mean_error, without_mean = _offset_diagnostics(np.asarray(displacement)[compared],
+                                                   evaluation.predicted[compared])
     return Validation(kind="log", source=source, fit=evaluation.fit,
-                      start_s=evaluation.warmup_s, predicted=evaluation.predicted)
+                      start_s=evaluation.warmup_s, mean_error=mean_error,
+                      nrmse_without_mean_error_percent=without_mean,
+                      predicted=evaluation.predicted)
 
 
 @dataclass(frozen=True)
