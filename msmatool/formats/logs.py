@@ -42,8 +42,9 @@ class Table:
     columns : tuple of arrays
         The values of each column, float64 (NaN where a cell was empty or ``nan``).
     has_header : bool
-    sha256 : str
-        SHA-256 of the bytes read.
+    digest : str or Future of str
+        SHA-256 of the bytes read, or its computation still running beside the work that
+        follows (read :attr:`sha256`).
     line_numbers : callable or None
         Maps a 0-based data row to its 1-based line in the file (text tables only).
     """
@@ -53,8 +54,13 @@ class Table:
     units: tuple
     columns: tuple
     has_header: bool
-    sha256: str
+    digest: object
     line_numbers: Optional[object] = None
+
+    @property
+    def sha256(self) -> str:
+        """SHA-256 of the bytes read (waits for the hash if it is still running)."""
+        return _resolved(self.digest)
 
     @property
     def n_rows(self) -> int:
@@ -93,7 +99,9 @@ class Signals:
 
     Attributes
     ----------
-    source, sha256 : str
+    source : str
+    digest : str or Future of str
+        The table's SHA-256 (read :attr:`sha256`).
     time : (n_samples,) array, s
     values : dict role -> (n_samples,) array
     names, units : dict role -> str (unit may be None where the file gave none)
@@ -102,7 +110,7 @@ class Signals:
     """
 
     source: str
-    sha256: str
+    digest: object
     time: np.ndarray
     values: dict
     names: dict
@@ -110,8 +118,22 @@ class Signals:
     warnings: tuple = ()
 
     @property
+    def sha256(self) -> str:
+        """SHA-256 of the log's bytes (waits for the hash if it is still running)."""
+        return _resolved(self.digest)
+
+    @property
     def sample_rate_hz(self) -> float:
         return float((self.time.size - 1) / (self.time[-1] - self.time[0]))
+
+
+def _resolved(digest) -> str:
+    return digest if isinstance(digest, str) else digest.result()
+
+
+#: hashes a log beside the parse and the work after it: pandas' parser and identify use the
+#: cores first, the hash waits for a free one only when the provenance needs it
+_HASHER = ThreadPoolExecutor(max_workers=1, thread_name_prefix="msmatool-sha256")
 
 
 def _split_name_unit(header: str):
@@ -161,14 +183,13 @@ def read_table(source: str, stdin: Optional[BinaryIO] = None) -> Table:
             return path.read_bytes()
     if not head.strip() and not content().strip():
         raise DataError(f"{label}: the file is empty")
-    # the hash runs beside the parser (hashlib releases the GIL), reading the file itself
-    with ThreadPoolExecutor(max_workers=1) as pool:
-        digest = pool.submit(_sha256, data if path is None else path)
-        if suffix == ".mat" or head[:6] == b"MATLAB" or head[:8] == b"\x89HDF\r\n\x1a\n":
-            table = _read_mat(content(), label)
-        else:
-            table = _read_text(head, content, label, path)
-        return replace(table, sha256=digest.result())
+    if suffix == ".mat" or head[:6] == b"MATLAB" or head[:8] == b"\x89HDF\r\n\x1a\n":
+        table = _read_mat(content(), label)
+    else:
+        table = _read_text(head, content, label, path)
+    # hashed after the parse (whose threads use every core), beside what the caller does next
+    # (hashlib releases the GIL); the file is read again for it, from the page cache
+    return replace(table, digest=_HASHER.submit(_sha256, data if path is None else path))
 
 
 def _sha256(source) -> str:
@@ -217,7 +238,7 @@ def _read_mat(data: bytes, label: str) -> Table:
         units=tuple([None] * len(names)),
         columns=tuple(columns),
         has_header=True,
-        sha256="",
+        digest="",
     )
 
 
@@ -338,7 +359,7 @@ def _read_text(head: bytes, content, label: str, path: Optional[Path]) -> Table:
         units=units,
         columns=tuple(columns),
         has_header=has_header,
-        sha256="",
+        digest="",
         line_numbers=line_numbers,
     )
 
@@ -491,7 +512,7 @@ def extract_signals(
     given_units = units or {}
     return Signals(
         source=table.source,
-        sha256=table.sha256,
+        digest=table.digest,
         time=sample_time,
         values=values,
         names={role: table.names[index] for role, index in chosen.items()},

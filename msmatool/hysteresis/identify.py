@@ -38,7 +38,7 @@ import numpy as np
 
 from msmatool.errors import ConfigError, DataError, SolverError
 from msmatool.hysteresis.evaluate import resolve_warmup
-from msmatool.hysteresis.metrics import FitMetrics, fit_metrics
+from msmatool.hysteresis.metrics import FitMetrics, fit_metrics, residuals_beyond
 from msmatool.hysteresis.mpim import MPIM, PrandtlIshlinskii, Superposition
 from msmatool.hysteresis.operators import deadzone_features, play_bank_rows
 from msmatool.hysteresis.output_error import (
@@ -56,7 +56,7 @@ ProgressCallback = Callable[[str, int, int], None]
 _QP_RECENTRING_PASSES = 2
 _MULTISTART_MAX_ROWS = 5_000
 #: iterations every start gets before only the best one goes on
-_SCREEN_ITERATIONS = 6
+_SCREEN_ITERATIONS = 3
 #: Nelder-Mead runs of the optimize search sharing its budget; the best of each is refined
 _OPTIMIZE_RESTARTS = 3
 #: residuals beyond this many robust scales are reported as glitches
@@ -296,34 +296,37 @@ class Glitches:
                 f"({self.threshold:.3g}{unit}) of the model, sensor glitches?: {shown}{more}")
 
 
-def find_glitches(time, measured, predicted, rows: slice = slice(None),
+def find_glitches(time, measured, predicted, start: int = 0,
                   scale_rows: Optional[slice] = None) -> Glitches:
-    """The samples of a comparison whose residual exceeds GLITCH_SCALES robust scales.
+    """The samples from ``start`` on whose residual (measured - predicted) lies more than
+    GLITCH_SCALES robust scales from the residuals' median.
 
     Parameters
     ----------
     time, measured, predicted : (n,) arrays (s, output units)
-    rows : slice
-        The samples compared (e.g. after the warm-up); sample indices refer to the full arrays.
+    start : int
+        The first sample compared (e.g. after the warm-up); sample indices refer to the arrays.
     scale_rows : slice, optional
-        The samples the robust scale is estimated on (default ``rows``): an evenly spaced
-        subsample of a long log estimates it as well, at a fraction of the cost of the medians.
+        The samples the median and robust scale are estimated on (default all from
+        ``start``): an evenly spaced subsample of a long log estimates them as well, at a
+        fraction of the cost of the medians.
     """
-    residuals = np.asarray(measured) - np.asarray(predicted)
-    sample = residuals[rows if scale_rows is None else scale_rows]
+    measured = np.asarray(measured, dtype=np.float64)
+    predicted = np.asarray(predicted, dtype=np.float64)
+    rows = slice(start, None) if scale_rows is None else scale_rows
+    sample = measured[rows] - predicted[rows]
     scale = robust_scale(sample)
     centre = float(np.median(sample))
     threshold = GLITCH_SCALES * scale
-    positions = range(residuals.size)[rows]
     if scale == 0.0:
-        beyond = np.zeros(0, dtype=np.intp)
+        count, listed = 0, np.zeros(0, dtype=np.int64)
     else:
-        beyond = np.nonzero(np.abs(residuals[rows] - centre) > threshold)[0]
-    listed = [positions[int(k)] for k in beyond[:_GLITCHES_LISTED]]
+        count, listed = residuals_beyond(measured, predicted, start, centre, threshold,
+                                         _GLITCHES_LISTED)
     return Glitches(
-        robust_scale=scale, threshold=threshold, count=int(beyond.size),
-        samples=tuple((k, float(time[k]), float(measured[k]), float(residuals[k]))
-                      for k in listed),
+        robust_scale=scale, threshold=threshold, count=count,
+        samples=tuple((int(k), float(time[k]), float(measured[k]),
+                       float(measured[k] - predicted[k])) for k in listed),
     )
 
 
@@ -741,7 +744,7 @@ def identify(
         warmup = min(resolve_warmup(time, normalized_input, play_thresholds, None)[0], n - 1)
     predicted = model.predict(current)
     fit_rows = slice(warmup, n)
-    glitches = find_glitches(time, displacement, predicted, rows=fit_rows,
+    glitches = find_glitches(time, displacement, predicted, start=warmup,
                              scale_rows=slice(warmup, n, fit_stride))
     return IdentificationResult(
         model=model,

@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 
 import numpy as np
+from numba import njit
 
 
 @dataclass(frozen=True)
@@ -38,6 +39,63 @@ class FitMetrics:
         return asdict(self)
 
 
+@njit(cache=True, nogil=True)
+def _summary_kernel(measured, predicted):
+    """max|e|, sum e^2, min x, max x, max|x| in one pass, then sum (x - mean x)^2 (a second
+    pass: no cancellation however large the offset)."""
+    n = measured.shape[0]
+    max_error = 0.0
+    error_squares = 0.0
+    low = measured[0]
+    high = measured[0]
+    peak = 0.0
+    total = 0.0
+    for k in range(n):
+        x = measured[k]
+        e = x - predicted[k]
+        if abs(e) > max_error:
+            max_error = abs(e)
+        error_squares += e * e
+        low = min(low, x)
+        high = max(high, x)
+        peak = max(peak, abs(x))
+        total += x
+    mean = total / n
+    spread_squares = 0.0
+    for k in range(n):
+        d = measured[k] - mean
+        spread_squares += d * d
+    return max_error, error_squares, low, high, peak, spread_squares
+
+
+@njit(cache=True, nogil=True)
+def _beyond_kernel(measured, predicted, start, centre, threshold, listed):
+    count = 0
+    for k in range(start, measured.shape[0]):
+        if abs(measured[k] - predicted[k] - centre) > threshold:
+            if count < listed.shape[0]:
+                listed[count] = k
+            count += 1
+    return count
+
+
+def residuals_beyond(measured, predicted, start: int, centre: float, threshold: float,
+                     limit: int):
+    """Samples k >= start with |measured_k - predicted_k - centre| > threshold.
+
+    Returns
+    -------
+    count : int
+    first : (min(count, limit),) int array, the first such samples
+    """
+    measured = np.ascontiguousarray(measured, dtype=np.float64)
+    predicted = np.ascontiguousarray(predicted, dtype=np.float64)
+    listed = np.empty(limit, dtype=np.int64)
+    count = _beyond_kernel(measured, predicted, int(start), float(centre), float(threshold),
+                           listed)
+    return int(count), listed[: min(count, limit)]
+
+
 def fit_metrics(measured, predicted) -> FitMetrics:
     """Compare a prediction with the measurement.
 
@@ -49,19 +107,19 @@ def fit_metrics(measured, predicted) -> FitMetrics:
     -------
     FitMetrics
     """
-    measured = np.asarray(measured, dtype=np.float64)
-    predicted = np.asarray(predicted, dtype=np.float64)
+    measured = np.ascontiguousarray(measured, dtype=np.float64)
+    predicted = np.ascontiguousarray(predicted, dtype=np.float64)
     if measured.shape != predicted.shape or measured.ndim != 1 or measured.size == 0:
         raise ValueError(
             f"measured {measured.shape} and predicted {predicted.shape} must be equal, "
             "non-empty 1-D arrays"
         )
-    error = measured - predicted
-    max_error = float(np.max(np.abs(error)))
-    output_range = float(np.max(measured) - np.min(measured))
-    peak = float(np.max(np.abs(measured)))
-    rms = float(np.sqrt(np.mean(error**2)))
-    spread = float(np.linalg.norm(measured - measured.mean()))
+    max_error, error_squares, low, high, peak, spread_squares = _summary_kernel(
+        measured, predicted)
+    output_range = high - low
+    rms = float(np.sqrt(error_squares / measured.size))
+    spread = float(np.sqrt(spread_squares))
+    error_norm = float(np.sqrt(error_squares))
 
     def percent(numerator, denominator):
         return 100.0 * numerator / denominator if denominator > 0 else float("inf")
@@ -72,5 +130,5 @@ def fit_metrics(measured, predicted) -> FitMetrics:
         max_error_percent_of_range=percent(max_error, output_range),
         rms_error=rms,
         nrmse_percent=percent(rms, output_range),
-        fit_percent=float(100.0 * (1.0 - np.linalg.norm(error) / spread)) if spread > 0 else float("-inf"),
+        fit_percent=float(100.0 * (1.0 - error_norm / spread)) if spread > 0 else float("-inf"),
     )

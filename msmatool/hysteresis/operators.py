@@ -102,13 +102,15 @@ def play_bank(signal, thresholds, initial_state=None):
 def _play_rows_kernel(signal, thresholds, start, stride, out):
     state = np.zeros(thresholds.shape[0])
     row = 0
+    next_kept = start
     for k in range(signal.shape[0]):
         for j in range(thresholds.shape[0]):
             state[j] = play_update(state[j], signal[k], thresholds[j])
-        if k >= start and (k - start) % stride == 0:
+        if k == next_kept:
             for j in range(thresholds.shape[0]):
                 out[row, j] = state[j]
             row += 1
+            next_kept += stride
 
 
 def play_bank_rows(signal, thresholds, rows: slice):
@@ -150,6 +152,7 @@ def _play_sensitivity_kernel(signal, thresholds, start, stride, out, derivative)
     state = np.zeros(n_plays)
     slope = np.zeros(n_plays)
     row = 0
+    next_kept = start
     for k in range(signal.shape[0]):
         x = signal[k]
         for j in range(n_plays):
@@ -159,11 +162,12 @@ def _play_sensitivity_kernel(signal, thresholds, start, stride, out, derivative)
             elif state[j] > x + thresholds[j]:
                 state[j] = x + thresholds[j]
                 slope[j] = 1.0
-        if k >= start and (k - start) % stride == 0:
+        if k == next_kept:
             for j in range(n_plays):
                 out[row, j] = state[j]
                 derivative[row, j] = slope[j]
             row += 1
+            next_kept += stride
 
 
 def _row_range(rows, n):
