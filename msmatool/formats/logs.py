@@ -482,14 +482,16 @@ def extract_signals(
 
     # checked for --rate too: dropped rows leave gaps in a rate-made time
     steps = np.diff(sample_time)
-    if np.any(steps <= 0):
+    smallest, largest = float(steps.min()), float(steps.max())
+    if smallest <= 0:
         sample = int(np.argmax(steps <= 0)) + 1
         raise DataError(
             f"{table.source}: {table.where(int(source_rows[sample]))}, {time_label}: time "
             f"does not increase ({sample_time[sample - 1]:g} s, then {sample_time[sample]:g} s)"
         )
     mean_step = float(sample_time[-1] - sample_time[0]) / steps.size
-    uniform = float(np.max(np.abs(steps - mean_step))) <= 0.5 * UNIFORM_TOLERANCE * mean_step
+    # max|step - mean| is reached at the smallest or the largest step (rounding is monotone)
+    uniform = max(largest - mean_step, mean_step - smallest) <= 0.5 * UNIFORM_TOLERANCE * mean_step
     median = mean_step if uniform else float(np.median(steps))
     deviation = None if uniform else np.abs(steps - median) > UNIFORM_TOLERANCE * median
     if deviation is not None and deviation.any():

@@ -35,6 +35,7 @@ from dataclasses import asdict, dataclass, field
 from typing import Callable, Optional
 
 import numpy as np
+from numba import njit
 
 from msmatool.errors import ConfigError, DataError, SolverError
 from msmatool.hysteresis.evaluate import resolve_warmup
@@ -458,6 +459,28 @@ class _LinearInParametersQP:
         return play_weights, inverse_weights, float(theta[-1]), status
 
 
+@njit(cache=True, nogil=True)
+def _scan_log(time, current, displacement):
+    """One pass over a log: the first non-finite sample of each signal (-1 if none), the
+    first sample whose time does not increase (-1 if none), and the current's min and max."""
+    bad = np.full(3, -1, dtype=np.int64)
+    not_increasing = -1
+    low = np.inf
+    high = -np.inf
+    for k in range(time.shape[0]):
+        if bad[0] < 0 and not np.isfinite(time[k]):
+            bad[0] = k
+        if bad[1] < 0 and not np.isfinite(current[k]):
+            bad[1] = k
+        if bad[2] < 0 and not np.isfinite(displacement[k]):
+            bad[2] = k
+        if not_increasing < 0 and k > 0 and not time[k] > time[k - 1]:
+            not_increasing = k
+        low = min(low, current[k])
+        high = max(high, current[k])
+    return bad, not_increasing, low, high
+
+
 def identify(
     time,
     current,
@@ -496,27 +519,31 @@ def identify(
     warnings = []
     if n == 0:
         raise DataError("the log is empty")
-    for name, signal in (("time", time), ("current", current), ("displacement", displacement)):
-        if not np.all(np.isfinite(signal)):
-            index = int(np.argmax(~np.isfinite(signal)))
+    time = np.ascontiguousarray(time)
+    current = np.ascontiguousarray(current)
+    displacement = np.ascontiguousarray(displacement)
+    bad, not_increasing, current_min, current_max = _scan_log(time, current, displacement)
+    for name, signal, index in zip(("time", "current", "displacement"),
+                                   (time, current, displacement), bad):
+        if index >= 0:
             raise DataError(f"the {name} is not finite at sample {index} ({signal[index]})")
-    if n > 1 and np.any(np.diff(time) <= 0):
-        index = int(np.argmax(np.diff(time) <= 0)) + 1
-        raise DataError(f"time does not increase at sample {index}")
+    if not_increasing >= 0:
+        raise DataError(f"time does not increase at sample {not_increasing}")
 
     input_offset = (
-        0.5 * (current.max() + current.min())
+        0.5 * (current_max + current_min)
         if settings.input_offset is None
         else settings.input_offset
     )
-    if not current.min() <= input_offset <= current.max():
+    if not current_min <= input_offset <= current_max:
         raise ConfigError(
             f"the input offset {input_offset:g} lies outside the input's range "
-            f"[{current.min():g}, {current.max():g}]"
+            f"[{current_min:g}, {current_max:g}]"
         )
     centred = current - input_offset
-    input_scale = float(np.max(np.abs(centred)))
-    if np.ptp(current) == 0.0 or input_scale == 0.0:
+    # max|i - i_0| is reached at an extreme of i (rounding is monotone and symmetric)
+    input_scale = float(max(current_max - input_offset, input_offset - current_min))
+    if current_max == current_min or input_scale == 0.0:
         raise DataError("the input is constant: there is no hysteresis to identify")
     normalized_input = centred / input_scale
     method = settings.threshold_method

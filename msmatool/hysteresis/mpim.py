@@ -275,16 +275,16 @@ class MPIM:
         final_state : (N+1,) array
         """
         state = self.play.initial_state if play_state is None else play_state
-        centred = _finite_signal(current, "current") - self.input_offset
-        out, final_state = pim_then_superposition(
-            centred,
+        return pim_then_superposition(
+            _finite_signal(current, "current"),
             self.play.thresholds,
             self.play.weights,
             state,
             self.deadzone.thresholds,
             self.deadzone.weights,
+            input_offset=self.input_offset,
+            output_offset=self.offset,
         )
-        return out + self.offset, final_state
 
     def predict(self, current) -> np.ndarray:
         """Displacement predicted for ``current`` from the model's initial state."""

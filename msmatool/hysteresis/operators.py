@@ -335,25 +335,29 @@ def _superposition_kernel(signal, thresholds, weights, out):
         out[k] = superposition_at(signal[k], thresholds, weights)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _pim_so_kernel(signal, play_thresholds, play_weights, initial_state, dz_thresholds,
-                   dz_weights, out):
+                   dz_weights, input_offset, output_offset, out):
     state = initial_state.copy()
     for k in range(signal.shape[0]):
+        x = signal[k] - input_offset
         v = 0.0
         for j in range(play_thresholds.shape[0]):
-            state[j] = play_update(state[j], signal[k], play_thresholds[j])
+            state[j] = play_update(state[j], x, play_thresholds[j])
             v += play_weights[j] * state[j]
-        out[k] = superposition_at(v, dz_thresholds, dz_weights)
+        out[k] = superposition_at(v, dz_thresholds, dz_weights) + output_offset
     return state
 
 
 def pim_then_superposition(signal, play_thresholds, play_weights, initial_state,
-                           dz_thresholds, dz_weights):
-    """S(PIM[x]): a Prandtl–Ishlinskii operator followed by a superposition operator.
+                           dz_thresholds, dz_weights, input_offset=0.0, output_offset=0.0):
+    """S(PIM[x - input_offset]) + output_offset: a Prandtl–Ishlinskii operator followed by a
+    superposition operator.
 
     The fused kernel behind both the MPIM and its inverse (which has the same structure with
-    the operators in the other order, so callers compose it as needed).
+    the operators in the other order, so callers compose it as needed). The offsets are
+    applied inside the kernel, each as the one subtraction or addition per sample that an
+    array operation would do, so the result is the same to the bit without two temporaries.
 
     Returns
     -------
@@ -371,6 +375,8 @@ def pim_then_superposition(signal, play_thresholds, play_weights, initial_state,
         initial_state,
         np.ascontiguousarray(dz_thresholds, dtype=np.float64),
         np.ascontiguousarray(dz_weights, dtype=np.float64),
+        float(input_offset),
+        float(output_offset),
         out,
     )
     return out, final_state
