@@ -343,9 +343,8 @@ def identify(
     if validate is not None and split is not None:
         raise typer.BadParameter("give either --validate LOG2 or --split FRACTION, not both",
                                  param_hint="--split")
-    if split is not None and not 0.0 < split < 1.0:
-        raise typer.BadParameter(f"must be a fraction in (0, 1), got {split:g}",
-                                 param_hint="--split")
+    if split is not None and not 0.0 < split < 1.0:  # bad input (issue 6): exit 1
+        raise ConfigError(f"--split must be a fraction in (0, 1), got {split:g}")
     if validate == "-" and log == "-":
         raise typer.BadParameter("the log and the validation log cannot both be stdin",
                                  param_hint="--validate")

@@ -32,8 +32,8 @@ from msmatool.formats.config import (
 from msmatool.formats.logs import extract_signals, read_table
 from msmatool.formats.modelfile import identified_document, with_dynamics
 from msmatool.formats.tables import csv_text
-from msmatool.hysteresis.evaluate import evaluate_model
 from msmatool.hysteresis.identify import identify
+from msmatool.hysteresis.validation import validate_log
 from msmatool.report.html import ModelEntry, RunEntry, build_report
 
 DEMO_FILES = ("msma_openloop.csv", "msma_validation.csv", "msma_steps.csv",
@@ -128,8 +128,14 @@ def run_demo(folder: Path, progress=None) -> DemoSummary:
 
     log = _read("msma_openloop.csv", {"input": "current", "output": "displacement"})
     result = identify(log.time, log.values["input"], log.values["output"], settings, report)
+    report("validation", 0, 1)
+    check = _read("msma_validation.csv", {"input": "current", "output": "displacement"})
+    # the validation log starts demagnetized at zero current, as the model does: no warm-up
+    validation = validate_log(result.model, check.time, check.values["input"],
+                              check.values["output"], "msma_validation.csv", warmup_s=0.0)
     document = identified_document(result, log, dict(log.units),
-                                   {"identify": settings.to_dict(), "demo": True})
+                                   {"identify": settings.to_dict(), "demo": True},
+                                   validation=validation)
     fit = document.fit
 
     # lambda* from the step-response log, into the model file (the controller starts from it)
@@ -142,19 +148,12 @@ def run_demo(folder: Path, progress=None) -> DemoSummary:
     outputs = {"model": (folder / "model.json", document.to_json())}
     warnings = list(log.warnings) + list(result.warnings)
 
-    report("validation", 0, 1)
-    check = _read("msma_validation.csv", {"input": "current", "output": "displacement"})
-    # the validation log starts demagnetized at zero current, as the model does: no warm-up
-    evaluation = evaluate_model(result.model, check.time, check.values["input"],
-                                check.values["output"], warmup_s=0.0)
-    if evaluation.warning:
-        warnings.append(f"validation: {evaluation.warning}")
     outputs["validation"] = (folder / "validation.csv", csv_text({
         "time": check.time,
         "input": check.values["input"],
         "measured": check.values["output"],
-        "predicted": evaluation.predicted,
-        "error": check.values["output"] - evaluation.predicted,
+        "predicted": validation.predicted,
+        "error": check.values["output"] - validation.predicted,
     }))
 
     report("compensation", 0, 1)
@@ -227,7 +226,7 @@ def run_demo(folder: Path, progress=None) -> DemoSummary:
         dynamics=dynamics.to_dict(),
         identification={k: fit[k] for k in ("samples", "nrmse_percent", "max_error_percent_of_range",
                                              "max_error_percent_of_peak", "rms_error", "fit_percent")},
-        validation=evaluation.fit.to_dict(),
+        validation=validation.fit.to_dict(),
         compensation=compensation,
         control=control,
         files={name: str(path) for name, (path, _) in outputs.items()},

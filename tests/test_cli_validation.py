@@ -310,11 +310,11 @@ class TestSplit:
         assert fit["output_range"] == [first.iloc[:, 2].min(), first.iloc[:, 2].max()]
 
     @pytest.mark.parametrize("value", ["0", "1", "1.5", "-0.2"])
-    def test_bad_fraction_is_a_usage_error(self, fit_log, out, value):
+    def test_bad_fraction_is_an_error(self, fit_log, out, value):
         target = out / "m.json"
         target.write_text("previous\n")
         result = invoke("identify", fit_log, "--split", value, "-o", target)
-        assert_usage_error(result, "--split", f"must be a fraction in (0, 1), got {value}")
+        assert_data_error(result, f"--split must be a fraction in (0, 1), got {value}")
         assert listing(out) == {"m.json": b"previous\n"}
 
     def test_with_validate_is_a_usage_error(self, fit_log, val_log, out):
