@@ -300,6 +300,9 @@ def identify(
     loss: Annotated[Optional[LossChoice], typer.Option(
         "--loss", help="Loss of the output-error refinement; huber resists sensor glitches. "
         "\\[default: l2]", rich_help_panel=_MODEL_PANEL)] = None,
+    seed: Annotated[Optional[int], typer.Option(
+        "--seed", min=0, help="Seed of the refinement's extra starts and of the threshold "
+        "search. \\[default: 0]", rich_help_panel=_MODEL_PANEL)] = None,
     orders: Annotated[Optional[str], typer.Option(
         "--orders", help="auto: choose N and L by the validation error ([orders] bounds of "
         "the configuration); without --validate or --split, validates on the last 30 %.",
@@ -365,6 +368,7 @@ def identify(
         "refine": False if no_refine else None,
         "threshold_method": thresholds.value if thresholds is not None else None,
         "loss": loss.value if loss is not None else None,
+        "seed": seed,
     }
     if play_thresholds is not None and play_order is None:
         section.pop("play_order", None)

@@ -494,6 +494,18 @@ class TestThresholdMethods:
         assert isinstance(search["joint_converged"], bool)
         assert "identify: threshold search" in stderr_lines(run["result"])
 
+    def test_seed_is_used_and_recorded(self, by_method, workdir, fit_log, fast_config):
+        """--seed reaches the search: the same seed gives the same model, another seed
+        another search, and the provenance records it."""
+        again = _run(workdir / "optimize-seed0.json", fit_log, "--thresholds", "optimize",
+                     "-c", fast_config, "--seed", "0")
+        other = _run(workdir / "optimize-seed3.json", fit_log, "--thresholds", "optimize",
+                     "-c", fast_config, "--seed", "3")
+        default = by_method("optimize")["document"]
+        assert again["document"]["play"] == default["play"]
+        assert other["document"]["provenance"]["config"]["identify"]["seed"] == 3
+        assert other["document"]["fit"]["threshold_search"] != default["fit"]["threshold_search"]
+
     def test_bad_method_is_a_usage_error(self, fit_log, out):
         result = invoke("identify", fit_log, "--thresholds", "random", "-o", out / "m.json")
         assert_usage_error(result, "--thresholds", "'random' is not one of")
