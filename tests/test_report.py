@@ -190,12 +190,15 @@ def test_adaptive_against_fixed_compensator(report):
 
 
 def test_identification_table_is_the_fit_block(report, model_entry):
-    (row,) = report.table("identification").records()
+    row, validation = report.table("identification").records()
     fit = model_entry.document.fit
     assert row["model"] == "model.json" and row["data"] == "identification"
+    # the demo's model file carries its validation on msma_validation.csv: the second row
+    assert validation["model"] == "model.json" and validation["data"] == "validation"
     for key in ("samples", "nrmse_percent", "max_error_percent_of_range",
                 "max_error_percent_of_peak", "rms_error", "fit_percent"):
         assert row[key] == fit[key]
+        assert validation[key] == fit["validation"][key]
 
 
 def test_validation_block_adds_a_row(model_entry):
