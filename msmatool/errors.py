@@ -11,6 +11,10 @@ class DataError(MsmaError):
     """A log, trajectory or run file that cannot be used as it is."""
 
 
+class TooFewSamplesError(DataError):
+    """Fewer samples than a model of the asked orders has parameters."""
+
+
 class ModelError(MsmaError):
     """Model parameters that break a structural rule (ordering, invertibility, schema)."""
 

@@ -28,7 +28,7 @@ ROWS = 3000
 SMALL = ("--play-order", 2, "--deadzone-order", 1)
 METRIC_KEYS = {"samples", "max_error_percent_of_peak", "max_error_percent_of_range",
                "rms_error", "nrmse_percent", "fit_percent"}
-TABLE_HEADER = "   N   L  params  fit nrmse %  validation nrmse %    score"
+TABLE_HEADER = "   N   L  params   fit nrmse %  validation nrmse %       score"
 GLITCH_ROWS = range(2500, 2505)  # t = 5.000 .. 5.008 s, well after the warm-up
 
 
@@ -337,7 +337,8 @@ class TestSplit:
 class TestOrdersAuto:
     def test_every_candidate_in_the_orders_block(self, auto_orders):
         orders = auto_orders["document"]["fit"]["orders"]
-        assert set(orders) == {"penalty_per_parameter", "chosen", "candidates"}
+        assert set(orders) == {"penalty_per_parameter", "chosen", "candidates", "skipped"}
+        assert orders["skipped"] == []
         assert orders["penalty_per_parameter"] == 0.01
         candidates = orders["candidates"]
         assert [(c["play_order"], c["deadzone_order"]) for c in candidates] == [
@@ -518,10 +519,19 @@ class TestThresholdMethods:
     ])
     def test_predict_reproduces_the_fit(self, by_method, fit_log, method):
         """predict is the same evaluation on any log: on the identification log it gives the
-        fit block's warm-up and metrics."""
+        fit block's warm-up and metrics. Under optimize the fit's warm-up is the start
+        thresholds' (every candidate had to forget by then): the model's own, which predict
+        finds by itself, is not later, and given the fit's, predict scores the same samples."""
         run = by_method(method)
         fit = run["document"]["fit"]
-        result = invoke("predict", run["path"], fit_log, "--json")
+        if method == "optimize":
+            automatic = invoke("predict", run["path"], fit_log, "--json")
+            assert_ok(automatic)
+            assert json.loads(automatic.stdout)["warmup_s"] <= fit["warmup_s"]
+            result = invoke("predict", run["path"], fit_log, "--json", "--warmup",
+                            repr(fit["warmup_s"]))
+        else:
+            result = invoke("predict", run["path"], fit_log, "--json")
         assert_ok(result)
         predicted = json.loads(result.stdout)
         assert predicted["warmup_s"] == pytest.approx(fit["warmup_s"], abs=1e-12)

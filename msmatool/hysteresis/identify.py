@@ -37,11 +37,11 @@ from typing import Callable, Optional
 import numpy as np
 from numba import njit
 
-from msmatool.errors import ConfigError, DataError, SolverError
+from msmatool.errors import ConfigError, DataError, SolverError, TooFewSamplesError
 from msmatool.hysteresis.evaluate import resolve_warmup
 from msmatool.hysteresis.metrics import FitMetrics, fit_metrics, residuals_beyond
 from msmatool.hysteresis.mpim import MPIM, PrandtlIshlinskii, Superposition
-from msmatool.hysteresis.operators import deadzone_features, play_bank_rows
+from msmatool.hysteresis.operators import deadzone_features, forgetting_sample, play_bank_rows
 from msmatool.hysteresis.output_error import (
     JointLayout, Loss, SlopeLayout, bounded_levenberg_marquardt, gram_factor, huber_loss,
     joint_objective, robust_scale, slope_objective,
@@ -60,6 +60,8 @@ _MULTISTART_MAX_ROWS = 5_000
 _SCREEN_ITERATIONS = 3
 #: Nelder-Mead runs of the optimize search sharing its budget; the best of each is refined
 _OPTIMIZE_RESTARTS = 3
+#: fewer fitted samples per parameter than this get a warning
+_SAMPLES_PER_PARAMETER = 10
 #: residuals beyond this many robust scales are reported as glitches
 GLITCH_SCALES = 8.0
 #: glitches listed by sample in the fit block (all are counted)
@@ -344,7 +346,6 @@ class _Fitted:
     refinement: Optional[RefinementReport]
     loss: Loss
     joint_run: tuple
-    cost: float
 
 
 @dataclass(frozen=True, eq=False)
@@ -558,16 +559,35 @@ def identify(
             else quantile_play_thresholds(settings.play_order, normalized_input)
             for placement in placements
         ]
-    warmup = 0
-    for play_start in play_starts:
-        start_warmup, warning = resolve_warmup(time, normalized_input, play_start,
-                                               settings.warmup_s)
-        warmup = max(warmup, start_warmup)
-        if warning and warning not in warnings:
-            warnings.append(warning)
+    # the warm-up; with two starts (optimize, automatic warm-up) the later of the two that
+    # forget, and the search then refuses every candidate whose widest play forgets later
+    # still, so the fitted samples never change and the model has forgotten on every one
+    resolved = [resolve_warmup(time, normalized_input, play_start, settings.warmup_s)
+                for play_start in play_starts]
+    forgetting = [entry for entry in resolved if entry[1] is None]
+    warmup, warning = max(forgetting or resolved, key=lambda entry: entry[0])
+    if warning:
+        warnings.append(warning)
+    limit_forgetting = settings.warmup_s is None and bool(forgetting)
+
+    def admissible(play_thresholds):
+        """A play-threshold candidate of the search: its widest play must move (r_N < 1,
+        normalized) and, with the automatic warm-up, forget by the fitted samples' start."""
+        if play_thresholds[-1] >= 1.0:
+            return False
+        if not limit_forgetting:
+            return True
+        sample = forgetting_sample(normalized_input, play_thresholds)
+        return sample is not None and sample <= warmup
+
     n_fit = n - warmup
+    if n_fit < _SAMPLES_PER_PARAMETER * settings.parameter_count:
+        warnings.append(
+            f"only {n_fit} samples remain after the {time[min(warmup, n - 1)] - time[0]:g} s "
+            f"warm-up for {settings.parameter_count} parameters: the model may not generalize "
+            "(fewer or narrower plays forget sooner)")
     if n_fit < settings.parameter_count + 1:
-        raise DataError(
+        raise TooFewSamplesError(
             f"only {n_fit} samples remain after the {time[min(warmup, n - 1)] - time[0]:g} s "
             f"warm-up, fewer than the {settings.parameter_count + 1} needed for "
             f"{settings.parameter_count} parameters"
@@ -663,14 +683,16 @@ def identify(
                 joint_lower, joint_upper = joint.bounds(settings.epsilon, MINIMUM_GAP)
                 start = np.clip(joint.pack(theta, play_thresholds, deadzone_thresholds),
                                 joint_lower, joint_upper)
-                evaluate = joint_objective(joint, fine_target, loss)
-                joint_theta, iterations, converged = bounded_levenberg_marquardt(
-                    evaluate, start, joint_lower, joint_upper, settings.max_iterations)
-                joint_run = (iterations, converged)
+                evaluate = joint_objective(joint, fine_target, loss, admissible)
+                joint_theta = None
+                if admissible(joint.unpack(start)[1]):  # clipping can push r_N out
+                    joint_theta, iterations, converged = bounded_levenberg_marquardt(
+                        evaluate, start, joint_lower, joint_upper, settings.max_iterations)
+                    joint_run = (iterations, converged)
                 # against the slopes refined at the searched thresholds themselves (``start``
                 # may have been clipped to the increment bounds)
-                if evaluate(joint_theta, False)[0] <= slope_objective(slopes, *fine, loss)(
-                        theta, False)[0]:
+                if joint_theta is not None and evaluate(joint_theta, False)[0] <= slope_objective(
+                        slopes, *fine, loss)(theta, False)[0]:
                     theta, play_thresholds, deadzone_thresholds = joint.unpack(joint_theta)
                     slopes = SlopeLayout(settings.play_order, settings.deadzone_order,
                                          deadzone_thresholds)
@@ -679,11 +701,12 @@ def identify(
                 stage_report("joint refinement", 1, 1)
         return _Fitted(slopes=slopes, theta=theta, play_thresholds=play_thresholds,
                        deadzone_thresholds=deadzone_thresholds, fine=fine, status=status,
-                       refinement=refinement, loss=loss, joint_run=joint_run,
-                       cost=slope_objective(slopes, *fine, loss)(theta, False)[0])
+                       refinement=refinement, loss=loss, joint_run=joint_run)
 
     if method == "optimize":
         def qp_rms(play_thresholds, deadzone_thresholds):
+            if not admissible(play_thresholds):
+                return np.inf
             try:
                 layout, theta, _, plays = weights_by_qp(play_thresholds, deadzone_thresholds, None,
                                                        _QP_RECENTRING_PASSES)
@@ -703,13 +726,15 @@ def identify(
             raise SolverError("the identification QP failed at the start thresholds")
         # the search ranks by the QP's error; every run's best is refined (the refinement can
         # reorder them) and the best refined one is kept
-        fitted = None
+        refined = []
         for index, (play_start, deadzone_start, _) in enumerate(outcome.candidates):
             report("refining the best thresholds", index, len(outcome.candidates))
-            candidate = fit_at(play_start, deadzone_start, lambda stage, done, total: None)
-            if fitted is None or candidate.cost < fitted.cost:
-                fitted = candidate
+            refined.append(fit_at(play_start, deadzone_start, lambda stage, done, total: None))
         report("refining the best thresholds", len(outcome.candidates), len(outcome.candidates))
+        # compared under one loss (each Huber threshold was re-estimated on its own residuals)
+        common = refined[0].loss
+        fitted = min(refined, key=lambda candidate: slope_objective(
+            candidate.slopes, *candidate.fine, common)(candidate.theta, False)[0])
         search = ThresholdSearch(outcome.evaluations, outcome.start_cost, outcome.cost,
                                  *fitted.joint_run, candidates=len(outcome.candidates))
     else:
@@ -765,10 +790,6 @@ def identify(
     )
     if not model.is_invertible():
         raise SolverError("identification produced a non-invertible model")
-    if method == "optimize" and settings.warmup_s is None:
-        # the metrics start where `predict` would for this model (its own thresholds), so both
-        # report the same samples; the fit itself used the longest warm-up of the starts
-        warmup = min(resolve_warmup(time, normalized_input, play_thresholds, None)[0], n - 1)
     predicted = model.predict(current)
     fit_rows = slice(warmup, n)
     glitches = find_glitches(time, displacement, predicted, start=warmup,

@@ -475,9 +475,16 @@ def slope_objective(slopes: SlopeLayout, plays, target, loss: Loss) -> Objective
     return evaluate
 
 
-def joint_objective(joint: JointLayout, target, loss: Loss) -> Objective:
-    """The output-error objective over slopes and thresholds together."""
+def joint_objective(joint: JointLayout, target, loss: Loss,
+                    admissible: Callable = None) -> Objective:
+    """The output-error objective over slopes and thresholds together.
+
+    ``admissible(play_thresholds)``, when given, refuses candidates outside the box too: they
+    cost infinity, so the Levenberg–Marquardt step that reaches one is rejected.
+    """
     def evaluate(theta, want_gram=True):
+        if admissible is not None and not admissible(joint.unpack(theta)[1]):
+            return np.inf, None, None
         residuals, jacobian = joint.residuals(target, theta, want_gram)
         return loss.normal_equations(residuals, jacobian)
     return evaluate

@@ -9,7 +9,7 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from msmatool.errors import ConfigError, DataError
+from msmatool.errors import ConfigError, DataError, TooFewSamplesError
 from msmatool.hysteresis.evaluate import evaluate_model
 from msmatool.hysteresis.metrics import FitMetrics, fit_metrics
 from msmatool.hysteresis.mpim import MPIM
@@ -148,29 +148,46 @@ class OrderCandidate:
 @dataclass(frozen=True, eq=False)
 class OrderSelection:
     """The candidates tried, in order, and the chosen one with its identification and
-    validation."""
+    validation.
+
+    Attributes
+    ----------
+    candidates : tuple of OrderCandidate
+    chosen : int
+        Index into ``candidates``.
+    penalty : float
+    result : IdentificationResult
+        Of the chosen orders.
+    validation : Validation
+    skipped : tuple of (N, L, reason)
+        Orders with more parameters than the log has samples.
+    """
 
     candidates: tuple
     chosen: int
     penalty: float
-    result: object  # IdentificationResult of the chosen orders
+    result: object
     validation: Validation
+    skipped: tuple = ()
 
     def to_dict(self) -> dict:
         chosen = self.candidates[self.chosen]
         return {"penalty_per_parameter": self.penalty,
                 "chosen": {"play_order": chosen.play_order,
                            "deadzone_order": chosen.deadzone_order},
-                "candidates": [c.to_dict() for c in self.candidates]}
+                "candidates": [c.to_dict() for c in self.candidates],
+                "skipped": [{"play_order": N, "deadzone_order": L, "reason": reason}
+                            for N, L, reason in self.skipped]}
 
     def table(self) -> str:
-        """The candidates as a text table, the chosen one marked."""
-        lines = ["   N   L  params  fit nrmse %  validation nrmse %    score"]
+        """The candidates as a text table, the chosen one marked, then the skipped orders."""
+        lines = ["   N   L  params   fit nrmse %  validation nrmse %       score"]
         for index, c in enumerate(self.candidates):
             mark = "  <- chosen" if index == self.chosen else ""
-            lines.append(f"{c.play_order:4d}{c.deadzone_order:4d}{c.parameters:8d}"
-                         f"{c.fit_nrmse_percent:13.3f}{c.validation_nrmse_percent:20.3f}"
-                         f"{c.score:9.4f}{mark}")
+            lines.append(f"{c.play_order:4d}{c.deadzone_order:4d}{c.parameters:8d} "
+                         f"{c.fit_nrmse_percent:13.3f} {c.validation_nrmse_percent:19.3f} "
+                         f"{c.score:11.4f}{mark}")
+        lines += [f"{N:4d}{L:4d}  skipped: {reason}" for N, L, reason in self.skipped]
         return "\n".join(lines)
 
 
@@ -209,15 +226,16 @@ def select_orders(fit_log, validate: Callable, settings, play_orders, deadzone_o
     if not (np.isfinite(penalty) and penalty >= 0):
         raise ConfigError(f"the order penalty must be >= 0, got {penalty}")
     report = progress or (lambda stage, done, total: None)
-    candidates, best = [], None  # only the best identification is kept (they hold arrays)
+    candidates, skipped, best = [], [], None  # only the best result is kept (they hold arrays)
     for index, (N, L) in enumerate(pairs):
         report("orders", index, len(pairs))
         candidate_settings = replace(settings, play_order=N, deadzone_order=L,
                                      play_thresholds=None, deadzone_thresholds=None)
         try:
             result = identify(*fit_log, candidate_settings)
-        except DataError:
-            continue  # too many parameters for the samples: not a candidate
+        except TooFewSamplesError as exc:  # not a candidate; any other error is the log's
+            skipped.append((N, L, str(exc)))
+            continue
         validation = validate(result.model)
         parameters = candidate_settings.parameter_count
         candidates.append(OrderCandidate(
@@ -229,7 +247,7 @@ def select_orders(fit_log, validate: Callable, settings, play_orders, deadzone_o
             best = (len(candidates) - 1, result, validation)
     report("orders", len(pairs), len(pairs))
     if best is None:
-        raise DataError("no candidate order could be identified on this log")
+        raise DataError(f"no candidate order fits this log: {skipped[0][2]}")
     chosen, result, validation = best
     return OrderSelection(candidates=tuple(candidates), chosen=chosen, penalty=float(penalty),
-                          result=result, validation=validation)
+                          result=result, validation=validation, skipped=tuple(skipped))
