@@ -308,10 +308,10 @@ def identify(
         "the configuration); without --validate or --split, validates on the last 30 %.",
         rich_help_panel=_MODEL_PANEL)] = None,
     max_play_order: Annotated[Optional[int], typer.Option(
-        "--max-play-order", min=1, help="Largest N that --orders auto tries. \\[default: 12]",
+        "--max-play-order", help="Largest N that --orders auto tries. \\[default: 12]",
         rich_help_panel=_MODEL_PANEL)] = None,
     max_deadzone_order: Annotated[Optional[int], typer.Option(
-        "--max-deadzone-order", min=0, help="Largest L that --orders auto tries. "
+        "--max-deadzone-order", help="Largest L that --orders auto tries. "
         "\\[default: 6]", rich_help_panel=_MODEL_PANEL)] = None,
     validate: Annotated[Optional[str], typer.Option(
         "--validate", metavar="LOG2", help="Evaluate the model on a second log (same columns "
@@ -343,6 +343,9 @@ def identify(
     if orders is not None and orders.strip().lower() != "auto":
         raise typer.BadParameter(f"must be auto, got {orders!r} (give --play-order and "
                                  "--deadzone-order for fixed orders)", param_hint="--orders")
+    if no_refine and loss is not None:
+        raise typer.BadParameter("the loss is the refinement's, which --no-refine skips",
+                                 param_hint="--loss")
     if validate is not None and split is not None:
         raise typer.BadParameter("give either --validate LOG2 or --split FRACTION, not both",
                                  param_hint="--split")
@@ -416,6 +419,13 @@ def identify(
         for role in ("input", "output"):
             _check_units(role, second.units[role] or DEFAULT_UNITS[role], units[role],
                          second.source, f"the {role} of {signals.source}")
+            first_name, second_name = signals.names[role], second.names[role]
+            if (first_name.lower() != second_name.lower()
+                    and not (first_name.isdigit() or second_name.isdigit())):
+                raise DataError(
+                    f"{second.source}: the {role} is column '{second_name}' but in "
+                    f"{signals.source} it is '{first_name}': a validation log needs the same "
+                    "signals (rename the column, or select both by index)")
         warmup_s = settings.warmup_s
 
         def check(model):
@@ -440,6 +450,8 @@ def identify(
             if check is not None:
                 progress("validation", 0, 1)
                 validation = check(result.model)
+    if validation is not None and validation.warning:
+        _warn([f"validation: {validation.warning}"], quiet)
     if selection is not None and not quiet:
         typer.echo(f"orders tried (score = validation nrmse x (1 + {penalty:g} x parameters), "
                    f"validated on {_validation_name(validation)}):", err=True)

@@ -253,6 +253,36 @@ class TestValidateLog:
                                   "(columns: time, current, position)")
         assert listing(out) == {}
 
+    def test_other_columns_by_index_are_a_data_error(self, fit_log, val_log, out):
+        """Selected by index, a validation log with other column names is refused: its
+        signals are not the fitted log's."""
+        other = out.parent / "renamed.csv"
+        lines = val_log.read_text().splitlines(keepends=True)
+        other.write_text("t [s],coil [A],stroke [um]\n" + "".join(lines[1:]))
+        result = invoke("identify", fit_log, "--validate", other, "--time", 0, "--input", 1,
+                        "--output", 2, "-o", out / "m.json", *SMALL)
+        assert_data_error(result, f"{other}: the input is column 'coil' but in {fit_log} it "
+                                  "is 'current': a validation log needs the same signals "
+                                  "(rename the column, or select both by index)")
+        assert listing(out) == {}
+
+    def test_a_short_validation_log_warns_that_it_never_forgets(self, fit_log, val_log, out):
+        short = out.parent / "short.csv"
+        lines = val_log.read_text().splitlines(keepends=True)
+        short.write_text("".join(lines[:40]))
+        result = invoke("identify", fit_log, "--validate", short, "-o", out / "m.json",
+                        *SMALL)
+        assert_ok(result)
+        assert any(line.startswith("Warning: validation: the input never swings far enough")
+                   for line in stderr_lines(result)), result.stderr
+
+    def test_loss_without_refinement_is_a_usage_error(self, fit_log, out):
+        result = invoke("identify", fit_log, "--loss", "huber", "--no-refine",
+                        "-o", out / "m.json")
+        assert_usage_error(result, "--loss", "the loss is the refinement's, which "
+                                             "--no-refine skips")
+        assert listing(out) == {}
+
     def test_missing_validation_log(self, fit_log, out):
         missing = out.parent / "nope.csv"
         result = invoke("identify", fit_log, "--validate", missing, "-o", out / "m.json")
@@ -429,10 +459,11 @@ class TestOrdersAuto:
                            "--deadzone-order for fixed orders)")
         assert listing(out) == {}
 
-    def test_max_play_order_below_one_is_a_usage_error(self, fit_log, out):
+    def test_max_play_order_below_one_leaves_no_candidate(self, fit_log, out):
         result = invoke("identify", fit_log, "--orders", "auto", "--max-play-order", 0,
                         "-o", out / "m.json")
-        assert_usage_error(result, "--max-play-order")
+        assert_data_error(result, "the order bounds leave no candidate: N in [1, 0], "
+                                  "L in [0, 6]")
         assert listing(out) == {}
 
     def test_empty_bounds_are_a_data_error(self, fit_log, out):

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import hashlib
 import io
+import os
 import re
 
 import numpy as np
@@ -99,10 +100,18 @@ class TestCsv:
         assert table.names == ("time", "current", "displacement")
         assert table.units == ("s", "A", "um")
 
-    def test_unit_override(self, tmp_path):
+    def test_given_units_fill_only_what_the_header_leaves_out(self, tmp_path):
         table = read_table(write(tmp_path, "log.csv", self.TEXT))
-        signals = extract_signals(table, ROLES, units={"input": "mA", "output": None})
-        assert signals.units == {"input": "mA", "output": "um"}
+        signals = extract_signals(table, ROLES, units={"input": "A", "output": None})
+        assert signals.units == {"input": "A", "output": "um"}
+        with pytest.raises(DataError) as error:
+            extract_signals(table, ROLES, units={"input": "mA", "output": None})
+        assert str(error.value) == (f"{table.source}: column 'current' is in A by its header, "
+                                    "but the input unit given is mA")
+        bare = read_table(write(tmp_path, "bare.csv", "time,current,displacement\n0,0,1\n"
+                                                      "0.1,0.5,2\n"))
+        assert extract_signals(bare, ROLES, units={"input": "mA"}).units == {"input": "mA",
+                                                                             "output": None}
 
     def test_header_without_units(self, tmp_path):
         text = "time,current,displacement\n0,0,1\n0.1,0.5,2\n"
@@ -723,3 +732,24 @@ def test_messages_are_single_lines(tmp_path):
             extract_signals(read_table(path), ROLES, **options)
         assert "\n" not in message(excinfo)
         assert re.match(re.escape(path) + ": ", message(excinfo))
+
+
+def test_a_log_removed_before_its_hash_is_a_data_error(tmp_path):
+    """The SHA-256 is computed after the parse, beside the work that follows; a file that went
+    away meanwhile is an error naming it, not a traceback."""
+    import threading
+
+    from msmatool.formats import logs
+
+    path = write(tmp_path, "gone.csv", "time,current,displacement\n0,0,1\n0.1,0.5,2\n")
+    release = threading.Event()
+    logs._HASHER.submit(release.wait, 30.0)  # the one hashing thread is busy until released
+    try:
+        table = read_table(path)
+        os.remove(path)
+    finally:
+        release.set()
+    with pytest.raises(DataError) as error:
+        table.sha256
+    assert str(error.value) == (f"{path}: could not be read again for its SHA-256 "
+                                "(No such file or directory)")

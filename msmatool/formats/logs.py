@@ -60,7 +60,7 @@ class Table:
     @property
     def sha256(self) -> str:
         """SHA-256 of the bytes read (waits for the hash if it is still running)."""
-        return _resolved(self.digest)
+        return _resolved(self.digest, self.source)
 
     @property
     def n_rows(self) -> int:
@@ -120,15 +120,21 @@ class Signals:
     @property
     def sha256(self) -> str:
         """SHA-256 of the log's bytes (waits for the hash if it is still running)."""
-        return _resolved(self.digest)
+        return _resolved(self.digest, self.source)
 
     @property
     def sample_rate_hz(self) -> float:
         return float((self.time.size - 1) / (self.time[-1] - self.time[0]))
 
 
-def _resolved(digest) -> str:
-    return digest if isinstance(digest, str) else digest.result()
+def _resolved(digest, source: str) -> str:
+    if isinstance(digest, str):
+        return digest
+    try:
+        return digest.result()
+    except OSError as exc:  # the file went away or changed permissions after the parse
+        raise DataError(f"{source}: could not be read again for its SHA-256 "
+                        f"({exc.strerror or exc})") from None
 
 
 #: hashes a log beside the parse and the work after it: pandas' parser and identify use the
@@ -512,6 +518,12 @@ def extract_signals(
         sample_time = grid
 
     given_units = units or {}
+    for role, index in chosen.items():
+        header_unit, given = table.units[index], given_units.get(role)
+        if given and header_unit and given != header_unit:
+            raise DataError(
+                f"{table.source}: column '{table.names[index]}' is in {header_unit} by its "
+                f"header, but the {role} unit given is {given}")
     return Signals(
         source=table.source,
         digest=table.digest,

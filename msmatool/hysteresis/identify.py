@@ -30,8 +30,9 @@ from __future__ import annotations
 
 import functools
 import threading
+from warnings import catch_warnings, simplefilter
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from typing import Callable, Optional
 
 import numpy as np
@@ -94,7 +95,8 @@ class IdentificationSettings:
         Budget of QP solves of the ``optimize`` search.
     loss : {"l2", "huber"}
         Loss of the output-error refinement; Huber's threshold is 1.345 robust scales of the
-        QP solution's residuals.
+        QP solution's residuals, then re-estimated from the refined model's (up to three
+        times, while it shrinks by more than 10 %).
     input_offset : float, optional
         i_0 in input units; default the centre of the input's range.
     warmup_s : float, optional
@@ -392,8 +394,8 @@ class IdentificationResult:
         out["solver"] = self.solver
         out["status"] = self.status
         out["thresholds"] = self.settings.threshold_method
-        out["loss"] = self.settings.loss
-        if self.refinement is not None:
+        if self.refinement is not None:  # the loss is the refinement's: none without it
+            out["loss"] = self.settings.loss
             out["refinement"] = self.refinement.to_dict()
         if self.threshold_search is not None:
             out["threshold_search"] = self.threshold_search.to_dict()
@@ -443,7 +445,10 @@ class _LinearInParametersQP:
         with self._lock:  # one problem object is shared by every caller in the process
             self.factor.value = gram_factor(gram)
             try:
-                self.problem.solve(solver=cp.CLARABEL)
+                with catch_warnings():
+                    # cvxpy warns of an inaccurate solution; its status says so, and is checked
+                    simplefilter("ignore", UserWarning)
+                    self.problem.solve(solver=cp.CLARABEL)
             except cp.error.SolverError as exc:
                 raise SolverError(f"the identification QP failed in Clarabel: {exc}") from None
             status = self.problem.status
@@ -676,6 +681,9 @@ def identify(
                                         loss, stage_report)
             if settings.loss == "huber":
                 theta, loss = _rescale_huber(slopes, fine, theta, lower, upper, loss, settings)
+                residuals, _ = slopes.residuals(*fine, theta, want_jacobian=False)
+                refinement = replace(refinement,
+                                     final_rms=float(np.sqrt(np.mean(residuals**2))))
             if method == "optimize":
                 stage_report("joint refinement", 0, 1)
                 joint = JointLayout(settings.play_order, settings.deadzone_order,
@@ -708,10 +716,12 @@ def identify(
             if not admissible(play_thresholds):
                 return np.inf
             try:
-                layout, theta, _, plays = weights_by_qp(play_thresholds, deadzone_thresholds, None,
-                                                       _QP_RECENTRING_PASSES)
+                layout, theta, status, plays = weights_by_qp(
+                    play_thresholds, deadzone_thresholds, None, _QP_RECENTRING_PASSES)
             except SolverError:
                 return np.inf  # this candidate is rejected; the search goes on
+            if status != "optimal":
+                return np.inf  # nor is a candidate whose QP was solved only inaccurately
             residuals, _ = layout.residuals(np.ascontiguousarray(plays[::coarse_stride]),
                                             coarse_target, theta, want_jacobian=False)
             return float(np.sqrt(np.mean(residuals**2)))

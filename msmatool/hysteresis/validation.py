@@ -45,6 +45,8 @@ class Validation:
         The fraction fitted, for a split.
     predicted : (n_samples,) array
         The model's prediction of the whole log (output units).
+    warning : str or None
+        From the automatic warm-up of a second log (its widest play never forgets).
     """
 
     kind: str
@@ -55,6 +57,7 @@ class Validation:
     nrmse_without_mean_error_percent: float
     split: Optional[float] = None
     predicted: np.ndarray = None
+    warning: Optional[str] = None
 
     def to_dict(self) -> dict:
         """The model file's ``fit.validation`` block: the fit block's metrics and where they
@@ -104,8 +107,8 @@ def validate_split(model: MPIM, time, current, displacement, cut: int, source: s
     displacement = np.asarray(displacement, dtype=np.float64)
     predicted = model.predict(current)
     if np.ptp(displacement[cut:]) == 0.0:
-        raise DataError("the measured output is constant after the cut: the validation "
-                        "metrics relative to its range are undefined")
+        raise DataError(f"{source}: the measured output is constant after the cut: the "
+                        "validation metrics relative to its range are undefined")
     mean_error, without_mean = _offset_diagnostics(displacement[cut:], predicted[cut:])
     return Validation(kind="split", source=source,
                       fit=fit_metrics(displacement[cut:], predicted[cut:]),
@@ -118,14 +121,17 @@ def validate_log(model: MPIM, time, current, displacement, source: str,
                  warmup_s: Optional[float]) -> Validation:
     """Metrics on a second log after its warm-up (its initial state is unknown), the same
     evaluation as ``predict``."""
-    evaluation = evaluate_model(model, time, current, displacement, warmup_s=warmup_s)
+    try:
+        evaluation = evaluate_model(model, time, current, displacement, warmup_s=warmup_s)
+    except DataError as exc:
+        raise DataError(f"{source}: {exc}") from None
     compared = slice(evaluation.warmup_samples, None)
     mean_error, without_mean = _offset_diagnostics(np.asarray(displacement)[compared],
                                                    evaluation.predicted[compared])
     return Validation(kind="log", source=source, fit=evaluation.fit,
                       start_s=evaluation.warmup_s, mean_error=mean_error,
                       nrmse_without_mean_error_percent=without_mean,
-                      predicted=evaluation.predicted)
+                      predicted=evaluation.predicted, warning=evaluation.warning)
 
 
 @dataclass(frozen=True)
