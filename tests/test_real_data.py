@@ -53,3 +53,30 @@ def test_predict_the_tracking_log_with_the_model(piezo_dir, tmp_path):
     # cross-run validation: ramps and holds the model never saw (issue 6 works on this figure)
     assert metrics["samples"] == 14155 - 200
     assert metrics["nrmse_percent"] < 5.0
+
+
+def test_cross_run_validation_and_orders_on_the_piezo_logs(piezo_dir, tmp_path):
+    """identify on Model_Vi_Do, validate on Test_Vi_Do_Di (ramps and holds never seen), the
+    orders chosen by that validation. What limits the figure is an offset between the runs,
+    which the validation block shows as its mean error."""
+    model_path = tmp_path / "auto.json"
+    result = runner.invoke(app, [
+        "identify", str(piezo_dir / "Model_Vi_Do.dat"), "--input", "0", "--output", "4",
+        "--rate", "200", "--warmup", "1", "--input-unit", "V",
+        "--validate", str(piezo_dir / "Test_Vi_Do_Di.dat"), "--orders", "auto",
+        "--max-play-order", "6", "--max-deadzone-order", "3", "-o", str(model_path), "--json",
+    ])
+    assert result.exit_code == 0, result.stderr
+    fit = json.loads(result.stdout)["fit"]
+    validation, orders = fit["validation"], fit["orders"]
+    assert validation["kind"] == "log" and validation["samples"] == 14155 - 200
+    assert len(orders["candidates"]) == 6 * 4
+    chosen = orders["chosen"]
+    best = min(orders["candidates"], key=lambda c: c["score"])
+    assert (best["play_order"], best["deadzone_order"]) == (chosen["play_order"],
+                                                            chosen["deadzone_order"])
+    assert validation["nrmse_percent"] < 2.5
+    # the measured output lies below the model all run long: an offset, not hysteresis
+    assert -1.0 < validation["mean_error"] < -0.5
+    assert validation["nrmse_without_mean_error_percent"] < 0.7 * validation["nrmse_percent"]
+    assert "<- chosen" in result.stderr
