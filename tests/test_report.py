@@ -215,6 +215,26 @@ def test_validation_block_adds_a_row(model_entry):
     assert "V" in report.figure("inverse-piezo").caption.split("current spans")[1]
 
 
+def test_orders_block_adds_a_figure_of_the_candidates(model_entry):
+    candidates = [{"play_order": N, "deadzone_order": L, "parameters": N + 2 * L + 2,
+                   "fit_nrmse_percent": 1.0, "validation_nrmse_percent": 2.0 + 0.1 * N - 0.2 * L,
+                   "score": 2.0 + 0.1 * N - 0.2 * L} for N in (1, 2, 3) for L in (0, 1)]
+    fit = dict(model_entry.document.fit)
+    fit["orders"] = {"penalty_per_parameter": 0.01, "candidates": candidates, "skipped": [],
+                     "chosen": {"play_order": 1, "deadzone_order": 1}}
+    fit["validation"] = {"source": "second.csv", "samples": 10, "nrmse_percent": 1.9}
+    document = dataclasses.replace(model_entry.document, fit=fit)
+    report = build_report([ModelEntry("auto.json", document)], [])
+    assert [figure.key for figure in report.figures] == ["inverse-auto", "orders-auto"]
+    caption = report.figure("orders-auto").caption
+    assert "6 candidates, validated on second.csv" in caption
+    assert "the outlined N = 1, L = 1 has the lowest score" in caption
+    assert "(1 + 0.01 × parameters)" in caption
+    del fit["orders"]["chosen"]
+    with pytest.raises(DataError, match="fit.orders block is malformed"):
+        build_report([ModelEntry("auto.json", dataclasses.replace(document, fit=fit))], [])
+
+
 def test_markdown(report):
     text = report.markdown()
     assert text.startswith("# Demo <report>\n")

@@ -15,6 +15,9 @@ Figures of "Adaptive Approximation-Based Control of Hysteretic Unconventional Ac
 - :func:`sine_tracking_figure`: scenario 2, sinusoids with heating and cooling;
 - :func:`adaptation_figure`: the parameter estimates over time;
 - :func:`current_figure`: the commanded current and its saturation limits.
+
+And one of msmatool's own: :func:`orders_figure`, the validation error of every model order
+``identify --orders auto`` tried.
 """
 
 from __future__ import annotations
@@ -25,6 +28,8 @@ from typing import Optional, Sequence
 import matplotlib
 
 matplotlib.use("Agg")
+
+import matplotlib.patches  # noqa: E402
 
 import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
@@ -506,4 +511,48 @@ def current_figure(time, current, limits: tuple, units: dict, title: str,
     axis.legend(loc="lower right", fontsize=8)
     axis.grid(True, alpha=0.3)
     figure.suptitle(title, fontsize=11)
+    return figure
+
+
+def orders_figure(candidates: Sequence[dict], chosen: tuple, title: str) -> Figure:
+    """The validation nrmse of every (N, L) ``--orders auto`` tried, as a grid, the chosen
+    orders outlined.
+
+    Parameters
+    ----------
+    candidates : sequence of dict
+        ``fit.orders.candidates`` of a model file: play_order, deadzone_order,
+        validation_nrmse_percent, score.
+    chosen : (N, L)
+    """
+    if not candidates:
+        raise DataError("the orders figure needs at least one candidate")
+    play = sorted({int(c["play_order"]) for c in candidates})
+    deadzone = sorted({int(c["deadzone_order"]) for c in candidates})
+    grid = np.full((len(play), len(deadzone)), np.nan)
+    for c in candidates:
+        grid[play.index(int(c["play_order"])), deadzone.index(int(c["deadzone_order"]))] = \
+            float(c["validation_nrmse_percent"])
+    figure = _new_figure((max(4.5, 1.0 + 0.75 * len(deadzone)), max(3.5, 1.2 + 0.42 * len(play))))
+    axis = figure.add_subplot()
+    image = axis.imshow(grid, origin="lower", aspect="auto", cmap="viridis_r")
+    colour_bar = figure.colorbar(image, ax=axis)
+    colour_bar.set_label("validation nrmse, % of range")
+    low, high = np.nanmin(grid), np.nanmax(grid)
+    for row in range(len(play)):
+        for column in range(len(deadzone)):
+            value = grid[row, column]
+            if np.isfinite(value):
+                dark = high > low and (value - low) / (high - low) > 0.5
+                axis.text(column, row, f"{value:.2f}", ha="center", va="center", fontsize=7,
+                          color="white" if dark else "black")
+    if chosen[0] in play and chosen[1] in deadzone:
+        axis.add_patch(matplotlib.patches.Rectangle(
+            (deadzone.index(chosen[1]) - 0.5, play.index(chosen[0]) - 0.5), 1, 1, fill=False,
+            edgecolor=_COLOURS["limit"], linewidth=2.5))
+    axis.set_xticks(range(len(deadzone)), [str(v) for v in deadzone])
+    axis.set_yticks(range(len(play)), [str(v) for v in play])
+    axis.set_xlabel("L, dead zones per side")
+    axis.set_ylabel("N, plays")
+    axis.set_title(title)
     return figure

@@ -931,7 +931,30 @@ def _model_figures(entry: ModelEntry, stem: str, current_limits: tuple, svg: boo
                                  f"Model {entry.name}: inverse compensator", (low, high),
                                  current_limits, window if clipped else None)
     result.append(_rendered(f"inverse-{stem}", caption, figure, svg))
+    orders = document.fit.get("orders") if isinstance(document.fit, dict) else None
+    if isinstance(orders, dict) and orders.get("candidates"):
+        result.append(_orders_figure(entry, stem, orders, svg))
     return result
+
+
+def _orders_figure(entry: ModelEntry, stem: str, orders: dict, svg: bool) -> Figure:
+    try:
+        chosen = (int(orders["chosen"]["play_order"]), int(orders["chosen"]["deadzone_order"]))
+        penalty = float(orders["penalty_per_parameter"])
+        figure = draw.orders_figure(orders["candidates"], chosen,
+                                    f"Model {entry.name}: model orders tried")
+    except (KeyError, TypeError, ValueError) as exc:
+        raise DataError(f"model {entry.name!r}: the model file's fit.orders block is "
+                        f"malformed ({exc!r})") from None
+    validation = entry.document.fit.get("validation") or {}
+    caption = (
+        f"Model {entry.name}: validation nrmse of every model order identify --orders auto "
+        f"tried ({len(orders['candidates'])} candidates, validated on "
+        f"{validation.get('source', 'held-out data')}); the outlined N = {chosen[0]}, "
+        f"L = {chosen[1]} has the lowest score, validation nrmse × (1 + {penalty:g} × "
+        f"parameters)."
+    )
+    return _rendered(f"orders-{stem}", caption, figure, svg)
 
 
 def _position_text(analysis: RunAnalysis) -> tuple:
