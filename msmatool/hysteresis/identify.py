@@ -511,147 +511,176 @@ def identify(
     Raises
     ------
     DataError
-        Constant input or output, or fewer samples after the warm-up than parameters.
+        Constant input or output, a falling output, or (TooFewSamplesError) fewer samples
+        after the warm-up than parameters.
     SolverError
         The QP failed or was infeasible.
     """
     report = progress or (lambda stage, done, total: None)
-    time = np.asarray(time, dtype=np.float64)
-    current = np.asarray(current, dtype=np.float64)
-    displacement = np.asarray(displacement, dtype=np.float64)
-    n = current.size
-    if not (time.shape == current.shape == displacement.shape) or current.ndim != 1:
-        raise DataError("time, current and displacement must be 1-D arrays of the same length")
-    warnings = []
-    if n == 0:
-        raise DataError("the log is empty")
-    time = np.ascontiguousarray(time)
-    current = np.ascontiguousarray(current)
-    displacement = np.ascontiguousarray(displacement)
-    bad, not_increasing, current_min, current_max = _scan_log(time, current, displacement)
-    for name, signal, index in zip(("time", "current", "displacement"),
-                                   (time, current, displacement), bad):
-        if index >= 0:
-            raise DataError(f"the {name} is not finite at sample {index} ({signal[index]})")
-    if not_increasing >= 0:
-        raise DataError(f"time does not increase at sample {not_increasing}")
-
-    input_offset = (
-        0.5 * (current_max + current_min)
-        if settings.input_offset is None
-        else settings.input_offset
-    )
-    if not current_min <= input_offset <= current_max:
-        raise ConfigError(
-            f"the input offset {input_offset:g} lies outside the input's range "
-            f"[{current_min:g}, {current_max:g}]"
-        )
-    centred = current - input_offset
-    # max|i - i_0| is reached at an extreme of i (rounding is monotone and symmetric)
-    input_scale = float(max(current_max - input_offset, input_offset - current_min))
-    if current_max == current_min or input_scale == 0.0:
-        raise DataError("the input is constant: there is no hysteresis to identify")
-    normalized_input = centred / input_scale
-    method = settings.threshold_method
-
-    # --- stage 1: thresholds (normalized); optimize starts from the better of two placements
-    placements = ("uniform", "quantile") if method == "optimize" else (method,)
-    if settings.play_thresholds is not None:
-        play_starts = [np.array(settings.play_thresholds) / input_scale]
+    problem = _Problem(time, current, displacement, settings, report)
+    search = None
+    if settings.threshold_method == "optimize":
+        fitted, search = _search_and_refine(problem)
     else:
-        play_starts = [
-            uniform_play_thresholds(settings.play_order, 1.0) if placement == "uniform"
-            else quantile_play_thresholds(settings.play_order, normalized_input)
-            for placement in placements
-        ]
-    # the warm-up; with two starts (optimize, automatic warm-up) the later of the two that
-    # forget, and the search then refuses every candidate whose widest play forgets later
-    # still, so the fitted samples never change and the model has forgotten on every one
-    resolved = [resolve_warmup(time, normalized_input, play_start, settings.warmup_s)
-                for play_start in play_starts]
-    forgetting = [entry for entry in resolved if entry[1] is None]
-    warmup, warning = max(forgetting or resolved, key=lambda entry: entry[0])
-    if warning:
-        warnings.append(warning)
-    limit_forgetting = settings.warmup_s is None and bool(forgetting)
+        fitted = problem.fit_at(*problem.starts[0], report)
+    return problem.result(fitted, search)
 
-    def admissible(play_thresholds):
+
+class _Problem:
+    """One identification's data, prepared: the checks of the log, the normalization, the
+    start thresholds, the warm-up and the rows fitted; and the steps run on it.
+
+    Everything is in normalized units (see the module docstring); ``warnings`` collects what
+    the result reports.
+    """
+
+    def __init__(self, time, current, displacement, settings: IdentificationSettings, report):
+        self.settings = settings
+        self.report = report
+        self.method = settings.threshold_method
+        self.warnings = []
+        time, current, displacement = (np.asarray(signal, dtype=np.float64)
+                                       for signal in (time, current, displacement))
+        n = current.size
+        if not (time.shape == current.shape == displacement.shape) or current.ndim != 1:
+            raise DataError("time, current and displacement must be 1-D arrays of the same "
+                            "length")
+        if n == 0:
+            raise DataError("the log is empty")
+        time, current, displacement = (np.ascontiguousarray(signal)
+                                       for signal in (time, current, displacement))
+        bad, not_increasing, current_min, current_max = _scan_log(time, current, displacement)
+        for name, signal, index in zip(("time", "current", "displacement"),
+                                       (time, current, displacement), bad):
+            if index >= 0:
+                raise DataError(f"the {name} is not finite at sample {index} ({signal[index]})")
+        if not_increasing >= 0:
+            raise DataError(f"time does not increase at sample {not_increasing}")
+        self.time, self.current, self.displacement, self.n = time, current, displacement, n
+
+        input_offset = (0.5 * (current_max + current_min) if settings.input_offset is None
+                        else settings.input_offset)
+        if not current_min <= input_offset <= current_max:
+            raise ConfigError(
+                f"the input offset {input_offset:g} lies outside the input's range "
+                f"[{current_min:g}, {current_max:g}]"
+            )
+        centred = current - input_offset
+        # max|i - i_0| is reached at an extreme of i (rounding is monotone and symmetric)
+        input_scale = float(max(current_max - input_offset, input_offset - current_min))
+        if current_max == current_min or input_scale == 0.0:
+            raise DataError("the input is constant: there is no hysteresis to identify")
+        self.input_offset, self.input_scale = input_offset, input_scale
+        self.normalized_input = centred / input_scale
+
+        # stage 1: the start thresholds; optimize starts from the better of two placements
+        placements = ("uniform", "quantile") if self.method == "optimize" else (self.method,)
+        if settings.play_thresholds is not None:
+            play_starts = [np.array(settings.play_thresholds) / input_scale]
+        else:
+            play_starts = [
+                uniform_play_thresholds(settings.play_order, 1.0) if placement == "uniform"
+                else quantile_play_thresholds(settings.play_order, self.normalized_input)
+                for placement in placements
+            ]
+        self._choose_warmup(play_starts)
+        warmup = self.warmup
+
+        measured = displacement[warmup:]
+        if np.ptp(measured) == 0.0:
+            raise DataError("the output is constant after the warm-up: there is nothing to fit")
+        self.output_center = 0.5 * (measured.max() + measured.min())
+        self.output_scale = 0.5 * float(np.ptp(measured))
+        normalized_output = (displacement - self.output_center) / self.output_scale
+        if settings.deadzone_thresholds is not None:
+            deadzone_starts = [np.array(settings.deadzone_thresholds) / self.output_scale]
+        else:
+            deadzone_starts = [
+                uniform_deadzone_thresholds(settings.deadzone_order, 1.0)
+                if placement == "uniform"
+                else quantile_deadzone_thresholds(settings.deadzone_order,
+                                                  normalized_output[warmup:])
+                for placement in placements
+            ]
+        self.starts = [(play_starts[min(k, len(play_starts) - 1)],
+                        deadzone_starts[min(k, len(deadzone_starts) - 1)])
+                       for k in range(max(len(play_starts), len(deadzone_starts)))]
+
+        n_fit = n - warmup
+        self.fit_stride = 1 if settings.max_fit_samples == 0 else max(
+            1, int(np.ceil(n_fit / settings.max_fit_samples)))
+        self.fine_rows = slice(warmup, n, self.fit_stride)
+        self.fine_target = np.ascontiguousarray(normalized_output[self.fine_rows])
+        self.coarse_stride = max(1, int(np.ceil(self.fine_target.size / _MULTISTART_MAX_ROWS)))
+        self.coarse_target = np.ascontiguousarray(
+            normalized_output[slice(warmup, n, self.fit_stride * self.coarse_stride)])
+        # on the fit subsample: the sign of a correlation needs no million samples
+        sampled_input = centred[self.fine_rows]
+        if np.ptp(sampled_input) > 0:
+            correlation = float(np.corrcoef(sampled_input, self.fine_target)[0, 1])
+            if correlation < 0:
+                raise DataError(
+                    f"the output falls as the input rises (correlation {correlation:.2f}), but "
+                    "an MPIM is increasing: is the sensor's sign flipped? Negate the output "
+                    "column"
+                )
+        self.qp = _linear_in_parameters_qp(settings.play_order, settings.deadzone_order,
+                                           settings.epsilon)
+        # one pass is enough when the refinement fits sigma again
+        self.qp_passes = 1 if settings.refine else _QP_RECENTRING_PASSES
+
+    def _choose_warmup(self, play_starts):
+        """The warm-up; with two starts (optimize, automatic warm-up) the later of the two
+        that forget, and the search then refuses every candidate whose widest play forgets
+        later still, so the fitted samples never change and the model has forgotten on every
+        one. Refuses too few samples after it."""
+        settings, time, n = self.settings, self.time, self.n
+        resolved = [resolve_warmup(time, self.normalized_input, play_start, settings.warmup_s)
+                    for play_start in play_starts]
+        forgetting = [entry for entry in resolved if entry[1] is None]
+        self.warmup, warning = max(forgetting or resolved, key=lambda entry: entry[0])
+        if warning:
+            self.warnings.append(warning)
+        self.limit_forgetting = settings.warmup_s is None and bool(forgetting)
+        n_fit = n - self.warmup
+        elapsed = time[min(self.warmup, n - 1)] - time[0]
+        if n_fit < _SAMPLES_PER_PARAMETER * settings.parameter_count:
+            self.warnings.append(
+                f"only {n_fit} samples remain after the {elapsed:g} s warm-up for "
+                f"{settings.parameter_count} parameters: the model may not generalize "
+                "(fewer or narrower plays forget sooner)")
+        if n_fit < settings.parameter_count + 1:
+            raise TooFewSamplesError(
+                f"only {n_fit} samples remain after the {elapsed:g} s warm-up, fewer than the "
+                f"{settings.parameter_count + 1} needed for {settings.parameter_count} "
+                "parameters"
+            )
+
+    def admissible(self, play_thresholds) -> bool:
         """A play-threshold candidate of the search: its widest play must move (r_N < 1,
         normalized) and, with the automatic warm-up, forget by the fitted samples' start."""
         if play_thresholds[-1] >= 1.0:
             return False
-        if not limit_forgetting:
+        if not self.limit_forgetting:
             return True
-        sample = forgetting_sample(normalized_input, play_thresholds)
-        return sample is not None and sample <= warmup
+        sample = forgetting_sample(self.normalized_input, play_thresholds)
+        return sample is not None and sample <= self.warmup
 
-    n_fit = n - warmup
-    if n_fit < _SAMPLES_PER_PARAMETER * settings.parameter_count:
-        warnings.append(
-            f"only {n_fit} samples remain after the {time[min(warmup, n - 1)] - time[0]:g} s "
-            f"warm-up for {settings.parameter_count} parameters: the model may not generalize "
-            "(fewer or narrower plays forget sooner)")
-    if n_fit < settings.parameter_count + 1:
-        raise TooFewSamplesError(
-            f"only {n_fit} samples remain after the {time[min(warmup, n - 1)] - time[0]:g} s "
-            f"warm-up, fewer than the {settings.parameter_count + 1} needed for "
-            f"{settings.parameter_count} parameters"
-        )
-    measured = displacement[warmup:]
-    if np.ptp(measured) == 0.0:
-        raise DataError("the output is constant after the warm-up: there is nothing to fit")
-
-    output_center = 0.5 * (measured.max() + measured.min())
-    output_scale = 0.5 * float(np.ptp(measured))
-    normalized_output = (displacement - output_center) / output_scale
-    if settings.deadzone_thresholds is not None:
-        deadzone_starts = [np.array(settings.deadzone_thresholds) / output_scale]
-    else:
-        deadzone_starts = [
-            uniform_deadzone_thresholds(settings.deadzone_order, 1.0) if placement == "uniform"
-            else quantile_deadzone_thresholds(settings.deadzone_order, normalized_output[warmup:])
-            for placement in placements
-        ]
-    starts = [(play_starts[min(k, len(play_starts) - 1)],
-               deadzone_starts[min(k, len(deadzone_starts) - 1)])
-              for k in range(max(len(play_starts), len(deadzone_starts)))]
-
-    fit_stride = 1 if settings.max_fit_samples == 0 else max(
-        1, int(np.ceil(n_fit / settings.max_fit_samples)))
-    fine_rows = slice(warmup, n, fit_stride)
-    fine_target = np.ascontiguousarray(normalized_output[fine_rows])
-    coarse_stride = max(1, int(np.ceil(fine_target.size / _MULTISTART_MAX_ROWS)))
-    coarse_rows = slice(warmup, n, fit_stride * coarse_stride)
-    coarse_target = np.ascontiguousarray(normalized_output[coarse_rows])
-    # on the fit subsample: the sign of a correlation needs no million samples
-    sampled_input = centred[fine_rows]
-    if np.ptp(sampled_input) > 0:
-        correlation = float(np.corrcoef(sampled_input, fine_target)[0, 1])
-        if correlation < 0:
-            raise DataError(
-                f"the output falls as the input rises (correlation {correlation:.2f}), but an "
-                "MPIM is increasing: is the sensor's sign flipped? Negate the output column"
-            )
-
-    # --- stage 2: linear-in-the-parameters QP, sigma re-centred from its constant term
-    qp = _linear_in_parameters_qp(settings.play_order, settings.deadzone_order, settings.epsilon)
-
-    # one pass is enough when the refinement fits sigma again
-    qp_passes = 1 if settings.refine else _QP_RECENTRING_PASSES
-
-    def weights_by_qp(play_thresholds, deadzone_thresholds, stage, passes):
-        """(layout, theta, status, plays on the fine rows) at these thresholds."""
-        plays = play_bank_rows(normalized_input, play_thresholds, fine_rows)
-        qp_plays = plays[::coarse_stride]
-        ones = np.ones((coarse_target.size, 1))
+    def weights_by_qp(self, play_thresholds, deadzone_thresholds, stage, passes):
+        """Stage 2 at these thresholds: the linear-in-the-parameters QP, sigma re-centred from
+        its constant term. Returns (layout, theta, status, plays on the fine rows)."""
+        settings, report, target = self.settings, self.report, self.coarse_target
+        plays = play_bank_rows(self.normalized_input, play_thresholds, self.fine_rows)
+        qp_plays = plays[::self.coarse_stride]
+        ones = np.ones((target.size, 1))
         sigma = 0.0
         for recentring in range(passes):
             if stage:
                 report(stage, recentring, passes)
-            features = deadzone_features(coarse_target - sigma, deadzone_thresholds)
+            features = deadzone_features(target - sigma, deadzone_thresholds)
             regressors = np.hstack([qp_plays, -features, -ones])
-            gram = regressors.T @ regressors / coarse_target.size
-            play_weights, inverse_weights, constant, status = qp.solve(gram)
+            gram = regressors.T @ regressors / target.size
+            play_weights, inverse_weights, constant, status = self.qp.solve(gram)
             sigma -= constant
         if stage:
             report(stage, passes, passes)
@@ -660,15 +689,32 @@ def identify(
                         *layout.bounds(settings.epsilon))
         return layout, theta, status, plays
 
-    def fit_at(play_thresholds, deadzone_thresholds, stage_report):
-        """Steps 2-4 at these start thresholds: QP, refinement, and under optimize the joint
-        refinement."""
-        slopes, theta, status, fine_plays = weights_by_qp(
-            play_thresholds, deadzone_thresholds, "QP" if stage_report is report else None,
-            qp_passes)
+    def qp_rms(self, play_thresholds, deadzone_thresholds) -> float:
+        """The threshold search's cost: the QP model's output-error rms on the coarse rows
+        (infinite for an inadmissible candidate or a QP not solved to optimality)."""
+        if not self.admissible(play_thresholds):
+            return np.inf
+        try:
+            layout, theta, status, plays = self.weights_by_qp(
+                play_thresholds, deadzone_thresholds, None, _QP_RECENTRING_PASSES)
+        except SolverError:
+            return np.inf  # this candidate is rejected; the search goes on
+        if status != "optimal":
+            return np.inf  # nor is a candidate whose QP was solved only inaccurately
+        residuals, _ = layout.residuals(np.ascontiguousarray(plays[::self.coarse_stride]),
+                                        self.coarse_target, theta, want_jacobian=False)
+        return float(np.sqrt(np.mean(residuals**2)))
+
+    def fit_at(self, play_thresholds, deadzone_thresholds, stage_report) -> "_Fitted":
+        """Stages 2-4 from these thresholds: QP, refinement, and under optimize the joint
+        refinement of thresholds and slopes."""
+        settings = self.settings
+        slopes, theta, status, fine_plays = self.weights_by_qp(
+            play_thresholds, deadzone_thresholds, "QP" if stage_report is self.report else None,
+            self.qp_passes)
         lower, upper = slopes.bounds(settings.epsilon)
-        coarse = (np.ascontiguousarray(fine_plays[::coarse_stride]), coarse_target)
-        fine = (fine_plays, fine_target)
+        coarse = (np.ascontiguousarray(fine_plays[::self.coarse_stride]), self.coarse_target)
+        fine = (fine_plays, self.fine_target)
         theta, _ = slopes.hold_unreached(coarse[0], theta)
         if settings.loss == "huber":
             qp_residuals, _ = slopes.residuals(coarse[0], coarse[1], theta, want_jacobian=False)
@@ -684,140 +730,136 @@ def identify(
                 residuals, _ = slopes.residuals(*fine, theta, want_jacobian=False)
                 refinement = replace(refinement,
                                      final_rms=float(np.sqrt(np.mean(residuals**2))))
-            if method == "optimize":
+            if self.method == "optimize":
                 stage_report("joint refinement", 0, 1)
                 joint = JointLayout(settings.play_order, settings.deadzone_order,
-                                    normalized_input, fine_rows)
+                                    self.normalized_input, self.fine_rows)
                 joint_lower, joint_upper = joint.bounds(settings.epsilon, MINIMUM_GAP)
                 start = np.clip(joint.pack(theta, play_thresholds, deadzone_thresholds),
                                 joint_lower, joint_upper)
-                evaluate = joint_objective(joint, fine_target, loss, admissible)
+                evaluate = joint_objective(joint, self.fine_target, loss, self.admissible)
                 joint_theta = None
-                if admissible(joint.unpack(start)[1]):  # clipping can push r_N out
+                if self.admissible(joint.unpack(start)[1]):  # clipping can push r_N out
                     joint_theta, iterations, converged = bounded_levenberg_marquardt(
                         evaluate, start, joint_lower, joint_upper, settings.max_iterations)
                     joint_run = (iterations, converged)
                 # against the slopes refined at the searched thresholds themselves (``start``
                 # may have been clipped to the increment bounds)
-                if joint_theta is not None and evaluate(joint_theta, False)[0] <= slope_objective(
-                        slopes, *fine, loss)(theta, False)[0]:
+                if joint_theta is not None and evaluate(joint_theta, False)[0] <= \
+                        slope_objective(slopes, *fine, loss)(theta, False)[0]:
                     theta, play_thresholds, deadzone_thresholds = joint.unpack(joint_theta)
                     slopes = SlopeLayout(settings.play_order, settings.deadzone_order,
                                          deadzone_thresholds)
-                    fine = (play_bank_rows(normalized_input, play_thresholds, fine_rows),
-                            fine_target)
+                    fine = (play_bank_rows(self.normalized_input, play_thresholds,
+                                           self.fine_rows), self.fine_target)
                 stage_report("joint refinement", 1, 1)
         return _Fitted(slopes=slopes, theta=theta, play_thresholds=play_thresholds,
                        deadzone_thresholds=deadzone_thresholds, fine=fine, status=status,
                        refinement=refinement, loss=loss, joint_run=joint_run)
 
-    if method == "optimize":
-        def qp_rms(play_thresholds, deadzone_thresholds):
-            if not admissible(play_thresholds):
-                return np.inf
-            try:
-                layout, theta, status, plays = weights_by_qp(
-                    play_thresholds, deadzone_thresholds, None, _QP_RECENTRING_PASSES)
-            except SolverError:
-                return np.inf  # this candidate is rejected; the search goes on
-            if status != "optimal":
-                return np.inf  # nor is a candidate whose QP was solved only inaccurately
-            residuals, _ = layout.residuals(np.ascontiguousarray(plays[::coarse_stride]),
-                                            coarse_target, theta, want_jacobian=False)
-            return float(np.sqrt(np.mean(residuals**2)))
+    def result(self, fitted: "_Fitted", search: Optional[ThresholdSearch]) -> IdentificationResult:
+        """The model in the log's units, its metrics on every sample after the warm-up, the
+        glitches and every warning."""
+        settings, warnings = self.settings, self.warnings
+        slopes, theta, fine = fitted.slopes, fitted.theta, fitted.fine
+        status, refinement = fitted.status, fitted.refinement
+        lower, upper = slopes.bounds(settings.epsilon)
+        if status != "optimal":
+            warnings.append(f"the QP was solved only to status {status}")
+        if refinement is not None and not refinement.converged:
+            warnings.append(
+                f"the refinement stopped at max_iterations = {settings.max_iterations} before "
+                "converging"
+            )
+        if not fitted.joint_run[1]:
+            warnings.append(
+                f"the joint refinement of thresholds and weights stopped at max_iterations "
+                f"= {settings.max_iterations} before converging")
+        theta, unreached = slopes.hold_unreached(fine[0], theta)
+        if unreached:
+            breaks = ", ".join(f"{self.output_scale * b:g}" for b in unreached)
+            warnings.append(
+                f"no sample reaches beyond the dead-zone breakpoint(s) {breaks} (output units "
+                "relative to the offset): the slopes there copy their inner neighbour's"
+            )
+        at_bound = np.isclose(theta[:-1], lower[:-1], rtol=1e-6) | np.isclose(
+            theta[:-1], upper[:-1], rtol=1e-6)
+        if at_bound.any():
+            names = ", ".join(name for name, bound in zip(slopes.names, at_bound) if bound)
+            warnings.append(
+                f"slope(s) {names} sit at their bound (epsilon = {settings.epsilon:g}, "
+                "normalized): the characteristic is nearly flat or steep there, and the "
+                "compensator's gain reaches 1/epsilon of the nominal"
+            )
 
-        outcome = search_thresholds(
-            qp_rms, starts, settings.play_order, settings.deadzone_order,
-            settings.threshold_evaluations, settings.seed,
-            lambda done, total: report("threshold search", done, total),
-            restarts=_OPTIMIZE_RESTARTS,
+        play_weights, inverse_weights, sigma = slopes.to_weights(theta)
+        # thresholds the user gave and nothing moved are kept exactly, not rescaled with
+        # round-off
+        kept = self.method != "optimize"
+        model_play_thresholds = (np.array(settings.play_thresholds)
+                                 if kept and settings.play_thresholds is not None
+                                 else fitted.play_thresholds * self.input_scale)
+        model_deadzone_thresholds = (np.array(settings.deadzone_thresholds)
+                                     if kept and settings.deadzone_thresholds is not None
+                                     else fitted.deadzone_thresholds * self.output_scale)
+        inverse_so = Superposition(model_deadzone_thresholds, inverse_weights)
+        model = MPIM(
+            play=PrandtlIshlinskii(model_play_thresholds,
+                                   play_weights * self.output_scale / self.input_scale),
+            deadzone=inverse_so.inverse(),
+            offset=self.output_center + self.output_scale * sigma,
+            input_offset=self.input_offset,
         )
-        if not np.isfinite(outcome.start_cost):
-            raise SolverError("the identification QP failed at the start thresholds")
-        # the search ranks by the QP's error; every run's best is refined (the refinement can
-        # reorder them) and the best refined one is kept
-        refined = []
-        for index, (play_start, deadzone_start, _) in enumerate(outcome.candidates):
-            report("refining the best thresholds", index, len(outcome.candidates))
-            refined.append(fit_at(play_start, deadzone_start, lambda stage, done, total: None))
-        report("refining the best thresholds", len(outcome.candidates), len(outcome.candidates))
-        # compared under one loss (each Huber threshold was re-estimated on its own residuals)
-        common = refined[0].loss
-        fitted = min(refined, key=lambda candidate: slope_objective(
-            candidate.slopes, *candidate.fine, common)(candidate.theta, False)[0])
-        search = ThresholdSearch(outcome.evaluations, outcome.start_cost, outcome.cost,
-                                 *fitted.joint_run, candidates=len(outcome.candidates))
-    else:
-        fitted = fit_at(*starts[0], report)
-        search = None
-    slopes, theta, fine = fitted.slopes, fitted.theta, fitted.fine
-    play_thresholds, deadzone_thresholds = fitted.play_thresholds, fitted.deadzone_thresholds
-    status, refinement = fitted.status, fitted.refinement
-    lower, upper = slopes.bounds(settings.epsilon)
-    if status != "optimal":
-        warnings.append(f"the QP was solved only to status {status}")
-    if refinement is not None and not refinement.converged:
-        warnings.append(
-            f"the refinement stopped at max_iterations = {settings.max_iterations} before "
-            "converging"
-        )
-    if not fitted.joint_run[1]:
-        warnings.append(
-            f"the joint refinement of thresholds and weights stopped at max_iterations "
-            f"= {settings.max_iterations} before converging")
-    theta, unreached = slopes.hold_unreached(fine[0], theta)
-    if unreached:
-        breaks = ", ".join(f"{output_scale * b:g}" for b in unreached)
-        warnings.append(
-            f"no sample reaches beyond the dead-zone breakpoint(s) {breaks} (output units "
-            "relative to the offset): the slopes there copy their inner neighbour's"
-        )
-    at_bound = np.isclose(theta[:-1], lower[:-1], rtol=1e-6) | np.isclose(
-        theta[:-1], upper[:-1], rtol=1e-6)
-    if at_bound.any():
-        names = ", ".join(name for name, bound in zip(slopes.names, at_bound) if bound)
-        warnings.append(
-            f"slope(s) {names} sit at their bound (epsilon = {settings.epsilon:g}, normalized): "
-            "the characteristic is nearly flat or steep there, and the compensator's gain reaches "
-            "1/epsilon of the nominal"
+        if not model.is_invertible():
+            raise SolverError("identification produced a non-invertible model")
+        time, displacement, n, warmup = self.time, self.displacement, self.n, self.warmup
+        predicted = model.predict(self.current)
+        glitches = find_glitches(time, displacement, predicted, start=warmup,
+                                 scale_rows=slice(warmup, n, self.fit_stride))
+        return IdentificationResult(
+            model=model,
+            fit=fit_metrics(displacement[warmup:], predicted[warmup:]),
+            predicted=predicted,
+            warmup_samples=warmup,
+            warmup_s=float(time[warmup] - time[0]) if warmup < n else 0.0,
+            solver="CLARABEL",
+            status=status,
+            refinement=refinement,
+            settings=settings,
+            warnings=tuple(warnings),
+            threshold_search=search,
+            glitches=glitches,
         )
 
-    play_weights, inverse_weights, sigma = slopes.to_weights(theta)
-    # thresholds the user gave and nothing moved are kept exactly, not rescaled with round-off
-    kept = method != "optimize"
-    model_play_thresholds = (np.array(settings.play_thresholds)
-                             if kept and settings.play_thresholds is not None
-                             else play_thresholds * input_scale)
-    model_deadzone_thresholds = (np.array(settings.deadzone_thresholds)
-                                 if kept and settings.deadzone_thresholds is not None
-                                 else deadzone_thresholds * output_scale)
-    inverse_so = Superposition(model_deadzone_thresholds, inverse_weights)
-    model = MPIM(
-        play=PrandtlIshlinskii(model_play_thresholds, play_weights * output_scale / input_scale),
-        deadzone=inverse_so.inverse(),
-        offset=output_center + output_scale * sigma,
-        input_offset=input_offset,
+
+def _search_and_refine(problem: _Problem):
+    """Stage 1 under optimize: the threshold search (variable projection on the QP), then
+    stages 2-4 from each run's best, the best refined one kept. Returns (fitted, search)."""
+    settings, report = problem.settings, problem.report
+    outcome = search_thresholds(
+        problem.qp_rms, problem.starts, settings.play_order, settings.deadzone_order,
+        settings.threshold_evaluations, settings.seed,
+        lambda done, total: report("threshold search", done, total),
+        restarts=_OPTIMIZE_RESTARTS,
     )
-    if not model.is_invertible():
-        raise SolverError("identification produced a non-invertible model")
-    predicted = model.predict(current)
-    fit_rows = slice(warmup, n)
-    glitches = find_glitches(time, displacement, predicted, start=warmup,
-                             scale_rows=slice(warmup, n, fit_stride))
-    return IdentificationResult(
-        model=model,
-        fit=fit_metrics(displacement[fit_rows], predicted[fit_rows]),
-        predicted=predicted,
-        warmup_samples=warmup,
-        warmup_s=float(time[warmup] - time[0]) if warmup < n else 0.0,
-        solver="CLARABEL",
-        status=status,
-        refinement=refinement,
-        settings=settings,
-        warnings=tuple(warnings),
-        threshold_search=search,
-        glitches=glitches,
-    )
+    if not np.isfinite(outcome.start_cost):
+        raise SolverError("the identification QP failed at the start thresholds")
+    # the search ranks by the QP's error; every run's best is refined (the refinement can
+    # reorder them) and the best refined one is kept
+    refined = []
+    total = len(outcome.candidates)
+    for index, (play_start, deadzone_start, _) in enumerate(outcome.candidates):
+        report("refining the best thresholds", index, total)
+        refined.append(problem.fit_at(play_start, deadzone_start,
+                                      lambda stage, done, total: None))
+    report("refining the best thresholds", total, total)
+    # compared under one loss (each Huber threshold was re-estimated on its own residuals)
+    common = refined[0].loss
+    fitted = min(refined, key=lambda candidate: slope_objective(
+        candidate.slopes, *candidate.fine, common)(candidate.theta, False)[0])
+    search = ThresholdSearch(outcome.evaluations, outcome.start_cost, outcome.cost,
+                             *fitted.joint_run, candidates=total)
+    return fitted, search
 
 
 #: rounds of re-estimating Huber's threshold from the refined residuals
