@@ -127,7 +127,7 @@ class IdentificationSettings:
     input_offset: Optional[float] = None
     warmup_s: Optional[float] = None
     refine: bool = True
-    refine_starts: int = 4
+    refine_starts: int = 2
     epsilon: float = 1e-3
     max_iterations: int = 200
     max_fit_samples: int = 15_000
