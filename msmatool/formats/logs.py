@@ -447,10 +447,13 @@ def extract_signals(
     n = table.n_rows
     notes = []
 
-    bad_rows = np.zeros(n, dtype=bool)
+    bad_rows = None  # rows with a NaN or infinite value in any chosen column
     for role, index in checked.items():
-        bad = ~np.isfinite(values[role])
-        if bad.any() and (nan == "error" or role == "time"):
+        finite = np.isfinite(values[role])
+        if finite.all():
+            continue
+        bad = ~finite
+        if nan == "error" or role == "time":
             row = int(np.argmax(bad))
             what = "empty or NaN" if np.isnan(values[role][row]) else "infinite"
             hint = "" if role == "time" else " (use --nan drop or --nan interpolate to accept it)"
@@ -458,18 +461,24 @@ def extract_signals(
                 f"{table.source}: {table.where(row)}, column '{table.names[index]}': "
                 f"{what} value{hint}"
             )
-        bad_rows |= bad
+        bad_rows = bad if bad_rows is None else bad_rows | bad
     if time_index is not None:
-        sample_time = values.pop("time") * _time_scale(table, time_index)
+        scale = _time_scale(table, time_index)
+        column = values.pop("time")
+        sample_time = column if scale == 1.0 else column * scale
         time_label = f"column '{table.names[time_index]}'"
     else:
         sample_time = np.arange(n) / rate_hz
         time_label = f"time from --rate {rate_hz:g}"
-    source_rows = np.arange(n)  # table row of every kept sample, for messages
-    if bad_rows.any():
+    kept_rows = None  # table row of every kept sample once rows are dropped, for messages
+
+    def table_row(sample: int) -> int:
+        return sample if kept_rows is None else int(kept_rows[sample])
+
+    if bad_rows is not None:
         count = int(bad_rows.sum())
         if nan == "drop":
-            source_rows = source_rows[~bad_rows]
+            kept_rows = np.nonzero(~bad_rows)[0]
             sample_time = sample_time[~bad_rows]
             values = {role: v[~bad_rows] for role, v in values.items()}
             notes.append(f"dropped {count} rows with NaN or infinite values")
@@ -492,7 +501,7 @@ def extract_signals(
     if smallest <= 0:
         sample = int(np.argmax(steps <= 0)) + 1
         raise DataError(
-            f"{table.source}: {table.where(int(source_rows[sample]))}, {time_label}: time "
+            f"{table.source}: {table.where(table_row(sample))}, {time_label}: time "
             f"does not increase ({sample_time[sample - 1]:g} s, then {sample_time[sample]:g} s)"
         )
     mean_step = float(sample_time[-1] - sample_time[0]) / steps.size
@@ -503,9 +512,9 @@ def extract_signals(
     if deviation is not None and deviation.any():
         sample = int(np.argmax(deviation)) + 1
         if not resample:
-            after_drop = " after dropping rows" if source_rows.size < n else ""
+            after_drop = " after dropping rows" if kept_rows is not None else ""
             raise DataError(
-                f"{table.source}: {table.where(int(source_rows[sample]))}, {time_label}: "
+                f"{table.source}: {table.where(table_row(sample))}, {time_label}: "
                 f"non-uniform sampling{after_drop} (step {steps[sample - 1]:g} s, median "
                 f"{median:g} s); use --resample to interpolate onto a uniform grid"
             )
