@@ -482,9 +482,7 @@ def identify(
         if validation is not None:
             typer.echo(_metrics_lines(
                 f"validated on {_validation_name(validation)}", fit["validation"],
-                [("mean error", f"{validation.mean_error:+.4g} {units['output']} (nrmse "
-                                f"{validation.nrmse_without_mean_error_percent:.3f} % without "
-                                "it: an offset between runs is not hysteresis)")]), err=True)
+                [_mean_error_row(validation, units["output"])]), err=True)
         if output_file is None:
             typer.echo("model not saved: give -o FILE to write it", err=True)
     if as_json:
@@ -535,21 +533,30 @@ def predict(
 ):
     """Predict the displacement of a log with a model: CSV time,input,measured,predicted,error."""
     from msmatool.formats.tables import csv_text
-    from msmatool.hysteresis.evaluate import evaluate_model
+    from msmatool.hysteresis.identify import find_glitches
+    from msmatool.hysteresis.validation import validate_log
 
     _one_stdout_user(as_json, output_file)
     _check_output_folder(output_file)
     document, signals = _model_and_log(model_file, log, input_column, output_column, time_column,
                                        rate, nan, resample, quiet)
-    evaluation = evaluate_model(
-        document.model, signals.time, signals.values["input"], signals.values["output"],
-        warmup_s=_seconds_or_auto(warmup),
-    )
+    # the evaluation of identify --validate, on any log
+    evaluation = validate_log(document.model, signals.time, signals.values["input"],
+                              signals.values["output"], signals.source,
+                              warmup_s=_seconds_or_auto(warmup))
     if evaluation.warning:
         _warn([evaluation.warning], quiet)
+    glitches = find_glitches(signals.time, signals.values["output"], evaluation.predicted,
+                             start=evaluation.start_sample)
+    glitch_message = glitches.message(document.units.get("output", ""))
+    if glitch_message:
+        _warn([glitch_message], quiet)
     if as_json:
-        _emit(_json({"warmup_s": evaluation.warmup_s, "metrics": evaluation.fit.to_dict()},
-                         indent=2) + "\n", None)
+        _emit(_json({"warmup_s": evaluation.start_s, "metrics": evaluation.fit.to_dict(),
+                     "mean_error": evaluation.mean_error,
+                     "nrmse_without_mean_error_percent":
+                         evaluation.nrmse_without_mean_error_percent,
+                     "glitches": glitches.to_dict()}, indent=2) + "\n", None)
     if output_file is not None or not as_json:
         _emit(csv_text({
             "time": signals.time,
@@ -560,8 +567,15 @@ def predict(
         }), output_file if output_file is not None else None)
     if not quiet:
         typer.echo(_metrics_lines(
-            f"{signals.source} with {model_file} (warm-up {evaluation.warmup_s:g} s)",
-            evaluation.fit.to_dict()), err=True)
+            f"{signals.source} with {model_file} (warm-up {evaluation.start_s:g} s)",
+            evaluation.fit.to_dict(), [_mean_error_row(evaluation, document.units["output"])]),
+            err=True)
+
+
+def _mean_error_row(validation, output_unit: str) -> tuple:
+    return ("mean error", f"{validation.mean_error:+.4g} {output_unit} (nrmse "
+                          f"{validation.nrmse_without_mean_error_percent:.3f} % without it: an "
+                          "offset between runs is not hysteresis)")
 
 
 def _number_or_auto(text: Optional[str], option: str, minimum: Optional[float] = None):

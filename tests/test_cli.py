@@ -502,10 +502,13 @@ class TestPredict:
         result = invoke("predict", model["path"], small_log, "--json")
         assert_ok(result)
         summary = json.loads(result.stdout)
-        assert set(summary) == {"warmup_s", "metrics"}
+        assert set(summary) == {"warmup_s", "metrics", "mean_error",
+                                "nrmse_without_mean_error_percent", "glitches"}
         assert {"samples", "max_error_percent_of_peak", "max_error_percent_of_range",
                 "rms_error", "nrmse_percent", "fit_percent"} <= set(summary["metrics"])
         assert summary["metrics"]["samples"] <= 3000
+        assert summary["nrmse_without_mean_error_percent"] <= summary["metrics"]["nrmse_percent"]
+        assert summary["glitches"]["count"] == 0
         assert PREDICT_HEADER not in result.stdout
 
     def test_output_file(self, model, small_log, out):
@@ -521,7 +524,7 @@ class TestPredict:
     def test_json_and_output_file(self, model, small_log, out):
         result = invoke("predict", model["path"], small_log, "--json", "-o", out / "out.csv")
         assert_ok(result)
-        assert set(json.loads(result.stdout)) == {"warmup_s", "metrics"}
+        assert {"warmup_s", "metrics"} <= set(json.loads(result.stdout))
         assert (out / "out.csv").read_text().splitlines()[0] == PREDICT_HEADER
 
     def test_json_with_csv_on_stdout_is_a_usage_error(self, model, small_log):

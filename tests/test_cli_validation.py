@@ -602,6 +602,15 @@ class TestLoss:
         for g in glitches["samples"]:
             assert g["residual"] > glitches["threshold"]
 
+    def test_predict_names_the_glitches_of_any_log(self, huber, glitch_log):
+        result = invoke("predict", huber["path"], glitch_log, "--json")
+        assert_ok(result)
+        glitches = json.loads(result.stdout)["glitches"]
+        assert glitches["count"] == 5
+        assert [entry["sample"] for entry in glitches["samples"]] == list(GLITCH_ROWS)
+        warnings = [line for line in stderr_lines(result) if "robust scales" in line]
+        assert len(warnings) == 1 and warnings[0].startswith("Warning: 5 sample(s) lie beyond")
+
     def test_clean_log_has_no_glitches(self, split):
         fit = split["document"]["fit"]
         assert fit["loss"] == "l2"

@@ -47,6 +47,8 @@ class Validation:
         The model's prediction of the whole log (output units).
     warning : str or None
         From the automatic warm-up of a second log (its widest play never forgets).
+    start_sample : int
+        Index of the first sample compared.
     """
 
     kind: str
@@ -58,6 +60,7 @@ class Validation:
     split: Optional[float] = None
     predicted: np.ndarray = None
     warning: Optional[str] = None
+    start_sample: int = 0
 
     def to_dict(self) -> dict:
         """The model file's ``fit.validation`` block: the fit block's metrics and where they
@@ -114,7 +117,7 @@ def validate_split(model: MPIM, time, current, displacement, cut: int, source: s
                       fit=fit_metrics(displacement[cut:], predicted[cut:]),
                       start_s=float(time[cut] - time[0]), mean_error=mean_error,
                       nrmse_without_mean_error_percent=without_mean,
-                      split=float(fraction), predicted=predicted)
+                      split=float(fraction), predicted=predicted, start_sample=cut)
 
 
 def validate_log(model: MPIM, time, current, displacement, source: str,
@@ -131,7 +134,8 @@ def validate_log(model: MPIM, time, current, displacement, source: str,
     return Validation(kind="log", source=source, fit=evaluation.fit,
                       start_s=evaluation.warmup_s, mean_error=mean_error,
                       nrmse_without_mean_error_percent=without_mean,
-                      predicted=evaluation.predicted, warning=evaluation.warning)
+                      predicted=evaluation.predicted, warning=evaluation.warning,
+                      start_sample=evaluation.warmup_samples)
 
 
 @dataclass(frozen=True)
