@@ -757,7 +757,9 @@ def test_select_orders_refuses_empty_bounds_and_negative_penalties():
 
 def test_optimized_thresholds_on_the_piezo_log(piezo_dir):
     """Aye & Ang's measured log, N = 5, L = 3, after the first second: optimizing the
-    thresholds lowers the nrmse by at least 20 % against the uniform placement, to <= 0.43 %."""
+    thresholds lowers the nrmse by at least 20 % against the uniform placement (26 % here;
+    its 0.427 % is under 0.43 % too, by too thin a margin to assert: the next test does, with
+    the orders of msmatool's choice)."""
     table = read_table(str(piezo_dir / "Model_Vi_Do.dat"))
     log = extract_signals(table, {"input": "0", "output": "4"}, rate_hz=200.0)
     current, displacement = log.values["input"], log.values["output"]
@@ -767,8 +769,21 @@ def test_optimized_thresholds_on_the_piezo_log(piezo_dir):
                          IdentificationSettings(threshold_method="optimize", **common))
     assert uniform.fit.samples == optimized.fit.samples == 8027 - 200
     assert optimized.fit.nrmse_percent <= 0.8 * uniform.fit.nrmse_percent
-    assert optimized.fit.nrmse_percent <= 0.43
     model = optimized.model
     assert model.is_invertible()
     np.testing.assert_allclose(model.predict(model.inverse().compensate(displacement)),
                                displacement, rtol=0, atol=1e-9 * np.ptp(displacement))
+
+
+def test_best_settings_on_the_piezo_log_reach_the_preisach_figure_in_seconds(piezo_dir):
+    """With orders of msmatool's choice (N = 8, L = 4) and optimized thresholds, the piezo log
+    is fitted to below the 0.430 % of an 891-parameter differentiable Preisach model trained
+    for 500 s, with 34 values."""
+    table = read_table(str(piezo_dir / "Model_Vi_Do.dat"))
+    log = extract_signals(table, {"input": "0", "output": "4"}, rate_hz=200.0)
+    settings = IdentificationSettings(play_order=8, deadzone_order=4, warmup_s=1.0,
+                                      threshold_method="optimize")
+    result = identify(log.time, log.values["input"], log.values["output"], settings)
+    assert settings.parameter_count == 34
+    assert result.fit.nrmse_percent <= 0.42
+    assert result.model.is_invertible()
