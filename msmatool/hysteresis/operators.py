@@ -42,13 +42,21 @@ def superposition_at(v, thresholds, weights):
     return acc
 
 
-@njit(cache=True)
-def _play_bank_kernel(signal, thresholds, initial_state, out):
+@njit(cache=True, nogil=True)
+def _play_bank_kernel(signal, thresholds, initial_state, start, stride, out):
+    """Run the plays over every sample; keep their outputs at samples start, start + stride,
+    ... (row by row in ``out``); return the final state."""
     state = initial_state.copy()
+    row = 0
+    next_kept = start
     for k in range(signal.shape[0]):
         for j in range(thresholds.shape[0]):
             state[j] = play_update(state[j], signal[k], thresholds[j])
-            out[k, j] = state[j]
+        if k == next_kept:
+            for j in range(thresholds.shape[0]):
+                out[row, j] = state[j]
+            row += 1
+            next_kept += stride
     return state
 
 
@@ -94,23 +102,15 @@ def play_bank(signal, thresholds, initial_state=None):
     """
     signal, thresholds, initial_state = _check_bank_args(signal, thresholds, initial_state)
     out = np.empty((signal.size, thresholds.size))
-    final_state = _play_bank_kernel(signal, thresholds, initial_state, out)
+    final_state = _play_bank_kernel(signal, thresholds, initial_state, 0, 1, out)
     return out, final_state
 
 
-@njit(cache=True, nogil=True)
-def _play_rows_kernel(signal, thresholds, start, stride, out):
-    state = np.zeros(thresholds.shape[0])
-    row = 0
-    next_kept = start
-    for k in range(signal.shape[0]):
-        for j in range(thresholds.shape[0]):
-            state[j] = play_update(state[j], signal[k], thresholds[j])
-        if k == next_kept:
-            for j in range(thresholds.shape[0]):
-                out[row, j] = state[j]
-            row += 1
-            next_kept += stride
+def _row_range(rows, n):
+    start, stop, stride = (rows or slice(None)).indices(n)
+    if stop != n or stride < 1:
+        raise ValueError(f"rows must run to the end of the signal with a positive step, got {rows}")
+    return start, stride, len(range(start, stop, stride))
 
 
 def play_bank_rows(signal, thresholds, rows: slice):
@@ -128,10 +128,10 @@ def play_bank_rows(signal, thresholds, rows: slice):
     -------
     (len(range(n_samples)[rows]), n_plays) array
     """
-    signal, thresholds, _ = _check_bank_args(signal, thresholds, None)
+    signal, thresholds, zero = _check_bank_args(signal, thresholds, None)
     start, stride, count = _row_range(rows, signal.size)
     out = np.empty((count, thresholds.size))
-    _play_rows_kernel(signal, thresholds, start, stride, out)
+    _play_bank_kernel(signal, thresholds, zero, start, stride, out)
     return out
 
 
@@ -168,13 +168,6 @@ def _play_sensitivity_kernel(signal, thresholds, start, stride, out, derivative)
                 derivative[row, j] = slope[j]
             row += 1
             next_kept += stride
-
-
-def _row_range(rows, n):
-    start, stop, stride = (rows or slice(None)).indices(n)
-    if stop != n or stride < 1:
-        raise ValueError(f"rows must run to the end of the signal with a positive step, got {rows}")
-    return start, stride, len(range(start, stop, stride))
 
 
 def play_bank_sensitivity(signal, thresholds, rows: slice = None):
