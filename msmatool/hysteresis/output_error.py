@@ -24,6 +24,7 @@ from numba import njit
 from scipy.optimize import lsq_linear
 
 from msmatool.hysteresis.operators import play_bank_sensitivity
+from msmatool.hysteresis.thresholds import threshold_increments, thresholds_from_increments
 
 #: the refinement stops when an accepted step lowers the cost by less than this fraction
 RELATIVE_COST_TOLERANCE = 1e-9
@@ -294,20 +295,13 @@ class JointLayout:
 
     def pack(self, theta, play_thresholds, deadzone_thresholds):
         """Joint vector from slopes theta and ordered thresholds (r_0 = 0, d'_0 = 0)."""
-        L = self.order
-        d = np.asarray(deadzone_thresholds, dtype=np.float64)
         return np.concatenate([
-            theta, np.diff(play_thresholds), np.diff(d[L:]), -np.diff(d[: L + 1][::-1]),
-        ])
+            theta, threshold_increments(play_thresholds, deadzone_thresholds, self.order)])
 
     def unpack(self, joint):
         """(theta, play thresholds, dead-zone thresholds) from a joint vector."""
-        N, L = self.play_order, self.order
-        increments = joint[self.slope_size :]
-        play_thresholds = np.concatenate([[0.0], np.cumsum(increments[:N])])
-        upper = np.cumsum(increments[N : N + L])
-        lower = -np.cumsum(increments[N + L :])
-        deadzone_thresholds = np.concatenate([lower[::-1], [0.0], upper])
+        play_thresholds, deadzone_thresholds = thresholds_from_increments(
+            joint[self.slope_size :], self.play_order, self.order)
         return joint[: self.slope_size].copy(), play_thresholds, deadzone_thresholds
 
     def bounds(self, epsilon, minimum_gap):

@@ -106,24 +106,33 @@ def _spread(thresholds, upper):
     return out
 
 
-def log_increments(play_thresholds, deadzone_thresholds, deadzone_order):
-    """The outer search's coordinates: logs of the positive threshold increments (r, then
-    d'_+ outwards, then d'_- outwards)."""
+def threshold_increments(play_thresholds, deadzone_thresholds, deadzone_order):
+    """The positive increments of ordered thresholds (r_0 = 0, d'_0 = 0): r_j - r_{j-1}, then
+    d'_l - d'_{l-1} outwards on the upper side, then d'_{-l+1} - d'_{-l} outwards on the
+    lower side. A box on them keeps both orderings."""
     L = deadzone_order
     d = np.asarray(deadzone_thresholds, dtype=np.float64)
-    return np.log(np.concatenate([
-        np.diff(play_thresholds), np.diff(d[L:]), -np.diff(d[: L + 1][::-1])
-    ]))
+    return np.concatenate([np.diff(play_thresholds), np.diff(d[L:]), -np.diff(d[: L + 1][::-1])])
 
 
-def from_log_increments(z, play_order, deadzone_order):
-    """(play thresholds, dead-zone thresholds) from :func:`log_increments` coordinates."""
+def thresholds_from_increments(increments, play_order, deadzone_order):
+    """(play thresholds, dead-zone thresholds) from :func:`threshold_increments`."""
     N, L = play_order, deadzone_order
-    increments = np.exp(np.clip(z, -30.0, 3.0))
     play = np.concatenate([[0.0], np.cumsum(increments[:N])])
     upper = np.cumsum(increments[N : N + L])
     lower = -np.cumsum(increments[N + L :])
     return play, np.concatenate([lower[::-1], [0.0], upper])
+
+
+def log_increments(play_thresholds, deadzone_thresholds, deadzone_order):
+    """The outer search's coordinates: logs of the :func:`threshold_increments`."""
+    return np.log(threshold_increments(play_thresholds, deadzone_thresholds, deadzone_order))
+
+
+def from_log_increments(z, play_order, deadzone_order):
+    """(play thresholds, dead-zone thresholds) from :func:`log_increments` coordinates."""
+    return thresholds_from_increments(np.exp(np.clip(z, -30.0, 3.0)), play_order,
+                                      deadzone_order)
 
 
 @dataclass(frozen=True)
