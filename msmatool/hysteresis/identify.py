@@ -666,28 +666,28 @@ class _Problem:
         sample = forgetting_sample(self.normalized_input, play_thresholds)
         return sample is not None and sample <= self.warmup
 
-    def weights_by_qp(self, play_thresholds, deadzone_thresholds, stage, passes):
+    def weights_by_qp(self, play_thresholds, deadzone_thresholds, passes, stage_report=None):
         """Stage 2 at these thresholds: the linear-in-the-parameters QP, sigma re-centred from
-        its constant term. Returns (layout, theta, status, plays on the fine rows)."""
-        settings, report, target = self.settings, self.report, self.coarse_target
+        its constant term. Returns (layout, theta, status, plays on the fine rows, plays on
+        the coarse rows)."""
+        settings, target = self.settings, self.coarse_target
+        report = stage_report or (lambda stage, done, total: None)
         plays = play_bank_rows(self.normalized_input, play_thresholds, self.fine_rows)
-        qp_plays = plays[::self.coarse_stride]
+        coarse_plays = np.ascontiguousarray(plays[::self.coarse_stride])
         ones = np.ones((target.size, 1))
         sigma = 0.0
         for recentring in range(passes):
-            if stage:
-                report(stage, recentring, passes)
+            report("QP", recentring, passes)
             features = deadzone_features(target - sigma, deadzone_thresholds)
-            regressors = np.hstack([qp_plays, -features, -ones])
+            regressors = np.hstack([coarse_plays, -features, -ones])
             gram = regressors.T @ regressors / target.size
             play_weights, inverse_weights, constant, status = self.qp.solve(gram)
             sigma -= constant
-        if stage:
-            report(stage, passes, passes)
+        report("QP", passes, passes)
         layout = SlopeLayout(settings.play_order, settings.deadzone_order, deadzone_thresholds)
         theta = np.clip(layout.from_lip(play_weights, inverse_weights, sigma),
                         *layout.bounds(settings.epsilon))
-        return layout, theta, status, plays
+        return layout, theta, status, plays, coarse_plays
 
     def qp_rms(self, play_thresholds, deadzone_thresholds) -> float:
         """The threshold search's cost: the QP model's output-error rms on the coarse rows
@@ -695,25 +695,24 @@ class _Problem:
         if not self.admissible(play_thresholds):
             return np.inf
         try:
-            layout, theta, status, plays = self.weights_by_qp(
-                play_thresholds, deadzone_thresholds, None, _QP_RECENTRING_PASSES)
+            layout, theta, status, _, coarse_plays = self.weights_by_qp(
+                play_thresholds, deadzone_thresholds, _QP_RECENTRING_PASSES)
         except SolverError:
             return np.inf  # this candidate is rejected; the search goes on
         if status != "optimal":
             return np.inf  # nor is a candidate whose QP was solved only inaccurately
-        residuals, _ = layout.residuals(np.ascontiguousarray(plays[::self.coarse_stride]),
-                                        self.coarse_target, theta, want_jacobian=False)
+        residuals, _ = layout.residuals(coarse_plays, self.coarse_target, theta,
+                                        want_jacobian=False)
         return float(np.sqrt(np.mean(residuals**2)))
 
     def fit_at(self, play_thresholds, deadzone_thresholds, stage_report) -> "_Fitted":
         """Stages 2-4 from these thresholds: QP, refinement, and under optimize the joint
         refinement of thresholds and slopes."""
         settings = self.settings
-        slopes, theta, status, fine_plays = self.weights_by_qp(
-            play_thresholds, deadzone_thresholds, "QP" if stage_report is self.report else None,
-            self.qp_passes)
+        slopes, theta, status, fine_plays, coarse_plays = self.weights_by_qp(
+            play_thresholds, deadzone_thresholds, self.qp_passes, stage_report)
         lower, upper = slopes.bounds(settings.epsilon)
-        coarse = (np.ascontiguousarray(fine_plays[::self.coarse_stride]), self.coarse_target)
+        coarse = (coarse_plays, self.coarse_target)
         fine = (fine_plays, self.fine_target)
         theta, _ = slopes.hold_unreached(coarse[0], theta)
         if settings.loss == "huber":
