@@ -11,11 +11,10 @@ import numpy as np
 
 from msmatool.errors import ConfigError, DataError, TooFewSamplesError
 from msmatool.hysteresis.evaluate import evaluate_model
+from msmatool.hysteresis.identify import ProgressCallback, identify
 from msmatool.hysteresis.metrics import FitMetrics, fit_metrics
 from msmatool.hysteresis.mpim import MPIM
 
-#: progress(stage, completed, total), as in :mod:`msmatool.hysteresis.identify`
-ProgressCallback = Callable[[str, int, int], None]
 
 #: the split used by ``--orders auto`` when no validation data is given
 DEFAULT_ORDERS_SPLIT = 0.7
@@ -228,8 +227,6 @@ def select_orders(fit_log, validate: Callable, settings, play_orders, deadzone_o
     ConfigError
         No candidate, or a negative penalty.
     """
-    from msmatool.hysteresis.identify import identify
-
     pairs = [(int(N), int(L)) for N in play_orders for L in deadzone_orders]
     if not pairs:
         raise ConfigError("the order bounds leave no candidate (N, L) to try")
