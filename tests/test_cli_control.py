@@ -451,16 +451,10 @@ def bad_files(workdir, model, steps_run):
 
 BAD_INPUTS = [
     # id, arguments ({model}, {run}, {bad} are filled in), what the one error line says
-    ("unknown-scenario", ["simulate", "-m", "{model}", "--scenario", "ramps"],
-     "Error: unknown scenario 'ramps' (choose from steps, sines)"),
     ("wrong-schema", ["simulate", "-m", "{bad}/schema.json"],
      "unsupported schema 'msmatool.mpim/2'"),
     ("one-sample-reference", ["simulate", "-m", "{model}", "--reference", "{bad}/one_sample.csv"],
      "at least two samples"),
-    ("dt-zero", ["simulate", "-m", "{model}", "--dt", "0"],
-     "Error: controller dt_s must be > 0, got 0.0"),
-    ("dt-negative", ["simulate", "-m", "{model}", "--dt", "-1"],
-     "Error: controller dt_s must be > 0, got -1.0"),
     ("alpha-zero", ["simulate", "-m", "{model}", "-c", "{bad}/alpha0.toml"],
      "Error: controller alpha_per_s must be > 0, got 0"),
     ("lambda-min-negative", ["simulate", "-m", "{model}", "-c", "{bad}/lambda_min.toml"],
@@ -477,10 +471,37 @@ BAD_INPUTS = [
      "unsupported schema 'msmatool.mpim/2'"),
     ("replay-alpha-zero", ["replay", "{run}", "-m", "{model}", "-c", "{bad}/alpha0.toml"],
      "Error: controller alpha_per_s must be > 0, got 0"),
-    ("record-every-zero", ["simulate", "-m", "{model}", "--record-every", "0"],
-     "record_every must be an integer >= 1"),
     ("missing-model", ["simulate", "-m", "{bad}/nope.json"], "no such model file"),
 ]
+
+
+# a refused option value is a usage error (exit 2) naming the option; the same value from a
+# -c file is a data error (above)
+BAD_OPTION_VALUES = [
+    ("unknown-scenario", ["simulate", "-m", "{model}", "--scenario", "ramps"], "--scenario",
+     "unknown scenario 'ramps' (choose from steps, sines)"),
+    ("dt-zero", ["simulate", "-m", "{model}", "--dt", "0"], "--dt",
+     "controller dt_s must be > 0, got 0.0"),
+    ("dt-negative", ["simulate", "-m", "{model}", "--dt", "-1"], "--dt",
+     "controller dt_s must be > 0, got -1.0"),
+    ("record-every-zero", ["simulate", "-m", "{model}", "--record-every", "0"],
+     "--record-every", "record_every must be an integer >= 1"),
+    ("gain-nan", ["simulate", "-m", "{model}", "--gain", "alpha_per_s=nan"], "--gain",
+     "controller alpha_per_s must be a finite number"),
+    ("replay-gain-zero", ["replay", "{run}", "-m", "{model}", "--gain", "alpha_per_s=0"],
+     "--gain", "controller alpha_per_s must be > 0"),
+]
+
+
+@pytest.mark.parametrize("arguments, option, message", [case[1:] for case in BAD_OPTION_VALUES],
+                         ids=[case[0] for case in BAD_OPTION_VALUES])
+def test_bad_option_value_is_a_usage_error(arguments, option, message, model, steps_run,
+                                           bad_files, out):
+    (out / "kept.csv").write_bytes(SENTINEL)
+    args = _fill(arguments, model, steps_run, bad_files)
+    result = invoke(*args, "-o", out / "kept.csv")
+    assert_usage_error(result, option, message)
+    assert listing(out) == {"kept.csv": SENTINEL}
 
 
 def _fill(arguments, model, steps_run, bad_files):
@@ -531,8 +552,10 @@ def test_negative_seed(flags, model, steps_run, bad_files, out):
     args = _fill(["simulate", "-m", "{model}", "--duration", "0.5", *flags], model, steps_run,
                  bad_files)
     result = invoke(*args, "-o", out / "run.csv")
-    line = assert_data_error(result)
-    assert "seed" in line
+    if flags[0] == "--seed":  # an option's value: a usage error
+        assert_usage_error(result, "--seed", "the seed must be an integer >= 0, got -1")
+    else:  # the configuration file's: a data error
+        assert "seed" in assert_data_error(result)
     assert listing(out) == {}
 
 

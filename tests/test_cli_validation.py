@@ -344,7 +344,7 @@ class TestSplit:
         target = out / "m.json"
         target.write_text("previous\n")
         result = invoke("identify", fit_log, "--split", value, "-o", target)
-        assert_data_error(result, f"--split must be a fraction in (0, 1), got {value}")
+        assert_usage_error(result, "--split", f"must be a fraction in (0, 1), got {value}")
         assert listing(out) == {"m.json": b"previous\n"}
 
     def test_with_validate_is_a_usage_error(self, fit_log, val_log, out):

@@ -21,7 +21,6 @@ from msmatool.errors import DataError, MsmaError
 from msmatool.formats.logs import Signals, Table, extract_signals, read_table
 
 ROLES = {"input": "current", "output": "displacement"}
-NAN_HINT = " (use --nan drop or --nan interpolate to accept it)"
 
 
 def write(folder, name, content) -> str:
@@ -33,6 +32,11 @@ def write(folder, name, content) -> str:
 
 def message(excinfo) -> str:
     return str(excinfo.value)
+
+
+def remedy(excinfo):
+    """The setting the error names as the fix (the CLI appends the hint of its option)."""
+    return excinfo.value.remedy
 
 
 def uniform_csv(n=10, step=0.1, bad=None, header="time,current,displacement"):
@@ -435,18 +439,16 @@ class TestNan:
         table = self.table(tmp_path, uniform_csv(bad={3: (1, cell)}))
         with pytest.raises(DataError) as excinfo:
             extract_signals(table, ROLES)
-        assert message(excinfo) == (
-            f"{table.source}: line 5, column 'current': empty or NaN value{NAN_HINT}"
-        )
+        assert message(excinfo) == f"{table.source}: line 5, column 'current': empty or NaN value"
+        assert remedy(excinfo) == "nan_policy"
 
     def test_error_line_counts_comments_and_blank_lines(self, tmp_path):
         text = "# c\n\ntime,current,displacement\n0,0,1\n\n0.1,nan,2\n0.2,1.0,3\n"
         table = self.table(tmp_path, text)
         with pytest.raises(DataError) as excinfo:
             extract_signals(table, ROLES)
-        assert message(excinfo) == (
-            f"{table.source}: line 6, column 'current': empty or NaN value{NAN_HINT}"
-        )
+        assert message(excinfo) == f"{table.source}: line 6, column 'current': empty or NaN value"
+        assert remedy(excinfo) == "nan_policy"
 
     def test_nan_in_an_unused_column_is_ignored(self, tmp_path):
         text = "time,current,displacement,temperature\n0,0,1,nan\n0.1,1,2,20\n0.2,2,3,nan\n"
@@ -487,8 +489,9 @@ class TestNan:
             extract_signals(table, ROLES, nan="drop")
         assert message(excinfo) == (
             f"{table.source}: line 7, column 'time': non-uniform sampling after dropping rows "
-            "(step 0.2 s, median 0.1 s); use --resample to interpolate onto a uniform grid"
+            "(step 0.2 s, median 0.1 s)"
         )
+        assert remedy(excinfo) == "resample"
 
     def test_drop_with_rate_keeps_uniform_sampling(self, tmp_path):
         text = "".join(f"{'nan' if k == 4 else k} {k}\n" for k in range(10))
@@ -501,6 +504,19 @@ class TestNan:
         else:
             steps = np.diff(signals.time)
             np.testing.assert_allclose(steps, steps[0], rtol=1e-9)
+
+    def test_drop_with_rate_names_the_rate_made_time(self, tmp_path):
+        # rows 0..9 on lines 1..10; row 4 (line 5) is dropped, so the rate-made time jumps
+        # from 0.3 s (line 4) to 0.5 s (line 6)
+        text = "".join(f"{'nan' if k == 4 else k} {k}\n" for k in range(10))
+        table = read_table(write(tmp_path, "run.dat", text))
+        with pytest.raises(DataError) as excinfo:
+            extract_signals(table, {"input": "0", "output": "1"}, rate_hz=10.0, nan="drop")
+        assert message(excinfo) == (
+            f"{table.source}: line 6, time from the sampling rate 10 Hz: non-uniform sampling "
+            "after dropping rows (step 0.2 s, median 0.1 s)"
+        )
+        assert remedy(excinfo) == "resample"
 
     def test_interpolate(self, tmp_path):
         table = self.table(tmp_path, uniform_csv(bad={4: (1, "nan"), 6: (2, "")}))
@@ -528,6 +544,7 @@ class TestNan:
         with pytest.raises(DataError) as excinfo:
             extract_signals(table, ROLES, nan=policy)
         assert message(excinfo) == f"{table.source}: line 4, column 'time': empty or NaN value"
+        assert remedy(excinfo) is None
 
     def test_unknown_policy(self, tmp_path):
         table = self.table(tmp_path, uniform_csv())
@@ -542,9 +559,8 @@ class TestInf:
         table = read_table(write(tmp_path, "log.csv", uniform_csv(bad={1: (2, cell)})))
         with pytest.raises(DataError) as excinfo:
             extract_signals(table, ROLES)
-        assert message(excinfo) == (
-            f"{table.source}: line 3, column 'displacement': infinite value{NAN_HINT}"
-        )
+        assert message(excinfo) == f"{table.source}: line 3, column 'displacement': infinite value"
+        assert remedy(excinfo) == "nan_policy"
 
     def test_interpolated_on_request(self, tmp_path):
         table = read_table(write(tmp_path, "log.csv", uniform_csv(bad={1: (2, "inf")})))
@@ -556,6 +572,7 @@ class TestInf:
         with pytest.raises(DataError) as excinfo:
             extract_signals(table, ROLES, nan="drop")
         assert message(excinfo) == f"{table.source}: line 5, column 'time': infinite value"
+        assert remedy(excinfo) is None
 
 
 class TestTime:
@@ -587,8 +604,9 @@ class TestTime:
             extract_signals(table, ROLES)
         assert message(excinfo) == (
             f"{table.source}: line 5, column 'time': non-uniform sampling (step 0.15 s, "
-            "median 0.1 s); use --resample to interpolate onto a uniform grid"
+            "median 0.1 s)"
         )
+        assert remedy(excinfo) == "resample"
 
     def test_non_uniform_resampled(self, tmp_path):
         times = np.array([0, 0.1, 0.2, 0.35, 0.4, 0.5, 0.6])
@@ -674,20 +692,16 @@ class TestColumns:
         table = read_table(write(tmp_path, "run.dat", self.DAT))
         with pytest.raises(DataError) as excinfo:
             extract_signals(table, {"input": "1", "output": "2"})
-        assert message(excinfo) == (
-            f"{table.source}: no 'time' column; name one with --time or give the sampling "
-            "rate with --rate HZ"
-        )
+        assert message(excinfo) == f"{table.source}: no 'time' column"
+        assert remedy(excinfo) == "time_source"
 
     def test_no_time_column_and_no_rate_with_header(self, tmp_path):
         text = "current,displacement\n0,1\n1,2\n"
         table = read_table(write(tmp_path, "log.csv", text))
         with pytest.raises(DataError) as excinfo:
             extract_signals(table, ROLES)
-        assert message(excinfo) == (
-            f"{table.source}: no 'time' column; name one with --time or give the sampling "
-            "rate with --rate HZ"
-        )
+        assert message(excinfo) == f"{table.source}: no 'time' column"
+        assert remedy(excinfo) == "time_source"
 
     def test_rate_overrides_an_unnamed_time_column(self, tmp_path):
         table = read_table(write(tmp_path, "log.csv", self.TEXT))
@@ -699,8 +713,9 @@ class TestColumns:
         with pytest.raises(DataError) as excinfo:
             extract_signals(table, ROLES, time="time", rate_hz=10)
         assert message(excinfo) == (
-            f"{table.source}: give either a time column or --rate, not both"
+            f"{table.source}: both a time column and a sampling rate were given"
         )
+        assert remedy(excinfo) is None
 
     @pytest.mark.parametrize("rate, shown", [(0.0, "0"), (-5.0, "-5"), (float("nan"), "nan")])
     def test_bad_rate(self, tmp_path, rate, shown):

@@ -415,124 +415,40 @@ def extract_signals(
     Raises
     ------
     DataError
+        With ``remedy`` ``"nan_policy"`` for a NaN or infinite cell in a signal column,
+        ``"resample"`` for non-uniform sampling and ``"time_source"`` when the table has no
+        time column and no rate is given.
     """
     if nan not in NAN_POLICIES:
         raise DataError(f"unknown NaN policy '{nan}' (choose from {', '.join(NAN_POLICIES)})")
     if rate_hz is not None and not (np.isfinite(rate_hz) and rate_hz > 0):
         raise DataError(f"the sampling rate must be > 0 Hz, got {rate_hz:g}")
-    chosen = {role: table.find(selector, role) for role, selector in selectors.items()}
-    time_index = None
-    if time is not None:
-        time_index = table.find(time, "time")
-        if rate_hz is not None:
-            raise DataError(f"{table.source}: give either a time column or --rate, not both")
-    elif rate_hz is None and "time" in [name.lower() for name in table.names]:
-        time_index = [name.lower() for name in table.names].index("time")
-    if time_index is None and rate_hz is None:
-        raise DataError(
-            f"{table.source}: no 'time' column; name one with --time or give the sampling rate "
-            "with --rate HZ"
-        )
-    for role, index in chosen.items():
-        if index == time_index:
-            raise DataError(
-                f"{table.source}: column '{table.names[index]}' cannot be both the time and the {role}"
-            )
-
+    chosen, time_index = _choose_columns(table, selectors, time, rate_hz)
     checked = dict(chosen)
     if time_index is not None:
         checked["time"] = time_index
     # the table's own arrays (read-only use below; the interpolation copies before it writes)
     values = {role: table.columns[index] for role, index in checked.items()}
-    n = table.n_rows
-    notes = []
-
-    bad_rows = None  # rows with a NaN or infinite value in any chosen column
-    for role, index in checked.items():
-        finite = np.isfinite(values[role])
-        if finite.all():
-            continue
-        bad = ~finite
-        if nan == "error" or role == "time":
-            row = int(np.argmax(bad))
-            what = "empty or NaN" if np.isnan(values[role][row]) else "infinite"
-            hint = "" if role == "time" else " (use --nan drop or --nan interpolate to accept it)"
-            raise DataError(
-                f"{table.source}: {table.where(row)}, column '{table.names[index]}': "
-                f"{what} value{hint}"
-            )
-        bad_rows = bad if bad_rows is None else bad_rows | bad
+    bad_rows = _non_finite_rows(table, checked, values, nan)
     if time_index is not None:
         scale = _time_scale(table, time_index)
         column = values.pop("time")
         sample_time = column if scale == 1.0 else column * scale
         time_label = f"column '{table.names[time_index]}'"
     else:
-        sample_time = np.arange(n) / rate_hz
-        time_label = f"time from --rate {rate_hz:g}"
+        sample_time = np.arange(table.n_rows) / rate_hz
+        time_label = f"time from the sampling rate {rate_hz:g} Hz"
+    notes = []
     kept_rows = None  # table row of every kept sample once rows are dropped, for messages
-
-    def table_row(sample: int) -> int:
-        return sample if kept_rows is None else int(kept_rows[sample])
-
     if bad_rows is not None:
-        count = int(bad_rows.sum())
-        if nan == "drop":
-            kept_rows = np.nonzero(~bad_rows)[0]
-            sample_time = sample_time[~bad_rows]
-            values = {role: v[~bad_rows] for role, v in values.items()}
-            notes.append(f"dropped {count} rows with NaN or infinite values")
-        else:
-            good = ~bad_rows
-            if good.sum() < 2:
-                raise DataError(f"{table.source}: fewer than two finite rows to interpolate from")
-            for role, v in list(values.items()):
-                finite = np.isfinite(v)
-                v = v.copy()
-                v[~finite] = np.interp(sample_time[~finite], sample_time[finite], v[finite])
-                values[role] = v
-            notes.append(f"interpolated {count} rows with NaN or infinite values")
+        sample_time, values, kept_rows = _apply_nan_policy(
+            table, sample_time, values, bad_rows, nan, notes)
     if sample_time.size < 2:
         raise DataError(f"{table.source}: at least two samples are needed, got {sample_time.size}")
-
-    # checked for --rate too: dropped rows leave gaps in a rate-made time
-    steps = np.diff(sample_time)
-    smallest, largest = float(steps.min()), float(steps.max())
-    if smallest <= 0:
-        sample = int(np.argmax(steps <= 0)) + 1
-        raise DataError(
-            f"{table.source}: {table.where(table_row(sample))}, {time_label}: time "
-            f"does not increase ({sample_time[sample - 1]:g} s, then {sample_time[sample]:g} s)"
-        )
-    mean_step = float(sample_time[-1] - sample_time[0]) / steps.size
-    # max|step - mean| is reached at the smallest or the largest step (rounding is monotone)
-    uniform = max(largest - mean_step, mean_step - smallest) <= 0.5 * UNIFORM_TOLERANCE * mean_step
-    median = mean_step if uniform else float(np.median(steps))
-    deviation = None if uniform else np.abs(steps - median) > UNIFORM_TOLERANCE * median
-    if deviation is not None and deviation.any():
-        sample = int(np.argmax(deviation)) + 1
-        if not resample:
-            after_drop = " after dropping rows" if kept_rows is not None else ""
-            raise DataError(
-                f"{table.source}: {table.where(table_row(sample))}, {time_label}: "
-                f"non-uniform sampling{after_drop} (step {steps[sample - 1]:g} s, median "
-                f"{median:g} s); use --resample to interpolate onto a uniform grid"
-            )
-        count = int(np.floor((sample_time[-1] - sample_time[0]) / median + 1e-9)) + 1
-        grid = sample_time[0] + median * np.arange(count)
-        values = {role: np.interp(grid, sample_time, v) for role, v in values.items()}
-        notes.append(
-            f"resampled {sample_time.size} samples onto {count} at a uniform {median:g} s"
-        )
-        sample_time = grid
-
+    sample_time, values = _uniform_sampling(
+        table, sample_time, values, _Where(table, time_label, kept_rows), resample, notes)
     given_units = units or {}
-    for role, index in chosen.items():
-        header_unit, given = table.units[index], given_units.get(role)
-        if given and header_unit and given != header_unit:
-            raise DataError(
-                f"{table.source}: column '{table.names[index]}' is in {header_unit} by its "
-                f"header, but the {role} unit given is {given}")
+    _check_units(table, chosen, given_units)
     return Signals(
         source=table.source,
         digest=table.digest,
@@ -542,3 +458,130 @@ def extract_signals(
         units={role: given_units.get(role) or table.units[index] for role, index in chosen.items()},
         warnings=tuple(notes),
     )
+
+
+def _choose_columns(table: Table, selectors: dict, time: Optional[str],
+                    rate_hz: Optional[float]):
+    """(role -> column index, index of the time column or None when the rate makes the time)."""
+    chosen = {role: table.find(selector, role) for role, selector in selectors.items()}
+    time_index = None
+    lowered = [name.lower() for name in table.names]
+    if time is not None:
+        time_index = table.find(time, "time")
+        if rate_hz is not None:
+            raise DataError(
+                f"{table.source}: both a time column and a sampling rate were given")
+    elif rate_hz is None and "time" in lowered:
+        time_index = lowered.index("time")
+    if time_index is None and rate_hz is None:
+        raise DataError(f"{table.source}: no 'time' column", remedy="time_source")
+    for role, index in chosen.items():
+        if index == time_index:
+            raise DataError(f"{table.source}: column '{table.names[index]}' cannot be both "
+                            f"the time and the {role}")
+    return chosen, time_index
+
+
+def _non_finite_rows(table: Table, checked: dict, values: dict, nan: str):
+    """Rows with a NaN or infinite value in any checked column (None if there is none).
+
+    A non-finite time is always an error, a non-finite signal one unless the policy accepts it.
+    """
+    bad_rows = None
+    for role, index in checked.items():
+        finite = np.isfinite(values[role])
+        if finite.all():
+            continue
+        bad = ~finite
+        if nan == "error" or role == "time":
+            row = int(np.argmax(bad))
+            what = "empty or NaN" if np.isnan(values[role][row]) else "infinite"
+            raise DataError(
+                f"{table.source}: {table.where(row)}, column '{table.names[index]}': "
+                f"{what} value",
+                remedy=None if role == "time" else "nan_policy",
+            )
+        bad_rows = bad if bad_rows is None else bad_rows | bad
+    return bad_rows
+
+
+def _apply_nan_policy(table: Table, sample_time: np.ndarray, values: dict,
+                      bad_rows: np.ndarray, nan: str, notes: list):
+    """Drop or interpolate the ``bad_rows``: (time, values, kept table rows or None)."""
+    count = int(bad_rows.sum())
+    if nan == "drop":
+        kept_rows = np.nonzero(~bad_rows)[0]
+        values = {role: v[~bad_rows] for role, v in values.items()}
+        notes.append(f"dropped {count} rows with NaN or infinite values")
+        return sample_time[~bad_rows], values, kept_rows
+    if (~bad_rows).sum() < 2:
+        raise DataError(f"{table.source}: fewer than two finite rows to interpolate from")
+    filled = {}
+    for role, v in values.items():
+        finite = np.isfinite(v)
+        v = v.copy()
+        v[~finite] = np.interp(sample_time[~finite], sample_time[finite], v[finite])
+        filled[role] = v
+    notes.append(f"interpolated {count} rows with NaN or infinite values")
+    return sample_time, filled, None
+
+
+@dataclass(frozen=True)
+class _Where:
+    """How a sample is named in a message: its table line or row, and the time it came from."""
+
+    table: Table
+    time_label: str
+    kept_rows: Optional[np.ndarray]
+
+    def __call__(self, sample: int) -> str:
+        row = sample if self.kept_rows is None else int(self.kept_rows[sample])
+        return f"{self.table.source}: {self.table.where(row)}, {self.time_label}"
+
+
+def _uniform_sampling(table: Table, sample_time: np.ndarray, values: dict, where: _Where,
+                      resample: bool, notes: list):
+    """Check the time increases and is uniform; resample onto a uniform grid if asked to.
+
+    Checked for a rate-made time too: dropped rows leave gaps in it.
+    """
+    steps = np.diff(sample_time)
+    smallest, largest = float(steps.min()), float(steps.max())
+    if smallest <= 0:
+        sample = int(np.argmax(steps <= 0)) + 1
+        raise DataError(
+            f"{where(sample)}: time does not increase "
+            f"({sample_time[sample - 1]:g} s, then {sample_time[sample]:g} s)"
+        )
+    mean_step = float(sample_time[-1] - sample_time[0]) / steps.size
+    # max|step - mean| is reached at the smallest or the largest step (rounding is monotone)
+    uniform = max(largest - mean_step, mean_step - smallest) <= 0.5 * UNIFORM_TOLERANCE * mean_step
+    if uniform:
+        return sample_time, values
+    median = float(np.median(steps))
+    deviation = np.abs(steps - median) > UNIFORM_TOLERANCE * median
+    if not deviation.any():
+        return sample_time, values
+    if not resample:
+        sample = int(np.argmax(deviation)) + 1
+        after_drop = " after dropping rows" if where.kept_rows is not None else ""
+        raise DataError(
+            f"{where(sample)}: non-uniform sampling{after_drop} "
+            f"(step {steps[sample - 1]:g} s, median {median:g} s)",
+            remedy="resample",
+        )
+    count = int(np.floor((sample_time[-1] - sample_time[0]) / median + 1e-9)) + 1
+    grid = sample_time[0] + median * np.arange(count)
+    values = {role: np.interp(grid, sample_time, v) for role, v in values.items()}
+    notes.append(f"resampled {sample_time.size} samples onto {count} at a uniform {median:g} s")
+    return grid, values
+
+
+def _check_units(table: Table, chosen: dict, given_units: dict) -> None:
+    """A unit given for a role must agree with the unit in its column's header, if any."""
+    for role, index in chosen.items():
+        header_unit, given = table.units[index], given_units.get(role)
+        if given and header_unit and given != header_unit:
+            raise DataError(
+                f"{table.source}: column '{table.names[index]}' is in {header_unit} by its "
+                f"header, but the {role} unit given is {given}")

@@ -1,0 +1,62 @@
+"""``dynamics``: lambda* of the first-order dynamics from a step response, into the model file."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Optional
+
+from msmatool.workflows.inputs import LogSpec, check_output, read_model_log, write_output
+
+
+@dataclass(frozen=True)
+class DynamicsRequest:
+    """Fit lambda* of P(s) = lambda*/(s + lambda*) to ``step_log`` with the model file's model.
+
+    Attributes
+    ----------
+    model : str or ModelDocument
+        The model file (its path), or the document already read.
+    step_log : LogSpec
+    warmup_s : float
+        Seconds at the start left out of the fit.
+    output_path : str, optional
+        The model file with its ``dynamics`` block.
+    """
+
+    model: object  # a model file's path, or a ModelDocument
+    step_log: LogSpec
+    warmup_s: float = 0.0
+    output_path: Optional[str] = None
+
+
+@dataclass(frozen=True, eq=False)
+class DynamicsOutcome:
+    document: object  # the model file with the dynamics block
+    fit: object       # DynamicsFit
+    source: str
+    warnings: tuple
+    output_path: Optional[str]
+
+    def to_dict(self) -> dict:
+        return {"lambda": self.fit.lambda_per_s, "unit": "1/s",
+                "fit": self.document.extra["dynamics"]["fit"], "model": self.output_path}
+
+    def summary(self) -> str:
+        fit, unit = self.fit, self.document.units["output"]
+        return (f"lambda* = {fit.lambda_per_s:.4g} 1/s (time constant "
+                f"{1e3 / fit.lambda_per_s:.3g} ms) from {self.source}: rms error "
+                f"{fit.rms_error:.4g} {unit} with dynamics, {fit.rms_error_static:.4g} without")
+
+
+def run_dynamics(request: DynamicsRequest) -> DynamicsOutcome:
+    """Estimate lambda* and add it to the model file's ``dynamics`` block."""
+    from msmatool.control.dynamics import estimate_bandwidth
+    from msmatool.formats.modelfile import with_dynamics
+
+    check_output(request.output_path)
+    document, signals = read_model_log(request.model, request.step_log)
+    fit = estimate_bandwidth(document.model, signals.time, signals.values["input"],
+                             signals.values["output"], warmup_s=request.warmup_s)
+    updated = with_dynamics(document, fit, signals.source, signals.sha256)
+    written = write_output(request.output_path, updated.to_json())
+    return DynamicsOutcome(updated, fit, signals.source, signals.warnings, written)

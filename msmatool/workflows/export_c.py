@@ -1,0 +1,61 @@
+"""``export-c``: the model, its inverse and the controller step as dependency-free C99."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from msmatool.errors import DataError
+from msmatool.workflows.inputs import load_model, model_lambda, model_sha256
+
+
+@dataclass(frozen=True)
+class ExportCRequest:
+    """Write ``msma_model.h`` and ``msma_model.c`` into ``output_dir`` (created).
+
+    Attributes
+    ----------
+    model : str or ModelDocument
+        The model file (its path), or the document already read.
+    gains : ControllerGains
+        Baked into the C as constants (dt fixed).
+    adapt : bool
+        False generates the fixed compensator (no adaptation).
+    output_dir : str
+    """
+
+    model: object  # a model file's path, or a ModelDocument
+    gains: object
+    adapt: bool
+    output_dir: str
+
+
+@dataclass(frozen=True)
+class ExportCOutcome:
+    files: tuple  # the paths written
+    model_sha256: str
+    dt_s: float
+
+
+def run_export_c(request: ExportCRequest) -> ExportCOutcome:
+    """Render both files, then write them (atomically, neither before both are rendered)."""
+    from msmatool.codegen.c import generate_c
+    from msmatool.formats.atomic import check_writable, write_atomic
+
+    folder = Path(request.output_dir)
+    if folder.exists() and not folder.is_dir():
+        raise DataError(f"{request.output_dir}: exists and is not a folder")
+    document = load_model(request.model)
+    sha256 = model_sha256(request.model)
+    files = generate_c(document, request.gains, sha256, adapt=request.adapt,
+                       lambda_initial_per_s=model_lambda(document))
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise DataError(f"{request.output_dir}: cannot create the folder ({exc.strerror})") from None
+    for name in files:  # both targets checked before either is written
+        check_writable(folder / name)
+    for name, text in files.items():
+        write_atomic(folder / name, text)
+    return ExportCOutcome(tuple(str(folder / name) for name in files), sha256,
+                          request.gains.dt_s)

@@ -1,0 +1,130 @@
+"""What every workflow reads: a lab log (which file, which columns, how to clean it), a model
+file, and the checks that the units of the two agree."""
+
+from __future__ import annotations
+
+import sys
+from dataclasses import dataclass, field
+from typing import Mapping, Optional
+
+from msmatool.errors import DataError
+
+#: units of a log whose header and options give none
+DEFAULT_UNITS = {"input": "A", "output": "um"}
+
+
+@dataclass(frozen=True)
+class LogSpec:
+    """A log to read and how: picklable, so it can be read in another process.
+
+    Attributes
+    ----------
+    source : str
+        Path, or ``-`` for stdin.
+    columns : mapping role -> selector
+        Column name (case-insensitive) or 0-based index of each signal, e.g.
+        ``{"input": "current", "output": "displacement"}``.
+    time : str, optional
+        Time column (s); default the column named ``time``.
+    rate_hz : float, optional
+        Sampling rate for a log without a time column, Hz.
+    nan : {"error", "drop", "interpolate"}
+    resample : bool
+        Interpolate non-uniform sampling onto a uniform grid.
+    units : mapping role -> unit, optional
+        Units where the header has none.
+    """
+
+    source: str
+    columns: Mapping[str, str]
+    time: Optional[str] = None
+    rate_hz: Optional[float] = None
+    nan: str = "error"
+    resample: bool = False
+    units: Mapping[str, Optional[str]] = field(default_factory=dict)
+
+    def read(self):
+        """The log's signals (:class:`~msmatool.formats.logs.Signals`)."""
+        from msmatool.formats.logs import extract_signals
+
+        return extract_signals(read_table(self.source), dict(self.columns), time=self.time,
+                               rate_hz=self.rate_hz, nan=self.nan, resample=self.resample,
+                               units=dict(self.units) or None)
+
+    def with_source(self, source: str) -> "LogSpec":
+        """The same columns and cleaning for another log (a validation log)."""
+        return LogSpec(source, self.columns, self.time, self.rate_hz, self.nan, self.resample,
+                       self.units)
+
+
+def read_table(source: str):
+    """A table from a path, or from stdin for ``-``."""
+    from msmatool.formats.logs import read_table as read
+
+    return read(source, stdin=sys.stdin.buffer if source == "-" else None)
+
+
+def check_units(kind: str, found: Optional[str], expected: Optional[str], source: str,
+                reference: Optional[str] = None) -> None:
+    """A DataError when a signal's unit differs from the one it must have."""
+    if found and expected and found != expected:
+        reference = reference or f"the model's {kind}"
+        raise DataError(f"{source}: the {kind} is in {found} but {reference} is in {expected}")
+
+
+def read_model_log(model, log: LogSpec):
+    """A model (path or document) and a log in its units: (ModelDocument, Signals)."""
+    document = load_model(model)
+    signals = log.read()
+    for role in ("input", "output"):
+        check_units(role, signals.units[role], document.units[role], signals.source)
+    return document, signals
+
+
+def model_lambda(document) -> Optional[float]:
+    """lambda* from a model file's dynamics block, or None without one."""
+    import math
+
+    dynamics = document.extra.get("dynamics")
+    if dynamics is None:
+        return None
+    value = dynamics.get("lambda") if isinstance(dynamics, dict) else None
+    if (isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0
+            or not math.isfinite(value)):
+        raise DataError(f"the model file's dynamics.lambda must be a finite number > 0, got {value!r}")
+    return float(value)
+
+
+def check_output(path: Optional[str]) -> None:
+    """Fail before the work, not after it, when an output file cannot be written there."""
+    if path is not None:
+        from msmatool.formats.atomic import check_writable
+
+        check_writable(path)
+
+
+def write_output(path: Optional[str], text: str) -> Optional[str]:
+    """Write ``text`` atomically to ``path`` (if any); the path written, or None."""
+    if path is None:
+        return None
+    from msmatool.formats.atomic import write_atomic
+
+    write_atomic(path, text)
+    return path
+
+
+def load_model(model):
+    """A ModelDocument from a model file's path, or the document itself when given one."""
+    from msmatool.formats.modelfile import ModelDocument, read_model
+
+    return model if isinstance(model, ModelDocument) else read_model(model)
+
+
+def model_sha256(model) -> str:
+    """SHA-256 of the model file's bytes (of its JSON, for a document not read from a file)."""
+    import hashlib
+    from pathlib import Path
+
+    if isinstance(model, str):
+        return hashlib.sha256(Path(model).read_bytes()).hexdigest()
+    return hashlib.sha256(model.to_json().encode("utf-8")).hexdigest()

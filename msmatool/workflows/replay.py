@@ -1,0 +1,128 @@
+"""``replay``: a recorded run through the controller equations, or re-run in closed loop."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from typing import Optional
+
+import numpy as np
+
+from msmatool.errors import DataError
+from msmatool.workflows import text
+from msmatool.workflows.control import ControlSettings
+from msmatool.workflows.inputs import (
+    check_output, check_units, load_model, model_lambda, read_table, write_output,
+)
+
+
+@dataclass(frozen=True)
+class ReplayRequest:
+    """Replay the run CSV ``run_path`` (columns ``reference``, ``position``, optionally
+    ``current`` and ``desired``) with the model file's controller.
+
+    Attributes
+    ----------
+    closed_loop : bool
+        Re-run the recorded reference on the simulated actuator (at the run's own step) and
+        compare the tracking with the record's, instead of feeding the recorded positions
+        through the controller.
+    """
+
+    run_path: str
+    model: object  # a model file's path, or a ModelDocument
+    settings: ControlSettings
+    adapt: bool = True
+    closed_loop: bool = False
+    output_path: Optional[str] = None
+
+
+@dataclass(frozen=True, eq=False)
+class ReplayOutcome:
+    """The replayed run, its metrics (``recorded`` and ``simulated`` blocks in closed loop) and
+    the source's name."""
+
+    run: object
+    metrics: dict
+    source: str
+    closed_loop: bool
+    output_path: Optional[str]
+
+    def to_dict(self) -> dict:
+        return {"metrics": self.metrics, "output": self.output_path}
+
+    def csv(self) -> str:
+        """The run CSV (17 significant digits: replay reproduces the currents exactly)."""
+        from msmatool.formats.tables import csv_text
+
+        return csv_text(self.run.table(), digits=17)
+
+    def summary(self) -> str:
+        if self.closed_loop:
+            return (text.tracking_lines("recorded run", self.metrics["recorded"]) + "\n"
+                    + text.tracking_lines("re-run on the simulated actuator",
+                                          self.metrics["simulated"]))
+        return text.tracking_lines(f"replayed {self.source}", self.metrics)
+
+
+def run_replay(request: ReplayRequest, progress=None) -> ReplayOutcome:
+    """Replay (or re-run) a recorded run; write the replayed columns if asked."""
+    from msmatool.formats.logs import extract_signals
+    from msmatool.formats.tables import csv_text
+
+    check_output(request.output_path)
+    document = load_model(request.model)
+    table = read_table(request.run_path)
+    lowered = [name.lower() for name in table.names]
+    selectors = {"reference": "reference", "position": "position"}
+    if "current" in lowered:
+        selectors["current"] = "current"
+    signals = extract_signals(table, selectors)
+    for role in ("reference", "position"):
+        check_units("output", signals.units[role], document.units["output"], signals.source)
+    if request.closed_loop:
+        run, metrics = _closed_loop(request, document, table, signals, progress)
+    else:
+        run, metrics = _open_loop(request, document, signals)
+    written = write_output(request.output_path, csv_text(run.table(), digits=17))
+    return ReplayOutcome(run, metrics, signals.source, request.closed_loop, written)
+
+
+def _open_loop(request, document, signals):
+    from msmatool.control.simulation import replay
+
+    gains = request.settings.gains
+    run = replay(document.model, gains, signals.time, signals.values["reference"],
+                 signals.values["position"], adapt=request.adapt,
+                 lambda_initial_per_s=model_lambda(document))
+    metrics = dict(run.metrics)
+    if "current" in signals.values:
+        difference = run.columns["current"] - signals.values["current"]
+        run.columns["recorded_current"] = signals.values["current"]
+        run.columns["current_difference"] = difference
+        metrics["max_abs_current_difference_a"] = float(np.max(np.abs(difference)))
+    return run, metrics
+
+
+def _closed_loop(request, document, table, signals, progress):
+    from msmatool.control.simulation import simulate
+    from msmatool.control.tracking import tracking_metrics
+
+    settings = request.settings
+    dt = float((signals.time[-1] - signals.time[0]) / (signals.time.size - 1))
+    run = simulate(document.model, replace(settings.gains, dt_s=dt), settings.scenario,
+                   settings.plant, seed=settings.run.seed, adapt=request.adapt,
+                   lambda_initial_per_s=model_lambda(document),
+                   reference=signals.values["reference"], progress=progress)
+    lowered = [name.lower() for name in table.names]
+    recorded_desired = (table.columns[table.find("desired", "desired")]
+                        if "desired" in lowered else run.columns["desired"])
+    if not np.all(np.isfinite(recorded_desired)):
+        row = int(np.argmax(~np.isfinite(recorded_desired)))
+        raise DataError(f"{signals.source}: {table.where(row)}, column 'desired': not finite")
+    # both on the measured position: the record has no other
+    recorded = tracking_metrics(signals.time, recorded_desired, signals.values["position"],
+                                None, float("nan"))
+    recorded.pop("saturation_fraction")
+    simulated = tracking_metrics(run.time, run.columns["desired"], run.columns["position"],
+                                 None, run.metrics["saturation_fraction"])
+    return run, {"recorded": recorded, "simulated": simulated}

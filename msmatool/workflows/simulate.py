@@ -1,0 +1,101 @@
+"""``simulate``: the adaptive controller in closed loop on the simulated actuator."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Optional
+
+import numpy as np
+
+from msmatool.workflows import text
+from msmatool.workflows.control import ControlSettings
+from msmatool.workflows.inputs import (
+    LogSpec, check_output, check_units, load_model, model_lambda, write_output,
+)
+
+
+@dataclass(frozen=True)
+class SimulateRequest:
+    """A closed-loop run.
+
+    Attributes
+    ----------
+    model : str or ModelDocument
+        The model file (its path), or the document already read.
+        The identified model: the controller's start (and lambda_hat(0) from its dynamics).
+    settings : ControlSettings
+    adapt : bool
+        False freezes every estimate (the fixed-compensator baseline).
+    reference : LogSpec, optional
+        A recorded reference (role ``reference``) instead of the scenario's.
+    duration_limited : bool
+        The duration was given explicitly: a recorded reference is cut to it.
+    output_path : str, optional
+        Run CSV to write (17 significant digits, so that replay reproduces the currents).
+    """
+
+    model: object  # a model file's path, or a ModelDocument
+    settings: ControlSettings
+    adapt: bool = True
+    reference: Optional[LogSpec] = None
+    duration_limited: bool = False
+    output_path: Optional[str] = None
+
+
+@dataclass(frozen=True, eq=False)
+class SimulateOutcome:
+    """The run (:class:`~msmatool.control.simulation.RunResult`) and what it ran on."""
+
+    run: object
+    label: str  # the scenario's kind, or the reference file
+    settings: ControlSettings
+    adapt: bool
+    output_path: Optional[str]
+
+    def to_dict(self) -> dict:
+        return {"metrics": self.run.metrics, "output": self.output_path}
+
+    def csv(self) -> str:
+        """The run CSV (17 significant digits: replay reproduces the currents exactly)."""
+        from msmatool.formats.tables import csv_text
+
+        return csv_text(self.run.table(), digits=17)
+
+    def summary(self) -> str:
+        kind = "adaptive" if self.adapt else "fixed compensator"
+        return text.tracking_lines(
+            f"{kind} controller, {self.label}, {self.run.settings['steps']} steps of "
+            f"{self.run.settings['controller']['dt_s']:g} s", self.run.metrics)
+
+
+def reference_on_grid(spec: LogSpec, output_unit: str, dt_s: float,
+                      duration_s: Optional[float]) -> np.ndarray:
+    """A recorded reference interpolated onto the controller's step, cut to ``duration_s``."""
+    signals = spec.read()
+    check_units("output", signals.units["reference"], output_unit, signals.source)
+    grid = np.arange(signals.time[0], signals.time[-1] + 0.5 * dt_s, dt_s)
+    if duration_s is not None:
+        grid = grid[grid - grid[0] < duration_s]
+    return np.interp(grid, signals.time, signals.values["reference"])
+
+
+def run_simulate(request: SimulateRequest, progress=None) -> SimulateOutcome:
+    """Run the controller with the model file's model on the simulated actuator."""
+    from msmatool.control.simulation import simulate
+    from msmatool.formats.tables import csv_text
+
+    check_output(request.output_path)
+    document = load_model(request.model)
+    settings = request.settings
+    reference = None
+    if request.reference is not None:
+        duration = settings.scenario.duration_s if request.duration_limited else None
+        reference = reference_on_grid(request.reference, document.units["output"],
+                                      settings.gains.dt_s, duration)
+    run = simulate(document.model, settings.gains, settings.scenario, settings.plant,
+                   seed=settings.run.seed, adapt=request.adapt,
+                   lambda_initial_per_s=model_lambda(document), reference=reference,
+                   record_every=settings.run.record_every, progress=progress)
+    written = write_output(request.output_path, csv_text(run.table(), digits=17))
+    label = settings.scenario.kind if reference is None else request.reference.source
+    return SimulateOutcome(run, label, settings, request.adapt, written)

@@ -1,0 +1,42 @@
+"""Plain-text summaries of workflow results (what the CLI prints on stderr)."""
+
+from __future__ import annotations
+
+
+def rows(title: str, entries) -> str:
+    """``title`` then one indented, aligned ``name  value`` line per entry."""
+    width = max(len(name) for name, _ in entries)
+    return "\n".join([title] + [f"  {name:<{width}}  {value}" for name, value in entries])
+
+
+def metrics_lines(title: str, fit, extra=()) -> str:
+    """A fit block's (or FitMetrics dict's) metrics, one per line."""
+    return rows(title, [
+        ("samples", f"{fit['samples']}"),
+        ("nrmse", f"{fit['nrmse_percent']:.3f} % of range"),
+        ("max error", f"{fit['max_error_percent_of_range']:.3f} % of range, "
+                      f"{fit['max_error_percent_of_peak']:.3f} % of peak"),
+        ("rms error", f"{fit['rms_error']:.4g}"),
+        ("fit", f"{fit['fit_percent']:.2f} %"),
+        *extra,
+    ])
+
+
+def mean_error_row(validation, output_unit: str) -> tuple:
+    """The mean error between runs of a Validation, and the nrmse without it."""
+    return ("mean error", f"{validation.mean_error:+.4g} {output_unit} (nrmse "
+                          f"{validation.nrmse_without_mean_error_percent:.3f} % without it: an "
+                          "offset between runs is not hysteresis)")
+
+
+def validation_name(validation) -> str:
+    """Where a Validation's samples came from."""
+    if validation.kind == "split":
+        return f"{validation.source} after the cut at {validation.start_s:g} s"
+    return f"{validation.source} (after its {validation.start_s:g} s warm-up)"
+
+
+def tracking_lines(title: str, metrics: dict) -> str:
+    """Tracking metrics, one per line."""
+    return rows(title, [(name, f"{value:.4g}" if isinstance(value, float) else f"{value}")
+                        for name, value in metrics.items()])

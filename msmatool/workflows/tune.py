@@ -1,0 +1,83 @@
+"""``tune``: a seeded search of the controller gains on the simulated actuator."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Optional
+
+from msmatool.workflows.control import ControlSettings, scenario_named
+from msmatool.workflows.inputs import check_output, load_model, model_lambda, write_output
+from msmatool.workflows.settings import resolve
+
+
+@dataclass(frozen=True)
+class TuneRequest:
+    """Tune the gains for the model file's model.
+
+    Attributes
+    ----------
+    model : str or ModelDocument
+        The model file (its path), or the document already read.
+    settings : ControlSettings
+        The gains the search starts from (its first candidate) and the plant.
+    tune : TuneSettings
+    scenarios : tuple of Scenario
+    scenario_names : tuple of str
+    output_path : str
+        TOML file of the tuned ``[controller]`` section.
+    """
+
+    model: object  # a model file's path, or a ModelDocument
+    settings: ControlSettings
+    tune: object
+    scenarios: tuple
+    scenario_names: tuple
+    output_path: str
+
+
+def tune_request(model, settings: ControlSettings, config_path: Optional[str],
+                 output_path: str, scenario: Optional[str] = None, budget: Optional[int] = None,
+                 seed: Optional[int] = None, jobs: Optional[int] = None) -> TuneRequest:
+    """Resolve the search: the ``[tune]`` section under the options given."""
+    from msmatool.formats.config import tune_settings
+
+    section = {k: v for k, v in settings.tune_section.items() if k != "scenarios"}
+    search = resolve(lambda values: tune_settings({"tune": values}), section,
+                     {"budget": budget, "seed": seed, "jobs": jobs})
+    names = (scenario,) if scenario is not None else tuple(settings.tune_section["scenarios"])
+    scenarios = tuple(scenario_named(config_path, name) for name in names)
+    return TuneRequest(model, settings, search, scenarios, names, output_path)
+
+
+@dataclass(frozen=True, eq=False)
+class TuneOutcome:
+    result: object  # TuneResult
+    request: TuneRequest
+
+    def to_dict(self) -> dict:
+        return self.result.to_dict()
+
+    def summary(self) -> str:
+        request, result = self.request, self.result
+        lines = [f"tuned over {', '.join(request.scenario_names)} with {request.tune.budget} "
+                 f"candidates: cost {result.cost:.4g} (default gains {result.default_cost:.4g})"]
+        lines += [f"  {name} = {value:.4g}" for name, value in self.to_dict()["gains"].items()]
+        return "\n".join(lines)
+
+
+def run_tune(request: TuneRequest, progress=None) -> TuneOutcome:
+    """Search the gains and write them as a ``[controller]`` TOML section."""
+    from msmatool.control.tune import tune
+    from msmatool.formats.config import gains_toml
+
+    check_output(request.output_path)
+    document = load_model(request.model)
+    result = tune(document.model, request.settings.gains, list(request.scenarios),
+                  request.settings.plant, request.tune, progress,
+                  lambda_initial_per_s=model_lambda(document))
+    write_output(request.output_path, gains_toml(result.gains, {
+        "cost": result.cost, "default_cost": result.default_cost,
+        "scenarios": list(request.scenario_names),
+        "model": request.model if isinstance(request.model, str) else "(not from a file)",
+        "budget": request.tune.budget, "seed": request.tune.seed}))
+    return TuneOutcome(result, request)
