@@ -157,9 +157,9 @@ def test_tune_budget_below_one_is_refused(model_path, tmp_path):
     gains_file = tmp_path / "gains.toml"
     result = runner.invoke(app, ["tune", "-m", str(model_path), "--budget", "0", "-o",
                                  str(gains_file)])
-    assert result.exit_code == 1
-    assert result.stderr.strip() == "Error: the tune budget must be >= 1, got 0"
-    assert not gains_file.exists()
+    assert result.exit_code == 2  # an option's value: a usage error naming it
+    assert "--budget" in result.stderr and "the tune budget must be >= 1, got 0" in result.stderr
+    assert result.stdout == "" and not gains_file.exists()
 
 
 def test_report_command(model_path, tmp_path):
@@ -234,5 +234,6 @@ def test_gain_flags_are_checked(model_path):
     result = runner.invoke(app, ["simulate", "-m", str(model_path), "--gain", "alpha_per_s=fast"])
     assert result.exit_code == 2
     result = runner.invoke(app, ["simulate", "-m", str(model_path), "--gain", "alpha_per_s=0"])
-    assert result.exit_code == 1
-    assert result.stderr.strip() == "Error: controller alpha_per_s must be > 0, got 0.0"
+    assert result.exit_code == 2  # a refused value of an option, too
+    assert "--gain" in result.stderr
+    assert "controller alpha_per_s must be > 0, got 0.0" in result.stderr

@@ -1,0 +1,237 @@
+"""The workflow layer called as plain functions, without typer: the settings merge and its rule
+for who is at fault, typed requests that pickle (so an executor can run them elsewhere), and
+each command's workflow against the library calls it strings together."""
+
+from __future__ import annotations
+
+import multiprocessing
+import pickle
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from msmatool.demo import demo_data_path
+from msmatool.errors import ConfigError, DataError, UsageError
+from msmatool.formats.config import identification_settings, load_config
+from msmatool.formats.modelfile import read_model
+from msmatool.hysteresis.identify import identify
+from msmatool.workflows.compensate import CompensateRequest, run_compensate
+from msmatool.workflows.control import ControlOptions, control_settings
+from msmatool.workflows.dynamics import DynamicsRequest, run_dynamics
+from msmatool.workflows.export_c import ExportCRequest, run_export_c
+from msmatool.workflows.identify import (
+    IdentifyOptions, LogOptions, identify_request, run_identify,
+)
+from msmatool.workflows.inputs import LogSpec
+from msmatool.workflows.predict import PredictRequest, run_predict
+from msmatool.workflows.replay import ReplayRequest, run_replay
+from msmatool.workflows.report import ReportRequest, run_report
+from msmatool.workflows.settings import gain_overrides, number_list, number_or_auto, resolve
+from msmatool.workflows.simulate import SimulateRequest, run_simulate
+from msmatool.workflows.tune import run_tune, tune_request
+
+OPENLOOP = str(demo_data_path("msma_openloop.csv"))
+VALIDATION = str(demo_data_path("msma_validation.csv"))
+STEPS = str(demo_data_path("msma_steps.csv"))
+TRAJECTORY = str(demo_data_path("desired_trajectory.csv"))
+SMALL = IdentifyOptions(play_order=2, deadzone_order=1)
+
+
+@pytest.fixture(scope="module")
+def folder(tmp_path_factory):
+    return tmp_path_factory.mktemp("workflows")
+
+
+@pytest.fixture(scope="module")
+def identified(folder):
+    request = identify_request(OPENLOOP, SMALL, output_path=str(folder / "model.json"))
+    return request, run_identify(request)
+
+
+# ----------------------------------------------------------------------------- the merge
+def test_resolve_blames_the_file_first_then_the_first_bad_given_value():
+    def build(values):
+        if values["a"] < 0 or values["b"] < 0:
+            raise ConfigError(f"negative: {values}")
+        return dict(values)
+
+    assert resolve(build, {"a": 1, "b": 2}, {"a": 5, "b": None}) == {"a": 5, "b": 2}
+    with pytest.raises(ConfigError):  # the file's own value: exit 1
+        resolve(build, {"a": -1, "b": 2}, {"a": 5})
+    with pytest.raises(UsageError) as caught:  # a given value: exit 2, named
+        resolve(build, {"a": 1, "b": 2}, {"a": 3, "b": -4})
+    assert caught.value.setting == "b" and caught.value.exit_code == 2
+
+
+def test_identify_request_merges_options_over_file_over_defaults(tmp_path):
+    config = tmp_path / "c.toml"
+    config.write_text("[identify]\nplay_order = 3\ndeadzone_order = 2\nseed = 7\n")
+    request = identify_request(OPENLOOP, IdentifyOptions(deadzone_order=1), str(config))
+    assert (request.settings.play_order, request.settings.deadzone_order) == (3, 1)
+    assert request.settings.seed == 7  # the file's
+    assert request.settings.max_fit_samples == load_config(None)["identify"]["max_fit_samples"]
+    assert request.log.columns == {"input": "current", "output": "displacement"}
+    assert request.log.nan == "error" and request.log.resample is False  # [log] defaults
+
+
+def test_identify_request_thresholds_decide_the_order():
+    request = identify_request(OPENLOOP, IdentifyOptions(play_thresholds=(0.0, 0.5, 1.0)))
+    assert request.settings.play_order == 2
+    with pytest.raises(UsageError) as caught:
+        identify_request(OPENLOOP, IdentifyOptions(play_order=4, play_thresholds=(0.0, 0.5)))
+    assert caught.value.setting == "play_order"
+    assert "disagrees with the 2 play thresholds given (N = 1)" in str(caught.value)
+
+
+@pytest.mark.parametrize("options, setting", [
+    (IdentifyOptions(play_order=-1), "play_order"),
+    (IdentifyOptions(refine=False, loss="huber"), "loss"),
+    (IdentifyOptions(validate=VALIDATION, split=0.5), "split"),
+    (IdentifyOptions(split=1.0), "split"),
+    (IdentifyOptions(orders_auto=True, play_order=3), "orders"),
+    (IdentifyOptions(max_play_order=3), "orders"),
+])
+def test_identify_request_refuses_options_as_usage_errors(options, setting):
+    with pytest.raises(UsageError) as caught:
+        identify_request(OPENLOOP, options)
+    assert caught.value.setting == setting
+
+
+def test_identify_request_refuses_a_bad_file_as_a_config_error(tmp_path):
+    config = tmp_path / "bad.toml"
+    config.write_text("[identify]\nplay_order = -2\n")
+    with pytest.raises(ConfigError) as caught:
+        identify_request(OPENLOOP, IdentifyOptions(play_order=3), str(config))
+    assert not isinstance(caught.value, UsageError)
+
+
+def test_orders_auto_defaults_to_a_split_and_reads_the_bounds():
+    request = identify_request(OPENLOOP, IdentifyOptions(orders_auto=True, max_play_order=2,
+                                                         max_deadzone_order=1))
+    assert request.split == 0.7
+    assert request.orders.play_orders == (1, 2) and request.orders.deadzone_orders == (0, 1)
+
+
+def test_option_texts():
+    assert number_list("0, 0.5,1", "play_thresholds") == (0.0, 0.5, 1.0)
+    assert number_or_auto(" Auto ", "warmup_s") == "auto"
+    assert number_or_auto("2.5", "warmup_s", minimum=0.0) == 2.5
+    for text, call in (("0,x", lambda t: number_list(t, "play_thresholds")),
+                       ("-1", lambda t: number_or_auto(t, "warmup_s", minimum=0.0)),
+                       ("nan", lambda t: number_or_auto(t, "input_offset"))):
+        with pytest.raises(UsageError):
+            call(text)
+    assert gain_overrides(["alpha_per_s=120", " k_per_s = 3"]) == {"alpha_per_s": 120.0,
+                                                                  "k_per_s": 3.0}
+    with pytest.raises(UsageError, match="unknown gain 'alpha'"):
+        gain_overrides(["alpha=1"])
+
+
+def test_control_settings_rule(tmp_path):
+    settings = control_settings(None, ControlOptions(scenario="sines", dt_s=2e-4,
+                                                     gains={"k_per_s": 12.0}, record_every=5))
+    assert settings.scenario.kind == "sines" and settings.gains.dt_s == 2e-4
+    assert settings.gains.k_per_s == 12.0 and settings.run.record_every == 5
+    with pytest.raises(UsageError) as caught:
+        control_settings(None, ControlOptions(dt_s=0.0))
+    assert caught.value.setting == "dt_s"
+    with pytest.raises(UsageError) as caught:
+        control_settings(None, ControlOptions(scenario="ramps"))
+    assert caught.value.setting == "scenario"
+    config = tmp_path / "c.toml"
+    config.write_text("[simulate]\nrecord_every = 0\n")
+    with pytest.raises(ConfigError) as caught:
+        control_settings(str(config), ControlOptions(seed=3))
+    assert not isinstance(caught.value, UsageError)
+
+
+# ----------------------------------------------------------------------------- identify
+def test_run_identify_is_the_library_identification(identified, folder):
+    request, outcome = identified
+    log = request.log.read()
+    settings = identification_settings({**load_config(None)["identify"], "play_order": 2,
+                                        "deadzone_order": 1})
+    direct = identify(log.time, log.values["input"], log.values["output"], settings)
+    # the same computation (to round-off: the solver's threads sum in any order)
+    np.testing.assert_allclose(outcome.document.model.play.weights, direct.model.play.weights,
+                               rtol=1e-12)
+    assert outcome.output_path == str(folder / "model.json")
+    written = read_model(outcome.output_path)
+    assert written.fit["nrmse_percent"] == outcome.to_dict()["fit"]["nrmse_percent"]
+    assert "identified N = 2, L = 1" in outcome.summary()
+
+
+def _run_pickled(payload):
+    return pickle.dumps(run_identify(pickle.loads(payload)).document.model.play.weights)
+
+
+def test_a_request_runs_the_same_in_another_process(identified):
+    request, outcome = identified
+    request = replace(request, output_path=None)
+    # a fresh interpreter, as on another machine (and no fork of this one's threads)
+    with ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn")) as pool:
+        weights = pickle.loads(pool.submit(_run_pickled, pickle.dumps(request)).result())
+    np.testing.assert_allclose(weights, outcome.document.model.play.weights, rtol=1e-12)
+
+
+def test_run_identify_validates_on_a_second_log():
+    request = identify_request(OPENLOOP, replace(SMALL, validate=VALIDATION))
+    outcome = run_identify(request)
+    assert outcome.validation.kind == "log" and outcome.validation.source == VALIDATION
+    assert outcome.document.fit["validation"]["samples"] > 0
+
+
+def test_validation_log_with_other_signals_is_refused(tmp_path):
+    other = tmp_path / "other.csv"
+    other.write_text("time,current,position\n0,0,0\n0.1,1,1\n0.2,0,0\n")
+    request = identify_request(OPENLOOP, replace(SMALL, validate=str(other),
+                                                 log=LogOptions(output_column="displacement")))
+    with pytest.raises(DataError, match="no column 'displacement'"):
+        run_identify(request)
+
+
+# ----------------------------------------------------------------------------- the others
+def test_predict_compensate_dynamics(identified, folder):
+    _, outcome = identified
+    document = outcome.document
+    prediction = run_predict(PredictRequest(document, LogSpec(VALIDATION, {
+        "input": "current", "output": "displacement"}), warmup_s=0.0,
+        output_path=str(folder / "prediction.csv")))
+    assert prediction.evaluation.fit.samples == 10000
+    assert (folder / "prediction.csv").read_text().startswith("time,input,measured,predicted,error")
+    compensation = run_compensate(CompensateRequest(
+        document, LogSpec(TRAJECTORY, {"desired": None}), round_trip=True))
+    assert compensation.max_round_trip_error < 1e-9 * 500
+    assert compensation.output_path is None
+    dynamics = run_dynamics(DynamicsRequest(document, LogSpec(STEPS, {
+        "input": "current", "output": "displacement"})))
+    assert dynamics.document.extra["dynamics"]["lambda"] == dynamics.fit.lambda_per_s
+
+
+def test_simulate_replay_tune_export_report(identified, folder):
+    _, outcome = identified
+    document = outcome.document
+    settings = control_settings(None, ControlOptions(duration_s=1.0))
+    run_path = str(folder / "run.csv")
+    simulated = run_simulate(SimulateRequest(document, settings, output_path=run_path))
+    assert simulated.run.settings["steps"] == 2000 and simulated.output_path == run_path
+    replayed = run_replay(ReplayRequest(run_path, document, settings))
+    assert replayed.metrics["max_abs_current_difference_a"] <= 1e-9
+    closed = run_replay(ReplayRequest(run_path, document, settings, closed_loop=True))
+    assert set(closed.metrics) == {"recorded", "simulated"}
+
+    request = tune_request(document, settings, None, str(folder / "gains.toml"),
+                           scenario="steps", budget=2)
+    tuned = run_tune(request)
+    assert tuned.result.cost <= tuned.result.default_cost
+    assert "[controller]" in (folder / "gains.toml").read_text()
+
+    exported = run_export_c(ExportCRequest(outcome.output_path, settings.gains, True,
+                                           str(folder / "c")))
+    assert [path.rsplit("/", 1)[1] for path in exported.files] == ["msma_model.h",
+                                                                   "msma_model.c"]
+    page = run_report(ReportRequest((outcome.output_path, OPENLOOP, run_path), (-2.0, 2.0),
+                                    output_format="md", output_path=str(folder / "r.md")))
+    assert page.figure_count >= 2 and (folder / "r.md").read_text() == page.text
