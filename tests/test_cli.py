@@ -1,5 +1,5 @@
 """CLI tests through typer's CliRunner: results on stdout, progress, summaries and errors on
-stderr (DESIGN §6), exit codes 0 / 1 (data) / 2 (usage), atomic output files.
+stderr (docs/design.md §6), exit codes 0 / 1 (data) / 2 (usage), atomic output files.
 
 The installed typer (>= 0.24) carries its own click and its CliRunner always keeps stdout and
 stderr apart, so every test asserts on ``result.stdout`` and ``result.stderr`` separately.

@@ -1,4 +1,4 @@
-"""CLI tests of ``simulate`` and ``replay`` (DESIGN §5–§6) through typer's CliRunner.
+"""CLI tests of ``simulate`` and ``replay`` (docs/design.md §5–§6) through typer's CliRunner.
 
 Results (JSON, CSV) on stdout, summaries and errors on stderr, exit codes 0 / 1 (data or
 runtime error) / 2 (usage error), atomic output files that a failing run never writes nor

@@ -6,7 +6,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from msmatool.control.controller import (
-    SIGMA, ControllerGains, _controller_step, controller_setup, reference_step,
+    DEADZONE_FLOOR, PLAY_FLOOR, SIGMA, ControllerGains, _controller_step, controller_setup,
+    reference_step,
 )
 from msmatool.control.plant import PlantSettings, SimulatedActuator, plant_constants, plant_step
 from msmatool.control.scenarios import Scenario
@@ -125,8 +126,8 @@ def test_estimates_stay_bounded_and_the_compensator_invertible(demo_model):
     p = np.column_stack([c[f"p_hat_{j}"] for j in range(order_p + 1)])
     w = np.column_stack([c[f"w_hat_{l}"] for l in range(-order_w, order_w + 1)])
     assert np.all(np.isfinite(p)) and np.all(np.isfinite(w))
-    floor_p = controller_setup(demo_model, gains).constants[8]
-    floor_w = controller_setup(demo_model, gains).constants[9]
+    floor_p = controller_setup(demo_model, gains).constants[PLAY_FLOOR]
+    floor_w = controller_setup(demo_model, gains).constants[DEADZONE_FLOOR]
     assert floor_p <= demo_model.play.partial_sums.min()
     assert np.all(np.cumsum(p, axis=1) >= floor_p * (1 - 1e-12))
     assert np.all(np.cumsum(w[:, order_w:], axis=1) >= floor_w * (1 - 1e-12))
@@ -232,10 +233,10 @@ def test_projection_agrees_with_the_reference_on_the_floor(demo_model):
         assert out[0] == pytest.approx(expected["current"], abs=1e-9)
         np.testing.assert_allclose(p, state["p"], rtol=1e-12, atol=1e-9)
         np.testing.assert_allclose(w, state["w"], rtol=1e-12, atol=1e-9)
-        floors += int(np.any(np.isclose(np.cumsum(p), setup.constants[8]))
-                      or np.any(np.isclose(np.cumsum(w[order::-1]), setup.constants[9])))
+        floors += int(np.any(np.isclose(np.cumsum(p), setup.constants[PLAY_FLOOR]))
+                      or np.any(np.isclose(np.cumsum(w[order::-1]), setup.constants[DEADZONE_FLOOR])))
         # the projection keeps every partial sum and slope on or above its floor
-        assert np.all(np.cumsum(p) >= setup.constants[8] * (1 - 1e-12))
-        assert np.all(np.cumsum(w[order:]) >= setup.constants[9] * (1 - 1e-12))
-        assert np.all(np.cumsum(w[order::-1]) >= setup.constants[9] * (1 - 1e-12))
+        assert np.all(np.cumsum(p) >= setup.constants[PLAY_FLOOR] * (1 - 1e-12))
+        assert np.all(np.cumsum(w[order:]) >= setup.constants[DEADZONE_FLOOR] * (1 - 1e-12))
+        assert np.all(np.cumsum(w[order::-1]) >= setup.constants[DEADZONE_FLOOR] * (1 - 1e-12))
     assert floors > 100  # the floor was really reached

@@ -30,7 +30,7 @@ def test_inverse_parameters_are_invertible_and_consistent(model):
     inverse = model.inverse()
     assert inverse.play.is_invertible()
     assert inverse.deadzone.is_invertible()
-    # DESIGN §3 checks: sum_{j<=i} p'_j = 1/P_i and r' strictly increasing
+    # docs/design.md §3 checks: sum_{j<=i} p'_j = 1/P_i and r' strictly increasing
     np.testing.assert_allclose(inverse.play.partial_sums, 1.0 / model.play.partial_sums, rtol=1e-12)
     assert np.all(np.diff(inverse.play.thresholds) > 0)
     # inverse slopes are the reciprocals of the forward slopes

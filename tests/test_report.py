@@ -13,12 +13,12 @@ import pandas as pd
 import pytest
 
 from msmatool.control.simulation import RunResult
+from msmatool.control.tracking import is_step_reference, settled_mask, temperature_phases
 from msmatool.demo import demo_data_path, run_demo
 from msmatool.errors import ConfigError, DataError
 from msmatool.formats.modelfile import read_model
 from msmatool.hysteresis.metrics import fit_metrics
 from msmatool.report import ModelEntry, RunEntry, analyse_run, build_report
-from msmatool.report.html import is_step_reference, settled_mask, temperature_phases
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 RUNS = ("run_steps", "run_sines", "run_sines_no_adapt")

@@ -235,3 +235,16 @@ def test_simulate_replay_tune_export_report(identified, folder):
     page = run_report(ReportRequest((outcome.output_path, OPENLOOP, run_path), (-2.0, 2.0),
                                     output_format="md", output_path=str(folder / "r.md")))
     assert page.figure_count >= 2 and (folder / "r.md").read_text() == page.text
+
+
+@pytest.mark.parametrize("package", ["hysteresis", "control", "formats", "codegen", "workflows",
+                                     "report"])
+def test_every_public_name_resolves(package):
+    import importlib
+
+    module = importlib.import_module(f"msmatool.{package}")
+    assert module.__all__ and sorted(module.__all__) == sorted(set(module.__all__))
+    for name in module.__all__:
+        assert getattr(module, name) is not None, name
+    with pytest.raises(AttributeError):
+        getattr(module, "no_such_name")

@@ -1,4 +1,4 @@
-"""The adaptive, Lyapunov-designed tracking controller of the paper (DESIGN §5, eqs. (10)–(27)).
+"""The adaptive, Lyapunov-designed tracking controller of the paper (docs/design.md §5, eqs. (10)–(27)).
 
 Per sample k, with the measured position x_k and the reference r_k:
 
@@ -27,11 +27,16 @@ beta_p = beta / R_i^2 with R_x, R_i the half-ranges of the model's output and in
 every estimate moves the model's output at a comparable rate whatever the units.
 
 The inverse uses the forward play states h (driven by the currents actually sent): the inverse
-play states are h'_i = P_i h_i + sum_{j>i} p_j h_j (DESIGN §3), so the compensator is exact for
+play states are h'_i = P_i h_i + sum_{j>i} p_j h_j (docs/design.md §3), so the compensator is exact for
 the current estimates at every step, however they change.
 
 The step exists twice: :func:`_controller_step` (numba, used by the simulation loops) and
-:func:`reference_step` (plain Python, for the tests).
+:func:`reference_step` (plain Python, for the tests). Both read their flat arrays by name:
+:data:`CONTROLLER_CONSTANTS` declares the constants (``setup.constants``, built by name with
+:func:`pack_constants`, read with the module-level indices ``ALPHA``, ``K``, ... or
+:func:`unpack_constants`), :data:`SCALAR_STATE` the scalar state (indices ``XD`` ...
+``B_UPPER``) and :data:`STEP_OUTPUTS` what a step returns; ``msmatool.codegen.c`` generates
+the C constants and the C struct's scalar members from the same declarations.
 """
 
 from __future__ import annotations
@@ -128,9 +133,175 @@ class ControllerGains:
         return asdict(self)
 
 
+@dataclass(frozen=True)
+class ControllerConstant:
+    """One entry of :data:`CONTROLLER_CONSTANTS`: a named slot of ``ControllerSetup.constants``.
+
+    Attributes
+    ----------
+    name : str
+        The key (:func:`pack_constants`, :func:`unpack_constants`); ``name.upper()`` is the
+        module-level index the compiled step reads it by, and ``ctl_<name>`` the generated C
+        constant.
+    unit : str
+        Its unit ("1": dimensionless, "flag": 0 or 1, a C ``int``).
+    meaning : str
+        What it is, with the paper's equation where there is one.
+    """
+
+    name: str
+    unit: str
+    meaning: str
+
+    @property
+    def is_flag(self) -> bool:
+        return self.unit == "flag"
+
+
+@dataclass(frozen=True)
+class StateSlot:
+    """One entry of :data:`SCALAR_STATE`: a named slot of the controller's scalar state.
+
+    Attributes
+    ----------
+    name : str
+        ``name.upper()`` is the module-level index of the slot.
+    c_field : str
+        The member of the generated C ``msma_controller`` struct that holds it.
+    unit : str
+    meaning : str
+    """
+
+    name: str
+    c_field: str
+    unit: str
+    meaning: str
+
+
+#: The controller's constants, in the order of ``ControllerSetup.constants``: the one
+#: declaration the compiled step, the Python twin and the generated C are built from.
+CONTROLLER_CONSTANTS = (
+    ControllerConstant("alpha", "1/s",
+                       "reference-filter bandwidth and error decay rate, eq. (14)"),
+    ControllerConstant("k", "1/s", "integral action of the filtered error e_F"),
+    ControllerConstant("beta_sigma", "1/s", "adaptation rate of sigma_hat (the paper's beta)"),
+    ControllerConstant("beta_w", "1/(s um^2)",
+                       "adaptation rate of w_hat, weights_rate beta / R_x^2"),
+    ControllerConstant("beta_p", "1/(s A^2)",
+                       "adaptation rate of p_hat, weights_rate beta / R_i^2"),
+    ControllerConstant("gamma", "1/(s um^2)", "adaptation rate of lambda_hat"),
+    ControllerConstant("gamma_b", "1/s", "adaptation rate of b_L and b_U"),
+    ControllerConstant("lambda_min", "1/s", "floor of lambda_hat (its projection)"),
+    ControllerConstant("play_floor", "p_hat units", "floor of every partial sum of p_hat"),
+    ControllerConstant("deadzone_floor", "w_hat units", "floor of every slope of w_hat"),
+    ControllerConstant("current_min", "A", "lower current limit"),
+    ControllerConstant("current_max", "A", "upper current limit"),
+    ControllerConstant("input_offset", "A", "the model's input offset (its plays see i minus it)"),
+    ControllerConstant("dt", "s", "sampling period"),
+    ControllerConstant("filter_decay", "1",
+                       "exp(-alpha dt), the zero-order-hold decay of x_D and z"),
+    ControllerConstant("adapt", "flag", "1 runs the adaptation laws (21)-(26), 0 freezes them"),
+    ControllerConstant("bound_deadzone", "um", "b_L, b_U adapt only while |e_F| exceeds this"),
+)
+CONSTANT_NAMES = tuple(constant.name for constant in CONTROLLER_CONSTANTS)
+N_CONSTANTS = len(CONTROLLER_CONSTANTS)
+
+# index of each constant in ``ControllerSetup.constants`` (module-level ints: numba compiles
+# ``constants[ALPHA]`` to a constant index)
+ALPHA = CONSTANT_NAMES.index("alpha")
+K = CONSTANT_NAMES.index("k")
+BETA_SIGMA = CONSTANT_NAMES.index("beta_sigma")
+BETA_W = CONSTANT_NAMES.index("beta_w")
+BETA_P = CONSTANT_NAMES.index("beta_p")
+GAMMA = CONSTANT_NAMES.index("gamma")
+GAMMA_B = CONSTANT_NAMES.index("gamma_b")
+LAMBDA_MIN = CONSTANT_NAMES.index("lambda_min")
+PLAY_FLOOR = CONSTANT_NAMES.index("play_floor")
+DEADZONE_FLOOR = CONSTANT_NAMES.index("deadzone_floor")
+CURRENT_MIN = CONSTANT_NAMES.index("current_min")
+CURRENT_MAX = CONSTANT_NAMES.index("current_max")
+INPUT_OFFSET = CONSTANT_NAMES.index("input_offset")
+DT = CONSTANT_NAMES.index("dt")
+FILTER_DECAY = CONSTANT_NAMES.index("filter_decay")
+ADAPT = CONSTANT_NAMES.index("adapt")
+BOUND_DEADZONE = CONSTANT_NAMES.index("bound_deadzone")
+
+#: The controller's scalar state, in the order of its state vector (``scalars``).
+SCALAR_STATE = (
+    StateSlot("xd", "desired", "um", "x_D: the reference filter's output (the desired position)"),
+    StateSlot("z", "support", "um", "z: the support variable of the saturated input"),
+    StateSlot("integral", "integral", "um s", "the integral of e_M"),
+    StateSlot("sigma", "sigma", "um", "sigma_hat: the offset estimate"),
+    StateSlot("lambda", "lambda", "1/s", "lambda_hat: the bandwidth estimate"),
+    StateSlot("b_lower", "bound_lower", "um", "b_L: the lower-bound estimate"),
+    StateSlot("b_upper", "bound_upper", "um", "b_U: the upper-bound estimate"),
+)
+SCALAR_NAMES = tuple(slot.name for slot in SCALAR_STATE)
+N_SCALARS = len(SCALAR_STATE)
+
 # index of each scalar in the controller's state vector
-XD, Z, INTEGRAL, SIGMA, LAMBDA, B_LOWER, B_UPPER = range(7)
-N_SCALARS = 7
+XD = SCALAR_NAMES.index("xd")
+Z = SCALAR_NAMES.index("z")
+INTEGRAL = SCALAR_NAMES.index("integral")
+SIGMA = SCALAR_NAMES.index("sigma")
+LAMBDA = SCALAR_NAMES.index("lambda")
+B_LOWER = SCALAR_NAMES.index("b_lower")
+B_UPPER = SCALAR_NAMES.index("b_upper")
+
+#: What one step returns in its ``out`` vector (and :func:`reference_step` in its dict).
+STEP_OUTPUTS = ("current", "u", "u_1", "e_F", "u_L", "u_U")
+N_OUTPUTS = len(STEP_OUTPUTS)
+OUT_CURRENT = STEP_OUTPUTS.index("current")
+OUT_U = STEP_OUTPUTS.index("u")
+OUT_U_1 = STEP_OUTPUTS.index("u_1")
+OUT_E_F = STEP_OUTPUTS.index("e_F")
+OUT_U_LOWER = STEP_OUTPUTS.index("u_L")
+OUT_U_UPPER = STEP_OUTPUTS.index("u_U")
+
+
+def _check_indices():
+    """Every spec name has its module-level index, and every index its name (at import)."""
+    layouts = {"constant": CONSTANT_NAMES, "scalar": SCALAR_NAMES}
+    for kind, names in layouts.items():
+        if len(set(names)) != len(names):
+            raise RuntimeError(f"the controller's {kind} names repeat: {names}")
+        for index, name in enumerate(names):
+            if globals().get(name.upper()) != index:
+                raise RuntimeError(f"the controller's {kind} {name!r} (slot {index}) has no "
+                                   f"module-level index {name.upper()} = {index}")
+
+
+_check_indices()
+
+
+def pack_constants(values) -> np.ndarray:
+    """The constants vector from a mapping name -> value, in :data:`CONTROLLER_CONSTANTS` order.
+
+    Raises
+    ------
+    ValueError
+        A name of the spec is missing or a name is not in it.
+    """
+    missing = [name for name in CONSTANT_NAMES if name not in values]
+    extra = sorted(set(values) - set(CONSTANT_NAMES))
+    if missing or extra:
+        raise ValueError(f"controller constants do not match CONTROLLER_CONSTANTS: missing "
+                         f"{missing}, unknown {extra}")
+    return np.array([values[name] for name in CONSTANT_NAMES], dtype=np.float64)
+
+
+def unpack_constants(constants) -> dict:
+    """name -> value of a constants vector (the inverse of :func:`pack_constants`).
+
+    Raises
+    ------
+    ValueError
+        The vector's length is not the spec's.
+    """
+    if len(constants) != N_CONSTANTS:
+        raise ValueError(f"a constants vector of {len(constants)} values, the spec has "
+                         f"{N_CONSTANTS}")
+    return dict(zip(CONSTANT_NAMES, constants))
 
 
 @dataclass(frozen=True, eq=False)
@@ -141,8 +312,9 @@ class ControllerSetup:
     ----------
     play_thresholds : (N+1,) array, A (the model's, fixed)
     deadzone_thresholds : (2L+1,) array, PIM-output units (the model's, fixed)
-    constants : (16,) array, see :data:`CONSTANT_NAMES`
-    scalars0, play_weights0, deadzone_weights0, play_state0 : initial state
+    constants : (N_CONSTANTS,) array, see :data:`CONTROLLER_CONSTANTS`
+    scalars0 : (N_SCALARS,) array, see :data:`SCALAR_STATE`
+    play_weights0, deadzone_weights0, play_state0 : initial state
     """
 
     play_thresholds: np.ndarray
@@ -159,13 +331,6 @@ class ControllerSetup:
         scalars[XD] = initial_position_um
         return (scalars, self.play_weights0.copy(), self.deadzone_weights0.copy(),
                 self.play_state0.copy())
-
-
-CONSTANT_NAMES = (
-    "alpha", "k", "beta_sigma", "beta_w", "beta_p", "gamma", "gamma_b", "lambda_min",
-    "play_floor", "deadzone_floor", "current_min", "current_max", "input_offset", "dt",
-    "filter_decay", "adapt", "bound_deadzone",
-)
 
 
 def _floor(epsilon: float, slopes) -> float:
@@ -193,18 +358,26 @@ def controller_setup(model: MPIM, gains: ControllerGains, adapt: bool = True,
     if not output_scale > 0:
         raise ConfigError("the model's output does not change over the current limits")
     beta = gains.beta_per_s
-    constants = np.array([
-        gains.alpha_per_s, gains.k_per_s, beta,
-        gains.weights_rate * beta / output_scale**2,
-        gains.weights_rate * beta / input_scale**2,
-        gains.gamma, gains.gamma_b, gains.lambda_min_per_s,
-        _floor(gains.epsilon, model.play.partial_sums),
-        _floor(gains.epsilon, np.concatenate([model.deadzone.upper_slopes,
-                                              model.deadzone.lower_slopes])),
-        low, high, model.input_offset, gains.dt_s,
-        math.exp(-gains.alpha_per_s * gains.dt_s), 1.0 if adapt else 0.0,
-        gains.bound_deadzone_um,
-    ])
+    constants = pack_constants({
+        "alpha": gains.alpha_per_s,
+        "k": gains.k_per_s,
+        "beta_sigma": beta,
+        "beta_w": gains.weights_rate * beta / output_scale**2,
+        "beta_p": gains.weights_rate * beta / input_scale**2,
+        "gamma": gains.gamma,
+        "gamma_b": gains.gamma_b,
+        "lambda_min": gains.lambda_min_per_s,
+        "play_floor": _floor(gains.epsilon, model.play.partial_sums),
+        "deadzone_floor": _floor(gains.epsilon, np.concatenate([model.deadzone.upper_slopes,
+                                                                model.deadzone.lower_slopes])),
+        "current_min": low,
+        "current_max": high,
+        "input_offset": model.input_offset,
+        "dt": gains.dt_s,
+        "filter_decay": math.exp(-gains.alpha_per_s * gains.dt_s),
+        "adapt": 1.0 if adapt else 0.0,
+        "bound_deadzone": gains.bound_deadzone_um,
+    })
     scalars = np.zeros(N_SCALARS)
     scalars[SIGMA] = model.offset
     scalars[LAMBDA] = lam0
@@ -270,7 +443,7 @@ def _superposition_inverse(y, thresholds, weights):
 def _pim_inverse(v_target, state, thresholds, weights):
     """Centred current c with sum_j p_j clamp(h_j, c - r_j, c + r_j) = v_target.
 
-    Analytic inverse (DESIGN §3) started from the inverse play states that correspond to the
+    Analytic inverse (docs/design.md §3) started from the inverse play states that correspond to the
     forward states h: h'_i = P_i h_i + sum_{j>i} p_j h_j, r'_i = P_i r_i - sum_{j<=i} p_j r_j.
     """
     n = thresholds.shape[0]
@@ -328,15 +501,17 @@ def _controller_step(scalars, play_weights, deadzone_weights, play_state, play_t
                      deadzone_thresholds, constants, reference, measured, out):
     """One sample of the controller; updates the state in place.
 
-    ``out`` receives (current, u, u_1, e_F, u_L, u_U) of this sample.
+    ``constants`` and ``scalars`` are laid out as :data:`CONTROLLER_CONSTANTS` and
+    :data:`SCALAR_STATE`; ``out`` receives the sample's :data:`STEP_OUTPUTS` (current, u, u_1,
+    e_F, u_L, u_U).
     """
-    alpha = constants[0]
-    k = constants[1]
-    current_min = constants[10]
-    current_max = constants[11]
-    input_offset = constants[12]
-    dt = constants[13]
-    decay = constants[14]
+    alpha = constants[ALPHA]
+    k = constants[K]
+    current_min = constants[CURRENT_MIN]
+    current_max = constants[CURRENT_MAX]
+    input_offset = constants[INPUT_OFFSET]
+    dt = constants[DT]
+    decay = constants[FILTER_DECAY]
     sigma = scalars[SIGMA]
     lam = scalars[LAMBDA]
 
@@ -367,10 +542,10 @@ def _controller_step(scalars, play_weights, deadzone_weights, play_state, play_t
     scalars[Z] = decay * scalars[Z] + (1.0 - decay) * lam * (u_1 - u) / alpha
     scalars[INTEGRAL] += e_m * dt
 
-    if constants[15] != 0.0:
-        beta_sigma = constants[2]
-        beta_w = constants[3]
-        beta_p = constants[4]
+    if constants[ADAPT] != 0.0:
+        beta_sigma = constants[BETA_SIGMA]
+        beta_w = constants[BETA_W]
+        beta_p = constants[BETA_P]
         slope = 0.0
         for l in range(deadzone_thresholds.shape[0]):
             d = deadzone_thresholds[l]
@@ -386,29 +561,31 @@ def _controller_step(scalars, play_weights, deadzone_weights, play_state, play_t
         for j in range(play_thresholds.shape[0]):
             play_weights[j] += dt * beta_p * slope * play_state[j] * e_f
         scalars[SIGMA] = sigma + dt * beta_sigma * e_f
-        lam_new = lam - dt * constants[5] * (measured - u_1) * e_f
-        scalars[LAMBDA] = lam_new if lam_new > constants[7] else constants[7]
-        if e_f < -constants[16]:
-            scalars[B_LOWER] -= dt * constants[6] * e_f
-        elif e_f > constants[16]:
-            scalars[B_UPPER] += dt * constants[6] * e_f
-        _project(play_weights, deadzone_weights, constants[8], constants[9])
+        lam_new = lam - dt * constants[GAMMA] * (measured - u_1) * e_f
+        scalars[LAMBDA] = lam_new if lam_new > constants[LAMBDA_MIN] else constants[LAMBDA_MIN]
+        if e_f < -constants[BOUND_DEADZONE]:
+            scalars[B_LOWER] -= dt * constants[GAMMA_B] * e_f
+        elif e_f > constants[BOUND_DEADZONE]:
+            scalars[B_UPPER] += dt * constants[GAMMA_B] * e_f
+        _project(play_weights, deadzone_weights, constants[PLAY_FLOOR], constants[DEADZONE_FLOOR])
 
-    out[0] = current
-    out[1] = u
-    out[2] = u_1
-    out[3] = e_f
-    out[4] = u_lower
-    out[5] = u_upper
+    out[OUT_CURRENT] = current
+    out[OUT_U] = u
+    out[OUT_U_1] = u_1
+    out[OUT_E_F] = e_f
+    out[OUT_U_LOWER] = u_lower
+    out[OUT_U_UPPER] = u_upper
 
 
 def reference_step(state, setup: ControllerSetup, reference: float, measured: float) -> dict:
     """Plain-Python twin of :func:`_controller_step`, written from the equations for the tests.
 
     ``state`` is a dict with ``scalars``, ``p``, ``w``, ``h`` (numpy arrays, updated in place).
-    Returns the sample's current, u, u_1, e_F, u_L, u_U.
+    Reads the constants by their :data:`CONTROLLER_CONSTANTS` names and the scalars by their
+    :data:`SCALAR_STATE` indices. Returns the sample's :data:`STEP_OUTPUTS` (current, u, u_1,
+    e_F, u_L, u_U) by name.
     """
-    c = dict(zip(CONSTANT_NAMES, setup.constants))
+    c = unpack_constants(setup.constants)
     s = state["scalars"]
     p, w, h = state["p"], state["w"], state["h"]
     r_play, d = setup.play_thresholds, setup.deadzone_thresholds
@@ -430,7 +607,7 @@ def reference_step(state, setup: ControllerSetup, reference: float, measured: fl
     u_lower = sigma + deadzone(p @ plays_after(c["current_min"] - c["input_offset"])) @ w
     u_1 = min(u_upper, max(u_lower, u))
 
-    # inverse dead zones by the DESIGN §3 formulas, then the inverse PIM from matching states
+    # inverse dead zones by the docs/design.md §3 formulas, then the inverse PIM from matching states
     upper = np.cumsum(w[order:])
     lower = np.cumsum(w[: order + 1][::-1])
     w_inv = np.empty_like(w)

@@ -7,7 +7,7 @@ explained as
     y_{k+1} = a y_k + (1 - a) u_2,k,   a = exp(-lambda* dt),   y_0 = x_0
     x_hat = y + c
 
-(the exact zero-order-hold discretization of the plant of DESIGN §5, with c a constant offset
+(the exact zero-order-hold discretization of the plant of docs/design.md §5, with c a constant offset
 that absorbs the model's static offset error). lambda* minimizes the output error
 sum (x - x_hat(lambda))^2, a one-dimensional bounded search on log(lambda); the offset has a
 closed form for each lambda.

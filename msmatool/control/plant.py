@@ -1,4 +1,4 @@
-"""A simulated MSMA-like actuator, deliberately *not* an MPIM (DESIGN §5).
+"""A simulated MSMA-like actuator, deliberately *not* an MPIM (docs/design.md §5).
 
 Current -> displacement through
 
@@ -112,7 +112,7 @@ class OpenLoopRecord:
 
 
 class SimulatedActuator:
-    """The plant of DESIGN §5, configured by :class:`PlantSettings`."""
+    """The plant of docs/design.md §5, configured by :class:`PlantSettings`."""
 
     def __init__(self, settings: PlantSettings = PlantSettings()):
         self.settings = settings

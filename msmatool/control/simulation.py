@@ -15,11 +15,12 @@ import numpy as np
 from numba import njit
 
 from msmatool.control.controller import (
-    B_LOWER, B_UPPER, LAMBDA, SIGMA, ControllerGains, _controller_step,
-    controller_setup,
+    B_LOWER, B_UPPER, LAMBDA, N_OUTPUTS, OUT_CURRENT, OUT_E_F, OUT_U, OUT_U_1, SIGMA, XD,
+    ControllerGains, _controller_step, controller_setup,
 )
 from msmatool.control.plant import PlantSettings, SimulatedActuator, plant_constants, plant_step
 from msmatool.control.scenarios import Scenario
+from msmatool.control.tracking import tracking_metrics, tracking_summary
 from msmatool.errors import ConfigError, DataError, MsmaError
 from msmatool.hysteresis.mpim import MPIM
 
@@ -31,6 +32,26 @@ _CHUNK = 200_000
 MAX_STEPS = 50_000_000
 
 
+def check_steps(n: int, dt_s: float):
+    """Refuse a run longer than :data:`MAX_STEPS` steps (before its arrays are allocated).
+
+    Parameters
+    ----------
+    n : int
+        Steps of the run.
+    dt_s : float
+        Its sampling period, s (for the message).
+
+    Raises
+    ------
+    DataError
+        ``n`` > :data:`MAX_STEPS`.
+    """
+    if n > MAX_STEPS:
+        raise DataError(f"{n} steps of {dt_s:g} s is more than the {MAX_STEPS:.0e} this "
+                        "simulation runs at once: shorten the duration or raise dt")
+
+
 class DivergenceError(MsmaError):
     """The loop produced a non-finite value."""
 
@@ -40,31 +61,47 @@ def weight_columns(play_order: int, deadzone_order: int):
             + [f"w_hat_{l}" for l in range(-deadzone_order, deadzone_order + 1)])
 
 
+# the record's layout: column of each quantity (module-level ints, constants to numba)
+_COLUMN = {name: index for index, name in enumerate(BASE_COLUMNS)}
+_REFERENCE = _COLUMN["reference"]
+_POSITION = _COLUMN["position"]
+_POSITION_TRUE = _COLUMN["position_true"]
+_TEMPERATURE = _COLUMN["temperature"]
+#: (column, slot of the step's output) and (column, slot of the controller's scalar state)
+_OUTPUT_COLUMNS = ((_COLUMN["current"], OUT_CURRENT), (_COLUMN["u"], OUT_U),
+                   (_COLUMN["e_F"], OUT_E_F))
+_SCALAR_COLUMNS = ((_COLUMN["desired"], XD), (_COLUMN["sigma_hat"], SIGMA),
+                   (_COLUMN["lambda_hat"], LAMBDA), (_COLUMN["b_L"], B_LOWER),
+                   (_COLUMN["b_U"], B_UPPER))
+_WEIGHTS = len(BASE_COLUMNS)  # the first weight-estimate column
+if sorted([_REFERENCE, _POSITION, _POSITION_TRUE, _TEMPERATURE]
+          + [column for column, _ in _OUTPUT_COLUMNS + _SCALAR_COLUMNS]) != list(range(_WEIGHTS)):
+    raise RuntimeError("_record does not write every one of BASE_COLUMNS exactly once")
+
+
 @njit(cache=True)
 def _record(rec, row, scalars, play_weights, deadzone_weights, reference, measured, true_position,
-            out, temperature, desired):
-    rec[row, 0] = reference
-    rec[row, 1] = desired
-    rec[row, 2] = measured
-    rec[row, 3] = true_position
-    rec[row, 4] = out[0]
-    rec[row, 5] = out[1]
-    rec[row, 6] = out[3]
-    rec[row, 7] = scalars[3]
-    rec[row, 8] = scalars[4]
-    rec[row, 9] = scalars[5]
-    rec[row, 10] = scalars[6]
-    rec[row, 11] = temperature
+            out, temperature):
+    """Row ``row`` of the record: BASE_COLUMNS (``desired`` is x_D of ``scalars``, the state
+    before the step), then p_hat and w_hat."""
+    rec[row, _REFERENCE] = reference
+    rec[row, _POSITION] = measured
+    rec[row, _POSITION_TRUE] = true_position
+    rec[row, _TEMPERATURE] = temperature
+    for column, slot in _OUTPUT_COLUMNS:
+        rec[row, column] = out[slot]
+    for column, slot in _SCALAR_COLUMNS:
+        rec[row, column] = scalars[slot]
     n_play = play_weights.shape[0]
     for j in range(n_play):
-        rec[row, 12 + j] = play_weights[j]
+        rec[row, _WEIGHTS + j] = play_weights[j]
     for l in range(deadzone_weights.shape[0]):
-        rec[row, 12 + n_play + l] = deadzone_weights[l]
+        rec[row, _WEIGHTS + n_play + l] = deadzone_weights[l]
 
 
 @njit(cache=True)
 def _finite_state(scalars, play_weights, deadzone_weights, out):
-    total = out[0] + out[1] + out[3]
+    total = out[OUT_CURRENT] + out[OUT_U] + out[OUT_E_F]
     for value in scalars:
         total += value
     for value in play_weights:
@@ -80,7 +117,7 @@ def _closed_loop_kernel(scalars, play_weights, deadzone_weights, play_state, pla
                         plant_consts, plant_thresholds, plant_weights, reference, temperature,
                         noise, start, stop, record_every, rec, counters, tracking_error):
     """Run samples start..stop-1; returns the failing sample or -1, and the plant position."""
-    out = np.zeros(6)
+    out = np.zeros(N_OUTPUTS)
     saved = np.zeros(scalars.shape[0])
     saved_p = np.zeros(play_weights.shape[0])
     saved_w = np.zeros(deadzone_weights.shape[0])
@@ -90,19 +127,19 @@ def _closed_loop_kernel(scalars, play_weights, deadzone_weights, play_state, pla
         saved[:] = scalars
         saved_p[:] = play_weights
         saved_w[:] = deadzone_weights
-        desired = scalars[0]
+        desired = scalars[XD]
         _controller_step(scalars, play_weights, deadzone_weights, play_state, play_thresholds,
                          deadzone_thresholds, constants, reference[k], measured, out)
         if not _finite_state(scalars, play_weights, deadzone_weights, out):
             return k, position
-        if out[1] != out[2]:
+        if out[OUT_U] != out[OUT_U_1]:
             counters[0] += 1
         tracking_error[k] = position - desired  # e_T on the true position, every step
         if k % record_every == 0:
             _record(rec, k // record_every, saved, saved_p, saved_w, reference[k], measured,
-                    position, out, temperature[k], desired)
-        position = plant_step(plant_state, position, out[0], temperature[k], plant_consts,
-                              plant_thresholds, plant_weights)
+                    position, out, temperature[k])
+        position = plant_step(plant_state, position, out[OUT_CURRENT], temperature[k],
+                              plant_consts, plant_thresholds, plant_weights)
         if not np.isfinite(position):
             return k, position
     return -1, position
@@ -111,7 +148,7 @@ def _closed_loop_kernel(scalars, play_weights, deadzone_weights, play_state, pla
 @njit(cache=True)
 def _open_loop_kernel(scalars, play_weights, deadzone_weights, play_state, play_thresholds,
                       deadzone_thresholds, constants, reference, measured, rec, counters):
-    out = np.zeros(6)
+    out = np.zeros(N_OUTPUTS)
     saved = np.zeros(scalars.shape[0])
     saved_p = np.zeros(play_weights.shape[0])
     saved_w = np.zeros(deadzone_weights.shape[0])
@@ -119,15 +156,13 @@ def _open_loop_kernel(scalars, play_weights, deadzone_weights, play_state, play_
         saved[:] = scalars
         saved_p[:] = play_weights
         saved_w[:] = deadzone_weights
-        desired = scalars[0]
         _controller_step(scalars, play_weights, deadzone_weights, play_state, play_thresholds,
                          deadzone_thresholds, constants, reference[k], measured[k], out)
         if not _finite_state(scalars, play_weights, deadzone_weights, out):
             return k
-        if out[1] != out[2]:
+        if out[OUT_U] != out[OUT_U_1]:
             counters[0] += 1
-        _record(rec, k, saved, saved_p, saved_w, reference[k], measured[k], np.nan, out,
-                np.nan, desired)
+        _record(rec, k, saved, saved_p, saved_w, reference[k], measured[k], np.nan, out, np.nan)
     return -1
 
 
@@ -220,20 +255,16 @@ def simulate(
     from_scenario = reference is None
     if from_scenario:
         n = int(round(scenario.duration_s / dt))
-        if n > MAX_STEPS:
-            raise DataError(f"{n} steps of {dt:g} s is more than the {MAX_STEPS:.0e} this "
-                            "simulation runs at once: shorten the duration or raise dt")
+        check_steps(n, dt)
         time = np.arange(n) * dt
         reference = scenario.reference(time)
     else:
         reference = np.ascontiguousarray(reference, dtype=np.float64)
         n = reference.size
+        check_steps(n, dt)
         time = np.arange(n) * dt
     if n < 2:
         raise DataError(f"the run needs at least two samples, got {n}")
-    if n > MAX_STEPS:
-        raise DataError(f"{n} steps of {dt:g} s is more than the {MAX_STEPS:.0e} this simulation "
-                        "runs at once: shorten the duration or raise dt")
     temperature = scenario.temperature(time)
     plant = SimulatedActuator(plant_settings)
     rng = np.random.default_rng(seed)
@@ -310,35 +341,8 @@ def replay(model: MPIM, gains: ControllerGains, time, reference, measured, adapt
     names = list(BASE_COLUMNS) + weight_columns(model.play.order, model.deadzone.order)
     columns = {name: rec[:, index] for index, name in enumerate(names)
                if name not in ("position_true", "temperature")}
-    error = measured - columns["desired"]
-    metrics = {
-        "rms_tracking_error": float(np.sqrt(np.mean(error**2))),
-        "max_abs_tracking_error": float(np.max(np.abs(error))),
-        "saturation_fraction": int(counters[0]) / time.size,
-    }
+    # e_T = x - x_D on the measured position (a recorded run has no other)
+    metrics = tracking_summary(measured - columns["desired"], int(counters[0]) / time.size)
     return RunResult(time=time, columns=columns, metrics=metrics,
                      settings={"controller": gains.to_dict(), "adapt": adapt})
 
-
-def tracking_metrics(time, desired, position, scenario: Optional[Scenario],
-                     saturation_fraction: float, steady_state: bool = True) -> dict:
-    """Tracking metrics of a run (e_T = x - x_D, on the true position).
-
-    ``steady_state_band`` (steps scenarios whose reference is used, ``steady_state``): max |e_T|
-    after each step has settled;
-    ``rms_room``, ``rms_heating``, ``rms_cooling`` where the scenario heats.
-    """
-    error = np.asarray(position) - np.asarray(desired)
-    metrics = {
-        "rms_tracking_error": float(np.sqrt(np.mean(error**2))),
-        "max_abs_tracking_error": float(np.max(np.abs(error))),
-        "saturation_fraction": float(saturation_fraction),
-    }
-    if steady_state and scenario is not None and scenario.kind == "steps":
-        mask = scenario.steady_state_mask(time)
-        metrics["steady_state_band"] = float(np.max(np.abs(error[mask]))) if mask.any() else None
-    if scenario is not None and scenario.has_temperature_phases:
-        for phase, mask in scenario.phase_masks(time).items():
-            metrics[f"rms_{phase}"] = (float(np.sqrt(np.mean(error[mask] ** 2)))
-                                       if mask.any() else None)
-    return metrics

@@ -1,5 +1,5 @@
 """Atomic output: write beside the target, then rename, so a failing run leaves no partial file
-and never clobbers an existing one (DESIGN §6)."""
+and never clobbers an existing one (docs/design.md §6)."""
 
 from __future__ import annotations
 

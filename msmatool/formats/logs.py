@@ -1,5 +1,5 @@
 """Lab logs in: CSV, TSV, whitespace-separated .dat/.txt (sniffed, header optional) and MATLAB
-.mat files, turned into 1-D signals with their units (DESIGN §6).
+.mat files, turned into 1-D signals with their units (docs/design.md §6).
 
 Every problem is a :class:`~msmatool.errors.DataError` whose message names the file, and where
 it applies the line and the column, so the CLI can print it as it is.
@@ -149,7 +149,8 @@ def _split_name_unit(header: str):
     return header.strip(), None
 
 
-def _is_number(text: str) -> bool:
+def is_number(text: str) -> bool:
+    """Whether ``text`` parses as a float (a header cell does not)."""
     try:
         float(text)
     except ValueError:
@@ -287,7 +288,7 @@ def _read_text(head: bytes, content, label: str, path: Optional[Path]) -> Table:
     first_number, first_line = first
     delimiter = _sniff_delimiter(first_line)
     fields = re.split(delimiter, first_line.strip())
-    has_header = not all(_is_number(field) for field in fields)
+    has_header = not all(is_number(field) for field in fields)
     header_line = first_number if has_header else None
 
     def line_numbers(row: int) -> int:

@@ -1,18 +1,25 @@
-"""Versioned JSON model files (``"schema": "msmatool.mpim/1"``), never pickle (DESIGN §6).
+"""Versioned JSON model files (``"schema": "msmatool.mpim/1"``), never pickle (docs/design.md §6).
 
 A model file carries the forward MPIM, its analytic inverse, the fit metrics, units and
 provenance. Reading one checks the schema, rebuilds the model from the forward parameters and
 checks that the stored inverse still matches the analytic one (a hand-edited forward model with
 a stale inverse is refused rather than used).
+
+The fit block is typed (:class:`FitBlock`, with its :class:`ValidationBlock`,
+:class:`OrdersBlock`, :class:`RefinementBlock`, :class:`ThresholdSearchBlock` and
+:class:`GlitchesBlock`): every key is checked when the file is read, so a hand-edited value of
+the wrong type fails there, naming the key, and no consumer checks types again.
 """
 
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass, field, replace
+from collections.abc import Mapping
+from dataclasses import dataclass, field, fields, replace
 from datetime import datetime, timezone
+from math import isfinite
 from pathlib import Path
-from typing import Optional
+from typing import ClassVar, Optional
 
 import numpy as np
 
@@ -24,6 +31,387 @@ SCHEMA = "msmatool.mpim/1"
 _INVERSE_TOLERANCE = 1e-9
 
 
+# --------------------------------------------------------------------------- the fit block
+
+
+def _is_number(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def _python(value):
+    """A numpy scalar as the Python number it holds (anything else as it is)."""
+    return value.item() if isinstance(value, np.generic) else value
+
+
+def _integer(value, where: str) -> int:
+    value = _python(value)
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise ModelError(f"'{where}' must be an integer, got {value!r}")
+    return value
+
+
+def _real(value, where: str) -> float:
+    """A number as it is (an int stays an int, so a rewritten file keeps its bytes)."""
+    value = _python(value)
+    if not _is_number(value):
+        raise ModelError(f"'{where}' must be a number, got {value!r}")
+    return value
+
+
+def _duration(value, where: str) -> float:
+    value = _python(value)
+    if not _is_number(value) or not isfinite(value) or value < 0:
+        raise ModelError(f"'{where}' must be a finite number of seconds >= 0, got {value!r}")
+    return value
+
+
+def _text(value, where: str) -> str:
+    if not isinstance(value, str):
+        raise ModelError(f"'{where}' must be a string, got {value!r}")
+    return value
+
+
+def _flag(value, where: str) -> bool:
+    value = _python(value)
+    if not isinstance(value, bool):
+        raise ModelError(f"'{where}' must be true or false, got {value!r}")
+    return value
+
+
+def _range(value, where: str) -> tuple:
+    if isinstance(value, (list, tuple)):
+        value = [_python(v) for v in value]
+    if (not isinstance(value, (list, tuple)) or len(value) != 2
+            or not all(_is_number(v) and isfinite(v) for v in value) or value[0] > value[1]):
+        raise ModelError(f"'{where}' must be two finite numbers [low, high] with low <= high, "
+                         f"got {value!r}")
+    return tuple(value)
+
+
+def _block(kind):
+    def parse(value, where: str):
+        return value if isinstance(value, kind) else kind.from_dict(value, where)
+    return parse
+
+
+def _list_of(parse_item):
+    def parse(value, where: str) -> tuple:
+        if not isinstance(value, (list, tuple)):
+            raise ModelError(f"'{where}' must be a list, got {value!r}")
+        return tuple(parse_item(item, f"{where}[{index}]") for index, item in enumerate(value))
+    return parse
+
+
+def _key(parse):
+    """A block's key, checked by ``parse(value, where)`` when read; None when absent."""
+    return field(default=None, metadata={"parse": parse})
+
+
+def _json_value(value):
+    if isinstance(value, _Block):
+        return value.to_dict()
+    if isinstance(value, (list, tuple)):
+        return [_json_value(item) for item in value]
+    return value
+
+
+class _Block(Mapping):
+    """A typed JSON object of a model file.
+
+    Subclasses are frozen dataclasses whose fields are the object's keys, in the order they
+    are written, each declared with :func:`_key` (None: the key is absent), and a last field
+    ``extra``: the keys the class does not know, kept so that rewriting a file loses nothing.
+    The block also reads like its JSON object (a read-only :class:`~collections.abc.Mapping`:
+    ``block["key"]`` is ``block.to_dict()["key"]``, a fresh copy).
+    """
+
+    #: where the block sits in a model file, for the messages of :meth:`from_dict`
+    PATH: ClassVar[str] = ""
+
+    def __post_init__(self):
+        for name, parse in self._parsers().items():
+            value = getattr(self, name)
+            if value is not None:  # a block built directly is checked as one read from a file
+                object.__setattr__(self, name, parse(value, f"{self.PATH}.{name}"))
+        if not isinstance(self.extra, Mapping):
+            raise ModelError(f"'{self.PATH}': extra must be a mapping, got {self.extra!r}")
+        known = set(self._parsers())
+        clash = sorted(key for key in self.extra if key in known)
+        if clash:
+            raise ModelError(f"'{self.PATH}': extra repeats the typed key(s) {', '.join(clash)}")
+        object.__setattr__(self, "extra", {str(k): _plain(v) for k, v in self.extra.items()})
+
+    @classmethod
+    def _parsers(cls) -> dict:
+        return {f.name: f.metadata["parse"] for f in fields(cls) if "parse" in f.metadata}
+
+    @classmethod
+    def from_dict(cls, block, where: Optional[str] = None):
+        """The block of a parsed model file, every known key's type checked.
+
+        Parameters
+        ----------
+        block : mapping
+            The JSON object (a dict, or a block: it reads as one).
+        where : str, optional
+            Its path in the file, for the messages (default: the class's ``PATH``).
+
+        Raises
+        ------
+        ModelError
+            ``block`` is not an object, or a key holds a value of the wrong type (the message
+            names the key, e.g. ``'fit.validation.samples' must be an integer``).
+        """
+        where = cls.PATH if where is None else where
+        if not isinstance(block, Mapping):
+            raise ModelError(f"'{where}' must be an object, got {block!r}")
+        parsers = cls._parsers()
+        values, extra = {}, {}
+        for key, value in block.items():
+            if key in parsers:
+                values[key] = parsers[key](_plain(value), f"{where}.{key}")
+            else:
+                extra[str(key)] = value
+        return cls(**values, extra=extra)
+
+    def to_dict(self) -> dict:
+        """The JSON object: the keys that are set, in file order, then the ``extra`` ones."""
+        out = {name: _json_value(getattr(self, name)) for name in self._parsers()
+               if getattr(self, name) is not None}
+        out.update(_plain(self.extra))
+        return out
+
+    def __getitem__(self, key):
+        return self.to_dict()[key]
+
+    def __iter__(self):
+        return iter(self.to_dict())
+
+    def __len__(self) -> int:
+        return len(self.to_dict())
+
+    def __repr__(self) -> str:
+        shown = [f"{name}={getattr(self, name)!r}" for name in self._parsers()
+                 if getattr(self, name) is not None]
+        if self.extra:
+            shown.append(f"extra={self.extra!r}")
+        return f"{type(self).__name__}({', '.join(shown)})"
+
+
+@dataclass(frozen=True, eq=False, repr=False)
+class RefinementBlock(_Block):
+    """``fit.refinement``: what the output-error refinement did
+    (:class:`~msmatool.hysteresis.identify.RefinementReport`). Every attribute may be None
+    (the key is absent); ``initial_rms`` and ``final_rms`` are normalized."""
+
+    PATH: ClassVar[str] = "fit.refinement"
+    starts: Optional[int] = _key(_integer)
+    samples: Optional[int] = _key(_integer)
+    iterations: Optional[int] = _key(_integer)
+    initial_rms: Optional[float] = _key(_real)
+    final_rms: Optional[float] = _key(_real)
+    converged: Optional[bool] = _key(_flag)
+    kept_qp_solution: Optional[bool] = _key(_flag)
+    extra: dict = field(default_factory=dict)
+
+
+@dataclass(frozen=True, eq=False, repr=False)
+class ThresholdSearchBlock(_Block):
+    """``fit.threshold_search``: what ``--thresholds optimize`` did
+    (:class:`~msmatool.hysteresis.identify.ThresholdSearch`); None where absent."""
+
+    PATH: ClassVar[str] = "fit.threshold_search"
+    evaluations: Optional[int] = _key(_integer)
+    start_rms: Optional[float] = _key(_real)
+    best_rms: Optional[float] = _key(_real)
+    joint_iterations: Optional[int] = _key(_integer)
+    joint_converged: Optional[bool] = _key(_flag)
+    candidates: Optional[int] = _key(_integer)
+    extra: dict = field(default_factory=dict)
+
+
+@dataclass(frozen=True, eq=False, repr=False)
+class GlitchBlock(_Block):
+    """One entry of ``fit.glitches.samples``: a sample (0-based index in the log) at ``time_s``
+    (s) whose residual measured - predicted (output units) is beyond the glitch threshold."""
+
+    PATH: ClassVar[str] = "fit.glitches.samples[]"
+    sample: Optional[int] = _key(_integer)
+    time_s: Optional[float] = _key(_real)
+    measured: Optional[float] = _key(_real)
+    residual: Optional[float] = _key(_real)
+    extra: dict = field(default_factory=dict)
+
+
+@dataclass(frozen=True, eq=False, repr=False)
+class GlitchesBlock(_Block):
+    """``fit.glitches`` (:class:`~msmatool.hysteresis.identify.Glitches`): the robust scale and
+    threshold (output units), how many samples are beyond it and the first of them."""
+
+    PATH: ClassVar[str] = "fit.glitches"
+    robust_scale: Optional[float] = _key(_real)
+    threshold: Optional[float] = _key(_real)
+    count: Optional[int] = _key(_integer)
+    samples: Optional[tuple] = _key(_list_of(_block(GlitchBlock)))
+    extra: dict = field(default_factory=dict)
+
+
+@dataclass(frozen=True, eq=False, repr=False)
+class ValidationBlock(_Block):
+    """``fit.validation`` (:meth:`~msmatool.hysteresis.validation.Validation.to_dict`): the
+    metrics of the model on held-out samples and where they come from.
+
+    Attributes
+    ----------
+    kind : {"log", "split"} or None
+    source : str or None
+        The validation log's name.
+    samples : int or None
+    start_s : float or None
+        The first sample compared (s from the log's start).
+    split : float or None
+        The fraction fitted, for a split.
+    max_error_percent_of_peak, max_error_percent_of_range, rms_error, nrmse_percent,
+    fit_percent : float or None
+        As in :class:`~msmatool.hysteresis.metrics.FitMetrics` (rms_error in output units).
+    mean_error, nrmse_without_mean_error_percent : float or None
+    extra : dict
+        Keys this version does not know.
+    """
+
+    PATH: ClassVar[str] = "fit.validation"
+    kind: Optional[str] = _key(_text)
+    source: Optional[str] = _key(_text)
+    samples: Optional[int] = _key(_integer)
+    start_s: Optional[float] = _key(_real)
+    split: Optional[float] = _key(_real)
+    max_error_percent_of_peak: Optional[float] = _key(_real)
+    max_error_percent_of_range: Optional[float] = _key(_real)
+    rms_error: Optional[float] = _key(_real)
+    nrmse_percent: Optional[float] = _key(_real)
+    fit_percent: Optional[float] = _key(_real)
+    mean_error: Optional[float] = _key(_real)
+    nrmse_without_mean_error_percent: Optional[float] = _key(_real)
+    extra: dict = field(default_factory=dict)
+
+
+@dataclass(frozen=True, eq=False, repr=False)
+class ChosenOrdersBlock(_Block):
+    """``fit.orders.chosen``: the orders N (plays) and L (dead zones per side) kept."""
+
+    PATH: ClassVar[str] = "fit.orders.chosen"
+    play_order: Optional[int] = _key(_integer)
+    deadzone_order: Optional[int] = _key(_integer)
+    extra: dict = field(default_factory=dict)
+
+
+@dataclass(frozen=True, eq=False, repr=False)
+class OrderCandidateBlock(_Block):
+    """One entry of ``fit.orders.candidates``
+    (:class:`~msmatool.hysteresis.validation.OrderCandidate`): nrmse in % of the range."""
+
+    PATH: ClassVar[str] = "fit.orders.candidates[]"
+    play_order: Optional[int] = _key(_integer)
+    deadzone_order: Optional[int] = _key(_integer)
+    parameters: Optional[int] = _key(_integer)
+    fit_nrmse_percent: Optional[float] = _key(_real)
+    validation_nrmse_percent: Optional[float] = _key(_real)
+    score: Optional[float] = _key(_real)
+    extra: dict = field(default_factory=dict)
+
+
+@dataclass(frozen=True, eq=False, repr=False)
+class SkippedOrderBlock(_Block):
+    """One entry of ``fit.orders.skipped``: orders not tried, and why."""
+
+    PATH: ClassVar[str] = "fit.orders.skipped[]"
+    play_order: Optional[int] = _key(_integer)
+    deadzone_order: Optional[int] = _key(_integer)
+    reason: Optional[str] = _key(_text)
+    extra: dict = field(default_factory=dict)
+
+
+@dataclass(frozen=True, eq=False, repr=False)
+class OrdersBlock(_Block):
+    """``fit.orders`` (:meth:`~msmatool.hysteresis.validation.OrderSelection.to_dict`): every
+    (N, L) ``--orders auto`` tried, the penalty of its score and the orders chosen.
+
+    Attributes
+    ----------
+    penalty_per_parameter : float or None
+    chosen : ChosenOrdersBlock or None
+    candidates : tuple of OrderCandidateBlock, or None
+    skipped : tuple of SkippedOrderBlock, or None
+    extra : dict
+    """
+
+    PATH: ClassVar[str] = "fit.orders"
+    penalty_per_parameter: Optional[float] = _key(_real)
+    chosen: Optional[ChosenOrdersBlock] = _key(_block(ChosenOrdersBlock))
+    candidates: Optional[tuple] = _key(_list_of(_block(OrderCandidateBlock)))
+    skipped: Optional[tuple] = _key(_list_of(_block(SkippedOrderBlock)))
+    extra: dict = field(default_factory=dict)
+
+
+@dataclass(frozen=True, eq=False, repr=False)
+class FitBlock(_Block):
+    """A model file's ``fit`` block: the identification metrics and how they were obtained.
+
+    Built by :func:`identified_document` from
+    :meth:`~msmatool.hysteresis.identify.IdentificationResult.fit_dict`, the identified input
+    and output ranges and the validation and order blocks; read back by :meth:`from_dict`,
+    which checks every key's type. Every attribute is None when the file has no such key (a
+    file without a fit block reads as ``FitBlock()``). The block also reads as its JSON object
+    (``fit["nrmse_percent"]``, ``dict(fit)``: a read-only mapping); new code reads attributes.
+
+    Attributes
+    ----------
+    samples : int or None
+        Samples after the warm-up, the metrics' samples.
+    warmup_s : float or None
+        Seconds excluded from the fit and the metrics (finite, >= 0).
+    max_error_percent_of_peak, max_error_percent_of_range, rms_error, nrmse_percent,
+    fit_percent : float or None
+        As in :class:`~msmatool.hysteresis.metrics.FitMetrics` (rms_error in output units).
+    solver, status : str or None
+        The QP solver and its final status.
+    thresholds : str or None
+        How the thresholds were placed (``uniform``, ``quantile``, ``optimize``).
+    loss : str or None
+        The refinement's loss (with a refinement only).
+    refinement : RefinementBlock or None
+    threshold_search : ThresholdSearchBlock or None
+    glitches : GlitchesBlock or None
+    input_range, output_range : (low, high) or None
+        Of the fitted samples, input and output units.
+    validation : ValidationBlock or None
+    orders : OrdersBlock or None
+    extra : dict
+        Keys this version does not know, written back unchanged.
+    """
+
+    PATH: ClassVar[str] = "fit"
+    samples: Optional[int] = _key(_integer)
+    warmup_s: Optional[float] = _key(_duration)
+    max_error_percent_of_peak: Optional[float] = _key(_real)
+    max_error_percent_of_range: Optional[float] = _key(_real)
+    rms_error: Optional[float] = _key(_real)
+    nrmse_percent: Optional[float] = _key(_real)
+    fit_percent: Optional[float] = _key(_real)
+    solver: Optional[str] = _key(_text)
+    status: Optional[str] = _key(_text)
+    thresholds: Optional[str] = _key(_text)
+    loss: Optional[str] = _key(_text)
+    refinement: Optional[RefinementBlock] = _key(_block(RefinementBlock))
+    threshold_search: Optional[ThresholdSearchBlock] = _key(_block(ThresholdSearchBlock))
+    glitches: Optional[GlitchesBlock] = _key(_block(GlitchesBlock))
+    input_range: Optional[tuple] = _key(_range)
+    output_range: Optional[tuple] = _key(_range)
+    validation: Optional[ValidationBlock] = _key(_block(ValidationBlock))
+    orders: Optional[OrdersBlock] = _key(_block(OrdersBlock))
+    extra: dict = field(default_factory=dict)
+
+
 @dataclass(frozen=True, eq=False)
 class ModelDocument:
     """A model with everything its file says about it.
@@ -32,8 +420,9 @@ class ModelDocument:
     ----------
     model : MPIM
     units : dict with "input" and "output"
-    fit : dict
-        The identification metrics (may hold a ``validation`` block).
+    fit : FitBlock
+        The identification metrics (may hold a ``validation`` block). A mapping given here
+        (e.g. a plain dict) is read with :meth:`FitBlock.from_dict`.
     provenance : dict
         msmatool version, input SHA-256, resolved configuration, creation time.
     extra : dict
@@ -42,9 +431,13 @@ class ModelDocument:
 
     model: MPIM
     units: dict
-    fit: dict = field(default_factory=dict)
+    fit: FitBlock = field(default_factory=FitBlock)
     provenance: dict = field(default_factory=dict)
     extra: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        if not isinstance(self.fit, FitBlock):
+            object.__setattr__(self, "fit", FitBlock.from_dict(self.fit))
 
     def to_dict(self) -> dict:
         model = self.model
@@ -74,7 +467,7 @@ class ModelDocument:
                     "initial_state": inverse.play.initial_state.tolist(),
                 },
             },
-            "fit": _plain(self.fit),
+            "fit": self.fit.to_dict(),
             "provenance": _plain(self.provenance),
         }
         for key, value in self.extra.items():
@@ -86,8 +479,9 @@ class ModelDocument:
 
 
 def _plain(value):
-    """JSON-ready copy: numpy scalars and arrays become Python numbers and lists."""
-    if isinstance(value, dict):
+    """JSON-ready copy: numpy scalars and arrays become Python numbers and lists, mappings
+    (and blocks) dicts."""
+    if isinstance(value, Mapping):
         return {str(k): _plain(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
         return [_plain(v) for v in value]
@@ -126,7 +520,7 @@ def identified_document(result, log, units: dict, config: dict, validation=None,
         fit["validation"] = validation.to_dict()
     if orders is not None:
         fit["orders"] = orders.to_dict()
-    return ModelDocument(model=result.model, units=units, fit=fit,
+    return ModelDocument(model=result.model, units=units, fit=FitBlock.from_dict(fit),
                          provenance=provenance(log.sha256, config))
 
 
@@ -165,10 +559,6 @@ def _numbers(block, key: str, where: str):
     return np.array(values, dtype=np.float64)
 
 
-def _is_number(value) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool)
-
-
 def _number(document: dict, key: str) -> float:
     if key not in document:
         raise ModelError(f"the model file has no '{key}'")
@@ -183,8 +573,9 @@ def model_from_dict(document: dict, source: str = "model") -> ModelDocument:
     Raises
     ------
     ModelError
-        Wrong or missing schema, missing or malformed parameters, a non-invertible model, or an
-        inverse block that does not match the analytic inverse of the forward parameters.
+        Wrong or missing schema, missing or malformed parameters, a non-invertible model, an
+        inverse block that does not match the analytic inverse of the forward parameters, or a
+        fit block key of the wrong type (:meth:`FitBlock.from_dict`).
     """
     if not isinstance(document, dict) or "schema" not in document:
         raise ModelError(f"{source}: not an msmatool model file (no 'schema' key)")
@@ -234,7 +625,7 @@ def _document(document: dict) -> ModelDocument:
     return ModelDocument(
         model=model,
         units={"input": units["input"], "output": units["output"]},
-        fit=document.get("fit", {}),
+        fit=FitBlock.from_dict(document.get("fit", {})),
         provenance=document.get("provenance", {}),
         extra={k: v for k, v in document.items() if k not in known},
     )

@@ -1,4 +1,4 @@
-"""Identification of an MPIM from a current/displacement log, DESIGN §4.
+"""Identification of an MPIM from a current/displacement log, docs/design.md §4.
 
 Three stages, and a fourth when the thresholds are optimized:
 

@@ -1,4 +1,4 @@
-"""Model-error metrics of DESIGN §4, shared by identify, predict, report and the tests."""
+"""Model-error metrics of docs/design.md §4, shared by identify, predict, report and the tests."""
 
 from __future__ import annotations
 

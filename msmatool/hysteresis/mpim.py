@@ -1,4 +1,4 @@
-"""The modified Prandtl–Ishlinskii model (MPIM) and its analytic inverse, DESIGN §2–§3.
+"""The modified Prandtl–Ishlinskii model (MPIM) and its analytic inverse, docs/design.md §2–§3.
 
     x = S(PIM[i - i_0]) + sigma                 (forward, current -> displacement)
     i = PIM'[S'(x - sigma)] + i_0               (inverse, displacement -> current)
@@ -40,7 +40,7 @@ def _frozen_array(values, name):
 
 @dataclass(frozen=True, eq=False)
 class PrandtlIshlinskii:
-    """Prandtl–Ishlinskii operator v = sum_j p_j H_{r_j}[x] (DESIGN §2).
+    """Prandtl–Ishlinskii operator v = sum_j p_j H_{r_j}[x] (docs/design.md §2).
 
     Parameters
     ----------
@@ -103,7 +103,7 @@ class PrandtlIshlinskii:
         return bool(self.weights[0] > epsilon and np.all(self.partial_sums > epsilon))
 
     def inverse(self) -> "PrandtlIshlinskii":
-        """The analytic inverse operator (DESIGN §3).
+        """The analytic inverse operator (docs/design.md §3).
 
         p'_0 = 1/p_0, p'_i = -p_i / (P_i P_{i-1}), r'_i = sum_{j<=i} p_j (r_i - r_j); the
         inverse's play states are h'_i = P_i h_i + sum_{j>i} p_j h_j, so that a forward operator
@@ -150,7 +150,7 @@ _IDENTITY_W = np.ones(1)
 
 @dataclass(frozen=True, eq=False)
 class Superposition:
-    """Superposition of one-sided dead zones S(v) = sum_{l=-L..L} w_l S_{d_l}(v) (DESIGN §2).
+    """Superposition of one-sided dead zones S(v) = sum_{l=-L..L} w_l S_{d_l}(v) (docs/design.md §2).
 
     Parameters
     ----------
@@ -205,7 +205,7 @@ class Superposition:
         return bool(np.all(self.upper_slopes > epsilon) and np.all(self.lower_slopes > epsilon))
 
     def inverse(self) -> "Superposition":
-        """The analytic inverse (DESIGN §3): w'_0 = 1/w_0,
+        """The analytic inverse (docs/design.md §3): w'_0 = 1/w_0,
         w'_{±i} = -w_{±i} / (W±_i W±_{i-1}), d'_{±i} = S(d_{±i})."""
         if not self.is_invertible():
             raise ModelError(
@@ -231,7 +231,7 @@ class Superposition:
 
 @dataclass(frozen=True, eq=False)
 class MPIM:
-    """Modified Prandtl–Ishlinskii model x = S(PIM[i - i_0]) + sigma (DESIGN §2).
+    """Modified Prandtl–Ishlinskii model x = S(PIM[i - i_0]) + sigma (docs/design.md §2).
 
     Parameters
     ----------
@@ -291,7 +291,7 @@ class MPIM:
         return self.run(current)[0]
 
     def inverse(self) -> "InverseMPIM":
-        """The analytic inverse i = PIM'[S'(x - sigma)] + i_0 (DESIGN §3)."""
+        """The analytic inverse i = PIM'[S'(x - sigma)] + i_0 (docs/design.md §3)."""
         return InverseMPIM(
             deadzone=self.deadzone.inverse(),
             play=self.play.inverse(),

@@ -1,4 +1,4 @@
-"""Play (backlash) and one-sided dead-zone operators, DESIGN §2.
+"""Play (backlash) and one-sided dead-zone operators, docs/design.md §2.
 
 Array convention: a signal is a 1-D float64 array with time along axis 0; the outputs of a bank
 of ``m`` play operators are an ``(n_samples, m)`` array, one column per threshold.
@@ -82,7 +82,7 @@ def _check_bank_args(signal, thresholds, initial_state):
 def play_bank(signal, thresholds, initial_state=None):
     """Outputs of a bank of play operators driven by one signal.
 
-    y_k = max(x_k - r, min(x_k + r, y_{k-1})) for every threshold r (DESIGN §2).
+    y_k = max(x_k - r, min(x_k + r, y_{k-1})) for every threshold r (docs/design.md §2).
 
     Parameters
     ----------
@@ -286,7 +286,7 @@ def forgetting_sample(signal, thresholds):
 def deadzone_features(signal, thresholds):
     """One-sided dead-zone operators S_d applied to a signal, one column per threshold.
 
-    S_d(v) = max(v - d, 0) for d > 0, v for d = 0, min(v - d, 0) for d < 0 (DESIGN §2).
+    S_d(v) = max(v - d, 0) for d > 0, v for d = 0, min(v - d, 0) for d < 0 (docs/design.md §2).
 
     Parameters
     ----------
@@ -308,7 +308,7 @@ def deadzone_features(signal, thresholds):
 
 
 def superposition(signal, thresholds, weights):
-    """Superposition operator S(v) = sum_l w_l S_{d_l}(v) (memoryless, DESIGN §2).
+    """Superposition operator S(v) = sum_l w_l S_{d_l}(v) (memoryless, docs/design.md §2).
 
     Parameters
     ----------

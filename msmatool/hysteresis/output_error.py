@@ -1,4 +1,4 @@
-"""The output-error refinement of DESIGN §4: residuals, Jacobians, losses and a bounded
+"""The output-error refinement of docs/design.md §4: residuals, Jacobians, losses and a bounded
 Levenberg–Marquardt, all in the identification's normalized units.
 
 Two parameter layouts share one compiled residual/Jacobian kernel:

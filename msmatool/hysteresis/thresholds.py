@@ -1,4 +1,4 @@
-"""Where the MPIM's thresholds go: the a-priori rule of DESIGN §4, a placement from the log's
+"""Where the MPIM's thresholds go: the a-priori rule of docs/design.md §4, a placement from the log's
 distributions, and the outer search of the thresholds themselves (variable projection).
 
 All thresholds here are normalized like the rest of the identification: play thresholds divide
@@ -24,7 +24,7 @@ MINIMUM_GAP = 1e-3
 
 
 def uniform_play_thresholds(order: int, max_abs_centred_input: float) -> np.ndarray:
-    """r_j = j/(N+1) max|i - i_0|, j = 0..N (DESIGN §4)."""
+    """r_j = j/(N+1) max|i - i_0|, j = 0..N (docs/design.md §4)."""
     return np.arange(order + 1) / (order + 1) * max_abs_centred_input
 
 

@@ -1,22 +1,24 @@
 """Report: the paper's figures and the metric tables of identified models and runs, as one
-self-contained HTML page, Markdown or JSON (DESIGN §1, job 4).
+self-contained HTML page, Markdown or JSON (docs/design.md §1, job 4).
 
-Reads model documents, logs and run columns; never the command line. :mod:`.figures` draws
-(matplotlib, Agg backend), :mod:`.html` chooses the figures from the data, computes the
-metrics and writes the page.
+Reads model documents, logs and run columns; never the command line.
+
+- :mod:`.entries`: what a report is made of, checked (:class:`ModelEntry`, :class:`RunEntry`);
+- :mod:`.analysis`: what the report finds in a run (:func:`analyse_run`), its metrics computed
+  by :mod:`msmatool.control.tracking`;
+- :mod:`.contents`: which figures and tables a report holds, and their captions
+  (:func:`build_report`);
+- :mod:`.page`: the report as typed data (:class:`Report`, :class:`Figure`, :class:`Table`),
+  and its JSON form;
+- :mod:`.html`, :mod:`.markdown`: the page written as HTML or Markdown;
+- :mod:`.figures`: the figures, drawn with matplotlib (Agg backend).
 """
 
-from msmatool.report.html import (
-    Figure,
-    ModelEntry,
-    Report,
-    RunAnalysis,
-    RunEntry,
-    Table,
-    TemperaturePhases,
-    analyse_run,
-    build_report,
-)
+from msmatool.control.tracking import TemperaturePhases
+from msmatool.report.analysis import RunAnalysis, analyse_run
+from msmatool.report.contents import build_report
+from msmatool.report.entries import ModelEntry, RunEntry
+from msmatool.report.page import Figure, Report, Table
 
 __all__ = [
     "Figure",

@@ -3,7 +3,7 @@
 Each function here takes plain arrays, the units and the numbers to mark (warm-up, instants,
 band, limits), and returns a :class:`matplotlib.figure.Figure`; :func:`render` turns one into
 PNG bytes (and optionally SVG text). Choosing which figures a report holds, and the numbers
-in their captions, is :mod:`msmatool.report.html`'s job.
+in their captions, is :mod:`msmatool.report.contents`' job.
 
 Figures of "Adaptive Approximation-Based Control of Hysteretic Unconventional Actuators":
 
@@ -514,25 +514,24 @@ def current_figure(time, current, limits: tuple, units: dict, title: str,
     return figure
 
 
-def orders_figure(candidates: Sequence[dict], chosen: tuple, title: str) -> Figure:
+def orders_figure(candidates: Sequence[tuple], chosen: tuple, title: str) -> Figure:
     """The validation nrmse of every (N, L) ``--orders auto`` tried, as a grid, the chosen
     orders outlined.
 
     Parameters
     ----------
-    candidates : sequence of dict
-        ``fit.orders.candidates`` of a model file: play_order, deadzone_order,
-        validation_nrmse_percent, score.
+    candidates : sequence of (N, L, validation nrmse in % of the range)
+        From ``fit.orders.candidates`` of a model file.
     chosen : (N, L)
+    title : str
     """
     if not candidates:
         raise DataError("the orders figure needs at least one candidate")
-    play = sorted({int(c["play_order"]) for c in candidates})
-    deadzone = sorted({int(c["deadzone_order"]) for c in candidates})
+    play = sorted({int(N) for N, _, _ in candidates})
+    deadzone = sorted({int(L) for _, L, _ in candidates})
     grid = np.full((len(play), len(deadzone)), np.nan)
-    for c in candidates:
-        grid[play.index(int(c["play_order"])), deadzone.index(int(c["deadzone_order"]))] = \
-            float(c["validation_nrmse_percent"])
+    for N, L, nrmse in candidates:
+        grid[play.index(int(N)), deadzone.index(int(L))] = float(nrmse)
     figure = _new_figure((max(4.5, 1.0 + 0.75 * len(deadzone)), max(3.5, 1.2 + 0.42 * len(play))))
     axis = figure.add_subplot()
     image = axis.imshow(grid, origin="lower", aspect="auto", cmap="viridis_r")

@@ -5,7 +5,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Optional
 
-import numpy as np
 
 from msmatool.workflows import text
 from msmatool.workflows.inputs import LogSpec, check_output, read_model_log, write_output

@@ -19,6 +19,7 @@ from typing import Callable, Mapping, Optional, TypeVar
 
 from msmatool.errors import ConfigError, UsageError
 from msmatool.formats.config import load_config
+from msmatool.formats.logs import is_number
 
 Built = TypeVar("Built")
 
@@ -70,20 +71,12 @@ def configuration(config_path: Optional[str], scenario: Optional[str] = None) ->
 
 
 # ----------------------------------------------------------------------------- option texts
-def _is_number(text: str) -> bool:
-    try:
-        float(text)
-    except ValueError:
-        return False
-    return True
-
-
 def number_list(text: Optional[str], setting: str) -> Optional[tuple]:
     """``"0,0.5,1"`` → (0.0, 0.5, 1.0); None stays None; a UsageError naming ``setting``."""
     if text is None:
         return None
     for entry in text.split(","):
-        if not _is_number(entry):
+        if not is_number(entry):
             raise UsageError(f"'{entry.strip()}' is not a number (expected e.g. 0,0.5,1)",
                              setting=setting)
     return tuple(float(entry) for entry in text.split(","))
@@ -97,7 +90,7 @@ def number_or_auto(text: Optional[str], setting: str, minimum: Optional[float] =
         return None
     if text.strip().lower() == "auto":
         return "auto"
-    if not _is_number(text):
+    if not is_number(text):
         raise UsageError(f"'{text}' is neither a number nor auto", setting=setting)
     value = float(text)
     if not math.isfinite(value) or (minimum is not None and value < minimum):
@@ -124,7 +117,7 @@ def gain_overrides(assignments) -> dict:
         name = name.strip()
         if name not in known:
             raise UsageError(f"unknown gain '{name}' (known: {', '.join(known)})", setting="gain")
-        if not _is_number(text):
+        if not is_number(text):
             raise UsageError(f"'{assignment}' is not NAME=NUMBER", setting="gain")
         out[name] = float(text)
     return out

@@ -1,0 +1,173 @@
+"""What the report finds in a run: which position it tracks, whether its reference steps,
+its heating cycle, whether its estimates adapt, and its tracking metrics (computed by
+:mod:`msmatool.control.tracking`, the one place they are).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Optional
+
+import numpy as np
+
+from msmatool.control.tracking import (
+    TemperaturePhases, is_step_reference, samples_beyond_limits, saturation_fraction,
+    settled_mask, steady_state_band, temperature_phases, tracking_error, tracking_metrics,
+)
+from msmatool.errors import ConfigError
+from msmatool.report.entries import RunEntry, finite_signal
+
+__all__ = ["ESTIMATE_COLUMNS", "RunAnalysis", "analyse_run", "check_current_limits",
+           "check_positive", "estimate_columns"]
+
+#: the scalar estimate columns of a run; the weight estimates are ``p_hat_*`` and ``w_hat_*``
+ESTIMATE_COLUMNS = ("sigma_hat", "lambda_hat", "b_L", "b_U")
+
+
+def estimate_columns(columns: dict) -> list:
+    """Names of a run's parameter-estimate columns (σ̂, λ̂, b̂_L, b̂_U, p̂_j, ŵ_l).
+
+    Parameters
+    ----------
+    columns : dict name -> (n,) array
+
+    Returns
+    -------
+    list of str
+        In the order of ``columns``.
+    """
+    return [name for name in columns
+            if name in ESTIMATE_COLUMNS or name.startswith(("p_hat_", "w_hat_"))]
+
+
+def check_positive(name: str, value) -> float:
+    """``value`` as a float, or a ConfigError naming the setting ``name`` unless it is a finite
+    number > 0."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)) \
+            or not math.isfinite(value) or value <= 0:
+        raise ConfigError(f"{name} must be a finite number > 0, got {value!r}")
+    return float(value)
+
+
+def check_current_limits(current_limits) -> tuple:
+    """(low, high) as floats, input units.
+
+    Raises
+    ------
+    ConfigError
+        Not two numbers, not finite, or low >= high.
+    """
+    try:
+        low, high = (float(value) for value in current_limits)
+    except (TypeError, ValueError):
+        raise ConfigError(f"current_limits must be two numbers (low, high), got "
+                          f"{current_limits!r}") from None
+    if not (math.isfinite(low) and math.isfinite(high) and low < high):
+        raise ConfigError(f"current_limits must be finite with low < high, got ({low}, {high})")
+    return low, high
+
+
+@dataclass(frozen=True, eq=False)
+class RunAnalysis:
+    """What the report found in a run, and its tracking metrics.
+
+    Attributes
+    ----------
+    position_column : str
+        ``position_true`` when the run has it (finite), else ``position`` (the sensor's).
+    error : (n,) array
+        e_T = position - desired, output units.
+    steps : bool
+        The reference is piecewise constant.
+    settled : (n,) bool array or None
+        Steps: the samples where the reference has been constant for at least the settle time.
+    phases : TemperaturePhases or None
+        The heating cycle, when the temperature rises.
+    fixed_estimates : bool or None
+        True when every estimate column is constant (the ``--no-adapt`` baseline), None when
+        the run has no estimate column.
+    samples_beyond_limits : int
+        Samples whose current exceeds the current limits.
+    metrics : dict
+        ``rms_tracking_error``, ``max_abs_tracking_error``, ``saturation_fraction`` (share of
+        samples with the current at a limit), ``steady_state_band`` (steps: max |e_T| where
+        settled, None if nowhere), ``rms_room``, ``rms_heating``, ``rms_cooling`` (heated runs).
+    """
+
+    position_column: str
+    error: np.ndarray
+    steps: bool
+    settled: Optional[np.ndarray]
+    phases: Optional[TemperaturePhases]
+    fixed_estimates: Optional[bool]
+    samples_beyond_limits: int
+    metrics: dict
+
+
+def analyse_run(run: RunEntry, current_limits=(-2.0, 2.0), settle_s: float = 1.0) -> RunAnalysis:
+    """Tracking metrics of a run from its columns.
+
+    The rms and maximum error and the temperature phases are
+    :func:`msmatool.control.tracking.tracking_metrics`'s, on the phases found from the
+    temperature column (:func:`~msmatool.control.tracking.temperature_phases`); the
+    steady-state band is max |e_T| where the reference has been constant for at least
+    ``settle_s`` (:func:`~msmatool.control.tracking.settled_mask`); the saturation fraction is
+    the share of samples whose current is at (or beyond) a limit
+    (:func:`~msmatool.control.tracking.saturation_fraction`).
+
+    Parameters
+    ----------
+    run : RunEntry
+    current_limits : (low, high)
+        The run's allowed current (±2 A in the paper), input units.
+    settle_s : float
+        s.
+
+    Returns
+    -------
+    RunAnalysis
+
+    Raises
+    ------
+    DataError
+        ``position_true`` or ``temperature`` has non-finite samples (all-NaN ``position_true``,
+        as in a replayed run, counts as absent).
+    ConfigError
+        Bad current limits or settle time.
+    """
+    limits = check_current_limits(current_limits)
+    check_positive("settle_s", settle_s)
+    columns = run.columns
+    position_column = "position"
+    if "position_true" in columns and not np.all(np.isnan(columns["position_true"])):
+        finite_signal(columns["position_true"], f"run {run.name!r}: column 'position_true'")
+        position_column = "position_true"
+    position = columns[position_column]
+    desired = columns["desired"]
+    reference = columns["reference"]
+    current = columns["current"]
+
+    phases = None
+    if "temperature" in columns and not np.all(np.isnan(columns["temperature"])):
+        temperature = finite_signal(columns["temperature"],
+                                    f"run {run.name!r}: column 'temperature'")
+        phases = temperature_phases(run.time, temperature)
+    scenario = phases.scenario(run.time) if phases is not None else None
+    metrics = tracking_metrics(run.time, desired, position, scenario,
+                               saturation_fraction(current, limits), steady_state=False)
+    error = tracking_error(desired, position)
+    steps = is_step_reference(reference)
+    settled = None
+    if steps:
+        settled = settled_mask(run.time, reference, settle_s)
+        metrics["steady_state_band"] = steady_state_band(error, settled)
+    estimates = estimate_columns(columns)
+    fixed = None
+    if estimates:
+        fixed = all(np.ptp(columns[name]) == 0 for name in estimates
+                    if np.all(np.isfinite(columns[name])))
+    return RunAnalysis(position_column=position_column, error=error, steps=steps,
+                       settled=settled, phases=phases, fixed_estimates=fixed,
+                       samples_beyond_limits=samples_beyond_limits(current, limits),
+                       metrics=metrics)

@@ -1,0 +1,519 @@
+"""What a report of these models and runs holds: which figures (drawn by :mod:`.figures`, each
+with a caption stating its numbers) and which tables, decided from the data.
+
+- every model: the inverse compensator's characteristic; with a log, also the measured loop
+  against the model's prediction and the model error (the paper's model-error figure); with a
+  ``fit.orders`` block, the validation error of every model order tried;
+- every run whose reference is piecewise constant (most samples equal the previous one): step
+  tracking with the ± band (scenario 1);
+- every run whose temperature rises: sinusoid tracking with the heating start, heating end and
+  cooling end marked, and a zoom on the heating start (scenario 2);
+- every run with estimate columns: the parameter adaptation; every run: the commanded current
+  and the saturation limits.
+
+Tables: the identification metrics of every model (its typed fit block,
+:class:`~msmatool.formats.modelfile.FitBlock`), the tracking metrics of every run
+(:func:`~msmatool.report.analysis.analyse_run`), and, when a run with frozen estimates
+(``--no-adapt``) shares its reference with an adaptive one, the adaptive against the fixed
+compensator.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from typing import Optional, Sequence
+
+import numpy as np
+
+from msmatool.errors import DataError
+from msmatool.formats.modelfile import OrdersBlock
+from msmatool.hysteresis.evaluate import evaluate_model
+from msmatool.report import figures as draw
+from msmatool.report.analysis import (
+    RunAnalysis, analyse_run, check_current_limits, check_positive,
+)
+from msmatool.report.entries import ModelEntry, RunEntry
+from msmatool.report.page import Figure, Report, Table
+
+__all__ = ["DEFAULT_UNITS", "FIT_METRICS", "build_report"]
+
+#: identification metrics of a model file's fit block, in table order
+FIT_METRICS = ("samples", "nrmse_percent", "max_error_percent_of_range",
+               "max_error_percent_of_peak", "rms_error", "fit_percent")
+#: units of a run when the report has no model
+DEFAULT_UNITS = {"input": "A", "output": "um"}
+_ZOOM_HALF_WIDTH_S = 2.5
+
+
+def _g(value, digits: int = 3) -> str:
+    if value is None or (isinstance(value, float) and not math.isfinite(value)):
+        return "n/a"
+    return f"{value:.{digits}g}"
+
+
+class _Keys:
+    """Unique, file-name-safe key stems for entry names."""
+
+    def __init__(self):
+        self.used = set()
+
+    def stem(self, name: str) -> str:
+        base = re.sub(r"\.(csv|tsv|txt|dat|json|mat)$", "", str(name), flags=re.IGNORECASE)
+        base = re.sub(r"[^A-Za-z0-9_-]+", "_", base).strip("_-") or "entry"
+        stem, number = base, 2
+        while stem in self.used:
+            stem, number = f"{base}-{number}", number + 1
+        self.used.add(stem)
+        return stem
+
+
+def _rendered(key: str, caption: str, figure, svg: bool) -> Figure:
+    png, svg_text = draw.render(figure, svg)
+    return Figure(key=key, caption=caption, png=png, svg=svg_text)
+
+
+def _inverse_trajectory(low: float, high: float, samples_per_span: int = 400) -> tuple:
+    """Desired displacement for the inverse characteristic: a lead-in (high, then low) that
+    wipes the compensator's memory, then the major loop low -> high -> low and three minor
+    loops. Returns (trajectory, index of the first plotted sample)."""
+    span = high - low
+    lead = [low + 0.5 * span, high, low]
+    loops = [low, high, low,
+             low + 0.55 * span, low + 0.25 * span, low + 0.55 * span,
+             low + 0.85 * span, low + 0.6 * span, low + 0.85 * span,
+             low + 0.3 * span, low + 0.5 * span, low + 0.3 * span]
+    points = lead + loops[1:]
+    pieces = []
+    for a, b in zip(points[:-1], points[1:]):
+        count = max(2, int(round(samples_per_span * abs(b - a) / span)))
+        pieces.append(np.linspace(a, b, count, endpoint=False))
+    pieces.append(np.array([points[-1]]))
+    lead_samples = sum(piece.size for piece in pieces[: len(lead) - 1])
+    return np.concatenate(pieces), lead_samples
+
+
+def _output_range(entry: ModelEntry) -> tuple:
+    """(low, high, where they come from) of the inverse characteristic's sweep."""
+    block = entry.document.fit.output_range
+    if block is not None and block[0] < block[1]:
+        return float(block[0]), float(block[1]), "the identified output range"
+    if entry.has_log and np.ptp(entry.displacement) > 0:
+        return (float(entry.displacement.min()), float(entry.displacement.max()),
+                "the log's displacement range")
+    raise DataError(f"model {entry.name!r}: the inverse characteristic needs the output range "
+                    "(the model file's fit.output_range, or a log), and there is neither")
+
+
+def _fit_figure(entry: ModelEntry, stem: str, svg: bool) -> Figure:
+    """The measured loop against the prediction and the model error, on the entry's log."""
+    document = entry.document
+    units = document.units
+    out = draw.unit_label(units.get("output"))
+    warmup_given = document.fit.warmup_s is not None  # finite and >= 0: the fit block checks
+    warmup_s = float(document.fit.warmup_s) if warmup_given else 0.0
+    try:
+        evaluation = evaluate_model(document.model, entry.time, entry.current,
+                                    entry.displacement, warmup_s=warmup_s)
+    except DataError as exc:
+        raise DataError(f"model {entry.name!r}: {exc}") from None
+    fit = evaluation.fit
+    warmup_text = (f"after the model file's {warmup_s:g} s warm-up" if warmup_given
+                   else "with no warm-up (the model file gives none)")
+    caption = (
+        f"Model {entry.name}: measured hysteresis loop (displacement against current) and the "
+        f"MPIM's prediction (left), model error x − x̂ over time (right). On the "
+        f"{fit.samples} samples {warmup_text}: percent model error "
+        f"100·max|x − x̂|/max|x| = "
+        f"{_g(fit.max_error_percent_of_peak)} %, nrmse {_g(fit.nrmse_percent)} % of the "
+        f"range (max error {_g(fit.max_error_percent_of_range)} % of the range, rms "
+        f"{_g(fit.rms_error)} {out})."
+    )
+    figure = draw.model_fit_figure(entry.time, entry.current, entry.displacement,
+                                   evaluation.predicted, evaluation.warmup_s, units,
+                                   f"Model {entry.name}: measured and predicted")
+    return _rendered(f"fit-{stem}", caption, figure, svg)
+
+
+def _inverse_figure(entry: ModelEntry, stem: str, current_limits: tuple, svg: bool) -> Figure:
+    """The inverse compensator's characteristic over the output range, with the limits."""
+    document = entry.document
+    units = document.units
+    inp, out = draw.unit_label(units.get("input")), draw.unit_label(units.get("output"))
+    low, high, source = _output_range(entry)
+    desired, first = _inverse_trajectory(low, high)
+    current = document.model.inverse().compensate(desired)
+    desired, current = desired[first:], current[first:]
+    i_low, i_high = current_limits
+    caption = (
+        f"Model {entry.name}: the inverse compensator's characteristic, the current it commands "
+        f"for a desired displacement sweeping the major loop of {source} ({_g(low, 4)}…"
+        f"{_g(high, 4)} {out}, dotted) and then three minor loops (the dot marks the start); "
+        f"the current spans {_g(float(current.min()))}…{_g(float(current.max()))} {inp}, "
+        f"the limits are {i_low:g} / {i_high:g} {inp} (dashed)."
+    )
+    below, above = desired[current < i_low], desired[current > i_high]
+    if below.size or above.size:
+        parts = []
+        if below.size:
+            parts.append(f"below {i_low:g} {inp} for desired displacements from "
+                         f"{_g(float(below.min()), 4)} to {_g(float(below.max()), 4)} {out}")
+        if above.size:
+            parts.append(f"above {i_high:g} {inp} for desired displacements from "
+                         f"{_g(float(above.min()), 4)} to {_g(float(above.max()), 4)} {out}")
+        caption += (f" It asks for currents {' and '.join(parts)}: the model reaches these "
+                    f"displacements only with a current beyond the limits.")
+    window = [i_low, i_high]
+    input_range = document.fit.input_range
+    if input_range is not None:
+        window = [min(window[0], float(input_range[0])), max(window[1], float(input_range[1]))]
+    pad = 0.15 * (window[1] - window[0])
+    window = (window[0] - pad, window[1] + pad)
+    clipped = current.min() < window[0] or current.max() > window[1]
+    if clipped:
+        caption += (f" The current axis is cut at {window[0]:.3g}…{window[1]:.3g} {inp} (the "
+                    f"limits and the identified input range).")
+    figure = draw.inverse_figure(desired, current, units,
+                                 f"Model {entry.name}: inverse compensator", (low, high),
+                                 current_limits, window if clipped else None)
+    return _rendered(f"inverse-{stem}", caption, figure, svg)
+
+
+def _orders_cells(entry: ModelEntry, orders: OrdersBlock) -> tuple:
+    """((N, L, validation nrmse) of every candidate, (N, L) chosen, penalty) of an orders
+    block, or a DataError naming what it lacks."""
+    lacking = []
+    chosen = orders.chosen
+    if chosen is None or chosen.play_order is None or chosen.deadzone_order is None:
+        lacking.append("chosen.play_order and chosen.deadzone_order")
+    if orders.penalty_per_parameter is None:
+        lacking.append("penalty_per_parameter")
+    for index, candidate in enumerate(orders.candidates):
+        if None in (candidate.play_order, candidate.deadzone_order,
+                    candidate.validation_nrmse_percent):
+            lacking.append(f"candidates[{index}] play_order, deadzone_order and "
+                           f"validation_nrmse_percent")
+    if lacking:
+        raise DataError(f"model {entry.name!r}: the model file's fit.orders block is "
+                        f"malformed (it lacks {'; '.join(lacking)})")
+    cells = tuple((c.play_order, c.deadzone_order, float(c.validation_nrmse_percent))
+                  for c in orders.candidates)
+    return cells, (chosen.play_order, chosen.deadzone_order), float(orders.penalty_per_parameter)
+
+
+def _orders_figure(entry: ModelEntry, stem: str, orders: OrdersBlock, svg: bool) -> Figure:
+    """The validation error of every model order ``--orders auto`` tried."""
+    cells, chosen, penalty = _orders_cells(entry, orders)
+    figure = draw.orders_figure(cells, chosen, f"Model {entry.name}: model orders tried")
+    validation = entry.document.fit.validation
+    source = (validation.source if validation is not None and validation.source is not None
+              else "held-out data")
+    caption = (
+        f"Model {entry.name}: validation nrmse of every model order identify --orders auto "
+        f"tried ({len(cells)} candidates, validated on "
+        f"{source}); the outlined N = {chosen[0]}, "
+        f"L = {chosen[1]} has the lowest score, validation nrmse × (1 + {penalty:g} × "
+        f"parameters)."
+    )
+    return _rendered(f"orders-{stem}", caption, figure, svg)
+
+
+def _model_figures(entry: ModelEntry, stem: str, current_limits: tuple, svg: bool) -> list:
+    """The figures of a model: its fit (with a log), its inverse, its orders (when tried)."""
+    result = [_fit_figure(entry, stem, svg)] if entry.has_log else []
+    result.append(_inverse_figure(entry, stem, current_limits, svg))
+    orders = entry.document.fit.orders
+    if orders is not None and orders.candidates:
+        result.append(_orders_figure(entry, stem, orders, svg))
+    return result
+
+
+def _position_text(analysis: RunAnalysis) -> tuple:
+    if analysis.position_column == "position_true":
+        return "position x (true)", "the true position"
+    return "position x (measured)", "the measured position"
+
+
+def _steps_figure(run: RunEntry, analysis: RunAnalysis, stem: str, units: dict, band: float,
+                  settle_s: float, svg: bool) -> Figure:
+    """Step tracking with the ± band, the error axis limited around the band."""
+    columns = run.columns
+    out = draw.unit_label(units.get("output"))
+    label, description = _position_text(analysis)
+    steady = analysis.metrics.get("steady_state_band")
+    error_max = float(np.max(np.abs(analysis.error)))
+    limit = max(4.0 * band, 1.25 * steady) if steady is not None else 4.0 * band
+    clipped = error_max > limit
+    if steady is None:
+        verdict = (f"there is no window where the reference has been constant for "
+                   f"{settle_s:g} s, so no steady-state error")
+    else:
+        inside = "inside" if steady <= band else "outside"
+        verdict = (f"steady-state error max|e_T| = {_g(steady)} {out}, {inside} the "
+                   f"±{band:g} {out} band")
+    caption = (
+        f"Run {run.name}: step tracking, reference r, desired x_D and {description} (top); "
+        f"tracking error e_T = x − x_D with the ±{band:g} {out} band (bottom; shaded where "
+        f"the reference has been constant for at least {settle_s:g} s): {verdict}."
+    )
+    if clipped:
+        caption += (f" The error axis is limited to ±{limit:.3g} {out}; the transients after "
+                    f"the steps (max |e_T| = {_g(error_max)} {out}) leave it.")
+    figure = draw.step_tracking_figure(run.time, columns["reference"], columns["desired"],
+                                       columns[analysis.position_column], analysis.settled,
+                                       band, units, f"Run {run.name}: step tracking", label,
+                                       limit if clipped else None)
+    return _rendered(f"steps-{stem}", caption, figure, svg)
+
+
+def _sines_figure(run: RunEntry, analysis: RunAnalysis, stem: str, units: dict,
+                  svg: bool) -> Figure:
+    """Sinusoid tracking through the heating cycle, with a zoom on the heating start."""
+    columns = run.columns
+    out = draw.unit_label(units.get("output"))
+    label, description = _position_text(analysis)
+    metrics = analysis.metrics
+    phases = analysis.phases
+    t0, t_end = float(run.time[0]), float(run.time[-1])
+    zoom = (max(t0, phases.heating_start_s - _ZOOM_HALF_WIDTH_S),
+            min(t_end, phases.heating_start_s + _ZOOM_HALF_WIDTH_S))
+    ending = (f"cooling ends at {phases.cooling_end_s:.6g} s" if phases.cooling_end_reached
+              else f"the temperature is not back to {phases.room_c:.4g} °C by the end of the "
+                   f"record ({phases.cooling_end_s:.6g} s), which ends the cooling phase")
+    caption = (
+        f"Run {run.name}: sinusoid tracking through a heating cycle, desired x_D, "
+        f"{description} and the temperature (top), e_T = x − x_D (middle), zoom on "
+        f"{zoom[0]:.4g}–{zoom[1]:.4g} s around the heating start (bottom). From the "
+        f"temperature column: heating starts at {phases.heating_start_s:.6g} s, ends at "
+        f"{phases.heating_end_s:.6g} s ({phases.peak_c:.4g} °C), {ending} (dashed lines). "
+        f"rms e_T room / heating / cooling: {_g(metrics.get('rms_room'))} / "
+        f"{_g(metrics.get('rms_heating'))} / {_g(metrics.get('rms_cooling'))} {out}."
+    )
+    figure = draw.sine_tracking_figure(run.time, columns["reference"], columns["desired"],
+                                       columns[analysis.position_column],
+                                       columns["temperature"], phases.instants(), zoom, units,
+                                       f"Run {run.name}: sinusoid tracking", label)
+    return _rendered(f"sines-{stem}", caption, figure, svg)
+
+
+def _adaptation_figure(run: RunEntry, analysis: RunAnalysis, stem: str, units: dict,
+                       instants: list, svg: bool) -> Figure:
+    """The parameter estimates over time."""
+    columns = run.columns
+    panels = draw.estimate_panels(columns, units)
+    groups = ", ".join(_PANEL_NAMES[name] for name in _panel_keys(columns))
+    note = (" Every estimate is constant: the fixed compensator (no adaptation)."
+            if analysis.fixed_estimates else "")
+    marks = " Dashed lines: the heating and cooling instants." if instants else ""
+    caption = (f"Run {run.name}: parameter adaptation over time, {groups} "
+               f"({len(panels)} panels).{note}{marks}")
+    figure = draw.adaptation_figure(run.time, columns, units,
+                                    f"Run {run.name}: parameter estimates", instants)
+    return _rendered(f"adaptation-{stem}", caption, figure, svg)
+
+
+def _current_figure(run: RunEntry, analysis: RunAnalysis, stem: str, units: dict,
+                    limits: tuple, instants: list, svg: bool) -> Figure:
+    """The commanded current with the saturation limits."""
+    inp = draw.unit_label(units.get("input"))
+    low, high = limits
+    share = 100.0 * analysis.metrics["saturation_fraction"]
+    caption = (f"Run {run.name}: commanded current i with the saturation limits {low:g} / "
+               f"{high:g} {inp} (dashed); the current is at a limit for {_g(share)} % of the "
+               f"samples.")
+    if analysis.samples_beyond_limits:
+        caption += (f" {analysis.samples_beyond_limits} samples exceed the limits: are they "
+                    f"the run's?")
+    figure = draw.current_figure(run.time, run.columns["current"], limits, units,
+                                 f"Run {run.name}: commanded current", instants)
+    return _rendered(f"current-{stem}", caption, figure, svg)
+
+
+def _run_figures(run: RunEntry, analysis: RunAnalysis, stem: str, units: dict,
+                 limits: tuple, band: float, settle_s: float, svg: bool) -> list:
+    """The figures of a run: steps (step reference), sines (heated), adaptation (estimate
+    columns), current (always)."""
+    instants = analysis.phases.instants() if analysis.phases is not None else []
+    result = []
+    if analysis.steps:
+        result.append(_steps_figure(run, analysis, stem, units, band, settle_s, svg))
+    if analysis.phases is not None:
+        result.append(_sines_figure(run, analysis, stem, units, svg))
+    if analysis.fixed_estimates is not None:
+        result.append(_adaptation_figure(run, analysis, stem, units, instants, svg))
+    result.append(_current_figure(run, analysis, stem, units, limits, instants, svg))
+    return result
+
+
+_PANEL_NAMES = {"sigma_hat": "the offset σ̂", "lambda_hat": "λ̂",
+                "bounds": "the bound estimates b̂_L, b̂_U", "p_hat_": "the play weights p̂_j",
+                "w_hat_": "the dead-zone weights ŵ_l"}
+
+
+def _panel_keys(columns: dict) -> list:
+    keys = [name for name in ("sigma_hat", "lambda_hat") if name in columns]
+    if "b_L" in columns or "b_U" in columns:
+        keys.append("bounds")
+    keys += [prefix for prefix in ("p_hat_", "w_hat_")
+             if any(name.startswith(prefix) for name in columns)]
+    return keys
+
+
+def _fit_metrics(block) -> tuple:
+    """The :data:`FIT_METRICS` of a fit or validation block, in table order (None where
+    absent)."""
+    return (block.samples, block.nrmse_percent, block.max_error_percent_of_range,
+            block.max_error_percent_of_peak, block.rms_error, block.fit_percent)
+
+
+def _identification_table(models: Sequence[ModelEntry]) -> Table:
+    header = ("model", "data") + FIT_METRICS
+    rows = []
+    units = []
+    for entry in models:
+        fit = entry.document.fit
+        metrics = _fit_metrics(fit)
+        missing = [key for key, value in zip(FIT_METRICS, metrics) if value is None]
+        if missing:
+            raise DataError(f"model {entry.name!r}: the model file's fit block has no "
+                            f"{', '.join(missing)} (the identification table needs them)")
+        rows.append((entry.name, "identification") + metrics)
+        if fit.validation is not None:
+            rows.append((entry.name, "validation") + _fit_metrics(fit.validation))
+        unit = draw.unit_label(entry.document.units.get("output"))
+        if unit not in units:
+            units.append(unit)
+    caption = (f"Identification metrics from each model file's fit block: percentages of the "
+               f"measured range or peak (max_error_percent_of_peak is the paper's percent model "
+               f"error), rms_error in {' / '.join(units)}, samples after the warm-up.")
+    return Table("identification", caption, header, tuple(rows))
+
+
+
+
+_TRACKING_HEADER = ("run", "samples", "duration_s", "position", "rms_tracking_error",
+                    "max_abs_tracking_error", "steady_state_band", "rms_room", "rms_heating",
+                    "rms_cooling", "saturation_fraction", "estimates")
+
+
+def _tracking_table(runs, analyses, units, limits, settle_s) -> Table:
+    rows = []
+    for run, analysis in zip(runs, analyses):
+        m = analysis.metrics
+        estimates = (None if analysis.fixed_estimates is None
+                     else "fixed" if analysis.fixed_estimates else "adaptive")
+        rows.append((run.name, int(run.time.size), float(run.time[-1] - run.time[0]),
+                     analysis.position_column, m["rms_tracking_error"],
+                     m["max_abs_tracking_error"], m.get("steady_state_band"), m.get("rms_room"),
+                     m.get("rms_heating"), m.get("rms_cooling"), m["saturation_fraction"],
+                     estimates))
+    out = draw.unit_label(units.get("output"))
+    caption = (f"Tracking metrics of each run, on e_T = position − desired in {out} (the true "
+               f"position where the run has it): steady_state_band = max|e_T| where the "
+               f"reference has been constant for at least {settle_s:g} s (step runs), rms per "
+               f"temperature phase found from the temperature column (heated runs), "
+               f"saturation_fraction = share of samples with the current at {limits[0]:g} or "
+               f"{limits[1]:g} {draw.unit_label(units.get('input'))}.")
+    return Table("tracking", caption, _TRACKING_HEADER, tuple(rows))
+
+
+def _same_reference(a: RunEntry, b: RunEntry) -> bool:
+    if a.time.size != b.time.size:
+        return False
+    scale = max(1.0, float(np.max(np.abs(a.columns["reference"]))))
+    return bool(np.allclose(a.time, b.time, rtol=0, atol=1e-9 * max(1.0, abs(a.time[-1])))
+                and np.allclose(a.columns["reference"], b.columns["reference"], rtol=0,
+                                atol=1e-9 * scale))
+
+
+def _comparison_table(runs, analyses, units) -> Optional[Table]:
+    rows = []
+    for adaptive, a in zip(runs, analyses):
+        if a.fixed_estimates is not False:
+            continue
+        for fixed, f in zip(runs, analyses):
+            if f.fixed_estimates is not True or not _same_reference(adaptive, fixed):
+                continue
+            for metric in ("rms_tracking_error", "rms_room", "rms_heating", "rms_cooling",
+                           "steady_state_band"):
+                mine, theirs = a.metrics.get(metric), f.metrics.get(metric)
+                if mine is None or theirs is None:
+                    continue
+                ratio = mine / theirs if theirs > 0 else None
+                rows.append((adaptive.name, fixed.name, metric, mine, theirs, ratio))
+    if not rows:
+        return None
+    caption = (f"Adaptive against fixed compensator on the same reference (the fixed run's "
+               f"estimates are constant, as with --no-adapt): errors in "
+               f"{draw.unit_label(units.get('output'))}, ratio = adaptive / fixed (below 1: "
+               f"adaptation helps).")
+    return Table("adaptive_vs_fixed", caption,
+                 ("adaptive_run", "fixed_run", "metric", "adaptive", "fixed", "ratio"),
+                 tuple(rows))
+
+
+def build_report(models: Sequence[ModelEntry], runs: Sequence[RunEntry],
+                 title: str = "msmatool report", current_limits=(-2.0, 2.0),
+                 error_band: float = 2.0, settle_s: float = 1.0, svg: bool = False) -> Report:
+    """Build the report of identified models and runs.
+
+    Parameters
+    ----------
+    models : sequence of ModelEntry
+    runs : sequence of RunEntry
+    title : str
+    current_limits : (low, high)
+        The runs' allowed current (±2 A in the paper), input units: drawn in the current
+        figures and used for the saturation fraction.
+    error_band : float
+        Half-width of the steady-state band of the step figures, output units (2 µm in the
+        paper).
+    settle_s : float
+        A step run's steady-state windows: where the reference has been constant this long.
+    svg : bool
+        Also render every figure as SVG (``Figure.svg``; written by :meth:`Report.write_figures`).
+
+    Returns
+    -------
+    Report
+
+    Raises
+    ------
+    DataError
+        No model and no run; an entry lacks what one of its figures or tables needs.
+    ConfigError
+        Bad current limits, band or settle time.
+    """
+    models, runs = tuple(models), tuple(runs)
+    if not models and not runs:
+        raise DataError("a report needs at least one model or run")
+    for index, entry in enumerate(models):
+        if not isinstance(entry, ModelEntry):
+            raise DataError(f"models[{index}] is a {type(entry).__name__}, not a ModelEntry")
+    for index, entry in enumerate(runs):
+        if not isinstance(entry, RunEntry):
+            raise DataError(f"runs[{index}] is a {type(entry).__name__}, not a RunEntry")
+    limits = check_current_limits(current_limits)
+    error_band = check_positive("error_band", error_band)
+    settle_s = check_positive("settle_s", settle_s)
+
+    figures, tables = [], []
+    model_keys, run_keys = _Keys(), _Keys()
+    for entry in models:
+        figures += _model_figures(entry, model_keys.stem(entry.name), limits, svg)
+    if models:
+        tables.append(_identification_table(models))
+
+    units = dict(models[0].document.units) if models else dict(DEFAULT_UNITS)
+    analyses = []
+    for run in runs:
+        analysis = analyse_run(run, limits, settle_s)
+        analyses.append(analysis)
+        figures += _run_figures(run, analysis, run_keys.stem(run.name), units, limits,
+                                error_band, settle_s, svg)
+    if runs:
+        tables.append(_tracking_table(runs, analyses, units, limits, settle_s))
+        comparison = _comparison_table(runs, analyses, units)
+        if comparison is not None:
+            tables.append(comparison)
+    return Report(title=str(title), figures=tuple(figures), tables=tuple(tables))

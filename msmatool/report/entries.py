@@ -1,0 +1,202 @@
+"""What a report is made of: identified models (with the log they are compared with) and runs,
+each checked when it is built, so the rest of the report can trust them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Optional
+
+import numpy as np
+
+from msmatool.control.simulation import RunResult
+from msmatool.errors import DataError
+from msmatool.formats.modelfile import ModelDocument
+
+__all__ = ["REQUIRED_RUN_COLUMNS", "ModelEntry", "RunEntry", "finite_signal", "sample_times"]
+
+#: columns every run needs (besides its time)
+REQUIRED_RUN_COLUMNS = ("reference", "desired", "position", "current")
+
+
+def finite_signal(values, what: str, size: Optional[int] = None) -> np.ndarray:
+    """A read-only finite 1-D float64 copy of ``values``.
+
+    Parameters
+    ----------
+    values : array-like
+    what : str
+        How the messages name it (e.g. ``run 'r.csv': column 'position'``).
+    size : int, optional
+        The length it must have (the time's).
+
+    Returns
+    -------
+    (n,) float64 array, read-only
+
+    Raises
+    ------
+    DataError
+        Not numeric, not 1-D, not ``size`` long, or not finite (naming the first bad sample).
+    """
+    try:
+        array = np.array(values, dtype=np.float64, copy=True)
+    except (TypeError, ValueError):
+        raise DataError(f"{what} is not numeric") from None
+    if array.ndim != 1:
+        raise DataError(f"{what} must be 1-D, got shape {array.shape}")
+    if size is not None and array.size != size:
+        raise DataError(f"{what} has {array.size} samples, the time {size}")
+    if not np.all(np.isfinite(array)):
+        index = int(np.argmax(~np.isfinite(array)))
+        raise DataError(f"{what} is not finite at sample {index} ({array[index]})")
+    array.setflags(write=False)
+    return array
+
+
+def sample_times(values, what: str) -> np.ndarray:
+    """:func:`finite_signal` of at least two strictly increasing samples (s).
+
+    Raises
+    ------
+    DataError
+        Fewer than two samples, or a sample not after the previous one.
+    """
+    time = finite_signal(values, what)
+    if time.size < 2:
+        raise DataError(f"{what} needs at least two samples, got {time.size}")
+    steps = np.diff(time)
+    if np.any(steps <= 0):
+        index = int(np.argmax(steps <= 0)) + 1
+        raise DataError(f"{what} is not strictly increasing at sample {index} "
+                        f"({time[index - 1]} then {time[index]})")
+    return time
+
+
+@dataclass(frozen=True, eq=False)
+class ModelEntry:
+    """An identified model, optionally with a log to compare it against.
+
+    Attributes
+    ----------
+    name : str
+        How the report names it (e.g. the model file's name).
+    document : ModelDocument
+    time, current, displacement : (n,) arrays, optional
+        The log (s, input units, output units): all three or none.
+
+    Raises
+    ------
+    DataError
+        Only part of the log is given, or it is not three finite signals of one length with a
+        strictly increasing time.
+    """
+
+    name: str
+    document: ModelDocument
+    time: Optional[np.ndarray] = None
+    current: Optional[np.ndarray] = None
+    displacement: Optional[np.ndarray] = None
+
+    def __post_init__(self):
+        if not isinstance(self.document, ModelDocument):
+            raise DataError(f"model {self.name!r}: document must be a ModelDocument, got "
+                            f"{type(self.document).__name__}")
+        log = {"time": self.time, "current": self.current, "displacement": self.displacement}
+        given = [key for key, value in log.items() if value is not None]
+        if given and len(given) != 3:
+            missing = [key for key in log if key not in given]
+            raise DataError(f"model {self.name!r}: a log needs time, current and displacement "
+                            f"together; {', '.join(missing)} missing")
+        if given:
+            time = sample_times(self.time, f"model {self.name!r}: the log's time")
+            object.__setattr__(self, "time", time)
+            for key in ("current", "displacement"):
+                object.__setattr__(self, key, finite_signal(
+                    log[key], f"model {self.name!r}: the log's {key}", time.size))
+
+    @property
+    def has_log(self) -> bool:
+        """True when the entry carries a log."""
+        return self.time is not None
+
+
+@dataclass(frozen=True, eq=False)
+class RunEntry:
+    """A simulated or recorded run: a run CSV as columns.
+
+    Attributes
+    ----------
+    name : str
+    time : (n,) array, s
+    columns : dict name -> (n,) array
+        At least ``reference``, ``desired``, ``position`` and ``current``; the report also uses
+        ``position_true``, ``temperature``, ``sigma_hat``, ``lambda_hat``, ``b_L``, ``b_U``,
+        ``p_hat_*`` and ``w_hat_*`` where present
+        (:data:`msmatool.control.simulation.BASE_COLUMNS`).
+
+    Raises
+    ------
+    DataError
+        A required column is missing or not finite, a column is not numeric or not as long as
+        the time, or the time is not strictly increasing.
+    """
+
+    name: str
+    time: np.ndarray
+    columns: dict
+
+    def __post_init__(self):
+        time = sample_times(self.time, f"run {self.name!r}: time")
+        try:
+            names = list(self.columns)
+        except TypeError:
+            raise DataError(f"run {self.name!r}: columns must map names to arrays") from None
+        missing = [name for name in REQUIRED_RUN_COLUMNS if name not in names]
+        if missing:
+            present = ", ".join(map(str, names)) or "none"
+            raise DataError(
+                f"run {self.name!r}: no {', '.join(repr(m) for m in missing)} column (a run "
+                f"needs {', '.join(REQUIRED_RUN_COLUMNS)}; it has {present})"
+            )
+        columns = {}
+        for name in names:
+            values = np.array(self.columns[name], copy=True)
+            what = f"run {self.name!r}: column {name!r}"
+            if values.dtype.kind not in "biuf":
+                raise DataError(f"{what} is not numeric")
+            values = values.astype(np.float64)
+            if values.shape != time.shape:
+                raise DataError(f"{what} has shape {values.shape}, the time ({time.size},)")
+            if name in REQUIRED_RUN_COLUMNS:
+                values = finite_signal(values, what)
+            values.setflags(write=False)
+            columns[str(name)] = values
+        object.__setattr__(self, "time", time)
+        object.__setattr__(self, "columns", columns)
+
+    @classmethod
+    def from_table(cls, name: str, table) -> "RunEntry":
+        """A run from a table holding a ``time`` column and the run's columns.
+
+        Parameters
+        ----------
+        name : str
+        table : mapping name -> array, or a pandas DataFrame
+            E.g. ``pandas.read_csv("run.csv")``.
+
+        Returns
+        -------
+        RunEntry
+        """
+        names = [str(column) for column in table]
+        if "time" not in names:
+            raise DataError(f"run {name!r}: no 'time' column (it has {', '.join(names) or 'none'})")
+        columns = {str(column): np.asarray(table[column]) for column in table}
+        time = columns.pop("time")
+        return cls(name=name, time=time, columns=columns)
+
+    @classmethod
+    def from_result(cls, name: str, result: RunResult) -> "RunEntry":
+        """A run from :func:`msmatool.control.simulation.simulate` or ``replay``."""
+        return cls(name=name, time=result.time, columns=dict(result.columns))
