@@ -93,6 +93,18 @@ GainFlags = Annotated[Optional[list[str]], _option(
     help="Override one [controller] gain, e.g. --gain alpha_per_s=120 (repeatable).")]
 Warmup = Annotated[Optional[str], typer.Option(
     "--warmup", help="Seconds excluded from the metrics, or auto.")]
+_PLANT = "Plant (the actuator simulated)"
+PlantOption = Annotated[Optional[str], _option(
+    "--plant", metavar="PLANT", panel=_PLANT, help="synthetic (the demo's MSMA-like actuator) "
+    "or a model file: its MPIM, lambda*, noise and input range. \\[default: the -m model]")]
+Bandwidth = Annotated[Optional[float], _option(
+    "--bandwidth-per-s", panel=_PLANT, help="lambda* of a plant whose model file has none, 1/s.")]
+NoiseRms = Annotated[Optional[float], _option(
+    "--noise-rms", panel=_PLANT, help="The plant's sensor noise, output units rms. "
+    "\\[default: the model's fit]")]
+CurrentLimits = Annotated[Optional[str], _option(
+    "--current-limits", metavar="LO,HI", panel=_PLANT, help="The plant's (and controller's) "
+    "input limits. \\[default: the model's identified input range]")]
 
 
 def _output(help_text: str):
@@ -105,12 +117,16 @@ _REMEDY_HINTS = {
     "nan_policy": ("nan", " (use --nan drop or --nan interpolate to accept it)"),
     "resample": ("resample", "; use --resample to interpolate onto a uniform grid"),
     "time_source": ("rate", "; name one with --time or give the sampling rate with --rate HZ"),
+    "plant_bandwidth": ("bandwidth_per_s", ": give --bandwidth-per-s, or add it with msmatool "
+                        "dynamics STEP_LOG -m MODEL -o MODEL"),
+    "plant_noise": ("noise_rms", ": give --noise-rms"),
+    "plant_limits": ("current_limits", ": give --current-limits LO,HI"),
 }
 # settings whose option is not "--" + the setting's name with dashes
 _SETTING_FLAGS = {
     "warmup_s": "--warmup", "refine": "--no-refine", "threshold_method": "--thresholds",
     "dt_s": "--dt", "duration_s": "--duration", "play": "--max-play-order",
-    "deadzone": "--max-deadzone-order",
+    "deadzone": "--max-deadzone-order", "input_limits": "--current-limits",
 }
 
 
@@ -174,6 +190,11 @@ def _say(text: str, quiet: bool):
 def _warn(messages, quiet: bool):
     for message in messages:
         _say(f"Warning: {message}", quiet)
+
+
+def _notes(messages, quiet: bool):
+    for message in messages:
+        _say(f"Note: {message}", quiet)
 
 
 def _log_options(input_column, output_column, time_column, rate, nan, resample,
@@ -341,11 +362,15 @@ def compensate(
 
 
 # ----------------------------------------------------------------------------- control
-def _control(config, gain=None, **given):
-    from msmatool.workflows.control import ControlOptions, control_settings
-    from msmatool.workflows.settings import gain_overrides
+def _control(config, gain=None, plant=None, bandwidth=None, noise=None, limits=None, **given):
+    from msmatool.workflows.control import ControlOptions, PlantSpec, control_settings
+    from msmatool.workflows.settings import gain_overrides, number_list
 
-    return control_settings(config, ControlOptions(gains=gain_overrides(gain), **given))
+    limits = number_list(limits, "input_limits")
+    if limits is not None and len(limits) != 2:
+        raise UsageError(f"give two numbers LO,HI, got {len(limits)}", setting="input_limits")
+    spec = PlantSpec(plant, bandwidth, noise, limits)
+    return control_settings(config, ControlOptions(spec, gains=gain_overrides(gain), **given))
 
 
 @app.command()
@@ -366,16 +391,20 @@ def simulate(
     record_every: Annotated[Optional[int], typer.Option(
         "--record-every", help="Record one step in this many (replay needs 1).")] = None,
     no_adapt: NoAdapt = False, gain: GainFlags = None,
+    plant: PlantOption = None, bandwidth_per_s: Bandwidth = None, noise_rms: NoiseRms = None,
+    current_limits: CurrentLimits = None,
     output_file: Annotated[Optional[str], _output("Run CSV to write (- for stdout).")] = None,
     as_json: JsonFlag = False, quiet: Quiet = False,
 ):
-    """Simulate the adaptive controller on the simulated actuator."""
+    """Simulate the adaptive controller on a plant: the model file's (or another's), or the
+    demo's synthetic actuator."""
     from msmatool.workflows.inputs import LogSpec
     from msmatool.workflows.simulate import SimulateRequest, run_simulate
 
     _one_stdout_user(as_json, output_file)
-    settings = _control(config, gain, scenario=scenario, dt_s=dt, duration_s=duration,
-                        seed=seed, record_every=record_every)
+    settings = _control(config, gain, plant, bandwidth_per_s, noise_rms, current_limits,
+                        scenario=scenario, dt_s=dt, duration_s=duration, seed=seed,
+                        record_every=record_every)
     reference = (None if reference_file is None
                  else LogSpec(reference_file, {"reference": reference_column}))
     request = SimulateRequest(model_file, settings, adapt=not no_adapt, reference=reference,
@@ -383,6 +412,7 @@ def simulate(
                               output_path=_file(output_file))
     with StderrProgress("simulate", quiet) as progress:
         outcome = run_simulate(request, progress)
+    _notes(outcome.notes, quiet)
     if output_file == "-":
         _emit(outcome.csv())
     _say(outcome.summary(), quiet)
@@ -400,6 +430,8 @@ def replay(
         "--closed-loop", help="Re-run the recorded reference in closed loop on the simulated "
         "actuator and compare the tracking with the record.")] = False,
     no_adapt: NoAdapt = False, gain: GainFlags = None,
+    plant: PlantOption = None, bandwidth_per_s: Bandwidth = None, noise_rms: NoiseRms = None,
+    current_limits: CurrentLimits = None,
     output_file: Annotated[Optional[str], _output("CSV to write (- for stdout).")] = None,
     as_json: JsonFlag = False, quiet: Quiet = False,
 ):
@@ -407,10 +439,12 @@ def replay(
     from msmatool.workflows.replay import ReplayRequest, run_replay
 
     _one_stdout_user(as_json, output_file)
-    request = ReplayRequest(run_file, model_file, _control(config, gain), adapt=not no_adapt,
+    settings = _control(config, gain, plant, bandwidth_per_s, noise_rms, current_limits)
+    request = ReplayRequest(run_file, model_file, settings, adapt=not no_adapt,
                             closed_loop=closed_loop, output_path=_file(output_file))
     with StderrProgress("replay", quiet) as progress:
         outcome = run_replay(request, progress)
+    _notes(outcome.notes, quiet)
     if output_file == "-":
         _emit(outcome.csv())
     _say(outcome.summary(), quiet)
@@ -463,16 +497,20 @@ def tune(
     seed: Annotated[Optional[int], typer.Option("--seed", help="Seed of the search.")] = None,
     jobs: Annotated[Optional[int], typer.Option("--jobs", help="Worker processes.")] = None,
     gain: GainFlags = None,
+    plant: PlantOption = None, bandwidth_per_s: Bandwidth = None, noise_rms: NoiseRms = None,
+    current_limits: CurrentLimits = None,
     as_json: JsonFlag = False, quiet: Quiet = False,
 ):
-    """Search the controller gains that minimise tracking error on the simulated actuator."""
+    """Search the controller gains that minimise the tracking error on a plant."""
     from msmatool.workflows.tune import run_tune, tune_request
 
     _one_stdout_user(as_json, output_file)
-    request = tune_request(model_file, _control(config, gain), config, output_file,
-                           scenario=scenario, budget=budget, seed=seed, jobs=jobs)
+    settings = _control(config, gain, plant, bandwidth_per_s, noise_rms, current_limits)
+    request = tune_request(model_file, settings, config, output_file, scenario=scenario,
+                           budget=budget, seed=seed, jobs=jobs)
     with StderrProgress("tune", quiet) as progress:
         outcome = run_tune(request, progress)
+    _notes(outcome.notes, quiet)
     _say(outcome.summary(), quiet)
     if as_json:
         _emit(_json(outcome.to_dict()))
@@ -492,15 +530,17 @@ def report(
     figures: Annotated[Optional[str], typer.Option(
         "--figures", help="Also write every figure as a PNG file into this folder.")] = None,
     title: Annotated[str, typer.Option("--title", help="Title of the report.")] = "msmatool report",
-    config: ConfigFile = None, quiet: Quiet = False,
+    plant: PlantOption = None, config: ConfigFile = None, quiet: Quiet = False,
 ):
     """A report with the paper's figures and the metrics of models and runs."""
     from msmatool.workflows.report import ReportRequest, run_report
 
-    gains = _control(config).gains
+    settings = _control(config)
+    gains, scenario = settings.gains, settings.scenario
     outcome = run_report(ReportRequest(
-        tuple(inputs or ()), (gains.current_min_a, gains.current_max_a), output_format.value,
-        title, _file(output_file), figures))
+        tuple(inputs or ()), (gains.input_min, gains.input_max) if settings.limits_given else None,
+        output_format.value, title, _file(output_file), figures, scenario.band_um,
+        scenario.band, plant))
     if figures is not None:
         _say(f"wrote {len(outcome.figures_written)} figures into {figures}", quiet)
     if outcome.output_path is None:
@@ -523,8 +563,8 @@ def export_c(
     """Dependency-free C99 of the model, its inverse and the controller step, for firmware."""
     from msmatool.workflows.export_c import ExportCRequest, run_export_c
 
-    outcome = run_export_c(ExportCRequest(model_file, _control(config, gain).gains,
-                                          not no_adapt, output_dir))
+    outcome = run_export_c(ExportCRequest(model_file, _control(config, gain), not no_adapt,
+                                          output_dir))
     _say(f"wrote {' and '.join(outcome.files)} (dt = {outcome.dt_s:g} s, model SHA-256 "
          f"{outcome.model_sha256[:12]}…)", quiet)
 

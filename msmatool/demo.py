@@ -5,7 +5,8 @@
 2. the validation log's prediction (``validation.csv``, as ``msmatool predict`` writes it);
 3. compensate a desired trajectory with the inverse model and drive the simulated actuator
    with that current (``compensated.csv``): the feedforward error measured on the plant;
-4. the adaptive controller on the simulated actuator: scenario 1 (steps) and scenario 2
+4. the adaptive controller on the synthetic actuator that made the demo logs (``--plant
+   synthetic``, the paper's MSMA values of configs/msma.toml): scenario 1 (steps) and scenario 2
    (heating and cooling), the latter also with the fixed compensator (``run_*.csv``, every
    10th step);
 5. the report of all of it (``report.html``).
@@ -19,7 +20,7 @@ from dataclasses import replace
 from importlib import resources
 from pathlib import Path
 
-from msmatool.workflows.control import ControlOptions, control_settings
+from msmatool.workflows.control import ControlOptions, PlantSpec, control_settings
 from msmatool.workflows.demo import DemoSummary, feedforward_on_plant
 from msmatool.workflows.dynamics import DynamicsRequest, run_dynamics
 from msmatool.workflows.identify import identify_request, run_identify
@@ -69,7 +70,9 @@ def run_demo(folder: Path, progress=None) -> DemoSummary:
 
     report("compensation", 0, 1)
     trajectory = _log("desired_trajectory.csv", {"desired": "displacement"}).read()
-    settings = control_settings(None)
+    msma = str(resources.files("msmatool.configs").joinpath("msma.toml"))
+    synthetic = ControlOptions(plant=PlantSpec("synthetic"))
+    settings = control_settings(msma, synthetic)
     columns, compensation = feedforward_on_plant(
         document.model, document.fit, trajectory.values["desired"], trajectory.sample_rate_hz,
         settings.plant)
@@ -79,7 +82,7 @@ def run_demo(folder: Path, progress=None) -> DemoSummary:
     control, runs = {}, []
     for name, adapt in (("steps", True), ("sines", True), ("sines", False)):
         report(f"simulate {name}{'' if adapt else ' (fixed)'}", 0, 1)
-        scenario = control_settings(None, ControlOptions(scenario=name, record_every=10))
+        scenario = control_settings(msma, replace(synthetic, scenario=name, record_every=10))
         run = run_simulate(SimulateRequest(document, scenario, adapt=adapt)).run
         label = name if adapt else f"{name}_no_adapt"
         control[label] = run.metrics
@@ -92,7 +95,8 @@ def run_demo(folder: Path, progress=None) -> DemoSummary:
                                     current=log.values["input"],
                                     displacement=log.values["output"])],
                         runs, title="msmatool demo",
-                        current_limits=(settings.gains.current_min_a, settings.gains.current_max_a))
+                        current_limits=(settings.gains.input_min, settings.gains.input_max),
+                        error_band=settings.scenario.band_um)
     outputs["report"] = (folder / "report.html", page.html())
     for path, text in outputs.values():
         write_atomic(path, text)

@@ -13,6 +13,9 @@ REMEDIES = (
     "nan_policy",   # accept NaN or infinite cells (drop or interpolate them)
     "resample",     # interpolate non-uniform sampling onto a uniform grid
     "time_source",  # name a time column or give a sampling rate
+    "plant_bandwidth",  # give a plant's lambda* (or identify it from a step response)
+    "plant_noise",  # give a plant's sensor noise
+    "plant_limits",  # give a plant's input limits
 )
 
 

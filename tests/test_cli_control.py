@@ -23,7 +23,16 @@ import pytest
 
 from msmatool.demo import demo_data_path
 
-from .cli_helpers import assert_data_error, assert_ok, assert_usage_error, invoke
+from .cli_helpers import assert_data_error, assert_ok, assert_usage_error
+from .cli_helpers import invoke as invoke_cli
+
+
+def invoke(*args, **kwargs):
+    """These tests run the controller on the demo's synthetic actuator (``--plant synthetic``);
+    tests/test_workflows.py and tests/test_cli_plant.py run it on plants from model files."""
+    if args and args[0] in ("simulate", "replay", "tune") and "--plant" not in args:
+        args = (*args, "--plant", "synthetic")
+    return invoke_cli(*args, **kwargs)
 
 
 OPENLOOP = demo_data_path("msma_openloop.csv")
@@ -155,7 +164,11 @@ class TestSimulate:
         assert [first[name] for name in names] == pytest.approx(expected, rel=1e-12)
         assert first["temperature"] == 22.0
         # steps: the reference is the first level
-        assert first["reference"] == 250.0
+        # the first level of scenario 1: 40 % of the way up the synthetic actuator's range
+        from msmatool.control.plant import SimulatedActuator
+
+        low, high = SimulatedActuator().output_range
+        assert first["reference"] == pytest.approx(low + 0.40 * (high - low), rel=1e-12)
 
     def test_metrics_match_the_csv(self, steps_run):
         frame = steps_run["frame"]

@@ -1,5 +1,7 @@
 """The adaptive controller, the closed-loop simulation and the targets of issue 3."""
 
+from importlib import resources
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -40,12 +42,17 @@ def demo_lambda(demo_model):
                               log.values["output"]).lambda_per_s
 
 
+# the presets with the paper's MSMA values (configs/msma.toml): these tests run on the demo's
+# synthetic actuator
+MSMA = str(resources.files("msmatool.configs").joinpath("msma.toml"))
+
+
 def steps():
-    return scenario_settings(load_config(None, "steps"))
+    return scenario_settings(load_config(MSMA, "steps"))
 
 
 def sines():
-    return scenario_settings(load_config(None, "sines"))
+    return scenario_settings(load_config(MSMA, "sines"))
 
 
 @pytest.mark.parametrize("adapt", [True, False])
@@ -165,7 +172,7 @@ def test_divergence_is_reported_with_time_and_state(demo_model):
     (dict(lambda_min_per_s=-1.0), "lambda_min_per_s must be > 0"),
     (dict(dt_s=0.0), "dt_s must be > 0"),
     (dict(dt_s=1e-2), "not small against 1/alpha"),
-    (dict(current_min_a=2.0), "must be below current_max_a"),
+    (dict(input_min=2.0), "must be below input_max"),
     (dict(epsilon=1.5), "epsilon must be in \\(0, 1\\)"),
     (dict(gamma=-1.0), "gamma must be >= 0"),
 ])

@@ -41,8 +41,8 @@ PERTURBATIONS = {
     "lambda_min": lambda c, model: 250.0,  # above lambda_hat(0) = 200 1/s: the floor binds
     "play_floor": lambda c, model: 0.5 * np.max(model.play.partial_sums),  # binds
     "deadzone_floor": lambda c, model: 1.1 * np.max(model.deadzone.upper_slopes),  # binds
-    "current_min": lambda c, model: -0.3,
-    "current_max": lambda c, model: 0.3,
+    "input_min": lambda c, model: -0.3,
+    "input_max": lambda c, model: 0.3,
     "input_offset": lambda c, model: c["input_offset"] + 0.05,
     "dt": lambda c, model: 0.5 * c["dt"],
     "filter_decay": lambda c, model: c["filter_decay"] ** 2,
@@ -114,7 +114,7 @@ def test_setup_is_built_by_name_with_the_spec_length(demo_model):
     assert c["beta_sigma"] == gains.beta_per_s
     assert c["gamma"] == gains.gamma and c["gamma_b"] == gains.gamma_b
     assert c["lambda_min"] == gains.lambda_min_per_s
-    assert (c["current_min"], c["current_max"]) == (gains.current_min_a, gains.current_max_a)
+    assert (c["input_min"], c["input_max"]) == (gains.input_min, gains.input_max)
     assert c["input_offset"] == demo_model.input_offset
     assert c["dt"] == gains.dt_s
     assert c["filter_decay"] == math.exp(-gains.alpha_per_s * gains.dt_s)

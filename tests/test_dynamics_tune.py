@@ -17,7 +17,16 @@ from msmatool.demo import demo_data_path
 from msmatool.errors import ConfigError, DataError, SolverError
 from msmatool.formats.modelfile import read_model
 
-runner = CliRunner()
+class _SyntheticPlantRunner(CliRunner):
+    """simulate and tune here run on the demo's synthetic actuator (``--plant synthetic``)."""
+
+    def invoke(self, app, args, **kwargs):
+        if args and args[0] in ("simulate", "replay", "tune") and "--plant" not in args:
+            args = [*args, "--plant", "synthetic"]
+        return super().invoke(app, args, **kwargs)
+
+
+runner = _SyntheticPlantRunner()
 
 
 @pytest.fixture(scope="module")

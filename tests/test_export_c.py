@@ -5,6 +5,8 @@ import json
 import shutil
 import subprocess
 
+from importlib import resources
+
 import numpy as np
 import pytest
 from typer.testing import CliRunner
@@ -82,7 +84,9 @@ def exported(tmp_path_factory):
                                  "-o", str(model_path), "-q"])
     assert result.exit_code == 0, result.stderr
     out = folder / "c"
-    result = runner.invoke(app, ["export-c", str(model_path), "-o", str(out)])
+    # the demo's MSMA preset sets the controller's limits to +-2 A, those of ControllerGains()
+    msma = str(resources.files("msmatool.configs").joinpath("msma.toml"))
+    result = runner.invoke(app, ["export-c", str(model_path), "-c", msma, "-o", str(out)])
     assert result.exit_code == 0, result.stderr
     return {"model": model_path, "dir": out, "document": read_model(str(model_path))}
 
@@ -245,3 +249,11 @@ def test_bad_inputs(exported, tmp_path):
     assert result.exit_code == 1
     assert "alpha_per_s must be > 0" in result.stderr
     assert not target.exists()
+
+
+def test_limits_default_to_the_models_identified_input_range(exported, tmp_path):
+    result = runner.invoke(app, ["export-c", str(exported["model"]), "-o", str(tmp_path / "c")])
+    assert result.exit_code == 0, result.stderr
+    low, high = exported["document"].fit.input_range
+    text = (tmp_path / "c" / "msma_model.c").read_text()
+    assert f"{low!r}" in text and f"{high!r}" in text

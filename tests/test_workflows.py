@@ -18,7 +18,7 @@ from msmatool.formats.config import identification_settings, load_config
 from msmatool.formats.modelfile import read_model
 from msmatool.hysteresis.identify import identify
 from msmatool.workflows.compensate import CompensateRequest, run_compensate
-from msmatool.workflows.control import ControlOptions, control_settings
+from msmatool.workflows.control import ControlOptions, PlantSpec, control_settings
 from msmatool.workflows.dynamics import DynamicsRequest, run_dynamics
 from msmatool.workflows.export_c import ExportCRequest, run_export_c
 from msmatool.workflows.identify import (
@@ -213,7 +213,7 @@ def test_predict_compensate_dynamics(identified, folder):
 def test_simulate_replay_tune_export_report(identified, folder):
     _, outcome = identified
     document = outcome.document
-    settings = control_settings(None, ControlOptions(duration_s=1.0))
+    settings = control_settings(None, ControlOptions(PlantSpec("synthetic"), duration_s=1.0))
     run_path = str(folder / "run.csv")
     simulated = run_simulate(SimulateRequest(document, settings, output_path=run_path))
     assert simulated.run.settings["steps"] == 2000 and simulated.output_path == run_path
@@ -228,7 +228,7 @@ def test_simulate_replay_tune_export_report(identified, folder):
     assert tuned.result.cost <= tuned.result.default_cost
     assert "[controller]" in (folder / "gains.toml").read_text()
 
-    exported = run_export_c(ExportCRequest(outcome.output_path, settings.gains, True,
+    exported = run_export_c(ExportCRequest(outcome.output_path, settings, True,
                                            str(folder / "c")))
     assert [path.rsplit("/", 1)[1] for path in exported.files] == ["msma_model.h",
                                                                    "msma_model.c"]
@@ -248,3 +248,104 @@ def test_every_public_name_resolves(package):
         assert getattr(module, name) is not None, name
     with pytest.raises(AttributeError):
         getattr(module, "no_such_name")
+
+
+# ----------------------------------------------------------------------------- the user's plant
+@pytest.fixture(scope="module")
+def with_dynamics(identified, folder):
+    _, outcome = identified
+    path = str(folder / "model_dynamics.json")
+    run_dynamics(DynamicsRequest(outcome.output_path, LogSpec(STEPS, {
+        "input": "current", "output": "displacement"}), output_path=path))
+    return path
+
+
+def test_the_default_plant_is_the_controllers_own_model(with_dynamics):
+    settings = control_settings(None, ControlOptions(duration_s=4.0))
+    outcome = run_simulate(SimulateRequest(with_dynamics, settings))
+    assert "optimistic case" in outcome.notes[1] and with_dynamics in outcome.notes[0]
+    document = read_model(with_dynamics)
+    # the controller's limits are the plant's: the model's identified input range
+    assert outcome.run.settings["controller"]["input_min"] == document.fit.input_range[0]
+    assert outcome.run.settings["plant"]["bandwidth_per_s"] == document.extra["dynamics"]["lambda"]
+    assert outcome.run.settings["plant"]["noise_rms"] == document.fit.noise_rms
+    assert outcome.run.metrics["steady_state_band"] < 0.005 * np.ptp(document.fit.output_range)
+
+
+def test_a_plant_needs_lambda_noise_and_limits(identified, folder, tmp_path):
+    _, outcome = identified
+    settings = control_settings(None, ControlOptions(duration_s=0.5))
+    with pytest.raises(DataError, match="a plant needs lambda") as caught:
+        run_simulate(SimulateRequest(outcome.output_path, settings))
+    assert caught.value.remedy == "plant_bandwidth"
+    document = read_model(outcome.output_path)
+    old = tmp_path / "old.json"
+    block = {k: v for k, v in document.fit.to_dict().items() if k != "noise_rms"}
+    old.write_text(replace(document, fit=block).to_json())
+    given = control_settings(None, ControlOptions(PlantSpec(bandwidth_per_s=300.0),
+                                                  duration_s=0.5))
+    with pytest.raises(DataError, match="has no noise_rms") as caught:
+        run_simulate(SimulateRequest(str(old), given))
+    assert caught.value.remedy == "plant_noise"
+    noisy = control_settings(None, ControlOptions(PlantSpec(bandwidth_per_s=300.0,
+                                                            noise_rms=0.1), duration_s=0.5))
+    assert run_simulate(SimulateRequest(str(old), noisy)).run.settings["plant"]["noise_rms"] == 0.1
+    empty = control_settings(None, ControlOptions(PlantSpec(bandwidth_per_s=300.0,
+                                                            input_limits=(1.0, 1.0))))
+    with pytest.raises(UsageError, match="leave no room"):
+        run_simulate(SimulateRequest(outcome.output_path, empty))
+
+
+def test_units_must_agree(identified, tmp_path):
+    _, outcome = identified
+    document = read_model(outcome.output_path)
+    volts = tmp_path / "volts.json"
+    volts.write_text(replace(document, units={"input": "V", "output": "um"}).to_json())
+    settings = control_settings(None, ControlOptions(PlantSpec("synthetic"), duration_s=0.5))
+    with pytest.raises(DataError, match=r"the plant \(synthetic\) has its input in A but the "
+                                        r"controller model .*volts.json in V"):
+        run_simulate(SimulateRequest(str(volts), settings))
+
+
+def test_levels_outside_the_plant_are_refused(with_dynamics, tmp_path):
+    config = tmp_path / "far.toml"
+    config.write_text("[scenario]\nlevels_um = [250.0, 9000.0]\n")
+    settings = control_settings(str(config), ControlOptions(duration_s=0.5))
+    with pytest.raises(ConfigError, match=r"scenario level 2 \(9000 um\) lies outside what "
+                                          r"the plant \(.*\) reaches"):
+        run_simulate(SimulateRequest(with_dynamics, settings))
+
+
+def test_model_plant_step_is_the_model_through_first_order_dynamics(with_dynamics):
+    from msmatool.control.plant import ModelPlant, model_plant_step
+
+    document = read_model(with_dynamics)
+    plant = ModelPlant(document.model, 400.0, 0.0, tuple(document.fit.input_range),
+                       tuple(document.fit.output_range), units=document.units)
+    dt = 5e-4
+    kernel = plant.kernel(dt)
+    current = 1.5 * np.sin(np.linspace(0, 6 * np.pi, 3000))
+    static = document.model.predict(current)
+    decay = np.exp(-400.0 * dt)
+    expected, position = [], plant.initial_position(22.0)
+    state = kernel.play_state0.copy()
+    for k, value in enumerate(current):
+        position = model_plant_step(state, position, value, 22.0, kernel.constants,
+                                    kernel.play_thresholds, kernel.play_weights,
+                                    kernel.deadzone_thresholds, kernel.deadzone_weights)
+        expected.append(position)
+    reference, position = [], plant.initial_position(22.0)
+    for value in static:
+        position = decay * position + (1 - decay) * value
+        reference.append(position)
+    np.testing.assert_allclose(expected, reference, rtol=0, atol=1e-9 * np.ptp(static))
+
+
+def test_former_names_of_the_input_limits_still_read(tmp_path):
+    config = tmp_path / "old_gains.toml"
+    config.write_text("[controller]\ncurrent_min_a = -1.5\ncurrent_max_a = 1.5\n")
+    settings = control_settings(str(config))
+    assert (settings.gains.input_min, settings.gains.input_max) == (-1.5, 1.5)
+    assert settings.limits_given
+    assert gain_overrides(["current_max_a=1"]) == {"input_max": 1.0}
+    assert not control_settings(None).limits_given

@@ -81,8 +81,9 @@ class ControllerGains:
     epsilon : float
         Floor of the partial sums of p_hat and of the slopes of w_hat: epsilon times the
         largest identified one, capped at the smallest identified one (0 < epsilon < 1).
-    current_min_a, current_max_a : float
-        Current limits, A.
+    input_min, input_max : float
+        Limits of the input the controller commands, in the model's input unit (A for the
+        MSMA actuator, V for a piezo stage); the saturation u_L, u_U is their image.
     dt_s : float
         Sampling period, s.
     """
@@ -97,8 +98,8 @@ class ControllerGains:
     lambda_min_per_s: float = 10.0
     lambda_initial_per_s: float = 200.0
     epsilon: float = 0.05
-    current_min_a: float = -2.0
-    current_max_a: float = 2.0
+    input_min: float = -2.0
+    input_max: float = 2.0
     dt_s: float = 5e-4
 
     def __post_init__(self):
@@ -113,10 +114,10 @@ class ControllerGains:
                 raise ConfigError(f"controller {name} must be >= 0, got {getattr(self, name)}")
         if not 0 < self.epsilon < 1:
             raise ConfigError(f"controller epsilon must be in (0, 1), got {self.epsilon}")
-        if not self.current_min_a < self.current_max_a:
+        if not self.input_min < self.input_max:
             raise ConfigError(
-                f"controller current_min_a ({self.current_min_a}) must be below current_max_a "
-                f"({self.current_max_a})"
+                f"controller input_min ({self.input_min}) must be below input_max "
+                f"({self.input_max})"
             )
         if self.lambda_initial_per_s < self.lambda_min_per_s:
             raise ConfigError(
@@ -194,8 +195,8 @@ CONTROLLER_CONSTANTS = (
     ControllerConstant("lambda_min", "1/s", "floor of lambda_hat (its projection)"),
     ControllerConstant("play_floor", "p_hat units", "floor of every partial sum of p_hat"),
     ControllerConstant("deadzone_floor", "w_hat units", "floor of every slope of w_hat"),
-    ControllerConstant("current_min", "A", "lower current limit"),
-    ControllerConstant("current_max", "A", "upper current limit"),
+    ControllerConstant("input_min", "input unit", "lower input limit"),
+    ControllerConstant("input_max", "input unit", "upper input limit"),
     ControllerConstant("input_offset", "A", "the model's input offset (its plays see i minus it)"),
     ControllerConstant("dt", "s", "sampling period"),
     ControllerConstant("filter_decay", "1",
@@ -218,8 +219,8 @@ GAMMA_B = CONSTANT_NAMES.index("gamma_b")
 LAMBDA_MIN = CONSTANT_NAMES.index("lambda_min")
 PLAY_FLOOR = CONSTANT_NAMES.index("play_floor")
 DEADZONE_FLOOR = CONSTANT_NAMES.index("deadzone_floor")
-CURRENT_MIN = CONSTANT_NAMES.index("current_min")
-CURRENT_MAX = CONSTANT_NAMES.index("current_max")
+INPUT_MIN = CONSTANT_NAMES.index("input_min")
+INPUT_MAX = CONSTANT_NAMES.index("input_max")
 INPUT_OFFSET = CONSTANT_NAMES.index("input_offset")
 DT = CONSTANT_NAMES.index("dt")
 FILTER_DECAY = CONSTANT_NAMES.index("filter_decay")
@@ -350,7 +351,7 @@ def controller_setup(model: MPIM, gains: ControllerGains, adapt: bool = True,
         raise ConfigError(
             f"the initial lambda {lam0:g} 1/s is below lambda_min_per_s {gains.lambda_min_per_s:g}"
         )
-    low, high = gains.current_min_a, gains.current_max_a
+    low, high = gains.input_min, gains.input_max
     # the model's reach: major-loop tips at the current limits (from the demagnetized state)
     tips = model.predict(np.array([0.0, high, low, high]))
     output_scale = 0.5 * abs(tips[3] - tips[2])
@@ -370,8 +371,8 @@ def controller_setup(model: MPIM, gains: ControllerGains, adapt: bool = True,
         "play_floor": _floor(gains.epsilon, model.play.partial_sums),
         "deadzone_floor": _floor(gains.epsilon, np.concatenate([model.deadzone.upper_slopes,
                                                                 model.deadzone.lower_slopes])),
-        "current_min": low,
-        "current_max": high,
+        "input_min": low,
+        "input_max": high,
         "input_offset": model.input_offset,
         "dt": gains.dt_s,
         "filter_decay": math.exp(-gains.alpha_per_s * gains.dt_s),
@@ -507,8 +508,8 @@ def _controller_step(scalars, play_weights, deadzone_weights, play_state, play_t
     """
     alpha = constants[ALPHA]
     k = constants[K]
-    current_min = constants[CURRENT_MIN]
-    current_max = constants[CURRENT_MAX]
+    input_min = constants[INPUT_MIN]
+    input_max = constants[INPUT_MAX]
     input_offset = constants[INPUT_OFFSET]
     dt = constants[DT]
     decay = constants[FILTER_DECAY]
@@ -521,15 +522,15 @@ def _controller_step(scalars, play_weights, deadzone_weights, play_state, play_t
     u = (alpha * reference + lam * measured - k * e_m - alpha * measured
          - alpha * k * scalars[INTEGRAL] - eta) / lam
     u_upper = sigma + superposition_at(
-        _pim_output(play_state, play_thresholds, play_weights, current_max - input_offset),
+        _pim_output(play_state, play_thresholds, play_weights, input_max - input_offset),
         deadzone_thresholds, deadzone_weights)
     u_lower = sigma + superposition_at(
-        _pim_output(play_state, play_thresholds, play_weights, current_min - input_offset),
+        _pim_output(play_state, play_thresholds, play_weights, input_min - input_offset),
         deadzone_thresholds, deadzone_weights)
     u_1 = _clamp(u, u_lower, u_upper)
     v_target = _superposition_inverse(u_1 - sigma, deadzone_thresholds, deadzone_weights)
     current = _pim_inverse(v_target, play_state, play_thresholds, play_weights) + input_offset
-    current = _clamp(current, current_min, current_max)  # round-off at the limits only
+    current = _clamp(current, input_min, input_max)  # round-off at the limits only
 
     centred = current - input_offset
     v = 0.0
@@ -603,8 +604,8 @@ def reference_step(state, setup: ControllerSetup, reference: float, measured: fl
     lam, sigma = s[LAMBDA], s[SIGMA]
     u = (c["alpha"] * reference + lam * measured - c["k"] * e_m - c["alpha"] * measured
          - c["alpha"] * c["k"] * s[INTEGRAL] - eta) / lam
-    u_upper = sigma + deadzone(p @ plays_after(c["current_max"] - c["input_offset"])) @ w
-    u_lower = sigma + deadzone(p @ plays_after(c["current_min"] - c["input_offset"])) @ w
+    u_upper = sigma + deadzone(p @ plays_after(c["input_max"] - c["input_offset"])) @ w
+    u_lower = sigma + deadzone(p @ plays_after(c["input_min"] - c["input_offset"])) @ w
     u_1 = min(u_upper, max(u_lower, u))
 
     # inverse dead zones by the docs/design.md §3 formulas, then the inverse PIM from matching states
@@ -626,7 +627,7 @@ def reference_step(state, setup: ControllerSetup, reference: float, measured: fl
     tail = np.concatenate([np.cumsum((p * h)[::-1])[::-1][1:], [0.0]])
     h_inv = partial * h + tail
     current = p_inv @ np.maximum(v_target - r_inv, np.minimum(v_target + r_inv, h_inv))
-    current = min(c["current_max"], max(c["current_min"], current + c["input_offset"]))
+    current = min(c["input_max"], max(c["input_min"], current + c["input_offset"]))
 
     h[:] = plays_after(current - c["input_offset"])
     v = p @ h

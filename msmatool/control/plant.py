@@ -25,7 +25,7 @@ from scipy.signal import lfilter
 from msmatool.errors import ConfigError
 from numba import njit
 
-from msmatool.hysteresis.operators import play_bank, play_update
+from msmatool.hysteresis.operators import play_bank, play_update, superposition_at
 
 
 @dataclass(frozen=True)
@@ -120,6 +120,58 @@ class SimulatedActuator:
         weights = np.exp(-self.thresholds / settings.threshold_decay_a)
         self.play_weights = weights / weights.sum()
 
+    name = "synthetic"
+    sha256 = None
+    units = {"input": "A", "output": "um"}
+
+    @property
+    def noise_rms(self) -> float:
+        return self.settings.noise_rms_um
+
+    @property
+    def bandwidth_per_s(self) -> float:
+        return self.settings.bandwidth_per_s
+
+    @property
+    def input_limits(self) -> tuple:
+        return (-self.settings.current_limit_a, self.settings.current_limit_a)
+
+    def reachable_range(self, temperature_c: Optional[float] = None) -> tuple:
+        """(lowest, highest) static output over a full swing between the current limits."""
+        limit = self.settings.current_limit_a
+        sweep = np.concatenate([np.linspace(0.0, limit, 200), np.linspace(limit, -limit, 400),
+                                np.linspace(-limit, limit, 400)])
+        continuum, _ = play_bank(sweep, self.thresholds)
+        temperature = self.settings.room_temperature_c if temperature_c is None else temperature_c
+        output = self.static_displacement(continuum @ self.play_weights, temperature)
+        return float(np.min(output)), float(np.max(output))
+
+    @property
+    def output_range(self) -> tuple:
+        """The major loop's range at room temperature (what fractional scenarios refer to)."""
+        return self.reachable_range()
+
+    @property
+    def span(self) -> float:
+        low, high = self.output_range
+        return high - low
+
+    def kernel(self, dt_s: float) -> "PlantKernel":
+        return synthetic_kernel(self, dt_s)
+
+    def initial_position(self, temperature_c: float) -> float:
+        """Demagnetized at zero current."""
+        return float(self.static_displacement(0.0, temperature_c))
+
+    def to_dict(self) -> dict:
+        return self.settings.to_dict()
+
+    def describe(self) -> str:
+        s = self.settings
+        return (f"plant synthetic (the demo's MSMA-like actuator): lambda* "
+                f"{s.bandwidth_per_s:.4g} 1/s, input ±{s.current_limit_a:g} A, noise "
+                f"{s.noise_rms_um:.3g} um rms, offset {s.offset_per_kelvin_um:+g} um/K")
+
     def static_displacement(self, play_output, temperature_c):
         """u_2 = sigma*(T) + a(T) g(v / v_sat), um."""
         s = self.settings
@@ -206,3 +258,232 @@ def plant_step(play_state, position, current, temperature, constants, thresholds
     target = (constants[4] + constants[5] * heat
               + constants[3] * (1.0 + constants[6] * heat) * (squashed + constants[2] * squashed**2))
     return constants[8] * position + (1.0 - constants[8]) * target
+
+
+# -- a plant from the user's own identified model ---------------------------------------------
+
+#: which plant a compiled loop runs (:attr:`PlantKernel.kind`)
+SYNTHETIC_PLANT, MODEL_PLANT = 0, 1
+
+MODEL_PLANT_CONSTANT_NAMES = (
+    "input_min", "input_max", "input_offset", "offset", "centre", "offset_per_kelvin",
+    "gain_per_kelvin", "room_temperature", "decay",
+)
+(_INPUT_MIN, _INPUT_MAX, _INPUT_OFFSET, _OFFSET, _CENTRE, _OFFSET_PER_KELVIN, _GAIN_PER_KELVIN,
+ _ROOM, _DECAY) = range(len(MODEL_PLANT_CONSTANT_NAMES))
+
+
+@dataclass(frozen=True)
+class TemperatureDrift:
+    """How a plant that is a single model moves with temperature: an assumption, stated.
+
+    u_2(T) = c + (1 + g ΔT)(Γ[i] + σ − c) + f R ΔT, with ΔT = T − room, c and R the centre and
+    span of the model's output range: heating shifts the loop by ``f`` of the range per kelvin
+    and scales the stroke about its centre by ``g`` per kelvin.
+
+    Attributes
+    ----------
+    offset_per_kelvin_fraction : float
+        f, 1/K (positive: heating raises the output).
+    gain_per_kelvin : float
+        g, 1/K (negative: heating shrinks the stroke); 1 + g ΔT must stay > 0.
+    room_temperature_c : float
+        The temperature the model was identified at.
+    """
+
+    offset_per_kelvin_fraction: float = 0.0
+    gain_per_kelvin: float = 0.0
+    room_temperature_c: float = 22.0
+
+    def __post_init__(self):
+        for name in ("offset_per_kelvin_fraction", "gain_per_kelvin", "room_temperature_c"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) \
+                    or not np.isfinite(value):
+                raise ConfigError(f"plant {name} must be a finite number, got {value!r}")
+
+    @property
+    def stated(self) -> bool:
+        """Whether the plant moves with temperature at all."""
+        return self.offset_per_kelvin_fraction != 0.0 or self.gain_per_kelvin != 0.0
+
+    def describe(self, output_unit: str, span: float) -> str:
+        return (f"assumed drift: offset {100 * self.offset_per_kelvin_fraction:+.3g} %/K of the "
+                f"range ({self.offset_per_kelvin_fraction * span:+.3g} {output_unit}/K), gain "
+                f"{100 * self.gain_per_kelvin:+.3g} %/K, from {self.room_temperature_c:g} C")
+
+
+@dataclass(frozen=True, eq=False)
+class ModelPlant:
+    """An actuator simulated from an identified model: the MPIM, first-order dynamics, input
+    limits, sensor noise and an assumed temperature drift, all in the model's own units.
+
+    Attributes
+    ----------
+    model : MPIM
+        Γ + σ, from its own initial play state.
+    bandwidth_per_s : float
+        λ* of P(s) = λ*/(s + λ*), 1/s.
+    noise_rms : float
+        Sensor noise, output units rms.
+    input_limits : (float, float)
+        The drive saturates there (input units).
+    output_range : (float, float)
+        The output range of the model's identification log (what fractional scenarios and
+        the drift refer to).
+    drift : TemperatureDrift
+    units : dict with "input" and "output"
+    name : str
+        Where it came from (the model file).
+    sha256 : str, optional
+        Of the model file.
+    """
+
+    model: object
+    bandwidth_per_s: float
+    noise_rms: float
+    input_limits: tuple
+    output_range: tuple
+    drift: TemperatureDrift = TemperatureDrift()
+    units: dict = None
+    name: str = "model"
+    sha256: Optional[str] = None
+
+    def __post_init__(self):
+        if not (np.isfinite(self.bandwidth_per_s) and self.bandwidth_per_s > 0):
+            raise ConfigError(f"the plant's bandwidth must be a finite number > 0 1/s, got "
+                              f"{self.bandwidth_per_s!r}")
+        if not (np.isfinite(self.noise_rms) and self.noise_rms >= 0):
+            raise ConfigError(f"the plant's noise rms must be >= 0, got {self.noise_rms!r}")
+        low, high = self.input_limits
+        if not (np.isfinite(low) and np.isfinite(high) and low < high):
+            raise ConfigError(f"the plant's input limits must be LO < HI, got {low:g}, {high:g}")
+        out_low, out_high = self.output_range
+        if not out_low < out_high:
+            raise ConfigError(f"the plant's output range is empty: {out_low:g} .. {out_high:g}")
+        object.__setattr__(self, "units", dict(self.units or {"input": "A", "output": "um"}))
+
+    @property
+    def span(self) -> float:
+        return float(self.output_range[1] - self.output_range[0])
+
+    def kernel(self, dt_s: float) -> "PlantKernel":
+        """Flat arrays for the compiled closed loop."""
+        model, (low, high) = self.model, self.input_limits
+        constants = np.zeros(len(MODEL_PLANT_CONSTANT_NAMES))
+        constants[_INPUT_MIN], constants[_INPUT_MAX] = low, high
+        constants[_INPUT_OFFSET] = model.input_offset
+        constants[_OFFSET] = model.offset
+        constants[_CENTRE] = 0.5 * (self.output_range[0] + self.output_range[1])
+        constants[_OFFSET_PER_KELVIN] = self.drift.offset_per_kelvin_fraction * self.span
+        constants[_GAIN_PER_KELVIN] = self.drift.gain_per_kelvin
+        constants[_ROOM] = self.drift.room_temperature_c
+        constants[_DECAY] = np.exp(-self.bandwidth_per_s * dt_s)
+        return PlantKernel(MODEL_PLANT, constants, model.play.thresholds.copy(),
+                           model.play.weights.copy(), model.play.initial_state.copy(),
+                           model.deadzone.thresholds.copy(), model.deadzone.weights.copy())
+
+    def initial_position(self, temperature_c: float) -> float:
+        """Where it rests before the first sample: the static output of its initial state."""
+        kernel = self.kernel(1.0)
+        v = float(kernel.play_state0 @ kernel.play_weights)
+        return float(_drifted(superposition_at(v, kernel.deadzone_thresholds,
+                                               kernel.deadzone_weights) + self.model.offset,
+                              temperature_c, kernel.constants))
+
+    def reachable_range(self, temperature_c: Optional[float] = None) -> tuple:
+        """(lowest, highest) static output over a full swing between the input limits."""
+        low, high = self.input_limits
+        sweep = np.concatenate([np.linspace(low, high, 400), np.linspace(high, low, 400),
+                                np.linspace(low, high, 400)])
+        output = self.model.predict(sweep)
+        if temperature_c is not None:
+            output = _drifted(output, temperature_c, self.kernel(1.0).constants)
+        return float(np.min(output)), float(np.max(output))
+
+    def to_dict(self) -> dict:
+        return {"name": self.name, "sha256": self.sha256, "units": dict(self.units),
+                "bandwidth_per_s": self.bandwidth_per_s, "noise_rms": self.noise_rms,
+                "input_limits": list(self.input_limits),
+                "output_range": list(self.output_range), "drift": asdict(self.drift)}
+
+    def describe(self) -> str:
+        low, high = self.input_limits
+        text = (f"plant {self.name}: lambda* {self.bandwidth_per_s:.4g} 1/s, input "
+                f"{low:g} .. {high:g} {self.units['input']}, noise {self.noise_rms:.3g} "
+                f"{self.units['output']} rms")
+        if self.drift.stated:
+            text += "; " + self.drift.describe(self.units["output"], self.span)
+        return text
+
+
+def _drifted(static, temperature_c, constants):
+    heat = np.asarray(temperature_c) - constants[_ROOM]
+    centre = constants[_CENTRE]
+    return (centre + (1.0 + constants[_GAIN_PER_KELVIN] * heat) * (static - centre)
+            + constants[_OFFSET_PER_KELVIN] * heat)
+
+
+@dataclass(frozen=True, eq=False)
+class PlantKernel:
+    """A plant as the compiled closed loop runs it.
+
+    Attributes
+    ----------
+    kind : int
+        :data:`SYNTHETIC_PLANT` (:func:`plant_step`) or :data:`MODEL_PLANT`
+        (:func:`model_plant_step`).
+    constants : (n,) array
+        The kind's constants.
+    play_thresholds, play_weights, play_state0 : (n_plays,) arrays
+    deadzone_thresholds, deadzone_weights : (2L+1,) arrays (empty for the synthetic plant)
+    """
+
+    kind: int
+    constants: np.ndarray
+    play_thresholds: np.ndarray
+    play_weights: np.ndarray
+    play_state0: np.ndarray
+    deadzone_thresholds: np.ndarray
+    deadzone_weights: np.ndarray
+
+
+def synthetic_kernel(plant: SimulatedActuator, dt_s: float) -> PlantKernel:
+    """The synthetic actuator as a :class:`PlantKernel` (demagnetized plays)."""
+    return PlantKernel(SYNTHETIC_PLANT, plant_constants(plant, dt_s), plant.thresholds,
+                       plant.play_weights, np.zeros(plant.thresholds.size), np.zeros(0),
+                       np.zeros(0))
+
+
+@njit(cache=True)
+def model_plant_step(play_state, position, current, temperature, constants, thresholds,
+                     weights, deadzone_thresholds, deadzone_weights):
+    """Advance a :class:`ModelPlant` by one zero-order-held sample; the next true position.
+
+    ``play_state`` is updated in place.
+    """
+    if current > constants[_INPUT_MAX]:
+        current = constants[_INPUT_MAX]
+    elif current < constants[_INPUT_MIN]:
+        current = constants[_INPUT_MIN]
+    centred = current - constants[_INPUT_OFFSET]
+    v = 0.0
+    for j in range(thresholds.shape[0]):
+        play_state[j] = play_update(play_state[j], centred, thresholds[j])
+        v += weights[j] * play_state[j]
+    static = superposition_at(v, deadzone_thresholds, deadzone_weights) + constants[_OFFSET]
+    heat = temperature - constants[_ROOM]
+    centre = constants[_CENTRE]
+    target = (centre + (1.0 + constants[_GAIN_PER_KELVIN] * heat) * (static - centre)
+              + constants[_OFFSET_PER_KELVIN] * heat)
+    return constants[_DECAY] * position + (1.0 - constants[_DECAY]) * target
+
+
+def as_plant(plant):
+    """The plant object for settings or a plant: PlantSettings make the synthetic actuator."""
+    if isinstance(plant, PlantSettings):
+        return SimulatedActuator(plant)
+    if isinstance(plant, (SimulatedActuator, ModelPlant)):
+        return plant
+    raise TypeError(f"a plant is PlantSettings, SimulatedActuator or ModelPlant, not "
+                    f"{type(plant).__name__}")

@@ -18,7 +18,9 @@ from msmatool.control.controller import (
     B_LOWER, B_UPPER, LAMBDA, N_OUTPUTS, OUT_CURRENT, OUT_E_F, OUT_U, OUT_U_1, SIGMA, XD,
     ControllerGains, _controller_step, controller_setup,
 )
-from msmatool.control.plant import PlantSettings, SimulatedActuator, plant_constants, plant_step
+from msmatool.control.plant import (
+    SYNTHETIC_PLANT, PlantSettings, as_plant, model_plant_step, plant_step,
+)
 from msmatool.control.scenarios import Scenario
 from msmatool.control.tracking import tracking_metrics, tracking_summary
 from msmatool.errors import ConfigError, DataError, MsmaError
@@ -113,9 +115,10 @@ def _finite_state(scalars, play_weights, deadzone_weights, out):
 
 @njit(cache=True)
 def _closed_loop_kernel(scalars, play_weights, deadzone_weights, play_state, play_thresholds,
-                        deadzone_thresholds, constants, plant_state, plant_position,
-                        plant_consts, plant_thresholds, plant_weights, reference, temperature,
-                        noise, start, stop, record_every, rec, counters, tracking_error):
+                        deadzone_thresholds, constants, plant_kind, plant_state, plant_position,
+                        plant_consts, plant_thresholds, plant_weights, plant_deadzone_thresholds,
+                        plant_deadzone_weights, reference, temperature, noise, start, stop,
+                        record_every, rec, counters, tracking_error):
     """Run samples start..stop-1; returns the failing sample or -1, and the plant position."""
     out = np.zeros(N_OUTPUTS)
     saved = np.zeros(scalars.shape[0])
@@ -138,8 +141,13 @@ def _closed_loop_kernel(scalars, play_weights, deadzone_weights, play_state, pla
         if k % record_every == 0:
             _record(rec, k // record_every, saved, saved_p, saved_w, reference[k], measured,
                     position, out, temperature[k])
-        position = plant_step(plant_state, position, out[OUT_CURRENT], temperature[k],
-                              plant_consts, plant_thresholds, plant_weights)
+        if plant_kind == SYNTHETIC_PLANT:
+            position = plant_step(plant_state, position, out[OUT_CURRENT], temperature[k],
+                                  plant_consts, plant_thresholds, plant_weights)
+        else:
+            position = model_plant_step(plant_state, position, out[OUT_CURRENT], temperature[k],
+                                        plant_consts, plant_thresholds, plant_weights,
+                                        plant_deadzone_thresholds, plant_deadzone_weights)
         if not np.isfinite(position):
             return k, position
     return -1, position
@@ -211,7 +219,7 @@ def simulate(
     model: MPIM,
     gains: ControllerGains,
     scenario: Scenario,
-    plant_settings: PlantSettings = PlantSettings(),
+    plant=PlantSettings(),
     seed: int = 0,
     adapt: bool = True,
     lambda_initial_per_s: Optional[float] = None,
@@ -219,7 +227,7 @@ def simulate(
     record_every: int = 1,
     progress: Optional[Callable[[str, int, int], None]] = None,
 ) -> RunResult:
-    """Run the controller in closed loop on the simulated actuator.
+    """Run the controller in closed loop on a simulated actuator.
 
     Parameters
     ----------
@@ -227,8 +235,10 @@ def simulate(
         The identified model: the controller's initial estimates and its fixed thresholds.
     gains : ControllerGains
     scenario : Scenario
-        Reference (unless ``reference`` is given) and temperature profile.
-    plant_settings : PlantSettings
+        Reference (unless ``reference`` is given) and temperature profile; levels given as
+        fractions refer to the plant's output range.
+    plant : PlantSettings, SimulatedActuator or ModelPlant
+        The actuator: the synthetic demo plant (from its settings) or one built from a model.
     seed : int
         Seed of the sensor noise.
     adapt : bool
@@ -247,6 +257,8 @@ def simulate(
         A non-finite value appeared; the message names the time and the state.
     """
     report = progress or (lambda stage, done, total: None)
+    plant = as_plant(plant)
+    scenario = scenario.in_range(*plant.output_range)
     if int(record_every) != record_every or record_every < 1:
         raise DataError(f"record_every must be an integer >= 1, got {record_every}")
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
@@ -256,6 +268,8 @@ def simulate(
     if from_scenario:
         n = int(round(scenario.duration_s / dt))
         check_steps(n, dt)
+        scenario.check_reachable(*plant.reachable_range(), plant.units["output"],
+                                 f"the plant ({plant.name})")
         time = np.arange(n) * dt
         reference = scenario.reference(time)
     else:
@@ -266,29 +280,29 @@ def simulate(
     if n < 2:
         raise DataError(f"the run needs at least two samples, got {n}")
     temperature = scenario.temperature(time)
-    plant = SimulatedActuator(plant_settings)
     rng = np.random.default_rng(seed)
-    noise = plant_settings.noise_rms_um * rng.standard_normal(n)
+    noise = plant.noise_rms * rng.standard_normal(n)
 
     setup = controller_setup(model, gains, adapt, lambda_initial_per_s)
-    plant_state = np.zeros(plant.thresholds.size)
-    # the actuator starts demagnetized at zero current; the controller's x_D(0) is its first
-    # measured position
-    position = float(plant.static_displacement(0.0, temperature[0]))
+    kernel = plant.kernel(dt)
+    plant_state = kernel.play_state0.copy()
+    # the actuator starts at rest (the synthetic one demagnetized at zero current); the
+    # controller's x_D(0) is its first measured position
+    position = plant.initial_position(float(temperature[0]))
     scalars, play_weights, deadzone_weights, play_state = setup.initial_state(position + noise[0])
     n_rec = (n - 1) // record_every + 1
     rec = np.empty((n_rec, len(BASE_COLUMNS) + play_weights.size + deadzone_weights.size))
     counters = np.zeros(1, dtype=np.int64)
     tracking_error = np.empty(n)
-    consts = plant_constants(plant, dt)
     for start in range(0, n, _CHUNK):
         report("simulate", start, n)
         stop = min(n, start + _CHUNK)
         failed, position = _closed_loop_kernel(
             scalars, play_weights, deadzone_weights, play_state, setup.play_thresholds,
-            setup.deadzone_thresholds, setup.constants, plant_state, position, consts,
-            plant.thresholds, plant.play_weights, reference, temperature, noise, start, stop,
-            record_every, rec, counters, tracking_error)
+            setup.deadzone_thresholds, setup.constants, kernel.kind, plant_state, position,
+            kernel.constants, kernel.play_thresholds, kernel.play_weights,
+            kernel.deadzone_thresholds, kernel.deadzone_weights, reference, temperature, noise,
+            start, stop, record_every, rec, counters, tracking_error)
         if failed >= 0:
             raise DivergenceError(_divergence_message(time[failed], scalars, play_weights,
                                                       deadzone_weights))
@@ -304,7 +318,7 @@ def simulate(
         columns=columns,
         metrics=metrics,
         settings={"controller": gains.to_dict(), "scenario": scenario.to_dict(),
-                  "plant": plant_settings.to_dict(), "seed": seed, "adapt": adapt,
+                  "plant": plant.to_dict(), "seed": seed, "adapt": adapt,
                   "record_every": record_every, "steps": n},
     )
 

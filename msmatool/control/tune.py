@@ -25,7 +25,6 @@ from typing import Callable, Optional, Sequence
 import numpy as np
 
 from msmatool.control.controller import ControllerGains
-from msmatool.control.plant import PlantSettings
 from msmatool.control.scenarios import Scenario
 from msmatool.control.simulation import DivergenceError, simulate
 from msmatool.errors import ConfigError
@@ -162,7 +161,7 @@ def evaluate(job) -> tuple:
 
 
 def tune(model: MPIM, base: ControllerGains, scenarios: Sequence[Scenario],
-         plant: PlantSettings, settings: TuneSettings,
+         plant, settings: TuneSettings,
          progress: Optional[Callable[[str, int, int], None]] = None,
          lambda_initial_per_s: Optional[float] = None) -> TuneResult:
     """Search the gains that minimise the cost; see the module docstring.

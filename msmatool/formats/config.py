@@ -19,7 +19,20 @@ def default_config() -> dict:
     return _packaged("default.toml")
 
 
-_OPTIONAL_KEYS = {"identify": {"play_thresholds", "deadzone_thresholds"}}
+_OPTIONAL_KEYS = {
+    "identify": {"play_thresholds", "deadzone_thresholds"},
+    # absolute values in output units, which replace the fractions of the range when given
+    "scenario": {"levels_um", "offset_um", "amplitudes_um", "band_um"},
+    # the controller's input limits; without them, the plant's (or the model's identified range)
+    "controller": {"input_min", "input_max"},
+}
+#: former names still read (a section's key -> its name now)
+ALIASES = {"controller": {"current_min_a": "input_min", "current_max_a": "input_max"}}
+#: [scenario] fractions of the plant's output range, and the absolute key that replaces each
+_FRACTION_KEYS = {"levels": "levels_um", "offset": "offset_um", "amplitudes": "amplitudes_um",
+                  "band": "band_um"}
+#: [plant] keys of the temperature drift assumed for a plant that is a single model
+DRIFT_KEYS = ("offset_per_kelvin_fraction", "gain_per_kelvin")
 
 
 SCENARIO_FILES = {"steps": "scenario1_steps.toml", "sines": "scenario2_sines.toml"}
@@ -64,6 +77,8 @@ def _merge_file(merged: dict, path: str) -> None:
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise ConfigError(f"{path}: not a valid TOML file ({exc})") from None
     for section, values in user.items():
+        if isinstance(values, dict) and section in ALIASES:
+            values = {ALIASES[section].get(key, key): value for key, value in values.items()}
         if section not in merged:
             raise ConfigError(
                 f"{path}: unknown section [{section}] (known: {', '.join(sorted(merged))})"
@@ -157,17 +172,33 @@ def controller_gains(configuration: dict):
 
 
 def plant_settings(configuration: dict):
-    """PlantSettings from the merged ``[plant]`` section."""
+    """PlantSettings (the synthetic actuator) from the merged ``[plant]`` section."""
     from msmatool.control.plant import PlantSettings
 
-    return _build("plant", PlantSettings, configuration["plant"])
+    section = {k: v for k, v in configuration["plant"].items() if k not in DRIFT_KEYS}
+    return _build("plant", PlantSettings, section)
+
+
+def temperature_drift(configuration: dict):
+    """TemperatureDrift of a plant that is a single model, from ``[plant]`` (its drift keys)
+    and ``[scenario]`` (the room temperature the model was identified at)."""
+    from msmatool.control.plant import TemperatureDrift
+
+    section = {k: configuration["plant"][k] for k in DRIFT_KEYS if k in configuration["plant"]}
+    section["room_temperature_c"] = configuration["scenario"]["room_temperature_c"]
+    return _build("plant", TemperatureDrift, section)
 
 
 def scenario_settings(configuration: dict):
-    """Scenario from the merged ``[scenario]`` section."""
+    """Scenario from the merged ``[scenario]`` section: an absolute value (``levels_um``, ...)
+    replaces the fraction of the range it stands for (``levels``, ...)."""
     from msmatool.control.scenarios import Scenario
 
-    return _build("scenario", Scenario, configuration["scenario"])
+    section = dict(configuration["scenario"])
+    for fraction, absolute in _FRACTION_KEYS.items():
+        if absolute in section:
+            section.pop(fraction, None)
+    return _build("scenario", Scenario, section)
 
 
 def tune_settings(configuration: dict, budget=None, seed=None, jobs=None):

@@ -65,6 +65,13 @@ def _duration(value, where: str) -> float:
     return value
 
 
+def _nonnegative(value, where: str) -> float:
+    value = _python(value)
+    if not _is_number(value) or not isfinite(value) or value < 0:
+        raise ModelError(f"'{where}' must be a finite number >= 0, got {value!r}")
+    return value
+
+
 def _text(value, where: str) -> str:
     if not isinstance(value, str):
         raise ModelError(f"'{where}' must be a string, got {value!r}")
@@ -384,6 +391,9 @@ class FitBlock(_Block):
     glitches : GlitchesBlock or None
     input_range, output_range : (low, high) or None
         Of the fitted samples, input and output units.
+    noise_rms : float or None
+        The sensor noise in the fit's residual (the rms of its white part), output units: what
+        a plant built from this model adds to its output.
     validation : ValidationBlock or None
     orders : OrdersBlock or None
     extra : dict
@@ -407,6 +417,7 @@ class FitBlock(_Block):
     glitches: Optional[GlitchesBlock] = _key(_block(GlitchesBlock))
     input_range: Optional[tuple] = _key(_range)
     output_range: Optional[tuple] = _key(_range)
+    noise_rms: Optional[float] = _key(_nonnegative)
     validation: Optional[ValidationBlock] = _key(_block(ValidationBlock))
     orders: Optional[OrdersBlock] = _key(_block(OrdersBlock))
     extra: dict = field(default_factory=dict)
@@ -493,7 +504,8 @@ def _plain(value):
 
 
 def identified_document(result, log, units: dict, config: dict, validation=None,
-                        orders=None, fitted_rows: slice = slice(None)) -> ModelDocument:
+                        orders=None, fitted_rows: slice = slice(None),
+                        noise_rms: Optional[float] = None) -> ModelDocument:
     """The model file of an identification.
 
     Parameters
@@ -511,11 +523,16 @@ def identified_document(result, log, units: dict, config: dict, validation=None,
     fitted_rows : slice
         The samples of ``log`` the model was fitted on (the first part of a split): the
         ``input_range`` and ``output_range`` are theirs.
+    noise_rms : float, optional
+        The sensor noise in the fit's residual (:func:`msmatool.hysteresis.noise.
+        sensor_noise_rms`), output units.
     """
     fit = result.fit_dict()
     for role in ("input", "output"):
         values = log.values[role][fitted_rows]
         fit[f"{role}_range"] = [float(values.min()), float(values.max())]
+    if noise_rms is not None:
+        fit["noise_rms"] = float(noise_rms)
     if validation is not None:
         fit["validation"] = validation.to_dict()
     if orders is not None:

@@ -6,7 +6,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Mapping, Optional
 
-from msmatool.errors import ConfigError
+from msmatool.errors import ConfigError, DataError, UsageError
+from msmatool.workflows.inputs import load_model, model_lambda, model_sha256
 from msmatool.workflows.settings import configuration, resolve
 
 
@@ -34,9 +35,33 @@ class RunOptions:
 
 
 @dataclass(frozen=True)
+class PlantSpec:
+    """Which actuator the controller runs on.
+
+    Attributes
+    ----------
+    source : str, optional
+        ``synthetic`` (the demo's simulated MSMA actuator), a model file's path, or None: the
+        controller's own model file (the optimistic case).
+    bandwidth_per_s : float, optional
+        λ*, where the model file has no dynamics block (or to override it), 1/s.
+    noise_rms : float, optional
+        Sensor noise (output units rms) instead of the one the model file's fit block holds.
+    input_limits : (float, float), optional
+        Input limits instead of the input range of the model's identification log.
+    """
+
+    source: Optional[str] = None
+    bandwidth_per_s: Optional[float] = None
+    noise_rms: Optional[float] = None
+    input_limits: Optional[tuple] = None
+
+
+@dataclass(frozen=True)
 class ControlOptions:
     """What the user gave a control command (None or empty: not given)."""
 
+    plant: PlantSpec = PlantSpec()
     scenario: Optional[str] = None
     gains: Mapping[str, float] = field(default_factory=dict)
     dt_s: Optional[float] = None
@@ -51,10 +76,13 @@ class ControlSettings:
     and the merged configuration's ``[tune]`` section for ``tune``."""
 
     gains: object     # ControllerGains
-    plant: object     # PlantSettings
+    plant: object     # PlantSettings of the synthetic actuator
     scenario: object  # Scenario
     run: RunOptions
     tune_section: Mapping = field(default_factory=dict)
+    plant_spec: PlantSpec = PlantSpec()
+    drift: object = None  # TemperatureDrift assumed for a plant that is one model
+    limits_given: bool = False  # the controller's input limits were set (else the plant's)
 
 
 def control_settings(config_path: Optional[str],
@@ -68,7 +96,9 @@ def control_settings(config_path: Optional[str],
     UsageError
         A refused option value (``setting`` names it: a gain's name, ``dt_s``, ...).
     """
-    from msmatool.formats.config import controller_gains, plant_settings, scenario_settings
+    from msmatool.formats.config import (
+        controller_gains, plant_settings, scenario_settings, temperature_drift,
+    )
 
     merged = configuration(config_path, options.scenario)
     gains = resolve(lambda values: controller_gains({"controller": values}),
@@ -78,8 +108,96 @@ def control_settings(config_path: Optional[str],
                        merged["scenario"], {"duration_s": options.duration_s})
     run = resolve(lambda values: RunOptions(**values), merged["simulate"],
                   {"seed": options.seed, "record_every": options.record_every})
+    limits = ("input_min", "input_max")
+    limits_given = any(key in merged["controller"] or key in options.gains for key in limits)
     return ControlSettings(gains=gains, plant=plant, scenario=scenario, run=run,
-                           tune_section=dict(merged["tune"]))
+                           tune_section=dict(merged["tune"]), plant_spec=options.plant,
+                           drift=temperature_drift(merged), limits_given=limits_given)
+
+
+@dataclass(frozen=True, eq=False)
+class ResolvedPlant:
+    """The plant a run uses, the controller gains for it, and what the user should know."""
+
+    plant: object  # SimulatedActuator or ModelPlant
+    gains: object  # ControllerGains with the plant's input limits unless they were given
+    notes: tuple
+
+
+def resolve_plant(settings: ControlSettings, controller, controller_name: str) -> ResolvedPlant:
+    """Build the plant of ``settings.plant_spec`` for the controller's model document.
+
+    Raises
+    ------
+    DataError
+        The plant and the controller model disagree in units, or the plant's model file lacks
+        what a plant needs (λ*, noise, input limits) and no option gives it.
+    UsageError
+        Plant options given for the synthetic plant.
+    """
+    from dataclasses import replace
+
+    from msmatool.control.plant import SimulatedActuator
+
+    spec, notes = settings.plant_spec, []
+    if spec.source == "synthetic":
+        for setting in ("bandwidth_per_s", "noise_rms", "input_limits"):
+            if getattr(spec, setting) is not None:
+                raise UsageError("the synthetic plant takes its settings from [plant] in the "
+                                 "configuration, not from a model file", setting=setting)
+        plant = SimulatedActuator(settings.plant)
+    else:
+        if spec.source is None:
+            document, name = controller, controller_name
+            notes.append(f"the plant is the controller's own start model {name}: the "
+                         "optimistic case; a richer model of the same logs (more plays, "
+                         "optimized thresholds) as --plant twin.json is the honest one")
+        else:
+            document, name = load_model(spec.source), spec.source
+        plant = model_plant(document, name, spec, settings.drift)
+    for role in ("input", "output"):
+        if plant.units[role] != controller.units[role]:
+            raise DataError(
+                f"the plant ({plant.name}) has its {role} in {plant.units[role]} but the "
+                f"controller model {controller_name} in {controller.units[role]}")
+    gains = settings.gains
+    if not settings.limits_given:
+        low, high = plant.input_limits
+        gains = replace(gains, input_min=low, input_max=high)
+    return ResolvedPlant(plant, gains, tuple(notes))
+
+
+def model_plant(document, name: str, spec: PlantSpec, drift):
+    """A ModelPlant from a model document, with the spec's overrides."""
+    from msmatool.control.plant import ModelPlant
+
+    bandwidth = spec.bandwidth_per_s if spec.bandwidth_per_s is not None else model_lambda(document)
+    if bandwidth is None:
+        raise DataError(f"{name}: a plant needs lambda* and the model file has no dynamics "
+                        "block", remedy="plant_bandwidth")
+    fit = document.fit
+    noise = spec.noise_rms if spec.noise_rms is not None else fit.noise_rms
+    if noise is None:
+        raise DataError(f"{name}: a plant needs its sensor noise and the model file's fit block "
+                        "has no noise_rms (identified by an older msmatool)",
+                        remedy="plant_noise")
+    limits = spec.input_limits if spec.input_limits is not None else fit.input_range
+    if limits is None:
+        raise DataError(f"{name}: a plant needs its input limits and the model file's fit block "
+                        "has no input_range", remedy="plant_limits")
+    if fit.output_range is None:
+        raise DataError(f"{name}: a plant needs the output range of its identification log "
+                        "and the model file's fit block has no output_range")
+    low, high = limits
+    if not low < high:
+        raise UsageError(f"the input limits leave no room: {low:g} >= {high:g}",
+                         setting="input_limits")
+    return ModelPlant(model=document.model, bandwidth_per_s=float(bandwidth),
+                      noise_rms=float(noise), input_limits=(float(low), float(high)),
+                      output_range=tuple(fit.output_range), drift=drift,
+                      units=dict(document.units), name=name,
+                      sha256=model_sha256(spec.source) if spec.source not in (None, "synthetic")
+                      else None)
 
 
 def scenario_named(config_path: Optional[str], name: str):

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 from msmatool.errors import DataError
@@ -17,15 +17,16 @@ class ExportCRequest:
     ----------
     model : str or ModelDocument
         The model file (its path), or the document already read.
-    gains : ControllerGains
-        Baked into the C as constants (dt fixed).
+    settings : ControlSettings
+        Its gains are baked into the C as constants (dt fixed); without input limits of their
+        own, the controller takes the input range of the model's identification log.
     adapt : bool
         False generates the fixed compensator (no adaptation).
     output_dir : str
     """
 
     model: object  # a model file's path, or a ModelDocument
-    gains: object
+    settings: object
     adapt: bool
     output_dir: str
 
@@ -47,7 +48,11 @@ def run_export_c(request: ExportCRequest) -> ExportCOutcome:
         raise DataError(f"{request.output_dir}: exists and is not a folder")
     document = load_model(request.model)
     sha256 = model_sha256(request.model)
-    files = generate_c(document, request.gains, sha256, adapt=request.adapt,
+    gains = request.settings.gains
+    if not request.settings.limits_given and document.fit.input_range is not None:
+        low, high = document.fit.input_range
+        gains = replace(gains, input_min=low, input_max=high)
+    files = generate_c(document, gains, sha256, adapt=request.adapt,
                        lambda_initial_per_s=model_lambda(document))
     try:
         folder.mkdir(parents=True, exist_ok=True)
@@ -57,5 +62,4 @@ def run_export_c(request: ExportCRequest) -> ExportCOutcome:
         check_writable(folder / name)
     for name, text in files.items():
         write_atomic(folder / name, text)
-    return ExportCOutcome(tuple(str(folder / name) for name in files), sha256,
-                          request.gains.dt_s)
+    return ExportCOutcome(tuple(str(folder / name) for name in files), sha256, gains.dt_s)

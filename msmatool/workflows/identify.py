@@ -268,6 +268,7 @@ def run_identify(request: IdentifyRequest, progress=None) -> IdentifyOutcome:
     from msmatool.formats.modelfile import identified_document
     from msmatool.hysteresis import validation as held_out
     from msmatool.hysteresis.identify import identify
+    from msmatool.hysteresis.noise import sensor_noise_rms
 
     report = progress or (lambda stage, done, total: None)
     check_output(request.output_path)
@@ -311,6 +312,8 @@ def run_identify(request: IdentifyRequest, progress=None) -> IdentifyOutcome:
     warnings.extend(result.warnings)
     if result.glitches is not None and result.glitches.message(units["output"]):
         warnings.append(result.glitches.message(units["output"]))
+    fitted = slice(result.warmup_samples, fit_log[0].size)
+    noise_rms = sensor_noise_rms(fit_log[2][fitted], result.model.predict(fit_log[1])[fitted])
     document = identified_document(result, signals, units, {
         "identify": settings.to_dict(),
         "log": {"source": signals.source, "columns": signals.names,
@@ -318,7 +321,8 @@ def run_identify(request: IdentifyRequest, progress=None) -> IdentifyOutcome:
         "validation": None if check is None else (
             {"split": request.split} if second is None else {"log": second.source,
                                                              "input_sha256": second.sha256}),
-    }, validation=validation, orders=selection, fitted_rows=slice(0, fit_log[0].size))
+    }, validation=validation, orders=selection, fitted_rows=slice(0, fit_log[0].size),
+        noise_rms=noise_rms)
     written = write_output(request.output_path, document.to_json())
     return IdentifyOutcome(document=document, result=result, validation=validation,
                            selection=selection, source=signals.source, split=request.split,

@@ -128,3 +128,8 @@ def model_sha256(model) -> str:
     if isinstance(model, str):
         return hashlib.sha256(Path(model).read_bytes()).hexdigest()
     return hashlib.sha256(model.to_json().encode("utf-8")).hexdigest()
+
+
+def model_name(model) -> str:
+    """How messages name a model: its path, or ``the model`` for a document."""
+    return model if isinstance(model, str) else "the model"

@@ -9,9 +9,9 @@ import numpy as np
 
 from msmatool.errors import DataError
 from msmatool.workflows import text
-from msmatool.workflows.control import ControlSettings
+from msmatool.workflows.control import ControlSettings, resolve_plant
 from msmatool.workflows.inputs import (
-    check_output, check_units, load_model, model_lambda, read_table, write_output,
+    check_output, check_units, load_model, model_lambda, model_name, read_table, write_output,
 )
 
 
@@ -46,6 +46,7 @@ class ReplayOutcome:
     source: str
     closed_loop: bool
     output_path: Optional[str]
+    notes: tuple = ()
 
     def to_dict(self) -> dict:
         return {"metrics": self.metrics, "output": self.output_path}
@@ -79,18 +80,19 @@ def run_replay(request: ReplayRequest, progress=None) -> ReplayOutcome:
     signals = extract_signals(table, selectors)
     for role in ("reference", "position"):
         check_units("output", signals.units[role], document.units["output"], signals.source)
+    resolved = resolve_plant(request.settings, document, model_name(request.model))
     if request.closed_loop:
-        run, metrics = _closed_loop(request, document, table, signals, progress)
+        run, metrics = _closed_loop(request, resolved, document, table, signals, progress)
     else:
-        run, metrics = _open_loop(request, document, signals)
+        run, metrics = _open_loop(request, resolved.gains, document, signals)
     written = write_output(request.output_path, csv_text(run.table(), digits=17))
-    return ReplayOutcome(run, metrics, signals.source, request.closed_loop, written)
+    notes = (resolved.plant.describe(),) + resolved.notes if request.closed_loop else ()
+    return ReplayOutcome(run, metrics, signals.source, request.closed_loop, written, notes)
 
 
-def _open_loop(request, document, signals):
+def _open_loop(request, gains, document, signals):
     from msmatool.control.simulation import replay
 
-    gains = request.settings.gains
     run = replay(document.model, gains, signals.time, signals.values["reference"],
                  signals.values["position"], adapt=request.adapt,
                  lambda_initial_per_s=model_lambda(document))
@@ -103,14 +105,14 @@ def _open_loop(request, document, signals):
     return run, metrics
 
 
-def _closed_loop(request, document, table, signals, progress):
+def _closed_loop(request, resolved, document, table, signals, progress):
     from msmatool.control.simulation import simulate
     from msmatool.control.tracking import tracking_metrics
 
     settings = request.settings
     dt = float((signals.time[-1] - signals.time[0]) / (signals.time.size - 1))
-    run = simulate(document.model, replace(settings.gains, dt_s=dt), settings.scenario,
-                   settings.plant, seed=settings.run.seed, adapt=request.adapt,
+    run = simulate(document.model, replace(resolved.gains, dt_s=dt), settings.scenario,
+                   resolved.plant, seed=settings.run.seed, adapt=request.adapt,
                    lambda_initial_per_s=model_lambda(document),
                    reference=signals.values["reference"], progress=progress)
     lowered = [name.lower() for name in table.names]

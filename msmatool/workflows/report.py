@@ -21,8 +21,16 @@ class ReportRequest:
     inputs : tuple of str
         Model files (``.json``); after a model, the lab log it is compared with; run CSVs
         (columns ``reference`` and ``position``).
-    current_limits : (float, float)
-        The controller's input limits, drawn on the current figures (input units).
+    current_limits : (float, float), optional
+        The controller's input limits, drawn on the current figures (input units); default
+        the plant's identified input range.
+    band_um : float, optional
+        The steady-state band drawn on step tracking (output units); default ``band_fraction``
+        of the plant's output range.
+    band_fraction : float
+    plant : str, optional
+        The model file whose ranges are the plant's (``synthetic``: the demo's actuator);
+        default the first model file given.
     output_format : {"html", "md", "json"}
     title : str
     output_path : str, optional
@@ -31,11 +39,14 @@ class ReportRequest:
     """
 
     inputs: tuple
-    current_limits: tuple
+    current_limits: Optional[tuple] = None
     output_format: str = "html"
     title: str = "msmatool report"
     output_path: Optional[str] = None
     figures_dir: Optional[str] = None
+    band_um: Optional[float] = None
+    band_fraction: float = 0.005
+    plant: Optional[str] = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -97,7 +108,9 @@ def run_report(request: ReportRequest) -> ReportOutcome:
     if figures is not None and Path(figures).exists() and not Path(figures).is_dir():
         raise DataError(f"{figures}: exists and is not a folder")
     models, runs = report_entries(request.inputs)
-    page = build_report(models, runs, title=request.title, current_limits=request.current_limits)
+    limits, band = _plant_ranges(request, models)
+    page = build_report(models, runs, title=request.title, current_limits=limits,
+                        error_band=band)
     text = render(page, request.output_format)
     written = ()
     if figures is not None:
@@ -105,3 +118,30 @@ def run_report(request: ReportRequest) -> ReportOutcome:
         written = tuple(str(path) for path in page.write_figures(figures))
     output = write_output(request.output_path, text)
     return ReportOutcome(text, len(page.figures), len(page.tables), written, output)
+
+
+def _plant_ranges(request: ReportRequest, models) -> tuple:
+    """The input limits and the steady-state band the figures draw: given, else the plant's
+    (its identified input range; ``band_fraction`` of its output range)."""
+    from msmatool.control.plant import SimulatedActuator
+    from msmatool.workflows.inputs import load_model
+
+    if request.plant == "synthetic":
+        plant = SimulatedActuator()
+        input_range, output_range = plant.input_limits, plant.output_range
+    elif request.plant is not None:
+        fit = load_model(request.plant).fit
+        input_range, output_range = fit.input_range, fit.output_range
+    elif models:
+        input_range, output_range = models[0].document.fit.input_range, \
+            models[0].document.fit.output_range
+    else:  # runs alone: the demo actuator's +-2 A and +-2 um
+        input_range, output_range = (-2.0, 2.0), None
+    limits = request.current_limits or input_range or (-2.0, 2.0)
+    if request.band_um is not None:
+        band = request.band_um
+    elif output_range is not None:
+        band = request.band_fraction * (output_range[1] - output_range[0])
+    else:
+        band = 2.0
+    return tuple(limits), band

@@ -109,12 +109,13 @@ def seconds(text: Optional[str], setting: str = "warmup_s") -> Optional[float]:
 def gain_overrides(assignments) -> dict:
     """``["alpha_per_s=120", ...]`` → {"alpha_per_s": 120.0, ...} (UsageError ``gain``)."""
     from msmatool.control.controller import ControllerGains
+    from msmatool.formats.config import ALIASES
 
     known = list(ControllerGains.__dataclass_fields__)
     out = {}
     for assignment in assignments or []:
         name, _, text = assignment.partition("=")
-        name = name.strip()
+        name = ALIASES["controller"].get(name.strip(), name.strip())
         if name not in known:
             raise UsageError(f"unknown gain '{name}' (known: {', '.join(known)})", setting="gain")
         if not is_number(text):

@@ -8,9 +8,9 @@ from typing import Optional
 import numpy as np
 
 from msmatool.workflows import text
-from msmatool.workflows.control import ControlSettings
+from msmatool.workflows.control import ControlSettings, resolve_plant
 from msmatool.workflows.inputs import (
-    LogSpec, check_output, check_units, load_model, model_lambda, write_output,
+    LogSpec, check_output, check_units, load_model, model_lambda, model_name, write_output,
 )
 
 
@@ -51,6 +51,7 @@ class SimulateOutcome:
     settings: ControlSettings
     adapt: bool
     output_path: Optional[str]
+    notes: tuple = ()  # about the plant: what it is, what was assumed
 
     def to_dict(self) -> dict:
         return {"metrics": self.run.metrics, "output": self.output_path}
@@ -87,15 +88,17 @@ def run_simulate(request: SimulateRequest, progress=None) -> SimulateOutcome:
     check_output(request.output_path)
     document = load_model(request.model)
     settings = request.settings
+    resolved = resolve_plant(settings, document, model_name(request.model))
     reference = None
     if request.reference is not None:
         duration = settings.scenario.duration_s if request.duration_limited else None
         reference = reference_on_grid(request.reference, document.units["output"],
                                       settings.gains.dt_s, duration)
-    run = simulate(document.model, settings.gains, settings.scenario, settings.plant,
+    run = simulate(document.model, resolved.gains, settings.scenario, resolved.plant,
                    seed=settings.run.seed, adapt=request.adapt,
                    lambda_initial_per_s=model_lambda(document), reference=reference,
                    record_every=settings.run.record_every, progress=progress)
     written = write_output(request.output_path, csv_text(run.table(), digits=17))
     label = settings.scenario.kind if reference is None else request.reference.source
-    return SimulateOutcome(run, label, settings, request.adapt, written)
+    return SimulateOutcome(run, label, settings, request.adapt, written,
+                           (resolved.plant.describe(),) + resolved.notes)

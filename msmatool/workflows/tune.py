@@ -5,8 +5,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Optional
 
-from msmatool.workflows.control import ControlSettings, scenario_named
-from msmatool.workflows.inputs import check_output, load_model, model_lambda, write_output
+from msmatool.workflows.control import ControlSettings, resolve_plant, scenario_named
+from msmatool.workflows.inputs import (
+    check_output, load_model, model_lambda, model_name, write_output,
+)
 from msmatool.workflows.settings import resolve
 
 
@@ -53,6 +55,7 @@ def tune_request(model, settings: ControlSettings, config_path: Optional[str],
 class TuneOutcome:
     result: object  # TuneResult
     request: TuneRequest
+    notes: tuple = ()
 
     def to_dict(self) -> dict:
         return self.result.to_dict()
@@ -72,12 +75,13 @@ def run_tune(request: TuneRequest, progress=None) -> TuneOutcome:
 
     check_output(request.output_path)
     document = load_model(request.model)
-    result = tune(document.model, request.settings.gains, list(request.scenarios),
-                  request.settings.plant, request.tune, progress,
-                  lambda_initial_per_s=model_lambda(document))
+    resolved = resolve_plant(request.settings, document, model_name(request.model))
+    result = tune(document.model, resolved.gains, list(request.scenarios), resolved.plant,
+                  request.tune, progress, lambda_initial_per_s=model_lambda(document))
+    plant = resolved.plant
     write_output(request.output_path, gains_toml(result.gains, {
         "cost": result.cost, "default_cost": result.default_cost,
-        "scenarios": list(request.scenario_names),
-        "model": request.model if isinstance(request.model, str) else "(not from a file)",
+        "scenarios": list(request.scenario_names), "model": model_name(request.model),
+        "plant": plant.name, "plant_sha256": plant.sha256 or "-",
         "budget": request.tune.budget, "seed": request.tune.seed}))
-    return TuneOutcome(result, request)
+    return TuneOutcome(result, request, (plant.describe(),) + resolved.notes)

@@ -1,0 +1,137 @@
+"""The controller on the user's own actuator (``--plant``) through the CLI: the default plant,
+a twin, units, fractional scenarios, the tune file's record of its plant, and bad input."""
+
+from __future__ import annotations
+
+import json
+import tomllib
+from pathlib import Path
+
+import pytest
+
+from msmatool.demo import demo_data_path
+from msmatool.formats.modelfile import read_model
+
+from .cli_helpers import assert_data_error, assert_ok, assert_usage_error, flat, invoke
+
+OPENLOOP = demo_data_path("msma_openloop.csv")
+STEPS = demo_data_path("msma_steps.csv")
+PIEZO = Path(__file__).resolve().parents[2] / "shared" / "data" / "piezo-aye-ang" / "Model_Vi_Do.dat"
+PIEZO_LOG = ["--input", "0", "--output", "4", "--rate", "200", "--input-unit", "V",
+             "--warmup", "1"]
+
+
+@pytest.fixture(scope="module")
+def folder(tmp_path_factory):
+    return tmp_path_factory.mktemp("plant")
+
+
+@pytest.fixture(scope="module")
+def model(folder):
+    """The demo model without a dynamics block, and with one."""
+    plain, with_lambda = folder / "model.json", folder / "model_lambda.json"
+    assert_ok(invoke("identify", OPENLOOP, "-o", plain, "-q", "--play-order", 3,
+                     "--deadzone-order", 1))
+    assert_ok(invoke("dynamics", STEPS, "-m", plain, "-o", with_lambda, "-q"))
+    return {"plain": plain, "lambda": with_lambda}
+
+
+def test_the_default_plant_is_the_model_itself_with_a_note(model, folder):
+    result = invoke("simulate", "-m", model["lambda"], "--duration", 6, "--json")
+    assert_ok(result)
+    text = flat(result.stderr)
+    assert f"Note: plant {model['lambda']}: lambda*" in text
+    assert "the optimistic case" in text and "--plant twin.json" in text
+    metrics = json.loads(result.stdout)["metrics"]
+    span = read_model(str(model["lambda"])).fit.output_range
+    assert metrics["steady_state_band"] <= 0.005 * (span[1] - span[0])
+
+
+def test_a_plant_without_lambda_says_how_to_get_it(model, folder):
+    target = folder / "never.csv"
+    result = invoke("simulate", "-m", model["plain"], "-o", target)
+    assert_data_error(result, f"{model['plain']}: a plant needs lambda* and the model file has "
+                              "no dynamics block: give --bandwidth-per-s, or add it with "
+                              "msmatool dynamics STEP_LOG -m MODEL -o MODEL")
+    assert not target.exists()
+    assert_ok(invoke("simulate", "-m", model["plain"], "--bandwidth-per-s", 250, "--duration",
+                     0.5, "-q"))
+
+
+@pytest.mark.parametrize("arguments, option, message", [
+    (["--current-limits", "2,1"], "--current-limits", "the input limits leave no room: 2 >= 1"),
+    (["--current-limits", "1"], "--current-limits", "give two numbers LO,HI, got 1"),
+    (["--plant", "synthetic", "--bandwidth-per-s", "300"], "--bandwidth-per-s",
+     "the synthetic plant takes its settings from [plant]"),
+])
+def test_bad_plant_options_are_usage_errors(model, folder, arguments, option, message):
+    target = folder / "never.csv"
+    result = invoke("simulate", "-m", model["lambda"], *arguments, "-o", target)
+    assert_usage_error(result, option, message)
+    assert not target.exists()
+
+
+def test_bad_plants_are_data_errors(model, folder, tmp_path):
+    document = json.loads(Path(model["lambda"]).read_text())
+    other_schema = tmp_path / "schema.json"
+    other_schema.write_text(json.dumps({**document, "schema": "msmatool.mpim/9"}))
+    volts = tmp_path / "volts.json"
+    volts.write_text(json.dumps({**document, "units": {"input": "V", "output": "um"}}))
+    far = tmp_path / "far.toml"
+    far.write_text("[scenario]\nlevels_um = [300.0, 5000.0]\n")
+    target = folder / "never.csv"
+    cases = [
+        (["-m", model["lambda"], "--plant", other_schema], "unsupported schema 'msmatool.mpim/9'"),
+        (["-m", volts, "--plant", "synthetic"],
+         f"the plant (synthetic) has its input in A but the controller model {volts} in V"),
+        (["-m", model["lambda"], "--plant", volts],
+         f"the plant ({volts}) has its input in V but the controller model "
+         f"{model['lambda']} in A"),
+        (["-m", model["lambda"], "-c", far], "scenario level 2 (5000 um) lies outside what "
+                                             f"the plant ({model['lambda']}) reaches"),
+    ]
+    for arguments, message in cases:
+        line = assert_data_error(invoke("simulate", *arguments, "-o", target))
+        assert message in line, line
+        assert not target.exists()
+
+
+def test_fractional_levels_follow_the_plants_range(model, folder):
+    run = folder / "run.csv"
+    assert_ok(invoke("simulate", "-m", model["lambda"], "--duration", 6, "-o", run, "-q"))
+    import pandas as pd
+
+    reference = pd.read_csv(run)["reference"]
+    low, high = read_model(str(model["lambda"])).fit.output_range
+    assert reference.iloc[0] == pytest.approx(low + 0.40 * (high - low), rel=1e-12)
+    assert reference.iloc[-1] == pytest.approx(low + 0.65 * (high - low), rel=1e-12)
+
+
+def test_tune_records_its_plant_and_export_c_takes_the_gains(model, folder):
+    gains = folder / "gains.toml"
+    result = invoke("tune", "-m", model["plain"], "--plant", model["lambda"], "--budget", 3,
+                    "--scenario", "steps", "-o", gains, "--json")
+    assert_ok(result)
+    text = gains.read_text()
+    assert f"# plant: {model['lambda']}" in text and "# plant_sha256: " in text
+    tuned = tomllib.loads(text)["controller"]
+    low, high = read_model(str(model["lambda"])).fit.input_range
+    assert (tuned["input_min"], tuned["input_max"]) == (low, high)  # the plant's limits
+    out = folder / "c"
+    assert_ok(invoke("export-c", model["plain"], "-c", gains, "-o", out, "-q"))
+    assert f"{tuned['alpha_per_s']!r}" in (out / "msma_model.c").read_text()
+
+
+@pytest.mark.skipif(not PIEZO.exists(), reason="../shared/data/piezo-aye-ang is not present")
+def test_piezo_controller_on_its_twin(folder):
+    piezo, twin = folder / "piezo.json", folder / "twin.json"
+    assert_ok(invoke("identify", PIEZO, *PIEZO_LOG, "-o", piezo, "-q"))
+    assert_ok(invoke("identify", PIEZO, *PIEZO_LOG, "--thresholds", "optimize", "--play-order",
+                     8, "--deadzone-order", 4, "-o", twin, "-q"))
+    result = invoke("simulate", "-m", piezo, "--plant", twin, "--bandwidth-per-s", 300,
+                    "--json")
+    assert_ok(result)
+    assert "input 0 .. 3.6 V" in result.stderr and "assumed drift" in result.stderr
+    band = json.loads(result.stdout)["metrics"]["steady_state_band"]
+    low, high = read_model(str(twin)).fit.output_range
+    assert band <= 0.005 * (high - low)  # issue 11: <= 0.5 % of the range
