@@ -605,12 +605,12 @@ class TestCompensate:
     def test_csv_on_stdout(self, model):
         result = invoke("compensate", model["path"], TRAJECTORY)
         assert_ok(result)
-        assert result.stdout.splitlines()[0] == "time,desired,current"
+        assert result.stdout.splitlines()[0] == "time,desired,input"
         table = read_csv_text(result.stdout)
         trajectory = pd.read_csv(TRAJECTORY)
         assert len(table) == len(trajectory) == 5000
         np.testing.assert_allclose(table["desired"], trajectory.iloc[:, 1], rtol=1e-11)
-        assert np.all(np.isfinite(table["current"]))
+        assert np.all(np.isfinite(table["input"]))
         assert "compensated 5000 samples" in result.stderr
 
     def test_current_drives_the_model_onto_the_trajectory(self, model):
@@ -618,7 +618,7 @@ class TestCompensate:
         assert_ok(result)
         assert result.stderr == ""
         table = read_csv_text(result.stdout)
-        predicted = read_model(str(model["path"])).model.predict(table["current"].to_numpy())
+        predicted = read_model(str(model["path"])).model.predict(table["input"].to_numpy())
         spread = np.ptp(table["desired"])
         # the CSV holds 12 significant digits
         assert np.max(np.abs(predicted - table["desired"])) < 1e-7 * spread
@@ -626,7 +626,7 @@ class TestCompensate:
     def test_check(self, model):
         result = invoke("compensate", model["path"], TRAJECTORY, "--check")
         assert_ok(result)
-        assert result.stdout.splitlines()[0] == "time,desired,current,round_trip_error"
+        assert result.stdout.splitlines()[0] == "time,desired,input,round_trip_error"
         table = read_csv_text(result.stdout)
         spread = np.ptp(table["desired"])
         assert spread > 0
@@ -637,14 +637,14 @@ class TestCompensate:
         from_file = invoke("compensate", model["path"], TRAJECTORY, "-q")
         result = invoke("compensate", model["path"], "-", "-q", input=TRAJECTORY.read_text())
         assert_ok(result)
-        assert result.stdout.splitlines()[0] == "time,desired,current"
+        assert result.stdout.splitlines()[0] == "time,desired,input"
         assert result.stdout == from_file.stdout
 
     def test_output_file(self, model, out):
         result = invoke("compensate", model["path"], TRAJECTORY, "-o", out / "c.csv")
         assert_ok(result)
         assert result.stdout == ""
-        assert (out / "c.csv").read_text().splitlines()[0] == "time,desired,current"
+        assert (out / "c.csv").read_text().splitlines()[0] == "time,desired,input"
 
     def test_desired_column_and_rate(self, model, tmp_path):
         path = tmp_path / "traj.csv"
@@ -693,7 +693,7 @@ class TestDemo:
         assert read_model(str(folder / "model.json")).model.is_invertible()
         assert (folder / "validation.csv").read_text().splitlines()[0] == PREDICT_HEADER
         assert (folder / "compensated.csv").read_text().splitlines()[0].startswith(
-            "time,desired,current"
+            "time,desired,input"
         )
         assert "identification (msma_openloop.csv)" in result.stdout
         assert "validation (msma_validation.csv)" in result.stdout

@@ -39,7 +39,7 @@ OPENLOOP = demo_data_path("msma_openloop.csv")
 DT = 5e-4  # the default controller step
 DURATION = 3.0
 ROWS = int(round(DURATION / DT))
-BASE_HEADER = ("time,reference,desired,position,position_true,current,u,e_F,sigma_hat,"
+BASE_HEADER = ("time,reference,desired,position,position_true,input,u,e_F,sigma_hat,"
                "lambda_hat,b_L,b_U,temperature")
 ESTIMATES = ("sigma_hat", "lambda_hat", "b_L", "b_U")
 METRIC_KEYS = {"rms_tracking_error", "max_abs_tracking_error", "saturation_fraction"}
@@ -329,7 +329,7 @@ class TestSimulate:
         config.write_text("[controller]\nk_per_s = 10\n")
         frame = simulate_csv(model, out / "k.csv", "-c", config)
         assert len(frame) == ROWS
-        assert not np.allclose(frame["current"], steps_run["frame"]["current"])
+        assert not np.allclose(frame["input"], steps_run["frame"]["input"])
 
     def test_dt_flag(self, model, out):
         frame = simulate_csv(model, out / "dt.csv", "--dt", 6e-4)
@@ -354,10 +354,10 @@ class TestReplay:
         assert set(summary) == {"metrics", "output"}
         assert summary["output"] == str(out / "replay.csv")
         metrics = summary["metrics"]
-        assert METRIC_KEYS | {"max_abs_current_difference_a"} <= set(metrics)
-        assert metrics["max_abs_current_difference_a"] <= 1e-9
+        assert METRIC_KEYS | {"max_abs_input_difference"} <= set(metrics)
+        assert metrics["max_abs_input_difference"] <= 1e-9
         assert f"replayed {steps_run['path']}" in result.stderr
-        assert "max_abs_current_difference_a" in result.stderr
+        assert "max_abs_input_difference" in result.stderr
         assert "{" not in result.stderr
 
     def test_replay_csv(self, model, steps_run, out):
@@ -368,28 +368,28 @@ class TestReplay:
         frame = pd.read_csv(out / "replay.csv")
         run = steps_run["frame"]
         assert len(frame) == len(run)
-        assert {"time", "reference", "desired", "position", "current", "u", "e_F",
-                "recorded_current", "current_difference", *ESTIMATES} <= set(frame.columns)
+        assert {"time", "reference", "desired", "position", "input", "u", "e_F",
+                "recorded_input", "input_difference", *ESTIMATES} <= set(frame.columns)
         assert set(weight_names(model["document"])) <= set(frame.columns)
-        np.testing.assert_array_equal(frame["recorded_current"], run["current"])
-        assert np.max(np.abs(frame["current_difference"])) <= 1e-9
-        np.testing.assert_allclose(frame["current"], run["current"], rtol=0, atol=1e-9)
+        np.testing.assert_array_equal(frame["recorded_input"], run["input"])
+        assert np.max(np.abs(frame["input_difference"])) <= 1e-9
+        np.testing.assert_allclose(frame["input"], run["input"], rtol=0, atol=1e-9)
         np.testing.assert_allclose(frame["sigma_hat"], run["sigma_hat"], rtol=1e-9, atol=1e-9)
         np.testing.assert_allclose(frame["desired"], run["desired"], rtol=1e-12, atol=1e-9)
 
     def test_replay_without_a_current_column(self, model, steps_run, out):
         path = out / "no_current.csv"
-        steps_run["frame"].drop(columns=["current"]).to_csv(path, index=False)
+        steps_run["frame"].drop(columns=["input"]).to_csv(path, index=False)
         result = invoke("replay", path, "-m", model["path"], "--json", "-o", out / "replay.csv")
         assert_ok(result)
         metrics = json.loads(result.stdout)["metrics"]
         assert METRIC_KEYS <= set(metrics)
-        assert "max_abs_current_difference_a" not in metrics
-        assert "max_abs_current_difference_a" not in result.stderr
+        assert "max_abs_input_difference" not in metrics
+        assert "max_abs_input_difference" not in result.stderr
         frame = pd.read_csv(out / "replay.csv")
-        assert "current" in frame.columns
-        assert not {"recorded_current", "current_difference"} & set(frame.columns)
-        np.testing.assert_allclose(frame["current"], steps_run["frame"]["current"],
+        assert "input" in frame.columns
+        assert not {"recorded_input", "input_difference"} & set(frame.columns)
+        np.testing.assert_allclose(frame["input"], steps_run["frame"]["input"],
                                    rtol=0, atol=1e-9)
 
     def test_replay_from_stdin(self, model, steps_run):
@@ -400,7 +400,7 @@ class TestReplay:
         summary = json.loads(result.stdout)
         assert summary["output"] is None
         assert summary["metrics"] == json.loads(file_result.stdout)["metrics"]
-        assert summary["metrics"]["max_abs_current_difference_a"] <= 1e-9
+        assert summary["metrics"]["max_abs_input_difference"] <= 1e-9
         assert "replayed <stdin>" in result.stderr
 
     def test_closed_loop(self, model, steps_run, out):
@@ -435,7 +435,7 @@ class TestReplay:
         assert_ok(result)
         frame = pd.read_csv(io.StringIO(result.stdout))
         assert len(frame) == ROWS
-        assert np.max(np.abs(frame["current_difference"])) <= 1e-9
+        assert np.max(np.abs(frame["input_difference"])) <= 1e-9
         assert result.stderr == ""
 
 
@@ -621,3 +621,12 @@ class TestDivergence:
         assert result.stderr.startswith("Error: the loop diverged at t = ")
         assert "sigma_hat = " in result.stderr and "lambda_hat = " in result.stderr
         assert listing(out) == {}
+
+
+def test_a_run_csv_with_the_former_current_column_still_replays(model, steps_run, out):
+    """Run CSVs of msmatool 0.1 named the commanded input ``current``."""
+    path = out / "old_run.csv"
+    steps_run["frame"].rename(columns={"input": "current"}).to_csv(path, index=False)
+    result = invoke("replay", path, "-m", model["path"], "--json")
+    assert_ok(result)
+    assert json.loads(result.stdout)["metrics"]["max_abs_input_difference"] <= 1e-9

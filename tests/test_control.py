@@ -144,7 +144,7 @@ def test_estimates_stay_bounded_and_the_compensator_invertible(demo_model):
     # bounded: nothing wanders far from the identified model
     assert np.max(np.abs(c["sigma_hat"] - demo_model.offset)) < 100
     assert np.max(np.abs(p - demo_model.play.weights)) < 10 * np.max(np.abs(demo_model.play.weights))
-    assert np.all(np.abs(c["current"]) <= 2.0)
+    assert np.all(np.abs(c["input"]) <= 2.0)
 
 
 def test_no_adapt_freezes_every_estimate(demo_model):
@@ -158,7 +158,7 @@ def test_replay_reproduces_the_simulated_currents(demo_model):
     gains = ControllerGains()
     run = simulate(demo_model, gains, Scenario(duration_s=3.0))
     again = replay(demo_model, gains, run.time, run.columns["reference"], run.columns["position"])
-    assert np.max(np.abs(again.columns["current"] - run.columns["current"])) <= 1e-9
+    assert np.max(np.abs(again.columns["input"] - run.columns["input"])) <= 1e-9
 
 
 def test_divergence_is_reported_with_time_and_state(demo_model):
@@ -216,8 +216,8 @@ def test_controller_stays_bounded_on_random_references(demo_model, seed, frequen
     reference = 300 + amplitude * np.sin(2 * np.pi * frequency * time + rng.uniform(0, 6))
     run = simulate(demo_model, ControllerGains(), Scenario(duration_s=2.0), seed=seed,
                    reference=reference)
-    assert np.all(np.isfinite(run.columns["current"]))
-    assert np.all(np.abs(run.columns["current"]) <= 2.0)
+    assert np.all(np.isfinite(run.columns["input"]))
+    assert np.all(np.abs(run.columns["input"]) <= 2.0)
     assert np.all(run.columns["lambda_hat"] >= ControllerGains().lambda_min_per_s)
 
 

@@ -187,7 +187,7 @@ def test_controller_matches_replay(exported, tmp_path):
     reference, position = run_result.columns["reference"], run_result.columns["position"]
     assert reference.size == SAMPLES
     expected = replay(exported["document"].model, ControllerGains(), run_result.time, reference,
-                      position).columns["current"]
+                      position).columns["input"]
     binary = build(exported, tmp_path)
     currents = run(binary, "controller", np.column_stack([reference, position]), tmp_path)
     assert np.max(np.abs(currents - expected)) <= 1e-9
@@ -200,7 +200,7 @@ def test_controller_matches_replay_on_a_random_trajectory(exported, tmp_path):
     reference = 300 + 60 * np.sin(2 * np.pi * 0.7 * time) + np.cumsum(rng.normal(size=SAMPLES)) * 0.05
     position = reference + 5 * np.sin(2 * np.pi * 1.9 * time) + rng.normal(scale=0.5, size=SAMPLES)
     expected = replay(exported["document"].model, ControllerGains(), time, reference,
-                      position).columns["current"]
+                      position).columns["input"]
     binary = build(exported, tmp_path)
     currents = run(binary, "controller", np.column_stack([reference, position]), tmp_path)
     assert np.max(np.abs(currents - expected)) <= 1e-9
@@ -210,7 +210,7 @@ def test_controller_matches_replay_on_a_random_trajectory(exported, tmp_path):
 def test_single_precision_controller_is_close(exported, tmp_path):
     run_result = scenario_run(exported)
     reference, position = run_result.columns["reference"], run_result.columns["position"]
-    expected = run_result.columns["current"]
+    expected = run_result.columns["input"]
     binary = build(exported, tmp_path, ["-DMSMA_FLOAT"])
     currents = run(binary, "controller", np.column_stack([reference, position]), tmp_path)
     # the switching term eta jumps between -b_L and b_U where e_F changes sign: where e_F is

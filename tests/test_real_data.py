@@ -36,7 +36,7 @@ def test_identify_and_compensate_the_piezo_log(piezo_dir, tmp_path):
     result = runner.invoke(app, ["compensate", str(model_path), str(trajectory), "--check"])
     assert result.exit_code == 0, result.stderr
     out = pd.read_csv(pd.io.common.StringIO(result.stdout))
-    assert list(out.columns) == ["time", "desired", "current", "round_trip_error"]
+    assert list(out.columns) == ["time", "desired", "input", "round_trip_error"]
     assert np.max(np.abs(out["round_trip_error"])) <= 1e-9 * np.ptp(desired)
 
 

@@ -284,7 +284,7 @@ def test_a_report_needs_a_model_or_a_run():
 def test_run_missing_a_required_column(tables):
     table = tables["run_steps"].drop(columns=["desired"])
     with pytest.raises(DataError, match=r"run 'broken.csv': no 'desired' column \(a run needs "
-                                        r"reference, desired, position, current"):
+                                        r"reference, desired, position, input"):
         RunEntry.from_table("broken.csv", table)
     with pytest.raises(DataError, match="no 'time' column"):
         RunEntry.from_table("broken.csv", tables["run_steps"].drop(columns=["time"]))
@@ -305,7 +305,7 @@ def test_model_entry_needs_the_whole_log(model_entry):
 
 def test_adaptation_figure_needs_estimates_and_limits_are_checked(tables):
     table = tables["run_steps"].iloc[:1200]
-    plain = table[["time", "reference", "desired", "position", "current"]]
+    plain = table[["time", "reference", "desired", "position", "input"]]
     report = build_report([], [RunEntry.from_table("plain", plain)])
     # no model: units A / um, no estimate column, so no adaptation figure
     assert [figure.key for figure in report.figures] == ["steps-plain", "current-plain"]
@@ -320,7 +320,7 @@ def test_adaptation_figure_needs_estimates_and_limits_are_checked(tables):
 
 def test_svg_figures_are_written_beside_the_pngs(tables, tmp_path):
     table = tables["run_steps"].iloc[:600][["time", "reference", "desired", "position",
-                                            "current", "sigma_hat"]]
+                                            "input", "sigma_hat"]]
     report = build_report([], [RunEntry.from_table("short.csv", table)], svg=True)
     assert [figure.key for figure in report.figures] == ["steps-short", "adaptation-short",
                                                          "current-short"]
@@ -334,10 +334,10 @@ def test_svg_figures_are_written_beside_the_pngs(tables, tmp_path):
 def test_run_from_a_result_and_saturation(tables):
     table = tables["run_steps"].iloc[:1200]
     columns = {name: table[name].to_numpy() for name in table if name != "time"}
-    columns["current"] = np.clip(columns["current"], -0.5, 0.5)
+    columns["input"] = np.clip(columns["input"], -0.5, 0.5)
     run = RunEntry.from_result("clipped", RunResult(table["time"].to_numpy(), columns, {}))
     analysis = analyse_run(run, current_limits=(-0.5, 0.5))
-    expected = np.mean(np.abs(columns["current"]) >= 0.5)
+    expected = np.mean(np.abs(columns["input"]) >= 0.5)
     assert expected > 0
     assert analysis.metrics["saturation_fraction"] == pytest.approx(expected)
     assert analysis.steps and analysis.phases is None and analysis.fixed_estimates is False

@@ -218,7 +218,7 @@ def test_simulate_replay_tune_export_report(identified, folder):
     simulated = run_simulate(SimulateRequest(document, settings, output_path=run_path))
     assert simulated.run.settings["steps"] == 2000 and simulated.output_path == run_path
     replayed = run_replay(ReplayRequest(run_path, document, settings))
-    assert replayed.metrics["max_abs_current_difference_a"] <= 1e-9
+    assert replayed.metrics["max_abs_input_difference"] <= 1e-9
     closed = run_replay(ReplayRequest(run_path, document, settings, closed_loop=True))
     assert set(closed.metrics) == {"recorded", "simulated"}
 

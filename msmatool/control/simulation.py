@@ -27,7 +27,7 @@ from msmatool.errors import ConfigError, DataError, MsmaError
 from msmatool.hysteresis.mpim import MPIM
 
 # recorded columns before the weight estimates
-BASE_COLUMNS = ("reference", "desired", "position", "position_true", "current", "u", "e_F",
+BASE_COLUMNS = ("reference", "desired", "position", "position_true", "input", "u", "e_F",
                 "sigma_hat", "lambda_hat", "b_L", "b_U", "temperature")
 _CHUNK = 200_000
 #: longest run (steps) simulated at once: its arrays then take a few GiB at most
@@ -70,7 +70,7 @@ _POSITION = _COLUMN["position"]
 _POSITION_TRUE = _COLUMN["position_true"]
 _TEMPERATURE = _COLUMN["temperature"]
 #: (column, slot of the step's output) and (column, slot of the controller's scalar state)
-_OUTPUT_COLUMNS = ((_COLUMN["current"], OUT_CURRENT), (_COLUMN["u"], OUT_U),
+_OUTPUT_COLUMNS = ((_COLUMN["input"], OUT_CURRENT), (_COLUMN["u"], OUT_U),
                    (_COLUMN["e_F"], OUT_E_F))
 _SCALAR_COLUMNS = ((_COLUMN["desired"], XD), (_COLUMN["sigma_hat"], SIGMA),
                    (_COLUMN["lambda_hat"], LAMBDA), (_COLUMN["b_L"], B_LOWER),

@@ -149,7 +149,7 @@ def evaluate(job) -> tuple:
                            lambda_initial_per_s=lambda0)
         except DivergenceError:
             return math.inf, None
-        current = run.columns["current"]
+        current = run.columns["input"]
         variation_per_s = float(np.sum(np.abs(np.diff(current)))) / scenario.duration_s
         m = dict(run.metrics)
         m["current_variation_a_per_s"] = variation_per_s

@@ -146,7 +146,7 @@ def analyse_run(run: RunEntry, current_limits=(-2.0, 2.0), settle_s: float = 1.0
     position = columns[position_column]
     desired = columns["desired"]
     reference = columns["reference"]
-    current = columns["current"]
+    current = columns["input"]
 
     phases = None
     if "temperature" in columns and not np.all(np.isnan(columns["temperature"])):

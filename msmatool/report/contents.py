@@ -324,7 +324,7 @@ def _current_figure(run: RunEntry, analysis: RunAnalysis, stem: str, units: dict
     if analysis.samples_beyond_limits:
         caption += (f" {analysis.samples_beyond_limits} samples exceed the limits: are they "
                     f"the run's?")
-    figure = draw.current_figure(run.time, run.columns["current"], limits, units,
+    figure = draw.current_figure(run.time, run.columns["input"], limits, units,
                                  f"Run {run.name}: commanded current", instants)
     return _rendered(f"current-{stem}", caption, figure, svg)
 

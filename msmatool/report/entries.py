@@ -16,7 +16,9 @@ from msmatool.formats.modelfile import ModelDocument
 __all__ = ["REQUIRED_RUN_COLUMNS", "ModelEntry", "RunEntry", "finite_signal", "sample_times"]
 
 #: columns every run needs (besides its time)
-REQUIRED_RUN_COLUMNS = ("reference", "desired", "position", "current")
+REQUIRED_RUN_COLUMNS = ("reference", "desired", "position", "input")
+#: former names of run columns, still read (old name -> name now)
+RUN_COLUMN_ALIASES = {"current": "input"}
 
 
 def finite_signal(values, what: str, size: Optional[int] = None) -> np.ndarray:
@@ -130,7 +132,8 @@ class RunEntry:
     name : str
     time : (n,) array, s
     columns : dict name -> (n,) array
-        At least ``reference``, ``desired``, ``position`` and ``current``; the report also uses
+        At least ``reference``, ``desired``, ``position`` and ``input`` (the commanded current
+        or voltage; ``current``, its name before msmatool 0.2, is read as it); the report also uses
         ``position_true``, ``temperature``, ``sigma_hat``, ``lambda_hat``, ``b_L``, ``b_U``,
         ``p_hat_*`` and ``w_hat_*`` where present
         (:data:`msmatool.control.simulation.BASE_COLUMNS`).
@@ -152,6 +155,10 @@ class RunEntry:
             names = list(self.columns)
         except TypeError:
             raise DataError(f"run {self.name!r}: columns must map names to arrays") from None
+        renamed = {old: new for old, new in RUN_COLUMN_ALIASES.items()
+                   if old in names and new not in names}
+        names = [renamed.get(name, name) for name in names]
+        source = {renamed.get(name, name): name for name in self.columns}
         missing = [name for name in REQUIRED_RUN_COLUMNS if name not in names]
         if missing:
             present = ", ".join(map(str, names)) or "none"
@@ -161,7 +168,7 @@ class RunEntry:
             )
         columns = {}
         for name in names:
-            values = np.array(self.columns[name], copy=True)
+            values = np.array(self.columns[source[name]], copy=True)
             what = f"run {self.name!r}: column {name!r}"
             if values.dtype.kind not in "biuf":
                 raise DataError(f"{what} is not numeric")

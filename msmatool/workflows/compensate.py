@@ -51,7 +51,7 @@ class CompensateOutcome:
         return None if errors is None else float(np.max(np.abs(errors)))
 
     def summary(self) -> str:
-        current, units = self.columns["current"], self.document.units
+        current, units = self.columns["input"], self.document.units
         message = (f"compensated {current.size} samples: current {current.min():.4g} .. "
                    f"{current.max():.4g} {units['input']}")
         if self.max_round_trip_error is not None:
@@ -77,7 +77,7 @@ def run_compensate(request: CompensateRequest) -> CompensateOutcome:
     check_units("output", signals.units["desired"], document.units["output"], signals.source)
     desired = signals.values["desired"]
     current = document.model.inverse().compensate(desired)
-    columns = {"time": signals.time, "desired": desired, "current": current}
+    columns = {"time": signals.time, "desired": desired, "input": current}
     if request.round_trip:
         columns["round_trip_error"] = document.model.predict(current) - desired
     warnings = list(signals.warnings)

@@ -57,7 +57,7 @@ def feedforward_on_plant(model, fit, desired, sample_rate_hz: float, plant_setti
         "rms_tracking_error_percent_of_range": 100.0 * rms / float(np.ptp(desired)),
         "linear_drive_rms_error_um": float(np.sqrt(np.mean(linear_error**2))),
     }
-    columns = {"desired": desired, "current": current, "plant_position": achieved,
+    columns = {"desired": desired, "input": current, "plant_position": achieved,
                "tracking_error": tracking}
     return columns, metrics
 

@@ -75,8 +75,10 @@ def run_replay(request: ReplayRequest, progress=None) -> ReplayOutcome:
     table = read_table(request.run_path)
     lowered = [name.lower() for name in table.names]
     selectors = {"reference": "reference", "position": "position"}
-    if "current" in lowered:
-        selectors["current"] = "current"
+    for name in ("input", "current"):  # "current": the name before 0.2, still read
+        if name in lowered:
+            selectors["input"] = name
+            break
     signals = extract_signals(table, selectors)
     for role in ("reference", "position"):
         check_units("output", signals.units[role], document.units["output"], signals.source)
@@ -97,11 +99,11 @@ def _open_loop(request, gains, document, signals):
                  signals.values["position"], adapt=request.adapt,
                  lambda_initial_per_s=model_lambda(document))
     metrics = dict(run.metrics)
-    if "current" in signals.values:
-        difference = run.columns["current"] - signals.values["current"]
-        run.columns["recorded_current"] = signals.values["current"]
-        run.columns["current_difference"] = difference
-        metrics["max_abs_current_difference_a"] = float(np.max(np.abs(difference)))
+    if "input" in signals.values:
+        difference = run.columns["input"] - signals.values["input"]
+        run.columns["recorded_input"] = signals.values["input"]
+        run.columns["input_difference"] = difference
+        metrics["max_abs_input_difference"] = float(np.max(np.abs(difference)))
     return run, metrics
 
 
