@@ -1,25 +1,69 @@
 """Atomic output: write beside the target, then rename, so a failing run leaves no partial file
-and never clobbers an existing one (docs/design.md §6)."""
+and never clobbers an existing one (docs/design.md §6).
+
+A symlink is written through (atomically, in its target's folder: the link stays a link); a
+target that is not a regular file (a device such as /dev/stdout, a FIFO) is written directly,
+since it cannot be replaced.
+"""
 
 from __future__ import annotations
 
 import os
+import stat
 import tempfile
 from pathlib import Path
 
 from msmatool.errors import DataError
 
 
-def check_writable(path) -> Path:
-    """Fail early, before any work, when ``path`` cannot be written: it is a directory, or its
-    folder does not exist. Returns the folder."""
+def _resolved(path) -> Path:
+    """The file a write to ``path`` lands in: symlinks followed (a loop is an error)."""
     target = Path(path)
+    if not target.is_symlink():
+        return target
+    try:
+        return target.resolve(strict=False)
+    except (RuntimeError, OSError):  # RuntimeError: a symlink loop (Python < 3.13)
+        raise DataError(f"{path}: is a symlink loop") from None
+
+
+def _is_special(target: Path) -> bool:
+    """An existing target that is not a regular file or a directory (device, FIFO, socket)."""
+    try:
+        mode = target.stat().st_mode
+    except OSError:
+        return False
+    return not (stat.S_ISREG(mode) or stat.S_ISDIR(mode))
+
+
+def check_writable(path) -> Path:
+    """Fail early, before any work, when ``path`` cannot be written: it is a directory, its
+    folder does not exist, or the folder is not writable. Returns the folder."""
+    target = _resolved(path)
     if target.is_dir():
         raise DataError(f"{path}: is a directory")
+    if _is_special(target):
+        return target.parent
     folder = target.parent if str(target.parent) else Path(".")
     if not folder.is_dir():
         raise DataError(f"{path}: the folder {folder} does not exist")
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise DataError(f"{path}: cannot write into the folder {folder} (permission denied)")
     return folder
+
+
+def same_file(first, second) -> bool:
+    """Whether two paths name one file (the same resolved path, or the same inode)."""
+    a, b = Path(first), Path(second)
+    try:
+        if a.exists() and b.exists():
+            return os.path.samefile(a, b)
+    except OSError:
+        pass
+    try:
+        return a.resolve() == b.resolve()
+    except (RuntimeError, OSError):
+        return False
 
 
 def write_atomic(path, content) -> None:
@@ -30,9 +74,16 @@ def write_atomic(path, content) -> None:
     DataError
         The target is a directory or its folder does not exist or is not writable.
     """
-    target = Path(path)
-    folder = check_writable(target)
+    target = _resolved(path)
+    folder = check_writable(path)
     data = content.encode("utf-8") if isinstance(content, str) else content
+    if _is_special(target):
+        try:
+            with open(target, "wb") as stream:
+                stream.write(data)
+        except OSError as exc:
+            raise DataError(f"{path}: cannot write ({exc.strerror})") from None
+        return
     try:
         handle, temporary = tempfile.mkstemp(dir=folder, prefix=f".{target.name}.", suffix=".tmp")
     except OSError as exc:
@@ -49,9 +100,16 @@ def write_atomic(path, content) -> None:
             os.umask(umask)
             os.chmod(temporary, 0o666 & ~umask)
         os.replace(temporary, target)
+    except OSError as exc:
+        _remove(temporary)
+        raise DataError(f"{path}: cannot write ({exc.strerror})") from None
     except BaseException:
-        try:
-            os.unlink(temporary)
-        except FileNotFoundError:
-            pass
+        _remove(temporary)
         raise
+
+
+def _remove(temporary: str) -> None:
+    try:
+        os.unlink(temporary)
+    except FileNotFoundError:
+        pass

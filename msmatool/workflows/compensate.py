@@ -64,7 +64,7 @@ def run_compensate(request: CompensateRequest) -> CompensateOutcome:
     """The inverse model's current for every desired sample (CSV ``time,desired,current``)."""
     from msmatool.formats.logs import extract_signals
 
-    check_output(request.output_path)
+    check_output(request.output_path, request.model, request.trajectory.source)
     document = load_model(request.model)
     spec = request.trajectory
     table = read_table(spec.source)

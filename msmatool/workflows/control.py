@@ -83,6 +83,7 @@ class ControlSettings:
     plant_spec: PlantSpec = PlantSpec()
     drift: object = None  # TemperatureDrift assumed for a plant that is one model
     limits_given: bool = False  # the controller's input limits were set (else the plant's)
+    config_paths: tuple = ()  # the -c file read (an input no output may overwrite)
 
 
 def control_settings(config_path: Optional[str],
@@ -112,7 +113,8 @@ def control_settings(config_path: Optional[str],
     limits_given = any(key in merged["controller"] or key in options.gains for key in limits)
     return ControlSettings(gains=gains, plant=plant, scenario=scenario, run=run,
                            tune_section=dict(merged["tune"]), plant_spec=options.plant,
-                           drift=temperature_drift(merged), limits_given=limits_given)
+                           drift=temperature_drift(merged), limits_given=limits_given,
+                           config_paths=() if config_path is None else (config_path,))
 
 
 @dataclass(frozen=True, eq=False)

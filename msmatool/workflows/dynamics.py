@@ -53,7 +53,7 @@ def run_dynamics(request: DynamicsRequest) -> DynamicsOutcome:
     from msmatool.control.dynamics import estimate_bandwidth
     from msmatool.formats.modelfile import with_dynamics
 
-    check_output(request.output_path)
+    check_output(request.output_path, request.model, request.step_log.source)
     document, signals = read_model_log(request.model, request.step_log)
     fit = estimate_bandwidth(document.model, signals.time, signals.values["input"],
                              signals.values["output"], warmup_s=request.warmup_s)

@@ -271,7 +271,8 @@ def run_identify(request: IdentifyRequest, progress=None) -> IdentifyOutcome:
     from msmatool.hysteresis.noise import sensor_noise_rms
 
     report = progress or (lambda stage, done, total: None)
-    check_output(request.output_path)
+    check_output(request.output_path, request.log.source,
+                 request.validate.source if request.validate is not None else None)
     signals = request.log.read()
     warnings = list(signals.warnings)
     units = {role: signals.units[role] or DEFAULT_UNITS[role] for role in ("input", "output")}

@@ -95,12 +95,18 @@ def model_lambda(document) -> Optional[float]:
     return float(value)
 
 
-def check_output(path: Optional[str]) -> None:
-    """Fail before the work, not after it, when an output file cannot be written there."""
-    if path is not None:
-        from msmatool.formats.atomic import check_writable
+def check_output(path: Optional[str], *inputs) -> None:
+    """Fail before the work, not after it, when an output file cannot be written there or
+    would overwrite one of the command's inputs (paths, ``-`` and documents are skipped)."""
+    if path is None:
+        return
+    from msmatool.formats.atomic import check_writable, same_file
 
-        check_writable(path)
+    for source in inputs:
+        if isinstance(source, str) and source != "-" and same_file(source, path):
+            raise DataError(f"{path}: is also an input of this command ({source}); write the "
+                            "result to another file")
+    check_writable(path)
 
 
 def write_output(path: Optional[str], text: str) -> Optional[str]:

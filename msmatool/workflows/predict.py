@@ -69,7 +69,7 @@ def run_predict(request: PredictRequest) -> PredictOutcome:
     from msmatool.hysteresis.identify import find_glitches
     from msmatool.hysteresis.validation import validate_log
 
-    check_output(request.output_path)
+    check_output(request.output_path, request.model, request.log.source)
     document, signals = read_model_log(request.model, request.log)
     measured = signals.values["output"]
     evaluation = validate_log(document.model, signals.time, signals.values["input"], measured,

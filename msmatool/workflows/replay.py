@@ -70,7 +70,8 @@ def run_replay(request: ReplayRequest, progress=None) -> ReplayOutcome:
     from msmatool.formats.logs import extract_signals
     from msmatool.formats.tables import csv_text
 
-    check_output(request.output_path)
+    check_output(request.output_path, request.run_path, request.model,
+                 request.settings.plant_spec.source, *request.settings.config_paths)
     document = load_model(request.model)
     table = read_table(request.run_path)
     lowered = [name.lower() for name in table.names]

@@ -103,7 +103,7 @@ def run_report(request: ReportRequest) -> ReportOutcome:
     from msmatool.report import build_report
     from msmatool.workflows.inputs import check_output, write_output
 
-    check_output(request.output_path)
+    check_output(request.output_path, *request.inputs, request.plant)
     figures = request.figures_dir
     if figures is not None and Path(figures).exists() and not Path(figures).is_dir():
         raise DataError(f"{figures}: exists and is not a folder")

@@ -85,7 +85,9 @@ def run_simulate(request: SimulateRequest, progress=None) -> SimulateOutcome:
     from msmatool.control.simulation import simulate
     from msmatool.formats.tables import csv_text
 
-    check_output(request.output_path)
+    check_output(request.output_path, request.model, request.settings.plant_spec.source,
+                 request.reference.source if request.reference is not None else None,
+                 *request.settings.config_paths)
     document = load_model(request.model)
     settings = request.settings
     resolved = resolve_plant(settings, document, model_name(request.model))

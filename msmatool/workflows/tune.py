@@ -73,7 +73,8 @@ def run_tune(request: TuneRequest, progress=None) -> TuneOutcome:
     from msmatool.control.tune import tune
     from msmatool.formats.config import gains_toml
 
-    check_output(request.output_path)
+    check_output(request.output_path, request.model, request.settings.plant_spec.source,
+                 *request.settings.config_paths)
     document = load_model(request.model)
     resolved = resolve_plant(request.settings, document, model_name(request.model))
     result = tune(document.model, resolved.gains, list(request.scenarios), resolved.plant,

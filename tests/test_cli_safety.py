@@ -1,0 +1,119 @@
+"""No input is ever overwritten, and outputs land where the user pointed: through symlinks
+(atomically, in the target's folder), into FIFOs and devices directly (issue 15, data safety)."""
+
+from __future__ import annotations
+
+import os
+import threading
+from pathlib import Path
+
+import pytest
+
+from msmatool.demo import demo_data_path
+
+from .cli_helpers import assert_data_error, assert_ok, invoke
+
+OPENLOOP = demo_data_path("msma_openloop.csv")
+SMALL = ("--play-order", 2, "--deadzone-order", 1)
+
+
+@pytest.fixture(scope="module")
+def files(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("safety")
+    log = folder / "log.csv"
+    log.write_text("".join(OPENLOOP.read_text().splitlines(keepends=True)[:2001]))
+    model = folder / "model.json"
+    assert_ok(invoke("identify", log, *SMALL, "-o", model, "-q"))
+    run = folder / "run.csv"
+    assert_ok(invoke("simulate", "-m", model, "--plant", "synthetic", "--duration", 0.3,
+                     "-o", run, "-q"))
+    gains = folder / "gains.toml"
+    gains.write_text("[controller]\nk_per_s = 25.0\n")
+    return {"folder": folder, "log": log, "model": model, "run": run, "gains": gains}
+
+
+CASES = [
+    ("identify", lambda f: ["identify", f["log"], *SMALL, "-o", f["log"]], "log"),
+    ("identify-validate", lambda f: ["identify", f["log"], *SMALL, "--validate", f["run"],
+                                     "-o", f["run"]], "run"),
+    ("predict", lambda f: ["predict", f["model"], f["log"], "-o", f["log"]], "log"),
+    ("predict-model", lambda f: ["predict", f["model"], f["log"], "-o", f["model"]], "model"),
+    ("compensate", lambda f: ["compensate", f["model"], f["log"], "-o", f["model"]], "model"),
+    ("dynamics", lambda f: ["dynamics", f["log"], "-m", f["model"], "-o", f["model"]], "model"),
+    ("simulate-reference", lambda f: ["simulate", "-m", f["model"], "--plant", "synthetic",
+                                      "--reference", f["run"], "-o", f["run"]], "run"),
+    ("simulate-config", lambda f: ["simulate", "-m", f["model"], "--plant", "synthetic",
+                                   "-c", f["gains"], "-o", f["gains"]], "gains"),
+    ("replay", lambda f: ["replay", f["run"], "-m", f["model"], "--plant", "synthetic",
+                          "-o", f["run"]], "run"),
+    ("tune", lambda f: ["tune", "-m", f["model"], "--plant", "synthetic", "-c", f["gains"],
+                        "-o", f["gains"]], "gains"),
+    ("report", lambda f: ["report", f["model"], f["run"], "-o", f["run"]], "run"),
+]
+
+
+@pytest.mark.parametrize("arguments, victim", [case[1:] for case in CASES],
+                         ids=[case[0] for case in CASES])
+def test_an_output_that_is_an_input_is_refused(files, arguments, victim):
+    before = files[victim].read_bytes()
+    result = invoke(*arguments(files))
+    line = assert_data_error(result)
+    assert f"{files[victim]}: is also an input of this command" in line
+    assert files[victim].read_bytes() == before
+
+
+def test_through_a_symlink_to_an_input_too(files, tmp_path):
+    link = tmp_path / "link.csv"
+    link.symlink_to(files["log"])
+    before = files["log"].read_bytes()
+    line = assert_data_error(invoke("identify", files["log"], *SMALL, "-o", link))
+    assert "is also an input of this command" in line
+    assert files["log"].read_bytes() == before and link.is_symlink()
+
+
+def test_writes_through_a_symlink_and_keeps_it(files, tmp_path):
+    elsewhere = tmp_path / "models"
+    elsewhere.mkdir()
+    target = elsewhere / "real.json"
+    target.write_text("old\n")
+    link = tmp_path / "current.json"
+    link.symlink_to(target)
+    assert_ok(invoke("identify", files["log"], *SMALL, "-o", link, "-q"))
+    assert link.is_symlink() and link.resolve() == target.resolve()
+    assert target.read_text().startswith("{")
+    assert sorted(p.name for p in elsewhere.iterdir()) == ["real.json"]  # no temporary left
+
+
+def test_a_symlink_loop_is_one_line(files, tmp_path):
+    loop = tmp_path / "loop.json"
+    loop.symlink_to(tmp_path / "loop.json")
+    line = assert_data_error(invoke("identify", files["log"], *SMALL, "-o", loop))
+    assert line == f"Error: {loop}: is a symlink loop"
+
+
+def test_a_fifo_is_written_directly(files, tmp_path):
+    fifo = tmp_path / "pipe.csv"
+    os.mkfifo(fifo)
+    received = []
+    reader = threading.Thread(target=lambda: received.append(Path(fifo).read_text()))
+    reader.start()
+    try:
+        result = invoke("predict", files["model"], files["log"], "-o", fifo, "-q")
+    finally:
+        reader.join(timeout=30)
+    assert_ok(result)
+    assert received and received[0].startswith("time,input,measured,predicted,error")
+    assert fifo.is_fifo()
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root writes into read-only folders")
+def test_a_read_only_folder_fails_before_the_work(files, tmp_path):
+    locked = tmp_path / "locked"
+    locked.mkdir()
+    locked.chmod(0o555)
+    try:
+        line = assert_data_error(invoke("identify", files["log"], *SMALL,
+                                        "-o", locked / "m.json"))
+        assert "cannot write into the folder" in line
+    finally:
+        locked.chmod(0o755)
