@@ -121,6 +121,8 @@ _REMEDY_HINTS = {
                         "dynamics STEP_LOG -m MODEL -o MODEL"),
     "plant_noise": ("noise_rms", ": give --noise-rms"),
     "plant_limits": ("current_limits", ": give --current-limits LO,HI"),
+    "run_size": ("record_every", ": record fewer steps (--record-every N) or shorten the run "
+                 "(--duration)"),
 }
 # settings whose option is not "--" + the setting's name with dashes
 _SETTING_FLAGS = {
@@ -162,9 +164,21 @@ def _handle_errors(command):
 
 # ----------------------------------------------------------------------------- output
 def _emit(text: str):
-    """A result on stdout (files are the workflows' to write)."""
-    sys.stdout.write(text)
-    sys.stdout.flush()
+    """A result on stdout (files are the workflows' to write); a closed or full stdout is a
+    one-line error."""
+    import os
+
+    from msmatool.errors import DataError
+
+    try:
+        if sys.stdout is None:
+            raise OSError("it is closed")
+        sys.stdout.write(text)
+        sys.stdout.flush()
+    except (OSError, ValueError) as exc:
+        sys.stdout = open(os.devnull, "w")  # nothing more to flush at exit
+        raise DataError(f"cannot write to stdout ({getattr(exc, 'strerror', None) or exc})") \
+            from None
 
 
 def _json(document) -> str:
@@ -402,6 +416,9 @@ def simulate(
     from msmatool.workflows.simulate import SimulateRequest, run_simulate
 
     _one_stdout_user(as_json, output_file)
+    if scenario is not None and reference_file is not None:
+        raise typer.BadParameter("a recorded reference replaces the scenario's: give one of "
+                                 "--scenario and --reference", param_hint="--reference")
     settings = _control(config, gain, plant, bandwidth_per_s, noise_rms, current_limits,
                         scenario=scenario, dt_s=dt, duration_s=duration, seed=seed,
                         record_every=record_every)

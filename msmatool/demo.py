@@ -24,7 +24,7 @@ from msmatool.workflows.control import ControlOptions, PlantSpec, control_settin
 from msmatool.workflows.demo import DemoSummary, feedforward_on_plant
 from msmatool.workflows.dynamics import DynamicsRequest, run_dynamics
 from msmatool.workflows.identify import identify_request, run_identify
-from msmatool.workflows.inputs import LogSpec
+from msmatool.workflows.inputs import LogSpec, make_folder
 from msmatool.workflows.predict import PredictRequest, run_predict
 from msmatool.workflows.simulate import SimulateRequest, run_simulate
 
@@ -53,9 +53,11 @@ def run_demo(folder: Path, progress=None) -> DemoSummary:
 
     report = progress or (lambda stage, done, total: None)
     folder = Path(folder)
+    if not str(folder) or str(folder) == ".":
+        raise DataError("the demo needs a folder of its own for its files, not the current one")
     if folder.exists() and not folder.is_dir():
         raise DataError(f"{folder}: exists and is not a folder")
-    folder.mkdir(parents=True, exist_ok=True)
+    make_folder(folder)
     # the validation log starts demagnetized at zero current, as the model does: no warm-up
     request = replace(identify_request(str(demo_data_path("msma_openloop.csv"))),
                       validate=_log("msma_validation.csv"), validation_warmup_s=0.0)

@@ -16,6 +16,7 @@ REMEDIES = (
     "plant_bandwidth",  # give a plant's lambda* (or identify it from a step response)
     "plant_noise",  # give a plant's sensor noise
     "plant_limits",  # give a plant's input limits
+    "run_size",  # record fewer steps of a simulation, or shorten it
 )
 
 

@@ -130,8 +130,8 @@ def test_candidates_respect_the_constraints():
 
 
 @pytest.mark.parametrize("kwargs, message", [
-    (dict(budget=0), "the tune budget must be >= 1"),
-    (dict(jobs=0), "tune jobs must be >= 1"),
+    (dict(budget=0), "the tune budget must be in 1 .. 100000"),
+    (dict(jobs=0), "tune jobs must be in 1 .. 256"),
     (dict(bounds={"alpha": (1, 2)}), "unknown gain 'alpha'"),
     (dict(bounds={"gamma": (0.0, 1.0)}), "finite, with 0 < low <= high"),
     (dict(bounds={"gamma": (1e-6, float("inf"))}), "finite, with 0 < low <= high"),
@@ -167,7 +167,7 @@ def test_tune_budget_below_one_is_refused(model_path, tmp_path):
     result = runner.invoke(app, ["tune", "-m", str(model_path), "--budget", "0", "-o",
                                  str(gains_file)])
     assert result.exit_code == 2  # an option's value: a usage error naming it
-    assert "--budget" in result.stderr and "the tune budget must be >= 1, got 0" in result.stderr
+    assert "--budget" in result.stderr and "the tune budget must be in 1 .. 100000, got 0" in result.stderr
     assert result.stdout == "" and not gains_file.exists()
 
 

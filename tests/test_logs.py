@@ -703,10 +703,20 @@ class TestColumns:
         assert message(excinfo) == f"{table.source}: no 'time' column"
         assert remedy(excinfo) == "time_source"
 
-    def test_rate_overrides_an_unnamed_time_column(self, tmp_path):
+    def test_a_rate_for_a_log_with_a_time_column_is_refused(self, tmp_path):
+        # refuse, don't guess (issue 15): which of the two times is the user's?
         table = read_table(write(tmp_path, "log.csv", self.TEXT))
-        signals = extract_signals(table, ROLES, rate_hz=20.0)
-        np.testing.assert_allclose(signals.time, [0, 0.05, 0.1])
+        with pytest.raises(DataError) as excinfo:
+            extract_signals(table, ROLES, rate_hz=20.0)
+        assert message(excinfo) == (f"{table.source}: the log has a 'time' column and a "
+                                    "sampling rate was given too: the rate is for logs without one")
+
+    def test_duplicated_and_shared_columns_are_refused(self, tmp_path):
+        with pytest.raises(DataError, match="the header names two columns 'current'"):
+            read_table(write(tmp_path, "dup.csv", "time,current,Current [A]\n0,0,1\n0.1,1,2\n"))
+        table = read_table(write(tmp_path, "same.csv", self.TEXT))
+        with pytest.raises(DataError, match="cannot be both the input and the output"):
+            extract_signals(table, {"input": "current", "output": "current"})
 
     def test_time_column_and_rate_together(self, tmp_path):
         table = read_table(write(tmp_path, "log.csv", self.TEXT))

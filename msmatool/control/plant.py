@@ -28,6 +28,10 @@ from numba import njit
 from msmatool.hysteresis.operators import play_bank, play_update, superposition_at
 
 
+#: the largest play continuum of the synthetic actuator (a larger one only costs time)
+MAX_PLAY_COUNT = 10_000
+
+
 @dataclass(frozen=True)
 class PlantSettings:
     """Parameters of :class:`SimulatedActuator` (units in the names).
@@ -87,8 +91,10 @@ class PlantSettings:
         for name in positive:
             if not getattr(self, name) > 0:
                 raise ConfigError(f"plant {name} must be > 0, got {getattr(self, name)}")
-        if self.play_count < 2:
-            raise ConfigError(f"plant play_count must be >= 2, got {self.play_count}")
+        if (isinstance(self.play_count, bool) or not isinstance(self.play_count, int)
+                or not 2 <= self.play_count <= MAX_PLAY_COUNT):
+            raise ConfigError(f"plant play_count must be an integer in 2 .. {MAX_PLAY_COUNT}, "
+                              f"got {self.play_count!r}")
         if not abs(self.envelope_asymmetry) < 0.5:
             raise ConfigError(
                 f"plant envelope_asymmetry must be in (-0.5, 0.5), got {self.envelope_asymmetry}"

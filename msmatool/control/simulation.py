@@ -32,6 +32,38 @@ BASE_COLUMNS = ("reference", "desired", "position", "position_true", "input", "u
 _CHUNK = 200_000
 #: longest run (steps) simulated at once: its arrays then take a few GiB at most
 MAX_STEPS = 50_000_000
+#: memory a run's arrays may take (the record, and the per-step time, reference, temperature,
+#: noise and tracking error)
+MAX_RUN_BYTES = 4 * 2**30
+_PER_STEP_ARRAYS = 5
+
+
+def check_memory(n: int, record_every: int, recorded_columns: int, dt_s: float) -> int:
+    """Refuse a run whose arrays would take more than :data:`MAX_RUN_BYTES`; the estimate.
+
+    Parameters
+    ----------
+    n : int
+        Steps of the run.
+    record_every : int
+        One step in this many is recorded.
+    recorded_columns : int
+        Columns of the record.
+    dt_s : float
+
+    Raises
+    ------
+    DataError
+        With the estimate and remedy ``run_size`` (record fewer steps, or shorten the run).
+    """
+    rows = (n - 1) // record_every + 1
+    estimate = 8 * (rows * recorded_columns + _PER_STEP_ARRAYS * n)
+    if estimate > MAX_RUN_BYTES:
+        raise DataError(
+            f"the run would take about {estimate / 2**30:.1f} GiB ({n} steps of {dt_s:g} s, "
+            f"{rows} recorded rows of {recorded_columns} columns), more than the "
+            f"{MAX_RUN_BYTES / 2**30:g} GiB a simulation may use", remedy="run_size")
+    return estimate
 
 
 def check_steps(n: int, dt_s: float):
@@ -265,9 +297,11 @@ def simulate(
         raise ConfigError(f"the seed must be an integer >= 0, got {seed!r}")
     dt = gains.dt_s
     from_scenario = reference is None
+    columns = len(BASE_COLUMNS) + model.play.thresholds.size + model.deadzone.thresholds.size
     if from_scenario:
         n = int(round(scenario.duration_s / dt))
         check_steps(n, dt)
+        check_memory(n, record_every, columns, dt)
         scenario.check_reachable(*plant.reachable_range(), plant.units["output"],
                                  f"the plant ({plant.name})")
         time = np.arange(n) * dt
@@ -276,6 +310,7 @@ def simulate(
         reference = np.ascontiguousarray(reference, dtype=np.float64)
         n = reference.size
         check_steps(n, dt)
+        check_memory(n, record_every, columns, dt)
         time = np.arange(n) * dt
     if n < 2:
         raise DataError(f"the run needs at least two samples, got {n}")

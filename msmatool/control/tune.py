@@ -33,6 +33,11 @@ from msmatool.hysteresis.mpim import MPIM
 TUNED_GAINS = ("alpha_per_s", "k_per_s", "beta_per_s", "gamma", "gamma_b")
 
 
+#: bounds of the search's size (a budget is candidates, each a few simulations)
+MAX_BUDGET = 100_000
+MAX_JOBS = 256
+
+
 @dataclass(frozen=True)
 class TuneSettings:
     """The search (units in the names).
@@ -65,12 +70,12 @@ class TuneSettings:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int):
                 raise ConfigError(f"tune {name} must be an integer, got {value!r}")
-        if self.budget < 1:
-            raise ConfigError(f"the tune budget must be >= 1, got {self.budget}")
+        if not 1 <= self.budget <= MAX_BUDGET:
+            raise ConfigError(f"the tune budget must be in 1 .. {MAX_BUDGET}, got {self.budget}")
         if self.seed < 0:
             raise ConfigError(f"the tune seed must be >= 0, got {self.seed}")
-        if self.jobs < 1:
-            raise ConfigError(f"tune jobs must be >= 1, got {self.jobs}")
+        if not 1 <= self.jobs <= MAX_JOBS:
+            raise ConfigError(f"tune jobs must be in 1 .. {MAX_JOBS}, got {self.jobs}")
         for name in ("saturation_weight_um", "variation_weight_um_s_per_a"):
             if not getattr(self, name) >= 0:
                 raise ConfigError(f"tune {name} must be >= 0, got {getattr(self, name)}")

@@ -70,6 +70,8 @@ def load_config(path: Optional[str], scenario: Optional[str] = None) -> dict:
 
 def _merge_file(merged: dict, path: str) -> None:
     file = Path(path)
+    if file.is_dir():
+        raise ConfigError(f"{path}: is a directory, not a configuration file")
     if not file.is_file():
         raise ConfigError(f"{path}: no such configuration file")
     try:

@@ -149,6 +149,16 @@ def _split_name_unit(header: str):
     return header.strip(), None
 
 
+def _check_unique(names, label: str) -> None:
+    """Refuse a header that names two columns alike: which is meant cannot be told."""
+    seen = set()
+    for name in names:
+        if name in seen:
+            raise DataError(f"{label}: the header names two columns '{name}': rename one (a "
+                            "column is chosen by its name)")
+        seen.add(name)
+
+
 def is_number(text: str) -> bool:
     """Whether ``text`` parses as a float (a header cell does not)."""
     try:
@@ -290,6 +300,8 @@ def _read_text(head: bytes, content, label: str, path: Optional[Path]) -> Table:
     fields = re.split(delimiter, first_line.strip())
     has_header = not all(is_number(field) for field in fields)
     header_line = first_number if has_header else None
+    if has_header:
+        _check_unique([_split_name_unit(field)[0].lower() for field in fields], label)
 
     def line_numbers(row: int) -> int:
         skip = 1 if has_header else 0
@@ -472,7 +484,10 @@ def _choose_columns(table: Table, selectors: dict, time: Optional[str],
         if rate_hz is not None:
             raise DataError(
                 f"{table.source}: both a time column and a sampling rate were given")
-    elif rate_hz is None and "time" in lowered:
+    elif "time" in lowered:
+        if rate_hz is not None:
+            raise DataError(f"{table.source}: the log has a 'time' column and a sampling rate "
+                            "was given too: the rate is for logs without one")
         time_index = lowered.index("time")
     if time_index is None and rate_hz is None:
         raise DataError(f"{table.source}: no 'time' column", remedy="time_source")
@@ -480,6 +495,12 @@ def _choose_columns(table: Table, selectors: dict, time: Optional[str],
         if index == time_index:
             raise DataError(f"{table.source}: column '{table.names[index]}' cannot be both "
                             f"the time and the {role}")
+    roles = list(chosen)
+    for position, role in enumerate(roles):
+        for other in roles[position + 1:]:
+            if chosen[role] == chosen[other]:
+                raise DataError(f"{table.source}: column '{table.names[chosen[role]]}' cannot "
+                                f"be both the {role} and the {other}")
     return chosen, time_index
 
 

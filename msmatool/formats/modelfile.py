@@ -635,6 +635,7 @@ def _document(document: dict) -> ModelDocument:
     )
     if not model.is_invertible():
         raise ModelError("the model is not invertible")
+    _check_representable(model)
     if "inverse" in document:
         _check_inverse(model, document["inverse"])
     known = {"schema", "units", "input_offset", "play", "deadzone", "offset", "inverse", "fit",
@@ -646,6 +647,20 @@ def _document(document: dict) -> ModelDocument:
         provenance=document.get("provenance", {}),
         extra={k: v for k, v in document.items() if k not in known},
     )
+
+
+def _check_representable(model: MPIM) -> None:
+    """Refuse parameters whose outputs overflow double precision (e.g. an offset of 1e308)."""
+    reach = 2.0 * float(np.max(np.abs(model.play.thresholds))) + 1.0
+    probe = model.input_offset + reach * np.array([0.0, 1.0, -1.0, 1.0])
+    with np.errstate(over="ignore", invalid="ignore"):
+        forward = model.predict(probe)
+        inverse = model.inverse().compensate(forward) if np.all(np.isfinite(forward)) else forward
+    # the metrics square the outputs: beyond 1e150 they overflow
+    if not (np.all(np.isfinite(forward)) and np.all(np.isfinite(inverse))
+            and np.max(np.abs(forward)) < 1e150):
+        raise ModelError("the model's output is not finite (or beyond 1e150) over its input "
+                         "range: its parameters cannot be represented in double precision")
 
 
 def _check_inverse(model: MPIM, block: dict):
@@ -673,8 +688,21 @@ def read_model(path: str) -> ModelDocument:
     file = Path(path)
     if not file.exists():
         raise DataError(f"{path}: no such model file")
+    if file.is_dir():
+        raise DataError(f"{path}: is a directory, not a model file")
     try:
-        document = json.loads(file.read_text(encoding="utf-8"))
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        text = file.read_text(encoding="utf-8")
+    except UnicodeDecodeError as exc:
         raise ModelError(f"{path}: not a JSON model file ({exc})") from None
-    return model_from_dict(document, path)
+    except OSError as exc:
+        raise DataError(f"{path}: cannot read the model file ({exc.strerror})") from None
+    try:
+        document = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ModelError(f"{path}: not a JSON model file ({exc})") from None
+    except RecursionError:
+        raise ModelError(f"{path}: not a model file (its JSON is nested too deeply)") from None
+    try:
+        return model_from_dict(document, path)
+    except RecursionError:
+        raise ModelError(f"{path}: not a model file (its JSON is nested too deeply)") from None

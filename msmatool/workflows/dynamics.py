@@ -5,7 +5,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Optional
 
-from msmatool.workflows.inputs import LogSpec, check_output, read_model_log, write_output
+from msmatool.workflows.inputs import (
+    LogSpec, check_output, read_model_log, require_finite, write_output,
+)
 
 
 @dataclass(frozen=True)
@@ -57,6 +59,7 @@ def run_dynamics(request: DynamicsRequest) -> DynamicsOutcome:
     document, signals = read_model_log(request.model, request.step_log)
     fit = estimate_bandwidth(document.model, signals.time, signals.values["input"],
                              signals.values["output"], warmup_s=request.warmup_s)
+    require_finite(fit.to_dict(), f"the dynamics fit on {signals.source}")
     updated = with_dynamics(document, fit, signals.source, signals.sha256)
     written = write_output(request.output_path, updated.to_json())
     return DynamicsOutcome(updated, fit, signals.source, signals.warnings, written)

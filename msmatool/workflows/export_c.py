@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 from pathlib import Path
 
-from msmatool.errors import DataError
+from msmatool.errors import DataError, UsageError
 from msmatool.workflows.inputs import load_model, model_lambda, model_sha256
 
 
@@ -43,6 +43,9 @@ def run_export_c(request: ExportCRequest) -> ExportCOutcome:
     from msmatool.codegen.c import generate_c
     from msmatool.formats.atomic import check_writable, write_atomic
 
+    if request.output_dir == "-":
+        raise UsageError("export-c writes two files into a folder: - (stdout) cannot hold them",
+                         setting="output_dir")
     folder = Path(request.output_dir)
     if folder.exists() and not folder.is_dir():
         raise DataError(f"{request.output_dir}: exists and is not a folder")

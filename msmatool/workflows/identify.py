@@ -12,7 +12,9 @@ from typing import Optional, Union
 
 from msmatool.workflows import text
 from msmatool.errors import ConfigError, DataError, UsageError
-from msmatool.workflows.inputs import DEFAULT_UNITS, LogSpec, check_output, check_units, write_output
+from msmatool.workflows.inputs import (
+    DEFAULT_UNITS, LogSpec, check_output, check_units, require_finite, write_output,
+)
 from msmatool.workflows.settings import configuration, resolve
 
 Auto = str  # the literal "auto"
@@ -274,6 +276,7 @@ def run_identify(request: IdentifyRequest, progress=None) -> IdentifyOutcome:
     check_output(request.output_path, request.log.source,
                  request.validate.source if request.validate is not None else None)
     signals = request.log.read()
+    _check_scale(signals)
     warnings = list(signals.warnings)
     units = {role: signals.units[role] or DEFAULT_UNITS[role] for role in ("input", "output")}
     time, current, displacement = signals.time, signals.values["input"], signals.values["output"]
@@ -324,10 +327,32 @@ def run_identify(request: IdentifyRequest, progress=None) -> IdentifyOutcome:
                                                              "input_sha256": second.sha256}),
     }, validation=validation, orders=selection, fitted_rows=slice(0, fit_log[0].size),
         noise_rms=noise_rms)
+    require_finite(result.fit.to_dict(), f"the identification on {signals.source}")
+    if validation is not None:
+        require_finite(validation.fit.to_dict(), f"the validation on {validation.source}")
     written = write_output(request.output_path, document.to_json())
     return IdentifyOutcome(document=document, result=result, validation=validation,
                            selection=selection, source=signals.source, split=request.split,
                            warnings=tuple(warnings), output_path=written)
+
+
+#: spans and magnitudes a log's signals may have: beyond them the normalization of the
+#: identification (and its squares) leaves double precision
+_SCALE_LIMITS = (1e-100, 1e100)
+
+
+def _check_scale(signals) -> None:
+    """Refuse a log whose values cannot be normalized in double precision."""
+    import numpy as np
+
+    low, high = _SCALE_LIMITS
+    for role in ("input", "output"):
+        values = signals.values[role]
+        span, peak = float(np.ptp(values)), float(np.max(np.abs(values)))
+        if span > 0 and not (low < span and peak < high):
+            raise DataError(f"{signals.source}: the {role} spans {span:.3g} (largest "
+                            f"|value| {peak:.3g}): values this small or large cannot be "
+                            "normalized in double precision; rescale the log (e.g. to um)")
 
 
 def _check_same_signals(first, second, units: dict) -> None:

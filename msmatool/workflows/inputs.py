@@ -7,7 +7,7 @@ import sys
 from dataclasses import dataclass, field
 from typing import Mapping, Optional
 
-from msmatool.errors import DataError
+from msmatool.errors import DataError, UsageError
 
 #: units of a log whose header and options give none
 DEFAULT_UNITS = {"input": "A", "output": "um"}
@@ -43,6 +43,15 @@ class LogSpec:
     resample: bool = False
     units: Mapping[str, Optional[str]] = field(default_factory=dict)
 
+    def __post_init__(self):
+        import math
+
+        rate = self.rate_hz
+        if rate is not None and (isinstance(rate, bool) or not isinstance(rate, (int, float))
+                                 or not math.isfinite(rate) or rate <= 0):
+            raise UsageError(f"the sampling rate must be a finite number > 0 Hz, got {rate!r}",
+                             setting="rate")
+
     def read(self):
         """The log's signals (:class:`~msmatool.formats.logs.Signals`)."""
         from msmatool.formats.logs import extract_signals
@@ -61,7 +70,21 @@ def read_table(source: str):
     """A table from a path, or from stdin for ``-``."""
     from msmatool.formats.logs import read_table as read
 
-    return read(source, stdin=sys.stdin.buffer if source == "-" else None)
+    if source != "-":
+        return read(source)
+    if sys.stdin is None or sys.stdin.closed:
+        raise DataError("-: standard input is closed")
+    return read(source, stdin=sys.stdin.buffer)
+
+
+def make_folder(path) -> None:
+    """Create an output folder (and its parents); a one-line error where that fails."""
+    from pathlib import Path
+
+    try:
+        Path(path).mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise DataError(f"{path}: cannot create the folder ({exc.strerror})") from None
 
 
 def check_units(kind: str, found: Optional[str], expected: Optional[str], source: str,
@@ -139,3 +162,21 @@ def model_sha256(model) -> str:
 def model_name(model) -> str:
     """How messages name a model: its path, or ``the model`` for a document."""
     return model if isinstance(model, str) else "the model"
+
+
+def require_finite(values, what: str) -> None:
+    """A DataError when a result that is about to be reported is NaN or infinite.
+
+    Parameters
+    ----------
+    values : mapping name -> number (or None), e.g. a metrics dict or a fit block
+    what : str
+        Whose results they are (for the message).
+    """
+    import math
+
+    bad = [name for name, value in dict(values).items()
+           if isinstance(value, float) and not math.isfinite(value)]
+    if bad:
+        raise DataError(f"{what}: {', '.join(bad)} not finite: the values cannot be represented "
+                        "in double precision once normalized (rescale the log)")

@@ -7,7 +7,9 @@ from typing import Optional
 
 
 from msmatool.workflows import text
-from msmatool.workflows.inputs import LogSpec, check_output, read_model_log, write_output
+from msmatool.workflows.inputs import (
+    LogSpec, check_output, read_model_log, require_finite, write_output,
+)
 
 
 @dataclass(frozen=True)
@@ -74,6 +76,8 @@ def run_predict(request: PredictRequest) -> PredictOutcome:
     measured = signals.values["output"]
     evaluation = validate_log(document.model, signals.time, signals.values["input"], measured,
                               signals.source, warmup_s=request.warmup_s)
+    require_finite({**evaluation.fit.to_dict(), "mean_error": evaluation.mean_error},
+                   f"{signals.source} with the model")
     warnings = list(signals.warnings)
     if evaluation.warning:
         warnings.append(evaluation.warning)

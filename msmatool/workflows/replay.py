@@ -96,6 +96,7 @@ def run_replay(request: ReplayRequest, progress=None) -> ReplayOutcome:
 def _open_loop(request, gains, document, signals):
     from msmatool.control.simulation import replay
 
+    _check_every_step(signals, gains.dt_s)
     run = replay(document.model, gains, signals.time, signals.values["reference"],
                  signals.values["position"], adapt=request.adapt,
                  lambda_initial_per_s=model_lambda(document))
@@ -106,6 +107,17 @@ def _open_loop(request, gains, document, signals):
         run.columns["input_difference"] = difference
         metrics["max_abs_input_difference"] = float(np.max(np.abs(difference)))
     return run, metrics
+
+
+def _check_every_step(signals, dt_s: float) -> None:
+    """A run thinned when it was recorded (one step in k) cannot be replayed: say so."""
+    step = float((signals.time[-1] - signals.time[0]) / (signals.time.size - 1))
+    ratio = step / dt_s
+    if ratio > 1.5 and abs(ratio - round(ratio)) < 1e-6 * ratio:
+        raise DataError(
+            f"{signals.source}: its step is {step:g} s, {round(ratio)} times the controller's "
+            f"dt_s ({dt_s:g} s): a run recorded one step in {round(ratio)} cannot be "
+            "replayed, replay needs every step (record_every = 1)")
 
 
 def _closed_loop(request, resolved, document, table, signals, progress):

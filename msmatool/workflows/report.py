@@ -101,7 +101,7 @@ def render(page, output_format: str) -> str:
 def run_report(request: ReportRequest) -> ReportOutcome:
     """Build the report, write its figures (if asked) and the page (if a path is given)."""
     from msmatool.report import build_report
-    from msmatool.workflows.inputs import check_output, write_output
+    from msmatool.workflows.inputs import check_output, make_folder, write_output
 
     check_output(request.output_path, *request.inputs, request.plant)
     figures = request.figures_dir
@@ -114,7 +114,7 @@ def run_report(request: ReportRequest) -> ReportOutcome:
     text = render(page, request.output_format)
     written = ()
     if figures is not None:
-        Path(figures).mkdir(parents=True, exist_ok=True)
+        make_folder(figures)
         written = tuple(str(path) for path in page.write_figures(figures))
     output = write_output(request.output_path, text)
     return ReportOutcome(text, len(page.figures), len(page.tables), written, output)
