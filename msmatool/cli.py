@@ -132,10 +132,11 @@ _SETTING_FLAGS = {
 }
 
 
-def _flag(setting: Optional[str]) -> Optional[str]:
+def _flag(setting: Optional[str], parameters=()) -> Optional[str]:
     from msmatool.control.controller import ControllerGains
 
-    if setting in ControllerGains.__dataclass_fields__ and setting != "dt_s":
+    if setting in ControllerGains.__dataclass_fields__ and (setting != "dt_s"
+                                                            or "dt" not in parameters):
         return "--gain"
     return setting and _SETTING_FLAGS.get(setting, "--" + setting.replace("_", "-"))
 
@@ -150,7 +151,7 @@ def _handle_errors(command):
         try:
             return command(*args, **kwargs)
         except UsageError as exc:
-            raise typer.BadParameter(str(exc), param_hint=_flag(exc.setting)) from None
+            raise typer.BadParameter(str(exc), param_hint=_flag(exc.setting, parameters)) from None
         except MsmaError as exc:
             needed, hint = _REMEDY_HINTS.get(exc.remedy, (None, ""))
             typer.echo(f"Error: {exc}{hint if needed in parameters else ''}", err=True)

@@ -290,10 +290,11 @@ def test_a_plant_needs_lambda_noise_and_limits(identified, folder, tmp_path):
     noisy = control_settings(None, ControlOptions(PlantSpec(bandwidth_per_s=300.0,
                                                             noise_rms=0.1), duration_s=0.5))
     assert run_simulate(SimulateRequest(str(old), noisy)).run.settings["plant"]["noise_rms"] == 0.1
-    empty = control_settings(None, ControlOptions(PlantSpec(bandwidth_per_s=300.0,
-                                                            input_limits=(1.0, 1.0))))
-    with pytest.raises(UsageError, match="leave no room"):
-        run_simulate(SimulateRequest(outcome.output_path, empty))
+    with pytest.raises(UsageError, match="leave no room") as caught:
+        PlantSpec(bandwidth_per_s=300.0, input_limits=(1.0, 1.0))
+    assert caught.value.setting == "input_limits"
+    with pytest.raises(UsageError, match="must be a finite number > 0"):
+        PlantSpec(bandwidth_per_s=-3.0)
 
 
 def test_units_must_agree(identified, tmp_path):

@@ -56,6 +56,22 @@ class PlantSpec:
     noise_rms: Optional[float] = None
     input_limits: Optional[tuple] = None
 
+    def __post_init__(self):
+        import math
+
+        for setting, value, floor in (("bandwidth_per_s", self.bandwidth_per_s, "> 0"),
+                                      ("noise_rms", self.noise_rms, ">= 0")):
+            if value is not None and not (math.isfinite(value)
+                                          and (value > 0 if floor == "> 0" else value >= 0)):
+                raise UsageError(f"must be a finite number {floor}, got {value:g}",
+                                 setting=setting)
+        if self.input_limits is not None:
+            low, high = self.input_limits
+            if not (math.isfinite(low) and math.isfinite(high) and low < high):
+                raise UsageError(f"the input limits leave no room: {low:g} >= {high:g}"
+                                 if low >= high else "the input limits must be finite",
+                                 setting="input_limits")
+
 
 @dataclass(frozen=True)
 class ControlOptions:
@@ -102,8 +118,11 @@ def control_settings(config_path: Optional[str],
     )
 
     merged = configuration(config_path, options.scenario)
+    given = dict(options.gains)
+    if options.dt_s is not None:
+        given["dt_s"] = options.dt_s
     gains = resolve(lambda values: controller_gains({"controller": values}),
-                    merged["controller"], {**dict(options.gains), "dt_s": options.dt_s})
+                    merged["controller"], given)
     plant = resolve(lambda values: plant_settings({"plant": values}), merged["plant"])
     scenario = resolve(lambda values: scenario_settings({"scenario": values}),
                        merged["scenario"], {"duration_s": options.duration_s})
@@ -190,10 +209,10 @@ def model_plant(document, name: str, spec: PlantSpec, drift):
     if fit.output_range is None:
         raise DataError(f"{name}: a plant needs the output range of its identification log "
                         "and the model file's fit block has no output_range")
-    low, high = limits
+    low, high = limits  # given ones are checked by PlantSpec
     if not low < high:
-        raise UsageError(f"the input limits leave no room: {low:g} >= {high:g}",
-                         setting="input_limits")
+        raise DataError(f"{name}: its identified input range leaves no room ({low:g} .. "
+                        f"{high:g})", remedy="plant_limits")
     return ModelPlant(model=document.model, bandwidth_per_s=float(bandwidth),
                       noise_rms=float(noise), input_limits=(float(low), float(high)),
                       output_range=tuple(fit.output_range), drift=drift,
