@@ -164,9 +164,9 @@ def _handle_errors(command):
 
 
 # ----------------------------------------------------------------------------- output
-def _emit(text: str):
-    """A result on stdout (files are the workflows' to write); a closed or full stdout is a
-    one-line error."""
+def _emit(text):
+    """A result on stdout (a str, or chunks of one; files are the workflows' to write); a
+    closed or full stdout is a one-line error."""
     import os
 
     from msmatool.errors import DataError
@@ -174,7 +174,8 @@ def _emit(text: str):
     try:
         if sys.stdout is None:
             raise OSError("it is closed")
-        sys.stdout.write(text)
+        for chunk in (text,) if isinstance(text, str) else text:
+            sys.stdout.write(chunk)
         sys.stdout.flush()
     except (OSError, ValueError) as exc:
         sys.stdout = open(os.devnull, "w")  # nothing more to flush at exit
@@ -337,12 +338,14 @@ def predict(
     _one_stdout_user(as_json, output_file)
     spec = _log_options(input_column, output_column, time_column, rate, nan,
                         resample).spec(log, _NO_LOG_SECTION)
-    outcome = run_predict(PredictRequest(model_file, spec, seconds(warmup), _file(output_file)))
-    _warn(outcome.warnings, quiet)
-    if as_json:
-        _emit(_json(outcome.to_dict()))
-    if output_file == "-" or (output_file is None and not as_json):
-        _emit(outcome.csv())
+    request = PredictRequest(model_file, spec, seconds(warmup), _file(output_file))
+    with StderrProgress("predict", quiet) as progress:
+        outcome = run_predict(request, progress)
+        _warn(outcome.warnings, quiet)
+        if as_json:
+            _emit(_json(outcome.to_dict()))
+        if output_file == "-" or (output_file is None and not as_json):
+            _emit(outcome.csv(progress))
     _say(outcome.summary(model_file), quiet)
 
 
@@ -369,10 +372,12 @@ def compensate(
 
     spec = LogSpec(trajectory, {"desired": column}, time_column, rate,
                    nan.value if nan else "error", bool(resample))
-    outcome = run_compensate(CompensateRequest(model_file, spec, check, _file(output_file)))
-    _warn(outcome.warnings, quiet)
-    if outcome.output_path is None:
-        _emit(outcome.csv())
+    with StderrProgress("compensate", quiet) as progress:
+        outcome = run_compensate(CompensateRequest(model_file, spec, check, _file(output_file)),
+                                 progress)
+        _warn(outcome.warnings, quiet)
+        if outcome.output_path is None:
+            _emit(outcome.csv(progress))
     _say(outcome.summary(), quiet)
 
 

@@ -66,8 +66,17 @@ def same_file(first, second) -> bool:
         return False
 
 
+def _pieces(content):
+    """``content`` as bytes pieces: one str or bytes, or an iterable of them (a stream)."""
+    if isinstance(content, (str, bytes)):
+        content = (content,)
+    for piece in content:
+        yield piece.encode("utf-8") if isinstance(piece, str) else piece
+
+
 def write_atomic(path, content) -> None:
-    """Write ``content`` (str or bytes) to ``path`` atomically.
+    """Write ``content`` (str or bytes, or an iterable of them written as they come) to
+    ``path`` atomically.
 
     Raises
     ------
@@ -76,11 +85,11 @@ def write_atomic(path, content) -> None:
     """
     target = _resolved(path)
     folder = check_writable(path)
-    data = content.encode("utf-8") if isinstance(content, str) else content
     if _is_special(target):
         try:
             with open(target, "wb") as stream:
-                stream.write(data)
+                for piece in _pieces(content):
+                    stream.write(piece)
         except OSError as exc:
             raise DataError(f"{path}: cannot write ({exc.strerror})") from None
         return
@@ -90,7 +99,8 @@ def write_atomic(path, content) -> None:
         raise DataError(f"{path}: cannot write ({exc.strerror})") from None
     try:
         with os.fdopen(handle, "wb") as stream:
-            stream.write(data)
+            for piece in _pieces(content):
+                stream.write(piece)
             stream.flush()
             os.fsync(stream.fileno())
         if target.exists():

@@ -40,10 +40,11 @@ class CompensateOutcome:
     warnings: tuple
     output_path: Optional[str]
 
-    def csv(self) -> str:
-        from msmatool.formats.tables import csv_text
+    def csv(self, progress=None):
+        """The CSV text as chunks (:func:`~msmatool.formats.tables.csv_chunks`)."""
+        from msmatool.formats.tables import csv_chunks
 
-        return csv_text(self.columns)
+        return csv_chunks(self.columns, progress=progress)
 
     @property
     def max_round_trip_error(self) -> Optional[float]:
@@ -60,10 +61,11 @@ class CompensateOutcome:
         return message
 
 
-def run_compensate(request: CompensateRequest) -> CompensateOutcome:
+def run_compensate(request: CompensateRequest, progress=None) -> CompensateOutcome:
     """The inverse model's current for every desired sample (CSV ``time,desired,current``)."""
     from msmatool.formats.logs import extract_signals
 
+    report = progress or (lambda stage, done, total: None)
     check_output(request.output_path, request.model, request.trajectory.source)
     document = load_model(request.model)
     spec = request.trajectory
@@ -76,6 +78,7 @@ def run_compensate(request: CompensateRequest) -> CompensateOutcome:
                               nan=spec.nan, resample=spec.resample)
     check_units("output", signals.units["desired"], document.units["output"], signals.source)
     desired = signals.values["desired"]
+    report("compensate", 0, 1)
     current = document.model.inverse().compensate(desired)
     columns = {"time": signals.time, "desired": desired, "input": current}
     if request.round_trip:
@@ -87,5 +90,5 @@ def run_compensate(request: CompensateRequest) -> CompensateOutcome:
                         f"the identified range [{output_range[0]:g}, {output_range[1]:g}]: the "
                         "model extrapolates there")
     outcome = CompensateOutcome(document, columns, tuple(warnings), None)
-    written = write_output(request.output_path, outcome.csv())
+    written = write_output(request.output_path, outcome.csv(report))
     return CompensateOutcome(document, columns, tuple(warnings), written)

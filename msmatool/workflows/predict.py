@@ -53,10 +53,11 @@ class PredictOutcome:
                 "nrmse_without_mean_error_percent": evaluation.nrmse_without_mean_error_percent,
                 "glitches": self.glitches.to_dict()}
 
-    def csv(self) -> str:
-        from msmatool.formats.tables import csv_text
+    def csv(self, progress=None):
+        """The CSV text as chunks (:func:`~msmatool.formats.tables.csv_chunks`)."""
+        from msmatool.formats.tables import csv_chunks
 
-        return csv_text(self.columns)
+        return csv_chunks(self.columns, progress=progress)
 
     def summary(self, model_name: str) -> str:
         evaluation = self.evaluation
@@ -66,13 +67,15 @@ class PredictOutcome:
             [text.mean_error_row(evaluation, self.document.units["output"])])
 
 
-def run_predict(request: PredictRequest) -> PredictOutcome:
+def run_predict(request: PredictRequest, progress=None) -> PredictOutcome:
     """The model's prediction of the log and its metrics after the warm-up."""
     from msmatool.hysteresis.identify import find_glitches
     from msmatool.hysteresis.validation import validate_log
 
+    report = progress or (lambda stage, done, total: None)
     check_output(request.output_path, request.model, request.log.source)
     document, signals = read_model_log(request.model, request.log)
+    report("predict", 0, 1)
     measured = signals.values["output"]
     evaluation = validate_log(document.model, signals.time, signals.values["input"], measured,
                               signals.source, warmup_s=request.warmup_s)
@@ -92,6 +95,6 @@ def run_predict(request: PredictRequest) -> PredictOutcome:
                              columns=columns, warnings=tuple(warnings), output_path=None)
     if request.output_path is None:
         return outcome
-    write_output(request.output_path, outcome.csv())
+    write_output(request.output_path, outcome.csv(report))
     return PredictOutcome(document, signals.source, evaluation, glitches, columns, tuple(warnings),
                           request.output_path)
