@@ -778,3 +778,25 @@ def test_a_log_removed_before_its_hash_is_a_data_error(tmp_path):
         table.sha256
     assert str(error.value) == (f"{path}: could not be read again for its SHA-256 "
                                 "(No such file or directory)")
+
+
+def test_utf16_logs_are_read(tmp_path):
+    """A spreadsheet's "Unicode text" export: UTF-16 with its byte-order mark."""
+    text = "time [s],current [A],displacement [um]\n0,0,1\n0.1,0.5,2\n0.2,1.0,3\n"
+    for encoding in ("utf-16", "utf-16-be"):
+        path = tmp_path / f"{encoding}.csv"
+        path.write_bytes(("\ufeff" + text).encode(encoding) if encoding.endswith("be")
+                         else text.encode(encoding))
+        table = read_table(str(path))
+        assert table.names == ("time", "current", "displacement")
+        assert table.units == ("s", "A", "um")
+        np.testing.assert_allclose(table.columns[2], [1, 2, 3])
+
+
+def test_whitespace_headers_with_units_apart(tmp_path):
+    path = write(tmp_path, "log.txt", "# rig 2\n\ntime [s]   current [A]  displacement [mm]\n"
+                                      "0 0 1\n0.1 1 2\n0.2 2 3\n")
+    table = read_table(path)
+    assert table.names == ("time", "current", "displacement")
+    assert table.units == ("s", "A", "mm")
+    np.testing.assert_allclose(table.columns[1], [0, 1, 2])

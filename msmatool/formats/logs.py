@@ -149,6 +149,21 @@ def _split_name_unit(header: str):
     return header.strip(), None
 
 
+def _whitespace_names(fields):
+    """Column names of a whitespace-separated header whose units stand apart
+    (``time [s] current [A]``): each ``[unit]`` joins the name before it; None when no field
+    is a unit of its own."""
+    if not any(field.startswith("[") for field in fields[1:]):
+        return None
+    names = []
+    for field in fields:
+        if field.startswith("[") and names:
+            names[-1] = f"{names[-1]} {field}"
+        else:
+            names.append(field)
+    return names
+
+
 def _check_unique(names, label: str) -> None:
     """Refuse a header that names two columns alike: which is meant cannot be told."""
     seen = set()
@@ -200,13 +215,24 @@ def read_table(source: str, stdin: Optional[BinaryIO] = None) -> Table:
             return path.read_bytes()
     if not head.strip() and not content().strip():
         raise DataError(f"{label}: the file is empty")
+    hashed = data if source == "-" else path  # the bytes as given, whatever they decode to
+    if head[:2] in (b"\xff\xfe", b"\xfe\xff"):  # UTF-16 (a spreadsheet's "Unicode text")
+        try:
+            utf8 = content().decode("utf-16").encode("utf-8")
+        except UnicodeDecodeError as exc:
+            raise DataError(f"{label}: not a text table (broken UTF-16 at byte "
+                            f"{exc.start})") from None
+        head, path = utf8[:_SNIFF_BYTES], None
+
+        def content() -> bytes:
+            return utf8
     if suffix == ".mat" or head[:6] == b"MATLAB" or head[:8] == b"\x89HDF\r\n\x1a\n":
         table = _read_mat(content(), label)
     else:
         table = _read_text(head, content, label, path)
     # hashed after the parse (whose threads use every core), beside what the caller does next
     # (hashlib releases the GIL); the file is read again for it, from the page cache
-    return replace(table, digest=_HASHER.submit(_sha256, data if path is None else path))
+    return replace(table, digest=_HASHER.submit(_sha256, hashed))
 
 
 def _sha256(source) -> str:
@@ -301,7 +327,10 @@ def _read_text(head: bytes, content, label: str, path: Optional[Path]) -> Table:
     has_header = not all(is_number(field) for field in fields)
     header_line = first_number if has_header else None
     if has_header:
-        _check_unique([_split_name_unit(field)[0].lower() for field in fields], label)
+        names = fields
+        if delimiter == r"\s+":
+            names = _whitespace_names(fields) or fields
+        _check_unique([_split_name_unit(field)[0].lower() for field in names], label)
 
     def line_numbers(row: int) -> int:
         skip = 1 if has_header else 0
@@ -314,6 +343,9 @@ def _read_text(head: bytes, content, label: str, path: Optional[Path]) -> Table:
     try:
         # only the options this file needs: each one slows pandas' C parser down
         options = {"header": 0 if has_header else None}
+        merged = _whitespace_names(fields) if has_header and delimiter == r"\s+" else None
+        if merged is not None:  # "time [s] current [A]": the units are words of their own
+            options.update(header=None, skiprows=first_number, names=merged)
         if delimiter != ",":
             options["sep"] = delimiter
         if b"#" in head:
