@@ -800,3 +800,12 @@ def test_whitespace_headers_with_units_apart(tmp_path):
     assert table.names == ("time", "current", "displacement")
     assert table.units == ("s", "A", "mm")
     np.testing.assert_allclose(table.columns[1], [0, 1, 2])
+
+
+def test_a_complex_mat_variable_is_refused(tmp_path):
+    import scipy.io
+
+    path = tmp_path / "complex.mat"
+    scipy.io.savemat(path, {"current": np.arange(5) * (1 + 1j), "displacement": np.arange(5.0)})
+    with pytest.raises(DataError, match="the variable 'current' is complex"):
+        read_table(str(path))

@@ -350,3 +350,18 @@ def test_former_names_of_the_input_limits_still_read(tmp_path):
     assert settings.limits_given
     assert gain_overrides(["current_max_a=1"]) == {"input_max": 1.0}
     assert not control_settings(None).limits_given
+
+
+@pytest.mark.parametrize("scale, offset, message", [
+    (1e-300, 0.0, "values this small or large cannot be normalized"),
+    (1e-11, 1e6, "a range below the precision of its values"),
+])
+def test_logs_that_cannot_be_normalized_are_refused(tmp_path, scale, offset, message):
+    import pandas as pd
+
+    frame = pd.read_csv(OPENLOOP).iloc[:2000]
+    frame.iloc[:, 2] = offset + scale * frame.iloc[:, 2]
+    path = tmp_path / "scaled.csv"
+    frame.to_csv(path, index=False)
+    with pytest.raises(DataError, match=message):
+        run_identify(identify_request(str(path), SMALL))

@@ -260,6 +260,9 @@ def _read_mat(data: bytes, label: str) -> Table:
         array = np.asarray(value)
         if not np.issubdtype(array.dtype, np.number):
             continue
+        if np.iscomplexobj(array):  # refuse, don't guess: the real part, or the magnitude?
+            raise DataError(f"{label}: the variable '{key}' is complex; save its real part "
+                            "(or magnitude) as a real variable")
         if array.ndim == 1:
             names.append(key)
             columns.append(array.astype(np.float64))

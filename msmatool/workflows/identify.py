@@ -353,6 +353,10 @@ def _check_scale(signals) -> None:
             raise DataError(f"{signals.source}: the {role} spans {span:.3g} (largest "
                             f"|value| {peak:.3g}): values this small or large cannot be "
                             "normalized in double precision; rescale the log (e.g. to um)")
+        if 0 < span < 1e4 * np.finfo(np.float64).eps * peak:
+            raise DataError(f"{signals.source}: the {role} spans {span:.3g} around {peak:.6g}: "
+                            "a range below the precision of its values (subtract the offset "
+                            "before logging, or log more digits)")
 
 
 def _check_same_signals(first, second, units: dict) -> None:
