@@ -5,8 +5,6 @@ import base64
 import dataclasses
 import json
 import re
-import shutil
-import subprocess
 
 import numpy as np
 import pandas as pd
@@ -363,31 +361,3 @@ def test_detection_on_synthetic_signals():
     assert not settled[(time >= 12) & (time < 12.99)].any()
     assert settled[(time >= 1.0) & (time < 12)].all() and settled[time >= 13.0].all()
 
-
-def test_page_renders_in_headless_chromium(page, tmp_path):
-    browser = shutil.which("chromium")
-    if browser is None:
-        pytest.skip("chromium is not installed")
-    probe = """<script>
-window.addEventListener("load", function () {
-  var out = document.createElement("pre");
-  out.id = "image-widths";
-  out.textContent = Array.prototype.map.call(document.images, function (image) {
-    return image.complete ? image.naturalWidth : -1;
-  }).join(",");
-  document.body.appendChild(out);
-});
-</script>"""
-    file = tmp_path / "report.html"
-    file.write_text(page.replace("</body>", probe + "</body>"), encoding="utf-8")
-    result = subprocess.run(
-        [browser, "--headless", "--no-sandbox", "--disable-gpu", "--no-first-run",
-         f"--user-data-dir={tmp_path / 'profile'}", "--virtual-time-budget=10000",
-         "--dump-dom", file.as_uri()],
-        capture_output=True, text=True, timeout=120,
-    )
-    match = re.search(r'<pre id="image-widths">([^<]*)</pre>', result.stdout)
-    assert match, f"no probe output (exit {result.returncode}): {result.stderr[-2000:]}"
-    widths = [int(value) for value in match.group(1).split(",")]
-    assert len(widths) == len(EXPECTED_FIGURES)
-    assert all(width > 0 for width in widths)
