@@ -1,20 +1,36 @@
-"""Identify's wall time on a 1,000,000-sample log next to pandas alone reading the same file.
+"""Identify's speed as a user feels it (issue 14), every target printed as measured in one run.
 
-    python benchmarks/bench_identify.py [--samples 1000000] [--repeat 3]
+    python benchmarks/bench_identify.py [--samples 1000000] [--repeat 3] [--data DIR]
+                                        [--skip-search] [--skip-orders] [--orders-default]
+                                        [--skip-in-process]
 
-Target (issue 2): identify <= 3x the pandas read time. Three numbers are printed:
-- pandas.read_csv of the file (best of --repeat);
-- identify in-process: read + check the log, identify (QP + refinement), write the model file
-  (best of --repeat, after one warm-up run so numba's cache and cvxpy's imports are loaded),
-  then the two alternated (the median ratio of the pairs) and identify's stages;
-- both as fresh processes (best of --repeat): `python -c "import pandas; pandas.read_csv(f)"`
-  against `msmatool identify f -o model.json`, which adds the imports of numba, scipy and cvxpy
-  (cvxpy alone imports scipy.stats, about 1 s) and loading the cached numba kernels.
+Fresh processes (what a user runs; each command once untimed first, so that numba's cache and
+Python's bytecode cache are warm as after ``pip install``; the child processes may write
+bytecode even where PYTHONDONTWRITEBYTECODE is set), best of --repeat:
+
+1. ``msmatool identify LOG`` on the --samples log (1,000,000 samples, 37 MB CSV) against
+   ``python -c "import pandas; pandas.read_csv(LOG)"``: target <= 3x;
+2. ``msmatool identify`` on the 8,000-sample shared piezo log (Model_Vi_Do.dat, input column
+   0, output column 4, 200 Hz, input unit V, warm-up 1 s), beside ``python -c pass``: target
+   <= 1.0 s wall;
+3. ``msmatool --help``: target <= 0.3 s;
+4. the searches, one run each (--skip-search skips both, --skip-orders the first):
+   ``--thresholds optimize --orders auto`` on the piezo log with issue 6's bounds (N <= 8,
+   L <= 3, validated on Test_Vi_Do_Di.dat: 59 s before issue 14), target <= 15 s, with its
+   in-sample nrmse and the cross-run nrmse of the chosen model on Test_Vi_Do_Di.dat (``msmatool
+   predict``, warm-up 1 s; --orders-default adds the default bounds, 84 candidates validated on
+   the last 30 % of the log); ``--thresholds optimize`` (N = 5, L = 3) on the --samples log,
+   target <= 5 s.
+
+Then, unless --skip-in-process, the in-process figures of issue 2: read + identify + write
+against pandas alone in one warm process, alternated, and identify's stages.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
 import subprocess
 import sys
 import tempfile
@@ -22,6 +38,9 @@ import time
 from pathlib import Path
 
 import numpy as np
+
+DEFAULT_DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "piezo-aye-ang"
+PIEZO_COLUMNS = ["--input", "0", "--output", "4", "--rate", "200", "--warmup", "1"]
 
 
 def make_log(path: Path, samples: int) -> None:
@@ -47,12 +66,37 @@ def best_of(repeat, function):
     return min(times)
 
 
-def main():
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--samples", type=int, default=1_000_000)
-    parser.add_argument("--repeat", type=int, default=3)
-    args = parser.parse_args()
+def child_environment() -> dict:
+    """The environment of the fresh processes: bytecode may be cached, as after an install."""
+    environment = dict(os.environ)
+    environment.pop("PYTHONDONTWRITEBYTECODE", None)
+    return environment
 
+
+def fresh(arguments, repeat=1, warm=True, capture=False):
+    """Best wall time of ``python ARGUMENTS`` in new processes (after one untimed run when
+    ``warm``), and the last run's stdout when ``capture``."""
+    environment = child_environment()
+    command = [sys.executable, *arguments]
+    output = None
+
+    def run():
+        nonlocal output
+        done = subprocess.run(command, check=True, env=environment,
+                              stdout=subprocess.PIPE if capture else subprocess.DEVNULL,
+                              stderr=subprocess.DEVNULL if capture else None, text=True)
+        output = done.stdout
+
+    if warm:
+        run()
+    return best_of(repeat, run), output
+
+
+def verdict(value, target, unit="") -> str:
+    return f"(target <= {target:g}{unit}: {'met' if value <= target else 'NOT met'})"
+
+
+def in_process(log: Path, folder: Path, repeat: int) -> None:
     import pandas as pd
 
     from msmatool.formats.atomic import write_atomic
@@ -61,70 +105,127 @@ def main():
     from msmatool.formats.modelfile import ModelDocument, provenance
     from msmatool.hysteresis.identify import identify
 
-    with tempfile.TemporaryDirectory() as folder:
-        log = Path(folder) / "log.csv"
-        make_log(log, args.samples)
-        size_mb = log.stat().st_size / 1e6
-        settings = identification_settings(load_config(None)["identify"])
-        fit = {}
-        runs = []  # (total, stages) of every in-process run
+    settings = identification_settings(load_config(None)["identify"])
+    fit, runs = {}, []
 
-        def identify_in_process():
-            marks = [time.perf_counter()]
-            signals = extract_signals(read_table(str(log)),
-                                      {"input": "current", "output": "displacement"})
-            marks.append(time.perf_counter())
-            result = identify(signals.time, signals.values["input"], signals.values["output"],
-                              settings)
-            marks.append(time.perf_counter())
-            document = ModelDocument(result.model, {"input": "A", "output": "um"},
-                                     result.fit_dict(), provenance(signals.sha256, {}))
-            write_atomic(Path(folder) / "model.json", document.to_json())
-            marks.append(time.perf_counter())
-            fit.update(result.fit_dict())
-            runs.append((marks[-1] - marks[0], np.diff(marks)))
+    def identify_in_process():
+        marks = [time.perf_counter()]
+        signals = extract_signals(read_table(str(log)),
+                                  {"input": "current", "output": "displacement"})
+        marks.append(time.perf_counter())
+        result = identify(signals.time, signals.values["input"], signals.values["output"],
+                          settings)
+        marks.append(time.perf_counter())
+        document = ModelDocument(result.model, {"input": "A", "output": "um"},
+                                 result.fit_dict(), provenance(signals.sha256, {}))
+        write_atomic(folder / "model.json", document.to_json())
+        marks.append(time.perf_counter())
+        fit.update(result.fit_dict())
+        runs.append((marks[-1] - marks[0], np.diff(marks)))
 
-        identify_in_process()  # warm-up: numba cache, cvxpy problem compilation paths
-        runs.clear()
-        read_s = best_of(args.repeat, lambda: pd.read_csv(log))
-        identify_s = best_of(args.repeat, identify_in_process)
-        stages = min(runs, key=lambda run: run[0])[1]
-        # the same two, alternated, so that both see the same state of a noisy machine
-        paired = []
-        for _ in range(args.repeat):
-            pair = [best_of(1, lambda: pd.read_csv(log)), best_of(1, identify_in_process)]
-            paired.append(pair[1] / pair[0])
-
-        def fresh_process(arguments):
-            start = time.perf_counter()
-            subprocess.run([sys.executable, *arguments], check=True)
-            return time.perf_counter() - start
-
-        pandas_process_s = min(
-            fresh_process(["-c", f"import pandas; pandas.read_csv({str(log)!r})"])
-            for _ in range(args.repeat)
-        )
-        cli_s = min(
-            fresh_process(["-m", "msmatool", "identify", str(log), "-o",
-                           str(Path(folder) / "cli.json"), "--quiet"])
-            for _ in range(args.repeat)
-        )
-
-    print(f"log: {args.samples} samples, {size_mb:.1f} MB CSV")
-    print(f"pandas.read_csv alone           {read_s:7.3f} s")
-    print(f"identify (in-process)           {identify_s:7.3f} s   = {identify_s / read_s:5.2f} x read "
-          f"(target <= 3x)")
+    identify_in_process()  # warm-up: numba's cache, the first-call paths
+    runs.clear()
+    read_s = best_of(repeat, lambda: pd.read_csv(log))
+    identify_s = best_of(repeat, identify_in_process)
+    stages = min(runs, key=lambda run: run[0])[1]
+    paired = []
+    for _ in range(repeat):
+        pair = [best_of(1, lambda: pd.read_csv(log)), best_of(1, identify_in_process)]
+        paired.append(pair[1] / pair[0])
+    print("\nin one warm process (issue 2):")
+    print(f"  pandas.read_csv alone           {read_s:7.3f} s")
+    print(f"  identify (read, fit, write)     {identify_s:7.3f} s   = {identify_s / read_s:5.2f} x "
+          "read (target <= 3x)")
     print(f"  alternated with the read: median {np.median(paired):.2f} x, range "
           f"{min(paired):.2f}-{max(paired):.2f} x over {len(paired)} pairs")
     print("  stages of the best run: " + ", ".join(
         f"{name} {seconds:.3f} s"
         for name, seconds in zip(("read + check", "identify", "hash wait + write"), stages)))
-    print(f"pandas read (new process)       {pandas_process_s:7.3f} s")
-    print(f"msmatool identify (new process) {cli_s:7.3f} s   = {cli_s / pandas_process_s:5.2f} x "
-          "pandas' new process")
-    print(f"fit: nrmse {fit['nrmse_percent']:.3f} %, max error "
+    print(f"  fit: nrmse {fit['nrmse_percent']:.3f} %, max error "
           f"{fit['max_error_percent_of_range']:.3f} % of range, "
           f"{fit['refinement']['iterations']} refinement iterations")
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--samples", type=int, default=1_000_000)
+    parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument("--data", type=Path, default=DEFAULT_DATA,
+                        help="folder of Model_Vi_Do.dat and Test_Vi_Do_Di.dat")
+    parser.add_argument("--skip-search", action="store_true",
+                        help="skip both search timings (the slow part)")
+    parser.add_argument("--skip-orders", action="store_true",
+                        help="skip --thresholds optimize --orders auto on the piezo log")
+    parser.add_argument("--orders-default", action="store_true",
+                        help="also run --orders auto with the default bounds (84 candidates)")
+    parser.add_argument("--skip-in-process", action="store_true",
+                        help="skip the in-process comparison with pandas")
+    args = parser.parse_args()
+    piezo, piezo_test = args.data / "Model_Vi_Do.dat", args.data / "Test_Vi_Do_Di.dat"
+    have_piezo = piezo.is_file() and piezo_test.is_file()
+    msmatool = ["-m", "msmatool"]
+
+    with tempfile.TemporaryDirectory() as name:
+        folder = Path(name)
+        log = folder / "log.csv"
+        make_log(log, args.samples)
+        print(f"log: {args.samples} samples, {log.stat().st_size / 1e6:.1f} MB CSV; "
+              f"{os.cpu_count()} cores; fresh processes, best of {args.repeat} after a warm-up")
+
+        pandas_s, _ = fresh(["-c", f"import pandas; pandas.read_csv({str(log)!r})"],
+                            args.repeat)
+        cli_s, _ = fresh([*msmatool, "identify", str(log), "-o", str(folder / "m.json"),
+                          "--quiet"], args.repeat)
+        print(f"1. msmatool identify (1M log)   {cli_s:7.3f} s   = {cli_s / pandas_s:5.2f} x a "
+              f"fresh pandas read ({pandas_s:.3f} s) {verdict(cli_s / pandas_s, 3, 'x')}")
+
+        pass_s, _ = fresh(["-c", "pass"], args.repeat)
+        if have_piezo:
+            piezo_s, _ = fresh([*msmatool, "identify", str(piezo), *PIEZO_COLUMNS,
+                                "--input-unit", "V", "-o", str(folder / "p.json"), "--quiet"],
+                               args.repeat)
+            print(f"2. msmatool identify (piezo)    {piezo_s:7.3f} s   beside python -c pass "
+                  f"{pass_s:.3f} s ({piezo_s / pass_s:.0f}x) {verdict(piezo_s, 1.0, ' s')}")
+        else:
+            print(f"2. (skipped: {piezo} not found)")
+        help_s, _ = fresh([*msmatool, "--help"], args.repeat)
+        print(f"3. msmatool --help              {help_s:7.3f} s   {verdict(help_s, 0.3, ' s')}")
+
+        if not args.skip_search:
+            if have_piezo and not args.skip_orders:
+                # the configuration of issue 6 (benchmarks/bench_thresholds.py): N = 1..8,
+                # L = 0..3, validated on the test log; --orders-default adds the default bounds
+                # (N = 1..12, L = 0..6, validated on the last 30 % of the log)
+                runs = [("N <= 8, L <= 3, --validate Test_Vi_Do_Di.dat",
+                         ["--validate", str(piezo_test), "--max-play-order", "8",
+                          "--max-deadzone-order", "3"])]
+                if args.orders_default:
+                    runs.append(("default bounds N <= 12, L <= 6, last 30 %", []))
+                for label, extra in runs:
+                    model = folder / "auto.json"
+                    orders_s, output = fresh(
+                        [*msmatool, "identify", str(piezo), *PIEZO_COLUMNS, "--input-unit", "V",
+                         "--thresholds", "optimize", "--orders", "auto", *extra, "-o",
+                         str(model), "--json", "--quiet"], warm=False, capture=True)
+                    fit = json.loads(output)["fit"]
+                    chosen = fit["orders"]["chosen"]
+                    _, predicted = fresh([*msmatool, "predict", str(model), str(piezo_test),
+                                          *PIEZO_COLUMNS, "--json"], warm=False, capture=True)
+                    cross = json.loads(predicted)["metrics"]["nrmse_percent"]
+                    print(f"4. --thresholds optimize --orders auto (piezo; {label}) "
+                          f"{orders_s:6.1f} s {verdict(orders_s, 15, ' s')}: N = "
+                          f"{chosen['play_order']}, L = {chosen['deadzone_order']} of "
+                          f"{len(fit['orders']['candidates'])} candidates, in-sample nrmse "
+                          f"{fit['nrmse_percent']:.3f} %, validation "
+                          f"{fit['validation']['nrmse_percent']:.3f} %, cross-run on "
+                          f"Test_Vi_Do_Di.dat (msmatool predict) {cross:.3f} %")
+            optimize_s, _ = fresh([*msmatool, "identify", str(log), "--thresholds", "optimize",
+                                   "-o", str(folder / "o.json"), "--quiet"], warm=False)
+            print(f"5. --thresholds optimize N = 5, L = 3 (1M log)  {optimize_s:6.1f} s "
+                  f"{verdict(optimize_s, 5, ' s')}")
+
+        if not args.skip_in_process:
+            in_process(log, folder, args.repeat)
 
 
 if __name__ == "__main__":

@@ -47,6 +47,7 @@ def _choices(name: str, *values: str):
 
 
 ThresholdChoice = _choices("ThresholdChoice", "uniform", "quantile", "optimize")
+QpModeler = _choices("QpModeler", "clarabel", "cvxpy")
 LossChoice = _choices("LossChoice", "l2", "huber")
 NanChoice = _choices("NanChoice", "error", "drop", "interpolate")
 ReportFormat = _choices("ReportFormat", "html", "md", "json")
@@ -260,6 +261,10 @@ def identify(
     seed: Annotated[Optional[int], _option(
         "--seed", min=0, help="Seed of the refinement's extra starts and of the threshold "
         "search. \\[default: 0]", panel=_MODEL_PANEL)] = None,
+    qp_modeler: Annotated[Optional[QpModeler], _option(
+        "--qp-modeler", help="Pose the QP for Clarabel directly, or through cvxpy (the readable "
+        "statement of the problem; imports cvxpy). \\[default: clarabel]",
+        panel=_MODEL_PANEL)] = None,
     orders: Annotated[Optional[str], _option(
         "--orders", help="auto: choose N and L by the validation error ([orders] bounds of "
         "the configuration); without --validate or --split, validates on the last 30 %.",
@@ -300,6 +305,7 @@ def identify(
         refine=False if no_refine else None,
         threshold_method=thresholds.value if thresholds is not None else None,
         loss=loss.value if loss is not None else None, seed=seed,
+        qp_modeler=qp_modeler.value if qp_modeler is not None else None,
         orders_auto=orders is not None, max_play_order=max_play_order,
         max_deadzone_order=max_deadzone_order, validate=validate, split=split,
         log=_log_options(input_column, output_column, time_column, rate, nan, resample,

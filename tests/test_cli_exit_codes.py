@@ -39,6 +39,7 @@ USAGE = [
     (["identify", OPENLOOP, "--play-thresholds", "0,a"], "--play-thresholds", "is not a number"),
     (["identify", OPENLOOP, "--seed", "-1"], "--seed", ""),
     (["identify", OPENLOOP, "--thresholds", "bogus"], "--thresholds", ""),
+    (["identify", OPENLOOP, "--qp-modeler", "gurobi"], "--qp-modeler", ""),
     (["identify", OPENLOOP, "--orders", "5"], "--orders", "must be auto"),
     (["predict", "{model}", OPENLOOP, "--warmup", "-2"], "--warmup", "finite number >= 0"),
     (["predict", "{model}", OPENLOOP, "--rate", "-5"], "--rate", "sampling rate"),

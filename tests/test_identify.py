@@ -250,3 +250,34 @@ def test_unreached_deadzone_segments_copy_their_neighbour():
 def test_settings_of_the_wrong_type_are_refused(kwargs, message):
     with pytest.raises(ConfigError, match=message):
         IdentificationSettings(**kwargs)
+
+
+def test_kernels_compile_where_numba_finds_no_writable_cache_folder(tmp_path):
+    """A read-only install run by an account without a writable home: numba refuses
+    cache=True at import; the kernels then cache in a per-user temporary folder instead."""
+    import subprocess
+    import sys
+
+    script = (
+        "import numba.core.caching as caching\n"
+        "def refuse(self):\n"
+        "    raise PermissionError('read-only')\n"
+        "caching.InTreeCacheLocator.ensure_cache_path = refuse\n"
+        "caching.UserWideCacheLocator.ensure_cache_path = refuse\n"
+        "import numba, numpy as np\n"
+        "from msmatool.hysteresis._jit import kernel\n"
+        "@kernel(nogil=True)\n"
+        "def twice(x):\n"
+        "    return 2.0 * x\n"
+        "assert twice(np.float64(1.5)) == 3.0\n"
+        "assert numba.config.CACHE_DIR.endswith(str(__import__('os').getuid()))\n"
+        "from msmatool.hysteresis.operators import play_bank\n"
+        "print(play_bank(np.linspace(0, 1, 5), np.array([0.0, 0.25]))[0][-1])\n"
+    )
+    environment = {key: value for key, value in __import__("os").environ.items()
+                   if key != "NUMBA_CACHE_DIR"}
+    environment["TMPDIR"] = str(tmp_path)
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                          env=environment)
+    assert done.returncode == 0, done.stderr
+    assert any(tmp_path.glob("msmatool-numba-cache-*/**/*.nbi"))

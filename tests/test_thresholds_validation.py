@@ -787,3 +787,92 @@ def test_best_settings_on_the_piezo_log_reach_the_preisach_figure_in_seconds(pie
     assert settings.parameter_count == 34
     assert result.fit.nrmse_percent <= 0.42
     assert result.model.is_invertible()
+
+
+# --------------------------------------------------------------------------- 9. speed paths
+# (issue 14: the plays on the turning points and the kept rows only, the regressors in one
+# compiled pass, BVLS without scipy.optimize) give the same numbers to the bit
+
+def speed_test_signal(kind, n, rng):
+    t = np.arange(n)
+    if kind == "smooth":
+        return np.sin(t / rng.uniform(5, 100)) * rng.uniform(0.5, 1.0)
+    if kind == "noise":
+        return rng.normal(size=n)
+    if kind == "plateaus":
+        return np.round(np.sin(t / 30.0) * 8) / 8
+    return np.repeat(rng.normal(size=n // 7 + 1), 7)[:n]  # steps
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 2**31 - 1), st.sampled_from(["smooth", "noise", "plateaus", "steps"]),
+       st.integers(1, 2500), st.integers(1, 40), st.integers(1, 6))
+def test_sampled_signal_gives_the_plays_and_sensitivities_of_the_whole_signal(
+        seed, kind, n, stride, plays):
+    from msmatool.hysteresis.operators import (
+        SampledSignal, play_bank_rows, play_bank_sampled, play_bank_sensitivity_sampled)
+
+    rng = np.random.default_rng(seed)
+    signal = speed_test_signal(kind, n, rng)
+    thresholds = np.sort(rng.uniform(0.0, 1.0, plays))
+    thresholds[0] = 0.0
+    rows = slice(int(rng.integers(0, n)), None, stride)
+    sampled = SampledSignal(signal, rows)
+    assert sampled.samples == n and sampled.rows == len(range(n)[rows])
+    assert sampled.signal.size <= n
+    np.testing.assert_array_equal(play_bank_sampled(sampled, thresholds),
+                                  play_bank_rows(signal, thresholds, rows))
+    outputs, derivatives = play_bank_sensitivity(signal, thresholds, rows)
+    sampled_outputs, sampled_derivatives = play_bank_sensitivity_sampled(sampled, thresholds)
+    np.testing.assert_array_equal(sampled_outputs, outputs)
+    np.testing.assert_array_equal(sampled_derivatives, derivatives)
+
+
+def test_sampled_signal_keeps_only_turning_points_and_rows_of_a_smooth_signal():
+    from msmatool.hysteresis.operators import SampledSignal
+
+    t = np.arange(100_000)
+    signal = np.sin(2 * np.pi * t / 10_000)  # ten periods: twenty turning points
+    sampled = SampledSignal(signal, slice(500, None, 100))
+    assert sampled.signal.size <= 995 + 20 + 2
+    np.testing.assert_array_equal(sampled.signal[sampled.positions], signal[500::100])
+
+
+def test_qp_regressors_equal_the_numpy_construction():
+    from msmatool.hysteresis.operators import deadzone_features, qp_regressors
+
+    rng = np.random.default_rng(5)
+    for L in range(4):
+        plays = rng.normal(size=(300, 4))
+        target = rng.normal(size=300)
+        breaks = np.sort(rng.uniform(0.05, 1.0, L))
+        thresholds = np.concatenate([-breaks[::-1], [0.0], breaks])
+        target[:L] = 0.3 + thresholds[L + 1:]  # some samples exactly on a breakpoint
+        expected = np.hstack([plays, -deadzone_features(target - 0.3, thresholds),
+                              -np.ones((300, 1))])
+        np.testing.assert_array_equal(qp_regressors(plays, target, 0.3, thresholds), expected)
+
+
+@pytest.mark.parametrize("method", ["uniform", "optimize"])
+def test_select_orders_gives_the_same_table_on_any_number_of_workers(method):
+    """The candidates run side by side (forked processes, or threads) and are ranked in
+    candidate order: one worker or three, the same numbers to the bit."""
+    t, current, displacement, cut = small_mpim_log()
+    base = IdentificationSettings(input_offset=0.0, warmup_s=0.5, refine_starts=1,
+                                  max_iterations=50, threshold_method=method,
+                                  threshold_evaluations=30)
+
+    def run(workers):
+        return select_orders(
+            (t[:cut], current[:cut], displacement[:cut]),
+            lambda model: validate_split(model, t, current, displacement, cut, "log", 0.7),
+            base, range(1, 4), range(2), penalty=0.01, workers=workers)
+
+    serial, parallel = run(1), run(3)
+    assert serial.to_dict() == parallel.to_dict()
+    assert serial.chosen == parallel.chosen
+    np.testing.assert_array_equal(serial.result.model.play.weights,
+                                  parallel.result.model.play.weights)
+    np.testing.assert_array_equal(serial.validation.predicted, parallel.validation.predicted)
+    with pytest.raises(ConfigError, match="workers"):
+        run(0)

@@ -9,7 +9,8 @@ Three stages, and a fourth when the thresholds are optimized:
    thresholds whose every candidate gets its weights from the QP of stage 2 (variable
    projection);
 2. Kuhnen's linear-in-the-parameters error e_k = p^T H[i]_k - w'^T S'(x_k - sigma) - c solved as
-   a convex QP (cvxpy + Clarabel) on its Gram matrix, with w'_0 = 1 and the invertibility
+   a convex QP (Clarabel, posed directly; cvxpy states the same problem readably and can be
+   chosen with ``qp_modeler``) on its Gram matrix, with w'_0 = 1 and the invertibility
    constraints P_i >= eps, W'±_i >= eps as linear inequalities; sigma is re-centred from c and the
    QP repeated a few times;
 3. an output-error refinement: minimize sum_k (x_k - Gamma[i]_k - sigma)^2 over the play slopes
@@ -36,13 +37,16 @@ from dataclasses import asdict, dataclass, field, replace
 from typing import Callable, Optional
 
 import numpy as np
-from numba import njit
+from msmatool.hysteresis._jit import kernel
 
 from msmatool.errors import ConfigError, DataError, SolverError, TooFewSamplesError
+from msmatool.hysteresis.blas import search_workers, single_blas_thread
 from msmatool.hysteresis.evaluate import resolve_warmup
 from msmatool.hysteresis.metrics import FitMetrics, fit_metrics, residuals_beyond
 from msmatool.hysteresis.mpim import MPIM, PrandtlIshlinskii, Superposition
-from msmatool.hysteresis.operators import deadzone_features, forgetting_sample, play_bank_rows
+from msmatool.hysteresis.operators import (
+    SampledSignal, forgetting_sample, play_bank_sampled, qp_regressors,
+)
 from msmatool.hysteresis.output_error import (
     JointLayout, Loss, SlopeLayout, bounded_levenberg_marquardt, gram_factor, huber_loss,
     joint_objective, robust_scale, slope_objective,
@@ -54,6 +58,10 @@ from msmatool.hysteresis.thresholds import (
 
 #: progress(stage, completed, total): called by long computations; the CLI draws it on stderr.
 ProgressCallback = Callable[[str, int, int], None]
+
+#: how the identification QP reaches Clarabel: posed directly (P, q, A, b and the cones), or
+#: through cvxpy, the readable statement of the same problem (imports cvxpy, about 1 s)
+QP_MODELERS = ("clarabel", "cvxpy")
 
 _QP_RECENTRING_PASSES = 2
 _MULTISTART_MAX_ROWS = 5_000
@@ -118,6 +126,10 @@ class IdentificationSettings:
         on all of them. The QP and the starts use at most 5,000 of those.
     seed : int
         Seed of the random perturbations that make the extra starts.
+    qp_modeler : {"clarabel", "cvxpy"}
+        How the identification QP is handed to Clarabel: posed directly in its standard form
+        (the default, fast to import and to solve), or stated in cvxpy (the readable form of
+        the same problem; the same weights to round-off, at the cost of importing cvxpy).
     """
 
     play_order: int = 5
@@ -135,6 +147,7 @@ class IdentificationSettings:
     threshold_method: str = "uniform"
     threshold_evaluations: int = 300
     loss: str = "l2"
+    qp_modeler: str = "clarabel"
 
     def __post_init__(self):
         for name, order in (("play_thresholds", "play_order"),
@@ -178,6 +191,9 @@ class IdentificationSettings:
                 f"{self.threshold_method!r}")
         if self.loss not in ("l2", "huber"):
             raise ConfigError(f"loss must be l2 or huber, got {self.loss!r}")
+        if self.qp_modeler not in QP_MODELERS:
+            raise ConfigError(
+                f"qp_modeler must be one of {', '.join(QP_MODELERS)}, got {self.qp_modeler!r}")
         if self.play_thresholds is not None:
             r = numbers("play_thresholds", self.play_thresholds)
             if r.size == 0 or r[0] != 0.0 or np.any(np.diff(r) <= 0) or not np.all(np.isfinite(r)):
@@ -404,14 +420,122 @@ class IdentificationResult:
         return out
 
 
-@functools.lru_cache(maxsize=16)
-def _linear_in_parameters_qp(play_order, deadzone_order, epsilon):
-    """The QP for these orders, built once per process (its data enter only as a parameter)."""
-    return _LinearInParametersQP(play_order, deadzone_order, epsilon)
+@functools.lru_cache(maxsize=32)
+def _linear_in_parameters_qp(play_order, deadzone_order, epsilon, modeler="clarabel"):
+    """The QP for these orders, built once per process (its data enter only through the Gram
+    matrix of each solve)."""
+    if modeler == "cvxpy":
+        return _LinearInParametersQP(play_order, deadzone_order, epsilon)
+    return _ClarabelQP(play_order, deadzone_order, epsilon)
+
+
+def _slope_rows(play_order, deadzone_order):
+    """The rows S of the invertibility constraints eps <= S theta <= 1/eps on
+    theta = (p, w', q): the partial sums P_i = p_0 + ... + p_i, then the slopes of the inverse
+    dead zones outwards from d'_0, W'+_i = w'_0 + ... + w'_i and W'-_i = w'_0 + ... + w'_-i
+    (i = 0..L; the rows i = 0 are w'_0, fixed at 1, as in the cvxpy statement)."""
+    n_play, L = play_order + 1, deadzone_order
+    size = n_play + 2 * L + 2
+    rows = [np.concatenate([np.ones(i + 1), np.zeros(size - i - 1)]) for i in range(n_play)]
+    if L > 0:
+        for i in range(L + 1):
+            row = np.zeros(size)
+            row[n_play + L : n_play + L + i + 1] = 1.0  # w'_0 .. w'_i
+            rows.append(row)
+        for i in range(L + 1):
+            row = np.zeros(size)
+            row[n_play + L - i : n_play + L + 1] = 1.0  # w'_-i .. w'_0
+            rows.append(row)
+    return np.array(rows)
+
+
+#: Clarabel's statuses, as cvxpy names them (the names the fit block and the errors use)
+_CLARABEL_STATUS = {
+    "Solved": "optimal", "AlmostSolved": "optimal_inaccurate",
+    "PrimalInfeasible": "infeasible", "AlmostPrimalInfeasible": "infeasible_inaccurate",
+    "DualInfeasible": "unbounded", "AlmostDualInfeasible": "unbounded_inaccurate",
+    "MaxIterations": "user_limit", "MaxTime": "user_limit",
+}
+
+
+class _ClarabelQP:
+    """(4.7) posed for Clarabel directly, in its standard form
+
+        minimize 1/2 theta^T P theta + c^T theta   subject to   A theta + s = b,  s in K,
+
+    with theta = (p, w', q), P = 2G (the objective theta^T G theta; the cvxpy statement writes
+    it as ||R theta||^2 with R^T R = G, an eigendecomposition that Clarabel does not need and
+    that costs more than the solve on the larger orders, where OpenBLAS threads it), c = 0; K
+    is the zero cone of w'_0 = 1, then the nonnegative cone of eps <= S theta <= 1/eps (S from
+    :func:`_slope_rows`), as -S theta + s = -eps and S theta + s = 1/eps. A, b and the cones
+    are built once; every solve is a new solver object, so callers on different threads need
+    no lock (Clarabel releases the GIL while it solves).
+    """
+
+    def __init__(self, play_order, deadzone_order, epsilon):
+        import clarabel
+        from scipy import sparse
+
+        self._clarabel, self._sparse = clarabel, sparse
+        n_play, L = play_order + 1, deadzone_order
+        size = n_play + 2 * L + 2
+        self.n_play, self.order, self.size = n_play, L, size
+        slopes = _slope_rows(play_order, deadzone_order)
+        normalization = np.zeros((1, size))
+        normalization[0, n_play + L] = 1.0
+        self._A = sparse.csc_matrix(np.vstack([normalization, -slopes, slopes]))
+        self._b = np.concatenate([[1.0], np.full(len(slopes), -epsilon),
+                                  np.full(len(slopes), 1.0 / epsilon)])
+        self._cones = [clarabel.ZeroConeT(1), clarabel.NonnegativeConeT(2 * len(slopes))]
+        self._c = np.zeros(size)
+        # P's pattern: the whole upper triangle, column by column (CSC); every thread fills
+        # its own copy's values (Clarabel copies P when a solver is made)
+        rows, columns = np.triu_indices(size)
+        order = np.lexsort((rows, columns))
+        self._upper = (rows[order], columns[order])
+        self._indptr = np.concatenate([[0], np.cumsum(np.arange(1, size + 1))])
+        self._local = threading.local()
+
+    def _hessian(self, gram):
+        """P = G + G^T (= 2G) as a CSC matrix of this thread."""
+        P = getattr(self._local, "hessian", None)
+        if P is None:
+            P = self._local.hessian = self._sparse.csc_matrix(
+                (np.zeros(self._upper[0].size), self._upper[0], self._indptr),
+                shape=(self.size, self.size))
+        gram = np.asarray(gram, dtype=np.float64)
+        P.data[:] = (gram + gram.T)[self._upper]
+        return P
+
+    def solve(self, gram):
+        clarabel = self._clarabel
+        P = self._hessian(gram)
+        settings = clarabel.DefaultSettings()
+        settings.verbose = False
+        try:
+            solution = clarabel.DefaultSolver(P, self._c, self._A, self._b, self._cones,
+                                              settings).solve()
+        except Exception as exc:  # noqa: BLE001 - Clarabel raises plain exceptions on bad data
+            raise SolverError(f"the identification QP failed in Clarabel: {exc}") from None
+        name = str(solution.status)
+        status = _CLARABEL_STATUS.get(name)
+        value = None if solution.x is None else np.array(solution.x, dtype=np.float64)
+        if status not in ("optimal", "optimal_inaccurate") or value is None or \
+                value.shape != (self.size,) or not np.all(np.isfinite(value)):
+            if status is None:  # NumericalError, InsufficientProgress, Unsolved, ...
+                raise SolverError(f"the identification QP failed in Clarabel: status {name}")
+            raise SolverError(
+                f"the identification QP was not solved (Clarabel status: {status})")
+        play_weights = value[: self.n_play]
+        inverse_weights = value[self.n_play : self.n_play + 2 * self.order + 1].copy()
+        inverse_weights[self.order] = 1.0
+        return play_weights, inverse_weights, float(value[-1]), status
 
 
 class _LinearInParametersQP:
-    """Kuhnen's error model as a cvxpy problem built once and re-solved with new Gram factors."""
+    """Kuhnen's error model as a cvxpy problem built once and re-solved with new Gram factors:
+    the readable statement of (4.7), ``qp_modeler = "cvxpy"`` (:class:`_ClarabelQP` poses the
+    same problem for Clarabel directly)."""
 
     def __init__(self, play_order, deadzone_order, epsilon):
         import cvxpy as cp
@@ -465,7 +589,7 @@ class _LinearInParametersQP:
         return play_weights, inverse_weights, float(theta[-1]), status
 
 
-@njit(cache=True, nogil=True)
+@kernel(nogil=True)
 def _scan_log(time, current, displacement):
     """One pass over a log: the first non-finite sample of each signal (-1 if none), the
     first sample whose time does not increase (-1 if none), and the current's min and max."""
@@ -517,13 +641,14 @@ def identify(
         The QP failed or was infeasible.
     """
     report = progress or (lambda stage, done, total: None)
-    problem = _Problem(time, current, displacement, settings, report)
-    search = None
-    if settings.threshold_method == "optimize":
-        fitted, search = _search_and_refine(problem)
-    else:
-        fitted = problem.fit_at(*problem.starts[0], report)
-    return problem.result(fitted, search)
+    with single_blas_thread():  # small matrices: BLAS threads cost more than they give
+        problem = _Problem(time, current, displacement, settings, report)
+        search = None
+        if settings.threshold_method == "optimize":
+            fitted, search = _search_and_refine(problem)
+        else:
+            fitted = problem.fit_at(*problem.starts[0], report)
+        return problem.result(fitted, search)
 
 
 class _Problem:
@@ -612,8 +737,12 @@ class _Problem:
         self.fine_rows = slice(warmup, n, self.fit_stride)
         self.fine_target = np.ascontiguousarray(normalized_output[self.fine_rows])
         self.coarse_stride = max(1, int(np.ceil(self.fine_target.size / _MULTISTART_MAX_ROWS)))
-        self.coarse_target = np.ascontiguousarray(
-            normalized_output[slice(warmup, n, self.fit_stride * self.coarse_stride)])
+        coarse_rows = slice(warmup, n, self.fit_stride * self.coarse_stride)
+        self.coarse_target = np.ascontiguousarray(normalized_output[coarse_rows])
+        # the input reduced to what the plays need to give their outputs at the fine (or the
+        # coarse) rows: those rows and the turning points; the same outputs to the bit
+        self.fine_input = SampledSignal(self.normalized_input, self.fine_rows)
+        self.coarse_input = SampledSignal(self.normalized_input, coarse_rows)
         # on the fit subsample: the sign of a correlation needs no million samples
         sampled_input = centred[self.fine_rows]
         if np.ptp(sampled_input) > 0:
@@ -625,7 +754,7 @@ class _Problem:
                     "column"
                 )
         self.qp = _linear_in_parameters_qp(settings.play_order, settings.deadzone_order,
-                                           settings.epsilon)
+                                           settings.epsilon, settings.qp_modeler)
         # one pass is enough when the refinement fits sigma again
         self.qp_passes = 1 if settings.refine else _QP_RECENTRING_PASSES
 
@@ -666,20 +795,25 @@ class _Problem:
         sample = forgetting_sample(self.normalized_input, play_thresholds)
         return sample is not None and sample <= self.warmup
 
-    def weights_by_qp(self, play_thresholds, deadzone_thresholds, passes, stage_report=None):
+    def weights_by_qp(self, play_thresholds, deadzone_thresholds, passes, stage_report=None,
+                      fine=True):
         """Stage 2 at these thresholds: the linear-in-the-parameters QP, sigma re-centred from
         its constant term. Returns (layout, theta, status, plays on the fine rows, plays on
-        the coarse rows)."""
+        the coarse rows); with ``fine=False`` (the threshold search) only the coarse rows' plays
+        are computed, and None stands for the fine ones."""
         settings, target = self.settings, self.coarse_target
         report = stage_report or (lambda stage, done, total: None)
-        plays = play_bank_rows(self.normalized_input, play_thresholds, self.fine_rows)
-        coarse_plays = np.ascontiguousarray(plays[::self.coarse_stride])
-        ones = np.ones((target.size, 1))
+        if fine:
+            plays = play_bank_sampled(self.fine_input, play_thresholds)
+            coarse_plays = np.ascontiguousarray(plays[::self.coarse_stride])
+        else:
+            plays = None
+            coarse_plays = play_bank_sampled(self.coarse_input, play_thresholds)
+        regressors = np.empty((target.size, coarse_plays.shape[1] + deadzone_thresholds.size + 1))
         sigma = 0.0
         for recentring in range(passes):
             report("QP", recentring, passes)
-            features = deadzone_features(target - sigma, deadzone_thresholds)
-            regressors = np.hstack([coarse_plays, -features, -ones])
+            qp_regressors(coarse_plays, target, sigma, deadzone_thresholds, out=regressors)
             gram = regressors.T @ regressors / target.size
             play_weights, inverse_weights, constant, status = self.qp.solve(gram)
             sigma -= constant
@@ -696,7 +830,7 @@ class _Problem:
             return np.inf
         try:
             layout, theta, status, _, coarse_plays = self.weights_by_qp(
-                play_thresholds, deadzone_thresholds, _QP_RECENTRING_PASSES)
+                play_thresholds, deadzone_thresholds, _QP_RECENTRING_PASSES, fine=False)
         except SolverError:
             return np.inf  # this candidate is rejected; the search goes on
         if status != "optimal":
@@ -732,7 +866,8 @@ class _Problem:
             if self.method == "optimize":
                 stage_report("joint refinement", 0, 1)
                 joint = JointLayout(settings.play_order, settings.deadzone_order,
-                                    self.normalized_input, self.fine_rows)
+                                    self.normalized_input, self.fine_rows,
+                                    sampled=self.fine_input)
                 joint_lower, joint_upper = joint.bounds(settings.epsilon, MINIMUM_GAP)
                 start = np.clip(joint.pack(theta, play_thresholds, deadzone_thresholds),
                                 joint_lower, joint_upper)
@@ -749,8 +884,8 @@ class _Problem:
                     theta, play_thresholds, deadzone_thresholds = joint.unpack(joint_theta)
                     slopes = SlopeLayout(settings.play_order, settings.deadzone_order,
                                          deadzone_thresholds)
-                    fine = (play_bank_rows(self.normalized_input, play_thresholds,
-                                           self.fine_rows), self.fine_target)
+                    fine = (play_bank_sampled(self.fine_input, play_thresholds),
+                            self.fine_target)
                 stage_report("joint refinement", 1, 1)
         return _Fitted(slopes=slopes, theta=theta, play_thresholds=play_thresholds,
                        deadzone_thresholds=deadzone_thresholds, fine=fine, status=status,
@@ -844,14 +979,20 @@ def _search_and_refine(problem: _Problem):
     if not np.isfinite(outcome.start_cost):
         raise SolverError("the identification QP failed at the start thresholds")
     # the search ranks by the QP's error; every run's best is refined (the refinement can
-    # reorder them) and the best refined one is kept
+    # reorder them) and the best refined one is kept. The refinements are independent: they
+    # run side by side on the cores and are collected in the runs' order
     refined = []
     total = len(outcome.candidates)
-    for index, (play_start, deadzone_start, _) in enumerate(outcome.candidates):
-        report("refining the best thresholds", index, total)
-        refined.append(problem.fit_at(play_start, deadzone_start,
-                                      lambda stage, done, total: None))
-    report("refining the best thresholds", total, total)
+    report("refining the best thresholds", 0, total)
+
+    def refine(candidate):
+        play_start, deadzone_start, _ = candidate
+        return problem.fit_at(play_start, deadzone_start, lambda stage, done, total: None)
+
+    with ThreadPoolExecutor(max_workers=search_workers(total)) as pool:
+        for index, fitted in enumerate(pool.map(refine, outcome.candidates), start=1):
+            refined.append(fitted)
+            report("refining the best thresholds", index, total)
     # compared under one loss (each Huber threshold was re-estimated on its own residuals)
     common = refined[0].loss
     fitted = min(refined, key=lambda candidate: slope_objective(

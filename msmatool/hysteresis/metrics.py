@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 
 import numpy as np
-from numba import njit
+from msmatool.hysteresis._jit import kernel
 
 
 @dataclass(frozen=True)
@@ -39,7 +39,7 @@ class FitMetrics:
         return asdict(self)
 
 
-@njit(cache=True, nogil=True)
+@kernel(nogil=True)
 def _summary_kernel(measured, predicted):
     """max|e|, sum e^2, min x, max x, max|x| in one pass, then sum (x - mean x)^2 (a second
     pass: no cancellation however large the offset)."""
@@ -68,7 +68,7 @@ def _summary_kernel(measured, predicted):
     return max_error, error_squares, low, high, peak, spread_squares
 
 
-@njit(cache=True, nogil=True)
+@kernel(nogil=True)
 def _beyond_kernel(measured, predicted, start, centre, threshold, listed):
     count = 0
     for k in range(start, measured.shape[0]):

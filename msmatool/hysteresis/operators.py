@@ -10,12 +10,12 @@ plain-numpy reference (``*_reference``) that the tests compare it against.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from msmatool.hysteresis._jit import kernel
 
 
 # scalar helpers, compiled, shared by the kernels here and by the controller's step
 
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def play_update(state, x, threshold):
     """One play update: max(x - r, min(x + r, y))."""
     if state < x - threshold:
@@ -25,7 +25,7 @@ def play_update(state, x, threshold):
     return state
 
 
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def superposition_at(v, thresholds, weights):
     """sum_l w_l S_{d_l}(v) for one value v."""
     acc = 0.0
@@ -42,7 +42,7 @@ def superposition_at(v, thresholds, weights):
     return acc
 
 
-@njit(cache=True, nogil=True)
+@kernel(nogil=True)
 def _play_bank_kernel(signal, thresholds, initial_state, start, stride, out):
     """Run the plays over every sample; keep their outputs at samples start, start + stride,
     ... (row by row in ``out``); return the final state."""
@@ -146,7 +146,7 @@ def play_bank_reference(signal, thresholds, initial_state=None):
     return out, state
 
 
-@njit(cache=True, nogil=True)
+@kernel(nogil=True)
 def _play_sensitivity_kernel(signal, thresholds, start, stride, out, derivative):
     n_plays = thresholds.shape[0]
     state = np.zeros(n_plays)
@@ -197,7 +197,139 @@ def play_bank_sensitivity(signal, thresholds, rows: slice = None):
     return out, derivative
 
 
-@njit(cache=True)
+@kernel(nogil=True)
+def _knots_kernel(signal, start, stride, keep):
+    """Mark the samples a play bank must still see to give its outputs at the rows start,
+    start + stride, ...: the first and last sample, the last sample of every monotone run
+    (where the signal turns), and the rows themselves."""
+    n = signal.shape[0]
+    keep[0] = True
+    keep[n - 1] = True
+    direction = 0
+    for k in range(1, n):
+        if signal[k] > signal[k - 1]:
+            if direction < 0:
+                keep[k - 1] = True
+            direction = 1
+        elif signal[k] < signal[k - 1]:
+            if direction > 0:
+                keep[k - 1] = True
+            direction = -1
+    for k in range(start, n, stride):
+        keep[k] = True
+
+
+class SampledSignal:
+    """A signal reduced to the samples that a bank of plays (from the zero state) needs in
+    order to give its outputs at some rows: the rows, the turning points, the first and the
+    last sample.
+
+    Between two consecutive kept samples the signal is monotone, and a play driven by a
+    monotone run moves exactly as if it saw only the run's last sample: rising, every update
+    is max(y, x_k - r) with x_k - r non-decreasing (rounding is monotone), so the run gives
+    max(y, x_b - r), which is the one update from x_b (and the same for falling runs). The
+    outputs, and the threshold sensitivities of :func:`play_bank_sensitivity`, at the kept
+    rows are therefore the same to the bit as on the whole signal, at a fraction of the work
+    when the rows are a subsample of a smooth signal (a 1,000,000-sample log fitted on 15,000
+    rows with 3,000 turning points: 18,000 updates instead of 1,000,000). A noisy signal turns
+    at almost every sample and gains nothing, but loses nothing either.
+
+    Attributes
+    ----------
+    signal : (n_kept,) array
+        The kept samples.
+    positions : (n_rows,) int64 array
+        Where the rows lie in ``signal``.
+    samples : int
+        Length of the original signal.
+    """
+
+    def __init__(self, signal, rows: slice = None):
+        signal = np.ascontiguousarray(signal, dtype=np.float64)
+        if signal.ndim != 1 or signal.size == 0:
+            raise ValueError("signal must be a non-empty 1-D array")
+        start, stride, _ = _row_range(rows, signal.size)
+        keep = np.zeros(signal.size, dtype=np.bool_)
+        _knots_kernel(signal, start, stride, keep)
+        self.samples = signal.size
+        self.signal = np.ascontiguousarray(signal[keep])
+        self.positions = (np.cumsum(keep)[start::stride] - 1).astype(np.int64)
+
+    @property
+    def rows(self) -> int:
+        return int(self.positions.size)
+
+
+@kernel(nogil=True)
+def _play_bank_at_kernel(signal, thresholds, positions, out):
+    """Run the plays from the zero state over every sample; keep their outputs at the
+    (increasing) ``positions``, row by row in ``out``."""
+    state = np.zeros(thresholds.shape[0])
+    row = 0
+    next_kept = positions[0] if positions.shape[0] > 0 else -1
+    for k in range(signal.shape[0]):
+        for j in range(thresholds.shape[0]):
+            state[j] = play_update(state[j], signal[k], thresholds[j])
+        if k == next_kept:
+            for j in range(thresholds.shape[0]):
+                out[row, j] = state[j]
+            row += 1
+            next_kept = positions[row] if row < positions.shape[0] else -1
+
+
+@kernel(nogil=True)
+def _play_sensitivity_at_kernel(signal, thresholds, positions, out, derivative):
+    """:func:`_play_sensitivity_kernel` keeping the rows at ``positions``."""
+    n_plays = thresholds.shape[0]
+    state = np.zeros(n_plays)
+    slope = np.zeros(n_plays)
+    row = 0
+    next_kept = positions[0] if positions.shape[0] > 0 else -1
+    for k in range(signal.shape[0]):
+        x = signal[k]
+        for j in range(n_plays):
+            if state[j] < x - thresholds[j]:
+                state[j] = x - thresholds[j]
+                slope[j] = -1.0
+            elif state[j] > x + thresholds[j]:
+                state[j] = x + thresholds[j]
+                slope[j] = 1.0
+        if k == next_kept:
+            for j in range(n_plays):
+                out[row, j] = state[j]
+                derivative[row, j] = slope[j]
+            row += 1
+            next_kept = positions[row] if row < positions.shape[0] else -1
+
+
+def _check_thresholds(thresholds):
+    thresholds = np.ascontiguousarray(thresholds, dtype=np.float64)
+    if thresholds.ndim != 1 or thresholds.size == 0:
+        raise ValueError("thresholds must be a non-empty 1-D array")
+    if np.any(thresholds < 0):
+        raise ValueError("play thresholds must be >= 0")
+    return thresholds
+
+
+def play_bank_sampled(sampled: SampledSignal, thresholds):
+    """:func:`play_bank_rows` on a :class:`SampledSignal`: the same outputs at its rows."""
+    thresholds = _check_thresholds(thresholds)
+    out = np.empty((sampled.rows, thresholds.size))
+    _play_bank_at_kernel(sampled.signal, thresholds, sampled.positions, out)
+    return out
+
+
+def play_bank_sensitivity_sampled(sampled: SampledSignal, thresholds):
+    """:func:`play_bank_sensitivity` on a :class:`SampledSignal`: the same outputs and
+    derivatives at its rows."""
+    thresholds = _check_thresholds(thresholds)
+    out = np.empty((sampled.rows, thresholds.size))
+    derivative = np.empty((sampled.rows, thresholds.size))
+    _play_sensitivity_at_kernel(sampled.signal, thresholds, sampled.positions, out, derivative)
+    return out, derivative
+
+
+@kernel(nogil=True)
 def _reversal_kernel(signal, tolerance, amplitudes):
     count = 0
     anchor = signal[0]  # the last reversal (or the start)
@@ -247,7 +379,7 @@ def reversal_amplitudes(signal, tolerance):
     return amplitudes[:count].copy()
 
 
-@njit(cache=True)
+@kernel(nogil=True)
 def _forgetting_kernel(signal, thresholds):
     n_plays = thresholds.shape[0]
     low = signal[0] - thresholds
@@ -307,6 +439,54 @@ def deadzone_features(signal, thresholds):
     )
 
 
+@kernel(nogil=True)
+def _regressors_kernel(plays, target, sigma, thresholds, out):
+    """out = [plays, -S_d(target - sigma) for every d, -1], row by row: the same values as
+    ``np.hstack([plays, -deadzone_features(target - sigma, thresholds), -1])``."""
+    n_plays = plays.shape[1]
+    n_dz = thresholds.shape[0]
+    for k in range(target.shape[0]):
+        v = target[k] - sigma
+        for j in range(n_plays):
+            out[k, j] = plays[k, j]
+        for l in range(n_dz):
+            d = thresholds[l]
+            shifted = v - d
+            if d > 0.0:
+                feature = shifted if shifted > 0.0 else 0.0
+            elif d < 0.0:
+                feature = shifted if shifted < 0.0 else 0.0
+            else:
+                feature = shifted
+            out[k, n_plays + l] = -feature
+        out[k, n_plays + n_dz] = -1.0
+
+
+def qp_regressors(plays, target, sigma, thresholds, out=None):
+    """Kuhnen's regressors A_k = [H[i]_k, -S'_vec(x_k - sigma), -1] of (4.6)-(4.7), in one
+    compiled pass (no (n, 2L+1) temporaries).
+
+    Parameters
+    ----------
+    plays : (n, N+1) C-contiguous array
+    target : (n,) array
+    sigma : float
+    thresholds : (2L+1,) array
+    out : (n, N+1 + 2L+1 + 1) array, optional
+
+    Returns
+    -------
+    (n, N+1 + 2L+1 + 1) array
+    """
+    plays = np.ascontiguousarray(plays, dtype=np.float64)
+    target = np.ascontiguousarray(target, dtype=np.float64)
+    thresholds = np.ascontiguousarray(thresholds, dtype=np.float64)
+    if out is None:
+        out = np.empty((target.size, plays.shape[1] + thresholds.size + 1))
+    _regressors_kernel(plays, target, float(sigma), thresholds, out)
+    return out
+
+
 def superposition(signal, thresholds, weights):
     """Superposition operator S(v) = sum_l w_l S_{d_l}(v) (memoryless, docs/design.md §2).
 
@@ -322,13 +502,13 @@ def superposition(signal, thresholds, weights):
     return deadzone_features(signal, thresholds) @ np.asarray(weights, dtype=np.float64)
 
 
-@njit(cache=True)
+@kernel(nogil=True)
 def _superposition_kernel(signal, thresholds, weights, out):
     for k in range(signal.shape[0]):
         out[k] = superposition_at(signal[k], thresholds, weights)
 
 
-@njit(cache=True, nogil=True)
+@kernel(nogil=True)
 def _pim_so_kernel(signal, play_thresholds, play_weights, initial_state, dz_thresholds,
                    dz_weights, input_offset, output_offset, out):
     state = initial_state.copy()

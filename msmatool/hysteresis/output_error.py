@@ -20,10 +20,9 @@ from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
-from numba import njit
-from scipy.optimize import lsq_linear
+from msmatool.hysteresis._jit import kernel
 
-from msmatool.hysteresis.operators import play_bank_sensitivity
+from msmatool.hysteresis.operators import SampledSignal, play_bank_sensitivity_sampled
 from msmatool.hysteresis.thresholds import threshold_increments, thresholds_from_increments
 
 #: the refinement stops when an accepted step lowers the cost by less than this fraction
@@ -34,7 +33,7 @@ HUBER_CONSTANT = 1.345
 _MAD_TO_SIGMA = 1.482602218505602
 
 
-@njit(cache=True, nogil=True)
+@kernel(nogil=True)
 def _output_error_kernel(plays, target, partial, upper_slopes, lower_slopes, upper_knots,
                          lower_knots, upper_breaks, lower_breaks, upper_steps, lower_steps,
                          sigma, want_jacobian, play_derivatives, want_thresholds, jacobian,
@@ -283,13 +282,17 @@ class JointLayout:
         (i - i_0) / max|i - i_0|.
     rows : slice
         The samples the residuals are taken on (after the warm-up, possibly strided).
+    sampled : SampledSignal, optional
+        ``normalized_input`` reduced to ``rows`` and its turning points, if already made (the
+        plays then run on it: the same outputs, a fraction of the work on a long log).
     """
 
-    def __init__(self, play_order, deadzone_order, normalized_input, rows):
+    def __init__(self, play_order, deadzone_order, normalized_input, rows, sampled=None):
         self.play_order = play_order
         self.order = deadzone_order
         self.input = np.ascontiguousarray(normalized_input, dtype=np.float64)
         self.rows = rows
+        self.sampled = SampledSignal(self.input, rows) if sampled is None else sampled
         self.slope_size = play_order + 1 + 2 * deadzone_order + 1
         self.size = self.slope_size + play_order + 2 * deadzone_order
 
@@ -316,7 +319,7 @@ class JointLayout:
     def residuals(self, target, joint, want_jacobian=True):
         """Residuals on ``rows`` and, if asked, the Jacobian with respect to the joint vector."""
         theta, play_thresholds, deadzone_thresholds = self.unpack(joint)
-        plays, derivatives = play_bank_sensitivity(self.input, play_thresholds, self.rows)
+        plays, derivatives = play_bank_sensitivity_sampled(self.sampled, play_thresholds)
         derivatives = derivatives if want_jacobian else None
         slopes = SlopeLayout(self.play_order, self.order, deadzone_thresholds)
         residuals, jacobian = slopes.residuals(plays, target, theta, want_jacobian, derivatives)
@@ -435,12 +438,12 @@ def bounded_levenberg_marquardt(evaluate: Objective, theta0, lower, upper, max_i
                     # c with factor^T c = gradient (least-squares solution on the range)
                     rhs = np.linalg.lstsq(factor.T, gradient, rcond=None)[0]
                 system = np.vstack([factor, np.sqrt(mu) * np.diag(scale)])
-                step = lsq_linear(
-                    system,
-                    np.concatenate([rhs, np.zeros(theta.size)]),
-                    bounds=(lower - theta, upper - theta),
-                    method="bvls",
-                ).x
+                # scipy.optimize (a quarter of a second to import) only when a step
+                # leaves the box
+                from scipy.optimize import lsq_linear
+
+                step = lsq_linear(system, np.concatenate([rhs, np.zeros(theta.size)]),
+                                  bounds=(lower - theta, upper - theta), method="bvls").x
             candidate = np.clip(theta + step, lower, upper)
             new_cost, _, _ = evaluate(candidate, False)
             if new_cost < cost:

@@ -11,7 +11,6 @@ from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
-from scipy.optimize import minimize
 
 from msmatool.hysteresis.operators import reversal_amplitudes
 
@@ -190,6 +189,8 @@ def search_thresholds(cost: Callable, starts, play_order, deadzone_order, evalua
     -------
     SearchOutcome
     """
+    from scipy.optimize import minimize  # only the search needs it (a quarter of a second)
+
     N, L = play_order, deadzone_order
     report = progress or (lambda done, total: None)
     used = 0

@@ -4,12 +4,17 @@ after a cut; and the choice of the model orders N, L by that validation error.
 
 from __future__ import annotations
 
+import itertools
+import threading
+from collections import deque
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, replace
 from typing import Callable, Optional
 
 import numpy as np
 
 from msmatool.errors import ConfigError, DataError, TooFewSamplesError
+from msmatool.hysteresis.blas import search_workers, single_blas_thread
 from msmatool.hysteresis.evaluate import evaluate_model
 from msmatool.hysteresis.identify import ProgressCallback, identify
 from msmatool.hysteresis.metrics import FitMetrics, fit_metrics
@@ -206,21 +211,79 @@ def order_score(validation_nrmse_percent: float, parameters: int, penalty: float
     return validation_nrmse_percent * (1.0 + penalty * parameters)
 
 
+#: the jobs of the select_orders calls running in this process, by key: a worker process forked
+#: from it finds its job here (the validation callable need not be picklable)
+_JOBS = {}
+_job_keys = itertools.count()
+_jobs_lock = threading.Lock()
+
+
+def _order_candidate(key, pair):
+    """Identify and validate one (N, L) of a :func:`select_orders` job: (settings, result,
+    validation, None), or (settings, None, None, reason) for orders with too few samples."""
+    fit_log, validate, settings = _JOBS[key]
+    N, L = pair
+    candidate_settings = replace(settings, play_order=N, deadzone_order=L,
+                                 play_thresholds=None, deadzone_thresholds=None)
+    try:
+        result = identify(*fit_log, candidate_settings)
+    except TooFewSamplesError as exc:  # not a candidate; any other error is the log's
+        return candidate_settings, None, None, str(exc)
+    return candidate_settings, result, validate(result.model), None
+
+
+def _warm_kernels():
+    """Load the compiled kernels' cache (numba's first load costs a few tenths of a second)
+    before worker processes are forked, so that each inherits them loaded."""
+    from msmatool.hysteresis.identify import _scan_log
+
+    signal = np.zeros(2)
+    _scan_log(signal, signal, signal)
+
+
+def _worker_pool(workers: int):
+    """Worker processes forked from this one where the platform forks (each candidate is
+    independent, and processes do not share a GIL), else threads (the compiled kernels and
+    Clarabel release the GIL)."""
+    import multiprocessing  # only --orders auto needs it
+    import signal
+    from concurrent.futures import ProcessPoolExecutor
+
+    if workers > 1 and "fork" in multiprocessing.get_all_start_methods():
+        _warm_kernels()
+        # Ctrl-C is the parent's to handle (it cancels what has not started and waits for
+        # the candidates running); the workers would only print tracebacks
+        return ProcessPoolExecutor(max_workers=workers,
+                                   mp_context=multiprocessing.get_context("fork"),
+                                   initializer=signal.signal,
+                                   initargs=(signal.SIGINT, signal.SIG_IGN))
+    return ThreadPoolExecutor(max_workers=workers)
+
+
 def select_orders(fit_log, validate: Callable, settings, play_orders, deadzone_orders,
-                  penalty: float, progress: Optional[ProgressCallback] = None) -> OrderSelection:
+                  penalty: float, progress: Optional[ProgressCallback] = None,
+                  workers: Optional[int] = None) -> OrderSelection:
     """Identify a model for every (N, L) and keep the best by :func:`order_score`.
+
+    The candidates are identified and validated side by side on ``workers`` processes forked
+    from this one (threads where the platform does not fork) and ranked in candidate order,
+    so the result does not depend on the number of workers.
 
     Parameters
     ----------
     fit_log : (time, current, displacement) arrays the models are identified on
     validate : callable
-        validate(model) -> Validation on the held-out data.
+        validate(model) -> Validation on the held-out data; called in the workers (it need
+        not be picklable: forked workers inherit it).
     settings : IdentificationSettings
         Everything but the orders (given thresholds are dropped: their count fixes the orders).
     play_orders, deadzone_orders : sequences of int
         The candidate N and L values.
     penalty : float, >= 0
         Relative cost of one parameter in the score.
+    workers : int, optional
+        Workers; default one per core (see :func:`~msmatool.hysteresis.blas.search_workers`);
+        1 runs the candidates one after the other.
 
     Raises
     ------
@@ -232,29 +295,70 @@ def select_orders(fit_log, validate: Callable, settings, play_orders, deadzone_o
         raise ConfigError("the order bounds leave no candidate (N, L) to try")
     if not (np.isfinite(penalty) and penalty >= 0):
         raise ConfigError(f"the order penalty must be >= 0, got {penalty}")
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int)
+                                or workers < 1):
+        raise ConfigError(f"workers must be an integer >= 1, got {workers!r}")
     report = progress or (lambda stage, done, total: None)
     candidates, skipped, best = [], [], None  # only the best result is kept (they hold arrays)
-    for index, (N, L) in enumerate(pairs):
-        report("orders", index, len(pairs))
-        candidate_settings = replace(settings, play_order=N, deadzone_order=L,
-                                     play_thresholds=None, deadzone_thresholds=None)
-        try:
-            result = identify(*fit_log, candidate_settings)
-        except TooFewSamplesError as exc:  # not a candidate; any other error is the log's
-            skipped.append((N, L, str(exc)))
-            continue
-        validation = validate(result.model)
-        parameters = candidate_settings.parameter_count
-        candidates.append(OrderCandidate(
-            play_order=N, deadzone_order=L, parameters=parameters,
-            fit_nrmse_percent=result.fit.nrmse_percent,
-            validation_nrmse_percent=validation.fit.nrmse_percent,
-            score=order_score(validation.fit.nrmse_percent, parameters, penalty)))
-        if best is None or candidates[-1].score < candidates[best[0]].score:
-            best = (len(candidates) - 1, result, validation)
+    threads = workers or search_workers(len(pairs))
+    with _jobs_lock:
+        key = next(_job_keys)
+        _JOBS[key] = (fit_log, validate, settings)
+    try:
+        with single_blas_thread(), _worker_pool(threads) as pool:
+            best = _rank_candidates(pool, key, pairs, threads, penalty, report, candidates,
+                                    skipped)
+    finally:
+        with _jobs_lock:
+            del _JOBS[key]
     report("orders", len(pairs), len(pairs))
     if best is None:
         raise DataError(f"no candidate order fits this log: {skipped[0][2]}")
     chosen, result, validation = best
     return OrderSelection(candidates=tuple(candidates), chosen=chosen, penalty=float(penalty),
                           result=result, validation=validation, skipped=tuple(skipped))
+
+
+def _rank_candidates(pool, key, pairs, workers, penalty, report, candidates, skipped):
+    """Run every candidate on ``pool`` and rank them in candidate order (appending to
+    ``candidates`` and ``skipped``); returns (index, result, validation) of the best."""
+    best = None
+    # at most two candidates per worker are in flight, so that few results are held
+    ahead = iter(pairs)
+    pending = deque()
+
+    def submit():
+        pair = next(ahead, None)
+        if pair is not None:
+            pending.append((pair, pool.submit(_order_candidate, key, pair)))
+
+    for _ in range(2 * workers):
+        submit()
+    index = 0
+    try:
+        while pending:
+            report("orders", index, len(pairs))
+            (N, L), future = pending.popleft()
+            candidate_settings, result, validation, reason = future.result()
+            submit()
+            index += 1
+            if result is None:
+                skipped.append((N, L, reason))
+                continue
+            parameters = candidate_settings.parameter_count
+            candidates.append(OrderCandidate(
+                play_order=N, deadzone_order=L, parameters=parameters,
+                fit_nrmse_percent=result.fit.nrmse_percent,
+                validation_nrmse_percent=validation.fit.nrmse_percent,
+                score=order_score(validation.fit.nrmse_percent, parameters, penalty)))
+            if best is None or candidates[-1].score < candidates[best[0]].score:
+                best = (len(candidates) - 1, result, validation)
+    except BaseException:  # an error, or Ctrl-C: stop the workers, whatever they were doing
+        for _, future in pending:
+            future.cancel()
+        # an interrupt can leave a process pool's queues half-written, and its shutdown then
+        # waits for ever on workers that never get their stop message
+        for process in list((getattr(pool, "_processes", None) or {}).values()):
+            process.terminate()
+        raise
+    return best

@@ -60,6 +60,7 @@ class IdentifyOptions:
     threshold_method: Optional[str] = None
     loss: Optional[str] = None
     seed: Optional[int] = None
+    qp_modeler: Optional[str] = None
     orders_auto: bool = False
     max_play_order: Optional[int] = None
     max_deadzone_order: Optional[int] = None
@@ -135,7 +136,7 @@ def identify_request(log: str, options: IdentifyOptions = IdentifyOptions(),
         "deadzone_thresholds": options.deadzone_thresholds,
         "input_offset": options.input_offset, "warmup_s": options.warmup_s,
         "refine": options.refine, "threshold_method": options.threshold_method,
-        "loss": options.loss, "seed": options.seed,
+        "loss": options.loss, "seed": options.seed, "qp_modeler": options.qp_modeler,
     })
     _check_orders(settings, options)
     orders, split = None, options.split
