@@ -281,3 +281,17 @@ def test_kernels_compile_where_numba_finds_no_writable_cache_folder(tmp_path):
                           env=environment)
     assert done.returncode == 0, done.stderr
     assert any(tmp_path.glob("msmatool-numba-cache-*/**/*.nbi"))
+
+
+def test_round_off_is_not_a_glitch():
+    """Noise-free data from a known MPIM: residuals of 1e-13 of the range are not glitches."""
+    from msmatool.hysteresis.identify import find_glitches
+
+    t = np.arange(20000) * 1e-3
+    measured = 350.0 + 350.0 * np.sin(2 * np.pi * 0.5 * t)
+    rng = np.random.default_rng(4)
+    predicted = measured + 1e-13 * 700.0 * rng.standard_normal(t.size)
+    predicted[[100, 5000, 12000]] += 1e-11 * 700.0  # still round-off
+    assert find_glitches(t, measured, predicted).count == 0
+    predicted[7000] += 5.0  # a real glitch is still found
+    assert find_glitches(t, measured, predicted).count >= 1

@@ -317,10 +317,15 @@ class Glitches:
                 f"({self.threshold:.3g}{unit}) of the model, sensor glitches?: {shown}{more}")
 
 
+#: the least robust scale of the residuals, as a fraction of the output's range
+GLITCH_SCALE_FLOOR = 1e-9
+
+
 def find_glitches(time, measured, predicted, start: int = 0,
                   scale_rows: Optional[slice] = None) -> Glitches:
     """The samples from ``start`` on whose residual (measured - predicted) lies more than
-    GLITCH_SCALES robust scales from the residuals' median.
+    GLITCH_SCALES robust scales from the residuals' median (the scale floored at
+    GLITCH_SCALE_FLOOR of the output's range, so that round-off is never a glitch).
 
     Parameters
     ----------
@@ -336,7 +341,10 @@ def find_glitches(time, measured, predicted, start: int = 0,
     predicted = np.asarray(predicted, dtype=np.float64)
     rows = slice(start, None) if scale_rows is None else scale_rows
     sample = measured[rows] - predicted[rows]
-    scale = robust_scale(sample)
+    # round-off is not a glitch: the scale is floored at a part in 1e9 of the output's range
+    # (noise-free data from a known model leaves residuals of 1e-13 of it)
+    floor = GLITCH_SCALE_FLOOR * float(np.ptp(measured[start:])) if measured.size > start else 0.0
+    scale = max(robust_scale(sample), floor)
     centre = float(np.median(sample))
     threshold = GLITCH_SCALES * scale
     if scale == 0.0:
