@@ -573,7 +573,14 @@ def _numbers(block, key: str, where: str):
     values = block[key]
     if not isinstance(values, list) or not all(_is_number(v) for v in values):
         raise ModelError(f"'{where}.{key}' must be a list of numbers")
-    return np.array(values, dtype=np.float64)
+    try:
+        array = np.array(values, dtype=np.float64)
+    except OverflowError:  # an integer beyond double precision
+        raise ModelError(f"'{where}.{key}' holds a number too large for double precision") \
+            from None
+    if not np.all(np.isfinite(array)):
+        raise ModelError(f"'{where}.{key}' holds a number too large for double precision")
+    return array
 
 
 def _number(document: dict, key: str) -> float:
@@ -581,7 +588,11 @@ def _number(document: dict, key: str) -> float:
         raise ModelError(f"the model file has no '{key}'")
     if not _is_number(document[key]):
         raise ModelError(f"'{key}' must be a number, got {document[key]!r}")
-    return float(document[key])
+    try:
+        value = float(document[key])
+    except OverflowError:  # an integer beyond double precision
+        raise ModelError(f"'{key}' is too large for double precision") from None
+    return value
 
 
 def model_from_dict(document: dict, source: str = "model") -> ModelDocument:
