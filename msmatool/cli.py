@@ -160,6 +160,13 @@ def _handle_errors(command):
         except KeyboardInterrupt:
             typer.echo("Interrupted.", err=True)
             raise typer.Exit(130) from None
+        except (OverflowError, ZeroDivisionError, FloatingPointError, MemoryError) as exc:
+            # the last line of defence: values beyond what double precision (or this
+            # machine's memory) can hold, which no earlier check caught
+            what = "memory" if isinstance(exc, MemoryError) else "double precision"
+            typer.echo(f"Error: the inputs hold values beyond {what} ({type(exc).__name__}: "
+                       f"{exc}); check their ranges and units", err=True)
+            raise typer.Exit(1) from None
 
     return wrapper
 
@@ -186,7 +193,13 @@ def _emit(text):
 
 def _json(document) -> str:
     """Strict JSON (no NaN or Infinity, which other tools cannot parse), one document a line."""
-    return json.dumps(document, indent=2, allow_nan=False) + "\n"
+    from msmatool.errors import DataError
+
+    try:
+        return json.dumps(document, indent=2, allow_nan=False) + "\n"
+    except ValueError:
+        raise DataError("a result is not finite (NaN or infinite): the inputs hold values "
+                        "beyond double precision once squared; check their ranges") from None
 
 
 def _file(output: Optional[str]) -> Optional[str]:

@@ -201,7 +201,7 @@ def _with(fit: dict, path: tuple, value) -> dict:
 @pytest.mark.parametrize("path, value, message", [
     (("samples",), "9000", "'fit.samples' must be an integer, got '9000'"),
     (("samples",), True, "'fit.samples' must be an integer"),
-    (("nrmse_percent",), "1.2", "'fit.nrmse_percent' must be a number"),
+    (("nrmse_percent",), "1.2", "'fit.nrmse_percent' must be a finite number"),
     (("warmup_s",), -1.0, "'fit.warmup_s' must be a finite number of seconds >= 0"),
     (("solver",), 3, "'fit.solver' must be a string"),
     (("loss",), None, "'fit.loss' must be a string, got None"),

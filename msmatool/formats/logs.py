@@ -628,10 +628,18 @@ def _uniform_sampling(table: Table, sample_time: np.ndarray, values: dict, where
             remedy="resample",
         )
     count = int(np.floor((sample_time[-1] - sample_time[0]) / median + 1e-9)) + 1
+    if count > MAX_RESAMPLED * sample_time.size:
+        raise DataError(f"{table.source}: resampling {sample_time.size} samples at the median "
+                        f"step {median:g} s would make {count}: the log's time has gaps far "
+                        "larger than its steps (check the time column)")
     grid = sample_time[0] + median * np.arange(count)
     values = {role: np.interp(grid, sample_time, v) for role, v in values.items()}
     notes.append(f"resampled {sample_time.size} samples onto {count} at a uniform {median:g} s")
     return grid, values
+
+
+#: resampling may make at most this many times as many samples as the log has
+MAX_RESAMPLED = 10
 
 
 def _check_units(table: Table, chosen: dict, given_units: dict) -> None:

@@ -50,24 +50,32 @@ def _integer(value, where: str) -> int:
     return value
 
 
+def _finite(value) -> bool:
+    """A finite number within double precision (a JSON integer may exceed it)."""
+    try:
+        return isfinite(value)
+    except OverflowError:
+        return False
+
+
 def _real(value, where: str) -> float:
     """A number as it is (an int stays an int, so a rewritten file keeps its bytes)."""
     value = _python(value)
-    if not _is_number(value):
-        raise ModelError(f"'{where}' must be a number, got {value!r}")
+    if not _is_number(value) or not _finite(value):
+        raise ModelError(f"'{where}' must be a finite number, got {value!r}")
     return value
 
 
 def _duration(value, where: str) -> float:
     value = _python(value)
-    if not _is_number(value) or not isfinite(value) or value < 0:
+    if not _is_number(value) or not _finite(value) or value < 0:
         raise ModelError(f"'{where}' must be a finite number of seconds >= 0, got {value!r}")
     return value
 
 
 def _nonnegative(value, where: str) -> float:
     value = _python(value)
-    if not _is_number(value) or not isfinite(value) or value < 0:
+    if not _is_number(value) or not _finite(value) or value < 0:
         raise ModelError(f"'{where}' must be a finite number >= 0, got {value!r}")
     return value
 
@@ -89,7 +97,7 @@ def _range(value, where: str) -> tuple:
     if isinstance(value, (list, tuple)):
         value = [_python(v) for v in value]
     if (not isinstance(value, (list, tuple)) or len(value) != 2
-            or not all(_is_number(v) and isfinite(v) for v in value) or value[0] > value[1]):
+            or not all(_is_number(v) and _finite(v) for v in value) or value[0] > value[1]):
         raise ModelError(f"'{where}' must be two finite numbers [low, high] with low <= high, "
                          f"got {value!r}")
     return tuple(value)
@@ -707,8 +715,11 @@ def read_model(path: str) -> ModelDocument:
         raise ModelError(f"{path}: not a JSON model file ({exc})") from None
     except OSError as exc:
         raise DataError(f"{path}: cannot read the model file ({exc.strerror})") from None
+    def refuse(constant):
+        raise ModelError(f"{path}: not a JSON model file ({constant} is not a JSON number)")
+
     try:
-        document = json.loads(text)
+        document = json.loads(text, parse_constant=refuse)
     except json.JSONDecodeError as exc:
         raise ModelError(f"{path}: not a JSON model file ({exc})") from None
     except RecursionError:

@@ -113,7 +113,7 @@ def model_lambda(document) -> Optional[float]:
         return None
     value = dynamics.get("lambda") if isinstance(dynamics, dict) else None
     if (isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0
-            or not math.isfinite(value)):
+            or not value < 1e300):  # a JSON integer may exceed double precision
         raise DataError(f"the model file's dynamics.lambda must be a finite number > 0, got {value!r}")
     return float(value)
 

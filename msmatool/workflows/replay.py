@@ -11,7 +11,8 @@ from msmatool.errors import DataError
 from msmatool.workflows import text
 from msmatool.workflows.control import ControlSettings, resolve_plant
 from msmatool.workflows.inputs import (
-    check_output, check_units, load_model, model_lambda, model_name, read_table, write_output,
+    check_output, check_units, load_model, model_lambda, model_name, read_table, require_finite,
+    write_output,
 )
 
 
@@ -88,6 +89,8 @@ def run_replay(request: ReplayRequest, progress=None) -> ReplayOutcome:
         run, metrics = _closed_loop(request, resolved, document, table, signals, progress)
     else:
         run, metrics = _open_loop(request, resolved.gains, document, signals)
+    for name, block in (metrics.items() if request.closed_loop else [("replay", metrics)]):
+        require_finite(block, f"{signals.source}: the {name} metrics")
     written = write_output(request.output_path, csv_text(run.table(), digits=17))
     notes = (resolved.plant.describe(),) + resolved.notes if request.closed_loop else ()
     return ReplayOutcome(run, metrics, signals.source, request.closed_loop, written, notes)

@@ -10,7 +10,8 @@ import numpy as np
 from msmatool.workflows import text
 from msmatool.workflows.control import ControlSettings, resolve_plant
 from msmatool.workflows.inputs import (
-    LogSpec, check_output, check_units, load_model, model_lambda, model_name, write_output,
+    LogSpec, check_output, check_units, load_model, model_lambda, model_name, require_finite,
+    write_output,
 )
 
 
@@ -72,9 +73,15 @@ class SimulateOutcome:
 def reference_on_grid(spec: LogSpec, output_unit: str, dt_s: float,
                       duration_s: Optional[float]) -> np.ndarray:
     """A recorded reference interpolated onto the controller's step, cut to ``duration_s``."""
+    from msmatool.control.simulation import check_steps
+
     signals = spec.read()
     check_units("output", signals.units["reference"], output_unit, signals.source)
-    grid = np.arange(signals.time[0], signals.time[-1] + 0.5 * dt_s, dt_s)
+    span = float(signals.time[-1] - signals.time[0])
+    if duration_s is not None:
+        span = min(span, duration_s)
+    check_steps(int(span / dt_s) + 1, dt_s)  # before the grid is made
+    grid = np.arange(signals.time[0], signals.time[0] + span + 0.5 * dt_s, dt_s)
     if duration_s is not None:
         grid = grid[grid - grid[0] < duration_s]
     return np.interp(grid, signals.time, signals.values["reference"])
@@ -100,6 +107,7 @@ def run_simulate(request: SimulateRequest, progress=None) -> SimulateOutcome:
                    seed=settings.run.seed, adapt=request.adapt,
                    lambda_initial_per_s=model_lambda(document), reference=reference,
                    record_every=settings.run.record_every, progress=progress)
+    require_finite(run.metrics, "the run's metrics")
     written = write_output(request.output_path, csv_text(run.table(), digits=17))
     label = settings.scenario.kind if reference is None else request.reference.source
     return SimulateOutcome(run, label, settings, request.adapt, written,
