@@ -95,6 +95,9 @@ def estimate_bandwidth(model: MPIM, time, current, displacement, warmup_s: float
     low, high = bounds_per_s if bounds_per_s is not None else (0.01 / duration, 0.5 * np.pi / dt)
     if not 0 < low < high:
         raise DataError(f"the lambda search interval [{low:g}, {high:g}] 1/s is empty")
+    if not (np.isfinite(np.log(low)) and np.isfinite(np.log(high)) and high < 1e300):
+        raise DataError(f"the log's sampling period ({dt:g} s over {duration:g} s) is beyond "
+                        "what a lambda search can span: check the time column's unit")
     static = model.predict(current)
     rows = time - time[0] >= warmup_s
     if rows.sum() < 10:
