@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import multiprocessing
 import pickle
+from pathlib import Path
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import replace
 
@@ -365,3 +366,14 @@ def test_logs_that_cannot_be_normalized_are_refused(tmp_path, scale, offset, mes
     frame.to_csv(path, index=False)
     with pytest.raises(DataError, match=message):
         run_identify(identify_request(str(path), SMALL))
+
+
+def test_a_desired_value_beyond_the_inverse_is_refused(identified, tmp_path):
+    _, outcome = identified
+    path = tmp_path / "far.csv"
+    lines = Path(TRAJECTORY).read_text().splitlines()
+    header, first = lines[0], lines[1].split(",")
+    first[header.split(",").index(next(n for n in header.split(",") if "displacement" in n))] = "-1e308"
+    path.write_text("\n".join([header, ",".join(first)] + lines[2:600]) + "\n")
+    with pytest.raises(DataError, match="gives no finite input through the inverse model"):
+        run_compensate(CompensateRequest(outcome.document, LogSpec(str(path), {"desired": None})))

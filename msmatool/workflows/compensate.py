@@ -7,6 +7,8 @@ from typing import Optional
 
 import numpy as np
 
+from msmatool.errors import DataError
+
 from msmatool.workflows.inputs import (
     LogSpec, check_output, check_units, load_model, read_table, write_output,
 )
@@ -80,6 +82,11 @@ def run_compensate(request: CompensateRequest, progress=None) -> CompensateOutco
     desired = signals.values["desired"]
     report("compensate", 0, 1)
     current = document.model.inverse().compensate(desired)
+    if not np.all(np.isfinite(current)):
+        row = int(np.argmax(~np.isfinite(current)))
+        raise DataError(f"{signals.source}: sample {row}: the desired displacement "
+                        f"{desired[row]:g} gives no finite input through the inverse model "
+                        "(check its range and units)")
     columns = {"time": signals.time, "desired": desired, "input": current}
     if request.round_trip:
         columns["round_trip_error"] = document.model.predict(current) - desired
