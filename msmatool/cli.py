@@ -239,12 +239,23 @@ def _log_options(input_column, output_column, time_column, rate, nan, resample,
 _NO_LOG_SECTION = {"nan": "error", "resample": False}
 
 
-# ----------------------------------------------------------------------------- identify
-@app.command()
-@_handle_errors
-def identify(
-    log: Annotated[str, typer.Argument(help="Lab log (CSV, TSV, .dat/.txt, .mat) or - for stdin.")],
-    output_file: Annotated[Optional[str], _output("Model file to write (- for stdout).")] = None,
+# ----------------------------------------------------------------------------- option groups
+def _takes_options_of(builder):
+    """Give a command the parameters of ``builder`` (an option group, declared once as a
+    function's parameters and shared by several commands) in place of its ``**group``; the
+    command passes what it received to ``builder``, whose own signature then refuses anything
+    else."""
+    def decorate(command):
+        own = [parameter for parameter in inspect.signature(command, eval_str=True)
+               .parameters.values() if parameter.kind is not inspect.Parameter.VAR_KEYWORD]
+        group = [parameter.replace(kind=inspect.Parameter.KEYWORD_ONLY) for parameter in
+                 inspect.signature(builder, eval_str=True).parameters.values()]
+        command.__signature__ = inspect.Signature(own + group)
+        return command
+    return decorate
+
+
+def _identify_options(
     config: ConfigFile = None,
     play_order: Annotated[Optional[int], _option(
         "--play-order", help="N, plays besides the identity play.", panel=_MODEL_PANEL)] = None,
@@ -298,14 +309,11 @@ def identify(
     time_column: TimeColumn = None, rate: Rate = None, nan: NanPolicy = None,
     resample: Resample = None,
     input_unit: InputUnit = None, output_unit: OutputUnit = None,
-    as_json: JsonFlag = False, quiet: Quiet = False,
 ):
-    """Identify an MPIM from a lab log (QP, then output-error refinement), optionally
-    validated on held-out data and with the orders chosen by that validation."""
-    from msmatool.workflows.identify import IdentifyOptions, identify_request, run_identify
+    """identify's options (shared with batch identify): (IdentifyOptions, the -c file)."""
+    from msmatool.workflows.identify import IdentifyOptions
     from msmatool.workflows.settings import number_list, number_or_auto
 
-    _one_stdout_user(as_json, output_file)
     if orders is not None and orders.strip().lower() != "auto":
         raise typer.BadParameter(f"must be auto, got {orders!r} (give --play-order and "
                                  "--deadzone-order for fixed orders)", param_hint="--orders")
@@ -323,6 +331,46 @@ def identify(
         max_deadzone_order=max_deadzone_order, validate=validate, split=split,
         log=_log_options(input_column, output_column, time_column, rate, nan, resample,
                          input_unit, output_unit))
+    return options, config
+
+
+ExecutorChoice = _choices("ExecutorChoice", "local", "dask")
+_EXECUTOR_PANEL = "Where the work runs"
+
+
+def _executor_options(
+    executor: Annotated[ExecutorChoice, _option(
+        "--executor", help="local: a process pool on this machine; dask: the workers of a "
+        "running dask.distributed scheduler.", panel=_EXECUTOR_PANEL)] = ExecutorChoice.local,
+    scheduler: Annotated[Optional[str], _option(
+        "--scheduler", metavar="tcp://HOST:PORT", help="The Dask scheduler (with --executor "
+        "dask).", panel=_EXECUTOR_PANEL)] = None,
+    jobs: Annotated[Optional[int], _option(
+        "--jobs", help="Local worker processes (1: in this process). \\[default: the core "
+        "count; for tune, [tune] jobs]", panel=_EXECUTOR_PANEL)] = None,
+):
+    """Where a command's independent tasks run: an ExecutorSpec."""
+    from msmatool.workflows.executors import ExecutorSpec
+
+    return ExecutorSpec(executor.value, jobs, scheduler)
+
+
+# ----------------------------------------------------------------------------- identify
+@app.command()
+@_handle_errors
+@_takes_options_of(_identify_options)
+def identify(
+    log: Annotated[str, typer.Argument(help="Lab log (CSV, TSV, .dat/.txt, .mat) or - for stdin.")],
+    output_file: Annotated[Optional[str], _output("Model file to write (- for stdout).")] = None,
+    as_json: JsonFlag = False, quiet: Quiet = False,
+    **identify_options,
+):
+    """Identify an MPIM from a lab log (QP, then output-error refinement), optionally
+    validated on held-out data and with the orders chosen by that validation."""
+    from msmatool.workflows.identify import identify_request, run_identify
+
+    _one_stdout_user(as_json, output_file)
+    options, config = _identify_options(**identify_options)
     request = identify_request(log, options, config, _file(output_file))
     with StderrProgress("identify", quiet) as progress:
         outcome = run_identify(request, progress)
@@ -336,6 +384,55 @@ def identify(
         _say("model not saved: give -o FILE to write it", quiet)
     if as_json:
         _emit(_json(outcome.to_dict()))
+
+
+# ----------------------------------------------------------------------------- batch
+batch_app = typer.Typer(
+    help="The same work over many logs: one result file and one summary row per log, on "
+    "local processes or a Dask cluster.", no_args_is_help=True)
+app.add_typer(batch_app, name="batch")
+
+
+@batch_app.command("identify")
+@_handle_errors
+@_takes_options_of(_executor_options)
+@_takes_options_of(_identify_options)
+def batch_identify(
+    logs: Annotated[Optional[list[str]], typer.Argument(
+        metavar="LOG...", help="Lab logs (or give --manifest).", show_default=False)] = None,
+    out: Annotated[str, typer.Option(
+        "--out", help="Folder of the model files (NAME.json) and summary.csv.")] = ...,
+    manifest: Annotated[Optional[str], typer.Option(
+        "--manifest", help="CSV of the logs: a log column, an optional name column and any "
+        "identify option as a column (per-log settings).")] = None,
+    resume: Annotated[bool, typer.Option(
+        "--resume", help="Skip the logs whose model file is there from the same log and "
+        "settings (redo only what an interrupted batch left).")] = False,
+    as_json: JsonFlag = False, quiet: Quiet = False,
+    **group_options,
+):
+    """Identify every log (one model file each); exit 1 if any failed (summary.csv says
+    which and why)."""
+    from msmatool.workflows.batch import (
+        BatchRequest, items_from_logs, items_from_manifest, run_batch_identify,
+    )
+
+    identify_group = {name: group_options.pop(name) for name in
+                      inspect.signature(_identify_options).parameters}
+    executor = _executor_options(**group_options)
+    options, config = _identify_options(**identify_group)
+    if manifest is not None and logs:
+        raise typer.BadParameter("give the logs or --manifest, not both", param_hint="--manifest")
+    items = (items_from_manifest(manifest, options) if manifest is not None
+             else items_from_logs(logs or [], options))
+    request = BatchRequest(tuple(items), config, out, executor, resume)
+    with StderrProgress("batch identify", quiet) as progress:
+        outcome = run_batch_identify(request, progress)
+    _say(outcome.summary(), quiet)
+    if as_json:
+        _emit(_json(outcome.to_dict()))
+    if outcome.failed:
+        raise typer.Exit(1)
 
 
 # ----------------------------------------------------------------------------- predict
@@ -529,6 +626,7 @@ def dynamics(
 
 @app.command()
 @_handle_errors
+@_takes_options_of(_executor_options)
 def tune(
     model_file: ModelOption,
     output_file: Annotated[str, _output("TOML file of the tuned [controller] gains.")],
@@ -537,19 +635,20 @@ def tune(
         "--scenario", help="Tune on this scenario only (steps or sines). [default: both]")] = None,
     budget: Annotated[Optional[int], typer.Option("--budget", help="Candidates to evaluate.")] = None,
     seed: Annotated[Optional[int], typer.Option("--seed", help="Seed of the search.")] = None,
-    jobs: Annotated[Optional[int], typer.Option("--jobs", help="Worker processes.")] = None,
     gain: GainFlags = None,
     plant: PlantOption = None, bandwidth_per_s: Bandwidth = None, noise_rms: NoiseRms = None,
     current_limits: CurrentLimits = None,
     as_json: JsonFlag = False, quiet: Quiet = False,
+    **executor_options,
 ):
     """Search the controller gains that minimise the tracking error on a plant."""
     from msmatool.workflows.tune import run_tune, tune_request
 
     _one_stdout_user(as_json, output_file)
+    executor = _executor_options(**executor_options)
     settings = _control(config, gain, plant, bandwidth_per_s, noise_rms, current_limits)
     request = tune_request(model_file, settings, config, output_file, scenario=scenario,
-                           budget=budget, seed=seed, jobs=jobs)
+                           budget=budget, seed=seed, executor=executor)
     with StderrProgress("tune", quiet) as progress:
         outcome = run_tune(request, progress)
     _notes(outcome.notes, quiet)

@@ -26,22 +26,27 @@ class StderrProgress:
     def __enter__(self):
         if not self.quiet and sys.stderr.isatty():
             from rich.console import Console
-            from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+            from rich.progress import (
+                BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn,
+            )
 
             self.bar = Progress(TextColumn(f"{self.label}: {{task.description}}"), BarColumn(),
                                 TextColumn("{task.completed}/{task.total}"),
-                                TimeElapsedColumn(), console=Console(stderr=True),
-                                transient=True)
+                                TextColumn("{task.fields[failed]}"), TimeElapsedColumn(),
+                                TextColumn("ETA"), TimeRemainingColumn(),
+                                console=Console(stderr=True), transient=True)
             self.bar.__enter__()
         return self
 
-    def __call__(self, stage: str, done: int, total: int):
+    def __call__(self, stage: str, done: int, total: int, failed: int = 0):
+        """``done`` of ``total`` steps of ``stage``; ``failed`` of them failed (a batch's)."""
         if self.quiet:
             return
         if self.bar is not None:
             if stage != self.stage:
-                self.task = self.bar.add_task(stage, total=total)
-            self.bar.update(self.task, completed=done, total=total)
+                self.task = self.bar.add_task(stage, total=total, failed="")
+            self.bar.update(self.task, completed=done, total=total,
+                            failed=f"{failed} failed" if failed else "")
         elif stage != self.stage:
             print(f"{self.label}: {stage}", file=sys.stderr, flush=True)
         self.stage = stage

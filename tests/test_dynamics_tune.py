@@ -12,6 +12,7 @@ from msmatool.control.controller import ControllerGains
 from msmatool.control.dynamics import estimate_bandwidth
 from msmatool.control.plant import PlantSettings, SimulatedActuator
 from msmatool.control.scenarios import Scenario
+from msmatool.workflows.executors import LocalPoolExecutor
 from msmatool.control.tune import TuneSettings, candidate_gains, tune
 from msmatool.demo import demo_data_path
 from msmatool.errors import ConfigError, DataError, SolverError
@@ -110,9 +111,12 @@ def short_scenarios():
 def test_tuning_is_deterministic_whatever_the_jobs_and_never_worse(model_path):
     model = read_model(str(model_path)).model
     gains = ControllerGains()
-    one = tune(model, gains, short_scenarios(), PlantSettings(), TuneSettings(budget=6, jobs=1))
-    two = tune(model, gains, short_scenarios(), PlantSettings(), TuneSettings(budget=6, jobs=2))
+    one = tune(model, gains, short_scenarios(), PlantSettings(), TuneSettings(budget=6))
+    with LocalPoolExecutor(2) as pool:
+        two = tune(model, gains, short_scenarios(), PlantSettings(), TuneSettings(budget=6),
+                   executor=pool)
     assert one.to_dict() == two.to_dict()
+    assert one.candidates == two.candidates
     assert one.cost <= one.default_cost
     assert one.candidates[0][0] == {**gains.__dict__}
     other_seed = tune(model, gains, short_scenarios(), PlantSettings(),

@@ -8,9 +8,10 @@ The cost of a set of gains (alpha, k, beta, gamma, gamma_b) is, summed over the 
 
 The search is seeded and deterministic: the default gains, then ``budget - 1`` candidates from a
 scrambled Sobol sequence (scipy.stats.qmc) over the logarithms of the gain bounds, each gain
-clipped to its constraints (alpha dt <= 0.1). Candidates are independent, so they run on a local
-process pool; results are collected in candidate order and the best is the first of the lowest
-cost, whatever the number of jobs. The default gains are candidate 0, so the tuned cost is never
+clipped to its constraints (alpha dt <= 0.1). Candidates are independent, so they run wherever
+the caller's executor puts them (a local process pool, a Dask cluster); results are collected in
+candidate order and the best is the first of the lowest cost, whatever the executor and the
+number of workers. The default gains are candidate 0, so the tuned cost is never
 worse than theirs.
 """
 
@@ -18,7 +19,6 @@ from __future__ import annotations
 
 import math
 import warnings
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, replace
 from typing import Callable, Optional, Sequence
 
@@ -27,7 +27,7 @@ import numpy as np
 from msmatool.control.controller import ControllerGains
 from msmatool.control.scenarios import Scenario
 from msmatool.control.simulation import DivergenceError, simulate
-from msmatool.errors import ConfigError
+from msmatool.errors import ConfigError, MsmaError
 from msmatool.hysteresis.mpim import MPIM
 
 TUNED_GAINS = ("alpha_per_s", "k_per_s", "beta_per_s", "gamma", "gamma_b")
@@ -168,11 +168,12 @@ def evaluate(job) -> tuple:
 def tune(model: MPIM, base: ControllerGains, scenarios: Sequence[Scenario],
          plant, settings: TuneSettings,
          progress: Optional[Callable[[str, int, int], None]] = None,
-         lambda_initial_per_s: Optional[float] = None) -> TuneResult:
+         lambda_initial_per_s: Optional[float] = None, executor=None) -> TuneResult:
     """Search the gains that minimise the cost; see the module docstring.
 
     ``lambda_initial_per_s`` (the model file's identified lambda*) starts every candidate's
-    lambda_hat.
+    lambda_hat. ``executor`` (a :class:`msmatool.workflows.executors.Executor`) runs the
+    candidates; None runs them one after another in this process.
     """
     report = progress or (lambda stage, done, total: None)
     if not scenarios:
@@ -180,17 +181,25 @@ def tune(model: MPIM, base: ControllerGains, scenarios: Sequence[Scenario],
     candidates = candidate_gains(base, settings)
     jobs = [(model, gains, tuple(scenarios), plant, settings, lambda_initial_per_s)
             for gains in candidates]
-    results = []
     report("tune", 0, len(jobs))
-    if settings.jobs == 1:
+    if executor is None:
+        results = []
         for index, job in enumerate(jobs, start=1):
             results.append(evaluate(job))
             report("tune", index, len(jobs))
     else:
-        with ProcessPoolExecutor(max_workers=settings.jobs) as pool:
-            for index, outcome in enumerate(pool.map(evaluate, jobs), start=1):
-                results.append(outcome)
-                report("tune", index, len(jobs))
+        done = 0
+
+        def arrived(index, outcome):
+            nonlocal done
+            done += 1
+            report("tune", done, len(jobs))
+
+        results = executor.run(evaluate, jobs, len(jobs), arrived)
+        for index, outcome in enumerate(results):
+            if not isinstance(outcome, tuple):  # a TaskFailure: the worker raised
+                raise MsmaError(f"tune: candidate {index} failed on its worker "
+                                  f"({outcome.message})")
     costs = [cost for cost, _ in results]
     if not math.isfinite(costs[0]):
         raise ConfigError("the default gains diverge on these scenarios: fix them before tuning")

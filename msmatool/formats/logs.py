@@ -183,15 +183,25 @@ def is_number(text: str) -> bool:
     return True
 
 
-def read_table(source: str, stdin: Optional[BinaryIO] = None) -> Table:
+def read_table(source: str, stdin: Optional[BinaryIO] = None,
+               data: Optional[bytes] = None) -> Table:
     """Read a table from a path, or from ``stdin`` when ``source`` is ``-``.
+
+    ``data``, when given, is the file's content already read (a log shipped to a worker on
+    another machine): ``source`` then only names it (its suffix says its format).
 
     Raises
     ------
     DataError
         Missing, empty, binary or malformed file.
     """
-    if source == "-":
+    if data is not None:
+        label, suffix, path = source, Path(source).suffix.lower(), None
+        head = data[:_SNIFF_BYTES]
+
+        def content() -> bytes:
+            return data
+    elif source == "-":
         if stdin is None:
             raise DataError("no standard input to read '-' from")
         data = stdin.read()
@@ -215,7 +225,7 @@ def read_table(source: str, stdin: Optional[BinaryIO] = None) -> Table:
             return path.read_bytes()
     if not head.strip() and not content().strip():
         raise DataError(f"{label}: the file is empty")
-    hashed = data if source == "-" else path  # the bytes as given, whatever they decode to
+    hashed = path if path is not None else data  # the bytes as given, whatever they decode to
     if head[:2] in (b"\xff\xfe", b"\xfe\xff"):  # UTF-16 (a spreadsheet's "Unicode text")
         try:
             utf8 = content().decode("utf-16").encode("utf-8")

@@ -7,7 +7,7 @@ the work and returns an :class:`IdentifyOutcome`.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from typing import Optional, Union
 
 from msmatool.workflows import text
@@ -328,6 +328,9 @@ def run_identify(request: IdentifyRequest, progress=None) -> IdentifyOutcome:
                                                              "input_sha256": second.sha256}),
     }, validation=validation, orders=selection, fitted_rows=slice(0, fit_log[0].size),
         noise_rms=noise_rms)
+    document = replace(document, provenance={
+        **document.provenance, "request_sha256": request_fingerprint(
+            request, signals.sha256, None if second is None else second.sha256)})
     require_finite(result.fit.to_dict(), f"the identification on {signals.source}")
     if validation is not None:
         require_finite(validation.fit.to_dict(), f"the validation on {validation.source}")
@@ -335,6 +338,32 @@ def run_identify(request: IdentifyRequest, progress=None) -> IdentifyOutcome:
     return IdentifyOutcome(document=document, result=result, validation=validation,
                            selection=selection, source=signals.source, split=request.split,
                            warnings=tuple(warnings), output_path=written)
+
+
+def request_fingerprint(request: IdentifyRequest, log_sha256: str,
+                        validation_sha256: Optional[str] = None) -> str:
+    """SHA-256 of everything that decides an identification's result: the logs' bytes, how
+    they are read, the resolved settings, the order search, the validation and msmatool's
+    version. Stored in the model file's provenance (``request_sha256``): ``batch --resume``
+    skips a log whose model file has the fingerprint its request would have."""
+    import hashlib
+    import json
+
+    from msmatool import __version__
+
+    def reading(spec: LogSpec) -> dict:
+        return {"columns": dict(spec.columns), "time": spec.time, "rate_hz": spec.rate_hz,
+                "nan": spec.nan, "resample": spec.resample, "units": dict(spec.units)}
+
+    described = {
+        "msmatool": __version__, "log_sha256": log_sha256, "log": reading(request.log),
+        "settings": request.settings.to_dict(),
+        "orders": None if request.orders is None else asdict(request.orders),
+        "validation_sha256": validation_sha256, "split": request.split,
+        "validation_warmup_s": request.validation_warmup_s,
+    }
+    text = json.dumps(described, sort_keys=True, allow_nan=False)
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()
 
 
 #: spans and magnitudes a log's signals may have: beyond them the normalization of the

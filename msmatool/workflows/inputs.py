@@ -33,6 +33,9 @@ class LogSpec:
         Interpolate non-uniform sampling onto a uniform grid.
     units : mapping role -> unit, optional
         Units where the header has none.
+    content : bytes, optional
+        The file's bytes, already read (a log shipped to a worker that may not see the
+        file); ``source`` then only names it.
     """
 
     source: str
@@ -42,6 +45,7 @@ class LogSpec:
     nan: str = "error"
     resample: bool = False
     units: Mapping[str, Optional[str]] = field(default_factory=dict)
+    content: Optional[bytes] = field(default=None, repr=False, compare=False)
 
     def __post_init__(self):
         import math
@@ -56,7 +60,8 @@ class LogSpec:
         """The log's signals (:class:`~msmatool.formats.logs.Signals`)."""
         from msmatool.formats.logs import extract_signals
 
-        return extract_signals(read_table(self.source), dict(self.columns), time=self.time,
+        return extract_signals(read_table(self.source, self.content), dict(self.columns),
+                               time=self.time,
                                rate_hz=self.rate_hz, nan=self.nan, resample=self.resample,
                                units=dict(self.units) or None)
 
@@ -66,10 +71,12 @@ class LogSpec:
                        self.units)
 
 
-def read_table(source: str):
-    """A table from a path, or from stdin for ``-``."""
+def read_table(source: str, content: Optional[bytes] = None):
+    """A table from a path, from stdin for ``-``, or from ``content`` (the file's bytes)."""
     from msmatool.formats.logs import read_table as read
 
+    if content is not None:
+        return read(source, data=content)
     if source != "-":
         return read(source)
     if sys.stdin is None or sys.stdin.closed:

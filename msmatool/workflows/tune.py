@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Optional
 
 from msmatool.workflows.control import ControlSettings, resolve_plant, scenario_named
 from msmatool.workflows.inputs import (
     check_output, load_model, model_lambda, model_name, write_output,
 )
+from msmatool.workflows.executors import ExecutorSpec, open_executor
 from msmatool.workflows.settings import resolve
 
 
@@ -27,6 +28,8 @@ class TuneRequest:
     scenario_names : tuple of str
     output_path : str
         TOML file of the tuned ``[controller]`` section.
+    executor : ExecutorSpec
+        Where the candidates run (a local pool of ``tune.jobs`` processes by default).
     """
 
     model: object  # a model file's path, or a ModelDocument
@@ -35,20 +38,25 @@ class TuneRequest:
     scenarios: tuple
     scenario_names: tuple
     output_path: str
+    executor: ExecutorSpec = ExecutorSpec(jobs=1)
 
 
 def tune_request(model, settings: ControlSettings, config_path: Optional[str],
                  output_path: str, scenario: Optional[str] = None, budget: Optional[int] = None,
-                 seed: Optional[int] = None, jobs: Optional[int] = None) -> TuneRequest:
-    """Resolve the search: the ``[tune]`` section under the options given."""
+                 seed: Optional[int] = None,
+                 executor: ExecutorSpec = ExecutorSpec()) -> TuneRequest:
+    """Resolve the search: the ``[tune]`` section under the options given (a local
+    executor's ``jobs`` over ``[tune] jobs``)."""
     from msmatool.formats.config import tune_settings
 
     section = {k: v for k, v in settings.tune_section.items() if k != "scenarios"}
     search = resolve(lambda values: tune_settings({"tune": values}), section,
-                     {"budget": budget, "seed": seed, "jobs": jobs})
+                     {"budget": budget, "seed": seed, "jobs": executor.jobs})
+    if executor.kind == "local":
+        executor = replace(executor, jobs=search.jobs)
     names = (scenario,) if scenario is not None else tuple(settings.tune_section["scenarios"])
     scenarios = tuple(scenario_named(config_path, name) for name in names)
-    return TuneRequest(model, settings, search, scenarios, names, output_path)
+    return TuneRequest(model, settings, search, scenarios, names, output_path, executor)
 
 
 @dataclass(frozen=True, eq=False)
@@ -77,8 +85,10 @@ def run_tune(request: TuneRequest, progress=None) -> TuneOutcome:
                  *request.settings.config_paths)
     document = load_model(request.model)
     resolved = resolve_plant(request.settings, document, model_name(request.model))
-    result = tune(document.model, resolved.gains, list(request.scenarios), resolved.plant,
-                  request.tune, progress, lambda_initial_per_s=model_lambda(document))
+    with open_executor(request.executor) as executor:
+        result = tune(document.model, resolved.gains, list(request.scenarios), resolved.plant,
+                      request.tune, progress, lambda_initial_per_s=model_lambda(document),
+                      executor=executor)
     plant = resolved.plant
     write_output(request.output_path, gains_toml(result.gains, {
         "cost": result.cost, "default_cost": result.default_cost,
