@@ -135,7 +135,7 @@ def items_from_logs(logs, options: IdentifyOptions) -> list:
         raise UsageError("give at least one log, or --manifest FILE.csv", setting="manifest")
     items = [BatchItem(_stem(log), log, options) for log in logs]
     _check_names(items, "two logs have the same file name '{name}'; give them names in a "
-                        "--manifest (column name)")
+                        "--manifest (column name)", UsageError)
     return items
 
 
@@ -186,7 +186,7 @@ def items_from_manifest(path: str, options: IdentifyOptions) -> list:
     if not items:
         raise DataError(f"{path}: the manifest lists no log")
     _check_names(items, f"{path}: the name '{{name}}' appears twice; model files are named "
-                        "by it")
+                        "by it", DataError)
     return items
 
 
@@ -215,7 +215,10 @@ def _stem(log: str) -> str:
     return Path(log).stem or Path(log).name
 
 
-def _check_names(items, message: str) -> None:
+def _check_names(items, message: str, error: type) -> None:
+    """Refuse names that cannot name a model file, and the same name twice (``error``, with
+    ``message``: a usage error for logs given on the command line, a data error for a
+    manifest's)."""
     seen = set()
     for item in items:
         bad = (not item.name or item.name in (".", "..") or "/" in item.name
@@ -223,8 +226,7 @@ def _check_names(items, message: str) -> None:
         if bad:
             raise DataError(f"'{item.name}' cannot name a model file (give a plain name)")
         if item.name in seen or f"{item.name}.json" == SUMMARY_NAME:
-            raise (DataError if "manifest" in message else UsageError)(
-                message.format(name=item.name))
+            raise error(message.format(name=item.name))
         seen.add(item.name)
 
 
@@ -383,15 +385,26 @@ def run_batch_identify(request: BatchRequest,
     ----------
     progress : callable (stage, done, total, failed), optional
     """
-    report = progress or (lambda stage, done, total, failed=0: None)
     started = time.perf_counter()
     out = Path(request.out_dir)
     if out.exists() and not out.is_dir():
         raise DataError(f"{request.out_dir}: is a file, not a folder for the model files")
-    make_folder(out)
-    from msmatool.formats.atomic import check_writable
+    # the executor first: an unreachable cluster is refused before anything is written
+    with open_executor(request.executor) as executor:
+        make_folder(out)
+        from msmatool.formats.atomic import check_writable
 
-    check_writable(out / SUMMARY_NAME)
+        check_writable(out / SUMMARY_NAME)
+        rows = _identify_all(request, out, executor, progress)
+        write_output(str(out / SUMMARY_NAME), summary_csv(rows))
+    return BatchOutcome(tuple(rows), str(out / SUMMARY_NAME), request.executor.describe(),
+                        time.perf_counter() - started)
+
+
+def _identify_all(request: BatchRequest, out: Path, executor, progress) -> list:
+    """Every item's row, in order: resolved and resumed here, identified by ``executor``,
+    each model file written as its result arrives."""
+    report = progress or (lambda stage, done, total, failed=0: None)
     rows: list = [None] * len(request.items)
     pending = []  # (row index, item, request): what a worker must do
     for index, item in enumerate(request.items):
@@ -428,11 +441,8 @@ def run_batch_identify(request: BatchRequest,
         report("logs", done, len(request.items), failed)
 
     if pending:
-        with open_executor(request.executor) as executor:
-            executor.run(identify_task, tasks(), len(pending), arrived)
-    write_output(str(out / SUMMARY_NAME), summary_csv(rows))
-    return BatchOutcome(tuple(rows), str(out / SUMMARY_NAME), request.executor.describe(),
-                        time.perf_counter() - started)
+        executor.run(identify_task, tasks(), len(pending), arrived)
+    return rows
 
 
 def _prepare(item: BatchItem, request: BatchRequest, out: Path):

@@ -236,7 +236,8 @@ class LocalPoolExecutor(Executor):
 class DaskExecutor(Executor):
     """The tasks on a running ``dask.distributed`` scheduler's workers."""
 
-    def __init__(self, address: str, timeout_s: float = CONNECT_TIMEOUT_S):
+    def __init__(self, address: str, timeout_s: Optional[float] = None):
+        timeout_s = CONNECT_TIMEOUT_S if timeout_s is None else timeout_s
         try:
             from distributed import Client
         except ImportError:
@@ -281,7 +282,7 @@ class DaskExecutor(Executor):
 
         window = max(1, self.workers * WINDOW_PER_WORKER)
         index_of = {}
-        stream = as_completed()
+        stream = as_completed(loop=self.client.loop)
 
         def submit() -> bool:
             item = next(indexed_tasks, None)

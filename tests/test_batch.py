@@ -1,0 +1,266 @@
+"""``batch identify`` and the executors, in one process or a local pool (no cluster here:
+tests/test_distributed.py runs the Dask ones)."""
+
+import csv
+import json
+import os
+import signal
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from msmatool.cli import app
+from msmatool.workflows.batch import (
+    SUMMARY_COLUMNS, BatchRequest, items_from_logs, items_from_manifest, run_batch_identify,
+)
+from msmatool.workflows.executors import (
+    ExecutorSpec, InProcessExecutor, LocalPoolExecutor, TaskFailure,
+)
+from msmatool.workflows.identify import IdentifyOptions
+
+DATA = Path(__file__).resolve().parents[1] / "data"
+runner = CliRunner()
+
+
+def make_logs(folder: Path, count: int, rows: int = 3000) -> list:
+    """``count`` different logs: windows of the demo log starting at different rows."""
+    lines = (DATA / "msma_openloop.csv").read_text().splitlines()
+    paths = []
+    for index in range(count):
+        start = 1 + 700 * index
+        path = folder / f"log{index:02d}.csv"
+        path.write_text("\n".join([lines[0]] + lines[start:start + rows]) + "\n")
+        paths.append(str(path))
+    return paths
+
+
+def summary_rows(folder: Path) -> list:
+    with open(folder / "summary.csv", newline="") as stream:
+        return list(csv.DictReader(stream))
+
+
+def model_without_date(path) -> dict:
+    document = json.loads(Path(path).read_text())
+    document["provenance"].pop("created")
+    return document
+
+
+def comparable(row: dict) -> dict:
+    """A summary row without what differs between runs (time taken, where written)."""
+    return {key: value for key, value in row.items() if key not in ("seconds", "model")}
+
+
+# ----------------------------------------------------------------------------- executors
+def _square(value):
+    if value == 3:
+        raise ValueError("three is refused")
+    return value * value
+
+
+def _die_once(marker):
+    """Kills its worker the first time (the marker file does not exist yet)."""
+    path = Path(marker)
+    if not path.exists():
+        path.write_text("died")
+        os.kill(os.getpid(), signal.SIGKILL)
+    return "survived"
+
+
+def test_executors_return_results_in_task_order_and_failures_in_place():
+    for executor in (InProcessExecutor(), LocalPoolExecutor(2)):
+        arrived = []
+        with executor:
+            results = executor.run(_square, iter(range(7)), 7,
+                                   lambda index, result: arrived.append(index))
+        assert results[:3] == [0, 1, 4] and results[4:] == [16, 25, 36]
+        assert results[3] == TaskFailure(3, "ValueError: three is refused")
+        assert sorted(arrived) == list(range(7))
+
+
+def test_a_local_worker_that_dies_has_its_task_run_again(tmp_path):
+    with LocalPoolExecutor(2) as executor:
+        results = executor.run(_die_once, [str(tmp_path / "marker")] * 3, 3)
+    assert results == ["survived"] * 3
+
+
+@pytest.mark.parametrize("spec, setting, text", [
+    (dict(kind="slurm"), "executor", "must be one of local, dask"),
+    (dict(jobs=0), "jobs", "must be an integer in 1 .. 256, got 0"),
+    (dict(scheduler="tcp://127.0.0.1:8786"), "scheduler", "a scheduler address is for"),
+    (dict(kind="dask"), "scheduler", "--executor dask needs --scheduler"),
+    (dict(kind="dask", scheduler="127.0.0.1:8786"), "scheduler", "must be tcp://HOST:PORT"),
+    (dict(kind="dask", scheduler="tcp://127.0.0.1:99999"), "scheduler",
+     "must be tcp://HOST:PORT"),
+    (dict(kind="dask", scheduler="tcp://127.0.0.1:8786", jobs=2), "jobs",
+     "--jobs sizes the local pool"),
+])
+def test_bad_executor_settings_are_usage_errors(spec, setting, text):
+    from msmatool.errors import UsageError
+
+    with pytest.raises(UsageError, match=text.replace(".", r"\.")) as caught:
+        ExecutorSpec(**spec)
+    assert caught.value.setting == setting
+
+
+# ----------------------------------------------------------------------------- batch
+def test_batch_rows_and_models_equal_single_identifications(tmp_path):
+    logs = make_logs(tmp_path, 3)
+    (tmp_path / "broken.csv").write_text("time,current,displacement\n")
+    out = tmp_path / "out"
+    result = runner.invoke(app, ["batch", "identify", *logs, str(tmp_path / "broken.csv"),
+                                 "--out", str(out), "--jobs", "2", "--play-order", "3",
+                                 "--json"])
+    assert result.exit_code == 1, result.output
+    document = json.loads(result.stdout)
+    assert document["logs"] == 4 and document["failed"] == 1
+    rows = summary_rows(out)
+    assert list(rows[0]) == list(SUMMARY_COLUMNS)
+    assert [row["name"] for row in rows] == ["log00", "log01", "log02", "broken"]
+    assert [row["status"] for row in rows] == ["ok", "ok", "ok", "error"]
+    assert "no data rows" in rows[3]["error"] and rows[3]["model"] == ""
+    assert "failed: broken:" in result.stderr
+    for log, row in zip(logs, rows):
+        single = tmp_path / f"single-{row['name']}.json"
+        assert runner.invoke(app, ["identify", log, "--play-order", "3", "-q", "-o",
+                                   str(single)]).exit_code == 0
+        assert model_without_date(out / f"{row['name']}.json") == model_without_date(single)
+        fit = json.loads(single.read_text())["fit"]
+        assert float(row["nrmse_percent"]) == pytest.approx(fit["nrmse_percent"], rel=1e-5)
+        assert row["play_order"] == "3" and row["deadzone_order"] == "3"
+    assert not list(out.glob("broken*")) and not list(out.glob("*.tmp*"))
+
+
+def test_results_do_not_depend_on_the_number_of_jobs(tmp_path):
+    logs = make_logs(tmp_path, 3)
+    rows = {}
+    for jobs in (1, 2):
+        out = tmp_path / f"out{jobs}"
+        request = BatchRequest(tuple(items_from_logs(logs, IdentifyOptions())), None, str(out),
+                               ExecutorSpec(jobs=jobs))
+        outcome = run_batch_identify(request)
+        assert not outcome.failed
+        rows[jobs] = [comparable(row.to_dict()) for row in outcome.rows]
+    assert rows[1] == rows[2]
+    for name in ("log00", "log01", "log02"):
+        assert (model_without_date(tmp_path / "out1" / f"{name}.json")
+                == model_without_date(tmp_path / "out2" / f"{name}.json"))
+
+
+def test_resume_redoes_only_what_is_missing_or_changed(tmp_path):
+    logs = make_logs(tmp_path, 3)
+    out = tmp_path / "out"
+    base = ["batch", "identify", *logs, "--out", str(out), "--jobs", "1", "--play-order", "2"]
+    assert runner.invoke(app, base).exit_code == 0
+    (out / "log01.json").unlink()  # as an interrupted batch leaves it
+    first_mtime = (out / "log00.json").stat().st_mtime_ns
+    Path(logs[2]).write_text(Path(logs[2]).read_text().replace("\n0.01,", "\n0.010,", 1)
+                             + "\n")  # same numbers, other bytes: a changed log
+    result = runner.invoke(app, base + ["--resume"])
+    assert result.exit_code == 0, result.output
+    rows = summary_rows(out)
+    assert [row["resumed"] for row in rows] == ["true", "false", "false"]
+    assert (out / "log00.json").stat().st_mtime_ns == first_mtime
+    assert "1 already done, resumed" in result.stderr
+    # other settings: nothing is taken as done
+    result = runner.invoke(app, base[:-1] + ["3", "--resume"])
+    assert [row["resumed"] for row in summary_rows(out)] == ["false"] * 3
+
+
+def test_manifest_gives_per_log_settings_names_and_error_rows(tmp_path):
+    logs = make_logs(tmp_path, 3)
+    (tmp_path / "logs.csv").write_text(
+        "log,name,play_order,warmup,thresholds\n"
+        f"{Path(logs[0]).name},first,2,,\n"
+        f"{logs[1]},second,four,,\n"
+        f"{Path(logs[2]).name},third,3,0.5,quantile\n")
+    out = tmp_path / "out"
+    result = runner.invoke(app, ["batch", "identify", "--manifest", str(tmp_path / "logs.csv"),
+                                 "--out", str(out), "--jobs", "1", "--deadzone-order", "1"])
+    assert result.exit_code == 1
+    rows = summary_rows(out)
+    assert [row["name"] for row in rows] == ["first", "second", "third"]
+    assert [row["status"] for row in rows] == ["ok", "error", "ok"]
+    assert rows[1]["error"] == "manifest line 3: column play_order: 'four' is not an integer"
+    assert (rows[0]["play_order"], rows[2]["play_order"]) == ("2", "3")
+    assert rows[0]["deadzone_order"] == rows[2]["deadzone_order"] == "1"
+    third = json.loads((out / "third.json").read_text())["provenance"]["config"]["identify"]
+    assert third["threshold_method"] == "quantile" and third["warmup_s"] == 0.5
+
+
+@pytest.mark.parametrize("manifest, message", [
+    ("name,play_order\na,2\n", "the manifest has no 'log' column (found: name, play_order)"),
+    ("log,play_ordr\nx.csv,2\n", "unknown manifest column 'play_ordr'"),
+    ("log,name\nx.csv,same\ny.csv,same\n", "the name 'same' appears twice"),
+    ("log\n", "the manifest lists no log"),
+    ("log,name\nx.csv,../up\n", "'../up' cannot name a model file"),
+])
+def test_bad_manifests_are_one_line_errors(tmp_path, manifest, message):
+    (tmp_path / "m.csv").write_text(manifest)
+    out = tmp_path / "out"
+    result = runner.invoke(app, ["batch", "identify", "--manifest", str(tmp_path / "m.csv"),
+                                 "--out", str(out)])
+    assert result.exit_code == 1
+    assert result.stdout == ""
+    assert message in result.stderr and len(result.stderr.strip().splitlines()) == 1
+    assert not out.exists()
+
+
+def test_bad_batch_invocations(tmp_path):
+    logs = make_logs(tmp_path, 1)
+    (tmp_path / "file").write_text("")
+    cases = [
+        (["--out", str(tmp_path / "file")], 1, "is a file, not a folder"),
+        (["--out", str(tmp_path / "o"), "--jobs", "0"], 2, "must be an integer in 1 .. 256"),
+        (["--out", str(tmp_path / "o"), "--scheduler", "tcp://127.0.0.1:1"], 2,
+         "a scheduler address is for --executor dask"),
+        (["--out", str(tmp_path / "o"), "--executor", "dask", "--scheduler", "nowhere"], 2,
+         "must be tcp://HOST:PORT"),
+        (["--out", str(tmp_path / "o"), "--manifest", str(tmp_path / "none.csv")], 2,
+         "give the logs or --manifest, not both"),
+    ]
+    for extra, code, text in cases:
+        result = runner.invoke(app, ["batch", "identify", *logs, *extra])
+        assert result.exit_code == code, (extra, result.output)
+        assert text in result.stderr.replace("\n", " ").replace("│", " ").replace("  ", " ")
+        assert result.stdout == ""
+    same_name = tmp_path / "sub"
+    same_name.mkdir()
+    (same_name / "log00.csv").write_text(Path(logs[0]).read_text())
+    result = runner.invoke(app, ["batch", "identify", logs[0], str(same_name / "log00.csv"),
+                                 "--out", str(tmp_path / "o")])
+    assert result.exit_code == 2 and "two logs have the same file name 'log00'" in result.stderr
+    assert not (tmp_path / "o").exists()
+
+
+def test_an_unreachable_scheduler_is_refused_before_any_work(tmp_path):
+    pytest.importorskip("distributed")
+    import socket
+
+    with socket.socket() as probe:  # a port nobody listens on
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    from msmatool.workflows import executors
+
+    logs = make_logs(tmp_path, 1)
+    original = executors.CONNECT_TIMEOUT_S
+    executors.CONNECT_TIMEOUT_S = 1.0
+    try:
+        items = items_from_logs(logs, IdentifyOptions())
+        request = BatchRequest(tuple(items), None, str(tmp_path / "out"),
+                               ExecutorSpec("dask", scheduler=f"tcp://127.0.0.1:{port}"))
+        with pytest.raises(executors.ExecutorError,
+                           match=f"cannot reach the Dask scheduler at tcp://127.0.0.1:{port}"):
+            run_batch_identify(request)
+    finally:
+        executors.CONNECT_TIMEOUT_S = original
+    assert not (tmp_path / "out").exists()
+
+
+def test_manifest_paths_are_relative_to_the_manifest(tmp_path):
+    folder = tmp_path / "lab"
+    folder.mkdir()
+    logs = make_logs(folder, 1)
+    (folder / "m.csv").write_text(f"log\n{Path(logs[0]).name}\n")
+    items = items_from_manifest(str(folder / "m.csv"), IdentifyOptions())
+    assert items[0].log == logs[0] and items[0].name == "log00"

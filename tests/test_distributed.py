@@ -1,0 +1,171 @@
+"""The Dask executor with real components: a ``distributed.LocalCluster`` of two worker
+processes, and a ``dask scheduler`` with two ``dask worker`` processes started as subprocesses,
+one of which is killed mid-batch. Everything binds 127.0.0.1; every process started here is
+stopped by its PID. Where dask is missing these tests skip, except under ``CI=true`` (the test
+extra installs it), where they fail."""
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from msmatool.cli import app
+from tests.test_batch import comparable, make_logs, model_without_date, summary_rows
+
+pytestmark = pytest.mark.heavy
+runner = CliRunner()
+
+
+def _require_distributed():
+    try:
+        import distributed  # noqa: F401
+    except ImportError:
+        if os.environ.get("CI", "").strip().lower() in {"1", "true", "yes"}:
+            pytest.fail("dask.distributed is not installed, and under CI=true the cluster "
+                        "tests must run: pip install -e '.[test]'")
+        pytest.skip("dask.distributed is not installed (pip install 'msmatool[distributed]')")
+
+
+@pytest.fixture(scope="module")
+def local_cluster():
+    _require_distributed()
+    from distributed import LocalCluster
+
+    cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                           host="127.0.0.1", dashboard_address=None, scheduler_port=0)
+    try:
+        yield cluster.scheduler_address
+    finally:
+        cluster.close()
+
+
+def _local_batch(logs, out: Path, *extra):
+    result = runner.invoke(app, ["batch", "identify", *logs, "--out", str(out), "--jobs", "2",
+                                 "-q", *extra])
+    assert result.exit_code == 0, result.output
+    return summary_rows(out)
+
+
+def test_local_cluster_gives_the_local_batch_summary_and_models(tmp_path, local_cluster):
+    logs = make_logs(tmp_path, 4, rows=2000)
+    local = _local_batch(logs, tmp_path / "local", "--play-order", "3")
+    result = runner.invoke(app, ["batch", "identify", *logs, "--out", str(tmp_path / "dask"),
+                                 "--executor", "dask", "--scheduler", local_cluster,
+                                 "--play-order", "3", "--json"])
+    assert result.exit_code == 0, result.output
+    assert f"on the Dask cluster at {local_cluster}" in result.stderr
+    distributed = summary_rows(tmp_path / "dask")
+    assert [comparable(row) for row in distributed] == [comparable(row) for row in local]
+    for row in local:
+        assert (model_without_date(tmp_path / "dask" / f"{row['name']}.json")
+                == model_without_date(tmp_path / "local" / f"{row['name']}.json"))
+
+
+def test_local_cluster_gives_the_local_tune_result(tmp_path, local_cluster):
+    model = tmp_path / "model.json"
+    assert runner.invoke(app, ["identify", str(Path(__file__).parents[1] / "data" /
+                                               "msma_openloop.csv"), "-q", "-o",
+                               str(model)]).exit_code == 0
+    common = ["tune", "-m", str(model), "--plant", "synthetic", "--budget", "4",
+              "--scenario", "steps", "-c", str(tmp_path / "short.toml"), "--json", "-q"]
+    (tmp_path / "short.toml").write_text("[scenario]\nduration_s = 6.0\n")
+    local = runner.invoke(app, common + ["-o", str(tmp_path / "local.toml"), "--jobs", "2"])
+    assert local.exit_code == 0, local.output
+    remote = runner.invoke(app, common + ["-o", str(tmp_path / "dask.toml"), "--executor",
+                                          "dask", "--scheduler", local_cluster])
+    assert remote.exit_code == 0, remote.output
+    assert json.loads(remote.stdout) == json.loads(local.stdout)
+
+
+# ----------------------------------------------------------------------------- subprocesses
+def _free_port() -> int:
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        return probe.getsockname()[1]
+
+
+def _wait_for_port(port: int, process, timeout_s: float = 60.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if process.poll() is not None:
+            raise AssertionError(f"the scheduler exited with {process.returncode}")
+        try:
+            with socket.create_connection(("127.0.0.1", port), timeout=0.5):
+                return
+        except OSError:
+            time.sleep(0.2)
+    raise AssertionError(f"nothing listens on 127.0.0.1:{port} after {timeout_s:g} s")
+
+
+def _stop(process) -> None:
+    if process.poll() is None:
+        os.kill(process.pid, signal.SIGTERM)
+        try:
+            process.wait(timeout=15)
+        except subprocess.TimeoutExpired:
+            os.kill(process.pid, signal.SIGKILL)
+            process.wait(timeout=15)
+
+
+def test_cli_batch_on_a_cluster_survives_a_worker_killed_mid_batch(tmp_path):
+    _require_distributed()
+    dask = Path(sys.executable).with_name("dask")
+    assert dask.is_file(), "the dask command is installed with distributed"
+    logs = make_logs(tmp_path, 10, rows=4000)
+    local = _local_batch(logs, tmp_path / "local", "--thresholds", "quantile")
+    port = _free_port()
+    address = f"tcp://127.0.0.1:{port}"
+    logs_dir = tmp_path / "process-logs"
+    logs_dir.mkdir()
+    started = []
+    try:
+        scheduler = subprocess.Popen(
+            [str(dask), "scheduler", "--host", "127.0.0.1", "--port", str(port),
+             "--no-dashboard"], stdout=subprocess.DEVNULL,
+            stderr=open(logs_dir / "scheduler.log", "w"))
+        started.append(scheduler)
+        _wait_for_port(port, scheduler)
+        workers = []
+        for index in range(2):
+            worker = subprocess.Popen(
+                [str(dask), "worker", address, "--nthreads", "1", "--no-nanny",
+                 "--host", "127.0.0.1", "--no-dashboard", "--name", f"worker{index}"],
+                stdout=subprocess.DEVNULL, stderr=open(logs_dir / f"worker{index}.log", "w"))
+            started.append(worker)
+            workers.append(worker)
+        from distributed import Client
+
+        with Client(address, timeout=30) as client:
+            client.wait_for_workers(2, timeout=60)
+        out = tmp_path / "dask"
+        batch = subprocess.Popen(
+            [sys.executable, "-m", "msmatool", "batch", "identify", *logs, "--out", str(out),
+             "--thresholds", "quantile", "--executor", "dask", "--scheduler", address, "-q"],
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        started.append(batch)
+        deadline = time.monotonic() + 120
+        while not list(out.glob("log*.json")):  # the first result is in: the batch runs
+            assert batch.poll() is None, batch.communicate()
+            assert time.monotonic() < deadline, "no model file after 120 s"
+            time.sleep(0.05)
+        os.kill(workers[0].pid, signal.SIGKILL)
+        workers[0].wait(timeout=15)
+        stdout, stderr = batch.communicate(timeout=240)
+        assert batch.returncode == 0, stderr
+        assert stdout == ""
+        remote = summary_rows(out)
+        assert [row["status"] for row in remote] == ["ok"] * len(logs)
+        assert [comparable(row) for row in remote] == [comparable(row) for row in local]
+        for row in local:
+            assert (model_without_date(out / f"{row['name']}.json")
+                    == model_without_date(tmp_path / "local" / f"{row['name']}.json"))
+    finally:
+        for process in reversed(started):
+            _stop(process)
