@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import hashlib
 import io
+import os
 import re
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, replace
@@ -140,6 +141,16 @@ def _resolved(digest, source: str) -> str:
 #: hashes a log beside the parse and the work after it: pandas' parser and identify use the
 #: cores first, the hash waits for a free one only when the provenance needs it
 _HASHER = ThreadPoolExecutor(max_workers=1, thread_name_prefix="msmatool-sha256")
+
+
+def _new_hasher_after_fork() -> None:
+    # a forked child (a local pool's worker) inherits the executor but not its thread: work
+    # submitted to it there would wait for ever
+    global _HASHER
+    _HASHER = ThreadPoolExecutor(max_workers=1, thread_name_prefix="msmatool-sha256")
+
+
+os.register_at_fork(after_in_child=_new_hasher_after_fork)
 
 
 def _split_name_unit(header: str):

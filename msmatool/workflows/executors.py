@@ -169,7 +169,15 @@ class InProcessExecutor(Executor):
 
 
 class LocalPoolExecutor(Executor):
-    """A pool of ``jobs`` worker processes forked from a clean fork server."""
+    """A pool of ``jobs`` worker processes.
+
+    The workers are forked from this process where the platform can (Linux), so they start
+    with its modules imported: a fork server or spawned interpreters would first import numpy,
+    scipy and msmatool again, about a second before the first task, which is a large share of
+    a batch of short identifications. What this process's threads hold does not reach them:
+    the workers never print (the progress bar's lock), and the log reader's hashing thread is
+    re-created in a forked child (``formats/logs.py``).
+    """
 
     def __init__(self, jobs: int):
         self.workers = jobs
@@ -178,15 +186,9 @@ class LocalPoolExecutor(Executor):
         import multiprocessing
         from concurrent.futures import ProcessPoolExecutor
 
-        methods = multiprocessing.get_all_start_methods()
-        if "forkserver" in methods:
-            context = multiprocessing.get_context("forkserver")
-            # the server imports the heavy modules once; every worker forks from it, free of
-            # this process's threads (a progress bar's, the hasher's)
-            context.set_forkserver_preload(["msmatool.workflows.batch", "msmatool.control.tune"])
-        else:
-            context = multiprocessing.get_context("spawn")
-        return ProcessPoolExecutor(max_workers=self.workers, mp_context=context)
+        method = "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"
+        return ProcessPoolExecutor(max_workers=self.workers,
+                                   mp_context=multiprocessing.get_context(method))
 
     def _completed(self, function, indexed_tasks, total):
         from concurrent.futures import FIRST_COMPLETED, wait

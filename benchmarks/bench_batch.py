@@ -1,0 +1,135 @@
+"""Batches of logs on one process, a local pool and a Dask LocalCluster (issue 13's targets).
+
+    python benchmarks/bench_batch.py [--logs 200] [--samples 8000] [--skip-dask]
+
+The logs are open-loop runs of the simulated actuator (the demo's plant), each with its own
+seed: a decaying sweep whose frequency, amplitude and sensor noise differ from log to log.
+Printed, each beside its target:
+
+- the local pool with 2 jobs against 1 job (in this process): throughput >= 1.7 x;
+- a Dask LocalCluster of 2 worker processes against the local pool: within 15 % of its wall;
+- the per-task overhead: a no-op task's round trip through each executor, and the parent's
+  own time per log (reading and shipping the log, writing the model file);
+- from those, the projected wall time of 10,000 logs on 100 workers.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from msmatool.control.plant import PlantSettings, SimulatedActuator
+from msmatool.formats.tables import csv_text
+from msmatool.workflows.batch import BatchRequest, items_from_logs, run_batch_identify
+from msmatool.workflows.executors import DaskExecutor, ExecutorSpec, open_executor
+from msmatool.workflows.identify import IdentifyOptions
+
+RATE_HZ = 500.0
+
+
+def write_logs(folder: Path, count: int, samples: int) -> list:
+    """``count`` seeded open-loop logs of ``samples`` samples each."""
+    plant = SimulatedActuator(PlantSettings())
+    time_s = np.arange(samples) / RATE_HZ
+    paths = []
+    for seed in range(count):
+        rng = np.random.default_rng(seed)
+        frequency = rng.uniform(0.3, 0.8)
+        amplitude = rng.uniform(1.5, 2.0)
+        envelope = np.minimum(1.0, time_s / 2.0) * (0.6 + 0.4 * np.cos(
+            2 * np.pi * time_s / time_s[-1]))
+        current = amplitude * envelope * np.sin(2 * np.pi * frequency * time_s)
+        record = plant.open_loop(time_s, current, seed=seed)
+        path = folder / f"actuator{seed:04d}.csv"
+        path.write_text(csv_text({"time [s]": time_s, "current [A]": record.current,
+                                  "displacement [um]": record.measured}))
+        paths.append(str(path))
+    return paths
+
+
+def run(logs, out: Path, spec: ExecutorSpec):
+    items = items_from_logs(logs, IdentifyOptions())
+    cpu = time.process_time()
+    started = time.perf_counter()
+    outcome = run_batch_identify(BatchRequest(tuple(items), None, str(out), spec))
+    wall = time.perf_counter() - started
+    if outcome.failed:
+        raise SystemExit(f"{len(outcome.failed)} logs failed: {outcome.failed[0].error}")
+    return wall, time.process_time() - cpu, outcome
+
+
+def noop(task):
+    return task
+
+
+def round_trip_s(executor, tasks: int = 200) -> float:
+    """Seconds per no-op task through ``executor`` (throughput of its round trips)."""
+    executor.run(noop, range(8), 8)  # warm: workers started, functions pickled once
+    started = time.perf_counter()
+    executor.run(noop, range(tasks), tasks)
+    return (time.perf_counter() - started) / tasks
+
+
+def check(label: str, value: float, limit: float, unit: str = "", at_least=False) -> None:
+    met = value >= limit if at_least else value <= limit
+    print(f"  {label:58} {value:8.3g}{unit}  (target {'>=' if at_least else '<='} "
+          f"{limit:g}{unit}: {'met' if met else 'NOT met'})")
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--logs", type=int, default=200)
+    parser.add_argument("--samples", type=int, default=8000)
+    parser.add_argument("--skip-dask", action="store_true")
+    arguments = parser.parse_args()
+    print(f"machine: {os.cpu_count()} cores, load {os.getloadavg()[0]:.2f}")
+    with tempfile.TemporaryDirectory() as scratch:
+        folder = Path(scratch)
+        logs = write_logs(folder, arguments.logs, arguments.samples)
+        print(f"{len(logs)} logs of {arguments.samples} samples "
+              f"({Path(logs[0]).stat().st_size / 1e3:.0f} kB each)")
+        one, one_cpu, outcome = run(logs, folder / "one", ExecutorSpec(jobs=1))
+        per_log = np.median([row.seconds for row in outcome.rows])
+        print(f"  1 job (this process): {one:.1f} s, {one / len(logs) * 1e3:.0f} ms per log "
+              f"(identify alone: median {per_log * 1e3:.0f} ms)")
+        two, two_cpu, _ = run(logs, folder / "two", ExecutorSpec(jobs=2))
+        print(f"  local pool, 2 jobs: {two:.1f} s (the parent's CPU: "
+              f"{two_cpu / len(logs) * 1e3:.1f} ms per log)")
+        check("local 2 jobs: throughput over 1 job", one / two, 1.7, "x", at_least=True)
+        with open_executor(ExecutorSpec(jobs=2)) as pool:
+            local_trip = round_trip_s(pool)
+        print(f"  local pool no-op round trip: {local_trip * 1e3:.2f} ms per task")
+        if arguments.skip_dask:
+            return
+        from distributed import LocalCluster
+
+        started = time.perf_counter()
+        with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
+                          dashboard_address=None) as cluster:
+            print(f"  LocalCluster of 2 workers started in {time.perf_counter() - started:.1f} s")
+            spec = ExecutorSpec("dask", scheduler=cluster.scheduler_address)
+            dask_wall, dask_cpu, _ = run(logs, folder / "dask", spec)
+            print(f"  dask, 2 workers: {dask_wall:.1f} s (the parent's CPU: "
+                  f"{dask_cpu / len(logs) * 1e3:.1f} ms per log)")
+            check("dask 2 workers: wall over the local pool's", dask_wall / two, 1.15, "x")
+            with DaskExecutor(cluster.scheduler_address) as executor:
+                dask_trip = round_trip_s(executor)
+            print(f"  dask no-op round trip: {dask_trip * 1e3:.2f} ms per task")
+        # 10,000 logs on 100 workers: the workers share the identifications, while this process
+        # reads, ships and writes every log itself, and the scheduler handles every task
+        logs_n, workers = 10_000, 100
+        parent_s = dask_cpu / len(logs)
+        compute = logs_n * per_log / workers
+        serial = logs_n * max(parent_s, dask_trip)
+        print(f"projected: {logs_n} logs on {workers} workers ~ {max(compute, serial):.0f} s "
+              f"(the workers' share {compute:.0f} s; this process and the scheduler "
+              f"{serial:.0f} s at {max(parent_s, dask_trip) * 1e3:.1f} ms a log)")
+
+
+if __name__ == "__main__":
+    main()
