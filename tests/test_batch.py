@@ -264,3 +264,42 @@ def test_manifest_paths_are_relative_to_the_manifest(tmp_path):
     (folder / "m.csv").write_text(f"log\n{Path(logs[0]).name}\n")
     items = items_from_manifest(str(folder / "m.csv"), IdentifyOptions())
     assert items[0].log == logs[0] and items[0].name == "log00"
+
+
+@pytest.mark.heavy
+def test_ctrl_c_keeps_what_finished_and_resume_does_the_rest(tmp_path):
+    import subprocess
+    import sys
+    import time
+
+    logs = make_logs(tmp_path, 6, rows=6000)
+    out = tmp_path / "out"
+    command = [sys.executable, "-m", "msmatool", "batch", "identify", *logs, "--out", str(out),
+               "--jobs", "2", "--thresholds", "optimize"]
+    batch = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                             text=True, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 120
+        while not list(out.glob("log*.json")):
+            assert batch.poll() is None, batch.communicate()
+            assert time.monotonic() < deadline
+            time.sleep(0.05)
+        os.killpg(batch.pid, signal.SIGINT)  # what a terminal's Ctrl-C does
+        _, stderr = batch.communicate(timeout=120)
+    finally:
+        if batch.poll() is None:
+            os.killpg(batch.pid, signal.SIGKILL)
+            batch.wait()
+    assert batch.returncode == 130 and "Interrupted." in stderr
+    rows = summary_rows(out)
+    done = [row["name"] for row in rows if row["status"] == "ok"]
+    assert done and len(done) < len(logs)
+    assert {row["status"] for row in rows} == {"ok", "interrupted"}
+    assert sorted(path.stem for path in out.glob("log*.json")) == sorted(done)
+    assert not list(out.glob(".*tmp*")) and not list(out.glob("*.tmp"))
+    result = runner.invoke(app, ["batch", "identify", *logs, "--out", str(out), "--jobs", "2",
+                                 "--thresholds", "optimize", "--resume"])
+    assert result.exit_code == 0, result.output
+    rows = summary_rows(out)
+    assert [row["resumed"] == "true" for row in rows] == [row["name"] in done for row in rows]
+    assert all(row["status"] == "ok" for row in rows)

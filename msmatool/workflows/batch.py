@@ -395,17 +395,26 @@ def run_batch_identify(request: BatchRequest,
         from msmatool.formats.atomic import check_writable
 
         check_writable(out / SUMMARY_NAME)
-        rows = _identify_all(request, out, executor, progress)
+        rows: list = [None] * len(request.items)
+        try:
+            _identify_all(request, out, executor, progress, rows)
+        except KeyboardInterrupt:
+            # what finished is on disk; the summary says what did not, then Ctrl-C goes on
+            write_output(str(out / SUMMARY_NAME), summary_csv([
+                row if row is not None else BatchRow(
+                    item.name, item.log, status="interrupted",
+                    error="interrupted before it finished: run again with --resume")
+                for item, row in zip(request.items, rows)]))
+            raise
         write_output(str(out / SUMMARY_NAME), summary_csv(rows))
     return BatchOutcome(tuple(rows), str(out / SUMMARY_NAME), request.executor.describe(),
                         time.perf_counter() - started)
 
 
-def _identify_all(request: BatchRequest, out: Path, executor, progress) -> list:
-    """Every item's row, in order: resolved and resumed here, identified by ``executor``,
-    each model file written as its result arrives."""
+def _identify_all(request: BatchRequest, out: Path, executor, progress, rows: list) -> None:
+    """Fill ``rows`` with every item's row, in order: resolved and resumed here, identified
+    by ``executor``, each model file written as its result arrives."""
     report = progress or (lambda stage, done, total, failed=0: None)
-    rows: list = [None] * len(request.items)
     pending = []  # (row index, item, request): what a worker must do
     for index, item in enumerate(request.items):
         row = _prepare(item, request, out)
@@ -442,7 +451,6 @@ def _identify_all(request: BatchRequest, out: Path, executor, progress) -> list:
 
     if pending:
         executor.run(identify_task, tasks(), len(pending), arrived)
-    return rows
 
 
 def _prepare(item: BatchItem, request: BatchRequest, out: Path):
