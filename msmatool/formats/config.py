@@ -6,6 +6,7 @@ silently ignored setting.
 
 from __future__ import annotations
 
+import functools
 import tomllib
 from importlib import resources
 from pathlib import Path
@@ -39,6 +40,15 @@ SCENARIO_FILES = {"steps": "scenario1_steps.toml", "sines": "scenario2_sines.tom
 
 
 def _packaged(name: str) -> dict:
+    """A packaged TOML file, parsed once per process (a batch resolves every log's settings
+    from it): each caller gets its own copy to merge into."""
+    import copy
+
+    return copy.deepcopy(_parsed_packaged(name))
+
+
+@functools.lru_cache(maxsize=None)
+def _parsed_packaged(name: str) -> dict:
     text = resources.files("msmatool.configs").joinpath(name).read_text("utf-8")
     return tomllib.loads(text)
 

@@ -30,6 +30,8 @@ from msmatool.workflows.inputs import make_folder, write_output
 from msmatool.workflows.settings import number_list, number_or_auto
 
 SUMMARY_NAME = "summary.csv"
+#: threads writing model files while the results come in
+WRITERS = 4
 #: the columns of summary.csv (and the keys of a row's JSON), in order
 SUMMARY_COLUMNS = (
     "name", "log", "log_sha256", "status", "resumed", "play_order", "deadzone_order",
@@ -430,27 +432,38 @@ def _identify_all(request: BatchRequest, out: Path, executor, progress, rows: li
         for index, item, resolved in pending:
             yield _task(index, item, resolved)
 
+    def write(index: int, row: BatchRow, path: Path, text: str) -> None:
+        try:
+            write_output(str(path), text)
+            rows[index] = replace(row, model=str(path))
+        except MsmaError as exc:
+            rows[index] = replace(row, status="error", error=str(exc))
+
     def arrived(position: int, outcome) -> None:
         nonlocal done, failed
         index, item, _resolved = pending[position]
         if isinstance(outcome, TaskFailure):
             outcome = TaskOutcome(BatchRow(item.name, item.log, status="error",
                                            error=outcome.message))
-        row = outcome.row
+        rows[index] = outcome.row
         if outcome.model_json is not None:
-            path = out / f"{item.name}.json"
-            try:
-                write_output(str(path), outcome.model_json)
-                row = replace(row, model=str(path))
-            except MsmaError as exc:
-                row = replace(row, status="error", error=str(exc))
-        rows[index] = row
+            writes.append(writer.submit(write, index, outcome.row, out / f"{item.name}.json",
+                                        outcome.model_json))
         done += 1
-        failed += row.status != "ok"
+        failed += outcome.row.status != "ok"
         report("logs", done, len(request.items), failed)
 
     if pending:
-        executor.run(identify_task, tasks(), len(pending), arrived)
+        from concurrent.futures import ThreadPoolExecutor
+
+        # each model file is written (and synced: it must survive a killed machine) on a
+        # thread beside the next results, not in their way
+        writes = []
+        with ThreadPoolExecutor(max_workers=WRITERS, thread_name_prefix="msmatool-write") \
+                as writer:
+            executor.run(identify_task, tasks(), len(pending), arrived)
+        for future in writes:
+            future.result()
 
 
 def _prepare(item: BatchItem, request: BatchRequest, out: Path):
