@@ -435,6 +435,54 @@ def batch_identify(
         raise typer.Exit(1)
 
 
+@batch_app.command("predict")
+@_handle_errors
+@_takes_options_of(_executor_options)
+def batch_predict(
+    model_file: ModelArgument,
+    logs: Annotated[Optional[list[str]], typer.Argument(
+        metavar="LOG...", help="Lab logs (or give --manifest).", show_default=False)] = None,
+    out: Annotated[str, typer.Option(
+        "--out", help="Folder of summary.csv (and of NAME.csv with --predictions).")] = ...,
+    manifest: Annotated[Optional[str], typer.Option(
+        "--manifest", help="CSV of the logs: a log column, an optional name column, and "
+        "warmup and the log options as columns (per-log settings).")] = None,
+    predictions: Annotated[bool, typer.Option(
+        "--predictions", help="Write every log's CSV time,input,measured,predicted,error "
+        "as NAME.csv.")] = False,
+    warmup: Warmup = None,
+    input_column: InputColumn = None, output_column: OutputColumn = None,
+    time_column: TimeColumn = None, rate: Rate = None, nan: NanPolicy = None,
+    resample: Resample = None, as_json: JsonFlag = False, quiet: Quiet = False,
+    **executor_options,
+):
+    """Predict every log with one model: the metrics of each (nrmse, max error, mean error,
+    glitches) in summary.csv; exit 1 if any failed."""
+    from msmatool.workflows.batch import (
+        PREDICT_COLUMNS, BatchPredictRequest, items_from_logs, items_from_manifest,
+        run_batch_predict,
+    )
+    from msmatool.workflows.identify import IdentifyOptions
+    from msmatool.workflows.settings import number_or_auto
+
+    executor = _executor_options(**executor_options)
+    options = IdentifyOptions(
+        warmup_s=number_or_auto(warmup, "warmup_s", minimum=0.0),
+        log=_log_options(input_column, output_column, time_column, rate, nan, resample))
+    if manifest is not None and logs:
+        raise typer.BadParameter("give the logs or --manifest, not both", param_hint="--manifest")
+    items = (items_from_manifest(manifest, options, PREDICT_COLUMNS) if manifest is not None
+             else items_from_logs(logs or [], options))
+    request = BatchPredictRequest(model_file, tuple(items), out, executor, predictions)
+    with StderrProgress("batch predict", quiet) as progress:
+        outcome = run_batch_predict(request, progress)
+    _say(outcome.summary(), quiet)
+    if as_json:
+        _emit(_json(outcome.to_dict()))
+    if outcome.failed:
+        raise typer.Exit(1)
+
+
 # ----------------------------------------------------------------------------- predict
 @app.command()
 @_handle_errors
@@ -584,6 +632,7 @@ def replay(
     with StderrProgress("replay", quiet) as progress:
         outcome = run_replay(request, progress)
     _notes(outcome.notes, quiet)
+    _warn(outcome.warnings, quiet)
     if output_file == "-":
         _emit(outcome.csv())
     _say(outcome.summary(), quiet)

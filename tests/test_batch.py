@@ -193,7 +193,8 @@ def test_manifest_gives_per_log_settings_names_and_error_rows(tmp_path):
     ("log,play_ordr\nx.csv,2\n", "unknown manifest column 'play_ordr'"),
     ("log,name\nx.csv,same\ny.csv,same\n", "the name 'same' appears twice"),
     ("log\n", "the manifest lists no log"),
-    ("log,name\nx.csv,../up\n", "'../up' cannot name a model file"),
+    ("log,name\nx.csv,../up\n", "'../up' cannot name a result file"),
+    ("log\nsummary.csv\n", "'summary' cannot name a result file: summary.csv is the batch's"),
 ])
 def test_bad_manifests_are_one_line_errors(tmp_path, manifest, message):
     (tmp_path / "m.csv").write_text(manifest)
@@ -303,3 +304,51 @@ def test_ctrl_c_keeps_what_finished_and_resume_does_the_rest(tmp_path):
     rows = summary_rows(out)
     assert [row["resumed"] == "true" for row in rows] == [row["name"] in done for row in rows]
     assert all(row["status"] == "ok" for row in rows)
+
+
+def test_batch_predict_gives_predict_s_metrics_and_files(tmp_path):
+    model = tmp_path / "model.json"
+    assert runner.invoke(app, ["identify", str(DATA / "msma_openloop.csv"), "-q", "-o",
+                               str(model)]).exit_code == 0
+    logs = make_logs(tmp_path, 2)
+    (tmp_path / "empty.csv").write_text("")
+    out = tmp_path / "out"
+    result = runner.invoke(app, ["batch", "predict", str(model), *logs,
+                                 str(tmp_path / "empty.csv"), "--out", str(out),
+                                 "--predictions", "--jobs", "2", "--warmup", "0.5", "--json"])
+    assert result.exit_code == 1, result.output
+    rows = summary_rows(out)
+    assert list(rows[0]) == ["name", "log", "log_sha256", "status", "nrmse_percent",
+                             "max_error_percent_of_range", "mean_error",
+                             "nrmse_without_mean_error_percent", "glitches", "seconds",
+                             "predictions", "warnings", "error"]
+    assert [row["status"] for row in rows] == ["ok", "ok", "error"]
+    assert "the file is empty" in rows[2]["error"]
+    for log, row in zip(logs, rows):
+        single = runner.invoke(app, ["predict", str(model), log, "--warmup", "0.5", "--json"])
+        metrics = json.loads(single.stdout)
+        assert float(row["nrmse_percent"]) == pytest.approx(
+            metrics["metrics"]["nrmse_percent"], rel=1e-5)
+        assert float(row["mean_error"]) == pytest.approx(metrics["mean_error"], rel=1e-5,
+                                                         abs=1e-9)
+        csv_text = runner.invoke(app, ["predict", str(model), log, "--warmup", "0.5",
+                                       "-q"]).stdout
+        assert (out / f"{row['name']}.csv").read_text() == csv_text
+        assert row["predictions"] == str(out / f"{row['name']}.csv")
+    assert json.loads(result.stdout)["failed"] == 1
+
+
+def test_batch_predict_refuses_identify_columns_and_a_bad_model(tmp_path):
+    logs = make_logs(tmp_path, 1)
+    (tmp_path / "m.csv").write_text(f"log,play_order\n{logs[0]},3\n")
+    (tmp_path / "model.json").write_text("{}")
+    result = runner.invoke(app, ["batch", "predict", str(tmp_path / "model.json"), "--manifest",
+                                 str(tmp_path / "m.csv"), "--out", str(tmp_path / "out")])
+    assert result.exit_code == 1 and "unknown manifest column 'play_order'" in result.stderr
+    result = runner.invoke(app, ["batch", "predict", str(tmp_path / "model.json"), *logs,
+                                 "--out", str(tmp_path / "out")])
+    assert result.exit_code == 1 and result.stderr.startswith("Error: ")
+    assert not (tmp_path / "out").exists()
+    result = runner.invoke(app, ["batch", "identify", *logs, "--out", str(tmp_path / "o"),
+                                 "--manifest", str(tmp_path / "m.csv")])
+    assert result.exit_code == 2

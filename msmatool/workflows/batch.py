@@ -32,12 +32,6 @@ from msmatool.workflows.settings import number_list, number_or_auto
 SUMMARY_NAME = "summary.csv"
 #: threads writing model files while the results come in
 WRITERS = 4
-#: the columns of summary.csv (and the keys of a row's JSON), in order
-SUMMARY_COLUMNS = (
-    "name", "log", "log_sha256", "status", "resumed", "play_order", "deadzone_order",
-    "nrmse_percent", "max_error_percent_of_range", "validation_nrmse_percent",
-    "validation_max_error_percent_of_range", "seconds", "model", "warnings", "error",
-)
 
 
 # ----------------------------------------------------------------------------- manifest
@@ -118,6 +112,10 @@ MANIFEST_LOG_OPTIONS = {
 }
 
 
+#: the manifest columns of batch predict: the log's reading and the metrics' warm-up
+PREDICT_COLUMNS = {"warmup", *MANIFEST_LOG_OPTIONS}
+
+
 @dataclass(frozen=True)
 class BatchItem:
     """One log of a batch: its name (the model file's stem), its path, its options.
@@ -141,8 +139,12 @@ def items_from_logs(logs, options: IdentifyOptions) -> list:
     return items
 
 
-def items_from_manifest(path: str, options: IdentifyOptions) -> list:
+def items_from_manifest(path: str, options: IdentifyOptions,
+                        allowed: Optional[set] = None) -> list:
     """One item per manifest row: the row's options over ``options`` (the command line's).
+
+    ``allowed`` names the option columns this batch takes (None: every identify option;
+    ``batch predict`` takes :data:`PREDICT_COLUMNS`).
 
     Raises
     ------
@@ -162,11 +164,12 @@ def items_from_manifest(path: str, options: IdentifyOptions) -> list:
     if "log" not in columns:
         raise DataError(f"{path}: the manifest has no 'log' column (found: "
                         f"{', '.join(columns) or 'nothing'})")
-    known = {"log", "name", *MANIFEST_OPTIONS, *MANIFEST_LOG_OPTIONS}
+    known = {"log", "name", *(allowed if allowed is not None
+                              else (*MANIFEST_OPTIONS, *MANIFEST_LOG_OPTIONS))}
     unknown = [name for name in columns if name not in known]
     if unknown:
         raise DataError(f"{path}: unknown manifest column '{unknown[0]}' (the columns are log, "
-                        f"name and identify's options: {', '.join(sorted(known - {'log', 'name'}))})")
+                        f"name and the options: {', '.join(sorted(known - {'log', 'name'}))})")
     if len(set(columns)) != len(columns):
         raise DataError(f"{path}: a manifest column appears twice")
     folder = source.parent
@@ -226,70 +229,120 @@ def _check_names(items, message: str, error: type) -> None:
         bad = (not item.name or item.name in (".", "..") or "/" in item.name
                or "\\" in item.name)
         if bad:
-            raise DataError(f"'{item.name}' cannot name a model file (give a plain name)")
-        if item.name in seen or f"{item.name}.json" == SUMMARY_NAME:
+            raise error(f"'{item.name}' cannot name a result file (give a plain name)")
+        if item.name == Path(SUMMARY_NAME).stem:
+            raise error(f"'{item.name}' cannot name a result file: {SUMMARY_NAME} is the "
+                        "batch's own (rename the log, or give it a name in a --manifest)")
+        if item.name in seen:
             raise error(message.format(name=item.name))
         seen.add(item.name)
 
 
 # ----------------------------------------------------------------------------- rows
 @dataclass(frozen=True)
+class BatchKind:
+    """What one kind of batch makes of each log: its summary's own columns (before
+    ``seconds``), the column naming the file it writes and that file's suffix, and whether
+    ``--resume`` applies (then a ``resumed`` column follows ``status``)."""
+
+    command: str
+    metrics: tuple
+    output_column: str
+    suffix: str
+    resumable: bool = False
+
+    @property
+    def columns(self) -> tuple:
+        """The columns of its summary.csv (and the keys of a row's JSON), in order."""
+        return ("name", "log", "log_sha256", "status",
+                *(("resumed",) if self.resumable else ()), *self.metrics, "seconds",
+                self.output_column, "warnings", "error")
+
+
+IDENTIFY = BatchKind("identify", (
+    "play_order", "deadzone_order", "nrmse_percent", "max_error_percent_of_range",
+    "validation_nrmse_percent", "validation_max_error_percent_of_range"), "model", ".json",
+    resumable=True)
+PREDICT = BatchKind("predict", (
+    "nrmse_percent", "max_error_percent_of_range", "mean_error",
+    "nrmse_without_mean_error_percent", "glitches"), "predictions", ".csv")
+#: batch identify's summary columns
+SUMMARY_COLUMNS = IDENTIFY.columns
+
+
+@dataclass(frozen=True)
 class BatchRow:
-    """One log's line of the summary (see :data:`SUMMARY_COLUMNS`)."""
+    """One log's line of the summary.
+
+    Attributes
+    ----------
+    metrics : dict
+        The kind's own columns (:attr:`BatchKind.metrics`); absent ones are empty cells.
+    output : str, optional
+        The file written for the log (model file, predictions).
+    """
 
     name: str
     log: str
     log_sha256: Optional[str] = None
     status: str = "ok"
     resumed: bool = False
-    play_order: Optional[int] = None
-    deadzone_order: Optional[int] = None
-    nrmse_percent: Optional[float] = None
-    max_error_percent_of_range: Optional[float] = None
-    validation_nrmse_percent: Optional[float] = None
-    validation_max_error_percent_of_range: Optional[float] = None
+    metrics: dict = field(default_factory=dict)
     seconds: Optional[float] = None
-    model: Optional[str] = None
+    output: Optional[str] = None
     warnings: str = ""
     error: str = ""
 
-    def to_dict(self) -> dict:
-        return {name: getattr(self, name) for name in SUMMARY_COLUMNS}
+    def to_dict(self, kind: "BatchKind" = IDENTIFY) -> dict:
+        values = {"name": self.name, "log": self.log, "log_sha256": self.log_sha256,
+                  "status": self.status, "resumed": self.resumed, "seconds": self.seconds,
+                  kind.output_column: self.output, "warnings": self.warnings,
+                  "error": self.error}
+        return {column: values[column] if column in values else self.metrics.get(column)
+                for column in kind.columns}
 
 
-def _row_of(name: str, log: str, document, **extra) -> BatchRow:
+def _identified_row(name: str, log: str, document, **extra) -> BatchRow:
     fit = document.fit
     validation = fit.get("validation")
-    return BatchRow(
-        name=name, log=log, log_sha256=document.provenance.get("input_sha256"),
-        play_order=document.model.play.order, deadzone_order=document.model.deadzone.order,
-        nrmse_percent=fit["nrmse_percent"],
-        max_error_percent_of_range=fit["max_error_percent_of_range"],
-        validation_nrmse_percent=None if validation is None else validation["nrmse_percent"],
-        validation_max_error_percent_of_range=(
-            None if validation is None else validation["max_error_percent_of_range"]),
-        **extra)
+    metrics = {"play_order": document.model.play.order,
+               "deadzone_order": document.model.deadzone.order,
+               "nrmse_percent": fit["nrmse_percent"],
+               "max_error_percent_of_range": fit["max_error_percent_of_range"]}
+    if validation is not None:
+        metrics["validation_nrmse_percent"] = validation["nrmse_percent"]
+        metrics["validation_max_error_percent_of_range"] = validation[
+            "max_error_percent_of_range"]
+    return BatchRow(name=name, log=log, log_sha256=document.provenance.get("input_sha256"),
+                    metrics=metrics, **extra)
 
 
 @dataclass(frozen=True)
-class IdentifyTask:
-    """What a worker needs for one log: the request with the log's bytes inside it."""
+class BatchTask:
+    """What a worker needs for one log: the request, with the log's bytes inside it."""
 
     index: int
     name: str
     log: str
-    request: object  # IdentifyRequest
+    request: object  # IdentifyRequest or PredictRequest
+    keep_output: bool = True
 
 
 @dataclass(frozen=True)
 class TaskOutcome:
-    """What a worker sends back: the row, and the model file's text when it succeeded."""
+    """What a worker sends back: the row, and the text of the log's file when there is one."""
 
     row: BatchRow
-    model_json: Optional[str] = None
+    text: Optional[str] = None
 
 
-def identify_task(task: IdentifyTask) -> TaskOutcome:
+def _failed_row(task: BatchTask, message: str, started: float) -> TaskOutcome:
+    return TaskOutcome(BatchRow(task.name, task.log, _sha256(task.request.log.content),
+                                status="error", error=message,
+                                seconds=time.perf_counter() - started))
+
+
+def identify_task(task: BatchTask) -> TaskOutcome:
     """Identify one log (runs in a worker). Every failure becomes the row's error."""
     from msmatool.workflows.identify import run_identify
 
@@ -297,23 +350,44 @@ def identify_task(task: IdentifyTask) -> TaskOutcome:
     try:
         outcome = run_identify(task.request)
     except MsmaError as exc:
-        return TaskOutcome(BatchRow(task.name, task.log, _sha256(task.request.log.content),
-                                    status="error", error=str(exc),
-                                    seconds=time.perf_counter() - started))
+        return _failed_row(task, str(exc), started)
     except (ArithmeticError, ValueError, MemoryError) as exc:
-        return TaskOutcome(BatchRow(task.name, task.log, _sha256(task.request.log.content),
-                                    status="error", error=f"{type(exc).__name__}: {exc}",
-                                    seconds=time.perf_counter() - started))
-    row = _row_of(task.name, task.log, outcome.document,
-                  seconds=time.perf_counter() - started, warnings=" | ".join(outcome.warnings))
+        return _failed_row(task, f"{type(exc).__name__}: {exc}", started)
+    row = _identified_row(task.name, task.log, outcome.document,
+                          seconds=time.perf_counter() - started,
+                          warnings=" | ".join(outcome.warnings))
     return TaskOutcome(row, outcome.document.to_json())
+
+
+def predict_task(task: BatchTask) -> TaskOutcome:
+    """Predict one log with the request's model (runs in a worker); the predictions' CSV
+    comes back when the task keeps its output (the parent writes it)."""
+    from msmatool.workflows.predict import run_predict
+
+    started = time.perf_counter()
+    try:
+        outcome = run_predict(task.request)
+        text = "".join(outcome.csv()) if task.keep_output else None
+    except MsmaError as exc:
+        return _failed_row(task, str(exc), started)
+    except (ArithmeticError, ValueError, MemoryError) as exc:
+        return _failed_row(task, f"{type(exc).__name__}: {exc}", started)
+    evaluation = outcome.evaluation
+    metrics = {"nrmse_percent": evaluation.fit.nrmse_percent,
+               "max_error_percent_of_range": evaluation.fit.max_error_percent_of_range,
+               "mean_error": evaluation.mean_error,
+               "nrmse_without_mean_error_percent": evaluation.nrmse_without_mean_error_percent,
+               "glitches": outcome.glitches.count}
+    return TaskOutcome(BatchRow(task.name, task.log, _sha256(task.request.log.content),
+                                metrics=metrics, seconds=time.perf_counter() - started,
+                                warnings=" | ".join(outcome.warnings)), text)
 
 
 def _sha256(content: Optional[bytes]) -> Optional[str]:
     return None if content is None else hashlib.sha256(content).hexdigest()
 
 
-# ----------------------------------------------------------------------------- the batch
+# ----------------------------------------------------------------------------- requests
 @dataclass(frozen=True)
 class BatchRequest:
     """A batch identification, resolved.
@@ -337,10 +411,36 @@ class BatchRequest:
     resume: bool = False
 
 
+@dataclass(frozen=True)
+class BatchPredictRequest:
+    """One model's predictions of many logs, resolved.
+
+    Attributes
+    ----------
+    model : str
+        The model file.
+    items : tuple of BatchItem
+        Their options are :class:`~msmatool.workflows.identify.IdentifyOptions`, of which
+        only the log's columns and cleaning and the warm-up count.
+    out_dir : str
+        Folder of ``summary.csv`` (and of ``NAME.csv`` with ``predictions``).
+    executor : ExecutorSpec
+    predictions : bool
+        Write every log's ``time,input,measured,predicted,error`` CSV.
+    """
+
+    model: str
+    items: tuple
+    out_dir: str
+    executor: ExecutorSpec = field(default_factory=ExecutorSpec)
+    predictions: bool = False
+
+
 @dataclass(frozen=True, eq=False)
 class BatchOutcome:
     """Every log's row, in the order given; the summary file written."""
 
+    kind: BatchKind
     rows: tuple
     summary_path: str
     executor: str
@@ -352,12 +452,14 @@ class BatchOutcome:
 
     def to_dict(self) -> dict:
         return {"summary": self.summary_path, "logs": len(self.rows),
-                "failed": len(self.failed), "rows": [row.to_dict() for row in self.rows]}
+                "failed": len(self.failed),
+                "rows": [row.to_dict(self.kind) for row in self.rows]}
 
     def summary(self) -> str:
         resumed = sum(row.resumed for row in self.rows)
         done = len(self.rows) - len(self.failed)
-        lines = [f"batch identify: {done} of {len(self.rows)} logs identified"
+        verb = {"identify": "identified", "predict": "predicted"}[self.kind.command]
+        lines = [f"batch {self.kind.command}: {done} of {len(self.rows)} logs {verb}"
                  + (f" ({resumed} already done, resumed)" if resumed else "")
                  + f" {self.executor} in {self.seconds:.1f} s; summary in "
                    f"{self.summary_path}"]
@@ -365,20 +467,27 @@ class BatchOutcome:
         return "\n".join(lines)
 
 
-def summary_csv(rows) -> str:
+def summary_csv(rows, kind: BatchKind = IDENTIFY) -> str:
     """The rows as CSV text (empty cells for values a row does not have)."""
     buffer = io.StringIO()
     writer = csv.writer(buffer, lineterminator="\n")
-    writer.writerow(SUMMARY_COLUMNS)
+    writer.writerow(kind.columns)
     for row in rows:
-        values = row.to_dict()
-        writer.writerow(["" if values[name] is None else
-                         (f"{values[name]:.6g}" if isinstance(values[name], float)
-                          else str(values[name]).lower() if isinstance(values[name], bool)
-                          else values[name]) for name in SUMMARY_COLUMNS])
+        writer.writerow([_cell(value) for value in row.to_dict(kind).values()])
     return buffer.getvalue()
 
 
+def _cell(value) -> str:
+    if value is None:
+        return ""
+    if isinstance(value, bool):
+        return str(value).lower()
+    if isinstance(value, float):
+        return f"{value:.6g}"
+    return str(value)
+
+
+# ----------------------------------------------------------------------------- the engine
 def run_batch_identify(request: BatchRequest,
                        progress: Optional[Callable] = None) -> BatchOutcome:
     """Identify every item's log; write its model file and the summary.
@@ -387,55 +496,96 @@ def run_batch_identify(request: BatchRequest,
     ----------
     progress : callable (stage, done, total, failed), optional
     """
-    started = time.perf_counter()
     out = Path(request.out_dir)
+    return _run_batch(IDENTIFY, request.items, out, request.executor, progress,
+                      lambda item: _prepare_identify(item, request, out), identify_task)
+
+
+def run_batch_predict(request: BatchPredictRequest,
+                      progress: Optional[Callable] = None) -> BatchOutcome:
+    """Predict every item's log with the model; write the summary (and the predictions).
+
+    Raises
+    ------
+    DataError, ModelError
+        An unreadable model file (before any log is read).
+    """
+    from msmatool.workflows.inputs import load_model
+
+    document = load_model(request.model)  # once, here: a bad model fails the batch
+    out = Path(request.out_dir)
+
+    def prepare(item: BatchItem):
+        from msmatool.workflows.predict import PredictRequest
+
+        failed = _refused(item)
+        if failed is not None:
+            return failed
+        spec = item.options.log.spec(item.log, {"nan": "error", "resample": False})
+        warmup = item.options.warmup_s
+        if warmup == "auto":
+            warmup = None
+        return _missing(item, (spec,)) or PredictRequest(document, spec, warmup)
+
+    return _run_batch(PREDICT, request.items, out, request.executor, progress, prepare,
+                      predict_task, keep_output=request.predictions)
+
+
+def _run_batch(kind: BatchKind, items, out: Path, spec: ExecutorSpec, progress, prepare,
+               worker, keep_output: bool = True) -> BatchOutcome:
+    """Prepare every item (a finished row, or a request for a worker), run the requests on
+    the executor, write each returned file and the summary."""
+    started = time.perf_counter()
     if out.exists() and not out.is_dir():
-        raise DataError(f"{request.out_dir}: is a file, not a folder for the model files")
+        raise DataError(f"{out}: is a file, not a folder for the results")
     # the executor first: an unreachable cluster is refused before anything is written
-    with open_executor(request.executor) as executor:
+    with open_executor(spec) as executor:
         make_folder(out)
         from msmatool.formats.atomic import check_writable
 
         check_writable(out / SUMMARY_NAME)
-        rows: list = [None] * len(request.items)
+        rows: list = [None] * len(items)
         try:
-            _identify_all(request, out, executor, progress, rows)
+            _run_items(kind, items, out, executor, progress, prepare, worker, rows,
+                       keep_output)
         except KeyboardInterrupt:
             # what finished is on disk; the summary says what did not, then Ctrl-C goes on
             write_output(str(out / SUMMARY_NAME), summary_csv([
                 row if row is not None else BatchRow(
                     item.name, item.log, status="interrupted",
-                    error="interrupted before it finished: run again with --resume")
-                for item, row in zip(request.items, rows)]))
+                    error="interrupted before it finished: run again"
+                          + (" with --resume" if kind is IDENTIFY else ""))
+                for item, row in zip(items, rows)], kind))
             raise
-        write_output(str(out / SUMMARY_NAME), summary_csv(rows))
-    return BatchOutcome(tuple(rows), str(out / SUMMARY_NAME), request.executor.describe(),
+        write_output(str(out / SUMMARY_NAME), summary_csv(rows, kind))
+    return BatchOutcome(kind, tuple(rows), str(out / SUMMARY_NAME), spec.describe(),
                         time.perf_counter() - started)
 
 
-def _identify_all(request: BatchRequest, out: Path, executor, progress, rows: list) -> None:
-    """Fill ``rows`` with every item's row, in order: resolved and resumed here, identified
-    by ``executor``, each model file written as its result arrives."""
+def _run_items(kind: BatchKind, items, out: Path, executor, progress, prepare, worker,
+               rows: list, keep_output: bool) -> None:
+    """Fill ``rows`` with every item's row, in order: prepared here, run by ``executor``,
+    each file written as its result arrives."""
     report = progress or (lambda stage, done, total, failed=0: None)
     pending = []  # (row index, item, request): what a worker must do
-    for index, item in enumerate(request.items):
-        row = _prepare(item, request, out)
-        if isinstance(row, BatchRow):
-            rows[index] = row
+    for index, item in enumerate(items):
+        prepared = prepare(item)
+        if isinstance(prepared, BatchRow):
+            rows[index] = prepared
         else:
-            pending.append((index, item, row))
+            pending.append((index, item, prepared))
     failed = sum(row.status != "ok" for row in rows if row is not None)
-    done = len(request.items) - len(pending)
-    report("logs", done, len(request.items), failed)
+    done = len(items) - len(pending)
+    report("logs", done, len(items), failed)
 
     def tasks():
         for index, item, resolved in pending:
-            yield _task(index, item, resolved)
+            yield _task(index, item, resolved, keep_output)
 
     def write(index: int, row: BatchRow, path: Path, text: str) -> None:
         try:
             write_output(str(path), text)
-            rows[index] = replace(row, model=str(path))
+            rows[index] = replace(row, output=str(path))
         except MsmaError as exc:
             rows[index] = replace(row, status="error", error=str(exc))
 
@@ -446,43 +596,62 @@ def _identify_all(request: BatchRequest, out: Path, executor, progress, rows: li
             outcome = TaskOutcome(BatchRow(item.name, item.log, status="error",
                                            error=outcome.message))
         rows[index] = outcome.row
-        if outcome.model_json is not None:
-            writes.append(writer.submit(write, index, outcome.row, out / f"{item.name}.json",
-                                        outcome.model_json))
+        if outcome.text is not None:
+            writes.append(writer.submit(write, index, outcome.row,
+                                        out / f"{item.name}{kind.suffix}", outcome.text))
         done += 1
         failed += outcome.row.status != "ok"
-        report("logs", done, len(request.items), failed)
+        report("logs", done, len(items), failed)
 
     if pending:
         from concurrent.futures import ThreadPoolExecutor
 
-        # each model file is written (and synced: it must survive a killed machine) on a
-        # thread beside the next results, not in their way
+        # each file is written (and synced: it must survive a killed machine) on a thread
+        # beside the next results, not in their way
         writes = []
         with ThreadPoolExecutor(max_workers=WRITERS, thread_name_prefix="msmatool-write") \
                 as writer:
-            executor.run(identify_task, tasks(), len(pending), arrived)
+            executor.run(worker, tasks(), len(pending), arrived)
         for future in writes:
             future.result()
 
 
-def _prepare(item: BatchItem, request: BatchRequest, out: Path):
-    """The item's resolved request, or its finished row (an error, or a resumed model)."""
+def _refused(item: BatchItem) -> Optional[BatchRow]:
+    """The error row of an item whose manifest line was refused, else None."""
     if item.problem is not None:
         return BatchRow(item.name, item.log, status="error", error=item.problem)
-    try:
-        resolved = identify_request(item.log, item.options, request.config_path)
-        if item.log == "-" or resolved.validate is not None and resolved.validate.source == "-":
-            raise UsageError("a batch reads files, not stdin", setting="log")
-    except MsmaError as exc:
-        return BatchRow(item.name, item.log, status="error", error=str(exc))
-    for spec in (resolved.log, resolved.validate):
+    if item.log == "-":
+        return BatchRow(item.name, item.log, status="error",
+                        error="a batch reads files, not stdin")
+    return None
+
+
+def _missing(item: BatchItem, specs) -> Optional[BatchRow]:
+    """The error row of an item one of whose logs is not a file here, else None."""
+    for spec in specs:
         if spec is not None and not Path(spec.source).is_file():
             return BatchRow(item.name, item.log, status="error", error=(
                 f"{spec.source}: no such file" if not Path(spec.source).exists()
                 else f"{spec.source}: is not a file"))
+    return None
+
+
+def _prepare_identify(item: BatchItem, request: BatchRequest, out: Path):
+    """The item's resolved request, or its finished row (an error, or a resumed model)."""
+    failed = _refused(item)
+    if failed is not None:
+        return failed
+    try:
+        resolved = identify_request(item.log, item.options, request.config_path)
+        if resolved.validate is not None and resolved.validate.source == "-":
+            raise UsageError("a batch reads files, not stdin", setting="validate")
+    except MsmaError as exc:
+        return BatchRow(item.name, item.log, status="error", error=str(exc))
+    failed = _missing(item, (resolved.log, resolved.validate))
+    if failed is not None:
+        return failed
     if request.resume:
-        resumed = _resumed(item, resolved, out / f"{item.name}.json")
+        resumed = _resumed(item, resolved, out / f"{item.name}{IDENTIFY.suffix}")
         if resumed is not None:
             return resumed
     return resolved
@@ -505,7 +674,7 @@ def _resumed(item: BatchItem, resolved, path: Path) -> Optional[BatchRow]:
     if document.provenance.get("request_sha256") != request_fingerprint(resolved, log_sha,
                                                                          validation_sha):
         return None
-    return _row_of(item.name, item.log, document, resumed=True, model=str(path))
+    return _identified_row(item.name, item.log, document, resumed=True, output=str(path))
 
 
 def _file_sha256(path: str) -> str:
@@ -513,8 +682,8 @@ def _file_sha256(path: str) -> str:
         return hashlib.file_digest(stream, "sha256").hexdigest()
 
 
-def _task(index: int, item: BatchItem, resolved) -> IdentifyTask:
-    """The task with the log's (and the validation log's) bytes inside: read here, at
+def _task(index: int, item: BatchItem, resolved, keep_output: bool) -> BatchTask:
+    """The task with the log's (and a validation log's) bytes inside: read here, at
     submission, so that only a window of logs is in memory at once."""
     def shipped(spec):
         try:
@@ -522,7 +691,8 @@ def _task(index: int, item: BatchItem, resolved) -> IdentifyTask:
         except OSError:
             return spec  # unreadable here: the worker's own read names the problem
 
-    request = replace(resolved, log=shipped(resolved.log),
-                      validate=None if resolved.validate is None else shipped(resolved.validate))
-    return IdentifyTask(index, item.name, item.log, request)
-
+    validate = getattr(resolved, "validate", None)
+    shipped_request = replace(resolved, log=shipped(resolved.log))
+    if validate is not None:
+        shipped_request = replace(shipped_request, validate=shipped(validate))
+    return BatchTask(index, item.name, item.log, shipped_request, keep_output)
