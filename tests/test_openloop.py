@@ -1,0 +1,54 @@
+"""Open-loop drives of the plants (msmatool/control/openloop.py)."""
+
+import numpy as np
+import pytest
+
+from msmatool.control.openloop import decaying_sine, drive
+from msmatool.control.plant import ModelPlant, PlantSettings, SimulatedActuator, TemperatureDrift
+from msmatool.errors import ConfigError
+from msmatool.hysteresis.mpim import MPIM, PrandtlIshlinskii, Superposition
+
+
+def test_the_synthetic_actuator_driven_open_loop_is_its_vectorized_open_loop():
+    plant = SimulatedActuator(PlantSettings())
+    time = np.arange(6000) / 500.0
+    current = decaying_sine(time, plant.input_limits)
+    assert current[0] == pytest.approx(0.0)
+    for temperature in (22.0, 40.0 + 10.0 * np.sin(time)):
+        run = drive(plant, time, current, temperature, seed=3)
+        reference = plant.open_loop(time, current, temperature, seed=3)
+        np.testing.assert_allclose(run.position, reference.position, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(run.measured, reference.measured, rtol=0, atol=1e-9)
+
+
+def test_a_model_plant_follows_its_model_through_first_order_dynamics_and_its_drift():
+    model = MPIM(PrandtlIshlinskii([0.0, 0.4, 0.9], [2.0, 0.8, 0.5]),
+                 Superposition([-1.0, 0.0, 1.5], [0.1, 1.0, 0.2]), 10.0, 1.5)
+    plant = ModelPlant(model, bandwidth_per_s=1e6, noise_rms=0.0, input_limits=(0.0, 3.0),
+                       output_range=(5.0, 15.0),
+                       drift=TemperatureDrift(0.01, -0.005, room_temperature_c=22.0))
+    time = np.arange(3000) / 200.0
+    current = decaying_sine(time, plant.input_limits, frequency_hz=0.7)
+    assert current.min() >= 0.0 and current.max() <= 3.0
+    room = drive(plant, time, current, 22.0)
+    # lambda* dt = 5000: the position is the static model one sample later
+    np.testing.assert_allclose(room.position[1:], model.predict(current)[:-1], atol=1e-9)
+    hot = drive(plant, time, current, 42.0)
+    static = model.predict(current)[:-1]
+    expected = 10.0 + (1 - 0.005 * 20) * (static - 10.0) + 0.01 * 10.0 * 20
+    np.testing.assert_allclose(hot.position[1:], expected, atol=1e-9)
+    assert set(room.columns({"input": "V", "output": "um"})) == {
+        "time [s]", "current [V]", "displacement [um]", "temperature [C]"}
+
+
+def test_bad_drives_are_refused():
+    plant = SimulatedActuator(PlantSettings())
+    time = np.arange(10) / 100.0
+    with pytest.raises(ConfigError, match="uniformly sampled"):
+        drive(plant, time ** 2, np.zeros(10), 22.0)
+    with pytest.raises(ConfigError, match="same length"):
+        drive(plant, time, np.zeros(9), 22.0)
+    with pytest.raises(ConfigError, match="temperature must be finite"):
+        drive(plant, time, np.zeros(10), np.nan)
+    with pytest.raises(ConfigError, match="LO < HI"):
+        decaying_sine(time, (1.0, 1.0))
