@@ -158,24 +158,7 @@ def resolve_plant(settings: ControlSettings, controller, controller_name: str) -
     """
     from dataclasses import replace
 
-    from msmatool.control.plant import SimulatedActuator
-
-    spec, notes = settings.plant_spec, []
-    if spec.source == "synthetic":
-        for setting in ("bandwidth_per_s", "noise_rms", "input_limits"):
-            if getattr(spec, setting) is not None:
-                raise UsageError("the synthetic plant takes its settings from [plant] in the "
-                                 "configuration, not from a model file", setting=setting)
-        plant = SimulatedActuator(settings.plant)
-    else:
-        if spec.source is None:
-            document, name = controller, controller_name
-            notes.append(f"the plant is the controller's own start model {name}: the "
-                         "optimistic case; a richer model of the same logs (more plays, "
-                         "optimized thresholds) as --plant twin.json is the honest one")
-        else:
-            document, name = load_model(spec.source), spec.source
-        plant = model_plant(document, name, spec, settings.drift)
+    plant, notes = plant_for(settings, controller, controller_name)
     for role in ("input", "output"):
         if plant.units[role] != controller.units[role]:
             raise DataError(
@@ -186,6 +169,38 @@ def resolve_plant(settings: ControlSettings, controller, controller_name: str) -
         low, high = plant.input_limits
         gains = replace(gains, input_min=low, input_max=high)
     return ResolvedPlant(plant, gains, tuple(notes))
+
+
+def plant_for(settings: ControlSettings, default_model, default_name: Optional[str] = None):
+    """The plant ``settings.plant_spec`` names: the synthetic actuator, a model file's, or
+    (no ``--plant``) ``default_model``'s (a path or a document; the controller's own model).
+
+    Returns
+    -------
+    plant : SimulatedActuator or ModelPlant
+    notes : tuple of str
+        What the user should know about the choice.
+    """
+    from msmatool.control.plant import SimulatedActuator
+    from msmatool.workflows.inputs import model_name
+
+    spec = settings.plant_spec
+    if spec.source == "synthetic":
+        for setting in ("bandwidth_per_s", "noise_rms", "input_limits"):
+            if getattr(spec, setting) is not None:
+                raise UsageError("the synthetic plant takes its settings from [plant] in the "
+                                 "configuration, not from a model file", setting=setting)
+        return SimulatedActuator(settings.plant), ()
+    if spec.source is not None:
+        return model_plant(load_model(spec.source), spec.source, spec, settings.drift), ()
+    if default_model is None:
+        raise UsageError("name the plant: --plant synthetic, --plant MODEL.json, or a model "
+                         "with -m", setting="plant")
+    name = default_name or model_name(default_model)
+    note = (f"the plant is the controller's own start model {name}: the optimistic case; a "
+            "richer model of the same logs (more plays, optimized thresholds) as --plant "
+            "twin.json is the honest one")
+    return model_plant(load_model(default_model), name, spec, settings.drift), (note,)
 
 
 def model_plant(document, name: str, spec: PlantSpec, drift):

@@ -1,0 +1,132 @@
+"""``simulate --open-loop``: the lab log an open-loop experiment on a plant would record.
+
+The plant is the one ``simulate`` would use (``--plant synthetic``, ``--plant MODEL.json``, or
+the ``-m`` model), held at a temperature (``--temperature``, default the scenario's room
+temperature). The excitation is
+the built-in decaying sine over the plant's input range, or a file's input column (with its
+time, or ``--rate``). The CSV is ``time [s], current [unit], displacement [unit],
+temperature [C]``: what ``identify`` reads.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Optional
+
+import numpy as np
+
+from msmatool.errors import DataError, UsageError
+from msmatool.workflows.control import ControlSettings
+from msmatool.workflows.inputs import LogSpec, check_output, check_units, write_output
+
+#: the built-in excitation's name (anything else is a file)
+DECAYING_SINE = "decaying-sine"
+
+
+@dataclass(frozen=True)
+class OpenLoopRequest:
+    """Drive a plant open loop.
+
+    Attributes
+    ----------
+    settings : ControlSettings
+        The plant (its spec, the drift), ``[controller] dt_s`` (the sampling period), the
+        scenario's duration and room temperature, the run's seed.
+    model : str, optional
+        The ``-m`` model file: the plant when ``settings.plant_spec`` names none.
+    excitation : str
+        ``decaying-sine`` or a log whose input column drives the plant.
+    excitation_log : LogSpec, optional
+        How to read the excitation file (its ``input`` column, time, rate).
+    temperature_c : float, optional
+        The plant's temperature; None: the scenario's room temperature.
+    frequency_hz : float
+        Of the decaying sine.
+    output_path : str, optional
+        CSV to write (None: the caller prints it).
+    """
+
+    settings: ControlSettings
+    model: Optional[str] = None
+    excitation: str = DECAYING_SINE
+    excitation_log: Optional[LogSpec] = None
+    temperature_c: Optional[float] = None
+    frequency_hz: float = 0.5
+    output_path: Optional[str] = None
+
+    def __post_init__(self):
+        import math
+
+        if self.temperature_c is not None and not math.isfinite(self.temperature_c):
+            raise UsageError(f"must be finite, got {self.temperature_c}", setting="temperature")
+        if not (math.isfinite(self.frequency_hz) and self.frequency_hz > 0):
+            raise UsageError(f"must be a finite number > 0 Hz, got {self.frequency_hz:g}",
+                             setting="frequency_hz")
+        if self.excitation != DECAYING_SINE and self.excitation_log is None:
+            raise UsageError("an excitation file needs the columns to read", setting="excitation")
+
+
+@dataclass(frozen=True, eq=False)
+class OpenLoopOutcome:
+    """The drive, the plant it ran on, and what was written."""
+
+    run: object  # OpenLoopRun
+    units: dict
+    plant_description: str
+    output_path: Optional[str]
+
+    def csv(self) -> str:
+        from msmatool.formats.tables import csv_text
+
+        return csv_text(self.run.columns(self.units))
+
+    def to_dict(self) -> dict:
+        run = self.run
+        return {"samples": int(run.time_s.size), "duration_s": float(run.time_s[-1]),
+                "input_range": [float(run.current.min()), float(run.current.max())],
+                "output_range": [float(run.measured.min()), float(run.measured.max())],
+                "temperature_range_c": [float(run.temperature_c.min()),
+                                        float(run.temperature_c.max())],
+                "output": self.output_path}
+
+    def summary(self) -> str:
+        values = self.to_dict()
+        return (f"open loop on {self.plant_description}: {values['samples']} samples over "
+                f"{values['duration_s']:g} s, input {values['input_range'][0]:.4g} .. "
+                f"{values['input_range'][1]:.4g} {self.units['input']}, output "
+                f"{values['output_range'][0]:.4g} .. {values['output_range'][1]:.4g} "
+                f"{self.units['output']}")
+
+
+def run_open_loop(request: OpenLoopRequest) -> OpenLoopOutcome:
+    """Build the plant, the excitation and the temperature; drive; write the CSV."""
+    from msmatool.control.openloop import decaying_sine, drive
+    from msmatool.workflows.control import plant_for
+
+    settings = request.settings
+    inputs = [request.model, settings.plant_spec.source, *settings.config_paths]
+    if request.excitation != DECAYING_SINE:
+        inputs.append(request.excitation)
+    check_output(request.output_path, *inputs)
+    plant, _notes = plant_for(settings, request.model)
+    units = dict(plant.units)
+    room = settings.scenario.room_temperature_c
+    temperature = room if request.temperature_c is None else request.temperature_c
+    if request.excitation == DECAYING_SINE:
+        dt = settings.gains.dt_s
+        time_s = np.arange(int(round(settings.scenario.duration_s / dt)) + 1) * dt
+        current = decaying_sine(time_s, plant.input_limits, request.frequency_hz)
+    else:
+        signals = request.excitation_log.read()
+        check_units("input", signals.units["input"], units["input"], signals.source,
+                    "the plant's input")
+        time_s, current = signals.time - signals.time[0], signals.values["input"]
+    low, high = plant.input_limits
+    if request.excitation != DECAYING_SINE and (current.min() < low or current.max() > high):
+        raise DataError(f"{request.excitation}: the input spans {current.min():g} .. "
+                        f"{current.max():g} {units['input']}, beyond the plant's limits "
+                        f"{low:g} .. {high:g} (it would saturate)")
+    run = drive(plant, time_s, current, temperature, seed=settings.run.seed)
+    outcome = OpenLoopOutcome(run, units, plant.describe(), request.output_path)
+    written = write_output(request.output_path, outcome.csv())
+    return OpenLoopOutcome(run, units, plant.describe(), written)
