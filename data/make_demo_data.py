@@ -14,10 +14,13 @@ from pathlib import Path
 
 import numpy as np
 
+from msmatool.control.openloop import drive
 from msmatool.control.plant import PlantSettings, SimulatedActuator
 from msmatool.formats.tables import csv_text
 
 RATE_HZ = 500.0
+#: the temperatures of the open-loop logs at other temperatures, C
+TEMPERATURES_C = (22, 37, 52, 45)
 STEP_RATE_HZ = 2000.0  # fast enough to resolve the 4 ms time constant
 HERE = Path(__file__).resolve().parent
 
@@ -78,6 +81,15 @@ def generate(folder: Path = HERE) -> dict:
     files["desired_trajectory.csv"] = csv_text(
         {"time [s]": time, "displacement [um]": desired_displacement(time)}
     )
+
+    # the same actuator held at other temperatures (its drift: the offset and the gain move
+    # with the temperature, PlantSettings), driven with the identification sweep: what a lab
+    # logs to identify a temperature-indexed family (three knots) and to validate it between
+    # them (45 C)
+    time = np.arange(int(30 * RATE_HZ)) / RATE_HZ
+    for seed, temperature in enumerate(TEMPERATURES_C, start=11):
+        run = drive(plant, time, identification_current(time), float(temperature), seed=seed)
+        files[f"msma_{temperature}c.csv"] = csv_text(run.columns({"input": "A", "output": "um"}))
     for name, text in files.items():
         (folder / name).write_text(text)
     return files

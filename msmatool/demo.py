@@ -29,7 +29,8 @@ from msmatool.workflows.predict import PredictRequest, run_predict
 from msmatool.workflows.simulate import SimulateRequest, run_simulate
 
 DEMO_FILES = ("msma_openloop.csv", "msma_validation.csv", "msma_steps.csv",
-              "desired_trajectory.csv")
+              "desired_trajectory.csv", "msma_22c.csv", "msma_37c.csv", "msma_52c.csv",
+              "msma_45c.csv")
 _LOG_COLUMNS = {"input": "current", "output": "displacement"}
 
 
