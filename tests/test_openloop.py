@@ -52,3 +52,36 @@ def test_bad_drives_are_refused():
         drive(plant, time, np.zeros(10), np.nan)
     with pytest.raises(ConfigError, match="LO < HI"):
         decaying_sine(time, (1.0, 1.0))
+
+
+def test_the_open_loop_workflow_writes_a_log_identify_reads(tmp_path):
+    from msmatool.workflows.control import ControlOptions, PlantSpec, control_settings
+    from msmatool.workflows.identify import identify_request, run_identify
+    from msmatool.workflows.openloop import OpenLoopRequest, run_open_loop
+
+    settings = control_settings(None, ControlOptions(plant=PlantSpec("synthetic"),
+                                                     duration_s=6.0))
+    log = tmp_path / "hot.csv"
+    outcome = run_open_loop(OpenLoopRequest(settings, temperature_c=41.0,
+                                            output_path=str(log)))
+    header = log.read_text().splitlines()[0]
+    assert header == "time [s],current [A],displacement [um],temperature [C]"
+    assert outcome.to_dict()["temperature_range_c"] == [41.0, 41.0]
+    assert outcome.to_dict()["samples"] == int(round(6.0 / settings.gains.dt_s)) + 1
+    identified = run_identify(identify_request(str(log)))
+    assert identified.document.fit["nrmse_percent"] < 2.0
+    # the user's own model as the plant, in its units
+    model = tmp_path / "model.json"
+    from dataclasses import replace
+
+    run_identify(replace(identify_request(str(log)), output_path=str(model)))
+    theirs = control_settings(None, ControlOptions(plant=PlantSpec(str(model),
+                                                                   bandwidth_per_s=300.0),
+                                                   duration_s=2.0))
+    outcome = run_open_loop(OpenLoopRequest(theirs, temperature_c=22.0))
+    assert outcome.units == {"input": "A", "output": "um"}
+    assert "plant" in outcome.summary() and outcome.output_path is None
+    from msmatool.errors import UsageError
+
+    with pytest.raises(UsageError, match="name the plant"):
+        run_open_loop(OpenLoopRequest(control_settings(None, ControlOptions())))
