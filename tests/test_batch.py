@@ -193,6 +193,7 @@ def test_manifest_gives_per_log_settings_names_and_error_rows(tmp_path):
     ("log,play_ordr\nx.csv,2\n", "unknown manifest column 'play_ordr'"),
     ("log,name\nx.csv,same\ny.csv,same\n", "the name 'same' appears twice"),
     ("log\n", "the manifest lists no log"),
+    ("log,name\nx.csv,a,3\n", "line 2 has more cells than the header has columns"),
     ("log,name\nx.csv,../up\n", "'../up' cannot name a result file"),
     ("log\nsummary.csv\n", "'summary' cannot name a result file: summary.csv is the batch's"),
 ])

@@ -175,8 +175,10 @@ def items_from_manifest(path: str, options: IdentifyOptions,
     folder = source.parent
     items = []
     for number, raw in enumerate(reader, start=2):  # line 1 is the header
-        row = {key.strip(): (value or "").strip() for key, value in raw.items()
-               if key is not None}
+        if None in raw:  # cells beyond the header's: which column would they be?
+            raise DataError(f"{path}: line {number} has more cells than the header has "
+                            "columns")
+        row = {key.strip(): (value or "").strip() for key, value in raw.items()}
         if not row.get("log"):
             raise DataError(f"{path}: line {number} has no log")
         log = str(folder / row["log"]) if not Path(row["log"]).is_absolute() else row["log"]
