@@ -1,8 +1,8 @@
 """Identify's speed as a user feels it (issue 14), every target printed as measured in one run.
 
     python benchmarks/bench_identify.py [--samples 1000000] [--repeat 3] [--data DIR]
-                                        [--skip-search] [--skip-orders] [--orders-default]
-                                        [--skip-in-process]
+                                        [--skip-search] [--skip-orders] [--skip-long]
+                                        [--long-samples 50000] [--skip-in-process]
 
 Fresh processes (what a user runs; each command once untimed first, so that numba's cache and
 Python's bytecode cache are warm as after ``pip install``; the child processes may write
@@ -14,16 +14,23 @@ bytecode even where PYTHONDONTWRITEBYTECODE is set), best of --repeat:
    0, output column 4, 200 Hz, input unit V, warm-up 1 s), beside ``python -c pass``: target
    <= 1.0 s wall;
 3. ``msmatool --help``: target <= 0.3 s;
-4. the searches, one run each (--skip-search skips both, --skip-orders the first):
-   ``--thresholds optimize --orders auto`` on the piezo log with issue 6's bounds (N <= 8,
-   L <= 3, validated on Test_Vi_Do_Di.dat: 59 s before issue 14), target <= 15 s, with its
-   in-sample nrmse and the cross-run nrmse of the chosen model on Test_Vi_Do_Di.dat (``msmatool
-   predict``, warm-up 1 s; --orders-default adds the default bounds, 84 candidates validated on
-   the last 30 % of the log); ``--thresholds optimize`` (N = 5, L = 3) on the --samples log,
-   target <= 5 s.
+4. the searches, one run each (--skip-search skips them all, --skip-orders the order searches):
+   ``--thresholds optimize --orders auto`` on the piezo log (a) with issue 6's bounds (N <= 8,
+   L <= 3, validated on Test_Vi_Do_Di.dat: 59 s before issue 14) and (b) with the default
+   bounds (N <= 12, L <= 6: 84 candidates, validated on the last 30 % of the log: 127 s before
+   issue 14), target <= 15 s each, with the in-sample nrmse and the cross-run nrmse of the
+   chosen model on Test_Vi_Do_Di.dat (``msmatool predict``, warm-up 1 s);
+5. ``--thresholds optimize`` (N = 5, L = 3) on the --samples log, target <= 5 s;
+6. ``--thresholds optimize --orders auto`` (default bounds, validated on the last 30 %) on a
+   --long-samples (50,000) piezo-like log, target <= 60 s (--skip-long skips it). The log is
+   made here, seeded: the MPIM identified from the shared piezo log (N = 5, L = 3; the
+   simulated actuator where the shared data is missing) driven at 200 Hz by a 1 Hz command
+   of 0-3.6 V whose amplitude and centre wander, with minor loops, plus 0.03 um of sensor
+   noise.
 
 Then, unless --skip-in-process, the in-process figures of issue 2: read + identify + write
-against pandas alone in one warm process, alternated, and identify's stages.
+against pandas alone in one warm process, alternated, and identify's stages. The last lines
+list every target again, measured value and met / NOT met.
 """
 
 from __future__ import annotations
@@ -55,6 +62,41 @@ def make_log(path: Path, samples: int) -> None:
     record = SimulatedActuator().open_loop(t, current, seed=1)
     path.write_text(csv_text({"time": t, "current": record.current,
                               "displacement": record.measured}))
+
+
+def make_piezo_like_log(path: Path, samples: int, data: Path) -> str:
+    """A --long-samples log like the shared piezo one (see the module docstring); returns what
+    made it."""
+    rate = 200.0
+    t = np.arange(samples) / rate
+    rng = np.random.default_rng(14)
+    wander = np.cumsum(rng.normal(size=samples)) / np.sqrt(samples)  # a slow random walk
+    amplitude = 0.55 + 0.4 * np.sin(2 * np.pi * t / 97.0 + 1.0) * np.cos(2 * np.pi * t / 31.0)
+    centre = 1.8 + 0.25 * np.tanh(wander)
+    command = centre + amplitude * (1.8 - 0.25) * np.sin(2 * np.pi * 1.0 * t) \
+        + 0.2 * np.sin(2 * np.pi * 4.7 * t) * (t % 20.0 < 8.0)  # bursts of minor loops
+    command = np.clip(command, 0.0, 3.6)
+    piezo = data / "Model_Vi_Do.dat"
+    if piezo.is_file():
+        from msmatool.formats.logs import extract_signals, read_table
+        from msmatool.hysteresis.identify import IdentificationSettings, identify
+
+        log = extract_signals(read_table(str(piezo)), {"input": "0", "output": "4"},
+                              rate_hz=200.0)
+        model = identify(log.time, log.values["input"], log.values["output"],
+                         IdentificationSettings(warmup_s=1.0)).model
+        displacement = model.predict(command) + rng.normal(scale=0.03, size=samples)
+        origin = "the MPIM identified from Model_Vi_Do.dat"
+    else:
+        from msmatool.control.plant import SimulatedActuator
+
+        record = SimulatedActuator().open_loop(t, command - 1.8, seed=14)
+        command, displacement = record.current + 1.8, record.measured
+        origin = "the simulated actuator"
+    from msmatool.formats.tables import csv_text
+
+    path.write_text(csv_text({"time": t, "current": command, "displacement": displacement}))
+    return origin
 
 
 def best_of(repeat, function):
@@ -149,28 +191,35 @@ def in_process(log: Path, folder: Path, repeat: int) -> None:
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--samples", type=int, default=1_000_000)
+    parser.add_argument("--long-samples", type=int, default=50_000,
+                        help="samples of the piezo-like log of target 6")
     parser.add_argument("--repeat", type=int, default=3)
     parser.add_argument("--data", type=Path, default=DEFAULT_DATA,
                         help="folder of Model_Vi_Do.dat and Test_Vi_Do_Di.dat")
     parser.add_argument("--skip-search", action="store_true",
-                        help="skip both search timings (the slow part)")
+                        help="skip every search timing (the slow part)")
     parser.add_argument("--skip-orders", action="store_true",
                         help="skip --thresholds optimize --orders auto on the piezo log")
-    parser.add_argument("--orders-default", action="store_true",
-                        help="also run --orders auto with the default bounds (84 candidates)")
+    parser.add_argument("--skip-long", action="store_true",
+                        help="skip --thresholds optimize --orders auto on the long log")
     parser.add_argument("--skip-in-process", action="store_true",
                         help="skip the in-process comparison with pandas")
     args = parser.parse_args()
     piezo, piezo_test = args.data / "Model_Vi_Do.dat", args.data / "Test_Vi_Do_Di.dat"
     have_piezo = piezo.is_file() and piezo_test.is_file()
     msmatool = ["-m", "msmatool"]
+    targets = []  # (what, measured text, met)
+
+    def target(what, value, limit, unit, text=None):
+        targets.append((what, text or f"{value:.3g}{unit}", value <= limit, f"<= {limit:g}{unit}"))
 
     with tempfile.TemporaryDirectory() as name:
         folder = Path(name)
         log = folder / "log.csv"
         make_log(log, args.samples)
         print(f"log: {args.samples} samples, {log.stat().st_size / 1e6:.1f} MB CSV; "
-              f"{os.cpu_count()} cores; fresh processes, best of {args.repeat} after a warm-up")
+              f"{os.cpu_count()} cores; load average {os.getloadavg()[0]:.2f}; fresh processes, "
+              f"best of {args.repeat} after a warm-up")
 
         pandas_s, _ = fresh(["-c", f"import pandas; pandas.read_csv({str(log)!r})"],
                             args.repeat)
@@ -178,6 +227,8 @@ def main():
                           "--quiet"], args.repeat)
         print(f"1. msmatool identify (1M log)   {cli_s:7.3f} s   = {cli_s / pandas_s:5.2f} x a "
               f"fresh pandas read ({pandas_s:.3f} s) {verdict(cli_s / pandas_s, 3, 'x')}")
+        target("1. fresh identify, 1M log / fresh pandas read", cli_s / pandas_s, 3, "x",
+               f"{cli_s / pandas_s:.2f}x ({cli_s:.2f} s / {pandas_s:.2f} s)")
 
         pass_s, _ = fresh(["-c", "pass"], args.repeat)
         if have_piezo:
@@ -186,22 +237,21 @@ def main():
                                args.repeat)
             print(f"2. msmatool identify (piezo)    {piezo_s:7.3f} s   beside python -c pass "
                   f"{pass_s:.3f} s ({piezo_s / pass_s:.0f}x) {verdict(piezo_s, 1.0, ' s')}")
+            target("2. fresh identify, 8k piezo log", piezo_s, 1.0, " s",
+                   f"{piezo_s:.2f} s ({piezo_s / pass_s:.0f}x python -c pass, {pass_s:.3f} s)")
         else:
             print(f"2. (skipped: {piezo} not found)")
         help_s, _ = fresh([*msmatool, "--help"], args.repeat)
         print(f"3. msmatool --help              {help_s:7.3f} s   {verdict(help_s, 0.3, ' s')}")
+        target("3. msmatool --help", help_s, 0.3, " s")
 
         if not args.skip_search:
             if have_piezo and not args.skip_orders:
-                # the configuration of issue 6 (benchmarks/bench_thresholds.py): N = 1..8,
-                # L = 0..3, validated on the test log; --orders-default adds the default bounds
-                # (N = 1..12, L = 0..6, validated on the last 30 % of the log)
-                runs = [("N <= 8, L <= 3, --validate Test_Vi_Do_Di.dat",
+                runs = [("a", "N <= 8, L <= 3, --validate Test_Vi_Do_Di.dat",
                          ["--validate", str(piezo_test), "--max-play-order", "8",
-                          "--max-deadzone-order", "3"])]
-                if args.orders_default:
-                    runs.append(("default bounds N <= 12, L <= 6, last 30 %", []))
-                for label, extra in runs:
+                          "--max-deadzone-order", "3"]),
+                        ("b", "default bounds N <= 12, L <= 6, last 30 %", [])]
+                for letter, label, extra in runs:
                     model = folder / "auto.json"
                     orders_s, output = fresh(
                         [*msmatool, "identify", str(piezo), *PIEZO_COLUMNS, "--input-unit", "V",
@@ -212,20 +262,51 @@ def main():
                     _, predicted = fresh([*msmatool, "predict", str(model), str(piezo_test),
                                           *PIEZO_COLUMNS, "--json"], warm=False, capture=True)
                     cross = json.loads(predicted)["metrics"]["nrmse_percent"]
-                    print(f"4. --thresholds optimize --orders auto (piezo; {label}) "
+                    screened = sum(1 for c in fit["orders"]["candidates"] if c.get("screened"))
+                    print(f"4{letter}. --thresholds optimize --orders auto (piezo; {label}) "
                           f"{orders_s:6.1f} s {verdict(orders_s, 15, ' s')}: N = "
                           f"{chosen['play_order']}, L = {chosen['deadzone_order']} of "
-                          f"{len(fit['orders']['candidates'])} candidates, in-sample nrmse "
-                          f"{fit['nrmse_percent']:.3f} %, validation "
+                          f"{len(fit['orders']['candidates'])} candidates ({screened} rejected "
+                          f"early), in-sample nrmse {fit['nrmse_percent']:.3f} %, validation "
                           f"{fit['validation']['nrmse_percent']:.3f} %, cross-run on "
                           f"Test_Vi_Do_Di.dat (msmatool predict) {cross:.3f} %")
+                    target(f"4{letter}. optimize + orders auto, piezo ({label})", orders_s, 15,
+                           " s", f"{orders_s:.1f} s (N = {chosen['play_order']}, L = "
+                           f"{chosen['deadzone_order']}, in-sample {fit['nrmse_percent']:.3f} %,"
+                           f" cross-run {cross:.3f} %)")
             optimize_s, _ = fresh([*msmatool, "identify", str(log), "--thresholds", "optimize",
                                    "-o", str(folder / "o.json"), "--quiet"], warm=False)
             print(f"5. --thresholds optimize N = 5, L = 3 (1M log)  {optimize_s:6.1f} s "
                   f"{verdict(optimize_s, 5, ' s')}")
+            target("5. optimize N = 5, L = 3, 1M log", optimize_s, 5, " s")
+            if not args.skip_long:
+                long_log = folder / "long.csv"
+                origin = make_piezo_like_log(long_log, args.long_samples, args.data)
+                long_s, output = fresh(
+                    [*msmatool, "identify", str(long_log), "--thresholds", "optimize",
+                     "--orders", "auto", "-o", str(folder / "long.json"), "--json", "--quiet"],
+                    warm=False, capture=True)
+                fit = json.loads(output)["fit"]
+                chosen = fit["orders"]["chosen"]
+                screened = sum(1 for c in fit["orders"]["candidates"] if c.get("screened"))
+                print(f"6. --thresholds optimize --orders auto ({args.long_samples} samples from "
+                      f"{origin}; default bounds, last 30 %) {long_s:6.1f} s "
+                      f"{verdict(long_s, 60, ' s')}: N = {chosen['play_order']}, L = "
+                      f"{chosen['deadzone_order']} of {len(fit['orders']['candidates'])} "
+                      f"candidates ({screened} rejected early), in-sample nrmse "
+                      f"{fit['nrmse_percent']:.3f} %, validation "
+                      f"{fit['validation']['nrmse_percent']:.3f} %")
+                target(f"6. optimize + orders auto, {args.long_samples}-sample log", long_s, 60,
+                       " s", f"{long_s:.1f} s (N = {chosen['play_order']}, L = "
+                       f"{chosen['deadzone_order']}, validation "
+                       f"{fit['validation']['nrmse_percent']:.3f} %)")
 
         if not args.skip_in_process:
             in_process(log, folder, args.repeat)
+
+    print(f"\nissue 14's targets (load average now {os.getloadavg()[0]:.2f}):")
+    for what, measured, met, limit in targets:
+        print(f"  {what:<62} {measured:<58} target {limit}: {'met' if met else 'NOT met'}")
 
 
 if __name__ == "__main__":

@@ -12,7 +12,9 @@ Three stages, and a fourth when the thresholds are optimized:
    a convex QP (Clarabel, posed directly; cvxpy states the same problem readably and can be
    chosen with ``qp_modeler``) on its Gram matrix, with w'_0 = 1 and the invertibility
    constraints P_i >= eps, W'±_i >= eps as linear inequalities; sigma is re-centred from c and the
-   QP repeated a few times;
+   QP repeated a few times. The threshold search's hundreds of solves per candidate go to an
+   exact active-set solver of the same QP in the slopes' coordinates, where the constraints
+   are a box (:class:`_SlopeBoxQP`);
 3. an output-error refinement: minimize sum_k (x_k - Gamma[i]_k - sigma)^2 over the play slopes
    P_i, the inverse dead-zone slopes W'±_i and sigma (the breakpoints d' stay where they were
    put), by a bounded Levenberg–Marquardt whose every step is a box-constrained least-squares
@@ -48,11 +50,12 @@ from msmatool.hysteresis.operators import (
     SampledSignal, forgetting_sample, play_bank_sampled, qp_regressors,
 )
 from msmatool.hysteresis.output_error import (
-    JointLayout, Loss, SlopeLayout, bounded_levenberg_marquardt, gram_factor, huber_loss,
-    joint_objective, robust_scale, slope_objective,
+    JointLayout, Loss, SlopeLayout, bounded_levenberg_marquardt, box_qp, gram_factor,
+    huber_loss, joint_objective, robust_scale, slope_objective,
 )
 from msmatool.hysteresis.thresholds import (
-    MINIMUM_GAP, THRESHOLD_METHODS, quantile_deadzone_thresholds, quantile_play_thresholds,
+    MINIMUM_GAP, THRESHOLD_METHODS, adapted_thresholds, quantile_deadzone_thresholds,
+    quantile_play_thresholds,
     search_thresholds, uniform_deadzone_thresholds, uniform_play_thresholds,
 )
 
@@ -129,7 +132,8 @@ class IdentificationSettings:
     qp_modeler : {"clarabel", "cvxpy"}
         How the identification QP is handed to Clarabel: posed directly in its standard form
         (the default, fast to import and to solve), or stated in cvxpy (the readable form of
-        the same problem; the same weights to round-off, at the cost of importing cvxpy).
+        the same problem; the same weights to round-off, at the cost of importing cvxpy). The
+        ``optimize`` search's own QP solves use neither (:class:`_SlopeBoxQP`).
     """
 
     play_order: int = 5
@@ -437,6 +441,13 @@ def _linear_in_parameters_qp(play_order, deadzone_order, epsilon, modeler="clara
     return _ClarabelQP(play_order, deadzone_order, epsilon)
 
 
+@functools.lru_cache(maxsize=32)
+def _search_qp(play_order, deadzone_order, epsilon):
+    """The threshold search's QP for these orders (:class:`_SlopeBoxQP`), built once per
+    process."""
+    return _SlopeBoxQP(play_order, deadzone_order, epsilon)
+
+
 def _slope_rows(play_order, deadzone_order):
     """The rows S of the invertibility constraints eps <= S theta <= 1/eps on
     theta = (p, w', q): the partial sums P_i = p_0 + ... + p_i, then the slopes of the inverse
@@ -540,6 +551,80 @@ class _ClarabelQP:
         return play_weights, inverse_weights, float(value[-1]), status
 
 
+#: active-set iterations of :class:`_SlopeBoxQP` per variable before it gives up (Clarabel
+#: then solves the QP)
+_BOX_QP_ITERATIONS_PER_VARIABLE = 6
+
+
+class _SlopeBoxQP:
+    """(4.7) in the refinement's coordinates, solved exactly by a primal active-set method:
+    the threshold search's QP (hundreds of solves per candidate, a few tens of microseconds
+    each here against half a millisecond in Clarabel's interior-point method).
+
+    With z = (P_0..P_N, W'+_1..W'+_L, W'-_1..W'-_L, q) the partial sums (the layout of
+    :class:`~msmatool.hysteresis.output_error.SlopeLayout`, the constant q last), theta =
+    (p, w', q) = M z + e is affine (p_j = P_j - P_{j-1}, w'_{±i} = W'±_i - W'±_{i-1} with
+    W'±_0 = w'_0 = 1), so theta^T G theta = z^T M^T G M z + 2 e^T G M z + const and the
+    constraints eps <= S theta <= 1/eps with w'_0 = 1 become the box eps <= z_i <= 1/eps on
+    every slope (q free): a box-constrained convex QP of N + 2L + 2 variables, solved by
+    :func:`~msmatool.hysteresis.output_error.box_qp` (no step along a direction the data
+    leave undetermined, as a dead zone no sample reaches). Its objective is never above
+    Clarabel's (which stops at its interior-point tolerance), and where the QP is strictly
+    convex its weights are Clarabel's to 1e-5 of the largest (tested); along undetermined
+    directions any value is optimal and the two may differ. :meth:`solve` returns None when
+    the iteration does not finish within ``_BOX_QP_ITERATIONS_PER_VARIABLE`` x variables
+    steps, and the search then asks Clarabel.
+    """
+
+    def __init__(self, play_order, deadzone_order, epsilon):
+        n_play, L = play_order + 1, deadzone_order
+        size = n_play + 2 * L + 2  # theta = (p, w'_{-L..L}, q)
+        self.n_play, self.order, self.size = n_play, L, size
+        variables = n_play + 2 * L + 1
+        centre = n_play + L
+        M = np.zeros((size, variables))
+        e = np.zeros(size)
+        for j in range(n_play):  # p_j = P_j - P_{j-1}
+            M[j, j] = 1.0
+            if j > 0:
+                M[j, j - 1] = -1.0
+        e[centre] = 1.0  # w'_0 = 1
+        for side in (1, -1):
+            first = n_play + (0 if side == 1 else L)  # z's W'+_1 or W'-_1
+            for i in range(1, L + 1):  # w'_{side i} = W'_i - W'_{i-1}
+                row = centre + side * i
+                M[row, first + i - 1] = 1.0
+                if i > 1:
+                    M[row, first + i - 2] = -1.0
+                else:
+                    e[row] = -1.0
+        M[size - 1, variables - 1] = 1.0  # q
+        self._M, self._e = M, e
+        self._lower = np.full(variables, epsilon)
+        self._upper = np.full(variables, 1.0 / epsilon)
+        self._lower[-1], self._upper[-1] = -np.inf, np.inf
+        self._start = np.clip(np.ones(variables), self._lower, self._upper)
+        self._start[-1] = 0.0
+
+    def solve(self, gram):
+        """(play weights, inverse weights, constant, "optimal") as :meth:`_ClarabelQP.solve`,
+        or None if the active-set iteration did not finish."""
+        gram = np.asarray(gram, dtype=np.float64)
+        gram = 0.5 * (gram + gram.T)
+        M, e = self._M, self._e
+        hessian = M.T @ gram @ M
+        linear = M.T @ (gram @ e)
+        z = box_qp(hessian, linear, self._lower, self._upper, self._start,
+                   _BOX_QP_ITERATIONS_PER_VARIABLE * linear.size)
+        if z is None:
+            return None
+        theta = M @ z + e
+        play_weights = theta[: self.n_play]
+        inverse_weights = theta[self.n_play : self.n_play + 2 * self.order + 1].copy()
+        inverse_weights[self.order] = 1.0
+        return play_weights, inverse_weights, float(theta[-1]), "optimal"
+
+
 class _LinearInParametersQP:
     """Kuhnen's error model as a cvxpy problem built once and re-solved with new Gram factors:
     the readable statement of (4.7), ``qp_modeler = "cvxpy"`` (:class:`_ClarabelQP` poses the
@@ -625,6 +710,7 @@ def identify(
     displacement,
     settings: IdentificationSettings = IdentificationSettings(),
     progress: Optional[ProgressCallback] = None,
+    warm_starts: tuple = (),
 ) -> IdentificationResult:
     """Identify an MPIM from a log.
 
@@ -635,6 +721,14 @@ def identify(
     displacement : (n_samples,) array, output units (e.g. um)
     settings : IdentificationSettings
     progress : callable, optional
+    warm_starts : tuple of (play thresholds, inverse dead-zone thresholds)
+        Under ``optimize`` without given thresholds, further starts of the threshold search
+        beside the two placements, in the log's units (input units; output units relative to
+        the offset) and of any orders: each is adapted to N and L
+        (:func:`~msmatool.hysteresis.thresholds.adapted_thresholds`) and the search starts
+        from the best of them all. ``--orders auto`` passes a neighbouring order's optimized
+        thresholds. The warm-up stays the placements' (the fitted samples do not depend on
+        the warm starts). Ignored by the other methods.
 
     Returns
     -------
@@ -650,7 +744,7 @@ def identify(
     """
     report = progress or (lambda stage, done, total: None)
     with single_blas_thread():  # small matrices: BLAS threads cost more than they give
-        problem = _Problem(time, current, displacement, settings, report)
+        problem = _Problem(time, current, displacement, settings, report, warm_starts)
         search = None
         if settings.threshold_method == "optimize":
             fitted, search = _search_and_refine(problem)
@@ -667,7 +761,8 @@ class _Problem:
     the result reports.
     """
 
-    def __init__(self, time, current, displacement, settings: IdentificationSettings, report):
+    def __init__(self, time, current, displacement, settings: IdentificationSettings, report,
+                 warm_starts=()):
         self.settings = settings
         self.report = report
         self.method = settings.threshold_method
@@ -738,6 +833,15 @@ class _Problem:
         self.starts = [(play_starts[min(k, len(play_starts) - 1)],
                         deadzone_starts[min(k, len(deadzone_starts) - 1)])
                        for k in range(max(len(play_starts), len(deadzone_starts)))]
+        if self.method == "optimize" and settings.play_thresholds is None and \
+                settings.deadzone_thresholds is None:
+            for play_start, deadzone_start in warm_starts:
+                adapted = adapted_thresholds(
+                    np.asarray(play_start, dtype=np.float64) / input_scale,
+                    np.asarray(deadzone_start, dtype=np.float64) / self.output_scale,
+                    settings.play_order, settings.deadzone_order)
+                if adapted is not None:
+                    self.starts.append(adapted)
 
         n_fit = n - warmup
         self.fit_stride = 1 if settings.max_fit_samples == 0 else max(
@@ -763,6 +867,8 @@ class _Problem:
                 )
         self.qp = _linear_in_parameters_qp(settings.play_order, settings.deadzone_order,
                                            settings.epsilon, settings.qp_modeler)
+        self.search_qp = _search_qp(settings.play_order, settings.deadzone_order,
+                                    settings.epsilon)
         # one pass is enough when the refinement fits sigma again
         self.qp_passes = 1 if settings.refine else _QP_RECENTRING_PASSES
 
@@ -823,7 +929,12 @@ class _Problem:
             report("QP", recentring, passes)
             qp_regressors(coarse_plays, target, sigma, deadzone_thresholds, out=regressors)
             gram = regressors.T @ regressors / target.size
-            play_weights, inverse_weights, constant, status = self.qp.solve(gram)
+            # the search's hundreds of solves go to the exact active-set solver (Clarabel if
+            # it does not finish); the fitted model's QP to the chosen modeler
+            solution = None if fine else self.search_qp.solve(gram)
+            if solution is None:
+                solution = self.qp.solve(gram)
+            play_weights, inverse_weights, constant, status = solution
             sigma -= constant
         report("QP", passes, passes)
         layout = SlopeLayout(settings.play_order, settings.deadzone_order, deadzone_thresholds)

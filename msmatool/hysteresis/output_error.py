@@ -17,7 +17,7 @@ exactly, so no iterate ever leaves the invertible set.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable
+from typing import Callable, Optional
 
 import numpy as np
 from msmatool.hysteresis._jit import kernel
@@ -316,10 +316,20 @@ class JointLayout:
         lower[: self.slope_size], upper[: self.slope_size] = slopes.bounds(epsilon)
         return lower, upper
 
-    def residuals(self, target, joint, want_jacobian=True):
-        """Residuals on ``rows`` and, if asked, the Jacobian with respect to the joint vector."""
+    def residuals(self, target, joint, want_jacobian=True, cache: Optional[dict] = None):
+        """Residuals on ``rows`` and, if asked, the Jacobian with respect to the joint vector.
+
+        ``cache``, a dict the caller keeps, holds the last point's plays and sensitivities:
+        the Levenberg–Marquardt step it accepts is evaluated again with its Jacobian, and the
+        plays need not be run twice (the same numbers)."""
         theta, play_thresholds, deadzone_thresholds = self.unpack(joint)
-        plays, derivatives = play_bank_sensitivity_sampled(self.sampled, play_thresholds)
+        key = np.asarray(play_thresholds, dtype=np.float64).tobytes()
+        if cache is not None and cache.get("key") == key:
+            plays, derivatives = cache["plays"]
+        else:
+            plays, derivatives = play_bank_sensitivity_sampled(self.sampled, play_thresholds)
+            if cache is not None:
+                cache["key"], cache["plays"] = key, (plays, derivatives)
         derivatives = derivatives if want_jacobian else None
         slopes = SlopeLayout(self.play_order, self.order, deadzone_thresholds)
         residuals, jacobian = slopes.residuals(plays, target, theta, want_jacobian, derivatives)
@@ -327,9 +337,13 @@ class JointLayout:
             return residuals, None
         # thresholds -> increments: each increment moves every threshold beyond it on its side
         N, L, start = self.play_order, self.order, self.slope_size
+        # (a sum from the outermost column inwards, column by column: the additions of a
+        # reversed cumsum in the same order, so the same bits, without its strided copies)
         for first, count, sign in ((start, N, 1.0), (start + N, L, 1.0), (start + N + L, L, -1.0)):
-            block = jacobian[:, first : first + count]
-            block[:] = sign * np.cumsum(block[:, ::-1], axis=1)[:, ::-1]
+            for column in range(first + count - 2, first - 1, -1):
+                jacobian[:, column] += jacobian[:, column + 1]
+            if sign < 0:
+                jacobian[:, first : first + count] *= -1.0
         return residuals, jacobian
 
 
@@ -401,13 +415,175 @@ def _box_step(gram, gradient, scale, mu, low, high):
     return None
 
 
+def box_qp(hessian, linear, lower, upper, start, max_iterations):
+    """Minimize 1/2 z^T H z + c^T z subject to lower <= z <= upper (H symmetric positive
+    semidefinite and c in its range, as for a least-squares problem) by a primal active-set
+    method.
+
+    Every step solves the free variables' Newton system (by a Cholesky factorization that
+    takes no step along a direction of zero curvature: a PSD matrix's column is then zero, and
+    c in the range makes that consistent), stops at the first bound it meets and holds it, and
+    when the free variables are at their subspace minimum releases the held bound whose
+    multiplier is most negative; it ends, in finitely many steps on a strictly convex
+    problem, when the KKT conditions hold to round-off. The threshold search's QP
+    (:class:`~msmatool.hysteresis.identify._SlopeBoxQP`) and the bounded Levenberg–Marquardt
+    steps use it.
+
+    Parameters
+    ----------
+    hessian : (n, n) array
+    linear : (n,) array
+    lower, upper : (n,) arrays
+        Bounds, +-inf allowed.
+    start : (n,) array
+        Where the iteration starts (clipped to the box).
+    max_iterations : int
+
+    Returns
+    -------
+    (n,) array, or None when the iteration did not end in ``max_iterations`` steps.
+    """
+    z = np.clip(np.asarray(start, dtype=np.float64), lower, upper)
+    iterations = _box_qp_kernel(np.ascontiguousarray(hessian, dtype=np.float64),
+                                np.ascontiguousarray(linear, dtype=np.float64),
+                                np.ascontiguousarray(lower, dtype=np.float64),
+                                np.ascontiguousarray(upper, dtype=np.float64), z,
+                                int(max_iterations))
+    return z if iterations >= 0 else None
+
+
+@kernel(nogil=True)
+def _box_qp_kernel(hessian, linear, lower, upper, z, max_iterations):
+    """The active-set iteration of :func:`box_qp` on ``z`` (feasible, updated in place).
+    Returns the iterations used, or -1 if ``max_iterations`` did not suffice."""
+    n = z.shape[0]
+    held = np.zeros(n, dtype=np.int8)  # 0 free, -1 at the lower bound, +1 at the upper
+    for i in range(n):
+        if z[i] <= lower[i]:
+            z[i] = lower[i]
+            held[i] = -1
+        elif z[i] >= upper[i]:
+            z[i] = upper[i]
+            held[i] = 1
+    scale = 1e-300
+    linear_scale = 0.0
+    for i in range(n):
+        scale = max(scale, abs(hessian[i, i]))
+        linear_scale = max(linear_scale, abs(linear[i]))
+    pivot_floor = 1e-13 * scale
+    gradient = np.empty(n)
+    factor = np.zeros((n, n))
+    step = np.empty(n)
+    solved = np.empty(n)
+    index = np.empty(n, dtype=np.int64)
+    for iteration in range(max_iterations):
+        for i in range(n):
+            total = linear[i]
+            for j in range(n):
+                total += hessian[i, j] * z[j]
+            gradient[i] = total
+        m = 0
+        for i in range(n):
+            if held[i] == 0:
+                index[m] = i
+                m += 1
+        if m > 0:
+            # Cholesky of the free variables' Hessian; a pivot at round-off is a direction the
+            # data leave free (a PSD matrix's whole column is then zero): no step along it
+            for a in range(m):
+                for b in range(a + 1):
+                    factor[a, b] = hessian[index[a], index[b]]
+            for k in range(m):
+                pivot = factor[k, k]
+                for p in range(k):
+                    pivot -= factor[k, p] * factor[k, p]
+                if pivot <= pivot_floor:
+                    for a in range(k, m):
+                        factor[a, k] = 0.0
+                    continue
+                root = np.sqrt(pivot)
+                factor[k, k] = root
+                for a in range(k + 1, m):
+                    total = factor[a, k]
+                    for p in range(k):
+                        total -= factor[a, p] * factor[k, p]
+                    factor[a, k] = total / root
+            for a in range(m):  # L y = -g_F
+                total = -gradient[index[a]]
+                for p in range(a):
+                    total -= factor[a, p] * solved[p]
+                solved[a] = total / factor[a, a] if factor[a, a] > 0.0 else 0.0
+            for a in range(m - 1, -1, -1):  # L^T s = y
+                if factor[a, a] == 0.0:
+                    step[a] = 0.0
+                    continue
+                total = solved[a]
+                for p in range(a + 1, m):
+                    total -= factor[p, a] * step[p]
+                step[a] = total / factor[a, a]
+            alpha = 1.0
+            blocking = -1
+            for a in range(m):
+                i = index[a]
+                if step[a] < 0.0 and lower[i] > -np.inf:
+                    ratio = (lower[i] - z[i]) / step[a]
+                elif step[a] > 0.0 and upper[i] < np.inf:
+                    ratio = (upper[i] - z[i]) / step[a]
+                else:
+                    continue
+                if ratio < alpha:
+                    alpha = max(ratio, 0.0)
+                    blocking = a
+            for a in range(m):
+                i = index[a]
+                z[i] = min(max(z[i] + alpha * step[a], lower[i]), upper[i])
+            if blocking >= 0:  # the Newton point lies outside the box: hold the bound met
+                i = index[blocking]
+                if step[blocking] < 0.0:
+                    z[i] = lower[i]
+                    held[i] = -1
+                else:
+                    z[i] = upper[i]
+                    held[i] = 1
+                continue
+            for i in range(n):
+                total = linear[i]
+                for j in range(n):
+                    total += hessian[i, j] * z[j]
+                gradient[i] = total
+        # the free variables are at their subspace minimum: the held ones' multipliers
+        largest = 0.0
+        for i in range(n):
+            largest = max(largest, abs(z[i]))
+        tolerance = 1e-11 * (scale * largest + linear_scale)
+        worst = -1
+        for i in range(n):
+            if held[i] == -1:
+                violation = -gradient[i]
+            elif held[i] == 1:
+                violation = gradient[i]
+            else:
+                continue
+            if violation > tolerance:
+                tolerance = violation
+                worst = i
+        if worst < 0:
+            return iteration + 1
+        held[worst] = 0
+    return -1
+
+
+#: active-set iterations of a Levenberg–Marquardt step on the box before the damping is raised
+_BOX_STEP_ITERATIONS = 200
+
+
 def bounded_levenberg_marquardt(evaluate: Objective, theta0, lower, upper, max_iterations,
                                 tolerance=RELATIVE_COST_TOLERANCE):
     """Minimize a least-squares-like cost inside the box [lower, upper].
 
     Each step solves min ||J d - r||^2 + mu ||D d||^2 with lower <= theta + d <= upper exactly:
-    the unconstrained damped step where it lies in the box, else a bounded least-squares
-    problem of parameter size on the Gram factor (BVLS), so no step leaves the box.
+    the unconstrained damped step where it lies in the box, else the box-constrained QP of
+    parameter size on the Gram matrix (:func:`box_qp`), so no step leaves the box.
 
     Parameters
     ----------
@@ -428,22 +604,18 @@ def bounded_levenberg_marquardt(evaluate: Objective, theta0, lower, upper, max_i
     iteration = 0
     for iteration in range(1, max_iterations + 1):
         scale = np.sqrt(np.maximum(np.diag(gram), 1e-30))
-        factor = rhs = None
         improved = False
         while mu < 1e12:
             step = _box_step(gram, gradient, scale, mu, lower - theta, upper - theta)
             if step is None:
-                if factor is None:
-                    factor = gram_factor(gram)
-                    # c with factor^T c = gradient (least-squares solution on the range)
-                    rhs = np.linalg.lstsq(factor.T, gradient, rcond=None)[0]
-                system = np.vstack([factor, np.sqrt(mu) * np.diag(scale)])
-                # scipy.optimize (a quarter of a second to import) only when a step
-                # leaves the box
-                from scipy.optimize import lsq_linear
-
-                step = lsq_linear(system, np.concatenate([rhs, np.zeros(theta.size)]),
-                                  bounds=(lower - theta, upper - theta), method="bvls").x
+                # the damped step leaves the box: the box-constrained minimizer of
+                # d^T (J^T J + mu D^2) d - 2 d^T J^T r, exactly (scipy.optimize's BVLS on the
+                # Gram factor gave the same steps, at a quarter of a second to import)
+                step = box_qp(gram + mu * np.diag(scale**2), -gradient, lower - theta,
+                              upper - theta, np.zeros(theta.size), _BOX_STEP_ITERATIONS)
+                if step is None:
+                    mu *= 4.0
+                    continue
             candidate = np.clip(theta + step, lower, upper)
             new_cost, _, _ = evaluate(candidate, False)
             if new_cost < cost:
@@ -479,9 +651,11 @@ def joint_objective(joint: JointLayout, target, loss: Loss,
     ``admissible(play_thresholds)``, when given, refuses candidates outside the box too: they
     cost infinity, so the Levenberg–Marquardt step that reaches one is rejected.
     """
+    plays = {}  # the last point's plays, for its evaluation with the Jacobian
+
     def evaluate(theta, want_gram=True):
         if admissible is not None and not admissible(joint.unpack(theta)[1]):
             return np.inf, None, None
-        residuals, jacobian = joint.residuals(target, theta, want_gram)
+        residuals, jacobian = joint.residuals(target, theta, want_gram, cache=plays)
         return loss.normal_equations(residuals, jacobian)
     return evaluate

@@ -247,3 +247,59 @@ def search_thresholds(cost: Callable, starts, play_order, deadzone_order, evalua
     candidates = tuple((*from_log_increments(z, N, L), float(value)) for value, z in found)
     play, deadzone, best = candidates[0]
     return SearchOutcome(play, deadzone, best, start_cost, used, candidates)
+
+
+def _resized_side(points, count, outer):
+    """Ascending positive thresholds of one side (0 excluded) made ``count`` long: the widest
+    gap is split at its middle while there are too few (the gaps from 0, between the points,
+    and out to ``outer`` when that lies beyond the last one; None: no outer gap), the point
+    whose neighbours are closest together is dropped while there are too many (the first of
+    equals, so the result is deterministic). None if there is no gap to split."""
+    values = [float(v) for v in points]
+    while len(values) > count:
+        edges = [0.0] + values
+        spans = [(edges[j + 2] if j + 2 < len(edges) else edges[j + 1]) - edges[j]
+                 for j in range(len(values))]
+        del values[int(np.argmin(spans))]
+    while len(values) < count:
+        edges = [0.0] + values
+        if outer is not None and outer > edges[-1]:
+            edges.append(float(outer))
+        gaps = np.diff(edges)
+        if gaps.size == 0 or gaps.max() <= 0:
+            return None
+        widest = int(np.argmax(gaps))
+        values.insert(widest, 0.5 * (edges[widest] + edges[widest + 1]))
+    return values
+
+
+def adapted_thresholds(play_thresholds, deadzone_thresholds, play_order, deadzone_order):
+    """A neighbouring order's thresholds made a start for (N, L) (normalized units): plays
+    split at the middle of their widest gap, or the most crowded one dropped, until there are
+    N + 1 (the widest play is kept where a play is added, so it forgets as soon); dead-zone
+    breakpoints likewise on each side, the gap out to the normalized output's edge 1 counting
+    too. The warm starts of ``--orders auto`` (:func:`msmatool.hysteresis.validation.
+    select_orders`).
+
+    Parameters
+    ----------
+    play_thresholds : (N'+1,) array, r_0 = 0 ascending
+    deadzone_thresholds : (2L'+1,) array, ascending, the middle one 0
+    play_order, deadzone_order : int
+        N and L wanted.
+
+    Returns
+    -------
+    (play thresholds (N+1,), dead-zone thresholds (2L+1,)), or None when a play must be added
+    to a single one (no gap to split).
+    """
+    play = np.asarray(play_thresholds, dtype=np.float64)
+    deadzone = np.asarray(deadzone_thresholds, dtype=np.float64)
+    middle = deadzone.size // 2
+    plays = _resized_side(play[1:], play_order, None)
+    upper = _resized_side(deadzone[middle + 1 :], deadzone_order, 1.0)
+    lower = _resized_side(-deadzone[:middle][::-1], deadzone_order, 1.0)
+    if plays is None or upper is None or lower is None:
+        return None
+    return (np.concatenate([[0.0], plays]),
+            np.concatenate([-np.array(lower[::-1]), [0.0], np.array(upper)]))

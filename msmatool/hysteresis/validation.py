@@ -83,7 +83,10 @@ def _offset_diagnostics(measured, predicted):
     """(mean error, nrmse in % of range without it) of a comparison."""
     error = np.asarray(measured) - np.asarray(predicted)
     output_range = float(np.ptp(measured))
-    return float(error.mean()), float(100.0 * np.std(error) / output_range)
+    # errors beyond 1e154 overflow when squared: the result is then not finite, and the
+    # caller refuses it in one line (as it refuses the fit metrics), without numpy's warning
+    with np.errstate(over="ignore", invalid="ignore"):
+        return float(error.mean()), float(100.0 * np.std(error) / output_range)
 
 
 def split_sample(time, fraction: float) -> int:
@@ -142,9 +145,46 @@ def validate_log(model: MPIM, time, current, displacement, source: str,
                       start_sample=evaluation.warmup_samples)
 
 
+@dataclass(frozen=True, eq=False)
+class SplitValidation:
+    """:func:`validate_split` on one log as a picklable callable: validate(model) ->
+    Validation on the samples from ``cut`` on (what ``--split`` and ``--orders auto`` use)."""
+
+    time: np.ndarray
+    current: np.ndarray
+    displacement: np.ndarray
+    cut: int
+    source: str
+    fraction: float
+
+    def __call__(self, model: MPIM) -> Validation:
+        return validate_split(model, self.time, self.current, self.displacement, self.cut,
+                              self.source, self.fraction)
+
+
+@dataclass(frozen=True, eq=False)
+class LogValidation:
+    """:func:`validate_log` on a second log as a picklable callable: validate(model) ->
+    Validation after that log's warm-up (``--validate LOG2``)."""
+
+    time: np.ndarray
+    current: np.ndarray
+    displacement: np.ndarray
+    source: str
+    warmup_s: Optional[float]
+
+    def __call__(self, model: MPIM) -> Validation:
+        return validate_log(model, self.time, self.current, self.displacement, self.source,
+                            self.warmup_s)
+
+
 @dataclass(frozen=True)
 class OrderCandidate:
-    """One (N, L) tried by :func:`select_orders` and its score (lower is better)."""
+    """One (N, L) tried by :func:`select_orders` and its score (lower is better).
+
+    ``screened`` marks a candidate of ``--thresholds optimize`` rejected early: its numbers are
+    those of its screening fit (uniform thresholds; ``parameters`` that fit's), whose score
+    showed the optimized thresholds could not win (see :func:`select_orders`)."""
 
     play_order: int
     deadzone_order: int
@@ -152,11 +192,15 @@ class OrderCandidate:
     fit_nrmse_percent: float
     validation_nrmse_percent: float
     score: float
+    screened: bool = False
 
     def to_dict(self) -> dict:
-        return {"play_order": self.play_order, "deadzone_order": self.deadzone_order,
-                "parameters": self.parameters, "fit_nrmse_percent": self.fit_nrmse_percent,
-                "validation_nrmse_percent": self.validation_nrmse_percent, "score": self.score}
+        out = {"play_order": self.play_order, "deadzone_order": self.deadzone_order,
+               "parameters": self.parameters, "fit_nrmse_percent": self.fit_nrmse_percent,
+               "validation_nrmse_percent": self.validation_nrmse_percent, "score": self.score}
+        if self.screened:
+            out["screened"] = True
+        return out
 
 
 @dataclass(frozen=True, eq=False)
@@ -198,6 +242,8 @@ class OrderSelection:
         lines = ["   N   L  params   fit nrmse %  validation nrmse %       score"]
         for index, c in enumerate(self.candidates):
             mark = "  <- chosen" if index == self.chosen else ""
+            if c.screened:
+                mark = "  (screened: uniform thresholds, not optimized)"
             lines.append(f"{c.play_order:4d}{c.deadzone_order:4d}{c.parameters:8d} "
                          f"{c.fit_nrmse_percent:13.3f} {c.validation_nrmse_percent:19.3f} "
                          f"{c.score:11.4f}{mark}")
@@ -211,6 +257,78 @@ def order_score(validation_nrmse_percent: float, parameters: int, penalty: float
     return validation_nrmse_percent * (1.0 + penalty * parameters)
 
 
+#: the early rejection's assumption (a heuristic, not a proven bound): optimizing a candidate's
+#: thresholds leaves its validation nrmse at no less than this fraction of its screening fit's
+#: (uniform thresholds, refined). Measured: at least 0.61 on the 84 candidates of the shared
+#: piezo log and 0.73 on those of the demo log
+SCREEN_IMPROVEMENT_BOUND = 0.5
+#: how far the optimization of ``--thresholds optimize`` candidates runs ahead of its results:
+#: the candidate at position p of the queue is decided (optimized or rejected, and its warm
+#: start) on the results of positions before p - OPTIMIZE_LAG only, so that the decisions, and
+#: the result, do not depend on the number of workers or on which finished first
+OPTIMIZE_LAG = 4
+
+
+@dataclass(frozen=True, eq=False)
+class OrderJob:
+    """What every candidate of one :func:`select_orders` call shares (picklable when
+    ``validate`` is, as :class:`SplitValidation` and :class:`LogValidation` are).
+
+    Attributes
+    ----------
+    fit_log : (time, current, displacement) arrays the models are identified on
+    validate : callable
+        validate(model) -> Validation.
+    settings : IdentificationSettings
+        Everything but the orders.
+    """
+
+    fit_log: tuple
+    validate: Callable
+    settings: object
+
+
+@dataclass(frozen=True, eq=False)
+class OrderTask:
+    """One candidate fit: :func:`evaluate_order_candidate`'s argument.
+
+    Attributes
+    ----------
+    job : OrderJob or int
+        The shared data, or the key of a job registered in this process (worker processes
+        forked from it find it there, and the validation callable need not be picklable).
+    play_order, deadzone_order : int
+    threshold_method : str
+        ``uniform`` for the screening fit of an ``optimize`` search, else the settings' own.
+    warm_start : (play thresholds, inverse dead-zone thresholds) or None
+        A neighbouring order's optimized thresholds (log units), a further start of the
+        threshold search.
+    """
+
+    job: object
+    play_order: int
+    deadzone_order: int
+    threshold_method: str
+    warm_start: Optional[tuple] = None
+
+
+@dataclass(frozen=True, eq=False)
+class OrderOutcome:
+    """What :func:`evaluate_order_candidate` returns: the candidate's settings, its result and
+    validation, or (result None) why it was skipped."""
+
+    play_order: int
+    deadzone_order: int
+    settings: object
+    result: object
+    validation: Optional[Validation]
+    reason: Optional[str] = None
+
+    @property
+    def parameters(self) -> int:
+        return self.settings.parameter_count
+
+
 #: the jobs of the select_orders calls running in this process, by key: a worker process forked
 #: from it finds its job here (the validation callable need not be picklable)
 _JOBS = {}
@@ -218,18 +336,21 @@ _job_keys = itertools.count()
 _jobs_lock = threading.Lock()
 
 
-def _order_candidate(key, pair):
-    """Identify and validate one (N, L) of a :func:`select_orders` job: (settings, result,
-    validation, None), or (settings, None, None, reason) for orders with too few samples."""
-    fit_log, validate, settings = _JOBS[key]
-    N, L = pair
-    candidate_settings = replace(settings, play_order=N, deadzone_order=L,
-                                 play_thresholds=None, deadzone_thresholds=None)
+def evaluate_order_candidate(task: OrderTask) -> OrderOutcome:
+    """Identify and validate one (N, L): a plain function of a picklable task, for any pool.
+
+    Orders with too few samples for their parameters come back with ``result`` None and the
+    reason; any other error is the log's and propagates."""
+    job = _JOBS[task.job] if isinstance(task.job, int) else task.job
+    N, L = task.play_order, task.deadzone_order
+    settings = replace(job.settings, play_order=N, deadzone_order=L, play_thresholds=None,
+                       deadzone_thresholds=None, threshold_method=task.threshold_method)
+    warm_starts = () if task.warm_start is None else (task.warm_start,)
     try:
-        result = identify(*fit_log, candidate_settings)
+        result = identify(*job.fit_log, settings, warm_starts=warm_starts)
     except TooFewSamplesError as exc:  # not a candidate; any other error is the log's
-        return candidate_settings, None, None, str(exc)
-    return candidate_settings, result, validate(result.model), None
+        return OrderOutcome(N, L, settings, None, None, str(exc))
+    return OrderOutcome(N, L, settings, result, job.validate(result.model))
 
 
 def _warm_kernels():
@@ -262,19 +383,46 @@ def _worker_pool(workers: int):
 
 def select_orders(fit_log, validate: Callable, settings, play_orders, deadzone_orders,
                   penalty: float, progress: Optional[ProgressCallback] = None,
-                  workers: Optional[int] = None) -> OrderSelection:
+                  workers: Optional[int] = None, cluster=None) -> OrderSelection:
     """Identify a model for every (N, L) and keep the best by :func:`order_score`.
 
     The candidates are identified and validated side by side on ``workers`` processes forked
-    from this one (threads where the platform does not fork) and ranked in candidate order,
-    so the result does not depend on the number of workers.
+    from this one (threads where the platform does not fork), each by
+    :func:`evaluate_order_candidate` on an :class:`OrderTask`, and ranked in candidate order
+    (the lowest score, the first of equals), so the result does not depend on the number of
+    workers.
+
+    With ``threshold_method = "optimize"`` the search is staged:
+
+    1. every candidate is first **screened**: fitted with uniform thresholds (the QP and the
+       slope refinement, a few hundredths of a second) and validated. The QP alone would be
+       cheaper still, but its validation error says little of the optimized model's at
+       the larger orders (up to 30 times the optimized one on the shared piezo log);
+    2. **early rejection**: a candidate's best achievable score is taken as
+       order_score(SCREEN_IMPROVEMENT_BOUND x its screened validation nrmse, its parameters
+       under optimize). This is a heuristic, not a proven bound: nothing bounds how much the
+       thresholds' optimization can lower the validation error; SCREEN_IMPROVEMENT_BOUND = 0.5
+       assumes it at most halves it, where the largest reduction measured on the shared
+       piezo and the demo logs is 39 %. Candidates are optimized in increasing order of that
+       bound while it is below the best optimized score known (the results of the candidates
+       more than OPTIMIZE_LAG places ahead in that order); the rest are **screened** rows of
+       the table (marked, with their screening fit's numbers) and cannot be chosen;
+    3. **warm starts**: a candidate's threshold search also starts from the optimized
+       thresholds of a neighbour (N, L-1), (N-1, L), (N, L+1) or (N+1, L), the first of these
+       among the results known to it (as in 2.), adapted to its orders
+       (:func:`~msmatool.hysteresis.thresholds.adapted_thresholds`); it starts from the best
+       of those and the two placements.
+
+    What is optimized and from which neighbour depends only on the candidates' numbers, never
+    on which worker finished first.
 
     Parameters
     ----------
     fit_log : (time, current, displacement) arrays the models are identified on
     validate : callable
         validate(model) -> Validation on the held-out data; called in the workers (it need
-        not be picklable: forked workers inherit it).
+        not be picklable: forked workers inherit it; :class:`SplitValidation` and
+        :class:`LogValidation` are).
     settings : IdentificationSettings
         Everything but the orders (given thresholds are dropped: their count fixes the orders).
     play_orders, deadzone_orders : sequences of int
@@ -284,6 +432,12 @@ def select_orders(fit_log, validate: Callable, settings, play_orders, deadzone_o
     workers : int, optional
         Workers; default one per core (see :func:`~msmatool.hysteresis.blas.search_workers`);
         1 runs the candidates one after the other.
+    cluster : optional
+        Run the candidates elsewhere instead of on local processes: an object with
+        ``workers`` (how many run at once), ``share(value)`` (a handle to ``value`` placed
+        once where the tasks run) and ``submit(function, *args)`` (a future with
+        ``result()`` and ``cancel()``), as :class:`msmatool.workflows.executors.DaskExecutor`
+        has. ``validate`` must then be picklable.
 
     Raises
     ------
@@ -299,66 +453,219 @@ def select_orders(fit_log, validate: Callable, settings, play_orders, deadzone_o
                                 or workers < 1):
         raise ConfigError(f"workers must be an integer >= 1, got {workers!r}")
     report = progress or (lambda stage, done, total: None)
-    candidates, skipped, best = [], [], None  # only the best result is kept (they hold arrays)
+    if cluster is not None:
+        shared = cluster.share(OrderJob(fit_log, validate, settings))
+        submitter = _Submitter(lambda task: cluster.submit(evaluate_order_candidate_in, shared,
+                                                           task), lambda: None)
+        selection = _search(submitter, None, pairs, max(1, cluster.workers), settings, penalty,
+                            report)
+        report("orders", len(pairs), len(pairs))
+        return selection
     threads = workers or search_workers(len(pairs))
     with _jobs_lock:
         key = next(_job_keys)
-        _JOBS[key] = (fit_log, validate, settings)
+        _JOBS[key] = OrderJob(fit_log, validate, settings)
     try:
         with single_blas_thread(), _worker_pool(threads) as pool:
-            best = _rank_candidates(pool, key, pairs, threads, penalty, report, candidates,
-                                    skipped)
+            selection = _search(_Submitter.of(pool), key, pairs, threads, settings, penalty,
+                                report)
     finally:
         with _jobs_lock:
             del _JOBS[key]
     report("orders", len(pairs), len(pairs))
-    if best is None:
-        raise DataError(f"no candidate order fits this log: {skipped[0][2]}")
-    chosen, result, validation = best
-    return OrderSelection(candidates=tuple(candidates), chosen=chosen, penalty=float(penalty),
-                          result=result, validation=validation, skipped=tuple(skipped))
+    return selection
 
 
-def _rank_candidates(pool, key, pairs, workers, penalty, report, candidates, skipped):
-    """Run every candidate on ``pool`` and rank them in candidate order (appending to
-    ``candidates`` and ``skipped``); returns (index, result, validation) of the best."""
-    best = None
-    # at most two candidates per worker are in flight, so that few results are held
-    ahead = iter(pairs)
+@dataclass(frozen=True)
+class _Submitter:
+    """Where the search's candidates go: ``submit(task)`` gives a future (``result()``,
+    ``cancel()``); ``abort()`` stops whatever still runs after an error or an interrupt."""
+
+    submit: Callable
+    abort: Callable
+
+    @classmethod
+    def of(cls, pool) -> "_Submitter":
+        def abort():
+            # an interrupt can leave a process pool's queues half-written, and its shutdown
+            # then waits for ever on workers that never get their stop message
+            for process in list((getattr(pool, "_processes", None) or {}).values()):
+                process.terminate()
+        return cls(lambda task: pool.submit(evaluate_order_candidate, task), abort)
+
+
+def _search(submitter: "_Submitter", job, pairs, workers, settings, penalty, report):
+    """The selection of either search (staged for optimize), its tasks on ``submitter``."""
+    if settings.threshold_method == "optimize":
+        rows = _staged_search(submitter, job, pairs, workers, settings, penalty, report)
+    else:
+        tasks = [OrderTask(job, N, L, settings.threshold_method) for N, L in pairs]
+        rows = ((_row(outcome, penalty), outcome) for outcome in _run_tasks(
+            submitter, tasks, workers, lambda done: report("orders", done, len(pairs))))
+    return _ranked(rows, penalty)
+
+
+def evaluate_order_candidate_in(job: OrderJob, task: OrderTask) -> OrderOutcome:
+    """:func:`evaluate_order_candidate` with the job given beside the task (on a cluster's
+    worker, which has no registry of this process's jobs: the job is placed there once)."""
+    return evaluate_order_candidate(replace(task, job=job))
+
+
+def _run_tasks(submitter, tasks, workers, done=None):
+    """The outcomes of ``tasks`` on ``submitter``, yielded in task order; at most two tasks
+    per worker are in flight, so that few results are held. ``done(count)`` before each."""
+    ahead = iter(tasks)
     pending = deque()
 
     def submit():
-        pair = next(ahead, None)
-        if pair is not None:
-            pending.append((pair, pool.submit(_order_candidate, key, pair)))
+        task = next(ahead, None)
+        if task is not None:
+            pending.append(submitter.submit(task))
 
     for _ in range(2 * workers):
         submit()
-    index = 0
+    count = 0
     try:
         while pending:
-            report("orders", index, len(pairs))
-            (N, L), future = pending.popleft()
-            candidate_settings, result, validation, reason = future.result()
+            if done is not None:
+                done(count)
+            outcome = pending.popleft().result()
             submit()
-            index += 1
-            if result is None:
-                skipped.append((N, L, reason))
-                continue
-            parameters = candidate_settings.parameter_count
-            candidates.append(OrderCandidate(
-                play_order=N, deadzone_order=L, parameters=parameters,
-                fit_nrmse_percent=result.fit.nrmse_percent,
-                validation_nrmse_percent=validation.fit.nrmse_percent,
-                score=order_score(validation.fit.nrmse_percent, parameters, penalty)))
-            if best is None or candidates[-1].score < candidates[best[0]].score:
-                best = (len(candidates) - 1, result, validation)
-    except BaseException:  # an error, or Ctrl-C: stop the workers, whatever they were doing
-        for _, future in pending:
+            count += 1
+            yield outcome
+    except GeneratorExit:  # closed before the end: nothing more is wanted
+        for future in pending:
             future.cancel()
-        # an interrupt can leave a process pool's queues half-written, and its shutdown then
-        # waits for ever on workers that never get their stop message
-        for process in list((getattr(pool, "_processes", None) or {}).values()):
-            process.terminate()
         raise
-    return best
+    except BaseException:  # an error, or Ctrl-C: stop the workers, whatever they were doing
+        for future in pending:
+            future.cancel()
+        submitter.abort()
+        raise
+
+
+@dataclass(frozen=True, eq=False)
+class _Row:
+    """One candidate's line in the ranking: its numbers, and the outcome when it can be chosen
+    (only the best outcome is kept: they hold arrays)."""
+
+    pair: tuple
+    candidate: Optional[OrderCandidate]
+    reason: Optional[str] = None
+
+
+def _row(outcome: OrderOutcome, penalty: float, screened: bool = False) -> _Row:
+    pair = (outcome.play_order, outcome.deadzone_order)
+    if outcome.result is None:
+        return _Row(pair, None, outcome.reason)
+    nrmse = outcome.validation.fit.nrmse_percent
+    return _Row(pair, OrderCandidate(
+        play_order=outcome.play_order, deadzone_order=outcome.deadzone_order,
+        parameters=outcome.parameters, fit_nrmse_percent=outcome.result.fit.nrmse_percent,
+        validation_nrmse_percent=nrmse, score=order_score(nrmse, outcome.parameters, penalty),
+        screened=screened))
+
+
+def _ranked(rows, penalty) -> OrderSelection:
+    """The selection from (row, outcome) pairs in candidate order (consumed one at a time:
+    only the best outcome is held): the lowest score of the candidates that can be chosen,
+    the first of equals."""
+    candidates, skipped, best = [], [], None
+    for row, outcome in rows:
+        if row.candidate is None:
+            skipped.append((*row.pair, row.reason))
+            continue
+        candidates.append(row.candidate)
+        if row.candidate.screened:
+            continue
+        if best is None or row.candidate.score < candidates[best[0]].score:
+            best = (len(candidates) - 1, outcome)
+    if best is None:
+        raise DataError(f"no candidate order fits this log: {skipped[0][2]}")
+    chosen, outcome = best
+    return OrderSelection(candidates=tuple(candidates), chosen=chosen, penalty=float(penalty),
+                          result=outcome.result, validation=outcome.validation,
+                          skipped=tuple(skipped))
+
+
+def _staged_search(submitter, key, pairs, workers, settings, penalty, report):
+    """``--thresholds optimize``: screen, reject early, optimize with warm starts (see
+    :func:`select_orders`). Returns (row, outcome or None) in candidate order."""
+    total = len(pairs)
+    screened = [_row(outcome, penalty, screened=True) for outcome in _run_tasks(
+        submitter, [OrderTask(key, N, L, "uniform") for N, L in pairs], workers,
+        lambda done: report("screening orders", done, total))]
+    report("screening orders", total, total)
+    bounds = {}
+    for index, row in enumerate(screened):
+        if row.candidate is not None:
+            N, L = row.pair
+            parameters = replace(settings, play_order=N, deadzone_order=L, play_thresholds=None,
+                                 deadzone_thresholds=None).parameter_count
+            bounds[index] = order_score(
+                SCREEN_IMPROVEMENT_BOUND * row.candidate.validation_nrmse_percent, parameters,
+                penalty)
+    queue = sorted(bounds, key=lambda index: (bounds[index], index))
+    rows = [(row, None) for row in screened]  # screened rows, or skipped ones
+    # position p of the queue is decided on the results of positions 0 .. p - OPTIMIZE_LAG - 1
+    # only (known in queue order): optimized while its bound is below their best score,
+    # warm-started from one of them. OPTIMIZE_LAG positions run ahead of what is known, and
+    # none waits for the others to end
+    thresholds = {}  # pair -> the optimized model's (play, inverse dead-zone) thresholds
+    known_best = [np.inf]  # known_best[k]: the best score of positions < k
+    best_index = None
+    pending = deque()
+    position, settled = 0, total - len(queue)
+    while True:
+        while position < len(queue) and len(pending) < 2 * workers and \
+                len(known_best) - 1 >= position - OPTIMIZE_LAG:
+            index = queue[position]
+            decided_on = max(0, position - OPTIMIZE_LAG)  # positions known to this one
+            if bounds[index] >= known_best[decided_on]:
+                position = len(queue)  # the bounds ascend and the best only falls: the rest
+                break                  # cannot win either
+            sources = {pairs[queue[q]]: thresholds[pairs[queue[q]]] for q in range(decided_on)
+                       if pairs[queue[q]] in thresholds}
+            task = OrderTask(key, *pairs[index], "optimize",
+                             warm_start=_neighbour_thresholds(pairs[index], sources))
+            pending.append((index, submitter.submit(task)))
+            position += 1
+        if not pending:
+            break
+        index, future = pending.popleft()
+        try:
+            outcome = future.result()
+        except BaseException:
+            for _, other in pending:
+                other.cancel()
+            submitter.abort()
+            raise
+        row = _row(outcome, penalty)
+        settled += 1
+        report("orders", settled, total)
+        score = np.inf
+        if row.candidate is not None:
+            model = outcome.result.model
+            thresholds[pairs[index]] = (np.array(model.play.thresholds),
+                                        np.array(model.deadzone.inverse().thresholds))
+            score = row.candidate.score
+        known_best.append(min(known_best[-1], score))
+        keep = row.candidate is not None and (
+            best_index is None or score < rows[best_index][0].candidate.score
+            or (score == rows[best_index][0].candidate.score and index < best_index))
+        if keep:
+            if best_index is not None:  # only the best outcome is kept (they hold arrays)
+                rows[best_index] = (rows[best_index][0], None)
+            best_index = index
+        rows[index] = (row, outcome if keep else None)
+    return rows
+
+
+def _neighbour_thresholds(pair, optimized):
+    """The optimized thresholds of the first of (N, L-1), (N-1, L), (N, L+1), (N+1, L) that
+    were optimized, or None."""
+    N, L = pair
+    for neighbour in ((N, L - 1), (N - 1, L), (N, L + 1), (N + 1, L)):
+        if neighbour in optimized:
+            return optimized[neighbour]
+    return None

@@ -96,6 +96,8 @@ class IdentifyRequest:
         Seconds of the validation log left out of its metrics; None: as the fit's warm-up.
     output_path : str, optional
         Model file to write (None: write nothing).
+    executor : ExecutorSpec, optional
+        Where the candidates of the order search run (None: local processes, one per core).
     """
 
     log: LogSpec
@@ -105,6 +107,7 @@ class IdentifyRequest:
     split: Optional[float] = None
     validation_warmup_s: Optional[float] = None
     output_path: Optional[str] = None
+    executor: Optional[object] = None  # ExecutorSpec
 
 
 def identify_request(log: str, options: IdentifyOptions = IdentifyOptions(),
@@ -289,22 +292,17 @@ def run_identify(request: IdentifyRequest, progress=None) -> IdentifyOutcome:
         _check_same_signals(signals, second, units)
         warmup_s = (request.settings.warmup_s if request.validation_warmup_s is None
                     else request.validation_warmup_s)
-
-        def check(model):
-            return held_out.validate_log(model, second.time, second.values["input"],
-                                         second.values["output"], second.source, warmup_s)
+        # picklable validations: the --orders auto candidates may run in other processes
+        check = held_out.LogValidation(second.time, second.values["input"],
+                                       second.values["output"], second.source, warmup_s)
     elif request.split is not None:
         cut = held_out.split_sample(time, request.split)
         fit_log = (time[:cut], current[:cut], displacement[:cut])
-
-        def check(model):
-            return held_out.validate_split(model, time, current, displacement, cut,
-                                           signals.source, request.split)
+        check = held_out.SplitValidation(time, current, displacement, cut, signals.source,
+                                         request.split)
     settings, selection, validation = request.settings, None, None
     if request.orders is not None:
-        search = request.orders
-        selection = held_out.select_orders(fit_log, check, settings, search.play_orders,
-                                           search.deadzone_orders, search.penalty, report)
+        selection = _select_orders(request, fit_log, check, settings, report)
         result, validation = selection.result, selection.validation
         settings = result.settings
     else:
@@ -338,6 +336,21 @@ def run_identify(request: IdentifyRequest, progress=None) -> IdentifyOutcome:
     return IdentifyOutcome(document=document, result=result, validation=validation,
                            selection=selection, source=signals.source, split=request.split,
                            warnings=tuple(warnings), output_path=written)
+
+
+def _select_orders(request: IdentifyRequest, fit_log, check, settings, report):
+    """``--orders auto`` on the request's executor: forked local processes (``--jobs``), or
+    the workers of a Dask cluster."""
+    from msmatool.hysteresis.validation import select_orders
+    from msmatool.workflows.executors import DaskExecutor
+
+    search, spec = request.orders, request.executor
+    arguments = (fit_log, check, settings, search.play_orders, search.deadzone_orders,
+                 search.penalty, report)
+    if spec is None or spec.kind == "local":
+        return select_orders(*arguments, workers=None if spec is None else spec.jobs)
+    with DaskExecutor(spec.scheduler) as cluster:
+        return select_orders(*arguments, cluster=cluster)
 
 
 def request_fingerprint(request: IdentifyRequest, log_sha256: str,
