@@ -48,6 +48,13 @@ class CompensateOutcome:
 
         return csv_chunks(self.columns, progress=progress)
 
+    def csv_bytes(self, progress=None):
+        """The CSV as chunks of bytes, for a file
+        (:func:`~msmatool.formats.tables.csv_byte_chunks`: no text to encode again)."""
+        from msmatool.formats.tables import csv_byte_chunks
+
+        return csv_byte_chunks(self.columns, progress=progress)
+
     @property
     def max_round_trip_error(self) -> Optional[float]:
         errors = self.columns.get("round_trip_error")
@@ -69,7 +76,8 @@ def run_compensate(request: CompensateRequest, progress=None) -> CompensateOutco
 
     report = progress or (lambda stage, done, total: None)
     check_output(request.output_path, request.model, request.trajectory.source)
-    document = load_model(request.model)
+    # the trajectory before the model, as predict does (the model brings numba's compiled
+    # kernels, which would otherwise be resident under the CSV parser's peak)
     spec = request.trajectory
     table = read_table(spec.source)
     column = spec.columns.get("desired")
@@ -78,6 +86,7 @@ def run_compensate(request: CompensateRequest, progress=None) -> CompensateOutco
         column = "desired" if "displacement" not in names and "desired" in names else "displacement"
     signals = extract_signals(table, {"desired": column}, time=spec.time, rate_hz=spec.rate_hz,
                               nan=spec.nan, resample=spec.resample)
+    document = load_model(request.model)
     check_units("output", signals.units["desired"], document.units["output"], signals.source)
     desired = signals.values["desired"]
     report("compensate", 0, 1)
@@ -97,5 +106,5 @@ def run_compensate(request: CompensateRequest, progress=None) -> CompensateOutco
                         f"the identified range [{output_range[0]:g}, {output_range[1]:g}]: the "
                         "model extrapolates there")
     outcome = CompensateOutcome(document, columns, tuple(warnings), None)
-    written = write_output(request.output_path, outcome.csv(report))
+    written = write_output(request.output_path, outcome.csv_bytes(report))
     return CompensateOutcome(document, columns, tuple(warnings), written)

@@ -8,7 +8,7 @@ from typing import Optional
 
 from msmatool.workflows import text
 from msmatool.workflows.inputs import (
-    LogSpec, check_output, read_model_log, require_finite, write_output,
+    LogSpec, check_output, check_units, load_model, require_finite, write_output,
 )
 
 
@@ -59,6 +59,13 @@ class PredictOutcome:
 
         return csv_chunks(self.columns, progress=progress)
 
+    def csv_bytes(self, progress=None):
+        """The CSV as chunks of bytes, for a file
+        (:func:`~msmatool.formats.tables.csv_byte_chunks`: no text to encode again)."""
+        from msmatool.formats.tables import csv_byte_chunks
+
+        return csv_byte_chunks(self.columns, progress=progress)
+
     def summary(self, model_name: str) -> str:
         evaluation = self.evaluation
         return text.metrics_lines(
@@ -69,13 +76,19 @@ class PredictOutcome:
 
 def run_predict(request: PredictRequest, progress=None) -> PredictOutcome:
     """The model's prediction of the log and its metrics after the warm-up."""
+    report = progress or (lambda stage, done, total: None)
+    check_output(request.output_path, request.model, request.log.source)
+    # the log before the model: the model and the evaluation bring numba and its compiled
+    # kernels, which would otherwise be resident under the CSV parser's peak (a 10-million-row
+    # log: 0.84 GB at most resident instead of 1.01 GB)
+    signals = request.log.read()
+    document = load_model(request.model)
+    for role in ("input", "output"):
+        check_units(role, signals.units[role], document.units[role], signals.source)
+    report("predict", 0, 1)
     from msmatool.hysteresis.identify import find_glitches
     from msmatool.hysteresis.validation import validate_log
 
-    report = progress or (lambda stage, done, total: None)
-    check_output(request.output_path, request.model, request.log.source)
-    document, signals = read_model_log(request.model, request.log)
-    report("predict", 0, 1)
     measured = signals.values["output"]
     evaluation = validate_log(document.model, signals.time, signals.values["input"], measured,
                               signals.source, warmup_s=request.warmup_s)
@@ -91,10 +104,11 @@ def run_predict(request: PredictRequest, progress=None) -> PredictOutcome:
         warnings.append(message)
     columns = {"time": signals.time, "input": signals.values["input"], "measured": measured,
                "predicted": evaluation.predicted, "error": measured - evaluation.predicted}
-    outcome = PredictOutcome(document=document, source=signals.source, evaluation=evaluation, glitches=glitches,
-                             columns=columns, warnings=tuple(warnings), output_path=None)
+    outcome = PredictOutcome(document=document, source=signals.source, evaluation=evaluation,
+                             glitches=glitches, columns=columns, warnings=tuple(warnings),
+                             output_path=None)
     if request.output_path is None:
         return outcome
-    write_output(request.output_path, outcome.csv(report))
+    write_output(request.output_path, outcome.csv_bytes(report))
     return PredictOutcome(document, signals.source, evaluation, glitches, columns, tuple(warnings),
                           request.output_path)
