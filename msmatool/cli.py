@@ -255,6 +255,12 @@ def _takes_options_of(builder):
     return decorate
 
 
+def _group(builder, values: dict) -> dict:
+    """The values of ``builder``'s parameters, taken out of ``values`` (a command that has
+    several groups passes each its own)."""
+    return {name: values.pop(name) for name in inspect.signature(builder).parameters}
+
+
 def _identify_options(
     config: ConfigFile = None,
     play_order: Annotated[Optional[int], _option(
@@ -358,20 +364,29 @@ def _executor_options(
 # ----------------------------------------------------------------------------- identify
 @app.command()
 @_handle_errors
+@_takes_options_of(_executor_options)
 @_takes_options_of(_identify_options)
 def identify(
     log: Annotated[str, typer.Argument(help="Lab log (CSV, TSV, .dat/.txt, .mat) or - for stdin.")],
     output_file: Annotated[Optional[str], _output("Model file to write (- for stdout).")] = None,
     as_json: JsonFlag = False, quiet: Quiet = False,
-    **identify_options,
+    **group_options,
 ):
     """Identify an MPIM from a lab log (QP, then output-error refinement), optionally
     validated on held-out data and with the orders chosen by that validation."""
+    from dataclasses import replace
+
     from msmatool.workflows.identify import identify_request, run_identify
 
     _one_stdout_user(as_json, output_file)
-    options, config = _identify_options(**identify_options)
-    request = identify_request(log, options, config, _file(output_file))
+    options, config = _identify_options(**_group(_identify_options, group_options))
+    executor = _executor_options(**group_options)
+    if (executor.kind != "local" or executor.jobs is not None) and not options.orders_auto:
+        raise typer.BadParameter("where the work runs is for --orders auto's candidates",
+                                 param_hint="--executor" if executor.kind != "local"
+                                 else "--jobs")
+    request = replace(identify_request(log, options, config, _file(output_file)),
+                      executor=executor)
     with StderrProgress("identify", quiet) as progress:
         outcome = run_identify(request, progress)
     if outcome.selection is not None:
@@ -417,10 +432,8 @@ def batch_identify(
         BatchRequest, items_from_logs, items_from_manifest, run_batch_identify,
     )
 
-    identify_group = {name: group_options.pop(name) for name in
-                      inspect.signature(_identify_options).parameters}
+    options, config = _identify_options(**_group(_identify_options, group_options))
     executor = _executor_options(**group_options)
-    options, config = _identify_options(**identify_group)
     if manifest is not None and logs:
         raise typer.BadParameter("give the logs or --manifest, not both", param_hint="--manifest")
     items = (items_from_manifest(manifest, options) if manifest is not None

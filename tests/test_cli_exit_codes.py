@@ -32,6 +32,11 @@ USAGE = [
     # command line, the option named, a fragment of the message
     (["identify", OPENLOOP, "--play-order", "-1"], "--play-order", "integer >= 0"),
     (["identify", OPENLOOP, "--split", "0"], "--split", "must be a fraction in (0, 1)"),
+    (["identify", OPENLOOP, "--jobs", "2"], "--jobs", "for --orders auto's candidates"),
+    (["identify", OPENLOOP, "--orders", "auto", "--jobs", "0"], "--jobs",
+     "must be an integer in 1 .. 256"),
+    (["identify", OPENLOOP, "--orders", "auto", "--executor", "dask", "--scheduler", "x:1"],
+     "--scheduler", "must be tcp://HOST:PORT"),
     (["identify", OPENLOOP, "--split", "1.5"], "--split", "must be a fraction in (0, 1)"),
     (["identify", OPENLOOP, "--rate", "0"], "--rate", "sampling rate must be a finite number"),
     (["identify", OPENLOOP, "--warmup", "-1"], "--warmup", "finite number >= 0"),

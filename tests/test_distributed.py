@@ -84,6 +84,22 @@ def test_local_cluster_gives_the_local_tune_result(tmp_path, local_cluster):
     assert json.loads(remote.stdout) == json.loads(local.stdout)
 
 
+@pytest.mark.parametrize("thresholds", ["uniform", "optimize"])
+def test_local_cluster_gives_the_local_order_search(tmp_path, local_cluster, thresholds):
+    log = make_logs(tmp_path, 1, rows=3000)[0]
+    common = ["identify", log, "--orders", "auto", "--max-play-order", "3",
+              "--max-deadzone-order", "1", "--thresholds", thresholds, "-q"]
+    local = tmp_path / "local.json"
+    assert runner.invoke(app, common + ["-o", str(local), "--jobs", "2"]).exit_code == 0
+    remote = tmp_path / "dask.json"
+    result = runner.invoke(app, common + ["-o", str(remote), "--executor", "dask",
+                                          "--scheduler", local_cluster])
+    assert result.exit_code == 0, result.output
+    assert model_without_date(remote) == model_without_date(local)
+    orders = json.loads(remote.read_text())["fit"]["orders"]["candidates"]
+    assert len(orders) == 6
+
+
 # ----------------------------------------------------------------------------- subprocesses
 def _free_port() -> int:
     with socket.socket() as probe:

@@ -279,6 +279,14 @@ class DaskExecutor(Executor):
             raise ExecutorError(f"worker {worker} of {self.address} runs msmatool {version}, "
                                 f"this is {__version__}: install the same version everywhere")
 
+    def share(self, value):
+        """A handle to ``value`` placed once on every worker (pass it to :meth:`submit`)."""
+        return self.client.scatter(value, broadcast=True)
+
+    def submit(self, function, *args):
+        """``function(*args)`` on a worker (shared handles resolved there): a future."""
+        return self.client.submit(function, *args, pure=False)
+
     def _completed(self, function, indexed_tasks, total):
         from distributed import as_completed
 

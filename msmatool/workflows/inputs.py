@@ -103,9 +103,13 @@ def check_units(kind: str, found: Optional[str], expected: Optional[str], source
 
 
 def read_model_log(model, log: LogSpec):
-    """A model (path or document) and a log in its units: (ModelDocument, Signals)."""
-    document = load_model(model)
+    """A model (path or document) and a log in its units: (ModelDocument, Signals).
+
+    The log is read first: its parser's peak memory is then not on top of the model's
+    compiled kernels (what a 10-million-row log needs), and a bad log is reported before a
+    bad model."""
     signals = log.read()
+    document = load_model(model)
     for role in ("input", "output"):
         check_units(role, signals.units[role], document.units[role], signals.source)
     return document, signals
