@@ -63,7 +63,7 @@ def simulate_csv(model, path, *flags):
     result = invoke("simulate", "-m", model["path"], "-o", path, "-q", *flags)
     assert_ok(result)
     assert result.stdout == "" and result.stderr == ""
-    return pd.read_csv(path)
+    return pd.read_csv(path, comment="#")
 
 
 # ----------------------------------------------------------------------------- fixtures
@@ -87,7 +87,7 @@ def steps_run(workdir, model):
     path = workdir / "run.csv"
     result = invoke("simulate", "-m", model["path"], "-o", path, "--json", "--duration", DURATION)
     assert_ok(result)
-    return {"path": path, "result": result, "frame": pd.read_csv(path),
+    return {"path": path, "result": result, "frame": pd.read_csv(path, comment="#"),
             "text": path.read_text()}
 
 
@@ -142,7 +142,7 @@ class TestSimulate:
         assert "Traceback" not in stderr
 
     def test_csv_header(self, steps_run, model):
-        header = steps_run["text"].splitlines()[0]
+        header = steps_run["text"].splitlines()[1]  # after "# model_sha256: ..."
         assert header == ",".join([BASE_HEADER] + weight_names(model["document"]))
         # N = 5, L = 3: p_hat_0..p_hat_5, w_hat_-3..w_hat_3
         assert header.endswith(",p_hat_0,p_hat_1,p_hat_2,p_hat_3,p_hat_4,p_hat_5,"
@@ -181,7 +181,7 @@ class TestSimulate:
         result = invoke("simulate", "-m", model["path"], "-o", "-", "--duration", DURATION)
         assert_ok(result)
         assert result.stdout.splitlines()[0] == steps_run["text"].splitlines()[0]
-        frame = pd.read_csv(io.StringIO(result.stdout))
+        frame = pd.read_csv(io.StringIO(result.stdout), comment="#")
         pd.testing.assert_frame_equal(frame, steps_run["frame"])
         assert "adaptive controller, steps" in result.stderr
         assert not (Path.cwd() / "-").exists()
@@ -212,7 +212,7 @@ class TestSimulate:
         metrics = json.loads(result.stdout)["metrics"]
         for key in ("rms_room", "rms_heating", "rms_cooling"):
             assert isinstance(metrics[key], float) and np.isfinite(metrics[key]) and metrics[key] > 0
-        frame = pd.read_csv(out / "sines.csv")
+        frame = pd.read_csv(out / "sines.csv", comment="#")
         assert len(frame) == int(round(5 / DT))
         temperature = frame.set_index("time")["temperature"]
         assert temperature.iloc[0] == 22.0
@@ -271,7 +271,7 @@ class TestSimulate:
         result = invoke("simulate", "-m", model["path"], "--duration", 3.0005,
                         "--record-every", 10, "-o", out / "every10.csv")
         assert_ok(result)
-        assert len(pd.read_csv(out / "every10.csv")) == 601
+        assert len(pd.read_csv(out / "every10.csv", comment="#")) == 601
         assert "6001 steps of 0.0005 s" in result.stderr
 
     def test_reference_file(self, model, reference_file, out):
@@ -365,7 +365,7 @@ class TestReplay:
                         "-o", out / "replay.csv")
         assert_ok(result)
         assert result.stdout == "" and result.stderr == ""
-        frame = pd.read_csv(out / "replay.csv")
+        frame = pd.read_csv(out / "replay.csv", comment="#")
         run = steps_run["frame"]
         assert len(frame) == len(run)
         assert {"time", "reference", "desired", "position", "input", "u", "e_F",
@@ -386,7 +386,7 @@ class TestReplay:
         assert METRIC_KEYS <= set(metrics)
         assert "max_abs_input_difference" not in metrics
         assert "max_abs_input_difference" not in result.stderr
-        frame = pd.read_csv(out / "replay.csv")
+        frame = pd.read_csv(out / "replay.csv", comment="#")
         assert "input" in frame.columns
         assert not {"recorded_input", "input_difference"} & set(frame.columns)
         np.testing.assert_allclose(frame["input"], steps_run["frame"]["input"],
@@ -420,7 +420,7 @@ class TestReplay:
         # tracks as the record did
         assert simulated["rms_tracking_error"] == pytest.approx(recorded["rms_tracking_error"],
                                                                 rel=1e-6)
-        frame = pd.read_csv(out / "closed.csv")
+        frame = pd.read_csv(out / "closed.csv", comment="#")
         assert len(frame) == len(steps_run["frame"])
         assert frame.columns.tolist() == steps_run["frame"].columns.tolist()
         assert "recorded run" in result.stderr
@@ -433,7 +433,7 @@ class TestReplay:
     def test_csv_on_stdout(self, model, steps_run):
         result = invoke("replay", steps_run["path"], "-m", model["path"], "-o", "-", "-q")
         assert_ok(result)
-        frame = pd.read_csv(io.StringIO(result.stdout))
+        frame = pd.read_csv(io.StringIO(result.stdout), comment="#")
         assert len(frame) == ROWS
         assert np.max(np.abs(frame["input_difference"])) <= 1e-9
         assert result.stderr == ""

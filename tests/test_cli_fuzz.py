@@ -8,12 +8,14 @@ CliRunner:
 
 - the exit code is 0, 1, 2 or 3, and no exception other than SystemExit escaped the command
   (no traceback);
+- no raw numpy RuntimeWarning was raised, which a user would see on stderr (recorded, so the
+  command runs as it would for the user; :data:`NOT_YET_FIXED` lists the sources still open);
 - on failure stdout is empty, the fresh output folder holds nothing (no output file, no
-  temporary file) and the last line of stderr is ``Error: ...`` (exit 1, 3) or a usage panel
-  (exit 2);
-- on success the ``-o`` target exists, nothing else is left in the output folder, and every
-  JSON document written (``--json`` on stdout, a model file) is strict JSON (no NaN or
-  Infinity: "never print a non-finite metric as success");
+  temporary file) and the last line of stderr is ``Error: ...`` of at most
+  :data:`MAX_ERROR_CHARS` characters (exit 1, 3) or a usage panel (exit 2);
+- on success the ``-o`` target exists, nothing else is left in the output folder, every
+  JSON document written (``--json`` on stdout, a model file) is strict JSON and every CSV
+  written has no ``nan`` or ``inf`` cell ("never print a non-finite metric as success");
 - no input file changed, and no file appeared beside the inputs.
 
 The default profile runs a few dozen examples per command (seeded, so CI is reproducible);
@@ -25,9 +27,11 @@ from __future__ import annotations
 import copy
 import json
 import math
+import re
 import signal
 import tempfile
 import traceback
+import warnings
 import zlib
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -123,13 +127,18 @@ class Table:
     rows: list            # list of lists of cells (str), the header first
     delimiter: str = ","
     newline: str = "\n"
+    preamble: list = field(default_factory=list)  # the "#" lines before the header
 
     @classmethod
     def parse(cls, content: bytes) -> "Table":
-        return cls([line.split(",") for line in content.decode("utf-8").splitlines()])
+        lines = content.decode("utf-8").splitlines()
+        preamble = []
+        while lines and lines[0].startswith("#"):  # a run CSV's "# model_sha256: ..."
+            preamble.append(lines.pop(0))
+        return cls([line.split(",") for line in lines], preamble=preamble)
 
     def render(self) -> bytes:
-        lines = [self.delimiter.join(row) for row in self.rows]
+        lines = self.preamble + [self.delimiter.join(row) for row in self.rows]
         return (self.newline.join(lines) + self.newline).encode("utf-8")
 
     @property
@@ -332,6 +341,18 @@ def op_pad_and_quote(draw, t):
             row[j] = fmt.format(row[j])
 
 
+def op_model_line(draw, t):
+    """The run CSV's "# model_sha256:" line dropped, set to another model's or to no SHA-256,
+    or moved below the header (where it is an ordinary comment)."""
+    line = draw(st.sampled_from([None, "# model_sha256: " + "0" * 64, "# model_sha256: xyz",
+                                 "# model_sha256:", "#model_sha256:" + "A" * 64, "moved"]))
+    if line == "moved":
+        t.rows[1:1] = [[text] for text in t.preamble]
+        t.preamble = []
+    else:
+        t.preamble = [] if line is None else [line]
+
+
 def op_delimiter(draw, t):
     t.delimiter = draw(st.sampled_from(DELIMITERS))
 
@@ -346,7 +367,7 @@ TABLE_OPS = [
     op_constant_column, op_add_column,
     op_drop_column, op_ragged_row, op_rename_header, op_drop_header, op_duplicate_timestamp,
     op_swap_timestamps, op_jitter_timestamp, op_time_gap, op_reverse_block, op_scale_time,
-    op_blank_and_comment_lines, op_pad_and_quote, op_delimiter, op_newline,
+    op_blank_and_comment_lines, op_pad_and_quote, op_delimiter, op_newline, op_model_line,
     # twice as likely: the mutations that keep the file readable and reach the numerics
     op_spike, op_scale_values, op_scale_column, op_time_gap,
 ]
@@ -766,17 +787,25 @@ def check_contract(case: Case, files: dict, options: tuple, via_stdin: bool):
         target = out / case.output
         args = [*case.argv(paths, target), *options]
         before = _snapshot(inputs)
-        with _time_limit(EXAMPLE_TIMEOUT_S, " ".join(map(str, args))):
+        # recorded, not raised: the command runs as it would for a user, who would see each
+        # of these on stderr
+        with _time_limit(EXAMPLE_TIMEOUT_S, " ".join(map(str, args))), \
+                warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
             result = invoke(*args, input=stdin)
+        raw = [f"{Path(w.filename).name}:{w.lineno}: {w.category.__name__}: {w.message}"
+               for w in caught if issubclass(w.category, RuntimeWarning)
+               and not _not_yet_fixed(w.filename)]
         context = (f"\ncommand: msmatool {' '.join(map(str, args))}"
                    f"{' < ' + case.fuzzed if via_stdin else ''}\nexit code: {result.exit_code}"
                    f"\nstdout: {result.stdout[:500]!r}\nstderr: {result.stderr[-1500:]!r}"
-                   f"\n{_traceback(result)}")
+                   f"\nwarnings: {raw}\n{_traceback(result)}")
         left = sorted(str(p.relative_to(out)) for p in out.rglob("*"))
 
         assert result.exit_code in EXIT_CODES, context
         assert result.exception is None or isinstance(result.exception, SystemExit), context
         assert "Traceback" not in result.stderr, context
+        assert not raw, "a raw numpy warning would reach stderr" + context
         assert _snapshot(inputs) == before, "an input file changed or appeared" + context
         if result.exit_code == 0:
             expected = {case.output} | {f"{case.output}/{name}" for name in case.written}
@@ -786,6 +815,8 @@ def check_contract(case: Case, files: dict, options: tuple, via_stdin: bool):
                 _strict_json(result.stdout, "--json stdout" + context)
             if case.output.endswith(".json"):
                 _strict_json(target.read_text(encoding="utf-8"), "the model written" + context)
+            if case.output.endswith(".csv"):
+                _finite_csv(target.read_text(encoding="utf-8"), "the CSV written" + context)
             return
         assert result.stdout == "", "stdout on failure" + context
         assert left == [], f"left in the output folder on failure: {left}" + context
@@ -794,6 +825,33 @@ def check_contract(case: Case, files: dict, options: tuple, via_stdin: bool):
             assert "Usage:" in flat(result.stderr), context
         else:
             assert lines and lines[-1].startswith("Error:"), context
+            assert len(lines[-1]) <= MAX_ERROR_CHARS, "an error line too long to read" + context
+
+
+#: an "Error:" line longer than this is not one readable line (a 300-digit count was)
+MAX_ERROR_CHARS = 600
+_NON_FINITE_CELL = re.compile(r"(?:^|,)[ \t]*[+-]?(?:nan|inf|infinity)[ \t]*(?=,|$)",
+                              re.IGNORECASE | re.MULTILINE)
+#: sources of raw numpy warnings that issue 15 has not fixed yet (not this test's to fix)
+NOT_YET_FIXED = (
+    "msmatool/formats/logs.py",          # --resample of a time column spanning 1e308
+    "msmatool/hysteresis/validation.py",  # predict's offset diagnostics of 1e300 values
+    "matplotlib/",                        # the report's axes for estimates near 1e308
+)
+
+
+def _not_yet_fixed(filename: str) -> bool:
+    return any(part in filename.replace("\\", "/") for part in NOT_YET_FIXED)
+
+
+def _finite_csv(text: str, what: str):
+    """Every cell of a CSV written on success is a finite number ("never print a non-finite
+    value as success")."""
+    found = _NON_FINITE_CELL.search(text)
+    if found:
+        line = text.count("\n", 0, found.start()) + 1
+        raise AssertionError(f"{what}: a non-finite cell at line {line}: "
+                             f"{text.splitlines()[line - 1][:200]!r}")
 
 
 def _fuzz(case: Case, base: dict, heavy: bool):
@@ -888,6 +946,19 @@ def _fit_range(doc):
     doc["fit"]["input_range"] = [-2e300, 2e300]
 
 
+def _scaled_thresholds(factor):
+    def edit(doc):
+        doc["play"]["thresholds"] = [r * factor for r in doc["play"]["thresholds"]]
+    return edit
+
+
+def _model_line(content: bytes, line: bytes) -> bytes:
+    """A run CSV with its "# model_sha256:" line replaced by ``line`` (dropped for b"")."""
+    rows = content.splitlines(keepends=True)
+    assert rows[0].startswith(b"# model_sha256: ")
+    return line + b"".join(rows[1:])
+
+
 FOUND = {
     # a JSON integer beyond double precision in the fit or dynamics block: OverflowError
     "fit-range-big-integer": (
@@ -932,6 +1003,52 @@ FOUND = {
         "report-run", ("--format", "md"),
         lambda b: _csv_edit(b["run"], _set_column(["sigma_hat"], value="1e308",
                                                   rows=slice(100, 101)))),
+    # --- issue 15's leftovers: raw numpy warnings, tiny weights, the run's model line
+    # play thresholds of 1e308: the representability probe computed 0 * inf
+    "play-thresholds-1e308": (
+        "predict-model", (), lambda b: _model_edit(b["model"], _scaled_thresholds(1e308))),
+    # play weights of 1e-200: P_i P_{i-1} underflowed to 0 in the inverse (divide by zero)
+    "tiny-play-weights-1e-200": (
+        "compensate-model", ("--check",),
+        lambda b: _model_edit(b["model"], _scaled_weights("play", 1e-200), rebuild=True)),
+    # subnormal play weights: no inverse in double precision (1/p_0 overflows), refused by name
+    "subnormal-play-weights": (
+        "predict-model", (), lambda b: _model_edit(b["model"], _scaled_weights("play", 1e-310))),
+    # an inverse weight of -1e308: the inverse check's difference overflowed
+    "inverse-weight-minus-1e308": (
+        "simulate-model", ("--json",), lambda b: _model_edit(
+            b["model"], lambda d: d["inverse"]["play"]["weights"].__setitem__(0, -1e308))),
+    # tiny dead-zone weights on the demo plant: a division by zero in the compiled inverse
+    "tiny-deadzone-weights-simulate": (
+        "simulate-model", ("--plant", "synthetic"),
+        lambda b: _model_edit(b["model"], _scaled_weights("deadzone", 1e-12), rebuild=True)),
+    # current limits of +-2e300 in closed loop: the controller squared their half-range
+    "huge-input-range-simulate": (
+        "simulate-model", ("--json",), lambda b: _model_edit(b["model"], _fit_range)),
+    # a flat step response, and one of 1e300 um: the lambda search's squares overflowed
+    "steps-flat": (
+        "dynamics-steps", (),
+        lambda b: _csv_edit(b["steps"], _set_column(["displacement [um]"], value="250"))),
+    "steps-displacement-1e300": (
+        "dynamics-steps", ("--json",),
+        lambda b: _csv_edit(b["steps"], _set_column(["displacement [um]"], factor=1e300))),
+    # recorded positions of 1e300: the recorded run's rms squared them
+    "run-position-1e300-closed-loop": (
+        "replay-run", ("--closed-loop", "--json"),
+        lambda b: _csv_edit(b["run"], _set_column(["position"], factor=1e300))),
+    # the run recorded with another model (a warning), or without the line (a note)
+    "run-of-another-model": (
+        "replay-run", ("--json",),
+        lambda b: _model_line(b["run"], b"# model_sha256: " + b"0" * 64 + b"\n")),
+    "run-without-model-line": ("replay-run", (), lambda b: _model_line(b["run"], b"")),
+    # a run's time scaled by 1e300: "recorded one step in" a 300-digit integer (heavy profile)
+    "run-time-1e300": (
+        "replay-run", (), lambda b: _csv_edit(b["run"], _set_column(["time"], factor=1e300))),
+    # --resample to 1e303 samples: the count was printed with all its 304 digits
+    "resample-time-1e300": (
+        "predict-log", ("--resample",),
+        lambda b: _csv_edit(b["log"], _set_column(["time [s]"], value="1e300",
+                                                  rows=slice(-1, None)))),
 }
 
 

@@ -101,7 +101,7 @@ def test_fractional_levels_follow_the_plants_range(model, folder):
     assert_ok(invoke("simulate", "-m", model["lambda"], "--duration", 6, "-o", run, "-q"))
     import pandas as pd
 
-    reference = pd.read_csv(run)["reference"]
+    reference = pd.read_csv(run, comment="#")["reference"]
     low, high = read_model(str(model["lambda"])).fit.output_range
     assert reference.iloc[0] == pytest.approx(low + 0.40 * (high - low), rel=1e-12)
     assert reference.iloc[-1] == pytest.approx(low + 0.65 * (high - low), rel=1e-12)

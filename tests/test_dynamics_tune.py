@@ -86,8 +86,8 @@ def test_dynamics_command_writes_the_block_that_simulate_uses(model_path, tmp_pa
     result = runner.invoke(app, ["simulate", "-m", str(out), "--duration", "0.5", "-o", str(run),
                                  "-q"])
     assert result.exit_code == 0, result.stderr
-    first = run.read_text().splitlines()[1].split(",")
-    header = run.read_text().splitlines()[0].split(",")
+    first = run.read_text().splitlines()[2].split(",")  # after the model_sha256 line
+    header = run.read_text().splitlines()[1].split(",")
     assert float(first[header.index("lambda_hat")]) == pytest.approx(summary["lambda"])
 
 

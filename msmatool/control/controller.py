@@ -340,6 +340,11 @@ def _floor(epsilon: float, slopes) -> float:
     return float(min(epsilon * np.max(slopes), np.min(slopes)))
 
 
+#: the half-ranges of the current limits and of the model's output over them that the
+#: adaptation rates' normalization can square (beta / R^2) in double precision
+_SCALE_RANGE = (1e-150, 1e150)
+
+
 def controller_setup(model: MPIM, gains: ControllerGains, adapt: bool = True,
                      lambda_initial_per_s: Optional[float] = None) -> ControllerSetup:
     """Flat arrays for the compiled step from an identified model and the gains.
@@ -354,10 +359,20 @@ def controller_setup(model: MPIM, gains: ControllerGains, adapt: bool = True,
     low, high = gains.input_min, gains.input_max
     # the model's reach: major-loop tips at the current limits (from the demagnetized state)
     tips = model.predict(np.array([0.0, high, low, high]))
-    output_scale = 0.5 * abs(tips[3] - tips[2])
+    output_scale = 0.5 * abs(float(tips[3]) - float(tips[2]))  # (floats: inf, no warning)
     input_scale = 0.5 * (high - low)
-    if not output_scale > 0:
+    if output_scale == 0:
         raise ConfigError("the model's output does not change over the current limits")
+    # the weights' adaptation rates divide by the squares of both half-ranges
+    low_scale, high_scale = _SCALE_RANGE
+    for what, scale in (("the current limits' half-range", input_scale),
+                        ("the model's output over the current limits (half-range)",
+                         output_scale)):
+        if not low_scale < scale < high_scale:
+            raise ConfigError(
+                f"{what} is {scale:.3g}, outside {low_scale:g}..{high_scale:g}: the "
+                f"controller divides by its square, which double precision cannot hold "
+                f"(current limits {low:g} .. {high:g}; check their unit and the model's)")
     beta = gains.beta_per_s
     constants = pack_constants({
         "alpha": gains.alpha_per_s,
@@ -412,6 +427,21 @@ def _pim_output(state, thresholds, weights, centred_current):
 
 
 @njit(cache=True)
+def _segment_inverse(knot_v, rise, slope):
+    """knot_v + rise / slope, (3.6); NaN where the slope is not positive.
+
+    The projection keeps every slope at or above its floor, but the weights are rebuilt from
+    the floored slopes as differences: once the estimates have grown some 1e16 times beyond
+    the floor, re-summing them loses it to round-off and a slope comes out zero or negative.
+    There is no inverse then (the loop has diverged); NaN lets the loop's divergence check
+    report it with the state, where a division by zero would stop the compiled loop.
+    """
+    if not slope > 0.0:
+        return np.nan
+    return knot_v + rise / slope
+
+
+@njit(cache=True)
 def _superposition_inverse(y, thresholds, weights):
     """v with S(v) = y for an increasing superposition S (walks the segments outwards)."""
     order = thresholds.shape[0] // 2
@@ -426,7 +456,7 @@ def _superposition_inverse(y, thresholds, weights):
             knot_y = next_y
             knot_v = thresholds[order + i]
             slope += weights[order + i]
-        return knot_v + (y - knot_y) / slope
+        return _segment_inverse(knot_v, y - knot_y, slope)
     slope = weights[order]
     knot_v = 0.0
     knot_y = 0.0
@@ -437,7 +467,7 @@ def _superposition_inverse(y, thresholds, weights):
         knot_y = next_y
         knot_v = thresholds[order - i]
         slope += weights[order - i]
-    return knot_v + (y - knot_y) / slope
+    return _segment_inverse(knot_v, y - knot_y, slope)
 
 
 @njit(cache=True)
@@ -446,6 +476,9 @@ def _pim_inverse(v_target, state, thresholds, weights):
 
     Analytic inverse (docs/design.md §3) started from the inverse play states that correspond to the
     forward states h: h'_i = P_i h_i + sum_{j>i} p_j h_j, r'_i = P_i r_i - sum_{j<=i} p_j r_j.
+    p'_i = -p_i / (P_i P_{i-1}) is divided in two steps: the product of two small partial
+    sums (1e-160 each) underflows to zero where the quotients do not. NaN when a partial sum
+    re-summed from the weights is not positive (see :func:`_segment_inverse`).
     """
     n = thresholds.shape[0]
     tail = 0.0
@@ -457,6 +490,8 @@ def _pim_inverse(v_target, state, thresholds, weights):
     current = 0.0
     for i in range(n):
         partial += weights[i]
+        if not partial > 0.0:
+            return np.nan
         moment += weights[i] * thresholds[i]
         tail -= weights[i] * state[i]
         inverse_state = partial * state[i] + tail
@@ -464,7 +499,7 @@ def _pim_inverse(v_target, state, thresholds, weights):
         if i == 0:
             inverse_weight = 1.0 / weights[0]
         else:
-            inverse_weight = -weights[i] / (partial * previous_partial)
+            inverse_weight = -(weights[i] / partial) / previous_partial
         current += inverse_weight * _clamp(inverse_state, v_target - inverse_threshold,
                                            v_target + inverse_threshold)
         previous_partial = partial
@@ -614,15 +649,15 @@ def reference_step(state, setup: ControllerSetup, reference: float, measured: fl
     w_inv = np.empty_like(w)
     w_inv[order] = 1 / w[order]
     for i in range(1, order + 1):
-        w_inv[order + i] = -w[order + i] / (upper[i] * upper[i - 1])
-        w_inv[order - i] = -w[order - i] / (lower[i] * lower[i - 1])
+        w_inv[order + i] = -(w[order + i] / upper[i]) / upper[i - 1]
+        w_inv[order - i] = -(w[order - i] / lower[i]) / lower[i - 1]
     d_inv = np.array([deadzone(x) @ w for x in d])
     d_inv[order] = 0.0
     y = u_1 - sigma
     v_target = (np.where(d_inv > 0, np.maximum(y - d_inv, 0.0),
                          np.where(d_inv < 0, np.minimum(y - d_inv, 0.0), y))) @ w_inv
     partial = np.cumsum(p)
-    p_inv = np.concatenate([[1 / p[0]], -p[1:] / (partial[1:] * partial[:-1])])
+    p_inv = np.concatenate([[1 / p[0]], -(p[1:] / partial[1:]) / partial[:-1]])
     r_inv = np.array([np.sum(p[: i + 1] * (r_play[i] - r_play[: i + 1])) for i in range(p.size)])
     tail = np.concatenate([np.cumsum((p * h)[::-1])[::-1][1:], [0.0]])
     h_inv = partial * h + tail

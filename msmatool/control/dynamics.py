@@ -55,6 +55,11 @@ class DynamicsFit:
         return asdict(self)
 
 
+#: largest |displacement| (and |model output|) a step log may reach: the output error's
+#: squares, summed over up to 1e8 samples, stay below double precision's 1.8e308
+_LARGEST_VALUE = 1e100
+
+
 def _response(static, start, decay):
     """x_hat for x_0 = start driven by the zero-order-held static output."""
     out, _ = lfilter([0.0, 1.0 - decay], [1.0, -decay], static, zi=[start])
@@ -78,7 +83,8 @@ def estimate_bandwidth(model: MPIM, time, current, displacement, warmup_s: float
     Raises
     ------
     DataError
-        Fewer than 10 samples, constant current (no step to learn from).
+        Fewer than 10 samples, constant current (no step to learn from) or displacement (no
+        response), a displacement or model output beyond :data:`_LARGEST_VALUE`.
     SolverError
         The search did not converge, or the optimum sits on a bound (the log cannot resolve
         lambda: too slow a sampling rate or too short a log).
@@ -102,6 +108,18 @@ def estimate_bandwidth(model: MPIM, time, current, displacement, warmup_s: float
     rows = time - time[0] >= warmup_s
     if rows.sum() < 10:
         raise DataError(f"fewer than 10 samples remain after the {warmup_s:g} s warm-up")
+    if np.ptp(displacement[rows]) == 0:
+        after = f" after the {warmup_s:g} s warm-up" if warmup_s > 0 else ""
+        raise DataError(f"the displacement is constant{after}: there is no step response to "
+                        "fit")
+    # the cost sums squared output errors: bounded values keep every square finite
+    for what, values in (("the displacement", displacement),
+                         ("the model's output for the log's current", static)):
+        peak = float(np.max(np.abs(values)))
+        if not peak < _LARGEST_VALUE:
+            raise DataError(f"{what} reaches {peak:.3g}: beyond {_LARGEST_VALUE:g} the squared "
+                            "output error overflows double precision (check the units of the "
+                            "log and of the model)")
 
     def residual(log_lambda):
         decay = np.exp(-np.exp(log_lambda) * dt)

@@ -36,6 +36,7 @@ __all__ = [
     "current_at_limits",
     "is_step_reference",
     "phase_rms",
+    "root_mean_square",
     "samples_beyond_limits",
     "saturation_fraction",
     "settled_mask",
@@ -63,9 +64,45 @@ def tracking_error(desired, position) -> np.ndarray:
     Returns
     -------
     (n,) float array
-        Output units.
+        Output units; ±inf where the two are further apart than double precision holds
+        (positions near ±1.8e308), which the metrics pass on and the workflows refuse as
+        non-finite.
     """
-    return np.asarray(position) - np.asarray(desired)
+    with np.errstate(over="ignore"):  # inf, then refused by the callers (see above)
+        return np.asarray(position, dtype=np.float64) - np.asarray(desired, dtype=np.float64)
+
+
+#: largest magnitude whose square, summed over 1e8 samples, stays below 1.8e308
+PLAIN_RMS_LIMIT = 1e150
+
+
+def root_mean_square(values) -> float:
+    """sqrt(mean(values**2)), computed so that it cannot overflow.
+
+    For magnitudes between 1/:data:`PLAIN_RMS_LIMIT` and :data:`PLAIN_RMS_LIMIT` the squares
+    (and their sum over any run's samples) neither overflow nor underflow and the plain formula
+    is used; beyond, the values are divided by their largest magnitude before they are
+    squared, so every finite input gives a finite result (squaring 1e200 directly would
+    overflow, squaring 1e-200 would give 0).
+
+    Parameters
+    ----------
+    values : (n,) array, n >= 1
+        Any unit.
+
+    Returns
+    -------
+    float
+        The same unit; 0 for all zeros, inf (or NaN) when a value is.
+    """
+    values = np.asarray(values, dtype=np.float64)
+    peak = float(np.max(np.abs(values)))
+    if 1.0 / PLAIN_RMS_LIMIT < peak < PLAIN_RMS_LIMIT:
+        return float(np.sqrt(np.mean(values**2)))
+    if peak == 0.0 or not math.isfinite(peak):
+        return peak
+    scaled = values / peak
+    return peak * math.sqrt(float(np.dot(scaled, scaled)) / scaled.size)
 
 
 def tracking_summary(error, saturation_fraction: float) -> dict:
@@ -86,7 +123,7 @@ def tracking_summary(error, saturation_fraction: float) -> dict:
     """
     error = np.asarray(error)
     return {
-        "rms_tracking_error": float(np.sqrt(np.mean(error**2))),
+        "rms_tracking_error": root_mean_square(error),
         "max_abs_tracking_error": float(np.max(np.abs(error))),
         "saturation_fraction": float(saturation_fraction),
     }
@@ -130,7 +167,7 @@ def phase_rms(error, phase_masks: Mapping) -> dict:
         without samples.
     """
     error = np.asarray(error)
-    return {f"rms_{phase}": (float(np.sqrt(np.mean(error[mask] ** 2))) if mask.any() else None)
+    return {f"rms_{phase}": (root_mean_square(error[mask]) if mask.any() else None)
             for phase, mask in phase_masks.items()}
 
 

@@ -650,8 +650,9 @@ def _uniform_sampling(table: Table, sample_time: np.ndarray, values: dict, where
         )
     count = int(np.floor((sample_time[-1] - sample_time[0]) / median + 1e-9)) + 1
     if count > MAX_RESAMPLED * sample_time.size:
-        raise DataError(f"{table.source}: resampling {sample_time.size} samples at the median "
-                        f"step {median:g} s would make {count}: the log's time has gaps far "
+        made = f"{count:,}" if count < 10**12 else f"{count:.3g}"  # one line, even for 1e300
+        raise DataError(f"{table.source}: resampling {sample_time.size:,} samples at the median "
+                        f"step {median:g} s would make {made}: the log's time has gaps far "
                         "larger than its steps (check the time column)")
     grid = sample_time[0] + median * np.arange(count)
     values = {role: np.interp(grid, sample_time, v) for role, v in values.items()}

@@ -34,6 +34,24 @@ _INVERSE_TOLERANCE = 1e-9
 # --------------------------------------------------------------------------- the fit block
 
 
+def _shown(value) -> str:
+    """A value for a message: its repr, cut short (a hand-edited value may be a list nested
+    1000 levels deep, or an integer of 400 digits)."""
+    return _SHORT_REPR.repr(value)
+
+
+def _short_repr():
+    import reprlib
+
+    short = reprlib.Repr()
+    short.maxlevel, short.maxlist, short.maxdict = 2, 4, 3
+    short.maxstring, short.maxlong, short.maxother = 40, 24, 40
+    return short
+
+
+_SHORT_REPR = _short_repr()
+
+
 def _is_number(value) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool)
 
@@ -46,7 +64,7 @@ def _python(value):
 def _integer(value, where: str) -> int:
     value = _python(value)
     if isinstance(value, bool) or not isinstance(value, int):
-        raise ModelError(f"'{where}' must be an integer, got {value!r}")
+        raise ModelError(f"'{where}' must be an integer, got {_shown(value)}")
     return value
 
 
@@ -62,34 +80,34 @@ def _real(value, where: str) -> float:
     """A number as it is (an int stays an int, so a rewritten file keeps its bytes)."""
     value = _python(value)
     if not _is_number(value) or not _finite(value):
-        raise ModelError(f"'{where}' must be a finite number, got {value!r}")
+        raise ModelError(f"'{where}' must be a finite number, got {_shown(value)}")
     return value
 
 
 def _duration(value, where: str) -> float:
     value = _python(value)
     if not _is_number(value) or not _finite(value) or value < 0:
-        raise ModelError(f"'{where}' must be a finite number of seconds >= 0, got {value!r}")
+        raise ModelError(f"'{where}' must be a finite number of seconds >= 0, got {_shown(value)}")
     return value
 
 
 def _nonnegative(value, where: str) -> float:
     value = _python(value)
     if not _is_number(value) or not _finite(value) or value < 0:
-        raise ModelError(f"'{where}' must be a finite number >= 0, got {value!r}")
+        raise ModelError(f"'{where}' must be a finite number >= 0, got {_shown(value)}")
     return value
 
 
 def _text(value, where: str) -> str:
     if not isinstance(value, str):
-        raise ModelError(f"'{where}' must be a string, got {value!r}")
+        raise ModelError(f"'{where}' must be a string, got {_shown(value)}")
     return value
 
 
 def _flag(value, where: str) -> bool:
     value = _python(value)
     if not isinstance(value, bool):
-        raise ModelError(f"'{where}' must be true or false, got {value!r}")
+        raise ModelError(f"'{where}' must be true or false, got {_shown(value)}")
     return value
 
 
@@ -99,7 +117,7 @@ def _range(value, where: str) -> tuple:
     if (not isinstance(value, (list, tuple)) or len(value) != 2
             or not all(_is_number(v) and _finite(v) for v in value) or value[0] > value[1]):
         raise ModelError(f"'{where}' must be two finite numbers [low, high] with low <= high, "
-                         f"got {value!r}")
+                         f"got {_shown(value)}")
     return tuple(value)
 
 
@@ -112,7 +130,7 @@ def _block(kind):
 def _list_of(parse_item):
     def parse(value, where: str) -> tuple:
         if not isinstance(value, (list, tuple)):
-            raise ModelError(f"'{where}' must be a list, got {value!r}")
+            raise ModelError(f"'{where}' must be a list, got {_shown(value)}")
         return tuple(parse_item(item, f"{where}[{index}]") for index, item in enumerate(value))
     return parse
 
@@ -149,7 +167,7 @@ class _Block(Mapping):
             if value is not None:  # a block built directly is checked as one read from a file
                 object.__setattr__(self, name, parse(value, f"{self.PATH}.{name}"))
         if not isinstance(self.extra, Mapping):
-            raise ModelError(f"'{self.PATH}': extra must be a mapping, got {self.extra!r}")
+            raise ModelError(f"'{self.PATH}': extra must be a mapping, got {_shown(self.extra)}")
         known = set(self._parsers())
         clash = sorted(key for key in self.extra if key in known)
         if clash:
@@ -179,7 +197,7 @@ class _Block(Mapping):
         """
         where = cls.PATH if where is None else where
         if not isinstance(block, Mapping):
-            raise ModelError(f"'{where}' must be an object, got {block!r}")
+            raise ModelError(f"'{where}' must be an object, got {_shown(block)}")
         parsers = cls._parsers()
         values, extra = {}, {}
         for key, value in block.items():
@@ -595,7 +613,7 @@ def _number(document: dict, key: str) -> float:
     if key not in document:
         raise ModelError(f"the model file has no '{key}'")
     if not _is_number(document[key]):
-        raise ModelError(f"'{key}' must be a number, got {document[key]!r}")
+        raise ModelError(f"'{key}' must be a number, got {_shown(document[key])}")
     try:
         value = float(document[key])
     except OverflowError:  # an integer beyond double precision
@@ -670,8 +688,16 @@ def _document(document: dict) -> ModelDocument:
 
 def _check_representable(model: MPIM) -> None:
     """Refuse parameters whose outputs overflow double precision (e.g. an offset of 1e308)."""
-    reach = 2.0 * float(np.max(np.abs(model.play.thresholds))) + 1.0
-    probe = model.input_offset + reach * np.array([0.0, 1.0, -1.0, 1.0])
+    # in Python floats, which overflow to inf without a warning: checked before use
+    widest = float(np.max(np.abs(model.play.thresholds)))
+    reach = 2.0 * widest + 1.0
+    offset = model.input_offset
+    probe = np.array([offset, offset + reach, offset - reach, offset + reach])
+    if not np.all(np.isfinite(probe)):
+        raise ModelError(f"the play thresholds (largest {widest:.3g}) and the input offset "
+                         f"({offset:.3g}) reach beyond double precision: no current in double "
+                         "precision runs the model over its widest play")
+    # the forward output may overflow, and x - sigma in the inverse: both checked below
     with np.errstate(over="ignore", invalid="ignore"):
         forward = model.predict(probe)
         inverse = model.inverse().compensate(forward) if np.all(np.isfinite(forward)) else forward
@@ -695,7 +721,10 @@ def _check_inverse(model: MPIM, block: dict):
         part, key = name.split(".")
         stored = _numbers(block.get(part, {}), key, f"inverse.{part}")
         scale = max(1.0, float(np.max(np.abs(values))) if values.size else 1.0)
-        if stored.shape != values.shape or np.max(np.abs(stored - values)) > _INVERSE_TOLERANCE * scale:
+        with np.errstate(over="ignore"):  # a difference beyond double precision is inf: refused
+            mismatch = (stored.shape != values.shape
+                        or np.max(np.abs(stored - values)) > _INVERSE_TOLERANCE * scale)
+        if mismatch:
             raise ModelError(
                 f"'inverse.{name}' does not match the analytic inverse of the forward "
                 "parameters (was the file edited by hand?)"

@@ -108,6 +108,12 @@ class PrandtlIshlinskii:
         p'_0 = 1/p_0, p'_i = -p_i / (P_i P_{i-1}), r'_i = sum_{j<=i} p_j (r_i - r_j); the
         inverse's play states are h'_i = P_i h_i + sum_{j>i} p_j h_j, so that a forward operator
         and its inverse started from corresponding states stay exact inverses.
+
+        Raises
+        ------
+        ModelError
+            The operator is not invertible (2.4), or its inverse's parameters exceed double
+            precision (a partial sum so close to 0 that p'_i overflows: the message names it).
         """
         if not self.is_invertible():
             raise ModelError(
@@ -117,11 +123,30 @@ class PrandtlIshlinskii:
         p, r, h = self.weights, self.thresholds, self.initial_state
         partial = self.partial_sums
         inv_weights = np.empty_like(p)
-        inv_weights[0] = 1.0 / p[0]
-        inv_weights[1:] = -p[1:] / (partial[1:] * partial[:-1])
-        inv_thresholds = np.array([np.sum(p[: i + 1] * (r[i] - r[: i + 1])) for i in range(r.size)])
-        tail = np.concatenate([np.cumsum((p * h)[::-1])[::-1][1:], [0.0]])
-        inv_state = partial * h + tail
+        with np.errstate(over="ignore"):  # an overflow is refused by name below
+            inv_weights[0] = 1.0 / p[0]
+            # two divisions: the product of two small partial sums (1e-160 each) underflows
+            # to zero where the quotients do not
+            inv_weights[1:] = -(p[1:] / partial[1:]) / partial[:-1]
+            inv_thresholds = np.array([np.sum(p[: i + 1] * (r[i] - r[: i + 1]))
+                                       for i in range(r.size)])
+            tail = np.concatenate([np.cumsum((p * h)[::-1])[::-1][1:], [0.0]])
+            inv_state = partial * h + tail
+        if not np.all(np.isfinite(inv_weights)):
+            i = int(np.argmax(~np.isfinite(inv_weights)))
+            formula = (f"1/p_0 with p_0 = {p[0]:.3g}" if i == 0 else
+                       f"-p_{i}/(P_{i} P_{i - 1}) with p_{i} = {p[i]:.3g}, P_{i} = "
+                       f"{partial[i]:.3g}, P_{i - 1} = {partial[i - 1]:.3g}")
+            raise ModelError(
+                f"the play weights have no inverse in double precision: the inverse's weight "
+                f"p'_{i} = {formula} is beyond {np.finfo(np.float64).max:.3g} (a branch slope "
+                "too close to 0)")
+        for name, values in (("thresholds r'", inv_thresholds), ("initial state h'", inv_state)):
+            if not np.all(np.isfinite(values)):
+                raise ModelError(
+                    f"the inverse's play {name} (docs/design.md (3.2), (3.3)) exceed double "
+                    "precision: the play weights times the play thresholds and states are too "
+                    "large")
         return PrandtlIshlinskii(inv_thresholds, inv_weights, inv_state)
 
     def apply(self, signal, initial_state=None):
@@ -206,7 +231,14 @@ class Superposition:
 
     def inverse(self) -> "Superposition":
         """The analytic inverse (docs/design.md §3): w'_0 = 1/w_0,
-        w'_{±i} = -w_{±i} / (W±_i W±_{i-1}), d'_{±i} = S(d_{±i})."""
+        w'_{±i} = -w_{±i} / (W±_i W±_{i-1}), d'_{±i} = S(d_{±i}).
+
+        Raises
+        ------
+        ModelError
+            Not invertible, or the inverse's parameters exceed double precision (the message
+            names the weight).
+        """
         if not self.is_invertible():
             raise ModelError(
                 "the dead-zone superposition is not invertible (every slope must be > 0; upper "
@@ -216,12 +248,27 @@ class Superposition:
         w = self.weights
         upper, lower = self.upper_slopes, self.lower_slopes
         inv_weights = np.empty_like(w)
-        inv_weights[order] = 1.0 / w[order]
-        for i in range(1, order + 1):
-            inv_weights[order + i] = -w[order + i] / (upper[i] * upper[i - 1])
-            inv_weights[order - i] = -w[order - i] / (lower[i] * lower[i - 1])
+        with np.errstate(over="ignore"):  # an overflow is refused by name below
+            inv_weights[order] = 1.0 / w[order]
+            # two divisions, as in PrandtlIshlinskii.inverse (no underflow of the product)
+            for i in range(1, order + 1):
+                inv_weights[order + i] = -(w[order + i] / upper[i]) / upper[i - 1]
+                inv_weights[order - i] = -(w[order - i] / lower[i]) / lower[i - 1]
+        if not np.all(np.isfinite(inv_weights)):
+            l = int(np.argmax(~np.isfinite(inv_weights))) - order
+            i, side, slopes = abs(l), "+" if l > 0 else "-", upper if l > 0 else lower
+            formula = (f"1/w_0 with w_0 = {w[order]:.3g}" if l == 0 else
+                       f"-w_{l}/(W{side}_{i} W{side}_{i - 1}) with w_{l} = {w[order + l]:.3g}, "
+                       f"W{side}_{i} = {slopes[i]:.3g}, W{side}_{i - 1} = {slopes[i - 1]:.3g}")
+            raise ModelError(
+                f"the dead-zone weights have no inverse in double precision: the inverse's "
+                f"weight w'_{l} = {formula} is beyond {np.finfo(np.float64).max:.3g} (a slope "
+                "too close to 0)")
         inv_thresholds = self.apply(self.thresholds)
         inv_thresholds[order] = 0.0
+        if not np.all(np.isfinite(inv_thresholds)):
+            raise ModelError("the dead-zone weights times their thresholds exceed double "
+                             "precision: the inverse's thresholds d' = S(d) cannot be represented")
         return Superposition(inv_thresholds, inv_weights)
 
     def apply(self, signal) -> np.ndarray:

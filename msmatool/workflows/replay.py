@@ -11,8 +11,11 @@ from msmatool.errors import DataError
 from msmatool.workflows import text
 from msmatool.workflows.control import ControlSettings, resolve_plant
 from msmatool.workflows.inputs import (
-    check_output, check_units, load_model, model_lambda, model_name, read_table, require_finite,
-    write_output,
+    check_output, check_units, load_model, model_lambda, model_name, model_sha256, read_table,
+    require_finite, write_output,
+)
+from msmatool.workflows.simulate import (
+    PREAMBLE_BYTES, is_sha256, recorded_model_sha256, run_csv_text,
 )
 
 
@@ -47,16 +50,17 @@ class ReplayOutcome:
     source: str
     closed_loop: bool
     output_path: Optional[str]
+    model_sha256: str  # of the model replayed with, recorded in the replayed run's CSV
     notes: tuple = ()
+    warnings: tuple = ()  # e.g. the run was recorded with another model
 
     def to_dict(self) -> dict:
         return {"metrics": self.metrics, "output": self.output_path}
 
     def csv(self) -> str:
-        """The run CSV (17 significant digits: replay reproduces the currents exactly)."""
-        from msmatool.formats.tables import csv_text
-
-        return csv_text(self.run.table(), digits=17)
+        """The replayed run's CSV (:func:`~msmatool.workflows.simulate.run_csv_text`: the
+        model's SHA-256, then 17 significant digits)."""
+        return run_csv_text(self.run, self.model_sha256)
 
     def summary(self) -> str:
         if self.closed_loop:
@@ -69,12 +73,15 @@ class ReplayOutcome:
 def run_replay(request: ReplayRequest, progress=None) -> ReplayOutcome:
     """Replay (or re-run) a recorded run; write the replayed columns if asked."""
     from msmatool.formats.logs import extract_signals
-    from msmatool.formats.tables import csv_text
 
     check_output(request.output_path, request.run_path, request.model,
                  request.settings.plant_spec.source, *request.settings.config_paths)
     document = load_model(request.model)
-    table = read_table(request.run_path)
+    sha256 = model_sha256(request.model)
+    table, head = _read_run(request.run_path)
+    provenance_warnings, provenance_notes = _check_recorded_model(
+        recorded_model_sha256(head), sha256, table.source, model_name(request.model),
+        request.closed_loop)
     lowered = [name.lower() for name in table.names]
     selectors = {"reference": "reference", "position": "position"}
     for name in ("input", "current"):  # "current": the name before 0.2, still read
@@ -91,9 +98,54 @@ def run_replay(request: ReplayRequest, progress=None) -> ReplayOutcome:
         run, metrics = _open_loop(request, resolved.gains, document, signals)
     for name, block in (metrics.items() if request.closed_loop else [("replay", metrics)]):
         require_finite(block, f"{signals.source}: the {name} metrics")
-    written = write_output(request.output_path, csv_text(run.table(), digits=17))
+    written = write_output(request.output_path, run_csv_text(run, sha256))
     notes = (resolved.plant.describe(),) + resolved.notes if request.closed_loop else ()
-    return ReplayOutcome(run, metrics, signals.source, request.closed_loop, written, notes)
+    return ReplayOutcome(run, metrics, signals.source, request.closed_loop, written, sha256,
+                         notes + provenance_notes, provenance_warnings)
+
+
+def _read_run(source: str):
+    """The run's table and its first bytes (where its model's SHA-256 is recorded); stdin
+    (``-``) is read once, for both."""
+    import io
+    import sys
+
+    from msmatool.formats.logs import read_table as read_bytes_table
+
+    if source != "-":
+        table = read_table(source)  # the file's errors first: missing, a directory, ...
+        try:
+            with open(source, "rb") as stream:
+                return table, stream.read(PREAMBLE_BYTES)
+        except OSError as exc:
+            raise DataError(f"{source}: could not be read again ({exc.strerror or exc})") \
+                from None
+    if sys.stdin is None or sys.stdin.closed:
+        raise DataError("-: standard input is closed")
+    data = sys.stdin.buffer.read()
+    return read_bytes_table("-", stdin=io.BytesIO(data)), data[:PREAMBLE_BYTES]
+
+
+def _check_recorded_model(recorded: Optional[str], sha256: str, source: str, model: str,
+                          closed_loop: bool):
+    """(warnings, notes) on whether the run was recorded with the model replayed with:
+    ``recorded`` is the run CSV's ``model_sha256`` value (None without one), ``sha256`` the
+    model file's."""
+    if recorded is None:
+        note = (f"{source} records no model SHA-256 (a run CSV of an older msmatool or of "
+                f"another tool): whether it was recorded with {model} cannot be checked")
+        return (), (note,)
+    if not is_sha256(recorded):
+        warning = (f"{source}: its model_sha256 line holds no SHA-256 ({recorded[:70]!r}): "
+                   f"whether it was recorded with {model} cannot be checked")
+        return (warning,), ()
+    if recorded != sha256:
+        consequence = ("the re-run's controller is not the record's" if closed_loop
+                       else "the replayed currents will not match the record's")
+        warning = (f"{source} was recorded with another model (SHA-256 {recorded[:12]}…, "
+                   f"{model} is {sha256[:12]}…): {consequence}")
+        return (warning,), ()
+    return (), ()
 
 
 def _open_loop(request, gains, document, signals):
@@ -117,9 +169,10 @@ def _check_every_step(signals, dt_s: float) -> None:
     step = float((signals.time[-1] - signals.time[0]) / (signals.time.size - 1))
     ratio = step / dt_s
     if ratio > 1.5 and abs(ratio - round(ratio)) < 1e-6 * ratio:
+        every = f"{round(ratio):,}" if ratio < 1e12 else f"{ratio:.3g}"  # one line, even 1e300
         raise DataError(
-            f"{signals.source}: its step is {step:g} s, {round(ratio)} times the controller's "
-            f"dt_s ({dt_s:g} s): a run recorded one step in {round(ratio)} cannot be "
+            f"{signals.source}: its step is {step:g} s, {every} times the controller's "
+            f"dt_s ({dt_s:g} s): a run recorded one step in {every} cannot be "
             "replayed, replay needs every step (record_every = 1)")
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 from typing import Optional
 
@@ -10,9 +11,74 @@ import numpy as np
 from msmatool.workflows import text
 from msmatool.workflows.control import ControlSettings, resolve_plant
 from msmatool.workflows.inputs import (
-    LogSpec, check_output, check_units, load_model, model_lambda, model_name, require_finite,
-    write_output,
+    LogSpec, check_output, check_units, load_model, model_lambda, model_name, model_sha256,
+    require_finite, write_output,
 )
+
+#: the first line of a run CSV: the SHA-256 of the controller's model file, as a ``#`` comment
+#: that msmatool's reader skips (pandas: ``read_csv(path, comment="#")``; numpy:
+#: ``genfromtxt(path, delimiter=",", names=True, skip_header=1)``)
+MODEL_SHA256_LINE = "# model_sha256: {}\n"
+#: a run CSV's leading comment lines are searched in this many bytes
+PREAMBLE_BYTES = 8192
+_SHA256_COMMENT = re.compile(r"#\s*model_sha256\s*:\s*(?P<value>.*?)\s*")
+_SHA256_HEX = re.compile(r"[0-9a-f]{64}")
+
+
+def run_csv_text(run, sha256: str) -> str:
+    """A run CSV: the model's SHA-256 line (:data:`MODEL_SHA256_LINE`), then every column of
+    the run with 17 significant digits (so that replay reproduces the currents exactly).
+
+    Parameters
+    ----------
+    run : RunResult
+        A simulated or replayed run (:mod:`msmatool.control.simulation`).
+    sha256 : str
+        SHA-256 of the controller's model file (64 hex digits,
+        :func:`~msmatool.workflows.inputs.model_sha256`).
+
+    Returns
+    -------
+    str
+    """
+    from msmatool.formats.tables import csv_text
+
+    return MODEL_SHA256_LINE.format(sha256) + csv_text(run.table(), digits=17)
+
+
+def recorded_model_sha256(head: bytes) -> Optional[str]:
+    """The value of a run CSV's ``# model_sha256:`` line, searched among the comment and blank
+    lines before its header (None when there is none: a run written by an older msmatool or
+    another tool).
+
+    Parameters
+    ----------
+    head : bytes
+        The file's first bytes (:data:`PREAMBLE_BYTES` suffice).
+
+    Returns
+    -------
+    str or None
+        The text after the colon, as written: check it with :func:`is_sha256`.
+    """
+    head = head[:PREAMBLE_BYTES]
+    encoding = "utf-16" if head[:2] in (b"\xff\xfe", b"\xfe\xff") else "utf-8"
+    text = head.decode(encoding, errors="replace").removeprefix("\ufeff")
+    for line in text.splitlines():
+        stripped = line.strip()
+        if not stripped:
+            continue
+        if not stripped.startswith("#"):
+            return None  # the header: no preamble line names the model
+        match = _SHA256_COMMENT.fullmatch(stripped)
+        if match:
+            return match.group("value")
+    return None
+
+
+def is_sha256(value: str) -> bool:
+    """Whether ``value`` is a SHA-256 as run CSVs record it (64 lower-case hex digits)."""
+    return _SHA256_HEX.fullmatch(value) is not None
 
 
 @dataclass(frozen=True)
@@ -32,7 +98,8 @@ class SimulateRequest:
     duration_limited : bool
         The duration was given explicitly: a recorded reference is cut to it.
     output_path : str, optional
-        Run CSV to write (17 significant digits, so that replay reproduces the currents).
+        Run CSV to write (:func:`run_csv_text`: the model's SHA-256, then the run with 17
+        significant digits, so that replay reproduces the currents).
     """
 
     model: object  # a model file's path, or a ModelDocument
@@ -52,16 +119,15 @@ class SimulateOutcome:
     settings: ControlSettings
     adapt: bool
     output_path: Optional[str]
+    model_sha256: str  # of the controller's model file, recorded in the run CSV
     notes: tuple = ()  # about the plant: what it is, what was assumed
 
     def to_dict(self) -> dict:
         return {"metrics": self.run.metrics, "output": self.output_path}
 
     def csv(self) -> str:
-        """The run CSV (17 significant digits: replay reproduces the currents exactly)."""
-        from msmatool.formats.tables import csv_text
-
-        return csv_text(self.run.table(), digits=17)
+        """The run CSV (:func:`run_csv_text`)."""
+        return run_csv_text(self.run, self.model_sha256)
 
     def summary(self) -> str:
         kind = "adaptive" if self.adapt else "fixed compensator"
@@ -90,12 +156,12 @@ def reference_on_grid(spec: LogSpec, output_unit: str, dt_s: float,
 def run_simulate(request: SimulateRequest, progress=None) -> SimulateOutcome:
     """Run the controller with the model file's model on the simulated actuator."""
     from msmatool.control.simulation import simulate
-    from msmatool.formats.tables import csv_text
 
     check_output(request.output_path, request.model, request.settings.plant_spec.source,
                  request.reference.source if request.reference is not None else None,
                  *request.settings.config_paths)
     document = load_model(request.model)
+    sha256 = model_sha256(request.model)
     settings = request.settings
     resolved = resolve_plant(settings, document, model_name(request.model))
     reference = None
@@ -108,7 +174,7 @@ def run_simulate(request: SimulateRequest, progress=None) -> SimulateOutcome:
                    lambda_initial_per_s=model_lambda(document), reference=reference,
                    record_every=settings.run.record_every, progress=progress)
     require_finite(run.metrics, "the run's metrics")
-    written = write_output(request.output_path, csv_text(run.table(), digits=17))
+    written = write_output(request.output_path, run_csv_text(run, sha256))
     label = settings.scenario.kind if reference is None else request.reference.source
-    return SimulateOutcome(run, label, settings, request.adapt, written,
+    return SimulateOutcome(run, label, settings, request.adapt, written, sha256,
                            (resolved.plant.describe(),) + resolved.notes)
