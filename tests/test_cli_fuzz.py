@@ -833,11 +833,7 @@ MAX_ERROR_CHARS = 600
 _NON_FINITE_CELL = re.compile(r"(?:^|,)[ \t]*[+-]?(?:nan|inf|infinity)[ \t]*(?=,|$)",
                               re.IGNORECASE | re.MULTILINE)
 #: sources of raw numpy warnings that issue 15 has not fixed yet (not this test's to fix)
-NOT_YET_FIXED = (
-    "msmatool/formats/logs.py",          # --resample of a time column spanning 1e308
-    "msmatool/hysteresis/validation.py",  # predict's offset diagnostics of 1e300 values
-    "matplotlib/",                        # the report's axes for estimates near 1e308
-)
+NOT_YET_FIXED = ()  # none open now
 
 
 def _not_yet_fixed(filename: str) -> bool:

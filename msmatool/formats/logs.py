@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import hashlib
 import io
+import math
 import os
 import re
 from concurrent.futures import ThreadPoolExecutor
@@ -648,12 +649,15 @@ def _uniform_sampling(table: Table, sample_time: np.ndarray, values: dict, where
             f"(step {steps[sample - 1]:g} s, median {median:g} s)",
             remedy="resample",
         )
-    count = int(np.floor((sample_time[-1] - sample_time[0]) / median + 1e-9)) + 1
-    if count > MAX_RESAMPLED * sample_time.size:
-        made = f"{count:,}" if count < 10**12 else f"{count:.3g}"  # one line, even for 1e300
+    # in Python floats: a span of 1e308 over a tiny step is infinitely many, not a warning
+    grid_steps = (float(sample_time[-1]) - float(sample_time[0])) / median
+    if not math.isfinite(grid_steps) or grid_steps + 1 > MAX_RESAMPLED * sample_time.size:
+        made = ("infinitely many" if not math.isfinite(grid_steps) else
+                f"{int(grid_steps) + 1:,}" if grid_steps < 1e12 else f"{grid_steps:.3g}")
         raise DataError(f"{table.source}: resampling {sample_time.size:,} samples at the median "
                         f"step {median:g} s would make {made}: the log's time has gaps far "
                         "larger than its steps (check the time column)")
+    count = int(math.floor(grid_steps + 1e-9)) + 1
     grid = sample_time[0] + median * np.arange(count)
     values = {role: np.interp(grid, sample_time, v) for role, v in values.items()}
     notes.append(f"resampled {sample_time.size} samples onto {count} at a uniform {median:g} s")

@@ -87,15 +87,18 @@ def render(figure: Figure, svg: bool = False) -> tuple:
     png : bytes
     svg_text : str or None
     """
-    buffer = io.BytesIO()
-    figure.savefig(buffer, format="png", dpi=DPI, metadata={"Software": None})
-    png = buffer.getvalue()
-    svg_text = None
-    if svg:
-        text = io.StringIO()
-        with matplotlib.rc_context({"svg.hashsalt": "msmatool", "svg.fonttype": "path"}):
-            figure.savefig(text, format="svg", metadata={"Date": None, "Creator": None})
-        svg_text = text.getvalue()
+    # an axis of values near the double limit (a run whose estimates ran to 1e308) overflows
+    # in matplotlib's tick arithmetic, which still draws it: numpy's warning says nothing then
+    with np.errstate(over="ignore", invalid="ignore"):
+        buffer = io.BytesIO()
+        figure.savefig(buffer, format="png", dpi=DPI, metadata={"Software": None})
+        png = buffer.getvalue()
+        svg_text = None
+        if svg:
+            text = io.StringIO()
+            with matplotlib.rc_context({"svg.hashsalt": "msmatool", "svg.fonttype": "path"}):
+                figure.savefig(text, format="svg", metadata={"Date": None, "Creator": None})
+            svg_text = text.getvalue()
     return png, svg_text
 
 
