@@ -361,6 +361,31 @@ def _executor_options(
     return ExecutorSpec(executor.value, jobs, scheduler)
 
 
+_OPEN_LOOP = "Open loop (--open-loop: a lab log from the plant)"
+
+
+def _open_loop(settings, model_file, excitation, temperature, input_column, time_column, rate,
+               dt, output_file, as_json, quiet):
+    """simulate --open-loop: run the workflow, print what the user asked for."""
+    from msmatool.workflows.inputs import LogSpec
+    from msmatool.workflows.openloop import DECAYING_SINE, OpenLoopRequest, run_open_loop
+
+    log = None
+    if excitation != DECAYING_SINE:
+        log = LogSpec(excitation, {"input": input_column or "current"}, time=time_column,
+                      rate_hz=rate)
+    request = OpenLoopRequest(settings, model_file, excitation, log, temperature, dt_s=dt,
+                              output_path=_file(output_file))
+    outcome = run_open_loop(request)
+    if output_file == "-":
+        _emit(outcome.csv())
+    _say(outcome.summary(), quiet)
+    if output_file is None:
+        _say("log not saved: give -o FILE to write it", quiet)
+    if as_json:
+        _emit(_json(outcome.to_dict()))
+
+
 # ----------------------------------------------------------------------------- identify
 @app.command()
 @_handle_errors
@@ -573,7 +598,9 @@ def _control(config, gain=None, plant=None, bandwidth=None, noise=None, limits=N
 @app.command()
 @_handle_errors
 def simulate(
-    model_file: ModelOption,
+    model_file: Annotated[Optional[str], typer.Option(
+        "--model", "-m", help="The controller's model file (JSON); with --open-loop, the "
+        "plant when --plant is not given.")] = None,
     config: ConfigFile = None,
     scenario: Annotated[Optional[str], typer.Option(
         "--scenario", help="Built-in scenario: steps (paper scenario 1) or sines (scenario 2, "
@@ -583,22 +610,61 @@ def simulate(
     reference_column: Annotated[str, typer.Option(
         "--reference-column", help="Column of --reference holding the reference.")] = "reference",
     duration: Annotated[Optional[float], typer.Option("--duration", help="Seconds to simulate.")] = None,
-    dt: Annotated[Optional[float], typer.Option("--dt", help="Controller step, s.")] = None,
+    dt: Annotated[Optional[float], typer.Option(
+        "--dt", help="Controller step (with --open-loop: the log's sampling period), s.")] = None,
     seed: Annotated[Optional[int], typer.Option("--seed", help="Seed of the sensor noise.")] = None,
     record_every: Annotated[Optional[int], typer.Option(
         "--record-every", help="Record one step in this many (replay needs 1).")] = None,
     no_adapt: NoAdapt = False, gain: GainFlags = None,
     plant: PlantOption = None, bandwidth_per_s: Bandwidth = None, noise_rms: NoiseRms = None,
     current_limits: CurrentLimits = None,
+    open_loop: Annotated[bool, _option(
+        "--open-loop", panel=_OPEN_LOOP, help="No controller: drive the plant with an "
+        "excitation and write the log a lab would record (time, current, displacement, "
+        "temperature).")] = False,
+    temperature: Annotated[Optional[float], _option(
+        "--temperature", panel=_OPEN_LOOP, help="The plant's temperature, C. \\[default: the "
+        "scenario's room temperature]")] = None,
+    excitation: Annotated[str, _option(
+        "--excitation", metavar="decaying-sine|FILE", panel=_OPEN_LOOP,
+        help="A sine decaying over the plant's input range, or a log whose input column "
+        "(--input, --time or --rate) drives it.")] = "decaying-sine",
+    input_column: InputColumn = None, time_column: TimeColumn = None, rate: Rate = None,
     output_file: Annotated[Optional[str], _output("Run CSV to write (- for stdout).")] = None,
     as_json: JsonFlag = False, quiet: Quiet = False,
 ):
     """Simulate the adaptive controller on a plant: the model file's (or another's), or the
-    demo's synthetic actuator."""
+    demo's synthetic actuator; or (--open-loop) drive the plant alone and log it."""
     from msmatool.workflows.inputs import LogSpec
     from msmatool.workflows.simulate import SimulateRequest, run_simulate
 
     _one_stdout_user(as_json, output_file)
+    open_loop_given = {"--temperature": temperature is not None,
+                       "--excitation": excitation != "decaying-sine",
+                       "--input": input_column is not None, "--time": time_column is not None,
+                       "--rate": rate is not None}
+    if open_loop:
+        closed_loop_given = {"--scenario": scenario, "--reference": reference_file,
+                             "--no-adapt": no_adapt or None, "--gain": gain or None,
+                             "--record-every": record_every}
+        for flag, value in closed_loop_given.items():
+            if value is not None:
+                raise typer.BadParameter("an open-loop run has no controller", param_hint=flag)
+        for flag, value in (("--dt", dt), ("--duration", duration)):
+            if value is not None and excitation != "decaying-sine":
+                raise typer.BadParameter("the excitation file's own time gives the sampling "
+                                         "and the duration", param_hint=flag)
+        settings = _control(config, None, plant, bandwidth_per_s, noise_rms, current_limits,
+                            duration_s=duration, seed=seed)
+        _open_loop(settings, model_file, excitation, temperature, input_column, time_column,
+                   rate, dt, output_file, as_json, quiet)
+        return
+    for flag, given in open_loop_given.items():
+        if given:
+            raise typer.BadParameter("is for --open-loop", param_hint=flag)
+    if model_file is None:
+        raise typer.BadParameter("the controller's model is required (or give --open-loop)",
+                                 param_hint="--model")
     if scenario is not None and reference_file is not None:
         raise typer.BadParameter("a recorded reference replaces the scenario's: give one of "
                                  "--scenario and --reference", param_hint="--reference")

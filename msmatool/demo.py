@@ -86,10 +86,12 @@ def run_demo(folder: Path, progress=None) -> DemoSummary:
     for name, adapt in (("steps", True), ("sines", True), ("sines", False)):
         report(f"simulate {name}{'' if adapt else ' (fixed)'}", 0, 1)
         scenario = control_settings(msma, replace(synthetic, scenario=name, record_every=10))
-        run = run_simulate(SimulateRequest(document, scenario, adapt=adapt)).run
+        simulated = run_simulate(SimulateRequest(document, scenario, adapt=adapt))
+        run = simulated.run
         label = name if adapt else f"{name}_no_adapt"
         control[label] = run.metrics
-        outputs[f"run_{label}"] = (folder / f"run_{label}.csv", csv_text(run.table()))
+        # as simulate -o writes it: the model's SHA-256 first, which replay checks
+        outputs[f"run_{label}"] = (folder / f"run_{label}.csv", simulated.csv())
         runs.append(RunEntry.from_result(f"run_{label}.csv", run))
 
     report("report", 0, 1)

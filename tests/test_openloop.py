@@ -85,3 +85,43 @@ def test_the_open_loop_workflow_writes_a_log_identify_reads(tmp_path):
 
     with pytest.raises(UsageError, match="name the plant"):
         run_open_loop(OpenLoopRequest(control_settings(None, ControlOptions())))
+
+
+def test_simulate_open_loop_from_the_command_line(tmp_path):
+    from typer.testing import CliRunner
+
+    from msmatool.cli import app
+
+    runner = CliRunner()
+    log = tmp_path / "hot.csv"
+    result = runner.invoke(app, ["simulate", "--open-loop", "--plant", "synthetic",
+                                 "--temperature", "45", "--duration", "3", "--dt", "0.002",
+                                 "-o", str(log), "--json"])
+    assert result.exit_code == 0, result.output
+    assert '"samples": 1501' in result.stdout and "open loop on plant synthetic" in result.stderr
+    assert runner.invoke(app, ["identify", str(log), "-q"]).exit_code == 0
+    # a file's input column as the excitation, on stdout
+    excitation = tmp_path / "drive.csv"
+    excitation.write_text("t,i\n" + "".join(f"{k * 0.01:g},{np.sin(k / 20):.6f}\n"
+                                            for k in range(300)))
+    result = runner.invoke(app, ["simulate", "--open-loop", "--plant", "synthetic",
+                                 "--excitation", str(excitation), "--input", "i", "--time", "t",
+                                 "-o", "-", "-q"])
+    assert result.exit_code == 0, result.output
+    lines = result.stdout.splitlines()
+    assert lines[0] == "time [s],current [A],displacement [um],temperature [C]"
+    assert len(lines) == 301 and result.stderr == ""
+    for arguments, flag, text in [
+        (["--open-loop", "--plant", "synthetic", "--no-adapt"], "--no-adapt", "no controller"),
+        (["--open-loop", "--plant", "synthetic", "--gain", "k_per_s=3"], "--gain",
+         "no controller"),
+        (["--plant", "synthetic", "--excitation", str(excitation)], "--excitation",
+         "is for --open-loop"),
+        (["--plant", "synthetic"], "--model", "the controller's model is required"),
+        (["--open-loop"], "--plant", "name the plant"),
+    ]:
+        result = runner.invoke(app, ["simulate", *arguments, "-o", str(tmp_path / "x.csv")])
+        assert result.exit_code == 2, (arguments, result.output)
+        assert flag in result.stderr and text in " ".join(result.stderr.split()).replace(
+            "│", "").replace("  ", " ")
+    assert not (tmp_path / "x.csv").exists()

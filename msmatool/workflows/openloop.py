@@ -42,6 +42,8 @@ class OpenLoopRequest:
         The plant's temperature; None: the scenario's room temperature.
     frequency_hz : float
         Of the decaying sine.
+    dt_s : float, optional
+        The decaying sine's sampling period, s (None: ``[controller] dt_s``).
     output_path : str, optional
         CSV to write (None: the caller prints it).
     """
@@ -52,6 +54,7 @@ class OpenLoopRequest:
     excitation_log: Optional[LogSpec] = None
     temperature_c: Optional[float] = None
     frequency_hz: float = 0.5
+    dt_s: Optional[float] = None
     output_path: Optional[str] = None
 
     def __post_init__(self):
@@ -62,6 +65,9 @@ class OpenLoopRequest:
         if not (math.isfinite(self.frequency_hz) and self.frequency_hz > 0):
             raise UsageError(f"must be a finite number > 0 Hz, got {self.frequency_hz:g}",
                              setting="frequency_hz")
+        if self.dt_s is not None and not (math.isfinite(self.dt_s) and self.dt_s > 0):
+            raise UsageError(f"must be a finite number > 0 s, got {self.dt_s:g}",
+                             setting="dt_s")
         if self.excitation != DECAYING_SINE and self.excitation_log is None:
             raise UsageError("an excitation file needs the columns to read", setting="excitation")
 
@@ -113,7 +119,7 @@ def run_open_loop(request: OpenLoopRequest) -> OpenLoopOutcome:
     room = settings.scenario.room_temperature_c
     temperature = room if request.temperature_c is None else request.temperature_c
     if request.excitation == DECAYING_SINE:
-        dt = settings.gains.dt_s
+        dt = settings.gains.dt_s if request.dt_s is None else request.dt_s
         time_s = np.arange(int(round(settings.scenario.duration_s / dt)) + 1) * dt
         current = decaying_sine(time_s, plant.input_limits, request.frequency_hz)
     else:
