@@ -353,3 +353,23 @@ def test_batch_predict_refuses_identify_columns_and_a_bad_model(tmp_path):
     result = runner.invoke(app, ["batch", "identify", *logs, "--out", str(tmp_path / "o"),
                                  "--manifest", str(tmp_path / "m.csv")])
     assert result.exit_code == 2
+
+
+def test_small_logs_travel_in_chunks_with_the_same_rows(tmp_path):
+    from msmatool.workflows.batch import MAX_CHUNK, chunk_size
+
+    assert chunk_size(200, 2, 283_000) == MAX_CHUNK
+    assert chunk_size(10, 2, 283_000) == 1
+    assert chunk_size(40, 2, 283_000) == 5
+    assert chunk_size(10_000, 100, 50 * 2**20) == 1  # big logs: the bytes in flight bound it
+    logs = make_logs(tmp_path, 20, rows=1200)
+    rows = {}
+    for jobs in (1, 2):
+        request = BatchRequest(tuple(items_from_logs(logs, IdentifyOptions(play_order=2))),
+                               None, str(tmp_path / f"out{jobs}"), ExecutorSpec(jobs=jobs))
+        arrivals = []
+        outcome = run_batch_identify(request, lambda stage, done, total, failed=0:
+                                     arrivals.append(done))
+        rows[jobs] = [comparable(row.to_dict()) for row in outcome.rows]
+        assert arrivals[-1] == 20
+    assert rows[1] == rows[2] and all(row["status"] == "ok" for row in rows[2])

@@ -580,9 +580,14 @@ def _run_items(kind: BatchKind, items, out: Path, executor, progress, prepare, w
     done = len(items) - len(pending)
     report("logs", done, len(items), failed)
 
+    size = 1 if not executor.ships_tasks else chunk_size(
+        len(pending), executor.workers, _file_size(pending[0][2].log.source) if pending else 0)
+    chunks = [pending[start:start + size] for start in range(0, len(pending), size)]
+
     def tasks():
-        for index, item, resolved in pending:
-            yield _task(index, item, resolved, keep_output)
+        for chunk in chunks:
+            yield BatchChunk(worker, tuple(_task(index, item, resolved, keep_output)
+                                           for index, item, resolved in chunk))
 
     def write(index: int, row: BatchRow, path: Path, text: str) -> None:
         try:
@@ -591,18 +596,20 @@ def _run_items(kind: BatchKind, items, out: Path, executor, progress, prepare, w
         except MsmaError as exc:
             rows[index] = replace(row, status="error", error=str(exc))
 
-    def arrived(position: int, outcome) -> None:
+    def arrived(position: int, outcomes) -> None:
         nonlocal done, failed
-        index, item, _resolved = pending[position]
-        if isinstance(outcome, TaskFailure):
-            outcome = TaskOutcome(BatchRow(item.name, item.log, status="error",
-                                           error=outcome.message))
-        rows[index] = outcome.row
-        if outcome.text is not None:
-            writes.append(writer.submit(write, index, outcome.row,
-                                        out / f"{item.name}{kind.suffix}", outcome.text))
-        done += 1
-        failed += outcome.row.status != "ok"
+        chunk = chunks[position]
+        if isinstance(outcomes, TaskFailure):  # the chunk's worker failed: each log's row
+            outcomes = [TaskOutcome(BatchRow(item.name, item.log, status="error",
+                                             error=outcomes.message))
+                        for _index, item, _resolved in chunk]
+        for (index, item, _resolved), outcome in zip(chunk, outcomes):
+            rows[index] = outcome.row
+            if outcome.text is not None:
+                writes.append(writer.submit(write, index, outcome.row,
+                                            out / f"{item.name}{kind.suffix}", outcome.text))
+            done += 1
+            failed += outcome.row.status != "ok"
         report("logs", done, len(items), failed)
 
     if pending:
@@ -613,9 +620,51 @@ def _run_items(kind: BatchKind, items, out: Path, executor, progress, prepare, w
         writes = []
         with ThreadPoolExecutor(max_workers=WRITERS, thread_name_prefix="msmatool-write") \
                 as writer:
-            executor.run(worker, tasks(), len(pending), arrived)
+            executor.run(run_chunk, tasks(), len(chunks), arrived)
         for future in writes:
             future.result()
+
+
+#: a task holds at most this many logs (a worker that dies loses no more than that)
+MAX_CHUNK = 16
+#: tasks per worker a batch is cut into at least (the last ones balance the load)
+CHUNKS_PER_WORKER = 4
+#: the logs' bytes in flight at once (shipped inside the tasks the executor's window holds)
+IN_FLIGHT_BYTES = 256 * 2**20
+
+
+def chunk_size(logs: int, workers: int, log_bytes: int) -> int:
+    """How many logs go into one task: a task costs a round trip (a few ms on a cluster, as
+    much as a small log's identification), so small logs travel in groups, at most
+    :data:`MAX_CHUNK`, with at least :data:`CHUNKS_PER_WORKER` tasks per worker, and no more
+    than :data:`IN_FLIGHT_BYTES` of logs in the executor's window."""
+    from msmatool.workflows.executors import WINDOW_PER_WORKER
+
+    size = min(MAX_CHUNK, logs // max(1, workers * CHUNKS_PER_WORKER))
+    if log_bytes > 0:
+        size = min(size, IN_FLIGHT_BYTES // (workers * WINDOW_PER_WORKER * log_bytes))
+    return max(1, size)
+
+
+def _file_size(path: str) -> int:
+    try:
+        return Path(path).stat().st_size
+    except OSError:
+        return 0
+
+
+@dataclass(frozen=True)
+class BatchChunk:
+    """Consecutive logs one task carries, and the per-log worker function to run on each."""
+
+    worker: Callable
+    tasks: tuple
+
+
+def run_chunk(chunk: BatchChunk) -> list:
+    """Every log of the chunk through its worker function (runs in a worker): their
+    TaskOutcomes, in order."""
+    return [chunk.worker(task) for task in chunk.tasks]
 
 
 def _refused(item: BatchItem) -> Optional[BatchRow]:

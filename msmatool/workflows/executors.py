@@ -112,6 +112,8 @@ class Executor:
     """
 
     workers: int = 1
+    #: whether a task travels to another process (then grouping small tasks pays)
+    ships_tasks: bool = True
 
     def run(self, function: Callable, tasks: Iterable, total: int,
             on_result: Optional[Callable[[int, object], None]] = None) -> list:
@@ -157,6 +159,8 @@ def _failure(index: int, exc: BaseException) -> TaskFailure:
 
 class InProcessExecutor(Executor):
     """The tasks one after another in this process (``--jobs 1``): no start-up, no pickling."""
+
+    ships_tasks = False
 
     def _completed(self, function, indexed_tasks, total):
         for index, task in indexed_tasks:
