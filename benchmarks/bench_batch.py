@@ -113,6 +113,9 @@ def main():
                           dashboard_address=None) as cluster:
             print(f"  LocalCluster of 2 workers started in {time.perf_counter() - started:.1f} s")
             spec = ExecutorSpec("dask", scheduler=cluster.scheduler_address)
+            cold, _, _ = run(logs[:8], folder / "cold", spec)
+            print(f"  dask, fresh workers' first 8 logs: {cold:.1f} s (each worker imports "
+                  "msmatool and loads its kernels once)")
             dask_wall, dask_cpu, _ = run(logs, folder / "dask", spec)
             print(f"  dask, 2 workers: {dask_wall:.1f} s (the parent's CPU: "
                   f"{dask_cpu / len(logs) * 1e3:.1f} ms per log)")
@@ -121,14 +124,18 @@ def main():
                 dask_trip = round_trip_s(executor)
             print(f"  dask no-op round trip: {dask_trip * 1e3:.2f} ms per task")
         # 10,000 logs on 100 workers: the workers share the identifications, while this process
-        # reads, ships and writes every log itself, and the scheduler handles every task
+        # reads, ships and writes every log itself, and every task costs a round trip
+        from msmatool.workflows.batch import chunk_size
+
         logs_n, workers = 10_000, 100
-        parent_s = dask_cpu / len(logs)
+        chunk = chunk_size(logs_n, workers, Path(logs[0]).stat().st_size)
+        parent_s = dask_cpu / len(logs) + dask_trip / chunk
         compute = logs_n * per_log / workers
-        serial = logs_n * max(parent_s, dask_trip)
+        serial = logs_n * parent_s
         print(f"projected: {logs_n} logs on {workers} workers ~ {max(compute, serial):.0f} s "
-              f"(the workers' share {compute:.0f} s; this process and the scheduler "
-              f"{serial:.0f} s at {max(parent_s, dask_trip) * 1e3:.1f} ms a log)")
+              f"(the workers' share {compute:.0f} s; this process {serial:.0f} s at "
+              f"{parent_s * 1e3:.1f} ms a log: {dask_cpu / len(logs) * 1e3:.1f} ms of its CPU "
+              f"and a {dask_trip * 1e3:.1f} ms round trip per task of {chunk} logs)")
 
 
 if __name__ == "__main__":
