@@ -451,8 +451,9 @@ def batch_identify(
     as_json: JsonFlag = False, quiet: Quiet = False,
     **group_options,
 ):
-    """Identify every log (one model file each); exit 1 if any failed (summary.csv says
-    which and why)."""
+    """Identify every log: a model file each and a row of summary.csv.
+
+    Exit code 1 if any log failed (its row says why)."""
     from msmatool.workflows.batch import (
         BatchRequest, items_from_logs, items_from_manifest, run_batch_identify,
     )
@@ -494,8 +495,10 @@ def batch_predict(
     resample: Resample = None, as_json: JsonFlag = False, quiet: Quiet = False,
     **executor_options,
 ):
-    """Predict every log with one model: the metrics of each (nrmse, max error, mean error,
-    glitches) in summary.csv; exit 1 if any failed."""
+    """Predict every log with one model: each one's metrics in summary.csv.
+
+    The metrics are nrmse, max error, mean error and glitches; exit code 1 if any log
+    failed."""
     from msmatool.workflows.batch import (
         PREDICT_COLUMNS, BatchPredictRequest, items_from_logs, items_from_manifest,
         run_batch_predict,
