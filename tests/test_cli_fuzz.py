@@ -999,6 +999,12 @@ FOUND = {
         "report-run", ("--format", "md"),
         lambda b: _csv_edit(b["run"], _set_column(["sigma_hat"], value="1e308",
                                                   rows=slice(100, 101)))),
+    # a log value of 1.7e308 in the report's fit figure: matplotlib's axis overflowed
+    # (a warning) or its ticker raised ValueError (arange: cannot compute length)
+    "report-log-displacement-1e308": (
+        "report-long_log", ("--format", "md"),
+        lambda b: _csv_edit(b["long_log"], _set_column(["displacement [um]"], value="1.7e308",
+                                                       rows=slice(1)))),
     # --- issue 15's leftovers: raw numpy warnings, tiny weights, the run's model line
     # play thresholds of 1e308: the representability probe computed 0 * inf
     "play-thresholds-1e308": (

@@ -87,18 +87,15 @@ def render(figure: Figure, svg: bool = False) -> tuple:
     png : bytes
     svg_text : str or None
     """
-    # an axis of values near the double limit (a run whose estimates ran to 1e308) overflows
-    # in matplotlib's tick arithmetic, which still draws it: numpy's warning says nothing then
-    with np.errstate(over="ignore", invalid="ignore"):
-        buffer = io.BytesIO()
-        figure.savefig(buffer, format="png", dpi=DPI, metadata={"Software": None})
-        png = buffer.getvalue()
-        svg_text = None
-        if svg:
-            text = io.StringIO()
-            with matplotlib.rc_context({"svg.hashsalt": "msmatool", "svg.fonttype": "path"}):
-                figure.savefig(text, format="svg", metadata={"Date": None, "Creator": None})
-            svg_text = text.getvalue()
+    buffer = io.BytesIO()
+    figure.savefig(buffer, format="png", dpi=DPI, metadata={"Software": None})
+    png = buffer.getvalue()
+    svg_text = None
+    if svg:
+        text = io.StringIO()
+        with matplotlib.rc_context({"svg.hashsalt": "msmatool", "svg.fonttype": "path"}):
+            figure.savefig(text, format="svg", metadata={"Date": None, "Creator": None})
+        svg_text = text.getvalue()
     return png, svg_text
 
 
@@ -113,7 +110,16 @@ def _series(values, name: str, size: Optional[int] = None) -> np.ndarray:
     if not np.all(np.isfinite(array)):
         index = int(np.argmax(~np.isfinite(array)))
         raise DataError(f"the {name} signal is not finite at sample {index} ({array[index]})")
+    peak = float(np.max(np.abs(array)))
+    if peak > DRAWABLE:
+        index = int(np.argmax(np.abs(array)))
+        raise DataError(f"the {name} signal reaches {array[index]:.3g} at sample {index}: beyond "
+                        f"{DRAWABLE:g} a figure's axis arithmetic overflows (check the units)")
     return array
+
+
+#: the largest magnitude a figure draws (identify refuses logs beyond it too)
+DRAWABLE = 1e100
 
 
 def _new_figure(size=_WIDE) -> Figure:
