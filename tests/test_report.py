@@ -48,7 +48,7 @@ def model_entry(demo):
 @pytest.fixture(scope="module")
 def tables(demo):
     folder, _ = demo
-    return {name: pd.read_csv(folder / f"{name}.csv") for name in RUNS}
+    return {name: pd.read_csv(folder / f"{name}.csv", comment="#") for name in RUNS}
 
 
 @pytest.fixture(scope="module")
@@ -136,7 +136,7 @@ def test_captions_state_the_numbers(report, model_entry, demo):
 
 def report_runs(demo):
     folder, _ = demo
-    return {name: pd.read_csv(folder / f"{name}.csv") for name in RUNS}
+    return {name: pd.read_csv(folder / f"{name}.csv", comment="#") for name in RUNS}
 
 
 def run_entries_by_name(frames):

@@ -190,7 +190,7 @@ class RunEntry:
         ----------
         name : str
         table : mapping name -> array, or a pandas DataFrame
-            E.g. ``pandas.read_csv("run.csv")``.
+            E.g. ``pandas.read_csv("run.csv", comment="#")`` (a run CSV starts with a comment).
 
         Returns
         -------
