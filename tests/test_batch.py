@@ -373,3 +373,43 @@ def test_small_logs_travel_in_chunks_with_the_same_rows(tmp_path):
         rows[jobs] = [comparable(row.to_dict()) for row in outcome.rows]
         assert arrivals[-1] == 20
     assert rows[1] == rows[2] and all(row["status"] == "ok" for row in rows[2])
+
+
+# ----------------------------------------------------------------------------- fuzzed batches
+from hypothesis import HealthCheck, given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+
+@settings(max_examples=12, deadline=None, derandomize=True,
+          suppress_health_check=[HealthCheck.function_scoped_fixture,
+                                 HealthCheck.too_slow])
+@given(data=st.data())
+def test_a_batch_of_mutated_logs_keeps_its_contract(tmp_path_factory, data):
+    """Some logs of a batch mangled as the CLI fuzz test mangles them: every log has its row,
+    a failed one a one-line error and no file, a good one its model file; the exit code is 1
+    exactly when a row failed; no traceback, nothing on stdout, no temporary file left."""
+    from tests.test_cli_fuzz import Source, mutated_csv
+
+    folder = tmp_path_factory.mktemp("fuzzed")
+    logs = make_logs(folder, 3, rows=1500)
+    for index in data.draw(st.sets(st.integers(0, 2), min_size=1, max_size=2)):
+        original = Path(logs[index]).read_bytes()
+        Path(logs[index]).write_bytes(data.draw(mutated_csv(Source("log", original))))
+    out = folder / "out"
+    result = runner.invoke(app, ["batch", "identify", *logs, "--out", str(out), "--jobs", "1",
+                                 "--play-order", "2", "--deadzone-order", "1", "-q"])
+    assert result.exception is None or isinstance(result.exception, SystemExit), result.output
+    assert result.stdout == ""
+    rows = summary_rows(out)
+    assert [row["name"] for row in rows] == ["log00", "log01", "log02"]
+    failed = [row for row in rows if row["status"] != "ok"]
+    assert result.exit_code == (1 if failed else 0)
+    for row in rows:
+        model = out / f"{row['name']}.json"
+        if row["status"] == "ok":
+            assert model.is_file() and row["model"] == str(model)
+            assert "nan" not in row["nrmse_percent"] and float(row["nrmse_percent"]) >= 0
+        else:
+            assert not model.exists() and row["error"] and "\n" not in row["error"]
+            assert "Traceback" not in row["error"] and len(row["error"]) <= 600
+    assert not [path for path in out.iterdir() if path.name.endswith(".tmp")]
