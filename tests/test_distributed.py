@@ -185,3 +185,17 @@ def test_cli_batch_on_a_cluster_survives_a_worker_killed_mid_batch(tmp_path):
     finally:
         for process in reversed(started):
             _stop(process)
+
+
+def test_local_cluster_batch_with_an_order_search_per_log(tmp_path, local_cluster):
+    """Each log's --orders auto runs serially inside its worker (a nanny's worker may not
+    fork a pool of its own), with the local batch's result."""
+    logs = make_logs(tmp_path, 2, rows=2000)
+    options = ["--orders", "auto", "--max-play-order", "2", "--max-deadzone-order", "1"]
+    local = _local_batch(logs, tmp_path / "local", *options)
+    result = runner.invoke(app, ["batch", "identify", *logs, "--out", str(tmp_path / "dask"),
+                                 "--executor", "dask", "--scheduler", local_cluster, "-q",
+                                 *options])
+    assert result.exit_code == 0, result.output
+    assert ([comparable(row) for row in summary_rows(tmp_path / "dask")]
+            == [comparable(row) for row in local])

@@ -693,7 +693,11 @@ def _prepare_identify(item: BatchItem, request: BatchRequest, out: Path):
     if failed is not None:
         return failed
     try:
-        resolved = identify_request(item.log, item.options, request.config_path)
+        # the batch runs the logs side by side: each log's order search runs serially in its
+        # worker (a pool of its own would oversubscribe the cores, and a Dask worker process
+        # may not fork)
+        resolved = replace(identify_request(item.log, item.options, request.config_path),
+                           executor=ExecutorSpec(jobs=1))
         if resolved.validate is not None and resolved.validate.source == "-":
             raise UsageError("a batch reads files, not stdin", setting="validate")
     except MsmaError as exc:
