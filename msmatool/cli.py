@@ -524,6 +524,49 @@ def batch_predict(
         raise typer.Exit(1)
 
 
+@batch_app.command("simulate")
+@_handle_errors
+@_takes_options_of(_executor_options)
+def batch_simulate(
+    models: Annotated[list[str], typer.Argument(
+        metavar="MODEL...", help="Model files: the controller's model, and (without --plant) "
+        "the plant too.", show_default=False)],
+    out: Annotated[str, typer.Option(
+        "--out", help="Folder of summary.csv (and of NAME.csv with --runs).")] = ...,
+    runs: Annotated[bool, typer.Option(
+        "--runs", help="Write every model's run CSV as NAME.csv.")] = False,
+    config: ConfigFile = None,
+    scenario: Annotated[Optional[str], typer.Option(
+        "--scenario", help="Built-in scenario: steps or sines.")] = None,
+    duration: Annotated[Optional[float], typer.Option("--duration", help="Seconds to simulate.")] = None,
+    dt: Annotated[Optional[float], typer.Option("--dt", help="Controller step, s.")] = None,
+    seed: Annotated[Optional[int], typer.Option("--seed", help="Seed of the sensor noise.")] = None,
+    no_adapt: NoAdapt = False, gain: GainFlags = None,
+    plant: PlantOption = None, bandwidth_per_s: Bandwidth = None, noise_rms: NoiseRms = None,
+    current_limits: CurrentLimits = None,
+    as_json: JsonFlag = False, quiet: Quiet = False,
+    **executor_options,
+):
+    """Simulate the controller with every model: each one's tracking metrics in summary.csv.
+
+    Without --plant each model is its own plant; exit code 1 if any run failed."""
+    from msmatool.workflows.batch import BatchSimulateRequest, items_from_models, run_batch_simulate
+
+    executor = _executor_options(**executor_options)
+    settings = _control(config, gain, plant, bandwidth_per_s, noise_rms, current_limits,
+                        scenario=scenario, dt_s=dt, duration_s=duration, seed=seed)
+    request = BatchSimulateRequest(tuple(items_from_models(models)), settings, out,
+                                   not no_adapt, executor, runs)
+
+    with StderrProgress("batch simulate", quiet) as progress:
+        outcome = run_batch_simulate(request, progress)
+    _say(outcome.summary(), quiet)
+    if as_json:
+        _emit(_json(outcome.to_dict()))
+    if outcome.failed:
+        raise typer.Exit(1)
+
+
 # ----------------------------------------------------------------------------- predict
 @app.command()
 @_handle_errors

@@ -413,3 +413,33 @@ def test_a_batch_of_mutated_logs_keeps_its_contract(tmp_path_factory, data):
             assert not model.exists() and row["error"] and "\n" not in row["error"]
             assert "Traceback" not in row["error"] and len(row["error"]) <= 600
     assert not [path for path in out.iterdir() if path.name.endswith(".tmp")]
+
+
+def test_batch_simulate_gives_simulate_s_metrics_and_runs(tmp_path):
+    models = []
+    for name, log in (("room", "msma_22c.csv"), ("hot", "msma_52c.csv")):
+        path = tmp_path / f"{name}.json"
+        assert runner.invoke(app, ["identify", str(DATA / log), "-q", "-o",
+                                   str(path)]).exit_code == 0
+        models.append(str(path))
+    (tmp_path / "broken.json").write_text("{}")
+    common = ["--plant", "synthetic", "-c", str(DATA.parent / "configs" / "msma.toml"),
+              "--duration", "4"]
+    out = tmp_path / "out"
+    result = runner.invoke(app, ["batch", "simulate", *models, str(tmp_path / "broken.json"),
+                                 "--out", str(out), "--runs", "--jobs", "2", *common])
+    assert result.exit_code == 1, result.output
+    assert "2 of 3 models simulated" in result.stderr
+    rows = summary_rows(out)
+    assert list(rows[0])[:4] == ["name", "model", "model_sha256", "status"]
+    assert [row["status"] for row in rows] == ["ok", "ok", "error"]
+    assert "not an msmatool model file" in rows[2]["error"]
+    for model, row in zip(models, rows):
+        single = tmp_path / f"single-{row['name']}.csv"
+        alone = runner.invoke(app, ["simulate", "-m", model, *common, "-o", str(single),
+                                    "--json", "-q"])
+        metrics = json.loads(alone.stdout)["metrics"]
+        assert float(row["rms_tracking_error"]) == pytest.approx(
+            metrics["rms_tracking_error"], rel=1e-5)
+        assert row["rms_heating"] == ""  # a steps run has no heating phase
+        assert (out / f"{row['name']}.csv").read_text() == single.read_text()

@@ -26,7 +26,7 @@ from typing import Callable, Optional
 from msmatool.errors import DataError, MsmaError, UsageError
 from msmatool.workflows.executors import ExecutorSpec, TaskFailure, open_executor
 from msmatool.workflows.identify import IdentifyOptions, identify_request
-from msmatool.workflows.inputs import make_folder, write_output
+from msmatool.workflows.inputs import LogSpec, make_folder, write_output
 from msmatool.workflows.settings import number_list, number_or_auto
 
 SUMMARY_NAME = "summary.csv"
@@ -136,6 +136,14 @@ def items_from_logs(logs, options: IdentifyOptions) -> list:
     items = [BatchItem(_stem(log), log, options) for log in logs]
     _check_names(items, "two logs have the same file name '{name}'; give them names in a "
                         "--manifest (column name)", UsageError)
+    return items
+
+
+def items_from_models(models) -> list:
+    """One item per model file (``batch simulate``), named by its file's stem."""
+    items = [BatchItem(_stem(model), model, IdentifyOptions()) for model in models]
+    _check_names(items, "two model files have the same file name '{name}'; rename one",
+                 UsageError)
     return items
 
 
@@ -252,11 +260,12 @@ class BatchKind:
     output_column: str
     suffix: str
     resumable: bool = False
+    item_column: str = "log"  # what each row is of: a log, or a model (batch simulate)
 
     @property
     def columns(self) -> tuple:
         """The columns of its summary.csv (and the keys of a row's JSON), in order."""
-        return ("name", "log", "log_sha256", "status",
+        return ("name", self.item_column, f"{self.item_column}_sha256", "status",
                 *(("resumed",) if self.resumable else ()), *self.metrics, "seconds",
                 self.output_column, "warnings", "error")
 
@@ -268,6 +277,9 @@ IDENTIFY = BatchKind("identify", (
 PREDICT = BatchKind("predict", (
     "nrmse_percent", "max_error_percent_of_range", "mean_error",
     "nrmse_without_mean_error_percent", "glitches"), "predictions", ".csv")
+SIMULATE = BatchKind("simulate", (
+    "rms_tracking_error", "max_abs_tracking_error", "saturation_fraction", "steady_state_band",
+    "rms_room", "rms_heating", "rms_cooling"), "run", ".csv", item_column="model")
 #: batch identify's summary columns
 SUMMARY_COLUMNS = IDENTIFY.columns
 
@@ -296,7 +308,8 @@ class BatchRow:
     error: str = ""
 
     def to_dict(self, kind: "BatchKind" = IDENTIFY) -> dict:
-        values = {"name": self.name, "log": self.log, "log_sha256": self.log_sha256,
+        values = {"name": self.name, kind.item_column: self.log,
+                  f"{kind.item_column}_sha256": self.log_sha256,
                   "status": self.status, "resumed": self.resumed, "seconds": self.seconds,
                   kind.output_column: self.output, "warnings": self.warnings,
                   "error": self.error}
@@ -339,7 +352,9 @@ class TaskOutcome:
 
 
 def _failed_row(task: BatchTask, message: str, started: float) -> TaskOutcome:
-    return TaskOutcome(BatchRow(task.name, task.log, _sha256(task.request.log.content),
+    log = getattr(task.request, "log", None)
+    return TaskOutcome(BatchRow(task.name, task.log,
+                                None if log is None else _sha256(log.content),
                                 status="error", error=message,
                                 seconds=time.perf_counter() - started))
 
@@ -383,6 +398,25 @@ def predict_task(task: BatchTask) -> TaskOutcome:
     return TaskOutcome(BatchRow(task.name, task.log, _sha256(task.request.log.content),
                                 metrics=metrics, seconds=time.perf_counter() - started,
                                 warnings=" | ".join(outcome.warnings)), text)
+
+
+def simulate_task(task: BatchTask) -> TaskOutcome:
+    """Simulate the closed loop with one model (runs in a worker); the run CSV comes back
+    when the task keeps its output."""
+    from msmatool.workflows.simulate import run_simulate
+
+    started = time.perf_counter()
+    try:
+        outcome = run_simulate(task.request)
+        text = outcome.csv() if task.keep_output else None
+    except MsmaError as exc:
+        return _failed_row(task, str(exc), started)
+    except (ArithmeticError, ValueError, MemoryError) as exc:
+        return _failed_row(task, f"{type(exc).__name__}: {exc}", started)
+    return TaskOutcome(BatchRow(task.name, task.log, outcome.model_sha256,
+                                metrics=dict(outcome.run.metrics),
+                                seconds=time.perf_counter() - started,
+                                warnings=" | ".join(outcome.notes[1:])), text)
 
 
 def _sha256(content: Optional[bytes]) -> Optional[str]:
@@ -438,6 +472,32 @@ class BatchPredictRequest:
     predictions: bool = False
 
 
+@dataclass(frozen=True)
+class BatchSimulateRequest:
+    """The controller simulated with each of many models, resolved.
+
+    Attributes
+    ----------
+    models : tuple of BatchItem
+        One per model file (its path in ``log``).
+    settings : ControlSettings
+        Gains, scenario, run options and plant, the same for every model (without
+        ``--plant`` each model is its own plant).
+    out_dir : str
+    adapt : bool
+    executor : ExecutorSpec
+    runs : bool
+        Write each model's run CSV.
+    """
+
+    models: tuple
+    settings: object
+    out_dir: str
+    adapt: bool = True
+    executor: ExecutorSpec = field(default_factory=ExecutorSpec)
+    runs: bool = False
+
+
 @dataclass(frozen=True, eq=False)
 class BatchOutcome:
     """Every log's row, in the order given; the summary file written."""
@@ -460,8 +520,10 @@ class BatchOutcome:
     def summary(self) -> str:
         resumed = sum(row.resumed for row in self.rows)
         done = len(self.rows) - len(self.failed)
-        verb = {"identify": "identified", "predict": "predicted"}[self.kind.command]
-        lines = [f"batch {self.kind.command}: {done} of {len(self.rows)} logs {verb}"
+        verb = {"identify": "identified", "predict": "predicted",
+                "simulate": "simulated"}[self.kind.command]
+        what = "models" if self.kind.item_column == "model" else "logs"
+        lines = [f"batch {self.kind.command}: {done} of {len(self.rows)} {what} {verb}"
                  + (f" ({resumed} already done, resumed)" if resumed else "")
                  + f" {self.executor} in {self.seconds:.1f} s; summary in "
                    f"{self.summary_path}"]
@@ -533,6 +595,27 @@ def run_batch_predict(request: BatchPredictRequest,
                       predict_task, keep_output=request.predictions)
 
 
+def run_batch_simulate(request: BatchSimulateRequest,
+                       progress: Optional[Callable] = None) -> BatchOutcome:
+    """Simulate the controller with every model; write the summary (and the runs).
+
+    A model that cannot be read, whose plant cannot be built or whose loop diverges is its
+    row's error. The workers read the model files (and a ``--plant`` file) by their paths, so
+    that each run CSV records its model file's SHA-256: a cluster's workers need them at the
+    same paths (a shared file system).
+    """
+    from msmatool.workflows.simulate import SimulateRequest
+
+    def prepare(item: BatchItem):
+        failed = _refused(item) or _missing(item, (LogSpec(item.log, {}),))
+        if failed is not None:
+            return failed
+        return SimulateRequest(item.log, request.settings, adapt=request.adapt)
+
+    return _run_batch(SIMULATE, request.models, Path(request.out_dir), request.executor,
+                      progress, prepare, simulate_task, keep_output=request.runs)
+
+
 def _run_batch(kind: BatchKind, items, out: Path, spec: ExecutorSpec, progress, prepare,
                worker, keep_output: bool = True) -> BatchOutcome:
     """Prepare every item (a finished row, or a request for a worker), run the requests on
@@ -578,10 +661,11 @@ def _run_items(kind: BatchKind, items, out: Path, executor, progress, prepare, w
             pending.append((index, item, prepared))
     failed = sum(row.status != "ok" for row in rows if row is not None)
     done = len(items) - len(pending)
-    report("logs", done, len(items), failed)
+    stage = "models" if kind.item_column == "model" else "logs"
+    report(stage, done, len(items), failed)
 
     size = 1 if not executor.ships_tasks else chunk_size(
-        len(pending), executor.workers, _file_size(pending[0][2].log.source) if pending else 0)
+        len(pending), executor.workers, _file_size(pending[0][1].log) if pending else 0)
     chunks = [pending[start:start + size] for start in range(0, len(pending), size)]
 
     def tasks():
@@ -608,9 +692,9 @@ def _run_items(kind: BatchKind, items, out: Path, executor, progress, prepare, w
             if outcome.text is not None:
                 writes.append(writer.submit(write, index, outcome.row,
                                             out / f"{item.name}{kind.suffix}", outcome.text))
-            done += 1
+                done += 1
             failed += outcome.row.status != "ok"
-        report("logs", done, len(items), failed)
+        report(stage, done, len(items), failed)
 
     if pending:
         from concurrent.futures import ThreadPoolExecutor
@@ -746,6 +830,8 @@ def _task(index: int, item: BatchItem, resolved, keep_output: bool) -> BatchTask
         except OSError:
             return spec  # unreadable here: the worker's own read names the problem
 
+    if not isinstance(getattr(resolved, "log", None), LogSpec):  # nothing to ship
+        return BatchTask(index, item.name, item.log, resolved, keep_output)
     validate = getattr(resolved, "validate", None)
     shipped_request = replace(resolved, log=shipped(resolved.log))
     if validate is not None:
