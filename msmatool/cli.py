@@ -691,11 +691,20 @@ def simulate(
                        "--rate": rate is not None}
     if open_loop:
         closed_loop_given = {"--scenario": scenario, "--reference": reference_file,
+                             "--reference-column": None if reference_column == "reference"
+                             else reference_column,
                              "--no-adapt": no_adapt or None, "--gain": gain or None,
                              "--record-every": record_every}
         for flag, value in closed_loop_given.items():
             if value is not None:
                 raise typer.BadParameter("an open-loop run has no controller", param_hint=flag)
+        if model_file is not None and plant is not None:
+            raise typer.BadParameter("with --open-loop the -m model is the plant: give -m or "
+                                     "--plant, not both", param_hint="--plant")
+        if excitation == "decaying-sine":
+            for flag in ("--input", "--time", "--rate"):
+                if open_loop_given[flag]:
+                    raise typer.BadParameter("is for an --excitation file", param_hint=flag)
         for flag, value in (("--dt", dt), ("--duration", duration)):
             if value is not None and excitation != "decaying-sine":
                 raise typer.BadParameter("the excitation file's own time gives the sampling "

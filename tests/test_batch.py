@@ -84,6 +84,24 @@ def test_a_local_worker_that_dies_has_its_task_run_again(tmp_path):
     assert results == ["survived"] * 3
 
 
+def _poison(value):
+    """Kills its worker whenever it runs 3; the other values are squared."""
+    if value == 3:
+        os._exit(1)
+    return value * value
+
+
+def test_a_task_that_always_kills_its_worker_fails_alone():
+    with LocalPoolExecutor(2) as executor:
+        results = executor.run(_poison, iter(range(10)), 10)
+        again = executor.run(_poison, iter(range(10, 14)), 4)  # the budget is per task
+    failed = [index for index, result in enumerate(results) if isinstance(result, TaskFailure)]
+    assert failed == [3] and "died each time it ran it" in results[3].message
+    assert [result for k, result in enumerate(results) if k != 3] == [
+        k * k for k in range(10) if k != 3]
+    assert again == [k * k for k in range(10, 14)]
+
+
 @pytest.mark.parametrize("spec, setting, text", [
     (dict(kind="slurm"), "executor", "must be one of local, dask"),
     (dict(jobs=0), "jobs", "must be an integer in 1 .. 256, got 0"),
@@ -443,3 +461,50 @@ def test_batch_simulate_gives_simulate_s_metrics_and_runs(tmp_path):
             metrics["rms_tracking_error"], rel=1e-5)
         assert row["rms_heating"] == ""  # a steps run has no heating phase
         assert (out / f"{row['name']}.csv").read_text() == single.read_text()
+
+
+def test_a_result_file_never_overwrites_an_input(tmp_path):
+    model = tmp_path / "model.json"
+    assert runner.invoke(app, ["identify", str(DATA / "msma_openloop.csv"), "-q", "-o",
+                               str(model)]).exit_code == 0
+    log = make_logs(tmp_path, 1)[0]
+    before = Path(log).read_bytes()
+    result = runner.invoke(app, ["batch", "predict", str(model), log, "--out", str(tmp_path),
+                                 "--predictions", "-q"])
+    assert result.exit_code == 1
+    assert Path(log).read_bytes() == before
+    row = summary_rows(tmp_path)[0]
+    assert row["status"] == "error" and "would overwrite an input of this batch" in row["error"]
+
+
+def _fails_on_the_second(task):
+    from msmatool.workflows.batch import BatchRow, TaskOutcome
+
+    if task.index == 1:
+        raise TypeError("a bug in one log's work")
+    return TaskOutcome(BatchRow(task.name, task.log))
+
+
+def test_one_log_s_unexpected_error_is_its_own_row_in_a_chunk():
+    from msmatool.workflows.batch import BatchChunk, BatchTask, run_chunk
+    from msmatool.workflows.predict import PredictRequest
+    from msmatool.workflows.inputs import LogSpec
+
+    tasks = tuple(BatchTask(k, f"log{k}", f"log{k}.csv",
+                            PredictRequest("m.json", LogSpec(f"log{k}.csv", {})))
+                  for k in range(3))
+    outcomes = run_chunk(BatchChunk(_fails_on_the_second, tasks))
+    assert [outcome.row.status for outcome in outcomes] == ["ok", "error", "ok"]
+    assert outcomes[1].row.error == "TypeError: a bug in one log's work"
+
+
+def test_an_earlier_result_of_a_log_that_now_fails_is_named(tmp_path):
+    log = make_logs(tmp_path, 1)[0]
+    out = tmp_path / "out"
+    assert runner.invoke(app, ["batch", "identify", log, "--out", str(out), "--jobs", "1",
+                               "-q"]).exit_code == 0
+    Path(log).write_text("time,current,displacement\n")
+    assert runner.invoke(app, ["batch", "identify", log, "--out", str(out), "--jobs", "1",
+                               "-q"]).exit_code == 1
+    row = summary_rows(out)[0]
+    assert row["status"] == "error" and "is left from an earlier run" in row["error"]

@@ -130,47 +130,59 @@ def _stop(process) -> None:
             process.wait(timeout=15)
 
 
-def test_cli_batch_on_a_cluster_survives_a_worker_killed_mid_batch(tmp_path):
-    _require_distributed()
+def _start_cluster(folder: Path, started: list, workers: int = 2):
+    """A ``dask scheduler`` and ``workers`` ``dask worker --no-nanny`` processes on free
+    127.0.0.1 ports (appended to ``started``, to be stopped by their PIDs); returns the
+    address, the scheduler and the workers."""
     dask = Path(sys.executable).with_name("dask")
     assert dask.is_file(), "the dask command is installed with distributed"
-    logs = make_logs(tmp_path, 10, rows=4000)
-    local = _local_batch(logs, tmp_path / "local", "--thresholds", "quantile")
     port = _free_port()
     address = f"tcp://127.0.0.1:{port}"
-    logs_dir = tmp_path / "process-logs"
-    logs_dir.mkdir()
+    logs_dir = folder / "process-logs"
+    logs_dir.mkdir(exist_ok=True)
+    scheduler = subprocess.Popen(
+        [str(dask), "scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard"],
+        stdout=subprocess.DEVNULL, stderr=open(logs_dir / "scheduler.log", "w"))
+    started.append(scheduler)
+    _wait_for_port(port, scheduler)
+    processes = []
+    for index in range(workers):
+        worker = subprocess.Popen(
+            [str(dask), "worker", address, "--nthreads", "1", "--no-nanny", "--host",
+             "127.0.0.1", "--no-dashboard", "--name", f"worker{index}"],
+            stdout=subprocess.DEVNULL, stderr=open(logs_dir / f"worker{index}.log", "w"))
+        started.append(worker)
+        processes.append(worker)
+    from distributed import Client
+
+    with Client(address, timeout=30) as client:
+        client.wait_for_workers(workers, timeout=60)
+    return address, scheduler, processes
+
+
+def _wait_for_a_model(out: Path, batch) -> None:
+    deadline = time.monotonic() + 120
+    while not list(out.glob("log*.json")):  # the first result is in: the batch runs
+        assert batch.poll() is None, batch.communicate()
+        assert time.monotonic() < deadline, "no model file after 120 s"
+        time.sleep(0.05)
+
+
+def test_cli_batch_on_a_cluster_survives_a_worker_killed_mid_batch(tmp_path):
+    _require_distributed()
+    logs = make_logs(tmp_path, 10, rows=4000)
+    local = _local_batch(logs, tmp_path / "local", "--thresholds", "quantile")
     started = []
     try:
-        scheduler = subprocess.Popen(
-            [str(dask), "scheduler", "--host", "127.0.0.1", "--port", str(port),
-             "--no-dashboard"], stdout=subprocess.DEVNULL,
-            stderr=open(logs_dir / "scheduler.log", "w"))
-        started.append(scheduler)
-        _wait_for_port(port, scheduler)
-        workers = []
-        for index in range(2):
-            worker = subprocess.Popen(
-                [str(dask), "worker", address, "--nthreads", "1", "--no-nanny",
-                 "--host", "127.0.0.1", "--no-dashboard", "--name", f"worker{index}"],
-                stdout=subprocess.DEVNULL, stderr=open(logs_dir / f"worker{index}.log", "w"))
-            started.append(worker)
-            workers.append(worker)
-        from distributed import Client
-
-        with Client(address, timeout=30) as client:
-            client.wait_for_workers(2, timeout=60)
+        address, _scheduler, workers = _start_cluster(tmp_path, started)
         out = tmp_path / "dask"
         batch = subprocess.Popen(
             [sys.executable, "-m", "msmatool", "batch", "identify", *logs, "--out", str(out),
              "--thresholds", "quantile", "--executor", "dask", "--scheduler", address, "-q"],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         started.append(batch)
-        deadline = time.monotonic() + 120
-        while not list(out.glob("log*.json")):  # the first result is in: the batch runs
-            assert batch.poll() is None, batch.communicate()
-            assert time.monotonic() < deadline, "no model file after 120 s"
-            time.sleep(0.05)
+        _wait_for_a_model(out, batch)
+        assert batch.poll() is None  # still running: the killed worker has tasks to lose
         os.kill(workers[0].pid, signal.SIGKILL)
         workers[0].wait(timeout=15)
         stdout, stderr = batch.communicate(timeout=240)
@@ -199,3 +211,39 @@ def test_local_cluster_batch_with_an_order_search_per_log(tmp_path, local_cluste
     assert result.exit_code == 0, result.output
     assert ([comparable(row) for row in summary_rows(tmp_path / "dask")]
             == [comparable(row) for row in local])
+
+
+def test_cli_batch_whose_scheduler_dies_keeps_what_finished(tmp_path):
+    """The scheduler SIGKILLed mid-batch: one Error line naming it, exit 1, the finished
+    models written, the rest marked interrupted; --resume on a local pool then finishes."""
+    _require_distributed()
+    logs = make_logs(tmp_path, 10, rows=4000)
+    started = []
+    out = tmp_path / "dask"
+    try:
+        address, scheduler, _workers = _start_cluster(tmp_path, started, workers=1)
+        batch = subprocess.Popen(
+            [sys.executable, "-m", "msmatool", "batch", "identify", *logs, "--out", str(out),
+             "--thresholds", "optimize", "--executor", "dask", "--scheduler", address, "-q"],
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        started.append(batch)
+        _wait_for_a_model(out, batch)
+        os.kill(scheduler.pid, signal.SIGKILL)
+        scheduler.wait(timeout=15)
+        stdout, stderr = batch.communicate(timeout=120)
+    finally:
+        for process in reversed(started):
+            _stop(process)
+    assert batch.returncode == 1 and stdout == ""
+    assert stderr.strip().splitlines() == [
+        f"Error: lost the Dask scheduler at {address} with tasks still running: what "
+        "finished is kept (a batch: run it again with --resume)"]
+    rows = summary_rows(out)
+    statuses = {row["status"] for row in rows}
+    assert "interrupted" in statuses and statuses <= {"ok", "interrupted"}
+    result = runner.invoke(app, ["batch", "identify", *logs, "--out", str(out), "--jobs", "2",
+                                 "--thresholds", "optimize", "--resume", "-q"])
+    assert result.exit_code == 0, result.output
+    rows = summary_rows(out)
+    assert all(row["status"] == "ok" for row in rows)
+    assert any(row["resumed"] == "true" for row in rows)

@@ -140,3 +140,13 @@ def test_bad_families_are_refused(build, message):
 def test_a_temperature_that_is_not_finite_is_refused():
     with pytest.raises(ModelError, match="temperature must be finite"):
         family().predict(excitation(10), np.full(10, np.nan))
+
+
+def test_a_play_state_or_temperature_of_the_wrong_shape_is_refused():
+    fam = family()
+    with pytest.raises(ModelError, match="a play state needs 4 values"):
+        fam.run(excitation(10), 30.0, play_state=np.zeros(2))
+    with pytest.raises(ModelError, match="not one any input history can leave"):
+        fam.compensate(np.ones(10), 30.0, play_state=np.array([0.0, 0.0, 5.0, 0.0]))
+    with pytest.raises(ModelError, match="the temperature has 3 samples but the current 10"):
+        fam.predict(excitation(10), np.array([20.0, 30.0, 40.0]))

@@ -1,5 +1,7 @@
 """Open-loop drives of the plants (msmatool/control/openloop.py)."""
 
+import re
+
 import numpy as np
 import pytest
 
@@ -119,9 +121,18 @@ def test_simulate_open_loop_from_the_command_line(tmp_path):
          "is for --open-loop"),
         (["--plant", "synthetic"], "--model", "the controller's model is required"),
         (["--open-loop"], "--plant", "name the plant"),
+        (["--open-loop", "-m", str(log), "--plant", "synthetic"], "--plant",
+         "give -m or --plant, not both"),
+        (["--open-loop", "--plant", "synthetic", "--input", "i"], "--input",
+         "is for an --excitation file"),
+        (["--open-loop", "--plant", "synthetic", "--temperature", "-300"], "--temperature",
+         "must be a finite temperature >= -273.15 C"),
+        (["--open-loop", "--plant", "synthetic", "--temperature", "500"], "--temperature",
+         "the drift model means nothing there"),
+        (["--open-loop", "--plant", "synthetic", "--dt", "100", "--duration", "1"], "--dt",
+         "has fewer than 2 samples"),
     ]:
         result = runner.invoke(app, ["simulate", *arguments, "-o", str(tmp_path / "x.csv")])
         assert result.exit_code == 2, (arguments, result.output)
-        assert flag in result.stderr and text in " ".join(result.stderr.split()).replace(
-            "│", "").replace("  ", " ")
+        assert flag in result.stderr and text in re.sub(r"[\s│]+", " ", result.stderr)
     assert not (tmp_path / "x.csv").exists()

@@ -22,7 +22,7 @@ states do not depend on temperature; at each sample the model's output is the in
 weights applied to the current play states. Its inverse at each sample is the exact inverse of
 that sample's forward map: given the forward play states left by the previous sample, the
 output as a function of the new input is continuous, piecewise linear and strictly increasing
-(its slope on each piece is a partial sum P_i, or a dead-zone slope times one), so the input
+(its slope on each piece is a partial sum P_i times a dead-zone slope W±_l), so the input
 that reaches a desired output is found on its piece and solved for exactly. At a constant
 temperature this is the analytic inverse of :meth:`MPIMFamily.at` (the tests check both to
 1e-9), and it round-trips with :meth:`MPIMFamily.run` to round-off at any temperature signal.
@@ -221,11 +221,25 @@ class MPIMFamily:
             raise ModelError(f"the {name} must be a 1-D signal")
         if not np.all(np.isfinite(signal)):
             raise ModelError(f"the {name} must be finite")
-        temperature = np.broadcast_to(np.asarray(temperature_c, dtype=np.float64),
-                                      signal.shape)
-        lower, fraction = self.interpolation(temperature)
+        temperature = np.asarray(temperature_c, dtype=np.float64)
+        if temperature.ndim > 0 and temperature.shape != signal.shape:
+            raise ModelError(f"the temperature has {temperature.size} samples but the {name} "
+                             f"{signal.size}: give one temperature, or one per sample")
+        lower, fraction = self.interpolation(np.broadcast_to(temperature, signal.shape))
         return signal, np.ascontiguousarray(lower, dtype=np.int64), np.ascontiguousarray(
             fraction)
+
+    def _state(self, play_state) -> np.ndarray:
+        """A play state to start from, checked (the kernels index it by play): one any input
+        history can leave, as PrandtlIshlinskii checks it."""
+        if play_state is None:
+            return np.array(self.initial_state, dtype=np.float64)
+        state = np.array(play_state, dtype=np.float64)
+        if state.shape != self.play_thresholds.shape:
+            raise ModelError(f"a play state needs {self.play_thresholds.size} values (one per "
+                             f"play), got shape {state.shape}")
+        PrandtlIshlinskii(self.play_thresholds, self.play_weights[0], state)  # raises if not
+        return state
 
     def run(self, current, temperature_c, play_state=None):
         """The displacement for a current and a temperature along it.
@@ -243,8 +257,7 @@ class MPIMFamily:
         final_state : (N+1,) array
         """
         current, lower, fraction = self._per_sample(current, temperature_c, "current")
-        state = np.array(self.initial_state if play_state is None else play_state,
-                         dtype=np.float64)
+        state = self._state(play_state)
         out = np.empty(current.size)
         _family_forward_kernel(current, lower, fraction, self.play_thresholds,
                                self.play_weights, self.deadzone_thresholds,
@@ -275,8 +288,7 @@ class MPIMFamily:
         """
         desired, lower, fraction = self._per_sample(displacement, temperature_c,
                                                     "displacement")
-        state = np.array(self.initial_state if play_state is None else play_state,
-                         dtype=np.float64)
+        state = self._state(play_state)
         if state.size > 1:
             # the identity play's state is overwritten by the first sample, so it is free: put
             # it where the other states are consistent with it as the "last input" the

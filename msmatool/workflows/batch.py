@@ -24,7 +24,7 @@ from pathlib import Path
 from typing import Callable, Optional
 
 from msmatool.errors import DataError, MsmaError, UsageError
-from msmatool.workflows.executors import ExecutorSpec, TaskFailure, open_executor
+from msmatool.workflows.executors import ExecutorError, ExecutorSpec, TaskFailure, open_executor
 from msmatool.workflows.identify import IdentifyOptions, identify_request
 from msmatool.workflows.inputs import LogSpec, make_folder, write_output
 from msmatool.workflows.settings import number_list, number_or_auto
@@ -127,6 +127,7 @@ class BatchItem:
     log: str
     options: IdentifyOptions
     problem: Optional[str] = None
+    line: Optional[int] = None  # of its manifest, if it came from one
 
 
 def items_from_logs(logs, options: IdentifyOptions) -> list:
@@ -192,16 +193,17 @@ def items_from_manifest(path: str, options: IdentifyOptions,
         log = str(folder / row["log"]) if not Path(row["log"]).is_absolute() else row["log"]
         name = row.get("name") or _stem(log)
         try:
-            items.append(BatchItem(name, log, _row_options(row, options, folder)))
+            items.append(BatchItem(name, log, _row_options(row, options, folder),
+                                   line=number))
         except MsmaError as exc:
             setting = getattr(exc, "setting", None)
             where = f"column {_column_of(setting)}: " if setting else ""
-            items.append(BatchItem(name, log, options,
+            items.append(BatchItem(name, log, options, line=number,
                                    problem=f"manifest line {number}: {where}{exc}"))
     if not items:
         raise DataError(f"{path}: the manifest lists no log")
     _check_names(items, f"{path}: the name '{{name}}' appears twice; model files are named "
-                        "by it", DataError)
+                        "by it", DataError, where=f"{path}: ")
     return items
 
 
@@ -230,7 +232,7 @@ def _stem(log: str) -> str:
     return Path(log).stem or Path(log).name
 
 
-def _check_names(items, message: str, error: type) -> None:
+def _check_names(items, message: str, error: type, where: str = "") -> None:
     """Refuse names that cannot name a model file, and the same name twice (``error``, with
     ``message``: a usage error for logs given on the command line, a data error for a
     manifest's)."""
@@ -239,10 +241,10 @@ def _check_names(items, message: str, error: type) -> None:
         bad = (not item.name or item.name in (".", "..") or "/" in item.name
                or "\\" in item.name)
         if bad:
-            raise error(f"'{item.name}' cannot name a result file (give a plain name)")
+            raise error(f"{where}'{item.name}' cannot name a result file (give a plain name)")
         if item.name == Path(SUMMARY_NAME).stem:
-            raise error(f"'{item.name}' cannot name a result file: {SUMMARY_NAME} is the "
-                        "batch's own (rename the log, or give it a name in a --manifest)")
+            raise error(f"{where}'{item.name}' cannot name a result file: {SUMMARY_NAME} is "
+                        "the batch's own (rename the log, or give it a name in a --manifest)")
         if item.name in seen:
             raise error(message.format(name=item.name))
         seen.add(item.name)
@@ -339,8 +341,9 @@ class BatchTask:
     index: int
     name: str
     log: str
-    request: object  # IdentifyRequest or PredictRequest
+    request: object  # IdentifyRequest, PredictRequest or SimulateRequest
     keep_output: bool = True
+    problem: Optional[str] = None  # why it cannot run (its log unreadable when shipped)
 
 
 @dataclass(frozen=True)
@@ -633,8 +636,9 @@ def _run_batch(kind: BatchKind, items, out: Path, spec: ExecutorSpec, progress, 
         try:
             _run_items(kind, items, out, executor, progress, prepare, worker, rows,
                        keep_output)
-        except KeyboardInterrupt:
-            # what finished is on disk; the summary says what did not, then Ctrl-C goes on
+        except (KeyboardInterrupt, ExecutorError):
+            # what finished is on disk; the summary says what did not, then the interrupt (or
+            # the lost cluster's error) goes on
             write_output(str(out / SUMMARY_NAME), summary_csv([
                 row if row is not None else BatchRow(
                     item.name, item.log, status="interrupted",
@@ -655,6 +659,9 @@ def _run_items(kind: BatchKind, items, out: Path, executor, progress, prepare, w
     pending = []  # (row index, item, request): what a worker must do
     for index, item in enumerate(items):
         prepared = prepare(item)
+        if not isinstance(prepared, BatchRow):
+            prepared = _overwrites_an_input(item, prepared, out / f"{item.name}{kind.suffix}",
+                                            keep_output) or prepared
         if isinstance(prepared, BatchRow):
             rows[index] = prepared
         else:
@@ -688,6 +695,10 @@ def _run_items(kind: BatchKind, items, out: Path, executor, progress, prepare, w
                                              error=outcomes.message))
                         for _index, item, _resolved in chunk]
         for (index, item, _resolved), outcome in zip(chunk, outcomes):
+            earlier = out / f"{item.name}{kind.suffix}"
+            if outcome.row.status != "ok" and earlier.exists():
+                outcome = replace(outcome, row=replace(outcome.row, error=(
+                    f"{outcome.row.error} ({earlier} is left from an earlier run)")))
             rows[index] = outcome.row
             if outcome.text is not None:
                 writes.append(writer.submit(write, index, outcome.row,
@@ -747,8 +758,50 @@ class BatchChunk:
 
 def run_chunk(chunk: BatchChunk) -> list:
     """Every log of the chunk through its worker function (runs in a worker): their
-    TaskOutcomes, in order."""
-    return [chunk.worker(task) for task in chunk.tasks]
+    TaskOutcomes, in order. A log whose worker function raises what it does not expect (a
+    bug, a numba error) gets its own error row; its chunk-mates are not affected."""
+    outcomes = []
+    for task in chunk.tasks:
+        started = time.perf_counter()
+        if task.problem is not None:
+            outcomes.append(_failed_row(task, task.problem, started))
+            continue
+        try:
+            outcomes.append(chunk.worker(task))
+        except (KeyboardInterrupt, SystemExit):
+            raise
+        except Exception as exc:  # noqa: BLE001 - one log's failure is its row, nothing more
+            outcomes.append(_failed_row(task, f"{type(exc).__name__}: {exc}", started))
+    return outcomes
+
+
+def _overwrites_an_input(item: BatchItem, resolved, target: Path,
+                         keep_output: bool) -> Optional[BatchRow]:
+    """The error row of an item whose result file would be one of its own inputs (a log,
+    a validation log, a model file) or a configuration file, else None."""
+    from msmatool.formats.atomic import same_file
+
+    if not keep_output:
+        return None
+    inputs = [item.log]
+    for name in ("validate", "log"):
+        spec = getattr(resolved, name, None)
+        if isinstance(spec, LogSpec):
+            inputs.append(spec.source)
+    model = getattr(resolved, "model", None)
+    if isinstance(model, str):
+        inputs.append(model)
+    settings = getattr(resolved, "settings", None)
+    inputs += list(getattr(settings, "config_paths", ()))
+    plant = getattr(getattr(settings, "plant_spec", None), "source", None)
+    if isinstance(plant, str) and plant != "synthetic":
+        inputs.append(plant)
+    for source in inputs:
+        if source != "-" and same_file(source, target):
+            return BatchRow(item.name, item.log, status="error", error=(
+                f"{target}: the result would overwrite an input of this batch ({source}); "
+                "give another --out"))
+    return None
 
 
 def _refused(item: BatchItem) -> Optional[BatchRow]:
@@ -785,7 +838,8 @@ def _prepare_identify(item: BatchItem, request: BatchRequest, out: Path):
         if resolved.validate is not None and resolved.validate.source == "-":
             raise UsageError("a batch reads files, not stdin", setting="validate")
     except MsmaError as exc:
-        return BatchRow(item.name, item.log, status="error", error=str(exc))
+        where = "" if item.line is None else f"manifest line {item.line}: "
+        return BatchRow(item.name, item.log, status="error", error=f"{where}{exc}")
     failed = _missing(item, (resolved.log, resolved.validate))
     if failed is not None:
         return failed
@@ -825,15 +879,16 @@ def _task(index: int, item: BatchItem, resolved, keep_output: bool) -> BatchTask
     """The task with the log's (and a validation log's) bytes inside: read here, at
     submission, so that only a window of logs is in memory at once."""
     def shipped(spec):
-        try:
-            return replace(spec, content=Path(spec.source).read_bytes())
-        except OSError:
-            return spec  # unreadable here: the worker's own read names the problem
+        return replace(spec, content=Path(spec.source).read_bytes())
 
     if not isinstance(getattr(resolved, "log", None), LogSpec):  # nothing to ship
         return BatchTask(index, item.name, item.log, resolved, keep_output)
     validate = getattr(resolved, "validate", None)
-    shipped_request = replace(resolved, log=shipped(resolved.log))
-    if validate is not None:
-        shipped_request = replace(shipped_request, validate=shipped(validate))
+    try:
+        shipped_request = replace(resolved, log=shipped(resolved.log))
+        if validate is not None:
+            shipped_request = replace(shipped_request, validate=shipped(validate))
+    except OSError as exc:  # a row of its own, never a worker reading another file
+        return BatchTask(index, item.name, item.log, resolved, keep_output,
+                         problem=f"{exc.filename}: cannot read it ({exc.strerror})")
     return BatchTask(index, item.name, item.log, shipped_request, keep_output)

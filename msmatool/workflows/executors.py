@@ -13,8 +13,9 @@ Faults
 ------
 * A task that raises is a :class:`TaskFailure` in its place, never a lost result: the caller
   decides whether that is an error row (``batch``) or an error (``tune``).
-* A local worker process that dies takes its pool with it; the tasks it had not returned are
-  run again on a fresh pool (up to :data:`POOL_RESTARTS` times).
+* A local worker process that dies takes its pool with it; the tasks in flight are run again
+  on a fresh pool, one at a time, so that a task that kills its worker by itself is found:
+  it fails after :data:`POOL_RESTARTS` more deaths, and the others are not charged.
 * A Dask worker that dies has its tasks rescheduled by the scheduler on the other workers.
 * An unreachable scheduler is an :class:`ExecutorError` naming the address, raised before any
   task is submitted.
@@ -22,6 +23,7 @@ Faults
 
 from __future__ import annotations
 
+import logging
 import os
 import re
 import time
@@ -33,7 +35,7 @@ from msmatool.errors import MsmaError, UsageError
 EXECUTORS = ("local", "dask")
 #: the largest local pool (a typo like --jobs 2000 would fork a machine to death)
 MAX_JOBS = 256
-#: times a local pool broken by a dying worker is replaced before its tasks count as failed
+#: times a task that kills its worker on its own is run again before it counts as failed
 POOL_RESTARTS = 2
 #: tasks in flight per worker: enough to keep a worker busy across a round trip
 WINDOW_PER_WORKER = 2
@@ -96,7 +98,12 @@ class ExecutorSpec:
     @property
     def local_jobs(self) -> int:
         """The local pool's size (the core count when not given)."""
-        return self.jobs if self.jobs is not None else max(1, os.cpu_count() or 1)
+        if self.jobs is not None:
+            return self.jobs
+        try:
+            return max(1, len(os.sched_getaffinity(0)))  # the cores this process may use
+        except (AttributeError, OSError):
+            return max(1, os.cpu_count() or 1)
 
     def describe(self) -> str:
         if self.kind == "dask":
@@ -200,41 +207,49 @@ class LocalPoolExecutor(Executor):
 
         window = max(1, self.workers * WINDOW_PER_WORKER)
         pending = {}  # future -> (index, task)
-        retry = []  # (index, task) whose worker died
-        restarts = 0
+        suspects = []  # (index, task) in flight when a worker died: re-run one at a time
+        attempts = {}  # index -> times its run broke the pool
         pool = self._pool()
         try:
             while True:
-                while len(pending) < window:
-                    item = retry.pop() if retry else next(indexed_tasks, None)
+                # after a death, the suspects run alone, one by one, so that only a task that
+                # kills its worker by itself is charged with it (and the others go on)
+                while suspects and not pending:
+                    item = suspects.pop(0)
+                    pending[pool.submit(function, item[1])] = item
+                while not suspects and len(pending) < window:
+                    item = next(indexed_tasks, None)
                     if item is None:
                         break
                     pending[pool.submit(function, item[1])] = item
                 if not pending:
                     return
                 done, _ = wait(pending, return_when=FIRST_COMPLETED)
-                broken = False
+                broken = []
                 for future in done:
                     index, task = pending.pop(future)
                     try:
                         yield index, future.result()
                     except BrokenProcessPool:
-                        broken = True
-                        retry.append((index, task))
+                        broken.append((index, task))
                     except Exception as exc:
                         yield index, _failure(index, exc)
                 if broken:
                     # every task still pending on the broken pool is lost with it
-                    retry.extend(pending.values())
+                    lost = broken + list(pending.values())
                     pending.clear()
                     pool.shutdown(wait=True, cancel_futures=True)
-                    restarts += 1
-                    if restarts > POOL_RESTARTS:
-                        for index, _task in retry:
-                            yield index, TaskFailure(index, "the worker process running it "
-                                                            "died (killed, or out of memory)")
-                        retry.clear()
                     pool = self._pool()
+                    alone = len(lost) == 1
+                    for index, task in lost:
+                        if alone:  # it ran by itself: its own run killed the worker
+                            attempts[index] = attempts.get(index, 0) + 1
+                        if attempts.get(index, 0) > POOL_RESTARTS:
+                            yield index, TaskFailure(index, "its worker process died each "
+                                                            "time it ran it (killed, or out "
+                                                            "of memory)")
+                        else:
+                            suspects.append((index, task))
         finally:
             pool.shutdown(wait=True, cancel_futures=True)
 
@@ -265,6 +280,14 @@ class DaskExecutor(Executor):
         self._check_workers()
         self.workers = max(1, sum(self.client.nthreads().values()))
         self._batch = f"msmatool-{os.getpid()}-{time.time_ns()}"
+        self._runs = 0
+        # distributed logs a lost connection as multi-line ERROR records on stderr; the lost
+        # scheduler is reported once, as this module's one-line error
+        self._levels = {name: logging.getLogger(name).level
+                        for name in ["distributed", *logging.root.manager.loggerDict]
+                        if name == "distributed" or name.startswith("distributed.")}
+        for name in self._levels:
+            logging.getLogger(name).setLevel(logging.CRITICAL)
 
     def _check_workers(self):
         from msmatool import __version__
@@ -297,13 +320,15 @@ class DaskExecutor(Executor):
         window = max(1, self.workers * WINDOW_PER_WORKER)
         index_of = {}
         stream = as_completed(loop=self.client.loop)
+        self._runs += 1
+        run = self._runs  # keys unique to this run: an earlier run's may not be released yet
 
         def submit() -> bool:
             item = next(indexed_tasks, None)
             if item is None:
                 return False
             index, task = item
-            future = self.client.submit(function, task, key=f"{self._batch}-{index}",
+            future = self.client.submit(function, task, key=f"{self._batch}-{run}-{index}",
                                         pure=False)
             index_of[future.key] = index
             stream.add(future)
@@ -316,13 +341,38 @@ class DaskExecutor(Executor):
             index = index_of.pop(future.key)
             if future.status == "finished":
                 yield index, future.result()
-            else:  # an exception in the task, or a task that killed every worker it ran on
+            elif future.status == "error" and future.exception() is not None:
+                # an exception in the task, or a task that killed every worker it ran on
                 yield index, _failure(index, future.exception())
+            else:  # cancelled: the scheduler is gone (or dropped the task)
+                raise self.lost()
             future.release()
             submit()
 
+    def lost(self) -> ExecutorError:
+        """The error of a run whose scheduler went away with tasks in flight."""
+        return ExecutorError(f"lost the Dask scheduler at {self.address} with tasks still "
+                             "running: what finished is kept (a batch: run it again with "
+                             "--resume)")
+
+    def failure_of(self, exc: BaseException) -> Optional[ExecutorError]:
+        """The ExecutorError an exception from a cluster future stands for, or None when it is
+        the task's own (a connection closed, a cancelled future, a task that killed every
+        worker it ran on)."""
+        names = {type(exc).__name__ for exc in (exc, exc.__cause__) if exc is not None}
+        if names & {"FutureCancelledError", "CancelledError", "CommClosedError"}:
+            return self.lost()
+        if "KilledWorker" in names:
+            return ExecutorError(f"a task killed every Dask worker it ran on at "
+                                 f"{self.address} ({_first_line(exc)})")
+        return None
+
     def __exit__(self, *exc):
-        self.client.close()
+        try:
+            self.client.close()
+        finally:
+            for name, level in self._levels.items():
+                logging.getLogger(name).setLevel(level)
         return False
 
 

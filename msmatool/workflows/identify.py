@@ -350,7 +350,13 @@ def _select_orders(request: IdentifyRequest, fit_log, check, settings, report):
     if spec is None or spec.kind == "local":
         return select_orders(*arguments, workers=None if spec is None else spec.jobs)
     with DaskExecutor(spec.scheduler) as cluster:
-        return select_orders(*arguments, cluster=cluster)
+        try:
+            return select_orders(*arguments, cluster=cluster)
+        except Exception as exc:
+            failure = cluster.failure_of(exc)
+            if failure is None:
+                raise
+            raise failure from None
 
 
 def request_fingerprint(request: IdentifyRequest, log_sha256: str,

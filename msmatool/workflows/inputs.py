@@ -117,8 +117,6 @@ def read_model_log(model, log: LogSpec):
 
 def model_lambda(document) -> Optional[float]:
     """lambda* from a model file's dynamics block, or None without one."""
-    import math
-
     dynamics = document.extra.get("dynamics")
     if dynamics is None:
         return None

@@ -21,6 +21,7 @@ from msmatool.workflows.inputs import LogSpec, check_output, check_units, write_
 
 #: the built-in excitation's name (anything else is a file)
 DECAYING_SINE = "decaying-sine"
+ABSOLUTE_ZERO_C = -273.15
 
 
 @dataclass(frozen=True)
@@ -60,8 +61,10 @@ class OpenLoopRequest:
     def __post_init__(self):
         import math
 
-        if self.temperature_c is not None and not math.isfinite(self.temperature_c):
-            raise UsageError(f"must be finite, got {self.temperature_c}", setting="temperature")
+        if self.temperature_c is not None and not (math.isfinite(self.temperature_c)
+                                                   and self.temperature_c >= ABSOLUTE_ZERO_C):
+            raise UsageError(f"must be a finite temperature >= {ABSOLUTE_ZERO_C:g} C, got "
+                             f"{self.temperature_c:g}", setting="temperature")
         if not (math.isfinite(self.frequency_hz) and self.frequency_hz > 0):
             raise UsageError(f"must be a finite number > 0 Hz, got {self.frequency_hz:g}",
                              setting="frequency_hz")
@@ -104,6 +107,24 @@ class OpenLoopOutcome:
                 f"{self.units['output']}")
 
 
+def _check_stroke(plant, temperature_c: float) -> None:
+    """Refuse a temperature at which the plant's drift model turns its stroke over: the gain
+    factor (1 + g ΔT) must stay > 0, beyond which the assumed drift means nothing."""
+    from msmatool.control.plant import ModelPlant
+
+    if isinstance(plant, ModelPlant):
+        drift = plant.drift
+        gain, room = drift.gain_per_kelvin, drift.room_temperature_c
+    else:  # the synthetic actuator
+        gain = plant.settings.amplitude_per_kelvin
+        room = plant.settings.room_temperature_c
+    factor = 1.0 + gain * (temperature_c - room)
+    if not factor > 0:
+        raise UsageError(f"at {temperature_c:g} C the plant's assumed drift ({gain:+g}/K from "
+                         f"{room:g} C) leaves a stroke factor of {factor:.3g}: the drift model "
+                         "means nothing there", setting="temperature")
+
+
 def run_open_loop(request: OpenLoopRequest) -> OpenLoopOutcome:
     """Build the plant, the excitation and the temperature; drive; write the CSV."""
     from msmatool.control.openloop import decaying_sine, drive
@@ -118,9 +139,14 @@ def run_open_loop(request: OpenLoopRequest) -> OpenLoopOutcome:
     units = dict(plant.units)
     room = settings.scenario.room_temperature_c
     temperature = room if request.temperature_c is None else request.temperature_c
+    _check_stroke(plant, temperature)
     if request.excitation == DECAYING_SINE:
         dt = settings.gains.dt_s if request.dt_s is None else request.dt_s
-        time_s = np.arange(int(round(settings.scenario.duration_s / dt)) + 1) * dt
+        samples = int(round(settings.scenario.duration_s / dt)) + 1
+        if samples < 2:
+            raise UsageError(f"a {settings.scenario.duration_s:g} s run sampled every {dt:g} s "
+                             "has fewer than 2 samples", setting="dt_s")
+        time_s = np.arange(samples) * dt
         current = decaying_sine(time_s, plant.input_limits, request.frequency_hz)
     else:
         signals = request.excitation_log.read()
@@ -133,6 +159,9 @@ def run_open_loop(request: OpenLoopRequest) -> OpenLoopOutcome:
                         f"{current.max():g} {units['input']}, beyond the plant's limits "
                         f"{low:g} .. {high:g} (it would saturate)")
     run = drive(plant, time_s, current, temperature, seed=settings.run.seed)
+    if not np.all(np.isfinite(run.measured)):
+        raise DataError("the plant's output is not finite at this temperature and drive "
+                        "(check --temperature and the plant's drift)")
     outcome = OpenLoopOutcome(run, units, plant.describe(), request.output_path)
     written = write_output(request.output_path, outcome.csv())
     return OpenLoopOutcome(run, units, plant.describe(), written)
