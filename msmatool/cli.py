@@ -433,6 +433,18 @@ batch_app = typer.Typer(
 app.add_typer(batch_app, name="batch")
 
 
+def _finish_batch(label: str, run, request, as_json: bool, quiet: bool) -> None:
+    """Run a batch workflow with progress, print its summary (and JSON); exit 1 when a row
+    failed."""
+    with StderrProgress(label, quiet) as progress:
+        outcome = run(request, progress)
+    _say(outcome.summary(), quiet)
+    if as_json:
+        _emit(_json(outcome.to_dict()))
+    if outcome.failed:
+        raise typer.Exit(1)
+
+
 @batch_app.command("identify")
 @_handle_errors
 @_takes_options_of(_executor_options)
@@ -465,13 +477,7 @@ def batch_identify(
     items = (items_from_manifest(manifest, options) if manifest is not None
              else items_from_logs(logs or [], options))
     request = BatchRequest(tuple(items), config, out, executor, resume)
-    with StderrProgress("batch identify", quiet) as progress:
-        outcome = run_batch_identify(request, progress)
-    _say(outcome.summary(), quiet)
-    if as_json:
-        _emit(_json(outcome.to_dict()))
-    if outcome.failed:
-        raise typer.Exit(1)
+    _finish_batch("batch identify", run_batch_identify, request, as_json, quiet)
 
 
 @batch_app.command("predict")
@@ -515,13 +521,7 @@ def batch_predict(
     items = (items_from_manifest(manifest, options, PREDICT_COLUMNS) if manifest is not None
              else items_from_logs(logs or [], options))
     request = BatchPredictRequest(model_file, tuple(items), out, executor, predictions)
-    with StderrProgress("batch predict", quiet) as progress:
-        outcome = run_batch_predict(request, progress)
-    _say(outcome.summary(), quiet)
-    if as_json:
-        _emit(_json(outcome.to_dict()))
-    if outcome.failed:
-        raise typer.Exit(1)
+    _finish_batch("batch predict", run_batch_predict, request, as_json, quiet)
 
 
 @batch_app.command("simulate")
@@ -558,13 +558,7 @@ def batch_simulate(
     request = BatchSimulateRequest(tuple(items_from_models(models)), settings, out,
                                    not no_adapt, executor, runs)
 
-    with StderrProgress("batch simulate", quiet) as progress:
-        outcome = run_batch_simulate(request, progress)
-    _say(outcome.summary(), quiet)
-    if as_json:
-        _emit(_json(outcome.to_dict()))
-    if outcome.failed:
-        raise typer.Exit(1)
+    _finish_batch("batch simulate", run_batch_simulate, request, as_json, quiet)
 
 
 # ----------------------------------------------------------------------------- predict
