@@ -436,7 +436,7 @@ app.add_typer(batch_app, name="batch")
 def _finish_batch(label: str, run, request, as_json: bool, quiet: bool) -> None:
     """Run a batch workflow with progress, print its summary (and JSON); exit 1 when a row
     failed."""
-    with StderrProgress(label, quiet) as progress:
+    with StderrProgress(label, quiet, tenths=True) as progress:
         outcome = run(request, progress)
     _say(outcome.summary(), quiet)
     if as_json:

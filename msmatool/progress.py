@@ -1,4 +1,5 @@
-"""Progress on stderr for long work: a rich bar on a terminal, one line per stage otherwise.
+"""Progress on stderr for long work: a rich bar on a terminal, one line per stage otherwise
+(and, for a batch, a line at every tenth of the way, so a log file shows how far it got).
 
 An instance is the ``progress(stage, done, total)`` callback every workflow takes.
 """
@@ -17,11 +18,15 @@ class StderrProgress:
         Printed before every stage (the command's name).
     quiet : bool
         Print nothing.
+    tenths : bool
+        Off a terminal, also print a line each time another tenth of a stage is done (with
+        the failures so far): a batch's hours in a log file.
     """
 
-    def __init__(self, label: str, quiet: bool):
-        self.label, self.quiet = label, quiet
+    def __init__(self, label: str, quiet: bool, tenths: bool = False):
+        self.label, self.quiet, self.tenths = label, quiet, tenths
         self.stage = self.bar = self.task = None
+        self.tenth = 0
 
     def __enter__(self):
         if not self.quiet and sys.stderr.isatty():
@@ -47,8 +52,16 @@ class StderrProgress:
                 self.task = self.bar.add_task(stage, total=total, failed="")
             self.bar.update(self.task, completed=done, total=total,
                             failed=f"{failed} failed" if failed else "")
-        elif stage != self.stage:
-            print(f"{self.label}: {stage}", file=sys.stderr, flush=True)
+        else:
+            if stage != self.stage:
+                print(f"{self.label}: {stage}", file=sys.stderr, flush=True)
+                self.tenth = 0
+            tenth = 10 * done // total if total > 0 else 0
+            if self.tenths and tenth > self.tenth:
+                self.tenth = tenth
+                failures = f", {failed} failed" if failed else ""
+                print(f"{self.label}: {done}/{total} {stage}{failures}", file=sys.stderr,
+                      flush=True)
         self.stage = stage
 
     def __exit__(self, *exc):

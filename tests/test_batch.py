@@ -508,3 +508,24 @@ def test_an_earlier_result_of_a_log_that_now_fails_is_named(tmp_path):
                                "-q"]).exit_code == 1
     row = summary_rows(out)[0]
     assert row["status"] == "error" and "is left from an earlier run" in row["error"]
+
+
+def test_progress_counts_every_log_and_every_failure(tmp_path, capsys):
+    logs = make_logs(tmp_path, 3)
+    (tmp_path / "broken.csv").write_text("time,current,displacement\n")
+    calls = []
+    request = BatchRequest(tuple(items_from_logs(logs + [str(tmp_path / "broken.csv")],
+                                                 IdentifyOptions(play_order=2))),
+                           None, str(tmp_path / "out"), ExecutorSpec(jobs=1))
+    run_batch_identify(request, lambda *arguments: calls.append(arguments))
+    assert calls[0] == ("logs", 0, 4, 0) and calls[-1] == ("logs", 4, 4, 1)
+    assert [done for _, done, _, _ in calls] == [0, 1, 2, 3, 4]
+    # off a terminal, a batch prints a line at each tenth of the way, with the failures
+    from msmatool.progress import StderrProgress
+
+    with StderrProgress("batch identify", quiet=False, tenths=True) as progress:
+        for arguments in calls:
+            progress(*arguments)
+    assert capsys.readouterr().err.splitlines() == [
+        "batch identify: logs", "batch identify: 1/4 logs", "batch identify: 2/4 logs",
+        "batch identify: 3/4 logs", "batch identify: 4/4 logs, 1 failed"]

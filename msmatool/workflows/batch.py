@@ -703,7 +703,7 @@ def _run_items(kind: BatchKind, items, out: Path, executor, progress, prepare, w
             if outcome.text is not None:
                 writes.append(writer.submit(write, index, outcome.row,
                                             out / f"{item.name}{kind.suffix}", outcome.text))
-                done += 1
+            done += 1
             failed += outcome.row.status != "ok"
         report(stage, done, len(items), failed)
 
