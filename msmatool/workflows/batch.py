@@ -354,44 +354,31 @@ class TaskOutcome:
     text: Optional[str] = None
 
 
-def _failed_row(task: BatchTask, message: str, started: float) -> TaskOutcome:
+def _failed_row(task: BatchTask, message: str) -> TaskOutcome:
     log = getattr(task.request, "log", None)
     return TaskOutcome(BatchRow(task.name, task.log,
                                 None if log is None else _sha256(log.content),
-                                status="error", error=message,
-                                seconds=time.perf_counter() - started))
+                                status="error", error=message))
 
 
 def identify_task(task: BatchTask) -> TaskOutcome:
-    """Identify one log (runs in a worker). Every failure becomes the row's error."""
+    """Identify one log (runs in a worker, through :func:`run_chunk`, which makes a failure
+    the row's error and times it)."""
     from msmatool.workflows.identify import run_identify
 
-    started = time.perf_counter()
-    try:
-        outcome = run_identify(task.request)
-    except MsmaError as exc:
-        return _failed_row(task, str(exc), started)
-    except (ArithmeticError, ValueError, MemoryError) as exc:
-        return _failed_row(task, f"{type(exc).__name__}: {exc}", started)
+    outcome = run_identify(task.request)
     row = _identified_row(task.name, task.log, outcome.document,
-                          seconds=time.perf_counter() - started,
                           warnings=" | ".join(outcome.warnings))
     return TaskOutcome(row, outcome.document.to_json())
 
 
 def predict_task(task: BatchTask) -> TaskOutcome:
-    """Predict one log with the request's model (runs in a worker); the predictions' CSV
-    comes back when the task keeps its output (the parent writes it)."""
+    """Predict one log with the request's model (as :func:`identify_task`); the predictions'
+    CSV comes back when the task keeps its output (the parent writes it)."""
     from msmatool.workflows.predict import run_predict
 
-    started = time.perf_counter()
-    try:
-        outcome = run_predict(task.request)
-        text = "".join(outcome.csv()) if task.keep_output else None
-    except MsmaError as exc:
-        return _failed_row(task, str(exc), started)
-    except (ArithmeticError, ValueError, MemoryError) as exc:
-        return _failed_row(task, f"{type(exc).__name__}: {exc}", started)
+    outcome = run_predict(task.request)
+    text = "".join(outcome.csv()) if task.keep_output else None
     evaluation = outcome.evaluation
     metrics = {"nrmse_percent": evaluation.fit.nrmse_percent,
                "max_error_percent_of_range": evaluation.fit.max_error_percent_of_range,
@@ -399,26 +386,18 @@ def predict_task(task: BatchTask) -> TaskOutcome:
                "nrmse_without_mean_error_percent": evaluation.nrmse_without_mean_error_percent,
                "glitches": outcome.glitches.count}
     return TaskOutcome(BatchRow(task.name, task.log, _sha256(task.request.log.content),
-                                metrics=metrics, seconds=time.perf_counter() - started,
-                                warnings=" | ".join(outcome.warnings)), text)
+                                metrics=metrics, warnings=" | ".join(outcome.warnings)), text)
 
 
 def simulate_task(task: BatchTask) -> TaskOutcome:
-    """Simulate the closed loop with one model (runs in a worker); the run CSV comes back
-    when the task keeps its output."""
+    """Simulate the closed loop with one model (as :func:`identify_task`); the run CSV comes
+    back when the task keeps its output."""
     from msmatool.workflows.simulate import run_simulate
 
-    started = time.perf_counter()
-    try:
-        outcome = run_simulate(task.request)
-        text = outcome.csv() if task.keep_output else None
-    except MsmaError as exc:
-        return _failed_row(task, str(exc), started)
-    except (ArithmeticError, ValueError, MemoryError) as exc:
-        return _failed_row(task, f"{type(exc).__name__}: {exc}", started)
+    outcome = run_simulate(task.request)
+    text = outcome.csv() if task.keep_output else None
     return TaskOutcome(BatchRow(task.name, task.log, outcome.model_sha256,
                                 metrics=dict(outcome.run.metrics),
-                                seconds=time.perf_counter() - started,
                                 warnings=" | ".join(outcome.notes[1:])), text)
 
 
@@ -758,20 +737,23 @@ class BatchChunk:
 
 def run_chunk(chunk: BatchChunk) -> list:
     """Every log of the chunk through its worker function (runs in a worker): their
-    TaskOutcomes, in order. A log whose worker function raises what it does not expect (a
-    bug, a numba error) gets its own error row; its chunk-mates are not affected."""
+    TaskOutcomes, in order, each row timed. A library error is the row's one-line error; an
+    unexpected exception (a bug, a numba error) is too, with its type; either way the
+    chunk-mates are not affected."""
     outcomes = []
     for task in chunk.tasks:
         started = time.perf_counter()
         if task.problem is not None:
-            outcomes.append(_failed_row(task, task.problem, started))
-            continue
-        try:
-            outcomes.append(chunk.worker(task))
-        except (KeyboardInterrupt, SystemExit):
-            raise
-        except Exception as exc:  # noqa: BLE001 - one log's failure is its row, nothing more
-            outcomes.append(_failed_row(task, f"{type(exc).__name__}: {exc}", started))
+            outcome = _failed_row(task, task.problem)
+        else:
+            try:
+                outcome = chunk.worker(task)
+            except MsmaError as exc:
+                outcome = _failed_row(task, str(exc))
+            except Exception as exc:  # noqa: BLE001 - one log's failure is its row only
+                outcome = _failed_row(task, f"{type(exc).__name__}: {exc}")
+        row = replace(outcome.row, seconds=time.perf_counter() - started)
+        outcomes.append(replace(outcome, row=row))
     return outcomes
 
 
