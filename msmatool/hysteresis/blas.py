@@ -88,11 +88,15 @@ def single_blas_thread():
                 _saved = []
 
 
+def available_cores() -> int:
+    """The cores this process may run on (its CPU affinity, where the platform has one)."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):
+        return max(1, os.cpu_count() or 1)
+
+
 def search_workers(tasks: int) -> int:
     """Threads for ``tasks`` independent candidates of a search: the cores this process may
     run on, at most one per task."""
-    try:
-        cores = len(os.sched_getaffinity(0))
-    except (AttributeError, OSError):
-        cores = os.cpu_count() or 1
-    return max(1, min(cores, tasks))
+    return max(1, min(available_cores(), tasks))

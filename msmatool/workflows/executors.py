@@ -98,12 +98,9 @@ class ExecutorSpec:
     @property
     def local_jobs(self) -> int:
         """The local pool's size (the core count when not given)."""
-        if self.jobs is not None:
-            return self.jobs
-        try:
-            return max(1, len(os.sched_getaffinity(0)))  # the cores this process may use
-        except (AttributeError, OSError):
-            return max(1, os.cpu_count() or 1)
+        from msmatool.hysteresis.blas import available_cores
+
+        return self.jobs if self.jobs is not None else available_cores()
 
     def describe(self) -> str:
         if self.kind == "dask":
@@ -160,8 +157,7 @@ class Executor:
 
 
 def _failure(index: int, exc: BaseException) -> TaskFailure:
-    text = str(exc).strip().splitlines()
-    return TaskFailure(index, f"{type(exc).__name__}: {text[0] if text else ''}".rstrip(": "))
+    return TaskFailure(index, f"{type(exc).__name__}: {_first_line(exc)}".rstrip(": "))
 
 
 class InProcessExecutor(Executor):
