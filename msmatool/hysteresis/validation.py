@@ -459,19 +459,18 @@ def select_orders(fit_log, validate: Callable, settings, play_orders, deadzone_o
                                                            task), lambda: None)
         selection = _search(submitter, None, pairs, max(1, cluster.workers), settings, penalty,
                             report)
-        report("orders", len(pairs), len(pairs))
-        return selection
-    threads = workers or search_workers(len(pairs))
-    with _jobs_lock:
-        key = next(_job_keys)
-        _JOBS[key] = OrderJob(fit_log, validate, settings)
-    try:
-        with single_blas_thread(), _worker_pool(threads) as pool:
-            selection = _search(_Submitter.of(pool), key, pairs, threads, settings, penalty,
-                                report)
-    finally:
+    else:
+        threads = workers or search_workers(len(pairs))
         with _jobs_lock:
-            del _JOBS[key]
+            key = next(_job_keys)
+            _JOBS[key] = OrderJob(fit_log, validate, settings)
+        try:
+            with single_blas_thread(), _worker_pool(threads) as pool:
+                selection = _search(_Submitter.of(pool), key, pairs, threads, settings,
+                                    penalty, report)
+        finally:
+            with _jobs_lock:
+                del _JOBS[key]
     report("orders", len(pairs), len(pairs))
     return selection
 

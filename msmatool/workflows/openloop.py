@@ -163,5 +163,5 @@ def run_open_loop(request: OpenLoopRequest) -> OpenLoopOutcome:
         raise DataError("the plant's output is not finite at this temperature and drive "
                         "(check --temperature and the plant's drift)")
     outcome = OpenLoopOutcome(run, units, plant.describe(), request.output_path)
-    written = write_output(request.output_path, outcome.csv())
-    return OpenLoopOutcome(run, units, plant.describe(), written)
+    write_output(request.output_path, outcome.csv())
+    return outcome
