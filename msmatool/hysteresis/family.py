@@ -54,6 +54,29 @@ def _matrix(values, rows: int, name: str) -> np.ndarray:
     return array
 
 
+def knot_interpolation(knots_c, temperature_c):
+    """The knot below each temperature and the fraction towards the next.
+
+    Parameters
+    ----------
+    knots_c : (K,) array, °C, strictly increasing, K >= 2
+    temperature_c : (n,) array, °C, finite
+
+    Returns
+    -------
+    lower : (n,) int64 array
+        Index a of the knot below (a <= K - 2).
+    fraction : (n,) float array
+        θ in [0, 1], clipped outside the knots (held at the nearest one).
+    """
+    knots = np.asarray(knots_c, dtype=np.float64)
+    temperature = np.atleast_1d(np.asarray(temperature_c, dtype=np.float64))
+    lower = np.clip(np.searchsorted(knots, temperature, side="right") - 1, 0, knots.size - 2)
+    span = knots[lower + 1] - knots[lower]
+    fraction = np.clip((temperature - knots[lower]) / span, 0.0, 1.0)
+    return lower.astype(np.int64), fraction
+
+
 @dataclass(frozen=True, eq=False)
 class MPIMFamily:
     """An MPIM at K knot temperatures, interpolated linearly between them (module docstring).
@@ -192,12 +215,7 @@ class MPIMFamily:
         temperature = np.atleast_1d(np.asarray(temperature_c, dtype=np.float64))
         if not np.all(np.isfinite(temperature)):
             raise ModelError("a temperature must be finite to evaluate a family")
-        knots = self.temperatures_c
-        lower = np.clip(np.searchsorted(knots, temperature, side="right") - 1, 0,
-                        knots.size - 2)
-        span = knots[lower + 1] - knots[lower]
-        fraction = np.clip((temperature - knots[lower]) / span, 0.0, 1.0)
-        return lower, fraction
+        return knot_interpolation(self.temperatures_c, temperature)
 
     def at(self, temperature_c: float) -> MPIM:
         """The interpolated model at one temperature (°C)."""

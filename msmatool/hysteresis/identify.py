@@ -36,7 +36,7 @@ import threading
 from warnings import catch_warnings, simplefilter
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field, replace
-from typing import Callable, Optional
+from typing import Callable, NamedTuple, Optional
 
 import numpy as np
 from msmatool.hysteresis._jit import kernel
@@ -66,7 +66,18 @@ ProgressCallback = Callable[[str, int, int], None]
 #: through cvxpy, the readable statement of the same problem (imports cvxpy, about 1 s)
 QP_MODELERS = ("clarabel", "cvxpy")
 
+#: several logs: one offset for all, or one per log
+OFFSET_MODES = ("shared", "per-log")
+#: several logs: each counts by its samples, or all equally
+LOG_WEIGHTINGS = ("samples", "equal")
+
 _QP_RECENTRING_PASSES = 2
+#: rounds of QP and per-log mean residual that place the per-log offsets before the search
+_OFFSET_ROUNDS_QP = 3
+#: most rounds of the per-log offsets' block coordinate descent after the refinement, and
+#: the change of every offset (normalized) below which it stops
+_OFFSET_ROUNDS = 50
+_OFFSET_TOLERANCE = 1e-9
 _MULTISTART_MAX_ROWS = 5_000
 #: iterations every start gets before only the best one goes on
 _SCREEN_ITERATIONS = 3
@@ -129,6 +140,12 @@ class IdentificationSettings:
         on all of them. The QP and the starts use at most 5,000 of those.
     seed : int
         Seed of the random perturbations that make the extra starts.
+    offsets : {"shared", "per-log"}
+        With several logs: one offset for all (the default), or one per log (run-to-run
+        offsets are real); the model's offset is then their mean, and the result lists each.
+    log_weighting : {"samples", "equal"}
+        With several logs: each counts by its samples (the default), or all count equally
+        (each log's rows weighted by the inverse of its share of the rows).
     qp_modeler : {"clarabel", "cvxpy"}
         How the identification QP is handed to Clarabel: posed directly in its standard form
         (the default, fast to import and to solve), or stated in cvxpy (the readable form of
@@ -152,6 +169,8 @@ class IdentificationSettings:
     threshold_evaluations: int = 300
     loss: str = "l2"
     qp_modeler: str = "clarabel"
+    offsets: str = "shared"
+    log_weighting: str = "samples"
 
     def __post_init__(self):
         for name, order in (("play_thresholds", "play_order"),
@@ -195,6 +214,12 @@ class IdentificationSettings:
                 f"{self.threshold_method!r}")
         if self.loss not in ("l2", "huber"):
             raise ConfigError(f"loss must be l2 or huber, got {self.loss!r}")
+        if self.offsets not in OFFSET_MODES:
+            raise ConfigError(
+                f"offsets must be one of {', '.join(OFFSET_MODES)}, got {self.offsets!r}")
+        if self.log_weighting not in LOG_WEIGHTINGS:
+            raise ConfigError(f"log_weighting must be one of {', '.join(LOG_WEIGHTINGS)}, got "
+                              f"{self.log_weighting!r}")
         if self.qp_modeler not in QP_MODELERS:
             raise ConfigError(
                 f"qp_modeler must be one of {', '.join(QP_MODELERS)}, got {self.qp_modeler!r}")
@@ -363,6 +388,26 @@ def find_glitches(time, measured, predicted, start: int = 0,
     )
 
 
+class _Rows(NamedTuple):
+    """The rows an objective runs on (normalized units): the plays at them, the target and
+    each row's weight's square root (None: all 1)."""
+
+    plays: np.ndarray
+    target: np.ndarray
+    row_scale: Optional[np.ndarray]
+
+
+def _objective(slopes: SlopeLayout, rows: _Rows, loss: Loss):
+    """The output-error objective over the slopes on these rows."""
+    return slope_objective(slopes, rows.plays, rows.target, loss, rows.row_scale)
+
+
+def _residuals(slopes: SlopeLayout, rows: _Rows, theta) -> np.ndarray:
+    """The weighted residuals on these rows."""
+    residuals, _ = slopes.residuals(rows.plays, rows.target, theta, want_jacobian=False)
+    return residuals if rows.row_scale is None else residuals * rows.row_scale
+
+
 @dataclass(frozen=True, eq=False)
 class _Fitted:
     """One candidate's outcome inside :func:`identify` (normalized units)."""
@@ -376,6 +421,41 @@ class _Fitted:
     refinement: Optional[RefinementReport]
     loss: Loss
     joint_run: tuple
+    offset_shifts: np.ndarray
+
+
+@dataclass(frozen=True, eq=False)
+class LogFit:
+    """One log's share of an identification from several logs.
+
+    Attributes
+    ----------
+    name : str
+        "log 1", "log 2", ... (the workflow knows their file names).
+    fit : FitMetrics
+        Metrics on its samples after its warm-up.
+    predicted : (n_samples,) array
+        The model's prediction over the whole log (with its own offset under per-log
+        offsets), output units.
+    warmup_samples : int
+    warmup_s : float
+    offset : float or None
+        Its own offset (output units) under per-log offsets, else None.
+    """
+
+    name: str
+    fit: FitMetrics
+    predicted: np.ndarray
+    warmup_samples: int
+    warmup_s: float
+    offset: Optional[float] = None
+
+    def to_dict(self) -> dict:
+        out = {"samples": self.fit.samples, "warmup_s": self.warmup_s}
+        out.update({k: v for k, v in self.fit.to_dict().items() if k != "samples"})
+        if self.offset is not None:
+            out["offset"] = self.offset
+        return out
 
 
 @dataclass(frozen=True, eq=False)
@@ -399,7 +479,12 @@ class IdentificationResult:
     threshold_search : ThresholdSearch or None
         Set when the thresholds were optimized.
     glitches : Glitches or None
-        Residuals beyond 8 robust scales on the fitted samples (sample indices of the log).
+        Residuals beyond 8 robust scales on the fitted samples (sample indices of the log;
+        with several logs, of their fitted samples one after the other).
+    logs : tuple of LogFit
+        With several logs, each one's fit (``fit`` is then over all of them, ``predicted``
+        their predictions one after the other, and ``warmup_*`` the first log's); empty for
+        one log.
     """
 
     model: MPIM
@@ -414,6 +499,7 @@ class IdentificationResult:
     warnings: tuple = field(default=())
     threshold_search: Optional[ThresholdSearch] = None
     glitches: Optional[Glitches] = None
+    logs: tuple = ()
 
     def fit_dict(self) -> dict:
         """The model file's ``fit`` block."""
@@ -429,6 +515,10 @@ class IdentificationResult:
             out["threshold_search"] = self.threshold_search.to_dict()
         if self.glitches is not None:
             out["glitches"] = self.glitches.to_dict()
+        if self.logs:
+            out["offsets"] = self.settings.offsets
+            out["log_weighting"] = self.settings.log_weighting
+            out["logs"] = [entry.to_dict() for entry in self.logs]
         return out
 
 
@@ -742,9 +832,39 @@ def identify(
     SolverError
         The QP failed or was infeasible.
     """
+    return identify_logs([(time, current, displacement)], settings, progress, warm_starts)
+
+
+def identify_logs(
+    logs,
+    settings: IdentificationSettings = IdentificationSettings(),
+    progress: Optional[ProgressCallback] = None,
+    warm_starts: tuple = (),
+) -> IdentificationResult:
+    """Identify one MPIM from several logs of the same actuator at once.
+
+    Every log keeps its own warm-up and its own initial play state (the plays start from the
+    zero state at each log's start and never run across the gap between two logs); the QP
+    and the refinement sum over all the logs' fitted rows, each log counting by its samples
+    or equally (``settings.log_weighting``), with one offset or one per log
+    (``settings.offsets``). One log gives exactly :func:`identify`'s result.
+
+    Parameters
+    ----------
+    logs : sequence of (time, current, displacement)
+        Each a tuple of (n_j,) arrays, s, input units, output units (the same units in all).
+    settings, progress, warm_starts
+        As for :func:`identify`.
+
+    Returns
+    -------
+    IdentificationResult
+        With ``logs`` listing each log's fit when there are several.
+    """
     report = progress or (lambda stage, done, total: None)
     with single_blas_thread():  # small matrices: BLAS threads cost more than they give
-        problem = _Problem(time, current, displacement, settings, report, warm_starts)
+        problem = _Problem(list(logs), settings, report, warm_starts)
+        problem.estimate_offsets()
         search = None
         if settings.threshold_method == "optimize":
             fitted, search = _search_and_refine(problem)
@@ -753,39 +873,67 @@ def identify(
         return problem.result(fitted, search)
 
 
-class _Problem:
-    """One identification's data, prepared: the checks of the log, the normalization, the
-    start thresholds, the warm-up and the rows fitted; and the steps run on it.
+def _log_name(index: int, count: int) -> str:
+    return "the log" if count == 1 else f"log {index + 1}"
 
-    Everything is in normalized units (see the module docstring); ``warnings`` collects what
-    the result reports.
+
+class _Log:
+    """One log inside :class:`_Problem`: its checked signals, then (set by the problem) its
+    normalized signals, warm-up and fitted rows."""
+
+    def __init__(self, name, time, current, displacement, current_min, current_max):
+        self.name = name
+        self.time, self.current, self.displacement = time, current, displacement
+        self.n = current.size
+        self.current_min, self.current_max = current_min, current_max
+        self.normalized_input = self.normalized_output = None
+        self.warmup = 0
+        self.fine_rows = slice(0, self.n)
+
+
+def _checked_log(time, current, displacement, name: str) -> _Log:
+    """A log's signals as contiguous float arrays, refused if empty, of unequal lengths, not
+    finite or with time not increasing (``name`` prefixes the message for several logs)."""
+    prefix = "" if name == "the log" else f"{name}: "
+    time, current, displacement = (np.ascontiguousarray(np.asarray(signal, dtype=np.float64))
+                                   for signal in (time, current, displacement))
+    if not (time.shape == current.shape == displacement.shape) or current.ndim != 1:
+        raise DataError(f"{prefix}time, current and displacement must be 1-D arrays of the "
+                        "same length")
+    if current.size == 0:
+        raise DataError(f"{name} is empty")
+    bad, not_increasing, current_min, current_max = _scan_log(time, current, displacement)
+    for signal_name, signal, index in zip(("time", "current", "displacement"),
+                                          (time, current, displacement), bad):
+        if index >= 0:
+            raise DataError(f"{prefix}the {signal_name} is not finite at sample {index} "
+                            f"({signal[index]})")
+    if not_increasing >= 0:
+        raise DataError(f"{prefix}time does not increase at sample {not_increasing}")
+    return _Log(name, time, current, displacement, float(current_min), float(current_max))
+
+
+class _Problem:
+    """One identification's data, prepared: the checks of the logs, the normalization, the
+    start thresholds, the warm-ups and the rows fitted; and the steps run on it.
+
+    Several logs are fitted as one: one normalization over all of them, each with its own
+    warm-up and its plays from the zero state at its start (they never run across the gap
+    between two logs), their fitted rows one after the other. Everything is in normalized
+    units (see the module docstring); ``warnings`` collects what the result reports.
     """
 
-    def __init__(self, time, current, displacement, settings: IdentificationSettings, report,
-                 warm_starts=()):
+    def __init__(self, logs, settings: IdentificationSettings, report, warm_starts=()):
         self.settings = settings
         self.report = report
         self.method = settings.threshold_method
         self.warnings = []
-        time, current, displacement = (np.asarray(signal, dtype=np.float64)
-                                       for signal in (time, current, displacement))
-        n = current.size
-        if not (time.shape == current.shape == displacement.shape) or current.ndim != 1:
-            raise DataError("time, current and displacement must be 1-D arrays of the same "
-                            "length")
-        if n == 0:
-            raise DataError("the log is empty")
-        time, current, displacement = (np.ascontiguousarray(signal)
-                                       for signal in (time, current, displacement))
-        bad, not_increasing, current_min, current_max = _scan_log(time, current, displacement)
-        for name, signal, index in zip(("time", "current", "displacement"),
-                                       (time, current, displacement), bad):
-            if index >= 0:
-                raise DataError(f"the {name} is not finite at sample {index} ({signal[index]})")
-        if not_increasing >= 0:
-            raise DataError(f"time does not increase at sample {not_increasing}")
-        self.time, self.current, self.displacement, self.n = time, current, displacement, n
-
+        self.logs = [_checked_log(*log, name=_log_name(index, len(logs)))
+                     for index, log in enumerate(logs)]
+        if not self.logs:
+            raise DataError("no log to identify from")
+        current_min = min(log.current_min for log in self.logs)
+        current_max = max(log.current_max for log in self.logs)
         input_offset = (0.5 * (current_max + current_min) if settings.input_offset is None
                         else settings.input_offset)
         if not current_min <= input_offset <= current_max:
@@ -793,13 +941,15 @@ class _Problem:
                 f"the input offset {input_offset:g} lies outside the input's range "
                 f"[{current_min:g}, {current_max:g}]"
             )
-        centred = current - input_offset
         # max|i - i_0| is reached at an extreme of i (rounding is monotone and symmetric)
         input_scale = float(max(current_max - input_offset, input_offset - current_min))
         if current_max == current_min or input_scale == 0.0:
             raise DataError("the input is constant: there is no hysteresis to identify")
         self.input_offset, self.input_scale = input_offset, input_scale
-        self.normalized_input = centred / input_scale
+        for log in self.logs:
+            log.normalized_input = (log.current - input_offset) / input_scale
+        pooled_input = (self.logs[0].normalized_input if len(self.logs) == 1
+                        else np.concatenate([log.normalized_input for log in self.logs]))
 
         # stage 1: the start thresholds; optimize starts from the better of two placements
         placements = ("uniform", "quantile") if self.method == "optimize" else (self.method,)
@@ -808,26 +958,29 @@ class _Problem:
         else:
             play_starts = [
                 uniform_play_thresholds(settings.play_order, 1.0) if placement == "uniform"
-                else quantile_play_thresholds(settings.play_order, self.normalized_input)
+                else quantile_play_thresholds(settings.play_order, pooled_input)
                 for placement in placements
             ]
         self._choose_warmup(play_starts)
-        warmup = self.warmup
 
-        measured = displacement[warmup:]
-        if np.ptp(measured) == 0.0:
+        measured = [log.displacement[log.warmup:] for log in self.logs]
+        output_max = max(float(values.max()) for values in measured)
+        output_min = min(float(values.min()) for values in measured)
+        if output_max == output_min:
             raise DataError("the output is constant after the warm-up: there is nothing to fit")
-        self.output_center = 0.5 * (measured.max() + measured.min())
-        self.output_scale = 0.5 * float(np.ptp(measured))
-        normalized_output = (displacement - self.output_center) / self.output_scale
+        self.output_center = 0.5 * (output_max + output_min)
+        self.output_scale = 0.5 * (output_max - output_min)
+        for log in self.logs:
+            log.normalized_output = (log.displacement - self.output_center) / self.output_scale
         if settings.deadzone_thresholds is not None:
             deadzone_starts = [np.array(settings.deadzone_thresholds) / self.output_scale]
         else:
+            fitted_output = np.concatenate(
+                [log.normalized_output[log.warmup:] for log in self.logs])
             deadzone_starts = [
                 uniform_deadzone_thresholds(settings.deadzone_order, 1.0)
                 if placement == "uniform"
-                else quantile_deadzone_thresholds(settings.deadzone_order,
-                                                  normalized_output[warmup:])
+                else quantile_deadzone_thresholds(settings.deadzone_order, fitted_output)
                 for placement in placements
             ]
         self.starts = [(play_starts[min(k, len(play_starts) - 1)],
@@ -843,22 +996,48 @@ class _Problem:
                 if adapted is not None:
                     self.starts.append(adapted)
 
-        n_fit = n - warmup
+        n_fit = sum(log.n - log.warmup for log in self.logs)
         self.fit_stride = 1 if settings.max_fit_samples == 0 else max(
             1, int(np.ceil(n_fit / settings.max_fit_samples)))
-        self.fine_rows = slice(warmup, n, self.fit_stride)
-        self.fine_target = np.ascontiguousarray(normalized_output[self.fine_rows])
-        self.coarse_stride = max(1, int(np.ceil(self.fine_target.size / _MULTISTART_MAX_ROWS)))
-        coarse_rows = slice(warmup, n, self.fit_stride * self.coarse_stride)
-        self.coarse_target = np.ascontiguousarray(normalized_output[coarse_rows])
-        # the input reduced to what the plays need to give their outputs at the fine (or the
+        for log in self.logs:
+            log.fine_rows = slice(log.warmup, log.n, self.fit_stride)
+        fine_counts = [len(range(log.n)[log.fine_rows]) for log in self.logs]
+        self.coarse_stride = max(1, int(np.ceil(sum(fine_counts) / _MULTISTART_MAX_ROWS)))
+        # every log's coarse rows are its fine rows' every coarse_stride-th
+        first_rows = np.concatenate([[0], np.cumsum(fine_counts)[:-1]]).astype(np.int64)
+        self.coarse_in_fine = (slice(None, None, self.coarse_stride) if len(self.logs) == 1
+                               else np.concatenate([
+                                   first + np.arange(0, count, self.coarse_stride)
+                                   for first, count in zip(first_rows, fine_counts)]))
+        #: the log each fine row belongs to, and where each log's fine rows start
+        self.log_of_fine_row = np.repeat(np.arange(len(self.logs)), fine_counts)
+        self.first_fine_rows = first_rows
+        self.fine_output = np.ascontiguousarray(np.concatenate(
+            [log.normalized_output[log.fine_rows] for log in self.logs]))
+        # the inputs reduced to what the plays need to give their outputs at the fine (or the
         # coarse) rows: those rows and the turning points; the same outputs to the bit
-        self.fine_input = SampledSignal(self.normalized_input, self.fine_rows)
-        self.coarse_input = SampledSignal(self.normalized_input, coarse_rows)
+        self.fine_input = SampledSignal.concatenate(
+            SampledSignal(log.normalized_input, log.fine_rows) for log in self.logs)
+        self.coarse_input = SampledSignal.concatenate(
+            SampledSignal(log.normalized_input,
+                          slice(log.warmup, log.n, self.fit_stride * self.coarse_stride))
+            for log in self.logs)
+        # rows weighted so that each log counts by its samples (1) or equally
+        if settings.log_weighting == "equal" and len(self.logs) > 1:
+            share = sum(fine_counts) / (len(self.logs) * np.array(fine_counts, dtype=float))
+            self.fine_row_scale = np.sqrt(share)[self.log_of_fine_row]
+            self.coarse_row_scale = self.fine_row_scale[self.coarse_in_fine]
+        else:
+            self.fine_row_scale = self.coarse_row_scale = None
+        #: per-log offsets (normalized, relative to the shared sigma, mean 0): the targets are
+        #: the outputs less them
+        self.offset_shifts = np.zeros(len(self.logs))
+        self._shift_targets()
         # on the fit subsample: the sign of a correlation needs no million samples
-        sampled_input = centred[self.fine_rows]
+        sampled_input = np.concatenate([log.normalized_input[log.fine_rows]
+                                        for log in self.logs])
         if np.ptp(sampled_input) > 0:
-            correlation = float(np.corrcoef(sampled_input, self.fine_target)[0, 1])
+            correlation = float(np.corrcoef(sampled_input, self.fine_output)[0, 1])
             if correlation < 0:
                 raise DataError(
                     f"the output falls as the input rises (correlation {correlation:.2f}), but "
@@ -872,54 +1051,82 @@ class _Problem:
         # one pass is enough when the refinement fits sigma again
         self.qp_passes = 1 if settings.refine else _QP_RECENTRING_PASSES
 
+    @property
+    def per_log_offsets(self) -> bool:
+        return self.settings.offsets == "per-log" and len(self.logs) > 1
+
+    def _shift_targets(self):
+        """The fine and coarse targets: the outputs less each log's offset shift."""
+        if len(self.logs) == 1 or not np.any(self.offset_shifts):
+            self.fine_target = self.fine_output
+        else:
+            self.fine_target = np.ascontiguousarray(
+                self.fine_output - self.offset_shifts[self.log_of_fine_row])
+        self.coarse_target = np.ascontiguousarray(self.fine_target[self.coarse_in_fine])
+
     def _choose_warmup(self, play_starts):
-        """The warm-up; with two starts (optimize, automatic warm-up) the later of the two
-        that forget, and the search then refuses every candidate whose widest play forgets
-        later still, so the fitted samples never change and the model has forgotten on every
-        one. Refuses too few samples after it."""
-        settings, time, n = self.settings, self.time, self.n
-        resolved = [resolve_warmup(time, self.normalized_input, play_start, settings.warmup_s)
-                    for play_start in play_starts]
-        forgetting = [entry for entry in resolved if entry[1] is None]
-        self.warmup, warning = max(forgetting or resolved, key=lambda entry: entry[0])
-        if warning:
-            self.warnings.append(warning)
-        self.limit_forgetting = settings.warmup_s is None and bool(forgetting)
-        n_fit = n - self.warmup
-        elapsed = time[min(self.warmup, n - 1)] - time[0]
+        """Each log's warm-up; with two starts (optimize, automatic warm-up) the later of the
+        two that forget, and the search then refuses every candidate whose widest play
+        forgets later still in any log, so the fitted samples never change and the model has
+        forgotten on every one. Refuses too few samples after them."""
+        settings = self.settings
+        forgetting_everywhere = True
+        for log in self.logs:
+            resolved = [resolve_warmup(log.time, log.normalized_input, play_start,
+                                       settings.warmup_s)
+                        for play_start in play_starts]
+            forgetting = [entry for entry in resolved if entry[1] is None]
+            log.warmup, warning = max(forgetting or resolved, key=lambda entry: entry[0])
+            forgetting_everywhere = forgetting_everywhere and bool(forgetting)
+            if warning:
+                self.warnings.append(warning if len(self.logs) == 1
+                                     else f"{log.name}: {warning}")
+        self.limit_forgetting = settings.warmup_s is None and forgetting_everywhere
+        n_fit = sum(log.n - log.warmup for log in self.logs)
+        if len(self.logs) == 1:
+            log = self.logs[0]
+            elapsed = f"the {log.time[min(log.warmup, log.n - 1)] - log.time[0]:g} s warm-up"
+        else:
+            elapsed = "the warm-ups"
         if n_fit < _SAMPLES_PER_PARAMETER * settings.parameter_count:
             self.warnings.append(
-                f"only {n_fit} samples remain after the {elapsed:g} s warm-up for "
+                f"only {n_fit} samples remain after {elapsed} for "
                 f"{settings.parameter_count} parameters: the model may not generalize "
                 "(fewer or narrower plays forget sooner)")
         if n_fit < settings.parameter_count + 1:
             raise TooFewSamplesError(
-                f"only {n_fit} samples remain after the {elapsed:g} s warm-up, fewer than the "
+                f"only {n_fit} samples remain after {elapsed}, fewer than the "
                 f"{settings.parameter_count + 1} needed for {settings.parameter_count} "
                 "parameters"
             )
 
     def admissible(self, play_thresholds) -> bool:
         """A play-threshold candidate of the search: its widest play must move (r_N < 1,
-        normalized) and, with the automatic warm-up, forget by the fitted samples' start."""
+        normalized) and, with the automatic warm-up, forget by the fitted samples' start in
+        every log."""
         if play_thresholds[-1] >= 1.0:
             return False
         if not self.limit_forgetting:
             return True
-        sample = forgetting_sample(self.normalized_input, play_thresholds)
-        return sample is not None and sample <= self.warmup
+        for log in self.logs:
+            sample = forgetting_sample(log.normalized_input, play_thresholds)
+            if sample is None or sample > log.warmup:
+                return False
+        return True
 
     def weights_by_qp(self, play_thresholds, deadzone_thresholds, passes, stage_report=None,
-                      fine=True):
+                      fine=True, coarse_target=None):
         """Stage 2 at these thresholds: the linear-in-the-parameters QP, sigma re-centred from
         its constant term. Returns (layout, theta, status, plays on the fine rows, plays on
         the coarse rows); with ``fine=False`` (the threshold search) only the coarse rows' plays
-        are computed, and None stands for the fine ones."""
-        settings, target = self.settings, self.coarse_target
+        are computed, and None stands for the fine ones. ``coarse_target`` replaces the
+        problem's coarse target (the outputs less other per-log offsets)."""
+        settings = self.settings
+        target = self.coarse_target if coarse_target is None else coarse_target
         report = stage_report or (lambda stage, done, total: None)
         if fine:
             plays = play_bank_sampled(self.fine_input, play_thresholds)
-            coarse_plays = np.ascontiguousarray(plays[::self.coarse_stride])
+            coarse_plays = np.ascontiguousarray(plays[self.coarse_in_fine])
         else:
             plays = None
             coarse_plays = play_bank_sampled(self.coarse_input, play_thresholds)
@@ -928,6 +1135,8 @@ class _Problem:
         for recentring in range(passes):
             report("QP", recentring, passes)
             qp_regressors(coarse_plays, target, sigma, deadzone_thresholds, out=regressors)
+            if self.coarse_row_scale is not None:
+                regressors *= self.coarse_row_scale[:, None]
             gram = regressors.T @ regressors / target.size
             # the search's hundreds of solves go to the exact active-set solver (Clarabel if
             # it does not finish); the fitted model's QP to the chosen modeler
@@ -941,6 +1150,64 @@ class _Problem:
         theta = np.clip(layout.from_lip(play_weights, inverse_weights, sigma),
                         *layout.bounds(settings.epsilon))
         return layout, theta, status, plays, coarse_plays
+
+    def estimate_offsets(self):
+        """Under ``offsets = per-log``: each log's offset from the QP model at the first start
+        thresholds (a few rounds of QP, then each log's mean residual), so that the threshold
+        search and the QP see the logs' outputs on one level. The refinement then fits them
+        exactly (:meth:`polish_offsets`)."""
+        if not self.per_log_offsets:
+            return
+        play_thresholds, deadzone_thresholds = self.starts[0]
+        for _ in range(_OFFSET_ROUNDS_QP):
+            layout, theta, _, _, coarse_plays = self.weights_by_qp(
+                play_thresholds, deadzone_thresholds, _QP_RECENTRING_PASSES, fine=False)
+            residuals, _ = layout.residuals(coarse_plays, self.coarse_target, theta,
+                                            want_jacobian=False)
+            means = self._log_means(residuals, self.log_of_fine_row[self.coarse_in_fine])
+            self.offset_shifts = self.offset_shifts + means - means.mean()
+            self._shift_targets()
+
+    def _log_means(self, residuals, log_of_row):
+        """Each log's mean residual."""
+        sums = np.bincount(log_of_row, weights=residuals, minlength=len(self.logs))
+        counts = np.bincount(log_of_row, minlength=len(self.logs))
+        return sums / np.maximum(counts, 1)
+
+    def rows(self, plays, coarse=False, shifts=None) -> "_Rows":
+        """The rows an objective runs on: plays, target (less ``shifts``, default the
+        problem's) and row scale."""
+        if shifts is None:
+            target = self.coarse_target if coarse else self.fine_target
+        else:
+            target = self.fine_output - shifts[self.log_of_fine_row] \
+                if len(self.logs) > 1 else self.fine_output
+            target = np.ascontiguousarray(target[self.coarse_in_fine] if coarse else target)
+        return _Rows(plays, target, self.coarse_row_scale if coarse else self.fine_row_scale)
+
+    def polish_offsets(self, fitted: "_Fitted") -> "_Fitted":
+        """Under ``offsets = per-log``: alternate each log's offset (its mean residual) and the
+        slopes (Levenberg–Marquardt from the last) until the offsets settle; a block
+        coordinate descent of the joint least-squares problem, so the cost never rises."""
+        if not self.per_log_offsets or not self.settings.refine:
+            return fitted
+        settings, slopes, theta = self.settings, fitted.slopes, fitted.theta.copy()
+        lower, upper = slopes.bounds(settings.epsilon)
+        shifts = fitted.offset_shifts.copy()
+        plays = fitted.fine.plays
+        for _ in range(_OFFSET_ROUNDS):
+            rows = self.rows(plays, shifts=shifts)
+            residuals, _ = slopes.residuals(plays, rows.target, theta, want_jacobian=False)
+            means = self._log_means(residuals, self.log_of_fine_row)
+            if np.max(np.abs(means - means.mean())) < _OFFSET_TOLERANCE:
+                break
+            shifts = shifts + means - means.mean()
+            theta[-1] += means.mean()
+            theta, _, _ = bounded_levenberg_marquardt(
+                _objective(slopes, self.rows(plays, shifts=shifts), fitted.loss), theta,
+                lower, upper, settings.max_iterations)
+        return replace(fitted, theta=theta, offset_shifts=shifts,
+                       fine=self.rows(plays, shifts=shifts))
 
     def qp_rms(self, play_thresholds, deadzone_thresholds) -> float:
         """The threshold search's cost: the QP model's output-error rms on the coarse rows
@@ -956,6 +1223,8 @@ class _Problem:
             return np.inf  # nor is a candidate whose QP was solved only inaccurately
         residuals, _ = layout.residuals(coarse_plays, self.coarse_target, theta,
                                         want_jacobian=False)
+        if self.coarse_row_scale is not None:
+            residuals = residuals * self.coarse_row_scale
         return float(np.sqrt(np.mean(residuals**2)))
 
     def fit_at(self, play_thresholds, deadzone_thresholds, stage_report) -> "_Fitted":
@@ -965,12 +1234,11 @@ class _Problem:
         slopes, theta, status, fine_plays, coarse_plays = self.weights_by_qp(
             play_thresholds, deadzone_thresholds, self.qp_passes, stage_report)
         lower, upper = slopes.bounds(settings.epsilon)
-        coarse = (coarse_plays, self.coarse_target)
-        fine = (fine_plays, self.fine_target)
-        theta, _ = slopes.hold_unreached(coarse[0], theta)
+        coarse = self.rows(coarse_plays, coarse=True)
+        fine = self.rows(fine_plays)
+        theta, _ = slopes.hold_unreached(coarse.plays, theta)
         if settings.loss == "huber":
-            qp_residuals, _ = slopes.residuals(coarse[0], coarse[1], theta, want_jacobian=False)
-            loss = huber_loss(qp_residuals)
+            loss = huber_loss(_residuals(slopes, coarse, theta))
         else:
             loss = Loss("l2")
         refinement, joint_run = None, (0, True)
@@ -979,18 +1247,19 @@ class _Problem:
                                         loss, stage_report)
             if settings.loss == "huber":
                 theta, loss = _rescale_huber(slopes, fine, theta, lower, upper, loss, settings)
-                residuals, _ = slopes.residuals(*fine, theta, want_jacobian=False)
+                residuals = _residuals(slopes, fine, theta)
                 refinement = replace(refinement,
                                      final_rms=float(np.sqrt(np.mean(residuals**2))))
             if self.method == "optimize":
                 stage_report("joint refinement", 0, 1)
                 joint = JointLayout(settings.play_order, settings.deadzone_order,
-                                    self.normalized_input, self.fine_rows,
+                                    self.logs[0].normalized_input, self.logs[0].fine_rows,
                                     sampled=self.fine_input)
                 joint_lower, joint_upper = joint.bounds(settings.epsilon, MINIMUM_GAP)
                 start = np.clip(joint.pack(theta, play_thresholds, deadzone_thresholds),
                                 joint_lower, joint_upper)
-                evaluate = joint_objective(joint, self.fine_target, loss, self.admissible)
+                evaluate = joint_objective(joint, fine.target, loss, self.admissible,
+                                           row_scale=fine.row_scale)
                 joint_theta = None
                 if self.admissible(joint.unpack(start)[1]):  # clipping can push r_N out
                     joint_theta, iterations, converged = bounded_levenberg_marquardt(
@@ -999,16 +1268,17 @@ class _Problem:
                 # against the slopes refined at the searched thresholds themselves (``start``
                 # may have been clipped to the increment bounds)
                 if joint_theta is not None and evaluate(joint_theta, False)[0] <= \
-                        slope_objective(slopes, *fine, loss)(theta, False)[0]:
+                        _objective(slopes, fine, loss)(theta, False)[0]:
                     theta, play_thresholds, deadzone_thresholds = joint.unpack(joint_theta)
                     slopes = SlopeLayout(settings.play_order, settings.deadzone_order,
                                          deadzone_thresholds)
-                    fine = (play_bank_sampled(self.fine_input, play_thresholds),
-                            self.fine_target)
+                    fine = self.rows(play_bank_sampled(self.fine_input, play_thresholds))
                 stage_report("joint refinement", 1, 1)
-        return _Fitted(slopes=slopes, theta=theta, play_thresholds=play_thresholds,
-                       deadzone_thresholds=deadzone_thresholds, fine=fine, status=status,
-                       refinement=refinement, loss=loss, joint_run=joint_run)
+        fitted = _Fitted(slopes=slopes, theta=theta, play_thresholds=play_thresholds,
+                         deadzone_thresholds=deadzone_thresholds, fine=fine, status=status,
+                         refinement=refinement, loss=loss, joint_run=joint_run,
+                         offset_shifts=self.offset_shifts.copy())
+        return self.polish_offsets(fitted)
 
     def result(self, fitted: "_Fitted", search: Optional[ThresholdSearch]) -> IdentificationResult:
         """The model in the log's units, its metrics on every sample after the warm-up, the
@@ -1028,7 +1298,7 @@ class _Problem:
             warnings.append(
                 f"the joint refinement of thresholds and weights stopped at max_iterations "
                 f"= {settings.max_iterations} before converging")
-        theta, unreached = slopes.hold_unreached(fine[0], theta)
+        theta, unreached = slopes.hold_unreached(fine.plays, theta)
         if unreached:
             breaks = ", ".join(f"{self.output_scale * b:g}" for b in unreached)
             warnings.append(
@@ -1065,24 +1335,43 @@ class _Problem:
         )
         if not model.is_invertible():
             raise SolverError("identification produced a non-invertible model")
-        time, displacement, n, warmup = self.time, self.displacement, self.n, self.warmup
-        predicted = model.predict(self.current)
-        glitches = find_glitches(time, displacement, predicted, start=warmup,
-                                 scale_rows=slice(warmup, n, self.fit_stride))
+        offsets = self.output_center + self.output_scale * (sigma + fitted.offset_shifts)
+        per_log = []
+        for log, offset in zip(self.logs, offsets):
+            log_model = replace(model, offset=float(offset)) if self.per_log_offsets else model
+            predicted = log_model.predict(log.current)
+            per_log.append(LogFit(
+                name=log.name,
+                fit=fit_metrics(log.displacement[log.warmup:], predicted[log.warmup:]),
+                predicted=predicted, warmup_samples=log.warmup,
+                warmup_s=float(log.time[log.warmup] - log.time[0]) if log.warmup < log.n
+                else 0.0,
+                offset=float(offset) if self.per_log_offsets else None))
+        if len(self.logs) == 1:
+            log, only = self.logs[0], per_log[0]
+            glitches = find_glitches(log.time, log.displacement, only.predicted,
+                                     start=log.warmup,
+                                     scale_rows=slice(log.warmup, log.n, self.fit_stride))
+            return IdentificationResult(
+                model=model, fit=only.fit, predicted=only.predicted,
+                warmup_samples=only.warmup_samples, warmup_s=only.warmup_s, solver="CLARABEL",
+                status=status, refinement=refinement, settings=settings,
+                warnings=tuple(warnings), threshold_search=search, glitches=glitches)
+        # several logs: the metrics over all their fitted samples together; the glitches by
+        # sample of the logs one after the other
+        measured = np.concatenate([log.displacement[log.warmup:] for log in self.logs])
+        predicted = np.concatenate([entry.predicted[entry.warmup_samples:]
+                                    for entry in per_log])
+        times = np.concatenate([log.time[log.warmup:] for log in self.logs])
+        glitches = find_glitches(times, measured, predicted, start=0,
+                                 scale_rows=slice(0, measured.size, self.fit_stride))
         return IdentificationResult(
-            model=model,
-            fit=fit_metrics(displacement[warmup:], predicted[warmup:]),
-            predicted=predicted,
-            warmup_samples=warmup,
-            warmup_s=float(time[warmup] - time[0]) if warmup < n else 0.0,
-            solver="CLARABEL",
-            status=status,
-            refinement=refinement,
-            settings=settings,
-            warnings=tuple(warnings),
-            threshold_search=search,
-            glitches=glitches,
-        )
+            model=model, fit=fit_metrics(measured, predicted),
+            predicted=np.concatenate([entry.predicted for entry in per_log]),
+            warmup_samples=per_log[0].warmup_samples, warmup_s=per_log[0].warmup_s,
+            solver="CLARABEL", status=status, refinement=refinement, settings=settings,
+            warnings=tuple(warnings), threshold_search=search, glitches=glitches,
+            logs=tuple(per_log))
 
 
 def _search_and_refine(problem: _Problem):
@@ -1114,8 +1403,8 @@ def _search_and_refine(problem: _Problem):
             report("refining the best thresholds", index, total)
     # compared under one loss (each Huber threshold was re-estimated on its own residuals)
     common = refined[0].loss
-    fitted = min(refined, key=lambda candidate: slope_objective(
-        candidate.slopes, *candidate.fine, common)(candidate.theta, False)[0])
+    fitted = min(refined, key=lambda candidate: _objective(
+        candidate.slopes, candidate.fine, common)(candidate.theta, False)[0])
     search = ThresholdSearch(outcome.evaluations, outcome.start_cost, outcome.cost,
                              *fitted.joint_run, candidates=total)
     return fitted, search
@@ -1130,14 +1419,12 @@ def _rescale_huber(slopes, fine, theta, lower, upper, loss, settings):
     it shrinks by more than 10 %: the QP's residuals, which set the first threshold, are
     widened by the very glitches the loss is meant to ignore."""
     for _ in range(_HUBER_ROUNDS):
-        residuals, _ = slopes.residuals(fine[0], fine[1], theta, want_jacobian=False)
-        rescaled = huber_loss(residuals)
+        rescaled = huber_loss(_residuals(slopes, fine, theta))
         if not rescaled.threshold < 0.9 * loss.threshold:
             break
         loss = rescaled
         theta, _, _ = bounded_levenberg_marquardt(
-            slope_objective(slopes, fine[0], fine[1], loss), theta, lower, upper,
-            settings.max_iterations)
+            _objective(slopes, fine, loss), theta, lower, upper, settings.max_iterations)
     return theta, loss
 
 
@@ -1145,8 +1432,8 @@ def _refine(slopes, coarse, fine, theta_qp, lower, upper, settings, loss, report
     """Multi-start output-error refinement at fixed thresholds; returns (theta,
     RefinementReport).
 
-    ``coarse`` and ``fine`` are (plays, target) pairs: the starts run on the coarse rows, the
-    best is polished on the fine rows (the same arrays when the log is short).
+    ``coarse`` and ``fine`` are :class:`_Rows`: the starts run on the coarse rows, the best
+    is polished on the fine rows (the same arrays when the log is short).
     """
     rng = np.random.default_rng(settings.seed)
     starts = [theta_qp]
@@ -1158,14 +1445,13 @@ def _refine(slopes, coarse, fine, theta_qp, lower, upper, settings, loss, report
         perturbed[:-1] *= np.exp(rng.normal(scale=0.5, size=theta_qp.size - 1))
         starts.append(perturbed)
     starts = starts[: settings.refine_starts]
-    on_coarse = slope_objective(slopes, coarse[0], coarse[1], loss)
-    on_fine = slope_objective(slopes, fine[0], fine[1], loss)
+    on_coarse = _objective(slopes, coarse, loss)
+    on_fine = _objective(slopes, fine, loss)
 
     def rms(theta):
-        residuals, _ = slopes.residuals(fine[0], fine[1], theta, want_jacobian=False)
-        return float(np.sqrt(np.mean(residuals**2)))
+        return float(np.sqrt(np.mean(_residuals(slopes, fine, theta)**2)))
 
-    polish = fine[1].size != coarse[1].size
+    polish = fine.target.size != coarse.target.size
     total = len(starts) + (1 if polish else 0)
 
     def screen(start):
@@ -1200,7 +1486,7 @@ def _refine(slopes, coarse, fine, theta_qp, lower, upper, settings, loss, report
         theta, iterations = theta_qp, 0
     return theta, RefinementReport(
         starts=len(starts),
-        samples=int(fine[1].size),
+        samples=int(fine.target.size),
         iterations=iterations,
         initial_rms=rms(theta_qp),
         final_rms=rms(theta),

@@ -254,20 +254,50 @@ class SampledSignal:
         self.samples = signal.size
         self.signal = np.ascontiguousarray(signal[keep])
         self.positions = (np.cumsum(keep)[start::stride] - 1).astype(np.int64)
+        self.resets = np.zeros(1, dtype=np.int64)
 
     @property
     def rows(self) -> int:
         return int(self.positions.size)
 
+    @classmethod
+    def concatenate(cls, parts) -> "SampledSignal":
+        """Several signals one after the other, each with its own rows, the plays starting
+        from the zero state at the start of each (they never run across the gap between two
+        logs): the rows of the result are the parts' rows in order.
+
+        Parameters
+        ----------
+        parts : sequence of SampledSignal
+        """
+        parts = list(parts)
+        if not parts:
+            raise ValueError("nothing to concatenate")
+        joined = cls.__new__(cls)
+        lengths = np.array([part.signal.size for part in parts], dtype=np.int64)
+        starts = np.concatenate([[0], np.cumsum(lengths)[:-1]]).astype(np.int64)
+        joined.samples = int(sum(part.samples for part in parts))
+        joined.signal = np.ascontiguousarray(np.concatenate([part.signal for part in parts]))
+        joined.positions = np.ascontiguousarray(np.concatenate(
+            [part.positions + start for part, start in zip(parts, starts)]).astype(np.int64))
+        joined.resets = np.ascontiguousarray(np.concatenate(
+            [part.resets + start for part, start in zip(parts, starts)]).astype(np.int64))
+        return joined
+
 
 @kernel(nogil=True)
-def _play_bank_at_kernel(signal, thresholds, positions, out):
-    """Run the plays from the zero state over every sample; keep their outputs at the
-    (increasing) ``positions``, row by row in ``out``."""
+def _play_bank_at_kernel(signal, thresholds, positions, resets, out):
+    """Run the plays from the zero state over every sample (and back to it at each of the
+    increasing ``resets``); keep their outputs at the (increasing) ``positions``, row by row
+    in ``out``."""
     state = np.zeros(thresholds.shape[0])
     row = 0
     next_kept = positions[0] if positions.shape[0] > 0 else -1
+    reset = 0
     for k in range(signal.shape[0]):
+        if reset < resets.shape[0] and k == resets[reset]:
+            state[:] = 0.0
+            reset += 1
         for j in range(thresholds.shape[0]):
             state[j] = play_update(state[j], signal[k], thresholds[j])
         if k == next_kept:
@@ -278,14 +308,20 @@ def _play_bank_at_kernel(signal, thresholds, positions, out):
 
 
 @kernel(nogil=True)
-def _play_sensitivity_at_kernel(signal, thresholds, positions, out, derivative):
-    """:func:`_play_sensitivity_kernel` keeping the rows at ``positions``."""
+def _play_sensitivity_at_kernel(signal, thresholds, positions, resets, out, derivative):
+    """:func:`_play_sensitivity_kernel` keeping the rows at ``positions``, the states back to
+    zero at each of ``resets``."""
     n_plays = thresholds.shape[0]
     state = np.zeros(n_plays)
     slope = np.zeros(n_plays)
     row = 0
     next_kept = positions[0] if positions.shape[0] > 0 else -1
+    reset = 0
     for k in range(signal.shape[0]):
+        if reset < resets.shape[0] and k == resets[reset]:
+            state[:] = 0.0
+            slope[:] = 0.0
+            reset += 1
         x = signal[k]
         for j in range(n_plays):
             if state[j] < x - thresholds[j]:
@@ -315,7 +351,7 @@ def play_bank_sampled(sampled: SampledSignal, thresholds):
     """:func:`play_bank_rows` on a :class:`SampledSignal`: the same outputs at its rows."""
     thresholds = _check_thresholds(thresholds)
     out = np.empty((sampled.rows, thresholds.size))
-    _play_bank_at_kernel(sampled.signal, thresholds, sampled.positions, out)
+    _play_bank_at_kernel(sampled.signal, thresholds, sampled.positions, sampled.resets, out)
     return out
 
 
@@ -325,7 +361,8 @@ def play_bank_sensitivity_sampled(sampled: SampledSignal, thresholds):
     thresholds = _check_thresholds(thresholds)
     out = np.empty((sampled.rows, thresholds.size))
     derivative = np.empty((sampled.rows, thresholds.size))
-    _play_sensitivity_at_kernel(sampled.signal, thresholds, sampled.positions, out, derivative)
+    _play_sensitivity_at_kernel(sampled.signal, thresholds, sampled.positions, sampled.resets, out,
+                                derivative)
     return out, derivative
 
 

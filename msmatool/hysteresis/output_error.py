@@ -636,16 +636,27 @@ def bounded_levenberg_marquardt(evaluate: Objective, theta0, lower, upper, max_i
     return theta, iteration, converged
 
 
-def slope_objective(slopes: SlopeLayout, plays, target, loss: Loss) -> Objective:
-    """The output-error objective over the slopes at fixed thresholds."""
+def _scaled(residuals, jacobian, row_scale):
+    """Residuals and Jacobian rows times ``row_scale`` (a weighted least-squares problem with
+    weights row_scale**2); unchanged without one."""
+    if row_scale is None:
+        return residuals, jacobian
+    return residuals * row_scale, (None if jacobian is None else jacobian * row_scale[:, None])
+
+
+def slope_objective(slopes: SlopeLayout, plays, target, loss: Loss,
+                    row_scale: Optional[np.ndarray] = None) -> Objective:
+    """The output-error objective over the slopes at fixed thresholds (each row's residual
+    times ``row_scale`` when one is given)."""
     def evaluate(theta, want_gram=True):
         residuals, jacobian = slopes.residuals(plays, target, theta, want_gram)
-        return loss.normal_equations(residuals, jacobian)
+        return loss.normal_equations(*_scaled(residuals, jacobian, row_scale))
     return evaluate
 
 
 def joint_objective(joint: JointLayout, target, loss: Loss,
-                    admissible: Callable = None) -> Objective:
+                    admissible: Callable = None,
+                    row_scale: Optional[np.ndarray] = None) -> Objective:
     """The output-error objective over slopes and thresholds together.
 
     ``admissible(play_thresholds)``, when given, refuses candidates outside the box too: they
@@ -657,5 +668,5 @@ def joint_objective(joint: JointLayout, target, loss: Loss,
         if admissible is not None and not admissible(joint.unpack(theta)[1]):
             return np.inf, None, None
         residuals, jacobian = joint.residuals(target, theta, want_gram, cache=plays)
-        return loss.normal_equations(residuals, jacobian)
+        return loss.normal_equations(*_scaled(residuals, jacobian, row_scale))
     return evaluate

@@ -1,0 +1,441 @@
+"""Identification of a temperature family (:class:`~msmatool.hysteresis.family.MPIMFamily`)
+from logs at several temperatures, as one problem.
+
+1. **One QP over every log.** The logs are fitted together as for a single model
+   (:func:`~msmatool.hysteresis.identify.identify_logs`: each log with its own warm-up and
+   play states, the QP and the refinement summed over all of them). This places the shared
+   thresholds (uniform, quantile or optimized) and gives the pooled model every knot starts
+   from.
+2. **One refinement over all knots.** Every sample k has a temperature T_k, hence a knot a_k
+   below it and a fraction θ_k towards the next (held at the ends), and the family's
+   prediction there is the model with the interpolated parameters,
+
+       x̂_k = D_{w(T_k)}(p(T_k)ᵀ h_k) + σ(T_k),   q(T_k) = (1 - θ_k) q_{a_k} + θ_k q_{a_k + 1},
+
+   for the knot parameters q_j = [P_0..P_N, W+_1..W+_L, W-_1..W-_L, σ] (play partial sums,
+   forward dead-zone slopes with W±_0 = 1, offset) in the identification's normalized units.
+   The forward dead-zone breakpoints d are shared by every knot (the pooled model's), so the
+   interpolation of the weights is the interpolation of the slopes and the family is an
+   MPIMFamily. All knots are refined together by the bounded Levenberg–Marquardt of
+   :mod:`~msmatool.hysteresis.output_error`, the box ε <= P_i, W±_i <= 1/ε at every knot
+   keeping every knot (hence every interpolated model) invertible, with the penalty
+
+       λ n Σ_{interior knots j} Σ_i (Δ²q_{j,i})²,
+       Δ²q_j = (q_{j+1} - q_j) / h_j - (q_j - q_{j-1}) / h_{j-1}
+
+   on the slopes' second divided differences over the knot temperatures normalized to the
+   knots' span (h_j = (T_{j+1} - T_j) / (T_K - T_1)), n the fitted rows: ``smoothness`` λ
+   compares with the mean squared normalized residual, and a knot with sparse data borrows
+   from its neighbours as it grows.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Optional
+
+import numpy as np
+
+from msmatool.errors import ConfigError, DataError
+from msmatool.hysteresis._jit import kernel
+from msmatool.hysteresis.family import MIN_KNOTS, MPIMFamily, knot_interpolation
+from msmatool.hysteresis.identify import (
+    IdentificationResult, IdentificationSettings, LogFit, ProgressCallback, _Problem,
+    _search_and_refine,
+)
+from msmatool.hysteresis.metrics import FitMetrics, fit_metrics
+from msmatool.hysteresis.mpim import Superposition
+from msmatool.hysteresis.output_error import Loss, bounded_levenberg_marquardt
+from msmatool.hysteresis.blas import single_blas_thread
+
+
+@kernel(nogil=True)
+def _family_residual_kernel(plays, target, lower, fraction, theta, n_play, order, upper_d,
+                            lower_d, want_jacobian, jacobian, residuals):
+    """Residuals target - x̂ of the family at every row and, if asked, d x̂ / d theta (theta:
+    the K knots' parameter vectors one after the other, see the module docstring)."""
+    n = plays.shape[0]
+    size = n_play + 2 * order + 1
+    effective = np.empty(size)
+    gradient = np.empty(size)
+    for k in range(n):
+        a = lower[k]
+        t = fraction[k]
+        for i in range(size):
+            effective[i] = (1.0 - t) * theta[a * size + i] + t * theta[(a + 1) * size + i]
+        v = 0.0
+        previous = 0.0
+        for j in range(n_play):
+            v += (effective[j] - previous) * plays[k, j]
+            previous = effective[j]
+        for i in range(size):
+            gradient[i] = 0.0
+        if v >= 0.0:
+            breaks = upper_d
+            column0 = n_play
+        else:
+            breaks = lower_d
+            column0 = n_play + order
+        # the piece v lies on: the last breakpoint passed outwards from 0
+        segment = 0
+        if v >= 0.0:
+            while segment < order and breaks[segment + 1] <= v:
+                segment += 1
+        else:
+            while segment < order and breaks[segment + 1] > v:
+                segment += 1
+        value = 0.0
+        for m in range(segment):
+            slope_m = 1.0 if m == 0 else effective[column0 + m - 1]
+            value += slope_m * (breaks[m + 1] - breaks[m])
+            if m > 0:
+                gradient[column0 + m - 1] = breaks[m + 1] - breaks[m]
+        slope = 1.0 if segment == 0 else effective[column0 + segment - 1]
+        value += slope * (v - breaks[segment])
+        if segment > 0:
+            gradient[column0 + segment - 1] = v - breaks[segment]
+        residuals[k] = target[k] - (value + effective[size - 1])
+        if not want_jacobian:
+            continue
+        for j in range(n_play):
+            following = plays[k, j + 1] if j + 1 < n_play else 0.0
+            gradient[j] = slope * (plays[k, j] - following)
+        gradient[size - 1] = 1.0
+        for i in range(jacobian.shape[1]):
+            jacobian[k, i] = 0.0
+        for i in range(size):
+            jacobian[k, a * size + i] += (1.0 - t) * gradient[i]
+            jacobian[k, (a + 1) * size + i] += t * gradient[i]
+
+
+@dataclass(frozen=True, eq=False)
+class FamilyLayout:
+    """The family refinement's parameters: K knot vectors of [P_0..P_N, W+_1..W+_L,
+    W-_1..W-_L, σ] (normalized units), the forward dead-zone breakpoints shared.
+
+    Attributes
+    ----------
+    play_order, deadzone_order : int
+    deadzone_thresholds : (2L+1,) array
+        Forward breakpoints d in the (normalized) play-output domain, ascending, d_0 = 0.
+    knots_c : (K,) array
+        Knot temperatures, °C.
+    """
+
+    play_order: int
+    deadzone_order: int
+    deadzone_thresholds: np.ndarray
+    knots_c: np.ndarray
+    upper_breaks: np.ndarray = field(init=False)
+    lower_breaks: np.ndarray = field(init=False)
+
+    def __post_init__(self):
+        d = np.asarray(self.deadzone_thresholds, dtype=np.float64)
+        L = self.deadzone_order
+        object.__setattr__(self, "upper_breaks", np.ascontiguousarray(d[L:]))
+        object.__setattr__(self, "lower_breaks", np.ascontiguousarray(d[: L + 1][::-1]))
+
+    @property
+    def knot_size(self) -> int:
+        return self.play_order + 1 + 2 * self.deadzone_order + 1
+
+    @property
+    def size(self) -> int:
+        return self.knot_size * self.knots_c.size
+
+    def bounds(self, epsilon: float):
+        """Every slope of every knot within [epsilon, 1/epsilon]; the offsets free."""
+        lower = np.full(self.knot_size, epsilon)
+        upper = np.full(self.knot_size, 1.0 / epsilon)
+        lower[-1], upper[-1] = -np.inf, np.inf
+        return np.tile(lower, self.knots_c.size), np.tile(upper, self.knots_c.size)
+
+    def residuals(self, plays, target, lower, fraction, theta, want_jacobian=True):
+        """Residuals target - x̂ and, if asked, the (n, K size) Jacobian of x̂."""
+        n = target.size
+        jacobian = np.empty((n, self.size)) if want_jacobian else np.empty((1, self.size))
+        residuals = np.empty(n)
+        _family_residual_kernel(plays, target, lower, fraction, np.ascontiguousarray(theta),
+                                self.play_order + 1, self.deadzone_order, self.upper_breaks,
+                                self.lower_breaks, want_jacobian, jacobian, residuals)
+        return residuals, (jacobian if want_jacobian else None)
+
+    def smoothing_matrix(self) -> np.ndarray:
+        """D with (D theta) the slopes' second divided differences at the interior knots over
+        the normalized knot temperatures (no row for the offsets; empty for K = 2)."""
+        knots, size = self.knots_c, self.knot_size
+        steps = np.diff(knots) / (knots[-1] - knots[0])
+        rows = []
+        for j in range(1, knots.size - 1):
+            for i in range(size - 1):
+                row = np.zeros(self.size)
+                row[(j + 1) * size + i] += 1.0 / steps[j]
+                row[j * size + i] -= 1.0 / steps[j] + 1.0 / steps[j - 1]
+                row[(j - 1) * size + i] += 1.0 / steps[j - 1]
+                rows.append(row)
+        return np.array(rows).reshape(len(rows), self.size)
+
+    def start(self, play_weights, forward_weights, sigma) -> np.ndarray:
+        """theta with every knot at one model (normalized play weights p, forward dead-zone
+        weights w with w_0 = 1, offset)."""
+        L = self.deadzone_order
+        upper = np.cumsum(forward_weights[L:])[1:]
+        lower = np.cumsum(forward_weights[: L + 1][::-1])[1:]
+        knot = np.concatenate([np.cumsum(play_weights), upper, lower, [sigma]])
+        return np.tile(knot, self.knots_c.size)
+
+    def knot_weights(self, theta):
+        """Per knot: (play weights p, forward dead-zone weights w ordered -L..L, sigma)."""
+        n_play, L, size = self.play_order + 1, self.deadzone_order, self.knot_size
+        out = []
+        for j in range(self.knots_c.size):
+            q = theta[j * size : (j + 1) * size]
+            weights = np.empty(2 * L + 1)
+            weights[L] = 1.0
+            weights[L + 1 :] = np.diff(np.concatenate([[1.0], q[n_play : n_play + L]]))
+            weights[:L][::-1] = np.diff(np.concatenate([[1.0], q[n_play + L : size - 1]]))
+            out.append((np.diff(q[:n_play], prepend=0.0), weights, float(q[-1])))
+        return out
+
+
+@dataclass(frozen=True, eq=False)
+class FamilyResult:
+    """An identified family with its fit.
+
+    Attributes
+    ----------
+    model : MPIMFamily
+    fit : FitMetrics
+        Over every log's samples after its warm-up.
+    logs : tuple of LogFit
+        Each log's fit (its prediction at its own temperatures).
+    pooled : IdentificationResult
+        The single model fitted to all the logs (the thresholds' and the start's source).
+    smoothness : float
+    knot_samples : (K,) array
+        Each knot's share of the fitted rows (sum of the interpolation weights).
+    iterations : int
+    converged : bool
+    settings : IdentificationSettings
+    warnings : tuple of str
+    """
+
+    model: MPIMFamily
+    fit: FitMetrics
+    logs: tuple
+    pooled: IdentificationResult
+    smoothness: float
+    knot_samples: np.ndarray
+    iterations: int
+    converged: bool
+    settings: IdentificationSettings
+    warnings: tuple = ()
+
+    @property
+    def warmup_s(self) -> float:
+        return self.logs[0].warmup_s
+
+    @property
+    def refinement(self):
+        return self.pooled.refinement
+
+    @property
+    def status(self) -> str:
+        return self.pooled.status
+
+    @property
+    def threshold_search(self):
+        return self.pooled.threshold_search
+
+    @property
+    def glitches(self):
+        return None
+
+    def fit_dict(self) -> dict:
+        """The model file's ``fit`` block."""
+        out = {"samples": self.fit.samples, "warmup_s": self.warmup_s}
+        out.update({k: v for k, v in self.fit.to_dict().items() if k != "samples"})
+        out["solver"] = "CLARABEL"
+        out["status"] = self.pooled.status
+        out["thresholds"] = self.settings.threshold_method
+        if self.settings.refine:
+            out["loss"] = self.settings.loss
+        if self.pooled.threshold_search is not None:
+            out["threshold_search"] = self.pooled.threshold_search.to_dict()
+        out["family"] = {
+            "smoothness": self.smoothness, "iterations": self.iterations,
+            "converged": self.converged,
+            "knot_samples": [float(value) for value in self.knot_samples],
+            "pooled_nrmse_percent": self.pooled.fit.nrmse_percent,
+        }
+        out["log_weighting"] = self.settings.log_weighting
+        out["logs"] = [entry.to_dict() for entry in self.logs]
+        return out
+
+
+def _checked_knots(knots_c) -> np.ndarray:
+    knots = np.asarray(knots_c, dtype=np.float64)
+    if knots.ndim != 1 or knots.size < MIN_KNOTS:
+        raise ConfigError(f"a family needs at least {MIN_KNOTS} knot temperatures, got "
+                          f"{knots.size}")
+    if not np.all(np.isfinite(knots)):
+        raise ConfigError("the knot temperatures must be finite")
+    if np.any(np.diff(knots) <= 0):
+        raise ConfigError("the knot temperatures must be strictly increasing without repeats, "
+                          f"got {', '.join(f'{value:g}' for value in knots)}")
+    return knots
+
+
+def _checked_temperatures(temperatures, logs) -> list:
+    out = []
+    for index, (temperature, log) in enumerate(zip(temperatures, logs)):
+        values = np.asarray(temperature, dtype=np.float64)
+        n = np.asarray(log[1]).size
+        if values.ndim == 0:
+            values = np.full(n, float(values))
+        if values.shape != (n,):
+            raise DataError(f"log {index + 1}: {values.size} temperatures for {n} samples")
+        bad = np.flatnonzero(~np.isfinite(values))
+        if bad.size:
+            raise DataError(f"log {index + 1}: the temperature is not finite at sample "
+                            f"{int(bad[0])} ({values[bad[0]]})")
+        out.append(values)
+    return out
+
+
+def identify_family(
+    logs,
+    temperatures_c,
+    knots_c,
+    settings: IdentificationSettings = IdentificationSettings(),
+    smoothness: float = 0.0,
+    progress: Optional[ProgressCallback] = None,
+) -> FamilyResult:
+    """Identify a temperature family from logs (module docstring).
+
+    Parameters
+    ----------
+    logs : sequence of (time, current, displacement)
+        (n_j,) arrays each: s, input units, output units.
+    temperatures_c : sequence of float or (n_j,) arrays
+        Each log's temperature, °C: one value, or one per sample.
+    knots_c : (K,) array
+        Knot temperatures, °C, strictly increasing, K >= 2.
+    settings : IdentificationSettings
+        As for one model (``offsets`` must be shared: a family's offset moves with the
+        knots).
+    smoothness : float
+        λ >= 0 of the penalty on the slopes' second differences across knots.
+    progress : callable, optional
+
+    Raises
+    ------
+    ConfigError
+        Fewer than two knots, knots not increasing, λ < 0, or per-log offsets.
+    DataError
+        A temperature count or value that does not fit its log, a knot no sample is near.
+    """
+    report = progress or (lambda stage, done, total: None)
+    knots = _checked_knots(knots_c)
+    logs = list(logs)
+    if len(temperatures_c) != len(logs):
+        raise DataError(f"{len(temperatures_c)} temperatures for {len(logs)} logs: give one "
+                        "per log")
+    if isinstance(smoothness, bool) or not isinstance(smoothness, (int, float)) \
+            or not np.isfinite(smoothness) or smoothness < 0:
+        raise ConfigError(f"smoothness must be a number >= 0, got {smoothness!r}")
+    if settings.offsets != "shared":
+        raise ConfigError("a family's offset moves with the temperature: per-log offsets do "
+                          "not apply (drop --offset per-log)")
+    temperatures = _checked_temperatures(temperatures_c, logs)
+    with single_blas_thread():
+        problem = _Problem(logs, settings, report)
+        problem.estimate_offsets()
+        if settings.threshold_method == "optimize":
+            fitted, search = _search_and_refine(problem)
+        else:
+            fitted, search = problem.fit_at(*problem.starts[0], report), None
+        pooled = problem.result(fitted, search)
+        warnings = list(pooled.warnings)
+
+        rows_temperature = np.concatenate([values[log.fine_rows] for values, log in
+                                           zip(temperatures, problem.logs)])
+        lower, fraction = knot_interpolation(knots, rows_temperature)
+        knot_samples = (np.bincount(lower, weights=1.0 - fraction, minlength=knots.size)
+                        + np.bincount(lower + 1, weights=fraction, minlength=knots.size))
+        empty = np.flatnonzero(knot_samples < 0.5)
+        if empty.size:
+            seen = (f"{rows_temperature.min():g} to {rows_temperature.max():g} °C")
+            raise DataError(f"no fitted sample lies near the knot at {knots[empty[0]]:g} °C "
+                            f"(the logs' temperatures run from {seen}): choose knots where "
+                            "there is data")
+
+        # forward coordinates of the pooled model, normalized
+        play_weights, inverse_weights, sigma = fitted.slopes.to_weights(fitted.theta)
+        forward = Superposition(fitted.deadzone_thresholds, inverse_weights).inverse()
+        layout = FamilyLayout(settings.play_order, settings.deadzone_order,
+                              forward.thresholds, knots)
+        theta0 = layout.start(play_weights, forward.weights, sigma)
+        plays = fitted.fine.plays
+        target = problem.fine_output
+        row_scale = problem.fine_row_scale
+        loss = fitted.loss if settings.refine else Loss("l2")
+        penalty = layout.smoothing_matrix()
+        weight = float(smoothness) * target.size
+        penalty_gram = weight * (penalty.T @ penalty) if penalty.size else None
+
+        def evaluate(theta, want_gram=True):
+            residuals, jacobian = layout.residuals(plays, target, lower, fraction, theta,
+                                                   want_gram)
+            if row_scale is not None:
+                residuals = residuals * row_scale
+                if jacobian is not None:
+                    jacobian = jacobian * row_scale[:, None]
+            cost, gram, gradient = loss.normal_equations(residuals, jacobian)
+            if penalty_gram is not None:
+                cost += float(theta @ penalty_gram @ theta)
+                if gram is not None:
+                    gram = gram + penalty_gram
+                    gradient = gradient - penalty_gram @ theta
+            return cost, gram, gradient
+
+        report("family refinement", 0, 1)
+        lower_bounds, upper_bounds = layout.bounds(settings.epsilon)
+        theta, iterations, converged = bounded_levenberg_marquardt(
+            evaluate, theta0, lower_bounds, upper_bounds, settings.max_iterations)
+        report("family refinement", 1, 1)
+    if not converged:
+        warnings.append(f"the family refinement stopped at max_iterations = "
+                        f"{settings.max_iterations} before converging")
+
+    scale_in, scale_out = problem.input_scale, problem.output_scale
+    knot_models = layout.knot_weights(theta)
+    family = MPIMFamily(
+        temperatures_c=knots,
+        play_thresholds=fitted.play_thresholds * scale_in,
+        play_weights=[p * scale_out / scale_in for p, _, _ in knot_models],
+        deadzone_thresholds=forward.thresholds * scale_out,
+        deadzone_weights=[w for _, w, _ in knot_models],
+        offsets=[problem.output_center + scale_out * s for _, _, s in knot_models],
+        input_offset=problem.input_offset,
+    )
+    per_log = []
+    for log, values in zip(problem.logs, temperatures):
+        predicted = family.predict(log.current, values)
+        per_log.append(LogFit(
+            name=log.name, fit=fit_metrics(log.displacement[log.warmup:],
+                                           predicted[log.warmup:]),
+            predicted=predicted, warmup_samples=log.warmup,
+            warmup_s=float(log.time[log.warmup] - log.time[0]) if log.warmup < log.n
+            else 0.0))
+    measured = np.concatenate([log.displacement[log.warmup:] for log in problem.logs])
+    predicted = np.concatenate([entry.predicted[entry.warmup_samples:] for entry in per_log])
+    outside = sum(int(np.count_nonzero(family.outside(values))) for values in temperatures)
+    if outside:
+        warnings.append(f"{outside} sample(s) lie outside the knots {knots[0]:g} to "
+                        f"{knots[-1]:g} °C: the family is held at the nearest knot there")
+    return FamilyResult(
+        model=family, fit=fit_metrics(measured, predicted), logs=tuple(per_log),
+        pooled=pooled, smoothness=float(smoothness), knot_samples=knot_samples,
+        iterations=int(iterations), converged=bool(converged), settings=settings,
+        warnings=tuple(warnings))
