@@ -15,8 +15,8 @@ import numpy as np
 
 from msmatool.errors import ConfigError, DataError, TooFewSamplesError
 from msmatool.hysteresis.blas import search_workers, single_blas_thread
-from msmatool.hysteresis.evaluate import evaluate_model
-from msmatool.hysteresis.identify import ProgressCallback, identify
+from msmatool.hysteresis.evaluate import evaluate_model, resolve_warmup
+from msmatool.hysteresis.identify import ProgressCallback, identify_logs
 from msmatool.hysteresis.metrics import FitMetrics, fit_metrics
 from msmatool.hysteresis.mpim import MPIM
 
@@ -143,6 +143,32 @@ def validate_log(model: MPIM, time, current, displacement, source: str,
                       nrmse_without_mean_error_percent=without_mean,
                       predicted=evaluation.predicted, warning=evaluation.warning,
                       start_sample=evaluation.warmup_samples)
+
+
+def validate_family_log(family, time, current, displacement, temperature_c, source: str,
+                        warmup_s: Optional[float]) -> Validation:
+    """A temperature family's metrics on a second log at that log's own temperatures, after
+    its warm-up (automatic: until the family's plays have forgotten their initial state).
+
+    Parameters
+    ----------
+    family : MPIMFamily
+    time, current, displacement, temperature_c : (n_samples,) arrays (s, input units,
+        output units, °C)
+    """
+    time = np.asarray(time, dtype=np.float64)
+    centred = np.asarray(current, dtype=np.float64) - family.input_offset
+    start, warning = resolve_warmup(time, centred, family.play_thresholds, warmup_s)
+    if start >= time.size:
+        raise DataError(f"{source}: no sample remains after the {warmup_s:g} s warm-up")
+    predicted = family.predict(current, temperature_c)
+    measured = np.asarray(displacement, dtype=np.float64)
+    mean_error, without_mean = _offset_diagnostics(measured[start:], predicted[start:])
+    return Validation(kind="log", source=source,
+                      fit=fit_metrics(measured[start:], predicted[start:]),
+                      start_s=float(time[start] - time[0]), mean_error=mean_error,
+                      nrmse_without_mean_error_percent=without_mean, predicted=predicted,
+                      warning=warning, start_sample=start)
 
 
 @dataclass(frozen=True, eq=False)
@@ -276,14 +302,15 @@ class OrderJob:
 
     Attributes
     ----------
-    fit_log : (time, current, displacement) arrays the models are identified on
+    fit_log : (time, current, displacement) arrays the models are identified on, or a list
+        of such tuples (several logs fitted as one, :func:`identify_logs`)
     validate : callable
         validate(model) -> Validation.
     settings : IdentificationSettings
         Everything but the orders.
     """
 
-    fit_log: tuple
+    fit_log: object
     validate: Callable
     settings: object
 
@@ -347,7 +374,8 @@ def evaluate_order_candidate(task: OrderTask) -> OrderOutcome:
                        deadzone_thresholds=None, threshold_method=task.threshold_method)
     warm_starts = () if task.warm_start is None else (task.warm_start,)
     try:
-        result = identify(*job.fit_log, settings, warm_starts=warm_starts)
+        logs = job.fit_log if isinstance(job.fit_log, list) else [job.fit_log]
+        result = identify_logs(logs, settings, warm_starts=warm_starts)
     except TooFewSamplesError as exc:  # not a candidate; any other error is the log's
         return OrderOutcome(N, L, settings, None, None, str(exc))
     return OrderOutcome(N, L, settings, result, job.validate(result.model))

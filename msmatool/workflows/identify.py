@@ -10,6 +10,8 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, field, replace
 from typing import Optional, Union
 
+import numpy as np
+
 from msmatool.workflows import text
 from msmatool.errors import ConfigError, DataError, UsageError
 from msmatool.workflows.inputs import (
@@ -67,6 +69,63 @@ class IdentifyOptions:
     validate: Optional[str] = None
     split: Optional[float] = None
     log: LogOptions = field(default_factory=LogOptions)
+    offsets: Optional[str] = None
+    log_weighting: Optional[str] = None
+    temperatures_c: Optional[tuple] = None
+    temperature_column: Optional[str] = None
+    knots: Union[tuple, Auto, None] = None
+    knot_count: Optional[int] = None
+    smoothness: Optional[float] = None
+
+    @property
+    def family(self) -> bool:
+        """Whether a temperature family was asked for."""
+        return self.temperatures_c is not None or self.temperature_column is not None
+
+
+#: knots of ``--knots auto``, equally spaced over the temperatures seen
+DEFAULT_KNOT_COUNT = 3
+
+
+@dataclass(frozen=True)
+class FamilySpec:
+    """How a temperature family is identified.
+
+    Attributes
+    ----------
+    temperatures_c : tuple of float, optional
+        One temperature per log, °C.
+    temperature_column : str, optional
+        Or the logs' temperature column (°C).
+    knots_c : tuple of float, optional
+        The knot temperatures; None: ``knot_count`` equally spaced over the temperatures
+        seen, or, with ``temperatures_c`` and no ``knot_count``, the distinct temperatures.
+    knot_count : int, optional
+    smoothness : float
+        λ of the penalty on the weights' second differences across knots.
+    """
+
+    temperatures_c: Optional[tuple] = None
+    temperature_column: Optional[str] = None
+    knots_c: Optional[tuple] = None
+    knot_count: Optional[int] = None
+    smoothness: float = 0.0
+
+    def knots_for(self, temperatures) -> tuple:
+        """The knots, given every log's temperatures (arrays, °C)."""
+        import numpy as np
+
+        if self.knots_c is not None:
+            return self.knots_c
+        if self.temperatures_c is not None and self.knot_count is None:
+            return tuple(sorted(set(self.temperatures_c)))
+        low = min(float(np.min(values)) for values in temperatures)
+        high = max(float(np.max(values)) for values in temperatures)
+        if not high > low:
+            raise DataError(f"every temperature is {low:g} °C: a family needs data at two "
+                            "temperatures at least")
+        count = self.knot_count or DEFAULT_KNOT_COUNT
+        return tuple(float(value) for value in np.linspace(low, high, count))
 
 
 @dataclass(frozen=True)
@@ -108,9 +167,16 @@ class IdentifyRequest:
     validation_warmup_s: Optional[float] = None
     output_path: Optional[str] = None
     executor: Optional[object] = None  # ExecutorSpec
+    further_logs: tuple = ()
+    family: Optional[FamilySpec] = None
+
+    @property
+    def logs(self) -> tuple:
+        """Every log fitted (the first, then the further ones)."""
+        return (self.log,) + tuple(self.further_logs)
 
 
-def identify_request(log: str, options: IdentifyOptions = IdentifyOptions(),
+def identify_request(log, options: IdentifyOptions = IdentifyOptions(),
                      config_path: Optional[str] = None,
                      output_path: Optional[str] = None) -> IdentifyRequest:
     """Merge the user's options over the ``-c`` file over the defaults (see settings.py).
@@ -121,11 +187,18 @@ def identify_request(log: str, options: IdentifyOptions = IdentifyOptions(),
         Options that contradict each other, or a refused option value.
     ConfigError
         A refused value in the configuration file.
+
+    ``log`` is one log's path, or a list of paths fitted as one model (or family).
     """
     from msmatool.formats.config import identification_settings
     from msmatool.hysteresis.validation import DEFAULT_ORDERS_SPLIT
 
+    sources = [log] if isinstance(log, str) else list(log)
+    if not sources:
+        raise UsageError("give a log to identify from")
+    log = sources[0]
     _check_conflicts(log, options)
+    _check_several(sources, options)
     merged = configuration(config_path)
     section = dict(merged["identify"])
     identification_settings(section)  # the file's own values first
@@ -140,6 +213,7 @@ def identify_request(log: str, options: IdentifyOptions = IdentifyOptions(),
         "input_offset": options.input_offset, "warmup_s": options.warmup_s,
         "refine": options.refine, "threshold_method": options.threshold_method,
         "loss": options.loss, "seed": options.seed, "qp_modeler": options.qp_modeler,
+        "offsets": options.offsets, "log_weighting": options.log_weighting,
     })
     _check_orders(settings, options)
     orders, split = None, options.split
@@ -148,10 +222,72 @@ def identify_request(log: str, options: IdentifyOptions = IdentifyOptions(),
         if split is None and options.validate is None:
             split = DEFAULT_ORDERS_SPLIT
     spec = options.log.spec(log, merged["log"])
+    family = None
+    if options.family:
+        if options.temperature_column is not None:
+            spec = replace(spec, columns={**spec.columns,
+                                          "temperature": options.temperature_column})
+        family = FamilySpec(
+            temperatures_c=options.temperatures_c,
+            temperature_column=options.temperature_column,
+            knots_c=None if options.knots in (None, "auto") else tuple(options.knots),
+            knot_count=options.knot_count,
+            smoothness=0.0 if options.smoothness is None else float(options.smoothness))
     return IdentifyRequest(
         log=spec, settings=settings, orders=orders,
         validate=None if options.validate is None else spec.with_source(options.validate),
-        split=split, output_path=output_path)
+        split=split, output_path=output_path,
+        further_logs=tuple(spec.with_source(source) for source in sources[1:]),
+        family=family)
+
+
+def _check_several(sources: list, options: IdentifyOptions) -> None:
+    """What several logs and a family allow."""
+    several = len(sources) > 1
+    if "-" in sources and several:
+        raise UsageError("stdin (-) can be only one log: give the logs as files")
+    if several and options.split is not None:
+        raise UsageError("--split cuts one log: with several, validate on --validate LOG",
+                         setting="split")
+    if several and options.orders_auto and options.validate is None:
+        raise UsageError("--orders auto with several logs validates on a held-out log: give "
+                         "--validate LOG", setting="orders")
+    if not several and (options.offsets == "per-log" or options.log_weighting == "equal"):
+        per_log = options.offsets == "per-log"
+        raise UsageError(f"--{'offset per-log' if per_log else 'weight equal'} is for several "
+                         "logs: give more than one",
+                         setting="offsets" if per_log else "log_weighting")
+    if options.temperatures_c is not None and options.temperature_column is not None:
+        raise UsageError("give the temperature either per log (--temperature) or as a column "
+                         "(--temperature-column), not both", setting="temperature")
+    if options.temperatures_c is not None and len(options.temperatures_c) != len(sources):
+        raise UsageError(f"{len(options.temperatures_c)} temperature(s) for {len(sources)} "
+                         "log(s): give one per log, in the logs' order", setting="temperature")
+    if not options.family:
+        for value, name in ((options.knots, "knots"), (options.knot_count, "knots"),
+                            (options.smoothness, "smoothness")):
+            if value is not None:
+                raise UsageError(f"--{name} shapes a temperature family: give --temperature "
+                                 "or --temperature-column too", setting=name)
+        return
+    if options.orders_auto:
+        raise UsageError("--orders auto chooses the orders of one model: give a family "
+                         "--play-order and --deadzone-order", setting="orders")
+    if options.split is not None:
+        raise UsageError("--split cuts one log: validate a family on --validate LOG",
+                         setting="split")
+    if options.validate is not None and options.temperature_column is None:
+        raise UsageError("the validation log's temperature comes from its column: give "
+                         "--temperature-column to validate a family", setting="validate")
+    if options.offsets == "per-log":
+        raise UsageError("a family's offset moves with the temperature: --offset per-log "
+                         "does not apply", setting="offsets")
+    if options.smoothness is not None and not options.smoothness >= 0:
+        raise UsageError(f"must be a number >= 0, got {options.smoothness:g}",
+                         setting="smoothness")
+    if options.knot_count is not None and options.knot_count < 2:
+        raise UsageError(f"a family needs 2 knots at least, got {options.knot_count}",
+                         setting="knots")
 
 
 def _check_conflicts(log: str, options: IdentifyOptions) -> None:
@@ -251,6 +387,25 @@ class IdentifyOutcome:
                 f"parameters), validated on {text.validation_name(self.validation)}):\n"
                 + self.selection.table())
 
+    def _per_log_lines(self) -> list:
+        """With several logs: one line per log (nrmse, max error, its offset), and for a
+        family its knots."""
+        entries = self.document.fit.to_dict().get("logs") or []
+        unit = self.document.units["output"]
+        lines = []
+        model = self.result.model
+        if hasattr(model, "temperatures_c"):
+            lines.append("  family   knots at " + ", ".join(
+                f"{value:g}" for value in model.temperatures_c) + " °C, offsets " + ", ".join(
+                f"{value:.6g}" for value in model.offsets) + f" {unit}")
+        for entry in entries:
+            offset = (f", offset {entry['offset']:.6g} {unit}" if entry.get("offset") is not None
+                      else "")
+            lines.append(f"  {entry.get('source', entry.get('name', 'log'))}: nrmse "
+                         f"{entry['nrmse_percent']:.3f} %, max error "
+                         f"{entry['max_error_percent_of_range']:.3f} % of range{offset}")
+        return lines
+
     def summary(self) -> str:
         """The fit (and validation) metrics as text."""
         result, fit = self.result, self.document.fit
@@ -258,10 +413,13 @@ class IdentifyOutcome:
         refined = (f", refined in {result.refinement.iterations} iterations"
                    if result.refinement else "")
         cut = f" (first {self.split:g})" if self.split is not None else ""
+        knots = getattr(result.model, "temperatures_c", None)
+        what = "" if knots is None else f"a temperature family at {knots.size} knots, "
         lines = [text.metrics_lines(
-            f"identified N = {settings.play_order}, L = {settings.deadzone_order} from "
+            f"identified {what}N = {settings.play_order}, L = {settings.deadzone_order} from "
             f"{self.source}{cut} (thresholds {settings.threshold_method}, warm-up "
             f"{result.warmup_s:g} s, QP {result.status}{refined})", fit)]
+        lines.extend(self._per_log_lines())
         if self.validation is not None:
             lines.append(text.metrics_lines(
                 f"validated on {text.validation_name(self.validation)}", fit["validation"],
@@ -273,18 +431,26 @@ def run_identify(request: IdentifyRequest, progress=None) -> IdentifyOutcome:
     """Read the log(s), identify (or choose the orders), validate, write the model file."""
     from msmatool.formats.modelfile import identified_document
     from msmatool.hysteresis import validation as held_out
-    from msmatool.hysteresis.identify import identify
+    from msmatool.hysteresis.identify import identify_logs
     from msmatool.hysteresis.noise import sensor_noise_rms
 
     report = progress or (lambda stage, done, total: None)
-    check_output(request.output_path, request.log.source,
+    check_output(request.output_path, *(spec.source for spec in request.logs),
                  request.validate.source if request.validate is not None else None)
-    signals = request.log.read()
-    _check_scale(signals)
-    warnings = list(signals.warnings)
+    logs = [spec.read() for spec in request.logs]
+    signals = logs[0]
+    warnings = []
+    for log in logs:
+        _check_scale(log)
+        warnings.extend(log.warnings)
     units = {role: signals.units[role] or DEFAULT_UNITS[role] for role in ("input", "output")}
+    for other in logs[1:]:
+        _check_same_signals(signals, other, units, "a log fitted with it")
+    if request.family is not None:
+        return _run_family(request, logs, units, warnings, report)
     time, current, displacement = signals.time, signals.values["input"], signals.values["output"]
     fit_log = (time, current, displacement)
+    fit_logs = [(log.time, log.values["input"], log.values["output"]) for log in logs]
     check, second = None, None
     if request.validate is not None:
         second = request.validate.read()
@@ -298,43 +464,138 @@ def run_identify(request: IdentifyRequest, progress=None) -> IdentifyOutcome:
     elif request.split is not None:
         cut = held_out.split_sample(time, request.split)
         fit_log = (time[:cut], current[:cut], displacement[:cut])
+        fit_logs = [fit_log]
         check = held_out.SplitValidation(time, current, displacement, cut, signals.source,
                                          request.split)
     settings, selection, validation = request.settings, None, None
     if request.orders is not None:
-        selection = _select_orders(request, fit_log, check, settings, report)
+        selection = _select_orders(request, fit_logs if len(fit_logs) > 1 else fit_log,
+                                   check, settings, report)
         result, validation = selection.result, selection.validation
         settings = result.settings
     else:
-        result = identify(*fit_log, settings, report)
+        result = identify_logs(fit_logs, settings, report)
         if check is not None:
             report("validation", 0, 1)
             validation = check(result.model)
     if validation is not None and validation.warning:
         warnings.append(f"validation: {validation.warning}")
-    warnings.extend(result.warnings)
+    warnings.extend(_named(result.warnings, logs))
     if result.glitches is not None and result.glitches.message(units["output"]):
         warnings.append(result.glitches.message(units["output"]))
-    fitted = slice(result.warmup_samples, fit_log[0].size)
-    noise_rms = sensor_noise_rms(fit_log[2][fitted], result.model.predict(fit_log[1])[fitted])
+    if len(logs) == 1:
+        fitted = slice(result.warmup_samples, fit_log[0].size)
+        noise_rms = sensor_noise_rms(fit_log[2][fitted], result.predicted[fitted])
+    else:
+        noise_rms = sensor_noise_rms(
+            np.concatenate([log.values["output"][entry.warmup_samples:]
+                            for log, entry in zip(logs, result.logs)]),
+            np.concatenate([entry.predicted[entry.warmup_samples:] for entry in result.logs]))
     document = identified_document(result, signals, units, {
         "identify": settings.to_dict(),
-        "log": {"source": signals.source, "columns": signals.names,
-                "sample_rate_hz": signals.sample_rate_hz},
+        "log": _log_config(signals),
+        **({"logs": [_log_config(log) for log in logs]} if len(logs) > 1 else {}),
         "validation": None if check is None else (
             {"split": request.split} if second is None else {"log": second.source,
                                                              "input_sha256": second.sha256}),
     }, validation=validation, orders=selection, fitted_rows=slice(0, fit_log[0].size),
         noise_rms=noise_rms)
-    document = replace(document, provenance={
-        **document.provenance, "request_sha256": request_fingerprint(
-            request, signals.sha256, None if second is None else second.sha256)})
-    require_finite(result.fit.to_dict(), f"the identification on {signals.source}")
+    document = _finish_document(document, request, logs, result, second)
     if validation is not None:
         require_finite(validation.fit.to_dict(), f"the validation on {validation.source}")
     written = write_output(request.output_path, document.to_json())
     return IdentifyOutcome(document=document, result=result, validation=validation,
-                           selection=selection, source=signals.source, split=request.split,
+                           selection=selection, source=_sources(logs), split=request.split,
+                           warnings=tuple(warnings), output_path=written)
+
+
+def _log_config(signals) -> dict:
+    return {"source": signals.source, "columns": signals.names,
+            "sample_rate_hz": signals.sample_rate_hz}
+
+
+def _sources(logs) -> str:
+    return logs[0].source if len(logs) == 1 else ", ".join(log.source for log in logs)
+
+
+def _named(warnings, logs) -> list:
+    """The identification's warnings with "log 2" replaced by the log's file name."""
+    if len(logs) == 1:
+        return list(warnings)
+    out = []
+    for warning in warnings:
+        for index, log in reversed(list(enumerate(logs))):
+            warning = warning.replace(f"log {index + 1}:", f"{log.source}:")
+        out.append(warning)
+    return out
+
+
+def _finish_document(document, request, logs, result, second):
+    """The document with the request's fingerprint, every log's SHA-256 and the fitted
+    ranges over all the logs; refuses non-finite metrics."""
+    extra = {}
+    if len(logs) > 1:
+        extra["input_sha256s"] = [log.sha256 for log in logs]
+        fit = document.fit.to_dict()
+        for index, (entry, log) in enumerate(zip(fit["logs"], logs)):
+            entry["source"] = log.source
+        for role in ("input", "output"):
+            fit[f"{role}_range"] = [min(float(log.values[role].min()) for log in logs),
+                                    max(float(log.values[role].max()) for log in logs)]
+        document = replace(document, fit=fit)
+    document = replace(document, provenance={
+        **document.provenance, **extra, "request_sha256": request_fingerprint(
+            request, logs[0].sha256, None if second is None else second.sha256,
+            further_sha256=tuple(log.sha256 for log in logs[1:]))})
+    sources = _sources(logs)
+    require_finite(result.fit.to_dict(), f"the identification on {sources}")
+    return document
+
+
+def _run_family(request: IdentifyRequest, logs, units, warnings, report) -> IdentifyOutcome:
+    """A temperature family from the logs (one temperature per log, or their column)."""
+    from msmatool.formats.modelfile import identified_document
+    from msmatool.hysteresis.family_fit import identify_family
+    from msmatool.hysteresis.validation import validate_family_log
+
+    family = request.family
+    if family.temperature_column is not None:
+        temperatures = [log.values["temperature"] for log in logs]
+    else:
+        temperatures = [np.full(log.time.size, value)
+                        for log, value in zip(logs, family.temperatures_c)]
+    knots = family.knots_for(temperatures)
+    fit_logs = [(log.time, log.values["input"], log.values["output"]) for log in logs]
+    result = identify_family(fit_logs, temperatures, knots, request.settings,
+                             family.smoothness, report)
+    warnings.extend(_named(result.warnings, logs))
+    validation, second = None, None
+    if request.validate is not None:
+        second = request.validate.read()
+        warnings.extend(second.warnings)
+        _check_same_signals(logs[0], second, units)
+        report("validation", 0, 1)
+        warmup_s = (request.settings.warmup_s if request.validation_warmup_s is None
+                    else request.validation_warmup_s)
+        validation = validate_family_log(
+            result.model, second.time, second.values["input"], second.values["output"],
+            second.values["temperature"], second.source, warmup_s)
+        if validation.warning:
+            warnings.append(f"validation: {validation.warning}")
+    document = identified_document(result, logs[0], units, {
+        "identify": request.settings.to_dict(),
+        "family": {"temperatures_c": family.temperatures_c,
+                   "temperature_column": family.temperature_column, "knots_c": list(knots),
+                   "smoothness": family.smoothness},
+        "log": _log_config(logs[0]),
+        "logs": [_log_config(log) for log in logs],
+        "validation": None if second is None else {"log": second.source,
+                                                   "input_sha256": second.sha256},
+    }, validation=validation, fitted_rows=slice(None))
+    document = _finish_document(document, request, logs, result, second)
+    written = write_output(request.output_path, document.to_json())
+    return IdentifyOutcome(document=document, result=result, validation=validation,
+                           selection=None, source=_sources(logs), split=None,
                            warnings=tuple(warnings), output_path=written)
 
 
@@ -360,7 +621,8 @@ def _select_orders(request: IdentifyRequest, fit_log, check, settings, report):
 
 
 def request_fingerprint(request: IdentifyRequest, log_sha256: str,
-                        validation_sha256: Optional[str] = None) -> str:
+                        validation_sha256: Optional[str] = None,
+                        further_sha256: tuple = ()) -> str:
     """SHA-256 of everything that decides an identification's result: the logs' bytes, how
     they are read, the resolved settings, the order search, the validation and msmatool's
     version. Stored in the model file's provenance (``request_sha256``): ``batch --resume``
@@ -381,6 +643,11 @@ def request_fingerprint(request: IdentifyRequest, log_sha256: str,
         "validation_sha256": validation_sha256, "split": request.split,
         "validation_warmup_s": request.validation_warmup_s,
     }
+    if request.further_logs:  # (absent for one log: the fingerprints of one log stay)
+        described["further_logs"] = [{"sha256": sha, "log": reading(spec)}
+                                     for sha, spec in zip(further_sha256, request.further_logs)]
+    if request.family is not None:
+        described["family"] = asdict(request.family)
     text = json.dumps(described, sort_keys=True, allow_nan=False)
     return hashlib.sha256(text.encode("utf-8")).hexdigest()
 
@@ -408,8 +675,9 @@ def _check_scale(signals) -> None:
                             "before logging, or log more digits)")
 
 
-def _check_same_signals(first, second, units: dict) -> None:
-    """A validation log must hold the same signals as the fitted one, in the same units."""
+def _check_same_signals(first, second, units: dict, what: str = "a validation log") -> None:
+    """A validation log (or another log fitted with it) must hold the same signals as the
+    fitted one, in the same units."""
     for role in ("input", "output"):
         check_units(role, second.units[role] or DEFAULT_UNITS[role], units[role],
                     second.source, f"the {role} of {first.source}")
@@ -418,5 +686,5 @@ def _check_same_signals(first, second, units: dict) -> None:
                 and not (first_name.isdigit() or second_name.isdigit())):
             raise DataError(
                 f"{second.source}: the {role} is column '{second_name}' but in "
-                f"{first.source} it is '{first_name}': a validation log needs the same "
+                f"{first.source} it is '{first_name}': {what} needs the same "
                 "signals (rename the column, or select both by index)")
