@@ -303,6 +303,20 @@ def _checked_temperatures(temperatures, logs) -> list:
     return out
 
 
+def _knot_shares(knots, temperatures, nothing: str):
+    """Each row's knot and fraction, and each knot's share of the rows (the sum of its
+    interpolation weights); refuses a knot with less than half a row's weight."""
+    lower, fraction = knot_interpolation(knots, temperatures)
+    shares = (np.bincount(lower, weights=1.0 - fraction, minlength=knots.size)
+              + np.bincount(lower + 1, weights=fraction, minlength=knots.size))
+    empty = np.flatnonzero(shares < 0.5)
+    if empty.size:
+        raise DataError(f"{nothing} lies near the knot at {knots[empty[0]]:g} °C (the logs' "
+                        f"temperatures run from {temperatures.min():g} to "
+                        f"{temperatures.max():g} °C): choose knots where there is data")
+    return lower, fraction, shares
+
+
 def identify_family(
     logs,
     temperatures_c,
@@ -348,6 +362,7 @@ def identify_family(
         raise ConfigError("a family's offset moves with the temperature: per-log offsets do "
                           "not apply (drop --offset per-log)")
     temperatures = _checked_temperatures(temperatures_c, logs)
+    _knot_shares(knots, np.concatenate(temperatures), "no sample")
     with single_blas_thread():
         problem = _Problem(logs, settings, report)
         problem.estimate_offsets()
@@ -360,15 +375,8 @@ def identify_family(
 
         rows_temperature = np.concatenate([values[log.fine_rows] for values, log in
                                            zip(temperatures, problem.logs)])
-        lower, fraction = knot_interpolation(knots, rows_temperature)
-        knot_samples = (np.bincount(lower, weights=1.0 - fraction, minlength=knots.size)
-                        + np.bincount(lower + 1, weights=fraction, minlength=knots.size))
-        empty = np.flatnonzero(knot_samples < 0.5)
-        if empty.size:
-            seen = (f"{rows_temperature.min():g} to {rows_temperature.max():g} °C")
-            raise DataError(f"no fitted sample lies near the knot at {knots[empty[0]]:g} °C "
-                            f"(the logs' temperatures run from {seen}): choose knots where "
-                            "there is data")
+        lower, fraction, knot_samples = _knot_shares(knots, rows_temperature,
+                                                     "no fitted sample (after the warm-ups)")
 
         # forward coordinates of the pooled model, normalized
         play_weights, inverse_weights, sigma = fitted.slopes.to_weights(fitted.theta)
