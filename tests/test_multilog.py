@@ -297,3 +297,42 @@ def test_cli_refusals(family_logs, tmp_path):
     line = assert_data_error(result)
     assert "temperature" in line and str(nan_log) in line
     assert not out.exists()
+
+
+def test_cli_validates_on_several_logs(family_logs, tmp_path):
+    out = tmp_path / "two_knots.json"
+    result = invoke("identify", family_logs[0], family_logs[2], "--temperature-column",
+                    "temperature", "--knots", "20,50", "--play-order", "3", "--deadzone-order",
+                    "0",
+                    "--validate", family_logs[1], "--validate", family_logs[0], "-o", out)
+    assert_ok(result)
+    assert (f"validated on 2 logs ({family_logs[1]}, {family_logs[0]}), each after its "
+            "warm-up") in result.stderr
+    validation = json.loads(out.read_text())["fit"]["validation"]
+    assert validation["kind"] == "logs"
+    assert [entry["source"] for entry in validation["logs"]] == [family_logs[1],
+                                                                 family_logs[0]]
+    # at 35 °C the two-knot family interpolates where the truth has a knot of its own: the
+    # fitted 20 °C log is the better one
+    first, second = (entry["nrmse_percent"] for entry in validation["logs"])
+    assert second < first < 10.0
+    assert validation["samples"] == sum(entry["samples"] for entry in validation["logs"])
+
+
+def test_cli_orders_auto_on_several_logs(tmp_path):
+    truth = _model()
+    paths = []
+    for seed in (50, 51, 52):
+        time, current = _excitation(seed=seed)
+        paths.append(_write_log(tmp_path / f"run{seed}.csv", time, current,
+                                truth.predict(current)))
+    assert_usage_error(invoke("identify", paths[0], paths[1], "--orders", "auto"),
+                       "--orders auto with several logs validates on a held-out log")
+    result = invoke("identify", paths[0], paths[1], "--orders", "auto", "--max-play-order",
+                    "3", "--max-deadzone-order", "1", "--validate", paths[2], "--jobs", "1",
+                    "--json")
+    assert_ok(result)
+    fit = json.loads(result.stdout)["fit"]
+    assert fit["orders"]["chosen"]["play_order"] <= 3
+    assert len(fit["logs"]) == 2
+    assert fit["validation"]["nrmse_percent"] < 0.5

@@ -65,10 +65,11 @@ class Validation:
     predicted: np.ndarray = None
     warning: Optional[str] = None
     start_sample: int = 0
+    parts: tuple = ()
 
     def to_dict(self) -> dict:
         """The model file's ``fit.validation`` block: the fit block's metrics and where they
-        come from."""
+        come from (with several logs, each one's block in ``logs``)."""
         out = {"kind": self.kind, "source": self.source, "samples": self.fit.samples,
                "start_s": self.start_s}
         if self.split is not None:
@@ -76,7 +77,29 @@ class Validation:
         out.update({k: v for k, v in self.fit.to_dict().items() if k != "samples"})
         out["mean_error"] = self.mean_error
         out["nrmse_without_mean_error_percent"] = self.nrmse_without_mean_error_percent
+        if self.parts:
+            out["logs"] = [part.to_dict() for part in self.parts]
         return out
+
+
+def combined_validation(parts) -> Validation:
+    """Several validation logs as one: the metrics over all their compared samples together
+    (what ``--orders auto`` scores), each log's own in ``parts``.
+
+    Parameters
+    ----------
+    parts : sequence of Validation, each with its ``predicted`` and the measured output in
+        ``measured`` order: (Validation, measured (n,) array) pairs.
+    """
+    validations = [part for part, _ in parts]
+    measured = np.concatenate([values[part.start_sample:] for part, values in parts])
+    predicted = np.concatenate([part.predicted[part.start_sample:] for part, _ in parts])
+    mean_error, without_mean = _offset_diagnostics(measured, predicted)
+    warnings = [f"{part.source}: {part.warning}" for part in validations if part.warning]
+    return Validation(kind="logs", source=", ".join(part.source for part in validations),
+                      fit=fit_metrics(measured, predicted), start_s=validations[0].start_s,
+                      mean_error=mean_error, nrmse_without_mean_error_percent=without_mean,
+                      warning="; ".join(warnings) or None, parts=tuple(validations))
 
 
 def _offset_diagnostics(measured, predicted):
@@ -186,6 +209,17 @@ class SplitValidation:
     def __call__(self, model: MPIM) -> Validation:
         return validate_split(model, self.time, self.current, self.displacement, self.cut,
                               self.source, self.fraction)
+
+
+@dataclass(frozen=True, eq=False)
+class LogsValidation:
+    """Several :class:`LogValidation` as one picklable callable: validate(model) -> their
+    :func:`combined_validation`."""
+
+    logs: tuple
+
+    def __call__(self, model: MPIM) -> Validation:
+        return combined_validation([(log(model), log.displacement) for log in self.logs])
 
 
 @dataclass(frozen=True, eq=False)

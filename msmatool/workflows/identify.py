@@ -169,11 +169,19 @@ class IdentifyRequest:
     executor: Optional[object] = None  # ExecutorSpec
     further_logs: tuple = ()
     family: Optional[FamilySpec] = None
+    further_validations: tuple = ()
 
     @property
     def logs(self) -> tuple:
         """Every log fitted (the first, then the further ones)."""
         return (self.log,) + tuple(self.further_logs)
+
+    @property
+    def validations(self) -> tuple:
+        """Every validation log (none, or the first and the further ones)."""
+        if self.validate is None:
+            return ()
+        return (self.validate,) + tuple(self.further_validations)
 
 
 def identify_request(log, options: IdentifyOptions = IdentifyOptions(),
@@ -222,6 +230,8 @@ def identify_request(log, options: IdentifyOptions = IdentifyOptions(),
         if split is None and options.validate is None:
             split = DEFAULT_ORDERS_SPLIT
     spec = options.log.spec(log, merged["log"])
+    validations = ((options.validate,) if isinstance(options.validate, str)
+                   else tuple(options.validate or ()))
     family = None
     if options.family:
         if options.temperature_column is not None:
@@ -235,8 +245,9 @@ def identify_request(log, options: IdentifyOptions = IdentifyOptions(),
             smoothness=0.0 if options.smoothness is None else float(options.smoothness))
     return IdentifyRequest(
         log=spec, settings=settings, orders=orders,
-        validate=None if options.validate is None else spec.with_source(options.validate),
+        validate=None if not validations else spec.with_source(validations[0]),
         split=split, output_path=output_path,
+        further_validations=tuple(spec.with_source(source) for source in validations[1:]),
         further_logs=tuple(spec.with_source(source) for source in sources[1:]),
         family=family)
 
@@ -249,6 +260,9 @@ def _check_several(sources: list, options: IdentifyOptions) -> None:
     if several and options.split is not None:
         raise UsageError("--split cuts one log: with several, validate on --validate LOG",
                          setting="split")
+    if options.orders_auto and options.family:
+        raise UsageError("--orders auto chooses the orders of one model: give a family "
+                         "--play-order and --deadzone-order", setting="orders")
     if several and options.orders_auto and options.validate is None:
         raise UsageError("--orders auto with several logs validates on a held-out log: give "
                          "--validate LOG", setting="orders")
@@ -270,9 +284,6 @@ def _check_several(sources: list, options: IdentifyOptions) -> None:
                 raise UsageError(f"--{name} shapes a temperature family: give --temperature "
                                  "or --temperature-column too", setting=name)
         return
-    if options.orders_auto:
-        raise UsageError("--orders auto chooses the orders of one model: give a family "
-                         "--play-order and --deadzone-order", setting="orders")
     if options.split is not None:
         raise UsageError("--split cuts one log: validate a family on --validate LOG",
                          setting="split")
@@ -299,7 +310,9 @@ def _check_conflicts(log: str, options: IdentifyOptions) -> None:
     if options.split is not None and not 0.0 < options.split < 1.0:
         raise UsageError(f"must be a fraction in (0, 1), got {options.split:g}",
                          setting="split")
-    if options.validate == "-" and log == "-":
+    validations = ((options.validate,) if isinstance(options.validate, str)
+                   else tuple(options.validate or ()))
+    if "-" in validations and (log == "-" or len(validations) > 1):
         raise UsageError("the log and the validation log cannot both be stdin",
                          setting="validate")
     if options.orders_auto and any(value is not None for value in (
@@ -424,6 +437,11 @@ class IdentifyOutcome:
             lines.append(text.metrics_lines(
                 f"validated on {text.validation_name(self.validation)}", fit["validation"],
                 [text.mean_error_row(self.validation, self.document.units["output"])]))
+            for part in self.validation.parts:
+                lines.append(f"  {part.source}: nrmse {part.fit.nrmse_percent:.3f} %, max "
+                             f"error {part.fit.max_error_percent_of_range:.3f} % of range, "
+                             f"mean error {part.mean_error:+.4g} "
+                             f"{self.document.units['output']}")
         return "\n".join(lines)
 
 
@@ -436,7 +454,7 @@ def run_identify(request: IdentifyRequest, progress=None) -> IdentifyOutcome:
 
     report = progress or (lambda stage, done, total: None)
     check_output(request.output_path, *(spec.source for spec in request.logs),
-                 request.validate.source if request.validate is not None else None)
+                 *(spec.source for spec in request.validations))
     logs = [spec.read() for spec in request.logs]
     signals = logs[0]
     warnings = []
@@ -453,14 +471,15 @@ def run_identify(request: IdentifyRequest, progress=None) -> IdentifyOutcome:
     fit_logs = [(log.time, log.values["input"], log.values["output"]) for log in logs]
     check, second = None, None
     if request.validate is not None:
-        second = request.validate.read()
-        warnings.extend(second.warnings)
-        _check_same_signals(signals, second, units)
+        seconds = _read_validations(request, signals, units, warnings)
+        second = seconds[0]
         warmup_s = (request.settings.warmup_s if request.validation_warmup_s is None
                     else request.validation_warmup_s)
         # picklable validations: the --orders auto candidates may run in other processes
-        check = held_out.LogValidation(second.time, second.values["input"],
-                                       second.values["output"], second.source, warmup_s)
+        checks = tuple(held_out.LogValidation(log.time, log.values["input"],
+                                              log.values["output"], log.source, warmup_s)
+                       for log in seconds)
+        check = checks[0] if len(checks) == 1 else held_out.LogsValidation(checks)
     elif request.split is not None:
         cut = held_out.split_sample(time, request.split)
         fit_log = (time[:cut], current[:cut], displacement[:cut])
@@ -496,11 +515,11 @@ def run_identify(request: IdentifyRequest, progress=None) -> IdentifyOutcome:
         "log": _log_config(signals),
         **({"logs": [_log_config(log) for log in logs]} if len(logs) > 1 else {}),
         "validation": None if check is None else (
-            {"split": request.split} if second is None else {"log": second.source,
-                                                             "input_sha256": second.sha256}),
+            {"split": request.split} if second is None else _validation_config(seconds)),
     }, validation=validation, orders=selection, fitted_rows=slice(0, fit_log[0].size),
         noise_rms=noise_rms)
-    document = _finish_document(document, request, logs, result, second)
+    document = _finish_document(document, request, logs, result,
+                                seconds if second is not None else ())
     if validation is not None:
         require_finite(validation.fit.to_dict(), f"the validation on {validation.source}")
     written = write_output(request.output_path, document.to_json())
@@ -530,7 +549,22 @@ def _named(warnings, logs) -> list:
     return out
 
 
-def _finish_document(document, request, logs, result, second):
+def _read_validations(request, signals, units, warnings) -> tuple:
+    """Every validation log, read and checked against the fitted log's signals."""
+    seconds = tuple(spec.read() for spec in request.validations)
+    for log in seconds:
+        warnings.extend(log.warnings)
+        _check_same_signals(signals, log, units)
+    return seconds
+
+
+def _validation_config(seconds) -> dict:
+    if len(seconds) == 1:
+        return {"log": seconds[0].source, "input_sha256": seconds[0].sha256}
+    return {"logs": [{"log": log.source, "input_sha256": log.sha256} for log in seconds]}
+
+
+def _finish_document(document, request, logs, result, seconds):
     """The document with the request's fingerprint, every log's SHA-256 and the fitted
     ranges over all the logs; refuses non-finite metrics."""
     extra = {}
@@ -545,8 +579,9 @@ def _finish_document(document, request, logs, result, second):
         document = replace(document, fit=fit)
     document = replace(document, provenance={
         **document.provenance, **extra, "request_sha256": request_fingerprint(
-            request, logs[0].sha256, None if second is None else second.sha256,
-            further_sha256=tuple(log.sha256 for log in logs[1:]))})
+            request, logs[0].sha256, seconds[0].sha256 if seconds else None,
+            further_sha256=tuple(log.sha256 for log in logs[1:]),
+            further_validation_sha256=tuple(log.sha256 for log in seconds[1:]))})
     sources = _sources(logs)
     require_finite(result.fit.to_dict(), f"the identification on {sources}")
     return document
@@ -556,7 +591,7 @@ def _run_family(request: IdentifyRequest, logs, units, warnings, report) -> Iden
     """A temperature family from the logs (one temperature per log, or their column)."""
     from msmatool.formats.modelfile import identified_document
     from msmatool.hysteresis.family_fit import identify_family
-    from msmatool.hysteresis.validation import validate_family_log
+    from msmatool.hysteresis.validation import combined_validation, validate_family_log
 
     family = request.family
     if family.temperature_column is not None:
@@ -569,17 +604,17 @@ def _run_family(request: IdentifyRequest, logs, units, warnings, report) -> Iden
     result = identify_family(fit_logs, temperatures, knots, request.settings,
                              family.smoothness, report)
     warnings.extend(_named(result.warnings, logs))
-    validation, second = None, None
+    validation, seconds = None, ()
     if request.validate is not None:
-        second = request.validate.read()
-        warnings.extend(second.warnings)
-        _check_same_signals(logs[0], second, units)
+        seconds = _read_validations(request, logs[0], units, warnings)
         report("validation", 0, 1)
         warmup_s = (request.settings.warmup_s if request.validation_warmup_s is None
                     else request.validation_warmup_s)
-        validation = validate_family_log(
-            result.model, second.time, second.values["input"], second.values["output"],
-            second.values["temperature"], second.source, warmup_s)
+        parts = [(validate_family_log(
+            result.model, log.time, log.values["input"], log.values["output"],
+            log.values["temperature"], log.source, warmup_s), log.values["output"])
+            for log in seconds]
+        validation = parts[0][0] if len(parts) == 1 else combined_validation(parts)
         if validation.warning:
             warnings.append(f"validation: {validation.warning}")
     document = identified_document(result, logs[0], units, {
@@ -589,10 +624,9 @@ def _run_family(request: IdentifyRequest, logs, units, warnings, report) -> Iden
                    "smoothness": family.smoothness},
         "log": _log_config(logs[0]),
         "logs": [_log_config(log) for log in logs],
-        "validation": None if second is None else {"log": second.source,
-                                                   "input_sha256": second.sha256},
+        "validation": None if not seconds else _validation_config(seconds),
     }, validation=validation, fitted_rows=slice(None))
-    document = _finish_document(document, request, logs, result, second)
+    document = _finish_document(document, request, logs, result, seconds)
     written = write_output(request.output_path, document.to_json())
     return IdentifyOutcome(document=document, result=result, validation=validation,
                            selection=None, source=_sources(logs), split=None,
@@ -622,7 +656,8 @@ def _select_orders(request: IdentifyRequest, fit_log, check, settings, report):
 
 def request_fingerprint(request: IdentifyRequest, log_sha256: str,
                         validation_sha256: Optional[str] = None,
-                        further_sha256: tuple = ()) -> str:
+                        further_sha256: tuple = (),
+                        further_validation_sha256: tuple = ()) -> str:
     """SHA-256 of everything that decides an identification's result: the logs' bytes, how
     they are read, the resolved settings, the order search, the validation and msmatool's
     version. Stored in the model file's provenance (``request_sha256``): ``batch --resume``
@@ -648,6 +683,8 @@ def request_fingerprint(request: IdentifyRequest, log_sha256: str,
                                      for sha, spec in zip(further_sha256, request.further_logs)]
     if request.family is not None:
         described["family"] = asdict(request.family)
+    if request.further_validations:
+        described["further_validations"] = list(further_validation_sha256)
     text = json.dumps(described, sort_keys=True, allow_nan=False)
     return hashlib.sha256(text.encode("utf-8")).hexdigest()
 

@@ -33,6 +33,8 @@ def validation_name(validation) -> str:
     """Where a Validation's samples came from."""
     if validation.kind == "split":
         return f"{validation.source} after the cut at {validation.start_s:g} s"
+    if validation.kind == "logs":
+        return f"{len(validation.parts)} logs ({validation.source}), each after its warm-up"
     return f"{validation.source} (after its {validation.start_s:g} s warm-up)"
 
 
