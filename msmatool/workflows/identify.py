@@ -10,8 +10,6 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, field, replace
 from typing import Optional, Union
 
-import numpy as np
-
 from msmatool.workflows import text
 from msmatool.errors import ConfigError, DataError, UsageError
 from msmatool.workflows.inputs import (
@@ -452,6 +450,8 @@ def run_identify(request: IdentifyRequest, progress=None) -> IdentifyOutcome:
     from msmatool.hysteresis.identify import identify_logs
     from msmatool.hysteresis.noise import sensor_noise_rms
 
+    import numpy as np
+
     report = progress or (lambda stage, done, total: None)
     check_output(request.output_path, *(spec.source for spec in request.logs),
                  *(spec.source for spec in request.validations))
@@ -592,6 +592,8 @@ def _run_family(request: IdentifyRequest, logs, units, warnings, report) -> Iden
     from msmatool.formats.modelfile import identified_document
     from msmatool.hysteresis.family_fit import identify_family
     from msmatool.hysteresis.validation import combined_validation, validate_family_log
+
+    import numpy as np
 
     family = request.family
     if family.temperature_column is not None:
