@@ -105,7 +105,7 @@ def small_text(rows=20, bad=None, header=HEADER, time_column=True):
 class TestIdentify:
     def test_model_file_written_with_the_schema(self, model):
         document = model["document"]
-        assert document["schema"] == "msmatool.mpim/1" == SCHEMA
+        assert document["schema"] == "msmatool.mpim/2" == SCHEMA
         assert MODEL_KEYS <= set(document)
         assert document["units"] == {"input": "A", "output": "um"}
         assert isinstance(document["input_offset"], float)
@@ -550,13 +550,13 @@ class TestPredict:
         assert from_stdin.stdout == from_file.stdout
 
     def test_wrong_schema(self, model, tmp_path):
-        document = dict(model["document"], schema="msmatool.mpim/2")
+        document = dict(model["document"], schema="msmatool.mpim/3")
         path = tmp_path / "future.json"
         path.write_text(json.dumps(document))
         assert_data_error(
             invoke("predict", path, OPENLOOP),
-            f"{path}: unsupported schema 'msmatool.mpim/2' "
-            f"(this msmatool {__version__} reads msmatool.mpim/1)",
+            f"{path}: unsupported schema 'msmatool.mpim/3' "
+            f"(this msmatool {__version__} reads msmatool.mpim/1 and msmatool.mpim/2)",
         )
 
     def test_not_a_model(self, tmp_path):

@@ -1,9 +1,46 @@
-"""Versioned JSON model files (``"schema": "msmatool.mpim/1"``), never pickle (docs/design.md §6).
+"""Versioned JSON model files (``"schema": "msmatool.mpim/2"``), never pickle (docs/design.md §6).
 
 A model file carries the forward MPIM, its analytic inverse, the fit metrics, units and
 provenance. Reading one checks the schema, rebuilds the model from the forward parameters and
 checks that the stored inverse still matches the analytic one (a hand-edited forward model with
 a stale inverse is refused rather than used).
+
+**Schemas.** Files are written as ``msmatool.mpim/2``; files of ``msmatool.mpim/1`` (which
+hold a single model, in the same layout as a single model of version 2) are still read. A
+version 2 file holds either a single model or a temperature family
+(:class:`~msmatool.hysteresis.family.MPIMFamily`, docs/design.md §7).
+
+**A single model** (both versions)::
+
+    "units":        {"input": "A", "output": "um"}
+    "input_offset": i_0                               (input units)
+    "play":         {"thresholds": (N+1,), "weights": (N+1,), "initial_state": (N+1,)}
+    "deadzone":     {"thresholds": (2L+1,), "weights": (2L+1,)}
+    "offset":       sigma                             (output units)
+    "inverse":      {"deadzone": {"thresholds", "weights"},
+                     "play": {"thresholds", "weights", "initial_state"}}
+
+**A family** of K >= 2 knots (version 2 only) is marked by a ``family`` block; what the knots
+share keeps its single-model place and shape, what each knot has becomes one entry per knot, in
+the order of ``family.temperatures_c``::
+
+    "family":       {"temperatures_c": (K,) strictly increasing, "temperature_unit": "C"}
+    "units", "input_offset"                           shared, as for a single model
+    "play":         {"thresholds": (N+1,) shared, "initial_state": (N+1,) shared,
+                     "weights": K lists of N+1}
+    "deadzone":     {"thresholds": (2L+1,) shared, "weights": K lists of 2L+1}
+    "offset":       K numbers
+    "inverse":      {"knots": K objects {"temperature_c": T_k, "deadzone": {...},
+                                         "play": {...}}}
+
+each entry of ``inverse.knots`` being the analytic inverse of the model at that knot, in the
+layout of a single model's ``inverse`` block (checked on reading like one). Between the knots
+a reader interpolates the weights and the offset linearly, and holds the nearest knot's outside
+them; every interpolated model is invertible when the knots are (docs/design.md §7).
+
+Both layouts share the ``fit`` and ``provenance`` blocks and keep further top-level blocks
+(e.g. ``dynamics``) when a file is rewritten. Commands that need a single model call
+:func:`require_single`, which refuses a family with one line saying so.
 
 The fit block is typed (:class:`FitBlock`, with its :class:`ValidationBlock`,
 :class:`OrdersBlock`, :class:`RefinementBlock`, :class:`ThresholdSearchBlock` and
@@ -25,9 +62,17 @@ import numpy as np
 
 from msmatool import __version__
 from msmatool.errors import DataError, ModelError
+from msmatool.hysteresis.family import MIN_KNOTS, MPIMFamily
 from msmatool.hysteresis.mpim import MPIM, PrandtlIshlinskii, Superposition
 
-SCHEMA = "msmatool.mpim/1"
+#: the schema files are written with
+SCHEMA = "msmatool.mpim/2"
+#: the first schema, single models only: still read
+SCHEMA_V1 = "msmatool.mpim/1"
+#: every schema this version reads
+READABLE_SCHEMAS = (SCHEMA_V1, SCHEMA)
+#: the unit of a family's knot temperatures (``family.temperature_unit``)
+TEMPERATURE_UNIT = "C"
 _INVERSE_TOLERANCE = 1e-9
 
 
@@ -455,55 +500,47 @@ class ModelDocument:
 
     Attributes
     ----------
-    model : MPIM
+    model : MPIM or MPIMFamily
+        A single model, or a temperature family (``family`` block of a version 2 file).
     units : dict with "input" and "output"
     fit : FitBlock
         The identification metrics (may hold a ``validation`` block). A mapping given here
         (e.g. a plain dict) is read with :meth:`FitBlock.from_dict`.
     provenance : dict
-        msmatool version, input SHA-256, resolved configuration, creation time.
+        msmatool version, input SHA-256 (a list of them, one per knot, for a family identified
+        from several logs), resolved configuration, creation time.
     extra : dict
         Further top-level blocks (e.g. ``dynamics``), kept so that rewriting a file loses nothing.
     """
 
-    model: MPIM
+    model: MPIM | MPIMFamily
     units: dict
     fit: FitBlock = field(default_factory=FitBlock)
     provenance: dict = field(default_factory=dict)
     extra: dict = field(default_factory=dict)
 
     def __post_init__(self):
+        if not isinstance(self.model, (MPIM, MPIMFamily)):
+            raise ModelError(f"a model document holds an MPIM or an MPIMFamily, got "
+                             f"{type(self.model).__name__}")
         if not isinstance(self.fit, FitBlock):
             object.__setattr__(self, "fit", FitBlock.from_dict(self.fit))
 
+    @property
+    def is_family(self) -> bool:
+        """True when the document holds a temperature family."""
+        return isinstance(self.model, MPIMFamily)
+
     def to_dict(self) -> dict:
-        model = self.model
-        inverse = model.inverse()
+        """The model file as JSON-ready data (schema :data:`SCHEMA`; layout in the module
+        docstring)."""
+        parameters = (_family_parameters(self.model) if self.is_family
+                      else _single_parameters(self.model))
         document = {
             "schema": SCHEMA,
+            **({"family": parameters.pop("family")} if self.is_family else {}),
             "units": dict(self.units),
-            "input_offset": model.input_offset,
-            "play": {
-                "thresholds": model.play.thresholds.tolist(),
-                "weights": model.play.weights.tolist(),
-                "initial_state": model.play.initial_state.tolist(),
-            },
-            "deadzone": {
-                "thresholds": model.deadzone.thresholds.tolist(),
-                "weights": model.deadzone.weights.tolist(),
-            },
-            "offset": model.offset,
-            "inverse": {
-                "deadzone": {
-                    "thresholds": inverse.deadzone.thresholds.tolist(),
-                    "weights": inverse.deadzone.weights.tolist(),
-                },
-                "play": {
-                    "thresholds": inverse.play.thresholds.tolist(),
-                    "weights": inverse.play.weights.tolist(),
-                    "initial_state": inverse.play.initial_state.tolist(),
-                },
-            },
+            **parameters,
             "fit": self.fit.to_dict(),
             "provenance": _plain(self.provenance),
         }
@@ -513,6 +550,98 @@ class ModelDocument:
 
     def to_json(self) -> str:
         return json.dumps(self.to_dict(), indent=2, allow_nan=False) + "\n"
+
+
+def _inverse_block(model: MPIM) -> dict:
+    """A single model's ``inverse`` block: its analytic inverse (3.2)–(3.4)."""
+    inverse = model.inverse()
+    return {
+        "deadzone": {
+            "thresholds": inverse.deadzone.thresholds.tolist(),
+            "weights": inverse.deadzone.weights.tolist(),
+        },
+        "play": {
+            "thresholds": inverse.play.thresholds.tolist(),
+            "weights": inverse.play.weights.tolist(),
+            "initial_state": inverse.play.initial_state.tolist(),
+        },
+    }
+
+
+def _single_parameters(model: MPIM) -> dict:
+    """The parameter keys of a single model's file, in file order."""
+    return {
+        "input_offset": model.input_offset,
+        "play": {
+            "thresholds": model.play.thresholds.tolist(),
+            "weights": model.play.weights.tolist(),
+            "initial_state": model.play.initial_state.tolist(),
+        },
+        "deadzone": {
+            "thresholds": model.deadzone.thresholds.tolist(),
+            "weights": model.deadzone.weights.tolist(),
+        },
+        "offset": model.offset,
+        "inverse": _inverse_block(model),
+    }
+
+
+def _family_parameters(family: MPIMFamily) -> dict:
+    """The ``family`` block and the parameter keys of a family's file, in file order."""
+    knots = [family.knot(k) for k in range(family.knots)]
+    return {
+        "family": {"temperatures_c": family.temperatures_c.tolist(),
+                   "temperature_unit": TEMPERATURE_UNIT},
+        "input_offset": family.input_offset,
+        "play": {
+            "thresholds": family.play_thresholds.tolist(),
+            "weights": family.play_weights.tolist(),
+            "initial_state": family.initial_state.tolist(),
+        },
+        "deadzone": {
+            "thresholds": family.deadzone_thresholds.tolist(),
+            "weights": family.deadzone_weights.tolist(),
+        },
+        "offset": family.offsets.tolist(),
+        "inverse": {"knots": [{"temperature_c": float(temperature), **_inverse_block(model)}
+                              for temperature, model in zip(family.temperatures_c, knots)]},
+    }
+
+
+def knots_text(family: MPIMFamily) -> str:
+    """The knots of a family for a message, e.g. ``3 knots at 22, 37, 52 °C``."""
+    temperatures = ", ".join(f"{value:g}" for value in family.temperatures_c)
+    return f"{family.knots} knots at {temperatures} °C"
+
+
+def require_single(document: ModelDocument, command: str, source: str,
+                   remedy: str = "a model file identified from one log") -> MPIM:
+    """The document's single model, or a ModelError when it holds a temperature family.
+
+    Parameters
+    ----------
+    document : ModelDocument
+    command : str
+        What needs the single model, for the message (e.g. ``"export-c"``).
+    source : str
+        How the message names the model file (its path).
+    remedy : str
+        What to give instead, completing "(give ...)".
+
+    Returns
+    -------
+    MPIM
+
+    Raises
+    ------
+    ModelError
+        ``{source}: is a temperature family (3 knots at 22, 37, 52 °C); {command} needs a
+        single model (give {remedy})``.
+    """
+    if isinstance(document.model, MPIMFamily):
+        raise ModelError(f"{source}: is a temperature family ({knots_text(document.model)}); "
+                         f"{command} needs a single model (give {remedy})")
+    return document.model
 
 
 def _plain(value):
@@ -530,15 +659,17 @@ def _plain(value):
 
 
 def identified_document(result, log, units: dict, config: dict, validation=None,
-                        orders=None, fitted_rows: slice = slice(None),
+                        orders=None, fitted_rows=slice(None),
                         noise_rms: Optional[float] = None) -> ModelDocument:
-    """The model file of an identification.
+    """The model file of an identification: a single model, or a temperature family.
 
     Parameters
     ----------
-    result : msmatool.hysteresis.identify.IdentificationResult
-    log : msmatool.formats.logs.Signals
-        The log it was identified from (roles ``input`` and ``output``).
+    result : IdentificationResult or FamilyResult
+        Its ``model`` is an MPIM or an MPIMFamily; its ``fit_dict()`` gives the fit block.
+    log : msmatool.formats.logs.Signals, or a sequence of them
+        The log it was identified from (roles ``input`` and ``output``), or the logs (of a
+        model or a family identified from several).
     units : dict with "input" and "output"
     config : dict
         The resolved configuration, stored in the provenance.
@@ -546,25 +677,46 @@ def identified_document(result, log, units: dict, config: dict, validation=None,
         Becomes the fit block's ``validation`` block.
     orders : msmatool.hysteresis.validation.OrderSelection, optional
         Becomes the fit block's ``orders`` block (every candidate tried).
-    fitted_rows : slice
-        The samples of ``log`` the model was fitted on (the first part of a split): the
-        ``input_range`` and ``output_range`` are theirs.
+    fitted_rows : slice, or a sequence of slices (one per log)
+        The samples of each log the model was fitted on (the first part of a split): the
+        ``input_range`` and ``output_range`` are theirs (over every log, for several).
     noise_rms : float, optional
         The sensor noise in the fit's residual (:func:`msmatool.hysteresis.noise.
         sensor_noise_rms`), output units.
+
+    Returns
+    -------
+    ModelDocument
+        Its provenance's ``input_sha256`` is the log's SHA-256, or the list of the logs', in
+        their order.
+
+    Raises
+    ------
+    ModelError
+        No log, or a number of fitted-row slices that is not the number of logs.
     """
+    several = isinstance(log, (list, tuple))
+    logs = list(log) if several else [log]
+    if not logs:
+        raise ModelError("a model file needs the log (or logs) it was identified from")
+    rows = (list(fitted_rows) if isinstance(fitted_rows, (list, tuple))
+            else [fitted_rows] * len(logs))
+    if len(rows) != len(logs):
+        raise ModelError(f"{len(logs)} logs but {len(rows)} fitted-row slices")
     fit = result.fit_dict()
     for role in ("input", "output"):
-        values = log.values[role][fitted_rows]
-        fit[f"{role}_range"] = [float(values.min()), float(values.max())]
+        pieces = [signals.values[role][part] for signals, part in zip(logs, rows)]
+        fit[f"{role}_range"] = [float(min(piece.min() for piece in pieces)),
+                                float(max(piece.max() for piece in pieces))]
     if noise_rms is not None:
         fit["noise_rms"] = float(noise_rms)
     if validation is not None:
         fit["validation"] = validation.to_dict()
     if orders is not None:
         fit["orders"] = orders.to_dict()
+    sha256 = [signals.sha256 for signals in logs] if several else log.sha256
     return ModelDocument(model=result.model, units=units, fit=FitBlock.from_dict(fit),
-                         provenance=provenance(log.sha256, config))
+                         provenance=provenance(sha256, config))
 
 
 def with_dynamics(document: ModelDocument, fit, source: str,
@@ -582,7 +734,9 @@ def with_dynamics(document: ModelDocument, fit, source: str,
     return replace(document, extra={**document.extra, "dynamics": block})
 
 
-def provenance(input_sha256: Optional[str], config: dict) -> dict:
+def provenance(input_sha256, config: dict) -> dict:
+    """The provenance block: msmatool's version, the input's SHA-256 (str, a list of them, or
+    None), the resolved configuration and the creation time (UTC)."""
     return {
         "msmatool": __version__,
         "input_sha256": input_sha256,
@@ -622,26 +776,37 @@ def _number(document: dict, key: str) -> float:
 
 
 def model_from_dict(document: dict, source: str = "model") -> ModelDocument:
-    """Rebuild a :class:`ModelDocument` from a parsed model file.
+    """Rebuild a :class:`ModelDocument` from a parsed model file (either schema of
+    :data:`READABLE_SCHEMAS`; a single model or, in version 2, a family).
 
     Raises
     ------
     ModelError
-        Wrong or missing schema, missing or malformed parameters, a non-invertible model, an
-        inverse block that does not match the analytic inverse of the forward parameters, or a
-        fit block key of the wrong type (:meth:`FitBlock.from_dict`).
+        Wrong or missing schema, missing or malformed parameters, a non-invertible model (or
+        knot), an inverse block that does not match the analytic inverse of the forward
+        parameters, a malformed family (fewer than two knots, knots not strictly increasing,
+        per-knot parameters of the wrong shape, values that are not finite), or a fit block
+        key of the wrong type (:meth:`FitBlock.from_dict`).
     """
     if not isinstance(document, dict) or "schema" not in document:
         raise ModelError(f"{source}: not an msmatool model file (no 'schema' key)")
     schema = document["schema"]
-    if schema != SCHEMA:
+    if schema not in READABLE_SCHEMAS:
         raise ModelError(
-            f"{source}: unsupported schema '{schema}' (this msmatool {__version__} reads {SCHEMA})"
+            f"{source}: unsupported schema '{schema}' (this msmatool {__version__} reads "
+            f"{' and '.join(READABLE_SCHEMAS)})"
         )
     try:
+        if "family" in document and schema == SCHEMA_V1:
+            raise ModelError(f"a 'family' block needs the schema {SCHEMA}, the file says "
+                             f"{SCHEMA_V1}")
         return _document(document)
     except ModelError as exc:
         raise ModelError(f"{source}: {exc}") from None
+
+
+_KNOWN_KEYS = {"schema", "units", "input_offset", "play", "deadzone", "offset", "inverse", "fit",
+               "provenance"}
 
 
 def _document(document: dict) -> ModelDocument:
@@ -656,6 +821,22 @@ def _document(document: dict) -> ModelDocument:
     for key in ("fit", "provenance", "inverse"):
         if key in document and not isinstance(document[key], dict):
             raise ModelError(f"'{key}' must be an object")
+    if "family" in document:
+        model = _family_model(document)
+        known = _KNOWN_KEYS | {"family"}
+    else:
+        model = _single_model(document)
+        known = _KNOWN_KEYS
+    return ModelDocument(
+        model=model,
+        units={"input": units["input"], "output": units["output"]},
+        fit=FitBlock.from_dict(document.get("fit", {})),
+        provenance=document.get("provenance", {}),
+        extra={k: v for k, v in document.items() if k not in known},
+    )
+
+
+def _single_model(document: dict) -> MPIM:
     play_block, deadzone_block = document["play"], document["deadzone"]
     model = MPIM(
         play=PrandtlIshlinskii(
@@ -675,19 +856,137 @@ def _document(document: dict) -> ModelDocument:
     _check_representable(model)
     if "inverse" in document:
         _check_inverse(model, document["inverse"])
-    known = {"schema", "units", "input_offset", "play", "deadzone", "offset", "inverse", "fit",
-             "provenance"}
-    return ModelDocument(
-        model=model,
-        units={"input": units["input"], "output": units["output"]},
-        fit=FitBlock.from_dict(document.get("fit", {})),
-        provenance=document.get("provenance", {}),
-        extra={k: v for k, v in document.items() if k not in known},
+    return model
+
+
+def _knot_temperatures(block) -> np.ndarray:
+    """``family.temperatures_c``, checked: K >= 2 finite knots, strictly increasing, in °C."""
+    if not isinstance(block, dict):
+        raise ModelError(f"'family' must be an object, got {_shown(block)}")
+    if "temperature_unit" not in block:
+        raise ModelError("the model file has no 'family.temperature_unit'")
+    if block["temperature_unit"] != TEMPERATURE_UNIT:
+        raise ModelError(f"'family.temperature_unit' must be \"{TEMPERATURE_UNIT}\" (knot "
+                         f"temperatures in °C), got {_shown(block['temperature_unit'])}")
+    temperatures = _finite_numbers(block, "temperatures_c", "family")
+    if temperatures.size < MIN_KNOTS:
+        raise ModelError(f"'family.temperatures_c' needs at least {MIN_KNOTS} knot "
+                         f"temperatures (one knot is a single model), got {temperatures.size}")
+    if np.any(np.diff(temperatures) <= 0):
+        raise ModelError("'family.temperatures_c' must be strictly increasing, got "
+                         f"{_shown(temperatures.tolist())}")
+    return temperatures
+
+
+def _finite_numbers(block: dict, key: str, where: str) -> np.ndarray:
+    """:func:`_numbers`, with a message for NaN and infinity (a document built in Python may
+    hold them; JSON cannot)."""
+    if isinstance(block, dict) and isinstance(block.get(key), list) and any(
+            isinstance(value, float) and not isfinite(value) for value in block[key]):
+        raise ModelError(f"'{where}.{key}' holds a value that is not finite "
+                         f"({_shown(block[key])})")
+    return _numbers(block, key, where)
+
+
+def _all_finite_doubles(values: list) -> bool:
+    """Whether every number of ``values`` is a finite double (not NaN, not infinite, not an
+    integer beyond double precision)."""
+    try:
+        return bool(np.all(np.isfinite(np.array(values, dtype=np.float64))))
+    except OverflowError:  # an integer beyond double precision
+        return False
+
+
+def _per_knot_rows(block: dict, key: str, where: str, knots: int, size: int,
+                   each: str) -> np.ndarray:
+    """A (knots, size) array from ``block[key]``: one list of ``size`` numbers per knot."""
+    if key not in block:
+        raise ModelError(f"the model file has no '{where}.{key}'")
+    rows = block[key]
+    if not isinstance(rows, list) or len(rows) != knots or not all(
+            isinstance(row, list) for row in rows):
+        raise ModelError(f"'{where}.{key}' of a family must be {knots} lists (one per knot "
+                         f"temperature), got {_shown(rows)}")
+    for index, row in enumerate(rows):
+        if len(row) != size or not all(_is_number(value) for value in row):
+            raise ModelError(f"'{where}.{key}[{index}]' must be a list of {size} numbers (one "
+                             f"per {each}), got {_shown(row)}")
+        if not _all_finite_doubles(row):
+            raise ModelError(f"'{where}.{key}[{index}]' holds a value that is not finite in "
+                             f"double precision ({_shown(row)})")
+    return np.array(rows, dtype=np.float64)
+
+
+def _knot_offsets(document: dict, knots: int) -> np.ndarray:
+    if "offset" not in document:
+        raise ModelError("the model file has no 'offset'")
+    offsets = document["offset"]
+    if (not isinstance(offsets, list) or len(offsets) != knots
+            or not all(_is_number(value) for value in offsets)):
+        raise ModelError(f"'offset' of a family must be a list of {knots} numbers (one per knot "
+                         f"temperature), got {_shown(offsets)}")
+    if not _all_finite_doubles(offsets):
+        raise ModelError(f"'offset' holds a value that is not finite in double precision "
+                         f"({_shown(offsets)})")
+    return np.array(offsets, dtype=np.float64)
+
+
+def _family_model(document: dict) -> MPIMFamily:
+    """The family of a version 2 file (layout in the module docstring), checked."""
+    temperatures = _knot_temperatures(document["family"])
+    knots = temperatures.size
+    play_block, deadzone_block = document["play"], document["deadzone"]
+    for name, block in (("play", play_block), ("deadzone", deadzone_block)):
+        if not isinstance(block, dict):
+            raise ModelError(f"'{name}' must be an object")
+    play_thresholds = _finite_numbers(play_block, "thresholds", "play")
+    deadzone_thresholds = _finite_numbers(deadzone_block, "thresholds", "deadzone")
+    family = MPIMFamily(
+        temperatures_c=temperatures,
+        play_thresholds=play_thresholds,
+        play_weights=_per_knot_rows(play_block, "weights", "play", knots, play_thresholds.size,
+                                    "play threshold"),
+        deadzone_thresholds=deadzone_thresholds,
+        deadzone_weights=_per_knot_rows(deadzone_block, "weights", "deadzone", knots,
+                                        deadzone_thresholds.size, "dead-zone threshold"),
+        offsets=_knot_offsets(document, knots),
+        input_offset=_number(document, "input_offset"),
+        initial_state=_finite_numbers(play_block, "initial_state", "play"),
     )
+    for k in range(knots):
+        _check_representable(family.knot(k), f" at {temperatures[k]:g} °C")
+    if "inverse" in document:
+        _check_family_inverse(family, document["inverse"])
+    return family
 
 
-def _check_representable(model: MPIM) -> None:
-    """Refuse parameters whose outputs overflow double precision (e.g. an offset of 1e308)."""
+def _check_family_inverse(family: MPIMFamily, block: dict) -> None:
+    """``inverse.knots``: the analytic inverse at every knot, each checked as
+    :func:`_check_inverse` checks a single model's."""
+    if "knots" not in block:
+        raise ModelError("the model file has no 'inverse.knots' (a family's inverse holds one "
+                         "inverse model per knot)")
+    entries = block["knots"]
+    if not isinstance(entries, list) or len(entries) != family.knots:
+        raise ModelError(f"'inverse.knots' must be a list of {family.knots} inverse models (one "
+                         f"per knot temperature), got {_shown(entries)}")
+    for k, entry in enumerate(entries):
+        where = f"inverse.knots[{k}]"
+        if not isinstance(entry, dict):
+            raise ModelError(f"'{where}' must be an object, got {_shown(entry)}")
+        temperature = float(family.temperatures_c[k])
+        if "temperature_c" not in entry:
+            raise ModelError(f"the model file has no '{where}.temperature_c'")
+        stored = entry["temperature_c"]
+        if not _is_number(stored) or stored != temperature:
+            raise ModelError(f"'{where}.temperature_c' must be the knot temperature "
+                             f"{temperature:g}, got {_shown(stored)}")
+        _check_inverse(family.knot(k), entry, where, f" at {temperature:g} °C")
+
+
+def _check_representable(model: MPIM, where: str = "") -> None:
+    """Refuse parameters whose outputs overflow double precision (e.g. an offset of 1e308);
+    ``where`` completes the messages (a family's knot: `` at 37 °C``)."""
     # in Python floats, which overflow to inf without a warning: checked before use
     widest = float(np.max(np.abs(model.play.thresholds)))
     reach = 2.0 * widest + 1.0
@@ -704,11 +1003,13 @@ def _check_representable(model: MPIM) -> None:
     # the metrics square the outputs: beyond 1e150 they overflow
     if not (np.all(np.isfinite(forward)) and np.all(np.isfinite(inverse))
             and np.max(np.abs(forward)) < 1e150):
-        raise ModelError("the model's output is not finite (or beyond 1e150) over its input "
-                         "range: its parameters cannot be represented in double precision")
+        raise ModelError(f"the model's output{where} is not finite (or beyond 1e150) over its "
+                         "input range: its parameters cannot be represented in double precision")
 
 
-def _check_inverse(model: MPIM, block: dict):
+def _check_inverse(model: MPIM, block: dict, where: str = "inverse", at: str = ""):
+    """The stored inverse ``block`` (at ``where`` in the file) against the analytic inverse of
+    ``model``; ``at`` completes the message (a family's knot: `` at 37 °C``)."""
     inverse = model.inverse()
     expected = {
         "deadzone.thresholds": inverse.deadzone.thresholds,
@@ -719,15 +1020,15 @@ def _check_inverse(model: MPIM, block: dict):
     }
     for name, values in expected.items():
         part, key = name.split(".")
-        stored = _numbers(block.get(part, {}), key, f"inverse.{part}")
+        stored = _numbers(block.get(part, {}), key, f"{where}.{part}")
         scale = max(1.0, float(np.max(np.abs(values))) if values.size else 1.0)
         with np.errstate(over="ignore"):  # a difference beyond double precision is inf: refused
             mismatch = (stored.shape != values.shape
                         or np.max(np.abs(stored - values)) > _INVERSE_TOLERANCE * scale)
         if mismatch:
             raise ModelError(
-                f"'inverse.{name}' does not match the analytic inverse of the forward "
-                "parameters (was the file edited by hand?)"
+                f"'{where}.{name}' does not match the analytic inverse of the forward "
+                f"parameters{at} (was the file edited by hand?)"
             )
 
 

@@ -4,6 +4,9 @@ with a caption stating its numbers) and which tables, decided from the data.
 - every model: the inverse compensator's characteristic; with a log, also the measured loop
   against the model's prediction and the model error (the paper's model-error figure); with a
   ``fit.orders`` block, the validation error of every model order tried;
+- every temperature family (docs/design.md §7): its play weights, dead-zone weights and offset
+  against temperature, and its major loop at every knot on one axis (a family is not compared
+  with a log);
 - every run whose reference is piecewise constant (most samples equal the previous one): step
   tracking with the ± band (scenario 1);
 - every run whose temperature rises: sinusoid tracking with the heating start, heating end and
@@ -218,10 +221,87 @@ def _orders_figure(entry: ModelEntry, stem: str, orders: OrdersBlock, svg: bool)
     return _rendered(f"orders-{stem}", caption, figure, svg)
 
 
+def _input_sweep(low: float, high: float, samples_per_span: int = 400) -> tuple:
+    """A current for the major loop: a lead-in from the centre to ``high`` and down to
+    ``low`` (which leaves every play of a sweep as wide as the range on its lower branch),
+    then ``low`` -> ``high`` -> ``low``. Returns (current, index of the first plotted
+    sample)."""
+    centre = 0.5 * (low + high)
+    points = (centre, high, low, high, low)
+    pieces = []
+    for a, b in zip(points[:-1], points[1:]):
+        count = max(2, int(round(samples_per_span * abs(b - a) / (high - low))))
+        pieces.append(np.linspace(a, b, count, endpoint=False))
+    pieces.append(np.array([points[-1]]))
+    return np.concatenate(pieces), pieces[0].size + pieces[1].size
+
+
+def _family_parameters_figure(entry: ModelEntry, stem: str, svg: bool) -> Figure:
+    """A family's play weights, dead-zone weights and offset against temperature."""
+    family = entry.document.model
+    units = entry.document.units
+    out = draw.unit_label(units.get("output"))
+    temperatures = family.temperatures_c
+    knots = ", ".join(f"{value:g}" for value in temperatures)
+    offsets = family.offsets
+    caption = (
+        f"Model {entry.name}: a temperature family of {family.knots} knots ({knots} °C). Its "
+        f"play weights p_0…p_{family.play_thresholds.size - 1} (top), dead-zone weights "
+        f"(middle) and offset σ (bottom) at each knot (markers), interpolated linearly between "
+        f"them (lines) and held at the nearest knot outside {temperatures[0]:g}…"
+        f"{temperatures[-1]:g} °C. The offset goes from {_g(float(offsets[0]), 4)} {out} at "
+        f"{temperatures[0]:g} °C to {_g(float(offsets[-1]), 4)} {out} at "
+        f"{temperatures[-1]:g} °C."
+    )
+    figure = draw.family_parameters_figure(temperatures, family.play_weights,
+                                           family.deadzone_weights, offsets, units,
+                                           f"Model {entry.name}: parameters against "
+                                           "temperature")
+    return _rendered(f"family-{stem}", caption, figure, svg)
+
+
+def _family_loops_figure(entry: ModelEntry, stem: str, current_limits: tuple,
+                         svg: bool) -> Figure:
+    """A family's major loop at every knot, on one axis."""
+    document = entry.document
+    family = document.model
+    inp, out = draw.unit_label(document.units.get("input")), \
+        draw.unit_label(document.units.get("output"))
+    input_range = document.fit.input_range
+    if input_range is not None and input_range[0] < input_range[1]:
+        low, high = float(input_range[0]), float(input_range[1])
+        source = "the identified input range"
+    else:
+        low, high = float(current_limits[0]), float(current_limits[1])
+        source = "the current limits (the model file gives no input range)"
+    current, first = _input_sweep(low, high)
+    outputs = np.array([family.knot(k).predict(current) for k in range(family.knots)])
+    drawn = outputs[:, first:]
+    spans = "; ".join(f"{temperature:g} °C: {_g(float(row.min()), 4)}…{_g(float(row.max()), 4)}"
+                      for temperature, row in zip(family.temperatures_c, drawn))
+    caption = (
+        f"Model {entry.name}: the major loop (displacement against current) at each of the "
+        f"{family.knots} knot temperatures, over {source} ({_g(low, 4)}…{_g(high, 4)} {inp}, "
+        f"after a lead-in that sets every play on its lower branch). Output range {spans} "
+        f"{out}."
+    )
+    figure = draw.family_loops_figure(current, outputs, family.temperatures_c, document.units,
+                                      f"Model {entry.name}: loops at the knots", first)
+    return _rendered(f"family-loops-{stem}", caption, figure, svg)
+
+
 def _model_figures(entry: ModelEntry, stem: str, current_limits: tuple, svg: bool) -> list:
-    """The figures of a model: its fit (with a log), its inverse, its orders (when tried)."""
-    result = [_fit_figure(entry, stem, svg)] if entry.has_log else []
-    result.append(_inverse_figure(entry, stem, current_limits, svg))
+    """The figures of a model: its fit (with a log), its inverse, its orders (when tried); of a
+    temperature family, its parameters against temperature and its loops at the knots."""
+    if entry.document.is_family:
+        if entry.has_log:
+            raise DataError(f"model {entry.name!r}: is a temperature family; comparing a model "
+                            "with a log needs a single model")
+        result = [_family_parameters_figure(entry, stem, svg),
+                  _family_loops_figure(entry, stem, current_limits, svg)]
+    else:
+        result = [_fit_figure(entry, stem, svg)] if entry.has_log else []
+        result.append(_inverse_figure(entry, stem, current_limits, svg))
     orders = entry.document.fit.orders
     if orders is not None and orders.candidates:
         result.append(_orders_figure(entry, stem, orders, svg))

@@ -16,8 +16,10 @@ Figures of "Adaptive Approximation-Based Control of Hysteretic Unconventional Ac
 - :func:`adaptation_figure`: the parameter estimates over time;
 - :func:`current_figure`: the commanded current and its saturation limits.
 
-And one of msmatool's own: :func:`orders_figure`, the validation error of every model order
-``identify --orders auto`` tried.
+And msmatool's own: :func:`orders_figure`, the validation error of every model order
+``identify --orders auto`` tried; for a temperature family (docs/design.md §7),
+:func:`family_parameters_figure`, the weights and the offset against temperature, and
+:func:`family_loops_figure`, the major loop at every knot.
 """
 
 from __future__ import annotations
@@ -563,4 +565,119 @@ def orders_figure(candidates: Sequence[tuple], chosen: tuple, title: str) -> Fig
     axis.set_xlabel("L, dead zones per side")
     axis.set_ylabel("N, plays")
     axis.set_title(title)
+    return figure
+
+
+def _knot_colours(count: int) -> list:
+    """One colour per knot temperature, from dark blue-violet (the lowest) to orange (the
+    highest): plasma without its palest end, so every loop stands out on white."""
+    from matplotlib import colormaps
+
+    ramp = colormaps["plasma"]
+    return [ramp(0.05 + 0.8 * (0.5 if count == 1 else index / (count - 1)))
+            for index in range(count)]
+
+
+def family_parameters_figure(temperatures, play_weights, deadzone_weights, offsets,
+                             units: dict, title: str) -> Figure:
+    """A temperature family's parameters against temperature: the play weights p_j, the
+    dead-zone weights w_l and the offset σ, a marker at every knot and straight lines between
+    (the family interpolates linearly; outside the knots it holds the nearest).
+
+    Parameters
+    ----------
+    temperatures : (K,) array, °C
+        The knot temperatures, strictly increasing.
+    play_weights : (K, N+1) array
+        Output units per input unit.
+    deadzone_weights : (K, 2L+1) array
+        Dimensionless, ordered w_{-L} … w_L.
+    offsets : (K,) array, output units
+    units : dict with "input" and "output"
+    title : str
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    temperatures = _series(temperatures, "knot temperature")
+    knots = temperatures.size
+    play_weights = np.asarray(play_weights, dtype=np.float64)
+    deadzone_weights = np.asarray(deadzone_weights, dtype=np.float64)
+    for name, array in (("play weights", play_weights), ("dead-zone weights", deadzone_weights)):
+        if array.ndim != 2 or array.shape[0] != knots:
+            raise DataError(f"the {name} must be one row per knot ({knots}), got shape "
+                            f"{array.shape}")
+    offsets = _series(offsets, "offset", knots)
+    inp, out = unit_label(units.get("input")), unit_label(units.get("output"))
+    figure = _new_figure((9.0, 7.6))
+    play_axis, deadzone_axis, offset_axis = figure.subplots(3, 1, sharex=True)
+    for j in range(play_weights.shape[1]):
+        play_axis.plot(temperatures, play_weights[:, j], marker="o", markersize=4,
+                       linewidth=1.0, label=f"$p_{{{j}}}$")
+    play_axis.set_ylabel(f"play weight [{out}/{inp}]")
+    order = deadzone_weights.shape[1] // 2
+    for column in range(deadzone_weights.shape[1]):
+        deadzone_axis.plot(temperatures, deadzone_weights[:, column], marker="s", markersize=4,
+                           linewidth=1.0, label=f"$w_{{{column - order}}}$")
+    deadzone_axis.set_ylabel("dead-zone weight [-]")
+    offset_axis.plot(temperatures, offsets, marker="o", markersize=5, linewidth=1.2,
+                     color=_COLOURS["model"], label="$\\sigma$")
+    offset_axis.set_ylabel(f"offset $\\sigma$ [{out}]")
+    offset_axis.set_xlabel("temperature [°C]")
+    series = {play_axis: play_weights.shape[1], deadzone_axis: deadzone_weights.shape[1],
+              offset_axis: 1}
+    for axis, count in series.items():
+        axis.grid(True, alpha=0.3)
+        axis.ticklabel_format(axis="y", useOffset=False)
+        for temperature in temperatures:
+            axis.axvline(temperature, color="#bbbbbb", linestyle=":", linewidth=0.8)
+        if count > 1:
+            axis.legend(loc="center left", bbox_to_anchor=(1.0, 0.5), fontsize=7,
+                        ncols=1 if count <= 7 else 2)
+    offset_axis.set_xticks(temperatures, [f"{value:g}" for value in temperatures])
+    figure.suptitle(title, fontsize=11)
+    return figure
+
+
+def family_loops_figure(current, outputs, temperatures, units: dict, title: str,
+                        start: int = 0) -> Figure:
+    """The major loop (output against input over a full-range sweep) of a family at every
+    knot, on one axis, coloured from the coolest knot to the warmest.
+
+    Parameters
+    ----------
+    current : (n,) array, input units
+        The sweep (a lead-in that sets the plays' state, then the major loop).
+    outputs : (K, n) array, output units
+        The model's output for it at each knot.
+    temperatures : (K,) array, °C
+    units : dict with "input" and "output"
+    title : str
+    start : int
+        The first sample drawn (after the lead-in).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    current = _series(current, "sweep current")
+    temperatures = _series(temperatures, "knot temperature")
+    outputs = np.asarray(outputs, dtype=np.float64)
+    if outputs.shape != (temperatures.size, current.size):
+        raise DataError(f"the loops must be one row per knot ({temperatures.size}) of "
+                        f"{current.size} samples, got shape {outputs.shape}")
+    rows = [_series(row, f"output at {temperature:g} °C", current.size)
+            for row, temperature in zip(outputs, temperatures)]
+    inp, out = unit_label(units.get("input")), unit_label(units.get("output"))
+    figure = _new_figure((6.8, 5.0))
+    axis = figure.subplots()
+    for row, temperature, colour in zip(rows, temperatures, _knot_colours(temperatures.size)):
+        axis.plot(current[start:], row[start:], color=colour, linewidth=1.1,
+                  label=f"{temperature:g} °C")
+    axis.set_xlabel(f"current [{inp}]")
+    axis.set_ylabel(f"displacement [{out}]")
+    axis.legend(loc="upper left", fontsize=8, title="knot", title_fontsize=8)
+    axis.grid(True, alpha=0.3)
+    figure.suptitle(title, fontsize=11)
     return figure

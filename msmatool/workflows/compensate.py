@@ -1,4 +1,10 @@
-"""``compensate``: a desired displacement through the inverse model, the current to command."""
+"""``compensate``: a desired displacement through the inverse model, the current to command.
+
+A temperature family (docs/design.md §7) is inverted along a temperature, one value for the
+whole trajectory or a column of the trajectory file, sample by sample and exactly
+(:meth:`~msmatool.hysteresis.family.MPIMFamily.compensate`); the temperature is resolved as
+``predict`` resolves it (:func:`~msmatool.workflows.predict.resolve_temperature`).
+"""
 
 from __future__ import annotations
 
@@ -10,7 +16,10 @@ import numpy as np
 from msmatool.errors import DataError
 
 from msmatool.workflows.inputs import (
-    LogSpec, check_output, check_units, load_model, read_table, write_output,
+    LogSpec, check_output, check_units, load_model, model_name, read_table, write_output,
+)
+from msmatool.workflows.predict import (
+    TEMPERATURE_ROLE, TemperatureUse, check_temperature_options, resolve_temperature,
 )
 
 
@@ -27,20 +36,50 @@ class CompensateRequest:
     round_trip : bool
         Add ``round_trip_error`` = model(compensator(desired)) - desired.
     output_path : str, optional
+    temperature_c : float, optional
+        The temperature of the whole trajectory, °C (a family only).
+    temperature_column : str, optional
+        The trajectory file's temperature column (°C), name or 0-based index (a family only).
+
+    Raises
+    ------
+    UsageError
+        Both a temperature and a temperature column, or a temperature that is not finite.
     """
 
     model: object  # a model file's path, or a ModelDocument
     trajectory: LogSpec
     round_trip: bool = False
     output_path: Optional[str] = None
+    temperature_c: Optional[float] = None
+    temperature_column: Optional[str] = None
+
+    def __post_init__(self):
+        check_temperature_options(self.temperature_c, self.temperature_column)
 
 
 @dataclass(frozen=True, eq=False)
 class CompensateOutcome:
+    """The compensator's current for every desired sample.
+
+    Attributes
+    ----------
+    document : ModelDocument
+    columns : dict name -> (n,) array
+        ``time``, ``desired``, (``temperature`` for a family), ``input``, and
+        ``round_trip_error`` when asked.
+    warnings : tuple of str
+    output_path : str or None
+        The CSV written.
+    temperature : TemperatureUse or None
+        A family's temperature.
+    """
+
     document: object
     columns: dict
     warnings: tuple
     output_path: Optional[str]
+    temperature: Optional[TemperatureUse] = None
 
     def csv(self, progress=None):
         """The CSV text as chunks (:func:`~msmatool.formats.tables.csv_chunks`)."""
@@ -62,8 +101,10 @@ class CompensateOutcome:
 
     def summary(self) -> str:
         current, units = self.columns["input"], self.document.units
-        message = (f"compensated {current.size} samples: current {current.min():.4g} .. "
-                   f"{current.max():.4g} {units['input']}")
+        message = f"compensated {current.size} samples"
+        if self.temperature is not None:
+            message += f" {self.temperature.description}"
+        message += f": current {current.min():.4g} .. {current.max():.4g} {units['input']}"
         if self.max_round_trip_error is not None:
             message += (f", max round-trip error {self.max_round_trip_error:.3g} "
                         f"{units['output']}")
@@ -71,7 +112,18 @@ class CompensateOutcome:
 
 
 def run_compensate(request: CompensateRequest, progress=None) -> CompensateOutcome:
-    """The inverse model's current for every desired sample (CSV ``time,desired,current``)."""
+    """The inverse model's current for every desired sample (CSV ``time,desired,input``;
+    ``time,desired,temperature,input`` for a family).
+
+    Raises
+    ------
+    UsageError
+        A temperature for a single model.
+    ModelError
+        A family without a temperature.
+    DataError
+        A desired sample with no finite input through the inverse.
+    """
     from msmatool.formats.logs import extract_signals
 
     report = progress or (lambda stage, done, total: None)
@@ -84,27 +136,43 @@ def run_compensate(request: CompensateRequest, progress=None) -> CompensateOutco
     if column is None:
         names = [name.lower() for name in table.names]
         column = "desired" if "displacement" not in names and "desired" in names else "displacement"
-    signals = extract_signals(table, {"desired": column}, time=spec.time, rate_hz=spec.rate_hz,
+    selectors = {"desired": column}
+    if request.temperature_column is not None:
+        selectors[TEMPERATURE_ROLE] = request.temperature_column
+    signals = extract_signals(table, selectors, time=spec.time, rate_hz=spec.rate_hz,
                               nan=spec.nan, resample=spec.resample)
     document = load_model(request.model)
     check_units("output", signals.units["desired"], document.units["output"], signals.source)
     desired = signals.values["desired"]
+    temperature = resolve_temperature(document, model_name(request.model), "compensate",
+                                      signals, desired.size, request.temperature_c,
+                                      request.temperature_column)
     report("compensate", 0, 1)
-    current = document.model.inverse().compensate(desired)
+    if temperature is None:
+        current = document.model.inverse().compensate(desired)
+    else:
+        current, _ = document.model.compensate(desired, temperature.values)
     if not np.all(np.isfinite(current)):
         row = int(np.argmax(~np.isfinite(current)))
         raise DataError(f"{signals.source}: sample {row}: the desired displacement "
                         f"{desired[row]:g} gives no finite input through the inverse model "
                         "(check its range and units)")
-    columns = {"time": signals.time, "desired": desired, "input": current}
+    columns = {"time": signals.time, "desired": desired}
+    if temperature is not None:
+        columns["temperature"] = temperature.values
+    columns["input"] = current
     if request.round_trip:
-        columns["round_trip_error"] = document.model.predict(current) - desired
+        predicted = (document.model.predict(current) if temperature is None
+                     else document.model.predict(current, temperature.values))
+        columns["round_trip_error"] = predicted - desired
     warnings = list(signals.warnings)
+    if temperature is not None and temperature.warning:
+        warnings.append(temperature.warning)
     output_range = document.fit.output_range
     if output_range and (desired.min() < output_range[0] or desired.max() > output_range[1]):
         warnings.append(f"the desired displacement [{desired.min():g}, {desired.max():g}] leaves "
                         f"the identified range [{output_range[0]:g}, {output_range[1]:g}]: the "
                         "model extrapolates there")
-    outcome = CompensateOutcome(document, columns, tuple(warnings), None)
+    outcome = CompensateOutcome(document, columns, tuple(warnings), None, temperature)
     written = write_output(request.output_path, outcome.csv_bytes(report))
-    return CompensateOutcome(document, columns, tuple(warnings), written)
+    return CompensateOutcome(document, columns, tuple(warnings), written, temperature)

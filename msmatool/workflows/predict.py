@@ -1,15 +1,175 @@
-"""``predict``: a model's prediction of a log, with the evaluation ``identify --validate`` makes."""
+"""``predict``: a model's prediction of a log, with the evaluation ``identify --validate`` makes.
+
+A temperature family (docs/design.md §7) predicts along a temperature: one value for the whole
+log, or a column of it. :func:`resolve_temperature` (shared with ``compensate``) decides it,
+and refuses a family without one, a single model with one, and both at once.
+"""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, replace
 from typing import Optional
 
+import numpy as np
 
+from msmatool.errors import DataError, ModelError, UsageError
 from msmatool.workflows import text
 from msmatool.workflows.inputs import (
-    LogSpec, check_output, check_units, load_model, require_finite, write_output,
+    LogSpec, check_output, check_units, load_model, model_name, require_finite, write_output,
 )
+
+#: the role of a log's temperature column (°C)
+TEMPERATURE_ROLE = "temperature"
+#: units a temperature column's header may state (all °C)
+CELSIUS_UNITS = ("C", "degC", "°C")
+
+
+def check_temperature_options(temperature_c: Optional[float],
+                              temperature_column: Optional[str]) -> None:
+    """A UsageError for a temperature and a temperature column given together, or a
+    temperature that is not a finite number (°C)."""
+    if temperature_c is not None and temperature_column is not None:
+        raise UsageError("a temperature and a temperature column were both given: give one",
+                         setting="temperature")
+    if temperature_c is not None and (isinstance(temperature_c, bool)
+                                      or not isinstance(temperature_c, (int, float))
+                                      or not math.isfinite(temperature_c)):
+        raise UsageError(f"the temperature must be a finite number of °C, got {temperature_c!r}",
+                         setting="temperature")
+
+
+def with_temperature_column(spec: LogSpec, temperature_column: Optional[str]) -> LogSpec:
+    """The log read with its temperature column too (role :data:`TEMPERATURE_ROLE`), when one
+    is named."""
+    if temperature_column is None:
+        return spec
+    return replace(spec, columns={**dict(spec.columns), TEMPERATURE_ROLE: temperature_column})
+
+
+@dataclass(frozen=True, eq=False)
+class TemperatureUse:
+    """The temperature a family is run at, sample by sample.
+
+    Attributes
+    ----------
+    values : (n,) array, °C
+        One per sample (a single temperature repeated).
+    outside : int
+        Samples outside the family's knots, where it is held at the nearest knot.
+    warning : str or None
+        Saying so, when ``outside`` > 0.
+    description : str
+        Where the temperature comes from, for a summary (``at 37 °C``, ``along the column
+        'temperature' (22 to 52 °C)``).
+    """
+
+    values: np.ndarray
+    outside: int
+    warning: Optional[str]
+    description: str
+
+
+def resolve_temperature(document, model_source: str, command: str, signals, samples: int,
+                        temperature_c: Optional[float],
+                        temperature_column: Optional[str]) -> Optional[TemperatureUse]:
+    """The temperature of every sample for a family; None for a single model.
+
+    Parameters
+    ----------
+    document : ModelDocument
+    model_source : str
+        How messages name the model file.
+    command : str
+        ``"predict"`` or ``"compensate"``, for the messages.
+    signals : msmatool.formats.logs.Signals
+        The log (or trajectory), with the role :data:`TEMPERATURE_ROLE` when
+        ``temperature_column`` is given (its NaN policy has applied to it).
+    samples : int
+        The log's samples.
+    temperature_c : float, optional
+        One temperature for every sample, °C.
+    temperature_column : str, optional
+        The column ``signals`` holds the temperature of.
+
+    Raises
+    ------
+    UsageError
+        A temperature for a single model.
+    ModelError
+        A family without a temperature.
+    DataError
+        A temperature column whose header gives another unit than °C.
+    """
+    given = temperature_c is not None or temperature_column is not None
+    if not document.is_family:
+        if given:
+            setting = "temperature" if temperature_c is not None else "temperature_column"
+            raise UsageError(f"{model_source}: holds a single model, not a temperature family: a "
+                             "temperature applies to a family only", setting=setting)
+        return None
+    from msmatool.formats.modelfile import knots_text
+
+    family = document.model
+    if not given:
+        raise ModelError(f"{model_source}: is a temperature family ({knots_text(family)}); "
+                         f"{command} needs the temperature of every sample (give one "
+                         f"temperature in °C, or a temperature column of {signals.source})")
+    low, high = float(family.temperatures_c[0]), float(family.temperatures_c[-1])
+    if temperature_c is not None:
+        values = np.full(samples, float(temperature_c))
+        outside = samples if bool(family.outside(temperature_c)) else 0
+        nearest = low if temperature_c < low else high
+        warning = (f"the temperature {temperature_c:g} °C is outside the family's knots "
+                   f"({low:g} to {high:g} °C): the model is held at the {nearest:g} °C knot "
+                   f"for all {samples} samples" if outside else None)
+        return TemperatureUse(values, outside, warning, f"at {temperature_c:g} °C")
+    unit = signals.units.get(TEMPERATURE_ROLE)
+    if unit and unit not in CELSIUS_UNITS:
+        raise DataError(f"{signals.source}: the temperature column "
+                        f"'{signals.names[TEMPERATURE_ROLE]}' is in {unit}, but the family's "
+                        "knot temperatures are in °C")
+    values = np.asarray(signals.values[TEMPERATURE_ROLE], dtype=np.float64)
+    beyond = family.outside(values)
+    outside = int(np.count_nonzero(beyond))
+    warning = None
+    if outside:
+        warning = (f"{outside} of {samples} samples of {signals.source} have a temperature "
+                   f"outside the family's knots ({low:g} to {high:g} °C; they reach "
+                   f"{values[beyond].min():g} to {values[beyond].max():g} °C): the model is "
+                   "held at the nearest knot there")
+    description = (f"along the column '{signals.names[TEMPERATURE_ROLE]}' "
+                   f"({values.min():g} to {values.max():g} °C)")
+    return TemperatureUse(values, outside, warning, description)
+
+
+@dataclass(frozen=True, eq=False)
+class FamilyAlongTemperature:
+    """A family run along one temperature signal, offering what
+    :func:`~msmatool.hysteresis.evaluate.evaluate_model` asks of a model: ``predict(current)``
+    (:meth:`MPIMFamily.predict <msmatool.hysteresis.family.MPIMFamily.predict>`, exact along
+    the signal), ``input_offset`` and ``play.thresholds`` (shared by every knot).
+
+    Attributes
+    ----------
+    family : MPIMFamily
+    temperature_c : (n,) array, °C
+    """
+
+    family: object
+    temperature_c: np.ndarray
+
+    @property
+    def input_offset(self) -> float:
+        return self.family.input_offset
+
+    @property
+    def play(self):
+        """The plays of the first knot: their thresholds and initial state are every knot's."""
+        return self.family.knot(0).play
+
+    def predict(self, current) -> np.ndarray:
+        return self.family.predict(current, self.temperature_c)
 
 
 @dataclass(frozen=True)
@@ -24,13 +184,28 @@ class PredictRequest:
     warmup_s : float, optional
         Seconds excluded from the metrics; None: until every play has forgotten its state.
     output_path : str, optional
-        CSV ``time,input,measured,predicted,error`` to write.
+        CSV ``time,input,measured,predicted,error`` to write (``time,input,temperature,
+        measured,predicted,error`` for a family).
+    temperature_c : float, optional
+        The temperature of the whole log, °C (a family only).
+    temperature_column : str, optional
+        The log's temperature column (°C), name or 0-based index (a family only).
+
+    Raises
+    ------
+    UsageError
+        Both a temperature and a temperature column, or a temperature that is not finite.
     """
 
     model: object  # a model file's path, or a ModelDocument
     log: LogSpec
     warmup_s: Optional[float] = None
     output_path: Optional[str] = None
+    temperature_c: Optional[float] = None
+    temperature_column: Optional[str] = None
+
+    def __post_init__(self):
+        check_temperature_options(self.temperature_c, self.temperature_column)
 
 
 @dataclass(frozen=True, eq=False)
@@ -45,13 +220,19 @@ class PredictOutcome:
     columns: dict
     warnings: tuple
     output_path: Optional[str]
+    temperature: Optional[TemperatureUse] = None
 
     def to_dict(self) -> dict:
         evaluation = self.evaluation
-        return {"warmup_s": evaluation.start_s, "metrics": evaluation.fit.to_dict(),
-                "mean_error": evaluation.mean_error,
-                "nrmse_without_mean_error_percent": evaluation.nrmse_without_mean_error_percent,
-                "glitches": self.glitches.to_dict()}
+        result = {"warmup_s": evaluation.start_s, "metrics": evaluation.fit.to_dict(),
+                  "mean_error": evaluation.mean_error,
+                  "nrmse_without_mean_error_percent": evaluation.nrmse_without_mean_error_percent,
+                  "glitches": self.glitches.to_dict()}
+        if self.temperature is not None:
+            values = self.temperature.values
+            result["temperature_c"] = {"min": float(values.min()), "max": float(values.max()),
+                                       "samples_outside_knots": self.temperature.outside}
+        return result
 
     def csv(self, progress=None):
         """The CSV text as chunks (:func:`~msmatool.formats.tables.csv_chunks`)."""
@@ -69,32 +250,50 @@ class PredictOutcome:
     def summary(self, model_name: str) -> str:
         evaluation = self.evaluation
         return text.metrics_lines(
-            f"{self.source} with {model_name} (warm-up {evaluation.start_s:g} s)",
+            f"{self.source} with {model_name}"
+            f"{'' if self.temperature is None else ' ' + self.temperature.description} "
+            f"(warm-up {evaluation.start_s:g} s)",
             evaluation.fit.to_dict(),
             [text.mean_error_row(evaluation, self.document.units["output"])])
 
 
 def run_predict(request: PredictRequest, progress=None) -> PredictOutcome:
-    """The model's prediction of the log and its metrics after the warm-up."""
+    """The model's prediction of the log and its metrics after the warm-up (a family's along
+    the request's temperature).
+
+    Raises
+    ------
+    UsageError
+        A temperature for a single model.
+    ModelError
+        A family without a temperature.
+    """
     report = progress or (lambda stage, done, total: None)
     check_output(request.output_path, request.model, request.log.source)
     # the log before the model: the model and the evaluation bring numba and its compiled
     # kernels, which would otherwise be resident under the CSV parser's peak (a 10-million-row
     # log: 0.84 GB at most resident instead of 1.01 GB)
-    signals = request.log.read()
+    signals = with_temperature_column(request.log, request.temperature_column).read()
     document = load_model(request.model)
     for role in ("input", "output"):
         check_units(role, signals.units[role], document.units[role], signals.source)
+    current, measured = signals.values["input"], signals.values["output"]
+    temperature = resolve_temperature(document, model_name(request.model), "predict", signals,
+                                      current.size, request.temperature_c,
+                                      request.temperature_column)
     report("predict", 0, 1)
     from msmatool.hysteresis.identify import find_glitches
     from msmatool.hysteresis.validation import validate_log
 
-    measured = signals.values["output"]
-    evaluation = validate_log(document.model, signals.time, signals.values["input"], measured,
-                              signals.source, warmup_s=request.warmup_s)
+    model = (document.model if temperature is None
+             else FamilyAlongTemperature(document.model, temperature.values))
+    evaluation = validate_log(model, signals.time, current, measured, signals.source,
+                              warmup_s=request.warmup_s)
     require_finite({**evaluation.fit.to_dict(), "mean_error": evaluation.mean_error},
                    f"{signals.source} with the model")
     warnings = list(signals.warnings)
+    if temperature is not None and temperature.warning:
+        warnings.append(temperature.warning)
     if evaluation.warning:
         warnings.append(evaluation.warning)
     glitches = find_glitches(signals.time, measured, evaluation.predicted,
@@ -102,13 +301,15 @@ def run_predict(request: PredictRequest, progress=None) -> PredictOutcome:
     message = glitches.message(document.units.get("output", ""))
     if message:
         warnings.append(message)
-    columns = {"time": signals.time, "input": signals.values["input"], "measured": measured,
-               "predicted": evaluation.predicted, "error": measured - evaluation.predicted}
+    columns = {"time": signals.time, "input": current}
+    if temperature is not None:
+        columns["temperature"] = temperature.values
+    columns.update({"measured": measured, "predicted": evaluation.predicted,
+                    "error": measured - evaluation.predicted})
     outcome = PredictOutcome(document=document, source=signals.source, evaluation=evaluation,
                              glitches=glitches, columns=columns, warnings=tuple(warnings),
-                             output_path=None)
+                             output_path=None, temperature=temperature)
     if request.output_path is None:
         return outcome
     write_output(request.output_path, outcome.csv_bytes(report))
-    return PredictOutcome(document, signals.source, evaluation, glitches, columns, tuple(warnings),
-                          request.output_path)
+    return replace(outcome, output_path=request.output_path)

@@ -59,16 +59,26 @@ class ReportOutcome:
 
 
 def report_entries(paths):
-    """Models (each with the log that follows it, if any) and runs from the report's inputs."""
+    """Models (each with the log that follows it, if any) and runs from the report's inputs.
+
+    Raises
+    ------
+    ModelError
+        A log after a temperature family (a log is compared with a single model).
+    DataError
+        A log that follows no model, a run without time, an unreadable file.
+    """
     from msmatool.formats.logs import extract_signals
-    from msmatool.formats.modelfile import read_model
+    from msmatool.formats.modelfile import read_model, require_single
     from msmatool.report import ModelEntry, RunEntry
     from msmatool.workflows.inputs import read_table
 
     models, runs = [], []
+    model_path = None
     for path in paths:
         if path.lower().endswith(".json"):
             models.append(ModelEntry(name=Path(path).name, document=read_model(path)))
+            model_path = path
             continue
         table = read_table(path)
         lowered = [name.lower() for name in table.names]
@@ -80,6 +90,8 @@ def report_entries(paths):
             continue
         if not models or models[-1].has_log:
             raise DataError(f"{path}: a lab log must follow the model file it belongs to")
+        require_single(models[-1].document, f"comparing a model with the lab log {path}",
+                       model_path, remedy="the log after a single model's file")
         log = extract_signals(table, {"input": "current", "output": "displacement"})
         previous = models[-1]
         models[-1] = ModelEntry(name=previous.name, document=previous.document, time=log.time,
