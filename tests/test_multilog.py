@@ -243,7 +243,7 @@ def test_cli_identifies_a_family(family_logs, tmp_path):
     assert isinstance(family, MPIMFamily)
     assert family.temperatures_c.tolist() == [20.0, 35.0, 50.0]
     document = json.loads(out.read_text())
-    assert len(document["provenance"]["input_sha256s"]) == 3
+    assert len(document["provenance"]["input_sha256"]) == 3
     assert [entry["source"] for entry in document["fit"]["logs"]] == family_logs
 
 

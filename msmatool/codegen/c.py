@@ -4,6 +4,17 @@ The generated ``msma_model.c`` mirrors :func:`msmatool.control.controller._contr
 operation for operation, so a firmware build returns the currents that ``msmatool replay``
 computes (the tests compile it and compare). Templates live in ``templates/``.
 
+A temperature family (:class:`~msmatool.hysteresis.family.MPIMFamily`) gets its own pair of
+files (:func:`generate_family_c`, templates ``msma_family.*.in``, written under the same names):
+the knot table and the ``_t`` functions (forward, inverse, controller), which take the sample's
+temperature. A family has no temperature-free functions: one would have to pick a temperature
+the caller never gave, so firmware written for a single model's API fails to build against a
+family's header instead. A single model's header is unchanged by families. The controller's
+step on its estimates (``controller_update``) is written once, in the single model's source
+template between :data:`CONTROLLER_BEGIN` and :data:`CONTROLLER_END`, and a family's source
+takes that section in (:func:`controller_functions`), so the two controllers cannot drift
+apart.
+
 The controller's layout comes from :mod:`msmatool.control.controller`'s spec: one
 ``static const`` per entry of ``CONTROLLER_CONSTANTS`` (named ``ctl_<name>``), one struct member
 and one ``SLOT_<MEMBER>`` index per entry of ``SCALAR_STATE``. :func:`check_template` fails
@@ -20,10 +31,20 @@ from msmatool import __version__
 from msmatool.control.controller import (
     CONTROLLER_CONSTANTS, SCALAR_STATE, XD, ControllerGains, ControllerSetup, controller_setup,
 )
+from msmatool.errors import ModelError
 from msmatool.formats.modelfile import SCHEMA, ModelDocument
+from msmatool.hysteresis.family import MPIMFamily
 
 HEADER_NAME = "msma_model.h"
 SOURCE_NAME = "msma_model.c"
+#: the templates of a family's two files (written as HEADER_NAME and SOURCE_NAME)
+FAMILY_HEADER_TEMPLATE = "msma_family.h"
+FAMILY_SOURCE_TEMPLATE = "msma_family.c"
+#: the lines that open and close the controller's functions in the single model's source
+#: template; a family's source takes that section in at ``$controller_functions``
+CONTROLLER_BEGIN = ("/* ---- the controller's functions: a family's C takes them from here, up "
+                    "to the end mark ---- */\n")
+CONTROLLER_END = "/* ---- end of the controller's functions ---- */\n"
 #: prefix of the C constant of each CONTROLLER_CONSTANTS entry, and of each scalar slot's index
 CONSTANT_PREFIX = "ctl_"
 SLOT_PREFIX = "SLOT_"
@@ -62,8 +83,31 @@ def read_template(name: str) -> str:
     return templates.joinpath(name + ".in").read_text("utf-8")
 
 
-def check_template(source_template: str) -> None:
+def controller_functions() -> str:
+    """The controller's functions (its step on the estimates, ``controller_update``), as the
+    single model's source template holds them between :data:`CONTROLLER_BEGIN` and
+    :data:`CONTROLLER_END` (placeholder-free C)."""
+    template = read_template(SOURCE_NAME)
+    begin, end = template.find(CONTROLLER_BEGIN), template.find(CONTROLLER_END)
+    if begin < 0 or end < begin:
+        raise RuntimeError(f"the C template {SOURCE_NAME}.in has lost the marks around the "
+                           "controller's functions")
+    section = template[begin:end + len(CONTROLLER_END)]
+    if "$" in section:
+        raise RuntimeError(f"the controller's functions in {SOURCE_NAME}.in use a template "
+                           "placeholder, which a family's C does not fill")
+    return section
+
+
+def check_template(source_template: str, template_name: str = SOURCE_NAME + ".in") -> None:
     """Check the source template against the controller's spec.
+
+    Parameters
+    ----------
+    source_template : str
+        The source template's text (a family's: with :func:`controller_functions` added).
+    template_name : str
+        How the error names the template.
 
     Raises
     ------
@@ -90,7 +134,7 @@ def check_template(source_template: str) -> None:
     if untouched:
         problems.append(f"members of SCALAR_STATE it never reads or writes: {untouched}")
     if problems:
-        raise RuntimeError(f"the C template {SOURCE_NAME}.in is out of step with the "
+        raise RuntimeError(f"the C template {template_name} is out of step with the "
                            f"controller's spec: " + "; ".join(problems))
 
 
@@ -147,6 +191,9 @@ def generate_c(document: ModelDocument, gains: ControllerGains, model_sha256: st
         lambda_hat(0) from the model file's dynamics block (else the gains').
     """
     model = document.model
+    if isinstance(model, MPIMFamily):
+        raise ModelError("the single-model C needs one MPIM, got a temperature family of "
+                         f"{model.knots} knots (its C comes from generate_family_c)")
     inverse = model.inverse()
     setup = controller_setup(model, gains, adapt, lambda_initial_per_s)
     source_template = read_template(SOURCE_NAME)
@@ -177,5 +224,83 @@ def generate_c(document: ModelDocument, gains: ControllerGains, model_sha256: st
     }
     return {
         HEADER_NAME: Template(read_template(HEADER_NAME)).substitute(values),
+        SOURCE_NAME: Template(source_template).substitute(values),
+    }
+
+
+def _knot_rows(values, temperatures_c) -> str:
+    """One ``{...},`` initializer row per knot, each marked with its temperature."""
+    return "\n".join(f"    {{{_array(row)}}}, /* {temperature:g} degC */"
+                      for row, temperature in zip(values, temperatures_c))
+
+
+def generate_family_c(family: MPIMFamily, units, gains: ControllerGains, model_sha256: str,
+                      adapt: bool = True, lambda_initial_per_s=None) -> dict:
+    """The two files' texts for a temperature family: ``{"msma_model.h": ..., "msma_model.c":
+    ...}``.
+
+    The header declares the knot table ``msma_knot_temperatures_c``, ``msma_model_init``,
+    ``msma_forward_step_t(state, current, temperature_c)``,
+    ``msma_inverse_step_t(state, displacement, temperature_c)``,
+    ``msma_outside_knots(temperature_c)``, ``msma_controller_init_t(c, initial_position,
+    temperature_c)`` and ``msma_controller_step_t(c, reference, measured_position,
+    temperature_c)``, and no function without a temperature. The source mirrors
+    :meth:`MPIMFamily.run` and :meth:`MPIMFamily.compensate` sample by sample, and the
+    family's controller step (``_controller_step_at`` of :mod:`msmatool.control.controller`:
+    the estimates follow the family's values at the measured temperature, then today's step),
+    with the knots as ``static const`` tables.
+
+    Parameters
+    ----------
+    family : MPIMFamily
+        K knots; its weights (K, N+1) and (K, 2L+1) and offsets (K,) become tables.
+    units : mapping with "input" and "output"
+        The units of current and displacement (written in the header's comment).
+    gains : ControllerGains
+        The controller's gains, limits and dt, compiled in.
+    model_sha256 : str
+        SHA-256 of the model file, written into both files (with the schema msmatool writes).
+    adapt : bool
+        False generates the fixed-compensator controller (its estimates still follow the
+        family).
+    lambda_initial_per_s : float, optional
+        lambda_hat(0) from the model file's dynamics block (else the gains').
+
+    Raises
+    ------
+    ModelError
+        ``family`` is not an :class:`MPIMFamily`.
+    """
+    if not isinstance(family, MPIMFamily):
+        raise ModelError(f"the family C needs a temperature family, got {type(family).__name__}")
+    setup = controller_setup(family, gains, adapt, lambda_initial_per_s)
+    shared = controller_functions()
+    source_template = read_template(FAMILY_SOURCE_TEMPLATE)
+    check_template(source_template + shared, FAMILY_SOURCE_TEMPLATE + ".in")
+    temperatures = family.temperatures_c
+    values = {
+        "version": __version__,
+        "schema": SCHEMA,
+        "model_sha256": model_sha256,
+        "input_unit": _comment_text(units.get("input")),
+        "output_unit": _comment_text(units.get("output")),
+        "dt_s": f"{gains.dt_s:g}",
+        "dt_literal": _literal(gains.dt_s),
+        "knot_count": family.knots,
+        "play_count": family.play_thresholds.size,
+        "deadzone_count": family.deadzone_thresholds.size,
+        "knot_temperatures": _array(temperatures),
+        "play_thresholds": _array(family.play_thresholds),
+        "play_state": _array(family.initial_state),
+        "deadzone_thresholds": _array(family.deadzone_thresholds),
+        "input_offset": _literal(family.input_offset),
+        "knot_play_weights": _knot_rows(family.play_weights, temperatures),
+        "knot_deadzone_weights": _knot_rows(family.deadzone_weights, temperatures),
+        "knot_offsets": _array(family.offsets),
+        "controller_functions": shared,
+        **_controller_layout(setup),
+    }
+    return {
+        HEADER_NAME: Template(read_template(FAMILY_HEADER_TEMPLATE)).substitute(values),
         SOURCE_NAME: Template(source_template).substitute(values),
     }

@@ -558,7 +558,12 @@ def run_batch_predict(request: BatchPredictRequest,
     """
     from msmatool.workflows.inputs import load_model
 
+    from msmatool.formats.modelfile import require_single
+
     document = load_model(request.model)  # once, here: a bad model fails the batch
+    # every log would need its temperature: a family is refused once, before any work
+    require_single(document, "batch predict", str(request.model),
+                   "a single model, or predict each log with its temperature")
     out = Path(request.out_dir)
 
     def prepare(item: BatchItem):

@@ -1,9 +1,13 @@
-"""``export-c``: the model, its inverse and the controller step as dependency-free C99."""
+"""``export-c``: the model, its inverse and the controller step as dependency-free C99.
+
+A temperature family gets the ``_t`` C API instead (every function takes the sample's
+temperature; :func:`msmatool.codegen.c.generate_family_c`), under the same two file names."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import Optional
 
 from msmatool.errors import DataError, UsageError
 from msmatool.workflows.inputs import load_model, model_lambda, model_sha256
@@ -16,7 +20,8 @@ class ExportCRequest:
     Attributes
     ----------
     model : str or ModelDocument
-        The model file (its path), or the document already read.
+        The model file (its path), or the document already read: a single model, or a
+        temperature family.
     settings : ControlSettings
         Its gains are baked into the C as constants (dt fixed); without input limits of their
         own, the controller takes the input range of the model's identification log.
@@ -33,15 +38,32 @@ class ExportCRequest:
 
 @dataclass(frozen=True)
 class ExportCOutcome:
-    files: tuple  # the paths written
+    """What was written.
+
+    Attributes
+    ----------
+    files : tuple of str
+        The paths written (header, then source).
+    model_sha256 : str
+    dt_s : float
+        The controller's time step compiled in, s.
+    knots : str or None
+        A family's knots for a message (``4 knots at 15, 30, 45, 60 °C``); None for a
+        single model.
+    """
+
+    files: tuple
     model_sha256: str
     dt_s: float
+    knots: Optional[str]
 
 
 def run_export_c(request: ExportCRequest) -> ExportCOutcome:
     """Render both files, then write them (atomically, neither before both are rendered)."""
-    from msmatool.codegen.c import generate_c
+    from msmatool.codegen.c import generate_c, generate_family_c
     from msmatool.formats.atomic import check_writable, write_atomic
+    from msmatool.formats.modelfile import knots_text
+    from msmatool.hysteresis.family import MPIMFamily
 
     if request.output_dir == "-":
         raise UsageError("export-c writes two files into a folder: - (stdout) cannot hold them",
@@ -55,8 +77,15 @@ def run_export_c(request: ExportCRequest) -> ExportCOutcome:
     if not request.settings.limits_given and document.fit.input_range is not None:
         low, high = document.fit.input_range
         gains = replace(gains, input_min=low, input_max=high)
-    files = generate_c(document, gains, sha256, adapt=request.adapt,
-                       lambda_initial_per_s=model_lambda(document))
+    if isinstance(document.model, MPIMFamily):
+        files = generate_family_c(document.model, document.units, gains, sha256,
+                                  adapt=request.adapt,
+                                  lambda_initial_per_s=model_lambda(document))
+        knots = knots_text(document.model)
+    else:
+        files = generate_c(document, gains, sha256, adapt=request.adapt,
+                           lambda_initial_per_s=model_lambda(document))
+        knots = None
     try:
         folder.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
@@ -65,4 +94,5 @@ def run_export_c(request: ExportCRequest) -> ExportCOutcome:
         check_writable(folder / name)
     for name, text in files.items():
         write_atomic(folder / name, text)
-    return ExportCOutcome(tuple(str(folder / name) for name in files), sha256, gains.dt_s)
+    return ExportCOutcome(tuple(str(folder / name) for name in files), sha256, gains.dt_s,
+                          knots)

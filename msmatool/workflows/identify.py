@@ -510,13 +510,14 @@ def run_identify(request: IdentifyRequest, progress=None) -> IdentifyOutcome:
             np.concatenate([log.values["output"][entry.warmup_samples:]
                             for log, entry in zip(logs, result.logs)]),
             np.concatenate([entry.predicted[entry.warmup_samples:] for entry in result.logs]))
-    document = identified_document(result, signals, units, {
+    document = identified_document(result, signals if len(logs) == 1 else logs, units, {
         "identify": settings.to_dict(),
         "log": _log_config(signals),
         **({"logs": [_log_config(log) for log in logs]} if len(logs) > 1 else {}),
         "validation": None if check is None else (
             {"split": request.split} if second is None else _validation_config(seconds)),
-    }, validation=validation, orders=selection, fitted_rows=slice(0, fit_log[0].size),
+    }, validation=validation, orders=selection,
+        fitted_rows=slice(0, fit_log[0].size) if len(logs) == 1 else slice(None),
         noise_rms=noise_rms)
     document = _finish_document(document, request, logs, result,
                                 seconds if second is not None else ())
@@ -567,18 +568,13 @@ def _validation_config(seconds) -> dict:
 def _finish_document(document, request, logs, result, seconds):
     """The document with the request's fingerprint, every log's SHA-256 and the fitted
     ranges over all the logs; refuses non-finite metrics."""
-    extra = {}
     if len(logs) > 1:
-        extra["input_sha256s"] = [log.sha256 for log in logs]
         fit = document.fit.to_dict()
-        for index, (entry, log) in enumerate(zip(fit["logs"], logs)):
+        for entry, log in zip(fit["logs"], logs):
             entry["source"] = log.source
-        for role in ("input", "output"):
-            fit[f"{role}_range"] = [min(float(log.values[role].min()) for log in logs),
-                                    max(float(log.values[role].max()) for log in logs)]
         document = replace(document, fit=fit)
     document = replace(document, provenance={
-        **document.provenance, **extra, "request_sha256": request_fingerprint(
+        **document.provenance, "request_sha256": request_fingerprint(
             request, logs[0].sha256, seconds[0].sha256 if seconds else None,
             further_sha256=tuple(log.sha256 for log in logs[1:]),
             further_validation_sha256=tuple(log.sha256 for log in seconds[1:]))})
@@ -619,7 +615,7 @@ def _run_family(request: IdentifyRequest, logs, units, warnings, report) -> Iden
         validation = parts[0][0] if len(parts) == 1 else combined_validation(parts)
         if validation.warning:
             warnings.append(f"validation: {validation.warning}")
-    document = identified_document(result, logs[0], units, {
+    document = identified_document(result, logs if len(logs) > 1 else logs[0], units, {
         "identify": request.settings.to_dict(),
         "family": {"temperatures_c": family.temperatures_c,
                    "temperature_column": family.temperature_column, "knots_c": list(knots),
