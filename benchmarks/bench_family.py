@@ -72,9 +72,10 @@ def interpolation() -> None:
 
 
 def _simulate(model: str, adapt: bool, folder: str) -> dict:
+    # the demo's setting: the paper's MSMA values, scenario 2
     command = [sys.executable, "-m", "msmatool", "simulate", "-m", model, "--plant",
-               "synthetic", "-c", str(ROOT / "configs" / "scenario2_sines.toml"), "--json",
-               "-q"]
+               "synthetic", "-c", str(ROOT / "configs" / "msma.toml"), "--scenario", "sines",
+               "--json", "-q"]
     if not adapt:
         command.append("--no-adapt")
     done = subprocess.run(command, capture_output=True, text=True, cwd=folder)
@@ -93,29 +94,30 @@ def _phases(outcome: dict) -> dict:
 def closed_loop() -> None:
     print("2. closed loop, scenario 2 (heating 80-140 s), --plant synthetic")
     with tempfile.TemporaryDirectory() as folder:
-        family_file = str(Path(folder) / "family.json")
-        single_file = str(Path(folder) / "single.json")
+        files = {name: str(Path(folder) / f"{name}.json")
+                 for name in ("family", "demo model", "22 °C model")}
         logs = [str(DATA / f"msma_{value:g}c.csv") for value in KNOTS_C]
-        for arguments in ([*logs, "--temperature", ",".join(f"{v:g}" for v in KNOTS_C), "-o",
-                           family_file], [logs[0], "-o", single_file]):
-            subprocess.run([sys.executable, "-m", "msmatool", "identify", *arguments, "-q"],
-                           check=True, cwd=folder)
-        rows = {}
-        for name, model in (("family", family_file), ("single", single_file)):
-            for adapt in (False, True):
-                rows[name, adapt] = _phases(_simulate(model, adapt, folder))
-    for adapt, target in ((False, 0.5), (True, 0.8)):
-        family, single = rows["family", adapt], rows["single", adapt]
-        label = "adapting" if adapt else "--no-adapt"
-        phases = ", ".join(f"{phase} {family[phase]:.3g} vs {single[phase]:.3g}"
-                           for phase in family)
-        ratio = family["heating"] / single["heating"]
-        never_worse = all(family[phase] <= single[phase] for phase in family)
-        print(f"   {label}: rms um (family vs 22 °C single) {phases}")
-        verdict = ratio <= target and (never_worse or not adapt)
-        extra = f", never worse in any phase: {never_worse}" if adapt else ""
-        print(f"   heating ratio {ratio:.2f} x (target <= {target} x{extra}: "
-              f"{_verdict(verdict)})")
+        for name, arguments in (
+                ("family", [*logs, "--temperature", ",".join(f"{v:g}" for v in KNOTS_C)]),
+                ("demo model", [str(DATA / "msma_openloop.csv")]),
+                ("22 °C model", [logs[0]])):
+            subprocess.run([sys.executable, "-m", "msmatool", "identify", *arguments, "-o",
+                            files[name], "-q"], check=True, cwd=folder)
+        rows = {(name, adapt): _phases(_simulate(path, adapt, folder))
+                for name, path in files.items() for adapt in (False, True)}
+    for single_name in ("demo model", "22 °C model"):
+        for adapt, target in ((False, 0.5), (True, 0.8)):
+            family, single = rows["family", adapt], rows[single_name, adapt]
+            label = "adapting" if adapt else "--no-adapt"
+            phases = ", ".join(f"{phase} {family[phase]:.3g} vs {single[phase]:.3g}"
+                               for phase in family)
+            ratio = family["heating"] / single["heating"]
+            never_worse = all(family[phase] <= single[phase] for phase in family)
+            print(f"   {label}, family vs the {single_name}: rms um {phases}")
+            verdict = ratio <= target and (never_worse or not adapt)
+            extra = f", never worse in any phase: {never_worse}" if adapt else ""
+            print(f"     heating ratio {ratio:.2f} x (target <= {target} x{extra}: "
+                  f"{_verdict(verdict)})")
 
 
 def piezo() -> None:

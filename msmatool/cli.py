@@ -124,12 +124,14 @@ _REMEDY_HINTS = {
     "plant_limits": ("current_limits", ": give --current-limits LO,HI"),
     "run_size": ("record_every", ": record fewer steps (--record-every N) or shorten the run "
                  "(--duration)"),
+    "temperature": ("temperature_column", ": give --temperature-column NAME or --temperature T"),
 }
 # settings whose option is not "--" + the setting's name with dashes
 _SETTING_FLAGS = {
     "warmup_s": "--warmup", "refine": "--no-refine", "threshold_method": "--thresholds",
     "dt_s": "--dt", "duration_s": "--duration", "play": "--max-play-order",
     "deadzone": "--max-deadzone-order", "input_limits": "--current-limits",
+    "offsets": "--offset", "log_weighting": "--weight",
 }
 
 
@@ -305,8 +307,9 @@ def _identify_options(
     max_deadzone_order: Annotated[Optional[int], _option(
         "--max-deadzone-order", help="Largest L that --orders auto tries. \\[default: 6]",
         panel=_MODEL_PANEL)] = None,
-    validate: Annotated[Optional[str], _option(
-        "--validate", metavar="LOG2", help="Evaluate the model on a second log (same columns "
+    validate: Annotated[Optional[list[str]], _option(
+        "--validate", metavar="LOG2", help="Evaluate the model on another log (repeat for "
+        "several: each is listed, and --orders auto scores on all of them; same columns "
         "and units; metrics after its warm-up).", panel=_VALIDATION_PANEL)] = None,
     split: Annotated[Optional[float], _option(
         "--split", metavar="FRACTION", help="Fit on the first FRACTION of the log, validate on "
@@ -334,7 +337,9 @@ def _identify_options(
         loss=loss.value if loss is not None else None, seed=seed,
         qp_modeler=qp_modeler.value if qp_modeler is not None else None,
         orders_auto=orders is not None, max_play_order=max_play_order,
-        max_deadzone_order=max_deadzone_order, validate=validate, split=split,
+        max_deadzone_order=max_deadzone_order,
+        validate=None if not validate else (validate[0] if len(validate) == 1
+                                            else tuple(validate)), split=split,
         log=_log_options(input_column, output_column, time_column, rate, nan, resample,
                          input_unit, output_unit))
     return options, config
@@ -387,24 +392,79 @@ def _open_loop(settings, model_file, excitation, temperature, input_column, time
 
 
 # ----------------------------------------------------------------------------- identify
+OffsetChoice = _choices("OffsetChoice", "shared", "per-log")
+WeightChoice = _choices("WeightChoice", "samples", "equal")
+_LOGS_PANEL = "Several logs"
+_FAMILY_PANEL = "Temperature family"
+
+
+def _knots(text: Optional[str]):
+    """``--knots``: (None, None), ("auto", K or None) or (tuple of °C, None)."""
+    from msmatool.workflows.settings import number_list
+
+    if text is None:
+        return None, None
+    stripped = text.strip().lower()
+    if stripped == "auto" or stripped.startswith("auto:"):
+        count = stripped[5:] if stripped.startswith("auto:") else ""
+        if count and not (count.isdigit() and int(count) >= 2):
+            raise typer.BadParameter(f"auto:K needs a whole K >= 2, got {text!r}",
+                                     param_hint="--knots")
+        return "auto", int(count) if count else None
+    return number_list(text, "knots"), None
+
+
 @app.command()
 @_handle_errors
 @_takes_options_of(_executor_options)
 @_takes_options_of(_identify_options)
 def identify(
-    log: Annotated[str, typer.Argument(help="Lab log (CSV, TSV, .dat/.txt, .mat) or - for stdin.")],
+    logs: Annotated[list[str], typer.Argument(
+        metavar="LOG", help="Lab log(s) (CSV, TSV, .dat/.txt, .mat) or - for stdin; "
+        "several logs are fitted as one model (or, with a temperature, one family).")],
     output_file: Annotated[Optional[str], _output("Model file to write (- for stdout).")] = None,
+    offset: Annotated[Optional[OffsetChoice], _option(
+        "--offset", help="Several logs: one offset for all, or one per log (the model's is "
+        "their mean). \\[default: shared]", panel=_LOGS_PANEL)] = None,
+    weight: Annotated[Optional[WeightChoice], _option(
+        "--weight", help="Several logs: each counts by its samples, or all equally. "
+        "\\[default: samples]", panel=_LOGS_PANEL)] = None,
+    temperature: Annotated[Optional[str], _option(
+        "--temperature", metavar="T1,T2,...", help="Each log's temperature (°C, one per log): "
+        "identify a temperature family.", panel=_FAMILY_PANEL)] = None,
+    temperature_column: Annotated[Optional[str], _option(
+        "--temperature-column", metavar="NAME", help="Or the logs' temperature column (°C): "
+        "samples are assigned to the knots by linear weights.", panel=_FAMILY_PANEL)] = None,
+    knots: Annotated[Optional[str], _option(
+        "--knots", metavar="T1,T2,...|auto[:K]", help="The family's knot temperatures, or "
+        "auto: K (default 3) equally spaced over the temperatures seen. \\[default: the "
+        "logs' temperatures, or auto]", panel=_FAMILY_PANEL)] = None,
+    smoothness: Annotated[Optional[float], _option(
+        "--smoothness", metavar="LAMBDA", help="Penalty on the weights' second differences "
+        "across knots (compares with the mean squared normalized residual), so that sparse "
+        "data at one knot borrows from its neighbours. \\[default: 0]",
+        panel=_FAMILY_PANEL)] = None,
     as_json: JsonFlag = False, quiet: Quiet = False,
     **group_options,
 ):
-    """Identify an MPIM from a lab log (QP, then output-error refinement), optionally
-    validated on held-out data and with the orders chosen by that validation."""
+    """Identify an MPIM from lab logs (QP, then output-error refinement), optionally
+    validated on held-out data and with the orders chosen by that validation; or, with a
+    temperature, a family of models interpolated between knot temperatures."""
     from dataclasses import replace
 
     from msmatool.workflows.identify import identify_request, run_identify
+    from msmatool.workflows.settings import number_list
 
     _one_stdout_user(as_json, output_file)
     options, config = _identify_options(**_group(_identify_options, group_options))
+    knot_values, knot_count = _knots(knots)
+    options = replace(
+        options, offsets=offset.value if offset is not None else None,
+        log_weighting=weight.value if weight is not None else None,
+        temperatures_c=number_list(temperature, "temperature"),
+        temperature_column=temperature_column, knots=knot_values, knot_count=knot_count,
+        smoothness=smoothness)
+    log = logs
     executor = _executor_options(**group_options)
     if (executor.kind != "local" or executor.jobs is not None) and not options.orders_auto:
         raise typer.BadParameter("where the work runs is for --orders auto's candidates",
@@ -472,6 +532,9 @@ def batch_identify(
 
     options, config = _identify_options(**_group(_identify_options, group_options))
     executor = _executor_options(**group_options)
+    if isinstance(options.validate, tuple):
+        raise typer.BadParameter("a batch validates every log on one log: give --validate "
+                                 "once", param_hint="--validate")
     if manifest is not None and logs:
         raise typer.BadParameter("give the logs or --manifest, not both", param_hint="--manifest")
     items = (items_from_manifest(manifest, options) if manifest is not None
@@ -562,6 +625,9 @@ def batch_simulate(
 
 
 # ----------------------------------------------------------------------------- predict
+_TEMPERATURE_PANEL = "Temperature (a temperature-family model)"
+
+
 @app.command()
 @_handle_errors
 def predict(
@@ -572,15 +638,24 @@ def predict(
     input_column: InputColumn = None, output_column: OutputColumn = None,
     time_column: TimeColumn = None, rate: Rate = None, nan: NanPolicy = None,
     resample: Resample = None, as_json: JsonFlag = False, quiet: Quiet = False,
+    temperature: Annotated[Optional[float], _option(
+        "--temperature", metavar="DEG_C", panel=_TEMPERATURE_PANEL,
+        help="The log's temperature in °C, for a temperature-family model.")] = None,
+    temperature_column: Annotated[Optional[str], _option(
+        "--temperature-column", metavar="COLUMN", panel=_TEMPERATURE_PANEL,
+        help="The log's temperature column (°C): name or 0-based index, for a "
+        "temperature-family model.")] = None,
 ):
-    """Predict the displacement of a log with a model: CSV time,input,measured,predicted,error."""
+    """Predict the displacement of a log with a model: CSV time,input,measured,predicted,error
+    (with a temperature column after input, for a temperature family)."""
     from msmatool.workflows.predict import PredictRequest, run_predict
     from msmatool.workflows.settings import seconds
 
     _one_stdout_user(as_json, output_file)
     spec = _log_options(input_column, output_column, time_column, rate, nan,
                         resample).spec(log, _NO_LOG_SECTION)
-    request = PredictRequest(model_file, spec, seconds(warmup), _file(output_file))
+    request = PredictRequest(model_file, spec, seconds(warmup), _file(output_file),
+                             temperature, temperature_column)
     with StderrProgress("predict", quiet) as progress:
         outcome = run_predict(request, progress)
         _warn(outcome.warnings, quiet)
@@ -607,16 +682,24 @@ def compensate(
     time_column: TimeColumn = None, rate: Rate = None, nan: NanPolicy = None,
     resample: Resample = None,
     quiet: Quiet = False,
+    temperature: Annotated[Optional[float], _option(
+        "--temperature", metavar="DEG_C", panel=_TEMPERATURE_PANEL,
+        help="The trajectory's temperature in °C, for a temperature-family model.")] = None,
+    temperature_column: Annotated[Optional[str], _option(
+        "--temperature-column", metavar="COLUMN", panel=_TEMPERATURE_PANEL,
+        help="The trajectory file's temperature column (°C): name or 0-based index, for a "
+        "temperature-family model.")] = None,
 ):
-    """Feedforward compensation: desired displacement -> current through the inverse model."""
+    """Feedforward compensation: desired displacement -> current through the inverse model
+    (of a temperature family, along the temperature given)."""
     from msmatool.workflows.compensate import CompensateRequest, run_compensate
     from msmatool.workflows.inputs import LogSpec
 
     spec = LogSpec(trajectory, {"desired": column}, time_column, rate,
                    nan.value if nan else "error", bool(resample))
     with StderrProgress("compensate", quiet) as progress:
-        outcome = run_compensate(CompensateRequest(model_file, spec, check, _file(output_file)),
-                                 progress)
+        outcome = run_compensate(CompensateRequest(model_file, spec, check, _file(output_file),
+                                                   temperature, temperature_column), progress)
         _warn(outcome.warnings, quiet)
         if outcome.output_path is None:
             _emit(outcome.csv(progress))
@@ -747,16 +830,29 @@ def replay(
     no_adapt: NoAdapt = False, gain: GainFlags = None,
     plant: PlantOption = None, bandwidth_per_s: Bandwidth = None, noise_rms: NoiseRms = None,
     current_limits: CurrentLimits = None,
+    temperature_column: Annotated[Optional[str], typer.Option(
+        "--temperature-column", metavar="NAME", help="The run's column of the measured "
+        "temperature in C (name or 0-based index), which a temperature family's controller "
+        "reads; a run simulated with a family has it as temperature_measured.")] = None,
+    temperature: Annotated[Optional[float], typer.Option(
+        "--temperature", help="One temperature in C for the whole run, instead (a family "
+        "only).")] = None,
     output_file: Annotated[Optional[str], _output("CSV to write (- for stdout).")] = None,
     as_json: JsonFlag = False, quiet: Quiet = False,
 ):
-    """Feed a recorded run's reference and measured position through the controller."""
+    """Feed a recorded run's reference and measured position through the controller.
+
+    A temperature family's controller needs --temperature-column NAME or --temperature T."""
     from msmatool.workflows.replay import ReplayRequest, run_replay
 
     _one_stdout_user(as_json, output_file)
+    if temperature_column is not None and temperature is not None:
+        raise typer.BadParameter("give the temperature as a column or as one value, not both",
+                                 param_hint="--temperature")
     settings = _control(config, gain, plant, bandwidth_per_s, noise_rms, current_limits)
     request = ReplayRequest(run_file, model_file, settings, adapt=not no_adapt,
-                            closed_loop=closed_loop, output_path=_file(output_file))
+                            closed_loop=closed_loop, output_path=_file(output_file),
+                            temperature_column=temperature_column, temperature_c=temperature)
     with StderrProgress("replay", quiet) as progress:
         outcome = run_replay(request, progress)
     _notes(outcome.notes, quiet)
@@ -878,12 +974,14 @@ def export_c(
     config: ConfigFile = None,
     no_adapt: NoAdapt = False, gain: GainFlags = None, quiet: Quiet = False,
 ):
-    """Dependency-free C99 of the model, its inverse and the controller step, for firmware."""
+    """Dependency-free C99 of the model, its inverse and the controller step, for firmware
+    (of a temperature family: the _t functions, which take the measured temperature)."""
     from msmatool.workflows.export_c import ExportCRequest, run_export_c
 
     outcome = run_export_c(ExportCRequest(model_file, _control(config, gain), not no_adapt,
                                           output_dir))
-    _say(f"wrote {' and '.join(outcome.files)} (dt = {outcome.dt_s:g} s, model SHA-256 "
+    family = "" if outcome.knots is None else f"temperature family, {outcome.knots}: the _t API; "
+    _say(f"wrote {' and '.join(outcome.files)} ({family}dt = {outcome.dt_s:g} s, model SHA-256 "
          f"{outcome.model_sha256[:12]}…)", quiet)
 
 

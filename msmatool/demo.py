@@ -9,7 +9,10 @@
    synthetic``, the paper's MSMA values of configs/msma.toml): scenario 1 (steps) and scenario 2
    (heating and cooling), the latter also with the fixed compensator (``run_*.csv``, every
    10th step);
-5. the report of all of it (``report.html``).
+5. a temperature family identified from the logs at 22, 37 and 52 °C, validated on the log at
+   45 °C (``family.json``), and scenario 2 again with the family as the controller's model,
+   adapting and fixed (``run_sines_family*.csv``);
+6. the report of all of it (``report.html``).
 
 Every file is written at the end, so a demo that fails part-way changes nothing.
 """
@@ -31,6 +34,10 @@ from msmatool.workflows.simulate import SimulateRequest, run_simulate
 DEMO_FILES = ("msma_openloop.csv", "msma_validation.csv", "msma_steps.csv",
               "desired_trajectory.csv", "msma_22c.csv", "msma_37c.csv", "msma_52c.csv",
               "msma_45c.csv")
+#: the family's logs and knots, and the log it is validated on
+FAMILY_LOGS = ("msma_22c.csv", "msma_37c.csv", "msma_52c.csv")
+FAMILY_KNOTS_C = (22.0, 37.0, 52.0)
+FAMILY_VALIDATION = "msma_45c.csv"
 _LOG_COLUMNS = {"input": "current", "output": "displacement"}
 
 
@@ -94,11 +101,24 @@ def run_demo(folder: Path, progress=None) -> DemoSummary:
         outputs[f"run_{label}"] = (folder / f"run_{label}.csv", simulated.csv())
         runs.append(RunEntry.from_result(f"run_{label}.csv", run))
 
+    report("family", 0, 1)
+    family = _identify_family(report)
+    outputs["family"] = (folder / "family.json", family.document.to_json())
+    for adapt in (True, False):
+        label = "sines_family" if adapt else "sines_family_no_adapt"
+        report(f"simulate sines with the family{'' if adapt else ' (fixed)'}", 0, 1)
+        scenario = control_settings(msma, replace(synthetic, scenario="sines", record_every=10))
+        simulated = run_simulate(SimulateRequest(family.document, scenario, adapt=adapt))
+        control[label] = simulated.run.metrics
+        outputs[f"run_{label}"] = (folder / f"run_{label}.csv", simulated.csv())
+        runs.append(RunEntry.from_result(f"run_{label}.csv", simulated.run))
+
     report("report", 0, 1)
     log = _log("msma_openloop.csv").read()
     page = build_report([ModelEntry(name="model.json", document=document, time=log.time,
                                     current=log.values["input"],
-                                    displacement=log.values["output"])],
+                                    displacement=log.values["output"]),
+                         ModelEntry(name="family.json", document=family.document)],
                         runs, title="msmatool demo",
                         current_limits=(settings.gains.input_min, settings.gains.input_max),
                         error_band=settings.scenario.band_um)
@@ -116,4 +136,19 @@ def run_demo(folder: Path, progress=None) -> DemoSummary:
         compensation=compensation,
         control=control,
         files={name: str(path) for name, (path, _) in outputs.items()},
-        warnings=identified.warnings)
+        warnings=identified.warnings + family.warnings,
+        family={"fit": {key: family.document.fit[key] for key in ("nrmse_percent",
+                                                                  "max_error_percent_of_range")},
+                "validation": family.validation.fit.to_dict(),
+                "knots_c": list(FAMILY_KNOTS_C)})
+
+
+def _identify_family(report):
+    """The family from the logs at 22, 37 and 52 °C, validated on the one at 45 °C (each
+    log's temperature from its column)."""
+    from msmatool.workflows.identify import IdentifyOptions
+
+    options = IdentifyOptions(temperature_column="temperature", knots=FAMILY_KNOTS_C,
+                              validate=str(demo_data_path(FAMILY_VALIDATION)))
+    request = identify_request([str(demo_data_path(name)) for name in FAMILY_LOGS], options)
+    return run_identify(request, report)

@@ -17,6 +17,7 @@ REMEDIES = (
     "plant_noise",  # give a plant's sensor noise
     "plant_limits",  # give a plant's input limits
     "run_size",  # record fewer steps of a simulation, or shorten it
+    "temperature",  # give a temperature family its temperature (a column, or one value)
 )
 
 

@@ -708,11 +708,12 @@ class TestDemo:
         result = invoke("demo", "--out", folder, "--json", "-q")
         assert_ok(result)
         summary = json.loads(result.stdout)
-        assert set(summary) == {"dynamics", "identification", "validation", "compensation", "control",
-                                "files",
-                                "warnings"}
+        assert set(summary) == {"dynamics", "identification", "validation", "compensation",
+                                "control", "files", "warnings", "family"}
         assert set(summary["files"]) == {"model", "validation", "compensation", "run_steps",
-                                         "run_sines", "run_sines_no_adapt", "report"}
+                                         "run_sines", "run_sines_no_adapt", "family",
+                                         "run_sines_family", "run_sines_family_no_adapt",
+                                         "report"}
         for path in summary["files"].values():
             assert Path(path).is_file()
         assert summary["identification"]["fit_percent"] > 80
@@ -722,6 +723,15 @@ class TestDemo:
         control = summary["control"]
         assert control["steps"]["steady_state_band"] <= 2.0
         assert control["sines"]["rms_heating"] <= 0.5 * control["sines_no_adapt"]["rms_heating"]
+        # the family knows the temperature: no worse than the single model in any phase, and
+        # under 1 % nrmse on the 45 C log between its knots
+        family = summary["family"]
+        assert read_model(summary["files"]["family"]).model.temperatures_c.tolist() == \
+            family["knots_c"] == [22.0, 37.0, 52.0]
+        assert family["validation"]["nrmse_percent"] < 1.0
+        for adapt in ("", "_no_adapt"):
+            for phase in ("rms_room", "rms_heating", "rms_cooling"):
+                assert control[f"sines_family{adapt}"][phase] <= control[f"sines{adapt}"][phase]
 
     def test_out_is_a_file(self, tmp_path):
         path = tmp_path / "taken"

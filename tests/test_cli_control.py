@@ -444,7 +444,7 @@ class TestReplay:
 def bad_files(workdir, model, steps_run):
     folder = workdir / "bad"
     folder.mkdir()
-    document = dict(model["document"], schema="msmatool.mpim/2")
+    document = dict(model["document"], schema="msmatool.mpim/3")
     (folder / "schema.json").write_text(json.dumps(document))
     (folder / "one_sample.csv").write_text("time,reference\n0,250\n")
     configs = {
@@ -465,7 +465,7 @@ def bad_files(workdir, model, steps_run):
 BAD_INPUTS = [
     # id, arguments ({model}, {run}, {bad} are filled in), what the one error line says
     ("wrong-schema", ["simulate", "-m", "{bad}/schema.json"],
-     "unsupported schema 'msmatool.mpim/2'"),
+     "unsupported schema 'msmatool.mpim/3'"),
     ("one-sample-reference", ["simulate", "-m", "{model}", "--reference", "{bad}/one_sample.csv"],
      "at least two samples"),
     ("alpha-zero", ["simulate", "-m", "{model}", "-c", "{bad}/alpha0.toml"],
@@ -481,7 +481,7 @@ BAD_INPUTS = [
     ("replay-without-position", ["replay", "{bad}/no_position.csv", "-m", "{model}"],
      "no column 'position'"),
     ("replay-wrong-schema", ["replay", "{run}", "-m", "{bad}/schema.json"],
-     "unsupported schema 'msmatool.mpim/2'"),
+     "unsupported schema 'msmatool.mpim/3'"),
     ("replay-alpha-zero", ["replay", "{run}", "-m", "{model}", "-c", "{bad}/alpha0.toml"],
      "Error: controller alpha_per_s must be > 0, got 0"),
     ("missing-model", ["simulate", "-m", "{bad}/nope.json"], "no such model file"),

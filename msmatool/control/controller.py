@@ -30,6 +30,35 @@ The inverse uses the forward play states h (driven by the currents actually sent
 play states are h'_i = P_i h_i + sum_{j>i} p_j h_j (docs/design.md §3), so the compensator is exact for
 the current estimates at every step, however they change.
 
+**With a temperature family** (:class:`~msmatool.hysteresis.family.MPIMFamily`) the
+controller's model is the family at the *measured* temperature T plus adaptive corrections:
+
+    p_hat = p(T) + Delta_p,   w_hat = w(T) + Delta_w,   sig_hat = sigma(T) + Delta_sigma
+
+with p(T), w(T), sigma(T) the family's linear interpolation between its knots (held at the
+nearest knot outside them) and the corrections zero at the start. The limits u_L, u_U, the
+inverse and the adaptation laws above use these estimates exactly as for a single model; the
+laws increment the corrections as they increment the estimates, and the projection is applied
+to the estimates, the corrections then re-derived (Delta = projected - family(T)). So when the
+temperature moves, the estimates move with the family, and adaptation learns only what the
+family does not know. When a step's temperature moves the family, the estimates it forms are
+projected before use too: a correction learnt at one temperature may not keep the weights
+admissible at another.
+
+The compiled step (:func:`_controller_step_at`) holds the estimates rather than the
+corrections, with the family's values at the last measured temperature beside them (the
+*anchor*), and moves the estimates by the family's change since then: estimate + (family(T) -
+anchor) is family(T) + Delta with Delta = estimate - anchor, the same numbers in exact
+arithmetic. It keeps them exact where nothing moves: a single model has nothing to
+interpolate and runs :func:`_controller_step` on today's numbers, bit for bit; a constant
+measured temperature leaves the estimates as the adaptation left them; and a family whose knots
+are all one model runs that model's single-model run exactly (the interpolation
+a + theta (b - a) gives a exactly when b = a). :func:`reference_step` holds the corrections
+literally, so the tests compare the two ways of writing it. The floors of the projection are taken over every knot
+(epsilon times the largest partial sum or slope of any knot, capped at the smallest of any),
+so every interpolated model lies inside the projection's set; the adaptation rates' output
+half-range R_x is the largest of the knots'.
+
 The step exists twice: :func:`_controller_step` (numba, used by the simulation loops) and
 :func:`reference_step` (plain Python, for the tests). Both read their flat arrays by name:
 :data:`CONTROLLER_CONSTANTS` declares the constants (``setup.constants``, built by name with
@@ -42,13 +71,14 @@ the C constants and the C struct's scalar members from the same declarations.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from typing import Optional
 
 import numpy as np
 from numba import njit
 
-from msmatool.errors import ConfigError
+from msmatool.errors import ConfigError, ModelError
+from msmatool.hysteresis.family import MPIMFamily
 from msmatool.hysteresis.mpim import MPIM
 from msmatool.hysteresis.operators import play_update, superposition_at
 
@@ -315,7 +345,13 @@ class ControllerSetup:
     deadzone_thresholds : (2L+1,) array, PIM-output units (the model's, fixed)
     constants : (N_CONSTANTS,) array, see :data:`CONTROLLER_CONSTANTS`
     scalars0 : (N_SCALARS,) array, see :data:`SCALAR_STATE`
-    play_weights0, deadzone_weights0, play_state0 : initial state
+    play_weights0, deadzone_weights0, play_state0 : initial state (a family: its first knot's
+        weights; :meth:`initial_state_at` starts it at a temperature)
+    knot_temperatures : (K,) array, °C
+        A family's knot temperatures; empty for a single model.
+    knot_table : (K, (N+1) + (2L+1) + 1) array
+        A family's knots, one row each: the play weights, the dead-zone weights, the offset
+        (:func:`family_table`); no rows for a single model.
     """
 
     play_thresholds: np.ndarray
@@ -325,13 +361,116 @@ class ControllerSetup:
     play_weights0: np.ndarray
     deadzone_weights0: np.ndarray
     play_state0: np.ndarray
+    knot_temperatures: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    knot_table: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+
+    @property
+    def is_family(self) -> bool:
+        """Whether the model is a temperature family (the step then needs the temperature)."""
+        return self.knot_temperatures.size > 0
+
+    @property
+    def anchor_size(self) -> int:
+        """Length of the anchor vector: (N+1) + (2L+1) + 1."""
+        return self.play_thresholds.size + self.deadzone_thresholds.size + 1
 
     def initial_state(self, initial_position_um: float):
-        """Fresh copies of (scalars, p_hat, w_hat, play states) with x_D(0) = the position."""
+        """Fresh copies of (scalars, p_hat, w_hat, play states) with x_D(0) = the position.
+
+        Raises
+        ------
+        ModelError
+            For a family, whose estimates start at a temperature (:meth:`initial_state_at`).
+        """
+        if self.is_family:
+            raise ModelError("a temperature family's controller starts at a temperature: the "
+                             "estimates are the family's there")
         scalars = self.scalars0.copy()
         scalars[XD] = initial_position_um
         return (scalars, self.play_weights0.copy(), self.deadzone_weights0.copy(),
                 self.play_state0.copy())
+
+    def initial_state_at(self, initial_position_um: float, temperature_c: float):
+        """Fresh (scalars, p_hat, w_hat, play states, anchor) for :func:`_controller_step_at`.
+
+        A family's estimates start at the family's model at ``temperature_c`` (the corrections
+        are zero) and the anchor holds those values; a single model's start is
+        :meth:`initial_state`'s, its anchor is unused (zeros) and ``temperature_c`` ignored.
+
+        Parameters
+        ----------
+        initial_position_um : float
+            x_D(0), output units.
+        temperature_c : float
+            The first measured temperature, °C (finite for a family).
+
+        Returns
+        -------
+        scalars : (N_SCALARS,) array
+        p_hat : (N+1,) array
+        w_hat : (2L+1,) array
+        play_state : (N+1,) array
+        anchor : ((N+1) + (2L+1) + 1,) array
+        """
+        anchor = np.zeros(self.anchor_size)
+        if not self.is_family:
+            return (*self.initial_state(initial_position_um), anchor)
+        if not math.isfinite(temperature_c):
+            raise ModelError(f"the controller's first temperature must be finite, got "
+                             f"{temperature_c!r}")
+        family_values_into(self.knot_temperatures, self.knot_table, float(temperature_c),
+                           anchor)
+        plays = self.play_thresholds.size
+        scalars = self.scalars0.copy()
+        scalars[XD] = initial_position_um
+        scalars[SIGMA] = anchor[-1]
+        return (scalars, anchor[:plays].copy(), anchor[plays:-1].copy(),
+                self.play_state0.copy(), anchor)
+
+
+def family_table(family: MPIMFamily):
+    """A family's knots as flat arrays for the compiled kernels.
+
+    Returns
+    -------
+    knot_temperatures : (K,) array, °C
+    knot_table : (K, (N+1) + (2L+1) + 1) array
+        Row k: knot k's play weights, dead-zone weights and offset.
+    """
+    table = np.column_stack([family.play_weights, family.deadzone_weights, family.offsets])
+    return (np.ascontiguousarray(family.temperatures_c, dtype=np.float64),
+            np.ascontiguousarray(table, dtype=np.float64))
+
+
+@njit(cache=True)
+def _knot_interval(knot_temperatures, temperature):
+    """(a, theta) of :func:`family_values_into`: the knot below and the clipped fraction."""
+    last = knot_temperatures.shape[0] - 1
+    a = 0
+    while a < last - 1 and temperature >= knot_temperatures[a + 1]:
+        a += 1
+    theta = (temperature - knot_temperatures[a]) / (knot_temperatures[a + 1]
+                                                    - knot_temperatures[a])
+    if theta < 0.0:
+        theta = 0.0
+    elif theta > 1.0:
+        theta = 1.0
+    return a, theta
+
+
+@njit(cache=True)
+def family_values_into(knot_temperatures, knot_table, temperature, out):
+    """A family's row at ``temperature`` (°C) into ``out``: linear between the two knots
+    around it, held at the nearest knot outside [T_1, T_K].
+
+    Written a + theta (b - a), so that equal knots give their value exactly. ``knot_table``
+    is laid out as :func:`family_table`'s; ``out`` has its row length. NaN for a NaN
+    temperature.
+    """
+    a, theta = _knot_interval(knot_temperatures, temperature)
+    for m in range(out.shape[0]):
+        low = knot_table[a, m]
+        out[m] = low + theta * (knot_table[a + 1, m] - low)
 
 
 def _floor(epsilon: float, slopes) -> float:
@@ -345,21 +484,44 @@ def _floor(epsilon: float, slopes) -> float:
 _SCALE_RANGE = (1e-150, 1e150)
 
 
-def controller_setup(model: MPIM, gains: ControllerGains, adapt: bool = True,
+def controller_setup(model, gains: ControllerGains, adapt: bool = True,
                      lambda_initial_per_s: Optional[float] = None) -> ControllerSetup:
-    """Flat arrays for the compiled step from an identified model and the gains.
+    """Flat arrays for the compiled step from an identified model (or family) and the gains.
 
-    ``lambda_initial_per_s`` (from the model file's dynamics block) overrides the gains'.
+    Parameters
+    ----------
+    model : MPIM or MPIMFamily
+        A family makes the temperature-indexed controller of the module docstring: the floors
+        and R_x are taken over its knots, and :meth:`ControllerSetup.initial_state_at` starts
+        the estimates at the first measured temperature.
+    gains : ControllerGains
+    adapt : bool
+        False freezes the adaptation (a family's estimates still follow the temperature).
+    lambda_initial_per_s : float, optional
+        From the model file's dynamics block; overrides the gains'.
     """
+    if isinstance(model, MPIMFamily):
+        knots = [model.knot(k) for k in range(model.knots)]
+        knot_temperatures, knot_table = family_table(model)
+    elif isinstance(model, MPIM):
+        knots = [model]
+        knot_temperatures, knot_table = np.zeros(0), np.zeros((0, 0))
+    else:
+        raise TypeError(f"the controller's model is an MPIM or an MPIMFamily, not "
+                        f"{type(model).__name__}")
+    first = knots[0]
     lam0 = gains.lambda_initial_per_s if lambda_initial_per_s is None else lambda_initial_per_s
     if not lam0 >= gains.lambda_min_per_s:
         raise ConfigError(
             f"the initial lambda {lam0:g} 1/s is below lambda_min_per_s {gains.lambda_min_per_s:g}"
         )
     low, high = gains.input_min, gains.input_max
-    # the model's reach: major-loop tips at the current limits (from the demagnetized state)
-    tips = model.predict(np.array([0.0, high, low, high]))
-    output_scale = 0.5 * abs(float(tips[3]) - float(tips[2]))  # (floats: inf, no warning)
+    # the model's reach: major-loop tips at the current limits (from the demagnetized state);
+    # a family's largest over its knots
+    output_scale = 0.0
+    for knot in knots:
+        tips = knot.predict(np.array([0.0, high, low, high]))
+        output_scale = max(output_scale, 0.5 * abs(float(tips[3]) - float(tips[2])))
     input_scale = 0.5 * (high - low)
     if output_scale == 0:
         raise ConfigError("the model's output does not change over the current limits")
@@ -374,6 +536,10 @@ def controller_setup(model: MPIM, gains: ControllerGains, adapt: bool = True,
                 f"controller divides by its square, which double precision cannot hold "
                 f"(current limits {low:g} .. {high:g}; check their unit and the model's)")
     beta = gains.beta_per_s
+    play_slopes = np.concatenate([knot.play.partial_sums for knot in knots])
+    deadzone_slopes = np.concatenate([np.concatenate([knot.deadzone.upper_slopes,
+                                                      knot.deadzone.lower_slopes])
+                                      for knot in knots])
     constants = pack_constants({
         "alpha": gains.alpha_per_s,
         "k": gains.k_per_s,
@@ -383,28 +549,29 @@ def controller_setup(model: MPIM, gains: ControllerGains, adapt: bool = True,
         "gamma": gains.gamma,
         "gamma_b": gains.gamma_b,
         "lambda_min": gains.lambda_min_per_s,
-        "play_floor": _floor(gains.epsilon, model.play.partial_sums),
-        "deadzone_floor": _floor(gains.epsilon, np.concatenate([model.deadzone.upper_slopes,
-                                                                model.deadzone.lower_slopes])),
+        "play_floor": _floor(gains.epsilon, play_slopes),
+        "deadzone_floor": _floor(gains.epsilon, deadzone_slopes),
         "input_min": low,
         "input_max": high,
-        "input_offset": model.input_offset,
+        "input_offset": first.input_offset,
         "dt": gains.dt_s,
         "filter_decay": math.exp(-gains.alpha_per_s * gains.dt_s),
         "adapt": 1.0 if adapt else 0.0,
         "bound_deadzone": gains.bound_deadzone_um,
     })
     scalars = np.zeros(N_SCALARS)
-    scalars[SIGMA] = model.offset
+    scalars[SIGMA] = first.offset
     scalars[LAMBDA] = lam0
     return ControllerSetup(
-        play_thresholds=model.play.thresholds.copy(),
-        deadzone_thresholds=model.deadzone.thresholds.copy(),
+        play_thresholds=first.play.thresholds.copy(),
+        deadzone_thresholds=first.deadzone.thresholds.copy(),
         constants=constants,
         scalars0=scalars,
-        play_weights0=model.play.weights.copy(),
-        deadzone_weights0=model.deadzone.weights.copy(),
-        play_state0=model.play.initial_state.copy(),
+        play_weights0=first.play.weights.copy(),
+        deadzone_weights0=first.deadzone.weights.copy(),
+        play_state0=first.play.initial_state.copy(),
+        knot_temperatures=knot_temperatures,
+        knot_table=knot_table,
     )
 
 
@@ -613,19 +780,133 @@ def _controller_step(scalars, play_weights, deadzone_weights, play_state, play_t
     out[OUT_U_UPPER] = u_upper
 
 
-def reference_step(state, setup: ControllerSetup, reference: float, measured: float) -> dict:
-    """Plain-Python twin of :func:`_controller_step`, written from the equations for the tests.
+@njit(cache=True)
+def _follow_family(scalars, play_weights, deadzone_weights, anchor, knot_temperatures,
+                   knot_table, constants, temperature):
+    """Move the estimates with the family from the anchor's temperature to ``temperature``:
+    each estimate by the change of its family value (see the module docstring), the weights
+    projected when they moved; the anchor then holds the family's values there (as
+    :func:`family_values_into` gives them)."""
+    a, theta = _knot_interval(knot_temperatures, temperature)
+    plays = play_weights.shape[0]
+    deadzones = deadzone_weights.shape[0]
+    moved = False
+    for m in range(plays + deadzones + 1):
+        low = knot_table[a, m]
+        value = low + theta * (knot_table[a + 1, m] - low)
+        shift = value - anchor[m]
+        if shift != 0.0:
+            anchor[m] = value
+            if m < plays:
+                play_weights[m] += shift
+                moved = True
+            elif m < plays + deadzones:
+                deadzone_weights[m - plays] += shift
+                moved = True
+            else:
+                scalars[SIGMA] += shift
+    if moved:
+        _project(play_weights, deadzone_weights, constants[PLAY_FLOOR],
+                 constants[DEADZONE_FLOOR])
 
-    ``state`` is a dict with ``scalars``, ``p``, ``w``, ``h`` (numpy arrays, updated in place).
-    Reads the constants by their :data:`CONTROLLER_CONSTANTS` names and the scalars by their
-    :data:`SCALAR_STATE` indices. Returns the sample's :data:`STEP_OUTPUTS` (current, u, u_1,
-    e_F, u_L, u_U) by name.
+
+@njit(cache=True)
+def _controller_step_at(scalars, play_weights, deadzone_weights, play_state, anchor,
+                        knot_temperatures, knot_table, play_thresholds, deadzone_thresholds,
+                        constants, reference, measured, temperature, out):
+    """One sample of the controller at the measured ``temperature`` (°C).
+
+    A family (``knot_temperatures`` not empty, :func:`family_table`) first moves the
+    estimates with it (:func:`_follow_family`; ``anchor`` is its state); then, and for a
+    single model only, this is :func:`_controller_step`.
+    """
+    if knot_temperatures.shape[0] > 0:
+        _follow_family(scalars, play_weights, deadzone_weights, anchor, knot_temperatures,
+                       knot_table, constants, temperature)
+    _controller_step(scalars, play_weights, deadzone_weights, play_state, play_thresholds,
+                     deadzone_thresholds, constants, reference, measured, out)
+
+
+def reference_state(setup: ControllerSetup, initial_position_um: float,
+                    temperature_c: Optional[float] = None) -> dict:
+    """The state :func:`reference_step` updates, at the start of a run.
+
+    Keys ``scalars``, ``p``, ``w``, ``h`` (the estimates and the play states, as
+    :meth:`ControllerSetup.initial_state_at` gives them) and, for a family, ``corrections``
+    (Delta_p, Delta_w, Delta_sigma laid out as a :func:`family_table` row: zero) and
+    ``family`` (the family's row at the last temperature).
+    """
+    if setup.is_family:
+        if temperature_c is None:
+            raise ModelError("a temperature family's controller starts at a temperature")
+        values = _reference_family_values(setup, temperature_c)
+        plays = setup.play_thresholds.size
+        scalars = setup.scalars0.copy()
+        scalars[XD] = initial_position_um
+        scalars[SIGMA] = values[-1]
+        return {"scalars": scalars, "p": values[:plays].copy(), "w": values[plays:-1].copy(),
+                "h": setup.play_state0.copy(), "corrections": np.zeros(values.size),
+                "family": values}
+    scalars, p, w, h = setup.initial_state(initial_position_um)
+    return {"scalars": scalars, "p": p, "w": w, "h": h}
+
+
+def _reference_family_values(setup: ControllerSetup, temperature_c: float) -> np.ndarray:
+    """The family's row at a temperature: (1 - theta) a + theta b, held outside the knots."""
+    knots, table = setup.knot_temperatures, setup.knot_table
+    lower = int(np.clip(np.searchsorted(knots, temperature_c, side="right") - 1, 0,
+                        knots.size - 2))
+    theta = float(np.clip((temperature_c - knots[lower]) / (knots[lower + 1] - knots[lower]),
+                          0.0, 1.0))
+    return (1.0 - theta) * table[lower] + theta * table[lower + 1]
+
+
+def reference_step(state, setup: ControllerSetup, reference: float, measured: float,
+                   temperature: Optional[float] = None) -> dict:
+    """Plain-Python twin of :func:`_controller_step_at`, written from the equations for the tests.
+
+    ``state`` is a dict with ``scalars``, ``p``, ``w``, ``h`` (numpy arrays, updated in place;
+    :func:`reference_state` makes one), for a family also ``corrections`` and ``family``:
+    this twin holds the corrections Delta themselves (the module docstring), the estimates
+    being formed from them at every step. Reads the constants by their
+    :data:`CONTROLLER_CONSTANTS` names and the scalars by their :data:`SCALAR_STATE` indices.
+    Returns the sample's :data:`STEP_OUTPUTS` (current, u, u_1, e_F, u_L, u_U) by name.
+
+    Parameters
+    ----------
+    temperature : float, optional
+        The measured temperature, °C: required for a family, refused for a single model.
     """
     c = unpack_constants(setup.constants)
     s = state["scalars"]
     p, w, h = state["p"], state["w"], state["h"]
     r_play, d = setup.play_thresholds, setup.deadzone_thresholds
     order = d.size // 2
+
+    def project():
+        """Every partial sum of p and slope of w raised to its floor, weights rebuilt."""
+        partial = np.maximum(np.cumsum(p), c["play_floor"])
+        p[:] = np.diff(partial, prepend=0.0)
+        upper = np.maximum(np.cumsum(w[order:]), c["deadzone_floor"])
+        lower = np.maximum(np.cumsum(w[order::-1]), c["deadzone_floor"])
+        w[order] = upper[0]
+        w[order + 1:] = np.diff(upper)
+        w[:order][::-1] = np.diff(lower)
+
+    if setup.is_family:
+        if temperature is None:
+            raise ModelError("a temperature family's controller step needs the temperature")
+        values = _reference_family_values(setup, temperature)
+        corrections = state["corrections"]
+        plays = p.size
+        p[:] = values[:plays] + corrections[:plays]
+        w[:] = values[plays:-1] + corrections[plays:-1]
+        s[SIGMA] = values[-1] + corrections[-1]
+        if np.any(values[:-1] != state["family"][:-1]):
+            project()
+        state["family"] = values
+    elif temperature is not None:
+        raise ModelError("a single model's controller takes no temperature")
 
     def deadzone(v):
         return np.where(d > 0, np.maximum(v - d, 0.0), np.where(d < 0, np.minimum(v - d, 0.0), v))
@@ -682,11 +963,8 @@ def reference_step(state, setup: ControllerSetup, reference: float, measured: fl
             s[B_LOWER] -= c["dt"] * c["gamma_b"] * e_f
         elif e_f > c["bound_deadzone"]:
             s[B_UPPER] += c["dt"] * c["gamma_b"] * e_f
-        partial = np.maximum(np.cumsum(p), c["play_floor"])
-        p[:] = np.diff(partial, prepend=0.0)
-        upper = np.maximum(np.cumsum(w[order:]), c["deadzone_floor"])
-        lower = np.maximum(np.cumsum(w[order::-1]), c["deadzone_floor"])
-        w[order] = upper[0]
-        w[order + 1:] = np.diff(upper)
-        w[:order][::-1] = np.diff(lower)
+        project()
+    if setup.is_family:
+        # the corrections re-derived from the (projected) estimates
+        state["corrections"] = np.concatenate([p, w, [s[SIGMA]]]) - state["family"]
     return {"current": current, "u": u, "u_1": u_1, "e_F": e_f, "u_L": u_lower, "u_U": u_upper}

@@ -16,15 +16,17 @@ demo logs, so identification on those logs is a real fit and not a circular one.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from typing import Optional
 
 import numpy as np
 from scipy.signal import lfilter
 
-from msmatool.errors import ConfigError
+from msmatool.errors import ConfigError, ModelError
 from numba import njit
 
+from msmatool.control.controller import family_table, family_values_into
+from msmatool.hysteresis.family import MPIMFamily
 from msmatool.hysteresis.operators import play_bank, play_update, superposition_at
 
 
@@ -165,6 +167,10 @@ class SimulatedActuator:
     def kernel(self, dt_s: float) -> "PlantKernel":
         return synthetic_kernel(self, dt_s)
 
+    def loop_kernel(self, dt_s: float) -> "PlantKernel":
+        """The plant as the closed loop runs it (:meth:`kernel`)."""
+        return self.kernel(dt_s)
+
     def initial_position(self, temperature_c: float) -> float:
         """Demagnetized at zero current."""
         return float(self.static_displacement(0.0, temperature_c))
@@ -269,7 +275,7 @@ def plant_step(play_state, position, current, temperature, constants, thresholds
 # -- a plant from the user's own identified model ---------------------------------------------
 
 #: which plant a compiled loop runs (:attr:`PlantKernel.kind`)
-SYNTHETIC_PLANT, MODEL_PLANT = 0, 1
+SYNTHETIC_PLANT, MODEL_PLANT, FAMILY_PLANT = 0, 1, 2
 
 MODEL_PLANT_CONSTANT_NAMES = (
     "input_min", "input_max", "input_offset", "offset", "centre", "offset_per_kelvin",
@@ -324,9 +330,14 @@ class ModelPlant:
     """An actuator simulated from an identified model: the MPIM, first-order dynamics, input
     limits, sensor noise and an assumed temperature drift, all in the model's own units.
 
+    A plant that is a temperature family (an :class:`~msmatool.hysteresis.family.MPIMFamily`)
+    has its own temperature dependence: its output is the family's at the true temperature,
+    and the assumed drift is not applied (:attr:`drift` is ignored; :meth:`describe` says
+    so). It runs in the closed loop only (:meth:`loop_kernel`).
+
     Attributes
     ----------
-    model : MPIM
+    model : MPIM or MPIMFamily
         Γ + σ, from its own initial play state.
     bandwidth_per_s : float
         λ* of P(s) = λ*/(s + λ*), 1/s.
@@ -373,38 +384,93 @@ class ModelPlant:
     def span(self) -> float:
         return float(self.output_range[1] - self.output_range[0])
 
+    @property
+    def is_family(self) -> bool:
+        """Whether the plant is a temperature family."""
+        return isinstance(self.model, MPIMFamily)
+
     def kernel(self, dt_s: float) -> "PlantKernel":
-        """Flat arrays for the compiled closed loop."""
-        model, (low, high) = self.model, self.input_limits
-        constants = np.zeros(len(MODEL_PLANT_CONSTANT_NAMES))
-        constants[_INPUT_MIN], constants[_INPUT_MAX] = low, high
-        constants[_INPUT_OFFSET] = model.input_offset
+        """Flat arrays for the compiled loops of a single model (closed and open loop).
+
+        Raises
+        ------
+        ModelError
+            The plant is a family, which only the closed loop runs (:meth:`loop_kernel`).
+        """
+        if self.is_family:
+            raise ModelError(f"{self.name}: a plant that is a temperature family runs only in "
+                             "the controller's closed loop, not open loop (drive a single "
+                             "model, or the synthetic actuator, open loop)")
+        model = self.model
+        constants = self._constants(dt_s)
         constants[_OFFSET] = model.offset
-        constants[_CENTRE] = 0.5 * (self.output_range[0] + self.output_range[1])
-        constants[_OFFSET_PER_KELVIN] = self.drift.offset_per_kelvin_fraction * self.span
-        constants[_GAIN_PER_KELVIN] = self.drift.gain_per_kelvin
-        constants[_ROOM] = self.drift.room_temperature_c
-        constants[_DECAY] = np.exp(-self.bandwidth_per_s * dt_s)
         return PlantKernel(MODEL_PLANT, constants, model.play.thresholds.copy(),
                            model.play.weights.copy(), model.play.initial_state.copy(),
                            model.deadzone.thresholds.copy(), model.deadzone.weights.copy())
 
+    def _constants(self, dt_s: float) -> np.ndarray:
+        low, high = self.input_limits
+        constants = np.zeros(len(MODEL_PLANT_CONSTANT_NAMES))
+        constants[_INPUT_MIN], constants[_INPUT_MAX] = low, high
+        constants[_INPUT_OFFSET] = self.model.input_offset
+        constants[_CENTRE] = 0.5 * (self.output_range[0] + self.output_range[1])
+        if not self.is_family:  # a family has its own temperature dependence
+            constants[_OFFSET_PER_KELVIN] = self.drift.offset_per_kelvin_fraction * self.span
+            constants[_GAIN_PER_KELVIN] = self.drift.gain_per_kelvin
+        constants[_ROOM] = self.drift.room_temperature_c
+        constants[_DECAY] = np.exp(-self.bandwidth_per_s * dt_s)
+        return constants
+
+    def loop_kernel(self, dt_s: float) -> "PlantKernel":
+        """The plant as the closed loop runs it: :meth:`kernel`'s, or a family's
+        (:data:`FAMILY_PLANT`, :func:`family_plant_step`)."""
+        if not self.is_family:
+            return self.kernel(dt_s)
+        family = self.model
+        knot_temperatures, knot_table = family_table(family)
+        return PlantKernel(FAMILY_PLANT, self._constants(dt_s), family.play_thresholds.copy(),
+                           np.zeros(family.play_thresholds.size),
+                           family.initial_state.copy(), family.deadzone_thresholds.copy(),
+                           np.zeros(family.deadzone_thresholds.size), knot_temperatures,
+                           knot_table)
+
+    def _model_at(self, temperature_c: Optional[float]):
+        """The plant's MPIM at a temperature (a single model: itself; a family at None: its
+        first knot)."""
+        if not self.is_family:
+            return self.model
+        if temperature_c is None:
+            return self.model.knot(0)
+        return self.model.at(temperature_c)
+
     def initial_position(self, temperature_c: float) -> float:
         """Where it rests before the first sample: the static output of its initial state."""
-        kernel = self.kernel(1.0)
-        v = float(kernel.play_state0 @ kernel.play_weights)
-        return float(_drifted(superposition_at(v, kernel.deadzone_thresholds,
-                                               kernel.deadzone_weights) + self.model.offset,
-                              temperature_c, kernel.constants))
+        model = self._model_at(temperature_c)
+        v = float(model.play.initial_state @ model.play.weights)
+        static = superposition_at(v, model.deadzone.thresholds, model.deadzone.weights) \
+            + model.offset
+        if self.is_family:
+            return float(static)
+        return float(_drifted(static, temperature_c, self._constants(1.0)))
 
     def reachable_range(self, temperature_c: Optional[float] = None) -> tuple:
-        """(lowest, highest) static output over a full swing between the input limits."""
+        """(lowest, highest) static output over a full swing between the input limits.
+
+        A family without a temperature: what it reaches at every knot (the intersection of
+        the knots' ranges), which the reference must keep within at any temperature.
+        """
         low, high = self.input_limits
         sweep = np.concatenate([np.linspace(low, high, 400), np.linspace(high, low, 400),
                                 np.linspace(low, high, 400)])
+        if self.is_family:
+            temperatures = (self.model.temperatures_c if temperature_c is None
+                            else [temperature_c])
+            outputs = [self.model.predict(sweep, float(t)) for t in temperatures]
+            return (float(max(np.min(output) for output in outputs)),
+                    float(min(np.max(output) for output in outputs)))
         output = self.model.predict(sweep)
         if temperature_c is not None:
-            output = _drifted(output, temperature_c, self.kernel(1.0).constants)
+            output = _drifted(output, temperature_c, self._constants(1.0))
         return float(np.min(output)), float(np.max(output))
 
     def to_dict(self) -> dict:
@@ -418,7 +484,11 @@ class ModelPlant:
         text = (f"plant {self.name}: lambda* {self.bandwidth_per_s:.4g} 1/s, input "
                 f"{low:g} .. {high:g} {self.units['input']}, noise {self.noise_rms:.3g} "
                 f"{self.units['output']} rms")
-        if self.drift.stated:
+        if self.is_family:
+            knots = self.model.temperatures_c
+            text += (f"; a temperature family of {knots.size} knots ({knots[0]:g} .. "
+                     f"{knots[-1]:g} C): its own temperature dependence, no assumed drift")
+        elif self.drift.stated:
             text += "; " + self.drift.describe(self.units["output"], self.span)
         return text
 
@@ -443,6 +513,11 @@ class PlantKernel:
         The kind's constants.
     play_thresholds, play_weights, play_state0 : (n_plays,) arrays
     deadzone_thresholds, deadzone_weights : (2L+1,) arrays (empty for the synthetic plant)
+    knot_temperatures : (K,) array, °C
+        A family plant's knots (empty for the others).
+    knot_table : (K, (N+1) + (2L+1) + 1) array
+        A family plant's weights and offsets per knot
+        (:func:`msmatool.control.controller.family_table`; no rows for the others).
     """
 
     kind: int
@@ -452,6 +527,13 @@ class PlantKernel:
     play_state0: np.ndarray
     deadzone_thresholds: np.ndarray
     deadzone_weights: np.ndarray
+    knot_temperatures: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    knot_table: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+
+    @property
+    def scratch_size(self) -> int:
+        """Length of the work vector :func:`family_plant_step` needs (1 for the others)."""
+        return max(1, self.knot_table.shape[1])
 
 
 def synthetic_kernel(plant: SimulatedActuator, dt_s: float) -> PlantKernel:
@@ -482,6 +564,33 @@ def model_plant_step(play_state, position, current, temperature, constants, thre
     centre = constants[_CENTRE]
     target = (centre + (1.0 + constants[_GAIN_PER_KELVIN] * heat) * (static - centre)
               + constants[_OFFSET_PER_KELVIN] * heat)
+    return constants[_DECAY] * position + (1.0 - constants[_DECAY]) * target
+
+
+@njit(cache=True)
+def family_plant_step(play_state, position, current, temperature, constants, thresholds,
+                      deadzone_thresholds, knot_temperatures, knot_table, scratch):
+    """Advance a :class:`ModelPlant` that is a family by one zero-order-held sample at the
+    true ``temperature`` (°C); the next true position.
+
+    The family's weights and offset at the temperature (into ``scratch``, a
+    :func:`~msmatool.control.controller.family_table` row) act on the play states, which
+    are updated in place; no drift is applied.
+    """
+    if current > constants[_INPUT_MAX]:
+        current = constants[_INPUT_MAX]
+    elif current < constants[_INPUT_MIN]:
+        current = constants[_INPUT_MIN]
+    family_values_into(knot_temperatures, knot_table, temperature, scratch)
+    plays = thresholds.shape[0]
+    centred = current - constants[_INPUT_OFFSET]
+    v = 0.0
+    for j in range(plays):
+        play_state[j] = play_update(play_state[j], centred, thresholds[j])
+        v += scratch[j] * play_state[j]
+    deadzones = deadzone_thresholds.shape[0]
+    target = (superposition_at(v, deadzone_thresholds, scratch[plays:plays + deadzones])
+              + scratch[plays + deadzones])
     return constants[_DECAY] * position + (1.0 - constants[_DECAY]) * target
 
 

@@ -4,6 +4,12 @@ recorded run through the controller equations (open loop).
 Sample k: the sensor reads x_k (+ noise), the controller computes the current i_k, the plant
 holds i_k over [t_k, t_{k+1}) and moves to x_{k+1}. Every quantity recorded at sample k is the
 one the controller used or produced there (estimates before their update at k).
+
+The plant runs at the scenario's (true) temperature. A controller whose model is a temperature
+family reads a temperature sensor too: the true temperature plus white Gaussian noise of
+``temperature_noise_rms_c`` (drawn from the run's seed after the position noise, so that the
+position noise is the same with or without it), recorded as ``temperature_measured`` beside
+the true ``temperature``; a single model reads no temperature and its runs have no such column.
 """
 
 from __future__ import annotations
@@ -16,26 +22,32 @@ from numba import njit
 
 from msmatool.control.controller import (
     B_LOWER, B_UPPER, LAMBDA, N_OUTPUTS, OUT_CURRENT, OUT_E_F, OUT_U, OUT_U_1, SIGMA, XD,
-    ControllerGains, _controller_step, controller_setup,
+    ControllerGains, _controller_step, _follow_family, controller_setup,
 )
 from msmatool.control.plant import (
-    SYNTHETIC_PLANT, PlantSettings, as_plant, model_plant_step, plant_step,
+    FAMILY_PLANT, SYNTHETIC_PLANT, PlantSettings, as_plant, family_plant_step,
+    model_plant_step, plant_step,
 )
 from msmatool.control.scenarios import Scenario
 from msmatool.control.tracking import tracking_metrics, tracking_summary
-from msmatool.errors import ConfigError, DataError, MsmaError
-from msmatool.hysteresis.mpim import MPIM
+from msmatool.errors import ConfigError, DataError, ModelError, MsmaError
+from msmatool.hysteresis.family import MPIMFamily
 
 # recorded columns before the weight estimates
 BASE_COLUMNS = ("reference", "desired", "position", "position_true", "input", "u", "e_F",
-                "sigma_hat", "lambda_hat", "b_L", "b_U", "temperature")
+                "sigma_hat", "lambda_hat", "b_L", "b_U", "temperature", "temperature_measured")
+#: the columns only a family's controller records (a single model reads no temperature)
+FAMILY_COLUMNS = ("temperature_measured",)
+#: the rms of the temperature sensor's noise when none is given, °C (``[plant]
+#: temperature_noise_rms_c``)
+TEMPERATURE_NOISE_RMS_C = 0.2
 _CHUNK = 200_000
 #: longest run (steps) simulated at once: its arrays then take a few GiB at most
 MAX_STEPS = 50_000_000
 #: memory a run's arrays may take (the record, and the per-step time, reference, temperature,
-#: noise and tracking error)
+#: noise, tracking error and measured temperature)
 MAX_RUN_BYTES = 4 * 2**30
-_PER_STEP_ARRAYS = 5
+_PER_STEP_ARRAYS = 6
 
 
 def check_memory(n: int, record_every: int, recorded_columns: int, dt_s: float) -> int:
@@ -95,12 +107,26 @@ def weight_columns(play_order: int, deadzone_order: int):
             + [f"w_hat_{l}" for l in range(-deadzone_order, deadzone_order + 1)])
 
 
+def model_orders(model) -> tuple:
+    """(N, L) of an MPIM or an MPIMFamily."""
+    if isinstance(model, MPIMFamily):
+        return model.play_thresholds.size - 1, model.deadzone_thresholds.size // 2
+    return model.play.order, model.deadzone.order
+
+
+def recorded_names(model) -> list:
+    """The record's columns for a controller with this model: BASE_COLUMNS, then the weight
+    estimates."""
+    return list(BASE_COLUMNS) + weight_columns(*model_orders(model))
+
+
 # the record's layout: column of each quantity (module-level ints, constants to numba)
 _COLUMN = {name: index for index, name in enumerate(BASE_COLUMNS)}
 _REFERENCE = _COLUMN["reference"]
 _POSITION = _COLUMN["position"]
 _POSITION_TRUE = _COLUMN["position_true"]
 _TEMPERATURE = _COLUMN["temperature"]
+_TEMPERATURE_MEASURED = _COLUMN["temperature_measured"]
 #: (column, slot of the step's output) and (column, slot of the controller's scalar state)
 _OUTPUT_COLUMNS = ((_COLUMN["input"], OUT_CURRENT), (_COLUMN["u"], OUT_U),
                    (_COLUMN["e_F"], OUT_E_F))
@@ -108,20 +134,21 @@ _SCALAR_COLUMNS = ((_COLUMN["desired"], XD), (_COLUMN["sigma_hat"], SIGMA),
                    (_COLUMN["lambda_hat"], LAMBDA), (_COLUMN["b_L"], B_LOWER),
                    (_COLUMN["b_U"], B_UPPER))
 _WEIGHTS = len(BASE_COLUMNS)  # the first weight-estimate column
-if sorted([_REFERENCE, _POSITION, _POSITION_TRUE, _TEMPERATURE]
+if sorted([_REFERENCE, _POSITION, _POSITION_TRUE, _TEMPERATURE, _TEMPERATURE_MEASURED]
           + [column for column, _ in _OUTPUT_COLUMNS + _SCALAR_COLUMNS]) != list(range(_WEIGHTS)):
     raise RuntimeError("_record does not write every one of BASE_COLUMNS exactly once")
 
 
 @njit(cache=True)
 def _record(rec, row, scalars, play_weights, deadzone_weights, reference, measured, true_position,
-            out, temperature):
+            out, temperature, measured_temperature):
     """Row ``row`` of the record: BASE_COLUMNS (``desired`` is x_D of ``scalars``, the state
     before the step), then p_hat and w_hat."""
     rec[row, _REFERENCE] = reference
     rec[row, _POSITION] = measured
     rec[row, _POSITION_TRUE] = true_position
     rec[row, _TEMPERATURE] = temperature
+    rec[row, _TEMPERATURE_MEASURED] = measured_temperature
     for column, slot in _OUTPUT_COLUMNS:
         rec[row, column] = out[slot]
     for column, slot in _SCALAR_COLUMNS:
@@ -146,19 +173,29 @@ def _finite_state(scalars, play_weights, deadzone_weights, out):
 
 
 @njit(cache=True)
-def _closed_loop_kernel(scalars, play_weights, deadzone_weights, play_state, play_thresholds,
-                        deadzone_thresholds, constants, plant_kind, plant_state, plant_position,
-                        plant_consts, plant_thresholds, plant_weights, plant_deadzone_thresholds,
-                        plant_deadzone_weights, reference, temperature, noise, start, stop,
+def _closed_loop_kernel(scalars, play_weights, deadzone_weights, play_state, anchor,
+                        knot_temperatures, knot_table, play_thresholds, deadzone_thresholds,
+                        constants, plant_kind, plant_state, plant_position, plant_consts,
+                        plant_thresholds, plant_weights, plant_deadzone_thresholds,
+                        plant_deadzone_weights, plant_knot_temperatures, plant_knot_table,
+                        reference, temperature, measured_temperature, noise, start, stop,
                         record_every, rec, counters, tracking_error):
-    """Run samples start..stop-1; returns the failing sample or -1, and the plant position."""
+    """Run samples start..stop-1; returns the failing sample or -1, and the plant position.
+
+    The controller steps at ``measured_temperature`` (a family's; a single model ignores
+    it), the plant at the true ``temperature``."""
     out = np.zeros(N_OUTPUTS)
     saved = np.zeros(scalars.shape[0])
     saved_p = np.zeros(play_weights.shape[0])
     saved_w = np.zeros(deadzone_weights.shape[0])
+    plant_scratch = np.zeros(max(1, plant_knot_table.shape[1]))
     position = plant_position
     for k in range(start, stop):
         measured = position + noise[k]
+        if knot_temperatures.shape[0] > 0:  # _controller_step_at, in two parts
+            _follow_family(scalars, play_weights, deadzone_weights, anchor,
+                           knot_temperatures, knot_table, constants, measured_temperature[k])
+        # recorded: the estimates this step uses (a family's at this temperature)
         saved[:] = scalars
         saved_p[:] = play_weights
         saved_w[:] = deadzone_weights
@@ -172,10 +209,15 @@ def _closed_loop_kernel(scalars, play_weights, deadzone_weights, play_state, pla
         tracking_error[k] = position - desired  # e_T on the true position, every step
         if k % record_every == 0:
             _record(rec, k // record_every, saved, saved_p, saved_w, reference[k], measured,
-                    position, out, temperature[k])
+                    position, out, temperature[k], measured_temperature[k])
         if plant_kind == SYNTHETIC_PLANT:
             position = plant_step(plant_state, position, out[OUT_CURRENT], temperature[k],
                                   plant_consts, plant_thresholds, plant_weights)
+        elif plant_kind == FAMILY_PLANT:
+            position = family_plant_step(plant_state, position, out[OUT_CURRENT],
+                                         temperature[k], plant_consts, plant_thresholds,
+                                         plant_deadzone_thresholds, plant_knot_temperatures,
+                                         plant_knot_table, plant_scratch)
         else:
             position = model_plant_step(plant_state, position, out[OUT_CURRENT], temperature[k],
                                         plant_consts, plant_thresholds, plant_weights,
@@ -186,13 +228,17 @@ def _closed_loop_kernel(scalars, play_weights, deadzone_weights, play_state, pla
 
 
 @njit(cache=True)
-def _open_loop_kernel(scalars, play_weights, deadzone_weights, play_state, play_thresholds,
-                      deadzone_thresholds, constants, reference, measured, rec, counters):
+def _open_loop_kernel(scalars, play_weights, deadzone_weights, play_state, anchor,
+                      knot_temperatures, knot_table, play_thresholds, deadzone_thresholds,
+                      constants, reference, measured, measured_temperature, rec, counters):
     out = np.zeros(N_OUTPUTS)
     saved = np.zeros(scalars.shape[0])
     saved_p = np.zeros(play_weights.shape[0])
     saved_w = np.zeros(deadzone_weights.shape[0])
     for k in range(reference.shape[0]):
+        if knot_temperatures.shape[0] > 0:  # _controller_step_at, in two parts
+            _follow_family(scalars, play_weights, deadzone_weights, anchor,
+                           knot_temperatures, knot_table, constants, measured_temperature[k])
         saved[:] = scalars
         saved_p[:] = play_weights
         saved_w[:] = deadzone_weights
@@ -202,7 +248,8 @@ def _open_loop_kernel(scalars, play_weights, deadzone_weights, play_state, play_
             return k
         if out[OUT_U] != out[OUT_U_1]:
             counters[0] += 1
-        _record(rec, k, saved, saved_p, saved_w, reference[k], measured[k], np.nan, out, np.nan)
+        _record(rec, k, saved, saved_p, saved_w, reference[k], measured[k], np.nan, out, np.nan,
+                measured_temperature[k])
     return -1
 
 
@@ -247,8 +294,23 @@ def _divergence_message(time_s, scalars, play_weights, deadzone_weights):
     )
 
 
+def _check_temperature_noise(rms_c) -> float:
+    if (isinstance(rms_c, bool) or not isinstance(rms_c, (int, float, np.floating))
+            or not np.isfinite(rms_c) or rms_c < 0):
+        raise ConfigError(f"the temperature sensor's noise rms must be a finite number >= 0 "
+                          f"°C, got {rms_c!r}")
+    return float(rms_c)
+
+
+def _columns(model, rec, drop=()) -> dict:
+    """The record's columns by name; a single model's without the family's."""
+    dropped = set(drop) | (set() if isinstance(model, MPIMFamily) else set(FAMILY_COLUMNS))
+    return {name: rec[:, index] for index, name in enumerate(recorded_names(model))
+            if name not in dropped}
+
+
 def simulate(
-    model: MPIM,
+    model,
     gains: ControllerGains,
     scenario: Scenario,
     plant=PlantSettings(),
@@ -258,23 +320,29 @@ def simulate(
     reference: Optional[np.ndarray] = None,
     record_every: int = 1,
     progress: Optional[Callable[[str, int, int], None]] = None,
+    temperature_noise_rms_c: float = TEMPERATURE_NOISE_RMS_C,
+    temperature: Optional[np.ndarray] = None,
 ) -> RunResult:
     """Run the controller in closed loop on a simulated actuator.
 
     Parameters
     ----------
-    model : MPIM
-        The identified model: the controller's initial estimates and its fixed thresholds.
+    model : MPIM or MPIMFamily
+        The identified model: the controller's initial estimates and its fixed thresholds. A
+        family makes the temperature-indexed controller
+        (:mod:`msmatool.control.controller`), which reads the measured temperature.
     gains : ControllerGains
     scenario : Scenario
         Reference (unless ``reference`` is given) and temperature profile; levels given as
         fractions refer to the plant's output range.
     plant : PlantSettings, SimulatedActuator or ModelPlant
-        The actuator: the synthetic demo plant (from its settings) or one built from a model.
+        The actuator: the synthetic demo plant (from its settings) or one built from a model
+        (or a family) file.
     seed : int
-        Seed of the sensor noise.
+        Seed of the sensor noise (position, then temperature).
     adapt : bool
-        False freezes every estimate at its initial value (the static-compensator baseline).
+        False freezes every estimate at its initial value (the static-compensator baseline;
+        a family's estimates still follow the measured temperature).
     lambda_initial_per_s : float, optional
         lambda_hat(0), e.g. from the model file's dynamics block.
     reference : (n,) array, optional
@@ -282,6 +350,12 @@ def simulate(
     record_every : int
         Record one sample in this many.
     progress : callable, optional
+    temperature_noise_rms_c : float
+        rms of the temperature sensor's white noise, °C (>= 0; a family's controller reads
+        the true temperature plus it).
+    temperature : (n,) array, optional
+        The true temperature at each step, °C, instead of the scenario's (with ``reference``,
+        of its length; e.g. a recorded run's).
 
     Raises
     ------
@@ -295,9 +369,10 @@ def simulate(
         raise DataError(f"record_every must be an integer >= 1, got {record_every}")
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ConfigError(f"the seed must be an integer >= 0, got {seed!r}")
+    temperature_noise_rms_c = _check_temperature_noise(temperature_noise_rms_c)
     dt = gains.dt_s
     from_scenario = reference is None
-    columns = len(BASE_COLUMNS) + model.play.thresholds.size + model.deadzone.thresholds.size
+    columns = len(recorded_names(model))
     if from_scenario:
         n = int(round(scenario.duration_s / dt))
         check_steps(n, dt)
@@ -314,60 +389,87 @@ def simulate(
         time = np.arange(n) * dt
     if n < 2:
         raise DataError(f"the run needs at least two samples, got {n}")
-    temperature = scenario.temperature(time)
+    if temperature is None:
+        temperature = scenario.temperature(time)
+    else:
+        temperature = np.ascontiguousarray(temperature, dtype=np.float64)
+        if temperature.shape != time.shape:
+            raise DataError(f"the temperature has {temperature.size} samples but the run {n}")
+        bad = np.flatnonzero(~np.isfinite(temperature))
+        if bad.size:
+            raise DataError(f"the temperature is not finite at sample {int(bad[0])} (t = "
+                            f"{time[bad[0]]:g} s)")
     rng = np.random.default_rng(seed)
     noise = plant.noise_rms * rng.standard_normal(n)
-
     setup = controller_setup(model, gains, adapt, lambda_initial_per_s)
-    kernel = plant.kernel(dt)
+    if setup.is_family:
+        # after the position noise, from the same generator: the position noise is the same
+        measured_temperature = temperature + temperature_noise_rms_c * rng.standard_normal(n)
+    else:
+        measured_temperature = np.full(n, np.nan)  # a single model reads no temperature
+
+    kernel = plant.loop_kernel(dt)
     plant_state = kernel.play_state0.copy()
     # the actuator starts at rest (the synthetic one demagnetized at zero current); the
     # controller's x_D(0) is its first measured position
     position = plant.initial_position(float(temperature[0]))
-    scalars, play_weights, deadzone_weights, play_state = setup.initial_state(position + noise[0])
+    scalars, play_weights, deadzone_weights, play_state, anchor = setup.initial_state_at(
+        position + noise[0], float(measured_temperature[0]))
     n_rec = (n - 1) // record_every + 1
-    rec = np.empty((n_rec, len(BASE_COLUMNS) + play_weights.size + deadzone_weights.size))
+    rec = np.empty((n_rec, columns))
     counters = np.zeros(1, dtype=np.int64)
     tracking_error = np.empty(n)
     for start in range(0, n, _CHUNK):
         report("simulate", start, n)
         stop = min(n, start + _CHUNK)
         failed, position = _closed_loop_kernel(
-            scalars, play_weights, deadzone_weights, play_state, setup.play_thresholds,
+            scalars, play_weights, deadzone_weights, play_state, anchor,
+            setup.knot_temperatures, setup.knot_table, setup.play_thresholds,
             setup.deadzone_thresholds, setup.constants, kernel.kind, plant_state, position,
             kernel.constants, kernel.play_thresholds, kernel.play_weights,
-            kernel.deadzone_thresholds, kernel.deadzone_weights, reference, temperature, noise,
+            kernel.deadzone_thresholds, kernel.deadzone_weights, kernel.knot_temperatures,
+            kernel.knot_table, reference, temperature, measured_temperature, noise,
             start, stop, record_every, rec, counters, tracking_error)
         if failed >= 0:
             raise DivergenceError(_divergence_message(time[failed], scalars, play_weights,
                                                       deadzone_weights))
     report("simulate", n, n)
-    names = list(BASE_COLUMNS) + weight_columns(model.play.order, model.deadzone.order)
-    columns = {name: rec[:, index] for index, name in enumerate(names)}
     recorded_time = time[::record_every]
     # the metrics use every step, whatever is recorded
     metrics = tracking_metrics(time, np.zeros(n), tracking_error, scenario,
                                int(counters[0]) / n, steady_state=from_scenario)
-    return RunResult(
-        time=recorded_time,
-        columns=columns,
-        metrics=metrics,
-        settings={"controller": gains.to_dict(), "scenario": scenario.to_dict(),
-                  "plant": plant.to_dict(), "seed": seed, "adapt": adapt,
-                  "record_every": record_every, "steps": n},
-    )
+    settings = {"controller": gains.to_dict(), "scenario": scenario.to_dict(),
+                "plant": plant.to_dict(), "seed": seed, "adapt": adapt,
+                "record_every": record_every, "steps": n}
+    if setup.is_family:
+        settings["temperature_noise_rms_c"] = temperature_noise_rms_c
+    return RunResult(time=recorded_time, columns=_columns(model, rec), metrics=metrics,
+                     settings=settings)
 
 
-def replay(model: MPIM, gains: ControllerGains, time, reference, measured, adapt: bool = True,
-           lambda_initial_per_s: Optional[float] = None) -> RunResult:
+def replay(model, gains: ControllerGains, time, reference, measured, adapt: bool = True,
+           lambda_initial_per_s: Optional[float] = None, temperature=None) -> RunResult:
     """Feed a recorded run's reference and measured position through the controller (open loop).
 
     The sampling period is the run's own (``gains.dt_s`` is replaced by it).
 
+    Parameters
+    ----------
+    model : MPIM or MPIMFamily
+    gains : ControllerGains
+    time, reference, measured : (n,) arrays (s, output units)
+    adapt : bool
+    lambda_initial_per_s : float, optional
+    temperature : float or (n,) array, optional
+        The measured temperature, °C, one value or one per sample: required for a family,
+        refused for a single model. Recorded as ``temperature_measured``.
+
     Raises
     ------
     DataError
-        Fewer than two samples, or non-uniform time.
+        Fewer than two samples, or a temperature of the wrong length or not finite.
+    ModelError
+        A family without a temperature, or a single model with one.
     DivergenceError
     """
     time = np.asarray(time, dtype=np.float64)
@@ -375,23 +477,44 @@ def replay(model: MPIM, gains: ControllerGains, time, reference, measured, adapt
     measured = np.ascontiguousarray(measured, dtype=np.float64)
     if time.size < 2:
         raise DataError(f"the run needs at least two samples, got {time.size}")
+    family = isinstance(model, MPIMFamily)
+    if family and temperature is None:
+        raise ModelError("the controller's model is a temperature family: replaying it needs "
+                         "the measured temperature")
+    if not family and temperature is not None:
+        raise ModelError("the controller's model is a single model, which takes no "
+                         "temperature")
+    if family:
+        temperature = np.asarray(temperature, dtype=np.float64)
+        if temperature.ndim == 0:
+            temperature = np.full(time.shape, float(temperature))
+        temperature = np.ascontiguousarray(temperature)
+        if temperature.shape != time.shape:
+            raise DataError(f"the temperature has {temperature.size} samples but the run "
+                            f"{time.size}")
+        bad = np.flatnonzero(~np.isfinite(temperature))
+        if bad.size:
+            raise DataError(f"the temperature is not finite at sample {int(bad[0])} (t = "
+                            f"{time[bad[0]]:g} s)")
+    else:
+        temperature = np.full(time.size, np.nan)
     dt = float((time[-1] - time[0]) / (time.size - 1))
     gains = replace(gains, dt_s=dt)
     setup = controller_setup(model, gains, adapt, lambda_initial_per_s)
-    scalars, play_weights, deadzone_weights, play_state = setup.initial_state(float(measured[0]))
-    rec = np.empty((time.size, len(BASE_COLUMNS) + play_weights.size + deadzone_weights.size))
+    scalars, play_weights, deadzone_weights, play_state, anchor = setup.initial_state_at(
+        float(measured[0]), float(temperature[0]))
+    rec = np.empty((time.size, len(recorded_names(model))))
     counters = np.zeros(1, dtype=np.int64)
-    failed = _open_loop_kernel(scalars, play_weights, deadzone_weights, play_state,
-                               setup.play_thresholds, setup.deadzone_thresholds, setup.constants,
-                               reference, measured, rec, counters)
+    failed = _open_loop_kernel(scalars, play_weights, deadzone_weights, play_state, anchor,
+                               setup.knot_temperatures, setup.knot_table,
+                               setup.play_thresholds, setup.deadzone_thresholds,
+                               setup.constants, reference, measured, temperature, rec,
+                               counters)
     if failed >= 0:
         raise DivergenceError(_divergence_message(time[failed], scalars, play_weights,
                                                   deadzone_weights))
-    names = list(BASE_COLUMNS) + weight_columns(model.play.order, model.deadzone.order)
-    columns = {name: rec[:, index] for index, name in enumerate(names)
-               if name not in ("position_true", "temperature")}
+    columns = _columns(model, rec, drop=("position_true", "temperature"))
     # e_T = x - x_D on the measured position (a recorded run has no other)
     metrics = tracking_summary(measured - columns["desired"], int(counters[0]) / time.size)
     return RunResult(time=time, columns=columns, metrics=metrics,
                      settings={"controller": gains.to_dict(), "adapt": adapt})
-

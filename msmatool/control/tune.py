@@ -26,9 +26,8 @@ import numpy as np
 
 from msmatool.control.controller import ControllerGains
 from msmatool.control.scenarios import Scenario
-from msmatool.control.simulation import DivergenceError, simulate
+from msmatool.control.simulation import TEMPERATURE_NOISE_RMS_C, DivergenceError, simulate
 from msmatool.errors import ConfigError, MsmaError
-from msmatool.hysteresis.mpim import MPIM
 
 TUNED_GAINS = ("alpha_per_s", "k_per_s", "beta_per_s", "gamma", "gamma_b")
 
@@ -145,13 +144,14 @@ def candidate_gains(base: ControllerGains, settings: TuneSettings) -> list:
 
 def evaluate(job) -> tuple:
     """Cost of one candidate: (cost, metrics per scenario). Runs in a worker process."""
-    model, gains, scenarios, plant, settings, lambda0 = job
+    model, gains, scenarios, plant, settings, lambda0, temperature_noise_rms_c = job
     total = 0.0
     metrics = []
     for scenario in scenarios:
         try:
             run = simulate(model, gains, scenario, plant, seed=settings.seed,
-                           lambda_initial_per_s=lambda0)
+                           lambda_initial_per_s=lambda0,
+                           temperature_noise_rms_c=temperature_noise_rms_c)
         except DivergenceError:
             return math.inf, None
         current = run.columns["input"]
@@ -165,12 +165,15 @@ def evaluate(job) -> tuple:
     return total, metrics
 
 
-def tune(model: MPIM, base: ControllerGains, scenarios: Sequence[Scenario],
+def tune(model, base: ControllerGains, scenarios: Sequence[Scenario],
          plant, settings: TuneSettings,
          progress: Optional[Callable[[str, int, int], None]] = None,
-         lambda_initial_per_s: Optional[float] = None, executor=None) -> TuneResult:
+         lambda_initial_per_s: Optional[float] = None, executor=None,
+         temperature_noise_rms_c: float = TEMPERATURE_NOISE_RMS_C) -> TuneResult:
     """Search the gains that minimise the cost; see the module docstring.
 
+    ``model`` is an MPIM or a temperature family (whose controller reads the scenario's
+    temperature plus white noise of ``temperature_noise_rms_c``, °C rms).
     ``lambda_initial_per_s`` (the model file's identified lambda*) starts every candidate's
     lambda_hat. ``executor`` (a :class:`msmatool.workflows.executors.Executor`) runs the
     candidates; None runs them one after another in this process.
@@ -179,8 +182,8 @@ def tune(model: MPIM, base: ControllerGains, scenarios: Sequence[Scenario],
     if not scenarios:
         raise ConfigError("tune needs at least one scenario")
     candidates = candidate_gains(base, settings)
-    jobs = [(model, gains, tuple(scenarios), plant, settings, lambda_initial_per_s)
-            for gains in candidates]
+    jobs = [(model, gains, tuple(scenarios), plant, settings, lambda_initial_per_s,
+             temperature_noise_rms_c) for gains in candidates]
     report("tune", 0, len(jobs))
     if executor is None:
         results = []

@@ -34,6 +34,8 @@ _FRACTION_KEYS = {"levels": "levels_um", "offset": "offset_um", "amplitudes": "a
                   "band": "band_um"}
 #: [plant] keys of the temperature drift assumed for a plant that is a single model
 DRIFT_KEYS = ("offset_per_kelvin_fraction", "gain_per_kelvin")
+#: [plant] key of the temperature sensor's noise (what a family's controller reads)
+TEMPERATURE_NOISE_KEY = "temperature_noise_rms_c"
 
 
 SCENARIO_FILES = {"steps": "scenario1_steps.toml", "sines": "scenario2_sines.toml"}
@@ -187,8 +189,28 @@ def plant_settings(configuration: dict):
     """PlantSettings (the synthetic actuator) from the merged ``[plant]`` section."""
     from msmatool.control.plant import PlantSettings
 
-    section = {k: v for k, v in configuration["plant"].items() if k not in DRIFT_KEYS}
+    section = {k: v for k, v in configuration["plant"].items()
+               if k not in DRIFT_KEYS and k != TEMPERATURE_NOISE_KEY}
     return _build("plant", PlantSettings, section)
+
+
+def temperature_noise(configuration: dict) -> float:
+    """The temperature sensor's noise rms, °C, from ``[plant] temperature_noise_rms_c``: a
+    temperature family's controller reads the true temperature plus white noise of it.
+
+    Raises
+    ------
+    ConfigError
+        Not a finite number >= 0.
+    """
+    import math
+
+    value = configuration["plant"][TEMPERATURE_NOISE_KEY]
+    if isinstance(value, bool) or not isinstance(value, (int, float)) \
+            or not math.isfinite(value) or value < 0:
+        raise ConfigError(f"[plant] {TEMPERATURE_NOISE_KEY} must be a finite number >= 0 "
+                          f"(degrees C rms), got {value!r}")
+    return float(value)
 
 
 def temperature_drift(configuration: dict):

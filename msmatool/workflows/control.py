@@ -100,6 +100,8 @@ class ControlSettings:
     drift: object = None  # TemperatureDrift assumed for a plant that is one model
     limits_given: bool = False  # the controller's input limits were set (else the plant's)
     config_paths: tuple = ()  # the -c file read (an input no output may overwrite)
+    #: [plant] temperature_noise_rms_c: the temperature sensor a family's controller reads, °C
+    temperature_noise_rms_c: float = 0.2
 
 
 def control_settings(config_path: Optional[str],
@@ -115,6 +117,7 @@ def control_settings(config_path: Optional[str],
     """
     from msmatool.formats.config import (
         controller_gains, plant_settings, scenario_settings, temperature_drift,
+        temperature_noise,
     )
 
     merged = configuration(config_path, options.scenario)
@@ -133,7 +136,8 @@ def control_settings(config_path: Optional[str],
     return ControlSettings(gains=gains, plant=plant, scenario=scenario, run=run,
                            tune_section=dict(merged["tune"]), plant_spec=options.plant,
                            drift=temperature_drift(merged), limits_given=limits_given,
-                           config_paths=() if config_path is None else (config_path,))
+                           config_paths=() if config_path is None else (config_path,),
+                           temperature_noise_rms_c=temperature_noise(merged))
 
 
 @dataclass(frozen=True, eq=False)
@@ -204,7 +208,9 @@ def plant_for(settings: ControlSettings, default_model, default_name: Optional[s
 
 
 def model_plant(document, name: str, spec: PlantSpec, drift):
-    """A ModelPlant from a model document, with the spec's overrides."""
+    """A ModelPlant from a model document (a single model or a temperature family), with the
+    spec's overrides. A family is its own temperature dependence: ``drift`` is not applied to
+    it (the plant's description says so)."""
     from msmatool.control.plant import ModelPlant
 
     bandwidth = spec.bandwidth_per_s if spec.bandwidth_per_s is not None else model_lambda(document)

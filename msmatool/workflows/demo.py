@@ -73,6 +73,7 @@ class DemoSummary:
     control: dict
     files: dict
     warnings: tuple = ()
+    family: dict = None
 
     def to_dict(self) -> dict:
         return {
@@ -83,6 +84,7 @@ class DemoSummary:
             "control": self.control,
             "files": self.files,
             "warnings": list(self.warnings),
+            "family": self.family,
         }
 
     def table(self) -> str:
@@ -112,7 +114,20 @@ class DemoSummary:
             f"{sines['rms_room']:.3f} / {sines['rms_heating']:.3f} / {sines['rms_cooling']:.3f}, "
             f"fixed compensator {fixed['rms_room']:.3f} / {fixed['rms_heating']:.3f} / "
             f"{fixed['rms_cooling']:.3f}",
-            "",
         ]
+        if self.family is not None:
+            family = self.control["sines_family"]
+            family_fixed = self.control["sines_family_no_adapt"]
+            knots = ", ".join(f"{value:g}" for value in self.family["knots_c"])
+            lines += [
+                f"temperature family (knots {knots} C): fit nrmse "
+                f"{self.family['fit']['nrmse_percent']:.3f} %, on the 45 C log "
+                f"{self.family['validation']['nrmse_percent']:.3f} %",
+                f"scenario 2 with the family rms um: room / heating / cooling  adaptive "
+                f"{family['rms_room']:.3f} / {family['rms_heating']:.3f} / "
+                f"{family['rms_cooling']:.3f}, fixed compensator {family_fixed['rms_room']:.3f}"
+                f" / {family_fixed['rms_heating']:.3f} / {family_fixed['rms_cooling']:.3f}",
+            ]
+        lines.append("")
         lines.extend(f"wrote {path}" for path in self.files.values())
         return "\n".join(lines)

@@ -7,7 +7,7 @@ from typing import Optional
 
 import numpy as np
 
-from msmatool.errors import DataError
+from msmatool.errors import DataError, ModelError, UsageError
 from msmatool.workflows import text
 from msmatool.workflows.control import ControlSettings, resolve_plant
 from msmatool.workflows.inputs import (
@@ -15,8 +15,13 @@ from msmatool.workflows.inputs import (
     require_finite, write_output,
 )
 from msmatool.workflows.simulate import (
-    PREAMBLE_BYTES, is_sha256, recorded_model_sha256, run_csv_text,
+    PREAMBLE_BYTES, family_controller_note, is_family, is_sha256, recorded_model_sha256,
+    run_csv_text,
 )
+
+
+#: how a run's header may write the unit of a temperature in degrees Celsius
+CELSIUS = ("C", "°C", "degC")
 
 
 @dataclass(frozen=True)
@@ -30,6 +35,16 @@ class ReplayRequest:
         Re-run the recorded reference on the simulated actuator (at the run's own step) and
         compare the tracking with the record's, instead of feeding the recorded positions
         through the controller.
+    temperature_column : str, optional
+        The run's column of the measured temperature, °C (name or 0-based index): what a
+        temperature family's controller reads at each sample (a run simulated with a family
+        records it as ``temperature_measured``).
+    temperature_c : float, optional
+        One temperature for the whole run instead, °C.
+
+    A family's controller needs one of the two, a single model's takes neither. In closed
+    loop the temperature is also the plant's (the re-run's controller reads it with the
+    temperature sensor's noise).
     """
 
     run_path: str
@@ -38,6 +53,18 @@ class ReplayRequest:
     adapt: bool = True
     closed_loop: bool = False
     output_path: Optional[str] = None
+    temperature_column: Optional[str] = None
+    temperature_c: Optional[float] = None
+
+    def __post_init__(self):
+        import math
+
+        if self.temperature_column is not None and self.temperature_c is not None:
+            raise UsageError("give the temperature as a column of the run or as one value, "
+                             "not both", setting="temperature")
+        if self.temperature_c is not None and not math.isfinite(self.temperature_c):
+            raise UsageError(f"must be a finite temperature in C, got {self.temperature_c:g}",
+                             setting="temperature")
 
 
 @dataclass(frozen=True, eq=False)
@@ -76,30 +103,61 @@ def run_replay(request: ReplayRequest, progress=None) -> ReplayOutcome:
 
     check_output(request.output_path, request.run_path, request.model,
                  request.settings.plant_spec.source, *request.settings.config_paths)
+    from msmatool.formats.modelfile import knots_text
+
     document = load_model(request.model)
     sha256 = model_sha256(request.model)
     table, head = _read_run(request.run_path)
     provenance_warnings, provenance_notes = _check_recorded_model(
         recorded_model_sha256(head), sha256, table.source, model_name(request.model),
         request.closed_loop)
+    name = model_name(request.model)
+    family = is_family(document)
+    temperature_given = request.temperature_column is not None or request.temperature_c is not None
+    if family and not temperature_given:
+        raise ModelError(f"{name}: is a temperature family ({knots_text(document.model)}); "
+                         "replaying it needs the measured temperature: a column of the run, "
+                         "or one temperature for all of it", remedy="temperature")
+    if not family and temperature_given:
+        raise ModelError(f"{name}: is a single model, which takes no temperature (only a "
+                         "temperature family's controller reads one)")
     lowered = [name.lower() for name in table.names]
     selectors = {"reference": "reference", "position": "position"}
-    for name in ("input", "current"):  # "current": the name before 0.2, still read
-        if name in lowered:
-            selectors["input"] = name
+    for column in ("input", "current"):  # "current": the name before 0.2, still read
+        if column in lowered:
+            selectors["input"] = column
             break
+    if request.temperature_column is not None:
+        selectors["temperature"] = request.temperature_column
     signals = extract_signals(table, selectors)
     for role in ("reference", "position"):
         check_units("output", signals.units[role], document.units["output"], signals.source)
-    resolved = resolve_plant(request.settings, document, model_name(request.model))
-    if request.closed_loop:
-        run, metrics = _closed_loop(request, resolved, document, table, signals, progress)
+    if request.temperature_column is not None:
+        unit = signals.units["temperature"]
+        if unit and unit not in CELSIUS:
+            raise DataError(f"{signals.source}: the temperature is in {unit} but a family's "
+                            "knots are in C")
+        temperature = signals.values["temperature"]
+    elif request.temperature_c is not None:
+        temperature = np.full(signals.time.size, float(request.temperature_c))
     else:
-        run, metrics = _open_loop(request, resolved.gains, document, signals)
-    for name, block in (metrics.items() if request.closed_loop else [("replay", metrics)]):
-        require_finite(block, f"{signals.source}: the {name} metrics")
+        temperature = None
+    resolved = resolve_plant(request.settings, document, name)
+    if request.closed_loop:
+        run, metrics = _closed_loop(request, resolved, document, table, signals, temperature,
+                                    progress)
+    else:
+        run, metrics = _open_loop(request, resolved.gains, document, signals, temperature)
+    for block_name, block in (metrics.items() if request.closed_loop
+                              else [("replay", metrics)]):
+        require_finite(block, f"{signals.source}: the {block_name} metrics")
     written = write_output(request.output_path, run_csv_text(run, sha256))
     notes = (resolved.plant.describe(),) + resolved.notes if request.closed_loop else ()
+    if family:
+        notes += (family_controller_note(
+            document.model, name,
+            request.settings.temperature_noise_rms_c if request.closed_loop else None,
+            temperature),)
     return ReplayOutcome(run, metrics, signals.source, request.closed_loop, written, sha256,
                          notes + provenance_notes, provenance_warnings)
 
@@ -148,13 +206,13 @@ def _check_recorded_model(recorded: Optional[str], sha256: str, source: str, mod
     return (), ()
 
 
-def _open_loop(request, gains, document, signals):
+def _open_loop(request, gains, document, signals, temperature):
     from msmatool.control.simulation import replay
 
     _check_every_step(signals, gains.dt_s)
     run = replay(document.model, gains, signals.time, signals.values["reference"],
                  signals.values["position"], adapt=request.adapt,
-                 lambda_initial_per_s=model_lambda(document))
+                 lambda_initial_per_s=model_lambda(document), temperature=temperature)
     metrics = dict(run.metrics)
     if "input" in signals.values:
         difference = run.columns["input"] - signals.values["input"]
@@ -176,7 +234,7 @@ def _check_every_step(signals, dt_s: float) -> None:
             "replayed, replay needs every step (record_every = 1)")
 
 
-def _closed_loop(request, resolved, document, table, signals, progress):
+def _closed_loop(request, resolved, document, table, signals, temperature, progress):
     from msmatool.control.simulation import simulate
     from msmatool.control.tracking import tracking_metrics
 
@@ -185,7 +243,9 @@ def _closed_loop(request, resolved, document, table, signals, progress):
     run = simulate(document.model, replace(resolved.gains, dt_s=dt), settings.scenario,
                    resolved.plant, seed=settings.run.seed, adapt=request.adapt,
                    lambda_initial_per_s=model_lambda(document),
-                   reference=signals.values["reference"], progress=progress)
+                   reference=signals.values["reference"], progress=progress,
+                   temperature_noise_rms_c=settings.temperature_noise_rms_c,
+                   temperature=temperature)
     lowered = [name.lower() for name in table.names]
     recorded_desired = (table.columns[table.find("desired", "desired")]
                         if "desired" in lowered else run.columns["desired"])

@@ -172,9 +172,49 @@ def run_simulate(request: SimulateRequest, progress=None) -> SimulateOutcome:
     run = simulate(document.model, resolved.gains, settings.scenario, resolved.plant,
                    seed=settings.run.seed, adapt=request.adapt,
                    lambda_initial_per_s=model_lambda(document), reference=reference,
-                   record_every=settings.run.record_every, progress=progress)
+                   record_every=settings.run.record_every, progress=progress,
+                   temperature_noise_rms_c=settings.temperature_noise_rms_c)
     require_finite(run.metrics, "the run's metrics")
     written = write_output(request.output_path, run_csv_text(run, sha256))
     label = settings.scenario.kind if reference is None else request.reference.source
-    return SimulateOutcome(run, label, settings, request.adapt, written, sha256,
-                           (resolved.plant.describe(),) + resolved.notes)
+    notes = (resolved.plant.describe(),) + resolved.notes
+    if is_family(document):
+        notes += (family_controller_note(document.model, model_name(request.model),
+                                         settings.temperature_noise_rms_c,
+                                         run.columns["temperature"]),)
+    return SimulateOutcome(run, label, settings, request.adapt, written, sha256, notes)
+
+
+def is_family(document) -> bool:
+    """Whether a model document holds a temperature family."""
+    from msmatool.hysteresis.family import MPIMFamily
+
+    return isinstance(document.model, MPIMFamily)
+
+
+def family_controller_note(family, name: str, noise_rms_c: Optional[float],
+                           temperatures_c) -> str:
+    """What a run with a family's controller should say: its knots, what it reads, and
+    where the run's temperatures leave the knots (the family is held there).
+
+    Parameters
+    ----------
+    family : MPIMFamily
+    name : str
+        The model file, for the message.
+    noise_rms_c : float, optional
+        The temperature sensor's noise (None: a recorded temperature, read as it is).
+    temperatures_c : array
+        Temperatures the run visits, °C (their extremes are compared with the knots).
+    """
+    knots = family.temperatures_c
+    temperatures = np.asarray(temperatures_c, dtype=np.float64)
+    reads = ("the recorded temperature" if noise_rms_c is None else
+             f"the measured temperature (the true one + {noise_rms_c:g} C rms noise)")
+    text = (f"the controller's model {name} is a temperature family of {knots.size} knots "
+            f"({', '.join(f'{value:g}' for value in knots)} C): it follows {reads}")
+    low, high = float(np.min(temperatures)), float(np.max(temperatures))
+    if low < knots[0] or high > knots[-1]:
+        text += (f"; the run's temperatures ({low:g} .. {high:g} C) leave the knots, where "
+                 "the family is held at the nearest one")
+    return text

@@ -5,12 +5,15 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 from typing import Optional
 
+import numpy as np
+
 from msmatool.workflows.control import ControlSettings, resolve_plant, scenario_named
 from msmatool.workflows.inputs import (
     check_output, load_model, model_lambda, model_name, write_output,
 )
 from msmatool.workflows.executors import ExecutorSpec, open_executor
 from msmatool.workflows.settings import resolve
+from msmatool.workflows.simulate import family_controller_note, is_family
 
 
 @dataclass(frozen=True)
@@ -88,11 +91,19 @@ def run_tune(request: TuneRequest, progress=None) -> TuneOutcome:
     with open_executor(request.executor) as executor:
         result = tune(document.model, resolved.gains, list(request.scenarios), resolved.plant,
                       request.tune, progress, lambda_initial_per_s=model_lambda(document),
-                      executor=executor)
+                      executor=executor,
+                      temperature_noise_rms_c=request.settings.temperature_noise_rms_c)
     plant = resolved.plant
+    notes = (plant.describe(),) + resolved.notes
+    if is_family(document):
+        notes += (family_controller_note(
+            document.model, model_name(request.model),
+            request.settings.temperature_noise_rms_c,
+            np.concatenate([scenario.temperature(np.linspace(0.0, scenario.duration_s, 401))
+                            for scenario in request.scenarios])),)
     write_output(request.output_path, gains_toml(result.gains, {
         "cost": result.cost, "default_cost": result.default_cost,
         "scenarios": list(request.scenario_names), "model": model_name(request.model),
         "plant": plant.name, "plant_sha256": plant.sha256 or "-",
         "budget": request.tune.budget, "seed": request.tune.seed}))
-    return TuneOutcome(result, request, (plant.describe(),) + resolved.notes)
+    return TuneOutcome(result, request, notes)
