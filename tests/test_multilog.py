@@ -336,3 +336,17 @@ def test_cli_orders_auto_on_several_logs(tmp_path):
     assert fit["orders"]["chosen"]["play_order"] <= 3
     assert len(fit["logs"]) == 2
     assert fit["validation"]["nrmse_percent"] < 0.5
+
+
+def test_report_lists_every_log(family_logs, tmp_path):
+    model = tmp_path / "two_knots.json"
+    assert_ok(invoke("identify", family_logs[0], family_logs[2], "--temperature-column",
+                     "temperature", "--knots", "20,50", "--play-order", "3",
+                     "--deadzone-order", "0", "--validate", family_logs[1], "--validate",
+                     family_logs[0], "-o", model, "-q"))
+    page = tmp_path / "report.md"
+    assert_ok(invoke("report", model, "--format", "md", "-o", page, "-q"))
+    text = page.read_text()
+    for row in ("identification: run\\_20.csv", "identification: run\\_50.csv",
+                "validation: run\\_35.csv", "validation: run\\_20.csv"):
+        assert f"| two\\_knots.json | {row} |" in text, text

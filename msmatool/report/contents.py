@@ -446,6 +446,17 @@ def _fit_metrics(block) -> tuple:
             block.max_error_percent_of_peak, block.rms_error, block.fit_percent)
 
 
+def _log_label(log: dict) -> str:
+    """The name of one log of a several-log fit or validation (its file's name)."""
+    source = log.get("source") or log.get("name") or "log"
+    return str(source).replace("\\", "/").rsplit("/", 1)[-1]
+
+
+def _logged_metrics(log: dict) -> tuple:
+    """:func:`_fit_metrics` of one log's entry (a plain dict of the model file)."""
+    return tuple(log.get(key) for key in FIT_METRICS)
+
+
 def _identification_table(models: Sequence[ModelEntry]) -> Table:
     header = ("model", "data") + FIT_METRICS
     rows = []
@@ -458,8 +469,15 @@ def _identification_table(models: Sequence[ModelEntry]) -> Table:
             raise DataError(f"model {entry.name!r}: the model file's fit block has no "
                             f"{', '.join(missing)} (the identification table needs them)")
         rows.append((entry.name, "identification") + metrics)
+        # a model (or family) from several logs, validated on several: every log's own row
+        for log in fit.extra.get("logs") or ():
+            rows.append((entry.name, f"identification: {_log_label(log)}")
+                        + _logged_metrics(log))
         if fit.validation is not None:
             rows.append((entry.name, "validation") + _fit_metrics(fit.validation))
+            for log in fit.validation.extra.get("logs") or ():
+                rows.append((entry.name, f"validation: {_log_label(log)}")
+                            + _logged_metrics(log))
         unit = draw.unit_label(entry.document.units.get("output"))
         if unit not in units:
             units.append(unit)
