@@ -31,6 +31,7 @@ temperature this is the analytic inverse of :meth:`MPIMFamily.at` (the tests che
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Optional
 
 import numpy as np
 
@@ -52,6 +53,20 @@ def _matrix(values, rows: int, name: str) -> np.ndarray:
         raise ModelError(f"the family's {name} must be finite")
     array.setflags(write=False)
     return array
+
+
+def knots_problem(knots_c) -> Optional[str]:
+    """What is wrong with these knot temperatures (fewer than two, not finite, not strictly
+    increasing), or None; the callers raise it as their error."""
+    knots = np.asarray(knots_c, dtype=np.float64)
+    if knots.ndim != 1 or knots.size < MIN_KNOTS:
+        return f"a family needs at least {MIN_KNOTS} knot temperatures, got {knots.size}"
+    if not np.all(np.isfinite(knots)):
+        return "the knot temperatures must be finite"
+    if np.any(np.diff(knots) <= 0):
+        return ("the knot temperatures must be strictly increasing without repeats, got "
+                + ", ".join(f"{value:g}" for value in knots))
+    return None
 
 
 def knot_interpolation(knots_c, temperature_c):
@@ -118,14 +133,9 @@ class MPIMFamily:
 
     def __post_init__(self):
         temperatures = np.array(self.temperatures_c, dtype=np.float64)
-        if temperatures.ndim != 1 or temperatures.size < MIN_KNOTS:
-            raise ModelError(f"a family needs at least {MIN_KNOTS} knot temperatures, got "
-                             f"{temperatures.size}")
-        if not np.all(np.isfinite(temperatures)):
-            raise ModelError("the family's knot temperatures must be finite")
-        if np.any(np.diff(temperatures) <= 0):
-            raise ModelError("the family's knot temperatures must be strictly increasing, got "
-                             f"{temperatures.tolist()}")
+        problem = knots_problem(temperatures)
+        if problem is not None:
+            raise ModelError(problem)
         temperatures.setflags(write=False)
         knots = temperatures.size
         offsets = np.array(self.offsets, dtype=np.float64)

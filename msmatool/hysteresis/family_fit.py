@@ -38,7 +38,7 @@ import numpy as np
 
 from msmatool.errors import ConfigError, DataError
 from msmatool.hysteresis._jit import kernel
-from msmatool.hysteresis.family import MIN_KNOTS, MPIMFamily, knot_interpolation
+from msmatool.hysteresis.family import MPIMFamily, knot_interpolation, knots_problem
 from msmatool.hysteresis.identify import (
     IdentificationResult, IdentificationSettings, LogFit, ProgressCallback, _Problem,
     _search_and_refine,
@@ -274,16 +274,10 @@ class FamilyResult:
 
 
 def _checked_knots(knots_c) -> np.ndarray:
-    knots = np.asarray(knots_c, dtype=np.float64)
-    if knots.ndim != 1 or knots.size < MIN_KNOTS:
-        raise ConfigError(f"a family needs at least {MIN_KNOTS} knot temperatures, got "
-                          f"{knots.size}")
-    if not np.all(np.isfinite(knots)):
-        raise ConfigError("the knot temperatures must be finite")
-    if np.any(np.diff(knots) <= 0):
-        raise ConfigError("the knot temperatures must be strictly increasing without repeats, "
-                          f"got {', '.join(f'{value:g}' for value in knots)}")
-    return knots
+    problem = knots_problem(knots_c)
+    if problem is not None:
+        raise ConfigError(problem)
+    return np.asarray(knots_c, dtype=np.float64)
 
 
 def _checked_temperatures(temperatures, logs) -> list:
