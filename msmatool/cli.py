@@ -627,6 +627,15 @@ def batch_simulate(
 # ----------------------------------------------------------------------------- predict
 _TEMPERATURE_PANEL = "Temperature (a temperature-family model)"
 
+#: a temperature family's temperature, for predict and compensate
+FamilyTemperature = Annotated[Optional[float], _option(
+    "--temperature", metavar="DEG_C", panel=_TEMPERATURE_PANEL,
+    help="The temperature of every sample in °C, for a temperature-family model.")]
+FamilyTemperatureColumn = Annotated[Optional[str], _option(
+    "--temperature-column", metavar="COLUMN", panel=_TEMPERATURE_PANEL,
+    help="The input file's temperature column (°C): name or 0-based index, for a "
+    "temperature-family model.")]
+
 
 @app.command()
 @_handle_errors
@@ -638,13 +647,8 @@ def predict(
     input_column: InputColumn = None, output_column: OutputColumn = None,
     time_column: TimeColumn = None, rate: Rate = None, nan: NanPolicy = None,
     resample: Resample = None, as_json: JsonFlag = False, quiet: Quiet = False,
-    temperature: Annotated[Optional[float], _option(
-        "--temperature", metavar="DEG_C", panel=_TEMPERATURE_PANEL,
-        help="The log's temperature in °C, for a temperature-family model.")] = None,
-    temperature_column: Annotated[Optional[str], _option(
-        "--temperature-column", metavar="COLUMN", panel=_TEMPERATURE_PANEL,
-        help="The log's temperature column (°C): name or 0-based index, for a "
-        "temperature-family model.")] = None,
+    temperature: FamilyTemperature = None,
+    temperature_column: FamilyTemperatureColumn = None,
 ):
     """Predict the displacement of a log with a model: CSV time,input,measured,predicted,error
     (with a temperature column after input, for a temperature family)."""
@@ -682,13 +686,8 @@ def compensate(
     time_column: TimeColumn = None, rate: Rate = None, nan: NanPolicy = None,
     resample: Resample = None,
     quiet: Quiet = False,
-    temperature: Annotated[Optional[float], _option(
-        "--temperature", metavar="DEG_C", panel=_TEMPERATURE_PANEL,
-        help="The trajectory's temperature in °C, for a temperature-family model.")] = None,
-    temperature_column: Annotated[Optional[str], _option(
-        "--temperature-column", metavar="COLUMN", panel=_TEMPERATURE_PANEL,
-        help="The trajectory file's temperature column (°C): name or 0-based index, for a "
-        "temperature-family model.")] = None,
+    temperature: FamilyTemperature = None,
+    temperature_column: FamilyTemperatureColumn = None,
 ):
     """Feedforward compensation: desired displacement -> current through the inverse model
     (of a temperature family, along the temperature given)."""
