@@ -27,6 +27,14 @@ EXPECTED_FIGURES = [
     "sines-run_sines_no_adapt", "adaptation-run_sines_no_adapt", "current-run_sines_no_adapt",
 ]
 EXPECTED_TABLES = ["identification", "tracking", "adaptive_vs_fixed"]
+#: the demo's own report.html, which adds the temperature family and its runs
+DEMO_PAGE_FIGURES = [
+    "fit-model", "inverse-model", "family-family", "family-loops-family",
+    *EXPECTED_FIGURES[2:],
+    "sines-run_sines_family", "adaptation-run_sines_family", "current-run_sines_family",
+    "sines-run_sines_family_no_adapt", "adaptation-run_sines_family_no_adapt",
+    "current-run_sines_family_no_adapt",
+]
 
 
 @pytest.fixture(scope="module")

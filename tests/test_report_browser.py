@@ -22,7 +22,7 @@ import pytest
 
 from msmatool.demo import run_demo
 
-from .test_report import EXPECTED_FIGURES, PNG_SIGNATURE
+from .test_report import DEMO_PAGE_FIGURES as EXPECTED_FIGURES, PNG_SIGNATURE
 
 WIDTH = 1200  # the window's width in CSS pixels (device scale factor 1: also screen pixels)
 TIMEOUT_S = 120  # for one Chromium run; it takes 1-3 s here
