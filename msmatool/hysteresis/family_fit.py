@@ -40,8 +40,7 @@ from msmatool.errors import ConfigError, DataError
 from msmatool.hysteresis._jit import kernel
 from msmatool.hysteresis.family import MPIMFamily, knot_interpolation, knots_problem
 from msmatool.hysteresis.identify import (
-    IdentificationResult, IdentificationSettings, LogFit, ProgressCallback, _Problem,
-    _search_and_refine,
+    IdentificationResult, IdentificationSettings, LogFit, ProgressCallback, fit_logs,
 )
 from msmatool.hysteresis.metrics import FitMetrics, fit_metrics
 from msmatool.hysteresis.mpim import Superposition
@@ -358,13 +357,7 @@ def identify_family(
     temperatures = _checked_temperatures(temperatures_c, logs)
     _knot_shares(knots, np.concatenate(temperatures), "no sample")
     with single_blas_thread():
-        problem = _Problem(logs, settings, report)
-        problem.estimate_offsets()
-        if settings.threshold_method == "optimize":
-            fitted, search = _search_and_refine(problem)
-        else:
-            fitted, search = problem.fit_at(*problem.starts[0], report), None
-        pooled = problem.result(fitted, search)
+        pooled, problem, fitted = fit_logs(logs, settings, report)
         warnings = list(pooled.warnings)
 
         rows_temperature = np.concatenate([values[log.fine_rows] for values, log in

@@ -861,16 +861,32 @@ def identify_logs(
     IdentificationResult
         With ``logs`` listing each log's fit when there are several.
     """
-    report = progress or (lambda stage, done, total: None)
     with single_blas_thread():  # small matrices: BLAS threads cost more than they give
-        problem = _Problem(list(logs), settings, report, warm_starts)
-        problem.estimate_offsets()
-        search = None
-        if settings.threshold_method == "optimize":
-            fitted, search = _search_and_refine(problem)
-        else:
-            fitted = problem.fit_at(*problem.starts[0], report)
-        return problem.result(fitted, search)
+        return fit_logs(logs, settings, progress, warm_starts).result
+
+
+class LogsFit(NamedTuple):
+    """:func:`fit_logs`'s outcome: the result, and what a fit built on it needs (the
+    prepared problem, in normalized units, and the fitted candidate)."""
+
+    result: IdentificationResult
+    problem: "_Problem"
+    fitted: "_Fitted"
+
+
+def fit_logs(logs, settings: IdentificationSettings, progress: Optional[ProgressCallback],
+             warm_starts: tuple = ()) -> LogsFit:
+    """:func:`identify_logs`, keeping the problem and the fitted candidate (the temperature
+    family's refinement starts from them, :mod:`msmatool.hysteresis.family_fit`)."""
+    report = progress or (lambda stage, done, total: None)
+    problem = _Problem(list(logs), settings, report, warm_starts)
+    problem.estimate_offsets()
+    search = None
+    if settings.threshold_method == "optimize":
+        fitted, search = _search_and_refine(problem)
+    else:
+        fitted = problem.fit_at(*problem.starts[0], report)
+    return LogsFit(problem.result(fitted, search), problem, fitted)
 
 
 def _log_name(index: int, count: int) -> str:
