@@ -263,7 +263,7 @@ class TestValidateLog:
                         "--output", 2, "-o", out / "m.json", *SMALL)
         assert_data_error(result, f"{other}: the input is column 'coil' but in {fit_log} it "
                                   "is 'current': a validation log needs the same signals "
-                                  "(rename the column, or select both by index)")
+                                  "(rename the column so that both headers agree)")
         assert listing(out) == {}
 
     def test_a_short_validation_log_warns_that_it_never_forgets(self, fit_log, val_log, out):

@@ -350,3 +350,23 @@ def test_report_lists_every_log(family_logs, tmp_path):
     for row in ("identification: run\\_20.csv", "identification: run\\_50.csv",
                 "validation: run\\_35.csv", "validation: run\\_20.csv"):
         assert f"| two\\_knots.json | {row} |" in text, text
+
+
+def test_cli_logs_with_other_column_names(family_logs, tmp_path):
+    renamed = tmp_path / "coil.csv"
+    lines = open(family_logs[1]).read().splitlines()
+    lines[0] = lines[0].replace("current", "coil")
+    renamed.write_text("\n".join(lines) + "\n")
+    assert_data_error(invoke("identify", family_logs[0], renamed),
+                      f"{renamed}: no column 'current' for the input (columns: time, coil, "
+                      "displacement, temperature)")
+    assert_data_error(
+        invoke("identify", family_logs[0], renamed, "--input", "coil"),
+        f"{family_logs[0]}: no column 'coil' for the input (columns: time, current, "
+        "displacement, temperature)")
+    # chosen by index, headers that name other signals are still refused
+    assert_data_error(
+        invoke("identify", family_logs[0], renamed, "--input", "1"),
+        f"{renamed}: the input is column 'coil' but in {family_logs[0]} it is 'current': a "
+        "log fitted with it needs the same signals (rename the column so that both headers "
+        "agree)")

@@ -722,4 +722,4 @@ def _check_same_signals(first, second, units: dict, what: str = "a validation lo
             raise DataError(
                 f"{second.source}: the {role} is column '{second_name}' but in "
                 f"{first.source} it is '{first_name}': {what} needs the same "
-                "signals (rename the column, or select both by index)")
+                "signals (rename the column so that both headers agree)")
