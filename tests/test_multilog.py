@@ -370,3 +370,92 @@ def test_cli_logs_with_other_column_names(family_logs, tmp_path):
         f"{renamed}: the input is column 'coil' but in {family_logs[0]} it is 'current': a "
         "log fitted with it needs the same signals (rename the column so that both headers "
         "agree)")
+
+
+def _runs(shifts, glitches=(0, 0, 0), seeds=(60, 61, 62)):
+    truth = _model()
+    logs = []
+    for seed, shift, count in zip(seeds, shifts, glitches):
+        time, current = _excitation(seed=seed)
+        rng = np.random.default_rng(seed)
+        displacement = truth.predict(current) + shift + 0.01 * rng.standard_normal(time.size)
+        displacement[rng.choice(np.arange(300, time.size), count, replace=False)] += 30.0
+        logs.append((time, current, displacement))
+    return logs
+
+
+KNOWN = dict(play_thresholds=PLAY_THRESHOLDS, deadzone_thresholds=(-4.0, 0.0, 5.0),
+             input_offset=0.0, warmup_s=2.0, offsets="per-log")
+
+
+@pytest.mark.parametrize("gap", [-300.0, 20.0, 1000.0])
+def test_per_log_offsets_do_not_depend_on_the_gap_between_runs(gap):
+    """How far apart the runs sit changes their offsets, and nothing else."""
+    near = identify_logs(_runs((0.0, 0.8, -0.5)), IdentificationSettings(**KNOWN))
+    far = identify_logs(_runs((0.0, 0.8 + gap, -0.5)), IdentificationSettings(**KNOWN))
+    assert [entry.fit.nrmse_percent for entry in far.logs] == pytest.approx(
+        [entry.fit.nrmse_percent for entry in near.logs], rel=1e-6)
+    assert far.logs[1].offset - near.logs[1].offset == pytest.approx(gap, abs=1e-6)
+    assert np.allclose(far.model.play.weights, near.model.play.weights, rtol=1e-6)
+
+
+def test_per_log_offsets_under_huber_ignore_glitches():
+    """Every log's offset is its residuals' location under the loss: Huber's keeps the
+    glitches of one run out of its offset and out of the weights."""
+    logs = _runs((0.0, 0.8, -0.5), glitches=(0, 15, 0))
+    robust = identify_logs(logs, IdentificationSettings(loss="huber", **KNOWN))
+    assert [entry.offset for entry in robust.logs] == pytest.approx([10.0, 10.8, 9.5],
+                                                                    abs=2e-3)
+    assert np.allclose(robust.model.play.weights, _model().play.weights, rtol=0.03)
+    squares = identify_logs(logs, IdentificationSettings(loss="l2", **KNOWN))
+    assert abs(squares.logs[1].offset - 10.8) > 0.1
+
+
+def test_the_sensor_sign_is_checked_log_by_log():
+    """Two increasing runs at other biases and levels: pooled they would correlate
+    negatively across the gap, log by log each rises with its input."""
+    truth = _model()
+    logs = []
+    for seed, bias, level in ((70, 0.3, -20.0), (71, -0.3, 0.0)):
+        time, current = _excitation(seed=seed, amplitude=0.4)
+        logs.append((time, current + bias, truth.predict(current + bias) + level))
+    result = identify_logs(logs, IdentificationSettings(offsets="per-log", warmup_s=2.0))
+    # (over input ranges that barely overlap, the level between them and the runs' offsets
+    # trade off: only the fit is checked)
+    assert all(entry.fit.nrmse_percent < 2.0 for entry in result.logs)
+    falling = [(t, i, -x) for t, i, x in logs]
+    from msmatool.errors import DataError
+
+    with pytest.raises(DataError, match=r"^log 1: the output falls as the input rises"):
+        identify_logs(falling, IdentificationSettings(offsets="per-log", warmup_s=2.0))
+
+
+def test_cli_refuses_logs_without_samples_or_given_twice(family_logs, tmp_path):
+    short = tmp_path / "short.csv"
+    short.write_text("\n".join(open(family_logs[1]).read().splitlines()[:60]) + "\n")
+    assert_data_error(
+        invoke("identify", family_logs[0], short, "--warmup", "1"),
+        f"{short}: 0 sample(s) remain after its 1 s warm-up; every log fitted needs 10 at "
+        "least (a shorter warm-up, or leave the log out)")
+    assert_usage_error(invoke("identify", family_logs[0], family_logs[0]),
+                       f"{family_logs[0]} is given twice: each log is fitted once")
+    assert_usage_error(invoke("identify", *family_logs, "--temperature", "20,nan,50"),
+                       "each log's temperature must be a finite number of °C, got 20,nan,50")
+
+
+def test_cli_default_and_auto_knots(family_logs):
+    # logs each at one temperature: a knot at each, whichever way the temperature is given
+    result = invoke("identify", family_logs[0], family_logs[2], "--temperature-column",
+                    "temperature", "--play-order", "3", "--deadzone-order", "0", "--json")
+    assert_ok(result)
+    assert "knots at 20, 50 °C" in result.stderr
+    # auto: equally spaced over what was seen, here 20 ... 50 with 35 between
+    result = invoke("identify", family_logs[0], family_logs[1], family_logs[2],
+                    "--temperature", "20,41,50", "--knots", "auto", "--play-order", "3",
+                    "--deadzone-order", "0", "-q", "--json")
+    assert_ok(result)
+    assert json.loads(result.stdout)["fit"]["family"]["knot_samples"] != []
+    result = invoke("identify", family_logs[0], family_logs[1], family_logs[2],
+                    "--temperature", "20,41,50", "--knots", "auto", "--play-order", "3",
+                    "--deadzone-order", "0")
+    assert "knots at 20, 35, 50 °C" in result.stderr

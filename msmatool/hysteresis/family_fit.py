@@ -352,8 +352,8 @@ def identify_family(
             or not np.isfinite(smoothness) or smoothness < 0:
         raise ConfigError(f"smoothness must be a number >= 0, got {smoothness!r}")
     if settings.offsets != "shared":
-        raise ConfigError("a family's offset moves with the temperature: per-log offsets do "
-                          "not apply (drop --offset per-log)")
+        raise ConfigError("a family's offset moves with the temperature: per-log offsets "
+                          "(offsets = per-log) do not apply to it")
     temperatures = _checked_temperatures(temperatures_c, logs)
     _knot_shares(knots, np.concatenate(temperatures), "no sample")
     with single_blas_thread():

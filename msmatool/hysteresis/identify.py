@@ -72,11 +72,13 @@ OFFSET_MODES = ("shared", "per-log")
 LOG_WEIGHTINGS = ("samples", "equal")
 
 _QP_RECENTRING_PASSES = 2
-#: rounds of QP and per-log mean residual that place the per-log offsets before the search
-_OFFSET_ROUNDS_QP = 3
+#: reweighting steps of a log's Huber location (its offset under --loss huber)
+_HUBER_LOCATION_STEPS = 100
 #: most rounds of the per-log offsets' block coordinate descent after the refinement, and
 #: the change of every offset (normalized) below which it stops
 _OFFSET_ROUNDS = 50
+#: samples each of several logs must keep after its warm-up (its metrics need a range)
+_LEAST_SAMPLES_PER_LOG = 10
 _OFFSET_TOLERANCE = 1e-9
 _MULTISTART_MAX_ROWS = 5_000
 #: iterations every start gets before only the best one goes on
@@ -880,7 +882,6 @@ def fit_logs(logs, settings: IdentificationSettings, progress: Optional[Progress
     family's refinement starts from them, :mod:`msmatool.hysteresis.family_fit`)."""
     report = progress or (lambda stage, done, total: None)
     problem = _Problem(list(logs), settings, report, warm_starts)
-    problem.estimate_offsets()
     search = None
     if settings.threshold_method == "optimize":
         fitted, search = _search_and_refine(problem)
@@ -980,14 +981,30 @@ class _Problem:
         self._choose_warmup(play_starts)
 
         measured = [log.displacement[log.warmup:] for log in self.logs]
-        output_max = max(float(values.max()) for values in measured)
-        output_min = min(float(values.min()) for values in measured)
+        if len(self.logs) > 1:
+            for log, values in zip(self.logs, measured):
+                if np.ptp(values) == 0.0:
+                    raise DataError(f"{log.name}: the output is constant after the warm-up: "
+                                    "there is nothing to fit")
+        # per-log offsets: each log's output is first brought to the level of the others (its
+        # median to their mean: a glitch does not move it), so that the normalization, the
+        # breakpoints and the QP do not spread over the gap between the runs; the refinement
+        # then fits the offsets exactly (polish_offsets)
+        middles = (np.array([float(np.median(values)) for values in measured])
+                   if self.per_log_offsets else np.zeros(len(self.logs)))
+        self.aligned = (middles - middles.mean() if self.per_log_offsets
+                        else np.zeros(len(self.logs)))
+        output_max = max(float(values.max()) - shift
+                         for values, shift in zip(measured, self.aligned))
+        output_min = min(float(values.min()) - shift
+                         for values, shift in zip(measured, self.aligned))
         if output_max == output_min:
             raise DataError("the output is constant after the warm-up: there is nothing to fit")
         self.output_center = 0.5 * (output_max + output_min)
         self.output_scale = 0.5 * (output_max - output_min)
-        for log in self.logs:
-            log.normalized_output = (log.displacement - self.output_center) / self.output_scale
+        for log, shift in zip(self.logs, self.aligned):
+            log.normalized_output = ((log.displacement - shift - self.output_center)
+                                     / self.output_scale)
         if settings.deadzone_thresholds is not None:
             deadzone_starts = [np.array(settings.deadzone_thresholds) / self.output_scale]
         else:
@@ -1049,17 +1066,20 @@ class _Problem:
         #: the outputs less them
         self.offset_shifts = np.zeros(len(self.logs))
         self._shift_targets()
-        # on the fit subsample: the sign of a correlation needs no million samples
-        sampled_input = np.concatenate([log.normalized_input[log.fine_rows]
-                                        for log in self.logs])
-        if np.ptp(sampled_input) > 0:
-            correlation = float(np.corrcoef(sampled_input, self.fine_output)[0, 1])
-            if correlation < 0:
-                raise DataError(
-                    f"the output falls as the input rises (correlation {correlation:.2f}), but "
-                    "an MPIM is increasing: is the sensor's sign flipped? Negate the output "
-                    "column"
-                )
+        # on the fit subsample (the sign of a correlation needs no million samples), log by
+        # log: runs at other levels would otherwise correlate across the gap between them
+        for log in self.logs:
+            sampled_input = log.normalized_input[log.fine_rows]
+            sampled_output = log.normalized_output[log.fine_rows]
+            if np.ptp(sampled_input) > 0 and np.ptp(sampled_output) > 0:
+                correlation = float(np.corrcoef(sampled_input, sampled_output)[0, 1])
+                if correlation < 0:
+                    prefix = "" if len(self.logs) == 1 else f"{log.name}: "
+                    raise DataError(
+                        f"{prefix}the output falls as the input rises (correlation "
+                        f"{correlation:.2f}), but an MPIM is increasing: is the sensor's sign "
+                        "flipped? Negate the output column"
+                    )
         self.qp = _linear_in_parameters_qp(settings.play_order, settings.deadzone_order,
                                            settings.epsilon, settings.qp_modeler)
         self.search_qp = _search_qp(settings.play_order, settings.deadzone_order,
@@ -1098,6 +1118,16 @@ class _Problem:
                 self.warnings.append(warning if len(self.logs) == 1
                                      else f"{log.name}: {warning}")
         self.limit_forgetting = settings.warmup_s is None and forgetting_everywhere
+        if len(self.logs) > 1:
+            for log in self.logs:
+                left = log.n - log.warmup
+                if left < _LEAST_SAMPLES_PER_LOG:
+                    elapsed = (settings.warmup_s if settings.warmup_s is not None
+                               else log.time[min(log.warmup, log.n - 1)] - log.time[0])
+                    raise TooFewSamplesError(
+                        f"{log.name}: {left} sample(s) remain after its {elapsed:g} s "
+                        f"warm-up; every log fitted needs {_LEAST_SAMPLES_PER_LOG} at least "
+                        "(a shorter warm-up, or leave the log out)")
         n_fit = sum(log.n - log.warmup for log in self.logs)
         if len(self.logs) == 1:
             log = self.logs[0]
@@ -1167,28 +1197,28 @@ class _Problem:
                         *layout.bounds(settings.epsilon))
         return layout, theta, status, plays, coarse_plays
 
-    def estimate_offsets(self):
-        """Under ``offsets = per-log``: each log's offset from the QP model at the first start
-        thresholds (a few rounds of QP, then each log's mean residual), so that the threshold
-        search and the QP see the logs' outputs on one level. The refinement then fits them
-        exactly (:meth:`polish_offsets`)."""
-        if not self.per_log_offsets:
-            return
-        play_thresholds, deadzone_thresholds = self.starts[0]
-        for _ in range(_OFFSET_ROUNDS_QP):
-            layout, theta, _, _, coarse_plays = self.weights_by_qp(
-                play_thresholds, deadzone_thresholds, _QP_RECENTRING_PASSES, fine=False)
-            residuals, _ = layout.residuals(coarse_plays, self.coarse_target, theta,
-                                            want_jacobian=False)
-            means = self._log_means(residuals, self.log_of_fine_row[self.coarse_in_fine])
-            self.offset_shifts = self.offset_shifts + means - means.mean()
-            self._shift_targets()
-
-    def _log_means(self, residuals, log_of_row):
-        """Each log's mean residual."""
-        sums = np.bincount(log_of_row, weights=residuals, minlength=len(self.logs))
-        counts = np.bincount(log_of_row, minlength=len(self.logs))
-        return sums / np.maximum(counts, 1)
+    def _log_locations(self, residuals, loss: Loss):
+        """Each log's offset of its fine rows' residuals that minimizes the loss: the mean
+        under least squares; under Huber's loss its location, by iteratively reweighted
+        means (each step lowers the loss). A log's rows share their row scale, so it
+        enters only through Huber's threshold."""
+        logs = self.log_of_fine_row
+        scale = (np.ones(residuals.size) if self.fine_row_scale is None
+                 else self.fine_row_scale)
+        counts = np.bincount(logs, minlength=len(self.logs))
+        location = np.bincount(logs, weights=residuals, minlength=len(self.logs)) / counts
+        if loss.kind == "l2" or not np.isfinite(loss.threshold):
+            return location
+        for _ in range(_HUBER_LOCATION_STEPS):
+            distance = np.abs(scale * (residuals - location[logs]))
+            weights = np.minimum(1.0, loss.threshold / np.maximum(distance, 1e-300))
+            moved = (np.bincount(logs, weights=weights * residuals, minlength=len(self.logs))
+                     / np.bincount(logs, weights=weights, minlength=len(self.logs)))
+            converged = np.max(np.abs(moved - location)) < _OFFSET_TOLERANCE
+            location = moved
+            if converged:
+                break
+        return location
 
     def rows(self, plays, coarse=False, shifts=None) -> "_Rows":
         """The rows an objective runs on: plays, target (less ``shifts``, default the
@@ -1202,9 +1232,10 @@ class _Problem:
         return _Rows(plays, target, self.coarse_row_scale if coarse else self.fine_row_scale)
 
     def polish_offsets(self, fitted: "_Fitted") -> "_Fitted":
-        """Under ``offsets = per-log``: alternate each log's offset (its mean residual) and the
-        slopes (Levenberg–Marquardt from the last) until the offsets settle; a block
-        coordinate descent of the joint least-squares problem, so the cost never rises."""
+        """Under ``offsets = per-log``: alternate each log's offset (the location of its
+        residuals under the loss: their mean for least squares) and the slopes
+        (Levenberg–Marquardt from the last) until the offsets settle; a block coordinate
+        descent of the joint problem, each block lowering the cost."""
         if not self.per_log_offsets or not self.settings.refine:
             return fitted
         settings, slopes, theta = self.settings, fitted.slopes, fitted.theta.copy()
@@ -1214,7 +1245,7 @@ class _Problem:
         for _ in range(_OFFSET_ROUNDS):
             rows = self.rows(plays, shifts=shifts)
             residuals, _ = slopes.residuals(plays, rows.target, theta, want_jacobian=False)
-            means = self._log_means(residuals, self.log_of_fine_row)
+            means = self._log_locations(residuals, fitted.loss)
             if np.max(np.abs(means - means.mean())) < _OFFSET_TOLERANCE:
                 break
             shifts = shifts + means - means.mean()
@@ -1351,7 +1382,8 @@ class _Problem:
         )
         if not model.is_invertible():
             raise SolverError("identification produced a non-invertible model")
-        offsets = self.output_center + self.output_scale * (sigma + fitted.offset_shifts)
+        offsets = (self.output_center + self.output_scale * (sigma + fitted.offset_shifts)
+                   + self.aligned)
         per_log = []
         for log, offset in zip(self.logs, offsets):
             log_model = replace(model, offset=float(offset)) if self.per_log_offsets else model

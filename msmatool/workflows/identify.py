@@ -7,6 +7,9 @@ the work and returns an :class:`IdentifyOutcome`.
 
 from __future__ import annotations
 
+import copy
+import math
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field, replace
 from typing import Optional, Union
 
@@ -83,6 +86,8 @@ class IdentifyOptions:
 
 #: knots of ``--knots auto``, equally spaced over the temperatures seen
 DEFAULT_KNOT_COUNT = 3
+#: without --knots: logs at this many distinct temperatures at most are a knot each
+MAX_DISTINCT_KNOTS = 8
 
 
 @dataclass(frozen=True)
@@ -96,11 +101,17 @@ class FamilySpec:
     temperature_column : str, optional
         Or the logs' temperature column (°C).
     knots_c : tuple of float, optional
-        The knot temperatures; None: ``knot_count`` equally spaced over the temperatures
-        seen, or, with ``temperatures_c`` and no ``knot_count``, the distinct temperatures.
+        The knot temperatures given.
+    auto_knots : bool
+        ``--knots auto``: ``knot_count`` (default 3) knots equally spaced over the
+        temperatures seen.
     knot_count : int, optional
     smoothness : float
         λ of the penalty on the weights' second differences across knots.
+
+    With neither knots nor ``auto_knots``, the knots are the distinct temperatures seen when
+    there are at most :data:`MAX_DISTINCT_KNOTS` of them (logs each at one temperature),
+    else as ``auto``.
     """
 
     temperatures_c: Optional[tuple] = None
@@ -108,6 +119,7 @@ class FamilySpec:
     knots_c: Optional[tuple] = None
     knot_count: Optional[int] = None
     smoothness: float = 0.0
+    auto_knots: bool = False
 
     def knots_for(self, temperatures) -> tuple:
         """The knots, given every log's temperatures (arrays, °C)."""
@@ -115,8 +127,11 @@ class FamilySpec:
 
         if self.knots_c is not None:
             return self.knots_c
-        if self.temperatures_c is not None and self.knot_count is None:
-            return tuple(sorted(set(self.temperatures_c)))
+        if not self.auto_knots:
+            distinct = np.unique(np.concatenate([np.asarray(values, dtype=np.float64)
+                                                 for values in temperatures]))
+            if distinct.size <= MAX_DISTINCT_KNOTS:
+                return tuple(float(value) for value in distinct)
         low = min(float(np.min(values)) for values in temperatures)
         high = max(float(np.max(values)) for values in temperatures)
         if not high > low:
@@ -239,7 +254,7 @@ def identify_request(log, options: IdentifyOptions = IdentifyOptions(),
             temperatures_c=options.temperatures_c,
             temperature_column=options.temperature_column,
             knots_c=None if options.knots in (None, "auto") else tuple(options.knots),
-            knot_count=options.knot_count,
+            knot_count=options.knot_count, auto_knots=options.knots == "auto",
             smoothness=0.0 if options.smoothness is None else float(options.smoothness))
     return IdentifyRequest(
         log=spec, settings=settings, orders=orders,
@@ -272,6 +287,14 @@ def _check_several(sources: list, options: IdentifyOptions) -> None:
     if options.temperatures_c is not None and options.temperature_column is not None:
         raise UsageError("give the temperature either per log (--temperature) or as a column "
                          "(--temperature-column), not both", setting="temperature")
+    if len(set(sources)) != len(sources):
+        twice = next(source for source in sources if sources.count(source) > 1)
+        raise UsageError(f"{twice} is given twice: each log is fitted once")
+    if options.temperatures_c is not None and not all(
+            math.isfinite(value) for value in options.temperatures_c):
+        raise UsageError("each log's temperature must be a finite number of °C, got "
+                         + ",".join(f"{value:g}" for value in options.temperatures_c),
+                         setting="temperature")
     if options.temperatures_c is not None and len(options.temperatures_c) != len(sources):
         raise UsageError(f"{len(options.temperatures_c)} temperature(s) for {len(sources)} "
                          "log(s): give one per log, in the logs' order", setting="temperature")
@@ -421,8 +444,11 @@ class IdentifyOutcome:
         """The fit (and validation) metrics as text."""
         result, fit = self.result, self.document.fit
         settings = result.settings
-        refined = (f", refined in {result.refinement.iterations} iterations"
-                   if result.refinement else "")
+        if hasattr(result, "knot_samples"):  # a family: its own refinement over the knots
+            refined = f", the knots refined together in {result.iterations} iterations"
+        else:
+            refined = (f", refined in {result.refinement.iterations} iterations"
+                       if result.refinement else "")
         cut = f" (first {self.split:g})" if self.split is not None else ""
         knots = getattr(result.model, "temperatures_c", None)
         what = "" if knots is None else f"a temperature family at {knots.size} knots, "
@@ -493,7 +519,8 @@ def run_identify(request: IdentifyRequest, progress=None) -> IdentifyOutcome:
         result, validation = selection.result, selection.validation
         settings = result.settings
     else:
-        result = identify_logs(fit_logs, settings, report)
+        with _naming_logs(logs):
+            result = identify_logs(fit_logs, settings, report)
         if check is not None:
             report("validation", 0, 1)
             validation = check(result.model)
@@ -550,6 +577,24 @@ def _named(warnings, logs) -> list:
     return out
 
 
+@contextmanager
+def _naming_logs(logs):
+    """An error of the identification about "log 2" re-raised naming the log's file."""
+    from msmatool.errors import MsmaError
+
+    try:
+        yield
+    except MsmaError as exc:
+        if len(logs) == 1:
+            raise
+        text = _named([str(exc)], logs)[0]
+        if text == str(exc):
+            raise
+        renamed = copy.copy(exc)
+        renamed.args = (text,)
+        raise renamed from None
+
+
 def _read_validations(request, signals, units, warnings) -> tuple:
     """Every validation log, read and checked against the fitted log's signals."""
     seconds = tuple(spec.read() for spec in request.validations)
@@ -568,8 +613,8 @@ def _validation_config(seconds) -> dict:
 def _finish_document(document, request, logs, result, seconds):
     """The document with the request's fingerprint, every log's SHA-256 and the fitted
     ranges over all the logs; refuses non-finite metrics."""
-    if len(logs) > 1:
-        fit = document.fit.to_dict()
+    fit = document.fit.to_dict()
+    if fit.get("logs"):  # several logs, or a family (even of one log)
         for entry, log in zip(fit["logs"], logs):
             entry["source"] = log.source
         document = replace(document, fit=fit)
@@ -599,8 +644,9 @@ def _run_family(request: IdentifyRequest, logs, units, warnings, report) -> Iden
                         for log, value in zip(logs, family.temperatures_c)]
     knots = family.knots_for(temperatures)
     fit_logs = [(log.time, log.values["input"], log.values["output"]) for log in logs]
-    result = identify_family(fit_logs, temperatures, knots, request.settings,
-                             family.smoothness, report)
+    with _naming_logs(logs):
+        result = identify_family(fit_logs, temperatures, knots, request.settings,
+                                 family.smoothness, report)
     warnings.extend(_named(result.warnings, logs))
     validation, seconds = None, ()
     if request.validate is not None:
