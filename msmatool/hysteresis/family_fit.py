@@ -40,7 +40,8 @@ from msmatool.errors import ConfigError, DataError
 from msmatool.hysteresis._jit import kernel
 from msmatool.hysteresis.family import MPIMFamily, knot_interpolation, knots_problem
 from msmatool.hysteresis.identify import (
-    IdentificationResult, IdentificationSettings, LogFit, ProgressCallback, fit_logs,
+    Glitches, IdentificationResult, IdentificationSettings, LogFit, ProgressCallback,
+    find_glitches, fit_logs,
 )
 from msmatool.hysteresis.metrics import FitMetrics, fit_metrics
 from msmatool.hysteresis.mpim import Superposition
@@ -229,6 +230,7 @@ class FamilyResult:
     converged: bool
     settings: IdentificationSettings
     warnings: tuple = ()
+    glitches: Optional[Glitches] = None
 
     @property
     def warmup_s(self) -> float:
@@ -246,9 +248,6 @@ class FamilyResult:
     def threshold_search(self):
         return self.pooled.threshold_search
 
-    @property
-    def glitches(self):
-        return None
 
     def fit_dict(self) -> dict:
         """The model file's ``fit`` block."""
@@ -261,6 +260,8 @@ class FamilyResult:
             out["loss"] = self.settings.loss
         if self.pooled.threshold_search is not None:
             out["threshold_search"] = self.pooled.threshold_search.to_dict()
+        if self.glitches is not None:
+            out["glitches"] = self.glitches.to_dict()
         out["family"] = {
             "smoothness": self.smoothness, "iterations": self.iterations,
             "converged": self.converged,
@@ -358,7 +359,10 @@ def identify_family(
     _knot_shares(knots, np.concatenate(temperatures), "no sample")
     with single_blas_thread():
         pooled, problem, fitted = fit_logs(logs, settings, report)
-        warnings = list(pooled.warnings)
+        # what the fit of one model to every log said, as such (its slopes and breakpoints
+        # are the family's start, not the family)
+        warnings = [f"the single model fitted to all the logs first (the family's start): "
+                    f"{warning}" for warning in pooled.warnings]
 
         rows_temperature = np.concatenate([values[log.fine_rows] for values, log in
                                            zip(temperatures, problem.logs)])
@@ -425,6 +429,9 @@ def identify_family(
             else 0.0))
     measured = np.concatenate([log.displacement[log.warmup:] for log in problem.logs])
     predicted = np.concatenate([entry.predicted[entry.warmup_samples:] for entry in per_log])
+    times = np.concatenate([log.time[log.warmup:] for log in problem.logs])
+    glitches = find_glitches(times, measured, predicted, start=0,
+                             scale_rows=slice(0, measured.size, problem.fit_stride))
     outside = sum(int(np.count_nonzero(family.outside(values))) for values in temperatures)
     if outside:
         warnings.append(f"{outside} sample(s) lie outside the knots {knots[0]:g} to "
@@ -433,4 +440,4 @@ def identify_family(
         model=family, fit=fit_metrics(measured, predicted), logs=tuple(per_log),
         pooled=pooled, smoothness=float(smoothness), knot_samples=knot_samples,
         iterations=int(iterations), converged=bool(converged), settings=settings,
-        warnings=tuple(warnings))
+        warnings=tuple(warnings), glitches=glitches)
