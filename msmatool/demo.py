@@ -23,6 +23,7 @@ from dataclasses import replace
 from importlib import resources
 from pathlib import Path
 
+from msmatool.formats.modelfile import with_dynamics
 from msmatool.workflows.control import ControlOptions, PlantSpec, control_settings
 from msmatool.workflows.demo import DemoSummary, feedforward_on_plant
 from msmatool.workflows.dynamics import DynamicsRequest, run_dynamics
@@ -103,12 +104,17 @@ def run_demo(folder: Path, progress=None) -> DemoSummary:
 
     report("family", 0, 1)
     family = _identify_family(report)
-    outputs["family"] = (folder / "family.json", family.document.to_json())
+    # lambda* is the actuator's, not the model's: the family carries the step log's too, so
+    # that both controllers start from the same lambda_hat(0)
+    steps = dynamics.document.extra["dynamics"]
+    family_document = with_dynamics(family.document, dynamics.fit, steps["source"],
+                                    steps["input_sha256"])
+    outputs["family"] = (folder / "family.json", family_document.to_json())
     for adapt in (True, False):
         label = "sines_family" if adapt else "sines_family_no_adapt"
         report(f"simulate sines with the family{'' if adapt else ' (fixed)'}", 0, 1)
         scenario = control_settings(msma, replace(synthetic, scenario="sines", record_every=10))
-        simulated = run_simulate(SimulateRequest(family.document, scenario, adapt=adapt))
+        simulated = run_simulate(SimulateRequest(family_document, scenario, adapt=adapt))
         control[label] = simulated.run.metrics
         outputs[f"run_{label}"] = (folder / f"run_{label}.csv", simulated.csv())
         runs.append(RunEntry.from_result(f"run_{label}.csv", simulated.run))
@@ -118,7 +124,7 @@ def run_demo(folder: Path, progress=None) -> DemoSummary:
     page = build_report([ModelEntry(name="model.json", document=document, time=log.time,
                                     current=log.values["input"],
                                     displacement=log.values["output"]),
-                         ModelEntry(name="family.json", document=family.document)],
+                         ModelEntry(name="family.json", document=family_document)],
                         runs, title="msmatool demo",
                         current_limits=(settings.gains.input_min, settings.gains.input_max),
                         error_band=settings.scenario.band_um)

@@ -723,15 +723,18 @@ class TestDemo:
         control = summary["control"]
         assert control["steps"]["steady_state_band"] <= 2.0
         assert control["sines"]["rms_heating"] <= 0.5 * control["sines_no_adapt"]["rms_heating"]
-        # the family knows the temperature: no worse than the single model in any phase, and
-        # under 1 % nrmse on the 45 C log between its knots
+        # the family knows the temperature: as good as the single model at room temperature
+        # (where both are a model of the 22 C actuator), better once it heats, and under 1 %
+        # nrmse on the 45 C log between its knots
         family = summary["family"]
         assert read_model(summary["files"]["family"]).model.temperatures_c.tolist() == \
             family["knots_c"] == [22.0, 37.0, 52.0]
         assert family["validation"]["nrmse_percent"] < 1.0
         for adapt in ("", "_no_adapt"):
-            for phase in ("rms_room", "rms_heating", "rms_cooling"):
-                assert control[f"sines_family{adapt}"][phase] <= control[f"sines{adapt}"][phase]
+            ours, single = control[f"sines_family{adapt}"], control[f"sines{adapt}"]
+            assert ours["rms_room"] <= 1.02 * single["rms_room"]
+            for phase in ("rms_heating", "rms_cooling"):
+                assert ours[phase] < 0.95 * single[phase]
 
     def test_out_is_a_file(self, tmp_path):
         path = tmp_path / "taken"
