@@ -617,6 +617,7 @@ def _finish_document(document, request, logs, result, seconds):
     if fit.get("logs"):  # several logs, or a family (even of one log)
         for entry, log in zip(fit["logs"], logs):
             entry["source"] = log.source
+            require_finite(entry, f"the identification on {log.source}")
         document = replace(document, fit=fit)
     document = replace(document, provenance={
         **document.provenance, "request_sha256": request_fingerprint(
