@@ -376,7 +376,7 @@ def identify_family(
                               forward.thresholds, knots)
         theta0 = layout.start(play_weights, forward.weights, sigma)
         plays = fitted.fine.plays
-        target = problem.fine_output
+        target = problem.fine_target
         row_scale = problem.fine_row_scale
         loss = fitted.loss if settings.refine else Loss("l2")
         penalty = layout.smoothing_matrix()

@@ -1042,11 +1042,13 @@ class _Problem:
                                else np.concatenate([
                                    first + np.arange(0, count, self.coarse_stride)
                                    for first, count in zip(first_rows, fine_counts)]))
-        #: the log each fine row belongs to, and where each log's fine rows start
+        #: the log each fine row belongs to
         self.log_of_fine_row = np.repeat(np.arange(len(self.logs)), fine_counts)
-        self.first_fine_rows = first_rows
-        self.fine_output = np.ascontiguousarray(np.concatenate(
+        # the targets: the (aligned) normalized outputs at the fine rows; per-log offsets fitted
+        # later shift them (rows(shifts=...))
+        self.fine_target = np.ascontiguousarray(np.concatenate(
             [log.normalized_output[log.fine_rows] for log in self.logs]))
+        self.coarse_target = np.ascontiguousarray(self.fine_target[self.coarse_in_fine])
         # the inputs reduced to what the plays need to give their outputs at the fine (or the
         # coarse) rows: those rows and the turning points; the same outputs to the bit
         self.fine_input = SampledSignal.concatenate(
@@ -1062,10 +1064,6 @@ class _Problem:
             self.coarse_row_scale = self.fine_row_scale[self.coarse_in_fine]
         else:
             self.fine_row_scale = self.coarse_row_scale = None
-        #: per-log offsets (normalized, relative to the shared sigma, mean 0): the targets are
-        #: the outputs less them
-        self.offset_shifts = np.zeros(len(self.logs))
-        self._shift_targets()
         # on the fit subsample (the sign of a correlation needs no million samples), log by
         # log: runs at other levels would otherwise correlate across the gap between them
         for log in self.logs:
@@ -1090,15 +1088,6 @@ class _Problem:
     @property
     def per_log_offsets(self) -> bool:
         return self.settings.offsets == "per-log" and len(self.logs) > 1
-
-    def _shift_targets(self):
-        """The fine and coarse targets: the outputs less each log's offset shift."""
-        if len(self.logs) == 1 or not np.any(self.offset_shifts):
-            self.fine_target = self.fine_output
-        else:
-            self.fine_target = np.ascontiguousarray(
-                self.fine_output - self.offset_shifts[self.log_of_fine_row])
-        self.coarse_target = np.ascontiguousarray(self.fine_target[self.coarse_in_fine])
 
     def _choose_warmup(self, play_starts):
         """Each log's warm-up; with two starts (optimize, automatic warm-up) the later of the
@@ -1161,14 +1150,12 @@ class _Problem:
         return True
 
     def weights_by_qp(self, play_thresholds, deadzone_thresholds, passes, stage_report=None,
-                      fine=True, coarse_target=None):
+                      fine=True):
         """Stage 2 at these thresholds: the linear-in-the-parameters QP, sigma re-centred from
         its constant term. Returns (layout, theta, status, plays on the fine rows, plays on
         the coarse rows); with ``fine=False`` (the threshold search) only the coarse rows' plays
-        are computed, and None stands for the fine ones. ``coarse_target`` replaces the
-        problem's coarse target (the outputs less other per-log offsets)."""
-        settings = self.settings
-        target = self.coarse_target if coarse_target is None else coarse_target
+        are computed, and None stands for the fine ones."""
+        settings, target = self.settings, self.coarse_target
         report = stage_report or (lambda stage, done, total: None)
         if fine:
             plays = play_bank_sampled(self.fine_input, play_thresholds)
@@ -1221,13 +1208,12 @@ class _Problem:
         return location
 
     def rows(self, plays, coarse=False, shifts=None) -> "_Rows":
-        """The rows an objective runs on: plays, target (less ``shifts``, default the
-        problem's) and row scale."""
+        """The rows an objective runs on: plays, target (the outputs less each log's offset
+        shift, when given: the per-log offsets, normalized) and row scale."""
         if shifts is None:
             target = self.coarse_target if coarse else self.fine_target
         else:
-            target = self.fine_output - shifts[self.log_of_fine_row] \
-                if len(self.logs) > 1 else self.fine_output
+            target = self.fine_target - shifts[self.log_of_fine_row]
             target = np.ascontiguousarray(target[self.coarse_in_fine] if coarse else target)
         return _Rows(plays, target, self.coarse_row_scale if coarse else self.fine_row_scale)
 
@@ -1324,7 +1310,7 @@ class _Problem:
         fitted = _Fitted(slopes=slopes, theta=theta, play_thresholds=play_thresholds,
                          deadzone_thresholds=deadzone_thresholds, fine=fine, status=status,
                          refinement=refinement, loss=loss, joint_run=joint_run,
-                         offset_shifts=self.offset_shifts.copy())
+                         offset_shifts=np.zeros(len(self.logs)))
         return self.polish_offsets(fitted)
 
     def result(self, fitted: "_Fitted", search: Optional[ThresholdSearch]) -> IdentificationResult:
