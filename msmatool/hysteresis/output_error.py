@@ -452,6 +452,16 @@ def box_qp(hessian, linear, lower, upper, start, max_iterations):
     return z if iterations >= 0 else None
 
 
+@kernel(inline="always")
+def _gradient_into(hessian, linear, z, out):
+    """out = H z + c, the QP's gradient at z."""
+    for i in range(out.shape[0]):
+        total = linear[i]
+        for j in range(out.shape[0]):
+            total += hessian[i, j] * z[j]
+        out[i] = total
+
+
 @kernel(nogil=True)
 def _box_qp_kernel(hessian, linear, lower, upper, z, max_iterations):
     """The active-set iteration of :func:`box_qp` on ``z`` (feasible, updated in place).
@@ -477,11 +487,7 @@ def _box_qp_kernel(hessian, linear, lower, upper, z, max_iterations):
     solved = np.empty(n)
     index = np.empty(n, dtype=np.int64)
     for iteration in range(max_iterations):
-        for i in range(n):
-            total = linear[i]
-            for j in range(n):
-                total += hessian[i, j] * z[j]
-            gradient[i] = total
+        _gradient_into(hessian, linear, z, gradient)
         m = 0
         for i in range(n):
             if held[i] == 0:
@@ -546,11 +552,7 @@ def _box_qp_kernel(hessian, linear, lower, upper, z, max_iterations):
                     z[i] = upper[i]
                     held[i] = 1
                 continue
-            for i in range(n):
-                total = linear[i]
-                for j in range(n):
-                    total += hessian[i, j] * z[j]
-                gradient[i] = total
+            _gradient_into(hessian, linear, z, gradient)
         # the free variables are at their subspace minimum: the held ones' multipliers
         largest = 0.0
         for i in range(n):
