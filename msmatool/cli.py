@@ -944,16 +944,21 @@ def report(
         "--figures", help="Also write every figure as a PNG file into this folder.")] = None,
     title: Annotated[str, typer.Option("--title", help="Title of the report.")] = "msmatool report",
     plant: PlantOption = None, config: ConfigFile = None, quiet: Quiet = False,
+    input_column: InputColumn = None, output_column: OutputColumn = None,
+    time_column: TimeColumn = None, rate: Rate = None,
 ):
-    """A report with the paper's figures and the metrics of models and runs."""
-    from msmatool.workflows.report import ReportRequest, run_report
+    """A report with the paper's figures and the metrics of models and runs (the lab logs
+    read with --input, --output, --time or --rate, as identify reads them)."""
+    from msmatool.workflows.report import DEFAULT_LOG_COLUMNS, ReportRequest, run_report
 
     settings = _control(config)
     gains, scenario = settings.gains, settings.scenario
+    columns = {"input": input_column or DEFAULT_LOG_COLUMNS["input"],
+               "output": output_column or DEFAULT_LOG_COLUMNS["output"]}
     outcome = run_report(ReportRequest(
         tuple(inputs or ()), (gains.input_min, gains.input_max) if settings.limits_given else None,
         output_format.value, title, _file(output_file), figures, scenario.band_um,
-        scenario.band, plant))
+        scenario.band, plant, log_columns=columns, log_time=time_column, log_rate_hz=rate))
     if figures is not None:
         _say(f"wrote {len(outcome.figures_written)} figures into {figures}", quiet)
     if outcome.output_path is None:

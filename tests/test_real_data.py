@@ -80,3 +80,30 @@ def test_cross_run_validation_and_orders_on_the_piezo_logs(piezo_dir, tmp_path):
     assert -1.0 < validation["mean_error"] < -0.5
     assert validation["nrmse_without_mean_error_percent"] < 0.7 * validation["nrmse_percent"]
     assert "<- chosen" in result.stderr
+
+
+PIEZO_LOG = ["--input", "0", "--output", "4", "--rate", "200", "--input-unit", "V",
+             "--output-unit", "um", "--warmup", "1"]
+
+
+def test_both_piezo_runs_one_model_with_their_offsets_and_a_report(piezo_dir, tmp_path):
+    """The two shared runs as one model with one offset each, and the report of it beside
+    the (headerless) log, read with identify's column options."""
+    model = tmp_path / "stage.json"
+    logs = [str(piezo_dir / "Model_Vi_Do.dat"), str(piezo_dir / "Test_Vi_Do_Di.dat")]
+    result = runner.invoke(app, ["identify", *logs, *PIEZO_LOG, "--offset", "per-log", "-o",
+                                 str(model), "-q"])
+    assert result.exit_code == 0, result.stderr
+    fit = json.loads(model.read_text())["fit"]
+    first, second = fit["logs"]
+    assert [first["source"], second["source"]] == logs
+    # the runs' offsets differ by most of a micrometre; one model fits each far better than
+    # either run's own model predicts the other (3.1 %)
+    assert 0.5 < first["offset"] - second["offset"] < 1.5
+    assert first["nrmse_percent"] < 1.2 and second["nrmse_percent"] < 1.4
+    page = tmp_path / "report.md"
+    result = runner.invoke(app, ["report", str(model), logs[0], "--input", "0", "--output",
+                                 "4", "--rate", "200", "--format", "md", "-o", str(page), "-q"])
+    assert result.exit_code == 0, result.stderr
+    text = page.read_text()
+    assert "identification: Model\\_Vi\\_Do.dat" in text and "fit-stage" in text

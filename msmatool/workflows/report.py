@@ -31,6 +31,13 @@ class ReportRequest:
     plant : str, optional
         The model file whose ranges are the plant's (``synthetic``: the demo's actuator);
         default the first model file given.
+    log_columns : mapping role -> column, optional
+        The lab logs' input and output columns (name or 0-based index); default ``current``
+        and ``displacement``.
+    log_time : str, optional
+        The lab logs' time column (default the one named ``time``).
+    log_rate_hz : float, optional
+        Their sampling rate, for logs without a time column (a headerless piezo log).
     output_format : {"html", "md", "json"}
     title : str
     output_path : str, optional
@@ -47,6 +54,9 @@ class ReportRequest:
     band_um: Optional[float] = None
     band_fraction: float = 0.005
     plant: Optional[str] = None
+    log_columns: Optional[dict] = None
+    log_time: Optional[str] = None
+    log_rate_hz: Optional[float] = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -58,8 +68,14 @@ class ReportOutcome:
     output_path: Optional[str]
 
 
-def report_entries(paths):
-    """Models (each with the log that follows it, if any) and runs from the report's inputs.
+#: the lab logs' columns when the request names none
+DEFAULT_LOG_COLUMNS = {"input": "current", "output": "displacement"}
+
+
+def report_entries(paths, log_columns: Optional[dict] = None, log_time: Optional[str] = None,
+                   log_rate_hz: Optional[float] = None):
+    """Models (each with the log that follows it, if any) and runs from the report's inputs;
+    the logs read with ``log_columns``, ``log_time`` and ``log_rate_hz`` (:class:`ReportRequest`).
 
     Raises
     ------
@@ -92,7 +108,8 @@ def report_entries(paths):
             raise DataError(f"{path}: a lab log must follow the model file it belongs to")
         require_single(models[-1].document, f"comparing a model with the lab log {path}",
                        model_path, remedy="the log after a single model's file")
-        log = extract_signals(table, {"input": "current", "output": "displacement"})
+        log = extract_signals(table, dict(log_columns or DEFAULT_LOG_COLUMNS), time=log_time,
+                              rate_hz=log_rate_hz)
         previous = models[-1]
         models[-1] = ModelEntry(name=previous.name, document=previous.document, time=log.time,
                                 current=log.values["input"], displacement=log.values["output"])
@@ -119,7 +136,8 @@ def run_report(request: ReportRequest) -> ReportOutcome:
     figures = request.figures_dir
     if figures is not None and Path(figures).exists() and not Path(figures).is_dir():
         raise DataError(f"{figures}: exists and is not a folder")
-    models, runs = report_entries(request.inputs)
+    models, runs = report_entries(request.inputs, request.log_columns, request.log_time,
+                                  request.log_rate_hz)
     limits, band = _plant_ranges(request, models)
     page = build_report(models, runs, title=request.title, current_limits=limits,
                         error_band=band)
