@@ -41,7 +41,7 @@ from msmatool.hysteresis._jit import kernel
 from msmatool.hysteresis.family import MPIMFamily, knot_interpolation, knots_problem
 from msmatool.hysteresis.identify import (
     Glitches, IdentificationResult, IdentificationSettings, LogFit, ProgressCallback,
-    find_glitches, fit_logs,
+    find_glitches, fit_block, fit_logs,
 )
 from msmatool.hysteresis.metrics import FitMetrics, fit_metrics
 from msmatool.hysteresis.mpim import Superposition
@@ -251,8 +251,7 @@ class FamilyResult:
 
     def fit_dict(self) -> dict:
         """The model file's ``fit`` block."""
-        out = {"samples": self.fit.samples, "warmup_s": self.warmup_s}
-        out.update({k: v for k, v in self.fit.to_dict().items() if k != "samples"})
+        out = fit_block(self.fit, self.warmup_s)
         out["solver"] = "CLARABEL"
         out["status"] = self.pooled.status
         out["thresholds"] = self.settings.threshold_method

@@ -426,6 +426,14 @@ class _Fitted:
     offset_shifts: np.ndarray
 
 
+def fit_block(fit: FitMetrics, warmup_s: float) -> dict:
+    """The start of a model file's fit block (or of one log's entry): samples, warm-up, then
+    the metrics."""
+    out = {"samples": fit.samples, "warmup_s": warmup_s}
+    out.update({k: v for k, v in fit.to_dict().items() if k != "samples"})
+    return out
+
+
 @dataclass(frozen=True, eq=False)
 class LogFit:
     """One log's share of an identification from several logs.
@@ -453,8 +461,7 @@ class LogFit:
     offset: Optional[float] = None
 
     def to_dict(self) -> dict:
-        out = {"samples": self.fit.samples, "warmup_s": self.warmup_s}
-        out.update({k: v for k, v in self.fit.to_dict().items() if k != "samples"})
+        out = fit_block(self.fit, self.warmup_s)
         if self.offset is not None:
             out["offset"] = self.offset
         return out
@@ -505,8 +512,7 @@ class IdentificationResult:
 
     def fit_dict(self) -> dict:
         """The model file's ``fit`` block."""
-        out = {"samples": self.fit.samples, "warmup_s": self.warmup_s}
-        out.update({k: v for k, v in self.fit.to_dict().items() if k != "samples"})
+        out = fit_block(self.fit, self.warmup_s)
         out["solver"] = self.solver
         out["status"] = self.status
         out["thresholds"] = self.settings.threshold_method
