@@ -1,13 +1,18 @@
 """Batches of logs on one process, a local pool and a Dask LocalCluster (issue 13's targets).
 
-    python benchmarks/bench_batch.py [--logs 200] [--samples 8000] [--skip-dask]
+    python benchmarks/bench_batch.py [--logs 200] [--samples 8000] [--rounds 3] [--skip-dask]
+
+Each comparison runs both sides ``--rounds`` times, alternately, and compares their best walls:
+on a shared two-core machine one run's wall moves by 10-20 % from minute to minute.
 
 The logs are open-loop runs of the simulated actuator (the demo's plant), each with its own
 seed: a decaying sweep whose frequency, amplitude and sensor noise differ from log to log.
 Printed, each beside its target:
 
 - the local pool with 2 jobs against 1 job (in this process): throughput >= 1.7 x;
-- a Dask LocalCluster of 2 worker processes against the local pool: within 15 % of its wall;
+- a Dask LocalCluster of 2 worker processes against the local pool: within 15 % of its wall,
+  with Dask's default settings and with the ones the README recommends for a cluster
+  (``DASK_CLUSTER_SETTINGS``: no statistical profiler, slower monitors);
 - the per-task overhead: a no-op task's round trip through each executor, and the parent's
   own time per log (reading and shipping the log, writing the model file);
 - from those, the projected wall time of 10,000 logs on 100 workers.
@@ -26,7 +31,8 @@ import numpy as np
 from msmatool.control.plant import PlantSettings, SimulatedActuator
 from msmatool.formats.tables import csv_text
 from msmatool.workflows.batch import BatchRequest, items_from_logs, run_batch_identify
-from msmatool.workflows.executors import DaskExecutor, ExecutorSpec, open_executor
+from msmatool.workflows.executors import (DASK_CLUSTER_SETTINGS, DaskExecutor, ExecutorSpec,
+                                          open_executor)
 from msmatool.workflows.identify import IdentifyOptions
 
 RATE_HZ = 500.0
@@ -81,10 +87,52 @@ def check(label: str, value: float, limit: float, unit: str = "", at_least=False
           f"{limit:g}{unit}: {'met' if met else 'NOT met'})")
 
 
+def best_of(label: str, runs: list) -> float:
+    """The best wall of ``runs`` (seconds), printed with the spread."""
+    print(f"  {label}: best {min(runs):.2f} s of {len(runs)} ({', '.join(f'{r:.2f}' for r in runs)})")
+    return min(runs)
+
+
+def dask_against_local(logs, folder: Path, rounds: int, settings: dict, label: str):
+    """Dask LocalCluster against the local pool, ``rounds`` times each, alternately, with the
+    cluster started under ``settings``: (best Dask wall, best local wall, the parent's CPU per
+    log with Dask, a no-op round trip) in seconds."""
+    import dask
+    from distributed import LocalCluster
+
+    started = time.perf_counter()
+    with dask.config.set(settings), LocalCluster(
+            n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
+            dashboard_address=None) as cluster:
+        print(f"  LocalCluster of 2 workers, {label}: started in "
+              f"{time.perf_counter() - started:.1f} s")
+        spec = ExecutorSpec("dask", scheduler=cluster.scheduler_address)
+        cold, _, _ = run(logs[:8], folder / "cold", spec)
+        print(f"  dask, fresh workers' first 8 logs: {cold:.1f} s (each worker imports "
+              "msmatool and loads its kernels once)")
+        local_runs, dask_runs, dask_cpu = [], [], []
+        for round_ in range(rounds):  # alternately: a slow minute of the machine hits both
+            local_runs.append(run(logs, folder / f"local{round_}", ExecutorSpec(jobs=2))[0])
+            wall, cpu, _ = run(logs, folder / f"dask{round_}", spec)
+            dask_runs.append(wall)
+            dask_cpu.append(cpu / len(logs))
+        local_best = best_of("local pool, 2 jobs", local_runs)
+        dask_best = best_of(f"dask, 2 workers ({label})", dask_runs)
+        print(f"  the parent's CPU with Dask: {min(dask_cpu) * 1e3:.1f} ms per log (reading and "
+              "shipping each log, writing its model; the in-process scheduler and nannies)")
+        check(f"dask ({label}): wall over the local pool's", dask_best / local_best, 1.15, "x")
+        with DaskExecutor(cluster.scheduler_address) as executor:
+            trip = round_trip_s(executor)
+        print(f"  dask no-op round trip: {trip * 1e3:.2f} ms per task")
+    return dask_best, local_best, min(dask_cpu), trip
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--logs", type=int, default=200)
     parser.add_argument("--samples", type=int, default=8000)
+    parser.add_argument("--rounds", type=int, default=3,
+                        help="runs of each executor, alternately; the best counts")
     parser.add_argument("--skip-dask", action="store_true")
     arguments = parser.parse_args()
     print(f"machine: {os.cpu_count()} cores, load {os.getloadavg()[0]:.2f}")
@@ -93,48 +141,39 @@ def main():
         logs = write_logs(folder, arguments.logs, arguments.samples)
         print(f"{len(logs)} logs of {arguments.samples} samples "
               f"({Path(logs[0]).stat().st_size / 1e3:.0f} kB each)")
-        one, one_cpu, outcome = run(logs, folder / "one", ExecutorSpec(jobs=1))
+        ones, twos = [], []
+        for round_ in range(arguments.rounds):
+            one, _, outcome = run(logs, folder / f"one{round_}", ExecutorSpec(jobs=1))
+            ones.append(one)
+            two, two_cpu, _ = run(logs, folder / f"two{round_}", ExecutorSpec(jobs=2))
+            twos.append(two)
         per_log = np.median([row.seconds for row in outcome.rows])
-        print(f"  1 job (this process): {one:.1f} s, {one / len(logs) * 1e3:.0f} ms per log "
-              f"(identify alone: median {per_log * 1e3:.0f} ms)")
-        two, two_cpu, _ = run(logs, folder / "two", ExecutorSpec(jobs=2))
-        print(f"  local pool, 2 jobs: {two:.1f} s (the parent's CPU: "
-              f"{two_cpu / len(logs) * 1e3:.1f} ms per log)")
+        one, two = best_of("1 job (this process)", ones), best_of("local pool, 2 jobs", twos)
+        print(f"  1 job: {one / len(logs) * 1e3:.0f} ms per log (identify alone: median "
+              f"{per_log * 1e3:.0f} ms); the parent's CPU with 2 jobs "
+              f"{two_cpu / len(logs) * 1e3:.1f} ms per log")
         check("local 2 jobs: throughput over 1 job", one / two, 1.7, "x", at_least=True)
         with open_executor(ExecutorSpec(jobs=2)) as pool:
             local_trip = round_trip_s(pool)
         print(f"  local pool no-op round trip: {local_trip * 1e3:.2f} ms per task")
         if arguments.skip_dask:
             return
-        from distributed import LocalCluster
-
-        started = time.perf_counter()
-        with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
-                          dashboard_address=None) as cluster:
-            print(f"  LocalCluster of 2 workers started in {time.perf_counter() - started:.1f} s")
-            spec = ExecutorSpec("dask", scheduler=cluster.scheduler_address)
-            cold, _, _ = run(logs[:8], folder / "cold", spec)
-            print(f"  dask, fresh workers' first 8 logs: {cold:.1f} s (each worker imports "
-                  "msmatool and loads its kernels once)")
-            dask_wall, dask_cpu, _ = run(logs, folder / "dask", spec)
-            print(f"  dask, 2 workers: {dask_wall:.1f} s (the parent's CPU: "
-                  f"{dask_cpu / len(logs) * 1e3:.1f} ms per log)")
-            check("dask 2 workers: wall over the local pool's", dask_wall / two, 1.15, "x")
-            with DaskExecutor(cluster.scheduler_address) as executor:
-                dask_trip = round_trip_s(executor)
-            print(f"  dask no-op round trip: {dask_trip * 1e3:.2f} ms per task")
+        dask_against_local(logs, folder / "defaults", arguments.rounds, {}, "Dask's defaults")
+        _, _, dask_cpu, dask_trip = dask_against_local(
+            logs, folder / "recommended", arguments.rounds, DASK_CLUSTER_SETTINGS,
+            "the README's settings")
         # 10,000 logs on 100 workers: the workers share the identifications, while this process
         # reads, ships and writes every log itself, and every task costs a round trip
         from msmatool.workflows.batch import chunk_size
 
         logs_n, workers = 10_000, 100
         chunk = chunk_size(logs_n, workers, Path(logs[0]).stat().st_size)
-        parent_s = dask_cpu / len(logs) + dask_trip / chunk
+        parent_s = dask_cpu + dask_trip / chunk
         compute = logs_n * per_log / workers
         serial = logs_n * parent_s
         print(f"projected: {logs_n} logs on {workers} workers ~ {max(compute, serial):.0f} s "
               f"(the workers' share {compute:.0f} s; this process {serial:.0f} s at "
-              f"{parent_s * 1e3:.1f} ms a log: {dask_cpu / len(logs) * 1e3:.1f} ms of its CPU "
+              f"{parent_s * 1e3:.1f} ms a log: {dask_cpu * 1e3:.1f} ms of its CPU "
               f"and a {dask_trip * 1e3:.1f} ms round trip per task of {chunk} logs)")
 
 

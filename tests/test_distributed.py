@@ -247,3 +247,57 @@ def test_cli_batch_whose_scheduler_dies_keeps_what_finished(tmp_path):
     rows = summary_rows(out)
     assert all(row["status"] == "ok" for row in rows)
     assert any(row["resumed"] == "true" for row in rows)
+
+
+def _square_or_raise(value):
+    if value == 2:
+        raise ValueError("two is refused")
+    return value * value
+
+
+def test_bulky_tasks_go_straight_to_workers_with_the_same_results(local_cluster):
+    from msmatool.workflows.executors import DaskExecutor, TaskFailure
+
+    with DaskExecutor(local_cluster) as executor:
+        through_scheduler = executor.run(_square_or_raise, iter(range(9)), 9)
+        arrived = []
+        direct = executor.run(_square_or_raise, iter(range(9)), 9,
+                              lambda index, result: arrived.append(index), bulky=True)
+    assert direct == through_scheduler
+    assert isinstance(direct[2], TaskFailure) and direct[2].message == (
+        "ValueError: two is refused")
+    assert [result for k, result in enumerate(direct) if k != 2] == [
+        k * k for k in range(9) if k != 2]
+    assert sorted(arrived) == list(range(9))
+
+
+def _kill_once_or_always(task):
+    """Kills its Dask worker the first time a marker is missing (``once``) or every time
+    (``always``); otherwise returns the task's number."""
+    number, kind, marker = task
+    if kind == "always" or (kind == "once" and not Path(marker).exists()):
+        Path(marker).write_text("died")
+        os.kill(os.getpid(), signal.SIGKILL)
+    return number
+
+
+def test_a_bulky_task_whose_worker_dies_runs_again_and_a_poison_task_fails_alone(tmp_path):
+    """A bulky task's copy dies with its worker: the executor scatters it again to another
+    (the nannies restart the killed workers); a task that kills every worker it runs on fails
+    after the same number of deaths as on the local pool, the others are unaffected."""
+    _require_distributed()
+    from distributed import LocalCluster
+
+    from msmatool.workflows.executors import POOL_RESTARTS, DaskExecutor, TaskFailure
+
+    tasks = [(k, "once" if k == 1 else "always" if k == 4 else "", str(tmp_path / f"m{k}"))
+             for k in range(7)]
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
+                      dashboard_address=None, scheduler_port=0) as cluster, \
+            DaskExecutor(cluster.scheduler_address) as executor:
+        results = executor.run(_kill_once_or_always, iter(tasks), len(tasks), bulky=True)
+    assert isinstance(results[4], TaskFailure)
+    assert results[4].message == ("its Dask worker died each time it ran it (killed, or out "
+                                  "of memory)")
+    assert [result for k, result in enumerate(results) if k != 4] == [0, 1, 2, 3, 5, 6]
+    assert POOL_RESTARTS == 2

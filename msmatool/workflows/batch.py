@@ -699,7 +699,8 @@ def _run_items(kind: BatchKind, items, out: Path, executor, progress, prepare, w
         writes = []
         with ThreadPoolExecutor(max_workers=WRITERS, thread_name_prefix="msmatool-write") \
                 as writer:
-            executor.run(run_chunk, tasks(), len(chunks), arrived)
+            # identify and predict ship their logs inside the tasks; simulate reads by path
+            executor.run(run_chunk, tasks(), len(chunks), arrived, bulky=kind is not SIMULATE)
         for future in writes:
             future.result()
 

@@ -39,9 +39,31 @@ MAX_JOBS = 256
 POOL_RESTARTS = 2
 #: tasks in flight per worker: enough to keep a worker busy across a round trip
 WINDOW_PER_WORKER = 2
+#: tries to hand a bulky task to a Dask worker before the cluster counts as unusable
+PLACE_ATTEMPTS = 10
 #: seconds to reach a Dask scheduler (and for it to have a worker) before giving up
 CONNECT_TIMEOUT_S = 10.0
 _ADDRESS = re.compile(r"^(tcp|tls)://(\[[0-9a-fA-F:]+\]|[A-Za-z0-9_.-]+):(\d{1,5})$")
+
+#: Dask settings recommended for the scheduler and workers of a cluster that runs msmatool
+#: (README, "Pointing msmatool at a cluster"). A task is tens of milliseconds of compiled code
+#: on one core per worker; Dask's defaults sample each worker's stack every 10 ms (its
+#: statistical profiler, which takes the GIL from the task), read every process's memory
+#: every 100 ms and its system counters every 500 ms. On a machine with no core to spare
+#: that is CPU taken from the tasks: idle, a 2-worker LocalCluster used 0.17 of a core with
+#: the defaults and 0.05 with these.
+DASK_CLUSTER_SETTINGS = {
+    "distributed.worker.profile.enabled": False,
+    "distributed.worker.memory.monitor-interval": "1s",
+    "distributed.admin.system-monitor.interval": "2s",
+}
+
+
+def dask_cluster_environment() -> dict:
+    """:data:`DASK_CLUSTER_SETTINGS` as the environment variables ``dask scheduler`` and
+    ``dask worker`` read (``DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED=False``, …)."""
+    return {"DASK_" + "__".join(part.upper().replace("-", "_") for part in key.split(".")):
+            str(value) for key, value in DASK_CLUSTER_SETTINGS.items()}
 
 
 class ExecutorError(MsmaError):
@@ -120,7 +142,8 @@ class Executor:
     ships_tasks: bool = True
 
     def run(self, function: Callable, tasks: Iterable, total: int,
-            on_result: Optional[Callable[[int, object], None]] = None) -> list:
+            on_result: Optional[Callable[[int, object], None]] = None,
+            bulky: bool = False) -> list:
         """The results of ``function`` over ``tasks``, in task order.
 
         Parameters
@@ -133,6 +156,9 @@ class Executor:
         on_result : callable (index, result), optional
             Called in this process as each result arrives (in completion order), e.g. to
             write it or to advance a progress bar.
+        bulky : bool
+            The tasks carry megabytes (a batch's logs): a cluster receives each straight on
+            the worker that runs it, not through its scheduler (see :class:`DaskExecutor`).
 
         Returns
         -------
@@ -140,13 +166,13 @@ class Executor:
             ``total`` entries: each task's return value, or a :class:`TaskFailure`.
         """
         results = [None] * total
-        for index, result in self._completed(function, enumerate(tasks), total):
+        for index, result in self._completed(function, enumerate(tasks), total, bulky):
             results[index] = result
             if on_result is not None:
                 on_result(index, result)
         return results
 
-    def _completed(self, function, indexed_tasks, total) -> Iterator[tuple]:
+    def _completed(self, function, indexed_tasks, total, bulky) -> Iterator[tuple]:
         raise NotImplementedError  # every executor below implements it
 
     def __enter__(self):
@@ -165,7 +191,7 @@ class InProcessExecutor(Executor):
 
     ships_tasks = False
 
-    def _completed(self, function, indexed_tasks, total):
+    def _completed(self, function, indexed_tasks, total, bulky):
         for index, task in indexed_tasks:
             try:
                 yield index, function(task)
@@ -197,7 +223,7 @@ class LocalPoolExecutor(Executor):
         return ProcessPoolExecutor(max_workers=self.workers,
                                    mp_context=multiprocessing.get_context(method))
 
-    def _completed(self, function, indexed_tasks, total):
+    def _completed(self, function, indexed_tasks, total, bulky):
         from concurrent.futures import FIRST_COMPLETED, wait
         from concurrent.futures.process import BrokenProcessPool
 
@@ -310,40 +336,126 @@ class DaskExecutor(Executor):
         """``function(*args)`` on a worker (shared handles resolved there): a future."""
         return self.client.submit(function, *args, pure=False)
 
-    def _completed(self, function, indexed_tasks, total):
+    def _completed(self, function, indexed_tasks, total, bulky):
         from distributed import as_completed
 
         window = max(1, self.workers * WINDOW_PER_WORKER)
-        index_of = {}
+        in_flight = {}  # future key -> (index, task, its scattered copy or None, worker)
+        alone = set()  # keys of bulky tasks running by themselves on their worker
+        suspects = []  # (index, task): bulky tasks lost with a worker, to run alone next
+        deaths = {}  # index -> times its worker died while it ran alone there
+        tries = {}  # index -> times a bulky task was submitted (its key's suffix)
+        held = []  # the next task, taken but not placed yet
         stream = as_completed(loop=self.client.loop)
         self._runs += 1
         run = self._runs  # keys unique to this run: an earlier run's may not be released yet
 
-        def submit() -> bool:
-            item = next(indexed_tasks, None)
-            if item is None:
-                return False
-            index, task = item
-            future = self.client.submit(function, task, key=f"{self._batch}-{run}-{index}",
-                                        pure=False)
-            index_of[future.key] = index
+        def submit(index, task, by_itself=False) -> bool:
+            key = f"{self._batch}-{run}-{index}"
+            if not bulky:
+                future = self.client.submit(function, task, key=key, pure=False)
+                in_flight[future.key] = (index, task, None, None)
+            else:
+                # megabytes of logs through the scheduler cost this process about 9 ms of CPU
+                # per MB (it receives and forwards them); sent straight to the worker with the
+                # fewest tasks, they cost a tenth of that
+                placed = self._place(task, in_flight, alone, idle_only=by_itself)
+                if placed is None:
+                    return False
+                worker, copy = placed
+                tries[index] = tries.get(index, 0) + 1
+                future = self.client.submit(function, copy, pure=False, workers=[worker],
+                                            key=f"{key}-{tries[index]}")
+                in_flight[future.key] = (index, task, copy, worker)
+                if by_itself:
+                    alone.add(future.key)
             stream.add(future)
             return True
 
-        in_flight = 0
-        while in_flight < window and submit():
-            in_flight += 1
+        def fill() -> None:
+            # after a death the lost tasks run alone, each on an idle worker, so that only a
+            # task that kills its worker by itself is charged with it (as on the local pool)
+            while suspects and submit(*suspects[0], by_itself=True):
+                suspects.pop(0)
+            while not suspects and len(in_flight) < window:
+                item = held.pop() if held else next(indexed_tasks, None)
+                if item is None:
+                    return
+                if not submit(*item):  # every worker runs a lost task alone: wait
+                    held.append(item)
+                    return
+
+        fill()
         for future in stream:
-            index = index_of.pop(future.key)
-            if future.status == "finished":
-                yield index, future.result()
-            elif future.status == "error" and future.exception() is not None:
+            index, task, copy, _worker = in_flight.pop(future.key)
+            ran_alone = future.key in alone
+            alone.discard(future.key)
+            finished, value = _outcome_of(future)
+            future.release()
+            if copy is not None:
+                copy.release()
+            if finished:
+                yield index, value
+            elif value is not None:
                 # an exception in the task, or a task that killed every worker it ran on
-                yield index, _failure(index, future.exception())
+                yield index, _failure(index, value)
+            elif copy is not None and self.client.status == "running":
+                # the worker holding the task's copy (or its result) died: the scheduler cannot
+                # run a task again from a scattered input, so it cancelled it; run it again
+                # elsewhere, as Dask would have
+                deaths[index] = deaths.get(index, 0) + ran_alone
+                if deaths[index] > POOL_RESTARTS:
+                    yield index, TaskFailure(index, "its Dask worker died each time it ran it "
+                                                    "(killed, or out of memory)")
+                else:
+                    suspects.append((index, task))
             else:  # cancelled: the scheduler is gone (or dropped the task)
                 raise self.lost()
-            future.release()
-            submit()
+            fill()
+            while (suspects or held) and not in_flight:  # every worker is gone: wait
+                self._place_wait()
+                fill()
+
+    def _place(self, task, in_flight, alone, idle_only=False) -> Optional[tuple]:
+        """(worker, the task's copy scattered to it): the current worker with the fewest tasks
+        in flight per thread, none of them running alone (``idle_only``: a worker with no
+        task at all; None when there is none)."""
+        from collections import Counter
+
+        for attempt in range(PLACE_ATTEMPTS):
+            try:
+                threads = self.client.nthreads()  # asks the scheduler: fails if it is gone
+            except Exception:  # noqa: BLE001 - whatever the comm raised, the scheduler is lost
+                raise self.lost() from None
+            load = Counter(worker for *_, worker in in_flight.values())
+            busy_alone = {in_flight[key][3] for key in alone}
+            free = sorted(worker for worker in threads if worker not in busy_alone
+                          and (load[worker] == 0 or not idle_only))
+            if not free:
+                if idle_only or threads:
+                    return None
+                self._place_wait()  # every worker died at once: wait for one to come back
+                continue
+            worker = min(free, key=lambda name: load[name] / threads[name])
+            try:
+                [copy] = self.client.scatter([task], workers=[worker], direct=True,
+                                             hash=False)
+                return worker, copy
+            except Exception:  # noqa: BLE001 - the worker left between the question and the
+                # scatter (its comm closed, refused or timed out): ask again
+                if self.client.status != "running":
+                    raise self.lost() from None
+                time.sleep(0.2 * (attempt + 1))
+        raise ExecutorError(f"no worker of the Dask cluster at {self.address} could take a "
+                            f"task in {PLACE_ATTEMPTS} attempts (are they dying?)")
+
+    def _place_wait(self) -> None:
+        """Wait for the cluster to have a worker again (nannies restart the dead ones)."""
+        try:
+            self.client.wait_for_workers(1, timeout=CONNECT_TIMEOUT_S)
+        except (OSError, TimeoutError):
+            raise ExecutorError(f"the Dask cluster at {self.address} has no worker left "
+                                f"after {CONNECT_TIMEOUT_S:g} s") from None
 
     def lost(self) -> ExecutorError:
         """The error of a run whose scheduler went away with tasks in flight."""
@@ -370,6 +482,20 @@ class DaskExecutor(Executor):
             for name, level in self._levels.items():
                 logging.getLogger(name).setLevel(level)
         return False
+
+
+def _outcome_of(future) -> tuple:
+    """(True, the result) of a finished Dask future; (False, the exception) of one whose task
+    raised; (False, None) of one cancelled, or whose result was lost with its worker before
+    it arrived (asking such a future raises instead of answering)."""
+    try:
+        if future.status == "finished":
+            return True, future.result()
+        if future.status == "error":
+            return False, future.exception()
+    except Exception:  # noqa: BLE001 - FutureCancelledError, CancelledError: nothing came
+        pass
+    return False, None
 
 
 def worker_version() -> str:
