@@ -467,7 +467,10 @@ def identify(
     log = logs
     executor = _executor_options(**group_options)
     if (executor.kind != "local" or executor.jobs is not None) and not options.orders_auto:
-        raise typer.BadParameter("where the work runs is for --orders auto's candidates",
+        raise typer.BadParameter("where the work runs is for --orders auto's candidates (one "
+                                 "fit's --thresholds optimize runs its searches on this "
+                                 "machine's cores by itself; many logs: msmatool batch "
+                                 "identify)",
                                  param_hint="--executor" if executor.kind != "local"
                                  else "--jobs")
     request = replace(identify_request(log, options, config, _file(output_file)),

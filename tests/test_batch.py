@@ -11,6 +11,7 @@ import pytest
 from typer.testing import CliRunner
 
 from msmatool.cli import app
+from tests.cli_helpers import flat
 from msmatool.workflows.batch import (
     SUMMARY_COLUMNS, BatchRequest, items_from_logs, items_from_manifest, run_batch_identify,
 )
@@ -119,6 +120,20 @@ def test_bad_executor_settings_are_usage_errors(spec, setting, text):
     with pytest.raises(UsageError, match=text.replace(".", r"\.")) as caught:
         ExecutorSpec(**spec)
     assert caught.value.setting == setting
+
+
+@pytest.mark.parametrize("options, hint", [(["--jobs", "2"], "--jobs"),
+                                           (["--executor", "dask", "--scheduler",
+                                             "tcp://127.0.0.1:8786"], "--executor")])
+def test_identify_takes_an_executor_only_for_an_order_search(tmp_path, options, hint):
+    result = runner.invoke(app, ["identify", "data/msma_openloop.csv", "--thresholds",
+                                 "optimize", "-o", str(tmp_path / "m.json"), *options])
+    assert result.exit_code == 2
+    assert result.stdout == ""
+    assert (f"Invalid value for {hint}: where the work runs is for --orders auto's "
+            "candidates (one fit's --thresholds optimize runs its searches on this machine's "
+            "cores by itself; many logs: msmatool batch identify)") in flat(result.stderr)
+    assert not (tmp_path / "m.json").exists()
 
 
 # ----------------------------------------------------------------------------- batch

@@ -307,6 +307,30 @@ def test_search_thresholds_finds_a_known_minimum_within_its_budget_deterministic
     assert search_thresholds(cost, starts, 3, 2, 12, seed=0).evaluations == len(seen) == 12
 
 
+def test_search_restarts_on_threads_give_the_sequential_outcome():
+    """The restarts split the budget before they begin: on a thread pool they give exactly
+    the outcome of one after another, and their evaluations add up to the budget."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    truth_play = np.array([0.0, 0.12, 0.3, 0.55])
+    truth_deadzone = np.array([-0.6, -0.25, 0.0, 0.2, 0.45])
+
+    def cost(play, deadzone):
+        return float(np.sum(np.abs(play - truth_play)) + np.sum((deadzone - truth_deadzone)**2))
+
+    starts = [(uniform_play_thresholds(3, 1.0), uniform_deadzone_thresholds(2, 1.0))]
+    sequential = search_thresholds(cost, starts, 3, 2, 301, seed=4, restarts=3)
+    with ThreadPoolExecutor(max_workers=3) as pool:
+        threaded = search_thresholds(cost, starts, 3, 2, 301, seed=4, restarts=3,
+                                     run_map=pool.map)
+    assert len(sequential.candidates) == 3
+    assert threaded.evaluations == sequential.evaluations <= 301
+    for ours, theirs in zip(threaded.candidates, sequential.candidates):
+        np.testing.assert_array_equal(ours[0], theirs[0])
+        np.testing.assert_array_equal(ours[1], theirs[1])
+        assert ours[2] == theirs[2]
+
+
 def test_search_thresholds_budget_includes_the_starts():
     calls = []
 

@@ -1418,12 +1418,15 @@ def _search_and_refine(problem: _Problem):
     """Stage 1 under optimize: the threshold search (variable projection on the QP), then
     stages 2-4 from each run's best, the best refined one kept. Returns (fitted, search)."""
     settings, report = problem.settings, problem.report
-    outcome = search_thresholds(
-        problem.qp_rms, problem.starts, settings.play_order, settings.deadzone_order,
-        settings.threshold_evaluations, settings.seed,
-        lambda done, total: report("threshold search", done, total),
-        restarts=_OPTIMIZE_RESTARTS,
-    )
+    # the Nelder-Mead runs are independent: side by side on the cores (threads: the QP's and
+    # the play bank's kernels release the GIL), collected in run order
+    with ThreadPoolExecutor(max_workers=search_workers(_OPTIMIZE_RESTARTS)) as pool:
+        outcome = search_thresholds(
+            problem.qp_rms, problem.starts, settings.play_order, settings.deadzone_order,
+            settings.threshold_evaluations, settings.seed,
+            lambda done, total: report("threshold search", done, total),
+            restarts=_OPTIMIZE_RESTARTS, run_map=pool.map,
+        )
     if not np.isfinite(outcome.start_cost):
         raise SolverError("the identification QP failed at the start thresholds")
     # the search ranks by the QP's error; every run's best is refined (the refinement can

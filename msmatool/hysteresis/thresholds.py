@@ -161,19 +161,22 @@ class SearchOutcome:
 
 
 def search_thresholds(cost: Callable, starts, play_order, deadzone_order, evaluations, seed,
-                      progress=None, restarts: int = 1) -> SearchOutcome:
+                      progress=None, restarts: int = 1, run_map=map) -> SearchOutcome:
     """The outer minimization of ``cost(play_thresholds, deadzone_thresholds)`` over the
     thresholds (the weights are solved inside ``cost``: variable projection).
 
     Nelder–Mead in the logs of the threshold increments (so every candidate is ordered), from
-    the best of ``starts``, ``restarts`` times with seeded random initial simplices that share
-    the budget; deterministic for a given seed. A point is never evaluated twice (every
-    simplex's first vertex is the best start).
+    the best of ``starts``, ``restarts`` times with seeded random initial simplices; the
+    budget left after the starts is split between the runs before they begin, so the runs are
+    independent and may run side by side (``run_map``) with the same result. Deterministic for
+    a given seed. Within a run a point is never evaluated twice (every simplex's first vertex
+    is the best start, whose cost is known).
 
     Parameters
     ----------
     cost : callable
-        cost(play_thresholds, deadzone_thresholds) -> float, normalized thresholds.
+        cost(play_thresholds, deadzone_thresholds) -> float, normalized thresholds. Called
+        from several threads at once when ``run_map`` runs the restarts on threads.
     starts : list of (play_thresholds, deadzone_thresholds)
     evaluations : int
         Budget of cost evaluations (the starts included).
@@ -184,60 +187,88 @@ def search_thresholds(cost: Callable, starts, play_order, deadzone_order, evalua
         Independent Nelder–Mead runs; their best points are the outcome's candidates (a few
         short runs explore more than one long one, and the refinement that follows can
         reorder them).
+    run_map : callable, optional
+        ``run_map(function, runs)``: the results of ``function`` over the run numbers, in
+        order (``map``, or a thread pool's ``map``).
 
     Returns
     -------
     SearchOutcome
     """
-    from scipy.optimize import minimize  # only the search needs it (a quarter of a second)
+    import threading
 
     N, L = play_order, deadzone_order
     report = progress or (lambda done, total: None)
-    used = 0
-    seen = {}
-    limit = evaluations  # the evaluation count at which the current run must stop
+    lock = threading.Lock()
+    used = 0  # every run's evaluations together (for the progress and the outcome)
 
-    def objective(z):
+    def counted() -> None:
         nonlocal used
-        key = np.asarray(z, dtype=np.float64).tobytes()
-        if key in seen:
-            return seen[key]
-        if used >= limit:
-            return np.inf  # this run's budget is spent: Nelder-Mead sees a wall and stops
-        used += 1
+        with lock:
+            used += 1
+            done = used
+        report(done, evaluations)
+
+    def evaluate(z) -> float:
         value = cost(*from_log_increments(z, N, L))
-        if not np.isfinite(value):
-            value = np.inf
-        seen[key] = value
-        report(used, evaluations)
-        return value
+        return value if np.isfinite(value) else np.inf
 
     points = [log_increments(play, deadzone, L) for play, deadzone in starts]
     points = points[: max(1, evaluations)]
-    values = [objective(z) for z in points]
+    known = {}
+    values = []
+    for z in points:
+        key = np.asarray(z, dtype=np.float64).tobytes()
+        if key not in known:
+            known[key] = evaluate(z)
+            counted()
+        values.append(known[key])
     start = points[int(np.argmin(values))]
     start_cost = float(np.min(values))
     found = [(start_cost, start)]
     dimension = start.size
-    rng = np.random.default_rng(seed)
     runs = max(1, restarts)
     if dimension > 0 and np.isfinite(start_cost):
-        found = []
+        rng = np.random.default_rng(seed)
+        # simplices of random directions of 0.3 in log-increment (about +-35 % each), drawn in
+        # run order; budgets split as evenly as the runs' count allows, the later ones larger
+        simplices, budgets = [], []
+        left = evaluations - used
         for run in range(runs):
-            limit = used + (evaluations - used) // (runs - run)
-            # a simplex of random directions of 0.3 in log-increment (about +-35 % each)
-            simplex = np.vstack([start, start + 0.3 * rng.standard_normal((dimension,
-                                                                             dimension))])
-            if limit > used:
-                result = minimize(objective, start, method="Nelder-Mead", options={
-                    "initial_simplex": simplex,
-                    "maxfev": limit - used + 1,  # +1: the start, cached, costs nothing
-                    "xatol": 1e-4, "fatol": 1e-10 * start_cost, "adaptive": dimension > 4,
-                })
-                vertices = [(objective(z), z) for z in result.final_simplex[0]]
-                found.append(min(vertices, key=lambda entry: entry[0]))
-            else:
-                found.append((start_cost, start))
+            simplices.append(np.vstack([start, start + 0.3 * rng.standard_normal(
+                (dimension, dimension))]))
+            budgets.append((left - sum(budgets)) // (runs - run))
+
+        def nelder_mead(run: int):
+            seen = dict(known)  # the starts' costs: the first vertex costs nothing
+            spent = 0
+
+            def objective(z):
+                nonlocal spent
+                key = np.asarray(z, dtype=np.float64).tobytes()
+                if key in seen:
+                    return seen[key]
+                if spent >= budgets[run]:
+                    return np.inf  # this run's budget is spent: Nelder-Mead sees a wall
+                spent += 1
+                value = evaluate(z)
+                seen[key] = value
+                counted()
+                return value
+
+            if budgets[run] <= 0:
+                return start_cost, start
+            from scipy.optimize import minimize  # only the search needs it
+
+            result = minimize(objective, start, method="Nelder-Mead", options={
+                "initial_simplex": simplices[run],
+                "maxfev": budgets[run] + 1,  # +1: the start, known, costs nothing
+                "xatol": 1e-4, "fatol": 1e-10 * start_cost, "adaptive": dimension > 4,
+            })
+            vertices = [(objective(z), z) for z in result.final_simplex[0]]
+            return min(vertices, key=lambda entry: entry[0])
+
+        found = list(run_map(nelder_mead, range(runs)))
     report(evaluations, evaluations)
     found = [entry for entry in found if np.isfinite(entry[0])]
     if not found:  # no candidate could be evaluated
