@@ -328,9 +328,8 @@ def _content_lines(text: str):
 def _read_text(head: bytes, content, label: str, path: Optional[Path]) -> Table:
     """Parse a text table from its first bytes (``head``, which decide delimiter and header) and
     the whole content (``content()``, read again only where needed: stdin, or to name a line in
-    an error). With a ``path``, pandas reads the file itself, which is faster."""
-    import pandas as pd
-
+    an error). With a ``path``, pandas reads the file itself, which is faster. A small file
+    of plain numbers is parsed without pandas (:func:`_plain_table`)."""
     zero = head.find(b"\x00")
     if zero >= 0:
         raise DataError(f"{label}: not a text table (binary data at byte {zero})")
@@ -365,17 +364,28 @@ def _read_text(head: bytes, content, label: str, path: Optional[Path]) -> Table:
                 return number
         return -1
 
+    merged = _whitespace_names(fields) if has_header and delimiter == r"\s+" else None
+    skip_initial_space = delimiter != r"\s+" and (delimiter + " ") in head_text
+    size = len(head) if complete else (path.stat().st_size if path is not None
+                                       else len(content()))
+    if size <= _SMALL_LOG_BYTES:
+        plain = _plain_table(head if complete else content(), first_number,
+                             (merged or fields) if has_header else None, delimiter,
+                             skip_initial_space, label, line_numbers)
+        if plain is not None:
+            return plain
+    import pandas as pd
+
     try:
         # only the options this file needs: each one slows pandas' C parser down
         options = {"header": 0 if has_header else None}
-        merged = _whitespace_names(fields) if has_header and delimiter == r"\s+" else None
         if merged is not None:  # "time [s] current [A]": the units are words of their own
             options.update(header=None, skiprows=first_number, names=merged)
         if delimiter != ",":
             options["sep"] = delimiter
         if b"#" in head:
             options["comment"] = "#"
-        if delimiter != r"\s+" and (delimiter + " ") in head_text:
+        if skip_initial_space:
             options["skipinitialspace"] = True
         source = (lambda: io.BytesIO(content())) if path is None else (lambda: path)
         try:
@@ -438,6 +448,86 @@ def _read_text(head: bytes, content, label: str, path: Optional[Path]) -> Table:
         digest="",
         line_numbers=line_numbers,
     )
+
+
+#: text logs up to this size whose cells are all plain decimal numbers are parsed here, without
+#: pandas: its import is a sixth of a fresh ``identify`` on a small log, and its parser pays
+#: off only on large ones (the 1M-sample benchmark log takes it either way)
+_SMALL_LOG_BYTES = 4 * 2**20
+#: what the data rows of such a log consist of (no NaN, NA, inf, quotes, comments or text)
+_PLAIN_ROWS = re.compile(r"[0-9eE+\-.,;\t \n]*")
+#: line breaks of str.splitlines (which numbers the lines) that pandas does not break at
+_OTHER_BREAKS = re.compile("[\x0b\x0c\x1c-\x1e\x85\u2028\u2029]|\r(?!\n)")
+
+
+def _plain_table(raw: bytes, first_number: int, header: Optional[list], delimiter: str,
+                 skip_initial_space: bool, label: str, line_numbers) -> Optional[Table]:
+    r"""The table of a log whose data rows hold plain decimal numbers only, all rows alike;
+    None for anything else, which pandas then parses (and whose faults it names).
+
+    Gives what pandas gives for such a file: the same names and units, and the same doubles
+    (both round each decimal to the nearest double; checked on 2.4 million values printed
+    with %.17g, %.15g, %.6g, %.10f, %.3e and repr, and by a property test).
+
+    Parameters
+    ----------
+    raw : bytes
+        The whole file.
+    first_number : int
+        Line number (from 1) of the first line that is neither blank nor a comment: the
+        header, or the first data row.
+    header : list of str, optional
+        The header's fields (None: no header).
+    delimiter : str
+        ``"\t"``, ``","``, ``";"`` or ``r"\s+"``.
+    skip_initial_space : bool
+        Spaces after a delimiter are not part of a cell.
+    """
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError:
+        return None
+    if "#" in text or _OTHER_BREAKS.search(text):
+        return None
+    lines = text.replace("\r\n", "\n").split("\n")
+    start = first_number if header is not None else first_number - 1
+    if any(lines[:first_number - 1]):  # only empty lines may come first
+        return None
+    if header is not None and (any(not field or '"' in field for field in header)):
+        return None  # pandas names an empty header cell itself, and unquotes quoted ones
+    rows = lines[start:]
+    if not _PLAIN_ROWS.fullmatch("\n".join(rows)):
+        return None
+    whitespace = delimiter == r"\s+"
+    cells = []
+    for line in rows:
+        if not line or (whitespace and not line.strip()):
+            continue  # a blank line, skipped as pandas skips it
+        row = line.split() if whitespace else line.split(delimiter)
+        if not whitespace:
+            if skip_initial_space:
+                row = [cell.lstrip(" ") for cell in row]
+            if any(not cell or cell.strip() != cell or " " in cell for cell in row):
+                return None  # an empty cell (NaN to pandas), or spaces inside one
+        cells.append(row)
+    width = len(header) if header is not None else len(cells[0]) if cells else 0
+    if not cells or any(len(row) != width for row in cells):
+        return None
+    try:
+        values = np.array([float(cell) for row in cells for cell in row], dtype=np.float64)
+    except ValueError:  # "1e", "1.2.3", "--1": pandas decides
+        return None
+    if header is not None:
+        parsed = [_split_name_unit(name) for name in header]
+        names = tuple(name for name, _ in parsed)
+        units = tuple(unit for _, unit in parsed)
+    else:
+        names = tuple(str(index) for index in range(width))
+        units = tuple([None] * width)
+    # one contiguous array per column, as pandas' float block gives them
+    columns = tuple(np.ascontiguousarray(values.reshape(len(cells), width).T))
+    return Table(source=label, names=names, units=units, columns=columns,
+                 has_header=header is not None, digest="", line_numbers=line_numbers)
 
 
 _SECONDS_PER = {None: 1.0, "s": 1.0, "sec": 1.0, "ms": 1e-3, "us": 1e-6, "µs": 1e-6,

@@ -1,0 +1,133 @@
+"""Small logs of plain numbers are parsed without pandas (``formats/logs._plain_table``): the
+table must be exactly what pandas gives, and anything else must be left to pandas."""
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+import msmatool.formats.logs as logs
+from msmatool.errors import DataError
+
+FORMATS = ("%.17g", "%.15g", "%.6g", "%.10f", "%.3e", "%d", "repr")
+DELIMITERS = (",", ", ", "\t", ";", " ", "   ")
+
+
+def _cell(value: float, fmt: str) -> str:
+    if fmt == "repr":
+        return repr(value)
+    if fmt == "%d":
+        return "%d" % round(value)
+    return fmt % value
+
+
+def _read_both(data: bytes, monkeypatch):
+    """(the table or error read as msmatool reads it, the same by pandas alone, whether the
+    plain-number path gave the first)."""
+    taken = []
+    plain = logs._plain_table
+
+    def spy(*args, **kwargs):
+        table = plain(*args, **kwargs)
+        taken.append(table is not None)
+        return table
+
+    def read():
+        try:
+            table = logs.read_table("log.csv", data=data)
+        except DataError as exc:
+            return str(exc)
+        return (table.names, table.units, table.has_header,
+                [column.tobytes() for column in table.columns],
+                [column.flags["C_CONTIGUOUS"] for column in table.columns])
+
+    with monkeypatch.context() as patch:
+        patch.setattr(logs, "_plain_table", spy)
+        ours = read()
+    with monkeypatch.context() as patch:
+        patch.setattr(logs, "_SMALL_LOG_BYTES", -1)
+        theirs = read()
+    return ours, theirs, bool(taken and taken[0])
+
+
+@st.composite
+def plain_logs(draw):
+    """A log as labs write them: numbers in one of several formats, one of several
+    delimiters, with or without a header (units in brackets), blank lines, CRLF."""
+    width = draw(st.integers(1, 4))
+    rows = draw(st.integers(1, 30))
+    fmt = draw(st.sampled_from(FORMATS))
+    delimiter = draw(st.sampled_from(DELIMITERS))
+    values = draw(st.lists(st.floats(-1e6, 1e6, allow_nan=False) | st.floats(-1e-3, 1e-3),
+                           min_size=rows * width, max_size=rows * width))
+    lines = [delimiter.join(_cell(values[r * width + c], fmt) for c in range(width))
+             for r in range(rows)]
+    header = draw(st.sampled_from(["none", "names", "units"]))
+    if header != "none":
+        names = [f"signal{c}" + (f" [{'s A um V'.split()[c]}]" if header == "units" else "")
+                 for c in range(width)]
+        lines.insert(0, delimiter.join(names))
+    if draw(st.booleans()):
+        lines.insert(draw(st.integers(1, len(lines))), "")
+    text = draw(st.sampled_from(["\n", "\r\n"])).join(lines)
+    if draw(st.booleans()):
+        text = "\n" * draw(st.integers(1, 2)) + text + "\n"
+    return text.encode()
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow,
+                                                                  HealthCheck.function_scoped_fixture])
+@given(data=plain_logs())
+def test_plain_logs_read_as_pandas_reads_them(data, monkeypatch):
+    ours, theirs, taken = _read_both(data, monkeypatch)
+    assert ours == theirs
+    assert taken or isinstance(ours, str)  # a plain log takes the plain path (or is refused)
+
+
+@pytest.mark.parametrize("text", [
+    "a,b\n1,2\n3,\n",  # an empty cell: NaN to pandas
+    "a,b\n1,nan\n3,4\n",
+    "a,b\n1,NA\n3,4\n",
+    "a,b\n1,inf\n3,4\n",
+    "a,b\n1,2 # note\n3,4\n",
+    "# comment\na,b\n1,2\n",
+    "a,b\n1,2,3\n4,5,6\n",  # one field more than the header: pandas' index column
+    "a,b\n1,2\n3\n",
+    '"a","b"\n1,2\n',
+    ",b\n1,2\n",
+    "a;b\n1,5;2\n",  # a decimal comma
+    "a,b\n1_0,2\n",
+    "a,b\n1e,2\n",
+    "a,b\n 1,2\n",
+    "a,b\r1,2\r3,4\r",  # old Mac line ends
+    "a\tb\n1 2\t3\n",
+    "1 2\n3 4\n   \n5 6\n",
+    "a,b\n",
+])
+def test_other_logs_are_left_to_pandas_with_the_same_result(text, monkeypatch):
+    ours, theirs, _ = _read_both(text.encode(), monkeypatch)
+    assert ours == theirs
+
+
+def test_a_small_log_is_read_and_identified_without_importing_pandas(tmp_path):
+    log = tmp_path / "log.csv"
+    t = np.arange(3000) / 500.0
+    current = 2.0 * np.sin(2 * np.pi * 0.5 * t) * np.minimum(1.0, t)
+    log.write_text("time [s],current [A],displacement [um]\n" + "".join(
+        f"{a:.6g},{b:.6g},{40 * np.tanh(b) + 0.3 * np.sign(np.sin(6 * a)):.6g}\n"
+        for a, b in zip(t, current)))
+    code = ("import sys\nfrom msmatool.cli import app\n"
+            f"sys.argv = ['msmatool', 'identify', {str(log)!r}, '-o', "
+            f"{str(tmp_path / 'm.json')!r}, '-q']\n"
+            "try:\n    app(prog_name='msmatool')\nexcept SystemExit as exc:\n"
+            "    assert not exc.code, exc.code\n"
+            "print(sorted(m for m in ('pandas', 'cvxpy', 'scipy.stats', 'scipy.optimize') "
+            "if m in sys.modules))\n")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == "[]"
+    assert (tmp_path / "m.json").exists()
