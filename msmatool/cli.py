@@ -33,9 +33,12 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
 )
 
-# an on/off flag takes no value: show none (typer would print "<bool>")
-_display_type = TyperOption.display_type_rich
-TyperOption.display_type_rich = lambda self, ctx: None if self.is_flag else _display_type(self, ctx)
+# an on/off flag takes no value: show none (typer 0.29 would print "<bool>"; earlier ones show
+# none by themselves and have no such method)
+_display_type = getattr(TyperOption, "display_type_rich", None)
+if _display_type is not None:
+    TyperOption.display_type_rich = (
+        lambda self, ctx: None if self.is_flag else _display_type(self, ctx))
 
 _LOG_PANEL = "Log columns and cleaning"
 _MODEL_PANEL = "Model structure"

@@ -359,7 +359,7 @@ class TestSplit:
     def test_not_a_number_is_a_usage_error(self, fit_log, out):
         result = invoke("identify", fit_log, "--split", "most", "-o", out / "m.json")
         assert_usage_error(result, "--split",
-                           "Invalid value for '--split': Input should be a valid number")
+                           "Invalid value for '--split': 'most' is not a valid float.")
         assert listing(out) == {}
 
 
