@@ -591,16 +591,15 @@ class _ClarabelQP:
 
     def __init__(self, play_order, deadzone_order, epsilon):
         import clarabel
-        from scipy import sparse
 
-        self._clarabel, self._sparse = clarabel, sparse
+        self._clarabel = clarabel
         n_play, L = play_order + 1, deadzone_order
         size = n_play + 2 * L + 2
         self.n_play, self.order, self.size = n_play, L, size
         slopes = _slope_rows(play_order, deadzone_order)
         normalization = np.zeros((1, size))
         normalization[0, n_play + L] = 1.0
-        self._A = sparse.csc_matrix(np.vstack([normalization, -slopes, slopes]))
+        self._A = _CscMatrix.from_dense(np.vstack([normalization, -slopes, slopes]))
         self._b = np.concatenate([[1.0], np.full(len(slopes), -epsilon),
                                   np.full(len(slopes), 1.0 / epsilon)])
         self._cones = [clarabel.ZeroConeT(1), clarabel.NonnegativeConeT(2 * len(slopes))]
@@ -617,9 +616,9 @@ class _ClarabelQP:
         """P = G + G^T (= 2G) as a CSC matrix of this thread."""
         P = getattr(self._local, "hessian", None)
         if P is None:
-            P = self._local.hessian = self._sparse.csc_matrix(
-                (np.zeros(self._upper[0].size), self._upper[0], self._indptr),
-                shape=(self.size, self.size))
+            P = self._local.hessian = _CscMatrix(
+                np.zeros(self._upper[0].size), self._upper[0], self._indptr,
+                (self.size, self.size))
         gram = np.asarray(gram, dtype=np.float64)
         P.data[:] = (gram + gram.T)[self._upper]
         return P
@@ -647,6 +646,44 @@ class _ClarabelQP:
         inverse_weights = value[self.n_play : self.n_play + 2 * self.order + 1].copy()
         inverse_weights[self.order] = 1.0
         return play_weights, inverse_weights, float(value[-1]), status
+
+
+class _CscMatrix:
+    """A compressed-sparse-column matrix as Clarabel reads one: its ``data``, ``indices``
+    (row of each entry), ``indptr`` (where each column starts) and ``shape``, rows sorted and
+    unique within each column. The two small matrices of :class:`_ClarabelQP` need no more,
+    and scipy.sparse's import (60-130 ms) stays off a fresh identify's path."""
+
+    has_canonical_format = True
+
+    def __init__(self, data, indices, indptr, shape):
+        self.data = np.ascontiguousarray(data, dtype=np.float64)
+        self.indices = np.ascontiguousarray(indices, dtype=np.int64)
+        self.indptr = np.ascontiguousarray(indptr, dtype=np.int64)
+        self.shape = (int(shape[0]), int(shape[1]))
+        if self.indptr.shape != (self.shape[1] + 1,) or self.indptr[-1] != self.data.size \
+                or self.indices.shape != self.data.shape:
+            raise ValueError("inconsistent compressed-sparse-column arrays")
+
+    @property
+    def nnz(self) -> int:
+        return int(self.data.size)
+
+    @classmethod
+    def from_dense(cls, dense) -> "_CscMatrix":
+        """The nonzero entries of a dense (rows, columns) array, column by column."""
+        dense = np.asarray(dense, dtype=np.float64)
+        columns, rows = np.nonzero(dense.T)  # column-major order, rows ascending
+        indptr = np.concatenate([[0], np.cumsum(np.bincount(columns,
+                                                            minlength=dense.shape[1]))])
+        return cls(dense[rows, columns], rows, indptr, dense.shape)
+
+    def toarray(self) -> np.ndarray:
+        dense = np.zeros(self.shape)
+        for column in range(self.shape[1]):
+            span = slice(self.indptr[column], self.indptr[column + 1])
+            dense[self.indices[span], column] = self.data[span]
+        return dense
 
 
 #: active-set iterations of :class:`_SlopeBoxQP` per variable before it gives up (Clarabel
