@@ -1,4 +1,4 @@
-from msmatool.cli import app
+from msmatool.cli import run
 
 if __name__ == "__main__":  # a worker process re-imports this module and must not run the CLI
-    app(prog_name="msmatool")
+    run()

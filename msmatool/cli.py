@@ -1024,3 +1024,24 @@ def main(
         "--version", callback=_version_callback, is_eager=True, help="Show the version and exit.")] = None,
 ):
     """Identify, invert and control hysteretic smart-material actuators."""
+
+
+def run() -> None:
+    """The console script (``msmatool``): the app, built with only the command the arguments
+    name. Typer turns every command's options into click objects on each start (about 50 ms
+    for all of them, a few for one); ``msmatool --help``, ``--version`` and an unknown name get
+    the whole app, so their help and errors are typer's own."""
+    import copy
+    import sys
+
+    from typer.main import get_command_name
+
+    name = sys.argv[1] if len(sys.argv) > 1 else None
+    commands = [info for info in app.registered_commands
+                if get_command_name(info.name or info.callback.__name__) == name]
+    groups = [info for info in app.registered_groups if info.name == name]
+    chosen = app
+    if commands or groups:
+        chosen = copy.copy(app)  # the module's app keeps every command (tests, the demo)
+        chosen.registered_commands, chosen.registered_groups = commands, groups
+    chosen(prog_name="msmatool")

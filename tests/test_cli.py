@@ -747,3 +747,27 @@ def test_version():
     result = invoke("--version")
     assert_ok(result)
     assert result.stdout == f"msmatool {__version__}\n"
+
+
+@pytest.mark.parametrize("arguments", [["identify", "--help"], ["batch", "--help"],
+                                       ["batch", "identify", "--help"], ["--help"],
+                                       ["nonsense"], ["--version"]])
+def test_the_console_script_builds_the_named_command_only_and_answers_alike(arguments):
+    """``msmatool`` (cli.run) builds only the command its arguments name: what it prints, and
+    its exit code, are the whole app's."""
+    import os
+    import subprocess
+    import sys
+
+    from typer.testing import CliRunner
+
+    from msmatool.cli import app
+
+    environment = {**os.environ, "COLUMNS": "100", "TERM": "dumb", "NO_COLOR": "1"}
+    done = subprocess.run([sys.executable, "-m", "msmatool", *arguments], capture_output=True,
+                          text=True, env=environment, timeout=120)
+    whole = CliRunner().invoke(app, arguments, env={"COLUMNS": "100", "TERM": "dumb",
+                                                    "NO_COLOR": "1"})
+    assert done.returncode == whole.exit_code
+    assert done.stdout == whole.stdout
+    assert done.stderr == whole.stderr
