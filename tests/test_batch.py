@@ -544,3 +544,12 @@ def test_progress_counts_every_log_and_every_failure(tmp_path, capsys):
     assert capsys.readouterr().err.splitlines() == [
         "batch identify: logs", "batch identify: 1/4 logs", "batch identify: 2/4 logs",
         "batch identify: 3/4 logs", "batch identify: 4/4 logs, 1 failed"]
+
+
+def test_the_readme_gives_the_recommended_dask_settings_as_exports():
+    from msmatool.workflows.executors import dask_cluster_environment
+
+    readme = (Path(__file__).parents[1] / "README.md").read_text(encoding="utf-8")
+    exports = {line.split()[1].split("=")[0]: line.split("=", 1)[1]
+               for line in readme.splitlines() if line.startswith("export DASK_")}
+    assert exports == dask_cluster_environment()
