@@ -1,4 +1,4 @@
-"""Small logs of plain numbers are parsed without pandas (``formats/logs._plain_table``): the
+"""Logs of plain numbers are parsed without pandas (``formats/logs._plain_table``): the
 table must be exactly what pandas gives, and anything else must be left to pandas."""
 
 import subprocess
@@ -48,7 +48,7 @@ def _read_both(data: bytes, monkeypatch):
         patch.setattr(logs, "_plain_table", spy)
         ours = read()
     with monkeypatch.context() as patch:
-        patch.setattr(logs, "_SMALL_LOG_BYTES", -1)
+        patch.setattr(logs, "_PLAIN_PARSE_BYTES", -1)
         theirs = read()
     return ours, theirs, bool(taken and taken[0])
 
@@ -75,16 +75,22 @@ def plain_logs(draw):
     text = draw(st.sampled_from(["\n", "\r\n"])).join(lines)
     if draw(st.booleans()):
         text = "\n" * draw(st.integers(1, 2)) + text + "\n"
-    return text.encode()
+    # the compiled parser takes numbers of up to 15 significant digits and decimal exponents
+    # up to 22 (exact by construction); the others are pandas' to parse
+    exact = fmt in ("%.15g", "%.6g", "%.3e", "%d") and all(
+        value == 0 or 1e-6 <= abs(value) <= 1e6 for value in values)
+    return text.encode(), exact
 
 
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow,
                                                                   HealthCheck.function_scoped_fixture])
-@given(data=plain_logs())
-def test_plain_logs_read_as_pandas_reads_them(data, monkeypatch):
+@given(log=plain_logs())
+def test_plain_logs_read_as_pandas_reads_them(log, monkeypatch):
+    data, exact = log
     ours, theirs, taken = _read_both(data, monkeypatch)
     assert ours == theirs
-    assert taken or isinstance(ours, str)  # a plain log takes the plain path (or is refused)
+    if exact and not isinstance(ours, str):
+        assert taken  # a plain log of exact numbers takes the compiled path
 
 
 @pytest.mark.parametrize("text", [
@@ -106,6 +112,19 @@ def test_plain_logs_read_as_pandas_reads_them(data, monkeypatch):
     "a\tb\n1 2\t3\n",
     "1 2\n3 4\n   \n5 6\n",
     "a,b\n",
+    "a,b\n1.0000000000000001,2\n",  # 17 significant digits
+    "a,b\n1e-30,2\n",
+    "a,b\n-0,2\n",
+    "a,b\n1,2,\n",
+    "a,b\n1,2\n3,4",  # no final line end
+    "a,b\n\n\n1,2\n\n3,4\n\n",
+    "1\t2\n3\t4\n",
+    "1 2\t 3\n4 5 6\n",
+    "time [s] current [A]\n0 1\n1 2\n",
+    "a;b\n1;2\n3;4\n",
+    "a, b\n1, 2\n3,4\n",
+    "a,b\n+1.,.5\n1E3,-2e+2\n",
+    "a,b\n1,2\r\n3,4\r\n",
 ])
 def test_other_logs_are_left_to_pandas_with_the_same_result(text, monkeypatch):
     ours, theirs, _ = _read_both(text.encode(), monkeypatch)

@@ -368,10 +368,11 @@ def _read_text(head: bytes, content, label: str, path: Optional[Path]) -> Table:
     skip_initial_space = delimiter != r"\s+" and (delimiter + " ") in head_text
     size = len(head) if complete else (path.stat().st_size if path is not None
                                        else len(content()))
-    if size <= _SMALL_LOG_BYTES:
+    if size <= _PLAIN_PARSE_BYTES:
         plain = _plain_table(head if complete else content(), first_number,
-                             (merged or fields) if has_header else None, delimiter,
-                             skip_initial_space, label, line_numbers)
+                             (merged or fields) if has_header else None,
+                             len(merged or fields), delimiter, skip_initial_space, label,
+                             line_numbers)
         if plain is not None:
             return plain
     import pandas as pd
@@ -450,24 +451,26 @@ def _read_text(head: bytes, content, label: str, path: Optional[Path]) -> Table:
     )
 
 
-#: text logs up to this size whose cells are all plain decimal numbers are parsed here, without
-#: pandas: its import is a sixth of a fresh ``identify`` on a small log, and its parser pays
-#: off only on large ones (the 1M-sample benchmark log takes it either way)
-_SMALL_LOG_BYTES = 4 * 2**20
-#: what the data rows of such a log consist of (no NaN, NA, inf, quotes, comments or text)
-_PLAIN_ROWS = re.compile(r"[0-9eE+\-.,;\t \n]*")
+#: text logs up to this size whose cells are all plain decimal numbers are parsed by a compiled
+#: pass (formats/plain_numbers.py), without pandas: its import is a fifth of a fresh
+#: ``identify``, more than parsing a million rows; larger logs are left to pandas, which reads
+#: them in chunks (a 10-million-row log's bytes and its columns would not fit in the memory
+#: its parse may use)
+_PLAIN_PARSE_BYTES = 64 * 2**20
 #: line breaks of str.splitlines (which numbers the lines) that pandas does not break at
 _OTHER_BREAKS = re.compile("[\x0b\x0c\x1c-\x1e\x85\u2028\u2029]|\r(?!\n)")
 
 
-def _plain_table(raw: bytes, first_number: int, header: Optional[list], delimiter: str,
-                 skip_initial_space: bool, label: str, line_numbers) -> Optional[Table]:
-    r"""The table of a log whose data rows hold plain decimal numbers only, all rows alike;
-    None for anything else, which pandas then parses (and whose faults it names).
+def _plain_table(raw: bytes, first_number: int, header: Optional[list], width: int,
+                 delimiter: str, skip_initial_space: bool, label: str,
+                 line_numbers) -> Optional[Table]:
+    r"""The table of a log whose data rows hold plain decimal numbers only, all rows alike,
+    parsed by :func:`msmatool.formats.plain_numbers.parse_plain_numbers`; None for anything
+    else, which pandas then parses (and whose faults it names).
 
     Gives what pandas gives for such a file: the same names and units, and the same doubles
-    (both round each decimal to the nearest double; checked on 2.4 million values printed
-    with %.17g, %.15g, %.6g, %.10f, %.3e and repr, and by a property test).
+    (checked on 2.4 million values printed with %.17g, %.15g, %.6g, %.10f, %.3e and repr, and
+    by a property test).
 
     Parameters
     ----------
@@ -478,44 +481,32 @@ def _plain_table(raw: bytes, first_number: int, header: Optional[list], delimite
         header, or the first data row.
     header : list of str, optional
         The header's fields (None: no header).
+    width : int
+        Cells per row.
     delimiter : str
-        ``"\t"``, ``","``, ``";"`` or ``r"\s+"``.
+        ``"	"``, ``","``, ``";"`` or ``r"\s+"``.
     skip_initial_space : bool
         Spaces after a delimiter are not part of a cell.
     """
+    start = 0  # the data's first byte: after the blank lines and the header
+    for _ in range(first_number - 1 + (header is not None)):
+        newline = raw.find(b"\n", start)
+        if newline < 0:
+            return None
+        start = newline + 1
     try:
-        text = raw.decode("utf-8")
+        before = raw[:start].decode("utf-8")
     except UnicodeDecodeError:
         return None
-    if "#" in text or _OTHER_BREAKS.search(text):
-        return None
-    lines = text.replace("\r\n", "\n").split("\n")
-    start = first_number if header is not None else first_number - 1
-    if any(lines[:first_number - 1]):  # only empty lines may come first
-        return None
-    if header is not None and (any(not field or '"' in field for field in header)):
+    lines = before.replace("\r\n", "\n").split("\n")
+    if "#" in before or _OTHER_BREAKS.search(before) or any(lines[:first_number - 1]):
+        return None  # only empty lines may come before the first row or the header
+    if header is not None and any(not field or '"' in field for field in header):
         return None  # pandas names an empty header cell itself, and unquotes quoted ones
-    rows = lines[start:]
-    if not _PLAIN_ROWS.fullmatch("\n".join(rows)):
-        return None
-    whitespace = delimiter == r"\s+"
-    cells = []
-    for line in rows:
-        if not line or (whitespace and not line.strip()):
-            continue  # a blank line, skipped as pandas skips it
-        row = line.split() if whitespace else line.split(delimiter)
-        if not whitespace:
-            if skip_initial_space:
-                row = [cell.lstrip(" ") for cell in row]
-            if any(not cell or cell.strip() != cell or " " in cell for cell in row):
-                return None  # an empty cell (NaN to pandas), or spaces inside one
-        cells.append(row)
-    width = len(header) if header is not None else len(cells[0]) if cells else 0
-    if not cells or any(len(row) != width for row in cells):
-        return None
-    try:
-        values = np.array([float(cell) for row in cells for cell in row], dtype=np.float64)
-    except ValueError:  # "1e", "1.2.3", "--1": pandas decides
+    from msmatool.formats.plain_numbers import parse_plain_numbers
+
+    columns = parse_plain_numbers(raw, start, delimiter, skip_initial_space, width)
+    if columns is None:
         return None
     if header is not None:
         parsed = [_split_name_unit(name) for name in header]
@@ -524,8 +515,6 @@ def _plain_table(raw: bytes, first_number: int, header: Optional[list], delimite
     else:
         names = tuple(str(index) for index in range(width))
         units = tuple([None] * width)
-    # one contiguous array per column, as pandas' float block gives them
-    columns = tuple(np.ascontiguousarray(values.reshape(len(cells), width).T))
     return Table(source=label, names=names, units=units, columns=columns,
                  has_header=header is not None, digest="", line_numbers=line_numbers)
 
