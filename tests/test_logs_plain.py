@@ -143,7 +143,8 @@ def test_a_small_log_is_read_and_identified_without_importing_pandas(tmp_path):
             f"{str(tmp_path / 'm.json')!r}, '-q']\n"
             "try:\n    app(prog_name='msmatool')\nexcept SystemExit as exc:\n"
             "    assert not exc.code, exc.code\n"
-            "print(sorted(m for m in ('pandas', 'cvxpy', 'scipy.stats', 'scipy.optimize') "
+            "print(sorted(m for m in ('pandas', 'cvxpy', 'scipy.sparse', 'scipy.stats', "
+            "'scipy.optimize', 'pydantic') "
             "if m in sys.modules))\n")
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                           timeout=300)
