@@ -301,3 +301,41 @@ def test_a_bulky_task_whose_worker_dies_runs_again_and_a_poison_task_fails_alone
                                   "of memory)")
     assert [result for k, result in enumerate(results) if k != 4] == [0, 1, 2, 3, 5, 6]
     assert POOL_RESTARTS == 2
+
+
+def _nap(task):
+    time.sleep(0.4)
+    return task
+
+
+def test_bulky_tasks_follow_their_copies_when_a_worker_retires(tmp_path):
+    """A worker retired gracefully (scale-down, ``dask worker --lifetime``) hands its tasks'
+    scattered copies on: the tasks placed on it must run elsewhere, not wait for it."""
+    _require_distributed()
+    import threading
+
+    from distributed import Client, LocalCluster
+
+    from msmatool.workflows.executors import DaskExecutor
+
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
+                      dashboard_address=None, scheduler_port=0) as cluster, \
+            DaskExecutor(cluster.scheduler_address) as executor, \
+            Client(cluster.scheduler_address) as admin:
+        retired = threading.Event()
+        outcome = {}
+
+        def arrived(index, result):
+            if not retired.is_set():
+                retired.set()
+                admin.retire_workers([sorted(admin.nthreads())[0]], close_workers=True)
+
+        def work():
+            outcome["results"] = executor.run(_nap, iter(range(10)), 10, arrived, bulky=True)
+
+        runner_thread = threading.Thread(target=work, daemon=True)
+        runner_thread.start()
+        runner_thread.join(timeout=120)
+        assert not runner_thread.is_alive(), "the batch waited for a retired worker"
+    assert retired.is_set()
+    assert outcome["results"] == list(range(10))

@@ -125,6 +125,19 @@ def test_plain_logs_read_as_pandas_reads_them(log, monkeypatch):
     "a, b\n1, 2\n3,4\n",
     "a,b\n+1.,.5\n1E3,-2e+2\n",
     "a,b\n1,2\r\n3,4\r\n",
+    # found by review: cells run together, a byte-order mark, headers pandas splits otherwise
+    "1 2\n3-4\n",
+    "1 2\n3.5.5\n",
+    "1 2\n1..2\n",
+    "1 2\n3+4\n",
+    "a b\n1e5-3\n",
+    "\ufefftime,current\n1,2\n",
+    "\ufeff1,2\n3,4\n",
+    "\ta\n1\n",
+    "a\t\n1\n",
+    "a\tb\t\n1\t2\n",
+    "a\xa0b\n1 2\n",
+    "a \u2009 b\n1 2\n",
 ])
 def test_other_logs_are_left_to_pandas_with_the_same_result(text, monkeypatch):
     ours, theirs, _ = _read_both(text.encode(), monkeypatch)

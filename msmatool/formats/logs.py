@@ -457,6 +457,8 @@ def _read_text(head: bytes, content, label: str, path: Optional[Path]) -> Table:
 #: them in chunks (a 10-million-row log's bytes and its columns would not fit in the memory
 #: its parse may use)
 _PLAIN_PARSE_BYTES = 64 * 2**20
+#: whitespace other than spaces and tabs: Python's split sees it, pandas' r"\s+" does not
+_UNUSUAL_SPACE = re.compile(r"[^\S \t]")
 #: line breaks of str.splitlines (which numbers the lines) that pandas does not break at
 _OTHER_BREAKS = re.compile("[\x0b\x0c\x1c-\x1e\x85\u2028\u2029]|\r(?!\n)")
 
@@ -499,10 +501,17 @@ def _plain_table(raw: bytes, first_number: int, header: Optional[list], width: i
     except UnicodeDecodeError:
         return None
     lines = before.replace("\r\n", "\n").split("\n")
-    if "#" in before or _OTHER_BREAKS.search(before) or any(lines[:first_number - 1]):
-        return None  # only empty lines may come before the first row or the header
-    if header is not None and any(not field or '"' in field for field in header):
-        return None  # pandas names an empty header cell itself, and unquotes quoted ones
+    if raw.startswith(b"\xef\xbb\xbf") or "#" in before or _OTHER_BREAKS.search(before) \
+            or any(lines[:first_number - 1]):
+        return None  # a byte-order mark (pandas drops it); lines before the first row or header
+    if header is not None:
+        line = lines[first_number - 1]
+        if any(not field or '"' in field for field in header):
+            return None  # pandas names an empty header cell itself, and unquotes quoted ones
+        if delimiter == r"\s+" and _UNUSUAL_SPACE.search(line):
+            return None  # whitespace pandas does not split at (a no-break space, ...)
+        if delimiter != r"\s+" and line != line.strip():
+            return None  # a leading or trailing delimiter (a tab) is a cell of its own
     from msmatool.formats.plain_numbers import parse_plain_numbers
 
     columns = parse_plain_numbers(raw, start, delimiter, skip_initial_space, width)

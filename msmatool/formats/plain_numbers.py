@@ -138,12 +138,15 @@ def _parse_kernel(data, start, delimiter, skip_initial_space, width, powers, out
         out[column, rows] = -number if negative else number
         column += 1
         # what ends the cell
+        end = i
         if delimiter == 0:
             while i < n and (data[i] == _SPACE or data[i] == _TAB):
                 i += 1
         if i >= n:
             break
         c = data[i]
+        if delimiter == 0 and i == end and c != _LF and c != _CR:
+            return rows, NOT_PLAIN, waiting  # "3-4", "1..2": no space ends the number
         if c == _CR:
             if i + 1 < n and data[i + 1] == _LF:
                 i += 1

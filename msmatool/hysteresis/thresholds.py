@@ -202,12 +202,13 @@ def search_thresholds(cost: Callable, starts, play_order, deadzone_order, evalua
     lock = threading.Lock()
     used = 0  # every run's evaluations together (for the progress and the outcome)
 
+    stopped = threading.Event()  # a run failed (or Ctrl-C): the others stop at once
+
     def counted() -> None:
         nonlocal used
-        with lock:
+        with lock:  # the report too, so that the counts it sees never go back
             used += 1
-            done = used
-        report(done, evaluations)
+            report(used, evaluations)
 
     def evaluate(z) -> float:
         value = cost(*from_log_increments(z, N, L))
@@ -248,7 +249,7 @@ def search_thresholds(cost: Callable, starts, play_order, deadzone_order, evalua
                 key = np.asarray(z, dtype=np.float64).tobytes()
                 if key in seen:
                     return seen[key]
-                if spent >= budgets[run]:
+                if spent >= budgets[run] or stopped.is_set():
                     return np.inf  # this run's budget is spent: Nelder-Mead sees a wall
                 spent += 1
                 value = evaluate(z)
@@ -268,7 +269,11 @@ def search_thresholds(cost: Callable, starts, play_order, deadzone_order, evalua
             vertices = [(objective(z), z) for z in result.final_simplex[0]]
             return min(vertices, key=lambda entry: entry[0])
 
-        found = list(run_map(nelder_mead, range(runs)))
+        try:
+            found = list(run_map(nelder_mead, range(runs)))
+        except BaseException:
+            stopped.set()
+            raise
     report(evaluations, evaluations)
     found = [entry for entry in found if np.isfinite(entry[0])]
     if not found:  # no candidate could be evaluated

@@ -302,6 +302,8 @@ class DaskExecutor(Executor):
         self._check_workers()
         self.workers = max(1, sum(self.client.nthreads().values()))
         self._batch = f"msmatool-{os.getpid()}-{time.time_ns()}"
+        #: bulky tasks go straight to their worker until one cannot be reached that way
+        self._direct = True
         self._runs = 0
         # distributed logs a lost connection as multi-line ERROR records on stderr; the lost
         # scheduler is reported once, as this module's one-line error
@@ -364,7 +366,10 @@ class DaskExecutor(Executor):
                     return False
                 worker, copy = placed
                 tries[index] = tries.get(index, 0) + 1
+                # the worker is a preference: a worker retired gracefully hands its copy on,
+                # and the task must be free to follow it
                 future = self.client.submit(function, copy, pure=False, workers=[worker],
+                                            allow_other_workers=True,
                                             key=f"{key}-{tries[index]}")
                 in_flight[future.key] = (index, task, copy, worker)
                 if by_itself:
@@ -385,6 +390,17 @@ class DaskExecutor(Executor):
                     held.append(item)
                     return
 
+        try:
+            yield from self._collect(stream, in_flight, alone, suspects, deaths, held, fill)
+        finally:  # an error, a lost scheduler or a consumer that stopped: nothing left behind
+            for future in list(stream.futures):
+                future.release()
+            for _index, _task, copy, _worker in in_flight.values():
+                if copy is not None:
+                    copy.release()
+
+    def _collect(self, stream, in_flight, alone, suspects, deaths, held, fill):
+        """The results of :meth:`_completed`'s tasks as they finish (its loop)."""
         fill()
         for future in stream:
             index, task, copy, _worker = in_flight.pop(future.key)
@@ -438,13 +454,22 @@ class DaskExecutor(Executor):
                 continue
             worker = min(free, key=lambda name: load[name] / threads[name])
             try:
-                [copy] = self.client.scatter([task], workers=[worker], direct=True,
+                [copy] = self.client.scatter([task], workers=[worker], direct=self._direct,
                                              hash=False)
                 return worker, copy
             except Exception:  # noqa: BLE001 - the worker left between the question and the
                 # scatter (its comm closed, refused or timed out): ask again
                 if self.client.status != "running":
                     raise self.lost() from None
+                try:
+                    still_there = worker in self.client.nthreads()
+                except Exception:  # noqa: BLE001 - the scheduler went too
+                    raise self.lost() from None
+                if still_there and self._direct:
+                    # a worker this process cannot reach itself (behind a gateway, a tunnel,
+                    # a container's network): send the logs through the scheduler from now on
+                    self._direct = False
+                    continue
                 time.sleep(0.2 * (attempt + 1))
         raise ExecutorError(f"no worker of the Dask cluster at {self.address} could take a "
                             f"task in {PLACE_ATTEMPTS} attempts (are they dying?)")
