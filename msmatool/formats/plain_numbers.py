@@ -29,6 +29,33 @@ _MAX_DIGITS = 15
 _SPACE, _TAB, _CR, _LF = 32, 9, 13, 10
 
 
+@kernel(nogil=True, inline="always")
+def _digits(data, i, mantissa, digits, exact):
+    """The digits from ``data[i]`` on, the significant ones into ``mantissa`` (``digits`` of
+    them, at most 15: beyond, the cell is not ``exact``): (the index after them, mantissa,
+    digits, exact, how many digits there were)."""
+    count = 0
+    while i < data.size and 48 <= data[i] <= 57:
+        d = data[i] - 48
+        if digits > 0 or d != 0:
+            if digits < _MAX_DIGITS:
+                mantissa = mantissa * 10 + d
+                digits += 1
+            else:
+                exact = False
+        count += 1
+        i += 1
+    return i, mantissa, digits, exact, count
+
+
+@kernel(nogil=True, inline="always")
+def _after_blanks(data, i):
+    """The index of the first byte from ``i`` on that is neither a space nor a tab."""
+    while i < data.size and (data[i] == _SPACE or data[i] == _TAB):
+        i += 1
+    return i
+
+
 @kernel(nogil=True, error_model="numpy")
 def _parse_kernel(data, start, delimiter, skip_initial_space, width, powers, out, pending):
     """Cells of ``data[start:]`` into ``out`` (width x rows: a row of ``out`` is a column of
@@ -49,8 +76,7 @@ def _parse_kernel(data, start, delimiter, skip_initial_space, width, powers, out
         # the start of a cell (or of a line)
         if column == 0:
             if delimiter == 0:
-                while i < n and (data[i] == _SPACE or data[i] == _TAB):
-                    i += 1
+                i = _after_blanks(data, i)
                 if i >= n:
                     break
                 c = data[i]
@@ -76,34 +102,12 @@ def _parse_kernel(data, start, delimiter, skip_initial_space, width, powers, out
         if c == 43 or c == 45:  # + -
             negative = c == 45
             i += 1
-        mantissa = 0
-        digits = 0  # significant digits in the mantissa
-        seen = 0  # digits of any kind
+        i, mantissa, digits, exact, seen = _digits(data, i, 0, 0, True)
         exponent = 0
-        exact = True
-        while i < n and 48 <= data[i] <= 57:
-            d = data[i] - 48
-            if digits > 0 or d != 0:
-                if digits < _MAX_DIGITS:
-                    mantissa = mantissa * 10 + d
-                    digits += 1
-                else:
-                    exact = False
-            seen += 1
-            i += 1
         if i < n and data[i] == 46:  # .
-            i += 1
-            while i < n and 48 <= data[i] <= 57:
-                d = data[i] - 48
-                if digits > 0 or d != 0:
-                    if digits < _MAX_DIGITS:
-                        mantissa = mantissa * 10 + d
-                        digits += 1
-                    else:
-                        exact = False
-                exponent -= 1
-                seen += 1
-                i += 1
+            i, mantissa, digits, exact, fraction = _digits(data, i + 1, mantissa, digits, exact)
+            exponent -= fraction
+            seen += fraction
         if seen == 0:
             return rows, NOT_PLAIN, waiting
         if i < n and (data[i] == 101 or data[i] == 69):  # e E
@@ -140,8 +144,7 @@ def _parse_kernel(data, start, delimiter, skip_initial_space, width, powers, out
         # what ends the cell
         end = i
         if delimiter == 0:
-            while i < n and (data[i] == _SPACE or data[i] == _TAB):
-                i += 1
+            i = _after_blanks(data, i)
         if i >= n:
             break
         c = data[i]
