@@ -661,7 +661,8 @@ def _run_items(kind: BatchKind, items, out: Path, executor, progress, prepare, w
 
     def tasks():
         for chunk in chunks:
-            yield BatchChunk(worker, tuple(_task(index, item, resolved, keep_output)
+            yield BatchChunk(worker, tuple(_task(index, item, resolved, keep_output,
+                                                 ship=not executor.sees_our_files)
                                            for index, item, resolved in chunk))
 
     def write(index: int, row: BatchRow, path: Path, text: str) -> None:
@@ -863,13 +864,16 @@ def _file_sha256(path: str) -> str:
         return hashlib.file_digest(stream, "sha256").hexdigest()
 
 
-def _task(index: int, item: BatchItem, resolved, keep_output: bool) -> BatchTask:
-    """The task with the log's (and a validation log's) bytes inside: read here, at
-    submission, so that only a window of logs is in memory at once."""
+def _task(index: int, item: BatchItem, resolved, keep_output: bool,
+          ship: bool = True) -> BatchTask:
+    """The task, with the log's (and a validation log's) bytes inside when ``ship`` (workers
+    that cannot see this machine's files): read here, at submission, so that only a window of
+    logs is in memory at once. Workers on this machine read the files themselves (through a
+    local pool's pipe, a log's bytes would cost both ends more than reading it)."""
     def shipped(spec):
         return replace(spec, content=Path(spec.source).read_bytes())
 
-    if not isinstance(getattr(resolved, "log", None), LogSpec):  # nothing to ship
+    if not ship or not isinstance(getattr(resolved, "log", None), LogSpec):
         return BatchTask(index, item.name, item.log, resolved, keep_output)
     validate = getattr(resolved, "validate", None)
     try:

@@ -140,6 +140,8 @@ class Executor:
     workers: int = 1
     #: whether a task travels to another process (then grouping small tasks pays)
     ships_tasks: bool = True
+    #: whether the tasks run where this process's files are (a log can go by its path)
+    sees_our_files: bool = True
 
     def run(self, function: Callable, tasks: Iterable, total: int,
             on_result: Optional[Callable[[int, object], None]] = None,
@@ -278,6 +280,8 @@ class LocalPoolExecutor(Executor):
 
 class DaskExecutor(Executor):
     """The tasks on a running ``dask.distributed`` scheduler's workers."""
+
+    sees_our_files = False  # workers on other machines: a batch sends its logs' bytes
 
     def __init__(self, address: str, timeout_s: Optional[float] = None):
         timeout_s = CONNECT_TIMEOUT_S if timeout_s is None else timeout_s
