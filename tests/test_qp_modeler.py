@@ -139,3 +139,23 @@ def test_identify_does_not_import_cvxpy():
         "assert 'cvxpy' not in sys.modules, 'cvxpy was imported'\n"
     )
     subprocess.run([sys.executable, "-c", script], check=True)
+
+
+def test_clarabel_s_matrices_are_scipy_s_compressed_columns():
+    """The QP's own compressed-sparse-column matrices hold what scipy.sparse.csc_matrix holds
+    (Clarabel reads data, indices, indptr and shape) and give the dense matrix back."""
+    import numpy as np
+    from scipy import sparse
+
+    from msmatool.hysteresis.identify import _CscMatrix
+
+    rng = np.random.default_rng(3)
+    for _ in range(100):
+        dense = rng.standard_normal((rng.integers(1, 9), rng.integers(1, 9)))
+        dense[rng.random(dense.shape) < 0.5] = 0.0
+        ours, theirs = _CscMatrix.from_dense(dense), sparse.csc_matrix(dense)
+        np.testing.assert_array_equal(ours.data, theirs.data)
+        np.testing.assert_array_equal(ours.indices, theirs.indices)
+        np.testing.assert_array_equal(ours.indptr, theirs.indptr)
+        assert ours.shape == theirs.shape and ours.nnz == theirs.nnz
+        np.testing.assert_array_equal(ours.toarray(), dense)
