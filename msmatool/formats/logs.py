@@ -328,8 +328,9 @@ def _content_lines(text: str):
 def _read_text(head: bytes, content, label: str, path: Optional[Path]) -> Table:
     """Parse a text table from its first bytes (``head``, which decide delimiter and header) and
     the whole content (``content()``, read again only where needed: stdin, or to name a line in
-    an error). With a ``path``, pandas reads the file itself, which is faster. A small file
-    of plain numbers is parsed without pandas (:func:`_plain_table`)."""
+    an error). A file of up to 64 MiB of plain numbers is parsed without pandas
+    (:func:`_plain_table`); for the others, given a ``path``, pandas reads the file itself,
+    which is faster."""
     zero = head.find(b"\x00")
     if zero >= 0:
         raise DataError(f"{label}: not a text table (binary data at byte {zero})")
@@ -486,7 +487,7 @@ def _plain_table(raw: bytes, first_number: int, header: Optional[list], width: i
     width : int
         Cells per row.
     delimiter : str
-        ``"	"``, ``","``, ``";"`` or ``r"\s+"``.
+        ``"\t"``, ``","``, ``";"`` or ``r"\s+"``.
     skip_initial_space : bool
         Spaces after a delimiter are not part of a cell.
     """
