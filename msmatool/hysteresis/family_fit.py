@@ -41,9 +41,9 @@ from msmatool.hysteresis._jit import kernel
 from msmatool.hysteresis.family import MPIMFamily, knot_interpolation, knots_problem
 from msmatool.hysteresis.identify import (
     Glitches, IdentificationResult, IdentificationSettings, LogFit, ProgressCallback,
-    find_glitches, fit_block, fit_logs,
+    fit_block, fit_logs, pooled_fit,
 )
-from msmatool.hysteresis.metrics import FitMetrics, fit_metrics
+from msmatool.hysteresis.metrics import FitMetrics
 from msmatool.hysteresis.mpim import Superposition
 from msmatool.hysteresis.output_error import Loss, bounded_levenberg_marquardt
 from msmatool.hysteresis.blas import single_blas_thread
@@ -248,7 +248,6 @@ class FamilyResult:
     def threshold_search(self):
         return self.pooled.threshold_search
 
-
     def fit_dict(self) -> dict:
         """The model file's ``fit`` block."""
         out = fit_block(self.fit, self.warmup_s)
@@ -419,24 +418,14 @@ def identify_family(
     )
     per_log = []
     for log, values in zip(problem.logs, temperatures):
-        predicted = family.predict(log.current, values)
-        per_log.append(LogFit(
-            name=log.name, fit=fit_metrics(log.displacement[log.warmup:],
-                                           predicted[log.warmup:]),
-            predicted=predicted, warmup_samples=log.warmup,
-            warmup_s=float(log.time[log.warmup] - log.time[0]) if log.warmup < log.n
-            else 0.0))
-    measured = np.concatenate([log.displacement[log.warmup:] for log in problem.logs])
-    predicted = np.concatenate([entry.predicted[entry.warmup_samples:] for entry in per_log])
-    times = np.concatenate([log.time[log.warmup:] for log in problem.logs])
-    glitches = find_glitches(times, measured, predicted, start=0,
-                             scale_rows=slice(0, measured.size, problem.fit_stride))
+        per_log.append(LogFit.of(log, family.predict(log.current, values)))
+    fit, glitches = pooled_fit(problem.logs, per_log, problem.fit_stride)
     outside = sum(int(np.count_nonzero(family.outside(values))) for values in temperatures)
     if outside:
         warnings.append(f"{outside} sample(s) lie outside the knots {knots[0]:g} to "
                         f"{knots[-1]:g} °C: the family is held at the nearest knot there")
     return FamilyResult(
-        model=family, fit=fit_metrics(measured, predicted), logs=tuple(per_log),
+        model=family, fit=fit, logs=tuple(per_log),
         pooled=pooled, smoothness=float(smoothness), knot_samples=knot_samples,
         iterations=int(iterations), converged=bool(converged), settings=settings,
         warnings=tuple(warnings), glitches=glitches)

@@ -460,6 +460,15 @@ class LogFit:
     warmup_s: float
     offset: Optional[float] = None
 
+    @classmethod
+    def of(cls, log, predicted: np.ndarray, offset: Optional[float] = None) -> "LogFit":
+        """A fitted log's share: ``predicted`` scored on its samples after its warm-up."""
+        return cls(name=log.name,
+                   fit=fit_metrics(log.displacement[log.warmup:], predicted[log.warmup:]),
+                   predicted=predicted, warmup_samples=log.warmup,
+                   warmup_s=float(log.time[log.warmup] - log.time[0]) if log.warmup < log.n
+                   else 0.0, offset=offset)
+
     def to_dict(self) -> dict:
         out = fit_block(self.fit, self.warmup_s)
         if self.offset is not None:
@@ -1417,13 +1426,8 @@ class _Problem:
         for log, offset in zip(self.logs, offsets):
             log_model = replace(model, offset=float(offset)) if self.per_log_offsets else model
             predicted = log_model.predict(log.current)
-            per_log.append(LogFit(
-                name=log.name,
-                fit=fit_metrics(log.displacement[log.warmup:], predicted[log.warmup:]),
-                predicted=predicted, warmup_samples=log.warmup,
-                warmup_s=float(log.time[log.warmup] - log.time[0]) if log.warmup < log.n
-                else 0.0,
-                offset=float(offset) if self.per_log_offsets else None))
+            per_log.append(LogFit.of(log, predicted,
+                                     float(offset) if self.per_log_offsets else None))
         if len(self.logs) == 1:
             log, only = self.logs[0], per_log[0]
             glitches = find_glitches(log.time, log.displacement, only.predicted,
@@ -1434,21 +1438,26 @@ class _Problem:
                 warmup_samples=only.warmup_samples, warmup_s=only.warmup_s, solver="CLARABEL",
                 status=status, refinement=refinement, settings=settings,
                 warnings=tuple(warnings), threshold_search=search, glitches=glitches)
-        # several logs: the metrics over all their fitted samples together; the glitches by
-        # sample of the logs one after the other
-        measured = np.concatenate([log.displacement[log.warmup:] for log in self.logs])
-        predicted = np.concatenate([entry.predicted[entry.warmup_samples:]
-                                    for entry in per_log])
-        times = np.concatenate([log.time[log.warmup:] for log in self.logs])
-        glitches = find_glitches(times, measured, predicted, start=0,
-                                 scale_rows=slice(0, measured.size, self.fit_stride))
+        fit, glitches = pooled_fit(self.logs, per_log, self.fit_stride)
         return IdentificationResult(
-            model=model, fit=fit_metrics(measured, predicted),
+            model=model, fit=fit,
             predicted=np.concatenate([entry.predicted for entry in per_log]),
             warmup_samples=per_log[0].warmup_samples, warmup_s=per_log[0].warmup_s,
             solver="CLARABEL", status=status, refinement=refinement, settings=settings,
             warnings=tuple(warnings), threshold_search=search, glitches=glitches,
             logs=tuple(per_log))
+
+
+def pooled_fit(logs, per_log, fit_stride: int) -> tuple:
+    """(FitMetrics, Glitches) of several fitted logs: the metrics over all their samples after
+    their warm-ups together, the glitches by sample of the logs one after the other (every
+    ``fit_stride``-th row sets their scale, as in the fit)."""
+    measured = np.concatenate([log.displacement[log.warmup:] for log in logs])
+    predicted = np.concatenate([entry.predicted[entry.warmup_samples:] for entry in per_log])
+    times = np.concatenate([log.time[log.warmup:] for log in logs])
+    glitches = find_glitches(times, measured, predicted, start=0,
+                             scale_rows=slice(0, measured.size, fit_stride))
+    return fit_metrics(measured, predicted), glitches
 
 
 def _search_and_refine(problem: _Problem):
