@@ -955,12 +955,12 @@ def report(
 ):
     """A report with the paper's figures and the metrics of models and runs (the lab logs
     read with --input, --output, --time or --rate, as identify reads them)."""
-    from msmatool.workflows.report import DEFAULT_LOG_COLUMNS, ReportRequest, run_report
+    from msmatool.workflows.report import ReportRequest, run_report
 
     settings = _control(config)
     gains, scenario = settings.gains, settings.scenario
-    columns = {"input": input_column or DEFAULT_LOG_COLUMNS["input"],
-               "output": output_column or DEFAULT_LOG_COLUMNS["output"]}
+    columns = {role: column for role, column in (("input", input_column),
+                                                 ("output", output_column)) if column}
     outcome = run_report(ReportRequest(
         tuple(inputs or ()), (gains.input_min, gains.input_max) if settings.limits_given else None,
         output_format.value, title, _file(output_file), figures, scenario.band_um,

@@ -158,4 +158,5 @@ def test_clarabel_s_matrices_are_scipy_s_compressed_columns():
         np.testing.assert_array_equal(ours.indices, theirs.indices)
         np.testing.assert_array_equal(ours.indptr, theirs.indptr)
         assert ours.shape == theirs.shape and ours.nnz == theirs.nnz
-        np.testing.assert_array_equal(ours.toarray(), dense)
+        rebuilt = sparse.csc_matrix((ours.data, ours.indices, ours.indptr), shape=ours.shape)
+        np.testing.assert_array_equal(rebuilt.toarray(), dense)

@@ -687,13 +687,6 @@ class _CscMatrix:
                                                             minlength=dense.shape[1]))])
         return cls(dense[rows, columns], rows, indptr, dense.shape)
 
-    def toarray(self) -> np.ndarray:
-        dense = np.zeros(self.shape)
-        for column in range(self.shape[1]):
-            span = slice(self.indptr[column], self.indptr[column + 1])
-            dense[self.indices[span], column] = self.data[span]
-        return dense
-
 
 #: active-set iterations of :class:`_SlopeBoxQP` per variable before it gives up (Clarabel
 #: then solves the QP)

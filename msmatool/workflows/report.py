@@ -32,8 +32,8 @@ class ReportRequest:
         The model file whose ranges are the plant's (``synthetic``: the demo's actuator);
         default the first model file given.
     log_columns : mapping role -> column, optional
-        The lab logs' input and output columns (name or 0-based index); default ``current``
-        and ``displacement``.
+        The lab logs' input and/or output columns (name or 0-based index); a role not given
+        is ``current`` or ``displacement``.
     log_time : str, optional
         The lab logs' time column (default the one named ``time``).
     log_rate_hz : float, optional
@@ -108,8 +108,8 @@ def report_entries(paths, log_columns: Optional[dict] = None, log_time: Optional
             raise DataError(f"{path}: a lab log must follow the model file it belongs to")
         require_single(models[-1].document, f"comparing a model with the lab log {path}",
                        model_path, remedy="the log after a single model's file")
-        log = extract_signals(table, dict(log_columns or DEFAULT_LOG_COLUMNS), time=log_time,
-                              rate_hz=log_rate_hz)
+        log = extract_signals(table, {**DEFAULT_LOG_COLUMNS, **(log_columns or {})},
+                              time=log_time, rate_hz=log_rate_hz)
         previous = models[-1]
         models[-1] = ModelEntry(name=previous.name, document=previous.document, time=log.time,
                                 current=log.values["input"], displacement=log.values["output"])
