@@ -655,8 +655,11 @@ def _run_items(kind: BatchKind, items, out: Path, executor, progress, prepare, w
     stage = "models" if kind.item_column == "model" else "logs"
     report(stage, done, len(items), failed)
 
-    size = 1 if not executor.ships_tasks else chunk_size(
-        len(pending), executor.workers, _file_size(pending[0][1].log) if pending else 0)
+    # the logs' bytes are in flight only where they travel (to a cluster's workers)
+    shipped_bytes = _file_size(pending[0][1].log) if pending and not executor.sees_our_files \
+        else 0
+    size = 1 if not executor.ships_tasks else chunk_size(len(pending), executor.workers,
+                                                         shipped_bytes)
     chunks = [pending[start:start + size] for start in range(0, len(pending), size)]
 
     def tasks():
