@@ -547,9 +547,11 @@ def test_progress_counts_every_log_and_every_failure(tmp_path, capsys):
 
 
 def test_the_readme_gives_the_recommended_dask_settings_as_exports():
+    import shlex
+
     from msmatool.workflows.executors import dask_cluster_environment
 
     readme = (Path(__file__).parents[1] / "README.md").read_text(encoding="utf-8")
-    exports = {line.split()[1].split("=")[0]: line.split("=", 1)[1]
-               for line in readme.splitlines() if line.startswith("export DASK_")}
+    exports = dict(shlex.split(line)[1].split("=", 1)
+                   for line in readme.splitlines() if line.startswith("export DASK_"))
     assert exports == dask_cluster_environment()

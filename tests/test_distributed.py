@@ -339,3 +339,23 @@ def test_bulky_tasks_follow_their_copies_when_a_worker_retires(tmp_path):
         assert not runner_thread.is_alive(), "the batch waited for a retired worker"
     assert retired.is_set()
     assert outcome["results"] == list(range(10))
+
+
+def test_the_recommended_dask_settings_read_from_the_environment_as_set_in_process():
+    # what `dask worker` started under the README's exports reads, against dask.config.set
+    _require_distributed()
+    from msmatool.workflows.executors import DASK_CLUSTER_SETTINGS, dask_cluster_environment
+
+    probe = ("import json, dask, distributed\n"
+             "from msmatool.workflows.executors import DASK_CLUSTER_SETTINGS as s\n"
+             "print(json.dumps({k: dask.config.get(k) for k in s}))\n"
+             "print(json.dumps(dask.config.get('distributed.nanny.pre-spawn-environ')))")
+    environment = {name: value for name, value in os.environ.items()
+                   if not name.startswith("DASK_")}
+    read = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
+                          env={**environment, **dask_cluster_environment()}, check=True)
+    settings, spawn_environment = map(json.loads, read.stdout.splitlines())
+    assert settings == DASK_CLUSTER_SETTINGS
+    # the nanny's other variables (one BLAS thread per worker) stay as Dask sets them
+    assert spawn_environment["MALLOC_TRIM_THRESHOLD_"] is None
+    assert spawn_environment["OMP_NUM_THREADS"] == 1

@@ -52,18 +52,42 @@ _ADDRESS = re.compile(r"^(tcp|tls)://(\[[0-9a-fA-F:]+\]|[A-Za-z0-9_.-]+):(\d{1,5
 #: every 100 ms and its system counters every 500 ms. On a machine with no core to spare
 #: that is CPU taken from the tasks: idle, a 2-worker LocalCluster used 0.17 of a core with
 #: the defaults and 0.05 with these.
+#:
+#: A nanny also starts its workers with ``MALLOC_TRIM_THRESHOLD_=65536``, to hand freed memory
+#: back to the system early. Setting any of glibc's malloc thresholds freezes the size above
+#: which an allocation is a fresh ``mmap`` at 128 KiB, so every large numpy temporary of an
+#: identification (a log's play outputs, its Gram blocks) is mapped, faulted in page by page
+#: and unmapped again: about 800 more page faults per 8,000-sample log, and the same batch ran
+#: 10-20 % slower in one process (2.45-2.64 s against 2.92-2.96 s for 100 logs). The setting
+#: is removed here (None: the variable is not set), which leaves glibc's own adaptive
+#: threshold; a worker then keeps more freed memory for re-use.
 DASK_CLUSTER_SETTINGS = {
     "distributed.worker.profile.enabled": False,
     "distributed.worker.memory.monitor-interval": "1s",
     "distributed.admin.system-monitor.interval": "2s",
+    "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
 }
 
 
 def dask_cluster_environment() -> dict:
     """:data:`DASK_CLUSTER_SETTINGS` as the environment variables ``dask scheduler`` and
-    ``dask worker`` read (``DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED=False``, …)."""
-    return {"DASK_" + "__".join(part.upper().replace("-", "_") for part in key.split(".")):
-            str(value) for key, value in DASK_CLUSTER_SETTINGS.items()}
+    ``dask worker`` read (``DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED=False``, …).
+
+    Dask lowercases a variable's name into its key, so a setting under an upper-case name (an
+    environment variable a nanny passes on) is given as its parent's value, a Python dict
+    literal that Dask merges into its defaults."""
+    def variable(parts) -> str:
+        return "DASK_" + "__".join(part.upper().replace("-", "_") for part in parts)
+
+    environment, nested = {}, {}
+    for key, value in DASK_CLUSTER_SETTINGS.items():
+        *parents, leaf = key.split(".")
+        if leaf == leaf.lower():
+            environment[variable(key.split("."))] = str(value)
+        else:
+            nested.setdefault(variable(parents), {})[leaf] = value
+    environment.update({name: repr(values) for name, values in nested.items()})
+    return environment
 
 
 class ExecutorError(MsmaError):
