@@ -1036,6 +1036,10 @@ def run() -> None:
 
     from typer.main import get_command_name
 
+    from msmatool import _own_process
+
+    _own_process.console = True
+
     name = sys.argv[1] if len(sys.argv) > 1 else None
     commands = [info for info in app.registered_commands
                 if get_command_name(info.name or info.callback.__name__) == name]

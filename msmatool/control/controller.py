@@ -75,9 +75,9 @@ from dataclasses import asdict, dataclass, field
 from typing import Optional
 
 import numpy as np
-from numba import njit
 
 from msmatool.errors import ConfigError, ModelError
+from msmatool.hysteresis._jit import kernel
 from msmatool.hysteresis.family import MPIMFamily
 from msmatool.hysteresis.mpim import MPIM
 from msmatool.hysteresis.operators import play_update, superposition_at
@@ -442,7 +442,7 @@ def family_table(family: MPIMFamily):
             np.ascontiguousarray(table, dtype=np.float64))
 
 
-@njit(cache=True)
+@kernel()
 def _knot_interval(knot_temperatures, temperature):
     """(a, theta) of :func:`family_values_into`: the knot below and the clipped fraction."""
     last = knot_temperatures.shape[0] - 1
@@ -458,7 +458,7 @@ def _knot_interval(knot_temperatures, temperature):
     return a, theta
 
 
-@njit(cache=True)
+@kernel()
 def family_values_into(knot_temperatures, knot_table, temperature, out):
     """A family's row at ``temperature`` (°C) into ``out``: linear between the two knots
     around it, held at the nearest knot outside [T_1, T_K].
@@ -575,7 +575,7 @@ def controller_setup(model, gains: ControllerGains, adapt: bool = True,
     )
 
 
-@njit(cache=True)
+@kernel()
 def _clamp(value, low, high):
     if value < low:
         return low
@@ -584,7 +584,7 @@ def _clamp(value, low, high):
     return value
 
 
-@njit(cache=True)
+@kernel()
 def _pim_output(state, thresholds, weights, centred_current):
     """Sum_j p_j H_{r_j} after one play update with this current (states not changed)."""
     v = 0.0
@@ -593,7 +593,7 @@ def _pim_output(state, thresholds, weights, centred_current):
     return v
 
 
-@njit(cache=True)
+@kernel()
 def _segment_inverse(knot_v, rise, slope):
     """knot_v + rise / slope, (3.6); NaN where the slope is not positive.
 
@@ -608,7 +608,7 @@ def _segment_inverse(knot_v, rise, slope):
     return knot_v + rise / slope
 
 
-@njit(cache=True)
+@kernel()
 def _superposition_inverse(y, thresholds, weights):
     """v with S(v) = y for an increasing superposition S (walks the segments outwards)."""
     order = thresholds.shape[0] // 2
@@ -637,7 +637,7 @@ def _superposition_inverse(y, thresholds, weights):
     return _segment_inverse(knot_v, y - knot_y, slope)
 
 
-@njit(cache=True)
+@kernel()
 def _pim_inverse(v_target, state, thresholds, weights):
     """Centred current c with sum_j p_j clamp(h_j, c - r_j, c + r_j) = v_target.
 
@@ -673,7 +673,7 @@ def _pim_inverse(v_target, state, thresholds, weights):
     return current
 
 
-@njit(cache=True)
+@kernel()
 def _project(play_weights, deadzone_weights, play_floor, deadzone_floor):
     """Clip onto the invertibility set, in slope coordinates: every partial sum of p_hat and
     every slope of w_hat is raised to its floor independently, then the weights are rebuilt."""
@@ -699,7 +699,7 @@ def _project(play_weights, deadzone_weights, play_floor, deadzone_floor):
     deadzone_weights[order] = centre_clipped
 
 
-@njit(cache=True)
+@kernel()
 def _controller_step(scalars, play_weights, deadzone_weights, play_state, play_thresholds,
                      deadzone_thresholds, constants, reference, measured, out):
     """One sample of the controller; updates the state in place.
@@ -780,7 +780,7 @@ def _controller_step(scalars, play_weights, deadzone_weights, play_state, play_t
     out[OUT_U_UPPER] = u_upper
 
 
-@njit(cache=True)
+@kernel()
 def _follow_family(scalars, play_weights, deadzone_weights, anchor, knot_temperatures,
                    knot_table, constants, temperature):
     """Move the estimates with the family from the anchor's temperature to ``temperature``:
@@ -810,7 +810,7 @@ def _follow_family(scalars, play_weights, deadzone_weights, anchor, knot_tempera
                  constants[DEADZONE_FLOOR])
 
 
-@njit(cache=True)
+@kernel()
 def _controller_step_at(scalars, play_weights, deadzone_weights, play_state, anchor,
                         knot_temperatures, knot_table, play_thresholds, deadzone_thresholds,
                         constants, reference, measured, temperature, out):

@@ -22,10 +22,9 @@ from typing import Optional
 import numpy as np
 from scipy.signal import lfilter
 
-from msmatool.errors import ConfigError, ModelError
-from numba import njit
-
 from msmatool.control.controller import family_table, family_values_into
+from msmatool.errors import ConfigError, ModelError
+from msmatool.hysteresis._jit import kernel
 from msmatool.hysteresis.family import MPIMFamily
 from msmatool.hysteresis.operators import play_bank, play_update, superposition_at
 
@@ -250,7 +249,7 @@ def plant_constants(plant: SimulatedActuator, dt_s: float) -> np.ndarray:
     ])
 
 
-@njit(cache=True)
+@kernel()
 def plant_step(play_state, position, current, temperature, constants, thresholds, weights):
     """Advance the actuator by one zero-order-held sample; returns the next true position (um).
 
@@ -543,7 +542,7 @@ def synthetic_kernel(plant: SimulatedActuator, dt_s: float) -> PlantKernel:
                        np.zeros(0))
 
 
-@njit(cache=True)
+@kernel()
 def model_plant_step(play_state, position, current, temperature, constants, thresholds,
                      weights, deadzone_thresholds, deadzone_weights):
     """Advance a :class:`ModelPlant` by one zero-order-held sample; the next true position.
@@ -567,7 +566,7 @@ def model_plant_step(play_state, position, current, temperature, constants, thre
     return constants[_DECAY] * position + (1.0 - constants[_DECAY]) * target
 
 
-@njit(cache=True)
+@kernel()
 def family_plant_step(play_state, position, current, temperature, constants, thresholds,
                       deadzone_thresholds, knot_temperatures, knot_table, scratch):
     """Advance a :class:`ModelPlant` that is a family by one zero-order-held sample at the

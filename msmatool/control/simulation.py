@@ -18,7 +18,6 @@ from dataclasses import dataclass, field, replace
 from typing import Callable, Optional
 
 import numpy as np
-from numba import njit
 
 from msmatool.control.controller import (
     B_LOWER, B_UPPER, LAMBDA, N_OUTPUTS, OUT_CURRENT, OUT_E_F, OUT_U, OUT_U_1, SIGMA, XD,
@@ -31,6 +30,7 @@ from msmatool.control.plant import (
 from msmatool.control.scenarios import Scenario
 from msmatool.control.tracking import tracking_metrics, tracking_summary
 from msmatool.errors import ConfigError, DataError, ModelError, MsmaError
+from msmatool.hysteresis._jit import kernel
 from msmatool.hysteresis.family import MPIMFamily
 
 # recorded columns before the weight estimates
@@ -139,7 +139,7 @@ if sorted([_REFERENCE, _POSITION, _POSITION_TRUE, _TEMPERATURE, _TEMPERATURE_MEA
     raise RuntimeError("_record does not write every one of BASE_COLUMNS exactly once")
 
 
-@njit(cache=True)
+@kernel()
 def _record(rec, row, scalars, play_weights, deadzone_weights, reference, measured, true_position,
             out, temperature, measured_temperature):
     """Row ``row`` of the record: BASE_COLUMNS (``desired`` is x_D of ``scalars``, the state
@@ -160,7 +160,7 @@ def _record(rec, row, scalars, play_weights, deadzone_weights, reference, measur
         rec[row, _WEIGHTS + n_play + l] = deadzone_weights[l]
 
 
-@njit(cache=True)
+@kernel()
 def _finite_state(scalars, play_weights, deadzone_weights, out):
     total = out[OUT_CURRENT] + out[OUT_U] + out[OUT_E_F]
     for value in scalars:
@@ -172,7 +172,7 @@ def _finite_state(scalars, play_weights, deadzone_weights, out):
     return np.isfinite(total)
 
 
-@njit(cache=True)
+@kernel()
 def _closed_loop_kernel(scalars, play_weights, deadzone_weights, play_state, anchor,
                         knot_temperatures, knot_table, play_thresholds, deadzone_thresholds,
                         constants, plant_kind, plant_state, plant_position, plant_consts,
@@ -227,7 +227,7 @@ def _closed_loop_kernel(scalars, play_weights, deadzone_weights, play_state, anc
     return -1, position
 
 
-@njit(cache=True)
+@kernel()
 def _open_loop_kernel(scalars, play_weights, deadzone_weights, play_state, anchor,
                       knot_temperatures, knot_table, play_thresholds, deadzone_thresholds,
                       constants, reference, measured, measured_temperature, rec, counters):

@@ -8,15 +8,66 @@ writable (a read-only install run by an account without a home, as in some conta
 refuses ``cache=True`` with a RuntimeError at import; :func:`kernel` then points numba's cache
 at a per-user folder of the temporary directory (and ``NUMBA_CACHE_DIR`` with it, for the
 processes this one starts), and compiles without a cache only if even that is refused.
+
+In msmatool's own process (the console script), numba is imported without two optional
+integrations no kernel uses; see :func:`_without_unused_integrations`.
 """
 
 from __future__ import annotations
 
 import os
+import sys
 import tempfile
 
 import numba
 from numba import njit
+
+from msmatool import _own_process
+
+#: modules numba imports only to offer what no msmatool kernel uses, by the numba module that
+#: imports them when the first kernel is compiled or loaded
+_UNUSED_BY_KERNELS = {
+    # to choose BLAS for the inner products of np.correlate/np.convolve inside kernels
+    "numba.np.arraymath": "scipy.linalg.cython_blas",
+    # to type cffi functions passed to kernels
+    "numba.core.typing.cffi_utils": "cffi",
+}
+
+
+def _without_unused_integrations() -> None:
+    """Import numba's array-math and cffi typing modules with what they probe for hidden.
+
+    The first kernel a process compiles or loads imports both. ``numba.np.arraymath`` then
+    imports ``scipy.linalg`` (0.1-0.2 s, most of it scipy's array-API layer) and
+    ``numba.core.typing.cffi_utils`` builds a ``cffi.FFI`` (0.05-0.1 s: cffi's C parser
+    compiles its lexer's expressions); in a fresh ``msmatool identify`` of an 8,000-sample log
+    that is 15 % of the wall. Hidden while those two modules import, both count as absent:
+    numba's inner products are plain loops, and a cffi function cannot be a kernel's argument.
+    Nothing else changes: a kernel that calls ``np.dot`` imports ``scipy.linalg`` itself when
+    it compiles, and ``import cffi`` works as ever. Only the console script does this; a
+    program that imports msmatool keeps numba as it is.
+    """
+    for module, probed in _UNUSED_BY_KERNELS.items():
+        if module in sys.modules:
+            continue
+        saved = sys.modules.get(probed)
+        sys.modules[probed] = None  # an import of it raises ImportError, its parents untouched
+        try:
+            __import__(module)
+        except ModuleNotFoundError as exc:
+            if exc.name != module:
+                raise
+            # another numba version without this module: nothing to leave out (a test watches
+            # the console's imports, so such a change is noticed)
+        finally:
+            if saved is None:
+                del sys.modules[probed]
+            else:
+                sys.modules[probed] = saved
+
+
+if _own_process.console:
+    _without_unused_integrations()
 
 
 def _temporary_cache_dir() -> str:

@@ -1,0 +1,57 @@
+"""What a fresh process imports: the console script leaves out numba's optional integrations
+that no kernel uses (``hysteresis/_jit.py``), and a program that imports msmatool keeps numba
+as it is."""
+
+import json
+import subprocess
+import sys
+
+from typer.testing import CliRunner
+
+from msmatool.cli import app
+from msmatool.demo import demo_data_path
+from tests.test_batch import model_without_date
+
+LOG = str(demo_data_path("msma_openloop.csv"))
+
+
+def _run(script: str) -> dict:
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    return json.loads(done.stdout.splitlines()[-1])
+
+
+def test_the_console_identifies_without_scipy_linalg_or_cffi_s_parser(tmp_path):
+    model = tmp_path / "model.json"
+    seen = _run(
+        "import json, sys\n"
+        f"sys.argv = ['msmatool', 'identify', {LOG!r}, '-o', {str(model)!r}, '--quiet']\n"
+        "from msmatool.cli import run\n"
+        "try:\n"
+        "    run()\n"
+        "except SystemExit as exit:\n"
+        "    assert not exit.code, exit.code\n"
+        "imported = {name: name in sys.modules for name in ('scipy.linalg', 'pycparser')}\n"
+        # hidden only while numba's modules imported: both still work when asked for
+        "import cffi, numba, numpy as np\n"
+        "dot = numba.njit(lambda a, b: np.dot(a, b))\n"
+        "a = np.arange(3.0)\n"
+        "print(json.dumps({**imported, 'dot': float(dot(a, a)), 'ffi': bool(cffi.FFI())}))\n")
+    assert seen == {"scipy.linalg": False, "pycparser": False, "dot": 5.0, "ffi": True}
+    # the same model file as this process's (numba as it is), to the last digit
+    in_library = tmp_path / "in_library.json"
+    result = CliRunner().invoke(app, ["identify", LOG, "-o", str(in_library), "--quiet"])
+    assert result.exit_code == 0, result.stderr
+    console, library = (model_without_date(path) for path in (model, in_library))
+    assert console == library
+
+
+def test_a_program_that_imports_msmatool_keeps_numba_as_it_is():
+    seen = _run(
+        "import json, numpy as np\n"
+        "from msmatool.hysteresis.operators import play_bank\n"
+        "play_bank(np.linspace(0, 1, 10), np.array([0.0, 0.1]))\n"
+        "from numba.core.typing import cffi_utils\n"
+        "from numba.np import arraymath\n"
+        "print(json.dumps({'blas': arraymath._HAVE_BLAS, 'cffi': cffi_utils.SUPPORTED}))\n")
+    assert seen == {"blas": True, "cffi": True}
