@@ -132,8 +132,12 @@ def _stop(process) -> None:
 
 def _start_cluster(folder: Path, started: list, workers: int = 2):
     """A ``dask scheduler`` and ``workers`` ``dask worker --no-nanny`` processes on free
-    127.0.0.1 ports (appended to ``started``, to be stopped by their PIDs); returns the
-    address, the scheduler and the workers."""
+    127.0.0.1 ports (appended to ``started``, to be stopped by their PIDs), started with the
+    README's recommended settings exported; returns the address, the scheduler and the
+    workers."""
+    from msmatool.workflows.executors import dask_cluster_environment
+
+    environment = {**os.environ, **dask_cluster_environment()}
     dask = Path(sys.executable).with_name("dask")
     assert dask.is_file(), "the dask command is installed with distributed"
     port = _free_port()
@@ -142,7 +146,7 @@ def _start_cluster(folder: Path, started: list, workers: int = 2):
     logs_dir.mkdir(exist_ok=True)
     scheduler = subprocess.Popen(
         [str(dask), "scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard"],
-        stdout=subprocess.DEVNULL, stderr=open(logs_dir / "scheduler.log", "w"))
+        stdout=subprocess.DEVNULL, stderr=open(logs_dir / "scheduler.log", "w"), env=environment)
     started.append(scheduler)
     _wait_for_port(port, scheduler)
     processes = []
@@ -150,7 +154,8 @@ def _start_cluster(folder: Path, started: list, workers: int = 2):
         worker = subprocess.Popen(
             [str(dask), "worker", address, "--nthreads", "1", "--no-nanny", "--host",
              "127.0.0.1", "--no-dashboard", "--name", f"worker{index}"],
-            stdout=subprocess.DEVNULL, stderr=open(logs_dir / f"worker{index}.log", "w"))
+            stdout=subprocess.DEVNULL, stderr=open(logs_dir / f"worker{index}.log", "w"),
+            env=environment)
         started.append(worker)
         processes.append(worker)
     from distributed import Client
