@@ -837,10 +837,10 @@ def replay(
     current_limits: CurrentLimits = None,
     temperature_column: Annotated[Optional[str], typer.Option(
         "--temperature-column", metavar="NAME", help="The run's column of the measured "
-        "temperature in C (name or 0-based index), which a temperature family's controller "
+        "temperature in °C (name or 0-based index), which a temperature family's controller "
         "reads; a run simulated with a family has it as temperature_measured.")] = None,
     temperature: Annotated[Optional[float], typer.Option(
-        "--temperature", help="One temperature in C for the whole run, instead (a family "
+        "--temperature", help="One temperature in °C for the whole run, instead (a family "
         "only).")] = None,
     output_file: Annotated[Optional[str], _output("CSV to write (- for stdout).")] = None,
     as_json: JsonFlag = False, quiet: Quiet = False,
@@ -851,9 +851,6 @@ def replay(
     from msmatool.workflows.replay import ReplayRequest, run_replay
 
     _one_stdout_user(as_json, output_file)
-    if temperature_column is not None and temperature is not None:
-        raise typer.BadParameter("give the temperature as a column or as one value, not both",
-                                 param_hint="--temperature")
     settings = _control(config, gain, plant, bandwidth_per_s, noise_rms, current_limits)
     request = ReplayRequest(run_file, model_file, settings, adapt=not no_adapt,
                             closed_loop=closed_loop, output_path=_file(output_file),

@@ -431,14 +431,19 @@ def test_replay_refusals(family_run, family_file, knot_files, out, tmp_path):
         f"{family_file}: is a temperature family (3 knots at 22, 37, 52 °C); replaying it "
         "needs the measured temperature: a column of the run, or one temperature for all of "
         "it: give --temperature-column NAME or --temperature T")
-    assert_data_error(
-        invoke("replay", run, "-m", knot_files[0], "--temperature", 22, "-o", target),
-        f"{knot_files[0]}: is a single model, which takes no temperature (only a temperature "
-        "family's controller reads one)")
+    # a temperature the model cannot use, or given twice: predict's refusals (exit 2)
+    for option, value in (("--temperature", 22), ("--temperature-column", "temperature_measured")):
+        assert_usage_error(
+            invoke("replay", run, "-m", knot_files[0], option, value, "-o", target),
+            f"{knot_files[0]}: holds a single model, not a temperature family: a temperature "
+            "applies to a family only")
     assert_usage_error(
         invoke("replay", run, "-m", family_file, "--temperature", 22, "--temperature-column",
                "temperature_measured", "-o", target),
-        "give the temperature as a column or as one value, not both")
+        "a temperature and a temperature column were both given: give one")
+    assert_usage_error(
+        invoke("replay", run, "-m", family_file, "--temperature", "nan", "-o", target),
+        "the temperature must be a finite number of °C, got nan")
     # a NaN in the temperature column is named by its line
     frame = family_run["frame"].copy()
     frame.loc[7, "temperature_measured"] = np.nan

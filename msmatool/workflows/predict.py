@@ -39,6 +39,16 @@ def check_temperature_options(temperature_c: Optional[float],
                          setting="temperature")
 
 
+def single_model_given_a_temperature(model_source: str,
+                                     temperature_c: Optional[float]) -> UsageError:
+    """The UsageError of a temperature (``temperature_c``, else a column) given with a single
+    model (predict, compensate, replay)."""
+    return UsageError(f"{model_source}: holds a single model, not a temperature family: a "
+                      "temperature applies to a family only",
+                      setting="temperature" if temperature_c is not None
+                      else "temperature_column")
+
+
 def with_temperature_column(spec: LogSpec, temperature_column: Optional[str]) -> LogSpec:
     """The log read with its temperature column too (role :data:`TEMPERATURE_ROLE`), when one
     is named."""
@@ -104,9 +114,7 @@ def resolve_temperature(document, model_source: str, command: str, signals, samp
     given = temperature_c is not None or temperature_column is not None
     if not document.is_family:
         if given:
-            setting = "temperature" if temperature_c is not None else "temperature_column"
-            raise UsageError(f"{model_source}: holds a single model, not a temperature family: a "
-                             "temperature applies to a family only", setting=setting)
+            raise single_model_given_a_temperature(model_source, temperature_c)
         return None
     from msmatool.formats.modelfile import knots_text
 

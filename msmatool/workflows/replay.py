@@ -7,21 +7,20 @@ from typing import Optional
 
 import numpy as np
 
-from msmatool.errors import DataError, ModelError, UsageError
+from msmatool.errors import DataError, ModelError
 from msmatool.workflows import text
 from msmatool.workflows.control import ControlSettings, resolve_plant
 from msmatool.workflows.inputs import (
     check_output, check_units, load_model, model_lambda, model_name, model_sha256, read_table,
     require_finite, write_output,
 )
+from msmatool.workflows.predict import (
+    CELSIUS_UNITS, check_temperature_options, single_model_given_a_temperature,
+)
 from msmatool.workflows.simulate import (
     PREAMBLE_BYTES, family_controller_note, is_family, is_sha256, recorded_model_sha256,
     run_csv_text,
 )
-
-
-#: how a run's header may write the unit of a temperature in degrees Celsius
-CELSIUS = ("C", "°C", "degC")
 
 
 @dataclass(frozen=True)
@@ -57,14 +56,8 @@ class ReplayRequest:
     temperature_c: Optional[float] = None
 
     def __post_init__(self):
-        import math
-
-        if self.temperature_column is not None and self.temperature_c is not None:
-            raise UsageError("give the temperature as a column of the run or as one value, "
-                             "not both", setting="temperature")
-        if self.temperature_c is not None and not math.isfinite(self.temperature_c):
-            raise UsageError(f"must be a finite temperature in C, got {self.temperature_c:g}",
-                             setting="temperature")
+        # the same refusals, texts and exit codes as predict's and compensate's
+        check_temperature_options(self.temperature_c, self.temperature_column)
 
 
 @dataclass(frozen=True, eq=False)
@@ -119,8 +112,7 @@ def run_replay(request: ReplayRequest, progress=None) -> ReplayOutcome:
                          "replaying it needs the measured temperature: a column of the run, "
                          "or one temperature for all of it", remedy="temperature")
     if not family and temperature_given:
-        raise ModelError(f"{name}: is a single model, which takes no temperature (only a "
-                         "temperature family's controller reads one)")
+        raise single_model_given_a_temperature(name, request.temperature_c)
     lowered = [name.lower() for name in table.names]
     selectors = {"reference": "reference", "position": "position"}
     for column in ("input", "current"):  # "current": the name before 0.2, still read
@@ -134,9 +126,10 @@ def run_replay(request: ReplayRequest, progress=None) -> ReplayOutcome:
         check_units("output", signals.units[role], document.units["output"], signals.source)
     if request.temperature_column is not None:
         unit = signals.units["temperature"]
-        if unit and unit not in CELSIUS:
-            raise DataError(f"{signals.source}: the temperature is in {unit} but a family's "
-                            "knots are in C")
+        if unit and unit not in CELSIUS_UNITS:
+            raise DataError(f"{signals.source}: the temperature column "
+                            f"'{signals.names['temperature']}' is in {unit}, but the family's "
+                            "knot temperatures are in °C")
         temperature = signals.values["temperature"]
     elif request.temperature_c is not None:
         temperature = np.full(signals.time.size, float(request.temperature_c))
