@@ -48,9 +48,8 @@ def _without_unused_integrations() -> None:
     program that imports msmatool keeps numba as it is.
     """
     for module, probed in _UNUSED_BY_KERNELS.items():
-        if module in sys.modules:
-            continue
-        saved = sys.modules.get(probed)
+        if module in sys.modules or probed in sys.modules:
+            continue  # numba has probed already, or the probe would cost nothing now
         sys.modules[probed] = None  # an import of it raises ImportError, its parents untouched
         try:
             __import__(module)
@@ -60,10 +59,7 @@ def _without_unused_integrations() -> None:
             # another numba version without this module: nothing to leave out (a test watches
             # the console's imports, so such a change is noticed)
         finally:
-            if saved is None:
-                del sys.modules[probed]
-            else:
-                sys.modules[probed] = saved
+            del sys.modules[probed]
 
 
 if _own_process.console:
