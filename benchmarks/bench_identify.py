@@ -220,6 +220,12 @@ def main():
         print(f"log: {args.samples} samples, {log.stat().st_size / 1e6:.1f} MB CSV; "
               f"{os.cpu_count()} cores; load average {os.getloadavg()[0]:.2f}; fresh processes, "
               f"best of {args.repeat} after a warm-up")
+        # the machine's speed at this moment, for comparing runs of other days: a shared
+        # machine's speed moves by up to 2x from one day to the next
+        loop_s, _ = fresh(["-c", "s = 0\nfor i in range(10_000_000):\n    s += i"], args.repeat)
+        numpy_s, _ = fresh(["-c", "import numpy"], args.repeat)
+        print(f"machine now: a pure-Python loop of 10M additions {loop_s:.2f} s, a fresh "
+              f"python -c 'import numpy' {numpy_s:.3f} s")
 
         pandas_s, _ = fresh(["-c", f"import pandas; pandas.read_csv({str(log)!r})"],
                             args.repeat)
@@ -304,7 +310,8 @@ def main():
         if not args.skip_in_process:
             in_process(log, folder, args.repeat)
 
-    print(f"\nissue 14's targets (load average now {os.getloadavg()[0]:.2f}):")
+    print(f"\nissue 14's targets (load average now {os.getloadavg()[0]:.2f}; the 10M-addition loop "
+          f"{loop_s:.2f} s):")
     for what, measured, met, limit in targets:
         print(f"  {what:<62} {measured:<58} target {limit}: {'met' if met else 'NOT met'}")
 
