@@ -1,6 +1,6 @@
 """Batches of logs on one process, a local pool and a Dask LocalCluster (issue 13's targets).
 
-    python benchmarks/bench_batch.py [--logs 200] [--samples 8000] [--rounds 3] [--skip-dask]
+    python benchmarks/bench_batch.py [--logs 200] [--samples 8000] [--rounds 4] [--skip-dask]
 
 Each comparison runs both sides ``--rounds`` times, alternately, and compares their best walls:
 on a shared two-core machine one run's wall moves by 10-20 % from minute to minute.
@@ -93,6 +93,37 @@ def best_of(label: str, runs: list) -> float:
     return min(runs)
 
 
+class _environment_restored:
+    """Puts ``os.environ`` back as ``saved`` on exit."""
+
+    def __init__(self, saved: dict):
+        self.saved = saved
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        os.environ.clear()
+        os.environ.update(self.saved)
+        return False
+
+
+def _variable(name: str):
+    """An environment variable of the process this runs in (a Dask worker)."""
+    return os.environ.get(name)
+
+
+def _workers_variable(cluster, name: str) -> str:
+    """The environment variable ``name`` in the cluster's workers ('unset' where absent), as
+    one value or the list of the workers' values."""
+    from distributed import Client
+
+    with Client(cluster.scheduler_address) as client:
+        values = sorted({str(value) for value in client.run(_variable, name).values()})
+    values = ["unset" if value == "None" else value for value in values]
+    return values[0] if len(values) == 1 else ", ".join(values)
+
+
 def dask_against_local(logs, folder: Path, rounds: int, settings: dict, label: str):
     """Dask LocalCluster against the local pool, ``rounds`` times each, alternately, with the
     cluster started under ``settings``: (best Dask wall, best local wall, the parent's CPU per
@@ -100,12 +131,18 @@ def dask_against_local(logs, folder: Path, rounds: int, settings: dict, label: s
     import dask
     from distributed import LocalCluster
 
+    # a nanny writes the variables it gives its workers into this process's environment and
+    # leaves them there: without this, a cluster started after one with Dask's defaults would
+    # hand its workers MALLOC_TRIM_THRESHOLD_ even where the settings leave it out
+    environment = dict(os.environ)
     started = time.perf_counter()
-    with dask.config.set(settings), LocalCluster(
+    with _environment_restored(environment), dask.config.set(settings), LocalCluster(
             n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
             dashboard_address=None) as cluster:
+        trim = _workers_variable(cluster, "MALLOC_TRIM_THRESHOLD_")
         print(f"  LocalCluster of 2 workers, {label}: started in "
-              f"{time.perf_counter() - started:.1f} s")
+              f"{time.perf_counter() - started:.1f} s; the workers' MALLOC_TRIM_THRESHOLD_: "
+              f"{trim}")
         spec = ExecutorSpec("dask", scheduler=cluster.scheduler_address)
         cold, _, _ = run(logs[:8], folder / "cold", spec)
         print(f"  dask, fresh workers' first 8 logs: {cold:.1f} s (each worker imports "
@@ -131,7 +168,7 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--logs", type=int, default=200)
     parser.add_argument("--samples", type=int, default=8000)
-    parser.add_argument("--rounds", type=int, default=3,
+    parser.add_argument("--rounds", type=int, default=4,
                         help="runs of each executor, alternately; the best counts")
     parser.add_argument("--skip-dask", action="store_true")
     arguments = parser.parse_args()

@@ -751,7 +751,7 @@ def simulate(
         "excitation and write the log a lab would record (time, current, displacement, "
         "temperature).")] = False,
     temperature: Annotated[Optional[float], _option(
-        "--temperature", panel=_OPEN_LOOP, help="The plant's temperature, C. \\[default: the "
+        "--temperature", panel=_OPEN_LOOP, help="The plant's temperature, °C. \\[default: the "
         "scenario's room temperature]")] = None,
     excitation: Annotated[str, _option(
         "--excitation", metavar="decaying-sine|FILE", panel=_OPEN_LOOP,

@@ -364,3 +364,42 @@ def test_the_recommended_dask_settings_read_from_the_environment_as_set_in_proce
     # the nanny's other variables (one BLAS thread per worker) stay as Dask sets them
     assert spawn_environment["MALLOC_TRIM_THRESHOLD_"] is None
     assert spawn_environment["OMP_NUM_THREADS"] == 1
+
+
+def test_workers_started_under_the_readme_s_exports_have_no_malloc_trim_threshold(tmp_path):
+    # a real `dask worker` with its nanny (the variable is the nanny's doing): one started
+    # under the README's exports, one under Dask's defaults, on one scheduler
+    _require_distributed()
+    from distributed import Client
+
+    from msmatool.workflows.executors import dask_cluster_environment
+
+    dask = Path(sys.executable).with_name("dask")
+    defaults = {name: value for name, value in os.environ.items()
+                if not name.startswith("DASK_") and name != "MALLOC_TRIM_THRESHOLD_"}
+    port = _free_port()
+    address = f"tcp://127.0.0.1:{port}"
+    started = []
+    try:
+        scheduler = subprocess.Popen(
+            [str(dask), "scheduler", "--host", "127.0.0.1", "--port", str(port),
+             "--no-dashboard"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+            env=defaults)
+        started.append(scheduler)
+        _wait_for_port(port, scheduler)
+        for name, environment in (("exports", {**defaults, **dask_cluster_environment()}),
+                                  ("defaults", defaults)):
+            started.append(subprocess.Popen(
+                [str(dask), "worker", address, "--nthreads", "1", "--host", "127.0.0.1",
+                 "--no-dashboard", "--name", name], stdout=subprocess.DEVNULL,
+                stderr=subprocess.DEVNULL, env=environment))
+        with Client(address, timeout=30) as client:
+            client.wait_for_workers(2, timeout=60)
+            names = {address: info["name"]
+                     for address, info in client.scheduler_info()["workers"].items()}
+            seen = {names[worker]: value
+                    for worker, value in client.run(os.getenv, "MALLOC_TRIM_THRESHOLD_").items()}
+        assert seen == {"exports": None, "defaults": "65536"}
+    finally:
+        for process in reversed(started):
+            _stop(process)

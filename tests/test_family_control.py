@@ -387,7 +387,7 @@ def test_simulate_with_a_family_records_the_measured_temperature(family_run, fam
     assert header[header.index("temperature") + 1] == "temperature_measured"
     assert json.loads(result.stdout)["output"] == str(family_run["path"])
     assert ("Note: the controller's model " + str(family_file) + " is a temperature family of 3 "
-            "knots (22, 37, 52 C): it follows the measured temperature (the true one + 0.2 C "
+            "knots (22, 37, 52 °C): it follows the measured temperature (the true one + 0.2 °C "
             "rms noise)") in result.stderr.splitlines()
     assert frame["temperature"].max() == pytest.approx(52.0, abs=0.1)
     noise = frame["temperature_measured"] - frame["temperature"]
@@ -404,7 +404,7 @@ def test_replay_of_a_family_run_reproduces_its_currents(family_run, family_file,
     assert_ok(result)
     metrics = json.loads(result.stdout)["metrics"]
     assert metrics["max_abs_input_difference"] == 0.0
-    assert "is a temperature family of 3 knots (22, 37, 52 C): it follows the recorded " \
+    assert "is a temperature family of 3 knots (22, 37, 52 °C): it follows the recorded " \
            "temperature" in result.stderr
     replayed = pd.read_csv(path, comment="#")
     np.testing.assert_array_equal(replayed["temperature_measured"],
@@ -452,6 +452,15 @@ def test_replay_refusals(family_run, family_file, knot_files, out, tmp_path):
     line = assert_data_error(invoke("replay", holed, "-m", family_file, "--temperature-column",
                                     "temperature_measured", "-o", target))
     assert "temperature_measured" in line and "line 9" in line, line
+    # a temperature column in another unit than °C: predict's message
+    kelvin = tmp_path / "kelvin.csv"
+    family_run["frame"].rename(columns={"temperature_measured": "temperature_measured [K]"}) \
+        .to_csv(kelvin, index=False)
+    assert_data_error(
+        invoke("replay", kelvin, "-m", family_file, "--temperature-column",
+               "temperature_measured", "-o", target),
+        f"{kelvin}: the temperature column 'temperature_measured' is in K, but the family's "
+        "knot temperatures are in °C")
     assert not target.exists()
 
 
@@ -459,7 +468,7 @@ def test_simulate_on_the_family_itself_and_open_loop_refused(family_file, cli_co
     result = invoke("simulate", "-m", family_file, "--scenario", "sines", "-c", cli_config,
                     "--bandwidth-per-s", 250, "--json")
     assert_ok(result)
-    assert "a temperature family of 3 knots (22 .. 52 C): its own temperature dependence, " \
+    assert "a temperature family of 3 knots (22 .. 52 °C): its own temperature dependence, " \
            "no assumed drift" in result.stderr
     assert json.loads(result.stdout)["metrics"]["rms_tracking_error"] < 1.0
     target = out / "log.csv"

@@ -126,7 +126,7 @@ def test_simulate_open_loop_from_the_command_line(tmp_path):
         (["--open-loop", "--plant", "synthetic", "--input", "i"], "--input",
          "is for an --excitation file"),
         (["--open-loop", "--plant", "synthetic", "--temperature", "-300"], "--temperature",
-         "must be a finite temperature >= -273.15 C"),
+         "must be a finite temperature >= -273.15 °C"),
         (["--open-loop", "--plant", "synthetic", "--temperature", "500"], "--temperature",
          "the drift model means nothing there"),
         (["--open-loop", "--plant", "synthetic", "--dt", "100", "--duration", "1"], "--dt",

@@ -55,3 +55,36 @@ def test_a_program_that_imports_msmatool_keeps_numba_as_it_is():
         "from numba.np import arraymath\n"
         "print(json.dumps({'blas': arraymath._HAVE_BLAS, 'cffi': cffi_utils.SUPPORTED}))\n")
     assert seen == {"blas": True, "cffi": True}
+
+
+#: what numba compiles through BLAS (scipy.linalg) or cffi: none of it may be in a kernel, since
+#: the console's numba counts both as absent (a cached kernel is shared by both kinds of
+#: process, so a comparison of their results could not see a difference)
+_BLAS_OR_CFFI = {"dot", "vdot", "matmul", "inner", "linalg", "convolve", "correlate", "cov",
+                 "corrcoef", "ffi", "cffi"}
+
+
+def test_no_kernel_uses_blas_or_cffi():
+    import ast
+    from pathlib import Path
+
+    import msmatool
+
+    kernels, found = 0, []
+    for path in sorted(Path(msmatool.__file__).parent.rglob("*.py")):
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        for function in ast.walk(tree):
+            if not isinstance(function, ast.FunctionDef) or not any(
+                    isinstance(decorator, ast.Call) and getattr(decorator.func, "id", None)
+                    == "kernel" for decorator in function.decorator_list):
+                continue
+            kernels += 1
+            for node in ast.walk(function):
+                name = (node.attr if isinstance(node, ast.Attribute)
+                        else node.id if isinstance(node, ast.Name) else None)
+                if name in _BLAS_OR_CFFI or (isinstance(node, ast.BinOp)
+                                             and isinstance(node.op, ast.MatMult)):
+                    found.append(f"{path.name}:{node.lineno} {function.name}: "
+                                 f"{name or 'the @ operator'}")
+    assert kernels >= 40, kernels  # every kernel is declared through kernel()
+    assert found == []

@@ -321,7 +321,7 @@ class TemperatureDrift:
     def describe(self, output_unit: str, span: float) -> str:
         return (f"assumed drift: offset {100 * self.offset_per_kelvin_fraction:+.3g} %/K of the "
                 f"range ({self.offset_per_kelvin_fraction * span:+.3g} {output_unit}/K), gain "
-                f"{100 * self.gain_per_kelvin:+.3g} %/K, from {self.room_temperature_c:g} C")
+                f"{100 * self.gain_per_kelvin:+.3g} %/K, from {self.room_temperature_c:g} °C")
 
 
 @dataclass(frozen=True, eq=False)
@@ -486,7 +486,7 @@ class ModelPlant:
         if self.is_family:
             knots = self.model.temperatures_c
             text += (f"; a temperature family of {knots.size} knots ({knots[0]:g} .. "
-                     f"{knots[-1]:g} C): its own temperature dependence, no assumed drift")
+                     f"{knots[-1]:g} °C): its own temperature dependence, no assumed drift")
         elif self.drift.stated:
             text += "; " + self.drift.describe(self.units["output"], self.span)
         return text

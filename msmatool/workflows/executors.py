@@ -59,8 +59,12 @@ _ADDRESS = re.compile(r"^(tcp|tls)://(\[[0-9a-fA-F:]+\]|[A-Za-z0-9_.-]+):(\d{1,5
 #: identification (a log's play outputs, its Gram blocks) is mapped, faulted in page by page
 #: and unmapped again: about 800 more page faults per 8,000-sample log, and the same batch ran
 #: 10-20 % slower in one process (2.45-2.64 s against 2.92-2.96 s for 100 logs). The setting
-#: is removed here (None: the variable is not set), which leaves glibc's own adaptive
-#: threshold; a worker then keeps more freed memory for re-use.
+#: is removed here (None: the nanny does not set the variable), which leaves glibc's own
+#: adaptive threshold; a worker then keeps more freed memory for re-use. A nanny writes the
+#: variables it sets into its own process's environment and leaves them there, so a process
+#: that ran a nanny with the defaults passes them on to every later one. In a program, import
+#: ``distributed`` before ``dask.config.set(DASK_CLUSTER_SETTINGS)``: Dask restores its
+#: configuration on leaving the block by removing what was not there on entering it.
 DASK_CLUSTER_SETTINGS = {
     "distributed.worker.profile.enabled": False,
     "distributed.worker.memory.monitor-interval": "1s",

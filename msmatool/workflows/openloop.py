@@ -63,7 +63,7 @@ class OpenLoopRequest:
 
         if self.temperature_c is not None and not (math.isfinite(self.temperature_c)
                                                    and self.temperature_c >= ABSOLUTE_ZERO_C):
-            raise UsageError(f"must be a finite temperature >= {ABSOLUTE_ZERO_C:g} C, got "
+            raise UsageError(f"must be a finite temperature >= {ABSOLUTE_ZERO_C:g} °C, got "
                              f"{self.temperature_c:g}", setting="temperature")
         if not (math.isfinite(self.frequency_hz) and self.frequency_hz > 0):
             raise UsageError(f"must be a finite number > 0 Hz, got {self.frequency_hz:g}",
@@ -120,8 +120,8 @@ def _check_stroke(plant, temperature_c: float) -> None:
         room = plant.settings.room_temperature_c
     factor = 1.0 + gain * (temperature_c - room)
     if not factor > 0:
-        raise UsageError(f"at {temperature_c:g} C the plant's assumed drift ({gain:+g}/K from "
-                         f"{room:g} C) leaves a stroke factor of {factor:.3g}: the drift model "
+        raise UsageError(f"at {temperature_c:g} °C the plant's assumed drift ({gain:+g}/K from "
+                         f"{room:g} °C) leaves a stroke factor of {factor:.3g}: the drift model "
                          "means nothing there", setting="temperature")
 
 

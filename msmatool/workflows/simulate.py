@@ -210,11 +210,11 @@ def family_controller_note(family, name: str, noise_rms_c: Optional[float],
     knots = family.temperatures_c
     temperatures = np.asarray(temperatures_c, dtype=np.float64)
     reads = ("the recorded temperature" if noise_rms_c is None else
-             f"the measured temperature (the true one + {noise_rms_c:g} C rms noise)")
+             f"the measured temperature (the true one + {noise_rms_c:g} °C rms noise)")
     text = (f"the controller's model {name} is a temperature family of {knots.size} knots "
-            f"({', '.join(f'{value:g}' for value in knots)} C): it follows {reads}")
+            f"({', '.join(f'{value:g}' for value in knots)} °C): it follows {reads}")
     low, high = float(np.min(temperatures)), float(np.max(temperatures))
     if low < knots[0] or high > knots[-1]:
-        text += (f"; the run's temperatures ({low:g} .. {high:g} C) leave the knots, where "
+        text += (f"; the run's temperatures ({low:g} .. {high:g} °C) leave the knots, where "
                  "the family is held at the nearest one")
     return text
