@@ -835,22 +835,25 @@ def replay(
     no_adapt: NoAdapt = False, gain: GainFlags = None,
     plant: PlantOption = None, bandwidth_per_s: Bandwidth = None, noise_rms: NoiseRms = None,
     current_limits: CurrentLimits = None,
-    temperature_column: Annotated[Optional[str], typer.Option(
-        "--temperature-column", metavar="NAME", help="The run's column of the measured "
-        "temperature in °C (name or 0-based index), which a temperature family's controller "
-        "reads; a run simulated with a family has it as temperature_measured.")] = None,
-    temperature: Annotated[Optional[float], typer.Option(
-        "--temperature", help="One temperature in °C for the whole run, instead (a family "
-        "only).")] = None,
+    temperature_column: Annotated[Optional[str], _option(
+        "--temperature-column", metavar="COLUMN", panel=_TEMPERATURE_PANEL, help="The run's "
+        "column of the measured temperature in °C (name or 0-based index), which a "
+        "temperature family's controller reads; a run simulated with a family has it as "
+        "temperature_measured.")] = None,
+    temperature: Annotated[Optional[float], _option(
+        "--temperature", metavar="DEG_C", panel=_TEMPERATURE_PANEL, help="One temperature in "
+        "°C for the whole run, instead.")] = None,
     output_file: Annotated[Optional[str], _output("CSV to write (- for stdout).")] = None,
     as_json: JsonFlag = False, quiet: Quiet = False,
 ):
     """Feed a recorded run's reference and measured position through the controller.
 
     A temperature family's controller needs --temperature-column NAME or --temperature T."""
+    from msmatool.workflows.predict import check_temperature_options
     from msmatool.workflows.replay import ReplayRequest, run_replay
 
     _one_stdout_user(as_json, output_file)
+    check_temperature_options(temperature, temperature_column)  # before any file is read
     settings = _control(config, gain, plant, bandwidth_per_s, noise_rms, current_limits)
     request = ReplayRequest(run_file, model_file, settings, adapt=not no_adapt,
                             closed_loop=closed_loop, output_path=_file(output_file),

@@ -355,3 +355,16 @@ def test_build_report_refuses_a_family_entry_with_a_log(models, log_45):
         build_report([entry], [])
     assert str(error.value) == ("model 'family.json': is a temperature family; comparing a "
                                 "model with a log needs a single model")
+
+
+def test_a_temperature_is_any_finite_real_number_and_nothing_else():
+    from msmatool.errors import UsageError
+    from msmatool.workflows.predict import check_temperature_options
+
+    for temperature in (22, 22.5, np.float32(22.5), np.int64(30), np.float64(-5.0)):
+        check_temperature_options(temperature, None)  # numpy's scalars are numbers too
+    for temperature in (True, "22", float("nan"), float("inf"), np.float32("nan")):
+        with pytest.raises(UsageError, match="the temperature must be a finite number of °C"):
+            check_temperature_options(temperature, None)
+    with pytest.raises(UsageError, match="both given: give one"):
+        check_temperature_options(22.0, "temperature")

@@ -8,6 +8,7 @@ and refuses a family without one, a single model with one, and both at once.
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass, replace
 from typing import Optional
 
@@ -33,7 +34,7 @@ def check_temperature_options(temperature_c: Optional[float],
         raise UsageError("a temperature and a temperature column were both given: give one",
                          setting="temperature")
     if temperature_c is not None and (isinstance(temperature_c, bool)
-                                      or not isinstance(temperature_c, (int, float))
+                                      or not isinstance(temperature_c, numbers.Real)
                                       or not math.isfinite(temperature_c)):
         raise UsageError(f"the temperature must be a finite number of °C, got {temperature_c!r}",
                          setting="temperature")
