@@ -121,7 +121,7 @@ class DemoSummary:
             knots = ", ".join(f"{value:g}" for value in self.family["knots_c"])
             lines += [
                 f"temperature family (knots {knots} °C): fit nrmse "
-                f"{self.family['fit']['nrmse_percent']:.3f} %, on the 45 C log "
+                f"{self.family['fit']['nrmse_percent']:.3f} %, on the 45 °C log "
                 f"{self.family['validation']['nrmse_percent']:.3f} %",
                 f"scenario 2 with the family rms um: room / heating / cooling  adaptive "
                 f"{family['rms_room']:.3f} / {family['rms_heating']:.3f} / "
