@@ -88,3 +88,14 @@ def test_no_kernel_uses_blas_or_cffi():
                                  f"{name or 'the @ operator'}")
     assert kernels >= 40, kernels  # every kernel is declared through kernel()
     assert found == []
+
+
+def test_the_control_commands_start_without_scipy_signal():
+    # scipy.signal pulls in scipy.stats: 1.4-1.8 s of a fresh simulate on a slow machine
+    seen = _run(
+        "import json, sys\n"
+        "import msmatool.control.simulation, msmatool.control.plant, msmatool.control.dynamics\n"
+        "import msmatool.workflows.simulate, msmatool.workflows.replay\n"
+        "print(json.dumps({name: name in sys.modules for name in "
+        "('scipy.signal', 'scipy.stats')}))\n")
+    assert seen == {"scipy.signal": False, "scipy.stats": False}

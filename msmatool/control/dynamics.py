@@ -19,8 +19,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 from scipy.optimize import minimize_scalar
-from scipy.signal import lfilter
 
+from msmatool.control.lag import first_order_lag
 from msmatool.errors import DataError, SolverError
 from msmatool.hysteresis.metrics import fit_metrics
 from msmatool.hysteresis.mpim import MPIM
@@ -62,8 +62,7 @@ _LARGEST_VALUE = 1e100
 
 def _response(static, start, decay):
     """x_hat for x_0 = start driven by the zero-order-held static output."""
-    out, _ = lfilter([0.0, 1.0 - decay], [1.0, -decay], static, zi=[start])
-    return out
+    return first_order_lag(static, decay, start)
 
 
 def estimate_bandwidth(model: MPIM, time, current, displacement, warmup_s: float = 0.0,

@@ -20,9 +20,9 @@ from dataclasses import asdict, dataclass, field
 from typing import Optional
 
 import numpy as np
-from scipy.signal import lfilter
 
 from msmatool.control.controller import family_table, family_values_into
+from msmatool.control.lag import first_order_lag
 from msmatool.errors import ConfigError, ModelError
 from msmatool.hysteresis._jit import kernel
 from msmatool.hysteresis.family import MPIMFamily
@@ -225,7 +225,7 @@ class SimulatedActuator:
         decay = np.exp(-s.bandwidth_per_s * dt)
         start = target[0] if initial_position_um is None else initial_position_um
         # x_{k} = decay x_{k-1} + (1 - decay) u_2,{k-1}: exact for a zero-order-held u_2
-        position, _ = lfilter([0.0, 1.0 - decay], [1.0, -decay], target, zi=[start])
+        position = first_order_lag(target, decay, start)
         rng = np.random.default_rng(seed)
         measured = position + s.noise_rms_um * rng.standard_normal(time.size)
         return OpenLoopRecord(time, current, position, measured, temperature)
