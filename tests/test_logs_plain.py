@@ -75,6 +75,8 @@ def plain_logs(draw):
     text = draw(st.sampled_from(["\n", "\r\n"])).join(lines)
     if draw(st.booleans()):
         text = "\n" * draw(st.integers(1, 2)) + text + "\n"
+    if draw(st.booleans()):  # a preamble of comment lines, as msmatool's run CSVs have
+        text = "# msmatool run\n#\n# model_sha256,abc\n" + text
     # the compiled parser takes numbers of up to 15 significant digits and decimal exponents
     # up to 22 (exact by construction); the others are pandas' to parse
     exact = fmt in ("%.15g", "%.6g", "%.3e", "%d") and all(
@@ -100,6 +102,12 @@ def test_plain_logs_read_as_pandas_reads_them(log, monkeypatch):
     "a,b\n1,inf\n3,4\n",
     "a,b\n1,2 # note\n3,4\n",
     "# comment\na,b\n1,2\n",
+    " # comment\na,b\n1,2\n",
+    "# comment\na,b # c\n1,2\n",
+    "# comment\na,b\n1,2\n# between\n3,4\n",
+    "# comment\n\n#\r\na,b\n1,2\n",
+    "# comment\n1 2\n3 4 # end\n",
+    "#a,b\n1,2\n",
     "a,b\n1,2,3\n4,5,6\n",  # one field more than the header: pandas' index column
     "a,b\n1,2\n3\n",
     '"a","b"\n1,2\n',
@@ -164,3 +172,19 @@ def test_a_small_log_is_read_and_identified_without_importing_pandas(tmp_path):
     assert done.returncode == 0, done.stderr
     assert done.stdout.strip() == "[]"
     assert (tmp_path / "m.json").exists()
+
+
+def test_a_short_run_csv_of_17_digit_cells_is_read_without_pandas(monkeypatch):
+    # every cell is Python's to parse (17 significant digits), which for a short log is less
+    # than importing pandas; a long one goes to pandas
+    rng = np.random.default_rng(5)
+
+    def log(rows):
+        values = rng.standard_normal((rows, 3)) * 100
+        body = "\n".join(",".join("%.17g" % value for value in row) for row in values)
+        return f"# model_sha256: {'0' * 64}\ntime,reference,position\n{body}\n".encode()
+
+    ours, theirs, taken = _read_both(log(2000), monkeypatch)
+    assert taken and ours == theirs
+    ours, theirs, taken = _read_both(log(200_000), monkeypatch)
+    assert not taken and ours == theirs

@@ -182,6 +182,9 @@ def _parse_kernel(data, start, delimiter, skip_initial_space, width, powers, out
 
 #: cells per cell of the log that may be left to Python's parse before pandas is faster
 _PENDING_SHARE = 1 / 16
+#: cells that may be left to Python's parse however small the share: about 0.1 s of it, less
+#: than importing pandas (a run CSV, whose 17-digit cells are all Python's, is read this way)
+_PENDING_CELLS = 250_000
 
 
 def parse_plain_numbers(data: bytes, start: int, delimiter: str, skip_initial_space: bool,
@@ -210,7 +213,9 @@ def parse_plain_numbers(data: bytes, start: int, delimiter: str, skip_initial_sp
     code = 0 if delimiter == r"\s+" else ord(delimiter)
     capacity = data.count(b"\n", start) + 1
     out = np.empty((width, capacity))
-    pending = np.empty((16 + int(_PENDING_SHARE * capacity * width), 4), dtype=np.int64)
+    cells = capacity * width
+    pending = np.empty((16 + min(cells, max(int(_PENDING_SHARE * cells), _PENDING_CELLS)), 4),
+                       dtype=np.int64)
     rows, status, waiting = _parse_kernel(buffer, start, code, skip_initial_space, width,
                                           _POWERS_OF_TEN, out, pending)
     if status != PARSED or rows == 0:
