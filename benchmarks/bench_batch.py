@@ -25,6 +25,7 @@ import os
 import tempfile
 import time
 from pathlib import Path
+from unittest import mock
 
 import numpy as np
 
@@ -93,33 +94,13 @@ def best_of(label: str, runs: list) -> float:
     return min(runs)
 
 
-class _environment_restored:
-    """Puts ``os.environ`` back as ``saved`` on exit."""
-
-    def __init__(self, saved: dict):
-        self.saved = saved
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        os.environ.clear()
-        os.environ.update(self.saved)
-        return False
-
-
-def _variable(name: str):
-    """An environment variable of the process this runs in (a Dask worker)."""
-    return os.environ.get(name)
-
-
 def _workers_variable(cluster, name: str) -> str:
     """The environment variable ``name`` in the cluster's workers ('unset' where absent), as
     one value or the list of the workers' values."""
     from distributed import Client
 
     with Client(cluster.scheduler_address) as client:
-        values = sorted({str(value) for value in client.run(_variable, name).values()})
+        values = sorted({str(value) for value in client.run(os.getenv, name).values()})
     values = ["unset" if value == "None" else value for value in values]
     return values[0] if len(values) == 1 else ", ".join(values)
 
@@ -134,9 +115,8 @@ def dask_against_local(logs, folder: Path, rounds: int, settings: dict, label: s
     # a nanny writes the variables it gives its workers into this process's environment and
     # leaves them there: without this, a cluster started after one with Dask's defaults would
     # hand its workers MALLOC_TRIM_THRESHOLD_ even where the settings leave it out
-    environment = dict(os.environ)
     started = time.perf_counter()
-    with _environment_restored(environment), dask.config.set(settings), LocalCluster(
+    with mock.patch.dict(os.environ), dask.config.set(settings), LocalCluster(
             n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
             dashboard_address=None) as cluster:
         trim = _workers_variable(cluster, "MALLOC_TRIM_THRESHOLD_")

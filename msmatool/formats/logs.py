@@ -504,7 +504,7 @@ def _plain_table(raw: bytes, first_number: int, header: Optional[list], width: i
     lines = before.replace("\r\n", "\n").split("\n")
     if raw.startswith(b"\xef\xbb\xbf") or _OTHER_BREAKS.search(before) \
             or any(line and not line.startswith("#") for line in lines[:first_number - 1]) \
-            or "#" in "\n".join(lines[first_number - 1:]):
+            or any("#" in line for line in lines[first_number - 1:]):
         # a byte-order mark (pandas drops it); before the first row or header, anything but
         # blank lines and lines that start with # (a preamble, as a run CSV's: pandas skips
         # them as comments); a # in the header (the data's own are refused by the parser)

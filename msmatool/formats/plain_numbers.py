@@ -11,8 +11,9 @@ Exactness: a cell of at most 15 significant digits is an integer m < 10^15 < 2^5
 for |e| <= 22 both m and 10^|e| are exact doubles, so one multiplication or division gives
 the correctly rounded value (Clinger's fast path). The few other cells (tiny values near a
 zero crossing, 17-digit prints) are parsed by Python's ``float``, which rounds correctly too;
-when they are more than a sixteenth of the cells, pandas is faster and gets the file. Both are
-what pandas' converter gives (tests/test_logs_plain.py compares them byte for byte).
+when they are more than a sixteenth of the cells and more than 250,000, pandas is faster and
+gets the file. Both are what pandas' converter gives (tests/test_logs_plain.py compares them
+byte for byte).
 """
 
 from __future__ import annotations

@@ -656,16 +656,15 @@ def _run_items(kind: BatchKind, items, out: Path, executor, progress, prepare, w
     report(stage, done, len(items), failed)
 
     # the logs' bytes are in flight only where they travel (to a cluster's workers)
-    shipped_bytes = _file_size(pending[0][1].log) if pending and not executor.sees_our_files \
-        else 0
+    ship = not executor.sees_our_files
+    shipped_bytes = _file_size(pending[0][1].log) if pending and ship else 0
     size = 1 if not executor.ships_tasks else chunk_size(len(pending), executor.workers,
                                                          shipped_bytes)
     chunks = [pending[start:start + size] for start in range(0, len(pending), size)]
 
     def tasks():
         for chunk in chunks:
-            yield BatchChunk(worker, tuple(_task(index, item, resolved, keep_output,
-                                                 ship=not executor.sees_our_files)
+            yield BatchChunk(worker, tuple(_task(index, item, resolved, keep_output, ship)
                                            for index, item, resolved in chunk))
 
     def write(index: int, row: BatchRow, path: Path, text: str) -> None:

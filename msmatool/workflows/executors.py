@@ -87,7 +87,7 @@ def dask_cluster_environment() -> dict:
     for key, value in DASK_CLUSTER_SETTINGS.items():
         *parents, leaf = key.split(".")
         if leaf == leaf.lower():
-            environment[variable(key.split("."))] = str(value)
+            environment[variable([*parents, leaf])] = str(value)
         else:
             nested.setdefault(variable(parents), {})[leaf] = value
     environment.update({name: repr(values) for name, values in nested.items()})
