@@ -50,6 +50,16 @@ def single_model_given_a_temperature(model_source: str,
                       else "temperature_column")
 
 
+def require_celsius(signals) -> None:
+    """A DataError when the temperature column of ``signals`` (role :data:`TEMPERATURE_ROLE`)
+    states another unit than °C in its header (predict, compensate, replay)."""
+    unit = signals.units.get(TEMPERATURE_ROLE)
+    if unit and unit not in CELSIUS_UNITS:
+        raise DataError(f"{signals.source}: the temperature column "
+                        f"'{signals.names[TEMPERATURE_ROLE]}' is in {unit}, but the family's "
+                        "knot temperatures are in °C")
+
+
 def with_temperature_column(spec: LogSpec, temperature_column: Optional[str]) -> LogSpec:
     """The log read with its temperature column too (role :data:`TEMPERATURE_ROLE`), when one
     is named."""
@@ -133,11 +143,7 @@ def resolve_temperature(document, model_source: str, command: str, signals, samp
                    f"({low:g} to {high:g} °C): the model is held at the {nearest:g} °C knot "
                    f"for all {samples} samples" if outside else None)
         return TemperatureUse(values, outside, warning, f"at {temperature_c:g} °C")
-    unit = signals.units.get(TEMPERATURE_ROLE)
-    if unit and unit not in CELSIUS_UNITS:
-        raise DataError(f"{signals.source}: the temperature column "
-                        f"'{signals.names[TEMPERATURE_ROLE]}' is in {unit}, but the family's "
-                        "knot temperatures are in °C")
+    require_celsius(signals)
     values = np.asarray(signals.values[TEMPERATURE_ROLE], dtype=np.float64)
     beyond = family.outside(values)
     outside = int(np.count_nonzero(beyond))

@@ -15,7 +15,8 @@ from msmatool.workflows.inputs import (
     require_finite, write_output,
 )
 from msmatool.workflows.predict import (
-    CELSIUS_UNITS, check_temperature_options, single_model_given_a_temperature,
+    TEMPERATURE_ROLE, check_temperature_options, require_celsius,
+    single_model_given_a_temperature,
 )
 from msmatool.workflows.simulate import (
     PREAMBLE_BYTES, family_controller_note, is_family, is_sha256, recorded_model_sha256,
@@ -120,17 +121,13 @@ def run_replay(request: ReplayRequest, progress=None) -> ReplayOutcome:
             selectors["input"] = column
             break
     if request.temperature_column is not None:
-        selectors["temperature"] = request.temperature_column
+        selectors[TEMPERATURE_ROLE] = request.temperature_column
     signals = extract_signals(table, selectors)
     for role in ("reference", "position"):
         check_units("output", signals.units[role], document.units["output"], signals.source)
     if request.temperature_column is not None:
-        unit = signals.units["temperature"]
-        if unit and unit not in CELSIUS_UNITS:
-            raise DataError(f"{signals.source}: the temperature column "
-                            f"'{signals.names['temperature']}' is in {unit}, but the family's "
-                            "knot temperatures are in °C")
-        temperature = signals.values["temperature"]
+        require_celsius(signals)
+        temperature = signals.values[TEMPERATURE_ROLE]
     elif request.temperature_c is not None:
         temperature = np.full(signals.time.size, float(request.temperature_c))
     else:
