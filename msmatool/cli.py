@@ -7,8 +7,8 @@ remedy) and this command has the option, the option's hint is appended. Workflow
 modules are imported inside the commands so that ``msmatool --help`` stays fast.
 """
 
-from __future__ import annotations
-
+# no ``from __future__ import annotations`` here: typer would compile and evaluate every
+# option's string annotation on each start (30 ms of ``msmatool --help`` for the whole app)
 import functools
 import inspect
 import json
@@ -423,7 +423,7 @@ def _knots(text: Optional[str]):
 @_takes_options_of(_identify_options)
 def identify(
     logs: Annotated[list[str], typer.Argument(
-        metavar="LOG", help="Lab log(s) (CSV, TSV, .dat/.txt, .mat) or - for stdin; "
+        metavar="LOG...", help="Lab log(s) (CSV, TSV, .dat/.txt, .mat) or - for stdin; "
         "several logs are fitted as one model (or, with a temperature, one family).")],
     output_file: Annotated[Optional[str], _output("Model file to write (- for stdout).")] = None,
     offset: Annotated[Optional[OffsetChoice], _option(
@@ -1036,9 +1036,10 @@ def run() -> None:
 
     from typer.main import get_command_name
 
-    from msmatool import _own_process
+    from msmatool import _lean_help, _own_process
 
     _own_process.console = True
+    _lean_help.defer_unused_rich_modules()
 
     name = sys.argv[1] if len(sys.argv) > 1 else None
     commands = [info for info in app.registered_commands

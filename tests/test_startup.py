@@ -3,8 +3,11 @@ that no kernel uses (``hysteresis/_jit.py``), and a program that imports msmatoo
 as it is."""
 
 import json
+import os
 import subprocess
 import sys
+
+import pytest
 
 from typer.testing import CliRunner
 
@@ -99,3 +102,65 @@ def test_the_control_commands_start_without_scipy_signal():
         "print(json.dumps({name: name in sys.modules for name in "
         "('scipy.signal', 'scipy.stats')}))\n")
     assert seen == {"scipy.signal": False, "scipy.stats": False}
+
+
+_HELP_SCRIPT = (
+    "import json, sys\n"
+    "sys.argv = ['msmatool'] + {args!r}\n"
+    "from msmatool.cli import app, run\n"
+    "try:\n"
+    "    {call}\n"
+    "except SystemExit as exit:\n"
+    "    code = exit.code\n"
+    "seen = {{name: name in sys.modules for name in ('markdown_it', 'pygments')}}\n"
+    # the stand-ins are gone: a later import is the real module, which draws Markdown
+    "import io, rich.console, rich.markdown, rich.traceback\n"
+    "out = io.StringIO()\n"
+    "rich.console.Console(file=out, width=40).print(rich.markdown.Markdown('# Title'))\n"
+    "sys.stdout.write('\\n' + json.dumps({{**seen, 'code': code, 'drawn': 'Title' in out.getvalue(),"
+    " 'traceback': rich.traceback.Traceback.__module__}}) + '\\n')\n")
+
+
+@pytest.mark.parametrize("args", [["--help"], ["identify", "--help"], ["identify", "--bogus"]],
+                         ids=["help", "command-help", "usage-error"])
+def test_the_console_draws_help_and_errors_without_markdown_or_pygments(args):
+    def console(call):
+        done = subprocess.run(
+            [sys.executable, "-c", _HELP_SCRIPT.format(args=args, call=call)],
+            capture_output=True, text=True, env={**os.environ, "COLUMNS": "100"})
+        *screen, seen = done.stdout.split("\n")[:-1]
+        return "\n".join(screen), done.stderr, json.loads(seen)
+
+    own = console("run()")
+    library = console("app(prog_name='msmatool')")  # no stand-ins: typer as it is
+    assert own[2] == {"markdown_it": False, "pygments": False, "code": own[2]["code"],
+                      "drawn": True, "traceback": "rich.traceback"}
+    assert library[2]["markdown_it"]
+    assert own[2]["code"] == library[2]["code"] == (2 if "--bogus" in args else 0)
+    assert own[:2] == library[:2]  # the same screen, to the character
+    assert "msmatool" in own[0] + own[1]
+
+
+def test_a_stand_in_class_is_the_real_class_when_used():
+    from rich.text import Text
+
+    from msmatool._lean_help import stand_in
+
+    module = stand_in("rich.markdown", "Markdown")
+    deferred = module.Markdown
+    drawn = deferred("# Title")  # the real class, imported now
+    import rich.markdown
+
+    assert type(drawn) is rich.markdown.Markdown
+    assert isinstance(drawn, deferred)
+    assert not isinstance(Text("x"), deferred)
+    assert deferred.elements is rich.markdown.Markdown.elements  # class attributes too
+    assert set((deferred | Text).__args__) == {deferred, Text}  # as typer's annotations write
+    traceback = stand_in("rich.traceback", "Traceback").Traceback
+    assert traceback.from_exception.__func__ is rich.traceback.Traceback.from_exception.__func__
+
+
+def test_the_cli_s_annotations_are_objects_not_strings():
+    import msmatool.cli
+
+    assert "annotations" not in vars(msmatool.cli)  # see the comment at its imports
