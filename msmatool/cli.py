@@ -94,7 +94,7 @@ NoAdapt = Annotated[bool, typer.Option(
     "baseline).")]
 GainFlags = Annotated[Optional[list[str]], _option(
     "--gain", metavar="NAME=VALUE", panel="Controller gains",
-    help="Override one [controller] gain, e.g. --gain alpha_per_s=120 (repeatable).")]
+    help="Override one \\[controller] gain, e.g. --gain alpha_per_s=120 (repeatable).")]
 Warmup = Annotated[Optional[str], typer.Option(
     "--warmup", help="Seconds excluded from the metrics, or auto.")]
 _PLANT = "Plant (the actuator simulated)"
@@ -301,7 +301,7 @@ def _identify_options(
         "statement of the problem; imports cvxpy). \\[default: clarabel]",
         panel=_MODEL_PANEL)] = None,
     orders: Annotated[Optional[str], _option(
-        "--orders", help="auto: choose N and L by the validation error ([orders] bounds of "
+        "--orders", help="auto: choose N and L by the validation error (\\[orders] bounds of "
         "the configuration); without --validate or --split, validates on the last 30 %.",
         panel=_MODEL_PANEL)] = None,
     max_play_order: Annotated[Optional[int], _option(
@@ -361,7 +361,7 @@ def _executor_options(
         "dask).", panel=_EXECUTOR_PANEL)] = None,
     jobs: Annotated[Optional[int], _option(
         "--jobs", help="Local worker processes (1: in this process). \\[default: the core "
-        "count; for tune, [tune] jobs]", panel=_EXECUTOR_PANEL)] = None,
+        "count; for tune, \\[tune] jobs]", panel=_EXECUTOR_PANEL)] = None,
 ):
     """Where a command's independent tasks run: an ExecutorSpec."""
     from msmatool.workflows.executors import ExecutorSpec
@@ -907,10 +907,10 @@ def dynamics(
 @_takes_options_of(_executor_options)
 def tune(
     model_file: ModelOption,
-    output_file: Annotated[str, _output("TOML file of the tuned [controller] gains.")],
+    output_file: Annotated[str, _output("TOML file of the tuned \\[controller] gains.")],
     config: ConfigFile = None,
     scenario: Annotated[Optional[str], typer.Option(
-        "--scenario", help="Tune on this scenario only (steps or sines). [default: both]")] = None,
+        "--scenario", help="Tune on this scenario only (steps or sines). \\[default: both]")] = None,
     budget: Annotated[Optional[int], typer.Option("--budget", help="Candidates to evaluate.")] = None,
     seed: Annotated[Optional[int], typer.Option("--seed", help="Seed of the search.")] = None,
     gain: GainFlags = None,
@@ -943,7 +943,7 @@ def report(
         metavar="[MODEL.json] [LOG] [RUN.csv]...",
         help="Model files (.json); after a model, the lab log it was identified from; run CSVs "
         "written by simulate or replay (columns reference, desired, position, current).")] = None,
-    output_file: Annotated[Optional[str], _output("Report file to write [default: stdout].")] = None,
+    output_file: Annotated[Optional[str], _output("Report file to write. \\[default: stdout]")] = None,
     output_format: Annotated[ReportFormat, typer.Option(
         "--format", help="html (one self-contained page), md or json.")] = ReportFormat("html"),
     figures: Annotated[Optional[str], typer.Option(

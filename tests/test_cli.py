@@ -771,3 +771,29 @@ def test_the_console_script_builds_the_named_command_only_and_answers_alike(argu
     assert done.returncode == whole.exit_code
     assert done.stdout == whole.stdout
     assert done.stderr == whole.stderr
+
+
+def test_every_bracket_in_help_is_escaped_so_rich_shows_it():
+    # rich reads an unescaped "[tune]" or "[default: x]" as a markup tag and drops it from the
+    # screen; help texts write "\\[" (the test also draws one, to see the bracket on it)
+    import re
+
+    import typer.main
+
+    from msmatool.cli import app
+
+    def commands(command, path):
+        yield path, command
+        for name, sub in getattr(command, "commands", {}).items():
+            yield from commands(sub, f"{path} {name}")
+
+    unescaped = [
+        f"{path} {name}: {text}"
+        for path, command in commands(typer.main.get_command(app), "msmatool")
+        for name, text in [("(help)", command.help or "")]
+        + [(param.name, getattr(param, "help", None) or "") for param in command.params]
+        if re.search(r"(?<!\\)\[", text)]
+    assert unescaped == []
+    drawn = invoke("tune", "--help")
+    assert_ok(drawn)
+    assert "tuned [controller]" in " ".join(re.sub("[│]", " ", drawn.stdout).split())
