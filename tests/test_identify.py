@@ -283,6 +283,69 @@ def test_kernels_compile_where_numba_finds_no_writable_cache_folder(tmp_path):
     assert any(tmp_path.glob("msmatool-numba-cache-*/**/*.nbi"))
 
 
+def test_an_installed_msmatool_caches_its_kernels_outside_its_own_folder(tmp_path):
+    """pip removes only the files it installed: cache files beside an installed package would
+    outlive its uninstall, and the folder left behind would be imported (empty) in place of a
+    later editable install. An installed msmatool caches in the user's cache folder; any other
+    function keeps numba's usual place, beside its source."""
+    import os
+    import shutil
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    import msmatool
+
+    site = tmp_path / "venv" / "lib" / "site-packages"
+    shutil.copytree(Path(msmatool.__file__).parent, site / "msmatool",
+                    ignore=shutil.ignore_patterns("__pycache__"))
+    users = tmp_path / "scripts"
+    users.mkdir()
+    (users / "own.py").write_text(
+        "import numba\n"
+        "@numba.njit(cache=True)\n"
+        "def thrice(x):\n"
+        "    return 3.0 * x\n")
+    script = (
+        "import sys\n"
+        f"sys.path[:0] = [{str(site)!r}, {str(users)!r}]\n"
+        "import numpy as np\n"
+        "import msmatool\n"
+        f"assert msmatool.__file__.startswith({str(site)!r}), msmatool.__file__\n"
+        "from msmatool.hysteresis.operators import play_bank\n"
+        "print(play_bank(np.linspace(0, 1, 5), np.array([0.0, 0.25]))[0][-1])\n"
+        "import own\n"
+        "assert own.thrice(2.0) == 6.0\n")
+    environment = {key: value for key, value in os.environ.items()
+                   if key not in ("NUMBA_CACHE_DIR", "PYTHONPATH")}
+    environment["XDG_CACHE_HOME"] = str(tmp_path / "cache")
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                          env=environment, cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    assert not list(site.rglob("*.nbi"))  # nothing left behind in the installed package
+    cached = {path.parent.name.rsplit("_", 1)[0] for path in
+              (tmp_path / "cache" / "numba").rglob("*.nbi")}
+    assert cached == {"hysteresis"}  # operators.py's kernels, under their folder's name
+    assert list((users / "__pycache__").glob("own.thrice-*.nbi"))  # the usual place
+
+
+def test_msmatool_s_locator_declines_what_is_not_an_installed_msmatool():
+    from msmatool.hysteresis._jit import InstalledPackageLocator, installed_in_site_packages
+
+    assert installed_in_site_packages("/usr/lib/python3/dist-packages/msmatool/a.py")
+    assert installed_in_site_packages("/x/venv/lib/python3.11/site-packages/msmatool/a.py")
+    assert not installed_in_site_packages("/home/me/src/msmatool/msmatool/a.py")
+
+    def outside():
+        pass
+
+    outside.__module__ = "someone_else"
+    assert InstalledPackageLocator.from_function(
+        outside, "/x/venv/lib/python3.11/site-packages/someone_else.py") is None
+    outside.__module__ = "msmatool.hysteresis.operators"
+    assert InstalledPackageLocator.from_function(outside, __file__) is None  # a checkout
+
+
 def test_round_off_is_not_a_glitch():
     """Noise-free data from a known MPIM: residuals of 1e-13 of the range are not glitches."""
     from msmatool.hysteresis.identify import find_glitches

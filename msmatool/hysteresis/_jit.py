@@ -1,13 +1,18 @@
 """The compiled kernels' decorator: numba's ``njit(cache=True)`` wherever numba can keep a cache.
 
-numba writes a kernel's cache next to its source (``__pycache__`` of the installed package)
-when that is writable, else into the user's cache folder (``$XDG_CACHE_HOME/numba``, by default
-``~/.cache/numba``), or where ``NUMBA_CACHE_DIR`` says; so after ``pip install .`` the first
-run compiles the kernels it uses and every later run loads them. Where none of these is
-writable (a read-only install run by an account without a home, as in some containers), numba
-refuses ``cache=True`` with a RuntimeError at import; :func:`kernel` then points numba's cache
-at a per-user folder of the temporary directory (and ``NUMBA_CACHE_DIR`` with it, for the
-processes this one starts), and compiles without a cache only if even that is refused.
+Where a kernel's cache goes: where ``NUMBA_CACHE_DIR`` says, if it is set; else, for an
+installed msmatool (a ``site-packages`` folder), the user's cache folder
+(``$XDG_CACHE_HOME/numba``, by default ``~/.cache/numba``: :class:`InstalledPackageLocator`);
+else, for a source checkout or an editable install, next to the source (``__pycache__``), as
+numba does by default. So after ``pip install .`` the first run compiles the kernels it uses
+and every later run loads them. An installed package's own folder is not used because pip
+removes only the files it installed: cache files there would outlive ``pip uninstall``, and
+the folder left behind would be imported, empty, in place of a later editable install of the
+same checkout. Where no folder is writable (a read-only install run by an account without a
+home, as in some containers), numba refuses ``cache=True`` with a RuntimeError at import;
+:func:`kernel` then points numba's cache at a per-user folder of the temporary directory (and
+``NUMBA_CACHE_DIR`` with it, for the processes this one starts), and compiles without a cache
+only if even that is refused.
 
 In msmatool's own process (the console script), numba is imported without two optional
 integrations no kernel uses; see :func:`_without_unused_integrations`.
@@ -21,6 +26,7 @@ import tempfile
 
 import numba
 from numba import njit
+from numba.core import caching
 
 from msmatool import _own_process
 
@@ -64,6 +70,43 @@ def _without_unused_integrations() -> None:
 
 if _own_process.console:
     _without_unused_integrations()
+
+
+# numba 0.59-0.61 name these with a leading underscore
+_USER_WIDE = getattr(caching, "UserWideCacheLocator", None) or caching._UserWideCacheLocator
+_USER_PROVIDED = (getattr(caching, "UserProvidedCacheLocator", None)
+                  or caching._UserProvidedCacheLocator)
+_CACHE_IMPL = getattr(caching, "CacheImpl", None) or caching._CacheImpl
+
+
+def installed_in_site_packages(path: str) -> bool:
+    """Whether a source file belongs to an installed package (below a ``site-packages`` or
+    ``dist-packages`` folder), not to a source checkout or an editable install."""
+    return any(part in ("site-packages", "dist-packages")
+               for part in os.path.normpath(os.path.abspath(path)).split(os.sep))
+
+
+class InstalledPackageLocator(_USER_WIDE):
+    """numba's user-wide cache locator, for msmatool's own kernels when msmatool is installed
+    (see the module's docstring); it declines every other function, so numba finds the
+    usual locator for them."""
+
+    @classmethod
+    def from_function(cls, py_func, py_file):
+        if not (py_func.__module__ or "").startswith("msmatool.") or not (
+                installed_in_site_packages(py_file)):
+            return None
+        return super().from_function(py_func, py_file)
+
+
+def _register_locator() -> None:
+    # after NUMBA_CACHE_DIR's locator, which keeps precedence, and before the in-tree one
+    locators = _CACHE_IMPL._locator_classes
+    if InstalledPackageLocator not in locators:
+        locators.insert(locators.index(_USER_PROVIDED) + 1, InstalledPackageLocator)
+
+
+_register_locator()
 
 
 def _temporary_cache_dir() -> str:
