@@ -947,7 +947,8 @@ def report(
     output_format: Annotated[ReportFormat, typer.Option(
         "--format", help="html (one self-contained page), md or json.")] = ReportFormat("html"),
     figures: Annotated[Optional[str], typer.Option(
-        "--figures", help="Also write every figure as a PNG file into this folder.")] = None,
+        "--figures", help="Also write every figure as a PNG file into this folder (md and json "
+        "name the files). \\[default for md with -o: figures/ beside the page]")] = None,
     title: Annotated[str, typer.Option("--title", help="Title of the report.")] = "msmatool report",
     plant: PlantOption = None, config: ConfigFile = None, quiet: Quiet = False,
     input_column: InputColumn = None, output_column: OutputColumn = None,
@@ -965,8 +966,9 @@ def report(
         tuple(inputs or ()), (gains.input_min, gains.input_max) if settings.limits_given else None,
         output_format.value, title, _file(output_file), figures, scenario.band_um,
         scenario.band, plant, log_columns=columns, log_time=time_column, log_rate_hz=rate))
-    if figures is not None:
-        _say(f"wrote {len(outcome.figures_written)} figures into {figures}", quiet)
+    _warn(outcome.warnings, quiet)
+    if outcome.figures_dir is not None:
+        _say(f"wrote {len(outcome.figures_written)} figures into {outcome.figures_dir}", quiet)
     if outcome.output_path is None:
         _emit(outcome.text)
     else:

@@ -369,3 +369,63 @@ def test_detection_on_synthetic_signals():
     assert not settled[(time >= 12) & (time < 12.99)].any()
     assert settled[(time >= 1.0) & (time < 12)].all() and settled[time >= 13.0].all()
 
+
+
+def _image_links(text):
+    return re.findall(r"!\[[^\]]*\]\(<?([^)>]+)>?\)", text)
+
+
+def test_a_markdown_page_written_to_a_file_brings_its_figures(demo, tmp_path):
+    from tests.cli_helpers import assert_ok, invoke
+
+    folder, _ = demo
+    page = tmp_path / "out" / "page.md"
+    page.parent.mkdir()
+    result = invoke("report", folder / "model.json", "--format", "md", "-o", page)
+    assert_ok(result)
+    links = _image_links(page.read_text())
+    assert links and all(link.startswith("figures/") for link in links)
+    assert all((page.parent / link).is_file() for link in links)  # every link resolves
+    assert f"wrote {len(links)} figures into {page.parent / 'figures'}" in result.stderr
+    # a folder of one's own, elsewhere: the links lead there from the page's folder
+    elsewhere = tmp_path / "pictures of it"
+    assert_ok(invoke("report", folder / "model.json", "--format", "md", "-o", page,
+                     "--figures", elsewhere, "-q"))
+    links = _image_links(page.read_text())
+    assert links and all(link.startswith("../pictures of it/") for link in links)
+    assert all((page.parent / link).is_file() for link in links)
+
+
+def test_a_markdown_page_on_stdout_without_a_figures_folder_has_captions_only(demo, tmp_path,
+                                                                               monkeypatch):
+    from tests.cli_helpers import assert_ok, invoke
+
+    folder, _ = demo
+    monkeypatch.chdir(tmp_path)
+    result = invoke("report", folder / "model.json", "--format", "md")
+    assert_ok(result)
+    assert _image_links(result.stdout) == []
+    assert "**Figure 1.** " in result.stdout
+    assert result.stderr.splitlines()[0] == (
+        "Warning: a Markdown page on stdout shows its figures' captions only: give --figures "
+        "FOLDER to write the figures and link them")
+    assert list(tmp_path.iterdir()) == []  # nothing written
+    result = invoke("report", folder / "model.json", "--format", "md", "--figures", "figs", "-q")
+    assert_ok(result)
+    links = _image_links(result.stdout)
+    assert links and all(link.startswith("figs/") and (tmp_path / link).is_file()
+                         for link in links)
+
+
+def test_a_json_report_names_the_figure_files_it_wrote_and_no_others(demo, tmp_path):
+    from tests.cli_helpers import assert_ok, invoke
+
+    folder, _ = demo
+    page = tmp_path / "report.json"
+    assert_ok(invoke("report", folder / "model.json", "--format", "json", "-o", page, "-q"))
+    assert {figure["file"] for figure in json.loads(page.read_text())["figures"]} == {None}
+    assert_ok(invoke("report", folder / "model.json", "--format", "json", "-o", page, "-q",
+                     "--figures", tmp_path / "figs"))
+    files = [figure["file"] for figure in json.loads(page.read_text())["figures"]]
+    assert files and all(name.startswith("figs/") and (tmp_path / name).is_file()
+                         for name in files)

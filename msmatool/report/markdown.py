@@ -1,10 +1,11 @@
 """The Markdown renderer: a report as Markdown (:meth:`Report.markdown
-<msmatool.report.page.Report.markdown>`), the figures as image links to ``figures/<key>.png``.
+<msmatool.report.page.Report.markdown>`), the figures as image links to ``<folder>/<key>.png``.
 """
 
 from __future__ import annotations
 
 import re
+from typing import Optional
 
 from msmatool import __version__
 from msmatool.report.page import Report, cell_text
@@ -12,17 +13,20 @@ from msmatool.report.page import Report, cell_text
 __all__ = ["markdown_page"]
 
 
-def markdown_page(report: Report) -> str:
+def markdown_page(report: Report, figures_folder: Optional[str] = "figures") -> str:
     """The report as Markdown: the tables as Markdown tables, the figures as images
-    ``figures/<key>.png``.
+    ``<figures_folder>/<key>.png``.
 
     The PNG files are not inside the text: :meth:`Report.write_figures
-    <msmatool.report.page.Report.write_figures>` writes them, so write the Markdown beside a
-    ``figures`` folder filled by ``report.write_figures(folder / "figures")``.
+    <msmatool.report.page.Report.write_figures>` writes them, so fill that folder (relative
+    to the Markdown file) with ``report.write_figures(...)``.
 
     Parameters
     ----------
     report : Report
+    figures_folder : str or None
+        The folder of the PNG files as the Markdown links it (``/``-separated, relative to
+        the Markdown file); None: the figures' captions without images.
 
     Returns
     -------
@@ -42,9 +46,16 @@ def markdown_page(report: Report) -> str:
     if report.figures:
         lines += ["## Figures", ""]
     for number, figure in enumerate(report.figures, 1):
-        lines += [f"![{figure.key}](figures/{figure.key}.png)", "",
-                  f"**Figure {number}.** {_markdown_text(figure.caption)}", ""]
+        if figures_folder is not None:
+            lines += [f"![{figure.key}]({_link(figures_folder, figure.key)})", ""]
+        lines += [f"**Figure {number}.** {_markdown_text(figure.caption)}", ""]
     return "\n".join(lines)
+
+
+def _link(folder: str, key: str) -> str:
+    # a space or parenthesis in the folder would end the link: <...> keeps it whole
+    target = f"{folder.rstrip('/')}/{key}.png"
+    return f"<{target}>" if re.search(r"[\s()<>]", target) else target
 
 
 def _markdown_text(text: str) -> str:

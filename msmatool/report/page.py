@@ -180,13 +180,19 @@ class Report:
 
         return html_page(self)
 
-    def markdown(self) -> str:
+    def markdown(self, figures_folder: Optional[str] = "figures") -> str:
         """The report as Markdown (:func:`msmatool.report.markdown.markdown_page`): the tables
-        as Markdown tables, the figures as images ``figures/<key>.png``.
+        as Markdown tables, the figures as images ``<figures_folder>/<key>.png``.
 
         The PNG files are not inside the text: :meth:`write_figures` writes them, so write
         the Markdown beside a ``figures`` folder filled by ``report.write_figures(folder /
-        "figures")``.
+        "figures")``, or give the folder's path relative to the Markdown file.
+
+        Parameters
+        ----------
+        figures_folder : str or None
+            The folder the image links point into (``/``-separated, relative to the Markdown
+            file); None: the figures' captions without images.
 
         Returns
         -------
@@ -194,10 +200,16 @@ class Report:
         """
         from msmatool.report.markdown import markdown_page
 
-        return markdown_page(self)
+        return markdown_page(self, figures_folder)
 
-    def to_dict(self) -> dict:
+    def to_dict(self, figures_folder: Optional[str] = "figures") -> dict:
         """JSON-ready: the title, the tables (rows as dicts), the figures' keys and captions.
+
+        Parameters
+        ----------
+        figures_folder : str or None
+            Where the figures' PNG files are (``/``-separated), each figure's ``file``;
+            None: ``file`` is null (no files written).
 
         Returns
         -------
@@ -208,7 +220,9 @@ class Report:
             "msmatool": __version__,
             "tables": [{"key": t.key, "caption": t.caption, "columns": list(t.header),
                         "rows": t.records()} for t in self.tables],
-            "figures": [{"key": f.key, "caption": f.caption, "file": f"figures/{f.key}.png"}
+            "figures": [{"key": f.key, "caption": f.caption,
+                         "file": None if figures_folder is None
+                         else f"{figures_folder.rstrip('/')}/{f.key}.png"}
                         for f in self.figures],
         }
 

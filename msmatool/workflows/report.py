@@ -42,7 +42,8 @@ class ReportRequest:
     title : str
     output_path : str, optional
     figures_dir : str, optional
-        Also write every figure as a PNG file there.
+        Also write every figure as a PNG file there; a Markdown page written to a file links
+        its figures, so they then go into ``figures`` beside it unless a folder is given.
     """
 
     inputs: tuple
@@ -66,6 +67,8 @@ class ReportOutcome:
     table_count: int
     figures_written: tuple
     output_path: Optional[str]
+    figures_dir: Optional[str] = None  # where the figures were written (given or chosen)
+    warnings: tuple = ()
 
 
 #: the lab logs' columns when the request names none
@@ -116,15 +119,29 @@ def report_entries(paths, log_columns: Optional[dict] = None, log_time: Optional
     return models, runs
 
 
-def render(page, output_format: str) -> str:
-    """The built report as text in one of :data:`FORMATS`."""
+def render(page, output_format: str, figures_link: Optional[str] = "figures") -> str:
+    """The built report as text in one of :data:`FORMATS`; Markdown and JSON name the figures'
+    files as ``<figures_link>/<key>.png`` (None: no files)."""
     if output_format == "html":
         return page.html()
     if output_format == "md":
-        return page.markdown()
+        return page.markdown(figures_link)
     if output_format == "json":
-        return json.dumps(page.to_dict(), indent=2, allow_nan=False) + "\n"
+        return json.dumps(page.to_dict(figures_link), indent=2, allow_nan=False) + "\n"
     raise ValueError(f"unknown report format {output_format!r}")
+
+
+def figures_link(figures_dir: Optional[str], output_path: Optional[str]) -> Optional[str]:
+    """The figures' folder as the page names it: relative to the page's own folder when it is
+    written to a file, as given when it goes to stdout; None without a folder."""
+    import os
+
+    if figures_dir is None:
+        return None
+    if output_path is None:
+        return Path(figures_dir).as_posix()
+    return Path(os.path.relpath(Path(figures_dir).resolve(),
+                                Path(output_path).resolve().parent)).as_posix()
 
 
 def run_report(request: ReportRequest) -> ReportOutcome:
@@ -134,6 +151,13 @@ def run_report(request: ReportRequest) -> ReportOutcome:
 
     check_output(request.output_path, *request.inputs, request.plant)
     figures = request.figures_dir
+    warnings = ()
+    if figures is None and request.output_format == "md":
+        if request.output_path is not None:  # the page links them: beside it
+            figures = str(Path(request.output_path).parent / "figures")
+        else:
+            warnings = ("a Markdown page on stdout shows its figures' captions only: give "
+                        "--figures FOLDER to write the figures and link them",)
     if figures is not None and Path(figures).exists() and not Path(figures).is_dir():
         raise DataError(f"{figures}: exists and is not a folder")
     models, runs = report_entries(request.inputs, request.log_columns, request.log_time,
@@ -141,13 +165,14 @@ def run_report(request: ReportRequest) -> ReportOutcome:
     limits, band = _plant_ranges(request, models)
     page = build_report(models, runs, title=request.title, current_limits=limits,
                         error_band=band)
-    text = render(page, request.output_format)
+    text = render(page, request.output_format, figures_link(figures, request.output_path))
     written = ()
     if figures is not None:
         make_folder(figures)
         written = tuple(str(path) for path in page.write_figures(figures))
     output = write_output(request.output_path, text)
-    return ReportOutcome(text, len(page.figures), len(page.tables), written, output)
+    return ReportOutcome(text, len(page.figures), len(page.tables), written, output,
+                         figures, warnings)
 
 
 def _plant_ranges(request: ReportRequest, models) -> tuple:
