@@ -247,6 +247,26 @@ def test_cli_identifies_a_family(family_logs, tmp_path):
     assert [entry["source"] for entry in document["fit"]["logs"]] == family_logs
 
 
+def test_a_family_file_knows_its_sensor_noise_and_serves_as_a_plant(tmp_path):
+    from msmatool.workflows.control import PlantSpec, model_plant
+
+    truth = _known_family()
+    rng = np.random.default_rng(3)
+    paths = []
+    for seed, temperature in zip((40, 41, 42), truth.temperatures_c):
+        time, current = _excitation(seed=seed)
+        measured = truth.predict(current, temperature) + rng.normal(0.0, 0.05, time.size)
+        paths.append(_write_log(tmp_path / f"noisy_{temperature:g}.csv", time, current,
+                                measured, np.full(time.size, temperature)))
+    out = tmp_path / "family.json"
+    assert_ok(invoke("identify", *paths, "--temperature", "20,35,50", "--play-order", "3",
+                     "--deadzone-order", "0", "-o", out, "-q"))
+    document = read_model(str(out))
+    assert document.fit.noise_rms == pytest.approx(0.05, rel=0.15)
+    plant = model_plant(document, "family.json", PlantSpec(bandwidth_per_s=250.0), drift=None)
+    assert plant.noise_rms == document.fit.noise_rms
+
+
 def test_cli_several_logs_with_per_log_offsets(tmp_path):
     truth = _model()
     paths = []

@@ -533,10 +533,7 @@ def run_identify(request: IdentifyRequest, progress=None) -> IdentifyOutcome:
         fitted = slice(result.warmup_samples, fit_log[0].size)
         noise_rms = sensor_noise_rms(fit_log[2][fitted], result.predicted[fitted])
     else:
-        noise_rms = sensor_noise_rms(
-            np.concatenate([log.values["output"][entry.warmup_samples:]
-                            for log, entry in zip(logs, result.logs)]),
-            np.concatenate([entry.predicted[entry.warmup_samples:] for entry in result.logs]))
+        noise_rms = _noise_rms_of_logs(logs, result.logs)
     document = identified_document(result, signals if len(logs) == 1 else logs, units, {
         "identify": settings.to_dict(),
         "log": _log_config(signals),
@@ -554,6 +551,19 @@ def run_identify(request: IdentifyRequest, progress=None) -> IdentifyOutcome:
     return IdentifyOutcome(document=document, result=result, validation=validation,
                            selection=selection, source=_sources(logs), split=request.split,
                            warnings=tuple(warnings), output_path=written)
+
+
+def _noise_rms_of_logs(logs, fits) -> float:
+    """The sensor noise of several logs' residuals after their warm-ups (each log's
+    :class:`~msmatool.hysteresis.identify.LogFit` in ``fits``), output units."""
+    from msmatool.hysteresis.noise import sensor_noise_rms
+
+    import numpy as np
+
+    return sensor_noise_rms(
+        np.concatenate([log.values["output"][fit.warmup_samples:]
+                        for log, fit in zip(logs, fits)]),
+        np.concatenate([fit.predicted[fit.warmup_samples:] for fit in fits]))
 
 
 def _log_config(signals) -> dict:
@@ -670,7 +680,8 @@ def _run_family(request: IdentifyRequest, logs, units, warnings, report) -> Iden
         "log": _log_config(logs[0]),
         "logs": [_log_config(log) for log in logs],
         "validation": None if not seconds else _validation_config(seconds),
-    }, validation=validation, fitted_rows=slice(None))
+    }, validation=validation, fitted_rows=slice(None),
+        noise_rms=_noise_rms_of_logs(logs, result.logs))
     document = _finish_document(document, request, logs, result, seconds)
     written = write_output(request.output_path, document.to_json())
     return IdentifyOutcome(document=document, result=result, validation=validation,
