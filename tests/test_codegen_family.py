@@ -590,3 +590,70 @@ def test_a_family_identified_from_three_logs_exports_c_that_matches_it(compiler,
                       temperature=temperature).columns["input"]
     currents_c = run(binary, "controller", displacement, position, temperature, folder=tmp_path)
     assert np.max(np.abs(currents_c - expected)) <= 1e-9
+
+
+PIEZO_UNITS = {"input": "V", "output": "nm"}
+# the lines of a family's files that carry a unit of the model's: in UNITS (the text the
+# export has always written) and in PIEZO_UNITS
+FAMILY_UNIT_LINES = [
+    ("/* beta_w: adaptation rate of w_hat, weights_rate beta / R_x^2 [1/(s um^2)] */",
+     "/* beta_w: adaptation rate of w_hat, weights_rate beta / R_x^2 [1/(s nm^2)] */"),
+    ("/* beta_p: adaptation rate of p_hat, weights_rate beta / R_i^2 [1/(s A^2)] */",
+     "/* beta_p: adaptation rate of p_hat, weights_rate beta / R_i^2 [1/(s V^2)] */"),
+    ("/* gamma: adaptation rate of lambda_hat [1/(s^2 um^2)] */",
+     "/* gamma: adaptation rate of lambda_hat [1/(s^2 nm^2)] */"),
+    ("/* input_offset: the model's input offset (its plays see i minus it) [A] */",
+     "/* input_offset: the model's input offset (its plays see i minus it) [V] */"),
+    ("/* bound_deadzone: b_L, b_U adapt only while |e_F| exceeds this [um] */",
+     "/* bound_deadzone: b_L, b_U adapt only while |e_F| exceeds this [nm] */"),
+    (" * Units: current in A, displacement in um, temperature in degrees Celsius.",
+     " * Units: current in V, displacement in nm, temperature in degrees Celsius."),
+    ("    msma_real desired;     /* x_D: the reference filter's output (the desired position), "
+     "um */",
+     "    msma_real desired;     /* x_D: the reference filter's output (the desired position), "
+     "nm */"),
+    ("    msma_real support;     /* z: the support variable of the saturated input, um */",
+     "    msma_real support;     /* z: the support variable of the saturated input, nm */"),
+    ("    msma_real integral;    /* the integral of e_M, um s */",
+     "    msma_real integral;    /* the integral of e_M, nm s */"),
+    ("    msma_real sigma;       /* sigma_hat: the offset estimate, um */",
+     "    msma_real sigma;       /* sigma_hat: the offset estimate, nm */"),
+    ("    msma_real bound_lower; /* b_L: the lower-bound estimate, um */",
+     "    msma_real bound_lower; /* b_L: the lower-bound estimate, nm */"),
+    ("    msma_real bound_upper; /* b_U: the upper-bound estimate, um */",
+     "    msma_real bound_upper; /* b_U: the upper-bound estimate, nm */"),
+]
+
+
+def test_a_family_in_volts_and_nanometres_has_its_units_in_every_comment():
+    family = synthetic_family([15.0, 30.0, 45.0, 60.0])
+    msma = generate_family_c(family, UNITS, ControllerGains(), SHA)
+    piezo = generate_family_c(family, PIEZO_UNITS, ControllerGains(), SHA)
+    text = piezo["msma_model.h"] + piezo["msma_model.c"]
+    for _, line in FAMILY_UNIT_LINES:
+        assert line in text.splitlines()
+    assert re.search(r"\bum\b", text) is None
+    assert re.search(r"\[A\]|\bA\^|\bA\)|, A\b| A \*/", text) is None
+    units = re.findall(r"^/\* \w+: .* \[([^\]]*)\] \*/$", piezo["msma_model.c"], re.MULTILINE)
+    assert sorted(set(units)) == ["1", "1/(s V^2)", "1/(s nm^2)", "1/(s^2 nm^2)", "1/s", "V",
+                                  "flag", "input unit", "nm", "p_hat units", "s",
+                                  "w_hat units"]
+    # the family in A and um keeps its text: the two differ in exactly the lines with units
+    changed = set()
+    for name in msma:
+        old, new = msma[name].splitlines(), piezo[name].splitlines()
+        assert len(old) == len(new)
+        changed |= {(a, b) for a, b in zip(old, new) if a != b}
+    assert changed == set(FAMILY_UNIT_LINES)
+
+
+def test_cli_writes_a_familys_c_in_the_units_of_its_file(tmp_path):
+    path = tmp_path / "piezo-family.json"
+    path.write_text(ModelDocument(synthetic_family([20.0, 60.0]), dict(PIEZO_UNITS)).to_json())
+    out = tmp_path / "c"
+    assert_ok(invoke("export-c", path, "-o", out, "-q"))
+    header = (out / "msma_model.h").read_text()
+    source = (out / "msma_model.c").read_text()
+    assert "/* beta_p: adaptation rate of p_hat, weights_rate beta / R_i^2 [1/(s V^2)] */" in source
+    assert "    msma_real integral;    /* the integral of e_M, nm s */" in header
+    assert re.search(r"\bum\b", header + source) is None

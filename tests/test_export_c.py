@@ -2,6 +2,7 @@
 
 import hashlib
 import json
+import re
 import shutil
 import subprocess
 
@@ -12,11 +13,12 @@ import pytest
 from typer.testing import CliRunner
 
 from msmatool.cli import app
+from msmatool.codegen.c import generate_c
 from msmatool.control.controller import ControllerGains
 from msmatool.control.simulation import replay, simulate
 from msmatool.demo import demo_data_path
 from msmatool.formats.config import load_config, scenario_settings
-from msmatool.formats.modelfile import read_model
+from msmatool.formats.modelfile import ModelDocument, read_model
 
 runner = CliRunner()
 COMPILER = shutil.which("gcc") or shutil.which("cc")
@@ -257,3 +259,128 @@ def test_limits_default_to_the_models_identified_input_range(exported, tmp_path)
     low, high = exported["document"].fit.input_range
     text = (tmp_path / "c" / "msma_model.c").read_text()
     assert f"{low!r}" in text and f"{high!r}" in text
+
+
+# the comment lines that carry a unit of the model's, in a model of A and um (the MSMA's: the
+# text the export has always written) and in one of V and nm (a piezo stack's)
+UNIT_LINES = {
+    ("A", "um"): [
+        "/* beta_w: adaptation rate of w_hat, weights_rate beta / R_x^2 [1/(s um^2)] */",
+        "/* beta_p: adaptation rate of p_hat, weights_rate beta / R_i^2 [1/(s A^2)] */",
+        "/* gamma: adaptation rate of lambda_hat [1/(s^2 um^2)] */",
+        "/* input_offset: the model's input offset (its plays see i minus it) [A] */",
+        "/* bound_deadzone: b_L, b_U adapt only while |e_F| exceeds this [um] */",
+        " * Units: current in A, displacement in um, time step 0.0005 s.",
+        "    msma_real desired;     /* x_D: the reference filter's output (the desired "
+        "position), um */",
+        "    msma_real support;     /* z: the support variable of the saturated input, um */",
+        "    msma_real integral;    /* the integral of e_M, um s */",
+        "    msma_real sigma;       /* sigma_hat: the offset estimate, um */",
+        "    msma_real bound_lower; /* b_L: the lower-bound estimate, um */",
+        "    msma_real bound_upper; /* b_U: the upper-bound estimate, um */",
+    ],
+    ("V", "nm"): [
+        "/* beta_w: adaptation rate of w_hat, weights_rate beta / R_x^2 [1/(s nm^2)] */",
+        "/* beta_p: adaptation rate of p_hat, weights_rate beta / R_i^2 [1/(s V^2)] */",
+        "/* gamma: adaptation rate of lambda_hat [1/(s^2 nm^2)] */",
+        "/* input_offset: the model's input offset (its plays see i minus it) [V] */",
+        "/* bound_deadzone: b_L, b_U adapt only while |e_F| exceeds this [nm] */",
+        " * Units: current in V, displacement in nm, time step 0.0005 s.",
+        "    msma_real desired;     /* x_D: the reference filter's output (the desired "
+        "position), nm */",
+        "    msma_real support;     /* z: the support variable of the saturated input, nm */",
+        "    msma_real integral;    /* the integral of e_M, nm s */",
+        "    msma_real sigma;       /* sigma_hat: the offset estimate, nm */",
+        "    msma_real bound_lower; /* b_L: the lower-bound estimate, nm */",
+        "    msma_real bound_upper; /* b_U: the upper-bound estimate, nm */",
+    ],
+}
+
+
+def files_in_units(exported, units):
+    """The exported MSMA model's C, its model file saying it is in ``units``."""
+    document = ModelDocument(exported["document"].model, dict(units))
+    return generate_c(document, ControllerGains(), "ab" * 32)
+
+
+def test_a_model_in_volts_and_nanometres_has_its_units_in_every_comment(exported):
+    files = files_in_units(exported, {"input": "V", "output": "nm"})
+    text = files["msma_model.h"] + files["msma_model.c"]
+    lines = text.splitlines()
+    for line in UNIT_LINES[("V", "nm")]:
+        assert line in lines
+    # none of the MSMA's units is left (the text has no other "A" or "um" word)
+    assert re.search(r"\bum\b", text) is None
+    assert re.search(r"\bA\b", text) is None
+    assert "A^2" not in text and "[A]" not in text and "um^2" not in text
+    # every bracketed unit of a constant is the model's, or names its role
+    units = re.findall(r"^/\* \w+: .* \[([^\]]*)\] \*/$", files["msma_model.c"], re.MULTILINE)
+    assert sorted(set(units)) == ["1", "1/(s V^2)", "1/(s nm^2)", "1/(s^2 nm^2)", "1/s", "V",
+                                  "flag", "input unit", "nm", "p_hat units", "s",
+                                  "w_hat units"]
+
+
+def test_the_msma_models_files_change_only_in_their_units(exported):
+    msma = files_in_units(exported, {"input": "A", "output": "um"})
+    piezo = files_in_units(exported, {"input": "V", "output": "nm"})
+    # an A/um model's files have the lines they have always had, export-c's as generate_c's
+    written = "\n".join((exported["dir"] / name).read_text() for name in msma).splitlines()
+    for line in UNIT_LINES[("A", "um")]:
+        assert line in (msma["msma_model.h"] + msma["msma_model.c"]).splitlines()
+        assert line in written
+    # and the V/nm model's differ from them in exactly those lines, each by its units alone
+    changed = set()
+    for name in msma:
+        old, new = msma[name].splitlines(), piezo[name].splitlines()
+        assert len(old) == len(new)
+        changed |= {(a, b) for a, b in zip(old, new) if a != b}
+    assert changed == set(zip(UNIT_LINES[("A", "um")], UNIT_LINES[("V", "nm")]))
+
+
+def test_cli_writes_the_units_of_the_model_file(exported, tmp_path):
+    document = ModelDocument(exported["document"].model, {"input": "V", "output": "nm"})
+    model_path = tmp_path / "piezo.json"
+    model_path.write_text(document.to_json())
+    result = runner.invoke(app, ["export-c", str(model_path), "-o", str(tmp_path / "c"), "-q"])
+    assert result.exit_code == 0, result.stderr
+    header = (tmp_path / "c" / "msma_model.h").read_text()
+    source = (tmp_path / "c" / "msma_model.c").read_text()
+    assert "/* gamma: adaptation rate of lambda_hat [1/(s^2 nm^2)] */" in source
+    assert "/* input_offset: the model's input offset (its plays see i minus it) [V] */" in source
+    assert "/* sigma_hat: the offset estimate, nm */" in header
+    assert re.search(r"\b(A|um)\b", header + source) is None
+
+
+def test_model_unit_puts_the_models_units_in_place_of_the_specs():
+    from msmatool.codegen.c import model_unit
+
+    piezo = {"input": "V", "output": "nm"}
+    assert model_unit("1/(s A^2)", piezo) == "1/(s V^2)"
+    assert model_unit("1/(s um^2)", piezo) == "1/(s nm^2)"
+    assert model_unit("um s", piezo) == "nm s"
+    assert model_unit("A", piezo) == "V"
+    assert model_unit("um/A", piezo) == "nm/V"
+    for unit in ("1/s", "s", "1", "flag", "input unit", "p_hat units", "w_hat units"):
+        assert model_unit(unit, piezo) == unit
+    # the spec's units in the spec's units are themselves
+    for unit in ("1/(s A^2)", "1/(s um^2)", "um s", "A", "um", "um/A"):
+        assert model_unit(unit, {"input": "A", "output": "um"}) == unit
+    # units swapped, non-ASCII, compound (parenthesized where they meet another unit) and blank
+    assert model_unit("um/A", {"input": "um", "output": "A"}) == "A/um"
+    assert model_unit("1/(s um^2)", {"input": "mA", "output": "µm"}) == "1/(s µm^2)"
+    rotary = {"input": "N m", "output": "mrad/s"}
+    assert model_unit("1/(s A^2)", rotary) == "1/(s (N m)^2)"
+    assert model_unit("um s", rotary) == "(mrad/s) s"
+    assert model_unit("um", rotary) == "mrad/s"
+    assert model_unit("A", {"input": "", "output": "um"}) == "input unit"
+    assert model_unit("1/(s A^2)", {"input": " ", "output": "um"}) == "1/(s (input unit)^2)"
+
+
+def test_a_spec_unit_the_export_cannot_derive_is_an_error():
+    from msmatool.codegen.c import model_unit
+
+    with pytest.raises(RuntimeError) as caught:
+        model_unit("mm/s", {"input": "V", "output": "nm"})
+    assert str(caught.value) == ("the controller's spec writes the unit 'mm/s' with ['mm'], "
+                                 "which the C export cannot put in the model's units (it knows "
+                                 "'A' and 'um')")

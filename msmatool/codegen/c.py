@@ -19,6 +19,15 @@ The controller's layout comes from :mod:`msmatool.control.controller`'s spec: on
 ``static const`` per entry of ``CONTROLLER_CONSTANTS`` (named ``ctl_<name>``), one struct member
 and one ``SLOT_<MEMBER>`` index per entry of ``SCALAR_STATE``. :func:`check_template` fails
 when the source template names a constant or slot the spec lacks, or leaves one unused.
+
+**Units.** The spec writes the units of its constants and slots in the MSMA's units
+(:data:`SPEC_UNITS`: ``A`` in, ``um`` out, e.g. ``1/(s A^2)``, ``um s``). Every unit the
+generated comments give is the model file's instead (``document.units``; a family's ``units``):
+:func:`model_unit` puts the model's input and output units in place of ``A`` and ``um``, so a
+piezo model in V and nm gets ``1/(s V^2)``, ``nm s``, and the MSMA's own files read as the spec
+does. :func:`_controller_layout` fails on a spec unit with a word it cannot derive (a unit
+added to the spec that no model unit stands for), rather than writing a unit the model may
+not be in.
 """
 
 from __future__ import annotations
@@ -48,6 +57,15 @@ CONTROLLER_END = "/* ---- end of the controller's functions ---- */\n"
 #: prefix of the C constant of each CONTROLLER_CONSTANTS entry, and of each scalar slot's index
 CONSTANT_PREFIX = "ctl_"
 SLOT_PREFIX = "SLOT_"
+#: the units CONTROLLER_CONSTANTS and SCALAR_STATE write their units in: the spec's ``A`` is
+#: the model's input unit, its ``um`` the model's output unit (:func:`model_unit`)
+SPEC_UNITS = {"input": "A", "output": "um"}
+#: what a spec unit may hold besides SPEC_UNITS' words: seconds, the dimensionless 1, the C
+#: flag, and the units named by role (already the model's whatever it is in)
+_UNIT_WORDS = {"s", "1", "flag"}
+_ROLE_UNITS = {"input unit", "p_hat units", "w_hat units"}
+#: what makes a unit compound (it takes parentheses inside a product, quotient or power)
+_COMPOUND = re.compile(r"[\s/*^·()-]")
 
 
 def _literal(value: float) -> str:
@@ -61,6 +79,40 @@ def _literal(value: float) -> str:
 def _comment_text(text) -> str:
     """Text safe inside a C block comment on one line."""
     return str(text).replace("*/", "* /").replace("\n", " ").replace("\r", " ")
+
+
+def model_unit(spec_unit: str, units) -> str:
+    """The spec's unit ``spec_unit`` (in :data:`SPEC_UNITS`) in the model's ``units``.
+
+    Each ``A`` becomes ``units["input"]`` and each ``um`` ``units["output"]``, in parentheses
+    when the model's unit is compound and the spec's unit has more than it (``1/(s A^2)`` in
+    ``m/s`` is ``1/(s (m/s)^2)``). A blank model unit is written as its role ("input unit",
+    "output unit"). Units named by role ("input unit", "p_hat units") stay as they are.
+
+    Raises
+    ------
+    RuntimeError
+        ``spec_unit`` holds a word that is neither a SPEC_UNITS unit nor one of ``s``, ``1``,
+        ``flag`` (so it could not be written in the model's units).
+    """
+    if spec_unit in _ROLE_UNITS:
+        return spec_unit
+    words = set(re.findall(r"[^\s/*^()0-9.+-]+|1", spec_unit))
+    unknown = words - _UNIT_WORDS - set(SPEC_UNITS.values())
+    if unknown:
+        raise RuntimeError(f"the controller's spec writes the unit {spec_unit!r} with "
+                           f"{sorted(unknown)}, which the C export cannot put in the model's "
+                           f"units (it knows {SPEC_UNITS['input']!r} and "
+                           f"{SPEC_UNITS['output']!r})")
+    replacements = {}
+    for role, reference in SPEC_UNITS.items():
+        unit = str(units.get(role) or "").strip() or f"{role} unit"
+        if spec_unit.strip() != reference and _COMPOUND.search(unit):
+            unit = f"({unit})"
+        replacements[reference] = unit
+    pattern = "|".join(re.escape(reference) for reference in SPEC_UNITS.values())
+    return re.sub(rf"(?<![\w])(?:{pattern})(?![\w])",
+                  lambda match: replacements[match.group(0)], spec_unit)
 
 
 def _array(values) -> str:
@@ -138,8 +190,9 @@ def check_template(source_template: str, template_name: str = SOURCE_NAME + ".in
                            f"controller's spec: " + "; ".join(problems))
 
 
-def _controller_layout(setup: ControllerSetup) -> dict:
-    """The template values generated from the spec: constants, slots, struct members, init."""
+def _controller_layout(setup: ControllerSetup, units) -> dict:
+    """The template values generated from the spec: constants, slots, struct members, init
+    (their comments' units in the model's ``units``, :func:`model_unit`)."""
     if setup.constants.size != len(CONTROLLER_CONSTANTS):
         raise RuntimeError(f"{setup.constants.size} controller constants, the spec has "
                            f"{len(CONTROLLER_CONSTANTS)}")
@@ -152,14 +205,15 @@ def _controller_layout(setup: ControllerSetup) -> dict:
         else:
             declaration = (f"static const msma_real {constant_identifier(constant.name)} = "
                            f"{_literal(value)};")
+        unit = _comment_text(model_unit(constant.unit, units))
         constants.append(f"/* {constant.name}: {_comment_text(constant.meaning)} "
-                         f"[{_comment_text(constant.unit)}] */\n{declaration}")
+                         f"[{unit}] */\n{declaration}")
     slots = ",\n".join(f"    {slot_identifier(slot.c_field)} = {index}"
                        for index, slot in enumerate(SCALAR_STATE))
     width = max(len(slot.c_field) for slot in SCALAR_STATE) + 1
     members = [f"    msma_real {(slot.c_field + ';').ljust(width)} /* "
-               f"{_comment_text(slot.meaning)}, {_comment_text(slot.unit)} */"
-               for slot in SCALAR_STATE]
+               f"{_comment_text(slot.meaning)}, {_comment_text(model_unit(slot.unit, units))} "
+               "*/" for slot in SCALAR_STATE]
     init = [f"    c->{slot.c_field} = "
             + ("(msma_real)initial_position;" if index == XD
                else f"{_literal(setup.scalars0[index])};")
@@ -220,7 +274,7 @@ def generate_c(document: ModelDocument, gains: ControllerGains, model_sha256: st
         "inverse_play_thresholds": _array(inverse.play.thresholds),
         "inverse_play_weights": _array(inverse.play.weights),
         "inverse_play_state": _array(inverse.play.initial_state),
-        **_controller_layout(setup),
+        **_controller_layout(setup, document.units),
     }
     return {
         HEADER_NAME: Template(read_template(HEADER_NAME)).substitute(values),
@@ -255,7 +309,8 @@ def generate_family_c(family: MPIMFamily, units, gains: ControllerGains, model_s
     family : MPIMFamily
         K knots; its weights (K, N+1) and (K, 2L+1) and offsets (K,) become tables.
     units : mapping with "input" and "output"
-        The units of current and displacement (written in the header's comment).
+        The units of current and displacement (the model file's): the header's comment and
+        every unit of the controller's comments are written in them (:func:`model_unit`).
     gains : ControllerGains
         The controller's gains, limits and dt, compiled in.
     model_sha256 : str
@@ -298,7 +353,7 @@ def generate_family_c(family: MPIMFamily, units, gains: ControllerGains, model_s
         "knot_deadzone_weights": _knot_rows(family.deadzone_weights, temperatures),
         "knot_offsets": _array(family.offsets),
         "controller_functions": shared,
-        **_controller_layout(setup),
+        **_controller_layout(setup, units),
     }
     return {
         HEADER_NAME: Template(read_template(FAMILY_HEADER_TEMPLATE)).substitute(values),

@@ -98,7 +98,7 @@ class ControllerGains:
     weights_rate : float
         Multiplier >= 0 of the normalized weight adaptation (0 adapts only sigma, lambda, b).
     gamma : float
-        gamma >= 0: adaptation rate of lambda_hat, 1/(s um^2).
+        gamma >= 0: adaptation rate of lambda_hat, 1/(s^2 um^2).
     gamma_b : float
         gamma_b >= 0: adaptation rate of the bound estimates, 1/s.
     bound_deadzone_um : float
@@ -220,7 +220,7 @@ CONTROLLER_CONSTANTS = (
                        "adaptation rate of w_hat, weights_rate beta / R_x^2"),
     ControllerConstant("beta_p", "1/(s A^2)",
                        "adaptation rate of p_hat, weights_rate beta / R_i^2"),
-    ControllerConstant("gamma", "1/(s um^2)", "adaptation rate of lambda_hat"),
+    ControllerConstant("gamma", "1/(s^2 um^2)", "adaptation rate of lambda_hat"),
     ControllerConstant("gamma_b", "1/s", "adaptation rate of b_L and b_U"),
     ControllerConstant("lambda_min", "1/s", "floor of lambda_hat (its projection)"),
     ControllerConstant("play_floor", "p_hat units", "floor of every partial sum of p_hat"),
