@@ -12,6 +12,7 @@ modules are imported inside the commands so that ``msmatool --help`` stays fast.
 import functools
 import inspect
 import json
+import re
 import sys
 from enum import Enum
 from pathlib import Path
@@ -98,11 +99,17 @@ GainFlags = Annotated[Optional[list[str]], _option(
 Warmup = Annotated[Optional[str], typer.Option(
     "--warmup", help="Seconds excluded from the metrics, or auto.")]
 _PLANT = "Plant (the actuator simulated)"
-PlantOption = Annotated[Optional[str], _option(
-    "--plant", metavar="PLANT", panel=_PLANT, help="synthetic (the demo's MSMA-like actuator) "
-    "or a model file: its MPIM, lambda*, noise and input range. \\[default: the -m model]")]
+def _plant_option(default: str):
+    return Annotated[Optional[str], _option(
+        "--plant", metavar="PLANT", panel=_PLANT, help="synthetic (the demo's MSMA-like "
+        f"actuator) or a model file: its MPIM, lambda*, noise and input range. \\[default: "
+        f"{default}]")]
+
+
+PlantOption = _plant_option("the -m model")
 Bandwidth = Annotated[Optional[float], _option(
-    "--bandwidth-per-s", panel=_PLANT, help="lambda* of a plant whose model file has none, 1/s.")]
+    "--bandwidth-per-s", panel=_PLANT, help="lambda* of the plant, 1/s (for a model file "
+    "without a dynamics block, or over the one it has).")]
 NoiseRms = Annotated[Optional[float], _option(
     "--noise-rms", panel=_PLANT, help="The plant's sensor noise, output units rms. "
     "\\[default: the model's fit]")]
@@ -611,7 +618,7 @@ def batch_simulate(
     dt: Annotated[Optional[float], typer.Option("--dt", help="Controller step, s.")] = None,
     seed: Annotated[Optional[int], typer.Option("--seed", help="Seed of the sensor noise.")] = None,
     no_adapt: NoAdapt = False, gain: GainFlags = None,
-    plant: PlantOption = None, bandwidth_per_s: Bandwidth = None, noise_rms: NoiseRms = None,
+    plant: _plant_option("each model file itself") = None, bandwidth_per_s: Bandwidth = None, noise_rms: NoiseRms = None,
     current_limits: CurrentLimits = None,
     as_json: JsonFlag = False, quiet: Quiet = False,
     **executor_options,
@@ -797,8 +804,10 @@ def simulate(
                    rate, dt, output_file, as_json, quiet)
         return
     for flag, given in open_loop_given.items():
-        if given:
-            raise typer.BadParameter("is for --open-loop", param_hint=flag)
+        if not given or (reference_file is not None and flag in ("--time", "--rate")):
+            continue  # a headerless reference file takes them as an excitation file does
+        raise typer.BadParameter("is for --open-loop" if flag not in ("--time", "--rate") else
+                                 "is for --open-loop or a --reference file", param_hint=flag)
     if model_file is None:
         raise typer.BadParameter("the controller's model is required (or give --open-loop)",
                                  param_hint="--model")
@@ -809,13 +818,15 @@ def simulate(
                         scenario=scenario, dt_s=dt, duration_s=duration, seed=seed,
                         record_every=record_every)
     reference = (None if reference_file is None
-                 else LogSpec(reference_file, {"reference": reference_column}))
+                 else LogSpec(reference_file, {"reference": reference_column},
+                              time=time_column, rate_hz=rate))
     request = SimulateRequest(model_file, settings, adapt=not no_adapt, reference=reference,
                               duration_limited=duration is not None,
                               output_path=_file(output_file))
     with StderrProgress("simulate", quiet) as progress:
         outcome = run_simulate(request, progress)
     _notes(outcome.notes, quiet)
+    _warn(outcome.warnings, quiet)
     if output_file == "-":
         _emit(outcome.csv())
     _say(outcome.summary(), quiet)
@@ -854,6 +865,11 @@ def replay(
 
     _one_stdout_user(as_json, output_file)
     check_temperature_options(temperature, temperature_column)  # before any file is read
+    if not closed_loop:
+        for flag, value in (("--bandwidth-per-s", bandwidth_per_s), ("--noise-rms", noise_rms)):
+            if value is not None:
+                raise typer.BadParameter("is for --closed-loop: without it the record's "
+                                         "measurements stand for the plant", param_hint=flag)
     settings = _control(config, gain, plant, bandwidth_per_s, noise_rms, current_limits)
     request = ReplayRequest(run_file, model_file, settings, adapt=not no_adapt,
                             closed_loop=closed_loop, output_path=_file(output_file),
@@ -907,7 +923,8 @@ def dynamics(
 @_takes_options_of(_executor_options)
 def tune(
     model_file: ModelOption,
-    output_file: Annotated[str, _output("TOML file of the tuned \\[controller] gains.")],
+    output_file: Annotated[str, _output("TOML file of the tuned \\[controller] gains (- for "
+                                        "stdout).")],
     config: ConfigFile = None,
     scenario: Annotated[Optional[str], typer.Option(
         "--scenario", help="Tune on this scenario only (steps or sines). \\[default: both]")] = None,
@@ -925,11 +942,14 @@ def tune(
     _one_stdout_user(as_json, output_file)
     executor = _executor_options(**executor_options)
     settings = _control(config, gain, plant, bandwidth_per_s, noise_rms, current_limits)
-    request = tune_request(model_file, settings, config, output_file, scenario=scenario,
+    request = tune_request(model_file, settings, config, _file(output_file), scenario=scenario,
                            budget=budget, seed=seed, executor=executor)
     with StderrProgress("tune", quiet) as progress:
         outcome = run_tune(request, progress)
     _notes(outcome.notes, quiet)
+    _warn(outcome.warnings, quiet)
+    if output_file == "-":
+        _emit(outcome.text)
     _say(outcome.summary(), quiet)
     if as_json:
         _emit(_json(outcome.to_dict()))
@@ -942,7 +962,7 @@ def report(
     inputs: Annotated[Optional[list[str]], typer.Argument(
         metavar="[MODEL.json] [LOG] [RUN.csv]...",
         help="Model files (.json); after a model, the lab log it was identified from; run CSVs "
-        "written by simulate or replay (columns reference, desired, position, current).")] = None,
+        "written by simulate or replay (columns reference, desired, position, input).")] = None,
     output_file: Annotated[Optional[str], _output("Report file to write. \\[default: stdout]")] = None,
     output_format: Annotated[ReportFormat, typer.Option(
         "--format", help="html (one self-contained page), md or json.")] = ReportFormat("html"),
@@ -950,7 +970,8 @@ def report(
         "--figures", help="Also write every figure as a PNG file into this folder (md and json "
         "name the files). \\[default for md with -o: figures/ beside the page]")] = None,
     title: Annotated[str, typer.Option("--title", help="Title of the report.")] = "msmatool report",
-    plant: PlantOption = None, config: ConfigFile = None, quiet: Quiet = False,
+    plant: _plant_option("the first model file given") = None, config: ConfigFile = None,
+    quiet: Quiet = False,
     input_column: InputColumn = None, output_column: OutputColumn = None,
     time_column: TimeColumn = None, rate: Rate = None,
 ):
@@ -992,6 +1013,7 @@ def export_c(
 
     outcome = run_export_c(ExportCRequest(model_file, _control(config, gain), not no_adapt,
                                           output_dir))
+    _warn(outcome.warnings, quiet)
     family = "" if outcome.knots is None else f"temperature family, {outcome.knots}: the _t API; "
     _say(f"wrote {' and '.join(outcome.files)} ({family}dt = {outcome.dt_s:g} s, model SHA-256 "
          f"{outcome.model_sha256[:12]}…)", quiet)
@@ -1026,6 +1048,18 @@ def main(
         "--version", callback=_version_callback, is_eager=True, help="Show the version and exit.")] = None,
 ):
     """Identify, invert and control hysteretic smart-material actuators."""
+
+
+def _flowing(text: str) -> str:
+    """A docstring as one line per paragraph: typer's rich help keeps its line breaks."""
+    paragraphs = re.split(r"\n\s*\n", inspect.cleandoc(text))
+    return "\n\n".join(" ".join(paragraph.split()) for paragraph in paragraphs)
+
+
+for _typer_app in (app, batch_app):
+    for _info in _typer_app.registered_commands:
+        if _info.help is None and _info.callback.__doc__:
+            _info.help = _flowing(_info.callback.__doc__)
 
 
 def run() -> None:

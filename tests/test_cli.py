@@ -233,6 +233,9 @@ class TestIdentify:
         assert document["provenance"]["config"]["identify"]["play_thresholds"] == [0.0, 0.5, 1.0]
         assert document["provenance"]["config"]["identify"]["play_order"] == 2
         assert "identified N = 2, L = 3" in result.stderr
+        # the thresholds are named as the user's, not as the uniform placement's
+        assert document["fit"]["thresholds"] == "given play thresholds, uniform for the others"
+        assert "(thresholds given play thresholds, uniform for the others," in result.stderr
 
     def test_bad_play_thresholds_is_a_usage_error(self, small_log, out):
         result = invoke("identify", small_log, "--play-thresholds", "0,x", "-o", out / "m.json")
@@ -797,3 +800,12 @@ def test_every_bracket_in_help_is_escaped_so_rich_shows_it():
     drawn = invoke("tune", "--help")
     assert_ok(drawn)
     assert "tuned [controller]" in " ".join(re.sub("[│]", " ", drawn.stdout).split())
+
+
+def test_command_help_flows_in_paragraphs_not_in_the_docstrings_lines():
+    # rich keeps a docstring's line breaks: "--help" broke its descriptions mid-sentence
+    from msmatool.cli import _flowing, app, batch_app
+
+    assert _flowing("One\n    line.\n\n    Two\n    more.") == "One line.\n\nTwo more."
+    for info in app.registered_commands + batch_app.registered_commands:
+        assert info.help and all("\n" not in paragraph for paragraph in info.help.split("\n\n"))

@@ -309,6 +309,31 @@ class TestSimulate:
         assert len(frame) == int(round(1 / DT))
         assert frame["time"].iloc[-1] < 1.0
 
+    def test_a_headerless_reference_file_takes_a_rate(self, model, reference_file, out,
+                                                      tmp_path):
+        bare = tmp_path / "bare.dat"
+        frame = reference_file["frame"]
+        bare.write_text("".join(f"{value!r}\t0\n" for value in frame["reference"]))
+        result = invoke("simulate", "-m", model["path"], "--reference", bare, "--reference-column",
+                        0, "--rate", 100, "-o", out / "bare.csv", "-q")
+        assert_ok(result)
+        run = pd.read_csv(out / "bare.csv", comment="#")
+        expected = np.interp(run["time"], frame["time"], frame["reference"])
+        np.testing.assert_allclose(run["reference"], expected, rtol=0, atol=1e-9)
+        # without a reference file, the rate is the open loop's excitation's
+        assert_usage_error(invoke("simulate", "-m", model["path"], "--rate", 100), "--rate",
+                           "is for --open-loop or a --reference file")
+
+    def test_a_reference_the_plant_cannot_reach_is_refused(self, model, out, tmp_path):
+        far = tmp_path / "far.csv"
+        pd.DataFrame({"time": [0.0, 0.5, 1.0], "reference": [280.0, 5000.0, 280.0]}).to_csv(
+            far, index=False)
+        result = invoke("simulate", "-m", model["path"], "--reference", far, "-o", out / "x.csv")
+        line = assert_data_error(result)
+        assert line == (f"Error: {far}: the reference (280 .. 5000 um) leaves what synthetic "
+                        "reaches (134.6 .. 461.9 um)")
+        assert listing(out) == {}
+
     def test_missing_reference_column(self, model, reference_file, out):
         result = invoke("simulate", "-m", model["path"], "--reference", reference_file["path"],
                         "--reference-column", "nope", "-o", out / "x.csv")

@@ -4,6 +4,7 @@ a twin, units, fractional scenarios, the tune file's record of its plant, and ba
 from __future__ import annotations
 
 import json
+import re
 import tomllib
 from pathlib import Path
 
@@ -41,7 +42,7 @@ def test_the_default_plant_is_the_model_itself_with_a_note(model, folder):
     assert_ok(result)
     text = flat(result.stderr)
     assert f"Note: plant {model['lambda']}: lambda*" in text
-    assert "the optimistic case" in text and "--plant twin.json" in text
+    assert "the optimistic case" in text and "--plant TWIN.json" in text
     metrics = json.loads(result.stdout)["metrics"]
     span = read_model(str(model["lambda"])).fit.output_range
     assert metrics["steady_state_band"] <= 0.005 * (span[1] - span[0])
@@ -135,3 +136,115 @@ def test_piezo_controller_on_its_twin(folder):
     band = json.loads(result.stdout)["metrics"]["steady_state_band"]
     low, high = read_model(str(twin)).fit.output_range
     assert band <= 0.005 * (high - low)  # issue 11: <= 0.5 % of the range
+
+
+# ----------------------------------------------------------------------------- a gains file's
+#                                                                               [tuned] section
+@pytest.fixture(scope="module")
+def tuned(model, folder):
+    """Gains tuned for the demo model on its twin with λ*, printed on stdout (``-o -``)."""
+    result = invoke("tune", "-m", model["plain"], "--plant", model["lambda"], "--budget", 2,
+                    "--scenario", "steps", "-c", _short(folder), "-o", "-", "-q")
+    assert_ok(result)
+    assert not Path("-").exists()
+    gains = folder / "tuned.toml"
+    gains.write_text(result.stdout)
+    return gains
+
+
+def _short(folder):
+    config = folder / "short.toml"
+    config.write_text("[scenario]\nduration_s = 1.0\n")
+    return config
+
+
+def test_tune_says_what_its_gains_were_tuned_for(tuned, model):
+    from msmatool.workflows.inputs import model_sha256
+
+    section = tomllib.loads(tuned.read_text())["tuned"]
+    assert section == {"model": str(model["plain"]),
+                       "model_sha256": model_sha256(str(model["plain"])),
+                       "plant": str(model["lambda"]),
+                       "plant_sha256": model_sha256(str(model["lambda"])),
+                       "input_unit": "A", "output_unit": "um"}
+
+
+def test_gains_tuned_in_other_units_are_refused_everywhere(tuned, model, folder, tmp_path):
+    volts = tmp_path / "volts.toml"
+    volts.write_text(tuned.read_text().replace('input_unit = "A"', 'input_unit = "V"'))
+    expected = (f"{volts}: its gains were tuned for {model['plain']} on {model['lambda']}, an "
+                f"actuator with its input in V and its output in um; {model['plain']} has them "
+                "in A and um: neither the gains nor the input limits carry over (tune again "
+                "for it)")
+    target = tmp_path / "never"
+    for arguments in (["simulate", "-m", model["plain"], "--plant", model["lambda"], "-c", volts,
+                       "-o", target],
+                      ["export-c", model["plain"], "-c", volts, "-o", target],
+                      ["tune", "-m", model["plain"], "--plant", model["lambda"], "-c", volts,
+                       "--budget", 1, "-o", target]):
+        assert_data_error(invoke(*arguments), expected)
+        assert not target.exists()
+
+
+def test_gains_used_for_another_model_or_plant_are_flagged(tuned, model, folder, tmp_path):
+    result = invoke("simulate", "-m", model["lambda"], "--plant", "synthetic", "-c", tuned,
+                    "--duration", 0.2, "-o", tmp_path / "run.csv")
+    assert_ok(result)
+    text = flat(result.stderr)
+    assert (f"Warning: {tuned} was tuned for the model {model['plain']}, not {model['lambda']}: "
+            "its gains and input limits are that model's") in text
+    assert f"Warning: {tuned} was tuned on the plant {model['lambda']}; this run's plant is " \
+           "synthetic" in text
+    # where they were tuned for: nothing to say
+    result = invoke("simulate", "-m", model["plain"], "--plant", model["lambda"], "-c", tuned,
+                    "--duration", 0.2, "-o", tmp_path / "same.csv")
+    assert_ok(result)
+    assert "Warning" not in result.stderr
+    result = invoke("export-c", model["lambda"], "-c", tuned, "-o", tmp_path / "c")
+    assert_ok(result)
+    assert f"Warning: {tuned} was tuned for the model {model['plain']}" in flat(result.stderr)
+
+
+@pytest.mark.parametrize("section, message", [
+    ('[tuned]\nmodel = "m.json"\n', "[tuned] lacks model_sha256, plant, plant_sha256, "
+                                    "input_unit, output_unit"),
+    ('[tuned]\nmodel = 3\nmodel_sha256 = "x"\nplant = "p"\nplant_sha256 = "-"\n'
+     'input_unit = "A"\noutput_unit = "um"\n', "[tuned] model = 3 has the wrong type "
+                                               "(expected a string)"),
+    ('[tuned]\nmodle = "m.json"\n', "unknown key 'modle' in [tuned] (known: input_unit, model, "
+                                    "model_sha256, output_unit, plant, plant_sha256)"),
+])
+def test_a_malformed_tuned_section_is_refused(section, message, model, tmp_path):
+    config = tmp_path / "gains.toml"
+    config.write_text(section)
+    assert_data_error(invoke("export-c", model["plain"], "-c", config, "-o", tmp_path / "c"),
+                      f"{config}: {message}")
+
+
+def test_a_gains_file_of_an_older_tune_is_read_as_before(tuned, model, tmp_path):
+    older = tmp_path / "older.toml"
+    older.write_text(tuned.read_text().split("\n# what these gains")[0] + "\n")
+    assert "[tuned]" not in older.read_text()
+    result = invoke("export-c", model["lambda"], "-c", older, "-o", tmp_path / "c")
+    assert_ok(result)
+    assert "Warning" not in result.stderr
+
+
+def test_a_plain_replay_simulates_no_plant_and_needs_no_lambda(model, folder, tmp_path):
+    run = tmp_path / "run.csv"
+    assert_ok(invoke("simulate", "-m", model["plain"], "--bandwidth-per-s", 250, "--duration",
+                     0.3, "-o", run, "-q"))
+    result = invoke("replay", run, "-m", model["plain"], "--json")  # no λ* anywhere
+    assert_ok(result)
+    assert json.loads(result.stdout)["metrics"]["max_abs_input_difference"] <= 1e-9
+    assert_usage_error(invoke("replay", run, "-m", model["plain"], "--bandwidth-per-s", 250),
+                       "--bandwidth-per-s", "is for --closed-loop: without it the record's "
+                       "measurements stand for the plant")
+
+
+def test_a_phase_the_run_does_not_reach_is_a_dash_in_the_summary(model, tmp_path):
+    result = invoke("simulate", "-m", model["lambda"], "--scenario", "sines", "--duration", 0.5,
+                    "-o", tmp_path / "run.csv")
+    assert_ok(result)
+    assert "None" not in result.stderr
+    assert re.search(r"rms_heating\s+-\n", result.stderr)

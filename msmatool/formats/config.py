@@ -27,6 +27,11 @@ _OPTIONAL_KEYS = {
     # the controller's input limits; without them, the plant's (or the model's identified range)
     "controller": {"input_min", "input_max"},
 }
+#: sections a file may add that the defaults do not have, with their keys (all strings):
+#: ``[tuned]``, which ``tune`` writes into a gains file, says what the gains were tuned for
+OPTIONAL_SECTIONS = {
+    "tuned": ("model", "model_sha256", "plant", "plant_sha256", "input_unit", "output_unit"),
+}
 #: former names still read (a section's key -> its name now)
 ALIASES = {"controller": {"current_min_a": "input_min", "current_max_a": "input_max"}}
 #: [scenario] fractions of the plant's output range, and the absolute key that replaces each
@@ -93,10 +98,12 @@ def _merge_file(merged: dict, path: str) -> None:
     for section, values in user.items():
         if isinstance(values, dict) and section in ALIASES:
             values = {ALIASES[section].get(key, key): value for key, value in values.items()}
+        if section in OPTIONAL_SECTIONS:
+            merged[section] = _optional_section(path, section, values)
+            continue
         if section not in merged:
-            raise ConfigError(
-                f"{path}: unknown section [{section}] (known: {', '.join(sorted(merged))})"
-            )
+            known = sorted(set(merged) | set(OPTIONAL_SECTIONS))
+            raise ConfigError(f"{path}: unknown section [{section}] (known: {', '.join(known)})")
         if not isinstance(values, dict):
             raise ConfigError(f"{path}: '{section}' must be a [section]")
         allowed = set(merged[section]) | _OPTIONAL_KEYS.get(section, set())
@@ -115,6 +122,24 @@ def _merge_file(merged: dict, path: str) -> None:
                 merged[section][key] = {**default, **value}  # a sub-table overrides key by key
             else:
                 merged[section][key] = value
+
+
+def _optional_section(path: str, section: str, values) -> dict:
+    keys = OPTIONAL_SECTIONS[section]
+    if not isinstance(values, dict):
+        raise ConfigError(f"{path}: '{section}' must be a [section]")
+    unknown = sorted(set(values) - set(keys))
+    if unknown:
+        raise ConfigError(f"{path}: unknown key '{unknown[0]}' in [{section}] (known: "
+                          f"{', '.join(sorted(keys))})")
+    missing = [key for key in keys if key not in values]
+    if missing:
+        raise ConfigError(f"{path}: [{section}] lacks {', '.join(missing)}")
+    for key, value in values.items():
+        if not isinstance(value, str):
+            raise ConfigError(f"{path}: [{section}] {key} = {value!r} has the wrong type "
+                              "(expected a string)")
+    return dict(values)
 
 
 def _same_kind(default, value) -> bool:
@@ -246,11 +271,13 @@ def tune_settings(configuration: dict, budget=None, seed=None, jobs=None):
     return _build("tune", TuneSettings, section)
 
 
-def gains_toml(gains, note: dict) -> str:
-    """A ``[controller]`` TOML section of every gain, which ``simulate -c`` accepts.
+def gains_toml(gains, note: dict, tuned: Optional[dict] = None) -> str:
+    """A ``[controller]`` TOML section of every gain, which ``simulate -c`` accepts, and the
+    ``[tuned]`` section (keys of :data:`OPTIONAL_SECTIONS`) that says what they were tuned for.
 
     ``note`` (cost, scenarios, ...) goes into comments at the top.
     """
+    import json
     from dataclasses import asdict
 
     lines = ["# Controller gains tuned by msmatool tune."]
@@ -258,4 +285,9 @@ def gains_toml(gains, note: dict) -> str:
     lines += ["", "[controller]"]
     for key, value in asdict(gains).items():
         lines.append(f"{key} = {float(value)!r}")
+    if tuned is not None:
+        lines += ["", "# what these gains were tuned for: simulate, replay and export-c check it",
+                  "[tuned]"]
+        # a JSON string is a TOML basic string (ASCII, the same escapes)
+        lines += [f"{key} = {json.dumps(str(tuned[key]))}" for key in OPTIONAL_SECTIONS["tuned"]]
     return "\n".join(lines) + "\n"

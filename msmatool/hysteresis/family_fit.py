@@ -253,7 +253,7 @@ class FamilyResult:
         out = fit_block(self.fit, self.warmup_s)
         out["solver"] = "CLARABEL"
         out["status"] = self.pooled.status
-        out["thresholds"] = self.settings.threshold_method
+        out["thresholds"] = self.settings.threshold_placement
         if self.settings.refine:
             out["loss"] = self.settings.loss
         if self.pooled.threshold_search is not None:

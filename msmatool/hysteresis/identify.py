@@ -174,6 +174,21 @@ class IdentificationSettings:
     offsets: str = "shared"
     log_weighting: str = "samples"
 
+    @property
+    def threshold_placement(self) -> str:
+        """How the thresholds were placed, as the fit block and the summary name it: the
+        method, with the thresholds the user gave (which ``optimize`` starts from) named."""
+        given = [name for name, values in (("play", self.play_thresholds),
+                                           ("dead-zone", self.deadzone_thresholds))
+                 if values is not None]
+        if not given:
+            return self.threshold_method
+        if self.threshold_method == "optimize":
+            return f"optimize, from the given {' and '.join(given)} thresholds"
+        if len(given) == 2:
+            return "given"
+        return f"given {given[0]} thresholds, {self.threshold_method} for the others"
+
     def __post_init__(self):
         for name, order in (("play_thresholds", "play_order"),
                             ("deadzone_thresholds", "deadzone_order")):
@@ -524,7 +539,7 @@ class IdentificationResult:
         out = fit_block(self.fit, self.warmup_s)
         out["solver"] = self.solver
         out["status"] = self.status
-        out["thresholds"] = self.settings.threshold_method
+        out["thresholds"] = self.settings.threshold_placement
         if self.refinement is not None:  # the loss is the refinement's: none without it
             out["loss"] = self.settings.loss
             out["refinement"] = self.refinement.to_dict()

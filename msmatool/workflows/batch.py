@@ -398,7 +398,7 @@ def simulate_task(task: BatchTask) -> TaskOutcome:
     text = outcome.csv() if task.keep_output else None
     return TaskOutcome(BatchRow(task.name, task.log, outcome.model_sha256,
                                 metrics=dict(outcome.run.metrics),
-                                warnings=" | ".join(outcome.notes[1:])), text)
+                                warnings=" | ".join(outcome.warnings + outcome.notes[1:])), text)
 
 
 def _sha256(content: Optional[bytes]) -> Optional[str]:

@@ -87,6 +87,90 @@ class ControlOptions:
 
 
 @dataclass(frozen=True)
+class TunedFor:
+    """What the gains of a file written by ``tune`` were tuned for (its ``[tuned]`` section):
+    the controller model, the plant (its SHA-256, ``-`` for the synthetic actuator or the
+    model's own optimistic plant) and the actuator's units."""
+
+    config_path: str
+    model: str
+    model_sha256: str
+    plant: str
+    plant_sha256: str
+    input_unit: str
+    output_unit: str
+
+    def check(self, controller, controller_name: str, controller_sha256: str,
+              plant=None) -> tuple:
+        """Warnings where the gains are used for another model or plant than they were tuned
+        for (their input limits are that actuator's).
+
+        Raises
+        ------
+        DataError
+            The controller model's units are not the ones the gains were tuned in: neither the
+            gains nor the input limits carry over.
+        """
+        units = (controller.units["input"], controller.units["output"])
+        if units != (self.input_unit, self.output_unit):
+            raise DataError(
+                f"{self.config_path}: its gains were tuned for {self.model} on {self.plant}, "
+                f"an actuator with its input in {self.input_unit} and its output in "
+                f"{self.output_unit}; {controller_name} has them in {units[0]} and {units[1]}: "
+                "neither the gains nor the input limits carry over (tune again for it)")
+        warnings = []
+        if controller_sha256 != self.model_sha256:
+            warnings.append(f"{self.config_path} was tuned for the model {self.model}, not "
+                            f"{controller_name}: its gains and input limits are that model's")
+        if plant is not None:
+            tuned = self.plant_sha256 if self.plant_sha256 != "-" else self.plant
+            if (plant.sha256 or plant.name) != tuned:
+                warnings.append(f"{self.config_path} was tuned on the plant {self.plant}; "
+                                f"this run's plant is {plant.name}")
+        return tuple(warnings)
+
+
+def tuned_for(configuration: dict, config_path: Optional[str]) -> Optional[TunedFor]:
+    """The ``[tuned]`` section of a merged configuration, if its file had one."""
+    section = configuration.get("tuned")
+    return None if section is None else TunedFor(config_path=str(config_path), **section)
+
+
+def controller_gains_for(settings: "ControlSettings", document, plant_limits=None):
+    """The gains for a controller that runs no plant (``export-c``, an open-loop replay): the
+    input limits given, else ``plant_limits`` (the plant a run was recorded on), else the
+    model's identified input range."""
+    from dataclasses import replace
+
+    gains = settings.gains
+    if settings.limits_given:
+        return gains
+    limits = plant_limits if plant_limits is not None else document.fit.input_range
+    if limits is not None:
+        gains = replace(gains, input_min=limits[0], input_max=limits[1])
+    return gains
+
+
+def plant_input_limits(settings: "ControlSettings", default_document) -> Optional[tuple]:
+    """The input limits of the plant ``settings.plant_spec`` names, without building it (a
+    plant needs λ* and noise; its limits need neither): ``--current-limits``, the synthetic
+    actuator's, or the identified input range of the plant's model file (``default_document``
+    without ``--plant``)."""
+    from msmatool.control.plant import SimulatedActuator
+
+    spec = settings.plant_spec
+    if spec.source == "synthetic":
+        if spec.input_limits is not None:
+            raise UsageError("the synthetic plant takes its settings from [plant] in the "
+                             "configuration, not from a model file", setting="input_limits")
+        return tuple(SimulatedActuator(settings.plant).input_limits)
+    if spec.input_limits is not None:
+        return tuple(spec.input_limits)
+    document = default_document if spec.source is None else load_model(spec.source)
+    return None if document.fit.input_range is None else tuple(document.fit.input_range)
+
+
+@dataclass(frozen=True)
 class ControlSettings:
     """Resolved gains, simulated actuator, scenario and run options (all frozen dataclasses),
     and the merged configuration's ``[tune]`` section for ``tune``."""
@@ -102,6 +186,7 @@ class ControlSettings:
     config_paths: tuple = ()  # the -c file read (an input no output may overwrite)
     #: [plant] temperature_noise_rms_c: the temperature sensor a family's controller reads, °C
     temperature_noise_rms_c: float = 0.2
+    tuned_for: Optional[TunedFor] = None  # the -c file's [tuned] section (a gains file)
 
 
 def control_settings(config_path: Optional[str],
@@ -137,7 +222,8 @@ def control_settings(config_path: Optional[str],
                            tune_section=dict(merged["tune"]), plant_spec=options.plant,
                            drift=temperature_drift(merged), limits_given=limits_given,
                            config_paths=() if config_path is None else (config_path,),
-                           temperature_noise_rms_c=temperature_noise(merged))
+                           temperature_noise_rms_c=temperature_noise(merged),
+                           tuned_for=tuned_for(merged, config_path))
 
 
 @dataclass(frozen=True, eq=False)
@@ -147,16 +233,19 @@ class ResolvedPlant:
     plant: object  # SimulatedActuator or ModelPlant
     gains: object  # ControllerGains with the plant's input limits unless they were given
     notes: tuple
+    warnings: tuple = ()  # gains tuned for another model or plant
 
 
-def resolve_plant(settings: ControlSettings, controller, controller_name: str) -> ResolvedPlant:
+def resolve_plant(settings: ControlSettings, controller, controller_name: str,
+                  controller_sha256: str) -> ResolvedPlant:
     """Build the plant of ``settings.plant_spec`` for the controller's model document.
 
     Raises
     ------
     DataError
-        The plant and the controller model disagree in units, or the plant's model file lacks
-        what a plant needs (λ*, noise, input limits) and no option gives it.
+        The plant and the controller model disagree in units, the gains file was tuned for
+        other units, or the plant's model file lacks what a plant needs (λ*, noise, input
+        limits) and no option gives it.
     UsageError
         Plant options given for the synthetic plant.
     """
@@ -168,11 +257,13 @@ def resolve_plant(settings: ControlSettings, controller, controller_name: str) -
             raise DataError(
                 f"the plant ({plant.name}) has its {role} in {plant.units[role]} but the "
                 f"controller model {controller_name} in {controller.units[role]}")
+    warnings = () if settings.tuned_for is None else settings.tuned_for.check(
+        controller, controller_name, controller_sha256, plant)
     gains = settings.gains
     if not settings.limits_given:
         low, high = plant.input_limits
         gains = replace(gains, input_min=low, input_max=high)
-    return ResolvedPlant(plant, gains, tuple(notes))
+    return ResolvedPlant(plant, gains, tuple(notes), warnings)
 
 
 def plant_for(settings: ControlSettings, default_model, default_name: Optional[str] = None):
@@ -203,7 +294,7 @@ def plant_for(settings: ControlSettings, default_model, default_name: Optional[s
     name = default_name or model_name(default_model)
     note = (f"the plant is the controller's own start model {name}: the optimistic case; a "
             "richer model of the same logs (more plays, optimized thresholds) as --plant "
-            "twin.json is the honest one")
+            "TWIN.json is the honest one")
     return model_plant(load_model(default_model), name, spec, settings.drift), (note,)
 
 

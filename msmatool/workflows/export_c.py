@@ -5,12 +5,13 @@ temperature; :func:`msmatool.codegen.c.generate_family_c`), under the same two f
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Optional
 
 from msmatool.errors import DataError, UsageError
-from msmatool.workflows.inputs import load_model, model_lambda, model_sha256
+from msmatool.workflows.control import controller_gains_for
+from msmatool.workflows.inputs import load_model, model_lambda, model_name, model_sha256
 
 
 @dataclass(frozen=True)
@@ -50,12 +51,15 @@ class ExportCOutcome:
     knots : str or None
         A family's knots for a message (``4 knots at 15, 30, 45, 60 °C``); None for a
         single model.
+    warnings : tuple of str
+        The ``-c`` gains file was tuned for another model.
     """
 
     files: tuple
     model_sha256: str
     dt_s: float
     knots: Optional[str]
+    warnings: tuple = ()  # the -c gains were tuned for another model
 
 
 def run_export_c(request: ExportCRequest) -> ExportCOutcome:
@@ -73,10 +77,9 @@ def run_export_c(request: ExportCRequest) -> ExportCOutcome:
         raise DataError(f"{request.output_dir}: exists and is not a folder")
     document = load_model(request.model)
     sha256 = model_sha256(request.model)
-    gains = request.settings.gains
-    if not request.settings.limits_given and document.fit.input_range is not None:
-        low, high = document.fit.input_range
-        gains = replace(gains, input_min=low, input_max=high)
+    tuned = request.settings.tuned_for
+    warnings = () if tuned is None else tuned.check(document, model_name(request.model), sha256)
+    gains = controller_gains_for(request.settings, document)
     if isinstance(document.model, MPIMFamily):
         files = generate_family_c(document.model, document.units, gains, sha256,
                                   adapt=request.adapt,
@@ -95,4 +98,4 @@ def run_export_c(request: ExportCRequest) -> ExportCOutcome:
     for name, text in files.items():
         write_atomic(folder / name, text)
     return ExportCOutcome(tuple(str(folder / name) for name in files), sha256, gains.dt_s,
-                          knots)
+                          knots, warnings)

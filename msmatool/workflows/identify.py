@@ -454,7 +454,7 @@ class IdentifyOutcome:
         what = "" if knots is None else f"a temperature family at {knots.size} knots, "
         lines = [text.metrics_lines(
             f"identified {what}N = {settings.play_order}, L = {settings.deadzone_order} from "
-            f"{self.source}{cut} (thresholds {settings.threshold_method}, warm-up "
+            f"{self.source}{cut} (thresholds {settings.threshold_placement}, warm-up "
             f"{result.warmup_s:g} s, QP {result.status}{refined})", fit)]
         lines.extend(self._per_log_lines())
         if self.validation is not None:
@@ -475,8 +475,6 @@ def run_identify(request: IdentifyRequest, progress=None) -> IdentifyOutcome:
     from msmatool.hysteresis import validation as held_out
     from msmatool.hysteresis.identify import identify_logs
     from msmatool.hysteresis.noise import sensor_noise_rms
-
-    import numpy as np
 
     report = progress or (lambda stage, done, total: None)
     check_output(request.output_path, *(spec.source for spec in request.logs),

@@ -9,7 +9,9 @@ import numpy as np
 
 from msmatool.errors import DataError, ModelError
 from msmatool.workflows import text
-from msmatool.workflows.control import ControlSettings, resolve_plant
+from msmatool.workflows.control import (
+    ControlSettings, controller_gains_for, plant_input_limits, resolve_plant,
+)
 from msmatool.workflows.inputs import (
     check_output, check_units, load_model, model_lambda, model_name, model_sha256, read_table,
     require_finite, write_output,
@@ -132,24 +134,30 @@ def run_replay(request: ReplayRequest, progress=None) -> ReplayOutcome:
         temperature = np.full(signals.time.size, float(request.temperature_c))
     else:
         temperature = None
-    resolved = resolve_plant(request.settings, document, name)
     if request.closed_loop:
+        resolved = resolve_plant(request.settings, document, name, sha256)
         run, metrics = _closed_loop(request, resolved, document, table, signals, temperature,
                                     progress)
-    else:
-        run, metrics = _open_loop(request, resolved.gains, document, signals, temperature)
+        notes, tuned_warnings = (resolved.plant.describe(),) + resolved.notes, resolved.warnings
+    else:  # the recorded measurements drive the controller: no plant is simulated
+        tuned = request.settings.tuned_for
+        tuned_warnings = () if tuned is None else tuned.check(document, name, sha256)
+        limits = plant_input_limits(request.settings, document)  # the recording's plant's
+        run, metrics = _open_loop(request, controller_gains_for(request.settings, document,
+                                                                limits),
+                                  document, signals, temperature)
+        notes = ()
     for block_name, block in (metrics.items() if request.closed_loop
                               else [("replay", metrics)]):
         require_finite(block, f"{signals.source}: the {block_name} metrics")
     written = write_output(request.output_path, run_csv_text(run, sha256))
-    notes = (resolved.plant.describe(),) + resolved.notes if request.closed_loop else ()
     if family:
         notes += (family_controller_note(
             document.model, name,
             request.settings.temperature_noise_rms_c if request.closed_loop else None,
             temperature),)
     return ReplayOutcome(run, metrics, signals.source, request.closed_loop, written, sha256,
-                         notes + provenance_notes, provenance_warnings)
+                         notes + provenance_notes, provenance_warnings + tuned_warnings)
 
 
 def _read_run(source: str):

@@ -8,6 +8,7 @@ from typing import Optional
 
 import numpy as np
 
+from msmatool.errors import ConfigError
 from msmatool.workflows import text
 from msmatool.workflows.control import ControlSettings, resolve_plant
 from msmatool.workflows.inputs import (
@@ -121,6 +122,7 @@ class SimulateOutcome:
     output_path: Optional[str]
     model_sha256: str  # of the controller's model file, recorded in the run CSV
     notes: tuple = ()  # about the plant: what it is, what was assumed
+    warnings: tuple = ()  # gains tuned for another model or plant
 
     def to_dict(self) -> dict:
         return {"metrics": self.run.metrics, "output": self.output_path}
@@ -134,6 +136,17 @@ class SimulateOutcome:
         return text.tracking_lines(
             f"{kind} controller, {self.label}, {self.run.settings['steps']} steps of "
             f"{self.run.settings['controller']['dt_s']:g} s", self.run.metrics)
+
+
+def check_reference_reachable(reference: np.ndarray, source: str, plant) -> None:
+    """A ConfigError when a recorded reference leaves what the plant reaches (as a scenario's
+    level outside it is)."""
+    low, high = plant.reachable_range()
+    lowest, highest = float(np.min(reference)), float(np.max(reference))
+    if lowest < low or highest > high:
+        unit = plant.units["output"]
+        raise ConfigError(f"{source}: the reference ({lowest:.4g} .. {highest:.4g} {unit}) "
+                          f"leaves what {plant.name} reaches ({low:.4g} .. {high:.4g} {unit})")
 
 
 def reference_on_grid(spec: LogSpec, output_unit: str, dt_s: float,
@@ -163,12 +176,13 @@ def run_simulate(request: SimulateRequest, progress=None) -> SimulateOutcome:
     document = load_model(request.model)
     sha256 = model_sha256(request.model)
     settings = request.settings
-    resolved = resolve_plant(settings, document, model_name(request.model))
+    resolved = resolve_plant(settings, document, model_name(request.model), sha256)
     reference = None
     if request.reference is not None:
         duration = settings.scenario.duration_s if request.duration_limited else None
         reference = reference_on_grid(request.reference, document.units["output"],
                                       settings.gains.dt_s, duration)
+        check_reference_reachable(reference, request.reference.source, resolved.plant)
     run = simulate(document.model, resolved.gains, settings.scenario, resolved.plant,
                    seed=settings.run.seed, adapt=request.adapt,
                    lambda_initial_per_s=model_lambda(document), reference=reference,
@@ -182,7 +196,8 @@ def run_simulate(request: SimulateRequest, progress=None) -> SimulateOutcome:
         notes += (family_controller_note(document.model, model_name(request.model),
                                          settings.temperature_noise_rms_c,
                                          run.columns["temperature"]),)
-    return SimulateOutcome(run, label, settings, request.adapt, written, sha256, notes)
+    return SimulateOutcome(run, label, settings, request.adapt, written, sha256, notes,
+                           resolved.warnings)
 
 
 def is_family(document) -> bool:

@@ -39,6 +39,7 @@ def validation_name(validation) -> str:
 
 
 def tracking_lines(title: str, metrics: dict) -> str:
-    """Tracking metrics, one per line."""
-    return rows(title, [(name, f"{value:.4g}" if isinstance(value, float) else f"{value}")
+    """Tracking metrics, one per line (a phase the run does not reach: "-")."""
+    return rows(title, [(name, f"{value:.4g}" if isinstance(value, float)
+                         else "-" if value is None else f"{value}")
                         for name, value in metrics.items()])

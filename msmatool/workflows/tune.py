@@ -9,7 +9,7 @@ import numpy as np
 
 from msmatool.workflows.control import ControlSettings, resolve_plant, scenario_named
 from msmatool.workflows.inputs import (
-    check_output, load_model, model_lambda, model_name, write_output,
+    check_output, load_model, model_lambda, model_name, model_sha256, write_output,
 )
 from msmatool.workflows.executors import ExecutorSpec, open_executor
 from msmatool.workflows.settings import resolve
@@ -40,12 +40,12 @@ class TuneRequest:
     tune: object
     scenarios: tuple
     scenario_names: tuple
-    output_path: str
+    output_path: Optional[str]  # None: the caller prints the outcome's text
     executor: ExecutorSpec = ExecutorSpec(jobs=1)
 
 
 def tune_request(model, settings: ControlSettings, config_path: Optional[str],
-                 output_path: str, scenario: Optional[str] = None, budget: Optional[int] = None,
+                 output_path: Optional[str], scenario: Optional[str] = None, budget: Optional[int] = None,
                  seed: Optional[int] = None,
                  executor: ExecutorSpec = ExecutorSpec()) -> TuneRequest:
     """Resolve the search: the ``[tune]`` section under the options given (a local
@@ -67,6 +67,8 @@ class TuneOutcome:
     result: object  # TuneResult
     request: TuneRequest
     notes: tuple = ()
+    warnings: tuple = ()  # the -c gains were tuned for another model or plant
+    text: str = ""  # the gains file's TOML (what -o - prints)
 
     def to_dict(self) -> dict:
         return self.result.to_dict()
@@ -87,7 +89,8 @@ def run_tune(request: TuneRequest, progress=None) -> TuneOutcome:
     check_output(request.output_path, request.model, request.settings.plant_spec.source,
                  *request.settings.config_paths)
     document = load_model(request.model)
-    resolved = resolve_plant(request.settings, document, model_name(request.model))
+    sha256 = model_sha256(request.model)
+    resolved = resolve_plant(request.settings, document, model_name(request.model), sha256)
     with open_executor(request.executor) as executor:
         result = tune(document.model, resolved.gains, list(request.scenarios), resolved.plant,
                       request.tune, progress, lambda_initial_per_s=model_lambda(document),
@@ -101,9 +104,13 @@ def run_tune(request: TuneRequest, progress=None) -> TuneOutcome:
             request.settings.temperature_noise_rms_c,
             np.concatenate([scenario.temperature(np.linspace(0.0, scenario.duration_s, 401))
                             for scenario in request.scenarios])),)
-    write_output(request.output_path, gains_toml(result.gains, {
+    text = gains_toml(result.gains, {
         "cost": result.cost, "default_cost": result.default_cost,
         "scenarios": list(request.scenario_names), "model": model_name(request.model),
         "plant": plant.name, "plant_sha256": plant.sha256 or "-",
-        "budget": request.tune.budget, "seed": request.tune.seed}))
-    return TuneOutcome(result, request, notes)
+        "budget": request.tune.budget, "seed": request.tune.seed}, tuned={
+        "model": model_name(request.model), "model_sha256": sha256, "plant": plant.name,
+        "plant_sha256": plant.sha256 or "-", "input_unit": document.units["input"],
+        "output_unit": document.units["output"]})
+    write_output(request.output_path, text)
+    return TuneOutcome(result, request, notes, resolved.warnings, text)
