@@ -1,6 +1,7 @@
 """``batch identify`` and the executors, in one process or a local pool (no cluster here:
 tests/test_distributed.py runs the Dask ones)."""
 
+import hashlib
 import csv
 import json
 import os
@@ -369,6 +370,7 @@ def test_batch_predict_gives_predict_s_metrics_and_files(tmp_path):
                                        "-q"]).stdout
         assert (out / f"{row['name']}.csv").read_text() == csv_text
         assert row["predictions"] == str(out / f"{row['name']}.csv")
+        assert row["log_sha256"] == hashlib.sha256(Path(log).read_bytes()).hexdigest()
     assert json.loads(result.stdout)["failed"] == 1
 
 

@@ -385,7 +385,9 @@ def predict_task(task: BatchTask) -> TaskOutcome:
                "mean_error": evaluation.mean_error,
                "nrmse_without_mean_error_percent": evaluation.nrmse_without_mean_error_percent,
                "glitches": outcome.glitches.count}
-    return TaskOutcome(BatchRow(task.name, task.log, _sha256(task.request.log.content),
+    log = task.request.log  # its bytes when shipped, else the file the worker read
+    log_sha256 = _sha256(log.content) if log.content is not None else _file_sha256(log.source)
+    return TaskOutcome(BatchRow(task.name, task.log, log_sha256,
                                 metrics=metrics, warnings=" | ".join(outcome.warnings)), text)
 
 
