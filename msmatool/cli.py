@@ -85,7 +85,8 @@ OutputUnit = Annotated[Optional[str], _option(
     "--output-unit", help="Unit of the output when the header has none. \\[default: um]",
     panel=_LOG_PANEL)]
 JsonFlag = Annotated[bool, typer.Option("--json", help="Print the result as JSON on stdout.")]
-Quiet = Annotated[bool, typer.Option("--quiet", "-q", help="No progress or summary on stderr.")]
+Quiet = Annotated[bool, typer.Option(
+    "--quiet", "-q", help="No progress or summary on stderr (warnings and errors still show).")]
 ConfigFile = Annotated[Optional[str], typer.Option(
     "--config", "-c", help="TOML file overriding configs/default.toml.")]
 ModelArgument = Annotated[str, typer.Argument(metavar="MODEL", help="Model file (JSON).")]
@@ -230,8 +231,10 @@ def _say(text: str, quiet: bool):
 
 
 def _warn(messages, quiet: bool):
+    """Warnings go to stderr even with --quiet, which silences progress and summaries only:
+    a warning is about the result (``quiet`` is taken for the callers' symmetry)."""
     for message in messages:
-        _say(f"Warning: {message}", quiet)
+        typer.echo(f"Warning: {message}", err=True)
 
 
 def _notes(messages, quiet: bool):

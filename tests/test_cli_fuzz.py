@@ -809,6 +809,9 @@ def check_contract(case: Case, files: dict, options: tuple, via_stdin: bool):
         assert _snapshot(inputs) == before, "an input file changed or appeared" + context
         if result.exit_code == 0:
             expected = {case.output} | {f"{case.output}/{name}" for name in case.written}
+            if ("--format", "md") in zip(options, options[1:]):  # the page brings its figures
+                expected |= {name for name in left if name == "figures"
+                             or name.startswith("figures/") and name.endswith(".png")}
             assert target.exists(), "exit 0 without the -o target" + context
             assert set(left) == expected, f"left in the output folder: {left}" + context
             if "--json" in options:

@@ -221,10 +221,10 @@ def test_a_temperature_column_partly_outside_the_knots_warns_how_many_samples(mo
                                rtol=1e-11)
 
 
-def test_quiet_hides_the_warning(models):
+def test_quiet_keeps_the_warning(models):
     result = invoke("predict", models["family"], LOG_45, "--temperature", "60", "-q")
     assert_ok(result)
-    assert result.stderr == ""
+    assert result.stderr.startswith("Warning: ") and len(result.stderr.splitlines()) == 1
 
 
 # ----------------------------------------------------------------------------- compensate

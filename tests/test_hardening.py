@@ -15,6 +15,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import re
 import warnings
 from pathlib import Path
 
@@ -54,7 +55,9 @@ def assert_clean(result):
                repr(result.exception))
     assert result.exit_code in EXIT_CODES, context
     assert result.exception is None or isinstance(result.exception, SystemExit), context
-    assert "Warning" not in result.stderr and "Traceback" not in result.stderr, context
+    # no raw Python warning (msmatool's own "Warning: ..." lines are part of the contract)
+    assert not re.search(r"\w+Warning\b", result.stderr), context
+    assert "Traceback" not in result.stderr, context
     if result.exit_code != 0:
         assert result.stdout == "", context
         lines = result.stderr.strip().splitlines()
@@ -186,10 +189,14 @@ class TestReplayChecksTheModel:
         assert_ok(result)
         assert "was recorded with another model" in result.stderr
 
-    def test_quiet_silences_the_warning(self, files):
+    def test_quiet_keeps_the_warning(self, files):
+        # --quiet silences progress and summaries; a warning is about the result
         result = invoke("replay", files["run"], "-m", files["other"], "-q")
         assert_ok(result)
-        assert result.stderr == "" and result.stdout == ""
+        assert result.stdout == ""
+        assert result.stderr.startswith(f"Warning: {files['run']} was recorded with another "
+                                        "model")
+        assert len(result.stderr.splitlines()) == 1
 
     def test_an_old_run_without_the_line_is_read_with_a_note(self, files, tmp_path):
         old = tmp_path / "old.csv"

@@ -429,3 +429,127 @@ def test_a_json_report_names_the_figure_files_it_wrote_and_no_others(demo, tmp_p
     files = [figure["file"] for figure in json.loads(page.read_text())["figures"]]
     assert files and all(name.startswith("figs/") and (tmp_path / name).is_file()
                          for name in files)
+
+
+# ---------------------------------------------------------------- each run's own actuator
+
+
+def _volts_copy(folder, tmp_path):
+    """The demo's model file with its input in V (another actuator, another SHA-256)."""
+    document = json.loads((folder / "model.json").read_text())
+    document["units"]["input"] = "V"
+    path = tmp_path / "volts.json"
+    path.write_text(json.dumps(document))
+    return path
+
+
+def _current_caption(page, run="run_steps"):
+    return next(figure["caption"] for figure in page["figures"]
+                if figure["key"] == f"current-{run}")
+
+
+def _tracking_row(page, run="run_steps.csv"):
+    table = next(table for table in page["tables"] if table["key"] == "tracking")
+    return next(row for row in table["rows"] if row["run"] == run), table["caption"]
+
+
+def test_a_run_is_judged_against_the_limits_of_its_own_model(demo, tmp_path):
+    from msmatool.control.tracking import saturation_fraction
+    from tests.cli_helpers import assert_ok, invoke
+
+    folder, _ = demo
+    volts = _volts_copy(folder, tmp_path)
+    result = invoke("report", volts, folder / "model.json", folder / "run_steps.csv",
+                    "--format", "json", "-q")
+    assert_ok(result)
+    page = json.loads(result.stdout)
+    low, high = read_model(str(folder / "model.json")).fit.input_range
+    assert _current_caption(page).startswith(
+        f"Run run_steps.csv: commanded current i with the saturation limits {low:g} / "
+        f"{high:g} A (dashed; the identified input range of model.json, the run's model); ")
+    table = pd.read_csv(folder / "run_steps.csv", comment="#")
+    row, caption = _tracking_row(page)
+    assert row["saturation_fraction"] == pytest.approx(
+        saturation_fraction(table["input"].to_numpy(), (low, high)))
+    assert f"at {low:g} or {high:g} A." in caption
+    # each model's inverse gets its own limits too
+    inverse = next(figure["caption"] for figure in page["figures"]
+                   if figure["key"] == "inverse-model")
+    assert f"the limits are {low:g} / {high:g} A (dashed)" in inverse
+
+
+def test_a_run_whose_model_is_not_given_is_not_judged_against_other_limits(demo, tmp_path):
+    from tests.cli_helpers import assert_ok, invoke
+
+    folder, _ = demo
+    run = folder / "run_steps.csv"
+    recorded = run.read_text().splitlines()[0].split(": ")[1]
+    for inputs in ((run,), (_volts_copy(folder, tmp_path), run)):
+        result = invoke("report", *inputs, "--format", "json", "-q")
+        assert_ok(result)
+        page = json.loads(result.stdout)
+        reason = f"the run's model, SHA-256 {recorded[:12]}…, is not among the report's inputs"
+        assert _current_caption(page) == (
+            f"Run run_steps.csv: commanded current i. Limits unknown: give its model file "
+            f"({reason}); no saturation analysis for this run.")
+        steps = next(figure["caption"] for figure in page["figures"]
+                     if figure["key"] == "steps-run_steps")
+        assert f" No band is drawn: band unknown, give its model file ({reason})." in steps
+        assert " band" not in steps.split(" No band is drawn")[0]  # no ±2 µm band of another
+        row, caption = _tracking_row(page)
+        assert row["saturation_fraction"] is None
+        assert "run_steps.csv: limits unknown, give its model file; – where unknown" in caption
+    # a run CSV without its model_sha256 line
+    bare = tmp_path / "bare.csv"
+    bare.write_text("".join(run.read_text().splitlines(keepends=True)[1:]))
+    result = invoke("report", folder / "model.json", bare, "--format", "json", "-q")
+    assert_ok(result)
+    assert _current_caption(json.loads(result.stdout), "bare") == (
+        "Run bare.csv: commanded current i. Limits unknown: give its model file (the run "
+        "records no model SHA-256); no saturation analysis for this run.")
+
+
+def test_limits_given_in_the_configuration_override_the_runs_own(demo, tmp_path):
+    from tests.cli_helpers import assert_ok, invoke
+
+    folder, _ = demo
+    config = tmp_path / "limits.toml"
+    config.write_text("[controller]\ninput_min = -1.5\ninput_max = 1.5\n")
+    for inputs in ((folder / "model.json", folder / "run_steps.csv"),
+                   (folder / "run_steps.csv",)):
+        result = invoke("report", *inputs, "-c", config, "--format", "json", "-q")
+        assert_ok(result)
+        page = json.loads(result.stdout)
+        unit = "A" if len(inputs) == 2 else "(unit unknown)"
+        assert _current_caption(page).startswith(
+            f"Run run_steps.csv: commanded current i with the saturation limits -1.5 / 1.5 "
+            f"{unit} (dashed; the limits given); ")
+
+
+def test_report_refuses_a_plant_in_other_units_than_a_model_as_simulate_does(demo, tmp_path):
+    from tests.cli_helpers import assert_data_error, invoke
+
+    folder, _ = demo
+    volts = _volts_copy(folder, tmp_path)
+    page = tmp_path / "page.html"
+    expected = f"the plant (synthetic) has its input in A but the controller model {volts} in V"
+    assert_data_error(invoke("report", volts, "--plant", "synthetic", "-o", page), expected)
+    assert_data_error(invoke("simulate", "-m", volts, "--plant", "synthetic", "--duration",
+                             "0.01", "-q"), expected)
+    assert_data_error(invoke("report", folder / "model.json", "--plant", volts, "-o", page),
+                      f"the plant ({volts}) has its input in V but the controller model "
+                      f"{folder / 'model.json'} in A")
+    assert not page.exists()
+
+
+def test_report_refuses_a_log_in_other_units_than_its_model_as_predict_does(demo, tmp_path):
+    from tests.cli_helpers import assert_data_error, invoke
+
+    folder, _ = demo
+    volts = _volts_copy(folder, tmp_path)
+    log = demo_data_path("msma_openloop.csv")
+    page = tmp_path / "page.md"
+    expected = f"{log}: the input is in A but the model's input is in V"
+    assert_data_error(invoke("report", volts, log, "--format", "md", "-o", page), expected)
+    assert_data_error(invoke("predict", volts, log), expected)
+    assert list(tmp_path.iterdir()) == [volts]  # no page, no figures

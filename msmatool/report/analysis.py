@@ -18,8 +18,8 @@ from msmatool.control.tracking import (
 from msmatool.errors import ConfigError
 from msmatool.report.entries import RunEntry, finite_signal
 
-__all__ = ["ESTIMATE_COLUMNS", "RunAnalysis", "analyse_run", "check_current_limits",
-           "check_positive", "estimate_columns"]
+__all__ = ["ESTIMATE_COLUMNS", "RunAnalysis", "RunSettings", "analyse_run",
+           "check_current_limits", "check_positive", "estimate_columns"]
 
 #: the scalar estimate columns of a run; the weight estimates are ``p_hat_*`` and ``w_hat_*``
 ESTIMATE_COLUMNS = ("sigma_hat", "lambda_hat", "b_L", "b_U")
@@ -68,6 +68,42 @@ def check_current_limits(current_limits) -> tuple:
     return low, high
 
 
+@dataclass(frozen=True)
+class RunSettings:
+    """What one run is judged against: its actuator's input limits, steady-state band and
+    units, and whose they are (the captions say so).
+
+    Attributes
+    ----------
+    current_limits : (low, high), optional
+        Input units. None: unknown (the run's model is not among the report's inputs); the
+        report then leaves the saturation analysis out for the run and says why.
+    error_band : float, optional
+        Half-width of the steady-state band, output units. None: unknown, no band drawn.
+    units : dict role -> unit, optional
+        ``input`` and ``output``; None: unknown (the axes show ``-``).
+    source : str, optional
+        Where the limits and band come from, as the captions state it (e.g. ``the identified
+        input range of msma.json, the run's model``).
+    unknown_reason : str, optional
+        Why the limits are unknown, as the captions state it.
+    """
+
+    current_limits: Optional[tuple] = None
+    error_band: Optional[float] = None
+    units: Optional[dict] = None
+    source: Optional[str] = None
+    unknown_reason: Optional[str] = None
+
+    def __post_init__(self):
+        if self.current_limits is not None:
+            object.__setattr__(self, "current_limits",
+                               check_current_limits(self.current_limits))
+        if self.error_band is not None:
+            object.__setattr__(self, "error_band", check_positive("error_band",
+                                                                  self.error_band))
+
+
 @dataclass(frozen=True, eq=False)
 class RunAnalysis:
     """What the report found in a run, and its tracking metrics.
@@ -87,11 +123,12 @@ class RunAnalysis:
     fixed_estimates : bool or None
         True when every estimate column is constant (the ``--no-adapt`` baseline), None when
         the run has no estimate column.
-    samples_beyond_limits : int
-        Samples whose current exceeds the current limits.
+    samples_beyond_limits : int or None
+        Samples whose current exceeds the current limits (None: the limits are unknown).
     metrics : dict
         ``rms_tracking_error``, ``max_abs_tracking_error``, ``saturation_fraction`` (share of
-        samples with the current at a limit), ``steady_state_band`` (steps: max |e_T| where
+        samples with the current at a limit; None when the limits are unknown),
+        ``steady_state_band`` (steps: max |e_T| where
         settled, None if nowhere), ``rms_room``, ``rms_heating``, ``rms_cooling`` (heated runs).
     """
 
@@ -101,7 +138,7 @@ class RunAnalysis:
     settled: Optional[np.ndarray]
     phases: Optional[TemperaturePhases]
     fixed_estimates: Optional[bool]
-    samples_beyond_limits: int
+    samples_beyond_limits: Optional[int]
     metrics: dict
 
 
@@ -119,8 +156,9 @@ def analyse_run(run: RunEntry, current_limits=(-2.0, 2.0), settle_s: float = 1.0
     Parameters
     ----------
     run : RunEntry
-    current_limits : (low, high)
-        The run's allowed current (±2 A in the paper), input units.
+    current_limits : (low, high) or None
+        The run's allowed current (±2 A in the paper), input units; None when they are
+        unknown: no saturation fraction (None) and no samples beyond them (None).
     settle_s : float
         s.
 
@@ -136,7 +174,7 @@ def analyse_run(run: RunEntry, current_limits=(-2.0, 2.0), settle_s: float = 1.0
     ConfigError
         Bad current limits or settle time.
     """
-    limits = check_current_limits(current_limits)
+    limits = None if current_limits is None else check_current_limits(current_limits)
     check_positive("settle_s", settle_s)
     columns = run.columns
     position_column = "position"
@@ -154,8 +192,11 @@ def analyse_run(run: RunEntry, current_limits=(-2.0, 2.0), settle_s: float = 1.0
                                     f"run {run.name!r}: column 'temperature'")
         phases = temperature_phases(run.time, temperature)
     scenario = phases.scenario(run.time) if phases is not None else None
-    metrics = tracking_metrics(run.time, desired, position, scenario,
-                               saturation_fraction(current, limits), steady_state=False)
+    saturation = saturation_fraction(current, limits) if limits is not None else 0.0
+    metrics = tracking_metrics(run.time, desired, position, scenario, saturation,
+                               steady_state=False)
+    if limits is None:
+        metrics["saturation_fraction"] = None
     error = tracking_error(desired, position)
     steps = is_step_reference(reference)
     settled = None
@@ -169,5 +210,6 @@ def analyse_run(run: RunEntry, current_limits=(-2.0, 2.0), settle_s: float = 1.0
                     if np.all(np.isfinite(columns[name])))
     return RunAnalysis(position_column=position_column, error=error, steps=steps,
                        settled=settled, phases=phases, fixed_estimates=fixed,
-                       samples_beyond_limits=samples_beyond_limits(current, limits),
+                       samples_beyond_limits=None if limits is None
+                       else samples_beyond_limits(current, limits),
                        metrics=metrics)

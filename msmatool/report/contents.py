@@ -34,7 +34,7 @@ from msmatool.formats.modelfile import OrdersBlock
 from msmatool.hysteresis.evaluate import evaluate_model
 from msmatool.report import figures as draw
 from msmatool.report.analysis import (
-    RunAnalysis, analyse_run, check_current_limits, check_positive,
+    RunAnalysis, RunSettings, analyse_run, check_current_limits, check_positive,
 )
 from msmatool.report.entries import ModelEntry, RunEntry
 from msmatool.report.page import Figure, Report, Table
@@ -138,8 +138,10 @@ def _fit_figure(entry: ModelEntry, stem: str, svg: bool) -> Figure:
     return _rendered(f"fit-{stem}", caption, figure, svg)
 
 
-def _inverse_figure(entry: ModelEntry, stem: str, current_limits: tuple, svg: bool) -> Figure:
-    """The inverse compensator's characteristic over the output range, with the limits."""
+def _inverse_figure(entry: ModelEntry, stem: str, current_limits: Optional[tuple],
+                    svg: bool) -> Figure:
+    """The inverse compensator's characteristic over the output range, with the limits (when
+    they are known)."""
     document = entry.document
     units = document.units
     inp, out = draw.unit_label(units.get("input")), draw.unit_label(units.get("output"))
@@ -147,14 +149,18 @@ def _inverse_figure(entry: ModelEntry, stem: str, current_limits: tuple, svg: bo
     desired, first = _inverse_trajectory(low, high)
     current = document.model.inverse().compensate(desired)
     desired, current = desired[first:], current[first:]
-    i_low, i_high = current_limits
+    limits_text = ("the limits are unknown (the model file has no identified input range)"
+                   if current_limits is None else
+                   f"the limits are {current_limits[0]:g} / {current_limits[1]:g} {inp} "
+                   f"(dashed)")
     caption = (
         f"Model {entry.name}: the inverse compensator's characteristic, the current it commands "
         f"for a desired displacement sweeping the major loop of {source} ({_g(low, 4)}…"
         f"{_g(high, 4)} {out}, dotted) and then three minor loops (the dot marks the start); "
         f"the current spans {_g(float(current.min()))}…{_g(float(current.max()))} {inp}, "
-        f"the limits are {i_low:g} / {i_high:g} {inp} (dashed)."
+        f"{limits_text}."
     )
+    i_low, i_high = current_limits if current_limits is not None else (-math.inf, math.inf)
     below, above = desired[current < i_low], desired[current > i_high]
     if below.size or above.size:
         parts = []
@@ -166,13 +172,15 @@ def _inverse_figure(entry: ModelEntry, stem: str, current_limits: tuple, svg: bo
                          f"{_g(float(above.min()), 4)} to {_g(float(above.max()), 4)} {out}")
         caption += (f" It asks for currents {' and '.join(parts)}: the model reaches these "
                     f"displacements only with a current beyond the limits.")
-    window = [i_low, i_high]
     input_range = document.fit.input_range
-    if input_range is not None:
-        window = [min(window[0], float(input_range[0])), max(window[1], float(input_range[1]))]
-    pad = 0.15 * (window[1] - window[0])
-    window = (window[0] - pad, window[1] + pad)
-    clipped = current.min() < window[0] or current.max() > window[1]
+    windows = [tuple(float(v) for v in edges) for edges in (current_limits, input_range)
+               if edges is not None]
+    clipped = False
+    if windows:
+        window = [min(edges[0] for edges in windows), max(edges[1] for edges in windows)]
+        pad = 0.15 * (window[1] - window[0])
+        window = (window[0] - pad, window[1] + pad)
+        clipped = current.min() < window[0] or current.max() > window[1]
     if clipped:
         caption += (f" The current axis is cut at {window[0]:.3g}…{window[1]:.3g} {inp} (the "
                     f"limits and the identified input range).")
@@ -260,7 +268,7 @@ def _family_parameters_figure(entry: ModelEntry, stem: str, svg: bool) -> Figure
     return _rendered(f"family-{stem}", caption, figure, svg)
 
 
-def _family_loops_figure(entry: ModelEntry, stem: str, current_limits: tuple,
+def _family_loops_figure(entry: ModelEntry, stem: str, current_limits: Optional[tuple],
                          svg: bool) -> Figure:
     """A family's major loop at every knot, on one axis."""
     document = entry.document
@@ -271,9 +279,13 @@ def _family_loops_figure(entry: ModelEntry, stem: str, current_limits: tuple,
     if input_range is not None and input_range[0] < input_range[1]:
         low, high = float(input_range[0]), float(input_range[1])
         source = "the identified input range"
-    else:
+    elif current_limits is not None:
         low, high = float(current_limits[0]), float(current_limits[1])
         source = "the current limits (the model file gives no input range)"
+    else:
+        raise DataError(f"model {entry.name!r}: the loops at the knots need the identified "
+                        "input range (the model file's fit.input_range) or current limits, "
+                        "and there is neither")
     current, first = _input_sweep(low, high)
     outputs = np.array([family.knot(k).predict(current) for k in range(family.knots)])
     drawn = outputs[:, first:]
@@ -290,7 +302,8 @@ def _family_loops_figure(entry: ModelEntry, stem: str, current_limits: tuple,
     return _rendered(f"family-loops-{stem}", caption, figure, svg)
 
 
-def _model_figures(entry: ModelEntry, stem: str, current_limits: tuple, svg: bool) -> list:
+def _model_figures(entry: ModelEntry, stem: str, current_limits: Optional[tuple],
+                   svg: bool) -> list:
     """The figures of a model: its fit (with a log), its inverse, its orders (when tried); of a
     temperature family, its parameters against temperature and its loops at the knots."""
     if entry.document.is_family:
@@ -308,34 +321,51 @@ def _model_figures(entry: ModelEntry, stem: str, current_limits: tuple, svg: boo
     return result
 
 
+def _unit_text(units: dict, role: str) -> str:
+    """A run's unit as its captions name it (``(unit unknown)`` when the report does not know
+    the run's actuator)."""
+    unit = units.get(role)
+    return draw.unit_label(unit) if unit else "(unit unknown)"
+
+
 def _position_text(analysis: RunAnalysis) -> tuple:
     if analysis.position_column == "position_true":
         return "position x (true)", "the true position"
     return "position x (measured)", "the measured position"
 
 
-def _steps_figure(run: RunEntry, analysis: RunAnalysis, stem: str, units: dict, band: float,
-                  settle_s: float, svg: bool) -> Figure:
-    """Step tracking with the ± band, the error axis limited around the band."""
+def _steps_figure(run: RunEntry, analysis: RunAnalysis, stem: str, units: dict,
+                  band: Optional[float], settle_s: float, svg: bool,
+                  unknown: Optional[str] = None) -> Figure:
+    """Step tracking with the ± band (when it is known), the error axis limited around it."""
     columns = run.columns
-    out = draw.unit_label(units.get("output"))
+    out = _unit_text(units, "output")
     label, description = _position_text(analysis)
     steady = analysis.metrics.get("steady_state_band")
     error_max = float(np.max(np.abs(analysis.error)))
-    limit = max(4.0 * band, 1.25 * steady) if steady is not None else 4.0 * band
+    if band is not None:
+        limit = max(4.0 * band, 1.25 * steady) if steady is not None else 4.0 * band
+    else:
+        limit = 4.0 * steady if steady is not None and steady > 0 else error_max
     clipped = error_max > limit
     if steady is None:
         verdict = (f"there is no window where the reference has been constant for "
                    f"{settle_s:g} s, so no steady-state error")
+    elif band is None:
+        verdict = f"steady-state error max|e_T| = {_g(steady)} {out}"
     else:
         inside = "inside" if steady <= band else "outside"
         verdict = (f"steady-state error max|e_T| = {_g(steady)} {out}, {inside} the "
                    f"±{band:g} {out} band")
+    with_band = f" with the ±{band:g} {out} band" if band is not None else ""
     caption = (
         f"Run {run.name}: step tracking, reference r, desired x_D and {description} (top); "
-        f"tracking error e_T = x − x_D with the ±{band:g} {out} band (bottom; shaded where "
+        f"tracking error e_T = x − x_D{with_band} (bottom; shaded where "
         f"the reference has been constant for at least {settle_s:g} s): {verdict}."
     )
+    if band is None:
+        caption += (" No band is drawn: band unknown, give its model file"
+                    + (f" ({unknown})." if unknown else "."))
     if clipped:
         caption += (f" The error axis is limited to ±{limit:.3g} {out}; the transients after "
                     f"the steps (max |e_T| = {_g(error_max)} {out}) leave it.")
@@ -350,7 +380,7 @@ def _sines_figure(run: RunEntry, analysis: RunAnalysis, stem: str, units: dict,
                   svg: bool) -> Figure:
     """Sinusoid tracking through the heating cycle, with a zoom on the heating start."""
     columns = run.columns
-    out = draw.unit_label(units.get("output"))
+    out = _unit_text(units, "output")
     label, description = _position_text(analysis)
     metrics = analysis.metrics
     phases = analysis.phases
@@ -393,14 +423,24 @@ def _adaptation_figure(run: RunEntry, analysis: RunAnalysis, stem: str, units: d
 
 
 def _current_figure(run: RunEntry, analysis: RunAnalysis, stem: str, units: dict,
-                    limits: tuple, instants: list, svg: bool) -> Figure:
-    """The commanded current with the saturation limits."""
-    inp = draw.unit_label(units.get("input"))
+                    limits: Optional[tuple], instants: list, svg: bool,
+                    settings: Optional[RunSettings] = None) -> Figure:
+    """The commanded current with the saturation limits (when they are known)."""
+    inp = _unit_text(units, "input")
+    if limits is None:
+        reason = settings.unknown_reason if settings is not None else None
+        caption = (f"Run {run.name}: commanded current i. {_limits_unknown(reason)}; no "
+                   f"saturation analysis for this run.")
+        figure = draw.current_figure(run.time, run.columns["input"], None, units,
+                                     f"Run {run.name}: commanded current", instants)
+        return _rendered(f"current-{stem}", caption, figure, svg)
     low, high = limits
     share = 100.0 * analysis.metrics["saturation_fraction"]
+    whose = (f"; {settings.source}" if settings is not None and settings.source is not None
+             else "")
     caption = (f"Run {run.name}: commanded current i with the saturation limits {low:g} / "
-               f"{high:g} {inp} (dashed); the current is at a limit for {_g(share)} % of the "
-               f"samples.")
+               f"{high:g} {inp} (dashed{whose}); the current is at a limit for {_g(share)} % "
+               f"of the samples.")
     if analysis.samples_beyond_limits:
         caption += (f" {analysis.samples_beyond_limits} samples exceed the limits: are they "
                     f"the run's?")
@@ -409,19 +449,27 @@ def _current_figure(run: RunEntry, analysis: RunAnalysis, stem: str, units: dict
     return _rendered(f"current-{stem}", caption, figure, svg)
 
 
+def _limits_unknown(reason: Optional[str]) -> str:
+    """The captions' note on a run whose actuator the report does not know."""
+    return (f"Limits unknown: give its model file ({reason})" if reason
+            else "Limits unknown: give its model file")
+
+
 def _run_figures(run: RunEntry, analysis: RunAnalysis, stem: str, units: dict,
-                 limits: tuple, band: float, settle_s: float, svg: bool) -> list:
+                 limits: Optional[tuple], band: Optional[float], settle_s: float, svg: bool,
+                 settings: Optional[RunSettings] = None) -> list:
     """The figures of a run: steps (step reference), sines (heated), adaptation (estimate
     columns), current (always)."""
     instants = analysis.phases.instants() if analysis.phases is not None else []
     result = []
     if analysis.steps:
-        result.append(_steps_figure(run, analysis, stem, units, band, settle_s, svg))
+        unknown = settings.unknown_reason if settings is not None else None
+        result.append(_steps_figure(run, analysis, stem, units, band, settle_s, svg, unknown))
     if analysis.phases is not None:
         result.append(_sines_figure(run, analysis, stem, units, svg))
     if analysis.fixed_estimates is not None:
         result.append(_adaptation_figure(run, analysis, stem, units, instants, svg))
-    result.append(_current_figure(run, analysis, stem, units, limits, instants, svg))
+    result.append(_current_figure(run, analysis, stem, units, limits, instants, svg, settings))
     return result
 
 
@@ -494,7 +542,7 @@ _TRACKING_HEADER = ("run", "samples", "duration_s", "position", "rms_tracking_er
                     "rms_cooling", "saturation_fraction", "estimates")
 
 
-def _tracking_table(runs, analyses, units, limits, settle_s) -> Table:
+def _tracking_table(runs, analyses, settings, settle_s) -> Table:
     rows = []
     for run, analysis in zip(runs, analyses):
         m = analysis.metrics
@@ -505,13 +553,35 @@ def _tracking_table(runs, analyses, units, limits, settle_s) -> Table:
                      m["max_abs_tracking_error"], m.get("steady_state_band"), m.get("rms_room"),
                      m.get("rms_heating"), m.get("rms_cooling"), m["saturation_fraction"],
                      estimates))
-    out = draw.unit_label(units.get("output"))
+    outs = [_unit_text(s.units or {}, "output") for s in settings]
+    if len(set(outs)) == 1:
+        out = outs[0]
+    else:
+        out = "each run's output unit (" + ", ".join(
+            f"{run.name}: {unit}" for run, unit in zip(runs, outs)) + ")"
+    judged = [None if s.current_limits is None else
+              (s.current_limits, _unit_text(s.units or {}, "input"))
+              for s in settings]
+    if len(set(judged)) == 1 and judged[0] is not None:
+        (low, high), inp = judged[0]
+        saturation = (f"saturation_fraction = share of samples with the current at {low:g} or "
+                      f"{high:g} {inp}")
+    else:
+        parts = []
+        for run, entry in zip(runs, judged):
+            if entry is None:
+                parts.append(f"{run.name}: limits unknown, give its model file")
+            else:
+                (low, high), inp = entry
+                parts.append(f"{run.name}: {low:g} / {high:g} {inp}")
+        saturation = ("saturation_fraction = share of samples with the current at a limit of "
+                      f"the run's own actuator ({'; '.join(parts)}"
+                      + ("; – where unknown)" if None in judged else ")"))
     caption = (f"Tracking metrics of each run, on e_T = position − desired in {out} (the true "
                f"position where the run has it): steady_state_band = max|e_T| where the "
                f"reference has been constant for at least {settle_s:g} s (step runs), rms per "
                f"temperature phase found from the temperature column (heated runs), "
-               f"saturation_fraction = share of samples with the current at {limits[0]:g} or "
-               f"{limits[1]:g} {draw.unit_label(units.get('input'))}.")
+               f"{saturation}.")
     return Table("tracking", caption, _TRACKING_HEADER, tuple(rows))
 
 
@@ -552,7 +622,9 @@ def _comparison_table(runs, analyses, units) -> Optional[Table]:
 
 def build_report(models: Sequence[ModelEntry], runs: Sequence[RunEntry],
                  title: str = "msmatool report", current_limits=(-2.0, 2.0),
-                 error_band: float = 2.0, settle_s: float = 1.0, svg: bool = False) -> Report:
+                 error_band: float = 2.0, settle_s: float = 1.0, svg: bool = False,
+                 model_limits: Optional[Sequence] = None,
+                 run_settings: Optional[Sequence[RunSettings]] = None) -> Report:
     """Build the report of identified models and runs.
 
     Parameters
@@ -570,6 +642,13 @@ def build_report(models: Sequence[ModelEntry], runs: Sequence[RunEntry],
         A step run's steady-state windows: where the reference has been constant this long.
     svg : bool
         Also render every figure as SVG (``Figure.svg``; written by :meth:`Report.write_figures`).
+    model_limits : sequence of (low, high) or None, optional
+        One per model: its own input limits, drawn on its figures (None in it: unknown);
+        without it every model gets ``current_limits``.
+    run_settings : sequence of RunSettings, optional
+        One per run: the limits, band and units of the run's own actuator (unknown ones leave
+        its saturation analysis and band out, and the captions say so); without it every run
+        gets ``current_limits``, ``error_band`` and the first model's units.
 
     Returns
     -------
@@ -594,24 +673,44 @@ def build_report(models: Sequence[ModelEntry], runs: Sequence[RunEntry],
     limits = check_current_limits(current_limits)
     error_band = check_positive("error_band", error_band)
     settle_s = check_positive("settle_s", settle_s)
+    if model_limits is None:
+        model_limits = [limits] * len(models)
+    else:
+        model_limits = [None if value is None else check_current_limits(value)
+                        for value in model_limits]
+        if len(model_limits) != len(models):
+            raise DataError(f"model_limits has {len(model_limits)} entries for "
+                            f"{len(models)} models")
+    units = dict(models[0].document.units) if models else dict(DEFAULT_UNITS)
+    if run_settings is None:
+        run_settings = [RunSettings(limits, error_band, units)] * len(runs)
+    else:
+        run_settings = list(run_settings)
+        if len(run_settings) != len(runs):
+            raise DataError(f"run_settings has {len(run_settings)} entries for "
+                            f"{len(runs)} runs")
+        for index, entry in enumerate(run_settings):
+            if not isinstance(entry, RunSettings):
+                raise DataError(f"run_settings[{index}] is a {type(entry).__name__}, not "
+                                "RunSettings")
 
     figures, tables = [], []
     model_keys, run_keys = _Keys(), _Keys()
-    for entry in models:
-        figures += _model_figures(entry, model_keys.stem(entry.name), limits, svg)
+    for entry, own in zip(models, model_limits):
+        figures += _model_figures(entry, model_keys.stem(entry.name), own, svg)
     if models:
         tables.append(_identification_table(models))
 
-    units = dict(models[0].document.units) if models else dict(DEFAULT_UNITS)
     analyses = []
-    for run in runs:
-        analysis = analyse_run(run, limits, settle_s)
+    for run, settings in zip(runs, run_settings):
+        analysis = analyse_run(run, settings.current_limits, settle_s)
         analyses.append(analysis)
-        figures += _run_figures(run, analysis, run_keys.stem(run.name), units, limits,
-                                error_band, settle_s, svg)
+        figures += _run_figures(run, analysis, run_keys.stem(run.name),
+                                dict(settings.units or {}), settings.current_limits,
+                                settings.error_band, settle_s, svg, settings)
     if runs:
-        tables.append(_tracking_table(runs, analyses, units, limits, settle_s))
-        comparison = _comparison_table(runs, analyses, units)
+        tables.append(_tracking_table(runs, analyses, run_settings, settle_s))
+        comparison = _comparison_table(runs, analyses, dict(run_settings[0].units or {}))
         if comparison is not None:
             tables.append(comparison)
     return Report(title=str(title), figures=tuple(figures), tables=tuple(tables))

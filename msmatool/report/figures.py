@@ -243,7 +243,7 @@ def inverse_figure(desired, current, units: dict, title: str,
     return figure
 
 
-def step_tracking_figure(time, reference, desired, position, settled, band: float,
+def step_tracking_figure(time, reference, desired, position, settled, band: Optional[float],
                          units: dict, title: str, position_label: str = "position x",
                          error_limit: Optional[float] = None) -> Figure:
     """Step tracking: reference, desired and position, and the error with the ± band.
@@ -254,8 +254,9 @@ def step_tracking_figure(time, reference, desired, position, settled, band: floa
     reference, desired, position : (n,) arrays, output units
     settled : (n,) bool array
         Samples in the steady-state windows (shaded in the error panel).
-    band : float
-        Half-width of the steady-state band (2 µm in the paper), output units.
+    band : float or None
+        Half-width of the steady-state band (2 µm in the paper), output units; None: no band
+        (the run's actuator is unknown).
     units : dict with "output"
     title : str
     position_label : str
@@ -291,10 +292,11 @@ def step_tracking_figure(time, reference, desired, position, settled, band: floa
     error_axis.fill_between(time, 0, 1, where=settled, transform=error_axis.get_xaxis_transform(),
                             color="#cfe3f7", alpha=0.6, linewidth=0,
                             label="reference constant ≥ settle time")
-    error_axis.axhspan(-band, band, color=_COLOURS["band"], alpha=0.25, linewidth=0,
-                       label=f"±{band:g} {out} band")
-    error_axis.axhline(band, color=_COLOURS["band"], linewidth=0.8)
-    error_axis.axhline(-band, color=_COLOURS["band"], linewidth=0.8)
+    if band is not None:
+        error_axis.axhspan(-band, band, color=_COLOURS["band"], alpha=0.25, linewidth=0,
+                           label=f"±{band:g} {out} band")
+        error_axis.axhline(band, color=_COLOURS["band"], linewidth=0.8)
+        error_axis.axhline(-band, color=_COLOURS["band"], linewidth=0.8)
     error_axis.plot(time, error, color=_COLOURS["error"], linewidth=0.7,
                     label="$e_T = x - x_D$")
     if error_limit is not None:
@@ -485,7 +487,7 @@ def adaptation_figure(time, columns: dict, units: dict, title: str,
     return figure
 
 
-def current_figure(time, current, limits: tuple, units: dict, title: str,
+def current_figure(time, current, limits: Optional[tuple], units: dict, title: str,
                    instants: Sequence = ()) -> Figure:
     """The commanded current and its saturation limits.
 
@@ -493,8 +495,8 @@ def current_figure(time, current, limits: tuple, units: dict, title: str,
     ----------
     time : (n,) array, s
     current : (n,) array, input units
-    limits : (low, high)
-        The allowed current (±2 A in the paper).
+    limits : (low, high) or None
+        The allowed current (±2 A in the paper); None: not drawn (unknown).
     units : dict with "input"
     title : str
     instants : sequence of (time_s, name), optional
@@ -505,17 +507,18 @@ def current_figure(time, current, limits: tuple, units: dict, title: str,
     """
     time = _series(time, "time")
     current = _series(current, "current", time.size)
-    low, high = float(limits[0]), float(limits[1])
     inp = unit_label(units.get("input"))
     figure = _new_figure((9.0, 3.8))
     axis = figure.subplots()
     axis.plot(time, current, color=_COLOURS["desired"], linewidth=0.7, label="current i")
-    axis.axhline(high, color=_COLOURS["limit"], linestyle="--", linewidth=1.0,
-                 label=f"limits {low:g} / {high:g} {inp}")
-    axis.axhline(low, color=_COLOURS["limit"], linestyle="--", linewidth=1.0)
-    span = high - low
-    axis.set_ylim(min(low, float(current.min())) - 0.08 * span,
-                  max(high, float(current.max())) + 0.08 * span)
+    if limits is not None:
+        low, high = float(limits[0]), float(limits[1])
+        axis.axhline(high, color=_COLOURS["limit"], linestyle="--", linewidth=1.0,
+                     label=f"limits {low:g} / {high:g} {inp}")
+        axis.axhline(low, color=_COLOURS["limit"], linestyle="--", linewidth=1.0)
+        span = high - low
+        axis.set_ylim(min(low, float(current.min())) - 0.08 * span,
+                      max(high, float(current.max())) + 0.08 * span)
     _mark_instants(axis, instants)
     axis.set_xlabel("time [s]")
     axis.set_ylabel(f"current [{inp}]")

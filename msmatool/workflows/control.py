@@ -252,11 +252,7 @@ def resolve_plant(settings: ControlSettings, controller, controller_name: str,
     from dataclasses import replace
 
     plant, notes = plant_for(settings, controller, controller_name)
-    for role in ("input", "output"):
-        if plant.units[role] != controller.units[role]:
-            raise DataError(
-                f"the plant ({plant.name}) has its {role} in {plant.units[role]} but the "
-                f"controller model {controller_name} in {controller.units[role]}")
+    require_plant_units(plant.name, plant.units, controller, controller_name)
     warnings = () if settings.tuned_for is None else settings.tuned_for.check(
         controller, controller_name, controller_sha256, plant)
     gains = settings.gains
@@ -264,6 +260,15 @@ def resolve_plant(settings: ControlSettings, controller, controller_name: str,
         low, high = plant.input_limits
         gains = replace(gains, input_min=low, input_max=high)
     return ResolvedPlant(plant, gains, tuple(notes), warnings)
+
+
+def require_plant_units(plant_name: str, plant_units, controller, controller_name: str) -> None:
+    """A DataError unless the plant's units (input, output) are the controller model's."""
+    for role in ("input", "output"):
+        if plant_units[role] != controller.units[role]:
+            raise DataError(
+                f"the plant ({plant_name}) has its {role} in {plant_units[role]} but the "
+                f"controller model {controller_name} in {controller.units[role]}")
 
 
 def plant_for(settings: ControlSettings, default_model, default_name: Optional[str] = None):

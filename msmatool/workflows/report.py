@@ -22,15 +22,18 @@ class ReportRequest:
         Model files (``.json``); after a model, the lab log it is compared with; run CSVs
         (columns ``reference`` and ``position``).
     current_limits : (float, float), optional
-        The controller's input limits, drawn on the current figures (input units); default
-        the plant's identified input range.
+        The controller's input limits, drawn on the current figures (input units), for every
+        model and run; default each one's own actuator's: the plant's identified input range
+        when ``plant`` is given, else a model's own and a run's model's (the model file whose
+        SHA-256 the run CSV's ``# model_sha256:`` line records, among the inputs). A run whose
+        model is not among them gets no saturation analysis (its captions say why).
     band_um : float, optional
         The steady-state band drawn on step tracking (output units); default ``band_fraction``
-        of the plant's output range.
+        of the output range of the run's actuator (as for the limits).
     band_fraction : float
     plant : str, optional
-        The model file whose ranges are the plant's (``synthetic``: the demo's actuator);
-        default the first model file given.
+        The model file whose ranges are the plant's (``synthetic``: the demo's actuator), for
+        every model and run; its units must be every model's. Default: each one's own.
     log_columns : mapping role -> column, optional
         The lab logs' input and/or output columns (name or 0-based index); a role not given
         is ``current`` or ``displacement``.
@@ -85,27 +88,41 @@ def report_entries(paths, log_columns: Optional[dict] = None, log_time: Optional
     ModelError
         A log after a temperature family (a log is compared with a single model).
     DataError
-        A log that follows no model, a run without time, an unreadable file.
+        A log that follows no model, a log in other units than its model, a run without
+        time, an unreadable file.
     """
+    models, runs, _, _ = _read_entries(paths, log_columns, log_time, log_rate_hz)
+    return models, runs
+
+
+def _read_entries(paths, log_columns: Optional[dict] = None, log_time: Optional[str] = None,
+                  log_rate_hz: Optional[float] = None):
+    """:func:`report_entries`, and the model files' paths and the runs' recorded model
+    SHA-256 (the ``# model_sha256:`` line's value, None without one): (models, runs,
+    model paths, run SHA-256s)."""
     from msmatool.formats.logs import extract_signals
     from msmatool.formats.modelfile import read_model, require_single
     from msmatool.report import ModelEntry, RunEntry
-    from msmatool.workflows.inputs import read_table
+    from msmatool.workflows.inputs import check_units
+    from msmatool.workflows.replay import _read_run
+    from msmatool.workflows.simulate import recorded_model_sha256
 
-    models, runs = [], []
+    models, runs, model_paths, run_sha256s = [], [], [], []
     model_path = None
     for path in paths:
         if path.lower().endswith(".json"):
             models.append(ModelEntry(name=Path(path).name, document=read_model(path)))
+            model_paths.append(path)
             model_path = path
             continue
-        table = read_table(path)
+        table, head = _read_run(path)
         lowered = [name.lower() for name in table.names]
         if "reference" in lowered and "position" in lowered:
             columns = dict(zip(table.names, table.columns))
             if "time" not in columns:
                 raise DataError(f"{path}: a run needs a 'time' column")
             runs.append(RunEntry(name=Path(path).name, time=columns.pop("time"), columns=columns))
+            run_sha256s.append(recorded_model_sha256(head))
             continue
         if not models or models[-1].has_log:
             raise DataError(f"{path}: a lab log must follow the model file it belongs to")
@@ -113,10 +130,12 @@ def report_entries(paths, log_columns: Optional[dict] = None, log_time: Optional
                        model_path, remedy="the log after a single model's file")
         log = extract_signals(table, {**DEFAULT_LOG_COLUMNS, **(log_columns or {})},
                               time=log_time, rate_hz=log_rate_hz)
+        for role in ("input", "output"):  # predict's check, and its message
+            check_units(role, log.units[role], models[-1].document.units[role], log.source)
         previous = models[-1]
         models[-1] = ModelEntry(name=previous.name, document=previous.document, time=log.time,
                                 current=log.values["input"], displacement=log.values["output"])
-    return models, runs
+    return models, runs, model_paths, run_sha256s
 
 
 def render(page, output_format: str, figures_link: Optional[str] = "figures") -> str:
@@ -160,11 +179,11 @@ def run_report(request: ReportRequest) -> ReportOutcome:
                         "--figures FOLDER to write the figures and link them",)
     if figures is not None and Path(figures).exists() and not Path(figures).is_dir():
         raise DataError(f"{figures}: exists and is not a folder")
-    models, runs = report_entries(request.inputs, request.log_columns, request.log_time,
-                                  request.log_rate_hz)
-    limits, band = _plant_ranges(request, models)
-    page = build_report(models, runs, title=request.title, current_limits=limits,
-                        error_band=band)
+    models, runs, model_paths, run_sha256s = _read_entries(
+        request.inputs, request.log_columns, request.log_time, request.log_rate_hz)
+    model_limits, run_settings = _actuators(request, models, model_paths, run_sha256s)
+    page = build_report(models, runs, title=request.title, model_limits=model_limits,
+                        run_settings=run_settings)
     text = render(page, request.output_format, figures_link(figures, request.output_path))
     written = ()
     if figures is not None:
@@ -175,28 +194,93 @@ def run_report(request: ReportRequest) -> ReportOutcome:
                          figures, warnings)
 
 
-def _plant_ranges(request: ReportRequest, models) -> tuple:
-    """The input limits and the steady-state band the figures draw: given, else the plant's
-    (its identified input range; ``band_fraction`` of its output range)."""
+def _band(request: ReportRequest, output_range) -> Optional[float]:
+    """The steady-state band: given, else ``band_fraction`` of the output range (None
+    without one)."""
+    if request.band_um is not None:
+        return request.band_um
+    if output_range is None or not output_range[1] > output_range[0]:
+        return None
+    return request.band_fraction * (float(output_range[1]) - float(output_range[0]))
+
+
+def _plant(request: ReportRequest, models, model_paths) -> tuple:
+    """The plant ``request.plant`` names, checked against every model's units (the check and
+    the message of simulate and tune: :func:`msmatool.workflows.control.resolve_plant`):
+    (input limits or None, output range or None, units, whose limits they are)."""
     from msmatool.control.plant import SimulatedActuator
+    from msmatool.workflows.control import require_plant_units
     from msmatool.workflows.inputs import load_model
 
     if request.plant == "synthetic":
         plant = SimulatedActuator()
-        input_range, output_range = plant.input_limits, plant.output_range
-    elif request.plant is not None:
-        fit = load_model(request.plant).fit
-        input_range, output_range = fit.input_range, fit.output_range
-    elif models:
-        input_range, output_range = models[0].document.fit.input_range, \
-            models[0].document.fit.output_range
-    else:  # runs alone: the demo actuator's +-2 A and +-2 um
-        input_range, output_range = (-2.0, 2.0), None
-    limits = request.current_limits or input_range or (-2.0, 2.0)
-    if request.band_um is not None:
-        band = request.band_um
-    elif output_range is not None:
-        band = request.band_fraction * (output_range[1] - output_range[0])
+        found = (tuple(plant.input_limits), tuple(plant.output_range), dict(plant.units),
+                 "the synthetic plant's")
     else:
-        band = 2.0
-    return tuple(limits), band
+        document = load_model(request.plant)
+        input_range = document.fit.input_range
+        found = (None if input_range is None else tuple(input_range), document.fit.output_range,
+                 dict(document.units), f"the identified input range of the plant {request.plant}")
+    for entry, path in zip(models, model_paths):  # simulate's and tune's check and message
+        require_plant_units(request.plant, found[2], entry.document, path)
+    return found
+
+
+def _actuators(request: ReportRequest, models, model_paths, run_sha256s) -> tuple:
+    """Each model's input limits, and each run's :class:`~msmatool.report.RunSettings`: the
+    limits given, else those of the plant named, else the model's own (for a run: of the
+    model whose SHA-256 its CSV records, when that model is among the inputs)."""
+    from msmatool.report.analysis import RunSettings, check_current_limits
+    from msmatool.workflows.inputs import model_sha256
+    from msmatool.workflows.simulate import is_sha256
+
+    given = (None if request.current_limits is None
+             else check_current_limits(request.current_limits))
+    plant = _plant(request, models, model_paths) if request.plant is not None else None
+
+    def limits_of(input_range):
+        if given is not None:
+            return given
+        return None if input_range is None else tuple(float(v) for v in input_range)
+
+    if plant is not None:
+        model_limits = [limits_of(plant[0]) for _ in models]
+        source = "the limits given" if given is not None else plant[3]
+        if given is None and plant[0] is None:
+            settings = RunSettings(None, _band(request, plant[1]), plant[2],
+                                   unknown_reason=f"the plant {request.plant} has no "
+                                                  "identified input range")
+        else:
+            settings = RunSettings(limits_of(plant[0]), _band(request, plant[1]), plant[2],
+                                   source)
+        return model_limits, [settings] * len(run_sha256s)
+
+    model_limits = [limits_of(entry.document.fit.input_range) for entry in models]
+    by_sha256 = {}
+    for entry, path in zip(models, model_paths):
+        by_sha256.setdefault(model_sha256(path), entry)
+    run_settings = []
+    for recorded in run_sha256s:
+        entry = by_sha256.get(recorded) if recorded is not None else None
+        if entry is not None:
+            fit = entry.document.fit
+            limits = limits_of(fit.input_range)
+            source = ("the limits given" if given is not None else
+                      f"the identified input range of {entry.name}, the run's model")
+            reason = (None if limits is not None else
+                      f"its model {entry.name} has no identified input range")
+            run_settings.append(RunSettings(limits, _band(request, fit.output_range),
+                                            dict(entry.document.units),
+                                            source if limits is not None else None, reason))
+            continue
+        if recorded is None:
+            reason = "the run records no model SHA-256"
+        elif not is_sha256(recorded):
+            reason = "the run's model_sha256 line holds no SHA-256"
+        else:
+            reason = (f"the run's model, SHA-256 {recorded[:12]}…, is not among the report's "
+                      "inputs")
+        run_settings.append(RunSettings(given, _band(request, None), None,
+                                        "the limits given" if given is not None else None,
+                                        None if given is not None else reason))
+    return model_limits, run_settings
