@@ -140,8 +140,8 @@ def test_a_family_without_a_temperature_is_refused_and_nothing_is_written(models
     assert_data_error(
         invoke("predict", models["family"], LOG_45, "-o", out),
         f"{models['family']}: is a temperature family (3 knots at 22, 37, 52 °C); predict needs "
-        f"the temperature of every sample (give one temperature in °C, or a temperature column "
-        f"of {LOG_45})")
+        f"the temperature of every sample, one in °C for all or a column of {LOG_45}: give "
+        "--temperature-column NAME or --temperature T")
     assert not out.exists()
 
 
@@ -272,8 +272,8 @@ def test_compensate_with_a_family_needs_a_temperature(models, tmp_path):
     assert_data_error(
         invoke("compensate", models["family"], TRAJECTORY, "-o", out),
         f"{models['family']}: is a temperature family (3 knots at 22, 37, 52 °C); compensate "
-        f"needs the temperature of every sample (give one temperature in °C, or a temperature "
-        f"column of {TRAJECTORY})")
+        f"needs the temperature of every sample, one in °C for all or a column of "
+        f"{TRAJECTORY}: give --temperature-column NAME or --temperature T")
     assert not out.exists()
 
 

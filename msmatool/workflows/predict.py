@@ -132,8 +132,8 @@ def resolve_temperature(document, model_source: str, command: str, signals, samp
     family = document.model
     if not given:
         raise ModelError(f"{model_source}: is a temperature family ({knots_text(family)}); "
-                         f"{command} needs the temperature of every sample (give one "
-                         f"temperature in °C, or a temperature column of {signals.source})")
+                         f"{command} needs the temperature of every sample, one in °C for all "
+                         f"or a column of {signals.source}", remedy="temperature")
     low, high = float(family.temperatures_c[0]), float(family.temperatures_c[-1])
     if temperature_c is not None:
         values = np.full(samples, float(temperature_c))
