@@ -38,6 +38,16 @@ def test_identify_and_compensate_the_piezo_log(piezo_dir, tmp_path):
     out = pd.read_csv(pd.io.common.StringIO(result.stdout))
     assert list(out.columns) == ["time", "desired", "input", "round_trip_error"]
     assert np.max(np.abs(out["round_trip_error"])) <= 1e-9 * np.ptp(desired)
+    # the measured displacement of the tracking log reaches below what the identification
+    # drove: the command it takes leaves 0 .. 3.6 V, and compensate says so
+    measured = runner.invoke(app, ["compensate", str(model_path),
+                                   str(piezo_dir / "Test_Vi_Do_Di.dat"), "--column", "4",
+                                   "--rate", "200"])
+    assert measured.exit_code == 0, measured.stderr
+    command = pd.read_csv(pd.io.common.StringIO(measured.stdout))["input"]
+    assert command.min() < 0.0
+    assert (f"Warning: the input it commands [{command.min():g}, {command.max():g}] V leaves the "
+            "identified input range [0, 3.6] V") in measured.stderr
 
 
 def test_predict_the_tracking_log_with_the_model(piezo_dir, tmp_path):

@@ -173,6 +173,12 @@ def run_compensate(request: CompensateRequest, progress=None) -> CompensateOutco
         warnings.append(f"the desired displacement [{desired.min():g}, {desired.max():g}] leaves "
                         f"the identified range [{output_range[0]:g}, {output_range[1]:g}]: the "
                         "model extrapolates there")
+    input_range, unit = document.fit.input_range, document.units["input"]
+    if input_range and (current.min() < input_range[0] or current.max() > input_range[1]):
+        warnings.append(f"the input it commands [{current.min():g}, {current.max():g}] {unit} "
+                        f"leaves the identified input range [{input_range[0]:g}, "
+                        f"{input_range[1]:g}] {unit}: beyond what the log drove the actuator "
+                        "with (and the limits a plant of this model takes)")
     outcome = CompensateOutcome(document, columns, tuple(warnings), None, temperature)
     written = write_output(request.output_path, outcome.csv_bytes(report))
     return CompensateOutcome(document, columns, tuple(warnings), written, temperature)
