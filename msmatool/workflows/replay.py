@@ -90,7 +90,10 @@ class ReplayOutcome:
             return (text.tracking_lines("recorded run", self.metrics["recorded"]) + "\n"
                     + text.tracking_lines("re-run on the simulated actuator",
                                           self.metrics["simulated"]))
-        return text.tracking_lines(f"replayed {self.source}", self.metrics)
+        # the measured position is what the controller saw and all a lab's record has (a
+        # simulated run's metrics in simulate are of its position_true)
+        return text.tracking_lines(f"replayed {self.source} (errors of the measured position)",
+                                   self.metrics)
 
 
 def run_replay(request: ReplayRequest, progress=None) -> ReplayOutcome:
