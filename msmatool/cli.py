@@ -246,6 +246,13 @@ def _log_options(input_column, output_column, time_column, rate, nan, resample,
                  input_unit=None, output_unit=None):
     from msmatool.workflows.identify import LogOptions
 
+    # conflicts the options show by themselves: usage errors, before any file is read
+    if time_column is not None and rate is not None:
+        raise typer.BadParameter("a log's time is its --time column or the --rate, not both",
+                                 param_hint="--rate")
+    if input_column is not None and input_column == output_column:
+        raise typer.BadParameter(f"column {input_column} is the --input column too",
+                                 param_hint="--output")
     return LogOptions(input_column, output_column, time_column, rate,
                       nan.value if nan is not None else None, resample, input_unit, output_unit)
 

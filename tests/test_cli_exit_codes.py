@@ -116,3 +116,17 @@ def test_the_same_value_in_a_config_file_is_a_data_error(files, tmp_path, text, 
     line = assert_data_error(invoke(*_fill(arguments, files), "-c", config, "-o", out))
     assert fragment in line
     assert not out.exists()
+
+
+@pytest.mark.parametrize("arguments, flag, text", [
+    (["--time", "0", "--rate", "200"], "--rate",
+     "a log's time is its --time column or the --rate, not both"),
+    (["--input", "4", "--output", "4"], "--output", "column 4 is the --input column too"),
+])
+@pytest.mark.parametrize("command", ["identify", "predict"])
+def test_log_options_that_contradict_each_other_are_usage_errors(command, arguments, flag,
+                                                                 text, tmp_path):
+    model = tmp_path / "never.json"  # no file is read: the options alone tell
+    argv = ([command, str(tmp_path / "log.dat")] if command == "identify"
+            else [command, str(model), str(tmp_path / "log.dat")])
+    assert_usage_error(invoke(*argv, *arguments), flag, text)
