@@ -375,6 +375,11 @@ class TestIdentify:
             "13 parameters"
         )
         assert listing(out) == {}
+        # a warm-up longer than the log: the message says the seconds given
+        result = invoke("identify", path, "--warmup", 100, "-o", out / "m.json")
+        assert result.stderr.splitlines()[-1] == (
+            "Error: only 0 samples remain after the 100 s warm-up, fewer than the 14 needed for "
+            "13 parameters")
 
     def test_output_folder_missing(self, small_log, tmp_path):
         target = tmp_path / "no" / "such" / "m.json"

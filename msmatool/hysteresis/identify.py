@@ -1180,7 +1180,9 @@ class _Problem:
         n_fit = sum(log.n - log.warmup for log in self.logs)
         if len(self.logs) == 1:
             log = self.logs[0]
-            elapsed = f"the {log.time[min(log.warmup, log.n - 1)] - log.time[0]:g} s warm-up"
+            seconds = (settings.warmup_s if settings.warmup_s is not None  # as the user gave it
+                       else log.time[min(log.warmup, log.n - 1)] - log.time[0])
+            elapsed = f"the {seconds:g} s warm-up"
         else:
             elapsed = "the warm-ups"
         if n_fit < _SAMPLES_PER_PARAMETER * settings.parameter_count:
