@@ -130,3 +130,9 @@ def test_log_options_that_contradict_each_other_are_usage_errors(command, argume
     argv = ([command, str(tmp_path / "log.dat")] if command == "identify"
             else [command, str(model), str(tmp_path / "log.dat")])
     assert_usage_error(invoke(*argv, *arguments), flag, text)
+
+
+def test_a_model_on_stdin_is_refused_with_what_to_do_instead():
+    assert_data_error(invoke("predict", "-", str(demo_data_path("msma_validation.csv"))),
+                      "-: a model is read from its file, not from stdin (which a command's log "
+                      "may take): write it with -o FILE and name the file")

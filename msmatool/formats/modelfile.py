@@ -1035,6 +1035,9 @@ def _check_inverse(model: MPIM, block: dict, where: str = "inverse", at: str = "
 def read_model(path: str) -> ModelDocument:
     """Read and check a model file."""
     file = Path(path)
+    if path == "-" and not file.exists():
+        raise DataError("-: a model is read from its file, not from stdin (which a command's "
+                        "log may take): write it with -o FILE and name the file")
     if not file.exists():
         raise DataError(f"{path}: no such model file")
     if file.is_dir():
