@@ -546,6 +546,14 @@ class TestNan:
         assert message(excinfo) == f"{table.source}: line 4, column 'time': empty or NaN value"
         assert remedy(excinfo) is None
 
+    def test_the_first_bad_cell_in_the_file_is_named_whatever_its_column(self, tmp_path):
+        # a NaN displacement on line 4 comes before an infinite current on line 8
+        table = self.table(tmp_path, uniform_csv(bad={2: (2, "nan"), 6: (1, "inf")}))
+        with pytest.raises(DataError) as excinfo:
+            extract_signals(table, ROLES)
+        assert message(excinfo) == (f"{table.source}: line 4, column 'displacement': empty or "
+                                    "NaN value")
+
     def test_unknown_policy(self, tmp_path):
         table = self.table(tmp_path, uniform_csv())
         with pytest.raises(DataError) as excinfo:

@@ -659,7 +659,7 @@ def _non_finite_rows(table: Table, checked: dict, values: dict, nan: str):
 
     A non-finite time is always an error, a non-finite signal one unless the policy accepts it.
     """
-    bad_rows = None
+    bad_rows, first = None, None  # first: (row, role, column index) of the earliest refusal
     for role, index in checked.items():
         finite = np.isfinite(values[role])
         if finite.all():
@@ -667,13 +667,16 @@ def _non_finite_rows(table: Table, checked: dict, values: dict, nan: str):
         bad = ~finite
         if nan == "error" or role == "time":
             row = int(np.argmax(bad))
-            what = "empty or NaN" if np.isnan(values[role][row]) else "infinite"
-            raise DataError(
-                f"{table.source}: {table.where(row)}, column '{table.names[index]}': "
-                f"{what} value",
-                remedy=None if role == "time" else "nan_policy",
-            )
+            if first is None or row < first[0]:
+                first = (row, role, index)
         bad_rows = bad if bad_rows is None else bad_rows | bad
+    if first is not None:  # the one that comes first in the file
+        row, role, index = first
+        what = "empty or NaN" if np.isnan(values[role][row]) else "infinite"
+        raise DataError(
+            f"{table.source}: {table.where(row)}, column '{table.names[index]}': {what} value",
+            remedy=None if role == "time" else "nan_policy",
+        )
     return bad_rows
 
 
