@@ -813,6 +813,9 @@ def simulate(
         _open_loop(settings, model_file, excitation, temperature, input_column, time_column,
                    rate, dt, output_file, as_json, quiet)
         return
+    if reference_file is not None and time_column is not None and rate is not None:
+        raise typer.BadParameter("a log's time is its --time column or the --rate, not both",
+                                 param_hint="--rate")
     for flag, given in open_loop_given.items():
         if not given or (reference_file is not None and flag in ("--time", "--rate")):
             continue  # a headerless reference file takes them as an excitation file does

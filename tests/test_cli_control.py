@@ -324,15 +324,21 @@ class TestSimulate:
         assert_usage_error(invoke("simulate", "-m", model["path"], "--rate", 100), "--rate",
                            "is for --open-loop or a --reference file")
 
-    def test_a_reference_the_plant_cannot_reach_is_refused(self, model, out, tmp_path):
+    def test_a_reference_the_plant_cannot_reach_is_run_with_a_warning(self, model, out,
+                                                                      tmp_path):
+        # a lab's own measured trajectory leaves its model's reach by noise: a warning, with
+        # the share of steps, not a refusal
         far = tmp_path / "far.csv"
         pd.DataFrame({"time": [0.0, 0.5, 1.0], "reference": [280.0, 5000.0, 280.0]}).to_csv(
             far, index=False)
-        result = invoke("simulate", "-m", model["path"], "--reference", far, "-o", out / "x.csv")
-        line = assert_data_error(result)
-        assert line == (f"Error: {far}: the reference (280 .. 5000 um) leaves what synthetic "
-                        "reaches (134.6 .. 461.9 um)")
-        assert listing(out) == {}
+        result = invoke("simulate", "-m", model["path"], "--reference", far, "-o", out / "x.csv",
+                        "-q")
+        assert_ok(result)
+        warning = result.stderr.splitlines()[0]
+        assert warning.startswith(f"Warning: {far}: the reference (280 .. 5000 um) leaves what "
+                                  "synthetic reaches (134.6 .. 461.9 um) at ")
+        assert warning.endswith(" % of its steps: it cannot be tracked there")
+        assert (out / "x.csv").exists()
 
     def test_missing_reference_column(self, model, reference_file, out):
         result = invoke("simulate", "-m", model["path"], "--reference", reference_file["path"],

@@ -248,3 +248,39 @@ def test_a_phase_the_run_does_not_reach_is_a_dash_in_the_summary(model, tmp_path
     assert_ok(result)
     assert "None" not in result.stderr
     assert re.search(r"rms_heating\s+-\n", result.stderr)
+
+
+@pytest.mark.parametrize("text", ['m"q\\b😀é.json', "x\x7fy\nz\t", "plain.json"])
+def test_a_tuned_section_holds_any_file_name_as_toml(text):
+    from msmatool.formats.config import toml_string
+
+    assert tomllib.loads(f"name = {toml_string(text)}")["name"] == text
+
+
+def test_gains_tuned_on_the_model_itself_are_the_same_plant_from_any_path(model, tmp_path,
+                                                                          monkeypatch):
+    gains = tmp_path / "own.toml"
+    assert_ok(invoke("tune", "-m", model["lambda"], "--budget", 1, "--scenario", "steps",
+                     "-c", _short(tmp_path), "-o", gains, "-q"))
+    from msmatool.workflows.inputs import model_sha256
+
+    section = tomllib.loads(gains.read_text())["tuned"]
+    assert section["plant_sha256"] == model_sha256(str(model["lambda"]))  # the model's own
+    monkeypatch.chdir(model["lambda"].parent)
+    for plant in ([], ["--plant", model["lambda"].name]):  # another spelling, the same file
+        result = invoke("simulate", "-m", f"./{model['lambda'].name}", *plant, "-c", gains,
+                        "--duration", 0.2, "-o", tmp_path / "run.csv")
+        assert_ok(result)
+        assert "Warning" not in result.stderr
+
+
+def test_a_plain_replay_checks_the_plant_s_units(model, tmp_path):
+    run = tmp_path / "run.csv"
+    assert_ok(invoke("simulate", "-m", model["lambda"], "--duration", 0.2, "-o", run, "-q"))
+    volts = tmp_path / "volts.json"
+    document = json.loads(Path(model["plain"]).read_text())
+    document["units"]["input"] = "V"
+    volts.write_text(json.dumps(document))
+    assert_data_error(invoke("replay", run, "-m", model["lambda"], "--plant", volts),
+                      f"the plant ({volts}) has its input in V but the controller model "
+                      f"{model['lambda']} in A")

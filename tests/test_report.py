@@ -553,3 +553,25 @@ def test_report_refuses_a_log_in_other_units_than_its_model_as_predict_does(demo
     assert_data_error(invoke("report", volts, log, "--format", "md", "-o", page), expected)
     assert_data_error(invoke("predict", volts, log), expected)
     assert list(tmp_path.iterdir()) == [volts]  # no page, no figures
+
+
+def test_a_markdown_page_named_as_its_figures_folder_is_refused_before_any_figure(
+        demo, tmp_path, monkeypatch):
+    from tests.cli_helpers import assert_data_error, invoke
+
+    folder, _ = demo
+    monkeypatch.chdir(tmp_path)
+    assert_data_error(invoke("report", folder / "model.json", "--format", "md", "-o", "figures"),
+                      "figures: is both the page and its figures' folder: give --figures "
+                      "another folder")
+    assert list(tmp_path.iterdir()) == []
+    (tmp_path / "taken").mkdir()
+    assert_data_error(invoke("report", folder / "model.json", "--format", "md", "-o", "taken"),
+                      "taken: is a directory")
+    assert list((tmp_path / "taken").iterdir()) == []
+
+
+def test_a_hash_in_the_figures_folder_is_encoded_in_the_links():
+    from msmatool.report.markdown import _link
+
+    assert _link("run #2", "fit") == "<run %232/fit.png>"

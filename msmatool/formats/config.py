@@ -277,17 +277,39 @@ def gains_toml(gains, note: dict, tuned: Optional[dict] = None) -> str:
 
     ``note`` (cost, scenarios, ...) goes into comments at the top.
     """
-    import json
     from dataclasses import asdict
 
     lines = ["# Controller gains tuned by msmatool tune."]
-    lines += [f"# {key}: {value}" for key, value in note.items()]
+    lines += [f"# {key}: {_one_line(str(value))}" for key, value in note.items()]
     lines += ["", "[controller]"]
     for key, value in asdict(gains).items():
         lines.append(f"{key} = {float(value)!r}")
     if tuned is not None:
         lines += ["", "# what these gains were tuned for: simulate, replay and export-c check it",
                   "[tuned]"]
-        # a JSON string is a TOML basic string (ASCII, the same escapes)
-        lines += [f"{key} = {json.dumps(str(tuned[key]))}" for key in OPTIONAL_SECTIONS["tuned"]]
+        lines += [f"{key} = {toml_string(str(tuned[key]))}" for key in OPTIONAL_SECTIONS["tuned"]]
     return "\n".join(lines) + "\n"
+
+
+def _utf8(text: str) -> str:
+    # a file name that was not UTF-8 reaches Python with lone surrogates: "?" for each
+    return text.encode("utf-8", "replace").decode("utf-8")
+
+
+def _one_line(text: str) -> str:
+    """Text for a TOML comment: UTF-8, no line breaks or other control characters."""
+    return "".join(c if c.isprintable() else " " for c in _utf8(text))
+
+
+def toml_string(text: str) -> str:
+    """``text`` as a TOML basic string: quotes, backslashes and control characters (U+007F
+    too) escaped, everything else as UTF-8 (which a TOML file is)."""
+    escaped = []
+    for character in _utf8(text):
+        if character in '"\\':
+            escaped.append("\\" + character)
+        elif ord(character) < 0x20 or ord(character) == 0x7F:
+            escaped.append(f"\\u{ord(character):04X}")
+        else:
+            escaped.append(character)
+    return '"' + "".join(escaped) + '"'

@@ -4,8 +4,10 @@ Where a kernel's cache goes: where ``NUMBA_CACHE_DIR`` says, if it is set; else,
 installed msmatool (a ``site-packages`` folder), the user's cache folder
 (``$XDG_CACHE_HOME/numba``, by default ``~/.cache/numba``: :class:`InstalledPackageLocator`);
 else, for a source checkout or an editable install, next to the source (``__pycache__``), as
-numba does by default. So after ``pip install .`` the first run compiles the kernels it uses
-and every later run loads them. An installed package's own folder is not used because pip
+numba does by default (and, for an installed msmatool whose user cache folder cannot be
+written, numba's own next choice, ``__pycache__``). So after ``pip install .`` the first run
+compiles the kernels it uses and every later run loads them. An installed package's own folder
+is avoided because pip
 removes only the files it installed: cache files there would outlive ``pip uninstall``, and
 the folder left behind would be imported, empty, in place of a later editable install of the
 same checkout. Where no folder is writable (a read-only install run by an account without a

@@ -54,7 +54,8 @@ def markdown_page(report: Report, figures_folder: Optional[str] = "figures") -> 
 
 def _link(folder: str, key: str) -> str:
     # a space or parenthesis in the folder would end the link: <...> keeps it whole
-    target = f"{folder.rstrip('/')}/{key}.png"
+    # "#" would start a fragment and "%" an escape: both percent-encoded
+    target = f"{folder.rstrip('/')}/{key}.png".replace("%", "%25").replace("#", "%23")
     return f"<{target}>" if re.search(r"[\s()<>]", target) else target
 
 

@@ -89,8 +89,8 @@ class ControlOptions:
 @dataclass(frozen=True)
 class TunedFor:
     """What the gains of a file written by ``tune`` were tuned for (its ``[tuned]`` section):
-    the controller model, the plant (its SHA-256, ``-`` for the synthetic actuator or the
-    model's own optimistic plant) and the actuator's units."""
+    the controller model, the plant (its file's SHA-256, the model's for the model's own
+    optimistic plant, ``-`` for the synthetic actuator) and the actuator's units."""
 
     config_path: str
     model: str
@@ -101,7 +101,7 @@ class TunedFor:
     output_unit: str
 
     def check(self, controller, controller_name: str, controller_sha256: str,
-              plant=None) -> tuple:
+              plant=None, plant_sha256: Optional[str] = None) -> tuple:
         """Warnings where the gains are used for another model or plant than they were tuned
         for (their input limits are that actuator's).
 
@@ -122,9 +122,9 @@ class TunedFor:
         if controller_sha256 != self.model_sha256:
             warnings.append(f"{self.config_path} was tuned for the model {self.model}, not "
                             f"{controller_name}: its gains and input limits are that model's")
-        if plant is not None:
+        if plant is not None:  # its file's SHA-256 (plant_sha256), else its name: synthetic
             tuned = self.plant_sha256 if self.plant_sha256 != "-" else self.plant
-            if (plant.sha256 or plant.name) != tuned:
+            if (plant_sha256 or plant.name) != tuned:
                 warnings.append(f"{self.config_path} was tuned on the plant {self.plant}; "
                                 f"this run's plant is {plant.name}")
         return tuple(warnings)
@@ -151,11 +151,13 @@ def controller_gains_for(settings: "ControlSettings", document, plant_limits=Non
     return gains
 
 
-def plant_input_limits(settings: "ControlSettings", default_document) -> Optional[tuple]:
+def plant_input_limits(settings: "ControlSettings", controller,
+                       controller_name: str) -> Optional[tuple]:
     """The input limits of the plant ``settings.plant_spec`` names, without building it (a
     plant needs λ* and noise; its limits need neither): ``--current-limits``, the synthetic
-    actuator's, or the identified input range of the plant's model file (``default_document``
-    without ``--plant``)."""
+    actuator's, or the identified input range of the plant's model file (the controller
+    model's without ``--plant``). The plant's units are checked against the controller's, as
+    :func:`resolve_plant` checks them."""
     from msmatool.control.plant import SimulatedActuator
 
     spec = settings.plant_spec
@@ -163,10 +165,14 @@ def plant_input_limits(settings: "ControlSettings", default_document) -> Optiona
         if spec.input_limits is not None:
             raise UsageError("the synthetic plant takes its settings from [plant] in the "
                              "configuration, not from a model file", setting="input_limits")
-        return tuple(SimulatedActuator(settings.plant).input_limits)
+        plant = SimulatedActuator(settings.plant)
+        require_plant_units(plant.name, plant.units, controller, controller_name)
+        return tuple(plant.input_limits)
+    document = controller if spec.source is None else load_model(spec.source)
+    if spec.source is not None:
+        require_plant_units(spec.source, document.units, controller, controller_name)
     if spec.input_limits is not None:
         return tuple(spec.input_limits)
-    document = default_document if spec.source is None else load_model(spec.source)
     return None if document.fit.input_range is None else tuple(document.fit.input_range)
 
 
@@ -254,12 +260,21 @@ def resolve_plant(settings: ControlSettings, controller, controller_name: str,
     plant, notes = plant_for(settings, controller, controller_name)
     require_plant_units(plant.name, plant.units, controller, controller_name)
     warnings = () if settings.tuned_for is None else settings.tuned_for.check(
-        controller, controller_name, controller_sha256, plant)
+        controller, controller_name, controller_sha256, plant,
+        plant_file_sha256(settings, plant, controller_sha256))
     gains = settings.gains
     if not settings.limits_given:
         low, high = plant.input_limits
         gains = replace(gains, input_min=low, input_max=high)
     return ResolvedPlant(plant, gains, tuple(notes), warnings)
+
+
+def plant_file_sha256(settings: ControlSettings, plant, controller_sha256: str) -> Optional[str]:
+    """The SHA-256 of the plant's model file: ``--plant``'s, or the controller model's when the
+    plant is that model; None for the synthetic actuator."""
+    if settings.plant_spec.source is None:
+        return controller_sha256
+    return plant.sha256
 
 
 def require_plant_units(plant_name: str, plant_units, controller, controller_name: str) -> None:

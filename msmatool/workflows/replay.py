@@ -145,7 +145,7 @@ def run_replay(request: ReplayRequest, progress=None) -> ReplayOutcome:
     else:  # the recorded measurements drive the controller: no plant is simulated
         tuned = request.settings.tuned_for
         tuned_warnings = () if tuned is None else tuned.check(document, name, sha256)
-        limits = plant_input_limits(request.settings, document)  # the recording's plant's
+        limits = plant_input_limits(request.settings, document, name)  # the recording's plant's
         run, metrics = _open_loop(request, controller_gains_for(request.settings, document,
                                                                 limits),
                                   document, signals, temperature)

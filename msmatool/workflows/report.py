@@ -159,8 +159,11 @@ def figures_link(figures_dir: Optional[str], output_path: Optional[str]) -> Opti
         return None
     if output_path is None:
         return Path(figures_dir).as_posix()
-    return Path(os.path.relpath(Path(figures_dir).resolve(),
-                                Path(output_path).resolve().parent)).as_posix()
+    try:
+        return Path(os.path.relpath(Path(figures_dir).resolve(),
+                                    Path(output_path).resolve().parent)).as_posix()
+    except ValueError:  # Windows: another drive has no relative path
+        return Path(figures_dir).resolve().as_posix()
 
 
 def run_report(request: ReportRequest) -> ReportOutcome:
@@ -179,6 +182,13 @@ def run_report(request: ReportRequest) -> ReportOutcome:
                         "--figures FOLDER to write the figures and link them",)
     if figures is not None and Path(figures).exists() and not Path(figures).is_dir():
         raise DataError(f"{figures}: exists and is not a folder")
+    if request.output_path is not None:  # before any figure is written
+        from msmatool.formats.atomic import check_writable
+
+        check_writable(request.output_path)
+        if figures is not None and Path(figures).resolve() == Path(request.output_path).resolve():
+            raise DataError(f"{request.output_path}: is both the page and its figures' folder: "
+                            "give --figures another folder")
     models, runs, model_paths, run_sha256s = _read_entries(
         request.inputs, request.log_columns, request.log_time, request.log_rate_hz)
     model_limits, run_settings = _actuators(request, models, model_paths, run_sha256s)

@@ -8,7 +8,6 @@ from typing import Optional
 
 import numpy as np
 
-from msmatool.errors import ConfigError
 from msmatool.workflows import text
 from msmatool.workflows.control import ControlSettings, resolve_plant
 from msmatool.workflows.inputs import (
@@ -138,15 +137,19 @@ class SimulateOutcome:
             f"{self.run.settings['controller']['dt_s']:g} s", self.run.metrics)
 
 
-def check_reference_reachable(reference: np.ndarray, source: str, plant) -> None:
-    """A ConfigError when a recorded reference leaves what the plant reaches (as a scenario's
-    level outside it is)."""
+def reference_reach_warnings(reference: np.ndarray, source: str, plant) -> tuple:
+    """A warning when a recorded reference leaves what the plant reaches. Not an error, as a
+    scenario's level outside it is: a lab's measured trajectory leaves its own model's reach
+    by its sensor noise and its model error."""
     low, high = plant.reachable_range()
+    outside = (reference < low) | (reference > high)
+    if not outside.any():
+        return ()
+    unit = plant.units["output"]
     lowest, highest = float(np.min(reference)), float(np.max(reference))
-    if lowest < low or highest > high:
-        unit = plant.units["output"]
-        raise ConfigError(f"{source}: the reference ({lowest:.4g} .. {highest:.4g} {unit}) "
-                          f"leaves what {plant.name} reaches ({low:.4g} .. {high:.4g} {unit})")
+    return (f"{source}: the reference ({lowest:.4g} .. {highest:.4g} {unit}) leaves what "
+            f"{plant.name} reaches ({low:.4g} .. {high:.4g} {unit}) at "
+            f"{100.0 * outside.mean():.3g} % of its steps: it cannot be tracked there",)
 
 
 def reference_on_grid(spec: LogSpec, output_unit: str, dt_s: float,
@@ -182,7 +185,9 @@ def run_simulate(request: SimulateRequest, progress=None) -> SimulateOutcome:
         duration = settings.scenario.duration_s if request.duration_limited else None
         reference = reference_on_grid(request.reference, document.units["output"],
                                       settings.gains.dt_s, duration)
-        check_reference_reachable(reference, request.reference.source, resolved.plant)
+        reach = reference_reach_warnings(reference, request.reference.source, resolved.plant)
+    else:
+        reach = ()
     run = simulate(document.model, resolved.gains, settings.scenario, resolved.plant,
                    seed=settings.run.seed, adapt=request.adapt,
                    lambda_initial_per_s=model_lambda(document), reference=reference,
@@ -197,7 +202,7 @@ def run_simulate(request: SimulateRequest, progress=None) -> SimulateOutcome:
                                          settings.temperature_noise_rms_c,
                                          run.columns["temperature"]),)
     return SimulateOutcome(run, label, settings, request.adapt, written, sha256, notes,
-                           resolved.warnings)
+                           resolved.warnings + reach)
 
 
 def is_family(document) -> bool:

@@ -7,7 +7,9 @@ from typing import Optional
 
 import numpy as np
 
-from msmatool.workflows.control import ControlSettings, resolve_plant, scenario_named
+from msmatool.workflows.control import (
+    ControlSettings, plant_file_sha256, resolve_plant, scenario_named,
+)
 from msmatool.workflows.inputs import (
     check_output, load_model, model_lambda, model_name, model_sha256, write_output,
 )
@@ -110,7 +112,8 @@ def run_tune(request: TuneRequest, progress=None) -> TuneOutcome:
         "plant": plant.name, "plant_sha256": plant.sha256 or "-",
         "budget": request.tune.budget, "seed": request.tune.seed}, tuned={
         "model": model_name(request.model), "model_sha256": sha256, "plant": plant.name,
-        "plant_sha256": plant.sha256 or "-", "input_unit": document.units["input"],
+        "plant_sha256": plant_file_sha256(request.settings, plant, sha256) or "-",
+        "input_unit": document.units["input"],
         "output_unit": document.units["output"]})
     write_output(request.output_path, text)
     return TuneOutcome(result, request, notes, resolved.warnings, text)
