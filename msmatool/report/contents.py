@@ -422,28 +422,24 @@ def _adaptation_figure(run: RunEntry, analysis: RunAnalysis, stem: str, units: d
     return _rendered(f"adaptation-{stem}", caption, figure, svg)
 
 
-def _current_figure(run: RunEntry, analysis: RunAnalysis, stem: str, units: dict,
-                    limits: Optional[tuple], instants: list, svg: bool,
-                    settings: Optional[RunSettings] = None) -> Figure:
+def _current_figure(run: RunEntry, analysis: RunAnalysis, stem: str, settings: RunSettings,
+                    instants: list, svg: bool) -> Figure:
     """The commanded current with the saturation limits (when they are known)."""
-    inp = _unit_text(units, "input")
+    units, limits = dict(settings.units or {}), settings.current_limits
     if limits is None:
-        reason = settings.unknown_reason if settings is not None else None
-        caption = (f"Run {run.name}: commanded current i. {_limits_unknown(reason)}; no "
-                   f"saturation analysis for this run.")
-        figure = draw.current_figure(run.time, run.columns["input"], None, units,
-                                     f"Run {run.name}: commanded current", instants)
-        return _rendered(f"current-{stem}", caption, figure, svg)
-    low, high = limits
-    share = 100.0 * analysis.metrics["saturation_fraction"]
-    whose = (f"; {settings.source}" if settings is not None and settings.source is not None
-             else "")
-    caption = (f"Run {run.name}: commanded current i with the saturation limits {low:g} / "
-               f"{high:g} {inp} (dashed{whose}); the current is at a limit for {_g(share)} % "
-               f"of the samples.")
-    if analysis.samples_beyond_limits:
-        caption += (f" {analysis.samples_beyond_limits} samples exceed the limits: are they "
-                    f"the run's?")
+        caption = (f"Run {run.name}: commanded current i. "
+                   f"{_limits_unknown(settings.unknown_reason)}; no saturation analysis for "
+                   f"this run.")
+    else:
+        low, high = limits
+        share = 100.0 * analysis.metrics["saturation_fraction"]
+        whose = f"; {settings.source}" if settings.source is not None else ""
+        caption = (f"Run {run.name}: commanded current i with the saturation limits {low:g} / "
+                   f"{high:g} {_unit_text(units, 'input')} (dashed{whose}); the current is at "
+                   f"a limit for {_g(share)} % of the samples.")
+        if analysis.samples_beyond_limits:
+            caption += (f" {analysis.samples_beyond_limits} samples exceed the limits: are "
+                        f"they the run's?")
     figure = draw.current_figure(run.time, run.columns["input"], limits, units,
                                  f"Run {run.name}: commanded current", instants)
     return _rendered(f"current-{stem}", caption, figure, svg)
@@ -455,21 +451,21 @@ def _limits_unknown(reason: Optional[str]) -> str:
             else "Limits unknown: give its model file")
 
 
-def _run_figures(run: RunEntry, analysis: RunAnalysis, stem: str, units: dict,
-                 limits: Optional[tuple], band: Optional[float], settle_s: float, svg: bool,
-                 settings: Optional[RunSettings] = None) -> list:
-    """The figures of a run: steps (step reference), sines (heated), adaptation (estimate
-    columns), current (always)."""
+def _run_figures(run: RunEntry, analysis: RunAnalysis, stem: str, settings: RunSettings,
+                 settle_s: float, svg: bool) -> list:
+    """The figures of a run, judged by its actuator's ``settings``: steps (step reference),
+    sines (heated), adaptation (estimate columns), current (always)."""
+    units = dict(settings.units or {})
     instants = analysis.phases.instants() if analysis.phases is not None else []
     result = []
     if analysis.steps:
-        unknown = settings.unknown_reason if settings is not None else None
-        result.append(_steps_figure(run, analysis, stem, units, band, settle_s, svg, unknown))
+        result.append(_steps_figure(run, analysis, stem, units, settings.error_band, settle_s,
+                                    svg, settings.unknown_reason))
     if analysis.phases is not None:
         result.append(_sines_figure(run, analysis, stem, units, svg))
     if analysis.fixed_estimates is not None:
         result.append(_adaptation_figure(run, analysis, stem, units, instants, svg))
-    result.append(_current_figure(run, analysis, stem, units, limits, instants, svg, settings))
+    result.append(_current_figure(run, analysis, stem, settings, instants, svg))
     return result
 
 
@@ -705,9 +701,8 @@ def build_report(models: Sequence[ModelEntry], runs: Sequence[RunEntry],
     for run, settings in zip(runs, run_settings):
         analysis = analyse_run(run, settings.current_limits, settle_s)
         analyses.append(analysis)
-        figures += _run_figures(run, analysis, run_keys.stem(run.name),
-                                dict(settings.units or {}), settings.current_limits,
-                                settings.error_band, settle_s, svg, settings)
+        figures += _run_figures(run, analysis, run_keys.stem(run.name), settings, settle_s,
+                                svg)
     if runs:
         tables.append(_tracking_table(runs, analyses, run_settings, settle_s))
         comparison = _comparison_table(runs, analyses, dict(run_settings[0].units or {}))

@@ -233,7 +233,7 @@ def _plant(request: ReportRequest, models, model_paths) -> tuple:
                  dict(document.units), f"the identified input range of the plant {request.plant}")
     for entry, path in zip(models, model_paths):  # simulate's and tune's check and message
         require_plant_units(request.plant, found[2], entry.document, path)
-    return found
+    return found  # (input range, output range, units, whose limits they are)
 
 
 def _actuators(request: ReportRequest, models, model_paths, run_sha256s) -> tuple:
@@ -246,24 +246,27 @@ def _actuators(request: ReportRequest, models, model_paths, run_sha256s) -> tupl
 
     given = (None if request.current_limits is None
              else check_current_limits(request.current_limits))
-    plant = _plant(request, models, model_paths) if request.plant is not None else None
 
     def limits_of(input_range):
         if given is not None:
             return given
         return None if input_range is None else tuple(float(v) for v in input_range)
 
-    if plant is not None:
-        model_limits = [limits_of(plant[0]) for _ in models]
-        source = "the limits given" if given is not None else plant[3]
-        if given is None and plant[0] is None:
-            settings = RunSettings(None, _band(request, plant[1]), plant[2],
-                                   unknown_reason=f"the plant {request.plant} has no "
-                                                  "identified input range")
-        else:
-            settings = RunSettings(limits_of(plant[0]), _band(request, plant[1]), plant[2],
-                                   source)
-        return model_limits, [settings] * len(run_sha256s)
+    def judged(input_range, output_range, units, source, unknown_reason):
+        """A run's settings from its actuator's ranges: the limits given override its own;
+        without either, ``unknown_reason`` says why the limits are unknown."""
+        limits = limits_of(input_range)
+        if limits is None:
+            return RunSettings(None, _band(request, output_range), units,
+                               unknown_reason=unknown_reason)
+        return RunSettings(limits, _band(request, output_range), units,
+                           "the limits given" if given is not None else source)
+
+    if request.plant is not None:
+        input_range, output_range, units, source = _plant(request, models, model_paths)
+        settings = judged(input_range, output_range, units, source,
+                          f"the plant {request.plant} has no identified input range")
+        return [limits_of(input_range) for _ in models], [settings] * len(run_sha256s)
 
     model_limits = [limits_of(entry.document.fit.input_range) for entry in models]
     by_sha256 = {}
@@ -274,14 +277,10 @@ def _actuators(request: ReportRequest, models, model_paths, run_sha256s) -> tupl
         entry = by_sha256.get(recorded) if recorded is not None else None
         if entry is not None:
             fit = entry.document.fit
-            limits = limits_of(fit.input_range)
-            source = ("the limits given" if given is not None else
-                      f"the identified input range of {entry.name}, the run's model")
-            reason = (None if limits is not None else
-                      f"its model {entry.name} has no identified input range")
-            run_settings.append(RunSettings(limits, _band(request, fit.output_range),
-                                            dict(entry.document.units),
-                                            source if limits is not None else None, reason))
+            run_settings.append(judged(
+                fit.input_range, fit.output_range, dict(entry.document.units),
+                f"the identified input range of {entry.name}, the run's model",
+                f"its model {entry.name} has no identified input range"))
             continue
         if recorded is None:
             reason = "the run records no model SHA-256"
@@ -290,7 +289,5 @@ def _actuators(request: ReportRequest, models, model_paths, run_sha256s) -> tupl
         else:
             reason = (f"the run's model, SHA-256 {recorded[:12]}…, is not among the report's "
                       "inputs")
-        run_settings.append(RunSettings(given, _band(request, None), None,
-                                        "the limits given" if given is not None else None,
-                                        None if given is not None else reason))
+        run_settings.append(judged(None, None, None, None, reason))
     return model_limits, run_settings
