@@ -242,14 +242,18 @@ def _notes(messages, quiet: bool):
         _say(f"Note: {message}", quiet)
 
 
+def _one_time_source(time_column, rate) -> None:
+    if time_column is not None and rate is not None:
+        raise typer.BadParameter("a log's time is its --time column or the --rate, not both",
+                                 param_hint="--rate")
+
+
 def _log_options(input_column, output_column, time_column, rate, nan, resample,
                  input_unit=None, output_unit=None):
     from msmatool.workflows.identify import LogOptions
 
     # conflicts the options show by themselves: usage errors, before any file is read
-    if time_column is not None and rate is not None:
-        raise typer.BadParameter("a log's time is its --time column or the --rate, not both",
-                                 param_hint="--rate")
+    _one_time_source(time_column, rate)
     if input_column is not None and input_column == output_column:
         raise typer.BadParameter(f"column {input_column} is the --input column too",
                                  param_hint="--output")
@@ -813,9 +817,8 @@ def simulate(
         _open_loop(settings, model_file, excitation, temperature, input_column, time_column,
                    rate, dt, output_file, as_json, quiet)
         return
-    if reference_file is not None and time_column is not None and rate is not None:
-        raise typer.BadParameter("a log's time is its --time column or the --rate, not both",
-                                 param_hint="--rate")
+    if reference_file is not None:
+        _one_time_source(time_column, rate)
     for flag, given in open_loop_given.items():
         if not given or (reference_file is not None and flag in ("--time", "--rate")):
             continue  # a headerless reference file takes them as an excitation file does

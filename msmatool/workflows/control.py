@@ -158,14 +158,9 @@ def plant_input_limits(settings: "ControlSettings", controller,
     actuator's, or the identified input range of the plant's model file (the controller
     model's without ``--plant``). The plant's units are checked against the controller's, as
     :func:`resolve_plant` checks them."""
-    from msmatool.control.plant import SimulatedActuator
-
     spec = settings.plant_spec
-    if spec.source == "synthetic":
-        if spec.input_limits is not None:
-            raise UsageError("the synthetic plant takes its settings from [plant] in the "
-                             "configuration, not from a model file", setting="input_limits")
-        plant = SimulatedActuator(settings.plant)
+    if spec.source == "synthetic":  # plant_for's refusals of model-file options, then it
+        plant, _ = plant_for(settings, controller, controller_name)
         require_plant_units(plant.name, plant.units, controller, controller_name)
         return tuple(plant.input_limits)
     document = controller if spec.source is None else load_model(spec.source)
@@ -193,6 +188,17 @@ class ControlSettings:
     #: [plant] temperature_noise_rms_c: the temperature sensor a family's controller reads, °C
     temperature_noise_rms_c: float = 0.2
     tuned_for: Optional[TunedFor] = None  # the -c file's [tuned] section (a gains file)
+
+    def tuned_warnings(self, controller, controller_name: str, controller_sha256: str,
+                       plant=None) -> tuple:
+        """:meth:`TunedFor.check` of the ``-c`` gains file, if it has a ``[tuned]`` section,
+        for this controller model (and the plant, when one is simulated)."""
+        if self.tuned_for is None:
+            return ()
+        plant_sha256 = None if plant is None else plant_file_sha256(self, plant,
+                                                                    controller_sha256)
+        return self.tuned_for.check(controller, controller_name, controller_sha256, plant,
+                                    plant_sha256)
 
 
 def control_settings(config_path: Optional[str],
@@ -259,9 +265,7 @@ def resolve_plant(settings: ControlSettings, controller, controller_name: str,
 
     plant, notes = plant_for(settings, controller, controller_name)
     require_plant_units(plant.name, plant.units, controller, controller_name)
-    warnings = () if settings.tuned_for is None else settings.tuned_for.check(
-        controller, controller_name, controller_sha256, plant,
-        plant_file_sha256(settings, plant, controller_sha256))
+    warnings = settings.tuned_warnings(controller, controller_name, controller_sha256, plant)
     gains = settings.gains
     if not settings.limits_given:
         low, high = plant.input_limits

@@ -77,8 +77,7 @@ def run_export_c(request: ExportCRequest) -> ExportCOutcome:
         raise DataError(f"{request.output_dir}: exists and is not a folder")
     document = load_model(request.model)
     sha256 = model_sha256(request.model)
-    tuned = request.settings.tuned_for
-    warnings = () if tuned is None else tuned.check(document, model_name(request.model), sha256)
+    warnings = request.settings.tuned_warnings(document, model_name(request.model), sha256)
     gains = controller_gains_for(request.settings, document)
     if isinstance(document.model, MPIMFamily):
         files = generate_family_c(document.model, document.units, gains, sha256,

@@ -143,8 +143,7 @@ def run_replay(request: ReplayRequest, progress=None) -> ReplayOutcome:
                                     progress)
         notes, tuned_warnings = (resolved.plant.describe(),) + resolved.notes, resolved.warnings
     else:  # the recorded measurements drive the controller: no plant is simulated
-        tuned = request.settings.tuned_for
-        tuned_warnings = () if tuned is None else tuned.check(document, name, sha256)
+        tuned_warnings = request.settings.tuned_warnings(document, name, sha256)
         limits = plant_input_limits(request.settings, document, name)  # the recording's plant's
         run, metrics = _open_loop(request, controller_gains_for(request.settings, document,
                                                                 limits),

@@ -47,7 +47,8 @@ class TuneRequest:
 
 
 def tune_request(model, settings: ControlSettings, config_path: Optional[str],
-                 output_path: Optional[str], scenario: Optional[str] = None, budget: Optional[int] = None,
+                 output_path: Optional[str], scenario: Optional[str] = None,
+                 budget: Optional[int] = None,
                  seed: Optional[int] = None,
                  executor: ExecutorSpec = ExecutorSpec()) -> TuneRequest:
     """Resolve the search: the ``[tune]`` section under the options given (a local
