@@ -98,14 +98,14 @@ def _merge_file(merged: dict, path: str) -> None:
     for section, values in user.items():
         if isinstance(values, dict) and section in ALIASES:
             values = {ALIASES[section].get(key, key): value for key, value in values.items()}
-        if section in OPTIONAL_SECTIONS:
-            merged[section] = _optional_section(path, section, values)
-            continue
-        if section not in merged:
+        if section not in merged and section not in OPTIONAL_SECTIONS:
             known = sorted(set(merged) | set(OPTIONAL_SECTIONS))
             raise ConfigError(f"{path}: unknown section [{section}] (known: {', '.join(known)})")
         if not isinstance(values, dict):
             raise ConfigError(f"{path}: '{section}' must be a [section]")
+        if section in OPTIONAL_SECTIONS:
+            merged[section] = _optional_section(path, section, values)
+            continue
         allowed = set(merged[section]) | _OPTIONAL_KEYS.get(section, set())
         for key, value in values.items():
             if key not in allowed:
@@ -126,8 +126,6 @@ def _merge_file(merged: dict, path: str) -> None:
 
 def _optional_section(path: str, section: str, values) -> dict:
     keys = OPTIONAL_SECTIONS[section]
-    if not isinstance(values, dict):
-        raise ConfigError(f"{path}: '{section}' must be a [section]")
     unknown = sorted(set(values) - set(keys))
     if unknown:
         raise ConfigError(f"{path}: unknown key '{unknown[0]}' in [{section}] (known: "
