@@ -18,6 +18,8 @@ from __future__ import annotations
 import importlib
 import sys
 
+from msmatool import _own_process
+
 #: the module whose import is watched, and the classes it takes from each deferred module
 HELP_MODULE = "typer.rich_utils"
 DEFERRED_CLASSES = {"rich.markdown": "Markdown", "rich.traceback": "Traceback"}
@@ -48,45 +50,13 @@ def stand_in(module_name: str, class_name: str):
     return module
 
 
-class _StandInsWhileImporting:  # a loader (importlib.abc costs 7 ms to import)
-    def __init__(self, loader):
-        self._loader = loader
-
-    def create_module(self, spec):
-        return self._loader.create_module(spec)
-
-    def exec_module(self, module) -> None:
-        stand_ins = {name: stand_in(name, class_name)
-                     for name, class_name in DEFERRED_CLASSES.items() if name not in sys.modules}
-        sys.modules.update(stand_ins)
-        try:
-            self._loader.exec_module(module)
-        finally:
-            for name, stand_in_module in stand_ins.items():
-                if sys.modules.get(name) is stand_in_module:
-                    del sys.modules[name]
-
-
-class _HelpModuleFinder:  # a meta path finder
-    """Finds ``typer.rich_utils`` as the import system would, once, and wraps its loader."""
-
-    def find_spec(self, fullname, path=None, target=None):
-        if fullname != HELP_MODULE:
-            return None
-        sys.meta_path.remove(self)  # only the first import; find the real spec without us
-        from importlib.util import find_spec
-
-        spec = find_spec(fullname)
-        if spec is not None and spec.loader is not None:
-            spec.loader = _StandInsWhileImporting(spec.loader)
-        return spec
+def _stand_ins() -> dict:
+    return {name: stand_in(name, class_name)
+            for name, class_name in DEFERRED_CLASSES.items() if name not in sys.modules}
 
 
 def defer_unused_rich_modules() -> None:
     """Have the first import of ``typer.rich_utils`` in this process take stand-ins for
     ``rich.markdown`` and ``rich.traceback`` (see the module's docstring). Nothing happens if
     it is imported already."""
-    if HELP_MODULE in sys.modules or any(
-            isinstance(finder, _HelpModuleFinder) for finder in sys.meta_path):
-        return
-    sys.meta_path.insert(0, _HelpModuleFinder())
+    _own_process.while_first_importing(HELP_MODULE, _stand_ins)

@@ -1,6 +1,6 @@
-"""What a fresh process imports: the console script leaves out numba's optional integrations
-that no kernel uses (``hysteresis/_jit.py``), and a program that imports msmatool keeps numba
-as it is."""
+"""What a fresh process imports: the console script loads cached kernels without numba's
+compiler set-up and compiles without numba's optional integrations that no kernel uses
+(``hysteresis/_jit.py``), and a program that imports msmatool keeps numba as it is."""
 
 import json
 import os
@@ -24,29 +24,110 @@ def _run(script: str) -> dict:
     return json.loads(done.stdout.splitlines()[-1])
 
 
-def test_the_console_identifies_without_scipy_linalg_or_cffi_s_parser(tmp_path):
+#: what numba imports to compile, and a process that only loads cached kernels never needs:
+#: array-method typing, the random generators, typed containers (and, through the array
+#: methods, scipy.linalg; through cffi's typing, cffi's C parser)
+_COMPILER_SET_UP = ("numba.np.arraymath", "numba.np.random.generator_methods",
+                    "numba.typed.typeddict", "scipy.linalg", "pycparser")
+
+_CONSOLE_IDENTIFY = (
+    "import json, sys\n"
+    "sys.argv = ['msmatool', 'identify', {log!r}, '-o', {model!r}, '--quiet']\n"
+    "from msmatool.cli import run\n"
+    "try:\n"
+    "    run()\n"
+    "except SystemExit as exit:\n"
+    "    assert not exit.code, exit.code\n"
+    "imported = {{name: name in sys.modules for name in {modules!r}}}\n"
+    # left out only for loading: a kernel compiled now is typed with numba's tables as ever
+    "import cffi, numba, numpy as np\n"
+    "dot = numba.njit(lambda a, b: np.dot(a, b))\n"
+    "a = np.arange(3.0)\n"
+    "print(json.dumps({{**imported, 'dot': float(dot(a, a)), 'ffi': bool(cffi.FFI())}}))\n")
+
+
+def test_the_console_loads_cached_kernels_without_numba_s_compiler_set_up(tmp_path):
     model = tmp_path / "model.json"
-    seen = _run(
-        "import json, sys\n"
-        f"sys.argv = ['msmatool', 'identify', {LOG!r}, '-o', {str(model)!r}, '--quiet']\n"
-        "from msmatool.cli import run\n"
-        "try:\n"
-        "    run()\n"
-        "except SystemExit as exit:\n"
-        "    assert not exit.code, exit.code\n"
-        "imported = {name: name in sys.modules for name in ('scipy.linalg', 'pycparser')}\n"
-        # hidden only while numba's modules imported: both still work when asked for
-        "import cffi, numba, numpy as np\n"
-        "dot = numba.njit(lambda a, b: np.dot(a, b))\n"
-        "a = np.arange(3.0)\n"
-        "print(json.dumps({**imported, 'dot': float(dot(a, a)), 'ffi': bool(cffi.FFI())}))\n")
-    assert seen == {"scipy.linalg": False, "pycparser": False, "dot": 5.0, "ffi": True}
+    script = _CONSOLE_IDENTIFY.format(log=LOG, model=str(model), modules=_COMPILER_SET_UP)
+    _run(script)  # compiles what a fresh checkout has not cached yet
+    seen = _run(script)
+    assert seen == {**dict.fromkeys(_COMPILER_SET_UP, False), "dot": 5.0, "ffi": True}
     # the same model file as this process's (numba as it is), to the last digit
     in_library = tmp_path / "in_library.json"
     result = CliRunner().invoke(app, ["identify", LOG, "-o", str(in_library), "--quiet"])
     assert result.exit_code == 0, result.stderr
     console, library = (model_without_date(path) for path in (model, in_library))
     assert console == library
+
+
+def test_the_console_simulates_as_the_library_does(tmp_path):
+    # the controller's and plant's kernels, loaded without the compiler's set-up
+    model, runs = tmp_path / "model.json", {}
+    assert CliRunner().invoke(app, ["identify", LOG, "-o", str(model), "-q"]).exit_code == 0
+    for where in ("console", "library"):
+        runs[where] = tmp_path / f"{where}.csv"
+        arguments = ["simulate", "-m", str(model), "--bandwidth-per-s", "250", "--duration", "2",
+                     "-o", str(runs[where]),
+                     "-q"]
+        if where == "console":
+            done = subprocess.run([sys.executable, "-m", "msmatool", *arguments],
+                                  capture_output=True, text=True)
+            assert done.returncode == 0, done.stderr
+        else:
+            result = CliRunner().invoke(app, arguments)
+            assert result.exit_code == 0, result.stderr
+    assert runs["console"].read_text() == runs["library"].read_text()
+
+
+_NEW_KERNELS = """
+import numpy as np
+from msmatool.hysteresis._jit import kernel
+
+
+@kernel()
+def scaled(values, factor):
+    out = np.empty_like(values)
+    for k in range(values.size):
+        out[k] = factor * values[k]
+    return out
+
+
+@kernel()
+def scaled_sum(values):
+    return scaled(values, 2.0).sum()
+"""
+
+_CONSOLE_KERNEL = (
+    "import json, sys\n"
+    "from msmatool import _own_process\n"
+    "_own_process.console = True\n"
+    "import numpy as np\n"
+    "import new_kernels\n"
+    "total = new_kernels.scaled_sum(np.arange(4.0))\n"
+    "hits = sum(new_kernels.scaled_sum.stats.cache_hits.values())\n"
+    "imported = {name: name in sys.modules for name in\n"
+    "            ('numba.np.arraymath', 'scipy.linalg', 'numba.typed.typeddict')}\n"
+    "print(json.dumps({'total': float(total), 'hits': hits, **imported}))\n")
+
+
+def test_the_console_compiles_a_kernel_on_a_cache_miss_and_loads_it_next(tmp_path):
+    (tmp_path / "new_kernels.py").write_text(_NEW_KERNELS)
+    environment = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "cache"),
+                   "PYTHONPATH": os.pathsep.join([str(tmp_path), *sys.path])}
+
+    def console():
+        done = subprocess.run([sys.executable, "-c", _CONSOLE_KERNEL], capture_output=True,
+                              text=True, env=environment)
+        assert done.returncode == 0, done.stderr
+        return json.loads(done.stdout.splitlines()[-1])
+
+    # a miss: numba's compiler, with its tables, but without the probe of scipy.linalg
+    assert console() == {"total": 12.0, "hits": 0, "numba.np.arraymath": True,
+                         "scipy.linalg": False, "numba.typed.typeddict": True}
+    # then a hit, loaded without the compiler's tables; the array math that .sum() is
+    # numba's own function of (named by the kernel's environment) without scipy.linalg still
+    assert console() == {"total": 12.0, "hits": 1, "numba.np.arraymath": True,
+                         "scipy.linalg": False, "numba.typed.typeddict": False}
 
 
 def test_a_program_that_imports_msmatool_keeps_numba_as_it_is():

@@ -16,8 +16,10 @@ home, as in some containers), numba refuses ``cache=True`` with a RuntimeError a
 ``NUMBA_CACHE_DIR`` with it, for the processes this one starts), and compiles without a cache
 only if even that is refused.
 
-In msmatool's own process (the console script), numba is imported without two optional
-integrations no kernel uses; see :func:`_without_unused_integrations`.
+In msmatool's own process (the console script), a cached kernel is loaded without numba's
+compiler set-up, and numba imports two optional integrations no kernel uses without what they
+probe for; see :func:`_load_cached_kernels_without_compiler_set_up` and
+:func:`_without_unused_integrations`.
 """
 
 from __future__ import annotations
@@ -33,7 +35,7 @@ from numba.core import caching
 from msmatool import _own_process
 
 #: modules numba imports only to offer what no msmatool kernel uses, by the numba module that
-#: imports them when the first kernel is compiled or loaded
+#: imports them (when the first kernel is compiled, or loaded with what it uses from them)
 _UNUSED_BY_KERNELS = {
     # to choose BLAS for the inner products of np.correlate/np.convolve inside kernels
     "numba.np.arraymath": "scipy.linalg.cython_blas",
@@ -43,35 +45,51 @@ _UNUSED_BY_KERNELS = {
 
 
 def _without_unused_integrations() -> None:
-    """Import numba's array-math and cffi typing modules with what they probe for hidden.
+    """Have numba's array-math and cffi typing modules import with what they probe for hidden.
 
-    The first kernel a process compiles or loads imports both. ``numba.np.arraymath`` then
-    imports ``scipy.linalg`` (0.1-0.2 s, most of it scipy's array-API layer) and
-    ``numba.core.typing.cffi_utils`` builds a ``cffi.FFI`` (0.05-0.1 s: cffi's C parser
-    compiles its lexer's expressions); in a fresh ``msmatool identify`` of an 8,000-sample log
-    that is 15 % of the wall. Hidden while those two modules import, both count as absent:
-    numba's inner products are plain loops, and a cffi function cannot be a kernel's argument.
-    Nothing else changes: a kernel that calls ``np.dot`` imports ``scipy.linalg`` itself when
-    it compiles, and ``import cffi`` works as ever. Only the console script does this; a
-    program that imports msmatool keeps numba as it is.
+    ``numba.np.arraymath`` imports ``scipy.linalg`` (0.1-0.2 s, most of it scipy's array-API
+    layer) and ``numba.core.typing.cffi_utils`` builds a ``cffi.FFI`` (0.05-0.1 s: cffi's C
+    parser compiles its lexer's expressions); a compile imports both, and loading a cached
+    kernel that uses an array method imports the first. Hidden while those two modules import
+    (:func:`msmatool._own_process.while_first_importing`), both count as absent: numba's inner
+    products are plain loops, and a cffi function cannot be a kernel's argument. Nothing else
+    changes: a kernel that calls ``np.dot`` imports ``scipy.linalg`` itself when it compiles,
+    and ``import cffi`` works as ever. Only the console script does this; a program that
+    imports msmatool keeps numba as it is.
     """
     for module, probed in _UNUSED_BY_KERNELS.items():
-        if module in sys.modules or probed in sys.modules:
-            continue  # numba has probed already, or the probe would cost nothing now
-        sys.modules[probed] = None  # an import of it raises ImportError, its parents untouched
-        try:
-            __import__(module)
-        except ModuleNotFoundError as exc:
-            if exc.name != module:
-                raise
-            # another numba version without this module: nothing to leave out (a test watches
-            # the console's imports, so such a change is noticed)
-        finally:
-            del sys.modules[probed]
+        _own_process.while_first_importing(
+            module, lambda probed=probed: {} if probed in sys.modules else {probed: None})
+
+
+def _load_cached_kernels_without_compiler_set_up() -> None:
+    """Load a cached kernel as numba does, but without the compiler's set-up first.
+
+    numba's cache refreshes the target context before every load "to ensure it is
+    initialized": on the first kernel of a process that imports and registers the typing and
+    lowering tables of everything numba can compile (array methods, random generators, typed
+    containers, unicode, jitclass; 0.2-0.3 s of a fresh ``msmatool identify`` of an
+    8,000-sample log). A cached kernel needs none of them: its machine code is rebuilt from
+    the cache file, the modules its environment names are imported by numba's unpickling, and
+    it links against numba's runtime (NRT), which is initialized here as the refresh would. On
+    a cache miss numba compiles next, and its compiler refreshes the context itself before
+    typing anything. Only the console script does this.
+    """
+    from numba.core.runtime import nrt
+
+    def load_overload(self, sig, target_context):
+        nrt.rtsys.initialize(target_context)
+        loaded = None  # stays None if numba's guard swallows a spurious I/O error
+        with self._guard_against_spurious_io_errors():
+            loaded = self._load_overload(sig, target_context)
+        return loaded
+
+    caching.Cache.load_overload = load_overload
 
 
 if _own_process.console:
     _without_unused_integrations()
+    _load_cached_kernels_without_compiler_set_up()
 
 
 # numba 0.59-0.61 name these with a leading underscore
