@@ -26,9 +26,10 @@ def _run(script: str) -> dict:
 
 #: what numba imports to compile, and a process that only loads cached kernels never needs:
 #: array-method typing, the random generators, typed containers (and, through the array
-#: methods, scipy.linalg; through cffi's typing, cffi's C parser)
+#: methods, scipy.linalg; through cffi's typing, cffi's C parser); and PyYAML, for a numba
+#: settings file there is not
 _COMPILER_SET_UP = ("numba.np.arraymath", "numba.np.random.generator_methods",
-                    "numba.typed.typeddict", "scipy.linalg", "pycparser")
+                    "numba.typed.typeddict", "scipy.linalg", "pycparser", "yaml")
 
 _CONSOLE_IDENTIFY = (
     "import json, sys\n"
@@ -58,6 +59,28 @@ def test_the_console_loads_cached_kernels_without_numba_s_compiler_set_up(tmp_pa
     assert result.exit_code == 0, result.stderr
     console, library = (model_without_date(path) for path in (model, in_library))
     assert console == library
+
+
+def test_the_console_s_numba_reads_a_numba_settings_file_where_there_is_one(tmp_path):
+    pytest.importorskip("yaml")  # numba reads such a file only with PyYAML installed
+    script = ("import json, sys\n"
+              "from msmatool import _own_process\n"
+              "_own_process.console = True\n"
+              "from msmatool.hysteresis import _jit\n"
+              "import numba\n"
+              "print(json.dumps({'boundscheck': numba.config.BOUNDSCHECK, "
+              "'yaml': 'yaml' in sys.modules}))\n")
+
+    def console(folder):
+        done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                              cwd=folder, env={**os.environ, "PYTHONPATH": os.pathsep.join(
+                                  sys.path)})
+        assert done.returncode == 0, done.stderr
+        return json.loads(done.stdout.splitlines()[-1])
+
+    assert console(tmp_path)["yaml"] is False
+    (tmp_path / ".numba_config.yaml").write_text("boundscheck: 1\n")
+    assert console(tmp_path) == {"boundscheck": 1, "yaml": True}
 
 
 def test_the_console_simulates_as_the_library_does(tmp_path):

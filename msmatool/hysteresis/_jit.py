@@ -28,10 +28,6 @@ import os
 import sys
 import tempfile
 
-import numba
-from numba import njit
-from numba.core import caching
-
 from msmatool import _own_process
 
 #: modules numba imports only to offer what no msmatool kernel uses, by the numba module that
@@ -45,7 +41,8 @@ _UNUSED_BY_KERNELS = {
 
 
 def _without_unused_integrations() -> None:
-    """Have numba's array-math and cffi typing modules import with what they probe for hidden.
+    """Have numba's array-math and cffi typing modules (and its settings) import with what they
+    probe for hidden.
 
     ``numba.np.arraymath`` imports ``scipy.linalg`` (0.1-0.2 s, most of it scipy's array-API
     layer) and ``numba.core.typing.cffi_utils`` builds a ``cffi.FFI`` (0.05-0.1 s: cffi's C
@@ -60,6 +57,18 @@ def _without_unused_integrations() -> None:
     for module, probed in _UNUSED_BY_KERNELS.items():
         _own_process.while_first_importing(
             module, lambda probed=probed: {} if probed in sys.modules else {probed: None})
+    # numba's settings read PyYAML only for a .numba_config.yaml in the working folder (and
+    # Dask installs PyYAML: 20-30 ms to import); without that file it is not asked for
+    _own_process.while_first_importing("numba.core.config", lambda: {} if (
+        "yaml" in sys.modules or os.path.isfile(".numba_config.yaml")) else {"yaml": None})
+
+
+if _own_process.console:  # before numba imports
+    _without_unused_integrations()
+
+import numba  # noqa: E402
+from numba import njit  # noqa: E402
+from numba.core import caching  # noqa: E402
 
 
 def _load_cached_kernels_without_compiler_set_up() -> None:
@@ -88,7 +97,6 @@ def _load_cached_kernels_without_compiler_set_up() -> None:
 
 
 if _own_process.console:
-    _without_unused_integrations()
     _load_cached_kernels_without_compiler_set_up()
 
 
