@@ -302,31 +302,70 @@ def test_manifest_paths_are_relative_to_the_manifest(tmp_path):
     assert items[0].log == logs[0] and items[0].name == "log00"
 
 
-@pytest.mark.heavy
-def test_ctrl_c_keeps_what_finished_and_resume_does_the_rest(tmp_path):
+def _interrupted_midway(command, stderr_path: Path, logs: int):
+    """Run ``command`` (a batch of ``logs`` logs) in a session of its own and Ctrl-C it (SIGINT
+    to its process group, as a terminal does) once it has taken in its first result; (exit
+    code, stderr), or None when it had taken in all but one of them by then (a loaded machine
+    can leave this process no time to look until the batch ends: that attempt says nothing).
+
+    The group is frozen (SIGSTOP) before it is judged mid-way and thawed (SIGCONT) only after
+    the SIGINT is sent, so the Ctrl-C reaches a batch known to have logs left: a batch that
+    loses it finishes them and exits 0. The progress lines on stderr (a line per log taken
+    in) say how far it is, whatever its model files' writes wait for (an fsync on a busy
+    disk)."""
+    import re
     import subprocess
-    import sys
     import time
 
-    logs = make_logs(tmp_path, 6, rows=6000)
-    out = tmp_path / "out"
-    command = [sys.executable, "-m", "msmatool", "batch", "identify", *logs, "--out", str(out),
-               "--jobs", "2", "--thresholds", "optimize"]
-    batch = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                             text=True, start_new_session=True)
+    def taken_in() -> int:
+        return max((int(count) for count in re.findall(rf"(\d+)/{logs} logs",
+                                                        stderr_path.read_text())), default=0)
+
+    with open(stderr_path, "w") as stderr_file:
+        batch = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=stderr_file,
+                                 start_new_session=True)
+    midway = False
     try:
         deadline = time.monotonic() + 120
-        while not list(out.glob("log*.json")):
-            assert batch.poll() is None, batch.communicate()
+        while not taken_in():
+            assert batch.poll() is None, stderr_path.read_text()
             assert time.monotonic() < deadline
             time.sleep(0.05)
-        os.killpg(batch.pid, signal.SIGINT)  # what a terminal's Ctrl-C does
-        _, stderr = batch.communicate(timeout=120)
+        os.killpg(batch.pid, signal.SIGSTOP)
+        # until the batch's own process is stopped (or has exited): then it takes in no more
+        state = os.waitid(os.P_PID, batch.pid, os.WSTOPPED | os.WEXITED | os.WNOWAIT)
+        # the results are taken in one at a time: one more may be on its way in
+        midway = state.si_code == os.CLD_STOPPED and taken_in() <= logs - 2
+        if midway:
+            os.killpg(batch.pid, signal.SIGINT)  # what a terminal's Ctrl-C does
+        if state.si_code == os.CLD_STOPPED:
+            os.killpg(batch.pid, signal.SIGCONT)
+        batch.wait(timeout=120)
     finally:
         if batch.poll() is None:
             os.killpg(batch.pid, signal.SIGKILL)
             batch.wait()
-    assert batch.returncode == 130 and "Interrupted." in stderr
+    return (batch.returncode, stderr_path.read_text()) if midway else None
+
+
+@pytest.mark.heavy
+def test_ctrl_c_keeps_what_finished_and_resume_does_the_rest(tmp_path):
+    import sys
+
+    logs = make_logs(tmp_path, 6, rows=6000)
+    for attempt in range(3):
+        out = tmp_path / f"out{attempt}"
+        command = [sys.executable, "-m", "msmatool", "batch", "identify", *logs, "--out",
+                   str(out), "--jobs", "2", "--thresholds", "optimize"]
+        interrupted = _interrupted_midway(command, tmp_path / f"stderr{attempt}.txt",
+                                          len(logs))
+        if interrupted is not None:
+            break
+    else:
+        pytest.fail("in 3 attempts, the batch had always (nearly) finished when its first "
+                    "result was seen")
+    returncode, stderr = interrupted
+    assert returncode == 130 and "Interrupted." in stderr, (returncode, stderr)
     rows = summary_rows(out)
     done = [row["name"] for row in rows if row["status"] == "ok"]
     assert done and len(done) < len(logs)

@@ -688,8 +688,10 @@ def _run_items(kind: BatchKind, items, out: Path, executor, progress, prepare, w
             if outcome.row.status != "ok" and earlier.exists():
                 outcome = replace(outcome, row=replace(outcome.row, error=(
                     f"{outcome.row.error} ({earlier} is left from an earlier run)")))
-            rows[index] = outcome.row
-            if outcome.text is not None:
+            if outcome.text is None:
+                rows[index] = outcome.row
+            else:  # the write records the row, with its file: a Ctrl-C before the write is
+                # queued leaves the log "interrupted", never "ok" without its file
                 writes.append(writer.submit(write, index, outcome.row,
                                             out / f"{item.name}{kind.suffix}", outcome.text))
             done += 1
