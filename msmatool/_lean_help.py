@@ -59,4 +59,4 @@ def defer_unused_rich_modules() -> None:
     """Have the first import of ``typer.rich_utils`` in this process take stand-ins for
     ``rich.markdown`` and ``rich.traceback`` (see the module's docstring). Nothing happens if
     it is imported already."""
-    _own_process.while_first_importing(HELP_MODULE, _stand_ins)
+    _own_process.while_first_importing(HELP_MODULE, stand_ins=_stand_ins)

@@ -268,3 +268,50 @@ def test_the_cli_s_annotations_are_objects_not_strings():
     import msmatool.cli
 
     assert "annotations" not in vars(msmatool.cli)  # see the comment at its imports
+
+
+_WATCHED = """
+import threading
+
+try:
+    import probed_package.probed  # refused here, in this thread, while this module executes
+    refused_here = False
+except ModuleNotFoundError as exc:
+    refused_here, refused_name = True, exc.name
+other = {}
+# the same import in another thread meanwhile: as usual there
+reader = threading.Thread(target=lambda: other.update(
+    value=__import__("probed_package.probed", fromlist=["VALUE"]).VALUE))
+reader.start()
+reader.join()
+"""
+
+
+def test_a_name_refused_while_a_module_imports_is_refused_to_that_thread_only(tmp_path,
+                                                                               monkeypatch):
+    from msmatool import _own_process
+
+    (tmp_path / "watched_module.py").write_text(_WATCHED)
+    (tmp_path / "probed_package").mkdir()
+    (tmp_path / "probed_package" / "__init__.py").write_text("")
+    (tmp_path / "probed_package" / "probed.py").write_text("VALUE = 42\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    for name in ("watched_module", "probed_package", "probed_package.probed"):
+        monkeypatch.delitem(sys.modules, name, raising=False)
+    finders = list(sys.meta_path)
+    _own_process.while_first_importing("watched_module", refused=lambda: (
+        "probed_package.probed",))
+    import watched_module
+
+    # the package was refused first (it was not imported yet): nothing of it was imported
+    assert (watched_module.refused_here, watched_module.refused_name) == (True,
+                                                                          "probed_package")
+    assert watched_module.other == {"value": 42}
+    assert sys.meta_path == finders  # the watch and its refusals are gone
+    # and the module is as a plain import leaves it
+    assert type(watched_module.__loader__).__name__ == "SourceFileLoader"
+    assert watched_module.__spec__.loader is watched_module.__loader__
+    import probed_package.probed  # and afterwards it imports as usual
+    assert probed_package.probed.VALUE == 42
+    for name in ("watched_module", "probed_package", "probed_package.probed"):
+        del sys.modules[name]

@@ -25,7 +25,6 @@ probe for; see :func:`_load_cached_kernels_without_compiler_set_up` and
 from __future__ import annotations
 
 import os
-import sys
 import tempfile
 
 from msmatool import _own_process
@@ -55,12 +54,11 @@ def _without_unused_integrations() -> None:
     imports msmatool keeps numba as it is.
     """
     for module, probed in _UNUSED_BY_KERNELS.items():
-        _own_process.while_first_importing(
-            module, lambda probed=probed: {} if probed in sys.modules else {probed: None})
+        _own_process.while_first_importing(module, refused=lambda probed=probed: (probed,))
     # numba's settings read PyYAML only for a .numba_config.yaml in the working folder (and
     # Dask installs PyYAML: 20-30 ms to import); without that file it is not asked for
-    _own_process.while_first_importing("numba.core.config", lambda: {} if (
-        "yaml" in sys.modules or os.path.isfile(".numba_config.yaml")) else {"yaml": None})
+    _own_process.while_first_importing("numba.core.config", refused=lambda: () if (
+        os.path.isfile(".numba_config.yaml")) else ("yaml",))
 
 
 if _own_process.console:  # before numba imports
