@@ -40,18 +40,18 @@ _UNUSED_BY_KERNELS = {
 
 
 def _without_unused_integrations() -> None:
-    """Have numba's array-math and cffi typing modules (and its settings) import with what they
-    probe for hidden.
+    """Have numba's array-math and cffi typing modules (and its settings) import without what
+    they probe for.
 
     ``numba.np.arraymath`` imports ``scipy.linalg`` (0.1-0.2 s, most of it scipy's array-API
     layer) and ``numba.core.typing.cffi_utils`` builds a ``cffi.FFI`` (0.05-0.1 s: cffi's C
     parser compiles its lexer's expressions); a compile imports both, and loading a cached
-    kernel that uses an array method imports the first. Hidden while those two modules import
-    (:func:`msmatool._own_process.while_first_importing`), both count as absent: numba's inner
-    products are plain loops, and a cffi function cannot be a kernel's argument. Nothing else
-    changes: a kernel that calls ``np.dot`` imports ``scipy.linalg`` itself when it compiles,
-    and ``import cffi`` works as ever. Only the console script does this; a program that
-    imports msmatool keeps numba as it is.
+    kernel that uses an array function imports the first. Refused to them while they import
+    (:func:`msmatool._own_process.while_first_importing`: in the importing thread only), both
+    count as absent: numba's inner products are plain loops, and a cffi function cannot be a
+    kernel's argument. Nothing else changes: a kernel that calls ``np.dot`` imports
+    ``scipy.linalg`` itself when it compiles, and ``import cffi`` works as ever. Only the
+    console script does this; a program that imports msmatool keeps numba as it is.
     """
     for module, probed in _UNUSED_BY_KERNELS.items():
         _own_process.while_first_importing(module, refused=lambda probed=probed: (probed,))
