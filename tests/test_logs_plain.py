@@ -1,6 +1,8 @@
 """Logs of plain numbers are parsed without pandas (``formats/logs._plain_table``): the
 table must be exactly what pandas gives, and anything else must be left to pandas."""
 
+import json
+import os
 import subprocess
 import sys
 
@@ -188,3 +190,26 @@ def test_a_short_run_csv_of_17_digit_cells_is_read_without_pandas(monkeypatch):
     assert taken and ours == theirs
     ours, theirs, taken = _read_both(log(200_000), monkeypatch)
     assert not taken and ours == theirs
+
+
+def test_the_parser_gives_the_same_numbers_with_numba_s_jit_disabled():
+    # NUMBA_DISABLE_JIT=1 runs the kernel as Python, where a byte minus 48 stayed a uint8 and
+    # the mantissas wrapped: every cell of more than two digits came out wrong
+    text = ("0.0125,-3.2e-05,41.2\n123456.789012345,-0.000000001,7e22\n"
+            "99999999999999.9,1e-22,-42\n")
+    script = (
+        "import json, sys\n"
+        "from msmatool.formats.plain_numbers import parse_plain_numbers\n"
+        "data = sys.stdin.buffer.read()\n"
+        "print(json.dumps([column.tolist() for column in parse_plain_numbers(data, 0, ',', "
+        "False, 3)]))\n")
+    seen = []
+    for disabled in ("0", "1"):
+        done = subprocess.run([sys.executable, "-c", script], input=text.encode(),
+                              capture_output=True, env={**os.environ,
+                                                        "NUMBA_DISABLE_JIT": disabled})
+        assert done.returncode == 0, done.stderr.decode()
+        seen.append(done.stdout)
+    expected = np.array([[float(cell) for cell in line.split(",")]
+                         for line in text.splitlines()]).T.tolist()
+    assert [json.loads(output) for output in seen] == [expected, expected]

@@ -37,7 +37,7 @@ def _digits(data, i, mantissa, digits, exact):
     digits, exact, how many digits there were)."""
     count = 0
     while i < data.size and 48 <= data[i] <= 57:
-        d = data[i] - 48
+        d = int(data[i]) - 48  # int: a uint8 minus 48 would stay a uint8 without numba
         if digits > 0 or d != 0:
             if digits < _MAX_DIGITS:
                 mantissa = mantissa * 10 + d
@@ -121,7 +121,7 @@ def _parse_kernel(data, start, delimiter, skip_initial_space, width, powers, out
             value = 0
             while i < n and 48 <= data[i] <= 57:
                 if value < 100000:
-                    value = value * 10 + (data[i] - 48)
+                    value = value * 10 + (int(data[i]) - 48)
                 written += 1
                 i += 1
             if written == 0:
