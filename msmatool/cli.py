@@ -914,8 +914,11 @@ def dynamics(
     input_column: InputColumn = None, output_column: OutputColumn = None,
     time_column: TimeColumn = None, rate: Rate = None, nan: NanPolicy = None,
     resample: Resample = None, as_json: JsonFlag = False, quiet: Quiet = False,
+    temperature: FamilyTemperature = None,
+    temperature_column: FamilyTemperatureColumn = None,
 ):
-    """Identify lambda* of P(s) = lambda*/(s + lambda*) from a step response, given the model."""
+    """Identify lambda* of P(s) = lambda*/(s + lambda*) from a step response, given the model
+    (of a temperature family, along the step log's temperature)."""
     from msmatool.workflows.dynamics import DynamicsRequest, run_dynamics
     from msmatool.workflows.settings import seconds
 
@@ -923,7 +926,7 @@ def dynamics(
     spec = _log_options(input_column, output_column, time_column, rate, nan,
                         resample).spec(step_log, _NO_LOG_SECTION)
     outcome = run_dynamics(DynamicsRequest(model_file, spec, seconds(warmup) or 0.0,
-                                           _file(output_file)))
+                                           _file(output_file), temperature, temperature_column))
     _warn(outcome.warnings, quiet)
     if output_file == "-":
         _emit(outcome.document.to_json())

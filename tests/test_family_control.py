@@ -496,3 +496,29 @@ def test_a_negative_temperature_noise_is_a_configuration_error(family_file, tmp_
                              config, "-o", out / "run.csv"),
                       "[plant] temperature_noise_rms_c must be a finite number >= 0 (degrees "
                       "C rms), got -1.0")
+
+
+# ----------------------------------------------------------------------------- dynamics
+def test_dynamics_of_a_family_takes_its_model_at_the_step_log_s_temperature(
+        family_file, knot_files, tmp_path):
+    steps = str(demo_data_path("msma_steps.csv"))
+    out = tmp_path / "family_dynamics.json"
+    result = invoke("dynamics", steps, "-m", family_file, "--temperature", "37", "-o", out,
+                    "--json", "-q")
+    assert_ok(result)
+    of_family = json.loads(result.stdout)
+    # the family at a knot is that knot's model: the same lambda* as from the knot's own file
+    result = invoke("dynamics", steps, "-m", knot_files[1], "--json", "-q")
+    assert_ok(result)
+    assert of_family["lambda"] == pytest.approx(json.loads(result.stdout)["lambda"], rel=1e-12)
+    written = read_model(str(out))
+    assert written.is_family and written.extra["dynamics"]["lambda"] == of_family["lambda"]
+
+
+def test_dynamics_of_a_family_needs_a_temperature(family_file, knot_files):
+    steps = str(demo_data_path("msma_steps.csv"))
+    result = invoke("dynamics", steps, "-m", family_file)
+    line = assert_data_error(result)
+    assert "dynamics needs the temperature of every sample" in line and "--temperature" in line
+    result = invoke("dynamics", steps, "-m", knot_files[0], "--temperature", "22")
+    assert_usage_error(result, "holds a single model, not a temperature family")

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 from typing import Optional
 
 from msmatool.workflows.inputs import (
-    LogSpec, check_output, read_model_log, require_finite, write_output,
+    LogSpec, check_output, check_units, load_model, model_name, require_finite, write_output,
 )
 
 
@@ -23,12 +23,28 @@ class DynamicsRequest:
         Seconds at the start left out of the fit.
     output_path : str, optional
         The model file with its ``dynamics`` block.
+    temperature_c : float, optional
+        The step log's temperature, °C (a temperature family only: its static model there).
+    temperature_column : str, optional
+        The step log's temperature column (°C), name or 0-based index (a family only).
+
+    Raises
+    ------
+    UsageError
+        Both a temperature and a temperature column, or a temperature that is not finite.
     """
 
     model: object  # a model file's path, or a ModelDocument
     step_log: LogSpec
     warmup_s: float = 0.0
     output_path: Optional[str] = None
+    temperature_c: Optional[float] = None
+    temperature_column: Optional[str] = None
+
+    def __post_init__(self):
+        from msmatool.workflows.predict import check_temperature_options
+
+        check_temperature_options(self.temperature_c, self.temperature_column)
 
 
 @dataclass(frozen=True, eq=False)
@@ -51,15 +67,38 @@ class DynamicsOutcome:
 
 
 def run_dynamics(request: DynamicsRequest) -> DynamicsOutcome:
-    """Estimate lambda* and add it to the model file's ``dynamics`` block."""
+    """Estimate lambda* and add it to the model file's ``dynamics`` block (a temperature
+    family's static model is taken along the step log's temperature).
+
+    Raises
+    ------
+    UsageError
+        A temperature for a single model.
+    ModelError
+        A family without a temperature.
+    """
     from msmatool.control.dynamics import estimate_bandwidth
     from msmatool.formats.modelfile import with_dynamics
+    from msmatool.workflows.predict import (
+        FamilyAlongTemperature, resolve_temperature, with_temperature_column,
+    )
 
     check_output(request.output_path, request.model, request.step_log.source)
-    document, signals = read_model_log(request.model, request.step_log)
-    fit = estimate_bandwidth(document.model, signals.time, signals.values["input"],
-                             signals.values["output"], warmup_s=request.warmup_s)
+    signals = with_temperature_column(request.step_log, request.temperature_column).read()
+    document = load_model(request.model)
+    for role in ("input", "output"):
+        check_units(role, signals.units[role], document.units[role], signals.source)
+    current = signals.values["input"]
+    temperature = resolve_temperature(document, model_name(request.model), "dynamics",
+                                      signals, current.size, request.temperature_c,
+                                      request.temperature_column)
+    model = (document.model if temperature is None
+             else FamilyAlongTemperature(document.model, temperature.values))
+    fit = estimate_bandwidth(model, signals.time, current, signals.values["output"],
+                             warmup_s=request.warmup_s)
     require_finite(fit.to_dict(), f"the dynamics fit on {signals.source}")
     updated = with_dynamics(document, fit, signals.source, signals.sha256)
     written = write_output(request.output_path, updated.to_json())
-    return DynamicsOutcome(updated, fit, signals.source, signals.warnings, written)
+    warnings = tuple(signals.warnings) + (
+        (temperature.warning,) if temperature is not None and temperature.warning else ())
+    return DynamicsOutcome(updated, fit, signals.source, warnings, written)

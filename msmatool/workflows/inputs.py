@@ -102,19 +102,6 @@ def check_units(kind: str, found: Optional[str], expected: Optional[str], source
         raise DataError(f"{source}: the {kind} is in {found} but {reference} is in {expected}")
 
 
-def read_model_log(model, log: LogSpec):
-    """A model (path or document) and a log in its units: (ModelDocument, Signals).
-
-    The log is read first: its parser's peak memory is then not on top of the model's
-    compiled kernels (what a 10-million-row log needs), and a bad log is reported before a
-    bad model."""
-    signals = log.read()
-    document = load_model(model)
-    for role in ("input", "output"):
-        check_units(role, signals.units[role], document.units[role], signals.source)
-    return document, signals
-
-
 def model_lambda(document) -> Optional[float]:
     """lambda* from a model file's dynamics block, or None without one."""
     dynamics = document.extra.get("dynamics")
