@@ -293,9 +293,20 @@ def test_cli_refusals(family_logs, tmp_path):
                               "--orders", "auto"), "--orders auto chooses the orders of one")
     assert_usage_error(invoke("identify", *family_logs, "--temperature", "20,35,50",
                               "--knots", "auto:1"), "auto:K needs a whole K >= 2")
-    assert_data_error(
+    # knots a family cannot have are --knots' values refused (exit 2), before any log is read
+    assert_usage_error(
         invoke("identify", *family_logs, "--temperature", "20,35,50", "--knots", "20,20,50"),
         "the knot temperatures must be strictly increasing without repeats, got 20, 20, 50")
+    assert_usage_error(
+        invoke("identify", *family_logs, "--temperature", "20,35,50", "--knots", "30"),
+        "a family needs at least 2 knot temperatures, got 1")
+    assert_usage_error(
+        invoke("identify", *family_logs, "--temperature", "20,35,50", "--knots", "20,nan"),
+        "the knot temperatures must be finite")
+    # logs all at one temperature: not "1 knot"
+    assert_data_error(invoke("identify", *family_logs, "--temperature", "20,20,20"),
+                      "every temperature is 20 °C: a family needs data at two temperatures "
+                      "at least")
     assert_data_error(
         invoke("identify", *family_logs, "--temperature", "20,35,50", "--knots", "20,35,50,90"),
         "no sample lies near the knot at 90 °C (the logs' temperatures run from 20 to "

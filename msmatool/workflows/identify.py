@@ -130,7 +130,7 @@ class FamilySpec:
         if not self.auto_knots:
             distinct = np.unique(np.concatenate([np.asarray(values, dtype=np.float64)
                                                  for values in temperatures]))
-            if distinct.size <= MAX_DISTINCT_KNOTS:
+            if 1 < distinct.size <= MAX_DISTINCT_KNOTS:
                 return tuple(float(value) for value in distinct)
         low = min(float(np.min(values)) for values in temperatures)
         high = max(float(np.max(values)) for values in temperatures)
@@ -320,6 +320,12 @@ def _check_several(sources: list, options: IdentifyOptions) -> None:
     if options.knot_count is not None and options.knot_count < 2:
         raise UsageError(f"a family needs 2 knots at least, got {options.knot_count}",
                          setting="knots")
+    if isinstance(options.knots, tuple):
+        from msmatool.hysteresis.family import knots_problem
+
+        problem = knots_problem(options.knots)
+        if problem is not None:
+            raise UsageError(problem, setting="knots")
 
 
 def _check_conflicts(log: str, options: IdentifyOptions) -> None:
