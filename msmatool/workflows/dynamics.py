@@ -5,9 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Optional
 
-from msmatool.workflows.inputs import (
-    LogSpec, check_output, check_units, load_model, model_name, require_finite, write_output,
-)
+from msmatool.workflows.inputs import LogSpec, check_output, require_finite, write_output
 
 
 @dataclass(frozen=True)
@@ -23,15 +21,9 @@ class DynamicsRequest:
         Seconds at the start left out of the fit.
     output_path : str, optional
         The model file with its ``dynamics`` block.
-    temperature_c : float, optional
-        The step log's temperature, °C (a temperature family only: its static model there).
-    temperature_column : str, optional
-        The step log's temperature column (°C), name or 0-based index (a family only).
-
-    Raises
-    ------
-    UsageError
-        Both a temperature and a temperature column, or a temperature that is not finite.
+    temperature_c, temperature_column : optional
+        A temperature family's temperature along the step log, as for
+        :class:`~msmatool.workflows.predict.PredictRequest`.
     """
 
     model: object  # a model file's path, or a ModelDocument
@@ -79,19 +71,13 @@ def run_dynamics(request: DynamicsRequest) -> DynamicsOutcome:
     """
     from msmatool.control.dynamics import estimate_bandwidth
     from msmatool.formats.modelfile import with_dynamics
-    from msmatool.workflows.predict import (
-        FamilyAlongTemperature, resolve_temperature, with_temperature_column,
-    )
+    from msmatool.workflows.predict import FamilyAlongTemperature, read_log_and_model
 
     check_output(request.output_path, request.model, request.step_log.source)
-    signals = with_temperature_column(request.step_log, request.temperature_column).read()
-    document = load_model(request.model)
-    for role in ("input", "output"):
-        check_units(role, signals.units[role], document.units[role], signals.source)
+    signals, document, temperature = read_log_and_model(
+        request.step_log, request.model, "dynamics", request.temperature_c,
+        request.temperature_column)
     current = signals.values["input"]
-    temperature = resolve_temperature(document, model_name(request.model), "dynamics",
-                                      signals, current.size, request.temperature_c,
-                                      request.temperature_column)
     model = (document.model if temperature is None
              else FamilyAlongTemperature(document.model, temperature.values))
     fit = estimate_bandwidth(model, signals.time, current, signals.values["output"],

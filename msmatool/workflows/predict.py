@@ -158,6 +158,25 @@ def resolve_temperature(document, model_source: str, command: str, signals, samp
     return TemperatureUse(values, outside, warning, description)
 
 
+def read_log_and_model(log: LogSpec, model, command: str, temperature_c: Optional[float],
+                       temperature_column: Optional[str]):
+    """A log (with its temperature column, if one is named), then the model in its units, then
+    a family's temperature along it: (Signals, ModelDocument, TemperatureUse or None).
+
+    The log is read first: the model and its evaluation bring numba and its compiled kernels,
+    which would otherwise be resident under the parser's peak (a 10-million-row log: 0.84 GB
+    at most resident instead of 1.01 GB), and a bad log is reported before a bad model.
+    ``command`` names the command in the messages (see :func:`resolve_temperature`)."""
+    signals = with_temperature_column(log, temperature_column).read()
+    document = load_model(model)
+    for role in ("input", "output"):
+        check_units(role, signals.units[role], document.units[role], signals.source)
+    temperature = resolve_temperature(document, model_name(model), command, signals,
+                                      signals.values["input"].size, temperature_c,
+                                      temperature_column)
+    return signals, document, temperature
+
+
 @dataclass(frozen=True, eq=False)
 class FamilyAlongTemperature:
     """A family run along one temperature signal, offering what
@@ -285,17 +304,9 @@ def run_predict(request: PredictRequest, progress=None) -> PredictOutcome:
     """
     report = progress or (lambda stage, done, total: None)
     check_output(request.output_path, request.model, request.log.source)
-    # the log before the model: the model and the evaluation bring numba and its compiled
-    # kernels, which would otherwise be resident under the CSV parser's peak (a 10-million-row
-    # log: 0.84 GB at most resident instead of 1.01 GB)
-    signals = with_temperature_column(request.log, request.temperature_column).read()
-    document = load_model(request.model)
-    for role in ("input", "output"):
-        check_units(role, signals.units[role], document.units[role], signals.source)
+    signals, document, temperature = read_log_and_model(
+        request.log, request.model, "predict", request.temperature_c, request.temperature_column)
     current, measured = signals.values["input"], signals.values["output"]
-    temperature = resolve_temperature(document, model_name(request.model), "predict", signals,
-                                      current.size, request.temperature_c,
-                                      request.temperature_column)
     report("predict", 0, 1)
     from msmatool.hysteresis.identify import find_glitches
     from msmatool.hysteresis.validation import validate_log
