@@ -596,3 +596,24 @@ def test_the_readme_gives_the_recommended_dask_settings_as_exports():
     exports = dict(shlex.split(line)[1].split("=", 1)
                    for line in readme.splitlines() if line.startswith("export DASK_"))
     assert exports == dask_cluster_environment()
+
+
+def test_a_batch_does_not_replace_another_kind_of_batch_s_summary(tmp_path):
+    logs = make_logs(tmp_path, 2)
+    out = tmp_path / "models"
+    assert runner.invoke(app, ["batch", "identify", *logs, "--out", str(out),
+                               "-q"]).exit_code == 0
+    identified = (out / "summary.csv").read_text()
+    models = sorted(str(path) for path in out.glob("log*.json"))
+    result = runner.invoke(app, ["batch", "simulate", *models, "--out", str(out), "--plant",
+                                 "synthetic", "--duration", "1", "-q"])
+    assert result.exit_code == 1
+    assert result.stderr == (f"Error: {out / 'summary.csv'}: is the summary of a batch "
+                             "identify, which this batch simulate would replace: give another "
+                             "--out\n")
+    assert (out / "summary.csv").read_text() == identified
+    assert sorted(path.name for path in out.iterdir()) == ["log00.json", "log01.json",
+                                                           "summary.csv"]
+    # a batch of the same kind replaces its own, as ever
+    assert runner.invoke(app, ["batch", "identify", *logs, "--out", str(out),
+                               "-q"]).exit_code == 0

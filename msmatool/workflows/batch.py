@@ -618,6 +618,7 @@ def _run_batch(kind: BatchKind, items, out: Path, spec: ExecutorSpec, progress, 
         from msmatool.formats.atomic import check_writable
 
         check_writable(out / SUMMARY_NAME)
+        _not_another_batch_s(out / SUMMARY_NAME, kind)
         rows: list = [None] * len(items)
         try:
             _run_items(kind, items, out, executor, progress, prepare, worker, rows,
@@ -635,6 +636,23 @@ def _run_batch(kind: BatchKind, items, out: Path, spec: ExecutorSpec, progress, 
         write_output(str(out / SUMMARY_NAME), summary_csv(rows, kind))
     return BatchOutcome(kind, tuple(rows), str(out / SUMMARY_NAME), spec.describe(),
                         time.perf_counter() - started)
+
+
+def _not_another_batch_s(summary: Path, kind: BatchKind) -> None:
+    """A DataError when ``summary`` is there and is the summary of another kind of batch (its
+    header is that kind's): this batch would replace it. One of this kind's, or of no kind
+    this msmatool knows (an older version's), is replaced as ever."""
+    try:
+        with open(summary, encoding="utf-8", errors="replace") as existing:
+            header = existing.readline().strip()
+    except FileNotFoundError:
+        return
+    except OSError as exc:
+        raise DataError(f"{summary}: cannot be read ({exc.strerror or exc})") from None
+    for other in (IDENTIFY, PREDICT, SIMULATE):
+        if other.command != kind.command and header == ",".join(other.columns):
+            raise DataError(f"{summary}: is the summary of a batch {other.command}, which this "
+                            f"batch {kind.command} would replace: give another --out")
 
 
 def _run_items(kind: BatchKind, items, out: Path, executor, progress, prepare, worker,
