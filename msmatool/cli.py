@@ -863,10 +863,11 @@ def replay(
     plant: PlantOption = None, bandwidth_per_s: Bandwidth = None, noise_rms: NoiseRms = None,
     current_limits: CurrentLimits = None,
     temperature_column: Annotated[Optional[str], _option(
-        "--temperature-column", metavar="COLUMN", panel=_TEMPERATURE_PANEL, help="The run's "
-        "column of the measured temperature in °C (name or 0-based index), which a "
-        "temperature family's controller reads; a run simulated with a family has it as "
-        "temperature_measured.")] = None,
+        "--temperature-column", metavar="COLUMN", panel=_TEMPERATURE_PANEL, help="A column "
+        "of the run in °C (name or 0-based index): the measured temperature a temperature "
+        "family's controller reads (a run simulated with a family has it as "
+        "temperature_measured); with --closed-loop, the plant's temperature, by default the "
+        "run's temperature column.")] = None,
     temperature: Annotated[Optional[float], _option(
         "--temperature", metavar="DEG_C", panel=_TEMPERATURE_PANEL, help="One temperature in "
         "°C for the whole run, instead.")] = None,
@@ -875,7 +876,9 @@ def replay(
 ):
     """Feed a recorded run's reference and measured position through the controller.
 
-    A temperature family's controller needs --temperature-column NAME or --temperature T."""
+    A temperature family's controller needs --temperature-column NAME or --temperature T. With
+    --closed-loop the simulated plant follows the run's temperature column (a simulated run's
+    true temperature), for any model."""
     from msmatool.workflows.predict import check_temperature_options
     from msmatool.workflows.replay import ReplayRequest, run_replay
 

@@ -522,3 +522,36 @@ def test_dynamics_of_a_family_needs_a_temperature(family_file, knot_files):
     assert "dynamics needs the temperature of every sample" in line and "--temperature" in line
     result = invoke("dynamics", steps, "-m", knot_files[0], "--temperature", "22")
     assert_usage_error(result, "holds a single model, not a temperature family")
+
+
+# ----------------------------------------------------------------------------- replay's plant
+def _same_run(recorded, rerun, columns=("temperature", "input", "position", "position_true")):
+    recorded, rerun = (pd.read_csv(path, comment="#") for path in (recorded, rerun))
+    for column in columns:
+        np.testing.assert_array_equal(rerun[column], recorded[column], err_msg=column)
+
+
+def test_a_closed_loop_re_run_heats_the_plant_as_the_record_did(workdir, knot_files,
+                                                                cli_config, out):
+    """A single model's heated run: the re-run's plant follows the record's temperature (it
+    stayed at the room temperature, 0.5 A and 1.6 um away from the record)."""
+    recorded = workdir / "single_run.csv"
+    assert_ok(invoke("simulate", "-m", knot_files[0], "--plant", "synthetic", "--scenario",
+                     "sines", "-c", cli_config, "-o", recorded, "-q"))
+    assert pd.read_csv(recorded, comment="#")["temperature"].max() > 50
+    rerun = out / "rerun.csv"
+    assert_ok(invoke("replay", recorded, "-m", knot_files[0], "--closed-loop", "-c",
+                     cli_config, "-o", rerun, "-q"))
+    _same_run(recorded, rerun)
+
+
+def test_a_family_s_closed_loop_re_run_takes_the_record_s_temperature(family_run, family_file,
+                                                                     cli_config, out):
+    """No temperature option: the run's true temperature drives the re-run's plant, and the
+    controller reads it with the sensor's noise, as in the record (the measured column, given
+    as the plant's, added the noise twice)."""
+    rerun = out / "rerun.csv"
+    assert_ok(invoke("replay", family_run["path"], "-m", family_file, "--closed-loop", "-c",
+                     cli_config, "-o", rerun, "-q"))
+    _same_run(family_run["path"], rerun, ("temperature", "temperature_measured", "input",
+                                          "position"))

@@ -26,6 +26,10 @@ from msmatool.workflows.simulate import (
 )
 
 
+#: the column of a run CSV holding the plant's (true) temperature, °C
+TEMPERATURE_COLUMN = "temperature"
+
+
 @dataclass(frozen=True)
 class ReplayRequest:
     """Replay the run CSV ``run_path`` (columns ``reference``, ``position``, optionally
@@ -38,15 +42,19 @@ class ReplayRequest:
         compare the tracking with the record's, instead of feeding the recorded positions
         through the controller.
     temperature_column : str, optional
-        The run's column of the measured temperature, °C (name or 0-based index): what a
-        temperature family's controller reads at each sample (a run simulated with a family
-        records it as ``temperature_measured``).
+        A column of the run in °C (name or 0-based index). Without ``closed_loop``: the
+        measured temperature a temperature family's controller reads at each sample (a run
+        simulated with a family records it as ``temperature_measured``). With it: the plant's
+        temperature, by default the run's ``temperature`` column when it has one (the true
+        temperature a simulated run records).
     temperature_c : float, optional
         One temperature for the whole run instead, °C.
 
-    A family's controller needs one of the two, a single model's takes neither. In closed
-    loop the temperature is also the plant's (the re-run's controller reads it with the
-    temperature sensor's noise).
+    Without ``closed_loop``, a family's controller needs one of the two and a single model's
+    takes neither. With it, the temperature is the re-run plant's, for any model (a family's
+    controller reads it with the temperature sensor's noise, as in ``simulate``), so that a
+    heated run is re-run heated; a run without a temperature column is re-run at the
+    scenario's temperature.
     """
 
     run_path: str
@@ -115,25 +123,31 @@ def run_replay(request: ReplayRequest, progress=None) -> ReplayOutcome:
         request.closed_loop)
     name = model_name(request.model)
     family = is_family(document)
-    temperature_given = request.temperature_column is not None or request.temperature_c is not None
+    lowered = [column.lower() for column in table.names]
+    temperature_column = request.temperature_column
+    if (request.closed_loop and temperature_column is None and request.temperature_c is None
+            and TEMPERATURE_COLUMN in lowered):
+        temperature_column = TEMPERATURE_COLUMN  # the record's plant temperature, re-run
+    temperature_given = temperature_column is not None or request.temperature_c is not None
     if family and not temperature_given:
+        needed = ("re-running it needs the plant's temperature: a column of the run (a "
+                  "simulated run's 'temperature')" if request.closed_loop
+                  else "replaying it needs the measured temperature: a column of the run")
         raise ModelError(f"{name}: is a temperature family ({knots_text(document.model)}); "
-                         "replaying it needs the measured temperature: a column of the run, "
-                         "or one temperature for all of it", remedy="temperature")
-    if not family and temperature_given:
+                         f"{needed}, or one temperature for all of it", remedy="temperature")
+    if not family and temperature_given and not request.closed_loop:
         raise single_model_given_a_temperature(name, request.temperature_c)
-    lowered = [name.lower() for name in table.names]
     selectors = {"reference": "reference", "position": "position"}
     for column in ("input", "current"):  # "current": the name before 0.2, still read
         if column in lowered:
             selectors["input"] = column
             break
-    if request.temperature_column is not None:
-        selectors[TEMPERATURE_ROLE] = request.temperature_column
+    if temperature_column is not None:
+        selectors[TEMPERATURE_ROLE] = temperature_column
     signals = extract_signals(table, selectors)
     for role in ("reference", "position"):
         check_units("output", signals.units[role], document.units["output"], signals.source)
-    if request.temperature_column is not None:
+    if temperature_column is not None:
         require_celsius(signals)
         temperature = signals.values[TEMPERATURE_ROLE]
     elif request.temperature_c is not None:
