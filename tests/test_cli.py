@@ -348,6 +348,16 @@ class TestIdentify:
         assert document["provenance"]["config"]["log"]["columns"] == {"input": "1", "output": "0"}
         assert document["provenance"]["config"]["log"]["sample_rate_hz"] == pytest.approx(500.0)
 
+    @pytest.mark.parametrize("option", ["--input-unit", "--output-unit"])
+    @pytest.mark.parametrize("unit", ["", "  "])
+    def test_an_empty_unit_is_a_usage_error_not_the_default(self, small_log, out, option,
+                                                             unit):
+        # it read as no unit given, and the demo's A (or um) silently applied
+        result = invoke("identify", small_log, option, unit, "-o", out / "m.json")
+        role = option[2:].split("-")[0]
+        assert_usage_error(result, option, f"the {role} unit must be a unit's name")
+        assert not (out / "m.json").exists()
+
     def test_constant_input(self, openloop_frame, tmp_path, out):
         frame = openloop_frame.iloc[:3000].copy()
         frame.iloc[:, 1] = 0.5

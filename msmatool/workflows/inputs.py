@@ -55,6 +55,11 @@ class LogSpec:
                                  or not math.isfinite(rate) or rate <= 0):
             raise UsageError(f"the sampling rate must be a finite number > 0 Hz, got {rate!r}",
                              setting="rate")
+        for role, unit in self.units.items():
+            if unit is not None and not unit.strip():
+                # an empty unit would read as none given, and the default (A, um) would apply
+                raise UsageError(f"the {role} unit must be a unit's name, e.g. V or um, got "
+                                 f"{unit!r}", setting=f"{role}_unit")
 
     def read(self):
         """The log's signals (:class:`~msmatool.formats.logs.Signals`)."""
