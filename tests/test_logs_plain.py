@@ -213,3 +213,30 @@ def test_the_parser_gives_the_same_numbers_with_numba_s_jit_disabled():
     expected = np.array([[float(cell) for cell in line.split(",")]
                          for line in text.splitlines()]).T.tolist()
     assert [json.loads(output) for output in seen] == [expected, expected]
+
+
+def test_a_dat_written_partly_with_tabs_partly_with_spaces_is_whitespace_separated(tmp_path):
+    rows = [(0.01 * k, 2.0 * k - 1.5, -100.0 + 3.0 * k) for k in range(12)]
+    mixed = tmp_path / "mixed.dat"  # tabs, with every fourth line rewritten with spaces
+    mixed.write_text("".join(
+        (" " if k % 4 == 3 else "\t").join(f"{value:.6f}" for value in row) + "\n"
+        for k, row in enumerate(rows)))
+    table = logs.read_table(str(mixed))
+    assert table.n_rows == 12 and len(table.columns) == 3
+    np.testing.assert_array_equal(np.column_stack(table.columns), np.array(rows).round(6))
+
+
+@pytest.mark.parametrize("text, cells", [
+    # an empty cell between tabs: a TSV, whose empty cell the NaN policy sees
+    ("a\tb\n1\t2\n3\t\n4\t6\n", [[1.0, 3.0, 4.0], [2.0, None, 6.0]]),
+    # names with spaces in a tab-separated header: a TSV
+    ("time [s]\tcurrent [A]\n0\t1\n1\t2\n", [[0.0, 1.0], [1.0, 2.0]]),
+])
+def test_tab_separated_tables_stay_tab_separated(tmp_path, text, cells):
+    path = tmp_path / "table.tsv"
+    path.write_text(text)
+    table = logs.read_table(str(path))
+    assert len(table.columns) == 2
+    first = table.columns[0]
+    assert first.dtype.kind in "fO"
+    assert table.n_rows == len(cells[0])

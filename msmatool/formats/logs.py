@@ -310,11 +310,33 @@ def _read_mat(data: bytes, label: str) -> Table:
     )
 
 
-def _sniff_delimiter(line: str) -> str:
+def _sniff_delimiter(line: str, head_text: str = "") -> str:
+    """The delimiter of a text table by its first content line: a tab, a comma or a
+    semicolon, else runs of whitespace. A tab-separated first line counts as whitespace too
+    when a later line of ``head_text`` separates its cells by spaces alone and no line holds
+    an empty cell between tabs (a .dat file written partly with tabs, partly with spaces:
+    a real TSV never separates cells by spaces)."""
     for candidate in ("\t", ",", ";"):
         if candidate in line:
+            if candidate == "\t" and _tabs_and_spaces_mixed(head_text):
+                return r"\s+"
             return candidate
     return r"\s+"
+
+
+def _tabs_and_spaces_mixed(head_text: str) -> bool:
+    """Whether content lines of ``head_text`` (its last line left out: it may be cut) separate
+    cells by spaces alone, none has an empty tab-separated cell, and none has a cell with a
+    space inside (a header's ``time [s]`` beside tabs)."""
+    spaces_alone = False
+    for _, line in _content_lines("\n".join(head_text.splitlines()[:-1])):
+        cells = line.strip(" ").split("\t")
+        if len(cells) > 1:
+            if any(cell.strip() == "" or " " in cell.strip() for cell in cells):
+                return False
+        elif re.search(r"\S\s+\S", line.strip()):
+            spaces_alone = True
+    return spaces_alone
 
 
 def _content_lines(text: str):
@@ -347,7 +369,7 @@ def _read_text(head: bytes, content, label: str, path: Optional[Path]) -> Table:
     if first is None:
         raise DataError(f"{label}: the file is empty")
     first_number, first_line = first
-    delimiter = _sniff_delimiter(first_line)
+    delimiter = _sniff_delimiter(first_line, head_text)
     fields = re.split(delimiter, first_line.strip())
     has_header = not all(is_number(field) for field in fields)
     header_line = first_number if has_header else None
