@@ -107,13 +107,14 @@ def run_tune(request: TuneRequest, progress=None) -> TuneOutcome:
             request.settings.temperature_noise_rms_c,
             np.concatenate([scenario.temperature(np.linspace(0.0, scenario.duration_s, 401))
                             for scenario in request.scenarios])),)
+    plant_sha256 = plant_file_sha256(request.settings, plant, sha256) or "-"
     text = gains_toml(result.gains, {
         "cost": result.cost, "default_cost": result.default_cost,
         "scenarios": list(request.scenario_names), "model": model_name(request.model),
-        "plant": plant.name, "plant_sha256": plant.sha256 or "-",
+        "plant": plant.name, "plant_sha256": plant_sha256,
         "budget": request.tune.budget, "seed": request.tune.seed}, tuned={
         "model": model_name(request.model), "model_sha256": sha256, "plant": plant.name,
-        "plant_sha256": plant_file_sha256(request.settings, plant, sha256) or "-",
+        "plant_sha256": plant_sha256,
         "input_unit": document.units["input"],
         "output_unit": document.units["output"]})
     write_output(request.output_path, text)
