@@ -87,8 +87,11 @@ def run_demo(folder: Path, progress=None) -> DemoSummary:
     columns, compensation = feedforward_on_plant(
         document.model, document.fit, trajectory.values["desired"], trajectory.sample_rate_hz,
         settings.plant)
-    outputs["compensation"] = (folder / "compensated.csv",
-                               csv_text({"time": trajectory.time, **columns}))
+    units = document.units
+    outputs["compensation"] = (folder / "compensated.csv", csv_text(
+        {"time": trajectory.time, **columns},
+        units={"time": "s", "desired": units["output"], "input": units["input"],
+               "plant_position": units["output"], "tracking_error": units["output"]}))
 
     control, runs = {}, []
     for name, adapt in (("steps", True), ("sines", True), ("sines", False)):

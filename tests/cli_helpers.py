@@ -13,6 +13,22 @@ def invoke(*args, input=None):
     return runner.invoke(app, [str(a) for a in args], input=input)
 
 
+def read_output_csv(source):
+    """A CSV msmatool wrote (a path, or its text) as a DataFrame whose columns are named
+    without their units (``input [V]`` -> ``input``); the headers themselves are checked in
+    tests/test_output_units.py."""
+    import io
+
+    import pandas as pd
+
+    from msmatool.formats.logs import split_name_unit
+
+    if isinstance(source, str) and "\n" in source:
+        source = io.StringIO(source)
+    frame = pd.read_csv(source, comment="#")
+    return frame.rename(columns=lambda header: split_name_unit(header)[0])
+
+
 def flat(text: str) -> str:
     """stderr without rich's box drawing and line wrapping (usage errors are drawn in a panel)."""
     return " ".join(re.sub(r"[│╭╮╰╯─]", " ", text).split())

@@ -25,13 +25,14 @@ from msmatool.demo import demo_data_path
 from msmatool.formats.modelfile import SCHEMA, read_model
 
 from .cli_helpers import assert_data_error, assert_ok, assert_usage_error, invoke
+from .cli_helpers import read_output_csv
 
 
 OPENLOOP = demo_data_path("msma_openloop.csv")
 VALIDATION = demo_data_path("msma_validation.csv")
 TRAJECTORY = demo_data_path("desired_trajectory.csv")
 HEADER = "time [s],current [A],displacement [um]"
-PREDICT_HEADER = "time,input,measured,predicted,error"
+PREDICT_HEADER = "time [s],input [A],measured [um],predicted [um],error [um]"
 
 FIT_KEYS = {
     "samples", "warmup_s", "max_error_percent_of_peak", "max_error_percent_of_range",
@@ -44,7 +45,8 @@ MODEL_KEYS = {
 
 
 def read_csv_text(text: str) -> pd.DataFrame:
-    return pd.read_csv(io.StringIO(text))
+    """An output CSV's text, its columns named without units."""
+    return read_output_csv(io.StringIO(text))
 
 
 def listing(folder: Path) -> dict:
@@ -358,6 +360,14 @@ class TestIdentify:
         assert_usage_error(result, option, f"the {role} unit must be a unit's name")
         assert not (out / "m.json").exists()
 
+    @pytest.mark.parametrize("unit", ["V,x", "A [peak]", "mA)", '"V"', "V#2", "V\t2", " V"])
+    def test_a_unit_no_header_can_carry_is_a_usage_error(self, small_log, out, unit):
+        # msmatool writes its CSV headers as "name [unit]": such a unit would not read back
+        result = invoke("identify", small_log, "--input-unit", unit, "-o", out / "m.json")
+        assert_usage_error(result, "--input-unit",
+                           f"the input unit {unit!r} cannot stand in a CSV header")
+        assert not (out / "m.json").exists()
+
     def test_constant_input(self, openloop_frame, tmp_path, out):
         frame = openloop_frame.iloc[:3000].copy()
         frame.iloc[:, 1] = 0.5
@@ -623,7 +633,7 @@ class TestCompensate:
     def test_csv_on_stdout(self, model):
         result = invoke("compensate", model["path"], TRAJECTORY)
         assert_ok(result)
-        assert result.stdout.splitlines()[0] == "time,desired,input"
+        assert result.stdout.splitlines()[0] == "time [s],desired [um],input [A]"
         table = read_csv_text(result.stdout)
         trajectory = pd.read_csv(TRAJECTORY)
         assert len(table) == len(trajectory) == 5000
@@ -644,7 +654,7 @@ class TestCompensate:
     def test_check(self, model):
         result = invoke("compensate", model["path"], TRAJECTORY, "--check")
         assert_ok(result)
-        assert result.stdout.splitlines()[0] == "time,desired,input,round_trip_error"
+        assert result.stdout.splitlines()[0] == "time [s],desired [um],input [A],round_trip_error [um]"
         table = read_csv_text(result.stdout)
         spread = np.ptp(table["desired"])
         assert spread > 0
@@ -655,14 +665,14 @@ class TestCompensate:
         from_file = invoke("compensate", model["path"], TRAJECTORY, "-q")
         result = invoke("compensate", model["path"], "-", "-q", input=TRAJECTORY.read_text())
         assert_ok(result)
-        assert result.stdout.splitlines()[0] == "time,desired,input"
+        assert result.stdout.splitlines()[0] == "time [s],desired [um],input [A]"
         assert result.stdout == from_file.stdout
 
     def test_output_file(self, model, out):
         result = invoke("compensate", model["path"], TRAJECTORY, "-o", out / "c.csv")
         assert_ok(result)
         assert result.stdout == ""
-        assert (out / "c.csv").read_text().splitlines()[0] == "time,desired,input"
+        assert (out / "c.csv").read_text().splitlines()[0] == "time [s],desired [um],input [A]"
 
     def test_desired_column_and_rate(self, model, tmp_path):
         path = tmp_path / "traj.csv"
@@ -711,7 +721,7 @@ class TestDemo:
         assert read_model(str(folder / "model.json")).model.is_invertible()
         assert (folder / "validation.csv").read_text().splitlines()[0] == PREDICT_HEADER
         assert (folder / "compensated.csv").read_text().splitlines()[0].startswith(
-            "time,desired,input"
+            "time [s],desired [um],input [A]"
         )
         assert "identification (msma_openloop.csv)" in result.stdout
         assert "validation (msma_validation.csv)" in result.stdout

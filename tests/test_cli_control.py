@@ -24,6 +24,7 @@ import pytest
 from msmatool.demo import demo_data_path
 
 from .cli_helpers import assert_data_error, assert_ok, assert_usage_error
+from .cli_helpers import read_output_csv
 from .cli_helpers import invoke as invoke_cli
 
 
@@ -39,8 +40,9 @@ OPENLOOP = demo_data_path("msma_openloop.csv")
 DT = 5e-4  # the default controller step
 DURATION = 3.0
 ROWS = int(round(DURATION / DT))
-BASE_HEADER = ("time,reference,desired,position,position_true,input,u,e_F,sigma_hat,"
-               "lambda_hat,b_L,b_U,temperature")
+BASE_HEADER = ("time [s],reference [um],desired [um],position [um],position_true [um],"
+               "input [A],u [um],e_F [um],sigma_hat [um],lambda_hat [1/s],b_L [um/s],"
+               "b_U [um/s],temperature [C]")
 ESTIMATES = ("sigma_hat", "lambda_hat", "b_L", "b_U")
 METRIC_KEYS = {"rms_tracking_error", "max_abs_tracking_error", "saturation_fraction"}
 SENTINEL = b"an existing file that a failing run must not touch\n"
@@ -63,7 +65,7 @@ def simulate_csv(model, path, *flags):
     result = invoke("simulate", "-m", model["path"], "-o", path, "-q", *flags)
     assert_ok(result)
     assert result.stdout == "" and result.stderr == ""
-    return pd.read_csv(path, comment="#")
+    return read_output_csv(path)
 
 
 # ----------------------------------------------------------------------------- fixtures
@@ -87,7 +89,7 @@ def steps_run(workdir, model):
     path = workdir / "run.csv"
     result = invoke("simulate", "-m", model["path"], "-o", path, "--json", "--duration", DURATION)
     assert_ok(result)
-    return {"path": path, "result": result, "frame": pd.read_csv(path, comment="#"),
+    return {"path": path, "result": result, "frame": read_output_csv(path),
             "text": path.read_text()}
 
 
@@ -181,7 +183,7 @@ class TestSimulate:
         result = invoke("simulate", "-m", model["path"], "-o", "-", "--duration", DURATION)
         assert_ok(result)
         assert result.stdout.splitlines()[0] == steps_run["text"].splitlines()[0]
-        frame = pd.read_csv(io.StringIO(result.stdout), comment="#")
+        frame = read_output_csv(io.StringIO(result.stdout))
         pd.testing.assert_frame_equal(frame, steps_run["frame"])
         assert "adaptive controller, steps" in result.stderr
         assert not (Path.cwd() / "-").exists()
@@ -212,7 +214,7 @@ class TestSimulate:
         metrics = json.loads(result.stdout)["metrics"]
         for key in ("rms_room", "rms_heating", "rms_cooling"):
             assert isinstance(metrics[key], float) and np.isfinite(metrics[key]) and metrics[key] > 0
-        frame = pd.read_csv(out / "sines.csv", comment="#")
+        frame = read_output_csv(out / "sines.csv")
         assert len(frame) == int(round(5 / DT))
         temperature = frame.set_index("time")["temperature"]
         assert temperature.iloc[0] == 22.0
@@ -271,7 +273,7 @@ class TestSimulate:
         result = invoke("simulate", "-m", model["path"], "--duration", 3.0005,
                         "--record-every", 10, "-o", out / "every10.csv")
         assert_ok(result)
-        assert len(pd.read_csv(out / "every10.csv", comment="#")) == 601
+        assert len(read_output_csv(out / "every10.csv")) == 601
         assert "6001 steps of 0.0005 s" in result.stderr
 
     def test_reference_file(self, model, reference_file, out):
@@ -317,7 +319,7 @@ class TestSimulate:
         result = invoke("simulate", "-m", model["path"], "--reference", bare, "--reference-column",
                         0, "--rate", 100, "-o", out / "bare.csv", "-q")
         assert_ok(result)
-        run = pd.read_csv(out / "bare.csv", comment="#")
+        run = read_output_csv(out / "bare.csv")
         expected = np.interp(run["time"], frame["time"], frame["reference"])
         np.testing.assert_allclose(run["reference"], expected, rtol=0, atol=1e-9)
         # without a reference file, the rate is the open loop's excitation's
@@ -396,7 +398,7 @@ class TestReplay:
                         "-o", out / "replay.csv")
         assert_ok(result)
         assert result.stdout == "" and result.stderr == ""
-        frame = pd.read_csv(out / "replay.csv", comment="#")
+        frame = read_output_csv(out / "replay.csv")
         run = steps_run["frame"]
         assert len(frame) == len(run)
         assert {"time", "reference", "desired", "position", "input", "u", "e_F",
@@ -417,7 +419,7 @@ class TestReplay:
         assert METRIC_KEYS <= set(metrics)
         assert "max_abs_input_difference" not in metrics
         assert "max_abs_input_difference" not in result.stderr
-        frame = pd.read_csv(out / "replay.csv", comment="#")
+        frame = read_output_csv(out / "replay.csv")
         assert "input" in frame.columns
         assert not {"recorded_input", "input_difference"} & set(frame.columns)
         np.testing.assert_allclose(frame["input"], steps_run["frame"]["input"],
@@ -451,7 +453,7 @@ class TestReplay:
         # tracks as the record did
         assert simulated["rms_tracking_error"] == pytest.approx(recorded["rms_tracking_error"],
                                                                 rel=1e-6)
-        frame = pd.read_csv(out / "closed.csv", comment="#")
+        frame = read_output_csv(out / "closed.csv")
         assert len(frame) == len(steps_run["frame"])
         assert frame.columns.tolist() == steps_run["frame"].columns.tolist()
         assert "recorded run" in result.stderr
@@ -464,7 +466,7 @@ class TestReplay:
     def test_csv_on_stdout(self, model, steps_run):
         result = invoke("replay", steps_run["path"], "-m", model["path"], "-o", "-", "-q")
         assert_ok(result)
-        frame = pd.read_csv(io.StringIO(result.stdout), comment="#")
+        frame = read_output_csv(io.StringIO(result.stdout))
         assert len(frame) == ROWS
         assert np.max(np.abs(frame["input_difference"])) <= 1e-9
         assert result.stderr == ""

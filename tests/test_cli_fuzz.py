@@ -43,6 +43,7 @@ from hypothesis import HealthCheck, given, seed, settings
 from hypothesis import strategies as st
 
 from msmatool.demo import demo_data_path
+from msmatool.formats.logs import split_name_unit
 
 from .cli_helpers import flat, invoke
 
@@ -920,8 +921,9 @@ def _csv_edit(content: bytes, edit) -> bytes:
 
 def _set_column(names, factor=None, value=None, rows=slice(None)):
     def edit(header, data):
+        bare = [split_name_unit(field)[0] for field in header]  # "position [um]": "position"
         for name in names:
-            j = header.index(name)
+            j = header.index(name) if name in header else bare.index(name)
             for row in data[rows]:
                 row[j] = value if value is not None else repr(float(row[j]) * factor)
     return edit

@@ -14,6 +14,7 @@ from msmatool.demo import demo_data_path
 from msmatool.formats.modelfile import read_model
 
 from .cli_helpers import assert_data_error, assert_ok, assert_usage_error, flat, invoke
+from .cli_helpers import read_output_csv
 
 OPENLOOP = demo_data_path("msma_openloop.csv")
 STEPS = demo_data_path("msma_steps.csv")
@@ -100,9 +101,8 @@ def test_bad_plants_are_data_errors(model, folder, tmp_path):
 def test_fractional_levels_follow_the_plants_range(model, folder):
     run = folder / "run.csv"
     assert_ok(invoke("simulate", "-m", model["lambda"], "--duration", 6, "-o", run, "-q"))
-    import pandas as pd
 
-    reference = pd.read_csv(run, comment="#")["reference"]
+    reference = read_output_csv(run)["reference"]
     low, high = read_model(str(model["lambda"])).fit.output_range
     assert reference.iloc[0] == pytest.approx(low + 0.40 * (high - low), rel=1e-12)
     assert reference.iloc[-1] == pytest.approx(low + 0.65 * (high - low), rel=1e-12)

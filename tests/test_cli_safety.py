@@ -102,7 +102,8 @@ def test_a_fifo_is_written_directly(files, tmp_path):
     finally:
         reader.join(timeout=30)
     assert_ok(result)
-    assert received and received[0].startswith("time,input,measured,predicted,error")
+    assert received and received[0].startswith(
+        "time [s],input [A],measured [um],predicted [um],error [um]")
     assert fifo.is_fifo()
 
 

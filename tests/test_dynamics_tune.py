@@ -88,7 +88,7 @@ def test_dynamics_command_writes_the_block_that_simulate_uses(model_path, tmp_pa
     assert result.exit_code == 0, result.stderr
     first = run.read_text().splitlines()[2].split(",")  # after the model_sha256 line
     header = run.read_text().splitlines()[1].split(",")
-    assert float(first[header.index("lambda_hat")]) == pytest.approx(summary["lambda"])
+    assert float(first[header.index("lambda_hat [1/s]")]) == pytest.approx(summary["lambda"])
 
 
 def test_dynamics_bad_input(model_path, tmp_path):

@@ -13,7 +13,6 @@ import json
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -31,6 +30,7 @@ from msmatool.formats.modelfile import ModelDocument, read_model
 from msmatool.hysteresis.family import MPIMFamily
 
 from .cli_helpers import assert_data_error, assert_ok, assert_usage_error
+from .cli_helpers import read_output_csv
 from .cli_helpers import invoke as invoke_cli
 
 KNOTS_C = (22.0, 37.0, 52.0)
@@ -117,7 +117,7 @@ def family_run(workdir, family_file, cli_config):
     result = invoke("simulate", "-m", family_file, "--plant", "synthetic", "--scenario", "sines",
                     "-c", cli_config, "-o", path, "--json")
     assert_ok(result)
-    return {"path": path, "result": result, "frame": pd.read_csv(path, comment="#")}
+    return {"path": path, "result": result, "frame": read_output_csv(path)}
 
 
 @pytest.fixture
@@ -406,7 +406,7 @@ def test_replay_of_a_family_run_reproduces_its_currents(family_run, family_file,
     assert metrics["max_abs_input_difference"] == 0.0
     assert "is a temperature family of 3 knots (22, 37, 52 °C): it follows the recorded " \
            "temperature" in result.stderr
-    replayed = pd.read_csv(path, comment="#")
+    replayed = read_output_csv(path)
     np.testing.assert_array_equal(replayed["temperature_measured"],
                                   family_run["frame"]["temperature_measured"])
 
@@ -526,7 +526,7 @@ def test_dynamics_of_a_family_needs_a_temperature(family_file, knot_files):
 
 # ----------------------------------------------------------------------------- replay's plant
 def _same_run(recorded, rerun, columns=("temperature", "input", "position", "position_true")):
-    recorded, rerun = (pd.read_csv(path, comment="#") for path in (recorded, rerun))
+    recorded, rerun = (read_output_csv(path) for path in (recorded, rerun))
     for column in columns:
         np.testing.assert_array_equal(rerun[column], recorded[column], err_msg=column)
 
@@ -538,7 +538,7 @@ def test_a_closed_loop_re_run_heats_the_plant_as_the_record_did(workdir, knot_fi
     recorded = workdir / "single_run.csv"
     assert_ok(invoke("simulate", "-m", knot_files[0], "--plant", "synthetic", "--scenario",
                      "sines", "-c", cli_config, "-o", recorded, "-q"))
-    assert pd.read_csv(recorded, comment="#")["temperature"].max() > 50
+    assert read_output_csv(recorded)["temperature"].max() > 50
     rerun = out / "rerun.csv"
     assert_ok(invoke("replay", recorded, "-m", knot_files[0], "--closed-loop", "-c",
                      cli_config, "-o", rerun, "-q"))

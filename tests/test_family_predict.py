@@ -23,17 +23,20 @@ from msmatool.formats.modelfile import ModelDocument, read_model
 from msmatool.hysteresis.family import MPIMFamily
 
 from .cli_helpers import assert_data_error, assert_ok, assert_usage_error, invoke
+from .cli_helpers import read_output_csv
 
 KNOTS = (22, 37, 52)
 LOG_45 = demo_data_path("msma_45c.csv")
 LOG_37 = demo_data_path("msma_37c.csv")
 TRAJECTORY = demo_data_path("desired_trajectory.csv")
-PREDICT_HEADER = "time,input,temperature,measured,predicted,error"
-COMPENSATE_HEADER = "time,desired,temperature,input"
+PREDICT_HEADER = ("time [s],input [A],temperature [C],measured [um],predicted [um],"
+                  "error [um]")
+COMPENSATE_HEADER = "time [s],desired [um],temperature [C],input [A]"
 
 
 def frame(text: str) -> pd.DataFrame:
-    return pd.read_csv(io.StringIO(text))
+    """An output CSV's text, its columns named without units."""
+    return read_output_csv(io.StringIO(text))
 
 
 @pytest.fixture(scope="module")
@@ -132,7 +135,7 @@ def test_predict_writes_the_temperature_column_to_its_file(models, tmp_path):
     assert_ok(result)
     assert result.stdout == ""
     assert out.read_text().splitlines()[0] == PREDICT_HEADER
-    assert (pd.read_csv(out)["temperature"] == 40).all()
+    assert (read_output_csv(out)["temperature"] == 40).all()
 
 
 def test_a_family_without_a_temperature_is_refused_and_nothing_is_written(models, tmp_path):
@@ -232,7 +235,7 @@ def test_compensate_at_one_temperature_round_trips(models, family):
     result = invoke("compensate", models["family"], TRAJECTORY, "--temperature", "44",
                     "--check")
     assert_ok(result)
-    assert result.stdout.splitlines()[0] == COMPENSATE_HEADER + ",round_trip_error"
+    assert result.stdout.splitlines()[0] == COMPENSATE_HEADER + ",round_trip_error [um]"
     table = frame(result.stdout)
     assert (table["temperature"] == 44).all()
     desired = pd.read_csv(TRAJECTORY)["displacement [um]"].to_numpy()
@@ -251,8 +254,8 @@ def test_compensate_along_the_trajectorys_temperature_column(models, family, tmp
                     "temperature", "--check", "-o", out)
     assert_ok(result)
     assert result.stdout == ""
-    table = pd.read_csv(out)
-    assert list(table.columns) == COMPENSATE_HEADER.split(",") + ["round_trip_error"]
+    assert out.read_text().splitlines()[0] == COMPENSATE_HEADER + ",round_trip_error [um]"
+    table = read_output_csv(out)
     desired = pd.read_csv(path)["displacement [um]"].to_numpy()
     current, _ = family.compensate(desired, temperature)
     np.testing.assert_allclose(table["input"], current, rtol=1e-11, atol=1e-12)

@@ -33,6 +33,7 @@ from msmatool.hysteresis.mpim import MPIM, PrandtlIshlinskii, Superposition
 from msmatool.workflows.simulate import is_sha256, recorded_model_sha256
 
 from .cli_helpers import assert_data_error, assert_ok, flat, invoke
+from .cli_helpers import read_output_csv
 
 OPENLOOP = str(demo_data_path("msma_openloop.csv"))
 STEPS = str(demo_data_path("msma_steps.csv"))
@@ -88,7 +89,7 @@ def scaled(block, factor, key="weights"):
 
 
 def edited_csv(source, path, edit, rows=None):
-    frame = pd.read_csv(source, comment="#")
+    frame = read_output_csv(source)
     if rows is not None:
         frame = frame.iloc[rows].reset_index(drop=True)
     edit(frame)
@@ -123,15 +124,19 @@ class TestRunRecordsTheModel:
         assert recorded_model_sha256(files["run"].read_bytes()) == sha256_of(files["model"])
 
     def test_pandas_numpy_and_our_reader_read_the_columns(self, files):
+        # as the README reads it: pandas keeps the units in the names, numpy folds them in
         frame = pd.read_csv(files["run"], comment="#")
-        assert list(frame.columns[:4]) == ["time", "reference", "desired", "position"]
+        assert list(frame.columns[:4]) == ["time [s]", "reference [um]", "desired [um]",
+                                           "position [um]"]
         assert len(frame) == 400 and np.isfinite(frame.to_numpy()).all()
         array = np.genfromtxt(files["run"], delimiter=",", names=True, skip_header=1)
-        np.testing.assert_array_equal(array["position"], frame["position"].to_numpy())
+        assert array.dtype.names[:4] == ("time_s", "reference_um", "desired_um", "position_um")
+        np.testing.assert_array_equal(array["position_um"], frame["position [um]"].to_numpy())
         table = read_table(str(files["run"]))
-        assert table.names == tuple(frame.columns)
+        assert table.names == tuple(read_output_csv(files["run"]).columns)
+        assert table.units[:6] == ("s", "um", "um", "um", "um", "A")
         np.testing.assert_array_equal(table.columns[table.find("input", "input")],
-                                      frame["input"].to_numpy())
+                                      frame["input [A]"].to_numpy())
 
     def test_csv_on_stdout_has_the_line_too(self, files):
         result = invoke("simulate", "-m", files["model"], "--duration", 0.2, "-o", "-", "-q")
@@ -143,7 +148,7 @@ class TestRunRecordsTheModel:
         result = invoke("replay", files["run"], "-m", files["other"], "-o", out, "-q")
         assert_ok(result)
         assert recorded_model_sha256(out.read_bytes()) == sha256_of(files["other"])
-        assert "input_difference" in pd.read_csv(out, comment="#").columns
+        assert "input_difference" in read_output_csv(out).columns
 
     def test_report_reads_a_run_with_the_line(self, files, tmp_path):
         result = invoke("report", files["model"], files["run"], "--format", "md",

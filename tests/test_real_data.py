@@ -36,15 +36,17 @@ def test_identify_and_compensate_the_piezo_log(piezo_dir, tmp_path):
     result = runner.invoke(app, ["compensate", str(model_path), str(trajectory), "--check"])
     assert result.exit_code == 0, result.stderr
     out = pd.read_csv(pd.io.common.StringIO(result.stdout))
-    assert list(out.columns) == ["time", "desired", "input", "round_trip_error"]
-    assert np.max(np.abs(out["round_trip_error"])) <= 1e-9 * np.ptp(desired)
+    # in the model's units: a trajectory read with the default um, the command in V
+    assert list(out.columns) == ["time [s]", "desired [um]", "input [V]",
+                                 "round_trip_error [um]"]
+    assert np.max(np.abs(out["round_trip_error [um]"])) <= 1e-9 * np.ptp(desired)
     # the measured displacement of the tracking log reaches below what the identification
     # drove: the command it takes leaves 0 .. 3.6 V, and compensate says so
     measured = runner.invoke(app, ["compensate", str(model_path),
                                    str(piezo_dir / "Test_Vi_Do_Di.dat"), "--column", "4",
                                    "--rate", "200"])
     assert measured.exit_code == 0, measured.stderr
-    command = pd.read_csv(pd.io.common.StringIO(measured.stdout))["input"]
+    command = pd.read_csv(pd.io.common.StringIO(measured.stdout))["input [V]"]
     assert command.min() < 0.0
     assert (f"Warning: the input it commands [{command.min():g}, {command.max():g}] V leaves the "
             "identified input range [0, 3.6] V") in measured.stderr

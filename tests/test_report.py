@@ -10,6 +10,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from .cli_helpers import read_output_csv
+
 from msmatool.control.simulation import RunResult
 from msmatool.control.tracking import is_step_reference, settled_mask, temperature_phases
 from msmatool.demo import demo_data_path, run_demo
@@ -56,12 +58,26 @@ def model_entry(demo):
 @pytest.fixture(scope="module")
 def tables(demo):
     folder, _ = demo
-    return {name: pd.read_csv(folder / f"{name}.csv", comment="#") for name in RUNS}
+    return {name: read_output_csv(folder / f"{name}.csv") for name in RUNS}
 
 
 @pytest.fixture(scope="module")
 def run_entries(tables):
     return [RunEntry.from_table(f"{name}.csv", tables[name]) for name in RUNS]
+
+
+def test_a_run_from_pandas_takes_the_names_with_their_units(demo, run_entries):
+    # pandas keeps a run CSV's units in its column names: "time [s]", "position [um]"
+    folder, _ = demo
+    raw = pd.read_csv(folder / "run_steps.csv", comment="#")
+    assert "position [um]" in raw.columns
+    entry = RunEntry.from_table("run_steps.csv", raw)
+    np.testing.assert_array_equal(entry.time, run_entries[0].time)
+    assert entry.columns.keys() == run_entries[0].columns.keys()
+    np.testing.assert_array_equal(entry.columns["position"], run_entries[0].columns["position"])
+    twice = raw.rename(columns={"desired [um]": "position [mm]"})
+    with pytest.raises(DataError, match="column 'position' is given twice"):
+        RunEntry.from_table("twice.csv", twice)
 
 
 @pytest.fixture(scope="module")
@@ -144,7 +160,7 @@ def test_captions_state_the_numbers(report, model_entry, demo):
 
 def report_runs(demo):
     folder, _ = demo
-    return {name: pd.read_csv(folder / f"{name}.csv", comment="#") for name in RUNS}
+    return {name: read_output_csv(folder / f"{name}.csv") for name in RUNS}
 
 
 def run_entries_by_name(frames):
@@ -467,7 +483,7 @@ def test_a_run_is_judged_against_the_limits_of_its_own_model(demo, tmp_path):
     assert _current_caption(page).startswith(
         f"Run run_steps.csv: commanded current i with the saturation limits {low:g} / "
         f"{high:g} A (dashed; the identified input range of model.json, the run's model); ")
-    table = pd.read_csv(folder / "run_steps.csv", comment="#")
+    table = read_output_csv(folder / "run_steps.csv")
     row, caption = _tracking_row(page)
     assert row["saturation_fraction"] == pytest.approx(
         saturation_fraction(table["input"].to_numpy(), (low, high)))

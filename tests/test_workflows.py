@@ -201,7 +201,8 @@ def test_predict_compensate_dynamics(identified, folder):
         "input": "current", "output": "displacement"}), warmup_s=0.0,
         output_path=str(folder / "prediction.csv")))
     assert prediction.evaluation.fit.samples == 10000
-    assert (folder / "prediction.csv").read_text().startswith("time,input,measured,predicted,error")
+    assert (folder / "prediction.csv").read_text().startswith(
+        "time [s],input [A],measured [um],predicted [um],error [um]")
     compensation = run_compensate(CompensateRequest(
         document, LogSpec(TRAJECTORY, {"desired": None}), round_trip=True))
     assert compensation.max_round_trip_error < 1e-9 * 500

@@ -107,6 +107,18 @@ def weight_columns(play_order: int, deadzone_order: int):
             + [f"w_hat_{l}" for l in range(-deadzone_order, deadzone_order + 1)])
 
 
+def run_column_units(input_unit: str, output_unit: str) -> dict:
+    """The unit of each recorded column that has one (the weight estimates are left without),
+    for a run CSV's header: the actuator's input and output units, s, 1/s and °C."""
+    position = ("reference", "desired", "position", "position_true", "u", "e_F", "sigma_hat")
+    units = {name: output_unit for name in position}
+    units.update({"time": "s", "input": input_unit, "recorded_input": input_unit,
+                  "input_difference": input_unit, "lambda_hat": "1/s",
+                  "b_L": f"{output_unit}/s", "b_U": f"{output_unit}/s",
+                  "temperature": "C", "temperature_measured": "C"})
+    return units
+
+
 def model_orders(model) -> tuple:
     """(N, L) of an MPIM or an MPIMFamily."""
     if isinstance(model, MPIMFamily):

@@ -154,11 +154,20 @@ def _new_hasher_after_fork() -> None:
 os.register_at_fork(after_in_child=_new_hasher_after_fork)
 
 
-def _split_name_unit(header: str):
+def split_name_unit(header: str):
     match = _UNIT_PATTERN.match(header)
     if match and match.group("name"):
         return match.group("name").strip(), match.group("unit").strip() or None
     return header.strip(), None
+
+
+def is_header_unit(unit: str) -> bool:
+    """Whether ``unit`` can stand in a CSV header as ``name [unit]`` and read back as itself:
+    no bracket, parenthesis, comma, quote, ``#`` or control character, no space at its ends."""
+    return (bool(unit) and unit == unit.strip()
+            and not any(character in '[](),"#' or not character.isprintable()
+                        for character in unit)
+            and split_name_unit(f"x [{unit}]") == ("x", unit))
 
 
 def _whitespace_names(fields):
@@ -377,7 +386,7 @@ def _read_text(head: bytes, content, label: str, path: Optional[Path]) -> Table:
         names = fields
         if delimiter == r"\s+":
             names = _whitespace_names(fields) or fields
-        _check_unique([_split_name_unit(field)[0].lower() for field in names], label)
+        _check_unique([split_name_unit(field)[0].lower() for field in names], label)
 
     def line_numbers(row: int) -> int:
         skip = 1 if has_header else 0
@@ -440,7 +449,7 @@ def _read_text(head: bytes, content, label: str, path: Optional[Path]) -> Table:
         raise DataError(f"{label}: the file has no data rows")
 
     if has_header:
-        parsed = [_split_name_unit(str(name)) for name in frame.columns]
+        parsed = [split_name_unit(str(name)) for name in frame.columns]
         names = tuple(name for name, _ in parsed)
         units = tuple(unit for _, unit in parsed)
     else:
@@ -545,7 +554,7 @@ def _plain_table(raw: bytes, first_number: int, header: Optional[list], width: i
     if columns is None:
         return None
     if header is not None:
-        parsed = [_split_name_unit(name) for name in header]
+        parsed = [split_name_unit(name) for name in header]
         names = tuple(name for name, _ in parsed)
         units = tuple(unit for _, unit in parsed)
     else:

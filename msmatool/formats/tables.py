@@ -1,5 +1,9 @@
 """CSV tables out (results of predict, compensate, simulate and the demo).
 
+The header names each column with its unit where it has one (``input [V]``,
+:func:`header_row`), as msmatool's log reader parses them, so that an output read back as a
+log is in the model's units.
+
 Every value is written as ``%.{digits}g`` writes it (C's and Python's ``%g``: the value rounded
 correctly to ``digits`` significant digits, trailing zeros dropped), by a compiled formatter
 that writes the bytes of a block of rows in one pass and gives the same text to the byte.
@@ -24,10 +28,11 @@ import math
 import os
 from collections import deque
 from fractions import Fraction
-from typing import Callable, Iterator, Optional
+from typing import Callable, Iterator, Mapping, Optional
 
 import numpy as np
 
+from msmatool.errors import DataError
 from msmatool.hysteresis._jit import kernel
 
 #: rows formatted at a time (a block of 5 columns takes about 15 MB of work arrays)
@@ -304,11 +309,37 @@ def format_rows(matrix: np.ndarray, digits: int) -> str:
     return format_block(matrix, digits).decode("ascii")
 
 
+def header_row(names, units: Optional[Mapping[str, Optional[str]]] = None) -> str:
+    """A CSV header of these column names, each with its unit in brackets when ``units``
+    gives one (``input [V]``), as msmatool's log reader reads them back.
+
+    Raises
+    ------
+    DataError
+        A unit that cannot stand in a header (:func:`~msmatool.formats.logs.is_header_unit`).
+    """
+    from msmatool.formats.logs import is_header_unit
+
+    fields = []
+    for name in names:
+        unit = (units or {}).get(name)
+        if unit is None:
+            fields.append(name)
+            continue
+        if not is_header_unit(unit):
+            raise DataError(f"the unit {unit!r} of column '{name}' cannot be written in a CSV "
+                            "header (a bracket, parenthesis, comma, quote, '#' or control "
+                            "character)")
+        fields.append(f"{name} [{unit}]")
+    return ",".join(fields) + "\n"
+
+
 def csv_byte_chunks(columns: dict, digits: int = 12,
-                    progress: Optional[Callable[[str, int, int], None]] = None
-                    ) -> Iterator[bytes]:
+                    progress: Optional[Callable[[str, int, int], None]] = None,
+                    units: Optional[Mapping[str, Optional[str]]] = None) -> Iterator[bytes]:
     """The CSV bytes of ``name -> (n,) array`` (every array the same length) as chunks: the
-    header row, then :data:`CHUNK_ROWS` rows at a time.
+    header row (:func:`header_row`, with ``units``: name -> unit, where known), then
+    :data:`CHUNK_ROWS` rows at a time.
 
     Floats are written with ``digits`` significant digits (``%.{digits}g``): 12 is more than
     a lab log holds; 17 round-trips every double exactly (run files, which replay must
@@ -328,7 +359,7 @@ def csv_byte_chunks(columns: dict, digits: int = 12,
     if any(array.ndim != 1 or array.size != rows for array in arrays):
         raise ValueError("the columns of a table must be 1-D arrays of one length, got shapes "
                          + ", ".join(f"{name} {array.shape}" for name, array in zip(names, arrays)))
-    yield (",".join(names) + "\n").encode("utf-8")
+    yield header_row(names, units).encode("utf-8")
     if not arrays:
         return
     starts = range(0, rows, CHUNK_ROWS)
@@ -374,12 +405,14 @@ def _formatted_ahead(block: Callable[[int], bytes], starts, workers: int) -> Ite
 
 
 def csv_chunks(columns: dict, digits: int = 12,
-               progress: Optional[Callable[[str, int, int], None]] = None) -> Iterator[str]:
+               progress: Optional[Callable[[str, int, int], None]] = None,
+               units: Optional[Mapping[str, Optional[str]]] = None) -> Iterator[str]:
     """:func:`csv_byte_chunks` as text (for stdout)."""
-    for chunk in csv_byte_chunks(columns, digits, progress):
+    for chunk in csv_byte_chunks(columns, digits, progress, units):
         yield chunk.decode("utf-8")
 
 
-def csv_text(columns: dict, digits: int = 12) -> str:
+def csv_text(columns: dict, digits: int = 12,
+             units: Optional[Mapping[str, Optional[str]]] = None) -> str:
     """The whole CSV text of :func:`csv_chunks` (for tables that fit in memory)."""
-    return "".join(csv_chunks(columns, digits))
+    return "".join(csv_chunks(columns, digits, units=units))

@@ -190,16 +190,24 @@ class RunEntry:
         ----------
         name : str
         table : mapping name -> array, or a pandas DataFrame
-            E.g. ``pandas.read_csv("run.csv", comment="#")`` (a run CSV starts with a comment).
+            E.g. ``pandas.read_csv("run.csv", comment="#")`` (a run CSV starts with a comment);
+            names may carry their units, as a run CSV's header has them (``time [s]``).
 
         Returns
         -------
         RunEntry
         """
-        names = [str(column) for column in table]
+        from msmatool.formats.logs import split_name_unit
+
+        headers = [str(column) for column in table]
+        names = [split_name_unit(header)[0] for header in headers]
         if "time" not in names:
-            raise DataError(f"run {name!r}: no 'time' column (it has {', '.join(names) or 'none'})")
-        columns = {str(column): np.asarray(table[column]) for column in table}
+            raise DataError(f"run {name!r}: no 'time' column (it has "
+                            f"{', '.join(headers) or 'none'})")
+        if len(set(names)) < len(names):
+            twice = sorted({n for n in names if names.count(n) > 1})
+            raise DataError(f"run {name!r}: column {twice[0]!r} is given twice")
+        columns = {column: np.asarray(table[header]) for column, header in zip(names, headers)}
         time = columns.pop("time")
         return cls(name=name, time=time, columns=columns)
 

@@ -16,7 +16,8 @@ import numpy as np
 from msmatool.errors import DataError
 
 from msmatool.workflows.inputs import (
-    LogSpec, check_output, check_units, load_model, model_name, read_table, write_output,
+    ColumnsCsv, LogSpec, check_output, check_units, load_model, model_name, read_table,
+    write_output,
 )
 from msmatool.workflows.predict import (
     TEMPERATURE_ROLE, TemperatureUse, check_temperature_options, resolve_temperature,
@@ -59,7 +60,7 @@ class CompensateRequest:
 
 
 @dataclass(frozen=True, eq=False)
-class CompensateOutcome:
+class CompensateOutcome(ColumnsCsv):
     """The compensator's current for every desired sample.
 
     Attributes
@@ -81,18 +82,12 @@ class CompensateOutcome:
     output_path: Optional[str]
     temperature: Optional[TemperatureUse] = None
 
-    def csv(self, progress=None):
-        """The CSV text as chunks (:func:`~msmatool.formats.tables.csv_chunks`)."""
-        from msmatool.formats.tables import csv_chunks
-
-        return csv_chunks(self.columns, progress=progress)
-
-    def csv_bytes(self, progress=None):
-        """The CSV as chunks of bytes, for a file
-        (:func:`~msmatool.formats.tables.csv_byte_chunks`: no text to encode again)."""
-        from msmatool.formats.tables import csv_byte_chunks
-
-        return csv_byte_chunks(self.columns, progress=progress)
+    @property
+    def column_units(self) -> dict:
+        """The unit of each column (the model's input and output units, s and °C)."""
+        units = self.document.units
+        return {"time": "s", "desired": units["output"], "temperature": "C",
+                "input": units["input"], "round_trip_error": units["output"]}
 
     @property
     def max_round_trip_error(self) -> Optional[float]:

@@ -50,6 +50,8 @@ class LogSpec:
     def __post_init__(self):
         import math
 
+        from msmatool.formats.logs import is_header_unit
+
         rate = self.rate_hz
         if rate is not None and (isinstance(rate, bool) or not isinstance(rate, (int, float))
                                  or not math.isfinite(rate) or rate <= 0):
@@ -60,6 +62,11 @@ class LogSpec:
                 # an empty unit would read as none given, and the default (A, um) would apply
                 raise UsageError(f"the {role} unit must be a unit's name, e.g. V or um, got "
                                  f"{unit!r}", setting=f"{role}_unit")
+            if unit is not None and not is_header_unit(unit):
+                # msmatool writes its CSV headers as "name [unit]": they must read back
+                raise UsageError(f"the {role} unit {unit!r} cannot stand in a CSV header: a "
+                                 "unit has no bracket, parenthesis, comma, quote, '#' or "
+                                 "control character", setting=f"{role}_unit")
 
     def read(self):
         """The log's signals (:class:`~msmatool.formats.logs.Signals`)."""
@@ -141,6 +148,25 @@ def write_output(path: Optional[str], text: str) -> Optional[str]:
 
     write_atomic(path, text)
     return path
+
+
+class ColumnsCsv:
+    """``csv()`` and ``csv_bytes()`` of an outcome that holds ``columns`` (name -> (n,) array)
+    and ``column_units`` (name -> unit, for the header's ``name [unit]``: a CSV read back as
+    a log then carries the model's units, not the defaults)."""
+
+    def csv(self, progress=None):
+        """The CSV text as chunks (:func:`~msmatool.formats.tables.csv_chunks`)."""
+        from msmatool.formats.tables import csv_chunks
+
+        return csv_chunks(self.columns, progress=progress, units=self.column_units)
+
+    def csv_bytes(self, progress=None):
+        """The CSV as chunks of bytes, for a file
+        (:func:`~msmatool.formats.tables.csv_byte_chunks`: no text to encode again)."""
+        from msmatool.formats.tables import csv_byte_chunks
+
+        return csv_byte_chunks(self.columns, progress=progress, units=self.column_units)
 
 
 def load_model(model):

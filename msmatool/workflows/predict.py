@@ -17,7 +17,8 @@ import numpy as np
 from msmatool.errors import DataError, ModelError, UsageError
 from msmatool.workflows import text
 from msmatool.workflows.inputs import (
-    LogSpec, check_output, check_units, load_model, model_name, require_finite, write_output,
+    ColumnsCsv, LogSpec, check_output, check_units, load_model, model_name, require_finite,
+    write_output,
 )
 
 #: the role of a log's temperature column (°C)
@@ -243,7 +244,7 @@ class PredictRequest:
 
 
 @dataclass(frozen=True, eq=False)
-class PredictOutcome:
+class PredictOutcome(ColumnsCsv):
     """The evaluation (:class:`~msmatool.hysteresis.validation.Validation`), the glitches, the
     prediction's columns and what was written."""
 
@@ -268,18 +269,13 @@ class PredictOutcome:
                                        "samples_outside_knots": self.temperature.outside}
         return result
 
-    def csv(self, progress=None):
-        """The CSV text as chunks (:func:`~msmatool.formats.tables.csv_chunks`)."""
-        from msmatool.formats.tables import csv_chunks
-
-        return csv_chunks(self.columns, progress=progress)
-
-    def csv_bytes(self, progress=None):
-        """The CSV as chunks of bytes, for a file
-        (:func:`~msmatool.formats.tables.csv_byte_chunks`: no text to encode again)."""
-        from msmatool.formats.tables import csv_byte_chunks
-
-        return csv_byte_chunks(self.columns, progress=progress)
+    @property
+    def column_units(self) -> dict:
+        """The unit of each column (the model's input and output units, s and °C)."""
+        units = self.document.units
+        return {"time": "s", "input": units["input"], "temperature": "C",
+                "measured": units["output"], "predicted": units["output"],
+                "error": units["output"]}
 
     def summary(self, model_name: str) -> str:
         evaluation = self.evaluation

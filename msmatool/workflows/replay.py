@@ -82,6 +82,7 @@ class ReplayOutcome:
     closed_loop: bool
     output_path: Optional[str]
     model_sha256: str  # of the model replayed with, recorded in the replayed run's CSV
+    model_units: dict  # its "input" and "output" units, in the CSV's header
     notes: tuple = ()
     warnings: tuple = ()  # e.g. the run was recorded with another model
 
@@ -91,7 +92,7 @@ class ReplayOutcome:
     def csv(self) -> str:
         """The replayed run's CSV (:func:`~msmatool.workflows.simulate.run_csv_text`: the
         model's SHA-256, then 17 significant digits)."""
-        return run_csv_text(self.run, self.model_sha256)
+        return run_csv_text(self.run, self.model_sha256, self.model_units)
 
     def summary(self) -> str:
         if self.closed_loop:
@@ -147,6 +148,8 @@ def run_replay(request: ReplayRequest, progress=None) -> ReplayOutcome:
     signals = extract_signals(table, selectors)
     for role in ("reference", "position"):
         check_units("output", signals.units[role], document.units["output"], signals.source)
+    if "input" in signals.units:
+        check_units("input", signals.units["input"], document.units["input"], signals.source)
     if temperature_column is not None:
         require_celsius(signals)
         temperature = signals.values[TEMPERATURE_ROLE]
@@ -169,13 +172,14 @@ def run_replay(request: ReplayRequest, progress=None) -> ReplayOutcome:
     for block_name, block in (metrics.items() if request.closed_loop
                               else [("replay", metrics)]):
         require_finite(block, f"{signals.source}: the {block_name} metrics")
-    written = write_output(request.output_path, run_csv_text(run, sha256))
+    written = write_output(request.output_path, run_csv_text(run, sha256, document.units))
     if family:
         notes += (family_controller_note(
             document.model, name,
             request.settings.temperature_noise_rms_c if request.closed_loop else None,
             temperature),)
     return ReplayOutcome(run, metrics, signals.source, request.closed_loop, written, sha256,
+                         document.units,
                          notes + provenance_notes, provenance_warnings + tuned_warnings)
 
 

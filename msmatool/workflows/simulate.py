@@ -25,7 +25,7 @@ _SHA256_COMMENT = re.compile(r"#\s*model_sha256\s*:\s*(?P<value>.*?)\s*")
 _SHA256_HEX = re.compile(r"[0-9a-f]{64}")
 
 
-def run_csv_text(run, sha256: str) -> str:
+def run_csv_text(run, sha256: str, units: dict) -> str:
     """A run CSV: the model's SHA-256 line (:data:`MODEL_SHA256_LINE`), then every column of
     the run with 17 significant digits (so that replay reproduces the currents exactly).
 
@@ -36,14 +36,19 @@ def run_csv_text(run, sha256: str) -> str:
     sha256 : str
         SHA-256 of the controller's model file (64 hex digits,
         :func:`~msmatool.workflows.inputs.model_sha256`).
+    units : dict with "input" and "output"
+        The model's units, written in the header (``input [V]``, ``position [um]``: see
+        :func:`~msmatool.control.simulation.run_column_units`).
 
     Returns
     -------
     str
     """
+    from msmatool.control.simulation import run_column_units
     from msmatool.formats.tables import csv_text
 
-    return MODEL_SHA256_LINE.format(sha256) + csv_text(run.table(), digits=17)
+    return MODEL_SHA256_LINE.format(sha256) + csv_text(
+        run.table(), digits=17, units=run_column_units(units["input"], units["output"]))
 
 
 def recorded_model_sha256(head: bytes) -> Optional[str]:
@@ -120,6 +125,7 @@ class SimulateOutcome:
     adapt: bool
     output_path: Optional[str]
     model_sha256: str  # of the controller's model file, recorded in the run CSV
+    model_units: dict  # the model's "input" and "output" units, in the run CSV's header
     notes: tuple = ()  # about the plant: what it is, what was assumed
     warnings: tuple = ()  # gains tuned for another model or plant
 
@@ -128,7 +134,7 @@ class SimulateOutcome:
 
     def csv(self) -> str:
         """The run CSV (:func:`run_csv_text`)."""
-        return run_csv_text(self.run, self.model_sha256)
+        return run_csv_text(self.run, self.model_sha256, self.model_units)
 
     def summary(self) -> str:
         kind = "adaptive" if self.adapt else "fixed compensator"
@@ -194,15 +200,15 @@ def run_simulate(request: SimulateRequest, progress=None) -> SimulateOutcome:
                    record_every=settings.run.record_every, progress=progress,
                    temperature_noise_rms_c=settings.temperature_noise_rms_c)
     require_finite(run.metrics, "the run's metrics")
-    written = write_output(request.output_path, run_csv_text(run, sha256))
+    written = write_output(request.output_path, run_csv_text(run, sha256, document.units))
     label = settings.scenario.kind if reference is None else request.reference.source
     notes = (resolved.plant.describe(),) + resolved.notes
     if is_family(document):
         notes += (family_controller_note(document.model, model_name(request.model),
                                          settings.temperature_noise_rms_c,
                                          run.columns["temperature"]),)
-    return SimulateOutcome(run, label, settings, request.adapt, written, sha256, notes,
-                           resolved.warnings + reach)
+    return SimulateOutcome(run, label, settings, request.adapt, written, sha256, document.units,
+                           notes, resolved.warnings + reach)
 
 
 def is_family(document) -> bool:

@@ -1,0 +1,192 @@
+"""The CSVs msmatool writes carry their columns' units in the header, so that an output read
+back as a log (a prediction re-identified, a compensation checked, a run replayed) is in the
+model's units, never in the defaults (A, um)."""
+
+from __future__ import annotations
+
+import io
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from msmatool.demo import demo_data_path
+from msmatool.errors import DataError
+from msmatool.formats.logs import is_header_unit, read_table
+from msmatool.formats.tables import csv_text, header_row
+
+from .cli_helpers import assert_data_error, assert_ok, invoke
+
+
+def header(path: Path) -> str:
+    """The first line that is not a comment."""
+    return next(line for line in path.read_text().splitlines() if not line.startswith("#"))
+
+
+@pytest.fixture(scope="module")
+def folder(tmp_path_factory) -> Path:
+    return tmp_path_factory.mktemp("units")
+
+
+@pytest.fixture(scope="module")
+def volt_log(folder) -> Path:
+    """The demo log's first 4000 rows as a stage driven in V whose stroke is logged in nm."""
+    frame = pd.read_csv(demo_data_path("msma_openloop.csv")).iloc[:4000]
+    frame.columns = ["time [s]", "drive [V]", "stroke [nm]"]
+    path = folder / "stage.csv"
+    frame.to_csv(path, index=False)
+    return path
+
+
+@pytest.fixture(scope="module")
+def volt_model(folder, volt_log) -> Path:
+    path = folder / "stage.json"
+    assert_ok(invoke("identify", volt_log, "--input", "drive", "--output", "stroke", "-o", path,
+                     "--quiet"))
+    assert json.loads(path.read_text())["units"] == {"input": "V", "output": "nm"}
+    return path
+
+
+@pytest.fixture(scope="module")
+def prediction(folder, volt_model, volt_log) -> Path:
+    path = folder / "prediction.csv"
+    assert_ok(invoke("predict", volt_model, volt_log, "--input", "drive", "--output", "stroke",
+                     "-o", path, "--quiet"))
+    return path
+
+
+@pytest.fixture(scope="module")
+def run(folder, volt_model) -> Path:
+    path = folder / "run.csv"
+    assert_ok(invoke("simulate", "-m", volt_model, "--bandwidth-per-s", 300, "--scenario",
+                     "steps", "--duration", 0.3, "-o", path, "--quiet"))
+    return path
+
+
+def test_predict_writes_the_model_units(prediction):
+    assert header(prediction) == ("time [s],input [V],measured [nm],predicted [nm],"
+                                  "error [nm]")
+
+
+def test_predict_on_stdout_writes_them_too(volt_model, volt_log, prediction):
+    result = invoke("predict", volt_model, volt_log, "--input", "drive", "--output", "stroke",
+                    "--quiet")
+    assert_ok(result)
+    assert result.stdout == prediction.read_text()
+
+
+def test_a_prediction_re_identified_is_in_the_model_units(folder, prediction):
+    # before, the header had no units and the model came out in A and um
+    path = folder / "again.json"
+    assert_ok(invoke("identify", prediction, "--input", "input", "--output", "predicted",
+                     "-o", path, "--quiet"))
+    assert json.loads(path.read_text())["units"] == {"input": "V", "output": "nm"}
+
+
+def test_a_prediction_read_back_refuses_another_unit(folder, prediction):
+    path = folder / "never.json"
+    assert_data_error(
+        invoke("identify", prediction, "--input", "input", "--output", "predicted",
+               "--input-unit", "A", "-o", path),
+        f"{prediction}: column 'input' is in V by its header, but the input unit given is A")
+    assert not path.exists()
+
+
+def test_compensate_writes_the_model_units(folder, volt_model, prediction):
+    path = folder / "compensated.csv"
+    assert_ok(invoke("compensate", volt_model, prediction, "--column", "measured", "--check",
+                     "-o", path, "--quiet"))
+    assert header(path) == "time [s],desired [nm],input [V],round_trip_error [nm]"
+    table = read_table(str(path))
+    assert table.units == ("s", "nm", "V", "nm")
+
+
+def test_compensate_refuses_a_trajectory_in_other_units(folder, volt_model):
+    trajectory = folder / "microns.csv"
+    trajectory.write_text("time [s],desired [um]\n0,1\n0.01,2\n0.02,3\n")
+    assert_data_error(invoke("compensate", volt_model, trajectory, "-o", folder / "x.csv"),
+                      f"{trajectory}: the output is in um but the model's output is in nm")
+    assert not (folder / "x.csv").exists()
+
+
+def test_a_run_records_its_units(run):
+    names = header(run).split(",")
+    assert names[:13] == ["time [s]", "reference [nm]", "desired [nm]", "position [nm]",
+                          "position_true [nm]", "input [V]", "u [nm]", "e_F [nm]",
+                          "sigma_hat [nm]", "lambda_hat [1/s]", "b_L [nm/s]", "b_U [nm/s]",
+                          "temperature [C]"]
+    assert all("[" not in name for name in names[13:])  # the weight estimates
+    assert names[13] == "p_hat_0"
+
+
+def test_a_run_replays_to_the_bit_with_its_units(folder, run, volt_model):
+    path = folder / "replayed.csv"
+    result = invoke("replay", run, "-m", volt_model, "-o", path, "--json", "--quiet")
+    assert_ok(result)
+    assert json.loads(result.stdout)["metrics"]["max_abs_input_difference"] == 0.0
+    names = header(path).split(",")
+    assert names[-2:] == ["recorded_input [V]", "input_difference [V]"]
+
+
+def test_replay_refuses_a_run_whose_input_is_in_other_units(folder, run, volt_model):
+    relabelled = folder / "run_in_amperes.csv"
+    relabelled.write_text(run.read_text().replace("input [V]", "input [A]", 1))
+    assert_data_error(invoke("replay", relabelled, "-m", volt_model),
+                      f"{relabelled}: the input is in A but the model's input is in V")
+
+
+def test_the_open_loop_log_reads_back_in_its_units(folder, volt_model):
+    path = folder / "openloop.csv"
+    assert_ok(invoke("simulate", "--open-loop", "--plant", volt_model, "--bandwidth-per-s", 300,
+                     "--temperature", 22, "--duration", 2, "-o", path, "--quiet"))
+    table = read_table(str(path))
+    assert dict(zip(table.names, table.units)) == {
+        "time": "s", "current": "V", "displacement": "nm", "temperature": "C"}
+
+
+@pytest.mark.parametrize("unit", ["V", "um", "µm", "1/s", "um/s", "deg C", "%"])
+def test_units_a_header_carries(unit):
+    assert is_header_unit(unit)
+    text = csv_text({"time": np.array([0.0, 1.0]), "x": np.array([1.0, 2.0])},
+                    units={"time": "s", "x": unit})
+    assert read_table("-", io.BytesIO(text.encode())).units == ("s", unit)
+
+
+@pytest.mark.parametrize("unit", ["", "V,x", "A [peak]", "mA)", "(mA", '"V"', "V#2", "V\n",
+                                  " V", "V "])
+def test_units_a_header_cannot_carry(unit):
+    assert not is_header_unit(unit)
+
+
+def test_the_header_writer_refuses_such_a_unit():
+    with pytest.raises(DataError) as caught:
+        header_row(["input"], {"input": "A,rms"})
+    assert str(caught.value) == ("the unit 'A,rms' of column 'input' cannot be written in a CSV "
+                                 "header (a bracket, parenthesis, comma, quote, '#' or control "
+                                 "character)")
+
+
+def test_a_model_file_with_such_a_unit_is_one_error_and_nothing_written(folder, volt_model,
+                                                                        volt_log):
+    document = json.loads(volt_model.read_text())
+    document["units"]["input"] = "V,peak"
+    edited = folder / "edited.json"
+    edited.write_text(json.dumps(document))
+    bare = folder / "stage_without_units.csv"  # a header unit V would be refused first
+    lines = volt_log.read_text().splitlines(keepends=True)
+    bare.write_text("time,drive,stroke\n" + "".join(lines[1:]))
+    written = folder / "edited_prediction.csv"
+    for output in (written, "-"):
+        assert_data_error(
+            invoke("predict", edited, bare, "--input", "drive", "--output", "stroke",
+                   "-o", output, "--quiet"),
+            "the unit 'V,peak' of column 'input' cannot be written in a CSV header (a "
+            "bracket, parenthesis, comma, quote, '#' or control character)")
+    assert not written.exists()
+
+
+def test_columns_without_a_unit_stay_bare():
+    assert header_row(["time", "p_hat_0"], {"time": "s"}) == "time [s],p_hat_0\n"
+    assert header_row(["a", "b"]) == "a,b\n"
