@@ -190,3 +190,20 @@ def test_a_model_file_with_such_a_unit_is_one_error_and_nothing_written(folder, 
 def test_columns_without_a_unit_stay_bare():
     assert header_row(["time", "p_hat_0"], {"time": "s"}) == "time [s],p_hat_0\n"
     assert header_row(["a", "b"]) == "a,b\n"
+
+
+def test_the_summaries_give_their_numbers_units(volt_model, volt_log, run):
+    predicted = invoke("predict", volt_model, volt_log, "--input", "drive", "--output", "stroke",
+                       "-o", "/dev/null")
+    assert_ok(predicted)
+    rms = [line.split() for line in predicted.stderr.splitlines() if "rms error" in line]
+    assert len(rms) == 1 and rms[0][-1] == "nm", predicted.stderr
+    replayed = invoke("replay", run, "-m", volt_model)
+    assert_ok(replayed)
+    lines = {line.split()[0]: line.split()[1:] for line in replayed.stderr.splitlines()
+             if line.startswith("  ")}
+    assert lines["rms_tracking_error"][-1] == "nm"
+    assert lines["max_abs_tracking_error"][-1] == "nm"
+    assert lines["max_abs_input_difference"] == ["0", "V"]
+    assert lines["saturation_fraction"][1:] == ["%", "of", "the", "steps", "at", "an", "input",
+                                                "limit"]

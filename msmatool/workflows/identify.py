@@ -461,11 +461,13 @@ class IdentifyOutcome:
         lines = [text.metrics_lines(
             f"identified {what}N = {settings.play_order}, L = {settings.deadzone_order} from "
             f"{self.source}{cut} (thresholds {settings.threshold_placement}, warm-up "
-            f"{result.warmup_s:g} s, QP {result.status}{refined})", fit)]
+            f"{result.warmup_s:g} s, QP {result.status}{refined})", fit,
+            self.document.units["output"])]
         lines.extend(self._per_log_lines())
         if self.validation is not None:
             lines.append(text.metrics_lines(
                 f"validated on {text.validation_name(self.validation)}", fit["validation"],
+                self.document.units["output"],
                 [text.mean_error_row(self.validation, self.document.units["output"])]))
             for part in self.validation.parts:
                 lines.append(f"  {part.source}: nrmse {part.fit.nrmse_percent:.3f} %, max "

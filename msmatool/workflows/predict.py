@@ -283,7 +283,7 @@ class PredictOutcome(ColumnsCsv):
             f"{self.source} with {model_name}"
             f"{'' if self.temperature is None else ' ' + self.temperature.description} "
             f"(warm-up {evaluation.start_s:g} s)",
-            evaluation.fit.to_dict(),
+            evaluation.fit.to_dict(), self.document.units["output"],
             [text.mean_error_row(evaluation, self.document.units["output"])])
 
 

@@ -99,13 +99,14 @@ class ReplayOutcome:
             # both of the measured position, the one the record has (so the re-run's differ
             # from simulate's, which are of its position_true, by the sensor noise)
             return (text.tracking_lines("recorded run (errors of the measured position)",
-                                        self.metrics["recorded"]) + "\n"
+                                        self.metrics["recorded"], self.model_units) + "\n"
                     + text.tracking_lines("re-run on the simulated actuator (errors of its "
-                                          "measured position)", self.metrics["simulated"]))
+                                          "measured position)", self.metrics["simulated"],
+                                          self.model_units))
         # the measured position is what the controller saw and all a lab's record has (a
         # simulated run's metrics in simulate are of its position_true)
         return text.tracking_lines(f"replayed {self.source} (errors of the measured position)",
-                                   self.metrics)
+                                   self.metrics, self.model_units)
 
 
 def run_replay(request: ReplayRequest, progress=None) -> ReplayOutcome:

@@ -140,7 +140,7 @@ class SimulateOutcome:
         kind = "adaptive" if self.adapt else "fixed compensator"
         return text.tracking_lines(
             f"{kind} controller, {self.label}, {self.run.settings['steps']} steps of "
-            f"{self.run.settings['controller']['dt_s']:g} s", self.run.metrics)
+            f"{self.run.settings['controller']['dt_s']:g} s", self.run.metrics, self.model_units)
 
 
 def reference_reach_warnings(reference: np.ndarray, source: str, plant) -> tuple:

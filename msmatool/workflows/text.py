@@ -9,14 +9,15 @@ def rows(title: str, entries) -> str:
     return "\n".join([title] + [f"  {name:<{width}}  {value}" for name, value in entries])
 
 
-def metrics_lines(title: str, fit, extra=()) -> str:
-    """A fit block's (or FitMetrics dict's) metrics, one per line."""
+def metrics_lines(title: str, fit, output_unit: str, extra=()) -> str:
+    """A fit block's (or FitMetrics dict's) metrics, one per line (the rms error in
+    ``output_unit``)."""
     return rows(title, [
         ("samples", f"{fit['samples']}"),
         ("nrmse", f"{fit['nrmse_percent']:.3f} % of range"),
         ("max error", f"{fit['max_error_percent_of_range']:.3f} % of range, "
                       f"{fit['max_error_percent_of_peak']:.3f} % of peak"),
-        ("rms error", f"{fit['rms_error']:.4g}"),
+        ("rms error", f"{fit['rms_error']:.4g} {output_unit}"),
         ("fit", f"{fit['fit_percent']:.2f} %"),
         *extra,
     ])
@@ -38,8 +39,16 @@ def validation_name(validation) -> str:
     return f"{validation.source} (after its {validation.start_s:g} s warm-up)"
 
 
-def tracking_lines(title: str, metrics: dict) -> str:
-    """Tracking metrics, one per line (a phase the run does not reach: "-")."""
-    return rows(title, [(name, f"{value:.4g}" if isinstance(value, float)
-                         else "-" if value is None else f"{value}")
-                        for name, value in metrics.items()])
+def tracking_lines(title: str, metrics: dict, units: dict) -> str:
+    """Tracking metrics, one per line, each in its unit (``units``: the model's "input" and
+    "output"; the saturation as a percentage; a phase the run does not reach: "-")."""
+    def value_text(name, value):
+        if value is None:
+            return "-"
+        if name == "saturation_fraction":
+            return f"{100.0 * value:.3g} % of the steps at an input limit"
+        number = f"{value:.4g}" if isinstance(value, float) else f"{value}"
+        unit = units["input"] if name.endswith("input_difference") else units["output"]
+        return f"{number} {unit}"
+
+    return rows(title, [(name, value_text(name, value)) for name, value in metrics.items()])
