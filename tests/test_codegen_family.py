@@ -607,7 +607,8 @@ FAMILY_UNIT_LINES = [
     ("/* bound_deadzone: b_L, b_U adapt only while |e_F| exceeds this [um] */",
      "/* bound_deadzone: b_L, b_U adapt only while |e_F| exceeds this [nm] */"),
     (" * Units: current in A, displacement in um, temperature in degrees Celsius.",
-     " * Units: current in V, displacement in nm, temperature in degrees Celsius."),
+     " * Units: voltage (the functions' `current`) in V, displacement in nm, temperature in "
+     "degrees Celsius."),
     ("    msma_real desired;     /* x_D: the reference filter's output (the desired position), "
      "um */",
      "    msma_real desired;     /* x_D: the reference filter's output (the desired position), "

@@ -285,7 +285,8 @@ UNIT_LINES = {
         "/* gamma: adaptation rate of lambda_hat [1/(s^2 nm^2)] */",
         "/* input_offset: the model's input offset (its plays see i minus it) [V] */",
         "/* bound_deadzone: b_L, b_U adapt only while |e_F| exceeds this [nm] */",
-        " * Units: current in V, displacement in nm, time step 0.0005 s.",
+        " * Units: voltage (the functions' `current`) in V, displacement in nm, time step "
+        "0.0005 s.",
         "    msma_real desired;     /* x_D: the reference filter's output (the desired "
         "position), nm */",
         "    msma_real support;     /* z: the support variable of the saturated input, nm */",

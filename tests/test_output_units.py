@@ -16,6 +16,7 @@ from msmatool.demo import demo_data_path
 from msmatool.errors import DataError
 from msmatool.formats.logs import is_header_unit, read_table
 from msmatool.formats.tables import csv_text, header_row
+from msmatool.units import input_quantity
 
 from .cli_helpers import assert_data_error, assert_ok, invoke
 
@@ -207,3 +208,44 @@ def test_the_summaries_give_their_numbers_units(volt_model, volt_log, run):
     assert lines["max_abs_input_difference"] == ["0", "V"]
     assert lines["saturation_fraction"][1:] == ["%", "of", "the", "steps", "at", "an", "input",
                                                 "limit"]
+
+
+@pytest.mark.parametrize("unit, quantity", [
+    ("A", "current"), ("mA", "current"), ("µA", "current"), ("V", "voltage"),
+    ("kV", "voltage"), ("mV", "voltage"), ("%", "input"), ("counts", "input"), (None, "input"),
+    ("MVA", "input"), ("", "input")])
+def test_what_an_input_unit_names(unit, quantity):
+    assert input_quantity(unit) == quantity
+
+
+def test_a_stage_in_volts_is_said_to_be_driven_by_a_voltage(folder, volt_model, prediction, run):
+    compensated = invoke("compensate", volt_model, prediction, "--column", "measured",
+                         "-o", folder / "words.csv")
+    assert_ok(compensated)
+    assert "compensated 4000 samples: voltage " in compensated.stderr
+    assert_ok(invoke("export-c", volt_model, "-o", folder / "c", "-q"))
+    header_text = (folder / "c" / "msma_model.h").read_text()
+    assert " * Units: voltage (the functions' `current`) in V, displacement in nm," in header_text
+    page = folder / "page.md"
+    assert_ok(invoke("report", volt_model, run, "--format", "md", "-o", page, "-q"))
+    text = page.read_text()
+    assert "commanded voltage i with the saturation limits" in text
+    assert "commanded current" not in text
+
+
+def test_an_msma_header_still_says_current(folder):
+    from msmatool.codegen.c import _input_words
+
+    assert _input_words("A") == "current"
+
+
+def test_a_run_alone_is_reported_in_the_units_of_its_header(folder, run):
+    # its model is not given: the limits are unknown, but the header still says V and nm
+    result = invoke("report", run, "--format", "json", "-q")
+    assert_ok(result)
+    page = json.loads(result.stdout)
+    current = next(figure["caption"] for figure in page["figures"]
+                   if figure["key"].startswith("current-"))
+    assert current.startswith("Run run.csv: commanded voltage i. Limits unknown")
+    tracking = next(table["caption"] for table in page["tables"] if table["key"] == "tracking")
+    assert "e_T = position − desired in nm" in tracking

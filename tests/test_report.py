@@ -234,7 +234,7 @@ def test_validation_block_adds_a_row(model_entry):
     rows = report.table("identification").records()
     assert [row["data"] for row in rows] == ["identification", "validation"]
     assert rows[1]["nrmse_percent"] == 1.05 and rows[1]["fit_percent"] is None
-    assert "V" in report.figure("inverse-piezo").caption.split("current spans")[1]
+    assert "V" in report.figure("inverse-piezo").caption.split("voltage spans")[1]
 
 
 def test_orders_block_adds_a_figure_of_the_candidates(model_entry):
@@ -536,10 +536,10 @@ def test_limits_given_in_the_configuration_override_the_runs_own(demo, tmp_path)
         result = invoke("report", *inputs, "-c", config, "--format", "json", "-q")
         assert_ok(result)
         page = json.loads(result.stdout)
-        unit = "A" if len(inputs) == 2 else "(unit unknown)"
+        # alone, the run's own header gives its units (input [A])
         assert _current_caption(page).startswith(
-            f"Run run_steps.csv: commanded current i with the saturation limits -1.5 / 1.5 "
-            f"{unit} (dashed; the limits given); ")
+            "Run run_steps.csv: commanded current i with the saturation limits -1.5 / 1.5 "
+            "A (dashed; the limits given); ")
 
 
 def test_report_refuses_a_plant_in_other_units_than_a_model_as_simulate_does(demo, tmp_path):

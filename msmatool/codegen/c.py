@@ -43,6 +43,7 @@ from msmatool.control.controller import (
 from msmatool.errors import ModelError
 from msmatool.formats.modelfile import SCHEMA, ModelDocument
 from msmatool.hysteresis.family import MPIMFamily
+from msmatool.units import input_quantity
 
 HEADER_NAME = "msma_model.h"
 SOURCE_NAME = "msma_model.c"
@@ -227,6 +228,13 @@ def _controller_layout(setup: ControllerSetup, units) -> dict:
     }
 
 
+def _input_words(unit) -> str:
+    """The header's words for the input: ``current`` for a current, else what it is and that
+    the functions' ``current`` arguments carry it (a piezo stage's voltage)."""
+    quantity = input_quantity(unit)
+    return quantity if quantity == "current" else f"{quantity} (the functions' `current`)"
+
+
 def generate_c(document: ModelDocument, gains: ControllerGains, model_sha256: str,
                adapt: bool = True, lambda_initial_per_s=None) -> dict:
     """The two files' texts, ``{"msma_model.h": ..., "msma_model.c": ...}``.
@@ -257,6 +265,7 @@ def generate_c(document: ModelDocument, gains: ControllerGains, model_sha256: st
         "schema": SCHEMA,
         "model_sha256": model_sha256,
         "input_unit": _comment_text(document.units.get("input")),
+        "input_words": _input_words(document.units.get("input")),
         "output_unit": _comment_text(document.units.get("output")),
         "dt_s": f"{gains.dt_s:g}",
         "dt_literal": _literal(gains.dt_s),
@@ -338,6 +347,7 @@ def generate_family_c(family: MPIMFamily, units, gains: ControllerGains, model_s
         "schema": SCHEMA,
         "model_sha256": model_sha256,
         "input_unit": _comment_text(units.get("input")),
+        "input_words": _input_words(units.get("input")),
         "output_unit": _comment_text(units.get("output")),
         "dt_s": f"{gains.dt_s:g}",
         "dt_literal": _literal(gains.dt_s),

@@ -37,6 +37,7 @@ from msmatool.report.analysis import (
     RunAnalysis, RunSettings, analyse_run, check_current_limits, check_positive,
 )
 from msmatool.report.entries import ModelEntry, RunEntry
+from msmatool.units import input_quantity
 from msmatool.report.page import Figure, Report, Table
 
 __all__ = ["DEFAULT_UNITS", "FIT_METRICS", "build_report"]
@@ -124,7 +125,8 @@ def _fit_figure(entry: ModelEntry, stem: str, svg: bool) -> Figure:
     warmup_text = (f"after the model file's {warmup_s:g} s warm-up" if warmup_given
                    else "with no warm-up (the model file gives none)")
     caption = (
-        f"Model {entry.name}: measured hysteresis loop (displacement against current) and the "
+        f"Model {entry.name}: measured hysteresis loop (displacement against "
+        f"{input_quantity(units.get('input'))}) and the "
         f"MPIM's prediction (left), model error x − x̂ over time (right). On the "
         f"{fit.samples} samples {warmup_text}: percent model error "
         f"100·max|x − x̂|/max|x| = "
@@ -149,15 +151,17 @@ def _inverse_figure(entry: ModelEntry, stem: str, current_limits: Optional[tuple
     desired, first = _inverse_trajectory(low, high)
     current = document.model.inverse().compensate(desired)
     desired, current = desired[first:], current[first:]
+    quantity = input_quantity(units.get("input"))
     limits_text = ("the limits are unknown (the model file has no identified input range)"
                    if current_limits is None else
                    f"the limits are {current_limits[0]:g} / {current_limits[1]:g} {inp} "
                    f"(dashed)")
     caption = (
-        f"Model {entry.name}: the inverse compensator's characteristic, the current it commands "
+        f"Model {entry.name}: the inverse compensator's characteristic, the {quantity} it "
+        f"commands "
         f"for a desired displacement sweeping the major loop of {source} ({_g(low, 4)}…"
         f"{_g(high, 4)} {out}, dotted) and then three minor loops (the dot marks the start); "
-        f"the current spans {_g(float(current.min()))}…{_g(float(current.max()))} {inp}, "
+        f"the {quantity} spans {_g(float(current.min()))}…{_g(float(current.max()))} {inp}, "
         f"{limits_text}."
     )
     i_low, i_high = current_limits if current_limits is not None else (-math.inf, math.inf)
@@ -170,8 +174,8 @@ def _inverse_figure(entry: ModelEntry, stem: str, current_limits: Optional[tuple
         if above.size:
             parts.append(f"above {i_high:g} {inp} for desired displacements from "
                          f"{_g(float(above.min()), 4)} to {_g(float(above.max()), 4)} {out}")
-        caption += (f" It asks for currents {' and '.join(parts)}: the model reaches these "
-                    f"displacements only with a current beyond the limits.")
+        caption += (f" It asks for a {quantity} {' and '.join(parts)}: the model reaches "
+                    f"these displacements only with a {quantity} beyond the limits.")
     input_range = document.fit.input_range
     windows = [tuple(float(v) for v in edges) for edges in (current_limits, input_range)
                if edges is not None]
@@ -182,7 +186,7 @@ def _inverse_figure(entry: ModelEntry, stem: str, current_limits: Optional[tuple
         window = (window[0] - pad, window[1] + pad)
         clipped = current.min() < window[0] or current.max() > window[1]
     if clipped:
-        caption += (f" The current axis is cut at {window[0]:.3g}…{window[1]:.3g} {inp} (the "
+        caption += (f" The {quantity} axis is cut at {window[0]:.3g}…{window[1]:.3g} {inp} (the "
                     f"limits and the identified input range).")
     figure = draw.inverse_figure(desired, current, units,
                                  f"Model {entry.name}: inverse compensator", (low, high),
@@ -292,7 +296,8 @@ def _family_loops_figure(entry: ModelEntry, stem: str, current_limits: Optional[
     spans = "; ".join(f"{temperature:g} °C: {_g(float(row.min()), 4)}…{_g(float(row.max()), 4)}"
                       for temperature, row in zip(family.temperatures_c, drawn))
     caption = (
-        f"Model {entry.name}: the major loop (displacement against current) at each of the "
+        f"Model {entry.name}: the major loop (displacement against "
+        f"{input_quantity(document.units.get('input'))}) at each of the "
         f"{family.knots} knot temperatures, over {source} ({_g(low, 4)}…{_g(high, 4)} {inp}, "
         f"after a lead-in that sets every play on its lower branch). Output range {spans} "
         f"{out}."
@@ -426,22 +431,24 @@ def _current_figure(run: RunEntry, analysis: RunAnalysis, stem: str, settings: R
                     instants: list, svg: bool) -> Figure:
     """The commanded current with the saturation limits (when they are known)."""
     units, limits = dict(settings.units or {}), settings.current_limits
+    quantity = input_quantity(units.get("input"))
     if limits is None:
-        caption = (f"Run {run.name}: commanded current i. "
+        caption = (f"Run {run.name}: commanded {quantity} i. "
                    f"{_limits_unknown(settings.unknown_reason)}; no saturation analysis for "
                    f"this run.")
     else:
         low, high = limits
         share = 100.0 * analysis.metrics["saturation_fraction"]
         whose = f"; {settings.source}" if settings.source is not None else ""
-        caption = (f"Run {run.name}: commanded current i with the saturation limits {low:g} / "
-                   f"{high:g} {_unit_text(units, 'input')} (dashed{whose}); the current is at "
+        caption = (f"Run {run.name}: commanded {quantity} i with the saturation limits "
+                   f"{low:g} / {high:g} {_unit_text(units, 'input')} (dashed{whose}); the "
+                   f"{quantity} is at "
                    f"a limit for {_g(share)} % of the samples.")
         if analysis.samples_beyond_limits:
             caption += (f" {analysis.samples_beyond_limits} samples exceed the limits: are "
                         f"they the run's?")
     figure = draw.current_figure(run.time, run.columns["input"], limits, units,
-                                 f"Run {run.name}: commanded current", instants)
+                                 f"Run {run.name}: commanded {quantity}", instants)
     return _rendered(f"current-{stem}", caption, figure, svg)
 
 
@@ -558,10 +565,12 @@ def _tracking_table(runs, analyses, settings, settle_s) -> Table:
     judged = [None if s.current_limits is None else
               (s.current_limits, _unit_text(s.units or {}, "input"))
               for s in settings]
+    quantities = {input_quantity((s.units or {}).get("input")) for s in settings}
+    quantity = quantities.pop() if len(quantities) == 1 else "input"
     if len(set(judged)) == 1 and judged[0] is not None:
         (low, high), inp = judged[0]
-        saturation = (f"saturation_fraction = share of samples with the current at {low:g} or "
-                      f"{high:g} {inp}")
+        saturation = (f"saturation_fraction = share of samples with the {quantity} at {low:g} "
+                      f"or {high:g} {inp}")
     else:
         parts = []
         for run, entry in zip(runs, judged):
@@ -570,8 +579,8 @@ def _tracking_table(runs, analyses, settings, settle_s) -> Table:
             else:
                 (low, high), inp = entry
                 parts.append(f"{run.name}: {low:g} / {high:g} {inp}")
-        saturation = ("saturation_fraction = share of samples with the current at a limit of "
-                      f"the run's own actuator ({'; '.join(parts)}"
+        saturation = (f"saturation_fraction = share of samples with the {quantity} at a limit "
+                      f"of the run's own actuator ({'; '.join(parts)}"
                       + ("; – where unknown)" if None in judged else ")"))
     caption = (f"Tracking metrics of each run, on e_T = position − desired in {out} (the true "
                f"position where the run has it): steady_state_band = max|e_T| where the "

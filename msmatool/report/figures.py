@@ -38,6 +38,7 @@ from matplotlib.figure import Figure  # noqa: E402
 
 from msmatool.errors import DataError  # noqa: E402
 from msmatool.hysteresis.evaluate import warmup_samples  # noqa: E402
+from msmatool.units import input_quantity  # noqa: E402
 
 #: resolution of the PNGs (pixels per inch)
 DPI = 100
@@ -177,7 +178,7 @@ def model_fit_figure(time, current, measured, predicted, warmup_s: float, units:
               label="measured")
     loop.plot(current[start:], predicted[start:], color=_COLOURS["model"], linewidth=0.8,
               linestyle="--", label="model")
-    loop.set_xlabel(f"current [{inp}]")
+    loop.set_xlabel(f"{input_quantity(units.get('input'))} [{inp}]")
     loop.set_ylabel(f"displacement [{out}]")
     loop.set_title("hysteresis loop", fontsize=10)
     loop.legend(loc="upper left", fontsize=8)
@@ -237,7 +238,7 @@ def inverse_figure(desired, current, units: dict, title: str,
     if current_window is not None:
         axis.set_ylim(*current_window)
     axis.set_xlabel(f"desired displacement [{out}]")
-    axis.set_ylabel(f"current [{inp}]")
+    axis.set_ylabel(f"{input_quantity(units.get('input'))} [{inp}]")
     axis.grid(True, alpha=0.3)
     figure.suptitle(title, fontsize=11)
     return figure
@@ -510,7 +511,7 @@ def current_figure(time, current, limits: Optional[tuple], units: dict, title: s
     inp = unit_label(units.get("input"))
     figure = _new_figure((9.0, 3.8))
     axis = figure.subplots()
-    axis.plot(time, current, color=_COLOURS["desired"], linewidth=0.7, label="current i")
+    axis.plot(time, current, color=_COLOURS["desired"], linewidth=0.7, label=f"{input_quantity(units.get('input'))} i")
     if limits is not None:
         low, high = float(limits[0]), float(limits[1])
         axis.axhline(high, color=_COLOURS["limit"], linestyle="--", linewidth=1.0,
@@ -521,7 +522,7 @@ def current_figure(time, current, limits: Optional[tuple], units: dict, title: s
                       max(high, float(current.max())) + 0.08 * span)
     _mark_instants(axis, instants)
     axis.set_xlabel("time [s]")
-    axis.set_ylabel(f"current [{inp}]")
+    axis.set_ylabel(f"{input_quantity(units.get('input'))} [{inp}]")
     axis.legend(loc="lower right", fontsize=8)
     axis.grid(True, alpha=0.3)
     figure.suptitle(title, fontsize=11)
@@ -678,7 +679,7 @@ def family_loops_figure(current, outputs, temperatures, units: dict, title: str,
     for row, temperature, colour in zip(rows, temperatures, _knot_colours(temperatures.size)):
         axis.plot(current[start:], row[start:], color=colour, linewidth=1.1,
                   label=f"{temperature:g} °C")
-    axis.set_xlabel(f"current [{inp}]")
+    axis.set_xlabel(f"{input_quantity(units.get('input'))} [{inp}]")
     axis.set_ylabel(f"displacement [{out}]")
     axis.legend(loc="upper left", fontsize=8, title="knot", title_fontsize=8)
     axis.grid(True, alpha=0.3)

@@ -14,7 +14,7 @@ from typing import Optional
 import numpy as np
 
 from msmatool.errors import DataError
-
+from msmatool.units import input_quantity
 from msmatool.workflows.inputs import (
     ColumnsCsv, LogSpec, check_output, check_units, load_model, model_name, read_table,
     write_output,
@@ -99,7 +99,8 @@ class CompensateOutcome(ColumnsCsv):
         message = f"compensated {current.size} samples"
         if self.temperature is not None:
             message += f" {self.temperature.description}"
-        message += f": current {current.min():.4g} .. {current.max():.4g} {units['input']}"
+        message += (f": {input_quantity(units['input'])} {current.min():.4g} .. "
+                    f"{current.max():.4g} {units['input']}")
         if self.max_round_trip_error is not None:
             message += (f", max round-trip error {self.max_round_trip_error:.3g} "
                         f"{units['output']}")

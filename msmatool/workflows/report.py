@@ -97,9 +97,8 @@ def report_entries(paths, log_columns: Optional[dict] = None, log_time: Optional
 
 def _read_entries(paths, log_columns: Optional[dict] = None, log_time: Optional[str] = None,
                   log_rate_hz: Optional[float] = None):
-    """:func:`report_entries`, and the model files' paths and the runs' recorded model
-    SHA-256 (the ``# model_sha256:`` line's value, None without one): (models, runs,
-    model paths, run SHA-256s)."""
+    """:func:`report_entries`, and the model files' paths and what each run's CSV records
+    of its actuator (:class:`_Recorded`): (models, runs, model paths, records)."""
     from msmatool.formats.logs import extract_signals
     from msmatool.formats.modelfile import read_model, require_single
     from msmatool.report import ModelEntry, RunEntry
@@ -107,7 +106,7 @@ def _read_entries(paths, log_columns: Optional[dict] = None, log_time: Optional[
     from msmatool.workflows.replay import _read_run
     from msmatool.workflows.simulate import recorded_model_sha256
 
-    models, runs, model_paths, run_sha256s = [], [], [], []
+    models, runs, model_paths, records = [], [], [], []
     model_path = None
     for path in paths:
         if path.lower().endswith(".json"):
@@ -122,7 +121,7 @@ def _read_entries(paths, log_columns: Optional[dict] = None, log_time: Optional[
             if "time" not in columns:
                 raise DataError(f"{path}: a run needs a 'time' column")
             runs.append(RunEntry(name=Path(path).name, time=columns.pop("time"), columns=columns))
-            run_sha256s.append(recorded_model_sha256(head))
+            records.append(_Recorded.of(table, recorded_model_sha256(head)))
             continue
         if not models or models[-1].has_log:
             raise DataError(f"{path}: a lab log must follow the model file it belongs to")
@@ -135,7 +134,27 @@ def _read_entries(paths, log_columns: Optional[dict] = None, log_time: Optional[
         previous = models[-1]
         models[-1] = ModelEntry(name=previous.name, document=previous.document, time=log.time,
                                 current=log.values["input"], displacement=log.values["output"])
-    return models, runs, model_paths, run_sha256s
+    return models, runs, model_paths, records
+
+
+@dataclass(frozen=True)
+class _Recorded:
+    """What a run CSV records of its actuator: its model's SHA-256 (the ``# model_sha256:``
+    line's value, None without one) and the units of its header (None where it has none)."""
+
+    sha256: Optional[str]
+    units: Optional[dict]
+
+    @classmethod
+    def of(cls, table, sha256: Optional[str]) -> "_Recorded":
+        lowered = [name.lower() for name in table.names]
+        units = {}
+        for role, names in (("input", ("input", "current")), ("output", ("position",))):
+            for name in names:
+                if name in lowered and table.units[lowered.index(name)]:
+                    units[role] = table.units[lowered.index(name)]
+                    break
+        return cls(sha256, units if len(units) == 2 else None)
 
 
 def render(page, output_format: str, figures_link: Optional[str] = "figures") -> str:
@@ -189,9 +208,9 @@ def run_report(request: ReportRequest) -> ReportOutcome:
         if figures is not None and Path(figures).resolve() == Path(request.output_path).resolve():
             raise DataError(f"{request.output_path}: is both the page and its figures' folder: "
                             "give --figures another folder")
-    models, runs, model_paths, run_sha256s = _read_entries(
+    models, runs, model_paths, records = _read_entries(
         request.inputs, request.log_columns, request.log_time, request.log_rate_hz)
-    model_limits, run_settings = _actuators(request, models, model_paths, run_sha256s)
+    model_limits, run_settings = _actuators(request, models, model_paths, records)
     page = build_report(models, runs, title=request.title, model_limits=model_limits,
                         run_settings=run_settings)
     text = render(page, request.output_format, figures_link(figures, request.output_path))
@@ -236,10 +255,11 @@ def _plant(request: ReportRequest, models, model_paths) -> tuple:
     return found  # (input range, output range, units, whose limits they are)
 
 
-def _actuators(request: ReportRequest, models, model_paths, run_sha256s) -> tuple:
+def _actuators(request: ReportRequest, models, model_paths, records) -> tuple:
     """Each model's input limits, and each run's :class:`~msmatool.report.RunSettings`: the
     limits given, else those of the plant named, else the model's own (for a run: of the
-    model whose SHA-256 its CSV records, when that model is among the inputs)."""
+    model whose SHA-256 its CSV records, when that model is among the inputs; else the run
+    keeps the units its header gives, and its limits are unknown)."""
     from msmatool.report.analysis import RunSettings, check_current_limits
     from msmatool.workflows.inputs import model_sha256
     from msmatool.workflows.simulate import is_sha256
@@ -266,14 +286,15 @@ def _actuators(request: ReportRequest, models, model_paths, run_sha256s) -> tupl
         input_range, output_range, units, source = _plant(request, models, model_paths)
         settings = judged(input_range, output_range, units, source,
                           f"the plant {request.plant} has no identified input range")
-        return [limits_of(input_range) for _ in models], [settings] * len(run_sha256s)
+        return [limits_of(input_range) for _ in models], [settings] * len(records)
 
     model_limits = [limits_of(entry.document.fit.input_range) for entry in models]
     by_sha256 = {}
     for entry, path in zip(models, model_paths):
         by_sha256.setdefault(model_sha256(path), entry)
     run_settings = []
-    for recorded in run_sha256s:
+    for record in records:
+        recorded = record.sha256
         entry = by_sha256.get(recorded) if recorded is not None else None
         if entry is not None:
             fit = entry.document.fit
@@ -289,5 +310,5 @@ def _actuators(request: ReportRequest, models, model_paths, run_sha256s) -> tupl
         else:
             reason = (f"the run's model, SHA-256 {recorded[:12]}…, is not among the report's "
                       "inputs")
-        run_settings.append(judged(None, None, None, None, reason))
+        run_settings.append(judged(None, None, record.units, None, reason))
     return model_limits, run_settings
