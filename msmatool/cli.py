@@ -185,9 +185,14 @@ def _handle_errors(command):
 
 
 # ----------------------------------------------------------------------------- output
+#: the exit status of a process that SIGPIPE stops (128 + 13), a shell's for `cmd | head`
+_BROKEN_PIPE_STATUS = 141
+
+
 def _emit(text):
     """A result on stdout (a str, or chunks of one; files are the workflows' to write); a
-    closed or full stdout is a one-line error."""
+    closed or full stdout is a one-line error, a reader that stopped reading a quiet exit
+    with SIGPIPE's status."""
     import os
 
     from msmatool.errors import DataError
@@ -198,6 +203,11 @@ def _emit(text):
         for chunk in (text,) if isinstance(text, str) else text:
             sys.stdout.write(chunk)
         sys.stdout.flush()
+    except BrokenPipeError:
+        # the reader stopped reading (`| head`): end as a filter that SIGPIPE stops does, with
+        # its exit status (128 + 13) and without a word
+        sys.stdout = open(os.devnull, "w")
+        raise typer.Exit(_BROKEN_PIPE_STATUS) from None
     except (OSError, ValueError) as exc:
         sys.stdout = open(os.devnull, "w")  # nothing more to flush at exit
         raise DataError(f"cannot write to stdout ({getattr(exc, 'strerror', None) or exc})") \

@@ -118,3 +118,27 @@ def test_a_read_only_folder_fails_before_the_work(files, tmp_path):
         assert "cannot write into the folder" in line
     finally:
         locked.chmod(0o755)
+
+
+@pytest.mark.parametrize("command", ["predict", "compensate"])
+def test_a_reader_that_stops_reading_ends_the_command_quietly(files, command):
+    # `msmatool predict … | head -1`: the pipe closes under the CSV; like a filter that SIGPIPE
+    # stops, the command ends with status 141 and no "Error:" line
+    import subprocess
+    import sys
+
+    arguments = [sys.executable, "-m", "msmatool", command, str(files["model"]), str(OPENLOOP),
+                 "-q"]
+    process = subprocess.Popen(arguments, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    try:
+        first = process.stdout.readline()
+        process.stdout.close()
+        stderr = process.stderr.read()
+        status = process.wait(timeout=120)
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.wait()
+    assert first.startswith(b"time [s],")
+    assert status == 141, stderr
+    assert b"Error" not in stderr and b"Traceback" not in stderr
