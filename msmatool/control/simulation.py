@@ -432,7 +432,7 @@ def simulate(
     counters = np.zeros(1, dtype=np.int64)
     tracking_error = np.empty(n)
     for start in range(0, n, _CHUNK):
-        report("simulate", start, n)
+        report("closed loop", start, n)
         stop = min(n, start + _CHUNK)
         failed, position = _closed_loop_kernel(
             scalars, play_weights, deadzone_weights, play_state, anchor,
@@ -445,7 +445,7 @@ def simulate(
         if failed >= 0:
             raise DivergenceError(_divergence_message(time[failed], scalars, play_weights,
                                                       deadzone_weights))
-    report("simulate", n, n)
+    report("closed loop", n, n)
     recorded_time = time[::record_every]
     # the metrics use every step, whatever is recorded
     metrics = tracking_metrics(time, np.zeros(n), tracking_error, scenario,

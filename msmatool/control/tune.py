@@ -184,19 +184,19 @@ def tune(model, base: ControllerGains, scenarios: Sequence[Scenario],
     candidates = candidate_gains(base, settings)
     jobs = [(model, gains, tuple(scenarios), plant, settings, lambda_initial_per_s,
              temperature_noise_rms_c) for gains in candidates]
-    report("tune", 0, len(jobs))
+    report("candidate gains", 0, len(jobs))
     if executor is None:
         results = []
         for index, job in enumerate(jobs, start=1):
             results.append(evaluate(job))
-            report("tune", index, len(jobs))
+            report("candidate gains", index, len(jobs))
     else:
         done = 0
 
         def arrived(index, outcome):
             nonlocal done
             done += 1
-            report("tune", done, len(jobs))
+            report("candidate gains", done, len(jobs))
 
         results = executor.run(evaluate, jobs, len(jobs), arrived)
         for index, outcome in enumerate(results):

@@ -143,7 +143,7 @@ def run_compensate(request: CompensateRequest, progress=None) -> CompensateOutco
     temperature = resolve_temperature(document, model_name(request.model), "compensate",
                                       signals, desired.size, request.temperature_c,
                                       request.temperature_column)
-    report("compensate", 0, 1)
+    report("inverse model", 0, 1)
     if temperature is None:
         current = document.model.inverse().compensate(desired)
     else:

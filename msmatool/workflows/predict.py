@@ -303,7 +303,7 @@ def run_predict(request: PredictRequest, progress=None) -> PredictOutcome:
     signals, document, temperature = read_log_and_model(
         request.log, request.model, "predict", request.temperature_c, request.temperature_column)
     current, measured = signals.values["input"], signals.values["output"]
-    report("predict", 0, 1)
+    report("model prediction", 0, 1)
     from msmatool.hysteresis.identify import find_glitches
     from msmatool.hysteresis.validation import validate_log
 
