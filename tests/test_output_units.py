@@ -249,3 +249,18 @@ def test_a_run_alone_is_reported_in_the_units_of_its_header(folder, run):
     assert current.startswith("Run run.csv: commanded voltage i. Limits unknown")
     tracking = next(table["caption"] for table in page["tables"] if table["key"] == "tracking")
     assert "e_T = position − desired in nm" in tracking
+
+
+def test_a_band_derived_from_the_model_is_shown_rounded(folder, volt_model):
+    # the band of a model's own range is a long decimal (0.247117 um): captions show 3 digits
+    steps = folder / "steps.csv"
+    assert_ok(invoke("simulate", "-m", volt_model, "--bandwidth-per-s", 300, "--scenario",
+                     "steps", "-o", steps, "-q"))
+    result = invoke("report", volt_model, steps, "--format", "json", "-q")
+    assert_ok(result)
+    caption = next(figure["caption"] for figure in json.loads(result.stdout)["figures"]
+                   if figure["key"].startswith("steps-"))
+    import re
+
+    bands = re.findall(r"±([0-9.e+-]+) nm band", caption)
+    assert bands and all(len(band.replace(".", "").lstrip("0")) <= 3 for band in bands), caption

@@ -295,7 +295,7 @@ def step_tracking_figure(time, reference, desired, position, settled, band: Opti
                             label="reference constant ≥ settle time")
     if band is not None:
         error_axis.axhspan(-band, band, color=_COLOURS["band"], alpha=0.25, linewidth=0,
-                           label=f"±{band:g} {out} band")
+                           label=f"±{band:.3g} {out} band")
         error_axis.axhline(band, color=_COLOURS["band"], linewidth=0.8)
         error_axis.axhline(-band, color=_COLOURS["band"], linewidth=0.8)
     error_axis.plot(time, error, color=_COLOURS["error"], linewidth=0.7,
