@@ -105,15 +105,16 @@ def root_mean_square(values) -> float:
     return peak * math.sqrt(float(np.dot(scaled, scaled)) / scaled.size)
 
 
-def tracking_summary(error, saturation_fraction: float) -> dict:
+def tracking_summary(error, saturation_fraction: Optional[float]) -> dict:
     """The metrics every run has: rms and max |e_T|, and the share of saturated samples.
 
     Parameters
     ----------
     error : (n,) array
         e_T = x − x_D, output units (:func:`tracking_error`).
-    saturation_fraction : float
-        Share of the samples with the current at a limit, in [0, 1].
+    saturation_fraction : float or None
+        Share of the samples with the current at a limit, in [0, 1]; None where the limits
+        are unknown.
 
     Returns
     -------
@@ -125,7 +126,8 @@ def tracking_summary(error, saturation_fraction: float) -> dict:
     return {
         "rms_tracking_error": root_mean_square(error),
         "max_abs_tracking_error": float(np.max(np.abs(error))),
-        "saturation_fraction": float(saturation_fraction),
+        "saturation_fraction": (None if saturation_fraction is None
+                                else float(saturation_fraction)),
     }
 
 
@@ -172,7 +174,7 @@ def phase_rms(error, phase_masks: Mapping) -> dict:
 
 
 def tracking_metrics(time, desired, position, scenario: Optional[Scenario],
-                     saturation_fraction: float, steady_state: bool = True) -> dict:
+                     saturation_fraction: Optional[float], steady_state: bool = True) -> dict:
     """Tracking metrics of a run, e_T = x − x_D.
 
     Parameters
@@ -185,8 +187,9 @@ def tracking_metrics(time, desired, position, scenario: Optional[Scenario],
         x, output units (the true position of a simulated run).
     scenario : Scenario or None
         Its steady-state windows and temperature phases, where it has them.
-    saturation_fraction : float
-        Share of the samples with the current at a limit, in [0, 1].
+    saturation_fraction : float or None
+        Share of the samples with the current at a limit, in [0, 1]; None where the limits
+        are unknown.
     steady_state : bool
         Compute the ``steady_state_band`` of a steps scenario (False when the run's reference
         is not the scenario's).

@@ -192,11 +192,9 @@ def analyse_run(run: RunEntry, current_limits=(-2.0, 2.0), settle_s: float = 1.0
                                     f"run {run.name!r}: column 'temperature'")
         phases = temperature_phases(run.time, temperature)
     scenario = phases.scenario(run.time) if phases is not None else None
-    saturation = saturation_fraction(current, limits) if limits is not None else 0.0
+    saturation = saturation_fraction(current, limits) if limits is not None else None
     metrics = tracking_metrics(run.time, desired, position, scenario, saturation,
                                steady_state=False)
-    if limits is None:
-        metrics["saturation_fraction"] = None
     error = tracking_error(desired, position)
     steps = is_step_reference(reference)
     settled = None

@@ -276,8 +276,8 @@ def _closed_loop(request, resolved, document, table, signals, temperature, progr
         raise DataError(f"{signals.source}: {table.where(row)}, column 'desired': not finite")
     # both on the measured position: the record has no other
     recorded = tracking_metrics(signals.time, recorded_desired, signals.values["position"],
-                                None, float("nan"))
-    recorded.pop("saturation_fraction")
+                                None, None)
+    recorded.pop("saturation_fraction")  # the record's limits are not known
     simulated = tracking_metrics(run.time, run.columns["desired"], run.columns["position"],
                                  None, run.metrics["saturation_fraction"])
     return run, {"recorded": recorded, "simulated": simulated}
