@@ -28,9 +28,9 @@ from msmatool.control.tracking import root_mean_square, tracking_summary
 from msmatool.demo import demo_data_path
 from msmatool.errors import ModelError
 from msmatool.formats.logs import read_table
-from msmatool.formats.modelfile import model_from_dict
+from msmatool.formats.modelfile import model_from_dict, read_model
 from msmatool.hysteresis.mpim import MPIM, PrandtlIshlinskii, Superposition
-from msmatool.workflows.simulate import is_sha256, recorded_model_sha256
+from msmatool.workflows.simulate import RunPreamble, is_sha256, read_run_preamble
 
 from .cli_helpers import assert_data_error, assert_ok, flat, invoke
 from .cli_helpers import read_output_csv
@@ -118,10 +118,50 @@ def files(tmp_path_factory):
 
 # ----------------------------------------------------------------------------- run CSVs
 class TestRunRecordsTheModel:
-    def test_the_first_line_is_the_models_sha256(self, files):
+    def test_the_first_line_is_the_models_sha256_and_the_input_limits(self, files):
         first = files["run"].read_text().splitlines()[0]
-        assert first == f"# model_sha256: {sha256_of(files['model'])}"
-        assert recorded_model_sha256(files["run"].read_bytes()) == sha256_of(files["model"])
+        low, high = read_model(str(files["model"])).fit.input_range  # its own plant's
+        assert first == (f"# model_sha256: {sha256_of(files['model'])}; input_min [A]: "
+                         f"{low!r}; input_max [A]: {high!r}")
+        assert read_run_preamble(files["run"].read_bytes(), "run") == RunPreamble(
+            sha256_of(files["model"]), (low, high), "A")
+
+    def test_a_preamble_of_an_older_msmatool_gives_its_sha256_alone(self, files):
+        sha = sha256_of(files["model"])
+        assert read_run_preamble(f"# model_sha256: {sha}\ntime,x\n".encode(), "old.csv") == \
+            RunPreamble(sha)
+
+    @pytest.mark.parametrize("fields, message", [
+        ("input_min [A]: -2; input_max [A]: x", "its preamble's input_max must be a finite "
+                                                  "number, got 'x'"),
+        ("input_min [A]: -2", "its preamble's input_max must be a finite number, got 'none'"),
+        ("input_min [A]: 2; input_max [A]: -2", "its preamble's input limits must increase, "
+                                                  "got 2 and -2"),
+        ("input_min [A]: -2; input_max [V]: 2", "its preamble's input limits need one unit"),
+        ("input_min: -2; input_max: 2", "its preamble's input limits need one unit"),
+    ])
+    def test_broken_recorded_limits_are_one_error(self, files, tmp_path, fields, message):
+        broken = tmp_path / "limits.csv"
+        lines = files["run"].read_text().splitlines(keepends=True)
+        broken.write_text(f"# model_sha256: {sha256_of(files['model'])}; {fields}\n"
+                          + "".join(lines[1:]))
+        line = assert_data_error(invoke("replay", broken, "-m", files["model"]))
+        assert line.startswith(f"Error: {broken}: {message}"), line
+
+    def test_replay_takes_the_limits_the_run_recorded(self, files, tmp_path):
+        # a run simulated on the synthetic plant (+-2 A), replayed without --plant: the
+        # controller gets the recorded limits, not the model's identified range
+        run = tmp_path / "synthetic.csv"
+        assert_ok(invoke("simulate", "-m", files["model"], "--plant", "synthetic",
+                         "--duration", 0.2, "-o", run, "-q"))
+        assert read_run_preamble(run.read_bytes(), "run").input_limits == (-2.0, 2.0)
+        result = invoke("replay", run, "-m", files["model"], "--json", "-q")
+        assert_ok(result)
+        assert json.loads(result.stdout)["metrics"]["max_abs_input_difference"] == 0.0
+        narrowed = invoke("replay", run, "-m", files["model"], "--current-limits",
+                          "-0.5,0.5", "--json", "-q")  # given limits still win
+        assert_ok(narrowed)
+        assert json.loads(narrowed.stdout)["metrics"]["max_abs_input_difference"] > 0.1
 
     def test_pandas_numpy_and_our_reader_read_the_columns(self, files):
         # as the README reads it: pandas keeps the units in the names, numpy folds them in
@@ -147,7 +187,7 @@ class TestRunRecordsTheModel:
         out = tmp_path / "replayed.csv"
         result = invoke("replay", files["run"], "-m", files["other"], "-o", out, "-q")
         assert_ok(result)
-        assert recorded_model_sha256(out.read_bytes()) == sha256_of(files["other"])
+        assert read_run_preamble(out.read_bytes(), "out").model_sha256 == sha256_of(files["other"])
         assert "input_difference" in read_output_csv(out).columns
 
     def test_report_reads_a_run_with_the_line(self, files, tmp_path):
@@ -227,9 +267,10 @@ class TestReplayChecksTheModel:
     def test_the_line_is_found_after_a_bom_and_other_comments(self, files):
         sha = sha256_of(files["model"])
         head = f"\ufeff# written by a bench script\n\n# model_sha256: {sha}\ntime,x\n"
-        assert recorded_model_sha256(head.encode("utf-8")) == sha
-        assert recorded_model_sha256(head.encode("utf-16")) == sha
-        assert recorded_model_sha256(b"time,x\n# model_sha256: " + sha.encode()) is None
+        assert read_run_preamble(head.encode("utf-8"), "run").model_sha256 == sha
+        assert read_run_preamble(head.encode("utf-16"), "run").model_sha256 == sha
+        assert read_run_preamble(b"time,x\n# model_sha256: " + sha.encode(),
+                                 "run").model_sha256 is None
         assert is_sha256(sha) and not is_sha256(sha.upper()) and not is_sha256(sha[:-1])
 
 

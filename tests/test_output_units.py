@@ -246,7 +246,8 @@ def test_a_run_alone_is_reported_in_the_units_of_its_header(folder, run):
     page = json.loads(result.stdout)
     current = next(figure["caption"] for figure in page["figures"]
                    if figure["key"].startswith("current-"))
-    assert current.startswith("Run run.csv: commanded voltage i. Limits unknown")
+    assert current.startswith("Run run.csv: commanded voltage i with the saturation limits ")
+    assert "V (dashed; the limits the run recorded)" in current
     tracking = next(table["caption"] for table in page["tables"] if table["key"] == "tracking")
     assert "e_T = position − desired in nm" in tracking
 

@@ -479,19 +479,30 @@ def test_a_run_is_judged_against_the_limits_of_its_own_model(demo, tmp_path):
                     "--format", "json", "-q")
     assert_ok(result)
     page = json.loads(result.stdout)
-    low, high = read_model(str(folder / "model.json")).fit.input_range
+    # the run records its controller's limits (the demo's synthetic plant's +-2 A): those,
+    # in its own model's units, not the first model's 0 / 3.6 V
     assert _current_caption(page).startswith(
-        f"Run run_steps.csv: commanded current i with the saturation limits {low:g} / "
-        f"{high:g} A (dashed; the identified input range of model.json, the run's model); ")
+        "Run run_steps.csv: commanded current i with the saturation limits -2 / 2 A (dashed; "
+        "the limits the run recorded); ")
     table = read_output_csv(folder / "run_steps.csv")
     row, caption = _tracking_row(page)
     assert row["saturation_fraction"] == pytest.approx(
-        saturation_fraction(table["input"].to_numpy(), (low, high)))
-    assert f"at {low:g} or {high:g} A." in caption
-    # each model's inverse gets its own limits too
+        saturation_fraction(table["input"].to_numpy(), (-2.0, 2.0)))
+    assert "at -2 or 2 A." in caption
+    # each model's inverse gets its own limits, its identified input range
+    low, high = read_model(str(folder / "model.json")).fit.input_range
     inverse = next(figure["caption"] for figure in page["figures"]
                    if figure["key"] == "inverse-model")
     assert f"the limits are {low:g} / {high:g} A (dashed)" in inverse
+    # a run that records no limits (an older msmatool's) is judged by its model's range
+    older = tmp_path / "run_steps.csv"
+    lines = (folder / "run_steps.csv").read_text().splitlines(keepends=True)
+    older.write_text(lines[0].split(";")[0] + "\n" + "".join(lines[1:]))
+    result = invoke("report", volts, folder / "model.json", older, "--format", "json", "-q")
+    assert_ok(result)
+    assert _current_caption(json.loads(result.stdout)).startswith(
+        f"Run run_steps.csv: commanded current i with the saturation limits {low:g} / "
+        f"{high:g} A (dashed; the identified input range of model.json, the run's model); ")
 
 
 def test_a_run_whose_model_is_not_given_is_not_judged_against_other_limits(demo, tmp_path):
@@ -500,18 +511,28 @@ def test_a_run_whose_model_is_not_given_is_not_judged_against_other_limits(demo,
     folder, _ = demo
     run = folder / "run_steps.csv"
     recorded = run.read_text().splitlines()[0].split(": ")[1]
+    without_limits = tmp_path / "run_steps.csv"  # as an older msmatool wrote it
+    lines = run.read_text().splitlines(keepends=True)
+    without_limits.write_text(lines[0].split(";")[0] + "\n" + "".join(lines[1:]))
     for inputs in ((run,), (_volts_copy(folder, tmp_path), run)):
         result = invoke("report", *inputs, "--format", "json", "-q")
         assert_ok(result)
         page = json.loads(result.stdout)
         reason = f"the run's model, SHA-256 {recorded[:12]}…, is not among the report's inputs"
-        assert _current_caption(page) == (
-            f"Run run_steps.csv: commanded current i. Limits unknown: give its model file "
-            f"({reason}); no saturation analysis for this run.")
+        # the limits it recorded, never the other model's; no band without its model
+        assert _current_caption(page).startswith(
+            "Run run_steps.csv: commanded current i with the saturation limits -2 / 2 A "
+            "(dashed; the limits the run recorded); ")
         steps = next(figure["caption"] for figure in page["figures"]
                      if figure["key"] == "steps-run_steps")
         assert f" No band is drawn: band unknown, give its model file ({reason})." in steps
         assert " band" not in steps.split(" No band is drawn")[0]  # no ±2 µm band of another
+        result = invoke("report", *inputs[:-1], without_limits, "--format", "json", "-q")
+        assert_ok(result)
+        page = json.loads(result.stdout)
+        assert _current_caption(page) == (
+            f"Run run_steps.csv: commanded current i. Limits unknown: give its model file "
+            f"({reason}); no saturation analysis for this run.")
         row, caption = _tracking_row(page)
         assert row["saturation_fraction"] is None
         assert "run_steps.csv: limits unknown, give its model file; – where unknown" in caption

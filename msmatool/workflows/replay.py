@@ -21,7 +21,7 @@ from msmatool.workflows.predict import (
     single_model_given_a_temperature,
 )
 from msmatool.workflows.simulate import (
-    PREAMBLE_BYTES, family_controller_note, is_family, is_sha256, recorded_model_sha256,
+    PREAMBLE_BYTES, family_controller_note, is_family, is_sha256, read_run_preamble,
     run_csv_text,
 )
 
@@ -120,8 +120,9 @@ def run_replay(request: ReplayRequest, progress=None) -> ReplayOutcome:
     document = load_model(request.model)
     sha256 = model_sha256(request.model)
     table, head = _read_run(request.run_path)
+    preamble = read_run_preamble(head, table.source)
     provenance_warnings, provenance_notes = _check_recorded_model(
-        recorded_model_sha256(head), sha256, table.source, model_name(request.model),
+        preamble.model_sha256, sha256, table.source, model_name(request.model),
         request.closed_loop)
     name = model_name(request.model)
     family = is_family(document)
@@ -165,7 +166,7 @@ def run_replay(request: ReplayRequest, progress=None) -> ReplayOutcome:
         notes, tuned_warnings = (resolved.plant.describe(),) + resolved.notes, resolved.warnings
     else:  # the recorded measurements drive the controller: no plant is simulated
         tuned_warnings = request.settings.tuned_warnings(document, name, sha256)
-        limits = plant_input_limits(request.settings, document, name)  # the recording's plant's
+        limits = _recording_limits(request.settings, document, name, preamble, table.source)
         run, metrics = _open_loop(request, controller_gains_for(request.settings, document,
                                                                 limits),
                                   document, signals, temperature)
@@ -204,6 +205,19 @@ def _read_run(source: str):
         raise DataError("-: standard input is closed")
     data = sys.stdin.buffer.read()
     return read_bytes_table("-", stdin=io.BytesIO(data)), data[:PREAMBLE_BYTES]
+
+
+def _recording_limits(settings: ControlSettings, document, name: str, preamble,
+                      source: str) -> Optional[tuple]:
+    """The input limits of the plant a run was recorded on, for its replayed controller: those
+    of the plant options (``--plant``, ``--current-limits``) when given, else those the run
+    recorded, else the model's identified input range."""
+    spec = settings.plant_spec
+    if spec.source is not None or spec.input_limits is not None \
+            or preamble.input_limits is None:
+        return plant_input_limits(settings, document, name)
+    check_units("input", preamble.input_unit, document.units["input"], source)
+    return preamble.input_limits
 
 
 def _check_recorded_model(recorded: Optional[str], sha256: str, source: str, model: str,

@@ -104,7 +104,7 @@ def _read_entries(paths, log_columns: Optional[dict] = None, log_time: Optional[
     from msmatool.report import ModelEntry, RunEntry
     from msmatool.workflows.inputs import check_units
     from msmatool.workflows.replay import _read_run
-    from msmatool.workflows.simulate import recorded_model_sha256
+    from msmatool.workflows.simulate import read_run_preamble
 
     models, runs, model_paths, records = [], [], [], []
     model_path = None
@@ -121,7 +121,7 @@ def _read_entries(paths, log_columns: Optional[dict] = None, log_time: Optional[
             if "time" not in columns:
                 raise DataError(f"{path}: a run needs a 'time' column")
             runs.append(RunEntry(name=Path(path).name, time=columns.pop("time"), columns=columns))
-            records.append(_Recorded.of(table, recorded_model_sha256(head)))
+            records.append(_Recorded.of(table, read_run_preamble(head, path)))
             continue
         if not models or models[-1].has_log:
             raise DataError(f"{path}: a lab log must follow the model file it belongs to")
@@ -139,14 +139,16 @@ def _read_entries(paths, log_columns: Optional[dict] = None, log_time: Optional[
 
 @dataclass(frozen=True)
 class _Recorded:
-    """What a run CSV records of its actuator: its model's SHA-256 (the ``# model_sha256:``
-    line's value, None without one) and the units of its header (None where it has none)."""
+    """What a run CSV records of its actuator: its model's SHA-256 (the preamble's
+    ``model_sha256``, None without one), its controller's input limits (None where not
+    recorded) and the units of its header (None where it has none)."""
 
     sha256: Optional[str]
+    input_limits: Optional[tuple]
     units: Optional[dict]
 
     @classmethod
-    def of(cls, table, sha256: Optional[str]) -> "_Recorded":
+    def of(cls, table, preamble) -> "_Recorded":
         lowered = [name.lower() for name in table.names]
         units = {}
         for role, names in (("input", ("input", "current")), ("output", ("position",))):
@@ -154,7 +156,12 @@ class _Recorded:
                 if name in lowered and table.units[lowered.index(name)]:
                     units[role] = table.units[lowered.index(name)]
                     break
-        return cls(sha256, units if len(units) == 2 else None)
+        if preamble.input_limits is not None and units.get("input") not in (
+                None, preamble.input_unit):
+            raise DataError(f"{table.source}: its preamble's input limits are in "
+                            f"{preamble.input_unit} but its input column in {units['input']}")
+        return cls(preamble.model_sha256, preamble.input_limits,
+                   units if len(units) == 2 else None)
 
 
 def render(page, output_format: str, figures_link: Optional[str] = "figures") -> str:
@@ -274,13 +281,13 @@ def _actuators(request: ReportRequest, models, model_paths, records) -> tuple:
 
     def judged(input_range, output_range, units, source, unknown_reason):
         """A run's settings from its actuator's ranges: the limits given override its own;
-        without either, ``unknown_reason`` says why the limits are unknown."""
-        limits = limits_of(input_range)
+        ``unknown_reason`` says why the limits (or the band) are unknown where they are."""
+        limits, band = limits_of(input_range), _band(request, output_range)
+        reason = unknown_reason if limits is None or band is None else None
         if limits is None:
-            return RunSettings(None, _band(request, output_range), units,
-                               unknown_reason=unknown_reason)
-        return RunSettings(limits, _band(request, output_range), units,
-                           "the limits given" if given is not None else source)
+            return RunSettings(None, band, units, unknown_reason=reason)
+        return RunSettings(limits, band, units,
+                           "the limits given" if given is not None else source, reason)
 
     if request.plant is not None:
         input_range, output_range, units, source = _plant(request, models, model_paths)
@@ -293,11 +300,17 @@ def _actuators(request: ReportRequest, models, model_paths, records) -> tuple:
     for entry, path in zip(models, model_paths):
         by_sha256.setdefault(model_sha256(path), entry)
     run_settings = []
+    recorded_source = "the limits the run recorded"
     for record in records:
         recorded = record.sha256
         entry = by_sha256.get(recorded) if recorded is not None else None
         if entry is not None:
             fit = entry.document.fit
+            if record.input_limits is not None:  # its controller's, as the run recorded them
+                run_settings.append(judged(
+                    record.input_limits, fit.output_range, dict(entry.document.units),
+                    recorded_source, f"its model {entry.name} has no identified output range"))
+                continue
             run_settings.append(judged(
                 fit.input_range, fit.output_range, dict(entry.document.units),
                 f"the identified input range of {entry.name}, the run's model",
@@ -310,5 +323,7 @@ def _actuators(request: ReportRequest, models, model_paths, records) -> tuple:
         else:
             reason = (f"the run's model, SHA-256 {recorded[:12]}…, is not among the report's "
                       "inputs")
-        run_settings.append(judged(None, None, record.units, None, reason))
+        # its model is not given: no band, but the limits it may have recorded
+        run_settings.append(judged(record.input_limits, None, record.units, recorded_source,
+                                   reason))
     return model_limits, run_settings

@@ -8,6 +8,7 @@ from typing import Optional
 
 import numpy as np
 
+from msmatool.errors import DataError
 from msmatool.workflows import text
 from msmatool.workflows.control import ControlSettings, resolve_plant
 from msmatool.workflows.inputs import (
@@ -15,24 +16,28 @@ from msmatool.workflows.inputs import (
     require_finite, write_output,
 )
 
-#: the first line of a run CSV: the SHA-256 of the controller's model file, as a ``#`` comment
-#: that msmatool's reader skips (pandas: ``read_csv(path, comment="#")``; numpy:
-#: ``genfromtxt(path, delimiter=",", names=True, skip_header=1)``)
-MODEL_SHA256_LINE = "# model_sha256: {}\n"
+#: the first line of a run CSV, a ``#`` comment that msmatool's reader skips (pandas:
+#: ``read_csv(path, comment="#")``; numpy: ``genfromtxt(path, delimiter=",", names=True,
+#: skip_header=1)``): the SHA-256 of the controller's model file and the controller's input
+#: limits, ``; ``-separated ``name: value`` fields (an older msmatool wrote the first alone)
+RUN_PREAMBLE = "# model_sha256: {sha256}; input_min [{unit}]: {low!r}; input_max [{unit}]: {high!r}\n"
 #: a run CSV's leading comment lines are searched in this many bytes
 PREAMBLE_BYTES = 8192
-_SHA256_COMMENT = re.compile(r"#\s*model_sha256\s*:\s*(?P<value>.*?)\s*")
+_PREAMBLE_FIELD = re.compile(r"(?P<name>[A-Za-z_][A-Za-z0-9_]*)\s*(?:\[(?P<unit>[^\]]*)\])?\s*:\s*"
+                             r"(?P<value>.*?)\s*")
 _SHA256_HEX = re.compile(r"[0-9a-f]{64}")
 
 
 def run_csv_text(run, sha256: str, units: dict) -> str:
-    """A run CSV: the model's SHA-256 line (:data:`MODEL_SHA256_LINE`), then every column of
-    the run with 17 significant digits (so that replay reproduces the currents exactly).
+    """A run CSV: its preamble line (:data:`RUN_PREAMBLE`: the model's SHA-256 and the
+    controller's input limits), then every column of the run with 17 significant digits (so
+    that replay reproduces the currents exactly).
 
     Parameters
     ----------
     run : RunResult
-        A simulated or replayed run (:mod:`msmatool.control.simulation`).
+        A simulated or replayed run (:mod:`msmatool.control.simulation`); its settings'
+        ``controller`` block holds the input limits.
     sha256 : str
         SHA-256 of the controller's model file (64 hex digits,
         :func:`~msmatool.workflows.inputs.model_sha256`).
@@ -47,24 +52,47 @@ def run_csv_text(run, sha256: str, units: dict) -> str:
     from msmatool.control.simulation import run_column_units
     from msmatool.formats.tables import csv_text
 
-    return MODEL_SHA256_LINE.format(sha256) + csv_text(
-        run.table(), digits=17, units=run_column_units(units["input"], units["output"]))
+    gains = run.settings["controller"]
+    preamble = RUN_PREAMBLE.format(sha256=sha256, unit=units["input"],
+                                   low=float(gains["input_min"]), high=float(gains["input_max"]))
+    return preamble + csv_text(run.table(), digits=17,
+                               units=run_column_units(units["input"], units["output"]))
 
 
-def recorded_model_sha256(head: bytes) -> Optional[str]:
-    """The value of a run CSV's ``# model_sha256:`` line, searched among the comment and blank
-    lines before its header (None when there is none: a run written by an older msmatool or
-    another tool).
+@dataclass(frozen=True)
+class RunPreamble:
+    """What a run CSV's preamble line records (:data:`RUN_PREAMBLE`).
+
+    Attributes
+    ----------
+    model_sha256 : str or None
+        The text of its ``model_sha256`` field, as written (check it with :func:`is_sha256`);
+        None without a preamble line (a run of an older msmatool or of another tool).
+    input_limits : (low, high) or None
+        The controller's input limits, in ``input_unit``; None where not recorded.
+    input_unit : str or None
+    """
+
+    model_sha256: Optional[str] = None
+    input_limits: Optional[tuple] = None
+    input_unit: Optional[str] = None
+
+
+def read_run_preamble(head: bytes, source: str) -> RunPreamble:
+    """The preamble line of a run CSV, searched among the comment and blank lines before its
+    header.
 
     Parameters
     ----------
     head : bytes
         The file's first bytes (:data:`PREAMBLE_BYTES` suffice).
+    source : str
+        The file's name, for messages.
 
-    Returns
-    -------
-    str or None
-        The text after the colon, as written: check it with :func:`is_sha256`.
+    Raises
+    ------
+    DataError
+        Input limits that are not two finite numbers in increasing order, in one unit.
     """
     head = head[:PREAMBLE_BYTES]
     encoding = "utf-16" if head[:2] in (b"\xff\xfe", b"\xfe\xff") else "utf-8"
@@ -74,11 +102,41 @@ def recorded_model_sha256(head: bytes) -> Optional[str]:
         if not stripped:
             continue
         if not stripped.startswith("#"):
-            return None  # the header: no preamble line names the model
-        match = _SHA256_COMMENT.fullmatch(stripped)
-        if match:
-            return match.group("value")
-    return None
+            return RunPreamble()  # the header: no preamble line names the model
+        fields = [_PREAMBLE_FIELD.fullmatch(field.strip())
+                  for field in stripped[1:].split(";")]
+        if not fields[0] or fields[0].group("name") != "model_sha256":
+            continue
+        limits = {match.group("name"): match for match in fields[1:] if match}
+        if "input_min" not in limits and "input_max" not in limits:
+            return RunPreamble(fields[0].group("value"))
+        return RunPreamble(fields[0].group("value"), *_recorded_limits(limits, source))
+    return RunPreamble()
+
+
+def _recorded_limits(fields: dict, source: str) -> tuple:
+    """((low, high), unit) from a preamble's ``input_min [unit]`` and ``input_max [unit]``."""
+    import math
+
+    values, units = [], set()
+    for name in ("input_min", "input_max"):
+        match = fields.get(name)
+        try:
+            value = float(match.group("value")) if match else math.nan
+        except ValueError:
+            value = math.nan
+        if not math.isfinite(value):
+            raise DataError(f"{source}: its preamble's {name} must be a finite number, got "
+                            f"{match.group('value')[:40] if match else 'none'!r}")
+        values.append(value)
+        units.add((match.group("unit") or "").strip())
+    if not values[0] < values[1]:
+        raise DataError(f"{source}: its preamble's input limits must increase, got "
+                        f"{values[0]:g} and {values[1]:g}")
+    if len(units) != 1 or not next(iter(units)):
+        raise DataError(f"{source}: its preamble's input limits need one unit, "
+                        "'input_min [A]: …; input_max [A]: …'")
+    return (values[0], values[1]), units.pop()
 
 
 def is_sha256(value: str) -> bool:
