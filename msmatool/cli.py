@@ -187,6 +187,8 @@ def _handle_errors(command):
 # ----------------------------------------------------------------------------- output
 #: the exit status of a process that SIGPIPE stops (128 + 13), a shell's for `cmd | head`
 _BROKEN_PIPE_STATUS = 141
+#: characters written to stdout at a time (a Linux pipe's default capacity, 64 KiB)
+_PIPE_PIECE = 1 << 16
 
 
 def _emit(text):
@@ -201,7 +203,11 @@ def _emit(text):
         if sys.stdout is None:
             raise OSError("it is closed")
         for chunk in (text,) if isinstance(text, str) else text:
-            sys.stdout.write(chunk)
+            # a pipe's size at a time: a larger write that a closing reader cuts short ends
+            # without an error, and the rest would be lost without a word
+            for start in range(0, len(chunk), _PIPE_PIECE):
+                sys.stdout.write(chunk[start:start + _PIPE_PIECE])
+                sys.stdout.flush()
         sys.stdout.flush()
     except BrokenPipeError:
         # the reader stopped reading (`| head`): end as a filter that SIGPIPE stops does, with

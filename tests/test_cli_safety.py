@@ -120,18 +120,27 @@ def test_a_read_only_folder_fails_before_the_work(files, tmp_path):
         locked.chmod(0o755)
 
 
-@pytest.mark.parametrize("command", ["predict", "compensate"])
-def test_a_reader_that_stops_reading_ends_the_command_quietly(files, command):
+@pytest.mark.parametrize("command, lines", [
+    ("predict", 1), ("compensate", 2),
+    ("simulate", 3),  # one string of 1.8 MB: written a pipe's size at a time
+    ("replay", 3)])
+def test_a_reader_that_stops_reading_ends_the_command_quietly(files, command, lines):
     # `msmatool predict … | head -1`: the pipe closes under the CSV; like a filter that SIGPIPE
-    # stops, the command ends with status 141 and no "Error:" line
+    # stops, the command ends with status 141 and no "Error:" line (a large write cut short
+    # ended with status 0 and the output silently cut)
     import subprocess
     import sys
 
-    arguments = [sys.executable, "-m", "msmatool", command, str(files["model"]), str(OPENLOOP),
-                 "-q"]
+    given = {"predict": [files["model"], OPENLOOP],
+             "compensate": [files["model"], OPENLOOP, "--check"],
+             "simulate": ["-m", files["model"], "--plant", "synthetic", "--duration", 2,
+                          "-o", "-"],
+             "replay": [files["run"], "-m", files["model"], "--plant", "synthetic", "-o", "-"]}
+    arguments = [sys.executable, "-m", "msmatool", command, *map(str, given[command]), "-q"]
     process = subprocess.Popen(arguments, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     try:
-        first = process.stdout.readline()
+        for _ in range(lines):
+            first = process.stdout.readline()
         process.stdout.close()
         stderr = process.stderr.read()
         status = process.wait(timeout=120)
@@ -139,6 +148,6 @@ def test_a_reader_that_stops_reading_ends_the_command_quietly(files, command):
         if process.poll() is None:
             process.kill()
             process.wait()
-    assert first.startswith(b"time [s],")
+    assert first[:1].isdigit() or first.startswith(b"time [s],"), first
     assert status == 141, stderr
     assert b"Error" not in stderr and b"Traceback" not in stderr
