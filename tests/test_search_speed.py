@@ -60,9 +60,15 @@ def test_the_box_qp_is_feasible_and_no_worse_than_clarabel(seed, N, L, singular)
     objective, clarabel_objective = theta @ gram @ theta, reference @ gram @ reference
     assert objective <= clarabel_objective * (1 + 1e-9) + 1e-15
     assert objective >= clarabel_objective * (1 - 1e-5)  # Clarabel is optimal to its tolerance
-    if not singular:  # strictly convex: one minimizer, Clarabel's to its tolerance
-        np.testing.assert_allclose(theta, reference, rtol=0,
-                                   atol=1e-5 * np.max(np.abs(reference)))
+    if not singular:
+        # strictly convex: one minimizer. theta optimal on the feasible set gives
+        # f(ref) >= f(theta) + d'Gd (d = ref - theta) for a feasible ref, so Clarabel's point is
+        # as near as its objective's excess allows, in the Gram matrix's metric (a
+        # coordinate-wise tolerance fails on ill-conditioned Gram matrices, where Clarabel's
+        # point lies 1e-5 off along a flat direction at the same objective)
+        d = reference - theta
+        assert d @ gram @ d <= (clarabel_objective - objective) + 1e-9 * clarabel_objective \
+            + 1e-15
 
 
 @settings(max_examples=60, deadline=None)

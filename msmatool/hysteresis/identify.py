@@ -32,6 +32,7 @@ max|x - sigma_0|), which keeps the QP and the refinement well conditioned whatev
 from __future__ import annotations
 
 import functools
+import math
 import threading
 from warnings import catch_warnings, simplefilter
 from concurrent.futures import ThreadPoolExecutor
@@ -1144,6 +1145,12 @@ class _Problem:
                                     settings.epsilon)
         # one pass is enough when the refinement fits sigma again
         self.qp_passes = 1 if settings.refine else _QP_RECENTRING_PASSES
+        # the box on the slopes: the same for every candidate's thresholds (read-only, shared)
+        self.slope_bounds = SlopeLayout(settings.play_order, settings.deadzone_order,
+                                        np.zeros(2 * settings.deadzone_order + 1)
+                                        ).bounds(settings.epsilon)
+        for bound in self.slope_bounds:
+            bound.flags.writeable = False
 
     @property
     def per_log_offsets(self) -> bool:
@@ -1229,7 +1236,9 @@ class _Problem:
         sigma = 0.0
         for recentring in range(passes):
             report("QP", recentring, passes)
-            qp_regressors(coarse_plays, target, sigma, deadzone_thresholds, out=regressors)
+            # the plays' and the constant's columns stay from the first pass (unless scaled)
+            qp_regressors(coarse_plays, target, sigma, deadzone_thresholds, out=regressors,
+                          plays_written=recentring > 0 and self.coarse_row_scale is None)
             if self.coarse_row_scale is not None:
                 regressors *= self.coarse_row_scale[:, None]
             gram = regressors.T @ regressors / target.size
@@ -1242,8 +1251,7 @@ class _Problem:
             sigma -= constant
         report("QP", passes, passes)
         layout = SlopeLayout(settings.play_order, settings.deadzone_order, deadzone_thresholds)
-        theta = np.clip(layout.from_lip(play_weights, inverse_weights, sigma),
-                        *layout.bounds(settings.epsilon))
+        theta = layout.from_lip(play_weights, inverse_weights, sigma).clip(*self.slope_bounds)
         return layout, theta, status, plays, coarse_plays
 
     def _log_locations(self, residuals, loss: Loss):
@@ -1320,7 +1328,8 @@ class _Problem:
                                         want_jacobian=False)
         if self.coarse_row_scale is not None:
             residuals = residuals * self.coarse_row_scale
-        return float(np.sqrt(np.mean(residuals**2)))
+        # np.mean's sum and division without its dispatch (this runs at every evaluation)
+        return math.sqrt(float(np.add.reduce(residuals**2)) / residuals.size)
 
     def fit_at(self, play_thresholds, deadzone_thresholds, stage_report) -> "_Fitted":
         """Stages 2-4 from these thresholds: QP, refinement, and under optimize the joint
@@ -1547,8 +1556,8 @@ def _refine(slopes, coarse, fine, theta_qp, lower, upper, settings, loss, report
     on_coarse = _objective(slopes, coarse, loss)
     on_fine = _objective(slopes, fine, loss)
 
-    def rms(theta):
-        return float(np.sqrt(np.mean(_residuals(slopes, fine, theta)**2)))
+    def rms(residuals):
+        return float(np.sqrt(np.mean(residuals**2)))
 
     polish = fine.target.size != coarse.target.size
     total = len(starts) + (1 if polish else 0)
@@ -1580,15 +1589,18 @@ def _refine(slopes, coarse, fine, theta_qp, lower, upper, settings, loss, report
             on_coarse, theta, lower, upper, settings.max_iterations - iterations)
         iterations += more
     report("refinement", total, total)
-    kept_qp = on_fine(theta, False)[0] > on_fine(theta_qp, False)[0]
+    # the weighted residuals on the fine rows give both the loss (on_fine's) and the rms
+    qp_residuals = _residuals(slopes, fine, theta_qp)
+    residuals = _residuals(slopes, fine, theta)
+    kept_qp = loss.cost(residuals) > loss.cost(qp_residuals)
     if kept_qp:
-        theta, iterations = theta_qp, 0
+        theta, iterations, residuals = theta_qp, 0, qp_residuals
     return theta, RefinementReport(
         starts=len(starts),
         samples=int(fine.target.size),
         iterations=iterations,
-        initial_rms=rms(theta_qp),
-        final_rms=rms(theta),
+        initial_rms=rms(qp_residuals),
+        final_rms=rms(residuals),
         converged=converged,
         kept_qp_solution=kept_qp,
     )

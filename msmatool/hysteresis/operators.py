@@ -342,7 +342,7 @@ def _check_thresholds(thresholds):
     thresholds = np.ascontiguousarray(thresholds, dtype=np.float64)
     if thresholds.ndim != 1 or thresholds.size == 0:
         raise ValueError("thresholds must be a non-empty 1-D array")
-    if np.any(thresholds < 0):
+    if (thresholds < 0).any():
         raise ValueError("play thresholds must be >= 0")
     return thresholds
 
@@ -477,15 +477,18 @@ def deadzone_features(signal, thresholds):
 
 
 @kernel(nogil=True)
-def _regressors_kernel(plays, target, sigma, thresholds, out):
+def _regressors_kernel(plays, target, sigma, thresholds, out, plays_written):
     """out = [plays, -S_d(target - sigma) for every d, -1], row by row: the same values as
-    ``np.hstack([plays, -deadzone_features(target - sigma, thresholds), -1])``."""
+    ``np.hstack([plays, -deadzone_features(target - sigma, thresholds), -1])``; with
+    ``plays_written`` only the dead-zone columns (the others hold their values already)."""
     n_plays = plays.shape[1]
     n_dz = thresholds.shape[0]
     for k in range(target.shape[0]):
         v = target[k] - sigma
-        for j in range(n_plays):
-            out[k, j] = plays[k, j]
+        if not plays_written:
+            for j in range(n_plays):
+                out[k, j] = plays[k, j]
+            out[k, n_plays + n_dz] = -1.0
         for l in range(n_dz):
             d = thresholds[l]
             shifted = v - d
@@ -496,10 +499,9 @@ def _regressors_kernel(plays, target, sigma, thresholds, out):
             else:
                 feature = shifted
             out[k, n_plays + l] = -feature
-        out[k, n_plays + n_dz] = -1.0
 
 
-def qp_regressors(plays, target, sigma, thresholds, out=None):
+def qp_regressors(plays, target, sigma, thresholds, out=None, plays_written=False):
     """Kuhnen's regressors A_k = [H[i]_k, -S'_vec(x_k - sigma), -1] of (4.6)-(4.7), in one
     compiled pass (no (n, 2L+1) temporaries).
 
@@ -510,6 +512,9 @@ def qp_regressors(plays, target, sigma, thresholds, out=None):
     sigma : float
     thresholds : (2L+1,) array
     out : (n, N+1 + 2L+1 + 1) array, optional
+    plays_written : bool
+        ``out`` holds these plays' columns and the constant's already (an earlier call with
+        the same plays and ``out``, another sigma): only the dead zones' are written.
 
     Returns
     -------
@@ -519,8 +524,10 @@ def qp_regressors(plays, target, sigma, thresholds, out=None):
     target = np.ascontiguousarray(target, dtype=np.float64)
     thresholds = np.ascontiguousarray(thresholds, dtype=np.float64)
     if out is None:
+        if plays_written:
+            raise ValueError("plays_written needs the out array they were written to")
         out = np.empty((target.size, plays.shape[1] + thresholds.size + 1))
-    _regressors_kernel(plays, target, float(sigma), thresholds, out)
+    _regressors_kernel(plays, target, float(sigma), thresholds, out, bool(plays_written))
     return out
 
 

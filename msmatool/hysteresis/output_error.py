@@ -34,12 +34,12 @@ _MAD_TO_SIGMA = 1.482602218505602
 
 
 @kernel(nogil=True)
-def _output_error_kernel(plays, target, partial, upper_slopes, lower_slopes, upper_knots,
-                         lower_knots, upper_breaks, lower_breaks, upper_steps, lower_steps,
-                         sigma, want_jacobian, play_derivatives, want_thresholds, jacobian,
-                         residuals):
+def _output_error_kernel(plays, target, partial, upper_slopes, lower_slopes, upper_breaks,
+                         lower_breaks, upper_steps, lower_steps, sigma, want_jacobian,
+                         play_derivatives, want_thresholds, jacobian, residuals):
     """One pass over the samples: residuals r = target - x_hat and, if asked, the rows of the
-    Jacobian d x_hat / d theta (written into ``jacobian``).
+    Jacobian d x_hat / d theta (written into ``jacobian``). The knots are
+    ``SlopeLayout.knots``' (its cumulative sums' additions, in their order).
 
     With ``want_thresholds`` the rows continue with d x_hat / d r_1..r_N (from
     ``play_derivatives``, dy_j/dr_j), then d x_hat / d d'_1..d'_L and d'_{-1}..d'_{-L}.
@@ -49,12 +49,26 @@ def _output_error_kernel(plays, target, partial, upper_slopes, lower_slopes, upp
     n, n_play = plays.shape
     order = upper_slopes.shape[0] - 1
     size = n_play + 2 * order + 1
+    upper_knots = np.zeros(order + 1)
+    lower_knots = np.zeros(order + 1)
+    for i in range(order):
+        upper_product = upper_slopes[i] * upper_steps[i]
+        lower_product = lower_slopes[i] * lower_steps[i]
+        # (a cumulative sum starts from its first term, not from 0 + it: the same bits for -0)
+        upper_knots[i + 1] = upper_product if i == 0 else upper_knots[i] + upper_product
+        lower_knots[i + 1] = lower_product if i == 0 else lower_knots[i] + lower_product
+    weights = np.empty(n_play)  # p_j = P_j - P_{j-1}, the same differences for every sample
+    previous = 0.0
+    for j in range(n_play):
+        weights[j] = partial[j] - previous
+        previous = partial[j]
+    # the columns a row may leave unwritten: the dead-zone slopes' (and thresholds') beyond
+    # its segment; the play and sigma columns are always written
+    unwritten_from = size + n_play - 1 if want_thresholds else size
     for k in range(n):
         v = 0.0
-        previous = 0.0
         for j in range(n_play):
-            v += (partial[j] - previous) * plays[k, j]
-            previous = partial[j]
+            v += weights[j] * plays[k, j]
         if v >= 0.0:
             segment = 0
             while segment < order and upper_knots[segment + 1] <= v:
@@ -79,7 +93,9 @@ def _output_error_kernel(plays, target, partial, upper_slopes, lower_slopes, upp
         residuals[k] = target[k] - prediction
         if not want_jacobian:
             continue
-        for j in range(jacobian.shape[1]):
+        for j in range(n_play, size - 1):
+            jacobian[k, j] = 0.0
+        for j in range(unwritten_from, jacobian.shape[1]):
             jacobian[k, j] = 0.0
         for j in range(n_play):
             following = plays[k, j + 1] if j + 1 < n_play else 0.0
@@ -92,10 +108,8 @@ def _output_error_kernel(plays, target, partial, upper_slopes, lower_slopes, upp
         jacobian[k, size - 1] = 1.0
         if not want_thresholds:
             continue
-        previous = partial[0]
         for j in range(1, n_play):
-            jacobian[k, size + j - 1] = (partial[j] - previous) * play_derivatives[k, j] / slope
-            previous = partial[j]
+            jacobian[k, size + j - 1] = weights[j] * play_derivatives[k, j] / slope
         # breakpoint m of this side: x_hat = d'_s + (v - knot_s) / W_s with
         # knot_s = sum_{i<=s} W_{i-1} (d'_i - d'_{i-1})
         for m in range(1, segment + 1):
@@ -124,15 +138,21 @@ class SlopeLayout:
         self.size = self.n_play + 2 * deadzone_order + 1
         d = np.asarray(deadzone_thresholds, dtype=np.float64)
         self.deadzone_thresholds = d
-        # breakpoint increments walking outwards from 0 on each side (negative on the lower side)
-        self.upper_steps = np.diff(d[deadzone_order:])
-        self.lower_steps = np.diff(d[: deadzone_order + 1][::-1])
+        # the breakpoints outwards from 0 on each side, and their increments (np.diff's
+        # subtraction; negative on the lower side). A layout is made at every cost evaluation
+        # of the threshold search, so this is kept to a few array operations
         self.upper_breaks = np.ascontiguousarray(d[deadzone_order:])
-        self.lower_breaks = np.ascontiguousarray(d[: deadzone_order + 1][::-1])
-        #: names of theta's entries but sigma: P_i partial sums, W'±_i inverse dead-zone slopes
-        self.names = ([f"P_{j}" for j in range(self.n_play)]
-                      + [f"W'+_{i}" for i in range(1, deadzone_order + 1)]
-                      + [f"W'-_{i}" for i in range(1, deadzone_order + 1)])
+        self.lower_breaks = d[deadzone_order::-1].copy()
+        self.upper_steps = self.upper_breaks[1:] - self.upper_breaks[:-1]
+        self.lower_steps = self.lower_breaks[1:] - self.lower_breaks[:-1]
+
+    @property
+    def names(self) -> list:
+        """Names of theta's entries but sigma: P_i partial sums, W'±_i inverse dead-zone
+        slopes."""
+        return ([f"P_{j}" for j in range(self.n_play)]
+                + [f"W'+_{i}" for i in range(1, self.order + 1)]
+                + [f"W'-_{i}" for i in range(1, self.order + 1)])
 
     def bounds(self, epsilon):
         """The box [epsilon, 1/epsilon] on every slope; sigma is free."""
@@ -142,14 +162,21 @@ class SlopeLayout:
         return lower, upper
 
     def split(self, theta):
-        partial = theta[: self.n_play]
-        upper = np.concatenate([[1.0], theta[self.n_play : self.n_play + self.order]])
-        lower = np.concatenate([[1.0], theta[self.n_play + self.order : self.size - 1]])
+        n_play, L = self.n_play, self.order
+        partial = theta[:n_play]
+        upper = np.empty(L + 1)
+        lower = np.empty(L + 1)
+        upper[0] = lower[0] = 1.0
+        upper[1:] = theta[n_play : n_play + L]
+        lower[1:] = theta[n_play + L : self.size - 1]
         return partial, upper, lower, theta[self.size - 1]
 
     def knots(self, slopes, steps):
         """v-domain images of the breakpoints on one side: k_0 = 0, k_i = k_{i-1} + W_{i-1} step."""
-        return np.concatenate([[0.0], np.cumsum(slopes[:-1] * steps)])
+        knots = np.empty(slopes.size)
+        knots[0] = 0.0
+        (slopes[:-1] * steps).cumsum(out=knots[1:])
+        return knots
 
     def residuals(self, plays, target, theta, want_jacobian=True, play_derivatives=None):
         """Residuals target - x_hat(theta) and, if asked, the Jacobian d x_hat / d theta.
@@ -175,7 +202,6 @@ class SlopeLayout:
         residuals = np.empty(n)
         _output_error_kernel(
             plays, target, np.ascontiguousarray(partial), upper, lower,
-            self.knots(upper, self.upper_steps), self.knots(lower, self.lower_steps),
             self.upper_breaks, self.lower_breaks, self.upper_steps, self.lower_steps,
             float(sigma), want_jacobian, derivatives, with_thresholds, jacobian, residuals,
         )
@@ -253,10 +279,16 @@ class SlopeLayout:
 
     def from_lip(self, play_weights, inverse_weights, sigma):
         """theta from the QP's (p, w') with w'_0 = 1."""
-        L = self.order
-        upper = np.cumsum(inverse_weights[L:])[1:]
-        lower = np.cumsum(inverse_weights[: L + 1][::-1])[1:]
-        return np.concatenate([np.cumsum(play_weights), upper, lower, [sigma]])
+        L, n_play = self.order, self.n_play
+        play_weights = np.asarray(play_weights, dtype=np.float64)
+        inverse_weights = np.asarray(inverse_weights, dtype=np.float64)
+        # (written into one array: the threshold search makes a theta at every evaluation)
+        theta = np.empty(self.size)
+        play_weights.cumsum(out=theta[:n_play])
+        theta[n_play : n_play + L] = inverse_weights[L:].cumsum()[1:]
+        theta[n_play + L : n_play + 2 * L] = inverse_weights[L::-1].cumsum()[1:]
+        theta[-1] = sigma
+        return theta
 
     def to_weights(self, theta):
         """(p, w') from theta, w' ordered -L..L."""
@@ -322,7 +354,11 @@ class JointLayout:
         ``cache``, a dict the caller keeps, holds the last point's plays and sensitivities:
         the Levenberg–Marquardt step it accepts is evaluated again with its Jacobian, and the
         plays need not be run twice (the same numbers)."""
-        theta, play_thresholds, deadzone_thresholds = self.unpack(joint)
+        return self._unpacked_residuals(target, self.unpack(joint), want_jacobian, cache)
+
+    def _unpacked_residuals(self, target, unpacked, want_jacobian, cache):
+        """:meth:`residuals` at a joint vector already unpacked (:meth:`unpack`)."""
+        theta, play_thresholds, deadzone_thresholds = unpacked
         key = np.asarray(play_thresholds, dtype=np.float64).tobytes()
         if cache is not None and cache.get("key") == key:
             plays, derivatives = cache["plays"]
@@ -335,16 +371,36 @@ class JointLayout:
         residuals, jacobian = slopes.residuals(plays, target, theta, want_jacobian, derivatives)
         if not want_jacobian:
             return residuals, None
-        # thresholds -> increments: each increment moves every threshold beyond it on its side
-        N, L, start = self.play_order, self.order, self.slope_size
-        # (a sum from the outermost column inwards, column by column: the additions of a
-        # reversed cumsum in the same order, so the same bits, without its strided copies)
-        for first, count, sign in ((start, N, 1.0), (start + N, L, 1.0), (start + N + L, L, -1.0)):
-            for column in range(first + count - 2, first - 1, -1):
-                jacobian[:, column] += jacobian[:, column + 1]
-            if sign < 0:
-                jacobian[:, first : first + count] *= -1.0
+        _increments_jacobian_kernel(jacobian, self.slope_size, self.play_order, self.order)
         return residuals, jacobian
+
+
+#: rows of a Jacobian that :func:`_increments_jacobian_kernel` sums together
+_INCREMENT_ROWS = 64
+
+
+@kernel(nogil=True)
+def _increments_jacobian_kernel(jacobian, start, play_order, deadzone_order):
+    """The threshold columns of a Jacobian (from column ``start``: r_1..r_N, d'_1..d'_L,
+    d'_{-1}..d'_{-L}) turned, in place, into the columns of the threshold increments: each
+    increment moves every threshold beyond it on its side, so each column gains the sum of the
+    columns outwards of it, added from the outermost inwards (the additions of a reversed
+    cumsum, in the same order), and the lower side's are negated."""
+    n = jacobian.shape[0]
+    lower_first = start + play_order + deadzone_order
+    # a few rows at a time, column by column: a row's additions depend on each other, the
+    # rows' do not (and the rows stay in the cache while their columns are summed)
+    for begin in range(0, n, _INCREMENT_ROWS):
+        end = min(begin + _INCREMENT_ROWS, n)
+        for block in range(3):  # the plays, the upper side, the lower side
+            first = start if block == 0 else start + play_order + (block - 1) * deadzone_order
+            count = play_order if block == 0 else deadzone_order
+            for column in range(first + count - 2, first - 1, -1):
+                for k in range(begin, end):
+                    jacobian[k, column] += jacobian[k, column + 1]
+        for column in range(lower_first, lower_first + deadzone_order):
+            for k in range(begin, end):
+                jacobian[k, column] *= -1.0
 
 
 @dataclass(frozen=True)
@@ -403,14 +459,15 @@ def gram_factor(gram):
     return np.sqrt(np.clip(eigenvalues, 0.0, None))[:, None] * eigenvectors.T
 
 
-def _box_step(gram, gradient, scale, mu, low, high):
-    """The damped Gauss-Newton step (J^T J + mu D^2) d = J^T r when it lies inside the box
-    [low, high] (then it is also the box-constrained minimizer); None when it does not."""
+def _box_step(damped, gradient, low, high):
+    """The damped Gauss-Newton step (J^T J + mu D^2) d = J^T r, ``damped`` the matrix, when it
+    lies inside the box [low, high] (then it is also the box-constrained minimizer); None when
+    it does not."""
     try:
-        step = np.linalg.solve(gram + mu * np.diag(scale**2), gradient)
+        step = np.linalg.solve(damped, gradient)
     except np.linalg.LinAlgError:
         return None
-    if np.all(step >= low) and np.all(step <= high) and np.all(np.isfinite(step)):
+    if (step >= low).all() and (step <= high).all() and np.isfinite(step).all():
         return step
     return None
 
@@ -444,6 +501,12 @@ def box_qp(hessian, linear, lower, upper, start, max_iterations):
     (n,) array, or None when the iteration did not end in ``max_iterations`` steps.
     """
     z = np.clip(np.asarray(start, dtype=np.float64), lower, upper)
+    return _box_qp_in_box(hessian, linear, lower, upper, z, max_iterations)
+
+
+def _box_qp_in_box(hessian, linear, lower, upper, z, max_iterations):
+    """:func:`box_qp` from a start ``z`` already in the box (a new array, updated in place):
+    its callers here skip the clip."""
     iterations = _box_qp_kernel(np.ascontiguousarray(hessian, dtype=np.float64),
                                 np.ascontiguousarray(linear, dtype=np.float64),
                                 np.ascontiguousarray(lower, dtype=np.float64),
@@ -605,20 +668,24 @@ def bounded_levenberg_marquardt(evaluate: Objective, theta0, lower, upper, max_i
     converged = False
     iteration = 0
     for iteration in range(1, max_iterations + 1):
-        scale = np.sqrt(np.maximum(np.diag(gram), 1e-30))
+        scale = np.sqrt(np.maximum(gram.diagonal(), 1e-30))
+        damping = np.diag(scale**2)  # D^2
+        low, high = lower - theta, upper - theta
         improved = False
         while mu < 1e12:
-            step = _box_step(gram, gradient, scale, mu, lower - theta, upper - theta)
+            damped = gram + mu * damping
+            step = _box_step(damped, gradient, low, high)
             if step is None:
                 # the damped step leaves the box: the box-constrained minimizer of
                 # d^T (J^T J + mu D^2) d - 2 d^T J^T r, exactly (scipy.optimize's BVLS on the
                 # Gram factor gave the same steps, at a quarter of a second to import)
-                step = box_qp(gram + mu * np.diag(scale**2), -gradient, lower - theta,
-                              upper - theta, np.zeros(theta.size), _BOX_STEP_ITERATIONS)
+                # (from d = 0, inside the box: theta is)
+                step = _box_qp_in_box(damped, -gradient, low, high, np.zeros(theta.size),
+                                      _BOX_STEP_ITERATIONS)
                 if step is None:
                     mu *= 4.0
                     continue
-            candidate = np.clip(theta + step, lower, upper)
+            candidate = (theta + step).clip(lower, upper)
             new_cost, _, _ = evaluate(candidate, False)
             if new_cost < cost:
                 improved = True
@@ -630,7 +697,7 @@ def bounded_levenberg_marquardt(evaluate: Objective, theta0, lower, upper, max_i
         reduction = (cost - new_cost) / max(cost, 1e-300)
         theta = candidate
         mu = max(mu / 3.0, 1e-12)
-        if reduction < tolerance or np.max(np.abs(step) / (np.abs(theta) + 1e-8)) < 1e-12:
+        if reduction < tolerance or (np.abs(step) / (np.abs(theta) + 1e-8)).max() < 1e-12:
             cost = new_cost
             converged = True
             break
@@ -667,8 +734,9 @@ def joint_objective(joint: JointLayout, target, loss: Loss,
     plays = {}  # the last point's plays, for its evaluation with the Jacobian
 
     def evaluate(theta, want_gram=True):
-        if admissible is not None and not admissible(joint.unpack(theta)[1]):
+        unpacked = joint.unpack(theta)
+        if admissible is not None and not admissible(unpacked[1]):
             return np.inf, None, None
-        residuals, jacobian = joint.residuals(target, theta, want_gram, cache=plays)
+        residuals, jacobian = joint._unpacked_residuals(target, unpacked, want_gram, plays)
         return loss.normal_equations(*_scaled(residuals, jacobian, row_scale))
     return evaluate

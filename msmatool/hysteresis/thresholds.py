@@ -12,6 +12,7 @@ from typing import Callable
 
 import numpy as np
 
+from msmatool.hysteresis._jit import kernel
 from msmatool.hysteresis.operators import reversal_amplitudes
 
 #: the ways the thresholds are placed (``identify --thresholds``)
@@ -117,10 +118,35 @@ def threshold_increments(play_thresholds, deadzone_thresholds, deadzone_order):
 def thresholds_from_increments(increments, play_order, deadzone_order):
     """(play thresholds, dead-zone thresholds) from :func:`threshold_increments`."""
     N, L = play_order, deadzone_order
-    play = np.concatenate([[0.0], np.cumsum(increments[:N])])
-    upper = np.cumsum(increments[N : N + L])
-    lower = -np.cumsum(increments[N + L :])
-    return play, np.concatenate([lower[::-1], [0.0], upper])
+    increments = np.ascontiguousarray(increments, dtype=np.float64)
+    if increments.shape != (N + 2 * L,):
+        raise ValueError(f"{N + 2 * L} threshold increments expected for N = {N}, L = {L}, "
+                         f"got {increments.size}")
+    play = np.empty(N + 1)
+    deadzone = np.empty(2 * L + 1)
+    _thresholds_from_increments_kernel(increments, N, L, play, deadzone)
+    return play, deadzone
+
+
+@kernel(nogil=True)
+def _thresholds_from_increments_kernel(increments, play_order, deadzone_order, play, deadzone):
+    """:func:`thresholds_from_increments` into ``play`` and ``deadzone``: the additions of
+    its cumulative sums (from the first term on), in their order (it runs at every cost
+    evaluation of the search)."""
+    N, L = play_order, deadzone_order
+    play[0] = 0.0
+    total = 0.0
+    for j in range(N):
+        total = increments[j] if j == 0 else total + increments[j]
+        play[j + 1] = total
+    deadzone[L] = 0.0
+    upper = 0.0
+    lower = 0.0
+    for i in range(L):
+        upper = increments[N + i] if i == 0 else upper + increments[N + i]
+        lower = increments[N + L + i] if i == 0 else lower + increments[N + L + i]
+        deadzone[L + 1 + i] = upper
+        deadzone[L - 1 - i] = -lower
 
 
 def log_increments(play_thresholds, deadzone_thresholds, deadzone_order):
