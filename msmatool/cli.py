@@ -599,8 +599,8 @@ def batch_predict(
         "--manifest", help="CSV of the logs: a log column, an optional name column, and "
         "warmup and the log options as columns (per-log settings).")] = None,
     predictions: Annotated[bool, typer.Option(
-        "--predictions", help="Write every log's CSV time,input,measured,predicted,error "
-        "as NAME.csv.")] = False,
+        "--predictions", help="Write every log's predict CSV (time, input, measured, "
+        "predicted, error, each with its unit) as NAME.csv.")] = False,
     warmup: Warmup = None,
     input_column: InputColumn = None, output_column: OutputColumn = None,
     time_column: TimeColumn = None, rate: Rate = None, nan: NanPolicy = None,
@@ -694,8 +694,9 @@ def predict(
     temperature: FamilyTemperature = None,
     temperature_column: FamilyTemperatureColumn = None,
 ):
-    """Predict the displacement of a log with a model: CSV time,input,measured,predicted,error
-    (with a temperature column after input, for a temperature family)."""
+    """Predict the displacement of a log with a model: CSV time, input, measured, predicted,
+    error, each with its unit in the header (with a temperature column after input, for a
+    temperature family)."""
     from msmatool.workflows.predict import PredictRequest, run_predict
     from msmatool.workflows.settings import seconds
 

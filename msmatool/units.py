@@ -5,13 +5,33 @@ from __future__ import annotations
 
 from typing import Optional
 
-#: SI prefixes an input unit may carry (mA, kV, µA)
-_PREFIXES = ("", "m", "u", "µ", "n", "k")
+#: SI prefixes an input unit may carry (mA, kV, uA: micro as written by :func:`canonical_unit`)
+_PREFIXES = ("", "m", "u", "n", "k")
+#: the words for a unit that mean its symbol (after the micro sign became ``u``)
+_WORDS = {"micron": "um", "microns": "um", "micrometre": "um", "micrometer": "um",
+          "micrometres": "um", "micrometers": "um", "volt": "V", "volts": "V", "amp": "A",
+          "amps": "A", "ampere": "A", "amperes": "A"}
+
+
+def canonical_unit(unit: Optional[str]) -> Optional[str]:
+    """One spelling of a unit, for comparing two: the micro sign (µ, or the Greek μ) as ``u``
+    and a unit's name as its symbol (``micron`` as ``um``, ``volts`` as ``V``); otherwise the
+    unit as written (``V`` and ``mV`` differ, as do ``um`` and ``UM``)."""
+    if unit is None:
+        return None
+    spelled = unit.strip().replace("\u00b5", "u").replace("\u03bc", "u")
+    return _WORDS.get(spelled.lower(), spelled)
+
+
+def same_unit(first: Optional[str], second: Optional[str]) -> bool:
+    """Whether two units name the same one (:func:`canonical_unit`)."""
+    return canonical_unit(first) == canonical_unit(second)
 
 
 def input_quantity(unit: Optional[str]) -> str:
-    """What the actuator's input is, by its unit: ``current`` (A, mA, ...), ``voltage`` (V,
-    mV, kV, ...), else ``input`` (a drive in %, counts, ...)."""
+    """What the actuator's input is, by its unit: ``current`` (A, mA, µA, amperes, ...),
+    ``voltage`` (V, mV, kV, volts, ...), else ``input`` (a drive in %, counts, ...)."""
+    unit = canonical_unit(unit)
     for base, quantity in (("A", "current"), ("V", "voltage")):
         if unit and unit.endswith(base) and unit[: -len(base)] in _PREFIXES:
             return quantity

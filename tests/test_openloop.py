@@ -39,8 +39,9 @@ def test_a_model_plant_follows_its_model_through_first_order_dynamics_and_its_dr
     static = model.predict(current)[:-1]
     expected = 10.0 + (1 - 0.005 * 20) * (static - 10.0) + 0.01 * 10.0 * 20
     np.testing.assert_allclose(hot.position[1:], expected, atol=1e-9)
-    assert set(room.columns({"input": "V", "output": "um"})) == {
-        "time [s]", "current [V]", "displacement [um]", "temperature [C]"}
+    assert room.column_units({"input": "V", "output": "um"}) == {
+        "time": "s", "current": "V", "displacement": "um", "temperature": "C"}
+    assert list(room.columns()) == ["time", "current", "displacement", "temperature"]
 
 
 def test_bad_drives_are_refused():

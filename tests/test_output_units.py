@@ -16,7 +16,7 @@ from msmatool.demo import demo_data_path
 from msmatool.errors import DataError
 from msmatool.formats.logs import is_header_unit, read_table
 from msmatool.formats.tables import csv_text, header_row
-from msmatool.units import input_quantity
+from msmatool.units import input_quantity, same_unit
 
 from .cli_helpers import assert_data_error, assert_ok, invoke
 
@@ -264,4 +264,75 @@ def test_a_band_derived_from_the_model_is_shown_rounded(folder, volt_model):
     import re
 
     bands = re.findall(r"±([0-9.e+-]+) nm band", caption)
-    assert bands and all(len(band.replace(".", "").lstrip("0")) <= 3 for band in bands), caption
+    assert bands and all(len(band.replace(".", "").lstrip("0")) <= 4 for band in bands), caption
+
+
+@pytest.mark.parametrize("band, text", [(0.247117, "0.2471"), (0.2475, "0.2475"),
+                                        (12345.6, "12350"), (2.0, "2"), (1.5e-7, "1.5e-07")])
+def test_how_a_band_is_shown(band, text):
+    from msmatool.report.figures import band_text
+
+    assert band_text(band) == text
+
+
+def test_a_header_unit_no_output_could_carry_is_refused_where_it_is_read(folder, volt_log):
+    # it went into the model file, and every CSV written from that model failed later
+    quoted = folder / "quoted.csv"
+    lines = volt_log.read_text().splitlines(keepends=True)
+    quoted.write_text('time [s],drive [V],"stroke [nm, filtered]"\n' + "".join(lines[1:]))
+    model = folder / "never_written.json"
+    assert_data_error(
+        invoke("identify", quoted, "--input", "drive", "--output", "stroke", "-o", model),
+        f"{quoted}: column 'stroke': its unit 'nm, filtered' cannot stand in the CSV headers "
+        "msmatool writes (a bracket, parenthesis, comma, quote, '#' or control character): "
+        "rename it in the header")
+    assert not model.exists()
+
+
+def test_a_model_with_such_a_unit_still_simulates_without_a_csv(folder, volt_model):
+    # (an edited or older model file): the run's CSV is only made when it is written
+    document = json.loads(volt_model.read_text())
+    document["units"]["output"] = "nm, filtered"
+    edited = folder / "edited_output.json"
+    edited.write_text(json.dumps(document))
+    assert_ok(invoke("simulate", "-m", edited, "--bandwidth-per-s", 300, "--duration", 0.2,
+                     "--json", "-q"))
+    for command in (["simulate", "-m", edited, "--bandwidth-per-s", 300, "--duration", 0.2],
+                    ["simulate", "--open-loop", "--plant", edited, "--bandwidth-per-s", 300,
+                     "--temperature", 22, "--duration", 1]):
+        written = folder / "edited_run.csv"
+        line = assert_data_error(invoke(*command, "-o", written, "-q"))
+        assert "cannot be written in a CSV header" in line
+        assert not written.exists()
+
+
+@pytest.mark.parametrize("first, second", [("um", "µm"), ("µm", "μm"), ("um", "micron"),
+                                           ("V", "volts"), ("uA", "µA")])
+def test_spellings_of_one_unit_are_one_unit(first, second):
+    assert same_unit(first, second) and same_unit(second, first)
+
+
+@pytest.mark.parametrize("first, second", [("um", "mm"), ("V", "mV"), ("um", "UM"),
+                                           ("A", "V")])
+def test_other_units_are_other_units(first, second):
+    assert not same_unit(first, second)
+
+
+def test_a_run_in_micro_signs_replays_with_a_model_in_um(folder, volt_log):
+    # a lab log written with µm identifies a model in µm; its runs replay with a um model
+    micro = folder / "micro.csv"
+    lines = volt_log.read_text().splitlines(keepends=True)
+    micro.write_text("time [s],drive [V],stroke [µm]\n" + "".join(lines[1:]))
+    micro_model, plain_model = folder / "micro.json", folder / "plain.json"
+    assert_ok(invoke("identify", micro, "--input", "drive", "--output", "stroke", "-o",
+                     micro_model, "-q"))
+    assert json.loads(micro_model.read_text())["units"]["output"] == "µm"
+    document = json.loads(micro_model.read_text())
+    document["units"]["output"] = "um"
+    plain_model.write_text(json.dumps(document))
+    run = folder / "micro_run.csv"
+    assert_ok(invoke("simulate", "-m", micro_model, "--bandwidth-per-s", 300, "--duration", 0.2,
+                     "-o", run, "-q"))
+    assert "position [µm]" in header(run)
+    result = invoke("replay", run, "-m", plain_model, "--json", "-q")
+    assert_ok(result)

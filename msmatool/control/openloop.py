@@ -42,11 +42,17 @@ class OpenLoopRun:
     measured: np.ndarray
     temperature_c: np.ndarray
 
-    def columns(self, units: dict) -> dict:
-        """The log's columns with units in the headers, as a lab would write them."""
-        return {"time [s]": self.time_s, f"current [{units['input']}]": self.current,
-                f"displacement [{units['output']}]": self.measured,
-                "temperature [C]": self.temperature_c}
+    def columns(self) -> dict:
+        """The log's columns, as a lab would record them (:meth:`column_units` their units)."""
+        return {"time": self.time_s, "current": self.current, "displacement": self.measured,
+                "temperature": self.temperature_c}
+
+    @staticmethod
+    def column_units(units: dict) -> dict:
+        """The unit of each of :meth:`columns`, for the header (``current [V]``): ``units``
+        the actuator's "input" and "output"."""
+        return {"time": "s", "current": units["input"], "displacement": units["output"],
+                "temperature": "C"}
 
 
 def decaying_sine(time_s, input_limits, frequency_hz: float = 0.5,

@@ -797,9 +797,17 @@ MAX_RESAMPLED = 10
 
 def _check_units(table: Table, chosen: dict, given_units: dict) -> None:
     """A unit given for a role must agree with the unit in its column's header, if any."""
+    from msmatool.units import same_unit
+
     for role, index in chosen.items():
         header_unit, given = table.units[index], given_units.get(role)
-        if given and header_unit and given != header_unit:
+        if given and header_unit and not same_unit(given, header_unit):
             raise DataError(
                 f"{table.source}: column '{table.names[index]}' is in {header_unit} by its "
                 f"header, but the {role} unit given is {given}")
+        if header_unit and not is_header_unit(header_unit):
+            # it would go into the model file, and every CSV written from it would break
+            raise DataError(
+                f"{table.source}: column '{table.names[index]}': its unit {header_unit!r} "
+                "cannot stand in the CSV headers msmatool writes (a bracket, parenthesis, "
+                "comma, quote, '#' or control character): rename it in the header")

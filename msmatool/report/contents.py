@@ -361,8 +361,8 @@ def _steps_figure(run: RunEntry, analysis: RunAnalysis, stem: str, units: dict,
     else:
         inside = "inside" if steady <= band else "outside"
         verdict = (f"steady-state error max|e_T| = {_g(steady)} {out}, {inside} the "
-                   f"±{band:.3g} {out} band")
-    with_band = f" with the ±{band:.3g} {out} band" if band is not None else ""
+                   f"±{draw.band_text(band)} {out} band")
+    with_band = f" with the ±{draw.band_text(band)} {out} band" if band is not None else ""
     caption = (
         f"Run {run.name}: step tracking, reference r, desired x_D and {description} (top); "
         f"tracking error e_T = x − x_D{with_band} (bottom; shaded where "

@@ -74,6 +74,12 @@ def unit_label(unit: Optional[str]) -> str:
     return _PRETTY_UNITS.get(unit, unit)
 
 
+def band_text(band: float) -> str:
+    """A band's half-width as captions and legends show it: 4 significant digits, without
+    an exponent where ``%g`` gives none (0.2471, 12350, 2)."""
+    return f"{float(f'{band:.4g}'):g}"
+
+
 def render(figure: Figure, svg: bool = False) -> tuple:
     """Render a figure.
 
@@ -295,7 +301,7 @@ def step_tracking_figure(time, reference, desired, position, settled, band: Opti
                             label="reference constant ≥ settle time")
     if band is not None:
         error_axis.axhspan(-band, band, color=_COLOURS["band"], alpha=0.25, linewidth=0,
-                           label=f"±{band:.3g} {out} band")
+                           label=f"±{band_text(band)} {out} band")
         error_axis.axhline(band, color=_COLOURS["band"], linewidth=0.8)
         error_axis.axhline(-band, color=_COLOURS["band"], linewidth=0.8)
     error_axis.plot(time, error, color=_COLOURS["error"], linewidth=0.7,

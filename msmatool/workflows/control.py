@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 from typing import Mapping, Optional
 
 from msmatool.errors import ConfigError, DataError, UsageError
+from msmatool.units import same_unit
 from msmatool.workflows.inputs import load_model, model_lambda, model_sha256
 from msmatool.workflows.settings import configuration, resolve
 
@@ -112,7 +113,7 @@ class TunedFor:
             gains nor the input limits carry over.
         """
         units = (controller.units["input"], controller.units["output"])
-        if units != (self.input_unit, self.output_unit):
+        if not (same_unit(units[0], self.input_unit) and same_unit(units[1], self.output_unit)):
             raise DataError(
                 f"{self.config_path}: its gains were tuned for {self.model} on {self.plant}, "
                 f"an actuator with its input in {self.input_unit} and its output in "
@@ -284,7 +285,7 @@ def plant_file_sha256(settings: ControlSettings, plant, controller_sha256: str) 
 def require_plant_units(plant_name: str, plant_units, controller, controller_name: str) -> None:
     """A DataError unless the plant's units (input, output) are the controller model's."""
     for role in ("input", "output"):
-        if plant_units[role] != controller.units[role]:
+        if not same_unit(plant_units[role], controller.units[role]):
             raise DataError(
                 f"the plant ({plant_name}) has its {role} in {plant_units[role]} but the "
                 f"controller model {controller_name} in {controller.units[role]}")

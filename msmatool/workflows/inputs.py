@@ -109,7 +109,9 @@ def make_folder(path) -> None:
 def check_units(kind: str, found: Optional[str], expected: Optional[str], source: str,
                 reference: Optional[str] = None) -> None:
     """A DataError when a signal's unit differs from the one it must have."""
-    if found and expected and found != expected:
+    from msmatool.units import same_unit
+
+    if found and expected and not same_unit(found, expected):
         reference = reference or f"the model's {kind}"
         raise DataError(f"{source}: the {kind} is in {found} but {reference} is in {expected}")
 

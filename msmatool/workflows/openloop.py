@@ -87,7 +87,7 @@ class OpenLoopOutcome:
     def csv(self) -> str:
         from msmatool.formats.tables import csv_text
 
-        return csv_text(self.run.columns(self.units))
+        return csv_text(self.run.columns(), units=self.run.column_units(self.units))
 
     def to_dict(self) -> dict:
         run = self.run

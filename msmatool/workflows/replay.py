@@ -174,7 +174,8 @@ def run_replay(request: ReplayRequest, progress=None) -> ReplayOutcome:
     for block_name, block in (metrics.items() if request.closed_loop
                               else [("replay", metrics)]):
         require_finite(block, f"{signals.source}: the {block_name} metrics")
-    written = write_output(request.output_path, run_csv_text(run, sha256, document.units))
+    written = (None if request.output_path is None
+               else write_output(request.output_path, run_csv_text(run, sha256, document.units)))
     if family:
         notes += (family_controller_note(
             document.model, name,

@@ -149,6 +149,8 @@ class _Recorded:
 
     @classmethod
     def of(cls, table, preamble) -> "_Recorded":
+        from msmatool.units import same_unit
+
         lowered = [name.lower() for name in table.names]
         units = {}
         for role, names in (("input", ("input", "current")), ("output", ("position",))):
@@ -156,12 +158,11 @@ class _Recorded:
                 if name in lowered and table.units[lowered.index(name)]:
                     units[role] = table.units[lowered.index(name)]
                     break
-        if preamble.input_limits is not None and units.get("input") not in (
-                None, preamble.input_unit):
+        if preamble.input_limits is not None and units.get("input") is not None \
+                and not same_unit(units["input"], preamble.input_unit):
             raise DataError(f"{table.source}: its preamble's input limits are in "
                             f"{preamble.input_unit} but its input column in {units['input']}")
-        return cls(preamble.model_sha256, preamble.input_limits,
-                   units if len(units) == 2 else None)
+        return cls(preamble.model_sha256, preamble.input_limits, units or None)
 
 
 def render(page, output_format: str, figures_link: Optional[str] = "figures") -> str:

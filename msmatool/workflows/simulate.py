@@ -258,7 +258,8 @@ def run_simulate(request: SimulateRequest, progress=None) -> SimulateOutcome:
                    record_every=settings.run.record_every, progress=progress,
                    temperature_noise_rms_c=settings.temperature_noise_rms_c)
     require_finite(run.metrics, "the run's metrics")
-    written = write_output(request.output_path, run_csv_text(run, sha256, document.units))
+    written = (None if request.output_path is None  # a long run's text only when it is wanted
+               else write_output(request.output_path, run_csv_text(run, sha256, document.units)))
     label = settings.scenario.kind if reference is None else request.reference.source
     notes = (resolved.plant.describe(),) + resolved.notes
     if is_family(document):
