@@ -360,7 +360,8 @@ class TestIdentify:
         assert_usage_error(result, option, f"the {role} unit must be a unit's name")
         assert not (out / "m.json").exists()
 
-    @pytest.mark.parametrize("unit", ["V,x", "A [peak]", "mA)", '"V"', "V#2", "V\t2", " V"])
+    @pytest.mark.parametrize("unit", ["V,x", "A [peak]", "mA)", '"V"', "V#2", "V\t2", " V",
+                                      "V;2"])
     def test_a_unit_no_header_can_carry_is_a_usage_error(self, small_log, out, unit):
         # msmatool writes its CSV headers as "name [unit]": such a unit would not read back
         result = invoke("identify", small_log, "--input-unit", unit, "-o", out / "m.json")

@@ -156,7 +156,7 @@ def test_units_a_header_carries(unit):
 
 
 @pytest.mark.parametrize("unit", ["", "V,x", "A [peak]", "mA)", "(mA", '"V"', "V#2", "V\n",
-                                  " V", "V "])
+                                  " V", "V ", "V;2"])
 def test_units_a_header_cannot_carry(unit):
     assert not is_header_unit(unit)
 
@@ -165,8 +165,8 @@ def test_the_header_writer_refuses_such_a_unit():
     with pytest.raises(DataError) as caught:
         header_row(["input"], {"input": "A,rms"})
     assert str(caught.value) == ("the unit 'A,rms' of column 'input' cannot be written in a CSV "
-                                 "header (a bracket, parenthesis, comma, quote, '#' or control "
-                                 "character)")
+                                 "header (a bracket, parenthesis, comma, semicolon, quote, '#' "
+                                 "or control character)")
 
 
 def test_a_model_file_with_such_a_unit_is_one_error_and_nothing_written(folder, volt_model,
@@ -184,7 +184,7 @@ def test_a_model_file_with_such_a_unit_is_one_error_and_nothing_written(folder, 
             invoke("predict", edited, bare, "--input", "drive", "--output", "stroke",
                    "-o", output, "--quiet"),
             "the unit 'V,peak' of column 'input' cannot be written in a CSV header (a "
-            "bracket, parenthesis, comma, quote, '#' or control character)")
+            "bracket, parenthesis, comma, semicolon, quote, '#' or control character)")
     assert not written.exists()
 
 
@@ -284,8 +284,8 @@ def test_a_header_unit_no_output_could_carry_is_refused_where_it_is_read(folder,
     assert_data_error(
         invoke("identify", quoted, "--input", "drive", "--output", "stroke", "-o", model),
         f"{quoted}: column 'stroke': its unit 'nm, filtered' cannot stand in the CSV headers "
-        "msmatool writes (a bracket, parenthesis, comma, quote, '#' or control character): "
-        "rename it in the header")
+        "msmatool writes (a bracket, parenthesis, comma, semicolon, quote, '#' or control "
+        "character): rename it in the header")
     assert not model.exists()
 
 

@@ -163,9 +163,10 @@ def split_name_unit(header: str):
 
 def is_header_unit(unit: str) -> bool:
     """Whether ``unit`` can stand in a CSV header as ``name [unit]`` and read back as itself:
-    no bracket, parenthesis, comma, quote, ``#`` or control character, no space at its ends."""
+    no bracket, parenthesis, comma, semicolon (a run CSV's preamble separates its fields
+    with it), quote, ``#`` or control character, no space at its ends."""
     return (bool(unit) and unit == unit.strip()
-            and not any(character in '[](),"#' or not character.isprintable()
+            and not any(character in '[](),;"#' or not character.isprintable()
                         for character in unit)
             and split_name_unit(f"x [{unit}]") == ("x", unit))
 
@@ -810,4 +811,4 @@ def _check_units(table: Table, chosen: dict, given_units: dict) -> None:
             raise DataError(
                 f"{table.source}: column '{table.names[index]}': its unit {header_unit!r} "
                 "cannot stand in the CSV headers msmatool writes (a bracket, parenthesis, "
-                "comma, quote, '#' or control character): rename it in the header")
+                "comma, semicolon, quote, '#' or control character): rename it in the header")

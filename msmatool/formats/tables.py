@@ -328,8 +328,8 @@ def header_row(names, units: Optional[Mapping[str, Optional[str]]] = None) -> st
             continue
         if not is_header_unit(unit):
             raise DataError(f"the unit {unit!r} of column '{name}' cannot be written in a CSV "
-                            "header (a bracket, parenthesis, comma, quote, '#' or control "
-                            "character)")
+                            "header (a bracket, parenthesis, comma, semicolon, quote, '#' or "
+                            "control character)")
         fields.append(f"{name} [{unit}]")
     return ",".join(fields) + "\n"
 

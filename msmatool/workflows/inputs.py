@@ -65,8 +65,8 @@ class LogSpec:
             if unit is not None and not is_header_unit(unit):
                 # msmatool writes its CSV headers as "name [unit]": they must read back
                 raise UsageError(f"the {role} unit {unit!r} cannot stand in a CSV header: a "
-                                 "unit has no bracket, parenthesis, comma, quote, '#' or "
-                                 "control character", setting=f"{role}_unit")
+                                 "unit has no bracket, parenthesis, comma, semicolon, quote, "
+                                 "'#' or control character", setting=f"{role}_unit")
 
     def read(self):
         """The log's signals (:class:`~msmatool.formats.logs.Signals`)."""

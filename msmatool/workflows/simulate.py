@@ -20,7 +20,8 @@ from msmatool.workflows.inputs import (
 #: ``read_csv(path, comment="#")``; numpy: ``genfromtxt(path, delimiter=",", names=True,
 #: skip_header=1)``): the SHA-256 of the controller's model file and the controller's input
 #: limits, ``; ``-separated ``name: value`` fields (an older msmatool wrote the first alone)
-RUN_PREAMBLE = "# model_sha256: {sha256}; input_min [{unit}]: {low!r}; input_max [{unit}]: {high!r}\n"
+RUN_PREAMBLE = ("# model_sha256: {sha256}; input_min [{unit}]: {low!r}; "
+                "input_max [{unit}]: {high!r}\n")
 #: a run CSV's leading comment lines are searched in this many bytes
 PREAMBLE_BYTES = 8192
 _PREAMBLE_FIELD = re.compile(r"(?P<name>[A-Za-z_][A-Za-z0-9_]*)\s*(?:\[(?P<unit>[^\]]*)\])?\s*:\s*"
