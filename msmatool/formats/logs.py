@@ -155,6 +155,8 @@ os.register_at_fork(after_in_child=_new_hasher_after_fork)
 
 
 def split_name_unit(header: str):
+    """(name, unit) of a column header: ``displacement [um]`` or ``displacement (um)`` gives
+    ("displacement", "um"), a header without a unit (name, None)."""
     match = _UNIT_PATTERN.match(header)
     if match and match.group("name"):
         return match.group("name").strip(), match.group("unit").strip() or None

@@ -265,9 +265,10 @@ def _plant(request: ReportRequest, models, model_paths) -> tuple:
 
 def _actuators(request: ReportRequest, models, model_paths, records) -> tuple:
     """Each model's input limits, and each run's :class:`~msmatool.report.RunSettings`: the
-    limits given, else those of the plant named, else the model's own (for a run: of the
-    model whose SHA-256 its CSV records, when that model is among the inputs; else the run
-    keeps the units its header gives, and its limits are unknown)."""
+    limits given, else those of the plant named, else (for a run) those its CSV recorded,
+    else its model's identified input range (the model whose SHA-256 the run records, when
+    it is among the inputs). A run whose model is not given keeps its header's units and has
+    no band; without recorded limits either, its limits are unknown."""
     from msmatool.report.analysis import RunSettings, check_current_limits
     from msmatool.workflows.inputs import model_sha256
     from msmatool.workflows.simulate import is_sha256
