@@ -336,3 +336,9 @@ def test_a_run_in_micro_signs_replays_with_a_model_in_um(folder, volt_log):
     assert "position [µm]" in header(run)
     result = invoke("replay", run, "-m", plain_model, "--json", "-q")
     assert_ok(result)
+
+
+def test_report_refuses_a_plant_in_other_units_than_a_run(folder, run):
+    # a run driven in V judged against the synthetic MSMA actuator's +-2 A
+    assert_data_error(invoke("report", run, "--plant", "synthetic", "--format", "json"),
+                      f"{run}: the input is in V but the input of the plant synthetic is in A")

@@ -143,6 +143,7 @@ class _Recorded:
     ``model_sha256``, None without one), its controller's input limits (None where not
     recorded) and the units of its header (None where it has none)."""
 
+    source: str
     sha256: Optional[str]
     input_limits: Optional[tuple]
     units: Optional[dict]
@@ -162,7 +163,7 @@ class _Recorded:
                 and not same_unit(units["input"], preamble.input_unit):
             raise DataError(f"{table.source}: its preamble's input limits are in "
                             f"{preamble.input_unit} but its input column in {units['input']}")
-        return cls(preamble.model_sha256, preamble.input_limits, units or None)
+        return cls(table.source, preamble.model_sha256, preamble.input_limits, units or None)
 
 
 def render(page, output_format: str, figures_link: Optional[str] = "figures") -> str:
@@ -270,7 +271,7 @@ def _actuators(request: ReportRequest, models, model_paths, records) -> tuple:
     it is among the inputs). A run whose model is not given keeps its header's units and has
     no band; without recorded limits either, its limits are unknown."""
     from msmatool.report.analysis import RunSettings, check_current_limits
-    from msmatool.workflows.inputs import model_sha256
+    from msmatool.workflows.inputs import check_units, model_sha256
     from msmatool.workflows.simulate import is_sha256
 
     given = (None if request.current_limits is None
@@ -293,6 +294,10 @@ def _actuators(request: ReportRequest, models, model_paths, records) -> tuple:
 
     if request.plant is not None:
         input_range, output_range, units, source = _plant(request, models, model_paths)
+        for record in records:  # a run in other units is not this plant's either
+            for role, unit in (record.units or {}).items():
+                check_units(role, unit, units[role], record.source,
+                            f"the {role} of the plant {request.plant}")
         settings = judged(input_range, output_range, units, source,
                           f"the plant {request.plant} has no identified input range")
         return [limits_of(input_range) for _ in models], [settings] * len(records)
