@@ -89,7 +89,8 @@ def generate(folder: Path = HERE) -> dict:
     time = np.arange(int(30 * RATE_HZ)) / RATE_HZ
     for seed, temperature in enumerate(TEMPERATURES_C, start=11):
         run = drive(plant, time, identification_current(time), float(temperature), seed=seed)
-        files[f"msma_{temperature}c.csv"] = csv_text(run.columns({"input": "A", "output": "um"}))
+        files[f"msma_{temperature}c.csv"] = csv_text(
+            run.columns(), units=run.column_units({"input": "A", "output": "um"}))
     for name, text in files.items():
         (folder / name).write_text(text)
     return files
