@@ -163,6 +163,10 @@ def split_name_unit(header: str):
     return header.strip(), None
 
 
+#: what a unit written in a header may not hold, as messages say it (:func:`is_header_unit`)
+HEADER_UNIT_REFUSES = "bracket, parenthesis, comma, semicolon, quote, '#' or control character"
+
+
 def is_header_unit(unit: str) -> bool:
     """Whether ``unit`` can stand in a CSV header as ``name [unit]`` and read back as itself:
     no bracket, parenthesis, comma, semicolon (a run CSV's preamble separates its fields
@@ -812,5 +816,5 @@ def _check_units(table: Table, chosen: dict, given_units: dict) -> None:
             # it would go into the model file, and every CSV written from it would break
             raise DataError(
                 f"{table.source}: column '{table.names[index]}': its unit {header_unit!r} "
-                "cannot stand in the CSV headers msmatool writes (a bracket, parenthesis, "
-                "comma, semicolon, quote, '#' or control character): rename it in the header")
+                f"cannot stand in the CSV headers msmatool writes (a {HEADER_UNIT_REFUSES}): "
+                "rename it in the header")

@@ -318,7 +318,7 @@ def header_row(names, units: Optional[Mapping[str, Optional[str]]] = None) -> st
     DataError
         A unit that cannot stand in a header (:func:`~msmatool.formats.logs.is_header_unit`).
     """
-    from msmatool.formats.logs import is_header_unit
+    from msmatool.formats.logs import HEADER_UNIT_REFUSES, is_header_unit
 
     fields = []
     for name in names:
@@ -328,8 +328,7 @@ def header_row(names, units: Optional[Mapping[str, Optional[str]]] = None) -> st
             continue
         if not is_header_unit(unit):
             raise DataError(f"the unit {unit!r} of column '{name}' cannot be written in a CSV "
-                            "header (a bracket, parenthesis, comma, semicolon, quote, '#' or "
-                            "control character)")
+                            f"header (a {HEADER_UNIT_REFUSES})")
         fields.append(f"{name} [{unit}]")
     return ",".join(fields) + "\n"
 

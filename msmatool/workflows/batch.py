@@ -446,7 +446,8 @@ class BatchPredictRequest:
         Folder of ``summary.csv`` (and of ``NAME.csv`` with ``predictions``).
     executor : ExecutorSpec
     predictions : bool
-        Write every log's ``time,input,measured,predicted,error`` CSV.
+        Write every log's predict CSV (time, input, measured, predicted, error, each with
+        its unit).
     """
 
     model: str

@@ -108,8 +108,8 @@ class CompensateOutcome(ColumnsCsv):
 
 
 def run_compensate(request: CompensateRequest, progress=None) -> CompensateOutcome:
-    """The inverse model's current for every desired sample (CSV ``time,desired,input``;
-    ``time,desired,temperature,input`` for a family).
+    """The inverse model's input for every desired sample (CSV ``time [s],desired [um],
+    input [A]`` in the model's units; a family's with ``temperature [C]`` before the input).
 
     Raises
     ------

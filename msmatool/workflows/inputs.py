@@ -50,7 +50,7 @@ class LogSpec:
     def __post_init__(self):
         import math
 
-        from msmatool.formats.logs import is_header_unit
+        from msmatool.formats.logs import HEADER_UNIT_REFUSES, is_header_unit
 
         rate = self.rate_hz
         if rate is not None and (isinstance(rate, bool) or not isinstance(rate, (int, float))
@@ -65,8 +65,7 @@ class LogSpec:
             if unit is not None and not is_header_unit(unit):
                 # msmatool writes its CSV headers as "name [unit]": they must read back
                 raise UsageError(f"the {role} unit {unit!r} cannot stand in a CSV header: a "
-                                 "unit has no bracket, parenthesis, comma, semicolon, quote, "
-                                 "'#' or control character", setting=f"{role}_unit")
+                                 f"unit has no {HEADER_UNIT_REFUSES}", setting=f"{role}_unit")
 
     def read(self):
         """The log's signals (:class:`~msmatool.formats.logs.Signals`)."""

@@ -219,8 +219,9 @@ class PredictRequest:
     warmup_s : float, optional
         Seconds excluded from the metrics; None: until every play has forgotten its state.
     output_path : str, optional
-        CSV ``time,input,measured,predicted,error`` to write (``time,input,temperature,
-        measured,predicted,error`` for a family).
+        CSV to write: ``time [s],input [V],measured [um],predicted [um],error [um]`` in the
+        model's units (:attr:`PredictOutcome.column_units`; a family's with
+        ``temperature [C]`` after the input).
     temperature_c : float, optional
         The temperature of the whole log, °C (a family only).
     temperature_column : str, optional
