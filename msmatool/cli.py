@@ -337,6 +337,12 @@ def _identify_options(
         "--qp-modeler", help="Pose the QP for Clarabel directly, or through cvxpy (the readable "
         "statement of the problem; imports cvxpy). \\[default: clarabel]",
         panel=_MODEL_PANEL)] = None,
+    bandwidth_per_s: Annotated[Optional[str], _option(
+        "--bandwidth-per-s", metavar="LAMBDA|auto|none", help="lambda* of a first-order lag "
+        "between the model and the measured displacement (a sensor or actuator lag, 1/s): the "
+        "model is fitted to the quasi-static characteristic and predicts through the lag, "
+        "which goes into the model file's dynamics block; auto: searched by the output "
+        "error. \\[default: none]", panel=_MODEL_PANEL)] = None,
     orders: Annotated[Optional[str], _option(
         "--orders", help="auto: choose N and L by the validation error (\\[orders] bounds of "
         "the configuration); without --validate or --split, validates on the last 30 %.",
@@ -361,7 +367,7 @@ def _identify_options(
 ):
     """identify's options (shared with batch identify): (IdentifyOptions, the -c file)."""
     from msmatool.workflows.identify import IdentifyOptions
-    from msmatool.workflows.settings import number_list, number_or_auto
+    from msmatool.workflows.settings import bandwidth_choice, number_list, number_or_auto
 
     if orders is not None and orders.strip().lower() != "auto":
         raise typer.BadParameter(f"must be auto, got {orders!r} (give --play-order and "
@@ -376,6 +382,7 @@ def _identify_options(
         threshold_method=thresholds.value if thresholds is not None else None,
         loss=loss.value if loss is not None else None, seed=seed,
         qp_modeler=qp_modeler.value if qp_modeler is not None else None,
+        bandwidth_per_s=bandwidth_choice(bandwidth_per_s, "bandwidth_per_s"),
         orders_auto=orders is not None, max_play_order=max_play_order,
         max_deadzone_order=max_deadzone_order,
         validate=None if not validate else (validate[0] if len(validate) == 1

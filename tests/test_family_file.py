@@ -16,6 +16,7 @@ from msmatool.formats.modelfile import (
     SCHEMA, SCHEMA_V1, ModelDocument, identified_document, knots_text, model_from_dict,
     read_model, require_single,
 )
+from msmatool.hysteresis.identify import IdentificationSettings
 from msmatool.hysteresis.family import MPIMFamily
 from msmatool.hysteresis.mpim import MPIM, PrandtlIshlinskii, Superposition
 
@@ -377,7 +378,7 @@ def _signals(current, displacement, sha256):
 
 def test_identified_document_of_a_family_from_several_logs(tmp_path):
     fam = family()
-    result = SimpleNamespace(model=fam, fit_dict=lambda: {
+    result = SimpleNamespace(model=fam, settings=IdentificationSettings(), fit_dict=lambda: {
         "samples": 900, "nrmse_percent": 2.0, "family": {"smoothness": 0.1}})
     logs = [_signals([-1.0, 0.5], [200.0, 300.0], "a" * 64),
             _signals([-2.0, 1.0], [210.0, 320.0], "b" * 64),
@@ -405,7 +406,8 @@ def test_identified_document_of_a_family_from_several_logs(tmp_path):
 
 
 def test_identified_document_of_a_single_model_from_one_log_is_unchanged():
-    result = SimpleNamespace(model=knot_model(0), fit_dict=lambda: {"samples": 10})
+    result = SimpleNamespace(model=knot_model(0), settings=IdentificationSettings(),
+                             fit_dict=lambda: {"samples": 10})
     document = identified_document(result, _signals([-1.0, 1.0], [200.0, 300.0], "d" * 64),
                                    UNITS, {})
     assert not document.is_family

@@ -228,6 +228,15 @@ def _controller_layout(setup: ControllerSetup, units) -> dict:
     }
 
 
+def _lag_note(bandwidth_per_s) -> str:
+    """The header's lines for a model identified through a first-order lag ("" without)."""
+    if bandwidth_per_s is None:
+        return ""
+    return (f"\n * Identified through a first-order lag, lambda* = {bandwidth_per_s:.6g} 1/s: the "
+            "forward\n * functions give the quasi-static characteristic, and the displacement "
+            "is its output\n * through that lag (the controller's lambda_hat starts there).")
+
+
 def _input_words(unit) -> str:
     """The header's words for the input: ``current`` for a current, else what it is and that
     the functions' ``current`` arguments carry it (a piezo stage's voltage)."""
@@ -236,7 +245,8 @@ def _input_words(unit) -> str:
 
 
 def generate_c(document: ModelDocument, gains: ControllerGains, model_sha256: str,
-               adapt: bool = True, lambda_initial_per_s=None) -> dict:
+               adapt: bool = True, lambda_initial_per_s=None,
+               quasi_static_per_s=None) -> dict:
     """The two files' texts, ``{"msma_model.h": ..., "msma_model.c": ...}``.
 
     Parameters
@@ -251,6 +261,8 @@ def generate_c(document: ModelDocument, gains: ControllerGains, model_sha256: st
         False generates the fixed-compensator controller.
     lambda_initial_per_s : float, optional
         lambda_hat(0) from the model file's dynamics block (else the gains').
+    quasi_static_per_s : float, optional
+        lambda* of the lag the model was identified through (the header says so).
     """
     model = document.model
     if isinstance(model, MPIMFamily):
@@ -266,6 +278,7 @@ def generate_c(document: ModelDocument, gains: ControllerGains, model_sha256: st
         "model_sha256": model_sha256,
         "input_unit": _comment_text(document.units.get("input")),
         "input_words": _input_words(document.units.get("input")),
+        "lag_note": _lag_note(quasi_static_per_s),
         "output_unit": _comment_text(document.units.get("output")),
         "dt_s": f"{gains.dt_s:g}",
         "dt_literal": _literal(gains.dt_s),
@@ -298,7 +311,8 @@ def _knot_rows(values, temperatures_c) -> str:
 
 
 def generate_family_c(family: MPIMFamily, units, gains: ControllerGains, model_sha256: str,
-                      adapt: bool = True, lambda_initial_per_s=None) -> dict:
+                      adapt: bool = True, lambda_initial_per_s=None,
+                      quasi_static_per_s=None) -> dict:
     """The two files' texts for a temperature family: ``{"msma_model.h": ..., "msma_model.c":
     ...}``.
 
@@ -329,6 +343,8 @@ def generate_family_c(family: MPIMFamily, units, gains: ControllerGains, model_s
         family).
     lambda_initial_per_s : float, optional
         lambda_hat(0) from the model file's dynamics block (else the gains').
+    quasi_static_per_s : float, optional
+        lambda* of the lag the family was identified through (the header says so).
 
     Raises
     ------
@@ -348,6 +364,7 @@ def generate_family_c(family: MPIMFamily, units, gains: ControllerGains, model_s
         "model_sha256": model_sha256,
         "input_unit": _comment_text(units.get("input")),
         "input_words": _input_words(units.get("input")),
+        "lag_note": _lag_note(quasi_static_per_s),
         "output_unit": _comment_text(units.get("output")),
         "dt_s": f"{gains.dt_s:g}",
         "dt_literal": _literal(gains.dt_s),

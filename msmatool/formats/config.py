@@ -164,6 +164,17 @@ def _auto_or_number(value, key: str):
     return float(value)
 
 
+def _lag_setting(value):
+    """``bandwidth_per_s``: "none" -> None, "auto" -> "auto", else the number (1/s)."""
+    if isinstance(value, str):
+        word = value.strip().lower()
+        if word in ("none", "auto"):
+            return None if word == "none" else "auto"
+        raise ConfigError(f"[identify] bandwidth_per_s must be \"none\", \"auto\" or a "
+                          f"number of 1/s, got {value!r}")
+    return value
+
+
 def identification_settings(section: dict):
     """IdentificationSettings from a merged ``[identify]`` section."""
     from msmatool.hysteresis.identify import IdentificationSettings
@@ -171,6 +182,7 @@ def identification_settings(section: dict):
     values = dict(section)
     values["input_offset"] = _auto_or_number(values.get("input_offset", "auto"), "input_offset")
     values["warmup_s"] = _auto_or_number(values.get("warmup_s", "auto"), "warmup_s")
+    values["bandwidth_per_s"] = _lag_setting(values.get("bandwidth_per_s", "none"))
     try:
         return IdentificationSettings(**values)
     except TypeError as exc:

@@ -715,13 +715,32 @@ def identified_document(result, log, units: dict, config: dict, validation=None,
     if orders is not None:
         fit["orders"] = orders.to_dict()
     sha256 = [signals.sha256 for signals in logs] if several else log.sha256
+    extra = {}
+    bandwidth = result.settings.bandwidth_per_s
+    if bandwidth is not None:
+        search = getattr(result, "bandwidth_search", None)
+        extra["dynamics"] = {
+            "lambda": float(bandwidth), "unit": "1/s", "source": "identify",
+            "input_sha256": sha256, QUASI_STATIC_KEY: True,
+            "fit": {"chosen_by": "given" if search is None else "search",
+                    **({} if search is None else {"search": search.to_dict()})}}
     return ModelDocument(model=result.model, units=units, fit=FitBlock.from_dict(fit),
-                         provenance=provenance(sha256, config))
+                         provenance=provenance(sha256, config), extra=extra)
+
+
+#: the dynamics block's flag of a model identified *through* its lag (``identify
+#: --bandwidth-per-s``): the MPIM is the quasi-static characteristic, and the displacement it
+#: predicts is its output through the lag. Without it (``msmatool dynamics`` on a model fitted
+#: to the displacement itself) the MPIM predicts the displacement, and the lag is the plant's.
+QUASI_STATIC_KEY = "quasi_static_model"
 
 
 def with_dynamics(document: ModelDocument, fit, source: str,
                   input_sha256: Optional[str]) -> ModelDocument:
     """The document with a ``dynamics`` block (added or replaced) from an identified lambda*.
+
+    A model identified through a lag stays quasi-static (the block keeps its flag): the new
+    lambda* replaces the old one in its predictions.
 
     Parameters
     ----------
@@ -731,6 +750,8 @@ def with_dynamics(document: ModelDocument, fit, source: str,
     block = {"lambda": fit.lambda_per_s, "unit": "1/s", "source": source,
              "input_sha256": input_sha256,
              "fit": {k: v for k, v in fit.to_dict().items() if k != "lambda_per_s"}}
+    if quasi_static_lambda(document) is not None:
+        block[QUASI_STATIC_KEY] = True
     return replace(document, extra={**document.extra, "dynamics": block})
 
 
@@ -1061,3 +1082,28 @@ def read_model(path: str) -> ModelDocument:
         return model_from_dict(document, path)
     except RecursionError:
         raise ModelError(f"{path}: not a model file (its JSON is nested too deeply)") from None
+
+
+def quasi_static_lambda(document: ModelDocument) -> Optional[float]:
+    """lambda* (1/s) of the lag a model was identified through, or None when its MPIM predicts
+    the displacement itself (no dynamics block, or one without :data:`QUASI_STATIC_KEY`).
+
+    Raises
+    ------
+    ModelError
+        A dynamics block whose flag is not true or false, or whose lambda is not a finite
+        number > 0 when the flag is set.
+    """
+    block = document.extra.get("dynamics")
+    if not isinstance(block, Mapping) or QUASI_STATIC_KEY not in block:
+        return None
+    flag = block[QUASI_STATIC_KEY]
+    if not isinstance(flag, bool):
+        raise ModelError(f"'dynamics.{QUASI_STATIC_KEY}' must be true or false, got "
+                         f"{_shown(flag)}")
+    if not flag:
+        return None
+    value = block.get("lambda")
+    if not _is_number(value) or not (value > 0 and isfinite(value)):
+        raise ModelError(f"'dynamics.lambda' must be a finite number > 0, got {_shown(value)}")
+    return float(value)

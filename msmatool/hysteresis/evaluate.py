@@ -8,6 +8,7 @@ from typing import Optional
 import numpy as np
 
 from msmatool.errors import DataError
+from msmatool.hysteresis.lagged import through_lag
 from msmatool.hysteresis.metrics import FitMetrics, fit_metrics
 from msmatool.hysteresis.mpim import MPIM
 from msmatool.hysteresis.operators import forgetting_sample
@@ -50,7 +51,8 @@ class ModelEvaluation:
 
 
 def evaluate_model(model: MPIM, time, current, displacement,
-                   warmup_s: Optional[float] = None) -> ModelEvaluation:
+                   warmup_s: Optional[float] = None,
+                   bandwidth_per_s: Optional[float] = None) -> ModelEvaluation:
     """Predict ``displacement`` from ``current`` and compare after the warm-up.
 
     Parameters
@@ -60,6 +62,10 @@ def evaluate_model(model: MPIM, time, current, displacement,
     warmup_s : float, optional
         Seconds excluded from the metrics; automatic when None (until every play has forgotten
         its initial state, :func:`~msmatool.hysteresis.operators.forgetting_sample`).
+    bandwidth_per_s : float, optional
+        lambda* of the lag the model was identified through (1/s): the prediction is then the
+        model's output through it, from rest at the first sample
+        (:func:`~msmatool.hysteresis.lagged.through_lag`).
 
     Raises
     ------
@@ -68,7 +74,7 @@ def evaluate_model(model: MPIM, time, current, displacement,
     """
     time = np.asarray(time, dtype=np.float64)
     displacement = np.asarray(displacement, dtype=np.float64)
-    predicted = model.predict(current)
+    predicted = predicted_displacement(model, time, current, bandwidth_per_s)
     warmup, warning = resolve_warmup(
         time, np.asarray(current) - model.input_offset, model.play.thresholds, warmup_s
     )
@@ -86,3 +92,24 @@ def evaluate_model(model: MPIM, time, current, displacement,
         warmup_s=float(time[warmup] - time[0]),
         warning=warning,
     )
+
+
+def predicted_displacement(model, time, current, bandwidth_per_s: Optional[float] = None,
+                           temperature_c=None) -> np.ndarray:
+    """The displacement a model predicts for ``current``: its output, through the lag it was
+    identified through when ``bandwidth_per_s`` is given (from rest at the first sample).
+
+    Parameters
+    ----------
+    model : MPIM or MPIMFamily
+    time, current : (n_samples,) arrays, s and input units
+    bandwidth_per_s : float, optional
+        lambda*, 1/s.
+    temperature_c : float or (n_samples,) array, optional
+        A family's temperature (°C); None for a single model.
+    """
+    static = model.predict(current) if temperature_c is None else model.predict(
+        current, temperature_c)
+    if bandwidth_per_s is None:
+        return static
+    return through_lag(time, static, bandwidth_per_s)

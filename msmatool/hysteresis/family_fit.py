@@ -31,7 +31,7 @@ from logs at several temperatures, as one problem.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Optional
 
 import numpy as np
@@ -248,6 +248,11 @@ class FamilyResult:
     def threshold_search(self):
         return self.pooled.threshold_search
 
+    @property
+    def bandwidth_search(self):
+        """How the pooled start chose lambda* (None unless it was searched)."""
+        return self.pooled.bandwidth_search
+
     def fit_dict(self) -> dict:
         """The model file's ``fit`` block."""
         out = fit_block(self.fit, self.warmup_s)
@@ -357,6 +362,8 @@ def identify_family(
     _knot_shares(knots, np.concatenate(temperatures), "no sample")
     with single_blas_thread():
         pooled, problem, fitted = fit_logs(logs, settings, report)
+        # a lag searched for the pooled start is the family's (its rows are fitted to it)
+        settings = replace(settings, bandwidth_per_s=pooled.settings.bandwidth_per_s)
         # what the fit of one model to every log said, as such (its slopes and breakpoints
         # are the family's start, not the family)
         warnings = [f"the single model fitted to all the logs first (the family's start): "
@@ -418,7 +425,7 @@ def identify_family(
     )
     per_log = []
     for log, values in zip(problem.logs, temperatures):
-        per_log.append(LogFit.of(log, family.predict(log.current, values)))
+        per_log.append(LogFit.of(log, log.through_lag(family.predict(log.current, values))))
     fit, glitches = pooled_fit(problem.logs, per_log, problem.fit_stride)
     outside = sum(int(np.count_nonzero(family.outside(values))) for values in temperatures)
     if outside:

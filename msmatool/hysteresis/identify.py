@@ -45,6 +45,9 @@ from msmatool.hysteresis._jit import kernel
 from msmatool.errors import ConfigError, DataError, SolverError, TooFewSamplesError
 from msmatool.hysteresis.blas import search_workers, single_blas_thread
 from msmatool.hysteresis.evaluate import resolve_warmup
+from msmatool.hysteresis.lagged import (
+    BandwidthSearch, check_bandwidth, quasi_static_output, search_bandwidth, through_lag,
+)
 from msmatool.hysteresis.metrics import FitMetrics, fit_metrics, residuals_beyond
 from msmatool.hysteresis.mpim import MPIM, PrandtlIshlinskii, Superposition
 from msmatool.hysteresis.operators import (
@@ -71,6 +74,8 @@ QP_MODELERS = ("clarabel", "cvxpy")
 OFFSET_MODES = ("shared", "per-log")
 #: several logs: each counts by its samples, or all equally
 LOG_WEIGHTINGS = ("samples", "equal")
+#: ``bandwidth_per_s`` to search for lambda* (:func:`~msmatool.hysteresis.lagged.search_bandwidth`)
+BANDWIDTH_AUTO = "auto"
 
 _QP_RECENTRING_PASSES = 2
 #: reweighting steps of a log's Huber location (its offset under --loss huber)
@@ -149,6 +154,13 @@ class IdentificationSettings:
     log_weighting : {"samples", "equal"}
         With several logs: each counts by its samples (the default), or all count equally
         (each log's rows weighted by the inverse of its share of the rows).
+    bandwidth_per_s : float or "auto", optional
+        lambda* of a first-order lag between the model's output and the measured displacement,
+        1/s (:mod:`msmatool.hysteresis.lagged`): the MPIM is then fitted to the lag's input
+        (the quasi-static characteristic), and every prediction and metric runs its output
+        through the lag. "auto": lambda* searched, by the output error of a whole
+        identification per candidate (the result's settings hold the one chosen). None: no
+        lag, the model is fitted to the displacement itself.
     qp_modeler : {"clarabel", "cvxpy"}
         How the identification QP is handed to Clarabel: posed directly in its standard form
         (the default, fast to import and to solve), or stated in cvxpy (the readable form of
@@ -174,6 +186,7 @@ class IdentificationSettings:
     qp_modeler: str = "clarabel"
     offsets: str = "shared"
     log_weighting: str = "samples"
+    bandwidth_per_s: Optional[float] = None
 
     @property
     def threshold_placement(self) -> str:
@@ -272,6 +285,8 @@ class IdentificationSettings:
             raise ConfigError(f"warmup must be >= 0 seconds, got {self.warmup_s}")
         if self.input_offset is not None and not np.isfinite(self.input_offset):
             raise ConfigError(f"input_offset must be finite, got {self.input_offset}")
+        if self.bandwidth_per_s is not None and self.bandwidth_per_s != BANDWIDTH_AUTO:
+            check_bandwidth(self.bandwidth_per_s)
 
     @property
     def parameter_count(self) -> int:
@@ -480,7 +495,7 @@ class LogFit:
     def of(cls, log, predicted: np.ndarray, offset: Optional[float] = None) -> "LogFit":
         """A fitted log's share: ``predicted`` scored on its samples after its warm-up."""
         return cls(name=log.name,
-                   fit=fit_metrics(log.displacement[log.warmup:], predicted[log.warmup:]),
+                   fit=fit_metrics(log.measured[log.warmup:], predicted[log.warmup:]),
                    predicted=predicted, warmup_samples=log.warmup,
                    warmup_s=float(log.time[log.warmup] - log.time[0]) if log.warmup < log.n
                    else 0.0, offset=offset)
@@ -519,6 +534,10 @@ class IdentificationResult:
         With several logs, each one's fit (``fit`` is then over all of them, ``predicted``
         their predictions one after the other, and ``warmup_*`` the first log's); empty for
         one log.
+    bandwidth_search : BandwidthSearch or None
+        How lambda* was chosen, when ``bandwidth_per_s`` was "auto" (``settings`` then holds
+        the one chosen). With a lag, ``predicted`` and every metric are the model's output
+        through it.
     """
 
     model: MPIM
@@ -534,6 +553,7 @@ class IdentificationResult:
     threshold_search: Optional[ThresholdSearch] = None
     glitches: Optional[Glitches] = None
     logs: tuple = ()
+    bandwidth_search: Optional[BandwidthSearch] = None
 
     def fit_dict(self) -> dict:
         """The model file's ``fit`` block."""
@@ -941,6 +961,8 @@ def fit_logs(logs, settings: IdentificationSettings, progress: Optional[Progress
              warm_starts: tuple = ()) -> LogsFit:
     """:func:`identify_logs`, keeping the problem and the fitted candidate (the temperature
     family's refinement starts from them, :mod:`msmatool.hysteresis.family_fit`)."""
+    if settings.bandwidth_per_s == BANDWIDTH_AUTO:
+        return _fit_searching_bandwidth(list(logs), settings, progress, warm_starts)
     report = progress or (lambda stage, done, total: None)
     problem = _Problem(list(logs), settings, report, warm_starts)
     search = None
@@ -949,6 +971,43 @@ def fit_logs(logs, settings: IdentificationSettings, progress: Optional[Progress
     else:
         fitted = problem.fit_at(*problem.starts[0], report)
     return LogsFit(problem.result(fitted, search), problem, fitted)
+
+
+def _fit_searching_bandwidth(logs, settings, progress, warm_starts) -> LogsFit:
+    """:func:`fit_logs` with lambda* searched: one whole identification per candidate, scored
+    by its rms output error over the fitted samples; the best one's fit, with the search."""
+    steps = [np.diff(np.asarray(log[0], dtype=np.float64)) for log in logs]
+    steps = np.concatenate(steps) if steps else np.zeros(0)
+    if steps.size == 0:
+        raise DataError("a lag cannot be searched on logs of one sample")
+    best: list = []  # [rms, LogsFit] of the best candidate so far
+    failures: list = []
+
+    def score(bandwidth_per_s: float) -> float:
+        try:
+            fitted = fit_logs(logs, replace(settings, bandwidth_per_s=bandwidth_per_s), None,
+                              warm_starts)
+        except (SolverError, TooFewSamplesError) as exc:
+            failures.append(exc)
+            return math.inf
+        rms = fitted.result.fit.rms_error
+        if not best or rms < best[0]:
+            best[:] = [rms, fitted]
+        return rms
+
+    search = search_bandwidth(score, float(np.median(steps)), progress)
+    if not best:
+        raise failures[-1]
+    result = best[1].result
+    warnings = list(result.warnings)
+    if search.at_edge:
+        edge = ("faster than a third of a sample" if search.chosen_per_s >= max(
+            search.bandwidths_per_s) else "slower than a hundred samples")
+        warnings.append(
+            f"the best lag found, lambda* = {search.chosen_per_s:.4g} 1/s, is at the edge of "
+            f"the searched range (a lag {edge} may fit better): give --bandwidth-per-s")
+    result = replace(result, bandwidth_search=search, warnings=tuple(warnings))
+    return LogsFit(result, best[1].problem, best[1].fitted)
 
 
 def _log_name(index: int, count: int) -> str:
@@ -962,11 +1021,39 @@ class _Log:
     def __init__(self, name, time, current, displacement, current_min, current_max):
         self.name = name
         self.time, self.current, self.displacement = time, current, displacement
+        #: what the metrics score: the displacement as measured (``displacement`` is what the
+        #: model is fitted to, the quasi-static output when there is a lag)
+        self.measured = displacement
+        self.bandwidth_per_s = None
         self.n = current.size
+        #: the rows fitted end before this sample (the last one has no quasi-static target)
+        self.fitted_end = self.n
         self.current_min, self.current_max = current_min, current_max
         self.normalized_input = self.normalized_output = None
         self.warmup = 0
         self.fine_rows = slice(0, self.n)
+
+    @property
+    def fitted_input(self) -> np.ndarray:
+        """The normalized input up to the last fitted row (the plays there need no more)."""
+        if self.fitted_end == self.n:
+            return self.normalized_input
+        return self.normalized_input[:self.fitted_end]
+
+    def through_lag(self, static_output: np.ndarray) -> np.ndarray:
+        """The model's output over this log as the displacement it predicts: through the lag
+        when there is one (from rest at the first sample), else unchanged."""
+        if self.bandwidth_per_s is None:
+            return static_output
+        return through_lag(self.time, static_output, self.bandwidth_per_s)
+
+    def fit_to_quasi_static(self, bandwidth_per_s: float):
+        """Fit the model to the lag's input from now on (the measured values kept)."""
+        self.bandwidth_per_s = bandwidth_per_s
+        self.displacement = quasi_static_output(self.time, self.measured, bandwidth_per_s)
+        # its last sample has no successor to say where the lag was heading: it is scored,
+        # not fitted
+        self.fitted_end = self.n - 1
 
 
 def _checked_log(time, current, displacement, name: str) -> _Log:
@@ -1010,6 +1097,9 @@ class _Problem:
                      for index, log in enumerate(logs)]
         if not self.logs:
             raise DataError("no log to identify from")
+        if settings.bandwidth_per_s is not None:
+            for log in self.logs:
+                log.fit_to_quasi_static(settings.bandwidth_per_s)
         current_min = min(log.current_min for log in self.logs)
         current_max = max(log.current_max for log in self.logs)
         input_offset = (0.5 * (current_max + current_min) if settings.input_offset is None
@@ -1090,11 +1180,11 @@ class _Problem:
                 if adapted is not None:
                     self.starts.append(adapted)
 
-        n_fit = sum(log.n - log.warmup for log in self.logs)
+        n_fit = sum(log.fitted_end - log.warmup for log in self.logs)
         self.fit_stride = 1 if settings.max_fit_samples == 0 else max(
             1, int(np.ceil(n_fit / settings.max_fit_samples)))
         for log in self.logs:
-            log.fine_rows = slice(log.warmup, log.n, self.fit_stride)
+            log.fine_rows = slice(log.warmup, log.fitted_end, self.fit_stride)
         fine_counts = [len(range(log.n)[log.fine_rows]) for log in self.logs]
         self.coarse_stride = max(1, int(np.ceil(sum(fine_counts) / _MULTISTART_MAX_ROWS)))
         # every log's coarse rows are its fine rows' every coarse_stride-th
@@ -1113,10 +1203,11 @@ class _Problem:
         # the inputs reduced to what the plays need to give their outputs at the fine (or the
         # coarse) rows: those rows and the turning points; the same outputs to the bit
         self.fine_input = SampledSignal.concatenate(
-            SampledSignal(log.normalized_input, log.fine_rows) for log in self.logs)
+            SampledSignal(log.fitted_input, log.fine_rows) for log in self.logs)
         self.coarse_input = SampledSignal.concatenate(
-            SampledSignal(log.normalized_input,
-                          slice(log.warmup, log.n, self.fit_stride * self.coarse_stride))
+            SampledSignal(log.fitted_input,
+                          slice(log.warmup, log.fitted_end,
+                                self.fit_stride * self.coarse_stride))
             for log in self.logs)
         # rows weighted so that each log counts by its samples (1) or equally
         if settings.log_weighting == "equal" and len(self.logs) > 1:
@@ -1176,7 +1267,7 @@ class _Problem:
         self.limit_forgetting = settings.warmup_s is None and forgetting_everywhere
         if len(self.logs) > 1:
             for log in self.logs:
-                left = log.n - log.warmup
+                left = log.fitted_end - log.warmup
                 if left < _LEAST_SAMPLES_PER_LOG:
                     elapsed = (settings.warmup_s if settings.warmup_s is not None
                                else log.time[min(log.warmup, log.n - 1)] - log.time[0])
@@ -1184,7 +1275,7 @@ class _Problem:
                         f"{log.name}: {left} sample(s) remain after its {elapsed:g} s "
                         f"warm-up; every log fitted needs {_LEAST_SAMPLES_PER_LOG} at least "
                         "(a shorter warm-up, or leave the log out)")
-        n_fit = sum(log.n - log.warmup for log in self.logs)
+        n_fit = sum(log.fitted_end - log.warmup for log in self.logs)
         if len(self.logs) == 1:
             log = self.logs[0]
             seconds = (settings.warmup_s if settings.warmup_s is not None  # as the user gave it
@@ -1357,7 +1448,7 @@ class _Problem:
             if self.method == "optimize":
                 stage_report("joint refinement", 0, 1)
                 joint = JointLayout(settings.play_order, settings.deadzone_order,
-                                    self.logs[0].normalized_input, self.logs[0].fine_rows,
+                                    self.logs[0].fitted_input, self.logs[0].fine_rows,
                                     sampled=self.fine_input)
                 joint_lower, joint_upper = joint.bounds(settings.epsilon, MINIMUM_GAP)
                 start = np.clip(joint.pack(theta, play_thresholds, deadzone_thresholds),
@@ -1444,12 +1535,12 @@ class _Problem:
         per_log = []
         for log, offset in zip(self.logs, offsets):
             log_model = replace(model, offset=float(offset)) if self.per_log_offsets else model
-            predicted = log_model.predict(log.current)
+            predicted = log.through_lag(log_model.predict(log.current))
             per_log.append(LogFit.of(log, predicted,
                                      float(offset) if self.per_log_offsets else None))
         if len(self.logs) == 1:
             log, only = self.logs[0], per_log[0]
-            glitches = find_glitches(log.time, log.displacement, only.predicted,
+            glitches = find_glitches(log.time, log.measured, only.predicted,
                                      start=log.warmup,
                                      scale_rows=slice(log.warmup, log.n, self.fit_stride))
             return IdentificationResult(
@@ -1471,7 +1562,7 @@ def pooled_fit(logs, per_log, fit_stride: int) -> tuple:
     """(FitMetrics, Glitches) of several fitted logs: the metrics over all their samples after
     their warm-ups together, the glitches by sample of the logs one after the other (every
     ``fit_stride``-th row sets their scale, as in the fit)."""
-    measured = np.concatenate([log.displacement[log.warmup:] for log in logs])
+    measured = np.concatenate([log.measured[log.warmup:] for log in logs])
     predicted = np.concatenate([entry.predicted[entry.warmup_samples:] for entry in per_log])
     times = np.concatenate([log.time[log.warmup:] for log in logs])
     glitches = find_glitches(times, measured, predicted, start=0,

@@ -15,7 +15,7 @@ import numpy as np
 
 from msmatool.errors import ConfigError, DataError, TooFewSamplesError
 from msmatool.hysteresis.blas import search_workers, single_blas_thread
-from msmatool.hysteresis.evaluate import evaluate_model, resolve_warmup
+from msmatool.hysteresis.evaluate import evaluate_model, predicted_displacement, resolve_warmup
 from msmatool.hysteresis.identify import ProgressCallback, identify_logs
 from msmatool.hysteresis.metrics import FitMetrics, fit_metrics
 from msmatool.hysteresis.mpim import MPIM
@@ -134,11 +134,13 @@ def split_sample(time, fraction: float) -> int:
 
 
 def validate_split(model: MPIM, time, current, displacement, cut: int, source: str,
-                   fraction: float) -> Validation:
+                   fraction: float, bandwidth_per_s: Optional[float] = None) -> Validation:
     """Metrics on the samples from ``cut`` on; the model runs from the log's start, so its
-    play state is carried across the cut (the validation part needs no warm-up)."""
+    play state (and its lag's, with ``bandwidth_per_s``) is carried across the cut (the
+    validation part needs no warm-up)."""
     displacement = np.asarray(displacement, dtype=np.float64)
-    predicted = model.predict(current)
+    predicted = predicted_displacement(model, np.asarray(time, dtype=np.float64), current,
+                                       bandwidth_per_s)
     if np.ptp(displacement[cut:]) == 0.0:
         raise DataError(f"{source}: the measured output is constant after the cut: the "
                         "validation metrics relative to its range are undefined")
@@ -151,11 +153,14 @@ def validate_split(model: MPIM, time, current, displacement, cut: int, source: s
 
 
 def validate_log(model: MPIM, time, current, displacement, source: str,
-                 warmup_s: Optional[float]) -> Validation:
+                 warmup_s: Optional[float], bandwidth_per_s: Optional[float] = None
+                 ) -> Validation:
     """Metrics on a second log after its warm-up (its initial state is unknown), the same
-    evaluation as ``predict``."""
+    evaluation as ``predict`` (through the lag the model was identified through, with
+    ``bandwidth_per_s``)."""
     try:
-        evaluation = evaluate_model(model, time, current, displacement, warmup_s=warmup_s)
+        evaluation = evaluate_model(model, time, current, displacement, warmup_s=warmup_s,
+                                    bandwidth_per_s=bandwidth_per_s)
     except DataError as exc:
         raise DataError(f"{source}: {exc}") from None
     compared = slice(evaluation.warmup_samples, None)
@@ -169,7 +174,8 @@ def validate_log(model: MPIM, time, current, displacement, source: str,
 
 
 def validate_family_log(family, time, current, displacement, temperature_c, source: str,
-                        warmup_s: Optional[float]) -> Validation:
+                        warmup_s: Optional[float], bandwidth_per_s: Optional[float] = None
+                        ) -> Validation:
     """A temperature family's metrics on a second log at that log's own temperatures, after
     its warm-up (automatic: until the family's plays have forgotten their initial state).
 
@@ -178,13 +184,15 @@ def validate_family_log(family, time, current, displacement, temperature_c, sour
     family : MPIMFamily
     time, current, displacement, temperature_c : (n_samples,) arrays (s, input units,
         output units, °C)
+    bandwidth_per_s : float, optional
+        lambda* of the lag the family was identified through, 1/s.
     """
     time = np.asarray(time, dtype=np.float64)
     centred = np.asarray(current, dtype=np.float64) - family.input_offset
     start, warning = resolve_warmup(time, centred, family.play_thresholds, warmup_s)
     if start >= time.size:
         raise DataError(f"{source}: no sample remains after the {warmup_s:g} s warm-up")
-    predicted = family.predict(current, temperature_c)
+    predicted = predicted_displacement(family, time, current, bandwidth_per_s, temperature_c)
     measured = np.asarray(displacement, dtype=np.float64)
     mean_error, without_mean = _offset_diagnostics(measured[start:], predicted[start:])
     return Validation(kind="log", source=source,
@@ -205,10 +213,15 @@ class SplitValidation:
     cut: int
     source: str
     fraction: float
+    bandwidth_per_s: Optional[float] = None
 
     def __call__(self, model: MPIM) -> Validation:
         return validate_split(model, self.time, self.current, self.displacement, self.cut,
-                              self.source, self.fraction)
+                              self.source, self.fraction, self.bandwidth_per_s)
+
+    def through_lag(self, bandwidth_per_s: Optional[float]) -> "SplitValidation":
+        """The same validation of a model identified through a lag of this lambda*."""
+        return replace(self, bandwidth_per_s=bandwidth_per_s)
 
 
 @dataclass(frozen=True, eq=False)
@@ -221,6 +234,10 @@ class LogsValidation:
     def __call__(self, model: MPIM) -> Validation:
         return combined_validation([(log(model), log.displacement) for log in self.logs])
 
+    def through_lag(self, bandwidth_per_s: Optional[float]) -> "LogsValidation":
+        """The same validation of a model identified through a lag of this lambda*."""
+        return LogsValidation(tuple(log.through_lag(bandwidth_per_s) for log in self.logs))
+
 
 @dataclass(frozen=True, eq=False)
 class LogValidation:
@@ -232,10 +249,15 @@ class LogValidation:
     displacement: np.ndarray
     source: str
     warmup_s: Optional[float]
+    bandwidth_per_s: Optional[float] = None
 
     def __call__(self, model: MPIM) -> Validation:
         return validate_log(model, self.time, self.current, self.displacement, self.source,
-                            self.warmup_s)
+                            self.warmup_s, self.bandwidth_per_s)
+
+    def through_lag(self, bandwidth_per_s: Optional[float]) -> "LogValidation":
+        """The same validation of a model identified through a lag of this lambda*."""
+        return replace(self, bandwidth_per_s=bandwidth_per_s)
 
 
 @dataclass(frozen=True)

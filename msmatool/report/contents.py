@@ -30,7 +30,7 @@ from typing import Optional, Sequence
 import numpy as np
 
 from msmatool.errors import DataError
-from msmatool.formats.modelfile import OrdersBlock
+from msmatool.formats.modelfile import OrdersBlock, quasi_static_lambda
 from msmatool.hysteresis.evaluate import evaluate_model
 from msmatool.report import figures as draw
 from msmatool.report.analysis import (
@@ -116,18 +116,23 @@ def _fit_figure(entry: ModelEntry, stem: str, svg: bool) -> Figure:
     out = draw.unit_label(units.get("output"))
     warmup_given = document.fit.warmup_s is not None  # finite and >= 0: the fit block checks
     warmup_s = float(document.fit.warmup_s) if warmup_given else 0.0
+    bandwidth = quasi_static_lambda(document)
     try:
         evaluation = evaluate_model(document.model, entry.time, entry.current,
-                                    entry.displacement, warmup_s=warmup_s)
+                                    entry.displacement, warmup_s=warmup_s,
+                                    bandwidth_per_s=bandwidth)
     except DataError as exc:
         raise DataError(f"model {entry.name!r}: {exc}") from None
     fit = evaluation.fit
+    through = ("" if bandwidth is None else
+               f" through the first-order lag it was identified with (λ* = {_g(bandwidth, 4)} "
+               f"1/s)")
     warmup_text = (f"after the model file's {warmup_s:g} s warm-up" if warmup_given
                    else "with no warm-up (the model file gives none)")
     caption = (
         f"Model {entry.name}: measured hysteresis loop (displacement against "
         f"{input_quantity(units.get('input'))}) and the "
-        f"MPIM's prediction (left), model error x − x̂ over time (right). On the "
+        f"MPIM's prediction{through} (left), model error x − x̂ over time (right). On the "
         f"{fit.samples} samples {warmup_text}: percent model error "
         f"100·max|x − x̂|/max|x| = "
         f"{_g(fit.max_error_percent_of_peak)} %, nrmse {_g(fit.nrmse_percent)} % of the "

@@ -27,7 +27,7 @@ from msmatool.errors import DataError, MsmaError, UsageError
 from msmatool.workflows.executors import ExecutorError, ExecutorSpec, TaskFailure, open_executor
 from msmatool.workflows.identify import IdentifyOptions, identify_request
 from msmatool.workflows.inputs import LogSpec, make_folder, write_output
-from msmatool.workflows.settings import number_list, number_or_auto
+from msmatool.workflows.settings import bandwidth_choice, number_list, number_or_auto
 
 SUMMARY_NAME = "summary.csv"
 #: threads writing model files while the results come in
@@ -94,6 +94,7 @@ MANIFEST_OPTIONS = {
     "loss": ("loss", _choice("l2", "huber")),
     "seed": ("seed", _integer),
     "qp_modeler": ("qp_modeler", _choice("clarabel", "cvxpy")),
+    "bandwidth_per_s": ("bandwidth_per_s", bandwidth_choice),
     "orders": ("orders_auto", _auto),
     "max_play_order": ("max_play_order", _integer),
     "max_deadzone_order": ("max_deadzone_order", _integer),

@@ -35,7 +35,9 @@ class CompensateRequest:
     trajectory : LogSpec
         With one role, ``desired``; its column None means ``displacement``, else ``desired``.
     round_trip : bool
-        Add ``round_trip_error`` = model(compensator(desired)) - desired.
+        Add ``round_trip_error`` = model(compensator(desired)) - desired (for a model
+        identified through a lag, the model's output through it from the first desired
+        position).
     output_path : str, optional
     temperature_c : float, optional
         The temperature of the whole trajectory, °C (a family only).
@@ -95,10 +97,15 @@ class CompensateOutcome(ColumnsCsv):
         return None if errors is None else float(np.max(np.abs(errors)))
 
     def summary(self) -> str:
+        from msmatool.formats.modelfile import quasi_static_lambda
+
         current, units = self.columns["input"], self.document.units
         message = f"compensated {current.size} samples"
         if self.temperature is not None:
             message += f" {self.temperature.description}"
+        bandwidth = quasi_static_lambda(self.document)
+        if bandwidth is not None:
+            message += f" through the inverse of its lag (lambda* = {bandwidth:.4g} 1/s)"
         message += (f": {input_quantity(units['input'])} {current.min():.4g} .. "
                     f"{current.max():.4g} {units['input']}")
         if self.max_round_trip_error is not None:
@@ -121,6 +128,8 @@ def run_compensate(request: CompensateRequest, progress=None) -> CompensateOutco
         A desired sample with no finite input through the inverse.
     """
     from msmatool.formats.logs import extract_signals
+    from msmatool.formats.modelfile import quasi_static_lambda
+    from msmatool.hysteresis.lagged import quasi_static_output, through_lag
 
     report = progress or (lambda stage, done, total: None)
     check_output(request.output_path, request.model, request.trajectory.source)
@@ -144,10 +153,15 @@ def run_compensate(request: CompensateRequest, progress=None) -> CompensateOutco
                                       signals, desired.size, request.temperature_c,
                                       request.temperature_column)
     report("inverse model", 0, 1)
+    bandwidth = quasi_static_lambda(document)
+    # a model identified through a lag: the lag is inverted too (a one-sample preview of the
+    # trajectory), so that the lagged model follows the desired displacement from its start
+    static_target = (desired if bandwidth is None
+                     else quasi_static_output(signals.time, desired, bandwidth))
     if temperature is None:
-        current = document.model.inverse().compensate(desired)
+        current = document.model.inverse().compensate(static_target)
     else:
-        current, _ = document.model.compensate(desired, temperature.values)
+        current, _ = document.model.compensate(static_target, temperature.values)
     if not np.all(np.isfinite(current)):
         row = int(np.argmax(~np.isfinite(current)))
         raise DataError(f"{signals.source}: sample {row}: the desired displacement "
@@ -160,6 +174,8 @@ def run_compensate(request: CompensateRequest, progress=None) -> CompensateOutco
     if request.round_trip:
         predicted = (document.model.predict(current) if temperature is None
                      else document.model.predict(current, temperature.values))
+        if bandwidth is not None:
+            predicted = through_lag(signals.time, predicted, bandwidth, start=desired[0])
         columns["round_trip_error"] = predicted - desired
     warnings = list(signals.warnings)
     if temperature is not None and temperature.warning:

@@ -66,7 +66,7 @@ def run_export_c(request: ExportCRequest) -> ExportCOutcome:
     """Render both files, then write them (atomically, neither before both are rendered)."""
     from msmatool.codegen.c import generate_c, generate_family_c
     from msmatool.formats.atomic import check_writable, write_atomic
-    from msmatool.formats.modelfile import knots_text
+    from msmatool.formats.modelfile import knots_text, quasi_static_lambda
     from msmatool.hysteresis.family import MPIMFamily
 
     if request.output_dir == "-":
@@ -82,11 +82,13 @@ def run_export_c(request: ExportCRequest) -> ExportCOutcome:
     if isinstance(document.model, MPIMFamily):
         files = generate_family_c(document.model, document.units, gains, sha256,
                                   adapt=request.adapt,
-                                  lambda_initial_per_s=model_lambda(document))
+                                  lambda_initial_per_s=model_lambda(document),
+                                  quasi_static_per_s=quasi_static_lambda(document))
         knots = knots_text(document.model)
     else:
         files = generate_c(document, gains, sha256, adapt=request.adapt,
-                           lambda_initial_per_s=model_lambda(document))
+                           lambda_initial_per_s=model_lambda(document),
+                           quasi_static_per_s=quasi_static_lambda(document))
         knots = None
     try:
         folder.mkdir(parents=True, exist_ok=True)

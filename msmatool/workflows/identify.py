@@ -64,6 +64,7 @@ class IdentifyOptions:
     loss: Optional[str] = None
     seed: Optional[int] = None
     qp_modeler: Optional[str] = None
+    bandwidth_per_s: Union[float, str, None] = None  # a number of 1/s, "auto" or "none"
     orders_auto: bool = False
     max_play_order: Optional[int] = None
     max_deadzone_order: Optional[int] = None
@@ -235,6 +236,7 @@ def identify_request(log, options: IdentifyOptions = IdentifyOptions(),
         "refine": options.refine, "threshold_method": options.threshold_method,
         "loss": options.loss, "seed": options.seed, "qp_modeler": options.qp_modeler,
         "offsets": options.offsets, "log_weighting": options.log_weighting,
+        "bandwidth_per_s": options.bandwidth_per_s,
     })
     _check_orders(settings, options)
     orders, split = None, options.split
@@ -446,6 +448,18 @@ class IdentifyOutcome:
                          f"{entry['max_error_percent_of_range']:.3f} % of range{offset}")
         return lines
 
+    def _lag_line(self) -> str:
+        """The lag the model was identified through ("" without one)."""
+        bandwidth = self.result.settings.bandwidth_per_s
+        if bandwidth is None:
+            return ""
+        search = self.result.bandwidth_search
+        how = ("given" if search is None else
+               f"searched over {len(search.bandwidths_per_s)} candidates")
+        return (f"  lag        lambda* = {bandwidth:.4g} 1/s (time constant "
+                f"{1e3 / bandwidth:.4g} ms, {how}): the model is the quasi-static "
+                "characteristic, its predictions run through the lag")
+
     def summary(self) -> str:
         """The fit (and validation) metrics as text."""
         result, fit = self.result, self.document.fit
@@ -464,6 +478,9 @@ class IdentifyOutcome:
             f"{result.warmup_s:g} s, QP {result.status}{refined})", fit,
             self.document.units["output"])]
         lines.extend(self._per_log_lines())
+        lag = self._lag_line()
+        if lag:
+            lines.append(lag)
         if self.validation is not None:
             lines.append(text.metrics_lines(
                 f"validated on {text.validation_name(self.validation)}", fit["validation"],
@@ -481,7 +498,7 @@ def run_identify(request: IdentifyRequest, progress=None) -> IdentifyOutcome:
     """Read the log(s), identify (or choose the orders), validate, write the model file."""
     from msmatool.formats.modelfile import identified_document
     from msmatool.hysteresis import validation as held_out
-    from msmatool.hysteresis.identify import identify_logs
+    from msmatool.hysteresis.identify import BANDWIDTH_AUTO, identify_logs
     from msmatool.hysteresis.noise import sensor_noise_rms
 
     report = progress or (lambda stage, done, total: None)
@@ -520,16 +537,28 @@ def run_identify(request: IdentifyRequest, progress=None) -> IdentifyOutcome:
                                          request.split)
     settings, selection, validation = request.settings, None, None
     if request.orders is not None:
+        lag_search = None
+        if settings.bandwidth_per_s == BANDWIDTH_AUTO:
+            # the lag first, at the given orders; then the orders, at that lag
+            with _naming_logs(logs):
+                lagged = identify_logs(fit_logs, settings, report)
+            lag_search = lagged.bandwidth_search
+            settings = replace(settings, bandwidth_per_s=lagged.settings.bandwidth_per_s)
+        if check is not None:
+            check = check.through_lag(settings.bandwidth_per_s)
         selection = _select_orders(request, fit_logs if len(fit_logs) > 1 else fit_log,
                                    check, settings, report)
         result, validation = selection.result, selection.validation
-        settings = result.settings
+        if lag_search is not None:
+            result = replace(result, bandwidth_search=lag_search)
+            selection = replace(selection, result=result)
+        settings = replace(result.settings, bandwidth_per_s=request.settings.bandwidth_per_s)
     else:
         with _naming_logs(logs):
             result = identify_logs(fit_logs, settings, report)
         if check is not None:
             report("validation", 0, 1)
-            validation = check(result.model)
+            validation = check.through_lag(result.settings.bandwidth_per_s)(result.model)
     if validation is not None and validation.warning:
         warnings.append(f"validation: {validation.warning}")
     warnings.extend(_named(result.warnings, logs))

@@ -279,10 +279,14 @@ class PredictOutcome(ColumnsCsv):
                 "error": units["output"]}
 
     def summary(self, model_name: str) -> str:
+        from msmatool.formats.modelfile import quasi_static_lambda
+
         evaluation = self.evaluation
+        bandwidth = quasi_static_lambda(self.document)
+        lag = "" if bandwidth is None else f" through its lag (lambda* = {bandwidth:.4g} 1/s)"
         return text.metrics_lines(
             f"{self.source} with {model_name}"
-            f"{'' if self.temperature is None else ' ' + self.temperature.description} "
+            f"{'' if self.temperature is None else ' ' + self.temperature.description}{lag} "
             f"(warm-up {evaluation.start_s:g} s)",
             evaluation.fit.to_dict(), self.document.units["output"],
             [text.mean_error_row(evaluation, self.document.units["output"])])
@@ -299,6 +303,8 @@ def run_predict(request: PredictRequest, progress=None) -> PredictOutcome:
     ModelError
         A family without a temperature.
     """
+    from msmatool.formats.modelfile import quasi_static_lambda
+
     report = progress or (lambda stage, done, total: None)
     check_output(request.output_path, request.model, request.log.source)
     signals, document, temperature = read_log_and_model(
@@ -311,7 +317,8 @@ def run_predict(request: PredictRequest, progress=None) -> PredictOutcome:
     model = (document.model if temperature is None
              else FamilyAlongTemperature(document.model, temperature.values))
     evaluation = validate_log(model, signals.time, current, measured, signals.source,
-                              warmup_s=request.warmup_s)
+                              warmup_s=request.warmup_s,
+                              bandwidth_per_s=quasi_static_lambda(document))
     require_finite({**evaluation.fit.to_dict(), "mean_error": evaluation.mean_error},
                    f"{signals.source} with the model")
     warnings = list(signals.warnings)

@@ -100,6 +100,22 @@ def number_or_auto(text: Optional[str], setting: str, minimum: Optional[float] =
     return value
 
 
+def bandwidth_choice(text: Optional[str], setting: str):
+    """``--bandwidth-per-s`` (and the manifest column): None when absent, ``"none"``,
+    ``"auto"``, or lambda* > 0 in 1/s."""
+    import math
+
+    if text is None:
+        return None
+    word = text.strip().lower()
+    if word in ("none", "auto"):
+        return word
+    if not is_number(text) or not (math.isfinite(float(text)) and float(text) > 0):
+        raise UsageError(f"must be a number of 1/s > 0, auto or none, got '{text}'",
+                         setting=setting)
+    return float(text)
+
+
 def seconds(text: Optional[str], setting: str = "warmup_s") -> Optional[float]:
     """A number of seconds >= 0, or None for absent or ``auto``."""
     value = number_or_auto(text, setting, minimum=0.0)

@@ -1,0 +1,385 @@
+"""Identification through a first-order lag (identify --bandwidth-per-s), and every consumer
+of a model identified that way: predict, compensate, validation, the report, export-c and the
+dynamics command."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from msmatool.cli import app
+from msmatool.errors import ConfigError, ModelError
+from msmatool.formats.modelfile import (
+    QUASI_STATIC_KEY, model_from_dict, quasi_static_lambda, read_model,
+)
+from msmatool.hysteresis.identify import IdentificationSettings, identify, identify_logs
+from msmatool.hysteresis.lagged import (
+    noise_gain, quasi_static_output, search_bandwidth, through_lag,
+)
+from msmatool.hysteresis.validation import validate_log
+from tests.cli_helpers import read_output_csv, runner
+from tests.test_identify import excitation, reference_model
+
+#: lambda* of the reference logs, 1/s (a 12.5 ms time constant, 2.5 samples at 200 Hz)
+TRUE_BANDWIDTH = 80.0
+
+
+def lagged_log(n=8000, dt=5e-3, bandwidth=TRUE_BANDWIDTH, input_offset=0.2, noise=0.0, seed=0):
+    """The known MPIM's output through a known lag: (time, current, displacement), for an
+    excitation centred on ``input_offset``."""
+    time, current = excitation(n, dt, input_offset)
+    static = reference_model().predict(current)
+    displacement = through_lag(time, static, bandwidth)
+    if noise:
+        displacement = displacement + noise * np.random.default_rng(seed).standard_normal(n)
+    return time, current, displacement
+
+
+def known_thresholds():
+    truth = reference_model()
+    return dict(play_thresholds=tuple(truth.play.thresholds),
+                deadzone_thresholds=tuple(truth.deadzone.inverse().thresholds),
+                input_offset=truth.input_offset)
+
+
+# -- the lag and its inverse ----------------------------------------------------------------
+
+@settings(max_examples=200, deadline=None)
+@given(steps=st.lists(st.floats(1e-4, 0.05), min_size=2, max_size=60),
+       values=st.lists(st.floats(-1e3, 1e3), min_size=61, max_size=61),
+       bandwidth=st.floats(0.1, 5e3))
+def test_the_lag_undoes_its_inverse(steps, values, bandwidth):
+    time = np.concatenate([[0.0], np.cumsum(steps)])
+    displacement = np.array(values[:time.size])
+    static = quasi_static_output(time, displacement, bandwidth)
+    back = through_lag(time, static, bandwidth, start=displacement[0])
+    scale = max(1.0, float(np.max(np.abs(displacement))))
+    # the inverse divides by 1 - d: its round trip loses at most that factor of round-off
+    gain = max(1.0, 1.0 / -math.expm1(-bandwidth * min(steps)))
+    np.testing.assert_allclose(back, displacement, rtol=0, atol=1e-12 * scale * gain)
+
+
+def test_the_lag_is_the_plants_zero_order_hold():
+    """x_{k+1} = d x_k + (1 - d) u_k, the recursion of control/lag.py for uniform steps."""
+    from msmatool.control.lag import first_order_lag
+
+    time = np.arange(500) * 2e-3
+    driving = np.sin(7 * time) + 0.1 * np.cos(31 * time)
+    np.testing.assert_allclose(through_lag(time, driving, 250.0, start=0.3),
+                               first_order_lag(driving, math.exp(-250.0 * 2e-3), 0.3),
+                               rtol=0, atol=1e-14)
+
+
+def test_the_noise_gain_is_that_of_the_difference():
+    rng = np.random.default_rng(3)
+    time = np.arange(200_000) * 5e-3
+    noise = rng.standard_normal(time.size)
+    amplified = quasi_static_output(time, noise, 70.0)[:-1]
+    assert np.std(amplified) == pytest.approx(noise_gain(5e-3, 70.0), rel=0.01)
+
+
+def test_the_search_finds_the_minimum_of_a_smooth_score():
+    calls = []
+
+    def score(bandwidth):
+        calls.append(bandwidth)
+        return (math.log(bandwidth / 123.0)) ** 2 + 1.0
+
+    search = search_bandwidth(score, 5e-3)
+    assert search.chosen_per_s == pytest.approx(123.0, rel=3e-3)
+    assert not search.at_edge
+    assert len(calls) == len(search.bandwidths_per_s) == len(set(calls)) <= 30
+    assert search.rms_errors[search.bandwidths_per_s.index(search.chosen_per_s)] == min(
+        search.rms_errors)
+
+
+def test_the_search_says_when_the_best_is_at_its_edge():
+    search = search_bandwidth(lambda bandwidth: 1.0 / bandwidth, 5e-3)
+    assert search.at_edge
+    assert search.chosen_per_s == pytest.approx(3.0 / 5e-3)
+
+
+# -- identification -------------------------------------------------------------------------
+
+def test_a_known_lagged_mpim_is_recovered_with_its_lag_given():
+    time, current, displacement = lagged_log()
+    result = identify(time, current, displacement, IdentificationSettings(
+        bandwidth_per_s=TRUE_BANDWIDTH, **known_thresholds()))
+    truth = reference_model()
+    ratio = result.model.play.weights / truth.play.weights
+    np.testing.assert_allclose(ratio, ratio[0], rtol=1e-6)
+    assert result.model.offset == pytest.approx(truth.offset, abs=1e-6)
+    assert result.fit.max_error_percent_of_range < 1e-3  # the metrics are through the lag
+    np.testing.assert_allclose(result.predicted, displacement, atol=1e-6)
+
+
+def test_without_the_lag_the_same_log_is_fitted_worse():
+    time, current, displacement = lagged_log()
+    static = identify(time, current, displacement, IdentificationSettings(**known_thresholds()))
+    lagged = identify(time, current, displacement, IdentificationSettings(
+        bandwidth_per_s=TRUE_BANDWIDTH, **known_thresholds()))
+    assert static.fit.nrmse_percent > 100 * lagged.fit.nrmse_percent
+
+
+@pytest.mark.parametrize("noise", [0.0, 0.05])
+def test_the_searched_lag_is_the_true_one(noise):
+    time, current, displacement = lagged_log(noise=noise)
+    result = identify(time, current, displacement, IdentificationSettings(
+        bandwidth_per_s="auto", **known_thresholds()))
+    assert result.settings.bandwidth_per_s == pytest.approx(
+        TRUE_BANDWIDTH, rel=0.005 if noise == 0 else 0.05)
+    search = result.bandwidth_search
+    assert search.chosen_per_s == result.settings.bandwidth_per_s
+    assert result.fit.rms_error == min(search.rms_errors)
+    assert not search.at_edge and not result.warnings
+
+
+def test_several_logs_each_keep_their_own_lag_from_rest():
+    """The lag restarts at each log (never across the gap), and per-log offsets stay exact."""
+    first = lagged_log(6000)
+    time, current, displacement = lagged_log(5000, input_offset=-0.1)
+    second = (time, current, displacement + 4.0)
+    result = identify_logs([first, second], IdentificationSettings(
+        bandwidth_per_s=TRUE_BANDWIDTH, offsets="per-log", **known_thresholds()))
+    assert [entry.fit.max_error_percent_of_range < 1e-3 for entry in result.logs] == [True] * 2
+    assert result.logs[1].offset - result.logs[0].offset == pytest.approx(4.0, abs=1e-6)
+
+
+def test_a_family_is_identified_through_a_searched_lag():
+    from msmatool.hysteresis.family_fit import identify_family
+
+    logs = [lagged_log(5000), lagged_log(5000)]
+    logs[1] = (logs[1][0], logs[1][1], logs[1][2] * 1.1 + 2.0)  # the same lag, scaled
+    result = identify_family(logs, [20.0, 40.0], (20.0, 40.0), IdentificationSettings(
+        bandwidth_per_s="auto", **known_thresholds()))
+    assert result.settings.bandwidth_per_s == pytest.approx(TRUE_BANDWIDTH, rel=0.005)
+    assert result.bandwidth_search is not None
+    static = identify_family(logs, [20.0, 40.0], (20.0, 40.0),
+                             IdentificationSettings(**known_thresholds()))
+    # scored on the measured logs, through the lag (the scaled log's breakpoints are shared
+    # with the other's, so the fit is close but not exact)
+    for entry, without in zip(result.logs, static.logs):
+        assert entry.fit.nrmse_percent < min(0.1, 0.05 * without.fit.nrmse_percent)
+
+
+@pytest.mark.parametrize("value", [0.0, -1.0, math.inf, math.nan, "fast", True])
+def test_a_bad_bandwidth_is_refused(value):
+    with pytest.raises(ConfigError, match="bandwidth_per_s"):
+        IdentificationSettings(bandwidth_per_s=value)
+
+
+def test_validation_runs_through_the_lag():
+    time, current, displacement = lagged_log()
+    result = identify(time, current, displacement, IdentificationSettings(
+        bandwidth_per_s=TRUE_BANDWIDTH, **known_thresholds()))
+    held_time, held_current, held = lagged_log(3000, input_offset=-0.2)
+    static = validate_log(result.model, held_time, held_current, held, "held", 1.0)
+    through = validate_log(result.model, held_time, held_current, held, "held", 1.0,
+                           bandwidth_per_s=TRUE_BANDWIDTH)
+    assert through.fit.max_error_percent_of_range < 1e-3 < static.fit.nrmse_percent
+
+
+# -- the model file and the commands --------------------------------------------------------
+
+def write_log(path, log, header="time [s],current [A],displacement [um]"):
+    time, current, displacement = log
+    rows = "\n".join(f"{t:.6f},{i:.12g},{x:.12g}" for t, i, x in zip(time, current, displacement))
+    path.write_text(f"{header}\n{rows}\n")
+    return str(path)
+
+
+@pytest.fixture(scope="module")
+def lagged_files(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("lagged")
+    log = write_log(folder / "log.csv", lagged_log())
+    held = write_log(folder / "held.csv", lagged_log(3000, input_offset=-0.2))
+    model = folder / "model.json"
+    known = known_thresholds()
+    done = runner.invoke(app, [
+        "identify", log, "--bandwidth-per-s", "auto", "--warmup", "2", "--validate", held,
+        "--play-thresholds", ",".join(repr(float(v)) for v in known["play_thresholds"]),
+        "--deadzone-thresholds", ",".join(repr(float(v)) for v in known["deadzone_thresholds"]),
+        "--input-offset", repr(float(known["input_offset"])), "-o", str(model)])
+    assert done.exit_code == 0, done.stderr
+    return {"folder": folder, "log": log, "held": held, "model": str(model),
+            "identify": done}
+
+
+def test_identify_writes_the_lag_into_the_dynamics_block(lagged_files):
+    document = json.loads(open(lagged_files["model"]).read())
+    block = document["dynamics"]
+    assert block[QUASI_STATIC_KEY] is True and block["source"] == "identify"
+    assert block["lambda"] == pytest.approx(TRUE_BANDWIDTH, rel=0.005)
+    assert block["fit"]["chosen_by"] == "search"
+    assert block["fit"]["search"]["candidates"] == len(block["fit"]["search"]["rms_errors"])
+    assert document["provenance"]["config"]["identify"]["bandwidth_per_s"] == "auto"
+    stderr = lagged_files["identify"].stderr
+    assert f"lambda* = {block['lambda']:.4g} 1/s" in stderr
+    assert "the model is the quasi-static characteristic" in stderr
+    # the validation log is scored through the lag too
+    assert document["fit"]["validation"]["nrmse_percent"] < 0.01
+
+
+def test_predict_runs_through_the_lag(lagged_files, tmp_path):
+    out = tmp_path / "predicted.csv"
+    done = runner.invoke(app, ["predict", lagged_files["model"], lagged_files["held"],
+                               "--warmup", "1", "-o", str(out)])
+    assert done.exit_code == 0, done.stderr
+    assert "through its lag (lambda* = " in done.stderr
+    table = read_output_csv(out)
+    assert np.max(np.abs(table["error"].to_numpy()[200:])) < 5e-3  # of a 50 um stroke
+
+
+def test_compensate_inverts_the_lag_too(lagged_files, tmp_path):
+    time = np.arange(2000) * 5e-3
+    desired = 3.0 + 8.0 * np.sin(2 * np.pi * 0.7 * time) + 2.0 * np.sin(2 * np.pi * 2.3 * time)
+    trajectory = tmp_path / "desired.csv"
+    trajectory.write_text("time [s],displacement [um]\n" + "\n".join(
+        f"{t:.6f},{x:.12g}" for t, x in zip(time, desired)) + "\n")
+    out = tmp_path / "input.csv"
+    done = runner.invoke(app, ["compensate", lagged_files["model"], str(trajectory), "--check",
+                               "-o", str(out)])
+    assert done.exit_code == 0, done.stderr
+    assert "through the inverse of its lag" in done.stderr
+    table = read_output_csv(out)
+    assert np.max(np.abs(table["round_trip_error"])) < 1e-9
+    # the current drives the known lagged actuator along the desired displacement
+    bandwidth = quasi_static_lambda(read_model(lagged_files["model"]))
+    actuator = through_lag(time, reference_model().predict(table["input"].to_numpy()),
+                           bandwidth, start=desired[0])
+    assert np.max(np.abs(actuator - desired)) < 0.05
+
+
+def test_the_dynamics_command_keeps_a_quasi_static_model_quasi_static(lagged_files, tmp_path):
+    steps_time = np.arange(6000) * 5e-3
+    steps = 0.2 + np.repeat([0.0, 1.2, -0.8, 0.5, 1.5, -1.2], 1000)
+    log = write_log(tmp_path / "steps.csv",
+                    (steps_time, steps, through_lag(steps_time, reference_model().predict(steps),
+                                                     TRUE_BANDWIDTH)))
+    out = tmp_path / "with_dynamics.json"
+    done = runner.invoke(app, ["dynamics", log, "-m", lagged_files["model"], "-o", str(out)])
+    assert done.exit_code == 0, done.stderr
+    block = json.loads(out.read_text())["dynamics"]
+    assert block[QUASI_STATIC_KEY] is True and block["source"] == log
+    assert block["lambda"] == pytest.approx(TRUE_BANDWIDTH, rel=0.01)
+
+
+def test_export_c_says_the_model_is_quasi_static(lagged_files, tmp_path):
+    done = runner.invoke(app, ["export-c", lagged_files["model"], "-o", str(tmp_path / "c")])
+    assert done.exit_code == 0, done.stderr
+    header = (tmp_path / "c" / "msma_model.h").read_text()
+    assert " * Identified through a first-order lag, lambda* = " in header
+    plain = tmp_path / "plain.json"
+    runner.invoke(app, ["identify", lagged_files["log"], "-o", str(plain), "-q"])
+    runner.invoke(app, ["export-c", str(plain), "-o", str(tmp_path / "c2")])
+    assert "first-order lag" not in (tmp_path / "c2" / "msma_model.h").read_text()
+
+
+def test_a_given_lag_is_recorded_as_given(lagged_files, tmp_path):
+    out = tmp_path / "given.json"
+    done = runner.invoke(app, ["identify", lagged_files["log"], "--bandwidth-per-s", "80",
+                               "-o", str(out)])
+    assert done.exit_code == 0, done.stderr
+    block = json.loads(out.read_text())["dynamics"]
+    assert block["lambda"] == 80.0 and block["fit"] == {"chosen_by": "given"}
+    assert "lambda* = 80 1/s (time constant 12.5 ms, given)" in done.stderr
+
+
+def test_none_overrides_a_configured_lag(lagged_files, tmp_path):
+    config = tmp_path / "lag.toml"
+    config.write_text('[identify]\nbandwidth_per_s = "auto"\n')
+    out = tmp_path / "none.json"
+    done = runner.invoke(app, ["identify", lagged_files["log"], "-c", str(config),
+                               "--bandwidth-per-s", "none", "-o", str(out), "-q"])
+    assert done.exit_code == 0, done.stderr
+    assert "dynamics" not in json.loads(out.read_text())
+
+
+@pytest.mark.parametrize("value, message", [
+    ("fast", "must be a number of 1/s > 0, auto or none, got 'fast'"),
+    ("0", "must be a number of 1/s > 0, auto or none, got '0'"),
+    ("-5", "must be a number of 1/s > 0, auto or none, got '-5'"),
+    ("inf", "must be a number of 1/s > 0, auto or none, got 'inf'"),
+])
+def test_a_bad_bandwidth_option_is_a_usage_error(lagged_files, tmp_path, value, message):
+    out = tmp_path / "never.json"
+    done = runner.invoke(app, ["identify", lagged_files["log"], "--bandwidth-per-s", value,
+                               "-o", str(out)])
+    assert done.exit_code == 2
+    assert message in " ".join(done.stderr.replace("│", " ").split())
+    assert done.stdout == "" and not out.exists()
+
+
+def test_a_bad_configured_bandwidth_is_refused(lagged_files, tmp_path):
+    config = tmp_path / "bad.toml"
+    config.write_text('[identify]\nbandwidth_per_s = "slow"\n')
+    done = runner.invoke(app, ["identify", lagged_files["log"], "-c", str(config)])
+    assert done.exit_code == 1
+    assert ('[identify] bandwidth_per_s must be "none", "auto" or a number of 1/s, got '
+            "'slow'") in done.stderr
+
+
+def test_a_broken_quasi_static_flag_is_refused(lagged_files):
+    document = json.loads(open(lagged_files["model"]).read())
+    document["dynamics"][QUASI_STATIC_KEY] = "yes"
+    with pytest.raises(ModelError, match="'dynamics.quasi_static_model' must be true or false"):
+        quasi_static_lambda(model_from_dict(document))
+    document["dynamics"][QUASI_STATIC_KEY] = False
+    assert quasi_static_lambda(model_from_dict(document)) is None
+
+
+def test_orders_auto_chooses_the_lag_first(lagged_files, tmp_path):
+    out = tmp_path / "orders.json"
+    done = runner.invoke(app, ["identify", lagged_files["log"], "--bandwidth-per-s", "auto",
+                               "--orders", "auto", "--max-play-order", "3",
+                               "--max-deadzone-order", "1", "--jobs", "1", "-o", str(out)])
+    assert done.exit_code == 0, done.stderr
+    document = json.loads(out.read_text())
+    assert document["dynamics"]["fit"]["chosen_by"] == "search"
+    assert document["dynamics"]["lambda"] == pytest.approx(TRUE_BANDWIDTH, rel=0.05)
+    assert document["provenance"]["config"]["identify"]["bandwidth_per_s"] == "auto"
+
+
+def test_piezo_runs_share_one_lagged_model(piezo_dir):
+    """The two shared piezo runs, identified as one model with per-log offsets through a
+    searched lag: each within 10 % of its own model's nrmse (issue 12's target)."""
+    from msmatool.workflows.inputs import LogSpec
+
+    logs = []
+    for name in ("Model_Vi_Do.dat", "Test_Vi_Do_Di.dat"):
+        signals = LogSpec(str(piezo_dir / name), {"input": "0", "output": "4"},
+                          rate_hz=200.0).read()
+        logs.append((signals.time, signals.values["input"], signals.values["output"]))
+    lag = IdentificationSettings(warmup_s=1.0, bandwidth_per_s="auto")
+    joint = identify_logs(logs, IdentificationSettings(warmup_s=1.0, bandwidth_per_s="auto",
+                                                       offsets="per-log"))
+    for log, entry in zip(logs, joint.logs):
+        own = identify(*log, lag)
+        assert entry.fit.nrmse_percent <= 1.10 * own.fit.nrmse_percent
+    assert 50.0 < joint.settings.bandwidth_per_s < 100.0
+
+
+def test_a_batch_manifest_gives_each_log_its_lag(lagged_files, tmp_path):
+    from tests.test_batch import summary_rows
+
+    (tmp_path / "logs.csv").write_text(
+        "log,name,bandwidth_per_s\n"
+        f"{lagged_files['log']},searched,auto\n"
+        f"{lagged_files['log']},given,80\n"
+        f"{lagged_files['log']},without,none\n"
+        f"{lagged_files['log']},broken,quick\n")
+    out = tmp_path / "out"
+    done = runner.invoke(app, ["batch", "identify", "--manifest", str(tmp_path / "logs.csv"),
+                               "--out", str(out), "--jobs", "1"])
+    assert done.exit_code == 1
+    rows = summary_rows(out)
+    assert [row["status"] for row in rows] == ["ok", "ok", "ok", "error"]
+    assert rows[3]["error"] == ("manifest line 5: column bandwidth_per_s: must be a number of "
+                                "1/s > 0, auto or none, got 'quick'")
+    searched = json.loads((out / "searched.json").read_text())["dynamics"]
+    assert searched["fit"]["chosen_by"] == "search"
+    assert json.loads((out / "given.json").read_text())["dynamics"]["lambda"] == 80.0
+    assert "dynamics" not in json.loads((out / "without.json").read_text())
