@@ -9,7 +9,9 @@
    --no-adapt against the 22 °C single model with --no-adapt (rms in the heating phase
    <= 0.5 x), and both adapting (<= 0.8 x in the heating phase, and never worse in any phase).
 3. Several logs on real data: both shared piezo logs identified as one model with --offset
-   per-log, nrmse on each log against that log's own single-log model (within 10 %).
+   per-log, nrmse on each log against that log's own single-log model (within 10 %): fitted
+   to the displacement itself, and through a searched first-order lag (--bandwidth-per-s
+   auto) for the joint model and each own model alike.
 4. Speed: a family from 3 logs of 100,000 samples against one model from one 300,000-sample
    log (<= 2 x), best of three in this process after a warm-up run.
 """
@@ -23,6 +25,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -91,8 +94,11 @@ def _phases(outcome: dict) -> dict:
             if key.startswith("rms_") and key != "rms_um"}
 
 
-def closed_loop() -> None:
-    print("2. closed loop, scenario 2 (heating 80-140 s), --plant synthetic")
+def closed_loop(lag: tuple = ()) -> None:
+    """Scenario 2's ratios; ``lag`` (e.g. ("--bandwidth-per-s", "auto")) is given to every
+    identification, the family's and the single models' alike."""
+    print("2. closed loop, scenario 2 (heating 80-140 s), --plant synthetic"
+          + (f", every model identified with {' '.join(lag)}" if lag else ""))
     with tempfile.TemporaryDirectory() as folder:
         files = {name: str(Path(folder) / f"{name}.json")
                  for name in ("family", "demo model", "22 °C model")}
@@ -101,8 +107,8 @@ def closed_loop() -> None:
                 ("family", [*logs, "--temperature", ",".join(f"{v:g}" for v in KNOTS_C)]),
                 ("demo model", [str(DATA / "msma_openloop.csv")]),
                 ("22 °C model", [logs[0]])):
-            subprocess.run([sys.executable, "-m", "msmatool", "identify", *arguments, "-o",
-                            files[name], "-q"], check=True, cwd=folder)
+            subprocess.run([sys.executable, "-m", "msmatool", "identify", *arguments, *lag,
+                            "-o", files[name], "-q"], check=True, cwd=folder)
         rows = {(name, adapt): _phases(_simulate(path, adapt, folder))
                 for name, path in files.items() for adapt in (False, True)}
     for single_name in ("demo model", "22 °C model"):
@@ -128,16 +134,25 @@ def piezo() -> None:
         return
     logs = [_arrays(_read(path, {"input": "0", "output": "4"}, rate_hz=200.0))
             for path in files]
-    for method in ("uniform", "optimize"):
-        settings = IdentificationSettings(warmup_s=1.0, threshold_method=method)
-        joint = identify_logs(logs, IdentificationSettings(
-            warmup_s=1.0, threshold_method=method, offsets="per-log"))
-        for path, log, entry in zip(files, logs, joint.logs):
-            own = identify(*log, settings).fit.nrmse_percent
-            ratio = entry.fit.nrmse_percent / own
-            print(f"   {method:8s} {path.name}: joint {entry.fit.nrmse_percent:.3f} % "
-                  f"(offset {entry.offset:.4g} um), own model {own:.3f} % -> {ratio:.2f} x "
-                  f"(target <= 1.10 x: {_verdict(ratio <= 1.10)})")
+    for lag in (None, "auto"):
+        for method in ("uniform", "optimize"):
+            settings = IdentificationSettings(warmup_s=1.0, threshold_method=method,
+                                              bandwidth_per_s=lag)
+            started = time.perf_counter()
+            joint = identify_logs(logs, replace(settings, offsets="per-log"))
+            seconds = time.perf_counter() - started
+            how = ("no lag" if lag is None else
+                   f"lag {joint.settings.bandwidth_per_s:.4g} 1/s, {seconds:.1f} s")
+            print(f"   {method}, {how}:")
+            for path, log, entry in zip(files, logs, joint.logs):
+                own = identify(*log, settings)
+                ratio = entry.fit.nrmse_percent / own.fit.nrmse_percent
+                own_lag = ("" if lag is None else
+                           f", its lag {own.settings.bandwidth_per_s:.4g} 1/s")
+                print(f"     {path.name}: joint {entry.fit.nrmse_percent:.3f} % (offset "
+                      f"{entry.offset:.4g} um), own model {own.fit.nrmse_percent:.3f} %"
+                      f"{own_lag} -> {ratio:.2f} x (target <= 1.10 x: "
+                      f"{_verdict(ratio <= 1.10)})")
 
 
 def _sweep(samples: int, rate_hz: float, seed: int):
@@ -189,6 +204,7 @@ def main() -> None:
     interpolation()
     if not arguments.skip_closed_loop:
         closed_loop()
+        closed_loop(("--bandwidth-per-s", "auto"))
     piezo()
     if not arguments.skip_speed:
         speed()
