@@ -383,3 +383,29 @@ def test_a_batch_manifest_gives_each_log_its_lag(lagged_files, tmp_path):
     assert searched["fit"]["chosen_by"] == "search"
     assert json.loads((out / "given.json").read_text())["dynamics"]["lambda"] == 80.0
     assert "dynamics" not in json.loads((out / "without.json").read_text())
+
+
+def test_identify_json_gives_the_lag(lagged_files):
+    done = runner.invoke(app, ["identify", lagged_files["log"], "--bandwidth-per-s", "80",
+                               "--json", "-q"])
+    assert done.exit_code == 0, done.stderr
+    printed = json.loads(done.stdout)
+    assert printed["dynamics"]["lambda"] == 80.0
+    assert printed["dynamics"][QUASI_STATIC_KEY] is True
+    plain = json.loads(runner.invoke(app, ["identify", lagged_files["log"], "--json",
+                                           "-q"]).stdout)
+    assert "dynamics" not in plain
+
+
+def test_the_report_scores_a_lagged_model_through_its_lag(lagged_files, tmp_path):
+    out = tmp_path / "report.md"
+    done = runner.invoke(app, ["report", lagged_files["model"], lagged_files["held"],
+                               "--format", "md", "-o", str(out), "-q"])
+    assert done.exit_code == 0, done.stderr
+    text = out.read_text()
+    bandwidth = quasi_static_lambda(read_model(lagged_files["model"]))
+    assert f"through the first-order lag it was identified with (λ\\* = {bandwidth:.4g}" in text
+    assert "Identified through a first-order lag, and scored through it: " in text
+    # the caption's nrmse is the lagged prediction's: tiny on a log of the known lagged model
+    nrmse = float(text.split("nrmse ")[1].split(" %")[0])
+    assert nrmse < 0.01

@@ -540,6 +540,11 @@ def _identification_table(models: Sequence[ModelEntry]) -> Table:
     caption = (f"Identification metrics from each model file's fit block: percentages of the "
                f"measured range or peak (max_error_percent_of_peak is the paper's percent model "
                f"error), rms_error in {' / '.join(units)}, samples after the warm-up.")
+    lagged = [f"{entry.name} (λ* = {_g(bandwidth, 4)} 1/s)" for entry in models
+              for bandwidth in (quasi_static_lambda(entry.document),) if bandwidth is not None]
+    if lagged:
+        caption += (" Identified through a first-order lag, and scored through it: "
+                    + ", ".join(lagged) + ".")
     return Table("identification", caption, header, tuple(rows))
 
 

@@ -419,7 +419,11 @@ class IdentifyOutcome:
     output_path: Optional[str]
 
     def to_dict(self) -> dict:
-        return {"model": self.output_path, "fit": self.document.to_dict()["fit"]}
+        document = self.document.to_dict()
+        out = {"model": self.output_path, "fit": document["fit"]}
+        if "dynamics" in document:  # the lag the model was identified through
+            out["dynamics"] = document["dynamics"]
+        return out
 
     def orders_table(self) -> str:
         """The candidates of ``--orders auto`` with the score rule (empty without a search)."""
