@@ -265,6 +265,8 @@ def test_the_dynamics_command_keeps_a_quasi_static_model_quasi_static(lagged_fil
     block = json.loads(out.read_text())["dynamics"]
     assert block[QUASI_STATIC_KEY] is True and block["source"] == log
     assert block["lambda"] == pytest.approx(TRUE_BANDWIDTH, rel=0.01)
+    assert "Warning: the model was identified through a lag of lambda* = " in done.stderr
+    assert f"identify again with --bandwidth-per-s {block['lambda']:.4g}" in done.stderr
 
 
 def test_export_c_says_the_model_is_quasi_static(lagged_files, tmp_path):
@@ -272,6 +274,7 @@ def test_export_c_says_the_model_is_quasi_static(lagged_files, tmp_path):
     assert done.exit_code == 0, done.stderr
     header = (tmp_path / "c" / "msma_model.h").read_text()
     assert " * Identified through a first-order lag, lambda* = " in header
+    assert " * them u2[k] = (xd[k+1] - d xd[k]) / (1 - d), d = exp(-lambda* dt)" in header
     plain = tmp_path / "plain.json"
     runner.invoke(app, ["identify", lagged_files["log"], "-o", str(plain), "-q"])
     runner.invoke(app, ["export-c", str(plain), "-o", str(tmp_path / "c2")])
@@ -381,6 +384,8 @@ def test_a_batch_manifest_gives_each_log_its_lag(lagged_files, tmp_path):
                                 "1/s > 0, auto or none, got 'quick'")
     searched = json.loads((out / "searched.json").read_text())["dynamics"]
     assert searched["fit"]["chosen_by"] == "search"
+    assert float(rows[0]["bandwidth_per_s"]) == pytest.approx(searched["lambda"], rel=1e-5)
+    assert float(rows[1]["bandwidth_per_s"]) == 80.0 and rows[2]["bandwidth_per_s"] == ""
     assert json.loads((out / "given.json").read_text())["dynamics"]["lambda"] == 80.0
     assert "dynamics" not in json.loads((out / "without.json").read_text())
 
@@ -409,3 +414,44 @@ def test_the_report_scores_a_lagged_model_through_its_lag(lagged_files, tmp_path
     # the caption's nrmse is the lagged prediction's: tiny on a log of the known lagged model
     nrmse = float(text.split("nrmse ")[1].split(" %")[0])
     assert nrmse < 0.01
+
+
+def test_a_slow_lag_is_warned_about():
+    time, current, displacement = lagged_log()
+    result = identify(time, current, displacement, IdentificationSettings(
+        bandwidth_per_s=5.0, **known_thresholds()))
+    assert any("lambda* = 5 1/s is slow against the sampling (a time constant of 40 samples)"
+               in warning for warning in result.warnings)
+    fine = identify(time, current, displacement, IdentificationSettings(
+        bandwidth_per_s=TRUE_BANDWIDTH, **known_thresholds()))
+    assert not any("slow against the sampling" in warning for warning in fine.warnings)
+
+
+def test_the_lag_restarts_at_the_first_scored_sample():
+    """A warm-up whose input leaves the fitted range must not reach the scored samples
+    through the lag: the lag starts again there, from the measured displacement."""
+    from msmatool.hysteresis.lagged import predicted_through_lag
+
+    time = np.arange(10) * 5e-3
+    static = np.array([1e4, 1e4, 1e4, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0])
+    measured = np.ones(10)
+    predicted = predicted_through_lag(time, static, TRUE_BANDWIDTH, measured, 3)
+    np.testing.assert_array_equal(predicted[3:], np.ones(7))
+    np.testing.assert_array_equal(predicted[:3], through_lag(time, static, TRUE_BANDWIDTH)[:3])
+    # nothing left out: from the first measured sample
+    assert predicted_through_lag(time, static, TRUE_BANDWIDTH, measured + 2, 0)[0] == 3.0
+
+
+def test_a_steps_log_gives_its_lag_back():
+    """The demo's step log (the synthetic actuator, lambda* = 250 1/s): its warm-up drives the
+    actuator outside the range fitted after it, and the search still finds the plant's lag."""
+    from pathlib import Path
+
+    from msmatool.workflows.inputs import LogSpec
+
+    signals = LogSpec(str(Path(__file__).resolve().parents[1] / "data" / "msma_steps.csv"),
+                      {"input": "current", "output": "displacement"}).read()
+    result = identify(signals.time, signals.values["input"], signals.values["output"],
+                      IdentificationSettings(bandwidth_per_s="auto"))
+    assert result.settings.bandwidth_per_s == pytest.approx(250.0, rel=0.02)
+    assert result.fit.rms_error < 0.35  # the sensor's 0.3 um and little else

@@ -233,8 +233,11 @@ def _lag_note(bandwidth_per_s) -> str:
     if bandwidth_per_s is None:
         return ""
     return (f"\n * Identified through a first-order lag, lambda* = {bandwidth_per_s:.6g} 1/s: the "
-            "forward\n * functions give the quasi-static characteristic, and the displacement "
-            "is its output\n * through that lag (the controller's lambda_hat starts there).")
+            "forward\n * functions give the quasi-static characteristic u2, and the "
+            "displacement is its output\n * through that lag (the controller's lambda_hat "
+            "starts there). The inverse functions\n * invert u2 only: to follow a desired "
+            "displacement xd without the controller, give\n * them u2[k] = (xd[k+1] - d xd[k]) "
+            "/ (1 - d), d = exp(-lambda* dt), as msmatool\n * compensate does.")
 
 
 def _input_words(unit) -> str:

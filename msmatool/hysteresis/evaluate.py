@@ -8,7 +8,7 @@ from typing import Optional
 import numpy as np
 
 from msmatool.errors import DataError
-from msmatool.hysteresis.lagged import through_lag
+from msmatool.hysteresis.lagged import predicted_through_lag
 from msmatool.hysteresis.metrics import FitMetrics, fit_metrics
 from msmatool.hysteresis.mpim import MPIM
 from msmatool.hysteresis.operators import forgetting_sample
@@ -64,8 +64,8 @@ def evaluate_model(model: MPIM, time, current, displacement,
         its initial state, :func:`~msmatool.hysteresis.operators.forgetting_sample`).
     bandwidth_per_s : float, optional
         lambda* of the lag the model was identified through (1/s): the prediction is then the
-        model's output through it, from rest at the first sample
-        (:func:`~msmatool.hysteresis.lagged.through_lag`).
+        model's output through it, restarted at the measured displacement where the
+        comparison starts (:func:`~msmatool.hysteresis.lagged.predicted_through_lag`).
 
     Raises
     ------
@@ -74,12 +74,13 @@ def evaluate_model(model: MPIM, time, current, displacement,
     """
     time = np.asarray(time, dtype=np.float64)
     displacement = np.asarray(displacement, dtype=np.float64)
-    predicted = predicted_displacement(model, time, current, bandwidth_per_s)
     warmup, warning = resolve_warmup(
         time, np.asarray(current) - model.input_offset, model.play.thresholds, warmup_s
     )
     if warmup >= time.size:
         raise DataError(f"no sample is left after the {warmup_s:g} s warm-up")
+    predicted = predicted_displacement(model, time, current, bandwidth_per_s,
+                                       measured=displacement, first_scored=warmup)
     if np.ptp(displacement[warmup:]) == 0.0:
         raise DataError(
             "the measured output is constant after the warm-up: the error metrics relative to its "
@@ -95,9 +96,12 @@ def evaluate_model(model: MPIM, time, current, displacement,
 
 
 def predicted_displacement(model, time, current, bandwidth_per_s: Optional[float] = None,
-                           temperature_c=None) -> np.ndarray:
+                           temperature_c=None, measured=None, first_scored: int = 0
+                           ) -> np.ndarray:
     """The displacement a model predicts for ``current``: its output, through the lag it was
-    identified through when ``bandwidth_per_s`` is given (from rest at the first sample).
+    identified through when ``bandwidth_per_s`` is given, restarted at the measured
+    displacement where the comparison starts
+    (:func:`~msmatool.hysteresis.lagged.predicted_through_lag`).
 
     Parameters
     ----------
@@ -107,9 +111,15 @@ def predicted_displacement(model, time, current, bandwidth_per_s: Optional[float
         lambda*, 1/s.
     temperature_c : float or (n_samples,) array, optional
         A family's temperature (°C); None for a single model.
+    measured : (n_samples,) array, optional
+        The measured displacement (needed with ``bandwidth_per_s``), output units.
+    first_scored : int
+        The first sample compared with it (the warm-up's length).
     """
     static = model.predict(current) if temperature_c is None else model.predict(
         current, temperature_c)
     if bandwidth_per_s is None:
         return static
-    return through_lag(time, static, bandwidth_per_s)
+    if measured is None:
+        raise ValueError("a prediction through the lag needs the measured displacement")
+    return predicted_through_lag(time, static, bandwidth_per_s, measured, first_scored)

@@ -46,7 +46,8 @@ from msmatool.errors import ConfigError, DataError, SolverError, TooFewSamplesEr
 from msmatool.hysteresis.blas import search_workers, single_blas_thread
 from msmatool.hysteresis.evaluate import resolve_warmup
 from msmatool.hysteresis.lagged import (
-    BandwidthSearch, check_bandwidth, quasi_static_output, search_bandwidth, through_lag,
+    BandwidthSearch, check_bandwidth, noise_gain, predicted_through_lag, quasi_static_output,
+    search_bandwidth,
 )
 from msmatool.hysteresis.metrics import FitMetrics, fit_metrics, residuals_beyond
 from msmatool.hysteresis.mpim import MPIM, PrandtlIshlinskii, Superposition
@@ -93,6 +94,9 @@ _SCREEN_ITERATIONS = 3
 _OPTIMIZE_RESTARTS = 3
 #: fewer fitted samples per parameter than this get a warning
 _SAMPLES_PER_PARAMETER = 10
+#: a lag whose inversion amplifies white sensor noise more than this gets a warning (a time
+#: constant of about 14 samples)
+_LAG_NOISE_GAIN_WARNED = 20.0
 #: residuals beyond this many robust scales are reported as glitches
 GLITCH_SCALES = 8.0
 #: glitches listed by sample in the fit block (all are counted)
@@ -1042,10 +1046,12 @@ class _Log:
 
     def through_lag(self, static_output: np.ndarray) -> np.ndarray:
         """The model's output over this log as the displacement it predicts: through the lag
-        when there is one (from rest at the first sample), else unchanged."""
+        when there is one (restarted at the measured displacement where the scoring starts,
+        after the warm-up), else unchanged."""
         if self.bandwidth_per_s is None:
             return static_output
-        return through_lag(self.time, static_output, self.bandwidth_per_s)
+        return predicted_through_lag(self.time, static_output, self.bandwidth_per_s,
+                                     self.measured, self.warmup)
 
     def fit_to_quasi_static(self, bandwidth_per_s: float):
         """Fit the model to the lag's input from now on (the measured values kept)."""
@@ -1243,6 +1249,18 @@ class _Problem:
         for bound in self.slope_bounds:
             bound.flags.writeable = False
 
+    def _slow_lag_warnings(self, bandwidth_per_s: float) -> list:
+        """A warning when the lag is so slow against the sampling that inverting it amplifies
+        the sensor noise more than :data:`_LAG_NOISE_GAIN_WARNED`."""
+        dt = float(np.median(np.concatenate([np.diff(log.time) for log in self.logs])))
+        gain = noise_gain(dt, bandwidth_per_s)
+        if not gain > _LAG_NOISE_GAIN_WARNED:
+            return []
+        return [f"lambda* = {bandwidth_per_s:.4g} 1/s is slow against the sampling (a time "
+                f"constant of {1.0 / (bandwidth_per_s * dt):.3g} samples): the quasi-static "
+                f"output the model is fitted to amplifies the sensor noise {gain:.3g}x; check "
+                "it (msmatool dynamics on a step response)"]
+
     @property
     def per_log_offsets(self) -> bool:
         return self.settings.offsets == "per-log" and len(self.logs) > 1
@@ -1283,6 +1301,8 @@ class _Problem:
             elapsed = f"the {seconds:g} s warm-up"
         else:
             elapsed = "the warm-ups"
+        if settings.bandwidth_per_s is not None:
+            elapsed += " (and the last sample, which the lag scores but cannot fit)"
         if n_fit < _SAMPLES_PER_PARAMETER * settings.parameter_count:
             self.warnings.append(
                 f"only {n_fit} samples remain after {elapsed} for "
@@ -1510,6 +1530,8 @@ class _Problem:
                 "compensator's gain reaches 1/epsilon of the nominal"
             )
 
+        if settings.bandwidth_per_s is not None:
+            warnings.extend(self._slow_lag_warnings(settings.bandwidth_per_s))
         play_weights, inverse_weights, sigma = slopes.to_weights(theta)
         # thresholds the user gave and nothing moved are kept exactly, not rescaled with
         # round-off

@@ -14,14 +14,17 @@ run was driven. Given lambda*, the lag is inverted exactly,
 
 and the MPIM is identified on (i, u_2) by the usual QP and refinement: the model is then the
 actuator's *quasi-static* characteristic, and the displacement it predicts is that
-characteristic's output through the lag (:func:`through_lag`), which is what every metric
-scores. The inversion is a difference, so it amplifies the sensor noise by
+characteristic's output through the lag, restarted at the measured displacement where the
+comparison starts (:func:`predicted_through_lag`), which is what every metric scores. The inversion is a difference, so it amplifies the sensor noise by
 sqrt(1 + d^2) / (1 - d) (:func:`noise_gain`); least squares stays unbiased under it.
 
 lambda* may be given (e.g. from ``msmatool dynamics`` on a step log) or searched
 (:func:`search_bandwidth`): a log-spaced grid over time constants from a third of a sample to
 a hundred samples, then a golden-section search on log(lambda*) around the grid's best, each
-candidate a whole identification scored by its output error on the measured displacement.
+candidate a whole identification scored by its output error on the measured displacement. The
+lambda* found is the one that explains the log best together with the model's loops, a fit
+parameter: where the model cannot take the actuator's hysteresis exactly, part of it goes into
+the lag, and it may differ from the bandwidth a step response shows.
 """
 
 from __future__ import annotations
@@ -103,6 +106,35 @@ def through_lag(time, static_output, bandwidth_per_s: float,
     return out
 
 
+def predicted_through_lag(time, static_output, bandwidth_per_s: float, measured,
+                          first_scored: int) -> np.ndarray:
+    """The displacement a model identified through the lag predicts over a log whose samples
+    from ``first_scored`` on are compared with ``measured``.
+
+    The lag's state is the displacement itself. Over a warm-up the model's output is not yet
+    the actuator's (its plays' initial state is unknown, and the input may leave the range the
+    model was fitted on), and a lag run through it would carry that error past the warm-up; so
+    the lag starts again at the first scored sample, from the displacement measured there
+    (which that sample then matches: the metrics count one sample without error). Before it,
+    the lag runs from rest at the first sample.
+
+    Parameters
+    ----------
+    time, static_output, measured : (n,) arrays (s, output units, output units)
+    bandwidth_per_s : float
+        lambda*, 1/s.
+    first_scored : int
+        Index of the first sample compared (the warm-up's length), 0 <= first_scored <= n.
+    """
+    out = through_lag(time, static_output, bandwidth_per_s)
+    restart = int(first_scored)
+    if 0 <= restart < out.size:
+        time = np.ascontiguousarray(time, dtype=np.float64)
+        out[restart:] = through_lag(time[restart:], np.asarray(static_output)[restart:],
+                                    bandwidth_per_s, start=float(np.asarray(measured)[restart]))
+    return out
+
+
 def noise_gain(dt_s: float, bandwidth_per_s: float) -> float:
     """How much :func:`quasi_static_output` amplifies white sensor noise (rms ratio)."""
     decay = math.exp(-bandwidth_per_s * dt_s)
@@ -139,7 +171,7 @@ class BandwidthSearch:
     bandwidths_per_s : tuple of float
         The candidates in the order they were tried, 1/s.
     rms_errors : tuple of float
-        Each one's rms output error on the fitted samples, output units.
+        Each one's rms output error on the scored samples (after the warm-up), output units.
     chosen_per_s : float
         The candidate of the smallest error, 1/s.
     at_edge : bool

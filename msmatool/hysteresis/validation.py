@@ -136,11 +136,12 @@ def split_sample(time, fraction: float) -> int:
 def validate_split(model: MPIM, time, current, displacement, cut: int, source: str,
                    fraction: float, bandwidth_per_s: Optional[float] = None) -> Validation:
     """Metrics on the samples from ``cut`` on; the model runs from the log's start, so its
-    play state (and its lag's, with ``bandwidth_per_s``) is carried across the cut (the
-    validation part needs no warm-up)."""
+    play state is carried across the cut (the validation part needs no warm-up). With
+    ``bandwidth_per_s`` its lag is restarted at the measured displacement before the cut (the
+    lag's state is the displacement, which the split may use as any prediction does)."""
     displacement = np.asarray(displacement, dtype=np.float64)
     predicted = predicted_displacement(model, np.asarray(time, dtype=np.float64), current,
-                                       bandwidth_per_s)
+                                       bandwidth_per_s, measured=displacement, first_scored=cut)
     if np.ptp(displacement[cut:]) == 0.0:
         raise DataError(f"{source}: the measured output is constant after the cut: the "
                         "validation metrics relative to its range are undefined")
@@ -192,8 +193,9 @@ def validate_family_log(family, time, current, displacement, temperature_c, sour
     start, warning = resolve_warmup(time, centred, family.play_thresholds, warmup_s)
     if start >= time.size:
         raise DataError(f"{source}: no sample remains after the {warmup_s:g} s warm-up")
-    predicted = predicted_displacement(family, time, current, bandwidth_per_s, temperature_c)
     measured = np.asarray(displacement, dtype=np.float64)
+    predicted = predicted_displacement(family, time, current, bandwidth_per_s, temperature_c,
+                                       measured=measured, first_scored=start)
     mean_error, without_mean = _offset_diagnostics(measured[start:], predicted[start:])
     return Validation(kind="log", source=source,
                       fit=fit_metrics(measured[start:], predicted[start:]),

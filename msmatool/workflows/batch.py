@@ -274,7 +274,7 @@ class BatchKind:
 
 
 IDENTIFY = BatchKind("identify", (
-    "play_order", "deadzone_order", "nrmse_percent", "max_error_percent_of_range",
+    "play_order", "deadzone_order", "bandwidth_per_s", "nrmse_percent", "max_error_percent_of_range",
     "validation_nrmse_percent", "validation_max_error_percent_of_range"), "model", ".json",
     resumable=True)
 PREDICT = BatchKind("predict", (
@@ -321,10 +321,13 @@ class BatchRow:
 
 
 def _identified_row(name: str, log: str, document, **extra) -> BatchRow:
+    from msmatool.formats.modelfile import quasi_static_lambda
+
     fit = document.fit
     validation = fit.get("validation")
     metrics = {"play_order": document.model.play.order,
                "deadzone_order": document.model.deadzone.order,
+               "bandwidth_per_s": quasi_static_lambda(document),
                "nrmse_percent": fit["nrmse_percent"],
                "max_error_percent_of_range": fit["max_error_percent_of_range"]}
     if validation is not None:

@@ -70,7 +70,7 @@ def run_dynamics(request: DynamicsRequest) -> DynamicsOutcome:
         A family without a temperature.
     """
     from msmatool.control.dynamics import estimate_bandwidth
-    from msmatool.formats.modelfile import with_dynamics
+    from msmatool.formats.modelfile import quasi_static_lambda, with_dynamics
     from msmatool.workflows.predict import FamilyAlongTemperature, read_log_and_model
 
     check_output(request.output_path, request.model, request.step_log.source)
@@ -87,4 +87,11 @@ def run_dynamics(request: DynamicsRequest) -> DynamicsOutcome:
     written = write_output(request.output_path, updated.to_json())
     warnings = tuple(signals.warnings) + (
         (temperature.warning,) if temperature is not None and temperature.warning else ())
+    identified_through = quasi_static_lambda(document)
+    if identified_through is not None:
+        warnings += (
+            f"the model was identified through a lag of lambda* = {identified_through:.4g} "
+            f"1/s, and its fit block scores that lag; its predictions now run through "
+            f"{fit.lambda_per_s:.4g} 1/s: identify again with --bandwidth-per-s "
+            f"{fit.lambda_per_s:.4g} to fit its loops through this one",)
     return DynamicsOutcome(updated, fit, signals.source, warnings, written)
