@@ -12,6 +12,7 @@
    per-log, nrmse on each log against that log's own single-log model (within 10 %): fitted
    to the displacement itself, and through a searched first-order lag (--bandwidth-per-s
    auto) for the joint model and each own model alike.
+   2b (not a target): the same scenario with each model's inverse alone, no controller.
 4. Speed: a family from 3 logs of 100,000 samples against one model from one 300,000-sample
    log (<= 2 x), best of three in this process after a warm-up run.
 """
@@ -126,6 +127,38 @@ def closed_loop(lag: tuple = ()) -> None:
                   f"{_verdict(verdict)})")
 
 
+def feedforward_alone() -> None:
+    """What the family buys without feedback: scenario 2's reference through each model's
+    inverse (compensate), driving the synthetic actuator open loop along the scenario's
+    temperature. Not an issue target: the closed loop's feedback removes most of this."""
+    from msmatool.control.plant import SimulatedActuator
+    from msmatool.formats.config import load_config, plant_settings, scenario_settings
+
+    print("2b. feedforward alone (compensate, no controller), scenario 2 on the synthetic "
+          "actuator")
+    config = load_config(str(ROOT / "configs" / "msma.toml"), "sines")
+    scenario = scenario_settings(config)
+    plant = SimulatedActuator(plant_settings(config))
+    time_s = np.arange(0.0, scenario.duration_s, 2e-3)
+    desired = scenario.reference(time_s)
+    temperature = scenario.temperature(time_s)
+    logs = [_read(DATA / f"msma_{value:g}c.csv") for value in KNOTS_C]
+    family = identify_family([_arrays(log) for log in logs], list(KNOTS_C), KNOTS_C).model
+    single = identify(*_arrays(_read(DATA / "msma_openloop.csv"))).model
+    currents = {"family": family.compensate(desired, temperature)[0],
+                "demo model": single.inverse().compensate(desired)}
+    masks = scenario.phase_masks(time_s)
+    rms = {}
+    for name, current in currents.items():
+        position = plant.open_loop(time_s, current, temperature_c=temperature, seed=0).position
+        error = position - desired
+        rms[name] = {phase: float(np.sqrt(np.mean(error[mask] ** 2)))
+                     for phase, mask in masks.items()}
+    for phase in masks:
+        print(f"   {phase:8s} rms um: family {rms['family'][phase]:.3g}, demo model "
+              f"{rms['demo model'][phase]:.3g} -> {rms['family'][phase] / rms['demo model'][phase]:.2f} x")
+
+
 def piezo() -> None:
     print("3. both shared piezo logs, one model with --offset per-log")
     files = [PIEZO / "Model_Vi_Do.dat", PIEZO / "Test_Vi_Do_Di.dat"]
@@ -205,6 +238,7 @@ def main() -> None:
     if not arguments.skip_closed_loop:
         closed_loop()
         closed_loop(("--bandwidth-per-s", "auto"))
+        feedforward_alone()
     piezo()
     if not arguments.skip_speed:
         speed()
