@@ -14,7 +14,8 @@
    auto) for the joint model and each own model alike.
    2b (not a target): the same scenario with each model's inverse alone, no controller.
 4. Speed: a family from 3 logs of 100,000 samples against one model from one 300,000-sample
-   log (<= 2 x), best of three in this process after a warm-up run.
+   log (<= 2 x), best of three after a warm-up run: in this process, and as fresh processes
+   reading the logs from CSV files.
 """
 
 from __future__ import annotations
@@ -224,9 +225,32 @@ def speed() -> None:
 
     family_s = best(lambda: identify_family(family_logs, list(KNOTS_C), KNOTS_C))
     single_s = best(lambda: identify(*long_log))
-    print(f"   family {family_s:.2f} s, one log {single_s:.2f} s -> {family_s / single_s:.2f} x "
-          f"(target <= 2 x: {_verdict(family_s <= 2 * single_s)}); load "
-          f"{os.getloadavg()[0]:.2f}")
+    print(f"   in this process: family {family_s:.3f} s, one log {single_s:.3f} s -> "
+          f"{family_s / single_s:.2f} x (target <= 2 x: {_verdict(family_s <= 2 * single_s)}); "
+          f"load {os.getloadavg()[0]:.2f}")
+    # as a user runs it: fresh processes reading the logs from CSV files
+    from msmatool.formats.tables import csv_text
+
+    with tempfile.TemporaryDirectory() as folder:
+        names = []
+        for index, (time_s, current, measured) in enumerate(family_logs):
+            names.append(str(Path(folder) / f"family{index}.csv"))
+            Path(names[-1]).write_text(csv_text({"time": time_s, "current": current,
+                                                 "displacement": measured}))
+        long_name = str(Path(folder) / "long.csv")
+        Path(long_name).write_text(csv_text({"time": long_log[0], "current": long_log[1],
+                                             "displacement": long_log[2]}))
+        knots = ",".join(f"{value:g}" for value in KNOTS_C)
+
+        def run(*arguments):
+            subprocess.run([sys.executable, "-m", "msmatool", "identify", *arguments, "-q",
+                            "-o", str(Path(folder) / "out.json")], check=True, cwd=folder)
+
+        family_cli = best(lambda: run(*names, "--temperature", knots))
+        single_cli = best(lambda: run(long_name))
+    print(f"   fresh processes: family {family_cli:.2f} s, one log {single_cli:.2f} s -> "
+          f"{family_cli / single_cli:.2f} x (target <= 2 x: "
+          f"{_verdict(family_cli <= 2 * single_cli)})")
 
 
 def main() -> None:
