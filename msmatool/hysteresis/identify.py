@@ -37,7 +37,7 @@ import threading
 from warnings import catch_warnings, simplefilter
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field, replace
-from typing import Callable, NamedTuple, Optional
+from typing import Callable, NamedTuple, Optional, Union
 
 import numpy as np
 from msmatool.hysteresis._jit import kernel
@@ -190,7 +190,7 @@ class IdentificationSettings:
     qp_modeler: str = "clarabel"
     offsets: str = "shared"
     log_weighting: str = "samples"
-    bandwidth_per_s: Optional[float] = None
+    bandwidth_per_s: Union[float, str, None] = None  # 1/s, "auto" or None
 
     @property
     def threshold_placement(self) -> str:
@@ -979,7 +979,9 @@ def fit_logs(logs, settings: IdentificationSettings, progress: Optional[Progress
 
 def _fit_searching_bandwidth(logs, settings, progress, warm_starts) -> LogsFit:
     """:func:`fit_logs` with lambda* searched: one whole identification per candidate, scored
-    by its rms output error over the fitted samples; the best one's fit, with the search."""
+    by its rms output error over the samples after the warm-ups; the best one's fit, with the
+    search. A candidate whose fit fails (its QP, or too few samples) scores infinity; when
+    every one fails, the last failure is raised."""
     steps = [np.diff(np.asarray(log[0], dtype=np.float64)) for log in logs]
     steps = np.concatenate(steps) if steps else np.zeros(0)
     if steps.size == 0:

@@ -221,7 +221,7 @@ class SplitValidation:
         return validate_split(model, self.time, self.current, self.displacement, self.cut,
                               self.source, self.fraction, self.bandwidth_per_s)
 
-    def through_lag(self, bandwidth_per_s: Optional[float]) -> "SplitValidation":
+    def with_lag(self, bandwidth_per_s: Optional[float]) -> "SplitValidation":
         """The same validation of a model identified through a lag of this lambda*."""
         return replace(self, bandwidth_per_s=bandwidth_per_s)
 
@@ -236,9 +236,9 @@ class LogsValidation:
     def __call__(self, model: MPIM) -> Validation:
         return combined_validation([(log(model), log.displacement) for log in self.logs])
 
-    def through_lag(self, bandwidth_per_s: Optional[float]) -> "LogsValidation":
+    def with_lag(self, bandwidth_per_s: Optional[float]) -> "LogsValidation":
         """The same validation of a model identified through a lag of this lambda*."""
-        return LogsValidation(tuple(log.through_lag(bandwidth_per_s) for log in self.logs))
+        return LogsValidation(tuple(log.with_lag(bandwidth_per_s) for log in self.logs))
 
 
 @dataclass(frozen=True, eq=False)
@@ -257,7 +257,7 @@ class LogValidation:
         return validate_log(model, self.time, self.current, self.displacement, self.source,
                             self.warmup_s, self.bandwidth_per_s)
 
-    def through_lag(self, bandwidth_per_s: Optional[float]) -> "LogValidation":
+    def with_lag(self, bandwidth_per_s: Optional[float]) -> "LogValidation":
         """The same validation of a model identified through a lag of this lambda*."""
         return replace(self, bandwidth_per_s=bandwidth_per_s)
 

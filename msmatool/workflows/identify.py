@@ -549,7 +549,7 @@ def run_identify(request: IdentifyRequest, progress=None) -> IdentifyOutcome:
             lag_search = lagged.bandwidth_search
             settings = replace(settings, bandwidth_per_s=lagged.settings.bandwidth_per_s)
         if check is not None:
-            check = check.through_lag(settings.bandwidth_per_s)
+            check = check.with_lag(settings.bandwidth_per_s)
         selection = _select_orders(request, fit_logs if len(fit_logs) > 1 else fit_log,
                                    check, settings, report)
         result, validation = selection.result, selection.validation
@@ -562,7 +562,7 @@ def run_identify(request: IdentifyRequest, progress=None) -> IdentifyOutcome:
             result = identify_logs(fit_logs, settings, report)
         if check is not None:
             report("validation", 0, 1)
-            validation = check.through_lag(result.settings.bandwidth_per_s)(result.model)
+            validation = check.with_lag(result.settings.bandwidth_per_s)(result.model)
     if validation is not None and validation.warning:
         warnings.append(f"validation: {validation.warning}")
     warnings.extend(_named(result.warnings, logs))
