@@ -137,7 +137,7 @@ def test_the_searched_lag_is_the_true_one(noise):
     assert not search.at_edge and not result.warnings
 
 
-def test_several_logs_each_keep_their_own_lag_from_rest():
+def test_several_logs_each_keep_their_own_lag():
     """The lag restarts at each log (never across the gap), and per-log offsets stay exact."""
     first = lagged_log(6000)
     time, current, displacement = lagged_log(5000, input_offset=-0.1)
@@ -455,3 +455,138 @@ def test_a_steps_log_gives_its_lag_back():
                       IdentificationSettings(bandwidth_per_s="auto"))
     assert result.settings.bandwidth_per_s == pytest.approx(250.0, rel=0.02)
     assert result.fit.rms_error < 0.35  # the sensor's 0.3 um and little else
+
+
+# -- where the lag starts, and every path that scores through it ----------------------------
+
+def not_at_rest_log(start_offset=100.0):
+    """The known lagged MPIM, its actuator 100 um away from rest at the first sample: a
+    prediction from rest is wrong for a few time constants, one restarted at the measured
+    displacement is exact."""
+    time, current = excitation(4000, 5e-3)
+    static = reference_model().predict(current)
+    return time, current, through_lag(time, static, TRUE_BANDWIDTH, start=static[0] + start_offset)
+
+
+def test_evaluation_restarts_the_lag_after_the_warm_up():
+    from msmatool.hysteresis.evaluate import evaluate_model
+
+    time, current, measured = not_at_rest_log()
+    # 10 samples of warm-up: 4 time constants, so from rest 2 um would be left
+    evaluation = evaluate_model(reference_model(), time, current, measured, warmup_s=0.05,
+                                bandwidth_per_s=TRUE_BANDWIDTH)
+    assert evaluation.fit.max_error_percent_of_range < 1e-9
+    from_rest = through_lag(time, reference_model().predict(current), TRUE_BANDWIDTH)
+    assert abs(from_rest[10] - measured[10]) > 1.0
+
+
+def test_a_family_validation_restarts_the_lag_after_the_warm_up():
+    from msmatool.hysteresis.family import MPIMFamily
+    from msmatool.hysteresis.validation import validate_family_log
+
+    truth = reference_model()
+    family = MPIMFamily(
+        temperatures_c=np.array([20.0, 40.0]), play_thresholds=truth.play.thresholds,
+        play_weights=np.array([truth.play.weights] * 2),
+        deadzone_thresholds=truth.deadzone.thresholds,
+        deadzone_weights=np.array([truth.deadzone.weights] * 2),
+        offsets=np.array([truth.offset] * 2), input_offset=truth.input_offset)
+    time, current, measured = not_at_rest_log()
+    validation = validate_family_log(family, time, current, measured, np.full(time.size, 30.0),
+                                     "held", 0.05, bandwidth_per_s=TRUE_BANDWIDTH)
+    assert validation.fit.max_error_percent_of_range < 1e-9
+
+
+def test_a_split_is_validated_through_the_lag():
+    time, current, displacement = lagged_log()
+    from msmatool.hysteresis.validation import validate_split
+
+    result = identify(time[:5600], current[:5600], displacement[:5600], IdentificationSettings(
+        bandwidth_per_s=TRUE_BANDWIDTH, **known_thresholds()))
+    through = validate_split(result.model, time, current, displacement, 5600, "log", 0.7,
+                             bandwidth_per_s=TRUE_BANDWIDTH)
+    assert through.fit.max_error_percent_of_range < 1e-3
+
+
+def test_identify_split_and_orders_validate_through_the_lag(lagged_files, tmp_path):
+    """--split and --orders auto: the validation block scores the model through its lag (a
+    validation without the lag would be far worse on this lagged log)."""
+    from msmatool.hysteresis.validation import validate_split
+    from msmatool.workflows.inputs import LogSpec
+
+    signals = LogSpec(lagged_files["log"], {"input": "current", "output": "displacement"}).read()
+    time, current, measured = signals.time, signals.values["input"], signals.values["output"]
+    for extra in ([], ["--orders", "auto", "--max-play-order", "3", "--max-deadzone-order",
+                       "1", "--jobs", "1"]):
+        out = tmp_path / f"split{len(extra)}.json"
+        done = runner.invoke(app, ["identify", lagged_files["log"], "--bandwidth-per-s", "80",
+                                   "--split", "0.7", *extra, "-o", str(out), "-q"])
+        assert done.exit_code == 0, done.stderr
+        document = read_model(str(out))
+        cut = int(np.searchsorted(time - time[0], 0.7 * (time[-1] - time[0])))
+        through = validate_split(document.model, time, current, measured, cut, "log", 0.7,
+                                 bandwidth_per_s=80.0)
+        static = validate_split(document.model, time, current, measured, cut, "log", 0.7)
+        written = document.fit.validation.nrmse_percent
+        assert written == pytest.approx(through.fit.nrmse_percent, rel=1e-12)
+        assert abs(written - static.fit.nrmse_percent) > 0.1 * static.fit.nrmse_percent
+
+
+def test_a_family_validates_through_its_lag(tmp_path):
+    """identify LOG... --temperature ... --validate: the validation block is the family's
+    prediction through the lag, as predict gives it."""
+    logs = []
+    for index, (scale, shift) in enumerate(((1.0, 0.0), (1.1, 2.0))):
+        time, current, displacement = lagged_log(5000)
+        rows = "\n".join(f"{t:.6f},{i:.12g},{x * scale + shift:.12g},{20.0 + 20 * index}"
+                         for t, i, x in zip(time, current, displacement))
+        logs.append(tmp_path / f"at{index}.csv")
+        logs[-1].write_text("time [s],current [A],displacement [um],temperature [C]\n"
+                            + rows + "\n")
+    time, current, displacement = lagged_log(3000, input_offset=-0.2)
+    held = tmp_path / "held.csv"
+    held.write_text("time [s],current [A],displacement [um],temperature [C]\n" + "\n".join(
+        f"{t:.6f},{i:.12g},{x * 1.05 + 1.0:.12g},30" for t, i, x in zip(time, current,
+                                                                       displacement)) + "\n")
+    out = tmp_path / "family.json"
+    done = runner.invoke(app, ["identify", *map(str, logs), "--temperature-column",
+                               "temperature", "--bandwidth-per-s", "80", "--validate",
+                               str(held), "-o", str(out), "-q"])
+    assert done.exit_code == 0, done.stderr
+    written = json.loads(out.read_text())["fit"]["validation"]["nrmse_percent"]
+    predicted = runner.invoke(app, ["predict", str(out), str(held), "--temperature-column",
+                                    "temperature", "--json", "-q"])
+    assert predicted.exit_code == 0, predicted.stderr
+    assert written == pytest.approx(json.loads(predicted.stdout)["metrics"]["nrmse_percent"],
+                                    rel=1e-9)
+
+
+def test_glitches_are_found_on_the_measured_displacement():
+    time, current, displacement = lagged_log()
+    displacement = displacement.copy()
+    displacement[3000] += 25.0
+    result = identify(time, current, displacement, IdentificationSettings(
+        bandwidth_per_s=TRUE_BANDWIDTH, loss="huber", **known_thresholds()))
+    assert result.glitches is not None
+    listed = {int(sample): measured for sample, _, measured, _ in result.glitches.samples}
+    assert listed[3000] == displacement[3000]  # the measured value, not the quasi-static one
+
+
+def test_orders_auto_keeps_the_lag_searchs_edge_warning(tmp_path):
+    """A log with no lag at all: the best lambda* is the fastest tried, and --orders auto,
+    which searches it first, still says so."""
+    time, current = excitation(6000, 5e-3)
+    log = write_log(tmp_path / "static.csv", (time, current, reference_model().predict(current)))
+    done = runner.invoke(app, ["identify", log, "--bandwidth-per-s", "auto", "--orders", "auto",
+                               "--max-play-order", "2", "--max-deadzone-order", "1", "--jobs",
+                               "1", "-o", str(tmp_path / "m.json")])
+    assert done.exit_code == 0, done.stderr
+    assert "is at the edge of the searched range" in done.stderr
+
+
+def test_the_search_reports_every_candidate_once():
+    seen = []
+    search = search_bandwidth(lambda bandwidth: (math.log(bandwidth / 77.0)) ** 2, 5e-3,
+                              lambda stage, done, total: seen.append((done, total)))
+    assert seen[-1][0] == seen[-1][1] == len(search.bandwidths_per_s)
+    assert [done for done, _ in seen[:-1]] == list(range(len(search.bandwidths_per_s)))

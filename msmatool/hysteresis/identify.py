@@ -979,11 +979,15 @@ def fit_logs(logs, settings: IdentificationSettings, progress: Optional[Progress
 
 def _fit_searching_bandwidth(logs, settings, progress, warm_starts) -> LogsFit:
     """:func:`fit_logs` with lambda* searched: one whole identification per candidate, scored
-    by its rms output error over the samples after the warm-ups; the best one's fit, with the
-    search. A candidate whose fit fails (its QP, or too few samples) scores infinity; when
-    every one fails, the last failure is raised."""
-    steps = [np.diff(np.asarray(log[0], dtype=np.float64)) for log in logs]
-    steps = np.concatenate(steps) if steps else np.zeros(0)
+    by its rms output error over the samples after the warm-ups (pooled, each sample counting
+    once whatever ``log_weighting`` says); the best one's fit, with the search. A candidate
+    whose fit fails (its QP, or its data: too few samples, a falling output) scores
+    infinity; when every one fails, the last failure is raised."""
+    # the logs' own checks first (a time that does not increase is the log's error, not the
+    # search's)
+    checked = [_checked_log(*log, name=_log_name(index, len(logs)))
+               for index, log in enumerate(logs)]
+    steps = np.concatenate([np.diff(log.time) for log in checked])
     if steps.size == 0:
         raise DataError("a lag cannot be searched on logs of one sample")
     best: list = []  # [rms, LogsFit] of the best candidate so far
@@ -993,7 +997,7 @@ def _fit_searching_bandwidth(logs, settings, progress, warm_starts) -> LogsFit:
         try:
             fitted = fit_logs(logs, replace(settings, bandwidth_per_s=bandwidth_per_s), None,
                               warm_starts)
-        except (SolverError, TooFewSamplesError) as exc:
+        except (SolverError, DataError) as exc:  # TooFewSamplesError is a DataError
             failures.append(exc)
             return math.inf
         rms = fitted.result.fit.rms_error
@@ -1005,15 +1009,21 @@ def _fit_searching_bandwidth(logs, settings, progress, warm_starts) -> LogsFit:
     if not best:
         raise failures[-1]
     result = best[1].result
-    warnings = list(result.warnings)
-    if search.at_edge:
-        edge = ("faster than a third of a sample" if search.chosen_per_s >= max(
-            search.bandwidths_per_s) else "slower than a hundred samples")
-        warnings.append(
-            f"the best lag found, lambda* = {search.chosen_per_s:.4g} 1/s, is at the edge of "
-            f"the searched range (a lag {edge} may fit better): give --bandwidth-per-s")
-    result = replace(result, bandwidth_search=search, warnings=tuple(warnings))
+    edge = bandwidth_edge_warning(search)
+    result = replace(result, bandwidth_search=search,
+                     warnings=result.warnings + ((edge,) if edge else ()))
     return LogsFit(result, best[1].problem, best[1].fitted)
+
+
+def bandwidth_edge_warning(search: BandwidthSearch) -> Optional[str]:
+    """The warning of a lag search whose best lambda* is at the edge of its range (None when
+    it is inside)."""
+    if not search.at_edge:
+        return None
+    edge = ("faster than a third of a sample" if search.chosen_per_s >= max(
+        search.bandwidths_per_s) else "slower than a hundred samples")
+    return (f"the best lag found, lambda* = {search.chosen_per_s:.4g} 1/s, is at the edge of "
+            f"the searched range (a lag {edge} may fit better): give --bandwidth-per-s")
 
 
 def _log_name(index: int, count: int) -> str:

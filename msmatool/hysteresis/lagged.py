@@ -173,7 +173,7 @@ class BandwidthSearch:
     rms_errors : tuple of float
         Each one's rms output error on the scored samples (after the warm-up), output units.
     chosen_per_s : float
-        The candidate of the smallest error, 1/s.
+        The candidate of the smallest error (the first tried of equals), 1/s.
     at_edge : bool
         Whether the chosen one is the smallest or largest of the grid (the best lag may lie
         outside the searched range).
@@ -217,7 +217,8 @@ def search_bandwidth(score: Callable[[float], float], dt_s: float,
     # golden sections from a bracket of two grid steps narrow it by 0.618 per candidate
     golden_steps = math.ceil(math.log(math.log(SEARCH_RELATIVE_WIDTH)
                                       / (2 * (grid[1] - grid[0]))) / math.log(_GOLDEN))
-    total = SEARCH_GRID_POINTS + golden_steps + 2
+    # the first golden step tries both inner points, every later one a single new point
+    total = SEARCH_GRID_POINTS + golden_steps + 1
     tried: dict = {}
 
     def at(log_bandwidth: float) -> float:
@@ -243,7 +244,7 @@ def search_bandwidth(score: Callable[[float], float], dt_s: float,
                 inner_right = left + _GOLDEN * (right - left)
     if report is not None:
         report("lag bandwidth", total, total)
-    chosen = min(tried, key=lambda point: (tried[point], point))
+    chosen = min(tried, key=tried.__getitem__)  # the first tried of equals, as the caller keeps
     return BandwidthSearch(bandwidths_per_s=tuple(math.exp(point) for point in tried),
                            rms_errors=tuple(tried.values()), chosen_per_s=math.exp(chosen),
                            at_edge=at_edge)

@@ -528,11 +528,15 @@ def select_orders(fit_log, validate: Callable, settings, play_orders, deadzone_o
     Raises
     ------
     ConfigError
-        No candidate, or a negative penalty.
+        No candidate, a negative penalty, or a lag to search (``bandwidth_per_s = auto``).
     """
     pairs = [(int(N), int(L)) for N in play_orders for L in deadzone_orders]
     if not pairs:
         raise ConfigError("the order bounds leave no candidate (N, L) to try")
+    if settings.bandwidth_per_s == "auto":
+        raise ConfigError("the orders are chosen at one lag: search lambda* first "
+                          "(identify_logs with bandwidth_per_s = auto), then give it, and "
+                          "validate through it (validate.with_lag)")
     if not (np.isfinite(penalty) and penalty >= 0):
         raise ConfigError(f"the order penalty must be >= 0, got {penalty}")
     if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int)

@@ -502,7 +502,9 @@ def run_identify(request: IdentifyRequest, progress=None) -> IdentifyOutcome:
     """Read the log(s), identify (or choose the orders), validate, write the model file."""
     from msmatool.formats.modelfile import identified_document
     from msmatool.hysteresis import validation as held_out
-    from msmatool.hysteresis.identify import BANDWIDTH_AUTO, identify_logs
+    from msmatool.hysteresis.identify import (
+        BANDWIDTH_AUTO, bandwidth_edge_warning, identify_logs,
+    )
     from msmatool.hysteresis.noise import sensor_noise_rms
 
     report = progress or (lambda stage, done, total: None)
@@ -548,6 +550,8 @@ def run_identify(request: IdentifyRequest, progress=None) -> IdentifyOutcome:
                 lagged = identify_logs(fit_logs, settings, report)
             lag_search = lagged.bandwidth_search
             settings = replace(settings, bandwidth_per_s=lagged.settings.bandwidth_per_s)
+            if lag_search.at_edge:  # the orders' fit does not repeat the search's warning
+                warnings.append(bandwidth_edge_warning(lag_search))
         if check is not None:
             check = check.with_lag(settings.bandwidth_per_s)
         selection = _select_orders(request, fit_logs if len(fit_logs) > 1 else fit_log,
@@ -706,7 +710,8 @@ def _run_family(request: IdentifyRequest, logs, units, warnings, report) -> Iden
                     else request.validation_warmup_s)
         parts = [(validate_family_log(
             result.model, log.time, log.values["input"], log.values["output"],
-            log.values["temperature"], log.source, warmup_s), log.values["output"])
+            log.values["temperature"], log.source, warmup_s,
+            bandwidth_per_s=result.settings.bandwidth_per_s), log.values["output"])
             for log in seconds]
         validation = parts[0][0] if len(parts) == 1 else combined_validation(parts)
         if validation.warning:
