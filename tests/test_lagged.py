@@ -572,16 +572,45 @@ def test_glitches_are_found_on_the_measured_displacement():
     assert listed[3000] == displacement[3000]  # the measured value, not the quasi-static one
 
 
-def test_orders_auto_keeps_the_lag_searchs_edge_warning(tmp_path):
-    """A log with no lag at all: the best lambda* is the fastest tried, and --orders auto,
-    which searches it first, still says so."""
+def test_a_log_without_a_lag_is_told_so(tmp_path):
+    """A log with no lag at all: the static fit beats the best lag tried (a one-sample delay
+    at the grid's fast edge), and identify says so, with --orders auto too (which searches
+    the lag first)."""
     time, current = excitation(6000, 5e-3)
     log = write_log(tmp_path / "static.csv", (time, current, reference_model().predict(current)))
-    done = runner.invoke(app, ["identify", log, "--bandwidth-per-s", "auto", "--orders", "auto",
-                               "--max-play-order", "2", "--max-deadzone-order", "1", "--jobs",
-                               "1", "-o", str(tmp_path / "m.json")])
-    assert done.exit_code == 0, done.stderr
-    assert "is at the edge of the searched range" in done.stderr
+    for extra in ([], ["--orders", "auto", "--max-play-order", "2", "--max-deadzone-order",
+                       "1", "--jobs", "1"]):
+        out = tmp_path / f"m{len(extra)}.json"
+        done = runner.invoke(app, ["identify", log, "--bandwidth-per-s", "auto", *extra,
+                                   "-o", str(out)])
+        assert done.exit_code == 0, done.stderr
+        text = " ".join(done.stderr.split())
+        assert "Warning: the logs fit better without a lag (rms error " in text
+        assert "give --bandwidth-per-s none" in text
+        assert "at the edge of the searched range" not in text  # the other advice is moot
+        search = json.loads(out.read_text())["dynamics"]["fit"]["search"]
+        assert search["rms_error_without_lag"] < min(search["rms_errors"])
+
+
+def test_a_lag_slower_than_the_grid_is_at_its_edge():
+    time, current, displacement = lagged_log(bandwidth=0.5)  # a time constant of 400 samples
+    result = identify(time, current, displacement, IdentificationSettings(
+        bandwidth_per_s="auto", **known_thresholds()))
+    search = result.bandwidth_search
+    assert search.at_edge and search.chosen_per_s == pytest.approx(0.01 / 5e-3)
+    # so slow a lag leaves the displacement out of phase with the current: without the lag
+    # the log is refused (its output seems to fall as the input rises), so nothing compares
+    assert search.rms_error_without_lag is None
+    assert any("is at the edge of the searched range (a lag slower than a hundred samples "
+               "may fit better)" in warning for warning in result.warnings)
+
+
+def test_the_summary_says_what_the_lag_is_worth(lagged_files):
+    stderr = " ".join(lagged_files["identify"].stderr.split())
+    document = json.loads(open(lagged_files["model"]).read())
+    without = document["dynamics"]["fit"]["search"]["rms_error_without_lag"]
+    assert f"{without:.4g} um without the lag" in stderr
+    assert without > 100 * document["fit"]["rms_error"]
 
 
 def test_the_search_reports_every_candidate_once():

@@ -1008,22 +1008,33 @@ def _fit_searching_bandwidth(logs, settings, progress, warm_starts) -> LogsFit:
     search = search_bandwidth(score, float(np.median(steps)), progress)
     if not best:
         raise failures[-1]
+    # what the lag is worth: the same identification without one
+    try:
+        static = fit_logs(logs, replace(settings, bandwidth_per_s=None), None, warm_starts)
+    except (SolverError, DataError):
+        static = None
+    if static is not None:
+        search = replace(search, rms_error_without_lag=static.result.fit.rms_error)
     result = best[1].result
-    edge = bandwidth_edge_warning(search)
     result = replace(result, bandwidth_search=search,
-                     warnings=result.warnings + ((edge,) if edge else ()))
+                     warnings=result.warnings + bandwidth_search_warnings(search))
     return LogsFit(result, best[1].problem, best[1].fitted)
 
 
-def bandwidth_edge_warning(search: BandwidthSearch) -> Optional[str]:
-    """The warning of a lag search whose best lambda* is at the edge of its range (None when
-    it is inside)."""
+def bandwidth_search_warnings(search: BandwidthSearch) -> tuple:
+    """What a lag search has to say: that the logs fit better with no lag at all than through
+    the best lag found, or else that the best lambda* is at the edge of the searched range."""
+    without, chosen = search.rms_error_without_lag, search.chosen_rms_error
+    if without is not None and without <= chosen:
+        return (f"the logs fit better without a lag (rms error {without:.4g} against "
+                f"{chosen:.4g} through the best lag found, lambda* = "
+                f"{search.chosen_per_s:.4g} 1/s): give --bandwidth-per-s none",)
     if not search.at_edge:
-        return None
+        return ()
     edge = ("faster than a third of a sample" if search.chosen_per_s >= max(
         search.bandwidths_per_s) else "slower than a hundred samples")
     return (f"the best lag found, lambda* = {search.chosen_per_s:.4g} 1/s, is at the edge of "
-            f"the searched range (a lag {edge} may fit better): give --bandwidth-per-s")
+            f"the searched range (a lag {edge} may fit better): give --bandwidth-per-s",)
 
 
 def _log_name(index: int, count: int) -> str:

@@ -177,18 +177,30 @@ class BandwidthSearch:
     at_edge : bool
         Whether the chosen one is the smallest or largest of the grid (the best lag may lie
         outside the searched range).
+    rms_error_without_lag : float or None
+        The same identification's rms output error with no lag at all (output units; None
+        when it was not run), what the lag is worth.
     """
 
     bandwidths_per_s: tuple
     rms_errors: tuple
     chosen_per_s: float
     at_edge: bool
+    rms_error_without_lag: Optional[float] = None
 
     def to_dict(self) -> dict:
-        return {"method": "grid, then golden section on log(lambda)",
-                "candidates": len(self.bandwidths_per_s),
-                "bandwidths_per_s": list(self.bandwidths_per_s),
-                "rms_errors": list(self.rms_errors), "at_edge": self.at_edge}
+        out = {"method": "grid, then golden section on log(lambda)",
+               "candidates": len(self.bandwidths_per_s),
+               "bandwidths_per_s": list(self.bandwidths_per_s),
+               "rms_errors": list(self.rms_errors), "at_edge": self.at_edge}
+        if self.rms_error_without_lag is not None:
+            out["rms_error_without_lag"] = self.rms_error_without_lag
+        return out
+
+    @property
+    def chosen_rms_error(self) -> float:
+        """The rms output error of the lambda* chosen, output units."""
+        return min(self.rms_errors)
 
 
 def search_bandwidth(score: Callable[[float], float], dt_s: float,

@@ -460,6 +460,10 @@ class IdentifyOutcome:
         search = self.result.bandwidth_search
         how = ("given" if search is None else
                f"searched over {len(search.bandwidths_per_s)} candidates")
+        if search is not None and search.rms_error_without_lag is not None:
+            unit = self.document.units["output"]
+            how += (f"; rms error {self.result.fit.rms_error:.4g} {unit}, "
+                    f"{search.rms_error_without_lag:.4g} {unit} without the lag")
         return (f"  lag        lambda* = {bandwidth:.4g} 1/s (time constant "
                 f"{1e3 / bandwidth:.4g} ms, {how}): the model is the quasi-static "
                 "characteristic, its predictions run through the lag")
@@ -503,7 +507,7 @@ def run_identify(request: IdentifyRequest, progress=None) -> IdentifyOutcome:
     from msmatool.formats.modelfile import identified_document
     from msmatool.hysteresis import validation as held_out
     from msmatool.hysteresis.identify import (
-        BANDWIDTH_AUTO, bandwidth_edge_warning, identify_logs,
+        BANDWIDTH_AUTO, bandwidth_search_warnings, identify_logs,
     )
     from msmatool.hysteresis.noise import sensor_noise_rms
 
@@ -550,8 +554,8 @@ def run_identify(request: IdentifyRequest, progress=None) -> IdentifyOutcome:
                 lagged = identify_logs(fit_logs, settings, report)
             lag_search = lagged.bandwidth_search
             settings = replace(settings, bandwidth_per_s=lagged.settings.bandwidth_per_s)
-            if lag_search.at_edge:  # the orders' fit does not repeat the search's warning
-                warnings.append(bandwidth_edge_warning(lag_search))
+            # the orders' fit does not repeat what the search said
+            warnings.extend(bandwidth_search_warnings(lag_search))
         if check is not None:
             check = check.with_lag(settings.bandwidth_per_s)
         selection = _select_orders(request, fit_logs if len(fit_logs) > 1 else fit_log,
