@@ -332,6 +332,17 @@ def test_a_broken_quasi_static_flag_is_refused(lagged_files):
         quasi_static_lambda(model_from_dict(document))
     document["dynamics"][QUASI_STATIC_KEY] = False
     assert quasi_static_lambda(model_from_dict(document)) is None
+    # the lambda of a flagged block is checked as every reader of the block checks it
+    from msmatool.errors import DataError
+    from msmatool.workflows.inputs import model_lambda
+
+    document["dynamics"].update({QUASI_STATIC_KEY: True, "lambda": "fast"})
+    broken = model_from_dict(document)
+    for read in (quasi_static_lambda, model_lambda):
+        with pytest.raises(DataError) as error:
+            read(broken)
+        assert str(error.value) == ("the model file's dynamics.lambda must be a finite number "
+                                    "> 0, got 'fast'")
 
 
 def test_orders_auto_chooses_the_lag_first(lagged_files, tmp_path):

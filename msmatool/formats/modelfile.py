@@ -1091,8 +1091,9 @@ def quasi_static_lambda(document: ModelDocument) -> Optional[float]:
     Raises
     ------
     ModelError
-        A dynamics block whose flag is not true or false, or whose lambda is not a finite
-        number > 0 when the flag is set.
+        A dynamics block whose flag is not true or false.
+    DataError
+        Its lambda is not a finite number > 0 when the flag is set (:func:`dynamics_lambda`).
     """
     block = document.extra.get("dynamics")
     if not isinstance(block, Mapping) or QUASI_STATIC_KEY not in block:
@@ -1101,9 +1102,23 @@ def quasi_static_lambda(document: ModelDocument) -> Optional[float]:
     if not isinstance(flag, bool):
         raise ModelError(f"'dynamics.{QUASI_STATIC_KEY}' must be true or false, got "
                          f"{_shown(flag)}")
-    if not flag:
+    return dynamics_lambda(document) if flag else None
+
+
+def dynamics_lambda(document: ModelDocument) -> Optional[float]:
+    """lambda* (1/s) from a model file's dynamics block, or None without one.
+
+    Raises
+    ------
+    DataError
+        A dynamics block whose lambda is not a finite number > 0.
+    """
+    dynamics = document.extra.get("dynamics")
+    if dynamics is None:
         return None
-    value = block.get("lambda")
-    if not _is_number(value) or not (value > 0 and isfinite(value)):
-        raise ModelError(f"'dynamics.lambda' must be a finite number > 0, got {_shown(value)}")
+    value = dynamics.get("lambda") if isinstance(dynamics, dict) else None
+    if (isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0
+            or not value < 1e300):  # a JSON integer may exceed double precision
+        raise DataError(f"the model file's dynamics.lambda must be a finite number > 0, got "
+                        f"{value!r}")
     return float(value)

@@ -116,15 +116,11 @@ def check_units(kind: str, found: Optional[str], expected: Optional[str], source
 
 
 def model_lambda(document) -> Optional[float]:
-    """lambda* from a model file's dynamics block, or None without one."""
-    dynamics = document.extra.get("dynamics")
-    if dynamics is None:
-        return None
-    value = dynamics.get("lambda") if isinstance(dynamics, dict) else None
-    if (isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0
-            or not value < 1e300):  # a JSON integer may exceed double precision
-        raise DataError(f"the model file's dynamics.lambda must be a finite number > 0, got {value!r}")
-    return float(value)
+    """lambda* from a model file's dynamics block, or None without one
+    (:func:`~msmatool.formats.modelfile.dynamics_lambda`, imported when asked for)."""
+    from msmatool.formats.modelfile import dynamics_lambda
+
+    return dynamics_lambda(document)
 
 
 def check_output(path: Optional[str], *inputs) -> None:
