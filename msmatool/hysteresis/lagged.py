@@ -126,12 +126,16 @@ def predicted_through_lag(time, static_output, bandwidth_per_s: float, measured,
     first_scored : int
         Index of the first sample compared (the warm-up's length), 0 <= first_scored <= n.
     """
-    out = through_lag(time, static_output, bandwidth_per_s)
+    time = np.ascontiguousarray(time, dtype=np.float64)
+    static_output = np.ascontiguousarray(static_output, dtype=np.float64)
     restart = int(first_scored)
-    if 0 <= restart < out.size:
-        time = np.ascontiguousarray(time, dtype=np.float64)
-        out[restart:] = through_lag(time[restart:], np.asarray(static_output)[restart:],
-                                    bandwidth_per_s, start=float(np.asarray(measured)[restart]))
+    if not 0 <= restart < static_output.size:
+        return through_lag(time, static_output, bandwidth_per_s)
+    out = np.empty(static_output.size)
+    # the lag is causal: from rest up to the restart, then from the measured displacement
+    out[:restart] = through_lag(time[:restart], static_output[:restart], bandwidth_per_s)
+    out[restart:] = through_lag(time[restart:], static_output[restart:], bandwidth_per_s,
+                                start=float(np.asarray(measured)[restart]))
     return out
 
 

@@ -129,7 +129,8 @@ def run_compensate(request: CompensateRequest, progress=None) -> CompensateOutco
     """
     from msmatool.formats.logs import extract_signals
     from msmatool.formats.modelfile import quasi_static_lambda
-    from msmatool.hysteresis.lagged import quasi_static_output, through_lag
+    from msmatool.hysteresis.evaluate import predicted_displacement
+    from msmatool.hysteresis.lagged import quasi_static_output
 
     report = progress or (lambda stage, done, total: None)
     check_output(request.output_path, request.model, request.trajectory.source)
@@ -172,10 +173,11 @@ def run_compensate(request: CompensateRequest, progress=None) -> CompensateOutco
         columns["temperature"] = temperature.values
     columns["input"] = current
     if request.round_trip:
-        predicted = (document.model.predict(current) if temperature is None
-                     else document.model.predict(current, temperature.values))
-        if bandwidth is not None:
-            predicted = through_lag(signals.time, predicted, bandwidth, start=desired[0])
+        # the actuator starts at the first desired position
+        predicted = predicted_displacement(
+            document.model, signals.time, current, bandwidth,
+            None if temperature is None else temperature.values, measured=desired,
+            first_scored=0)
         columns["round_trip_error"] = predicted - desired
     warnings = list(signals.warnings)
     if temperature is not None and temperature.warning:
