@@ -984,12 +984,12 @@ def _fit_searching_bandwidth(logs, settings, progress, warm_starts) -> LogsFit:
     whose fit fails (its QP, or its data: too few samples, a falling output) scores
     infinity; when every one fails, the last failure is raised."""
     # the logs' own checks first (a time that does not increase is the log's error, not the
-    # search's)
+    # search's); the candidates then get the checked arrays
     checked = [_checked_log(*log, name=_log_name(index, len(logs)))
                for index, log in enumerate(logs)]
-    steps = np.concatenate([np.diff(log.time) for log in checked])
-    if steps.size == 0:
+    if all(log.n < 2 for log in checked):
         raise DataError("a lag cannot be searched on logs of one sample")
+    logs = [(log.time, log.current, log.displacement) for log in checked]
     best: list = []  # [rms, LogsFit] of the best candidate so far
     failures: list = []
 
@@ -1005,7 +1005,7 @@ def _fit_searching_bandwidth(logs, settings, progress, warm_starts) -> LogsFit:
             best[:] = [rms, fitted]
         return rms
 
-    search = search_bandwidth(score, float(np.median(steps)), progress)
+    search = search_bandwidth(score, _median_step(checked), progress)
     if not best:
         raise failures[-1]
     # what the lag is worth: the same identification without one
@@ -1037,6 +1037,12 @@ def bandwidth_search_warnings(search: BandwidthSearch) -> tuple:
             f"the searched range (a lag {edge} may fit better): give --bandwidth-per-s",)
 
 
+def _median_step(logs) -> float:
+    """The median sampling step of checked logs (:class:`_Log`), s: the step a lag's time
+    constant is counted in."""
+    return float(np.median(np.concatenate([np.diff(log.time) for log in logs])))
+
+
 def _log_name(index: int, count: int) -> str:
     return "the log" if count == 1 else f"log {index + 1}"
 
@@ -1053,12 +1059,16 @@ class _Log:
         self.measured = displacement
         self.bandwidth_per_s = None
         self.n = current.size
-        #: the rows fitted end before this sample (the last one has no quasi-static target)
-        self.fitted_end = self.n
         self.current_min, self.current_max = current_min, current_max
         self.normalized_input = self.normalized_output = None
         self.warmup = 0
         self.fine_rows = slice(0, self.n)
+
+    @property
+    def fitted_end(self) -> int:
+        """The fitted rows end before this sample: through a lag the last sample has no
+        successor to say where the lag was heading, so it is scored but not fitted."""
+        return self.n if self.bandwidth_per_s is None else self.n - 1
 
     @property
     def fitted_input(self) -> np.ndarray:
@@ -1080,9 +1090,6 @@ class _Log:
         """Fit the model to the lag's input from now on (the measured values kept)."""
         self.bandwidth_per_s = bandwidth_per_s
         self.displacement = quasi_static_output(self.time, self.measured, bandwidth_per_s)
-        # its last sample has no successor to say where the lag was heading: it is scored,
-        # not fitted
-        self.fitted_end = self.n - 1
 
 
 def _checked_log(time, current, displacement, name: str) -> _Log:
@@ -1275,7 +1282,7 @@ class _Problem:
     def _slow_lag_warnings(self, bandwidth_per_s: float) -> list:
         """A warning when the lag is so slow against the sampling that inverting it amplifies
         the sensor noise more than :data:`_LAG_NOISE_GAIN_WARNED`."""
-        dt = float(np.median(np.concatenate([np.diff(log.time) for log in self.logs])))
+        dt = _median_step(self.logs)
         gain = noise_gain(dt, bandwidth_per_s)
         if not gain > _LAG_NOISE_GAIN_WARNED:
             return []
