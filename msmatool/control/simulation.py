@@ -107,6 +107,14 @@ def weight_columns(play_order: int, deadzone_order: int):
             + [f"w_hat_{l}" for l in range(-deadzone_order, deadzone_order + 1)])
 
 
+#: former names of run columns, still read (old name -> name now): msmatool 0.1 wrote the
+#: commanded input as ``current``
+RUN_COLUMN_ALIASES = {"current": "input"}
+#: the names a run CSV's input column may have, the current one first
+RUN_INPUT_COLUMNS = ("input",) + tuple(old for old, new in RUN_COLUMN_ALIASES.items()
+                                       if new == "input")
+
+
 def run_column_units(input_unit: str, output_unit: str) -> dict:
     """The unit of each recorded column that has one (the weight estimates are left without),
     for a run CSV's header: the actuator's input and output units, s, 1/s and °C."""

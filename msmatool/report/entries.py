@@ -9,7 +9,7 @@ from typing import Optional
 
 import numpy as np
 
-from msmatool.control.simulation import RunResult
+from msmatool.control.simulation import RUN_COLUMN_ALIASES, RunResult
 from msmatool.errors import DataError
 from msmatool.formats.modelfile import ModelDocument
 
@@ -17,8 +17,6 @@ __all__ = ["REQUIRED_RUN_COLUMNS", "ModelEntry", "RunEntry", "finite_signal", "s
 
 #: columns every run needs (besides its time)
 REQUIRED_RUN_COLUMNS = ("reference", "desired", "position", "input")
-#: former names of run columns, still read (old name -> name now)
-RUN_COLUMN_ALIASES = {"current": "input"}
 
 
 def finite_signal(values, what: str, size: Optional[int] = None) -> np.ndarray:

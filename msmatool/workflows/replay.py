@@ -111,6 +111,7 @@ class ReplayOutcome:
 
 def run_replay(request: ReplayRequest, progress=None) -> ReplayOutcome:
     """Replay (or re-run) a recorded run; write the replayed columns if asked."""
+    from msmatool.control.simulation import RUN_INPUT_COLUMNS
     from msmatool.formats.logs import extract_signals
 
     check_output(request.output_path, request.run_path, request.model,
@@ -141,7 +142,7 @@ def run_replay(request: ReplayRequest, progress=None) -> ReplayOutcome:
     if not family and temperature_given and not request.closed_loop:
         raise single_model_given_a_temperature(name, request.temperature_c)
     selectors = {"reference": "reference", "position": "position"}
-    for column in ("input", "current"):  # "current": the name before 0.2, still read
+    for column in RUN_INPUT_COLUMNS:
         if column in lowered:
             selectors["input"] = column
             break

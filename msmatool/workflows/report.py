@@ -150,11 +150,12 @@ class _Recorded:
 
     @classmethod
     def of(cls, table, preamble) -> "_Recorded":
+        from msmatool.control.simulation import RUN_INPUT_COLUMNS
         from msmatool.units import same_unit
 
         lowered = [name.lower() for name in table.names]
         units = {}
-        for role, names in (("input", ("input", "current")), ("output", ("position",))):
+        for role, names in (("input", RUN_INPUT_COLUMNS), ("output", ("position",))):
             for name in names:
                 if name in lowered and table.units[lowered.index(name)]:
                     units[role] = table.units[lowered.index(name)]
