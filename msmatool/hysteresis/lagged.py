@@ -15,8 +15,9 @@ run was driven. Given lambda*, the lag is inverted exactly,
 and the MPIM is identified on (i, u_2) by the usual QP and refinement: the model is then the
 actuator's *quasi-static* characteristic, and the displacement it predicts is that
 characteristic's output through the lag, restarted at the measured displacement where the
-comparison starts (:func:`predicted_through_lag`), which is what every metric scores. The inversion is a difference, so it amplifies the sensor noise by
-sqrt(1 + d^2) / (1 - d) (:func:`noise_gain`); least squares stays unbiased under it.
+comparison starts (:func:`predicted_through_lag`), which is what every metric scores. The
+inversion is a difference, so it amplifies the sensor noise by sqrt(1 + d^2) / (1 - d)
+(:func:`noise_gain`); least squares stays unbiased under it.
 
 lambda* may be given (e.g. from ``msmatool dynamics`` on a step log) or searched
 (:func:`search_bandwidth`): a log-spaced grid over time constants from a third of a sample to

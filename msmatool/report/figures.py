@@ -514,10 +514,10 @@ def current_figure(time, current, limits: Optional[tuple], units: dict, title: s
     """
     time = _series(time, "time")
     current = _series(current, "current", time.size)
-    inp = unit_label(units.get("input"))
+    inp, quantity = unit_label(units.get("input")), input_quantity(units.get("input"))
     figure = _new_figure((9.0, 3.8))
     axis = figure.subplots()
-    axis.plot(time, current, color=_COLOURS["desired"], linewidth=0.7, label=f"{input_quantity(units.get('input'))} i")
+    axis.plot(time, current, color=_COLOURS["desired"], linewidth=0.7, label=f"{quantity} i")
     if limits is not None:
         low, high = float(limits[0]), float(limits[1])
         axis.axhline(high, color=_COLOURS["limit"], linestyle="--", linewidth=1.0,
@@ -528,7 +528,7 @@ def current_figure(time, current, limits: Optional[tuple], units: dict, title: s
                       max(high, float(current.max())) + 0.08 * span)
     _mark_instants(axis, instants)
     axis.set_xlabel("time [s]")
-    axis.set_ylabel(f"{input_quantity(units.get('input'))} [{inp}]")
+    axis.set_ylabel(f"{quantity} [{inp}]")
     axis.legend(loc="lower right", fontsize=8)
     axis.grid(True, alpha=0.3)
     figure.suptitle(title, fontsize=11)

@@ -274,8 +274,8 @@ class BatchKind:
 
 
 IDENTIFY = BatchKind("identify", (
-    "play_order", "deadzone_order", "bandwidth_per_s", "nrmse_percent", "max_error_percent_of_range",
-    "validation_nrmse_percent", "validation_max_error_percent_of_range"), "model", ".json",
+    "play_order", "deadzone_order", "bandwidth_per_s", "nrmse_percent",
+    "max_error_percent_of_range", "validation_nrmse_percent", "validation_max_error_percent_of_range"), "model", ".json",
     resumable=True)
 PREDICT = BatchKind("predict", (
     "nrmse_percent", "max_error_percent_of_range", "mean_error",
