@@ -131,7 +131,8 @@ def test_a_known_family_is_recovered():
     time, current = _excitation(seed=9)
     assert np.allclose(family.predict(current, 41.0), truth.predict(current, 41.0),
                        atol=1e-5)
-    assert result.pooled.fit.nrmse_percent > 1.0
+    pooled = identify_logs(logs, settings)
+    assert pooled.fit.nrmse_percent > 1.0
 
 
 def test_a_temperature_column_assigns_samples_to_knots():

@@ -253,7 +253,11 @@ class MPIMFamily:
         if temperature.ndim > 0 and temperature.shape != signal.shape:
             raise ModelError(f"the temperature has {temperature.size} samples but the {name} "
                              f"{signal.size}: give one temperature, or one per sample")
-        lower, fraction = self.interpolation(np.broadcast_to(temperature, signal.shape))
+        if temperature.ndim == 0:  # one interpolation for the whole signal
+            lower, fraction = self.interpolation(temperature)
+            return (signal, np.full(signal.size, lower[0], dtype=np.int64),
+                    np.full(signal.size, fraction[0]))
+        lower, fraction = self.interpolation(temperature)
         return signal, np.ascontiguousarray(lower, dtype=np.int64), np.ascontiguousarray(
             fraction)
 
@@ -343,16 +347,19 @@ def _family_forward_kernel(current, lower, fraction, play_thresholds, play_weigh
                            dz_thresholds, dz_weights, offsets, input_offset, state, out):
     p = np.empty(play_thresholds.shape[0])
     w = np.empty(dz_thresholds.shape[0])
+    blended_a, blended_theta, offset = -1, 0.0, 0.0
     for k in range(current.shape[0]):
         a, theta = lower[k], fraction[k]
-        _blend_into(play_weights, a, theta, p)
-        _blend_into(dz_weights, a, theta, w)
+        if a != blended_a or theta != blended_theta:  # samples at one temperature share it
+            _blend_into(play_weights, a, theta, p)
+            _blend_into(dz_weights, a, theta, w)
+            offset = (1.0 - theta) * offsets[a] + theta * offsets[a + 1]
+            blended_a, blended_theta = a, theta
         x = current[k] - input_offset
         v = 0.0
         for j in range(play_thresholds.shape[0]):
             state[j] = play_update(state[j], x, play_thresholds[j])
             v += p[j] * state[j]
-        offset = (1.0 - theta) * offsets[a] + theta * offsets[a + 1]
         out[k] = superposition_at(v, dz_thresholds, w) + offset
 
 
@@ -422,11 +429,14 @@ def _family_inverse_kernel(desired, lower, fraction, play_thresholds, play_weigh
                            dz_thresholds, dz_weights, offsets, input_offset, state, out):
     p = np.empty(play_thresholds.shape[0])
     w = np.empty(dz_thresholds.shape[0])
+    blended_a, blended_theta, offset = -1, 0.0, 0.0
     for k in range(desired.shape[0]):
         a, theta = lower[k], fraction[k]
-        _blend_into(play_weights, a, theta, p)
-        _blend_into(dz_weights, a, theta, w)
-        offset = (1.0 - theta) * offsets[a] + theta * offsets[a + 1]
+        if a != blended_a or theta != blended_theta:  # samples at one temperature share it
+            _blend_into(play_weights, a, theta, p)
+            _blend_into(dz_weights, a, theta, w)
+            offset = (1.0 - theta) * offsets[a] + theta * offsets[a + 1]
+            blended_a, blended_theta = a, theta
         v = _superposition_inverse_at(desired[k] - offset, dz_thresholds, w)
         u = _pim_inverse_step(v, state, play_thresholds, p)
         for j in range(play_thresholds.shape[0]):

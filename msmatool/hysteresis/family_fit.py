@@ -4,8 +4,11 @@ from logs at several temperatures, as one problem.
 1. **One QP over every log.** The logs are fitted together as for a single model
    (:func:`~msmatool.hysteresis.identify.identify_logs`: each log with its own warm-up and
    play states, the QP and the refinement summed over all of them). This places the shared
-   thresholds (uniform, quantile or optimized) and gives the pooled model every knot starts
-   from.
+   thresholds (uniform, quantile or optimized) and gives the one model every knot starts
+   from. That model is only a start: its refinement's starts are screened on the coarse rows
+   and the best is kept unpolished, since step 2 polishes every knot on the fit rows anyway
+   (polishing one model of every temperature first cost twice the family's own refinement
+   and gave the same family).
 2. **One refinement over all knots.** Every sample k has a temperature T_k, hence a knot a_k
    below it and a fraction θ_k towards the next (held at the ends), and the family's
    prediction there is the model with the interpolated parameters,
@@ -14,7 +17,7 @@ from logs at several temperatures, as one problem.
 
    for the knot parameters q_j = [P_0..P_N, W+_1..W+_L, W-_1..W-_L, σ] (play partial sums,
    forward dead-zone slopes with W±_0 = 1, offset) in the identification's normalized units.
-   The forward dead-zone breakpoints d are shared by every knot (the pooled model's), so the
+   The forward dead-zone breakpoints d are shared by every knot (the start's), so the
    interpolation of the weights is the interpolation of the slopes and the family is an
    MPIMFamily. All knots are refined together by the bounded Levenberg–Marquardt of
    :mod:`~msmatool.hysteresis.output_error`, the box ε <= P_i, W±_i <= 1/ε at every knot
@@ -26,7 +29,12 @@ from logs at several temperatures, as one problem.
    on the slopes' second divided differences over the knot temperatures normalized to the
    knots' span (h_j = (T_{j+1} - T_j) / (T_K - T_1)), n the fitted rows: ``smoothness`` λ
    compares with the mean squared normalized residual, and a knot with sparse data borrows
-   from its neighbours as it grows.
+   from its neighbours as it grows. Under ``loss = huber`` the threshold is then re-estimated
+   from the family's own residuals (the start's came from one model's, widened by every
+   temperature's misfit) and the knots refined again, as for one model.
+
+The normal equations are summed from each row's gradient at its interpolated parameters,
+a group of rows at a time (:class:`KnotRows`): a row touches at most two knots' blocks.
 """
 
 from __future__ import annotations
@@ -40,8 +48,8 @@ from msmatool.errors import ConfigError, DataError
 from msmatool.hysteresis._jit import kernel
 from msmatool.hysteresis.family import MPIMFamily, knot_interpolation, knots_problem
 from msmatool.hysteresis.identify import (
-    Glitches, IdentificationResult, IdentificationSettings, LogFit, ProgressCallback,
-    fit_block, fit_logs, pooled_fit,
+    Glitches, IdentificationSettings, LogFit, ProgressCallback, StartFit, fit_block, fit_logs,
+    pooled_fit, rescale_huber,
 )
 from msmatool.hysteresis.metrics import FitMetrics
 from msmatool.hysteresis.mpim import Superposition
@@ -51,25 +59,30 @@ from msmatool.hysteresis.blas import single_blas_thread
 
 @kernel(nogil=True)
 def _family_residual_kernel(plays, target, lower, fraction, theta, n_play, order, upper_d,
-                            lower_d, want_jacobian, jacobian, residuals):
-    """Residuals target - x̂ of the family at every row and, if asked, d x̂ / d theta (theta:
-    the K knots' parameter vectors one after the other, see the module docstring)."""
+                            lower_d, want_gradients, gradients, residuals):
+    """Residuals target - x̂ of the family at every row and, if asked, each row's d x̂ / d q at
+    its interpolated parameters q(T_k) (theta: the K knots' parameter vectors one after the
+    other, see the module docstring; the row's Jacobian is (1 - θ_k) and θ_k times it at its
+    two knots)."""
     n = plays.shape[0]
     size = n_play + 2 * order + 1
     effective = np.empty(size)
-    gradient = np.empty(size)
+    blended_a, blended_t = -1, 0.0
     for k in range(n):
         a = lower[k]
         t = fraction[k]
-        for i in range(size):
-            effective[i] = (1.0 - t) * theta[a * size + i] + t * theta[(a + 1) * size + i]
+        if a != blended_a or t != blended_t:  # rows at one temperature share q(T)
+            for i in range(size):
+                effective[i] = (1.0 - t) * theta[a * size + i] + t * theta[(a + 1) * size + i]
+            blended_a, blended_t = a, t
         v = 0.0
         previous = 0.0
         for j in range(n_play):
             v += (effective[j] - previous) * plays[k, j]
             previous = effective[j]
-        for i in range(size):
-            gradient[i] = 0.0
+        if want_gradients:
+            for i in range(size):
+                gradients[k, i] = 0.0
         if v >= 0.0:
             breaks = upper_d
             column0 = n_play
@@ -88,24 +101,19 @@ def _family_residual_kernel(plays, target, lower, fraction, theta, n_play, order
         for m in range(segment):
             slope_m = 1.0 if m == 0 else effective[column0 + m - 1]
             value += slope_m * (breaks[m + 1] - breaks[m])
-            if m > 0:
-                gradient[column0 + m - 1] = breaks[m + 1] - breaks[m]
+            if m > 0 and want_gradients:
+                gradients[k, column0 + m - 1] = breaks[m + 1] - breaks[m]
         slope = 1.0 if segment == 0 else effective[column0 + segment - 1]
         value += slope * (v - breaks[segment])
-        if segment > 0:
-            gradient[column0 + segment - 1] = v - breaks[segment]
         residuals[k] = target[k] - (value + effective[size - 1])
-        if not want_jacobian:
+        if not want_gradients:
             continue
+        if segment > 0:
+            gradients[k, column0 + segment - 1] = v - breaks[segment]
         for j in range(n_play):
             following = plays[k, j + 1] if j + 1 < n_play else 0.0
-            gradient[j] = slope * (plays[k, j] - following)
-        gradient[size - 1] = 1.0
-        for i in range(jacobian.shape[1]):
-            jacobian[k, i] = 0.0
-        for i in range(size):
-            jacobian[k, a * size + i] += (1.0 - t) * gradient[i]
-            jacobian[k, (a + 1) * size + i] += t * gradient[i]
+            gradients[k, j] = slope * (plays[k, j] - following)
+        gradients[k, size - 1] = 1.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -150,15 +158,17 @@ class FamilyLayout:
         lower[-1], upper[-1] = -np.inf, np.inf
         return np.tile(lower, self.knots_c.size), np.tile(upper, self.knots_c.size)
 
-    def residuals(self, plays, target, lower, fraction, theta, want_jacobian=True):
-        """Residuals target - x̂ and, if asked, the (n, K size) Jacobian of x̂."""
-        n = target.size
-        jacobian = np.empty((n, self.size)) if want_jacobian else np.empty((1, self.size))
+    def residuals(self, rows: "KnotRows", theta, want_gradients=True):
+        """Residuals target - x̂ on ``rows`` and, if asked, each row's (knot size,) gradient
+        d x̂ / d q at its interpolated parameters (see :class:`KnotRows`)."""
+        n = rows.target.size
+        gradients = np.empty((n if want_gradients else 1, self.knot_size))
         residuals = np.empty(n)
-        _family_residual_kernel(plays, target, lower, fraction, np.ascontiguousarray(theta),
-                                self.play_order + 1, self.deadzone_order, self.upper_breaks,
-                                self.lower_breaks, want_jacobian, jacobian, residuals)
-        return residuals, (jacobian if want_jacobian else None)
+        _family_residual_kernel(rows.plays, rows.target, rows.lower, rows.fraction,
+                                np.ascontiguousarray(theta), self.play_order + 1,
+                                self.deadzone_order, self.upper_breaks, self.lower_breaks,
+                                want_gradients, gradients, residuals)
+        return residuals, (gradients if want_gradients else None)
 
     def smoothing_matrix(self) -> np.ndarray:
         """D with (D theta) the slopes' second divided differences at the interior knots over
@@ -199,6 +209,101 @@ class FamilyLayout:
 
 
 @dataclass(frozen=True, eq=False)
+class KnotRows:
+    """The refinement's rows, grouped by the knots they weigh on.
+
+    A row at θ_k = 0 or 1 lies on one knot j; its Jacobian is its gradient g_k at knot j and
+    zero elsewhere, so it adds g_k g_kᵀ to one (knot size)² block of JᵀWJ. A row strictly
+    between knots a and a + 1 adds (1 - θ)² g gᵀ, θ (1 - θ) g gᵀ and θ² g gᵀ to the blocks
+    (a, a), (a, a + 1) and (a + 1, a + 1). The rows are sorted so that each group (every row
+    on knot j; every row strictly inside interval a) is one contiguous slice, and the normal
+    equations are summed a group at a time from the (n, knot size) gradients instead of the
+    dense (n, K knot size) Jacobian. The order of the rows does not change the fit.
+
+    Attributes
+    ----------
+    plays : (n, N+1) array
+        The play outputs at the rows (normalized units).
+    target : (n,) array
+    lower : (n,) int array
+        Each row's knot below (a <= K - 2).
+    fraction : (n,) array
+        θ in [0, 1].
+    row_scale : (n,) array or None
+        Each row's weight's square root (None: all 1).
+    knots : int
+        K.
+    groups : tuple of (start, end, knot, between)
+        The slices: ``between`` False for the rows on knot ``knot``, True for the rows
+        strictly between knots ``knot`` and ``knot + 1``.
+    """
+
+    plays: np.ndarray
+    target: np.ndarray
+    lower: np.ndarray
+    fraction: np.ndarray
+    row_scale: Optional[np.ndarray]
+    knots: int
+    groups: tuple
+
+    @classmethod
+    def grouped(cls, plays, target, lower, fraction, row_scale, knots: int) -> "KnotRows":
+        """The rows (each of the arrays in one row order) sorted into their groups."""
+        on_knot = np.where(fraction == 0.0, lower, np.where(fraction == 1.0, lower + 1, -1))
+        key = np.where(on_knot >= 0, on_knot, knots + lower)
+        order = np.argsort(key, kind="stable")
+        key = key[order]
+        groups = []
+        for value in np.unique(key):
+            start, end = np.searchsorted(key, [value, value + 1])
+            between = bool(value >= knots)
+            groups.append((int(start), int(end), int(value - knots if between else value),
+                           between))
+
+        def sorted_rows(values):
+            return None if values is None else np.ascontiguousarray(values[order])
+
+        return cls(sorted_rows(plays), sorted_rows(target), sorted_rows(lower),
+                   sorted_rows(fraction), sorted_rows(row_scale), knots, tuple(groups))
+
+    def normal_equations(self, loss: Loss, residuals, gradients, knot_size: int):
+        """(cost, JᵀWJ, JᵀWr) of the weighted residuals (each times ``row_scale``), W the
+        loss's weights; the products None without ``gradients``."""
+        scaled = residuals if self.row_scale is None else residuals * self.row_scale
+        cost = loss.cost(scaled)
+        if gradients is None:
+            return cost, None, None
+        weights = loss.row_weights(scaled)
+        if self.row_scale is not None:
+            squared = self.row_scale**2
+            weights = squared if weights is None else weights * squared
+        size = knot_size * self.knots
+        gram = np.zeros((size, size))
+        gradient = np.zeros(size)
+        for start, end, knot, between in self.groups:
+            rows = gradients[start:end]
+            rows_w = rows if weights is None else rows * weights[start:end, None]
+            r = residuals[start:end]
+            here = slice(knot * knot_size, (knot + 1) * knot_size)
+            if not between:
+                gram[here, here] += rows_w.T @ rows
+                gradient[here] += rows_w.T @ r
+                continue
+            following = slice((knot + 1) * knot_size, (knot + 2) * knot_size)
+            theta = self.fraction[start:end, None]
+            near, far = rows * (1.0 - theta), rows * theta
+            near_w, far_w = rows_w * (1.0 - theta), rows_w * theta
+            gram[here, here] += near_w.T @ near
+            cross = near_w.T @ far
+            gram[here, following] += cross
+            gram[following, here] += cross.T
+            gram[following, following] += far_w.T @ far
+            gradient[here] += near_w.T @ r
+            gradient[following] += far_w.T @ r
+        return cost, gram, gradient
+
+
+@dataclass(frozen=True, eq=False)
 class FamilyResult:
     """An identified family with its fit.
 
@@ -209,8 +314,9 @@ class FamilyResult:
         Over every log's samples after its warm-up.
     logs : tuple of LogFit
         Each log's fit (its prediction at its own temperatures).
-    pooled : IdentificationResult
-        The single model fitted to all the logs (the thresholds' and the start's source).
+    start : StartFit
+        What the fit of one model to all the logs did (the thresholds' and the start's
+        source).
     smoothness : float
     knot_samples : (K,) array
         Each knot's share of the fitted rows (sum of the interpolation weights).
@@ -223,7 +329,7 @@ class FamilyResult:
     model: MPIMFamily
     fit: FitMetrics
     logs: tuple
-    pooled: IdentificationResult
+    start: StartFit
     smoothness: float
     knot_samples: np.ndarray
     iterations: int
@@ -238,38 +344,38 @@ class FamilyResult:
 
     @property
     def refinement(self):
-        return self.pooled.refinement
+        """The start's refinement (its starts screened; the family refines the knots)."""
+        return self.start.refinement
 
     @property
     def status(self) -> str:
-        return self.pooled.status
+        return self.start.status
 
     @property
     def threshold_search(self):
-        return self.pooled.threshold_search
+        return self.start.threshold_search
 
     @property
     def bandwidth_search(self):
-        """How the pooled start chose lambda* (None unless it was searched)."""
-        return self.pooled.bandwidth_search
+        """How the start chose lambda* (None unless it was searched)."""
+        return self.start.bandwidth_search
 
     def fit_dict(self) -> dict:
         """The model file's ``fit`` block."""
         out = fit_block(self.fit, self.warmup_s)
         out["solver"] = "CLARABEL"
-        out["status"] = self.pooled.status
+        out["status"] = self.start.status
         out["thresholds"] = self.settings.threshold_placement
         if self.settings.refine:
             out["loss"] = self.settings.loss
-        if self.pooled.threshold_search is not None:
-            out["threshold_search"] = self.pooled.threshold_search.to_dict()
+        if self.start.threshold_search is not None:
+            out["threshold_search"] = self.start.threshold_search.to_dict()
         if self.glitches is not None:
             out["glitches"] = self.glitches.to_dict()
         out["family"] = {
             "smoothness": self.smoothness, "iterations": self.iterations,
             "converged": self.converged,
             "knot_samples": [float(value) for value in self.knot_samples],
-            "pooled_nrmse_percent": self.pooled.fit.nrmse_percent,
         }
         out["log_weighting"] = self.settings.log_weighting
         out["logs"] = [entry.to_dict() for entry in self.logs]
@@ -284,6 +390,8 @@ def _checked_knots(knots_c) -> np.ndarray:
 
 
 def _checked_temperatures(temperatures, logs) -> list:
+    """Each log's temperature, checked: a float where it is one value along the log (given
+    so, or a column that does not change), else the (n,) array."""
     out = []
     for index, (temperature, log) in enumerate(zip(temperatures, logs)):
         values = np.asarray(temperature, dtype=np.float64)
@@ -296,22 +404,39 @@ def _checked_temperatures(temperatures, logs) -> list:
         if bad.size:
             raise DataError(f"log {index + 1}: the temperature is not finite at sample "
                             f"{int(bad[0])} ({values[bad[0]]})")
-        out.append(values)
+        constant = n > 0 and bool(np.all(values == values[0]))
+        out.append(float(values[0]) if constant else values)
     return out
 
 
-def _knot_shares(knots, temperatures, nothing: str):
-    """Each row's knot and fraction, and each knot's share of the rows (the sum of its
-    interpolation weights); refuses a knot with less than half a row's weight."""
-    lower, fraction = knot_interpolation(knots, temperatures)
-    shares = (np.bincount(lower, weights=1.0 - fraction, minlength=knots.size)
-              + np.bincount(lower + 1, weights=fraction, minlength=knots.size))
+def _rows_interpolation(knots, temperature, rows: slice, count: int):
+    """The knot below and the fraction towards the next at the ``count`` ``rows`` of a log
+    whose temperature is ``temperature`` (a float, or one per sample)."""
+    if np.ndim(temperature) == 0:
+        lower, fraction = knot_interpolation(knots, temperature)
+        return np.full(count, lower[0]), np.full(count, fraction[0])
+    return knot_interpolation(knots, temperature[rows])
+
+
+def _knot_shares(knots, temperatures, counts, nothing: str) -> np.ndarray:
+    """Each knot's share of the samples (the sum of their interpolation weights), the logs'
+    temperatures given as by :func:`_checked_temperatures` with ``counts`` samples each;
+    refuses a knot with less than half a sample's weight."""
+    shares = np.zeros(knots.size)
+    for temperature, count in zip(temperatures, counts):
+        lower, fraction = knot_interpolation(knots, temperature)
+        weight = float(count) if np.ndim(temperature) == 0 else 1.0
+        shares += (np.bincount(lower, weights=weight * (1.0 - fraction), minlength=knots.size)
+                   + np.bincount(lower + 1, weights=weight * fraction, minlength=knots.size))
     empty = np.flatnonzero(shares < 0.5)
     if empty.size:
+        seen = [temperature for temperature, count in zip(temperatures, counts) if count]
+        low = min(float(np.min(temperature)) for temperature in seen)
+        high = max(float(np.max(temperature)) for temperature in seen)
         raise DataError(f"{nothing} lies near the knot at {knots[empty[0]]:g} °C (the logs' "
-                        f"temperatures run from {temperatures.min():g} to "
-                        f"{temperatures.max():g} °C): choose knots where there is data")
-    return lower, fraction, shares
+                        f"temperatures run from {low:g} to {high:g} °C): choose knots where "
+                        "there is data")
+    return shares
 
 
 def identify_family(
@@ -359,54 +484,66 @@ def identify_family(
         raise ConfigError("a family's offset moves with the temperature: per-log offsets "
                           "(offsets = per-log) do not apply to it")
     temperatures = _checked_temperatures(temperatures_c, logs)
-    _knot_shares(knots, np.concatenate(temperatures), "no sample")
+    _knot_shares(knots, temperatures, [np.asarray(log[1]).size for log in logs], "no sample")
     with single_blas_thread():
-        pooled, problem, fitted = fit_logs(logs, settings, report)
-        # a lag searched for the pooled start is the family's (its rows are fitted to it)
-        settings = replace(settings, bandwidth_per_s=pooled.settings.bandwidth_per_s)
+        # one model fitted to every log, its slopes screened but not polished: the family's
+        # refinement polishes every knot from it
+        _, start, problem, fitted = fit_logs(logs, settings, report, polish=False)
+        # a lag searched for the start is the family's (its rows are fitted to it)
+        settings = replace(settings, bandwidth_per_s=start.settings.bandwidth_per_s)
         # what the fit of one model to every log said, as such (its slopes and breakpoints
         # are the family's start, not the family)
         warnings = [f"the single model fitted to all the logs first (the family's start): "
-                    f"{warning}" for warning in pooled.warnings]
+                    f"{warning}" for warning in start.warnings]
 
-        rows_temperature = np.concatenate([values[log.fine_rows] for values, log in
-                                           zip(temperatures, problem.logs)])
-        lower, fraction, knot_samples = _knot_shares(knots, rows_temperature,
-                                                     "no fitted sample (after the warm-ups)")
+        counts = [len(range(log.n)[log.fine_rows]) for log in problem.logs]
+        knot_samples = _knot_shares(
+            knots, [temperature if np.ndim(temperature) == 0 else temperature[log.fine_rows]
+                    for temperature, log in zip(temperatures, problem.logs)],
+            counts, "no fitted sample (after the warm-ups)")
+        lower, fraction = (np.concatenate(parts) for parts in zip(*(
+            _rows_interpolation(knots, temperature, log.fine_rows, count)
+            for temperature, log, count in zip(temperatures, problem.logs, counts))))
 
-        # forward coordinates of the pooled model, normalized
+        # forward coordinates of the start, normalized
         play_weights, inverse_weights, sigma = fitted.slopes.to_weights(fitted.theta)
         forward = Superposition(fitted.deadzone_thresholds, inverse_weights).inverse()
         layout = FamilyLayout(settings.play_order, settings.deadzone_order,
                               forward.thresholds, knots)
         theta0 = layout.start(play_weights, forward.weights, sigma)
-        plays = fitted.fine.plays
-        target = problem.fine_target
-        row_scale = problem.fine_row_scale
+        rows = KnotRows.grouped(fitted.fine.plays, problem.fine_target, lower, fraction,
+                                problem.fine_row_scale, knots.size)
         loss = fitted.loss if settings.refine else Loss("l2")
         penalty = layout.smoothing_matrix()
-        weight = float(smoothness) * target.size
+        weight = float(smoothness) * rows.target.size
         penalty_gram = weight * (penalty.T @ penalty) if penalty.size else None
 
-        def evaluate(theta, want_gram=True):
-            residuals, jacobian = layout.residuals(plays, target, lower, fraction, theta,
-                                                   want_gram)
-            if row_scale is not None:
-                residuals = residuals * row_scale
-                if jacobian is not None:
-                    jacobian = jacobian * row_scale[:, None]
-            cost, gram, gradient = loss.normal_equations(residuals, jacobian)
-            if penalty_gram is not None:
-                cost += float(theta @ penalty_gram @ theta)
-                if gram is not None:
-                    gram = gram + penalty_gram
-                    gradient = gradient - penalty_gram @ theta
-            return cost, gram, gradient
+        def objective(loss):
+            def evaluate(theta, want_gram=True):
+                residuals, gradients = layout.residuals(rows, theta, want_gram)
+                cost, gram, gradient = rows.normal_equations(loss, residuals, gradients,
+                                                             layout.knot_size)
+                if penalty_gram is not None:
+                    cost += float(theta @ penalty_gram @ theta)
+                    if gram is not None:
+                        gram = gram + penalty_gram
+                        gradient = gradient - penalty_gram @ theta
+                return cost, gram, gradient
+            return evaluate
+
+        def weighted_residuals(theta):
+            residuals, _ = layout.residuals(rows, theta, False)
+            return residuals if rows.row_scale is None else residuals * rows.row_scale
 
         report("family refinement", 0, 1)
         lower_bounds, upper_bounds = layout.bounds(settings.epsilon)
         theta, iterations, converged = bounded_levenberg_marquardt(
-            evaluate, theta0, lower_bounds, upper_bounds, settings.max_iterations)
+            objective(loss), theta0, lower_bounds, upper_bounds, settings.max_iterations)
+        if loss.kind == "huber":
+            # the start's threshold came from one model's residuals over every temperature,
+            # widened by what the family fits: re-estimated from the family's own
+            theta, loss = rescale_huber(weighted_residuals, objective, theta, lower_bounds,
+                                        upper_bounds, loss, settings.max_iterations)
         report("family refinement", 1, 1)
     if not converged:
         warnings.append(f"the family refinement stopped at max_iterations = "
@@ -427,12 +564,14 @@ def identify_family(
     for log, values in zip(problem.logs, temperatures):
         per_log.append(LogFit.of(log, log.through_lag(family.predict(log.current, values))))
     fit, glitches = pooled_fit(problem.logs, per_log, problem.fit_stride)
-    outside = sum(int(np.count_nonzero(family.outside(values))) for values in temperatures)
+    outside = sum(int(np.count_nonzero(family.outside(temperature)))
+                  * (log.n if np.ndim(temperature) == 0 else 1)
+                  for temperature, log in zip(temperatures, problem.logs))
     if outside:
         warnings.append(f"{outside} sample(s) lie outside the knots {knots[0]:g} to "
                         f"{knots[-1]:g} °C: the family is held at the nearest knot there")
     return FamilyResult(
         model=family, fit=fit, logs=tuple(per_log),
-        pooled=pooled, smoothness=float(smoothness), knot_samples=knot_samples,
+        start=start, smoothness=float(smoothness), knot_samples=knot_samples,
         iterations=int(iterations), converged=bool(converged), settings=settings,
         warnings=tuple(warnings), glitches=glitches)

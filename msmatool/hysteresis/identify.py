@@ -952,29 +952,71 @@ def identify_logs(
         return fit_logs(logs, settings, progress, warm_starts).result
 
 
-class LogsFit(NamedTuple):
-    """:func:`fit_logs`'s outcome: the result, and what a fit built on it needs (the
-    prepared problem, in normalized units, and the fitted candidate)."""
+@dataclass(frozen=True, eq=False)
+class StartFit:
+    """What the fit of one model to every log did, where it is the start of a further
+    refinement (the temperature family's): not a model to use.
 
-    result: IdentificationResult
+    Attributes
+    ----------
+    settings : IdentificationSettings
+        With lambda* the one chosen when it was searched.
+    status : str
+        The QP's final status.
+    refinement : RefinementReport or None
+    threshold_search : ThresholdSearch or None
+    bandwidth_search : BandwidthSearch or None
+    warnings : tuple of str
+    """
+
+    settings: IdentificationSettings
+    status: str
+    refinement: Optional[RefinementReport]
+    threshold_search: Optional[ThresholdSearch]
+    bandwidth_search: Optional[BandwidthSearch]
+    warnings: tuple
+
+    @classmethod
+    def of(cls, result: IdentificationResult) -> "StartFit":
+        """The record of a whole identification."""
+        return cls(result.settings, result.status, result.refinement, result.threshold_search,
+                   result.bandwidth_search, result.warnings)
+
+
+class LogsFit(NamedTuple):
+    """:func:`fit_logs`'s outcome: the result (None for an unpolished start), what the fit
+    did, and what a fit built on it needs (the prepared problem, in normalized units, and the
+    fitted candidate)."""
+
+    result: Optional[IdentificationResult]
+    start: StartFit
     problem: "_Problem"
     fitted: "_Fitted"
 
 
 def fit_logs(logs, settings: IdentificationSettings, progress: Optional[ProgressCallback],
-             warm_starts: tuple = ()) -> LogsFit:
+             warm_starts: tuple = (), polish: bool = True) -> LogsFit:
     """:func:`identify_logs`, keeping the problem and the fitted candidate (the temperature
-    family's refinement starts from them, :mod:`msmatool.hysteresis.family_fit`)."""
+    family's refinement starts from them, :mod:`msmatool.hysteresis.family_fit`).
+
+    ``polish`` False fits a start for a refinement that follows on the fit rows: the
+    refinement's starts are screened on the coarse rows and the best is kept as it is (no
+    polish to convergence, no re-estimated Huber threshold), and the model is not evaluated
+    on the logs (``result`` None). A searched lag is scored by whole fits, so its candidates
+    are polished and evaluated whatever ``polish`` says."""
     if settings.bandwidth_per_s == BANDWIDTH_AUTO:
         return _fit_searching_bandwidth(list(logs), settings, progress, warm_starts)
     report = progress or (lambda stage, done, total: None)
-    problem = _Problem(list(logs), settings, report, warm_starts)
+    problem = _Problem(list(logs), settings, report, warm_starts, polish)
     search = None
     if settings.threshold_method == "optimize":
         fitted, search = _search_and_refine(problem)
     else:
         fitted = problem.fit_at(*problem.starts[0], report)
-    return LogsFit(problem.result(fitted, search), problem, fitted)
+    if not polish:
+        return LogsFit(None, problem.start(fitted, search), problem, fitted)
+    result = problem.result(fitted, search)
+    return LogsFit(result, StartFit.of(result), problem, fitted)
 
 
 def _fit_searching_bandwidth(logs, settings, progress, warm_starts) -> LogsFit:
@@ -1018,7 +1060,7 @@ def _fit_searching_bandwidth(logs, settings, progress, warm_starts) -> LogsFit:
     result = best[1].result
     result = replace(result, bandwidth_search=search,
                      warnings=result.warnings + bandwidth_search_warnings(search))
-    return LogsFit(result, best[1].problem, best[1].fitted)
+    return LogsFit(result, StartFit.of(result), best[1].problem, best[1].fitted)
 
 
 def bandwidth_search_warnings(search: BandwidthSearch) -> tuple:
@@ -1124,9 +1166,11 @@ class _Problem:
     units (see the module docstring); ``warnings`` collects what the result reports.
     """
 
-    def __init__(self, logs, settings: IdentificationSettings, report, warm_starts=()):
+    def __init__(self, logs, settings: IdentificationSettings, report, warm_starts=(),
+                 polish: bool = True):
         self.settings = settings
         self.report = report
+        self.polish = polish
         self.method = settings.threshold_method
         self.warnings = []
         self.logs = [_checked_log(*log, name=_log_name(index, len(logs)))
@@ -1489,8 +1533,8 @@ class _Problem:
         refinement, joint_run = None, (0, True)
         if settings.refine:
             theta, refinement = _refine(slopes, coarse, fine, theta, lower, upper, settings,
-                                        loss, stage_report)
-            if settings.loss == "huber":
+                                        loss, stage_report, self.polish)
+            if settings.loss == "huber" and self.polish:
                 theta, loss = _rescale_huber(slopes, fine, theta, lower, upper, loss, settings)
                 residuals = _residuals(slopes, fine, theta)
                 refinement = replace(refinement,
@@ -1525,16 +1569,23 @@ class _Problem:
                          offset_shifts=np.zeros(len(self.logs)))
         return self.polish_offsets(fitted)
 
-    def result(self, fitted: "_Fitted", search: Optional[ThresholdSearch]) -> IdentificationResult:
-        """The model in the log's units, its metrics on every sample after the warm-up, the
-        glitches and every warning."""
-        settings, warnings = self.settings, self.warnings
+    def start(self, fitted: "_Fitted", search: Optional[ThresholdSearch]) -> StartFit:
+        """The record of a fit kept as a start (not evaluated on the logs)."""
+        _, warnings = self.fitted_warnings(fitted)
+        return StartFit(self.settings, fitted.status, fitted.refinement, search, None,
+                        tuple(self.warnings + warnings))
+
+    def fitted_warnings(self, fitted: "_Fitted") -> tuple:
+        """(theta with the slopes no sample reaches held, what the fit has to say about
+        itself: the QP's status, refinements stopped early, slopes unreached or at their
+        bound, a slow lag)."""
+        settings, warnings = self.settings, []
         slopes, theta, fine = fitted.slopes, fitted.theta, fitted.fine
         status, refinement = fitted.status, fitted.refinement
         lower, upper = slopes.bounds(settings.epsilon)
         if status != "optimal":
             warnings.append(f"the QP was solved only to status {status}")
-        if refinement is not None and not refinement.converged:
+        if refinement is not None and not refinement.converged and self.polish:
             warnings.append(
                 f"the refinement stopped at max_iterations = {settings.max_iterations} before "
                 "converging"
@@ -1562,6 +1613,15 @@ class _Problem:
 
         if settings.bandwidth_per_s is not None:
             warnings.extend(self._slow_lag_warnings(settings.bandwidth_per_s))
+        return theta, warnings
+
+    def result(self, fitted: "_Fitted", search: Optional[ThresholdSearch]) -> IdentificationResult:
+        """The model in the log's units, its metrics on every sample after the warm-up, the
+        glitches and every warning."""
+        settings, slopes, status = self.settings, fitted.slopes, fitted.status
+        theta, fitted_warnings = self.fitted_warnings(fitted)
+        warnings = self.warnings + fitted_warnings
+        refinement = fitted.refinement
         play_weights, inverse_weights, sigma = slopes.to_weights(theta)
         # thresholds the user gave and nothing moved are kept exactly, not rescaled with
         # round-off
@@ -1665,26 +1725,40 @@ def _search_and_refine(problem: _Problem):
 _HUBER_ROUNDS = 3
 
 
-def _rescale_huber(slopes, fine, theta, lower, upper, loss, settings):
+def rescale_huber(weighted_residuals, objective, theta, lower, upper, loss: Loss,
+                  max_iterations: int):
     """Re-estimate Huber's threshold from the refined model's residuals and refine again, while
     it shrinks by more than 10 %: the QP's residuals, which set the first threshold, are
-    widened by the very glitches the loss is meant to ignore."""
+    widened by the very glitches the loss is meant to ignore.
+
+    ``weighted_residuals(theta)`` gives the rows' weighted residuals, ``objective(loss)`` the
+    refinement's objective under a loss. Returns (theta, loss)."""
     for _ in range(_HUBER_ROUNDS):
-        rescaled = huber_loss(_residuals(slopes, fine, theta))
+        rescaled = huber_loss(weighted_residuals(theta))
         if not rescaled.threshold < 0.9 * loss.threshold:
             break
         loss = rescaled
-        theta, _, _ = bounded_levenberg_marquardt(
-            _objective(slopes, fine, loss), theta, lower, upper, settings.max_iterations)
+        theta, _, _ = bounded_levenberg_marquardt(objective(loss), theta, lower, upper,
+                                                  max_iterations)
     return theta, loss
 
 
-def _refine(slopes, coarse, fine, theta_qp, lower, upper, settings, loss, report):
+def _rescale_huber(slopes, fine, theta, lower, upper, loss, settings):
+    """:func:`rescale_huber` of the slopes on the fit rows."""
+    return rescale_huber(lambda values: _residuals(slopes, fine, values),
+                         lambda rescaled: _objective(slopes, fine, rescaled), theta, lower,
+                         upper, loss, settings.max_iterations)
+
+
+def _refine(slopes, coarse, fine, theta_qp, lower, upper, settings, loss, report,
+            polish_best: bool = True):
     """Multi-start output-error refinement at fixed thresholds; returns (theta,
     RefinementReport).
 
     ``coarse`` and ``fine`` are :class:`_Rows`: the starts run on the coarse rows, the best
-    is polished on the fine rows (the same arrays when the log is short).
+    is polished on the fine rows (the same arrays when the log is short). Without
+    ``polish_best`` the best screened start is kept as it is (a start for a refinement that
+    follows).
     """
     rng = np.random.default_rng(settings.seed)
     starts = [theta_qp]
@@ -1702,7 +1776,7 @@ def _refine(slopes, coarse, fine, theta_qp, lower, upper, settings, loss, report
     def rms(residuals):
         return float(np.sqrt(np.mean(residuals**2)))
 
-    polish = fine.target.size != coarse.target.size
+    polish = polish_best and fine.target.size != coarse.target.size
     total = len(starts) + (1 if polish else 0)
 
     def screen(start):
@@ -1727,7 +1801,7 @@ def _refine(slopes, coarse, fine, theta_qp, lower, upper, settings, loss, report
         theta, more, converged = bounded_levenberg_marquardt(
             on_fine, theta, lower, upper, settings.max_iterations)
         iterations += more
-    elif not converged:
+    elif not converged and polish_best:
         theta, more, converged = bounded_levenberg_marquardt(
             on_coarse, theta, lower, upper, settings.max_iterations - iterations)
         iterations += more

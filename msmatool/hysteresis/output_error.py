@@ -430,11 +430,18 @@ class Loss:
         cost = self.cost(residuals)
         if jacobian is None:
             return cost, None, None
-        if self.kind == "l2" or not np.isfinite(self.threshold):
+        weights = self.row_weights(residuals)
+        if weights is None:
             return cost, jacobian.T @ jacobian, jacobian.T @ residuals
-        weights = np.minimum(1.0, self.threshold / np.maximum(np.abs(residuals), 1e-300))
         weighted = jacobian * weights[:, None]
         return cost, weighted.T @ jacobian, weighted.T @ residuals
+
+    def row_weights(self, residuals) -> Optional[np.ndarray]:
+        """W's diagonal at these residuals (1 inside the threshold, threshold/|r| outside), or
+        None where every weight is 1 (l2)."""
+        if self.kind == "l2" or not np.isfinite(self.threshold):
+            return None
+        return np.minimum(1.0, self.threshold / np.maximum(np.abs(residuals), 1e-300))
 
 
 def robust_scale(residuals) -> float:
