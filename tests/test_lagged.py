@@ -148,21 +148,46 @@ def test_several_logs_each_keep_their_own_lag():
     assert result.logs[1].offset - result.logs[0].offset == pytest.approx(4.0, abs=1e-6)
 
 
+def _known_family():
+    """Two logs of a known family through the known lag, and the settings that know its
+    thresholds: the reference model's plays without dead zones at 20 °C, and at 40 °C their
+    weights 10 % larger and the offset 2 higher."""
+    from dataclasses import replace
+
+    from msmatool.hysteresis.mpim import PrandtlIshlinskii, Superposition
+
+    reference = reference_model()
+    truth = replace(reference, deadzone=Superposition(np.array([0.0]), np.array([1.0])))
+    warm = replace(truth, play=PrandtlIshlinskii(truth.play.thresholds,
+                                                 1.1 * truth.play.weights),
+                   offset=truth.offset + 2.0)
+    logs = []
+    for model in (truth, warm):
+        time, current = excitation(5000, 5e-3, 0.2)
+        logs.append((time, current, through_lag(time, model.predict(current),
+                                                TRUE_BANDWIDTH)))
+    known = dict(play_thresholds=tuple(truth.play.thresholds), deadzone_order=0,
+                 input_offset=truth.input_offset)
+    return logs, known
+
+
 def test_a_family_is_identified_through_a_searched_lag():
     from msmatool.hysteresis.family_fit import identify_family
 
-    logs = [lagged_log(5000), lagged_log(5000)]
-    logs[1] = (logs[1][0], logs[1][1], logs[1][2] * 1.1 + 2.0)  # the same lag, scaled
+    logs, known = _known_family()
     result = identify_family(logs, [20.0, 40.0], (20.0, 40.0), IdentificationSettings(
-        bandwidth_per_s="auto", **known_thresholds()))
+        bandwidth_per_s="auto", **known))
     assert result.settings.bandwidth_per_s == pytest.approx(TRUE_BANDWIDTH, rel=0.005)
-    assert result.bandwidth_search is not None
+    search = result.bandwidth_search
+    assert search.chosen_per_s == result.settings.bandwidth_per_s
+    # every candidate is a whole family fit, scored on the measured logs through its lag
+    assert result.fit.rms_error == min(search.rms_errors)
     static = identify_family(logs, [20.0, 40.0], (20.0, 40.0),
-                             IdentificationSettings(**known_thresholds()))
-    # scored on the measured logs, through the lag (the scaled log's breakpoints are shared
-    # with the other's, so the fit is close but not exact)
+                             IdentificationSettings(**known))
+    # what the lag is worth, for the family (not for one model of both temperatures)
+    assert search.rms_error_without_lag == static.fit.rms_error
     for entry, without in zip(result.logs, static.logs):
-        assert entry.fit.nrmse_percent < min(0.1, 0.05 * without.fit.nrmse_percent)
+        assert entry.fit.nrmse_percent < min(0.01, 0.01 * without.fit.nrmse_percent)
 
 
 @pytest.mark.parametrize("value", [0.0, -1.0, math.inf, math.nan, "fast", True])

@@ -48,9 +48,10 @@ from msmatool.errors import ConfigError, DataError
 from msmatool.hysteresis._jit import kernel
 from msmatool.hysteresis.family import MPIMFamily, knot_interpolation, knots_problem
 from msmatool.hysteresis.identify import (
-    Glitches, IdentificationSettings, LogFit, ProgressCallback, StartFit, fit_block, fit_logs,
-    pooled_fit, rescale_huber,
+    BANDWIDTH_AUTO, Glitches, IdentificationSettings, LogFit, ProgressCallback, StartFit,
+    bandwidth_search_warnings, fit_block, fit_logs, pooled_fit, rescale_huber, search_lag,
 )
+from msmatool.hysteresis.lagged import BandwidthSearch
 from msmatool.hysteresis.metrics import FitMetrics
 from msmatool.hysteresis.mpim import Superposition
 from msmatool.hysteresis.output_error import Loss, bounded_levenberg_marquardt
@@ -323,7 +324,11 @@ class FamilyResult:
     iterations : int
     converged : bool
     settings : IdentificationSettings
+        With lambda* the one chosen when it was searched.
     warnings : tuple of str
+    glitches : Glitches or None
+    bandwidth_search : BandwidthSearch or None
+        How lambda* was chosen, when ``bandwidth_per_s`` was "auto": by whole family fits.
     """
 
     model: MPIMFamily
@@ -337,6 +342,7 @@ class FamilyResult:
     settings: IdentificationSettings
     warnings: tuple = ()
     glitches: Optional[Glitches] = None
+    bandwidth_search: Optional[BandwidthSearch] = None
 
     @property
     def warmup_s(self) -> float:
@@ -354,11 +360,6 @@ class FamilyResult:
     @property
     def threshold_search(self):
         return self.start.threshold_search
-
-    @property
-    def bandwidth_search(self):
-        """How the start chose lambda* (None unless it was searched)."""
-        return self.start.bandwidth_search
 
     def fit_dict(self) -> dict:
         """The model file's ``fit`` block."""
@@ -485,12 +486,22 @@ def identify_family(
                           "(offsets = per-log) do not apply to it")
     temperatures = _checked_temperatures(temperatures_c, logs)
     _knot_shares(knots, temperatures, [np.asarray(log[1]).size for log in logs], "no sample")
+    if settings.bandwidth_per_s == BANDWIDTH_AUTO:
+        # scored by whole family fits: one model of every temperature would choose the lag
+        # that best hides what it misses between them
+        def fit(checked_logs, bandwidth_per_s):
+            family = identify_family(checked_logs, temperatures_c, knots_c,
+                                     replace(settings, bandwidth_per_s=bandwidth_per_s),
+                                     smoothness)
+            return family.fit.rms_error, family
+
+        best, search = search_lag(logs, fit, progress)
+        return replace(best, bandwidth_search=search,
+                       warnings=best.warnings + bandwidth_search_warnings(search))
     with single_blas_thread():
         # one model fitted to every log, its slopes screened but not polished: the family's
         # refinement polishes every knot from it
         _, start, problem, fitted = fit_logs(logs, settings, report, polish=False)
-        # a lag searched for the start is the family's (its rows are fitted to it)
-        settings = replace(settings, bandwidth_per_s=start.settings.bandwidth_per_s)
         # what the fit of one model to every log said, as such (its slopes and breakpoints
         # are the family's start, not the family)
         warnings = [f"the single model fitted to all the logs first (the family's start): "

@@ -1019,32 +1019,44 @@ def fit_logs(logs, settings: IdentificationSettings, progress: Optional[Progress
     return LogsFit(result, StartFit.of(result), problem, fitted)
 
 
-def _fit_searching_bandwidth(logs, settings, progress, warm_starts) -> LogsFit:
-    """:func:`fit_logs` with lambda* searched: one whole identification per candidate, scored
-    by its rms output error over the samples after the warm-ups (pooled, each sample counting
-    once whatever ``log_weighting`` says); the best one's fit, with the search. A candidate
-    whose fit fails (its QP, or its data: too few samples, a falling output) scores
-    infinity; when every one fails, the last failure is raised."""
-    # the logs' own checks first (a time that does not increase is the log's error, not the
-    # search's); the candidates then get the checked arrays
+def search_lag(logs, fit, progress: Optional[ProgressCallback]) -> tuple:
+    """lambda* searched for these logs: one whole identification per candidate, scored by its
+    rms output error over the samples after the warm-ups (pooled, each sample counting once
+    whatever ``log_weighting`` says), then one without a lag for what the lag is worth.
+
+    Parameters
+    ----------
+    logs : sequence of (time, current, displacement)
+        Checked first (a time that does not increase is the log's error, not the
+        search's); ``fit`` then gets the checked arrays.
+    fit : callable
+        ``fit(logs, bandwidth_per_s)`` -> (rms error, outcome): the identification at a
+        lambda* (1/s; None: without a lag). A candidate whose fit fails (its QP, or its data:
+        too few samples, a falling output) scores infinity; when every one fails, the last
+        failure is raised.
+    progress : callable, optional
+
+    Returns
+    -------
+    (outcome, BandwidthSearch)
+        The best candidate's outcome, and the search.
+    """
     checked = [_checked_log(*log, name=_log_name(index, len(logs)))
                for index, log in enumerate(logs)]
     if all(log.n < 2 for log in checked):
         raise DataError("a lag cannot be searched on logs of one sample")
     logs = [(log.time, log.current, log.displacement) for log in checked]
-    best: list = []  # [rms, LogsFit] of the best candidate so far
+    best: list = []  # [rms, outcome] of the best candidate so far
     failures: list = []
 
     def score(bandwidth_per_s: float) -> float:
         try:
-            fitted = fit_logs(logs, replace(settings, bandwidth_per_s=bandwidth_per_s), None,
-                              warm_starts)
+            rms, outcome = fit(logs, bandwidth_per_s)
         except (SolverError, DataError) as exc:  # TooFewSamplesError is a DataError
             failures.append(exc)
             return math.inf
-        rms = fitted.result.fit.rms_error
         if not best or rms < best[0]:
-            best[:] = [rms, fitted]
+            best[:] = [rms, outcome]
         return rms
 
     search = search_bandwidth(score, _median_step(checked), progress)
@@ -1052,15 +1064,26 @@ def _fit_searching_bandwidth(logs, settings, progress, warm_starts) -> LogsFit:
         raise failures[-1]
     # what the lag is worth: the same identification without one
     try:
-        static = fit_logs(logs, replace(settings, bandwidth_per_s=None), None, warm_starts)
+        static_rms, _ = fit(logs, None)
     except (SolverError, DataError):
-        static = None
-    if static is not None:
-        search = replace(search, rms_error_without_lag=static.result.fit.rms_error)
-    result = best[1].result
-    result = replace(result, bandwidth_search=search,
-                     warnings=result.warnings + bandwidth_search_warnings(search))
-    return LogsFit(result, StartFit.of(result), best[1].problem, best[1].fitted)
+        static_rms = None
+    if static_rms is not None:
+        search = replace(search, rms_error_without_lag=static_rms)
+    return best[1], search
+
+
+def _fit_searching_bandwidth(logs, settings, progress, warm_starts) -> LogsFit:
+    """:func:`fit_logs` with lambda* searched (:func:`search_lag`): the best candidate's fit,
+    with the search."""
+    def fit(checked_logs, bandwidth_per_s):
+        fitted = fit_logs(checked_logs, replace(settings, bandwidth_per_s=bandwidth_per_s),
+                          None, warm_starts)
+        return fitted.result.fit.rms_error, fitted
+
+    best, search = search_lag(logs, fit, progress)
+    result = replace(best.result, bandwidth_search=search,
+                     warnings=best.result.warnings + bandwidth_search_warnings(search))
+    return LogsFit(result, StartFit.of(result), best.problem, best.fitted)
 
 
 def bandwidth_search_warnings(search: BandwidthSearch) -> tuple:
