@@ -131,3 +131,173 @@ def test_huber_refines_the_family_under_its_own_residuals_threshold():
     assert abs(squares.offsets[1] - truth.offsets[1]) > 0.03
     assert abs(robust.offsets[1] - truth.offsets[1]) < 0.005
     assert np.allclose(robust.play_weights, truth.play_weights, rtol=0.01)
+
+
+# -- what the family reports ---------------------------------------------------------------
+
+from tests.test_multilog import _excitation, _known_family  # noqa: E402
+
+KNOWN = dict(play_thresholds=(0.0, 0.3, 0.6, 0.9), deadzone_order=0, input_offset=0.0,
+             warmup_s=2.0)
+
+
+def _known_logs(lengths=(1500, 1500, 1500)):
+    truth = _known_family()
+    logs = []
+    for seed, temperature, n in zip((6, 7, 8), truth.temperatures_c, lengths):
+        time, current = _excitation(n=n, seed=seed)
+        logs.append((time, current, truth.predict(current, temperature)))
+    return truth, logs
+
+
+def test_a_clean_family_says_nothing_and_counts_each_knots_rows():
+    truth, logs = _known_logs(lengths=(1500, 1200, 900))
+    result = identify_family(logs, list(truth.temperatures_c), truth.temperatures_c,
+                             IdentificationSettings(**KNOWN))
+    # the start is screened, not polished: it says nothing of not having converged
+    assert result.warnings == ()
+    assert result.refinement.iterations <= 3 and result.converged
+    # each log at one knot's temperature: each knot's share is its log's fitted rows
+    warmup = int(round(2.0 / 0.01))
+    assert result.knot_samples.tolist() == [1500 - warmup, 1200 - warmup, 900 - warmup]
+
+
+@pytest.mark.parametrize("method, polished", [("uniform", False), ("optimize", True)])
+def test_a_start_is_polished_only_where_candidates_are_ranked(method, polished):
+    """Under optimize the search's candidates are ranked by their refined fit, so they are
+    polished even for a start; otherwise the start is screened only."""
+    from msmatool.hysteresis.identify import fit_logs
+
+    _, logs = _known_logs()
+    outcome = fit_logs(logs, IdentificationSettings(
+        play_order=3, deadzone_order=0, input_offset=0.0, warmup_s=2.0,
+        threshold_method=method, threshold_evaluations=30), None, polish=False)
+    assert outcome.result is None and outcome.start is not None
+    assert outcome.problem.polish is polished
+
+
+def test_a_constant_log_outside_the_knots_is_counted_sample_by_sample():
+    truth, logs = _known_logs()
+    result = identify_family(logs, [20.0, 35.0, 55.0], truth.temperatures_c,
+                             IdentificationSettings(**KNOWN))
+    assert result.warnings == ("1500 sample(s) lie outside the knots 20 to 50 °C: the family "
+                               "is held at the nearest knot there",)
+
+
+def test_the_logs_and_the_lag_speak_for_the_family_the_start_for_itself():
+    truth, logs = _known_logs()
+    slow = identify_family(logs, list(truth.temperatures_c), truth.temperatures_c,
+                           IdentificationSettings(bandwidth_per_s=0.3, **KNOWN))
+    # the slow lag is the logs' and the family's, not the start's
+    assert [warning for warning in slow.warnings if "is slow against the sampling" in warning]
+    assert not [warning for warning in slow.warnings if "is slow" in warning
+                and warning.startswith("the single model")]
+    # slopes at their bound: the family's own knots, named with their temperatures
+    steep = identify_family(logs, list(truth.temperatures_c), truth.temperatures_c,
+                            IdentificationSettings(epsilon=0.45, **KNOWN))
+    bounded = [warning for warning in steep.warnings if "sit at their bound" in warning]
+    # (the plays' weights fall with temperature: the 50 °C knot's first one reaches ε)
+    assert bounded == ["slope(s) P_0 at 50 °C sit at their bound (epsilon = 0.45, "
+                       "normalized): the characteristic is nearly flat or steep there, and "
+                       "the compensator's gain reaches 1/epsilon of the nominal"]
+    # a breakpoint no sample reaches is the start's, and the family shares it
+    far = dict(KNOWN, deadzone_order=1, deadzone_thresholds=(-1000.0, 0.0, 1000.0))
+    unreached = identify_family(logs, list(truth.temperatures_c), truth.temperatures_c,
+                                IdentificationSettings(**far))
+    assert [warning for warning in unreached.warnings if warning.startswith(
+        "the single model fitted to all the logs first (the family's start): no sample "
+        "reaches beyond the dead-zone breakpoint(s)")]
+
+
+def test_a_huber_refinement_stopped_early_is_said():
+    truth, logs = _glitched_family_logs()
+    result = identify_family(logs, list(KNOTS_C), KNOTS_C, IdentificationSettings(
+        loss="huber", max_iterations=4, play_thresholds=tuple(PLAY_THRESHOLDS),
+        deadzone_order=0, input_offset=0.0, warmup_s=2.0))
+    assert not result.converged and result.iterations > 4
+    assert "the family refinement stopped at max_iterations = 4 before converging" in \
+        result.warnings
+
+
+def test_a_single_huber_refinement_stopped_early_is_said(monkeypatch):
+    """The rounds refined again under a re-estimated threshold count in the refinement's
+    iterations, and the last one's convergence is the refinement's."""
+    import msmatool.hysteresis.identify as identify_module
+
+    _, logs = _glitched_family_logs()
+    settings = IdentificationSettings(loss="huber", play_thresholds=tuple(PLAY_THRESHOLDS),
+                                      deadzone_order=0, input_offset=0.0, warmup_s=2.0)
+    plain = identify_module.identify(*logs[1], settings)
+    assert plain.refinement.converged and not plain.warnings
+    real = identify_module._rescale_huber
+
+    def stopped(*arguments):
+        theta, loss, iterations, _ = real(*arguments)
+        return theta, loss, iterations + 5, False
+
+    monkeypatch.setattr(identify_module, "_rescale_huber", stopped)
+    result = identify_module.identify(*logs[1], settings)
+    assert result.refinement.iterations == plain.refinement.iterations + 5
+    assert not result.refinement.converged
+    assert result.warnings == ("the refinement stopped at max_iterations = 200 before "
+                               "converging",)
+
+
+def test_the_searched_lag_is_the_families_own_with_its_smoothness_and_progress():
+    from msmatool.hysteresis.lagged import through_lag
+
+    truth, logs = _known_logs()
+    lagged = [(time, current, through_lag(time, displacement, 40.0))
+              for time, current, displacement in logs]
+    stages = []
+    settings = IdentificationSettings(bandwidth_per_s="auto", **KNOWN)
+    result = identify_family(lagged, list(truth.temperatures_c), truth.temperatures_c,
+                             settings, smoothness=0.5,
+                             progress=lambda stage, done, total: stages.append(stage))
+    assert result.settings.bandwidth_per_s == pytest.approx(40.0, rel=0.01)
+    assert set(stages) == {"lag bandwidth"}
+    again = identify_family(lagged, list(truth.temperatures_c), truth.temperatures_c,
+                            IdentificationSettings(
+                                bandwidth_per_s=result.settings.bandwidth_per_s, **KNOWN),
+                            smoothness=0.5)
+    assert np.array_equal(np.array(result.model.play_weights),
+                          np.array(again.model.play_weights))
+    # logs with no lag: the search says so, in the family's warnings
+    static = identify_family(logs, list(truth.temperatures_c), truth.temperatures_c,
+                             settings)
+    assert [warning for warning in static.warnings
+            if "fit better without a lag" in warning or "at the edge" in warning]
+
+
+def test_empty_logs_are_a_data_error():
+    from msmatool.errors import DataError
+
+    empty = (np.array([]), np.array([]), np.array([]))
+    with pytest.raises(DataError, match="no sample at all: the logs are empty"):
+        identify_family([empty, empty], [20.0, 35.0], [20.0, 35.0],
+                        IdentificationSettings(**KNOWN))
+
+
+def test_what_the_start_says_of_its_samples_reaches_the_family():
+    truth, logs = _known_logs(lengths=(210, 210, 210))
+    result = identify_family(logs, list(truth.temperatures_c), truth.temperatures_c,
+                             IdentificationSettings(**KNOWN))
+    assert ("the single model fitted to all the logs first (the family's start): only 30 "
+            "samples remain after the warm-ups for 5 parameters: the model may not generalize "
+            "(fewer or narrower plays forget sooner)") in result.warnings
+
+
+def test_the_demo_family_does_not_warn_of_its_unpolished_start():
+    from pathlib import Path
+
+    from msmatool.workflows.inputs import LogSpec
+
+    data = Path(__file__).resolve().parent.parent / "data"
+    logs = []
+    for temperature in (22, 37, 52):
+        signals = LogSpec(str(data / f"msma_{temperature}c.csv"),
+                          {"input": "current", "output": "displacement"}).read()
+        logs.append((signals.time, signals.values["input"], signals.values["output"]))
+    result = identify_family(logs, [22.0, 37.0, 52.0], (22.0, 37.0, 52.0))
+    assert result.start.refinement is not None and not result.start.refinement.converged
+    assert not [warning for warning in result.warnings if "max_iterations" in warning]

@@ -49,7 +49,8 @@ from msmatool.hysteresis._jit import kernel
 from msmatool.hysteresis.family import MPIMFamily, knot_interpolation, knots_problem
 from msmatool.hysteresis.identify import (
     BANDWIDTH_AUTO, Glitches, IdentificationSettings, LogFit, ProgressCallback, StartFit,
-    bandwidth_search_warnings, fit_block, fit_logs, pooled_fit, rescale_huber, search_lag,
+    at_bound_warning, bandwidth_search_warnings, fit_block, fit_logs, pooled_fit,
+    rescale_huber, search_lag,
 )
 from msmatool.hysteresis.lagged import BandwidthSearch
 from msmatool.hysteresis.metrics import FitMetrics
@@ -143,6 +144,15 @@ class FamilyLayout:
         L = self.deadzone_order
         object.__setattr__(self, "upper_breaks", np.ascontiguousarray(d[L:]))
         object.__setattr__(self, "lower_breaks", np.ascontiguousarray(d[: L + 1][::-1]))
+
+    @property
+    def names(self) -> list:
+        """Names of theta's entries, knot by knot: P_i partial sums, W±_i forward dead-zone
+        slopes and the offset σ, each with its knot's temperature."""
+        own = ([f"P_{j}" for j in range(self.play_order + 1)]
+               + [f"W+_{i}" for i in range(1, self.deadzone_order + 1)]
+               + [f"W-_{i}" for i in range(1, self.deadzone_order + 1)] + ["sigma"])
+        return [f"{name} at {knot:g} °C" for knot in self.knots_c for name in own]
 
     @property
     def knot_size(self) -> int:
@@ -267,10 +277,14 @@ class KnotRows:
         return cls(sorted_rows(plays), sorted_rows(target), sorted_rows(lower),
                    sorted_rows(fraction), sorted_rows(row_scale), knots, tuple(groups))
 
+    def weighted(self, residuals) -> np.ndarray:
+        """The residuals times each row's ``row_scale``."""
+        return residuals if self.row_scale is None else residuals * self.row_scale
+
     def normal_equations(self, loss: Loss, residuals, gradients, knot_size: int):
         """(cost, JᵀWJ, JᵀWr) of the weighted residuals (each times ``row_scale``), W the
         loss's weights; the products None without ``gradients``."""
-        scaled = residuals if self.row_scale is None else residuals * self.row_scale
+        scaled = self.weighted(residuals)
         cost = loss.cost(scaled)
         if gradients is None:
             return cost, None, None
@@ -432,6 +446,8 @@ def _knot_shares(knots, temperatures, counts, nothing: str) -> np.ndarray:
     empty = np.flatnonzero(shares < 0.5)
     if empty.size:
         seen = [temperature for temperature, count in zip(temperatures, counts) if count]
+        if not seen:
+            raise DataError(f"{nothing} at all: the logs are empty")
         low = min(float(np.min(temperature)) for temperature in seen)
         high = max(float(np.max(temperature)) for temperature in seen)
         raise DataError(f"{nothing} lies near the knot at {knots[empty[0]]:g} °C (the logs' "
@@ -502,10 +518,10 @@ def identify_family(
         # one model fitted to every log, its slopes screened but not polished: the family's
         # refinement polishes every knot from it
         _, start, problem, fitted = fit_logs(logs, settings, report, polish=False)
-        # what the fit of one model to every log said, as such (its slopes and breakpoints
-        # are the family's start, not the family)
+        # what the start's fit says is named as such (its slopes and breakpoints are the
+        # family's start, not the family); what the lag says is the family's too
         warnings = [f"the single model fitted to all the logs first (the family's start): "
-                    f"{warning}" for warning in start.warnings]
+                    f"{warning}" for warning in start.warnings] + list(start.lag_warnings)
 
         counts = [len(range(log.n)[log.fine_rows]) for log in problem.logs]
         knot_samples = _knot_shares(
@@ -543,8 +559,7 @@ def identify_family(
             return evaluate
 
         def weighted_residuals(theta):
-            residuals, _ = layout.residuals(rows, theta, False)
-            return residuals if rows.row_scale is None else residuals * rows.row_scale
+            return rows.weighted(layout.residuals(rows, theta, False)[0])
 
         report("family refinement", 0, 1)
         lower_bounds, upper_bounds = layout.bounds(settings.epsilon)
@@ -553,12 +568,21 @@ def identify_family(
         if loss.kind == "huber":
             # the start's threshold came from one model's residuals over every temperature,
             # widened by what the family fits: re-estimated from the family's own
-            theta, loss = rescale_huber(weighted_residuals, objective, theta, lower_bounds,
-                                        upper_bounds, loss, settings.max_iterations)
+            theta, loss, more, rescaled_converged = rescale_huber(
+                weighted_residuals, objective, theta, lower_bounds, upper_bounds, loss,
+                settings.max_iterations)
+            iterations += more
+            if rescaled_converged is not None:
+                converged = rescaled_converged
         report("family refinement", 1, 1)
     if not converged:
         warnings.append(f"the family refinement stopped at max_iterations = "
                         f"{settings.max_iterations} before converging")
+    slopes = np.isfinite(lower_bounds)  # every entry but the knots' offsets
+    bounded = at_bound_warning(np.array(layout.names)[slopes], theta[slopes],
+                               lower_bounds[slopes], upper_bounds[slopes], settings.epsilon)
+    if bounded:
+        warnings.append(bounded)
 
     scale_in, scale_out = problem.input_scale, problem.output_scale
     knot_models = layout.knot_weights(theta)

@@ -960,36 +960,34 @@ class StartFit:
     Attributes
     ----------
     settings : IdentificationSettings
-        With lambda* the one chosen when it was searched.
     status : str
         The QP's final status.
     refinement : RefinementReport or None
     threshold_search : ThresholdSearch or None
-    bandwidth_search : BandwidthSearch or None
     warnings : tuple of str
+        What the start's fit has to say (its warm-ups, its samples against its parameters,
+        its QP's status, slopes no sample reaches; not its slopes at their bound, which are
+        not the model's).
+    lag_warnings : tuple of str
+        What the lag fitted through has to say against the logs' sampling: true of whatever
+        is fitted through it.
     """
 
     settings: IdentificationSettings
     status: str
     refinement: Optional[RefinementReport]
     threshold_search: Optional[ThresholdSearch]
-    bandwidth_search: Optional[BandwidthSearch]
     warnings: tuple
-
-    @classmethod
-    def of(cls, result: IdentificationResult) -> "StartFit":
-        """The record of a whole identification."""
-        return cls(result.settings, result.status, result.refinement, result.threshold_search,
-                   result.bandwidth_search, result.warnings)
+    lag_warnings: tuple
 
 
 class LogsFit(NamedTuple):
-    """:func:`fit_logs`'s outcome: the result (None for an unpolished start), what the fit
-    did, and what a fit built on it needs (the prepared problem, in normalized units, and the
-    fitted candidate)."""
+    """:func:`fit_logs`'s outcome: the result (None for a start, ``polish`` False), or the
+    start's record (None otherwise), and what a fit built on it needs (the prepared problem,
+    in normalized units, and the fitted candidate)."""
 
     result: Optional[IdentificationResult]
-    start: StartFit
+    start: Optional[StartFit]
     problem: "_Problem"
     fitted: "_Fitted"
 
@@ -1002,12 +1000,14 @@ def fit_logs(logs, settings: IdentificationSettings, progress: Optional[Progress
     ``polish`` False fits a start for a refinement that follows on the fit rows: the
     refinement's starts are screened on the coarse rows and the best is kept as it is (no
     polish to convergence, no re-estimated Huber threshold), and the model is not evaluated
-    on the logs (``result`` None). A searched lag is scored by whole fits, so its candidates
-    are polished and evaluated whatever ``polish`` says."""
+    on the logs (``result`` None, ``start`` its record). Under ``optimize`` the candidates
+    are still polished: they are ranked by their refined fit. A searched lag is scored by
+    whole fits, so its candidates are polished and evaluated whatever ``polish`` says."""
     if settings.bandwidth_per_s == BANDWIDTH_AUTO:
         return _fit_searching_bandwidth(list(logs), settings, progress, warm_starts)
     report = progress or (lambda stage, done, total: None)
-    problem = _Problem(list(logs), settings, report, warm_starts, polish)
+    problem = _Problem(list(logs), settings, report, warm_starts,
+                       polish or settings.threshold_method == "optimize")
     search = None
     if settings.threshold_method == "optimize":
         fitted, search = _search_and_refine(problem)
@@ -1015,8 +1015,7 @@ def fit_logs(logs, settings: IdentificationSettings, progress: Optional[Progress
         fitted = problem.fit_at(*problem.starts[0], report)
     if not polish:
         return LogsFit(None, problem.start(fitted, search), problem, fitted)
-    result = problem.result(fitted, search)
-    return LogsFit(result, StartFit.of(result), problem, fitted)
+    return LogsFit(problem.result(fitted, search), None, problem, fitted)
 
 
 def search_lag(logs, fit, progress: Optional[ProgressCallback]) -> tuple:
@@ -1083,7 +1082,7 @@ def _fit_searching_bandwidth(logs, settings, progress, warm_starts) -> LogsFit:
     best, search = search_lag(logs, fit, progress)
     result = replace(best.result, bandwidth_search=search,
                      warnings=best.result.warnings + bandwidth_search_warnings(search))
-    return LogsFit(result, StartFit.of(result), best.problem, best.fitted)
+    return LogsFit(result, None, best.problem, best.fitted)
 
 
 def bandwidth_search_warnings(search: BandwidthSearch) -> tuple:
@@ -1558,10 +1557,13 @@ class _Problem:
             theta, refinement = _refine(slopes, coarse, fine, theta, lower, upper, settings,
                                         loss, stage_report, self.polish)
             if settings.loss == "huber" and self.polish:
-                theta, loss = _rescale_huber(slopes, fine, theta, lower, upper, loss, settings)
+                theta, loss, more, converged = _rescale_huber(slopes, fine, theta, lower,
+                                                              upper, loss, settings)
                 residuals = _residuals(slopes, fine, theta)
-                refinement = replace(refinement,
-                                     final_rms=float(np.sqrt(np.mean(residuals**2))))
+                refinement = replace(
+                    refinement, final_rms=float(np.sqrt(np.mean(residuals**2))),
+                    iterations=refinement.iterations + more,
+                    converged=refinement.converged if converged is None else converged)
             if self.method == "optimize":
                 stage_report("joint refinement", 0, 1)
                 joint = JointLayout(settings.play_order, settings.deadzone_order,
@@ -1594,14 +1596,21 @@ class _Problem:
 
     def start(self, fitted: "_Fitted", search: Optional[ThresholdSearch]) -> StartFit:
         """The record of a fit kept as a start (not evaluated on the logs)."""
-        _, warnings = self.fitted_warnings(fitted)
-        return StartFit(self.settings, fitted.status, fitted.refinement, search, None,
-                        tuple(self.warnings + warnings))
+        # (its slopes at their bound are not the model's: what is built on it checks its own)
+        _, fit_warnings = self.fitted_warnings(fitted, at_bound=False)
+        return StartFit(self.settings, fitted.status, fitted.refinement, search,
+                        tuple(self.warnings + fit_warnings), tuple(self.lag_warnings()))
 
-    def fitted_warnings(self, fitted: "_Fitted") -> tuple:
+    def lag_warnings(self) -> list:
+        """What the lag fitted through has to say against the logs' sampling."""
+        if self.settings.bandwidth_per_s is None:
+            return []
+        return self._slow_lag_warnings(self.settings.bandwidth_per_s)
+
+    def fitted_warnings(self, fitted: "_Fitted", at_bound: bool = True) -> tuple:
         """(theta with the slopes no sample reaches held, what the fit has to say about
-        itself: the QP's status, refinements stopped early, slopes unreached or at their
-        bound, a slow lag)."""
+        itself: the QP's status, refinements stopped early, slopes unreached or, with
+        ``at_bound``, at their bound)."""
         settings, warnings = self.settings, []
         slopes, theta, fine = fitted.slopes, fitted.theta, fitted.fine
         status, refinement = fitted.status, fitted.refinement
@@ -1624,18 +1633,10 @@ class _Problem:
                 f"no sample reaches beyond the dead-zone breakpoint(s) {breaks} (output units "
                 "relative to the offset): the slopes there copy their inner neighbour's"
             )
-        at_bound = np.isclose(theta[:-1], lower[:-1], rtol=1e-6) | np.isclose(
-            theta[:-1], upper[:-1], rtol=1e-6)
-        if at_bound.any():
-            names = ", ".join(name for name, bound in zip(slopes.names, at_bound) if bound)
-            warnings.append(
-                f"slope(s) {names} sit at their bound (epsilon = {settings.epsilon:g}, "
-                "normalized): the characteristic is nearly flat or steep there, and the "
-                "compensator's gain reaches 1/epsilon of the nominal"
-            )
-
-        if settings.bandwidth_per_s is not None:
-            warnings.extend(self._slow_lag_warnings(settings.bandwidth_per_s))
+        bounded = at_bound_warning(slopes.names, theta[:-1], lower[:-1], upper[:-1],
+                                   settings.epsilon)
+        if at_bound and bounded:
+            warnings.append(bounded)
         return theta, warnings
 
     def result(self, fitted: "_Fitted", search: Optional[ThresholdSearch]) -> IdentificationResult:
@@ -1643,7 +1644,7 @@ class _Problem:
         glitches and every warning."""
         settings, slopes, status = self.settings, fitted.slopes, fitted.status
         theta, fitted_warnings = self.fitted_warnings(fitted)
-        warnings = self.warnings + fitted_warnings
+        warnings = self.warnings + fitted_warnings + self.lag_warnings()
         refinement = fitted.refinement
         play_weights, inverse_weights, sigma = slopes.to_weights(theta)
         # thresholds the user gave and nothing moved are kept exactly, not rescaled with
@@ -1691,6 +1692,18 @@ class _Problem:
             solver="CLARABEL", status=status, refinement=refinement, settings=settings,
             warnings=tuple(warnings), threshold_search=search, glitches=glitches,
             logs=tuple(per_log))
+
+
+def at_bound_warning(names, slopes, lower, upper, epsilon: float) -> Optional[str]:
+    """The warning for the slopes (named ``names``) that sit at their bound [lower, upper],
+    or None."""
+    at_bound = np.isclose(slopes, lower, rtol=1e-6) | np.isclose(slopes, upper, rtol=1e-6)
+    if not at_bound.any():
+        return None
+    listed = ", ".join(name for name, bound in zip(names, at_bound) if bound)
+    return (f"slope(s) {listed} sit at their bound (epsilon = {epsilon:g}, normalized): the "
+            "characteristic is nearly flat or steep there, and the compensator's gain reaches "
+            "1/epsilon of the nominal")
 
 
 def pooled_fit(logs, per_log, fit_stride: int) -> tuple:
@@ -1755,15 +1768,19 @@ def rescale_huber(weighted_residuals, objective, theta, lower, upper, loss: Loss
     widened by the very glitches the loss is meant to ignore.
 
     ``weighted_residuals(theta)`` gives the rows' weighted residuals, ``objective(loss)`` the
-    refinement's objective under a loss. Returns (theta, loss)."""
+    refinement's objective under a loss. Returns (theta, loss, iterations, converged): the
+    iterations of the rounds refined again, and whether the last of them converged (None
+    when none was)."""
+    iterations, converged = 0, None
     for _ in range(_HUBER_ROUNDS):
         rescaled = huber_loss(weighted_residuals(theta))
         if not rescaled.threshold < 0.9 * loss.threshold:
             break
         loss = rescaled
-        theta, _, _ = bounded_levenberg_marquardt(objective(loss), theta, lower, upper,
-                                                  max_iterations)
-    return theta, loss
+        theta, more, converged = bounded_levenberg_marquardt(objective(loss), theta, lower,
+                                                             upper, max_iterations)
+        iterations += more
+    return theta, loss, iterations, converged
 
 
 def _rescale_huber(slopes, fine, theta, lower, upper, loss, settings):
