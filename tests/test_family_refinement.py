@@ -301,3 +301,12 @@ def test_the_demo_family_does_not_warn_of_its_unpolished_start():
     result = identify_family(logs, [22.0, 37.0, 52.0], (22.0, 37.0, 52.0))
     assert result.start.refinement is not None and not result.start.refinement.converged
     assert not [warning for warning in result.warnings if "max_iterations" in warning]
+
+
+def test_a_start_is_fitted_at_a_given_lag():
+    from msmatool.hysteresis.identify import fit_logs
+
+    _, logs = _known_logs()
+    with pytest.raises(ValueError, match="a start is fitted at a given lag"):
+        fit_logs(logs, IdentificationSettings(bandwidth_per_s="auto", **KNOWN), None,
+                 polish=False)

@@ -1001,9 +1001,13 @@ def fit_logs(logs, settings: IdentificationSettings, progress: Optional[Progress
     refinement's starts are screened on the coarse rows and the best is kept as it is (no
     polish to convergence, no re-estimated Huber threshold), and the model is not evaluated
     on the logs (``result`` None, ``start`` its record). Under ``optimize`` the candidates
-    are still polished: they are ranked by their refined fit. A searched lag is scored by
-    whole fits, so its candidates are polished and evaluated whatever ``polish`` says."""
+    are still polished: they are ranked by their refined fit. A start is fitted at a given
+    lag (or none): the lag is searched by whole fits of what is built on it
+    (:func:`search_lag`)."""
     if settings.bandwidth_per_s == BANDWIDTH_AUTO:
+        if not polish:
+            raise ValueError("a start is fitted at a given lag: search the lag by whole fits "
+                             "of what is built on it (search_lag)")
         return _fit_searching_bandwidth(list(logs), settings, progress, warm_starts)
     report = progress or (lambda stage, done, total: None)
     problem = _Problem(list(logs), settings, report, warm_starts,
