@@ -323,6 +323,20 @@ class TestIdentify:
         assert line.startswith(f"Error: {config}: unknown key 'play_ordr' in [identify] (known: ")
         assert listing(out) == {}
 
+    @pytest.mark.parametrize("text, message", [
+        ("epsilon = 2.0", "epsilon must be in (0, 1), got 2.0"),
+        ("bandwidth_per_s = 0.0", "bandwidth_per_s must be a finite number > 0 (1/s), got 0.0"),
+        ('bandwidth_per_s = "fast"',
+         "bandwidth_per_s must be \"none\", \"auto\" or a number of 1/s, got 'fast'"),
+    ])
+    def test_a_refused_config_value_names_its_file_and_section(self, small_log, out, tmp_path,
+                                                               text, message):
+        config = tmp_path / "config.toml"
+        config.write_text(f"[identify]\n{text}\n")
+        assert_data_error(invoke("identify", small_log, "-c", config, "-o", out / "m.json"),
+                          f"{config}: [identify] {message}")
+        assert listing(out) == {}
+
     def test_config_with_unknown_section(self, small_log, out, tmp_path):
         config = tmp_path / "config.toml"
         config.write_text("[identfy]\nplay_order = 3\n")

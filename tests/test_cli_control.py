@@ -502,9 +502,9 @@ BAD_INPUTS = [
     ("one-sample-reference", ["simulate", "-m", "{model}", "--reference", "{bad}/one_sample.csv"],
      "at least two samples"),
     ("alpha-zero", ["simulate", "-m", "{model}", "-c", "{bad}/alpha0.toml"],
-     "Error: controller alpha_per_s must be > 0, got 0"),
+     "alpha0.toml: [controller] alpha_per_s must be > 0, got 0"),
     ("lambda-min-negative", ["simulate", "-m", "{model}", "-c", "{bad}/lambda_min.toml"],
-     "Error: controller lambda_min_per_s must be > 0, got -1"),
+     "lambda_min.toml: [controller] lambda_min_per_s must be > 0, got -1"),
     ("unknown-controller-key", ["simulate", "-m", "{model}", "-c", "{bad}/unknown.toml"],
      "unknown key 'alpha' in [controller]"),
     ("dt-too-large-for-alpha", ["simulate", "-m", "{model}", "-c", "{bad}/dt_large.toml"],
@@ -516,9 +516,23 @@ BAD_INPUTS = [
     ("replay-wrong-schema", ["replay", "{run}", "-m", "{bad}/schema.json"],
      "unsupported schema 'msmatool.mpim/3'"),
     ("replay-alpha-zero", ["replay", "{run}", "-m", "{model}", "-c", "{bad}/alpha0.toml"],
-     "Error: controller alpha_per_s must be > 0, got 0"),
+     "alpha0.toml: [controller] alpha_per_s must be > 0, got 0"),
     ("missing-model", ["simulate", "-m", "{bad}/nope.json"], "no such model file"),
 ]
+
+
+@pytest.mark.parametrize("text, message", [
+    ("[plant]\nbandwidth_per_s = -1.0", "[plant] bandwidth_per_s must be > 0, got -1.0"),
+    ("[scenario]\nduration_s = -5.0", "[scenario] duration_s must be > 0, got -5.0"),
+    ("[simulate]\nseed = -1", "[simulate] the seed must be an integer >= 0, got -1"),
+])
+def test_a_refused_config_value_names_its_file_and_section(text, message, model, tmp_path,
+                                                           out):
+    config = tmp_path / "bad.toml"
+    config.write_text(text + "\n")
+    assert_data_error(invoke("simulate", "-m", model, "-c", config, "-o", out / "run.csv"),
+                      f"{config}: {message}")
+    assert listing(out) == {}
 
 
 # a refused option value is a usage error (exit 2) naming the option; the same value from a

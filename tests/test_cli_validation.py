@@ -481,8 +481,8 @@ class TestOrdersAuto:
         config.write_text("[orders]\nplay = []\n")
         result = invoke("identify", fit_log, "--orders", "auto", "-c", config,
                         "-o", out / "m.json")
-        assert_data_error(result, "[orders] play must be two integers [from, to] with from >= 1, "
-                                  "got []")
+        assert_data_error(result, f"{config}: [orders] play must be two integers [from, to] "
+                                  "with from >= 1, got []")
         assert listing(out) == {}
 
     def test_malformed_bounds_with_max_play_order_are_a_data_error(self, fit_log, out):

@@ -494,8 +494,8 @@ def test_a_negative_temperature_noise_is_a_configuration_error(family_file, tmp_
     config.write_text("[plant]\ntemperature_noise_rms_c = -1.0\n")
     assert_data_error(invoke("simulate", "-m", family_file, "--plant", "synthetic", "-c",
                              config, "-o", out / "run.csv"),
-                      "[plant] temperature_noise_rms_c must be a finite number >= 0 (degrees "
-                      "C rms), got -1.0")
+                      f"{config}: [plant] temperature_noise_rms_c must be a finite number >= 0 "
+                      "(degrees C rms), got -1.0")
 
 
 # ----------------------------------------------------------------------------- dynamics

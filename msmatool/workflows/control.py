@@ -9,7 +9,7 @@ from typing import Mapping, Optional
 from msmatool.errors import ConfigError, DataError, UsageError
 from msmatool.units import same_unit
 from msmatool.workflows.inputs import load_model, model_lambda, model_sha256
-from msmatool.workflows.settings import configuration, resolve
+from msmatool.workflows.settings import configuration, from_file, resolve
 
 
 @dataclass(frozen=True)
@@ -223,19 +223,24 @@ def control_settings(config_path: Optional[str],
     if options.dt_s is not None:
         given["dt_s"] = options.dt_s
     gains = resolve(lambda values: controller_gains({"controller": values}),
-                    merged["controller"], given)
-    plant = resolve(lambda values: plant_settings({"plant": values}), merged["plant"])
+                    merged["controller"], given, config_path, "controller")
+    plant = resolve(lambda values: plant_settings({"plant": values}), merged["plant"],
+                    source=config_path, section="plant")
     scenario = resolve(lambda values: scenario_settings({"scenario": values}),
-                       merged["scenario"], {"duration_s": options.duration_s})
+                       merged["scenario"], {"duration_s": options.duration_s}, config_path,
+                       "scenario")
     run = resolve(lambda values: RunOptions(**values), merged["simulate"],
-                  {"seed": options.seed, "record_every": options.record_every})
+                  {"seed": options.seed, "record_every": options.record_every}, config_path,
+                  "simulate")
+    drift = from_file(lambda: temperature_drift(merged), config_path, "plant")
+    noise = from_file(lambda: temperature_noise(merged), config_path, "plant")
     limits = ("input_min", "input_max")
     limits_given = any(key in merged["controller"] or key in options.gains for key in limits)
     return ControlSettings(gains=gains, plant=plant, scenario=scenario, run=run,
                            tune_section=dict(merged["tune"]), plant_spec=options.plant,
-                           drift=temperature_drift(merged), limits_given=limits_given,
+                           drift=drift, limits_given=limits_given,
                            config_paths=() if config_path is None else (config_path,),
-                           temperature_noise_rms_c=temperature_noise(merged),
+                           temperature_noise_rms_c=noise,
                            tuned_for=tuned_for(merged, config_path))
 
 
@@ -362,4 +367,5 @@ def scenario_named(config_path: Optional[str], name: str):
     """The Scenario of a packaged preset (``steps`` or ``sines``) under the ``-c`` file."""
     from msmatool.formats.config import scenario_settings
 
-    return scenario_settings(configuration(config_path, name))
+    return from_file(lambda: scenario_settings(configuration(config_path, name)), config_path,
+                     "scenario")

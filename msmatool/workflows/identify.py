@@ -18,7 +18,7 @@ from msmatool.errors import ConfigError, DataError, UsageError
 from msmatool.workflows.inputs import (
     DEFAULT_UNITS, LogSpec, check_output, check_units, require_finite, write_output,
 )
-from msmatool.workflows.settings import configuration, resolve
+from msmatool.workflows.settings import configuration, from_file, resolve
 
 Auto = str  # the literal "auto"
 
@@ -223,7 +223,8 @@ def identify_request(log, options: IdentifyOptions = IdentifyOptions(),
     _check_several(sources, options)
     merged = configuration(config_path)
     section = dict(merged["identify"])
-    identification_settings(section)  # the file's own values first
+    from_file(lambda: identification_settings(section), config_path,
+              "identify")  # the file's own values first
     if options.play_thresholds is not None and options.play_order is None:
         section.pop("play_order", None)  # the thresholds say N
     if options.deadzone_thresholds is not None and options.deadzone_order is None:
@@ -241,7 +242,7 @@ def identify_request(log, options: IdentifyOptions = IdentifyOptions(),
     _check_orders(settings, options)
     orders, split = None, options.split
     if options.orders_auto:
-        orders = _order_search(merged["orders"], options)
+        orders = _order_search(merged["orders"], options, config_path)
         if split is None and options.validate is None:
             split = DEFAULT_ORDERS_SPLIT
     spec = options.log.spec(log, merged["log"])
@@ -369,13 +370,14 @@ def _check_orders(settings, options: IdentifyOptions) -> None:
                 setting=setting)
 
 
-def _order_search(section: dict, options: IdentifyOptions) -> OrderSearch:
+def _order_search(section: dict, options: IdentifyOptions,
+                  config_path: Optional[str]) -> OrderSearch:
     """The candidates: the file's ``[orders]`` bounds (checked first), the options' maxima
     over them. Bounds that leave no candidate are refused whichever of the two emptied them:
     the range is their combination."""
     from msmatool.formats.config import order_bounds
 
-    order_bounds(section)
+    from_file(lambda: order_bounds(section), config_path, "orders")
     given = {}
     if options.max_play_order is not None:
         given["play"] = [section["play"][0], options.max_play_order]

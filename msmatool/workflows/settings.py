@@ -8,9 +8,10 @@ The rule for who is at fault, used by every workflow:
   :class:`~msmatool.errors.UsageError` (exit 2) naming the setting, which the CLI turns into
   the option that set it.
 
-The file's values are checked first, on their own, so a bad file is never blamed on a flag;
-then the command-line values are applied one at a time, so the first one that breaks a rule
-is the one named.
+The file's values are checked first, on their own, so a bad file is never blamed on a flag
+(its message names the file and the section: the packaged defaults are valid, so a value
+refused there is the file's); then the command-line values are applied one at a time, so the
+first one that breaks a rule is the one named.
 """
 
 from __future__ import annotations
@@ -24,8 +25,32 @@ from msmatool.formats.logs import is_number
 Built = TypeVar("Built")
 
 
+def from_file(build: Callable[[], Built], source: Optional[str], section: str) -> Built:
+    """``build()`` of a section's values as the defaults and the ``-c`` file ``source`` make
+    them; a ConfigError it raises names the file and the section (None: no file, the
+    message as it is).
+
+    Raises
+    ------
+    ConfigError
+        ``source``: [``section``] and what was refused.
+    """
+    try:
+        return build()
+    except ConfigError as exc:
+        if source is None:
+            raise
+        message = str(exc)
+        for lead in (f"[{section}]: ", f"[{section}] ", f"{section} "):
+            if message.startswith(lead):
+                message = message[len(lead):]
+                break
+        raise ConfigError(f"{source}: [{section}] {message}") from None
+
+
 def resolve(build: Callable[[dict], Built], file_values: Mapping,
-            given: Optional[Mapping] = None) -> Built:
+            given: Optional[Mapping] = None, source: Optional[str] = None,
+            section: str = "") -> Built:
     """``build(values)`` with the given (command-line) values over the file's.
 
     Parameters
@@ -36,6 +61,9 @@ def resolve(build: Callable[[dict], Built], file_values: Mapping,
         The section as the defaults and the ``-c`` file make it.
     given : mapping, optional
         setting name -> value from the command line; None values are not given.
+    source, section : str, optional
+        The ``-c`` file and the section's name, for the message of a refused file value
+        (:func:`from_file`).
 
     Raises
     ------
@@ -45,7 +73,7 @@ def resolve(build: Callable[[dict], Built], file_values: Mapping,
         A given value is refused (``setting`` names it).
     """
     values = dict(file_values)
-    built = build(values)
+    built = from_file(lambda: build(values), source, section)
     for key, value in (given or {}).items():
         if value is None:
             continue

@@ -57,7 +57,8 @@ def tune_request(model, settings: ControlSettings, config_path: Optional[str],
 
     section = {k: v for k, v in settings.tune_section.items() if k != "scenarios"}
     search = resolve(lambda values: tune_settings({"tune": values}), section,
-                     {"budget": budget, "seed": seed, "jobs": executor.jobs})
+                     {"budget": budget, "seed": seed, "jobs": executor.jobs}, config_path,
+                     "tune")
     if executor.kind == "local":
         executor = replace(executor, jobs=search.jobs)
     names = (scenario,) if scenario is not None else tuple(settings.tune_section["scenarios"])
