@@ -367,5 +367,5 @@ def scenario_named(config_path: Optional[str], name: str):
     """The Scenario of a packaged preset (``steps`` or ``sines``) under the ``-c`` file."""
     from msmatool.formats.config import scenario_settings
 
-    return from_file(lambda: scenario_settings(configuration(config_path, name)), config_path,
-                     "scenario")
+    merged = configuration(config_path, name)
+    return from_file(lambda: scenario_settings(merged), config_path, "scenario")
