@@ -718,7 +718,7 @@ def identified_document(result, log, units: dict, config: dict, validation=None,
     extra = {}
     bandwidth = result.settings.bandwidth_per_s
     if bandwidth is not None:
-        search = getattr(result, "bandwidth_search", None)
+        search = result.bandwidth_search
         extra["dynamics"] = {
             "lambda": float(bandwidth), "unit": "1/s", "source": "identify",
             "input_sha256": sha256, QUASI_STATIC_KEY: True,

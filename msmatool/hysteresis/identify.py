@@ -1349,9 +1349,13 @@ class _Problem:
         for bound in self.slope_bounds:
             bound.flags.writeable = False
 
-    def _slow_lag_warnings(self, bandwidth_per_s: float) -> list:
-        """A warning when the lag is so slow against the sampling that inverting it amplifies
-        the sensor noise more than :data:`_LAG_NOISE_GAIN_WARNED`."""
+    def lag_warnings(self) -> list:
+        """What the lag fitted through has to say against the logs' sampling: a warning when
+        it is so slow that inverting it amplifies the sensor noise more than
+        :data:`_LAG_NOISE_GAIN_WARNED`."""
+        bandwidth_per_s = self.settings.bandwidth_per_s
+        if bandwidth_per_s is None:
+            return []
         dt = _median_step(self.logs)
         gain = noise_gain(dt, bandwidth_per_s)
         if not gain > _LAG_NOISE_GAIN_WARNED:
@@ -1604,12 +1608,6 @@ class _Problem:
         _, fit_warnings = self.fitted_warnings(fitted, at_bound=False)
         return StartFit(self.settings, fitted.status, fitted.refinement, search,
                         tuple(self.warnings + fit_warnings), tuple(self.lag_warnings()))
-
-    def lag_warnings(self) -> list:
-        """What the lag fitted through has to say against the logs' sampling."""
-        if self.settings.bandwidth_per_s is None:
-            return []
-        return self._slow_lag_warnings(self.settings.bandwidth_per_s)
 
     def fitted_warnings(self, fitted: "_Fitted", at_bound: bool = True) -> tuple:
         """(theta with the slopes no sample reaches held, what the fit has to say about
