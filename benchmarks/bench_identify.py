@@ -188,7 +188,10 @@ def in_process(log: Path, folder: Path, repeat: int) -> None:
           f"{fit['refinement']['iterations']} refinement iterations")
 
 
-def main():
+MSMATOOL = ["-m", "msmatool"]
+
+
+def _arguments():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--samples", type=int, default=1_000_000)
     parser.add_argument("--long-samples", type=int, default=50_000,
@@ -204,15 +207,97 @@ def main():
                         help="skip --thresholds optimize --orders auto on the long log")
     parser.add_argument("--skip-in-process", action="store_true",
                         help="skip the in-process comparison with pandas")
-    args = parser.parse_args()
+    return parser.parse_args()
+
+
+class Targets(list):
+    """The issue's targets measured so far: (what, measured text, met, limit text)."""
+
+    def add(self, what, value, limit, unit, text=None):
+        self.append((what, text or f"{value:.3g}{unit}", value <= limit, f"<= {limit:g}{unit}"))
+
+
+def _startup_timings(args, folder, log, piezo, have_piezo, targets):
+    """Targets 1-3: fresh identify of the long log and of the piezo log, and --help."""
+    pandas_s, _ = fresh(["-c", f"import pandas; pandas.read_csv({str(log)!r})"], args.repeat)
+    cli_s, _ = fresh([*MSMATOOL, "identify", str(log), "-o", str(folder / "m.json"), "--quiet"],
+                     args.repeat)
+    print(f"1. msmatool identify (1M log)   {cli_s:7.3f} s   = {cli_s / pandas_s:5.2f} x a "
+          f"fresh pandas read ({pandas_s:.3f} s) {verdict(cli_s / pandas_s, 3, 'x')}")
+    targets.add("1. fresh identify, 1M log / fresh pandas read", cli_s / pandas_s, 3, "x",
+                f"{cli_s / pandas_s:.2f}x ({cli_s:.2f} s / {pandas_s:.2f} s)")
+    pass_s, _ = fresh(["-c", "pass"], args.repeat)
+    if have_piezo:
+        piezo_s, _ = fresh([*MSMATOOL, "identify", str(piezo), *PIEZO_COLUMNS, "--input-unit",
+                            "V", "-o", str(folder / "p.json"), "--quiet"], args.repeat)
+        print(f"2. msmatool identify (piezo)    {piezo_s:7.3f} s   beside python -c pass "
+              f"{pass_s:.3f} s ({piezo_s / pass_s:.0f}x) {verdict(piezo_s, 1.0, ' s')}")
+        targets.add("2. fresh identify, 8k piezo log", piezo_s, 1.0, " s",
+                    f"{piezo_s:.2f} s ({piezo_s / pass_s:.0f}x python -c pass, {pass_s:.3f} s)")
+    else:
+        print(f"2. (skipped: {piezo} not found)")
+    help_s, _ = fresh([*MSMATOOL, "--help"], args.repeat)
+    print(f"3. msmatool --help              {help_s:7.3f} s   {verdict(help_s, 0.3, ' s')}")
+    targets.add("3. msmatool --help", help_s, 0.3, " s")
+
+
+def _order_search_timings(folder, piezo, piezo_test, targets):
+    """Targets 4a and 4b: --thresholds optimize --orders auto on the piezo log."""
+    runs = [("a", "N <= 8, L <= 3, --validate Test_Vi_Do_Di.dat",
+             ["--validate", str(piezo_test), "--max-play-order", "8", "--max-deadzone-order", "3"]),
+            ("b", "default bounds N <= 12, L <= 6, last 30 %", [])]
+    for letter, label, extra in runs:
+        model = folder / "auto.json"
+        orders_s, output = fresh(
+            [*MSMATOOL, "identify", str(piezo), *PIEZO_COLUMNS, "--input-unit", "V",
+             "--thresholds", "optimize", "--orders", "auto", *extra, "-o", str(model), "--json",
+             "--quiet"], warm=False, capture=True)
+        fit = json.loads(output)["fit"]
+        chosen = fit["orders"]["chosen"]
+        _, predicted = fresh([*MSMATOOL, "predict", str(model), str(piezo_test), *PIEZO_COLUMNS,
+                              "--json"], warm=False, capture=True)
+        cross = json.loads(predicted)["metrics"]["nrmse_percent"]
+        screened = sum(1 for c in fit["orders"]["candidates"] if c.get("screened"))
+        print(f"4{letter}. --thresholds optimize --orders auto (piezo; {label}) "
+              f"{orders_s:6.1f} s {verdict(orders_s, 15, ' s')}: N = "
+              f"{chosen['play_order']}, L = {chosen['deadzone_order']} of "
+              f"{len(fit['orders']['candidates'])} candidates ({screened} rejected "
+              f"early), in-sample nrmse {fit['nrmse_percent']:.3f} %, validation "
+              f"{fit['validation']['nrmse_percent']:.3f} %, cross-run on "
+              f"Test_Vi_Do_Di.dat (msmatool predict) {cross:.3f} %")
+        targets.add(f"4{letter}. optimize + orders auto, piezo ({label})", orders_s, 15, " s",
+                    f"{orders_s:.1f} s (N = {chosen['play_order']}, L = "
+                    f"{chosen['deadzone_order']}, in-sample {fit['nrmse_percent']:.3f} %,"
+                    f" cross-run {cross:.3f} %)")
+
+
+def _long_search_timing(args, folder, targets):
+    """Target 6: --thresholds optimize --orders auto on a long piezo-like log."""
+    long_log = folder / "long.csv"
+    origin = make_piezo_like_log(long_log, args.long_samples, args.data)
+    long_s, output = fresh(
+        [*MSMATOOL, "identify", str(long_log), "--thresholds", "optimize", "--orders", "auto",
+         "-o", str(folder / "long.json"), "--json", "--quiet"], warm=False, capture=True)
+    fit = json.loads(output)["fit"]
+    chosen = fit["orders"]["chosen"]
+    screened = sum(1 for c in fit["orders"]["candidates"] if c.get("screened"))
+    print(f"6. --thresholds optimize --orders auto ({args.long_samples} samples from "
+          f"{origin}; default bounds, last 30 %) {long_s:6.1f} s "
+          f"{verdict(long_s, 60, ' s')}: N = {chosen['play_order']}, L = "
+          f"{chosen['deadzone_order']} of {len(fit['orders']['candidates'])} "
+          f"candidates ({screened} rejected early), in-sample nrmse "
+          f"{fit['nrmse_percent']:.3f} %, validation "
+          f"{fit['validation']['nrmse_percent']:.3f} %")
+    targets.add(f"6. optimize + orders auto, {args.long_samples}-sample log", long_s, 60, " s",
+                f"{long_s:.1f} s (N = {chosen['play_order']}, L = {chosen['deadzone_order']}, "
+                f"validation {fit['validation']['nrmse_percent']:.3f} %)")
+
+
+def main():
+    args = _arguments()
     piezo, piezo_test = args.data / "Model_Vi_Do.dat", args.data / "Test_Vi_Do_Di.dat"
     have_piezo = piezo.is_file() and piezo_test.is_file()
-    msmatool = ["-m", "msmatool"]
-    targets = []  # (what, measured text, met)
-
-    def target(what, value, limit, unit, text=None):
-        targets.append((what, text or f"{value:.3g}{unit}", value <= limit, f"<= {limit:g}{unit}"))
-
+    targets = Targets()
     with tempfile.TemporaryDirectory() as name:
         folder = Path(name)
         log = folder / "log.csv"
@@ -226,87 +311,17 @@ def main():
         numpy_s, _ = fresh(["-c", "import numpy"], args.repeat)
         print(f"machine now: a pure-Python loop of 10M additions {loop_s:.2f} s, a fresh "
               f"python -c 'import numpy' {numpy_s:.3f} s")
-
-        pandas_s, _ = fresh(["-c", f"import pandas; pandas.read_csv({str(log)!r})"],
-                            args.repeat)
-        cli_s, _ = fresh([*msmatool, "identify", str(log), "-o", str(folder / "m.json"),
-                          "--quiet"], args.repeat)
-        print(f"1. msmatool identify (1M log)   {cli_s:7.3f} s   = {cli_s / pandas_s:5.2f} x a "
-              f"fresh pandas read ({pandas_s:.3f} s) {verdict(cli_s / pandas_s, 3, 'x')}")
-        target("1. fresh identify, 1M log / fresh pandas read", cli_s / pandas_s, 3, "x",
-               f"{cli_s / pandas_s:.2f}x ({cli_s:.2f} s / {pandas_s:.2f} s)")
-
-        pass_s, _ = fresh(["-c", "pass"], args.repeat)
-        if have_piezo:
-            piezo_s, _ = fresh([*msmatool, "identify", str(piezo), *PIEZO_COLUMNS,
-                                "--input-unit", "V", "-o", str(folder / "p.json"), "--quiet"],
-                               args.repeat)
-            print(f"2. msmatool identify (piezo)    {piezo_s:7.3f} s   beside python -c pass "
-                  f"{pass_s:.3f} s ({piezo_s / pass_s:.0f}x) {verdict(piezo_s, 1.0, ' s')}")
-            target("2. fresh identify, 8k piezo log", piezo_s, 1.0, " s",
-                   f"{piezo_s:.2f} s ({piezo_s / pass_s:.0f}x python -c pass, {pass_s:.3f} s)")
-        else:
-            print(f"2. (skipped: {piezo} not found)")
-        help_s, _ = fresh([*msmatool, "--help"], args.repeat)
-        print(f"3. msmatool --help              {help_s:7.3f} s   {verdict(help_s, 0.3, ' s')}")
-        target("3. msmatool --help", help_s, 0.3, " s")
-
+        _startup_timings(args, folder, log, piezo, have_piezo, targets)
         if not args.skip_search:
             if have_piezo and not args.skip_orders:
-                runs = [("a", "N <= 8, L <= 3, --validate Test_Vi_Do_Di.dat",
-                         ["--validate", str(piezo_test), "--max-play-order", "8",
-                          "--max-deadzone-order", "3"]),
-                        ("b", "default bounds N <= 12, L <= 6, last 30 %", [])]
-                for letter, label, extra in runs:
-                    model = folder / "auto.json"
-                    orders_s, output = fresh(
-                        [*msmatool, "identify", str(piezo), *PIEZO_COLUMNS, "--input-unit", "V",
-                         "--thresholds", "optimize", "--orders", "auto", *extra, "-o",
-                         str(model), "--json", "--quiet"], warm=False, capture=True)
-                    fit = json.loads(output)["fit"]
-                    chosen = fit["orders"]["chosen"]
-                    _, predicted = fresh([*msmatool, "predict", str(model), str(piezo_test),
-                                          *PIEZO_COLUMNS, "--json"], warm=False, capture=True)
-                    cross = json.loads(predicted)["metrics"]["nrmse_percent"]
-                    screened = sum(1 for c in fit["orders"]["candidates"] if c.get("screened"))
-                    print(f"4{letter}. --thresholds optimize --orders auto (piezo; {label}) "
-                          f"{orders_s:6.1f} s {verdict(orders_s, 15, ' s')}: N = "
-                          f"{chosen['play_order']}, L = {chosen['deadzone_order']} of "
-                          f"{len(fit['orders']['candidates'])} candidates ({screened} rejected "
-                          f"early), in-sample nrmse {fit['nrmse_percent']:.3f} %, validation "
-                          f"{fit['validation']['nrmse_percent']:.3f} %, cross-run on "
-                          f"Test_Vi_Do_Di.dat (msmatool predict) {cross:.3f} %")
-                    target(f"4{letter}. optimize + orders auto, piezo ({label})", orders_s, 15,
-                           " s", f"{orders_s:.1f} s (N = {chosen['play_order']}, L = "
-                           f"{chosen['deadzone_order']}, in-sample {fit['nrmse_percent']:.3f} %,"
-                           f" cross-run {cross:.3f} %)")
-            optimize_s, _ = fresh([*msmatool, "identify", str(log), "--thresholds", "optimize",
+                _order_search_timings(folder, piezo, piezo_test, targets)
+            optimize_s, _ = fresh([*MSMATOOL, "identify", str(log), "--thresholds", "optimize",
                                    "-o", str(folder / "o.json"), "--quiet"], warm=False)
             print(f"5. --thresholds optimize N = 5, L = 3 (1M log)  {optimize_s:6.1f} s "
                   f"{verdict(optimize_s, 5, ' s')}")
-            target("5. optimize N = 5, L = 3, 1M log", optimize_s, 5, " s")
+            targets.add("5. optimize N = 5, L = 3, 1M log", optimize_s, 5, " s")
             if not args.skip_long:
-                long_log = folder / "long.csv"
-                origin = make_piezo_like_log(long_log, args.long_samples, args.data)
-                long_s, output = fresh(
-                    [*msmatool, "identify", str(long_log), "--thresholds", "optimize",
-                     "--orders", "auto", "-o", str(folder / "long.json"), "--json", "--quiet"],
-                    warm=False, capture=True)
-                fit = json.loads(output)["fit"]
-                chosen = fit["orders"]["chosen"]
-                screened = sum(1 for c in fit["orders"]["candidates"] if c.get("screened"))
-                print(f"6. --thresholds optimize --orders auto ({args.long_samples} samples from "
-                      f"{origin}; default bounds, last 30 %) {long_s:6.1f} s "
-                      f"{verdict(long_s, 60, ' s')}: N = {chosen['play_order']}, L = "
-                      f"{chosen['deadzone_order']} of {len(fit['orders']['candidates'])} "
-                      f"candidates ({screened} rejected early), in-sample nrmse "
-                      f"{fit['nrmse_percent']:.3f} %, validation "
-                      f"{fit['validation']['nrmse_percent']:.3f} %")
-                target(f"6. optimize + orders auto, {args.long_samples}-sample log", long_s, 60,
-                       " s", f"{long_s:.1f} s (N = {chosen['play_order']}, L = "
-                       f"{chosen['deadzone_order']}, validation "
-                       f"{fit['validation']['nrmse_percent']:.3f} %)")
-
+                _long_search_timing(args, folder, targets)
         if not args.skip_in_process:
             in_process(log, folder, args.repeat)
 
