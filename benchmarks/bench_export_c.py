@@ -17,7 +17,7 @@ from pathlib import Path
 from typer.testing import CliRunner
 
 from msmatool.cli import app
-from msmatool.demo import demo_data_path
+from msmatool.workflows.demo import demo_data_path
 
 TIMER = r"""
 #include <math.h>

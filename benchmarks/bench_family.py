@@ -199,7 +199,7 @@ def _sweep(samples: int, rate_hz: float, seed: int):
 
 
 def speed() -> None:
-    from msmatool.control.openloop import drive
+    from msmatool.control.open_loop_drive import drive
     from msmatool.control.plant import PlantSettings, SimulatedActuator
 
     print("4. speed: a 3-log family of 3 x 100,000 samples vs one 300,000-sample log")

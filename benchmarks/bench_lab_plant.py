@@ -23,7 +23,7 @@ from dataclasses import replace
 from importlib import resources
 from pathlib import Path
 
-from msmatool.demo import demo_data_path
+from msmatool.workflows.demo import demo_data_path
 from msmatool.workflows.control import ControlOptions, PlantSpec, control_settings
 from msmatool.workflows.dynamics import DynamicsRequest, run_dynamics
 from msmatool.workflows.identify import IdentifyOptions, LogOptions, identify_request, run_identify

@@ -40,7 +40,7 @@ def make_inputs(folder: Path, rows: int):
     made = folder / f"made-{rows}"
     if made.exists() and all(path.exists() for path in (model, log, trajectory)):
         return model, log, trajectory
-    from msmatool.demo import demo_data_path
+    from msmatool.workflows.demo import demo_data_path
     from msmatool.formats.atomic import write_atomic
     from msmatool.formats.modelfile import read_model
     from msmatool.formats.tables import csv_byte_chunks

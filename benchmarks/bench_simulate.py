@@ -21,10 +21,10 @@ from dataclasses import replace
 import numpy as np
 
 from msmatool.control.controller import ControllerGains, controller_setup, reference_step
-from msmatool.control.dynamics import estimate_bandwidth
+from msmatool.control.step_response import estimate_bandwidth
 from msmatool.control.plant import PlantSettings, SimulatedActuator, plant_constants, plant_step
 from msmatool.control.simulation import simulate
-from msmatool.demo import demo_data_path
+from msmatool.workflows.demo import demo_data_path
 from msmatool.formats.config import load_config, scenario_settings
 from msmatool.formats.logs import extract_signals, read_table
 from msmatool.hysteresis.identify import identify

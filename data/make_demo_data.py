@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from msmatool.control.openloop import drive
+from msmatool.control.open_loop_drive import drive
 from msmatool.control.plant import PlantSettings, SimulatedActuator
 from msmatool.formats.tables import csv_text
 

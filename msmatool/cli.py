@@ -1076,7 +1076,7 @@ def demo(
 ):
     """The main job end to end on the shipped demo data: identify, validate, compensate,
     control on the simulated actuator, report."""
-    from msmatool.demo import run_demo
+    from msmatool.workflows.demo import run_demo
 
     with StderrProgress("demo", quiet) as progress:
         summary = run_demo(Path(out), progress)

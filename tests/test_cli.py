@@ -21,7 +21,7 @@ import pandas as pd
 import pytest
 
 from msmatool import __version__
-from msmatool.demo import demo_data_path
+from msmatool.workflows.demo import demo_data_path
 from msmatool.formats.modelfile import SCHEMA, read_model
 
 from .cli_helpers import assert_data_error, assert_ok, assert_usage_error, invoke

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import pytest
 
-from msmatool.demo import demo_data_path
+from msmatool.workflows.demo import demo_data_path
 
 from .cli_helpers import assert_data_error, assert_ok, assert_usage_error, invoke
 

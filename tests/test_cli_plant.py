@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from msmatool.demo import demo_data_path
+from msmatool.workflows.demo import demo_data_path
 from msmatool.formats.modelfile import read_model
 
 from .cli_helpers import assert_data_error, assert_ok, assert_usage_error, flat, invoke

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from msmatool.demo import demo_data_path
+from msmatool.workflows.demo import demo_data_path
 
 from .cli_helpers import assert_data_error, assert_ok, invoke
 

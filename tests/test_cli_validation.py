@@ -18,7 +18,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from msmatool.demo import demo_data_path
+from msmatool.workflows.demo import demo_data_path
 from msmatool.formats.modelfile import SCHEMA, read_model
 
 from .cli_helpers import assert_data_error, assert_ok, assert_usage_error, invoke

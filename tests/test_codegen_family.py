@@ -19,7 +19,7 @@ import pytest
 from msmatool.codegen.c import generate_c, generate_family_c
 from msmatool.control.controller import ControllerGains
 from msmatool.control.simulation import replay, simulate
-from msmatool.demo import demo_data_path
+from msmatool.workflows.demo import demo_data_path
 from msmatool.formats.config import load_config, scenario_settings
 from msmatool.errors import ModelError
 from msmatool.formats.modelfile import SCHEMA, ModelDocument, read_model

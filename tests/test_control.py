@@ -14,7 +14,7 @@ from msmatool.control.controller import (
 from msmatool.control.plant import PlantSettings, SimulatedActuator, plant_constants, plant_step
 from msmatool.control.scenarios import Scenario
 from msmatool.control.simulation import DivergenceError, replay, simulate
-from msmatool.demo import demo_data_path
+from msmatool.workflows.demo import demo_data_path
 from msmatool.errors import ConfigError
 from msmatool.formats.config import load_config, scenario_settings
 from msmatool.formats.logs import extract_signals, read_table
@@ -34,7 +34,7 @@ def demo_model():
 def demo_lambda(demo_model):
     """lambda* that `dynamics` finds on the shipped step-response log (the loop identify ->
     dynamics -> simulate)."""
-    from msmatool.control.dynamics import estimate_bandwidth
+    from msmatool.control.step_response import estimate_bandwidth
 
     log = extract_signals(read_table(str(demo_data_path("msma_steps.csv"))),
                           {"input": "current", "output": "displacement"})

@@ -17,7 +17,7 @@ from msmatool.control.controller import (
     SCALAR_NAMES, SCALAR_STATE, SIGMA, STEP_OUTPUTS, ControllerGains, _controller_step,
     controller_setup, pack_constants, reference_step, unpack_constants,
 )
-from msmatool.demo import demo_data_path
+from msmatool.workflows.demo import demo_data_path
 from msmatool.formats.logs import extract_signals, read_table
 from msmatool.formats.modelfile import ModelDocument
 from msmatool.hysteresis.identify import identify

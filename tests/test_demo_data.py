@@ -8,7 +8,7 @@ import pandas as pd
 import pytest
 
 from msmatool.control.plant import PlantSettings, SimulatedActuator
-from msmatool.demo import DEMO_FILES, demo_data_path
+from msmatool.workflows.demo import DEMO_FILES, demo_data_path
 
 SCRIPT = Path(__file__).resolve().parents[1] / "data" / "make_demo_data.py"
 

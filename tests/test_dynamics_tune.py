@@ -9,12 +9,12 @@ from typer.testing import CliRunner
 
 from msmatool.cli import app
 from msmatool.control.controller import ControllerGains
-from msmatool.control.dynamics import estimate_bandwidth
+from msmatool.control.step_response import estimate_bandwidth
 from msmatool.control.plant import PlantSettings, SimulatedActuator
 from msmatool.control.scenarios import Scenario
 from msmatool.workflows.executors import LocalPoolExecutor
-from msmatool.control.tune import TuneSettings, candidate_gains, tune
-from msmatool.demo import demo_data_path
+from msmatool.control.gain_search import TuneSettings, candidate_gains, tune
+from msmatool.workflows.demo import demo_data_path
 from msmatool.errors import ConfigError, DataError, SolverError
 from msmatool.formats.modelfile import read_model
 

@@ -16,7 +16,7 @@ from msmatool.cli import app
 from msmatool.codegen.c import generate_c
 from msmatool.control.controller import ControllerGains
 from msmatool.control.simulation import replay, simulate
-from msmatool.demo import demo_data_path
+from msmatool.workflows.demo import demo_data_path
 from msmatool.formats.config import load_config, scenario_settings
 from msmatool.formats.modelfile import ModelDocument, read_model
 

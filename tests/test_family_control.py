@@ -24,7 +24,7 @@ from msmatool.control.controller import (
 from msmatool.control.plant import ModelPlant, PlantSettings
 from msmatool.control.scenarios import Scenario
 from msmatool.control.simulation import replay, simulate
-from msmatool.demo import demo_data_path
+from msmatool.workflows.demo import demo_data_path
 from msmatool.errors import ModelError
 from msmatool.formats.modelfile import ModelDocument, read_model
 from msmatool.hysteresis.family import MPIMFamily
@@ -373,7 +373,7 @@ def test_replay_refuses_a_temperature_that_does_not_fit(family, single):
 
 
 def test_tune_with_a_family(family):
-    from msmatool.control.tune import TuneSettings, tune
+    from msmatool.control.gain_search import TuneSettings, tune
 
     result = tune(family, ControllerGains(), [short_sines()], PlantSettings(),
                   TuneSettings(budget=3))

@@ -17,7 +17,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from msmatool.demo import demo_data_path
+from msmatool.workflows.demo import demo_data_path
 from msmatool.formats.atomic import write_atomic
 from msmatool.formats.modelfile import ModelDocument, read_model
 from msmatool.hysteresis.family import MPIMFamily

@@ -25,7 +25,7 @@ import pytest
 
 from msmatool.control.controller import _pim_inverse, _superposition_inverse
 from msmatool.control.tracking import root_mean_square, tracking_summary
-from msmatool.demo import demo_data_path
+from msmatool.workflows.demo import demo_data_path
 from msmatool.errors import ModelError
 from msmatool.formats.logs import read_table
 from msmatool.formats.modelfile import model_from_dict, read_model

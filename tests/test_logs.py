@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 import scipy.io
 
-from msmatool.demo import demo_data_path
+from msmatool.workflows.demo import demo_data_path
 from msmatool.errors import DataError, MsmaError
 from msmatool.formats.logs import Signals, Table, extract_signals, read_table
 

@@ -1,11 +1,11 @@
-"""Open-loop drives of the plants (msmatool/control/openloop.py)."""
+"""Open-loop drives of the plants (msmatool/control/open_loop_drive.py)."""
 
 import re
 
 import numpy as np
 import pytest
 
-from msmatool.control.openloop import decaying_sine, drive
+from msmatool.control.open_loop_drive import decaying_sine, drive
 from msmatool.control.plant import ModelPlant, PlantSettings, SimulatedActuator, TemperatureDrift
 from msmatool.errors import ConfigError
 from msmatool.hysteresis.mpim import MPIM, PrandtlIshlinskii, Superposition

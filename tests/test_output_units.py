@@ -12,7 +12,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from msmatool.demo import demo_data_path
+from msmatool.workflows.demo import demo_data_path
 from msmatool.errors import DataError
 from msmatool.formats.logs import is_header_unit, read_table
 from msmatool.formats.tables import csv_text, header_row

@@ -7,7 +7,7 @@ import sys
 import numpy as np
 import pytest
 
-from msmatool.demo import demo_data_path
+from msmatool.workflows.demo import demo_data_path
 from msmatool.errors import ConfigError, SolverError
 from msmatool.formats.logs import extract_signals, read_table
 from msmatool.hysteresis.identify import (
@@ -130,7 +130,7 @@ def test_qp_modeler_is_validated_and_recorded():
 def test_identify_does_not_import_cvxpy():
     script = (
         "import sys\n"
-        "from msmatool.demo import demo_data_path\n"
+        "from msmatool.workflows.demo import demo_data_path\n"
         "from msmatool.formats.logs import extract_signals, read_table\n"
         "from msmatool.hysteresis.identify import identify\n"
         "log = extract_signals(read_table(str(demo_data_path('msma_openloop.csv'))),\n"

@@ -14,7 +14,7 @@ from .cli_helpers import read_output_csv
 
 from msmatool.control.simulation import RunResult
 from msmatool.control.tracking import is_step_reference, settled_mask, temperature_phases
-from msmatool.demo import demo_data_path, run_demo
+from msmatool.workflows.demo import demo_data_path, run_demo
 from msmatool.errors import ConfigError, DataError
 from msmatool.formats.modelfile import read_model
 from msmatool.hysteresis.metrics import fit_metrics

@@ -20,7 +20,7 @@ import matplotlib.image
 import numpy as np
 import pytest
 
-from msmatool.demo import run_demo
+from msmatool.workflows.demo import run_demo
 
 from .test_report import DEMO_PAGE_FIGURES as EXPECTED_FIGURES, PNG_SIGNATURE
 

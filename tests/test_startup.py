@@ -12,7 +12,7 @@ import pytest
 from typer.testing import CliRunner
 
 from msmatool.cli import app
-from msmatool.demo import demo_data_path
+from msmatool.workflows.demo import demo_data_path
 from tests.test_batch import model_without_date
 
 LOG = str(demo_data_path("msma_openloop.csv"))
@@ -201,7 +201,7 @@ def test_the_control_commands_start_without_scipy_signal():
     # scipy.signal pulls in scipy.stats: 1.4-1.8 s of a fresh simulate on a slow machine
     seen = _run(
         "import json, sys\n"
-        "import msmatool.control.simulation, msmatool.control.plant, msmatool.control.dynamics\n"
+        "import msmatool.control.simulation, msmatool.control.plant, msmatool.control.step_response\n"
         "import msmatool.workflows.simulate, msmatool.workflows.replay\n"
         "print(json.dumps({name: name in sys.modules for name in "
         "('scipy.signal', 'scipy.stats')}))\n")

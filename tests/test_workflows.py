@@ -13,7 +13,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from msmatool.demo import demo_data_path
+from msmatool.workflows.demo import demo_data_path
 from msmatool.errors import ConfigError, DataError, UsageError
 from msmatool.formats.config import identification_settings, load_config
 from msmatool.formats.modelfile import read_model

@@ -14,6 +14,6 @@ __all__, __getattr__, __dir__ = lazy_exports(__name__, {
     "simulation": ("RunResult", "DivergenceError", "simulate", "replay"),
     "tracking": ("tracking_metrics", "steady_state_band", "temperature_phases",
                  "TemperaturePhases", "is_step_reference", "settled_mask"),
-    "dynamics": ("DynamicsFit", "estimate_bandwidth"),
-    "tune": ("TuneSettings", "TuneResult", "tune"),
+    "step_response": ("DynamicsFit", "estimate_bandwidth"),
+    "gain_search": ("TuneSettings", "TuneResult", "tune"),
 })

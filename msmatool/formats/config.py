@@ -272,7 +272,7 @@ def scenario_settings(configuration: dict):
 
 def tune_settings(configuration: dict, budget=None, seed=None, jobs=None):
     """TuneSettings from the merged ``[tune]`` section (flags given override it)."""
-    from msmatool.control.tune import TuneSettings
+    from msmatool.control.gain_search import TuneSettings
 
     section = {k: v for k, v in configuration["tune"].items() if k != "scenarios"}
     for key, value in (("budget", budget), ("seed", seed), ("jobs", jobs)):

@@ -744,7 +744,7 @@ def with_dynamics(document: ModelDocument, fit, source: str,
 
     Parameters
     ----------
-    fit : msmatool.control.dynamics.DynamicsFit
+    fit : msmatool.control.step_response.DynamicsFit
     source, input_sha256 : the step-response log it came from
     """
     block = {"lambda": fit.lambda_per_s, "unit": "1/s", "source": source,

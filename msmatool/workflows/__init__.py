@@ -21,4 +21,5 @@ __all__, __getattr__, __dir__ = lazy_exports(__name__, {
     "tune": ("TuneRequest", "TuneOutcome", "tune_request", "run_tune"),
     "export_c": ("ExportCRequest", "ExportCOutcome", "run_export_c"),
     "report": ("ReportRequest", "ReportOutcome", "run_report"),
+    "demo": ("DemoSummary", "run_demo", "demo_data_path"),
 })

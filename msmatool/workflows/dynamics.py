@@ -69,7 +69,7 @@ def run_dynamics(request: DynamicsRequest) -> DynamicsOutcome:
     ModelError
         A family without a temperature.
     """
-    from msmatool.control.dynamics import estimate_bandwidth
+    from msmatool.control.step_response import estimate_bandwidth
     from msmatool.formats.modelfile import quasi_static_lambda, with_dynamics
     from msmatool.workflows.predict import FamilyAlongTemperature, read_log_and_model
 

@@ -127,7 +127,7 @@ def _check_stroke(plant, temperature_c: float) -> None:
 
 def run_open_loop(request: OpenLoopRequest) -> OpenLoopOutcome:
     """Build the plant, the excitation and the temperature; drive; write the CSV."""
-    from msmatool.control.openloop import decaying_sine, drive
+    from msmatool.control.open_loop_drive import decaying_sine, drive
     from msmatool.workflows.control import plant_for
 
     settings = request.settings

@@ -87,7 +87,7 @@ class TuneOutcome:
 
 def run_tune(request: TuneRequest, progress=None) -> TuneOutcome:
     """Search the gains and write them as a ``[controller]`` TOML section."""
-    from msmatool.control.tune import tune
+    from msmatool.control.gain_search import tune
     from msmatool.formats.config import gains_toml
 
     check_output(request.output_path, request.model, request.settings.plant_spec.source,
