@@ -29,7 +29,7 @@ from unittest import mock
 
 import numpy as np
 
-from msmatool.control.plant import PlantSettings, SimulatedActuator
+from msmatool.control.synthetic_plant import PlantSettings, SimulatedActuator
 from msmatool.formats.tables import csv_text
 from msmatool.workflows.batch import BatchRequest, items_from_logs, run_batch_identify
 from msmatool.workflows.executors import (DASK_CLUSTER_SETTINGS, DaskExecutor, ExecutorSpec,

@@ -132,7 +132,7 @@ def feedforward_alone() -> None:
     """What the family buys without feedback: scenario 2's reference through each model's
     inverse (compensate), driving the synthetic actuator open loop along the scenario's
     temperature. Not an issue target: the closed loop's feedback removes most of this."""
-    from msmatool.control.plant import SimulatedActuator
+    from msmatool.control.synthetic_plant import SimulatedActuator
     from msmatool.formats.config import load_config, plant_settings, scenario_settings
 
     print("2b. feedforward alone (compensate, no controller), scenario 2 on the synthetic "
@@ -200,7 +200,7 @@ def _sweep(samples: int, rate_hz: float, seed: int):
 
 def speed() -> None:
     from msmatool.control.open_loop_drive import drive
-    from msmatool.control.plant import PlantSettings, SimulatedActuator
+    from msmatool.control.synthetic_plant import PlantSettings, SimulatedActuator
 
     print("4. speed: a 3-log family of 3 x 100,000 samples vs one 300,000-sample log")
     plant = SimulatedActuator(PlantSettings())

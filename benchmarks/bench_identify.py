@@ -51,7 +51,7 @@ PIEZO_COLUMNS = ["--input", "0", "--output", "4", "--rate", "200", "--warmup", "
 
 
 def make_log(path: Path, samples: int) -> None:
-    from msmatool.control.plant import SimulatedActuator
+    from msmatool.control.synthetic_plant import SimulatedActuator
     from msmatool.formats.tables import csv_text
 
     rate = 1000.0
@@ -88,7 +88,7 @@ def make_piezo_like_log(path: Path, samples: int, data: Path) -> str:
         displacement = model.predict(command) + rng.normal(scale=0.03, size=samples)
         origin = "the MPIM identified from Model_Vi_Do.dat"
     else:
-        from msmatool.control.plant import SimulatedActuator
+        from msmatool.control.synthetic_plant import SimulatedActuator
 
         record = SimulatedActuator().open_loop(t, command - 1.8, seed=14)
         command, displacement = record.current + 1.8, record.measured

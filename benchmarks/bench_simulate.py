@@ -3,7 +3,7 @@
     python benchmarks/bench_simulate.py [--python-steps 20000]
 
 1. Speed: scenario 2 (200 s) at dt = 1e-4 s, 2,000,000 steps, through the compiled loop, against
-   the plain-Python reference step (`msmatool.control.controller.reference_step`) on the same
+   the plain-Python reference step (`msmatool.control.controller_twin.reference_step`) on the same
    steps (timed on --python-steps of them and scaled; the plant is the compiled one in both).
    Target: >= 50x.
 2. Targets, with the model `identify` gives from the shipped demo log, lambda_hat(0) from
@@ -20,9 +20,13 @@ from dataclasses import replace
 
 import numpy as np
 
-from msmatool.control.controller import ControllerGains, controller_setup, reference_step
+from msmatool.control.controller import ControllerGains
+from msmatool.control.controller_arrays import controller_setup
+from msmatool.control.controller_twin import reference_step
 from msmatool.control.step_response import estimate_bandwidth
-from msmatool.control.plant import PlantSettings, SimulatedActuator, plant_constants, plant_step
+from msmatool.control.synthetic_plant import (
+    PlantSettings, SimulatedActuator, plant_constants, plant_step,
+)
 from msmatool.control.simulation import simulate
 from msmatool.workflows.demo import demo_data_path
 from msmatool.formats.config import load_config, scenario_settings

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from msmatool.control.open_loop_drive import drive
-from msmatool.control.plant import PlantSettings, SimulatedActuator
+from msmatool.control.synthetic_plant import PlantSettings, SimulatedActuator
 from msmatool.formats.tables import csv_text
 
 RATE_HZ = 500.0

@@ -167,7 +167,7 @@ class TestSimulate:
         assert first["temperature"] == 22.0
         # steps: the reference is the first level
         # the first level of scenario 1: 40 % of the way up the synthetic actuator's range
-        from msmatool.control.plant import SimulatedActuator
+        from msmatool.control.synthetic_plant import SimulatedActuator
 
         low, high = SimulatedActuator().output_range
         assert first["reference"] == pytest.approx(low + 0.40 * (high - low), rel=1e-12)

@@ -7,11 +7,13 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from msmatool.control.controller import (
-    DEADZONE_FLOOR, PLAY_FLOOR, SIGMA, ControllerGains, _controller_step, controller_setup,
-    reference_step,
+from msmatool.control.controller import ControllerGains, _controller_step
+from msmatool.control.controller_arrays import controller_setup
+from msmatool.control.controller_layout import DEADZONE_FLOOR, PLAY_FLOOR, SIGMA
+from msmatool.control.controller_twin import reference_step
+from msmatool.control.synthetic_plant import (
+    PlantSettings, SimulatedActuator, plant_constants, plant_step,
 )
-from msmatool.control.plant import PlantSettings, SimulatedActuator, plant_constants, plant_step
 from msmatool.control.scenarios import Scenario
 from msmatool.control.simulation import DivergenceError, replay, simulate
 from msmatool.workflows.demo import demo_data_path

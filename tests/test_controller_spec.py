@@ -11,12 +11,14 @@ import numpy as np
 import pytest
 
 from msmatool.codegen import c as codegen
-from msmatool.control import controller
-from msmatool.control.controller import (
+from msmatool.control import controller_layout
+from msmatool.control.controller import ControllerGains, _controller_step
+from msmatool.control.controller_arrays import controller_setup
+from msmatool.control.controller_layout import (
     CONSTANT_NAMES, CONTROLLER_CONSTANTS, LAMBDA, N_CONSTANTS, N_OUTPUTS, N_SCALARS, OUT_CURRENT,
-    SCALAR_NAMES, SCALAR_STATE, SIGMA, STEP_OUTPUTS, ControllerGains, _controller_step,
-    controller_setup, pack_constants, reference_step, unpack_constants,
+    SCALAR_NAMES, SCALAR_STATE, SIGMA, STEP_OUTPUTS, pack_constants, unpack_constants,
 )
+from msmatool.control.controller_twin import reference_step
 from msmatool.workflows.demo import demo_data_path
 from msmatool.formats.logs import extract_signals, read_table
 from msmatool.formats.modelfile import ModelDocument
@@ -96,10 +98,10 @@ def test_every_name_has_its_module_level_index():
     for names in (CONSTANT_NAMES, SCALAR_NAMES):
         assert len(set(names)) == len(names)
         for index, name in enumerate(names):
-            assert getattr(controller, name.upper()) == index, name
+            assert getattr(controller_layout, name.upper()) == index, name
     assert CONSTANT_NAMES == tuple(constant.name for constant in CONTROLLER_CONSTANTS)
     assert N_CONSTANTS == len(CONTROLLER_CONSTANTS) and N_SCALARS == len(SCALAR_STATE)
-    assert [getattr(controller, "OUT_" + suffix) for suffix in
+    assert [getattr(controller_layout, "OUT_" + suffix) for suffix in
             ("CURRENT", "U", "U_1", "E_F", "U_LOWER", "U_UPPER")] == list(range(N_OUTPUTS))
     assert set(PERTURBATIONS) == set(CONSTANT_NAMES)
 

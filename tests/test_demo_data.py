@@ -7,7 +7,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from msmatool.control.plant import PlantSettings, SimulatedActuator
+from msmatool.control.synthetic_plant import PlantSettings, SimulatedActuator
 from msmatool.workflows.demo import DEMO_FILES, demo_data_path
 
 SCRIPT = Path(__file__).resolve().parents[1] / "data" / "make_demo_data.py"

@@ -10,7 +10,7 @@ from typer.testing import CliRunner
 from msmatool.cli import app
 from msmatool.control.controller import ControllerGains
 from msmatool.control.step_response import estimate_bandwidth
-from msmatool.control.plant import PlantSettings, SimulatedActuator
+from msmatool.control.synthetic_plant import PlantSettings, SimulatedActuator
 from msmatool.control.scenarios import Scenario
 from msmatool.workflows.executors import LocalPoolExecutor
 from msmatool.control.gain_search import TuneSettings, candidate_gains, tune

@@ -17,11 +17,14 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from msmatool.control.controller import (
-    DEADZONE_FLOOR, N_OUTPUTS, PLAY_FLOOR, SIGMA, STEP_OUTPUTS, ControllerGains,
-    _controller_step_at, controller_setup, reference_state, reference_step,
+from msmatool.control.controller import ControllerGains, _controller_step_at
+from msmatool.control.controller_arrays import controller_setup
+from msmatool.control.controller_layout import (
+    DEADZONE_FLOOR, N_OUTPUTS, PLAY_FLOOR, SIGMA, STEP_OUTPUTS,
 )
-from msmatool.control.plant import ModelPlant, PlantSettings
+from msmatool.control.controller_twin import reference_state, reference_step
+from msmatool.control.model_plant import ModelPlant
+from msmatool.control.synthetic_plant import PlantSettings
 from msmatool.control.scenarios import Scenario
 from msmatool.control.simulation import replay, simulate
 from msmatool.workflows.demo import demo_data_path
@@ -327,7 +330,7 @@ def test_a_family_plant_outputs_the_family_at_the_true_temperature(family):
     plant = ModelPlant(family, bandwidth_per_s=1e9, noise_rms=0.0, input_limits=(-2.0, 2.0),
                        output_range=(130.0, 450.0))
     kernel = plant.loop_kernel(1.0)  # decay exp(-1e9): the position is the static output
-    from msmatool.control.plant import family_plant_step
+    from msmatool.control.model_plant import family_plant_step
 
     rng = np.random.default_rng(2)
     current = np.clip(1.8 * np.sin(np.linspace(0, 12, 900)) + 0.1 * rng.normal(size=900),

@@ -23,7 +23,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from msmatool.control.controller import _pim_inverse, _superposition_inverse
+from msmatool.control.inverse_compensator import _pim_inverse, _superposition_inverse
 from msmatool.control.tracking import root_mean_square, tracking_summary
 from msmatool.workflows.demo import demo_data_path
 from msmatool.errors import ModelError

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from msmatool.control.open_loop_drive import decaying_sine, drive
-from msmatool.control.plant import ModelPlant, PlantSettings, SimulatedActuator, TemperatureDrift
+from msmatool.control.model_plant import ModelPlant, TemperatureDrift
+from msmatool.control.synthetic_plant import PlantSettings, SimulatedActuator
 from msmatool.errors import ConfigError
 from msmatool.hysteresis.mpim import MPIM, PrandtlIshlinskii, Superposition
 

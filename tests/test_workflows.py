@@ -320,7 +320,7 @@ def test_levels_outside_the_plant_are_refused(with_dynamics, tmp_path):
 
 
 def test_model_plant_step_is_the_model_through_first_order_dynamics(with_dynamics):
-    from msmatool.control.plant import ModelPlant, model_plant_step
+    from msmatool.control.model_plant import ModelPlant, model_plant_step
 
     document = read_model(with_dynamics)
     plant = ModelPlant(document.model, 400.0, 0.0, tuple(document.fit.input_range),

@@ -15,7 +15,7 @@ template between :data:`CONTROLLER_BEGIN` and :data:`CONTROLLER_END`, and a fami
 takes that section in (:func:`controller_functions`), so the two controllers cannot drift
 apart.
 
-The controller's layout comes from :mod:`msmatool.control.controller`'s spec: one
+The controller's layout comes from :mod:`msmatool.control.controller_layout`'s spec: one
 ``static const`` per entry of ``CONTROLLER_CONSTANTS`` (named ``ctl_<name>``), one struct member
 and one ``SLOT_<MEMBER>`` index per entry of ``SCALAR_STATE``. :func:`check_template` fails
 when the source template names a constant or slot the spec lacks, or leaves one unused.
@@ -37,9 +37,9 @@ from importlib import resources
 from string import Template
 
 from msmatool import __version__
-from msmatool.control.controller import (
-    CONTROLLER_CONSTANTS, SCALAR_STATE, XD, ControllerGains, ControllerSetup, controller_setup,
-)
+from msmatool.control.controller import ControllerGains
+from msmatool.control.controller_arrays import ControllerSetup, controller_setup
+from msmatool.control.controller_layout import CONTROLLER_CONSTANTS, SCALAR_STATE, XD
 from msmatool.errors import ModelError
 from msmatool.formats.modelfile import SCHEMA, ModelDocument
 from msmatool.hysteresis.family import MPIMFamily

@@ -1,15 +1,19 @@
-"""Control: the adaptive controller built on the MPIM, the simulated actuator (plant), the
-scenarios, closed-loop simulation and replay, tracking metrics, dynamics and gain tuning.
+"""Control: the adaptive controller on the MPIM, the plants it drives, and its runs.
 
-Imports msmatool.hysteresis only; does no I/O.
+The controller (its gains, its compiled step and that step's pieces), the simulated actuator
+and a plant from a model file, the scenarios, closed-loop simulation and replay, tracking
+metrics, lambda* from a step response, and the gain search. Imports msmatool.hysteresis only;
+does no I/O.
 """
 
 from msmatool._exports import lazy_exports
 
 __all__, __getattr__, __dir__ = lazy_exports(__name__, {
-    "controller": ("ControllerGains", "ControllerSetup", "controller_setup", "reference_step",
-                   "CONTROLLER_CONSTANTS", "SCALAR_STATE"),
-    "plant": ("PlantSettings", "SimulatedActuator"),
+    "controller": ("ControllerGains",),
+    "controller_arrays": ("ControllerSetup", "controller_setup"),
+    "controller_layout": ("CONTROLLER_CONSTANTS", "SCALAR_STATE"),
+    "controller_twin": ("reference_step",),
+    "synthetic_plant": ("PlantSettings", "SimulatedActuator"),
     "scenarios": ("Scenario",),
     "simulation": ("RunResult", "DivergenceError", "simulate", "replay"),
     "tracking": ("tracking_metrics", "steady_state_band", "temperature_phases",

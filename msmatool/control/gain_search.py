@@ -1,4 +1,4 @@
-"""Tuning the controller's gains on the simulated actuator.
+"""The seeded search of the controller's gains on the simulated actuator (``tune``).
 
 The cost of a set of gains (alpha, k, beta, gamma, gamma_b) is, summed over the scenarios,
 

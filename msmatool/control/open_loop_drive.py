@@ -1,9 +1,10 @@
 """A plant driven open loop: the lab log an experiment on it would record.
 
 Either plant (the synthetic actuator or a plant from a model file) runs through the same
-compiled step as in the closed loop (:mod:`msmatool.control.plant`), zero-order held: the
-position recorded at sample k is the one before the current of sample k acts, and the sensor
-adds seeded Gaussian noise of the plant's rms. The temperature may be a constant or a profile;
+compiled step as in the closed loop (:mod:`msmatool.control.synthetic_plant`,
+:mod:`msmatool.control.model_plant`), zero-order held: the position recorded at sample k is the
+one before the current of sample k acts, and the sensor adds seeded Gaussian noise of the
+plant's rms. The temperature may be a constant or a profile;
 the plant's own drift model says what it does to the loop.
 """
 
@@ -13,9 +14,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from msmatool.control.plant import (
-    SYNTHETIC_PLANT, as_plant, model_plant_step, plant_step,
-)
+from msmatool.control.model_plant import model_plant_step
+from msmatool.control.plant import as_plant
+from msmatool.control.plant_kernel import SYNTHETIC_PLANT
+from msmatool.control.synthetic_plant import plant_step
 from msmatool.errors import ConfigError
 from msmatool.hysteresis._jit import kernel
 

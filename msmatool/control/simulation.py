@@ -1,5 +1,7 @@
-"""Closed-loop simulation of the adaptive controller on the simulated actuator, and replay of a
-recorded run through the controller equations (open loop).
+"""The controller's runs: closed loop on a simulated plant, and the replay of a recorded run.
+
+A replay feeds a recorded run's reference and measured position through the controller
+equations (open loop).
 
 Sample k: the sensor reads x_k (+ noise), the controller computes the current i_k, the plant
 holds i_k over [t_k, t_{k+1}) and moves to x_{k+1}. Every quantity recorded at sample k is the
@@ -19,14 +21,15 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from msmatool.control.controller import (
+from msmatool.control.controller import ControllerGains, _controller_step, _follow_family
+from msmatool.control.controller_arrays import controller_setup
+from msmatool.control.controller_layout import (
     B_LOWER, B_UPPER, LAMBDA, N_OUTPUTS, OUT_CURRENT, OUT_E_F, OUT_U, OUT_U_1, SIGMA, XD,
-    ControllerGains, _controller_step, _follow_family, controller_setup,
 )
-from msmatool.control.plant import (
-    FAMILY_PLANT, SYNTHETIC_PLANT, PlantSettings, as_plant, family_plant_step,
-    model_plant_step, plant_step,
-)
+from msmatool.control.model_plant import family_plant_step, model_plant_step
+from msmatool.control.plant import as_plant
+from msmatool.control.plant_kernel import FAMILY_PLANT, SYNTHETIC_PLANT
+from msmatool.control.synthetic_plant import PlantSettings, plant_step
 from msmatool.control.scenarios import Scenario
 from msmatool.control.tracking import tracking_metrics, tracking_summary
 from msmatool.errors import ConfigError, DataError, ModelError, MsmaError
@@ -385,15 +388,49 @@ def simulate(
     report = progress or (lambda stage, done, total: None)
     plant = as_plant(plant)
     scenario = scenario.in_range(*plant.output_range)
+    temperature_noise_rms_c = _check_run_options(record_every, seed, temperature_noise_rms_c)
+    dt = gains.dt_s
+    from_scenario = reference is None
+    columns = len(recorded_names(model))
+    time, reference = _time_and_reference(scenario, plant, dt, reference, record_every, columns)
+    n = time.size
+    temperature = _true_temperature(scenario, time, temperature)
+    rng = np.random.default_rng(seed)
+    noise = plant.noise_rms * rng.standard_normal(n)
+    setup = controller_setup(model, gains, adapt, lambda_initial_per_s)
+    if setup.is_family:
+        # after the position noise, from the same generator: the position noise is the same
+        measured_temperature = temperature + temperature_noise_rms_c * rng.standard_normal(n)
+    else:
+        measured_temperature = np.full(n, np.nan)  # a single model reads no temperature
+    rec, switches, tracking_error = _run_closed_loop(
+        setup, plant.loop_kernel(dt), plant.initial_position(float(temperature[0])), time,
+        reference, temperature, measured_temperature, noise, record_every, columns, report)
+    # the metrics use every step, whatever is recorded
+    metrics = tracking_metrics(time, np.zeros(n), tracking_error, scenario, switches / n,
+                               steady_state=from_scenario)
+    settings = {"controller": gains.to_dict(), "scenario": scenario.to_dict(),
+                "plant": plant.to_dict(), "seed": seed, "adapt": adapt,
+                "record_every": record_every, "steps": n}
+    if setup.is_family:
+        settings["temperature_noise_rms_c"] = temperature_noise_rms_c
+    return RunResult(time=time[::record_every], columns=_columns(model, rec), metrics=metrics,
+                     settings=settings)
+
+
+def _check_run_options(record_every, seed, temperature_noise_rms_c) -> float:
+    """Refuse a bad ``record_every`` or seed; the temperature sensor's noise rms, checked."""
     if int(record_every) != record_every or record_every < 1:
         raise DataError(f"record_every must be an integer >= 1, got {record_every}")
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ConfigError(f"the seed must be an integer >= 0, got {seed!r}")
-    temperature_noise_rms_c = _check_temperature_noise(temperature_noise_rms_c)
-    dt = gains.dt_s
-    from_scenario = reference is None
-    columns = len(recorded_names(model))
-    if from_scenario:
+    return _check_temperature_noise(temperature_noise_rms_c)
+
+
+def _time_and_reference(scenario, plant, dt, reference, record_every, columns):
+    """The run's time and reference: the scenario's (checked against what the plant reaches),
+    or the given reference at ``dt``; the run's size refused first when too large."""
+    if reference is None:
         n = int(round(scenario.duration_s / dt))
         check_steps(n, dt)
         check_memory(n, record_every, columns, dt)
@@ -409,34 +446,49 @@ def simulate(
         time = np.arange(n) * dt
     if n < 2:
         raise DataError(f"the run needs at least two samples, got {n}")
-    if temperature is None:
-        temperature = scenario.temperature(time)
-    else:
-        temperature = np.ascontiguousarray(temperature, dtype=np.float64)
-        if temperature.shape != time.shape:
-            raise DataError(f"the temperature has {temperature.size} samples but the run {n}")
-        bad = np.flatnonzero(~np.isfinite(temperature))
-        if bad.size:
-            raise DataError(f"the temperature is not finite at sample {int(bad[0])} (t = "
-                            f"{time[bad[0]]:g} s)")
-    rng = np.random.default_rng(seed)
-    noise = plant.noise_rms * rng.standard_normal(n)
-    setup = controller_setup(model, gains, adapt, lambda_initial_per_s)
-    if setup.is_family:
-        # after the position noise, from the same generator: the position noise is the same
-        measured_temperature = temperature + temperature_noise_rms_c * rng.standard_normal(n)
-    else:
-        measured_temperature = np.full(n, np.nan)  # a single model reads no temperature
+    return time, reference
 
-    kernel = plant.loop_kernel(dt)
+
+def _true_temperature(scenario, time, temperature):
+    """The plant's temperature at each step: the scenario's, or the given one (checked)."""
+    if temperature is None:
+        return scenario.temperature(time)
+    temperature = np.ascontiguousarray(temperature, dtype=np.float64)
+    if temperature.shape != time.shape:
+        raise DataError(f"the temperature has {temperature.size} samples but the run "
+                        f"{time.size}")
+    bad = np.flatnonzero(~np.isfinite(temperature))
+    if bad.size:
+        raise DataError(f"the temperature is not finite at sample {int(bad[0])} (t = "
+                        f"{time[bad[0]]:g} s)")
+    return temperature
+
+
+def _run_closed_loop(setup, kernel, position, time, reference, temperature,
+                     measured_temperature, noise, record_every, columns, report):
+    """Run the compiled loop over the whole run, in chunks (for the progress report).
+
+    The actuator starts at rest at ``position`` (the synthetic one demagnetized at zero
+    current); the controller's x_D(0) is its first measured position.
+
+    Returns
+    -------
+    rec : (rows, columns) array
+        The record, one row per ``record_every`` steps.
+    switches : int
+        Steps where the saturation changed u (u != u_1).
+    tracking_error : (n,) array
+        e_T on the true position, every step.
+
+    Raises
+    ------
+    DivergenceError
+    """
+    n = time.size
     plant_state = kernel.play_state0.copy()
-    # the actuator starts at rest (the synthetic one demagnetized at zero current); the
-    # controller's x_D(0) is its first measured position
-    position = plant.initial_position(float(temperature[0]))
     scalars, play_weights, deadzone_weights, play_state, anchor = setup.initial_state_at(
         position + noise[0], float(measured_temperature[0]))
-    n_rec = (n - 1) // record_every + 1
-    rec = np.empty((n_rec, columns))
+    rec = np.empty(((n - 1) // record_every + 1, columns))
     counters = np.zeros(1, dtype=np.int64)
     tracking_error = np.empty(n)
     for start in range(0, n, _CHUNK):
@@ -454,17 +506,7 @@ def simulate(
             raise DivergenceError(_divergence_message(time[failed], scalars, play_weights,
                                                       deadzone_weights))
     report("closed loop", n, n)
-    recorded_time = time[::record_every]
-    # the metrics use every step, whatever is recorded
-    metrics = tracking_metrics(time, np.zeros(n), tracking_error, scenario,
-                               int(counters[0]) / n, steady_state=from_scenario)
-    settings = {"controller": gains.to_dict(), "scenario": scenario.to_dict(),
-                "plant": plant.to_dict(), "seed": seed, "adapt": adapt,
-                "record_every": record_every, "steps": n}
-    if setup.is_family:
-        settings["temperature_noise_rms_c"] = temperature_noise_rms_c
-    return RunResult(time=recorded_time, columns=_columns(model, rec), metrics=metrics,
-                     settings=settings)
+    return rec, int(counters[0]), tracking_error
 
 
 def replay(model, gains: ControllerGains, time, reference, measured, adapt: bool = True,

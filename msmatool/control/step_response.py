@@ -1,4 +1,4 @@
-"""Identification of the actuator's first-order dynamics P(s) = lambda* / (s + lambda*).
+"""lambda* of the actuator's first-order lag P(s) = lambda* / (s + lambda*), from a step response.
 
 Given the identified hysteresis model, a step-response log (current steps, displacement) is
 explained as

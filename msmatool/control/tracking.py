@@ -1,5 +1,4 @@
-"""Tracking metrics of a run: the one place they are computed, for the simulation, the replay
-and the report.
+"""Tracking metrics of a run, computed in this one place for the simulation, replay and report.
 
 The tracking error is e_T = x − x_D (output units, µm in the paper): the position x (the true
 position of a simulated run, else the measured one) minus the desired position x_D the

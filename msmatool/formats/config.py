@@ -222,7 +222,7 @@ def controller_gains(configuration: dict):
 
 def plant_settings(configuration: dict):
     """PlantSettings (the synthetic actuator) from the merged ``[plant]`` section."""
-    from msmatool.control.plant import PlantSettings
+    from msmatool.control.synthetic_plant import PlantSettings
 
     section = {k: v for k, v in configuration["plant"].items()
                if k not in DRIFT_KEYS and k != TEMPERATURE_NOISE_KEY}
@@ -251,7 +251,7 @@ def temperature_noise(configuration: dict) -> float:
 def temperature_drift(configuration: dict):
     """TemperatureDrift of a plant that is a single model, from ``[plant]`` (its drift keys)
     and ``[scenario]`` (the room temperature the model was identified at)."""
-    from msmatool.control.plant import TemperatureDrift
+    from msmatool.control.model_plant import TemperatureDrift
 
     section = {k: configuration["plant"][k] for k in DRIFT_KEYS if k in configuration["plant"]}
     section["room_temperature_c"] = configuration["scenario"]["room_temperature_c"]

@@ -306,7 +306,7 @@ def plant_for(settings: ControlSettings, default_model, default_name: Optional[s
     notes : tuple of str
         What the user should know about the choice.
     """
-    from msmatool.control.plant import SimulatedActuator
+    from msmatool.control.synthetic_plant import SimulatedActuator
     from msmatool.workflows.inputs import model_name
 
     spec = settings.plant_spec
@@ -332,7 +332,7 @@ def model_plant(document, name: str, spec: PlantSpec, drift):
     """A ModelPlant from a model document (a single model or a temperature family), with the
     spec's overrides. A family is its own temperature dependence: ``drift`` is not applied to
     it (the plant's description says so)."""
-    from msmatool.control.plant import ModelPlant
+    from msmatool.control.model_plant import ModelPlant
 
     bandwidth = spec.bandwidth_per_s if spec.bandwidth_per_s is not None else model_lambda(document)
     if bandwidth is None:

@@ -261,7 +261,7 @@ def feedforward_on_plant(model, fit, desired, sample_rate_hz: float, plant_setti
         ``desired``, ``current``, ``plant_position``, ``tracking_error``.
     metrics : dict
     """
-    from msmatool.control.plant import SimulatedActuator
+    from msmatool.control.synthetic_plant import SimulatedActuator
 
     current = model.inverse().compensate(desired)
     plant = SimulatedActuator(plant_settings)

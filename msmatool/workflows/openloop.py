@@ -110,7 +110,7 @@ class OpenLoopOutcome:
 def _check_stroke(plant, temperature_c: float) -> None:
     """Refuse a temperature at which the plant's drift model turns its stroke over: the gain
     factor (1 + g ΔT) must stay > 0, beyond which the assumed drift means nothing."""
-    from msmatool.control.plant import ModelPlant
+    from msmatool.control.model_plant import ModelPlant
 
     if isinstance(plant, ModelPlant):
         drift = plant.drift

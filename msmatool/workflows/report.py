@@ -247,7 +247,7 @@ def _plant(request: ReportRequest, models, model_paths) -> tuple:
     """The plant ``request.plant`` names, checked against every model's units (the check and
     the message of simulate and tune: :func:`msmatool.workflows.control.resolve_plant`):
     (input limits or None, output range or None, units, whose limits they are)."""
-    from msmatool.control.plant import SimulatedActuator
+    from msmatool.control.synthetic_plant import SimulatedActuator
     from msmatool.workflows.control import require_plant_units
     from msmatool.workflows.inputs import load_model
 
