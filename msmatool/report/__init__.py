@@ -1,5 +1,6 @@
-"""Report: the paper's figures and the metric tables of identified models and runs, as one
-self-contained HTML page, Markdown or JSON (docs/design.md §1, job 4).
+"""Report: the paper's figures and the metric tables of models and runs, as HTML, Markdown or JSON.
+
+The HTML is one self-contained page (docs/design.md §1, job 4).
 
 Reads model documents, logs and run columns; never the command line.
 
@@ -11,6 +12,7 @@ Reads model documents, logs and run columns; never the command line.
 - :mod:`.page`: the report as typed data (:class:`Report`, :class:`Figure`, :class:`Table`),
   and its JSON form;
 - :mod:`.html`, :mod:`.markdown`: the page written as HTML or Markdown;
+- :mod:`.cells`: what a table cell may hold, and how it reads on a page;
 - :mod:`.figures`: the figures, drawn with matplotlib (Agg backend).
 """
 

@@ -1,6 +1,8 @@
-"""What the report finds in a run: which position it tracks, whether its reference steps,
-its heating cycle, whether its estimates adapt, and its tracking metrics (computed by
-:mod:`msmatool.control.tracking`, the one place they are).
+"""What the report finds in a run: its position, steps, heating cycle, adaptation and metrics.
+
+Which position it tracks, whether its reference steps, its heating cycle, whether its
+estimates adapt, and its tracking metrics (computed by :mod:`msmatool.control.tracking`, the
+one place they are).
 """
 
 from __future__ import annotations

@@ -1,5 +1,7 @@
-"""What a report of these models and runs holds: which figures (drawn by :mod:`.figures`, each
-with a caption stating its numbers) and which tables, decided from the data.
+"""Which figures and tables a report of these models and runs holds, and their captions.
+
+The figures are drawn by :mod:`.figures`, each with a caption stating its numbers; what a
+report holds is decided from the data.
 
 - every model: the inverse compensator's characteristic; with a log, also the measured loop
   against the model's prediction and the model error (the paper's model-error figure); with a

@@ -1,5 +1,7 @@
-"""What a report is made of: identified models (with the log they are compared with) and runs,
-each checked when it is built, so the rest of the report can trust them.
+"""What a report is made of: identified models (with their logs) and runs, each checked.
+
+A model comes with the log it is compared with; each entry is checked when it is built, so the
+rest of the report can trust them.
 """
 
 from __future__ import annotations

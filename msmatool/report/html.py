@@ -1,5 +1,6 @@
-"""The HTML renderer: a report as one self-contained page (:meth:`Report.html
-<msmatool.report.page.Report.html>`), the figures embedded as base64 PNGs, the style inline.
+"""The HTML renderer: a report as one self-contained page, figures as base64 PNGs, style inline.
+
+What :meth:`Report.html <msmatool.report.page.Report.html>` returns.
 """
 
 from __future__ import annotations
@@ -8,7 +9,7 @@ import base64
 import html as html_escape
 
 from msmatool import __version__
-from msmatool.report.page import Report, cell_text
+from msmatool.report.cells import cell_text
 
 __all__ = ["html_page", "png_data_uri"]
 
@@ -49,7 +50,7 @@ def png_data_uri(png: bytes) -> str:
     return "data:image/png;base64," + base64.b64encode(png).decode("ascii")
 
 
-def html_page(report: Report) -> str:
+def html_page(report) -> str:
     """One self-contained HTML page of the report.
 
     Figures are embedded as base64 PNGs (:func:`png_data_uri`), the tables are ``<table>``
@@ -59,7 +60,7 @@ def html_page(report: Report) -> str:
 
     Parameters
     ----------
-    report : Report
+    report : msmatool.report.page.Report
 
     Returns
     -------

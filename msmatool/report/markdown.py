@@ -1,5 +1,6 @@
-"""The Markdown renderer: a report as Markdown (:meth:`Report.markdown
-<msmatool.report.page.Report.markdown>`), the figures as image links to ``<folder>/<key>.png``.
+"""The Markdown renderer: a report as Markdown, the figures as links to ``<folder>/<key>.png``.
+
+What :meth:`Report.markdown <msmatool.report.page.Report.markdown>` returns.
 """
 
 from __future__ import annotations
@@ -8,12 +9,12 @@ import re
 from typing import Optional
 
 from msmatool import __version__
-from msmatool.report.page import Report, cell_text
+from msmatool.report.cells import cell_text
 
 __all__ = ["markdown_page"]
 
 
-def markdown_page(report: Report, figures_folder: Optional[str] = "figures") -> str:
+def markdown_page(report, figures_folder: Optional[str] = "figures") -> str:
     """The report as Markdown: the tables as Markdown tables, the figures as images
     ``<figures_folder>/<key>.png``.
 
@@ -23,7 +24,7 @@ def markdown_page(report: Report, figures_folder: Optional[str] = "figures") -> 
 
     Parameters
     ----------
-    report : Report
+    report : msmatool.report.page.Report
     figures_folder : str or None
         The folder of the PNG files as the Markdown links it (``/``-separated, relative to
         the Markdown file); None: the figures' captions without images.

@@ -1,37 +1,26 @@
-"""The report as typed data: its figures (rendered PNG, optionally SVG, with captions) and
-tables, and the JSON form of both. Which figures and tables a report holds is
-:mod:`.contents`' job; :mod:`.html` and :mod:`.markdown` write the page.
+"""The report as typed data: its figures and tables with their captions, and their JSON form.
+
+A figure is a rendered PNG (optionally SVG). Which figures and tables a report holds is
+:mod:`.contents`' job; :mod:`.html` and :mod:`.markdown` write the page, and the report calls
+them (they know it only by its attributes, so the dependency runs one way).
 """
 
 from __future__ import annotations
 
-import math
 import re
 import struct
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Optional
 
-import numpy as np
-
 from msmatool import __version__
 from msmatool.errors import DataError
 from msmatool.formats.atomic import write_atomic
+from msmatool.report.cells import cell_text, json_cell
 
 __all__ = ["Figure", "Report", "Table", "cell_text"]
 
 _PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
-
-
-def _cell(value):
-    """A JSON-ready table cell: numpy scalars become Python numbers, non-finite floats None."""
-    if isinstance(value, np.generic):
-        value = value.item()
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if value is None or isinstance(value, (str, bool, int, float)):
-        return value
-    raise ValueError(f"a table cell must be a number, a string or None, got {value!r}")
 
 
 @dataclass(frozen=True)
@@ -84,7 +73,7 @@ class Table:
 
     def __post_init__(self):
         header = tuple(str(name) for name in self.header)
-        rows = tuple(tuple(_cell(value) for value in row) for row in self.rows)
+        rows = tuple(tuple(json_cell(value) for value in row) for row in self.rows)
         for index, row in enumerate(rows):
             if len(row) != len(header):
                 raise ValueError(f"table {self.key!r}: row {index} has {len(row)} cells, the "
@@ -100,31 +89,6 @@ class Table:
         """For each column, True when it holds a number (its cells are aligned right)."""
         return tuple(any(isinstance(row[i], (int, float)) and not isinstance(row[i], bool)
                          for row in self.rows) for i in range(len(self.header)))
-
-
-def cell_text(value) -> str:
-    """How a table cell reads on a page (HTML and Markdown): ``–`` for None (not applicable),
-    yes / no, integers in full, other numbers to four significant digits.
-
-    Parameters
-    ----------
-    value : number, str, bool or None
-        A cell of :attr:`Table.rows`.
-
-    Returns
-    -------
-    str
-    """
-    if value is None:
-        return "–"
-    if isinstance(value, bool):
-        return "yes" if value else "no"
-    if isinstance(value, int):
-        return str(value)
-    if isinstance(value, float):
-        return f"{value:.4g}"
-    return str(value)
-
 
 
 @dataclass(frozen=True)
