@@ -2,9 +2,9 @@
 
     python data/make_demo_data.py          # rewrites the CSV files beside this script
 
-The actuator is msmatool's simulated MSMA-like plant (msmatool/control/plant.py) with its default
-settings: a 48-play continuum under a smooth asymmetric envelope, first-order dynamics and
-0.3 um rms sensor noise. It is not an MPIM, so identifying a model from these logs is a real fit.
+The actuator is msmatool's simulated MSMA-like plant (msmatool/control/synthetic_plant.py) with
+its default settings: a 48-play continuum under a smooth asymmetric envelope, first-order
+dynamics and 0.3 um rms sensor noise. It is not an MPIM, so identifying a model from these logs is a real fit.
 """
 
 from __future__ import annotations

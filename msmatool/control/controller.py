@@ -53,11 +53,12 @@ arithmetic. It keeps them exact where nothing moves: a single model has nothing 
 interpolate and runs :func:`_controller_step` on today's numbers, bit for bit; a constant
 measured temperature leaves the estimates as the adaptation left them; and a family whose knots
 are all one model runs that model's single-model run exactly (the interpolation
-a + theta (b - a) gives a exactly when b = a). :func:`~msmatool.control.controller_twin.reference_step` holds the corrections
-literally, so the tests compare the two ways of writing it. The floors of the projection are taken over every knot
-(epsilon times the largest partial sum or slope of any knot, capped at the smallest of any),
-so every interpolated model lies inside the projection's set; the adaptation rates' output
-half-range R_x is the largest of the knots'.
+a + theta (b - a) gives a exactly when b = a).
+:func:`~msmatool.control.controller_twin.reference_step` holds the corrections literally, so
+the tests compare the two ways of writing it. The floors of the projection are taken over
+every knot (epsilon times the largest partial sum or slope of any knot, capped at the
+smallest of any), so every interpolated model lies inside the projection's set; the
+adaptation rates' output half-range R_x is the largest of the knots'.
 
 The step exists twice: :func:`_controller_step` (numba, used by the simulation loops) and
 :func:`~msmatool.control.controller_twin.reference_step` (plain Python, for the tests). Both read
@@ -222,9 +223,10 @@ def _controller_step(scalars, play_weights, deadzone_weights, play_state, play_t
                      deadzone_thresholds, constants, reference, measured, out):
     """One sample of the controller; updates the state in place.
 
-    ``constants`` and ``scalars`` are laid out as :data:`~msmatool.control.controller_layout.CONTROLLER_CONSTANTS` and
-    :data:`~msmatool.control.controller_layout.SCALAR_STATE`; ``out`` receives the sample's :data:`~msmatool.control.controller_layout.STEP_OUTPUTS` (current, u, u_1,
-    e_F, u_L, u_U).
+    ``constants`` and ``scalars`` are laid out as
+    :data:`~msmatool.control.controller_layout.CONTROLLER_CONSTANTS` and
+    :data:`~msmatool.control.controller_layout.SCALAR_STATE`; ``out`` receives the sample's
+    :data:`~msmatool.control.controller_layout.STEP_OUTPUTS` (current, u, u_1, e_F, u_L, u_U).
     """
     alpha = constants[ALPHA]
     k = constants[K]

@@ -30,8 +30,10 @@ class ControllerSetup:
     ----------
     play_thresholds : (N+1,) array, A (the model's, fixed)
     deadzone_thresholds : (2L+1,) array, PIM-output units (the model's, fixed)
-    constants : (N_CONSTANTS,) array, see :data:`~msmatool.control.controller_layout.CONTROLLER_CONSTANTS`
-    scalars0 : (N_SCALARS,) array, see :data:`~msmatool.control.controller_layout.SCALAR_STATE`
+    constants : (N_CONSTANTS,) array
+        See :data:`~msmatool.control.controller_layout.CONTROLLER_CONSTANTS`.
+    scalars0 : (N_SCALARS,) array
+        See :data:`~msmatool.control.controller_layout.SCALAR_STATE`.
     play_weights0, deadzone_weights0, play_state0 : initial state (a family: its first knot's
         weights; :meth:`initial_state_at` starts it at a temperature)
     knot_temperatures : (K,) array, °C

@@ -131,7 +131,8 @@ LAMBDA = SCALAR_NAMES.index("lambda")
 B_LOWER = SCALAR_NAMES.index("b_lower")
 B_UPPER = SCALAR_NAMES.index("b_upper")
 
-#: What one step returns in its ``out`` vector (and :func:`~msmatool.control.controller_twin.reference_step` in its dict).
+#: What one step returns in its ``out`` vector (and
+#: :func:`~msmatool.control.controller_twin.reference_step` in its dict).
 STEP_OUTPUTS = ("current", "u", "u_1", "e_F", "u_L", "u_U")
 N_OUTPUTS = len(STEP_OUTPUTS)
 OUT_CURRENT = STEP_OUTPUTS.index("current")

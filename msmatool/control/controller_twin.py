@@ -24,8 +24,9 @@ def reference_state(setup: ControllerSetup, initial_position_um: float,
 
     Keys ``scalars``, ``p``, ``w``, ``h`` (the estimates and the play states, as
     :meth:`ControllerSetup.initial_state_at` gives them) and, for a family, ``corrections``
-    (Delta_p, Delta_w, Delta_sigma laid out as a :func:`~msmatool.control.controller.family_table` row: zero) and
-    ``family`` (the family's row at the last temperature).
+    (Delta_p, Delta_w, Delta_sigma laid out as a
+    :func:`~msmatool.control.controller.family_table` row: zero) and ``family`` (the family's
+    row at the last temperature).
     """
     if setup.is_family:
         if temperature_c is None:
@@ -61,8 +62,10 @@ def reference_step(state, setup: ControllerSetup, reference: float, measured: fl
     :func:`reference_state` makes one), for a family also ``corrections`` and ``family``:
     this twin holds the corrections Delta themselves (the module docstring), the estimates
     being formed from them at every step. Reads the constants by their
-    :data:`~msmatool.control.controller_layout.CONTROLLER_CONSTANTS` names and the scalars by their :data:`~msmatool.control.controller_layout.SCALAR_STATE` indices.
-    Returns the sample's :data:`~msmatool.control.controller_layout.STEP_OUTPUTS` (current, u, u_1, e_F, u_L, u_U) by name.
+    :data:`~msmatool.control.controller_layout.CONTROLLER_CONSTANTS` names and the scalars by their
+    :data:`~msmatool.control.controller_layout.SCALAR_STATE` indices. Returns the sample's
+    :data:`~msmatool.control.controller_layout.STEP_OUTPUTS` (current, u, u_1, e_F, u_L, u_U) by
+    name.
 
     Parameters
     ----------
