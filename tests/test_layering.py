@@ -9,6 +9,7 @@ import runs against the layering. A name imported from a package that exports it
 from __future__ import annotations
 
 import ast
+import functools
 from collections import Counter
 from pathlib import Path
 
@@ -28,6 +29,7 @@ def _module_name(path: Path) -> str:
     return ".".join(parts)
 
 
+@functools.lru_cache(maxsize=None)
 def _modules() -> dict:
     """module name -> (path, parsed tree) of every module of the package."""
     return {_module_name(path): (path, ast.parse(path.read_text(encoding="utf-8"), str(path)))
@@ -195,6 +197,16 @@ def test_every_lazily_exported_name_is_in_the_module_its_package_names():
             if module not in modules or name not in _top_level_names(modules[module][1]):
                 missing.append(f"{package}.{name} (said to be in {module})")
     assert missing == []
+
+
+def test_no_lazily_exported_name_is_also_a_module_of_its_package():
+    # ``from msmatool.control import tune`` gave the module control/tune.py, not the function
+    # the package exports: ``from package import name`` imports a submodule of that name first
+    modules = _modules()
+    clashes = sorted(f"{package}.{name}" for package, (path, tree) in modules.items()
+                     if path.name == "__init__.py" for name in _lazy_homes(tree)
+                     if f"{package}.{name}" in modules)
+    assert clashes == [], "lazy names that are also modules: " + ", ".join(clashes)
 
 
 def test_no_two_modules_share_a_file_name():
