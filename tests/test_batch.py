@@ -587,14 +587,14 @@ def test_progress_counts_every_log_and_every_failure(tmp_path, capsys):
         "batch identify: 3/4 logs", "batch identify: 4/4 logs, 1 failed"]
 
 
-def test_the_readme_gives_the_recommended_dask_settings_as_exports():
+def test_the_batches_guide_gives_the_recommended_dask_settings_as_exports():
     import shlex
 
     from msmatool.workflows.executors import dask_cluster_environment
 
-    readme = (Path(__file__).parents[1] / "README.md").read_text(encoding="utf-8")
+    guide = (Path(__file__).parents[1] / "docs" / "batches.md").read_text(encoding="utf-8")
     exports = dict(shlex.split(line)[1].split("=", 1)
-                   for line in readme.splitlines() if line.startswith("export DASK_"))
+                   for line in guide.splitlines() if line.startswith("export DASK_"))
     assert exports == dask_cluster_environment()
 
 
