@@ -11,7 +11,7 @@ Printed, each beside its target:
 
 - the local pool with 2 jobs against 1 job (in this process): throughput >= 1.7 x;
 - a Dask LocalCluster of 2 worker processes against the local pool: within 15 % of its wall,
-  with Dask's default settings and with the ones the README recommends for a cluster
+  with Dask's default settings and with the ones docs/batches.md recommends for a cluster
   (``DASK_CLUSTER_SETTINGS``: no statistical profiler, slower monitors);
 - the per-task overhead: a no-op task's round trip through each executor, and the parent's
   own time per log (reading and shipping the log, writing the model file);
@@ -178,7 +178,7 @@ def main():
         dask_against_local(logs, folder / "defaults", arguments.rounds, {}, "Dask's defaults")
         _, _, dask_cpu, dask_trip = dask_against_local(
             logs, folder / "recommended", arguments.rounds, DASK_CLUSTER_SETTINGS,
-            "the README's settings")
+            "the recommended settings")
         # 10,000 logs on 100 workers: the workers share the identifications, while this process
         # reads, ships and writes every log itself, and every task costs a round trip
         from msmatool.workflows.batch import chunk_size

@@ -61,7 +61,7 @@ def _code(text: str) -> str:
 
 
 def _range(kind) -> str:
-    """An IntRange's or FloatRange's bounds, as click words them (``x>=0``)."""
+    """An IntRange's or FloatRange's bounds (``≥ 0``)."""
     low, high = getattr(kind, "min", None), getattr(kind, "max", None)
     parts = []
     if low is not None:
@@ -73,14 +73,18 @@ def _range(kind) -> str:
 
 # typer 0.28 carries its own copy of click (typer._click): the objects are read by their
 # attributes, never by isinstance against the click package
-
-
 def _is_argument(param) -> bool:
     return param.param_type_name == "argument"
 
 
 def _is_group(command) -> bool:
     return hasattr(command, "list_commands")
+
+
+def _visible(group, ctx) -> list:
+    """A group's commands in the order --help lists them, the hidden ones left out."""
+    return [name for name in group.list_commands(ctx)
+            if not getattr(group.get_command(ctx, name), "hidden", False)]
 
 
 def _context(command, name: str, parent=None):
@@ -130,8 +134,9 @@ def _panel(param, fallback: str) -> str:
 def _arguments_table(arguments: list) -> list:
     lines = ["| argument | type | required | help |", "|---|---|---|---|"]
     for param in arguments:
-        lines.append(f"| {_names(param)} | {_type(param)} | "
-                     f"{'yes' if param.required else 'no'} | {_cell(getattr(param, 'help', ''))} |")
+        required = "yes" if param.required else "no"
+        lines.append(f"| {_names(param)} | {_type(param)} | {required} | "
+                     f"{_cell(getattr(param, 'help', None) or '')} |")
     return lines
 
 
@@ -146,7 +151,7 @@ def _options_table(options: list) -> list:
     return lines
 
 
-def _usage(command: object, ctx) -> str:
+def _usage(command, ctx) -> str:
     pieces = command.collect_usage_pieces(ctx)
     return " ".join([ctx.command_path, *pieces])
 
@@ -165,7 +170,7 @@ def _section(command, ctx, level: int) -> list:
     if options:
         lines += _options_table(options) + [""]
     if _is_group(command):
-        names = command.list_commands(ctx)
+        names = _visible(command, ctx)
         lines += ["Sub-commands: " + ", ".join(
             f"[`{name}`](#{_anchor(ctx.command_path + ' ' + name)})" for name in names), ""]
         for name in names:
@@ -185,7 +190,7 @@ def render() -> str:
 
     root = typer.main.get_command(app)
     ctx = _context(root, "msmatool")
-    names = root.list_commands(ctx)
+    names = _visible(root, ctx)
     lines = [HEADER, "```text", f"Usage: {_usage(root, ctx)}", "```", "",
              _escape(_plain(root.help or "")), "", "| command | what it does |", "|---|---|"]
     for name in names:

@@ -133,7 +133,7 @@ def _stop(process) -> None:
 def _start_cluster(folder: Path, started: list, workers: int = 2):
     """A ``dask scheduler`` and ``workers`` ``dask worker --no-nanny`` processes on free
     127.0.0.1 ports (appended to ``started``, to be stopped by their PIDs), started with the
-    README's recommended settings exported; returns the address, the scheduler and the
+    recommended settings of docs/batches.md exported; returns the address, the scheduler and the
     workers."""
     from msmatool.workflows.executors import dask_cluster_environment
 
@@ -347,7 +347,7 @@ def test_bulky_tasks_follow_their_copies_when_a_worker_retires(tmp_path):
 
 
 def test_the_recommended_dask_settings_read_from_the_environment_as_set_in_process():
-    # what `dask worker` started under the README's exports reads, against dask.config.set
+    # what `dask worker` started under docs/batches.md's exports reads, against dask.config.set
     _require_distributed()
     from msmatool.workflows.executors import DASK_CLUSTER_SETTINGS, dask_cluster_environment
 
@@ -368,7 +368,7 @@ def test_the_recommended_dask_settings_read_from_the_environment_as_set_in_proce
 
 def test_workers_started_under_the_readme_s_exports_have_no_malloc_trim_threshold(tmp_path):
     # a real `dask worker` with its nanny (the variable is the nanny's doing): one started
-    # under the README's exports, one under Dask's defaults, on one scheduler
+    # under docs/batches.md's exports, one under Dask's defaults, on one scheduler
     _require_distributed()
     from distributed import Client
 
