@@ -40,6 +40,7 @@ def python_loop(model, gains, scenario, steps):
     plant = SimulatedActuator(PlantSettings())
     constants = plant_constants(plant, gains.dt_s)
     t = np.arange(steps) * gains.dt_s
+    scenario = scenario.in_range(*plant.output_range)  # as simulate() resolves it
     reference, temperature = scenario.reference(t), scenario.temperature(t)
     noise = PlantSettings().noise_rms_um * np.random.default_rng(0).standard_normal(steps)
     position = float(plant.static_displacement(0.0, temperature[0]))
