@@ -1,4 +1,4 @@
-"""Temperature families in model files (msmatool/formats/modelfile.py, schema msmatool.mpim/2):
+"""Temperature families in model files (msmatool/formats/modelfile/, schema msmatool.mpim/2):
 the layout, the round trip, version 1 files, every malformed family refused with its text, the
 inverse checked at every knot, and the family read back invertible and exact at any
 temperature (docs/design.md §3, §7)."""

@@ -772,11 +772,11 @@ def test_a_log_removed_before_its_hash_is_a_data_error(tmp_path):
     away meanwhile is an error naming it, not a traceback."""
     import threading
 
-    from msmatool.formats import logs
+    from msmatool.formats.logs import log_files
 
     path = write(tmp_path, "gone.csv", "time,current,displacement\n0,0,1\n0.1,0.5,2\n")
     release = threading.Event()
-    logs._HASHER.submit(release.wait, 30.0)  # the one hashing thread is busy until released
+    log_files._HASHER.submit(release.wait, 30.0)  # the one hashing thread is busy until released
     try:
         table = read_table(path)
         os.remove(path)

@@ -1,4 +1,4 @@
-"""Logs of plain numbers are parsed without pandas (``formats/logs._plain_table``): the
+"""Logs of plain numbers are parsed without pandas (``formats/logs/text_logs._plain_table``): the
 table must be exactly what pandas gives, and anything else must be left to pandas."""
 
 import json
@@ -12,6 +12,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import msmatool.formats.logs as logs
+from msmatool.formats.logs import text_logs
 from msmatool.errors import DataError
 
 FORMATS = ("%.17g", "%.15g", "%.6g", "%.10f", "%.3e", "%d", "repr")
@@ -30,7 +31,7 @@ def _read_both(data: bytes, monkeypatch):
     """(the table or error read as msmatool reads it, the same by pandas alone, whether the
     plain-number path gave the first)."""
     taken = []
-    plain = logs._plain_table
+    plain = text_logs._plain_table
 
     def spy(*args, **kwargs):
         table = plain(*args, **kwargs)
@@ -47,10 +48,10 @@ def _read_both(data: bytes, monkeypatch):
                 [column.flags["C_CONTIGUOUS"] for column in table.columns])
 
     with monkeypatch.context() as patch:
-        patch.setattr(logs, "_plain_table", spy)
+        patch.setattr(text_logs, "_plain_table", spy)
         ours = read()
     with monkeypatch.context() as patch:
-        patch.setattr(logs, "_PLAIN_PARSE_BYTES", -1)
+        patch.setattr(text_logs, "_PLAIN_PARSE_BYTES", -1)
         theirs = read()
     return ours, theirs, bool(taken and taken[0])
 
@@ -199,7 +200,7 @@ def test_the_parser_gives_the_same_numbers_with_numba_s_jit_disabled():
             "99999999999999.9,1e-22,-42\n")
     script = (
         "import json, sys\n"
-        "from msmatool.formats.plain_numbers import parse_plain_numbers\n"
+        "from msmatool.formats.logs.plain_numbers import parse_plain_numbers\n"
         "data = sys.stdin.buffer.read()\n"
         "print(json.dumps([column.tolist() for column in parse_plain_numbers(data, 0, ',', "
         "False, 3)]))\n")

@@ -239,7 +239,7 @@ class LocalPoolExecutor(Executor):
     scipy and msmatool again, about a second before the first task, which is a large share of
     a batch of short identifications. What this process's threads hold does not reach them:
     the workers never print (the progress bar's lock), and the log reader's hashing thread is
-    re-created in a forked child (``formats/logs.py``).
+    re-created in a forked child (``formats/logs/log_files.py``).
     """
 
     def __init__(self, jobs: int):

@@ -1,0 +1,67 @@
+"""The header of a log: a column's name and its unit (``displacement [um]``), the units a header
+may hold, and the cells that make a first line a header rather than data."""
+
+from __future__ import annotations
+
+import re
+
+from msmatool.errors import DataError
+
+_UNIT_PATTERN = re.compile(r"^\s*(?P<name>.*?)\s*[\[(]\s*(?P<unit>[^\])]*?)\s*[\])]\s*$")
+
+
+def split_name_unit(header: str):
+    """(name, unit) of a column header: ``displacement [um]`` or ``displacement (um)`` gives
+    ("displacement", "um"), a header without a unit (name, None)."""
+    match = _UNIT_PATTERN.match(header)
+    if match and match.group("name"):
+        return match.group("name").strip(), match.group("unit").strip() or None
+    return header.strip(), None
+
+
+#: what a unit written in a header may not hold, as messages say it (:func:`is_header_unit`)
+HEADER_UNIT_REFUSES = "bracket, parenthesis, comma, semicolon, quote, '#' or control character"
+
+
+def is_header_unit(unit: str) -> bool:
+    """Whether ``unit`` can stand in a CSV header as ``name [unit]`` and read back as itself:
+    no bracket, parenthesis, comma, semicolon (a run CSV's preamble separates its fields
+    with it), quote, ``#`` or control character, no space at its ends."""
+    return (bool(unit) and unit == unit.strip()
+            and not any(character in '[](),;"#' or not character.isprintable()
+                        for character in unit)
+            and split_name_unit(f"x [{unit}]") == ("x", unit))
+
+
+def whitespace_names(fields):
+    """Column names of a whitespace-separated header whose units stand apart
+    (``time [s] current [A]``): each ``[unit]`` joins the name before it; None when no field
+    is a unit of its own."""
+    if not any(field.startswith("[") for field in fields[1:]):
+        return None
+    names = []
+    for field in fields:
+        if field.startswith("[") and names:
+            names[-1] = f"{names[-1]} {field}"
+        else:
+            names.append(field)
+    return names
+
+
+def check_unique_names(names, label: str) -> None:
+    """Refuse a header that names two columns alike: which is meant cannot be told."""
+    seen = set()
+    for name in names:
+        if name in seen:
+            raise DataError(f"{label}: the header names two columns '{name}': rename one (a "
+                            "column is chosen by its name)")
+        seen.add(name)
+
+
+def is_number(text: str) -> bool:
+    """Whether ``text`` parses as a float (a header cell does not)."""
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
