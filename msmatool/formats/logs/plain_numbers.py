@@ -57,6 +57,7 @@ def _after_blanks(data, i):
     return i
 
 
+# long function: one compiled pass; with its number scan in inlined helpers it parsed 5-10 % slower
 @kernel(nogil=True, error_model="numpy")
 def _parse_kernel(data, start, delimiter, skip_initial_space, width, powers, out, pending):
     """Cells of ``data[start:]`` into ``out`` (width x rows: a row of ``out`` is a column of
