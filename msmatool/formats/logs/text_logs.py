@@ -60,8 +60,6 @@ def _content_lines(text: str):
             yield number, line
 
 
-
-
 @dataclass(frozen=True)
 class _TextLayout:
     """How a text table is laid out, told from its first content line."""

@@ -81,6 +81,7 @@ def family_parameters(family: MPIMFamily) -> dict:
                               for temperature, model in zip(family.temperatures_c, knots)]},
     }
 
+
 # --------------------------------------------------------------------------- read
 
 

@@ -128,4 +128,3 @@ class TypedBlock(Mapping):
         if self.extra:
             parts.append(f"extra={self.extra!r}")
         return f"{type(self).__name__}({', '.join(parts)})"
-

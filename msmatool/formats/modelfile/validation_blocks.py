@@ -106,4 +106,3 @@ class OrdersBlock(TypedBlock):
     candidates: Optional[tuple] = block_key(list_of(block_of(OrderCandidateBlock)))
     skipped: Optional[tuple] = block_key(list_of(block_of(SkippedOrderBlock)))
     extra: dict = field(default_factory=dict)
-
