@@ -33,7 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from msmatool.hysteresis.family_fit import identify_family
-from msmatool.hysteresis.identify import IdentificationSettings, identify, identify_logs
+from msmatool.hysteresis.identification import IdentificationSettings, identify, identify_logs
 from msmatool.hysteresis.validation import validate_family_log, validate_log
 from msmatool.workflows.inputs import LogSpec
 

@@ -79,7 +79,7 @@ def make_piezo_like_log(path: Path, samples: int, data: Path) -> str:
     piezo = data / "Model_Vi_Do.dat"
     if piezo.is_file():
         from msmatool.formats.logs import extract_signals, read_table
-        from msmatool.hysteresis.identify import IdentificationSettings, identify
+        from msmatool.hysteresis.identification import IdentificationSettings, identify
 
         log = extract_signals(read_table(str(piezo)), {"input": "0", "output": "4"},
                               rate_hz=200.0)
@@ -145,7 +145,7 @@ def in_process(log: Path, folder: Path, repeat: int) -> None:
     from msmatool.formats.config import identification_settings, load_config
     from msmatool.formats.logs import extract_signals, read_table
     from msmatool.formats.modelfile import ModelDocument, provenance
-    from msmatool.hysteresis.identify import identify
+    from msmatool.hysteresis.identification import identify
 
     settings = identification_settings(load_config(None)["identify"])
     fit, runs = {}, []

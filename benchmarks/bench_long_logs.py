@@ -107,7 +107,7 @@ def stages(command: str, folder: Path) -> None:
                           {"input": "current", "output": "displacement"}).read()
         mark("read the CSV")
         document = load_model(str(folder / "model.json"))
-        from msmatool.hysteresis.identify import find_glitches
+        from msmatool.hysteresis.identification import find_glitches
         from msmatool.hysteresis.validation import validate_log
 
         mark("read the model")

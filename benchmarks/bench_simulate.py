@@ -27,7 +27,7 @@ from msmatool.control.simulation import simulate
 from msmatool.demo import demo_data_path
 from msmatool.formats.config import load_config, scenario_settings
 from msmatool.formats.logs import extract_signals, read_table
-from msmatool.hysteresis.identify import identify
+from msmatool.hysteresis.identification import identify
 
 
 def python_loop(model, gains, scenario, steps):

@@ -35,7 +35,7 @@ def main():
     parser.add_argument("--skip-orders", action="store_true", help="Skip the --orders auto runs.")
     args = parser.parse_args()
 
-    from msmatool.hysteresis.identify import IdentificationSettings, identify
+    from msmatool.hysteresis.identification import IdentificationSettings, identify
     from msmatool.hysteresis.validation import select_orders, validate_log
 
     fit_log = load(args.data / "Model_Vi_Do.dat")

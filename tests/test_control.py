@@ -18,7 +18,7 @@ from msmatool.demo import demo_data_path
 from msmatool.errors import ConfigError
 from msmatool.formats.config import load_config, scenario_settings
 from msmatool.formats.logs import extract_signals, read_table
-from msmatool.hysteresis.identify import identify
+from msmatool.hysteresis.identification import identify
 from msmatool.hysteresis.operators import superposition
 
 

@@ -20,7 +20,7 @@ from msmatool.control.controller import (
 from msmatool.demo import demo_data_path
 from msmatool.formats.logs import extract_signals, read_table
 from msmatool.formats.modelfile import ModelDocument
-from msmatool.hysteresis.identify import identify
+from msmatool.hysteresis.identification import identify
 
 COMPILER = shutil.which("gcc") or shutil.which("cc")
 needs_compiler = pytest.mark.skipif(COMPILER is None, reason="no C compiler on this machine")

@@ -16,7 +16,7 @@ from msmatool.formats.modelfile import (
     SCHEMA, SCHEMA_V1, ModelDocument, identified_document, knots_text, model_from_dict,
     read_model, require_single,
 )
-from msmatool.hysteresis.identify import IdentificationSettings
+from msmatool.hysteresis.identification import IdentificationSettings
 from msmatool.hysteresis.family import MPIMFamily
 from msmatool.hysteresis.mpim import MPIM, PrandtlIshlinskii, Superposition
 

@@ -8,7 +8,7 @@ import pytest
 
 from msmatool.hysteresis.family import MPIMFamily
 from msmatool.hysteresis.family_fit import FamilyLayout, KnotRows, identify_family
-from msmatool.hysteresis.identify import IdentificationSettings
+from msmatool.hysteresis.identification import IdentificationSettings
 from msmatool.hysteresis.operators import play_bank_rows
 from msmatool.hysteresis.output_error import Loss
 
@@ -166,10 +166,10 @@ def test_a_clean_family_says_nothing_and_counts_each_knots_rows():
 def test_a_start_is_polished_only_where_candidates_are_ranked(method, polished):
     """Under optimize the search's candidates are ranked by their refined fit, so they are
     polished even for a start; otherwise the start is screened only."""
-    from msmatool.hysteresis.identify import fit_logs
+    from msmatool.hysteresis.identification import fit_with_problem
 
     _, logs = _known_logs()
-    outcome = fit_logs(logs, IdentificationSettings(
+    outcome = fit_with_problem(logs, IdentificationSettings(
         play_order=3, deadzone_order=0, input_offset=0.0, warmup_s=2.0,
         threshold_method=method, threshold_evaluations=30), None, polish=False)
     assert outcome.result is None and outcome.start is not None
@@ -222,21 +222,22 @@ def test_a_huber_refinement_stopped_early_is_said():
 def test_a_single_huber_refinement_stopped_early_is_said(monkeypatch):
     """The rounds refined again under a re-estimated threshold count in the refinement's
     iterations, and the last one's convergence is the refinement's."""
-    import msmatool.hysteresis.identify as identify_module
+    import msmatool.hysteresis.identification.refinement as refinement
+    from msmatool.hysteresis.identification import identify
 
     _, logs = _glitched_family_logs()
     settings = IdentificationSettings(loss="huber", play_thresholds=tuple(PLAY_THRESHOLDS),
                                       deadzone_order=0, input_offset=0.0, warmup_s=2.0)
-    plain = identify_module.identify(*logs[1], settings)
+    plain = identify(*logs[1], settings)
     assert plain.refinement.converged and not plain.warnings
-    real = identify_module._rescale_huber
+    real = refinement.rescale_huber
 
     def stopped(*arguments):
         theta, loss, iterations, _ = real(*arguments)
         return theta, loss, iterations + 5, False
 
-    monkeypatch.setattr(identify_module, "_rescale_huber", stopped)
-    result = identify_module.identify(*logs[1], settings)
+    monkeypatch.setattr(refinement, "rescale_huber", stopped)
+    result = identify(*logs[1], settings)
     assert result.refinement.iterations == plain.refinement.iterations + 5
     assert not result.refinement.converged
     assert result.warnings == ("the refinement stopped at max_iterations = 200 before "
@@ -304,9 +305,9 @@ def test_the_demo_family_does_not_warn_of_its_unpolished_start():
 
 
 def test_a_start_is_fitted_at_a_given_lag():
-    from msmatool.hysteresis.identify import fit_logs
+    from msmatool.hysteresis.identification import fit_with_problem
 
     _, logs = _known_logs()
     with pytest.raises(ValueError, match="a start is fitted at a given lag"):
-        fit_logs(logs, IdentificationSettings(bandwidth_per_s="auto", **KNOWN), None,
-                 polish=False)
+        fit_with_problem(logs, IdentificationSettings(bandwidth_per_s="auto", **KNOWN), None,
+                         polish=False)

@@ -5,7 +5,7 @@ from hypothesis import strategies as st
 
 from msmatool.errors import ConfigError, DataError
 from msmatool.formats.logs import extract_signals, read_table
-from msmatool.hysteresis.identify import IdentificationSettings, identify
+from msmatool.hysteresis.identification import IdentificationSettings, identify
 from msmatool.hysteresis.output_error import Loss, SlopeLayout
 from msmatool.hysteresis.mpim import MPIM, PrandtlIshlinskii, Superposition
 from msmatool.hysteresis.operators import play_bank
@@ -348,7 +348,7 @@ def test_msmatool_s_locator_declines_what_is_not_an_installed_msmatool():
 
 def test_round_off_is_not_a_glitch():
     """Noise-free data from a known MPIM: residuals of 1e-13 of the range are not glitches."""
-    from msmatool.hysteresis.identify import find_glitches
+    from msmatool.hysteresis.identification import find_glitches
 
     t = np.arange(20000) * 1e-3
     measured = 350.0 + 350.0 * np.sin(2 * np.pi * 0.5 * t)

@@ -15,7 +15,7 @@ from msmatool.errors import ConfigError, ModelError
 from msmatool.formats.modelfile import (
     QUASI_STATIC_KEY, model_from_dict, quasi_static_lambda, read_model,
 )
-from msmatool.hysteresis.identify import IdentificationSettings, identify, identify_logs
+from msmatool.hysteresis.identification import IdentificationSettings, identify, identify_logs
 from msmatool.hysteresis.lagged import (
     noise_gain, quasi_static_output, search_bandwidth, through_lag,
 )

@@ -13,7 +13,7 @@ from msmatool.formats.modelfile import (
     SCHEMA, FitBlock, GlitchesBlock, ModelDocument, OrdersBlock, ValidationBlock,
     identified_document, model_from_dict, read_model,
 )
-from msmatool.hysteresis.identify import IdentificationSettings, identify
+from msmatool.hysteresis.identification import IdentificationSettings, identify
 from msmatool.hysteresis.mpim import MPIM, PrandtlIshlinskii, Superposition
 from msmatool.hysteresis.validation import (
     OrderCandidate, OrderSelection, split_sample, validate_split,

@@ -9,7 +9,7 @@ import pytest
 from msmatool.formats.modelfile import read_model
 from msmatool.hysteresis.family import MPIMFamily
 from msmatool.hysteresis.family_fit import identify_family
-from msmatool.hysteresis.identify import IdentificationSettings, identify, identify_logs
+from msmatool.hysteresis.identification import IdentificationSettings, identify, identify_logs
 from msmatool.hysteresis.mpim import MPIM, PrandtlIshlinskii, Superposition
 from msmatool.hysteresis.operators import SampledSignal, play_bank_rows, play_bank_sampled
 

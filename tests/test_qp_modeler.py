@@ -10,9 +10,9 @@ import pytest
 from msmatool.demo import demo_data_path
 from msmatool.errors import ConfigError, SolverError
 from msmatool.formats.logs import extract_signals, read_table
-from msmatool.hysteresis.identify import (
-    IdentificationSettings, _ClarabelQP, _LinearInParametersQP, identify,
-)
+from msmatool.hysteresis.identification import IdentificationSettings, identify
+from msmatool.hysteresis.identification.qp_clarabel import ClarabelQP
+from msmatool.hysteresis.identification.qp_cvxpy import CvxpyQP
 from tests.test_identify import excitation, reference_model
 
 RELATIVE = 1e-7
@@ -94,8 +94,8 @@ def test_the_same_weights_for_every_order_on_one_gram_matrix():
             for trial in range(3):
                 regressors = rng.normal(size=(400, size))
                 gram = regressors.T @ regressors / 400
-                direct = _ClarabelQP(N, L, 1e-3).solve(gram)
-                stated = _LinearInParametersQP(N, L, 1e-3).solve(gram)
+                direct = ClarabelQP(N, L, 1e-3).solve(gram)
+                stated = CvxpyQP(N, L, 1e-3).solve(gram)
                 assert direct[3] == stated[3]
                 x, y = (np.concatenate([p, w, [c]]) for p, w, c, _ in (direct, stated))
                 assert np.max(np.abs(x - y)) <= 1e-5 * np.max(np.abs(y)), (N, L, trial)
@@ -105,7 +105,7 @@ def test_the_same_weights_for_every_order_on_one_gram_matrix():
 def test_the_direct_qp_keeps_the_constraints():
     gram = np.diag([1.0, 1.0, 1.0, 1e-9, 1.0, 1.0])  # N = 1, L = 1
     gram[0, 1] = gram[1, 0] = 0.9
-    play, inverse, _, status = _ClarabelQP(1, 1, 1e-3).solve(gram)
+    play, inverse, _, status = ClarabelQP(1, 1, 1e-3).solve(gram)
     assert status == "optimal"
     assert inverse[1] == 1.0
     assert np.all(np.cumsum(play) >= 1e-3 - 1e-9)
@@ -117,7 +117,7 @@ def test_a_non_finite_gram_matrix_is_a_solver_error():
     gram = np.eye(6)
     gram[0, 0] = np.nan
     with pytest.raises(SolverError):
-        _ClarabelQP(1, 1, 1e-3).solve(gram)
+        ClarabelQP(1, 1, 1e-3).solve(gram)
 
 
 def test_qp_modeler_is_validated_and_recorded():
@@ -132,7 +132,7 @@ def test_identify_does_not_import_cvxpy():
         "import sys\n"
         "from msmatool.demo import demo_data_path\n"
         "from msmatool.formats.logs import extract_signals, read_table\n"
-        "from msmatool.hysteresis.identify import identify\n"
+        "from msmatool.hysteresis.identification import identify\n"
         "log = extract_signals(read_table(str(demo_data_path('msma_openloop.csv'))),\n"
         "                      {'input': 'current', 'output': 'displacement'})\n"
         "identify(log.time, log.values['input'], log.values['output'])\n"
@@ -147,13 +147,13 @@ def test_clarabel_s_matrices_are_scipy_s_compressed_columns():
     import numpy as np
     from scipy import sparse
 
-    from msmatool.hysteresis.identify import _CscMatrix
+    from msmatool.hysteresis.identification.qp_clarabel import CscMatrix
 
     rng = np.random.default_rng(3)
     for _ in range(100):
         dense = rng.standard_normal((rng.integers(1, 9), rng.integers(1, 9)))
         dense[rng.random(dense.shape) < 0.5] = 0.0
-        ours, theirs = _CscMatrix.from_dense(dense), sparse.csc_matrix(dense)
+        ours, theirs = CscMatrix.from_dense(dense), sparse.csc_matrix(dense)
         np.testing.assert_array_equal(ours.data, theirs.data)
         np.testing.assert_array_equal(ours.indices, theirs.indices)
         np.testing.assert_array_equal(ours.indptr, theirs.indptr)

@@ -13,10 +13,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import msmatool.hysteresis.validation as validation
-from msmatool.hysteresis.identify import (
-    IdentificationSettings, _ClarabelQP, _SlopeBoxQP, _slope_rows, box_qp, identify,
-)
-from msmatool.hysteresis.output_error import JointLayout
+from msmatool.hysteresis.identification import IdentificationSettings, identify
+from msmatool.hysteresis.identification.qp_base import slope_rows
+from msmatool.hysteresis.identification.qp_clarabel import ClarabelQP
+from msmatool.hysteresis.identification.qp_slope_box import SlopeBoxQP
+from msmatool.hysteresis.output_error import JointLayout, box_qp
 from msmatool.hysteresis.thresholds import adapted_thresholds
 from msmatool.hysteresis.validation import (
     OPTIMIZE_LAG, SCREEN_IMPROVEMENT_BOUND, OrderJob, OrderTask, SplitValidation,
@@ -49,12 +50,12 @@ def test_the_box_qp_is_feasible_and_no_worse_than_clarabel(seed, N, L, singular)
     size = N + 1 + 2 * L + 2
     zero = (N + 1 + 2 * L,) if singular and L > 0 else ()  # the outermost upper dead zone
     gram = least_squares_gram(rng, 200, size, zero)
-    box = _SlopeBoxQP(N, L, 1e-3).solve(gram)
-    clarabel = _ClarabelQP(N, L, 1e-3).solve(gram)
+    box = SlopeBoxQP(N, L, 1e-3).solve(gram)
+    clarabel = ClarabelQP(N, L, 1e-3).solve(gram)
     assert box is not None and box[3] == "optimal"
     theta = qp_vector(box)
     assert theta[N + 1 + L] == 1.0  # w'_0
-    slopes = _slope_rows(N, L) @ theta
+    slopes = slope_rows(N, L) @ theta
     assert np.all(slopes >= 1e-3 * (1 - 1e-12)) and np.all(slopes <= 1e3 * (1 + 1e-12))
     reference = qp_vector(clarabel)
     objective, clarabel_objective = theta @ gram @ theta, reference @ gram @ reference

@@ -18,7 +18,7 @@ from scipy.optimize import lsq_linear
 from msmatool.errors import ConfigError, DataError
 from msmatool.formats.logs import extract_signals, read_table
 from msmatool.hysteresis.evaluate import evaluate_model
-from msmatool.hysteresis.identify import IdentificationSettings, identify
+from msmatool.hysteresis.identification import IdentificationSettings, identify
 from msmatool.hysteresis.metrics import fit_metrics
 from msmatool.hysteresis.mpim import MPIM, PrandtlIshlinskii, Superposition
 from msmatool.hysteresis.operators import (

@@ -17,7 +17,7 @@ from msmatool.demo import demo_data_path
 from msmatool.errors import ConfigError, DataError, UsageError
 from msmatool.formats.config import identification_settings, load_config
 from msmatool.formats.modelfile import read_model
-from msmatool.hysteresis.identify import identify
+from msmatool.hysteresis.identification import identify
 from msmatool.workflows.compensate import CompensateRequest, run_compensate
 from msmatool.workflows.control import ControlOptions, PlantSpec, control_settings
 from msmatool.workflows.dynamics import DynamicsRequest, run_dynamics

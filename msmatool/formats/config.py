@@ -177,7 +177,7 @@ def _lag_setting(value):
 
 def identification_settings(section: dict):
     """IdentificationSettings from a merged ``[identify]`` section."""
-    from msmatool.hysteresis.identify import IdentificationSettings
+    from msmatool.hysteresis.identification import IdentificationSettings
 
     values = dict(section)
     values["input_offset"] = _auto_or_number(values.get("input_offset", "auto"), "input_offset")

@@ -490,8 +490,8 @@ def box_qp(hessian, linear, lower, upper, start, max_iterations):
     when the free variables are at their subspace minimum releases the held bound whose
     multiplier is most negative; it ends, in finitely many steps on a strictly convex
     problem, when the KKT conditions hold to round-off. The threshold search's QP
-    (:class:`~msmatool.hysteresis.identify._SlopeBoxQP`) and the bounded Levenberg–Marquardt
-    steps use it.
+    (:class:`~msmatool.hysteresis.identification.qp_slope_box.SlopeBoxQP`) and the bounded
+    Levenberg–Marquardt steps use it.
 
     Parameters
     ----------

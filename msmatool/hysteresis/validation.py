@@ -14,9 +14,9 @@ from typing import Callable, Optional
 import numpy as np
 
 from msmatool.errors import ConfigError, DataError, TooFewSamplesError
-from msmatool.hysteresis.blas import search_workers, single_blas_thread
+from msmatool.hysteresis.threads import search_workers, single_blas_thread
 from msmatool.hysteresis.evaluate import evaluate_model, predicted_displacement, resolve_warmup
-from msmatool.hysteresis.identify import ProgressCallback, identify_logs
+from msmatool.hysteresis.identification import ProgressCallback, identify_logs
 from msmatool.hysteresis.metrics import FitMetrics, fit_metrics
 from msmatool.hysteresis.mpim import MPIM
 
@@ -442,10 +442,10 @@ def evaluate_order_candidate(task: OrderTask) -> OrderOutcome:
 def _warm_kernels():
     """Load the compiled kernels' cache (numba's first load costs a few tenths of a second)
     before worker processes are forked, so that each inherits them loaded."""
-    from msmatool.hysteresis.identify import _scan_log
+    from msmatool.hysteresis.identification.prepared_log import scan_log
 
     signal = np.zeros(2)
-    _scan_log(signal, signal, signal)
+    scan_log(signal, signal, signal)
 
 
 def _worker_pool(workers: int):
@@ -516,7 +516,7 @@ def select_orders(fit_log, validate: Callable, settings, play_orders, deadzone_o
     penalty : float, >= 0
         Relative cost of one parameter in the score.
     workers : int, optional
-        Workers; default one per core (see :func:`~msmatool.hysteresis.blas.search_workers`);
+        Workers; default one per core (see :func:`~msmatool.hysteresis.threads.search_workers`);
         1 runs the candidates one after the other.
     cluster : optional
         Run the candidates elsewhere instead of on local processes: an object with

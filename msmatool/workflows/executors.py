@@ -148,7 +148,7 @@ class ExecutorSpec:
     @property
     def local_jobs(self) -> int:
         """The local pool's size (the core count when not given)."""
-        from msmatool.hysteresis.blas import available_cores
+        from msmatool.hysteresis.threads import available_cores
 
         return self.jobs if self.jobs is not None else available_cores()
 

@@ -508,7 +508,7 @@ def run_identify(request: IdentifyRequest, progress=None) -> IdentifyOutcome:
     """Read the log(s), identify (or choose the orders), validate, write the model file."""
     from msmatool.formats.modelfile import identified_document
     from msmatool.hysteresis import validation as held_out
-    from msmatool.hysteresis.identify import (
+    from msmatool.hysteresis.identification import (
         BANDWIDTH_AUTO, bandwidth_search_warnings, identify_logs,
     )
     from msmatool.hysteresis.noise import sensor_noise_rms
@@ -604,7 +604,7 @@ def run_identify(request: IdentifyRequest, progress=None) -> IdentifyOutcome:
 
 def _noise_rms_of_logs(logs, fits) -> float:
     """The sensor noise of several logs' residuals after their warm-ups (each log's
-    :class:`~msmatool.hysteresis.identify.LogFit` in ``fits``), output units."""
+    :class:`~msmatool.hysteresis.identification.PerLogMetrics` in ``fits``), output units."""
     from msmatool.hysteresis.noise import sensor_noise_rms
 
     import numpy as np

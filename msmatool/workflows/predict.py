@@ -311,7 +311,7 @@ def run_predict(request: PredictRequest, progress=None) -> PredictOutcome:
         request.log, request.model, "predict", request.temperature_c, request.temperature_column)
     current, measured = signals.values["input"], signals.values["output"]
     report("model prediction", 0, 1)
-    from msmatool.hysteresis.identify import find_glitches
+    from msmatool.hysteresis.identification import find_glitches
     from msmatool.hysteresis.validation import validate_log
 
     model = (document.model if temperature is None
