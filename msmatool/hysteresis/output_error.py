@@ -532,6 +532,50 @@ def _gradient_into(hessian, linear, z, out):
         out[i] = total
 
 
+@kernel(inline="always")
+def _free_cholesky_into(hessian, index, m, pivot_floor, factor):
+    """factor[:m, :m] = the lower Cholesky factor of the Hessian of the ``m`` free variables
+    ``index[:m]``; a pivot at round-off is a direction the data leave free (a PSD matrix's
+    whole column is then zero): its column is zeroed, so no step is taken along it."""
+    for a in range(m):
+        for b in range(a + 1):
+            factor[a, b] = hessian[index[a], index[b]]
+    for k in range(m):
+        pivot = factor[k, k]
+        for p in range(k):
+            pivot -= factor[k, p] * factor[k, p]
+        if pivot <= pivot_floor:
+            for a in range(k, m):
+                factor[a, k] = 0.0
+            continue
+        root = np.sqrt(pivot)
+        factor[k, k] = root
+        for a in range(k + 1, m):
+            total = factor[a, k]
+            for p in range(k):
+                total -= factor[a, p] * factor[k, p]
+            factor[a, k] = total / root
+
+
+@kernel(inline="always")
+def _free_newton_step_into(factor, gradient, index, m, solved, step):
+    """step[:m] = the free variables' Newton step, L L^T s = -g_F with L = factor[:m, :m]
+    (zero along the zeroed columns); ``solved`` is scratch."""
+    for a in range(m):  # L y = -g_F
+        total = -gradient[index[a]]
+        for p in range(a):
+            total -= factor[a, p] * solved[p]
+        solved[a] = total / factor[a, a] if factor[a, a] > 0.0 else 0.0
+    for a in range(m - 1, -1, -1):  # L^T s = y
+        if factor[a, a] == 0.0:
+            step[a] = 0.0
+            continue
+        total = solved[a]
+        for p in range(a + 1, m):
+            total -= factor[p, a] * step[p]
+        step[a] = total / factor[a, a]
+
+
 @kernel(nogil=True)
 def _box_qp_kernel(hessian, linear, lower, upper, z, max_iterations):
     """The active-set iteration of :func:`box_qp` on ``z`` (feasible, updated in place).
@@ -564,39 +608,8 @@ def _box_qp_kernel(hessian, linear, lower, upper, z, max_iterations):
                 index[m] = i
                 m += 1
         if m > 0:
-            # Cholesky of the free variables' Hessian; a pivot at round-off is a direction the
-            # data leave free (a PSD matrix's whole column is then zero): no step along it
-            for a in range(m):
-                for b in range(a + 1):
-                    factor[a, b] = hessian[index[a], index[b]]
-            for k in range(m):
-                pivot = factor[k, k]
-                for p in range(k):
-                    pivot -= factor[k, p] * factor[k, p]
-                if pivot <= pivot_floor:
-                    for a in range(k, m):
-                        factor[a, k] = 0.0
-                    continue
-                root = np.sqrt(pivot)
-                factor[k, k] = root
-                for a in range(k + 1, m):
-                    total = factor[a, k]
-                    for p in range(k):
-                        total -= factor[a, p] * factor[k, p]
-                    factor[a, k] = total / root
-            for a in range(m):  # L y = -g_F
-                total = -gradient[index[a]]
-                for p in range(a):
-                    total -= factor[a, p] * solved[p]
-                solved[a] = total / factor[a, a] if factor[a, a] > 0.0 else 0.0
-            for a in range(m - 1, -1, -1):  # L^T s = y
-                if factor[a, a] == 0.0:
-                    step[a] = 0.0
-                    continue
-                total = solved[a]
-                for p in range(a + 1, m):
-                    total -= factor[p, a] * step[p]
-                step[a] = total / factor[a, a]
+            _free_cholesky_into(hessian, index, m, pivot_floor, factor)
+            _free_newton_step_into(factor, gradient, index, m, solved, step)
             alpha = 1.0
             blocking = -1
             for a in range(m):
