@@ -1,5 +1,6 @@
-"""Identification of a temperature family (:class:`~msmatool.hysteresis.family.MPIMFamily`)
-from logs at several temperatures, as one problem.
+"""Identification of a temperature family from logs at several temperatures, as one problem.
+
+The family is an :class:`~msmatool.hysteresis.family.MPIMFamily`.
 
 1. **One QP over every log.** The logs are fitted together as for a single model
    (:func:`~msmatool.hysteresis.identification.identify_logs`: each log with its own warm-up
@@ -197,7 +198,6 @@ def _knot_shares(knots, temperatures, counts, nothing: str) -> np.ndarray:
                         f"temperatures run from {low:g} to {high:g} °C): choose knots where "
                         "there is data")
     return shares
-
 
 
 def identify_family(

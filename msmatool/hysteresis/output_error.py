@@ -1,5 +1,7 @@
-"""The output-error refinement of docs/design.md §4: residuals, Jacobians, losses and a bounded
-Levenberg–Marquardt, all in the identification's normalized units.
+"""The refinement's machinery: residuals and Jacobians, losses, a bounded Levenberg–Marquardt.
+
+The output-error refinement of docs/design.md §4 ((4.8)–(4.11)), all in the identification's
+normalized units.
 
 Two parameter layouts share one compiled residual/Jacobian kernel:
 

@@ -1,4 +1,4 @@
-"""The entry points of identification: :func:`identify` (one log), :func:`identify_logs` (several).
+"""The entry points of identification: identify() for one log, identify_logs() for several.
 
 Both run :func:`fit_with_problem`, which prepares the problem
 (:mod:`~msmatool.hysteresis.identification.prepared_problem`), runs the stages on it (the

@@ -1,5 +1,7 @@
-"""From a fitted candidate to what the caller gets: the model in the log's units, its metrics,
-glitches and warnings; or, for a start, the record of what its fit did.
+"""From a fitted candidate to what the caller gets: the result, or the record of a start.
+
+The result is the model in the log's units with its metrics, glitches and warnings; a start
+(the temperature family's) is not evaluated on the logs, only its fit's record is kept.
 """
 
 from __future__ import annotations

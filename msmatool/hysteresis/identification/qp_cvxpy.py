@@ -15,6 +15,7 @@ from msmatool.errors import SolverError
 from msmatool.hysteresis.identification.qp_base import LinearInParametersQP
 from msmatool.hysteresis.output_error import gram_factor
 
+
 class CvxpyQP(LinearInParametersQP):
     """Kuhnen's error model as a cvxpy problem built once and re-solved with new Gram factors:
     the readable statement of (4.7), ``qp_modeler = "cvxpy"``

@@ -1,4 +1,4 @@
-"""What an identification returns: the result, each log's share of it, the records of its stages.
+"""What an identification returns: the result, each log's share, the records of its stages.
 
 :class:`IdentificationResult` is the model with its fit; :class:`PerLogMetrics` one log's share
 of a fit of several logs; :class:`ScreenedStart` the record of a fit kept only as the start
@@ -53,6 +53,7 @@ class ThresholdSearch:
 
     def to_dict(self) -> dict:
         return asdict(self)
+
 
 def fit_block(fit: FitMetrics, warmup_s: float) -> dict:
     """The start of a model file's fit block (or of one log's entry): samples, warm-up, then
