@@ -358,3 +358,19 @@ def test_round_off_is_not_a_glitch():
     assert find_glitches(t, measured, predicted).count == 0
     predicted[7000] += 5.0  # a real glitch is still found
     assert find_glitches(t, measured, predicted).count >= 1
+
+
+def test_hysteresis_identify_is_the_function_whatever_was_imported():
+    """``from msmatool.hysteresis import identify`` is the function, also after the
+    identification's modules were imported (the old module ``hysteresis/identify.py`` made it
+    the module once imported); the old module path is gone."""
+    import importlib
+
+    import msmatool.hysteresis as hysteresis
+    import msmatool.hysteresis.identification.entry_points as entry_points
+    from msmatool.hysteresis import identify as imported
+
+    assert imported is entry_points.identify is hysteresis.identify
+    assert callable(hysteresis.identify)
+    with pytest.raises(ModuleNotFoundError):
+        importlib.import_module("msmatool.hysteresis.identify")
