@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from msmatool.hysteresis.family import MPIMFamily
-from msmatool.hysteresis.family_fit import FamilyLayout, KnotRows, identify_family
+from msmatool.hysteresis.family_fit import identify_family
+from msmatool.hysteresis.family_knots import FamilyLayout, KnotRows
 from msmatool.hysteresis.identification import IdentificationSettings
 from msmatool.hysteresis.operators import play_bank_rows
 from msmatool.hysteresis.output_error import Loss

@@ -535,31 +535,6 @@ def _gradient_into(hessian, linear, z, out):
 
 
 @kernel(inline="always")
-def _free_cholesky_into(hessian, index, m, pivot_floor, factor):
-    """factor[:m, :m] = the lower Cholesky factor of the Hessian of the ``m`` free variables
-    ``index[:m]``; a pivot at round-off is a direction the data leave free (a PSD matrix's
-    whole column is then zero): its column is zeroed, so no step is taken along it."""
-    for a in range(m):
-        for b in range(a + 1):
-            factor[a, b] = hessian[index[a], index[b]]
-    for k in range(m):
-        pivot = factor[k, k]
-        for p in range(k):
-            pivot -= factor[k, p] * factor[k, p]
-        if pivot <= pivot_floor:
-            for a in range(k, m):
-                factor[a, k] = 0.0
-            continue
-        root = np.sqrt(pivot)
-        factor[k, k] = root
-        for a in range(k + 1, m):
-            total = factor[a, k]
-            for p in range(k):
-                total -= factor[a, p] * factor[k, p]
-            factor[a, k] = total / root
-
-
-@kernel(inline="always")
 def _free_newton_step_into(factor, gradient, index, m, solved, step):
     """step[:m] = the free variables' Newton step, L L^T s = -g_F with L = factor[:m, :m]
     (zero along the zeroed columns); ``solved`` is scratch."""
@@ -576,6 +551,26 @@ def _free_newton_step_into(factor, gradient, index, m, solved, step):
         for p in range(a + 1, m):
             total -= factor[p, a] * step[p]
         step[a] = total / factor[a, a]
+
+
+@kernel(inline="always")
+def _first_bound(step, index, m, z, lower, upper):
+    """(alpha, blocking): how far along ``step`` the free variables go before the first bound
+    (at most 1), and the position in ``index`` of the variable that meets it (-1: none)."""
+    alpha = 1.0
+    blocking = -1
+    for a in range(m):
+        i = index[a]
+        if step[a] < 0.0 and lower[i] > -np.inf:
+            ratio = (lower[i] - z[i]) / step[a]
+        elif step[a] > 0.0 and upper[i] < np.inf:
+            ratio = (upper[i] - z[i]) / step[a]
+        else:
+            continue
+        if ratio < alpha:
+            alpha = max(ratio, 0.0)
+            blocking = a
+    return alpha, blocking
 
 
 @kernel(nogil=True)
@@ -610,21 +605,28 @@ def _box_qp_kernel(hessian, linear, lower, upper, z, max_iterations):
                 index[m] = i
                 m += 1
         if m > 0:
-            _free_cholesky_into(hessian, index, m, pivot_floor, factor)
-            _free_newton_step_into(factor, gradient, index, m, solved, step)
-            alpha = 1.0
-            blocking = -1
+            # Cholesky of the free variables' Hessian; a pivot at round-off is a direction the
+            # data leave free (a PSD matrix's whole column is then zero): no step along it
             for a in range(m):
-                i = index[a]
-                if step[a] < 0.0 and lower[i] > -np.inf:
-                    ratio = (lower[i] - z[i]) / step[a]
-                elif step[a] > 0.0 and upper[i] < np.inf:
-                    ratio = (upper[i] - z[i]) / step[a]
-                else:
+                for b in range(a + 1):
+                    factor[a, b] = hessian[index[a], index[b]]
+            for k in range(m):
+                pivot = factor[k, k]
+                for p in range(k):
+                    pivot -= factor[k, p] * factor[k, p]
+                if pivot <= pivot_floor:
+                    for a in range(k, m):
+                        factor[a, k] = 0.0
                     continue
-                if ratio < alpha:
-                    alpha = max(ratio, 0.0)
-                    blocking = a
+                root = np.sqrt(pivot)
+                factor[k, k] = root
+                for a in range(k + 1, m):
+                    total = factor[a, k]
+                    for p in range(k):
+                        total -= factor[a, p] * factor[k, p]
+                    factor[a, k] = total / root
+            _free_newton_step_into(factor, gradient, index, m, solved, step)
+            alpha, blocking = _first_bound(step, index, m, z, lower, upper)
             for a in range(m):
                 i = index[a]
                 z[i] = min(max(z[i] + alpha * step[a], lower[i]), upper[i])
