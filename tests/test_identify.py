@@ -5,7 +5,7 @@ from hypothesis import strategies as st
 
 from msmatool.errors import ConfigError, DataError
 from msmatool.formats.logs import extract_signals, read_table
-from msmatool.hysteresis.identify import IdentificationSettings, identify
+from msmatool.hysteresis.identification import IdentificationSettings, identify
 from msmatool.hysteresis.output_error import Loss, SlopeLayout
 from msmatool.hysteresis.mpim import MPIM, PrandtlIshlinskii, Superposition
 from msmatool.hysteresis.operators import play_bank
@@ -348,7 +348,7 @@ def test_msmatool_s_locator_declines_what_is_not_an_installed_msmatool():
 
 def test_round_off_is_not_a_glitch():
     """Noise-free data from a known MPIM: residuals of 1e-13 of the range are not glitches."""
-    from msmatool.hysteresis.identify import find_glitches
+    from msmatool.hysteresis.identification import find_glitches
 
     t = np.arange(20000) * 1e-3
     measured = 350.0 + 350.0 * np.sin(2 * np.pi * 0.5 * t)
@@ -358,3 +358,19 @@ def test_round_off_is_not_a_glitch():
     assert find_glitches(t, measured, predicted).count == 0
     predicted[7000] += 5.0  # a real glitch is still found
     assert find_glitches(t, measured, predicted).count >= 1
+
+
+def test_hysteresis_identify_is_the_function_whatever_was_imported():
+    """``from msmatool.hysteresis import identify`` is the function, also after the
+    identification's modules were imported (the old module ``hysteresis/identify.py`` made it
+    the module once imported); the old module path is gone."""
+    import importlib
+
+    import msmatool.hysteresis as hysteresis
+    import msmatool.hysteresis.identification.entry_points as entry_points
+    from msmatool.hysteresis import identify as imported
+
+    assert imported is entry_points.identify is hysteresis.identify
+    assert callable(hysteresis.identify)
+    with pytest.raises(ModuleNotFoundError):
+        importlib.import_module("msmatool.hysteresis.identify")

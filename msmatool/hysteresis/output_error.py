@@ -1,5 +1,7 @@
-"""The output-error refinement of docs/design.md §4: residuals, Jacobians, losses and a bounded
-Levenberg–Marquardt, all in the identification's normalized units.
+"""The refinement's machinery: residuals and Jacobians, losses, a bounded Levenberg–Marquardt.
+
+The output-error refinement of docs/design.md §4 ((4.8)–(4.11)), all in the identification's
+normalized units.
 
 Two parameter layouts share one compiled residual/Jacobian kernel:
 
@@ -490,8 +492,8 @@ def box_qp(hessian, linear, lower, upper, start, max_iterations):
     when the free variables are at their subspace minimum releases the held bound whose
     multiplier is most negative; it ends, in finitely many steps on a strictly convex
     problem, when the KKT conditions hold to round-off. The threshold search's QP
-    (:class:`~msmatool.hysteresis.identify._SlopeBoxQP`) and the bounded Levenberg–Marquardt
-    steps use it.
+    (:class:`~msmatool.hysteresis.identification.qp_slope_box.SlopeBoxQP`) and the bounded
+    Levenberg–Marquardt steps use it.
 
     Parameters
     ----------
@@ -530,6 +532,45 @@ def _gradient_into(hessian, linear, z, out):
         for j in range(out.shape[0]):
             total += hessian[i, j] * z[j]
         out[i] = total
+
+
+@kernel(inline="always")
+def _free_newton_step_into(factor, gradient, index, m, solved, step):
+    """step[:m] = the free variables' Newton step, L L^T s = -g_F with L = factor[:m, :m]
+    (zero along the zeroed columns); ``solved`` is scratch."""
+    for a in range(m):  # L y = -g_F
+        total = -gradient[index[a]]
+        for p in range(a):
+            total -= factor[a, p] * solved[p]
+        solved[a] = total / factor[a, a] if factor[a, a] > 0.0 else 0.0
+    for a in range(m - 1, -1, -1):  # L^T s = y
+        if factor[a, a] == 0.0:
+            step[a] = 0.0
+            continue
+        total = solved[a]
+        for p in range(a + 1, m):
+            total -= factor[p, a] * step[p]
+        step[a] = total / factor[a, a]
+
+
+@kernel(inline="always")
+def _first_bound(step, index, m, z, lower, upper):
+    """(alpha, blocking): how far along ``step`` the free variables go before the first bound
+    (at most 1), and the position in ``index`` of the variable that meets it (-1: none)."""
+    alpha = 1.0
+    blocking = -1
+    for a in range(m):
+        i = index[a]
+        if step[a] < 0.0 and lower[i] > -np.inf:
+            ratio = (lower[i] - z[i]) / step[a]
+        elif step[a] > 0.0 and upper[i] < np.inf:
+            ratio = (upper[i] - z[i]) / step[a]
+        else:
+            continue
+        if ratio < alpha:
+            alpha = max(ratio, 0.0)
+            blocking = a
+    return alpha, blocking
 
 
 @kernel(nogil=True)
@@ -584,32 +625,8 @@ def _box_qp_kernel(hessian, linear, lower, upper, z, max_iterations):
                     for p in range(k):
                         total -= factor[a, p] * factor[k, p]
                     factor[a, k] = total / root
-            for a in range(m):  # L y = -g_F
-                total = -gradient[index[a]]
-                for p in range(a):
-                    total -= factor[a, p] * solved[p]
-                solved[a] = total / factor[a, a] if factor[a, a] > 0.0 else 0.0
-            for a in range(m - 1, -1, -1):  # L^T s = y
-                if factor[a, a] == 0.0:
-                    step[a] = 0.0
-                    continue
-                total = solved[a]
-                for p in range(a + 1, m):
-                    total -= factor[p, a] * step[p]
-                step[a] = total / factor[a, a]
-            alpha = 1.0
-            blocking = -1
-            for a in range(m):
-                i = index[a]
-                if step[a] < 0.0 and lower[i] > -np.inf:
-                    ratio = (lower[i] - z[i]) / step[a]
-                elif step[a] > 0.0 and upper[i] < np.inf:
-                    ratio = (upper[i] - z[i]) / step[a]
-                else:
-                    continue
-                if ratio < alpha:
-                    alpha = max(ratio, 0.0)
-                    blocking = a
+            _free_newton_step_into(factor, gradient, index, m, solved, step)
+            alpha, blocking = _first_bound(step, index, m, z, lower, upper)
             for a in range(m):
                 i = index[a]
                 z[i] = min(max(z[i] + alpha * step[a], lower[i]), upper[i])
