@@ -194,6 +194,10 @@ def test_every_lazily_exported_name_is_in_the_module_its_package_names():
     for package, (path, tree) in modules.items():
         for name, home in (_lazy_homes(tree) if path.name == "__init__.py" else {}).items():
             module = f"{package}.{home}"
+            # a sub-package may export the name lazily in its turn: follow it to its module
+            while module in modules and modules[module][0].name == "__init__.py" \
+                    and name in _lazy_homes(modules[module][1]):
+                module = f"{module}.{_lazy_homes(modules[module][1])[name]}"
             if module not in modules or name not in _top_level_names(modules[module][1]):
                 missing.append(f"{package}.{name} (said to be in {module})")
     assert missing == []
