@@ -46,7 +46,7 @@ CONNECT_TIMEOUT_S = 10.0
 _ADDRESS = re.compile(r"^(tcp|tls)://(\[[0-9a-fA-F:]+\]|[A-Za-z0-9_.-]+):(\d{1,5})$")
 
 #: Dask settings recommended for the scheduler and workers of a cluster that runs msmatool
-#: (README, "Pointing msmatool at a cluster"). A task is tens of milliseconds of compiled code
+#: (docs/batches.md, "Pointing msmatool at a cluster"). A task is tens of milliseconds of compiled code
 #: on one core per worker; Dask's defaults sample each worker's stack every 10 ms (its
 #: statistical profiler, which takes the GIL from the task), read every process's memory
 #: every 100 ms and its system counters every 500 ms. On a machine with no core to spare
