@@ -4,8 +4,8 @@ and the one way the command line changes how a module imports.
 The console script (:func:`msmatool.cli.run`) sets :data:`console` before a command runs. The
 command line may then make choices for the whole process that a library must not make for a
 program that imports it: typer's help module imported with stand-ins for two rich modules it
-never draws with (``_lean_help.py``), numba's array math, cffi typing and settings imported
-without what they probe for and no kernel uses, cached kernels loaded without numba's
+never draws with (``cli/help_screens.py``), numba's array math, cffi typing and settings
+imported without what they probe for and no kernel uses, cached kernels loaded without numba's
 compiler set-up (``hysteresis/_jit.py``). All but the last go through
 :func:`while_first_importing`.
 """

@@ -844,8 +844,9 @@ def test_every_bracket_in_help_is_escaped_so_rich_shows_it():
 
 def test_command_help_flows_in_paragraphs_not_in_the_docstrings_lines():
     # rich keeps a docstring's line breaks: "--help" broke its descriptions mid-sentence
-    from msmatool.cli import _flowing, app, batch_app
+    from msmatool.cli import app, batch_app
+    from msmatool.cli.help_screens import flowing
 
-    assert _flowing("One\n    line.\n\n    Two\n    more.") == "One line.\n\nTwo more."
+    assert flowing("One\n    line.\n\n    Two\n    more.") == "One line.\n\nTwo more."
     for info in app.registered_commands + batch_app.registered_commands:
         assert info.help and all("\n" not in paragraph for paragraph in info.help.split("\n\n"))

@@ -248,7 +248,7 @@ def test_the_console_draws_help_and_errors_without_markdown_or_pygments(args):
 def test_a_stand_in_class_is_the_real_class_when_used():
     from rich.text import Text
 
-    from msmatool._lean_help import stand_in
+    from msmatool.cli.help_screens import stand_in
 
     module = stand_in("rich.markdown", "Markdown")
     deferred = module.Markdown
@@ -265,9 +265,35 @@ def test_a_stand_in_class_is_the_real_class_when_used():
 
 
 def test_the_cli_s_annotations_are_objects_not_strings():
+    import importlib
+    import pkgutil
+
     import msmatool.cli
 
-    assert "annotations" not in vars(msmatool.cli)  # see the comment at its imports
+    modules = [msmatool.cli] + [importlib.import_module(f"msmatool.cli.{info.name}")
+                                for info in pkgutil.iter_modules(msmatool.cli.__path__)]
+    assert len(modules) > 5
+    # see the comment at their imports
+    assert [module.__name__ for module in modules if "annotations" in vars(module)] == []
+
+
+#: what ``msmatool --help`` must not import: each takes tens to hundreds of milliseconds
+_HEAVY = ("numpy", "pandas", "numba", "scipy", "matplotlib")
+
+
+@pytest.mark.parametrize("args", [["--help"], ["identify", "--help"], ["batch", "--help"],
+                                  ["--version"]])
+def test_help_imports_none_of_the_heavy_libraries(args):
+    seen = _run(
+        "import json, sys\n"
+        f"sys.argv = ['msmatool'] + {args!r}\n"
+        "from msmatool.cli import run\n"
+        "try:\n"
+        "    run()\n"
+        "except SystemExit as exit:\n"
+        "    assert not exit.code, exit.code\n"
+        f"print(json.dumps(sorted(name for name in {_HEAVY!r} if name in sys.modules)))\n")
+    assert seen == []
 
 
 _WATCHED = """

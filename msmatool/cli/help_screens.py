@@ -1,4 +1,8 @@
-"""The console's help and error screens without the two parts of rich they never draw.
+"""How the help and error screens are drawn: docstrings as paragraphs, and without the two
+parts of rich they never draw.
+
+Typer's rich help keeps a docstring's line breaks: :func:`flowing` makes each paragraph one
+line, which rich then wraps to the terminal's width.
 
 typer draws ``--help`` and usage errors through ``typer.rich_utils``. That module imports
 ``rich.markdown`` (markdown-it-py), for the "markdown" markup mode, and ``rich.traceback``
@@ -6,16 +10,18 @@ typer draws ``--help`` and usage errors through ``typer.rich_utils``. That modul
 mode is "rich" and pretty exceptions are off. Importing both is 60-90 ms of a 0.3 s
 ``msmatool --help``.
 
-In the console process only (:func:`defer_unused_rich_modules`, called by ``cli.run``), the
-first import of ``typer.rich_utils`` runs with two stand-in modules in ``sys.modules``. Their
-classes, ``Markdown`` and ``Traceback``, import the real class when they are first called or
-asked for an attribute. The stand-ins are removed as soon as ``typer.rich_utils`` has
-imported, so any later ``import rich.markdown`` or ``rich.traceback`` is the real module.
+In the console process only (:func:`defer_unused_rich_modules`, called by
+``msmatool.cli.run``), the first import of ``typer.rich_utils`` runs with two stand-in modules
+in ``sys.modules``. Their classes, ``Markdown`` and ``Traceback``, import the real class when
+they are first called or asked for an attribute. The stand-ins are removed as soon as
+``typer.rich_utils`` has imported, so any later ``import rich.markdown`` or ``rich.traceback``
+is the real module.
 """
 
-from __future__ import annotations
-
+# no ``from __future__ import annotations`` in the CLI's modules (see option_declarations.py)
 import importlib
+import inspect
+import re
 import sys
 
 from msmatool import _own_process
@@ -60,3 +66,9 @@ def defer_unused_rich_modules() -> None:
     ``rich.markdown`` and ``rich.traceback`` (see the module's docstring). Nothing happens if
     it is imported already."""
     _own_process.while_first_importing(HELP_MODULE, stand_ins=_stand_ins)
+
+
+def flowing(text: str) -> str:
+    """A docstring as one line per paragraph: typer's rich help keeps its line breaks."""
+    paragraphs = re.split(r"\n\s*\n", inspect.cleandoc(text))
+    return "\n\n".join(" ".join(paragraph.split()) for paragraph in paragraphs)

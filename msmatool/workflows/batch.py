@@ -131,6 +131,25 @@ class BatchItem:
     line: Optional[int] = None  # of its manifest, if it came from one
 
 
+def batch_items(logs, manifest: Optional[str], options: IdentifyOptions,
+                allowed: Optional[set] = None) -> list:
+    """The items of a batch: the logs given (:func:`items_from_logs`) or a manifest's rows
+    (:func:`items_from_manifest`, taking the option columns ``allowed``), not both.
+
+    Raises
+    ------
+    UsageError
+        Both, or several validation logs (a batch validates every log on one).
+    """
+    if isinstance(options.validate, tuple):
+        raise UsageError("a batch validates every log on one log: give --validate once",
+                         setting="validate")
+    if manifest is not None and logs:
+        raise UsageError("give the logs or --manifest, not both", setting="manifest")
+    return (items_from_manifest(manifest, options, allowed) if manifest is not None
+            else items_from_logs(logs or [], options))
+
+
 def items_from_logs(logs, options: IdentifyOptions) -> list:
     """One item per log given on the command line, named by its file's stem."""
     if not logs:

@@ -48,6 +48,16 @@ class LogOptions:
             units={"input": self.input_unit, "output": self.output_unit},
         )
 
+    def check(self) -> None:
+        """Refuse what these options contradict by themselves, before any file is read: a
+        time column and a rate, one column for the input and the output."""
+        from msmatool.workflows.inputs import check_time_source
+
+        check_time_source(self.time_column, self.rate_hz)
+        if self.input_column is not None and self.input_column == self.output_column:
+            raise UsageError(f"column {self.input_column} is the --input column too",
+                             setting="output")
+
 
 @dataclass(frozen=True)
 class IdentifyOptions:
@@ -200,7 +210,7 @@ class IdentifyRequest:
 
 def identify_request(log, options: IdentifyOptions = IdentifyOptions(),
                      config_path: Optional[str] = None,
-                     output_path: Optional[str] = None) -> IdentifyRequest:
+                     output_path: Optional[str] = None, executor=None) -> IdentifyRequest:
     """Merge the user's options over the ``-c`` file over the defaults (see settings.py).
 
     Raises
@@ -210,7 +220,8 @@ def identify_request(log, options: IdentifyOptions = IdentifyOptions(),
     ConfigError
         A refused value in the configuration file.
 
-    ``log`` is one log's path, or a list of paths fitted as one model (or family).
+    ``log`` is one log's path, or a list of paths fitted as one model (or family);
+    ``executor`` (an ExecutorSpec) is where the order search's candidates run.
     """
     from msmatool.formats.config import identification_settings
     from msmatool.hysteresis.validation import DEFAULT_ORDERS_SPLIT
@@ -218,6 +229,7 @@ def identify_request(log, options: IdentifyOptions = IdentifyOptions(),
     sources = [log] if isinstance(log, str) else list(log)
     if not sources:
         raise UsageError("give a log to identify from")
+    _check_executor(executor, options)
     log = sources[0]
     _check_conflicts(log, options)
     _check_several(sources, options)
@@ -265,7 +277,18 @@ def identify_request(log, options: IdentifyOptions = IdentifyOptions(),
         split=split, output_path=output_path,
         further_validations=tuple(spec.with_source(source) for source in validations[1:]),
         further_logs=tuple(spec.with_source(source) for source in sources[1:]),
-        family=family)
+        family=family, executor=executor)
+
+
+def _check_executor(executor, options: IdentifyOptions) -> None:
+    """Where the work runs is for the order search's candidates."""
+    if executor is None or options.orders_auto or (executor.kind == "local"
+                                                   and executor.jobs is None):
+        return
+    raise UsageError("where the work runs is for --orders auto's candidates (one fit's "
+                     "--thresholds optimize runs its searches on this machine's cores by "
+                     "itself; many logs: msmatool batch identify)",
+                     setting="executor" if executor.kind != "local" else "jobs")
 
 
 def _check_several(sources: list, options: IdentifyOptions) -> None:

@@ -82,6 +82,13 @@ class LogSpec:
                        self.units)
 
 
+def check_time_source(time: Optional[str], rate_hz: Optional[float]) -> None:
+    """Refuse a time column and a sampling rate given together: a log's time is one of them."""
+    if time is not None and rate_hz is not None:
+        raise UsageError("a log's time is its --time column or the --rate, not both",
+                         setting="rate")
+
+
 def read_table(source: str, content: Optional[bytes] = None):
     """A table from a path, from stdin for ``-``, or from ``content`` (the file's bytes)."""
     from msmatool.formats.logs import read_table as read

@@ -11,7 +11,7 @@ temperature [C]``: what ``identify`` reads.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Optional
+from typing import Mapping, Optional
 
 import numpy as np
 
@@ -73,6 +73,44 @@ class OpenLoopRequest:
                              setting="dt_s")
         if self.excitation != DECAYING_SINE and self.excitation_log is None:
             raise UsageError("an excitation file needs the columns to read", setting="excitation")
+
+
+def check_open_loop_options(controller_given: Mapping[str, bool], model: Optional[str],
+                            plant: Optional[str], excitation: str,
+                            columns_given: Mapping[str, bool], dt_s: Optional[float],
+                            duration_s: Optional[float]) -> None:
+    """Refuse, before any file is read, what an open-loop run cannot take.
+
+    Parameters
+    ----------
+    controller_given : mapping setting -> bool
+        Which of the controller's settings (scenario, reference, gains…) were given.
+    model, plant : str, optional
+        The ``-m`` model and the plant given: the model is the plant, so not both.
+    excitation : str
+    columns_given : mapping "input", "time", "rate" -> bool
+        Which of an excitation file's columns were given.
+    dt_s, duration_s : float, optional
+        The decaying sine's sampling and duration (a file's own time gives them).
+
+    Raises
+    ------
+    UsageError
+    """
+    for setting, given in controller_given.items():
+        if given:
+            raise UsageError("an open-loop run has no controller", setting=setting)
+    if model is not None and plant is not None:
+        raise UsageError("with --open-loop the -m model is the plant: give -m or --plant, not "
+                         "both", setting="plant")
+    if excitation == DECAYING_SINE:
+        for setting in ("input", "time", "rate"):
+            if columns_given[setting]:
+                raise UsageError("is for an --excitation file", setting=setting)
+    for setting, value in (("dt_s", dt_s), ("duration_s", duration_s)):
+        if value is not None and excitation != DECAYING_SINE:
+            raise UsageError("the excitation file's own time gives the sampling and the "
+                             "duration", setting=setting)
 
 
 @dataclass(frozen=True, eq=False)

@@ -7,7 +7,7 @@ from typing import Optional
 
 import numpy as np
 
-from msmatool.errors import DataError, ModelError
+from msmatool.errors import DataError, ModelError, UsageError
 from msmatool.workflows import text
 from msmatool.workflows.control import (
     ControlSettings, controller_gains_for, plant_input_limits, resolve_plant,
@@ -69,6 +69,20 @@ class ReplayRequest:
     def __post_init__(self):
         # the same refusals, texts and exit codes as predict's and compensate's
         check_temperature_options(self.temperature_c, self.temperature_column)
+
+
+def check_replay_options(closed_loop: bool, temperature_c: Optional[float],
+                         temperature_column: Optional[str], bandwidth_per_s: Optional[float],
+                         noise_rms: Optional[float]) -> None:
+    """Refuse, before any file is read, a temperature given twice (as :class:`ReplayRequest`
+    does) and, without ``closed_loop``, a plant's lambda* or noise: the record's measurements
+    stand for the plant."""
+    check_temperature_options(temperature_c, temperature_column)
+    if not closed_loop:
+        for setting, value in (("bandwidth_per_s", bandwidth_per_s), ("noise_rms", noise_rms)):
+            if value is not None:
+                raise UsageError("is for --closed-loop: without it the record's measurements "
+                                 "stand for the plant", setting=setting)
 
 
 @dataclass(frozen=True, eq=False)

@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import re
 from dataclasses import dataclass
-from typing import Optional
+from typing import Mapping, Optional
 
 import numpy as np
 
-from msmatool.errors import DataError
+from msmatool.errors import DataError, UsageError
 from msmatool.workflows import text
 from msmatool.workflows.control import ControlSettings, resolve_plant
 from msmatool.workflows.inputs import (
@@ -172,6 +172,45 @@ class SimulateRequest:
     reference: Optional[LogSpec] = None
     duration_limited: bool = False
     output_path: Optional[str] = None
+
+
+def check_closed_loop_options(model: Optional[str], scenario: Optional[str],
+                              reference: Optional[str], open_loop_given: Mapping[str, bool],
+                              time: Optional[str], rate_hz: Optional[float]) -> None:
+    """Refuse, before any file is read, what a closed-loop run cannot take.
+
+    Parameters
+    ----------
+    model : str, optional
+        The controller's model file: required.
+    scenario, reference : str, optional
+        The scenario and a recorded reference's file: one gives the reference, not both.
+    open_loop_given : mapping setting -> bool
+        Which of an open-loop run's settings were given (temperature, excitation, input,
+        time, rate); a reference file takes a time column or a rate.
+    time : str, optional
+    rate_hz : float, optional
+        The reference file's time column or sampling rate.
+
+    Raises
+    ------
+    UsageError
+    """
+    from msmatool.workflows.inputs import check_time_source
+
+    if reference is not None:
+        check_time_source(time, rate_hz)
+    for setting, given in open_loop_given.items():
+        if not given or (reference is not None and setting in ("time", "rate")):
+            continue  # a headerless reference file takes them as an excitation file does
+        raise UsageError("is for --open-loop" if setting not in ("time", "rate") else
+                         "is for --open-loop or a --reference file", setting=setting)
+    if model is None:
+        raise UsageError("the controller's model is required (or give --open-loop)",
+                         setting="model")
+    if scenario is not None and reference is not None:
+        raise UsageError("a recorded reference replaces the scenario's: give one of "
+                         "--scenario and --reference", setting="reference")
 
 
 @dataclass(frozen=True, eq=False)

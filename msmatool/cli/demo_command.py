@@ -1,0 +1,29 @@
+"""The ``demo`` command: the main job end to end on the shipped demo data.
+
+The demo is imported inside the command so that ``msmatool --help`` stays fast.
+"""
+
+# no ``from __future__ import annotations`` in the CLI's modules (see option_declarations.py)
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from msmatool.cli.command_output import emit, handle_errors, json_text, warn
+from msmatool.cli.option_declarations import JsonFlag, Quiet
+from msmatool.progress import StderrProgress
+
+
+@handle_errors
+def demo(
+    out: Annotated[str, typer.Option("--out", help="Folder for the demo's files (created).")] = "demo-out",
+    as_json: JsonFlag = False, quiet: Quiet = False,
+):
+    """The main job end to end on the shipped demo data: identify, validate, compensate,
+    control on the simulated actuator, report."""
+    from msmatool.demo import run_demo
+
+    with StderrProgress("demo", quiet) as progress:
+        summary = run_demo(Path(out), progress)
+    warn(summary.warnings)
+    emit(json_text(summary.to_dict()) if as_json else summary.table() + "\n")
