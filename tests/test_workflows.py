@@ -100,6 +100,48 @@ def test_identify_request_refuses_options_as_usage_errors(options, setting):
     assert caught.value.setting == setting
 
 
+def test_conflicts_between_options_are_the_workflows_to_refuse():
+    # what the command line's parser cannot see, refused with the setting to name (the CLI
+    # maps it to the option) before any file is read: none of these paths exists
+    from msmatool.workflows.batch import batch_items
+    from msmatool.workflows.executors import ExecutorSpec
+    from msmatool.workflows.openloop import check_open_loop_options
+    from msmatool.workflows.replay import check_replay_options
+    from msmatool.workflows.simulate import check_closed_loop_options
+
+    none_given = dict.fromkeys(("input", "time", "rate"), False)
+    calls = [
+        (lambda: LogOptions(time_column="t", rate_hz=5.0).check(), "rate"),
+        (lambda: LogOptions(input_column="4", output_column="4").check(), "output"),
+        (lambda: identify_request("no.csv", SMALL, executor=ExecutorSpec("local", 2)), "jobs"),
+        (lambda: batch_items(["no.csv"], "no-manifest.csv", SMALL), "manifest"),
+        (lambda: batch_items(["no.csv"], None, IdentifyOptions(validate=("a", "b"))),
+         "validate"),
+        (lambda: check_open_loop_options({"scenario": False, "adapt": True}, None, None,
+                                         "decaying-sine", none_given, None, None), "adapt"),
+        (lambda: check_open_loop_options({}, "m.json", "synthetic", "decaying-sine",
+                                         none_given, None, None), "plant"),
+        (lambda: check_open_loop_options({}, None, None, "no.csv", none_given, 0.1, None),
+         "dt_s"),
+        (lambda: check_closed_loop_options(None, None, None, {"time": False}, None, None),
+         "model"),
+        (lambda: check_closed_loop_options("m.json", None, None, {"time": True}, "t", None),
+         "time"),
+        (lambda: check_closed_loop_options("m.json", "steps", "run.csv", {}, None, None),
+         "reference"),
+        (lambda: check_replay_options(False, None, None, 250.0, None), "bandwidth_per_s"),
+    ]
+    for call, setting in calls:
+        with pytest.raises(UsageError) as caught:
+            call()
+        assert caught.value.setting == setting
+    LogOptions(time_column="t").check()
+    check_closed_loop_options("m.json", None, "run.csv", {"time": True}, "t", None)
+    check_replay_options(True, None, None, 250.0, 0.1)
+    assert identify_request(OPENLOOP, IdentifyOptions(orders_auto=True), executor=ExecutorSpec(
+        "local", 2)).executor == ExecutorSpec("local", 2)
+
+
 def test_identify_request_refuses_a_bad_file_as_a_config_error(tmp_path):
     config = tmp_path / "bad.toml"
     config.write_text("[identify]\nplay_order = -2\n")

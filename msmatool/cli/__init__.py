@@ -53,9 +53,6 @@ if _display_type is not None:
 #: (app, command name, the function) for every command, in the order --help lists them
 COMMANDS = (
     (app, "identify", model_commands.identify),
-    (batch_app, "identify", batch_commands.batch_identify),
-    (batch_app, "predict", batch_commands.batch_predict),
-    (batch_app, "simulate", batch_commands.batch_simulate),
     (app, "predict", model_commands.predict),
     (app, "compensate", model_commands.compensate),
     (app, "simulate", control_commands.simulate),
@@ -65,6 +62,9 @@ COMMANDS = (
     (app, "report", report_command.report),
     (app, "export-c", model_commands.export_c),
     (app, "demo", demo_command.demo),
+    (batch_app, "identify", batch_commands.batch_identify),
+    (batch_app, "predict", batch_commands.batch_predict),
+    (batch_app, "simulate", batch_commands.batch_simulate),
 )
 app.add_typer(batch_app, name="batch")
 for _typer_app, _name, _command in COMMANDS:

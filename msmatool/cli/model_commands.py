@@ -19,7 +19,7 @@ from msmatool.cli.option_declarations import (
     TimeColumn, Warmup, WeightChoice, flags_of, option, output_file_option, takes_flags_of,
 )
 from msmatool.cli.option_values import (
-    control_settings, executor_spec, identify_options, knots as knots_value, log_options,
+    control_settings, executor_spec, identify_options, knot_choice, log_options,
 )
 from msmatool.progress import StderrProgress
 
@@ -70,7 +70,7 @@ def identify(
 
     one_stdout_writer(as_json, output_file)
     options, config = identify_options(flags_of(IdentifyFlags, group_options))
-    knot_values, knot_count = knots_value(knots)
+    knot_values, knot_count = knot_choice(knots)
     options = replace(
         options, offsets=offset.value if offset is not None else None,
         log_weighting=weight.value if weight is not None else None,
@@ -114,7 +114,7 @@ def predict(
                              temperature, temperature_column)
     with StderrProgress("predict", quiet) as progress:
         outcome = run_predict(request, progress)
-        # the CSV is written under the progress bar, the JSON before it: their own tail
+        # predict's own tail: the CSV is formatted under the progress bar
         warn(outcome.warnings)
         if as_json:
             emit(json_text(outcome.to_dict()))

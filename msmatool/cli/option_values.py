@@ -1,16 +1,14 @@
 """What the command line's option values become: the parsers of their text and the typed options
 the workflows take.
 
-A value that cannot be read is a usage error naming its option; a conflict between options
-that the parser cannot see is the workflows' to refuse (``UsageError(..., setting=...)``, which
-the error handler turns into the option's name). The workflows are imported inside the
+A value that cannot be read is a ``UsageError(..., setting=...)``, which the error handler
+turns into a usage error naming the option; so is a conflict between options that the parser
+cannot see, which is the workflows' to refuse. The workflows are imported inside the
 functions, so that ``msmatool --help`` imports none of them.
 """
 
 # no ``from __future__ import annotations`` in the CLI's modules (see option_declarations.py)
 from typing import Optional
-
-import typer
 
 from msmatool.cli.option_declarations import ExecutorFlags, IdentifyFlags
 from msmatool.errors import UsageError
@@ -19,12 +17,12 @@ from msmatool.errors import UsageError
 def orders_auto(text: Optional[str]) -> bool:
     """``--orders``: whether the orders are chosen (``auto``, the one value it takes)."""
     if text is not None and text.strip().lower() != "auto":
-        raise typer.BadParameter(f"must be auto, got {text!r} (give --play-order and "
-                                 "--deadzone-order for fixed orders)", param_hint="--orders")
+        raise UsageError(f"must be auto, got {text!r} (give --play-order and "
+                         "--deadzone-order for fixed orders)", setting="orders")
     return text is not None
 
 
-def knots(text: Optional[str]):
+def knot_choice(text: Optional[str]):
     """``--knots``: (None, None), ("auto", K or None) or (tuple of °C, None)."""
     from msmatool.workflows.settings import number_list
 
@@ -34,8 +32,7 @@ def knots(text: Optional[str]):
     if stripped == "auto" or stripped.startswith("auto:"):
         count = stripped[5:] if stripped.startswith("auto:") else ""
         if count and not (count.isdigit() and int(count) >= 2):
-            raise typer.BadParameter(f"auto:K needs a whole K >= 2, got {text!r}",
-                                     param_hint="--knots")
+            raise UsageError(f"auto:K needs a whole K >= 2, got {text!r}", setting="knots")
         return "auto", int(count) if count else None
     return number_list(text, "knots"), None
 
