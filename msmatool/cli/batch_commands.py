@@ -12,9 +12,9 @@ import typer
 
 from msmatool.cli.command_output import handle_errors, print_outcome
 from msmatool.cli.option_declarations import (
-    Bandwidth, ConfigFile, CurrentLimits, ExecutorFlags, GainFlags, IdentifyFlags, InputColumn,
-    JsonFlag, ModelArgument, NanPolicy, NoAdapt, NoiseRms, OutputColumn, Quiet, Rate, Resample,
-    TimeColumn, Warmup, flags_of, plant_option, takes_flags_of,
+    Bandwidth, ConfigFile, CurrentLimits, GainFlags, InputColumn, JsonFlag, ModelArgument,
+    NanPolicy, NoAdapt, NoiseRms, OutputColumn, Quiet, Rate, Resample, TimeColumn, Warmup,
+    executor_flags, flags_of, identify_flags, plant_option, takes_flags_of,
 )
 from msmatool.cli.option_values import (
     control_settings, executor_spec, identify_options, log_options,
@@ -36,8 +36,8 @@ def finish_batch(label: str, run, request, as_json: bool, quiet: bool) -> None:
 
 
 @handle_errors
-@takes_flags_of(ExecutorFlags)
-@takes_flags_of(IdentifyFlags)
+@takes_flags_of(executor_flags)
+@takes_flags_of(identify_flags)
 def batch_identify(
     logs: Annotated[Optional[list[str]], typer.Argument(
         metavar="LOG...", help="Lab logs (or give --manifest).", show_default=False)] = None,
@@ -57,15 +57,16 @@ def batch_identify(
     Exit code 1 if any log failed (its row says why)."""
     from msmatool.workflows.batch import BatchRequest, batch_items, run_batch_identify
 
-    options, config = identify_options(flags_of(IdentifyFlags, group_options))
-    executor = executor_spec(ExecutorFlags(**group_options))
+    identify_given, executor_given = flags_of(group_options, identify_flags, executor_flags)
+    options, config = identify_options(identify_given)
+    executor = executor_spec(executor_given)
     items = batch_items(logs, manifest, options)
     request = BatchRequest(tuple(items), config, out, executor, resume)
     finish_batch("batch identify", run_batch_identify, request, as_json, quiet)
 
 
 @handle_errors
-@takes_flags_of(ExecutorFlags)
+@takes_flags_of(executor_flags)
 def batch_predict(
     model_file: ModelArgument,
     logs: Annotated[Optional[list[str]], typer.Argument(
@@ -94,7 +95,7 @@ def batch_predict(
     from msmatool.workflows.identify import IdentifyOptions
     from msmatool.workflows.settings import number_or_auto
 
-    executor = executor_spec(ExecutorFlags(**executor_options))
+    executor = executor_spec(*flags_of(executor_options, executor_flags))
     options = IdentifyOptions(
         warmup_s=number_or_auto(warmup, "warmup_s", minimum=0.0),
         log=log_options(input_column, output_column, time_column, rate, nan, resample))
@@ -104,7 +105,7 @@ def batch_predict(
 
 
 @handle_errors
-@takes_flags_of(ExecutorFlags)
+@takes_flags_of(executor_flags)
 def batch_simulate(
     models: Annotated[list[str], typer.Argument(
         metavar="MODEL...", help="Model files: the controller's model, and (without --plant) "
@@ -132,7 +133,7 @@ def batch_simulate(
     Without --plant each model is its own plant; exit code 1 if any run failed."""
     from msmatool.workflows.batch import BatchSimulateRequest, items_from_models, run_batch_simulate
 
-    executor = executor_spec(ExecutorFlags(**executor_options))
+    executor = executor_spec(*flags_of(executor_options, executor_flags))
     settings = control_settings(config, gain, plant, bandwidth_per_s, noise_rms, current_limits,
                                 scenario=scenario, dt_s=dt, duration_s=duration, seed=seed)
     request = BatchSimulateRequest(tuple(items_from_models(models)), settings, out,

@@ -61,18 +61,19 @@ def flag_of(setting: Optional[str], parameters=()) -> Optional[str]:
 def handle_errors(command):
     """Library errors → 'Error: ...' (plus the hint this command can offer) and the exit code;
     a UsageError → typer's usage error naming the option."""
-    parameters = set(inspect.signature(command).parameters)
+    def parameters() -> set:  # read when an error needs them, not on every start
+        return set(inspect.signature(command).parameters)
 
     @functools.wraps(command)
     def wrapper(*args, **kwargs):
         try:
             return command(*args, **kwargs)
         except UsageError as exc:
-            raise typer.BadParameter(str(exc), param_hint=flag_of(exc.setting, parameters)) \
+            raise typer.BadParameter(str(exc), param_hint=flag_of(exc.setting, parameters())) \
                 from None
         except MsmaError as exc:
             needed, hint = REMEDY_HINTS.get(exc.remedy, (None, ""))
-            typer.echo(f"Error: {exc}{hint if needed in parameters else ''}", err=True)
+            typer.echo(f"Error: {exc}{hint if needed in parameters() else ''}", err=True)
             raise typer.Exit(exc.exit_code) from None
         except KeyboardInterrupt:
             typer.echo("Interrupted.", err=True)

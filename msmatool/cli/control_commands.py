@@ -13,9 +13,9 @@ from msmatool.cli.command_output import (
     handle_errors, one_stdout_writer, path_to_write, print_outcome,
 )
 from msmatool.cli.option_declarations import (
-    OPEN_LOOP_PANEL, TEMPERATURE_PANEL, Bandwidth, ConfigFile, CurrentLimits, ExecutorFlags,
-    GainFlags, InputColumn, JsonFlag, ModelOption, NoAdapt, NoiseRms, PlantOption, Quiet, Rate,
-    TimeColumn, option, output_file_option, takes_flags_of,
+    OPEN_LOOP_PANEL, TEMPERATURE_PANEL, Bandwidth, ConfigFile, CurrentLimits, GainFlags,
+    InputColumn, JsonFlag, ModelOption, NoAdapt, NoiseRms, PlantOption, Quiet, Rate, TimeColumn,
+    executor_flags, flags_of, option, output_file_option, takes_flags_of,
 )
 from msmatool.cli.option_values import control_settings, executor_spec
 from msmatool.progress import StderrProgress
@@ -167,7 +167,7 @@ def replay(
 
 
 @handle_errors
-@takes_flags_of(ExecutorFlags)
+@takes_flags_of(executor_flags)
 def tune(
     model_file: ModelOption,
     output_file: Annotated[str, output_file_option("TOML file of the tuned \\[controller] "
@@ -187,7 +187,7 @@ def tune(
     from msmatool.workflows.tune import run_tune, tune_request
 
     one_stdout_writer(as_json, output_file)
-    executor = executor_spec(ExecutorFlags(**executor_options))
+    executor = executor_spec(*flags_of(executor_options, executor_flags))
     settings = control_settings(config, gain, plant, bandwidth_per_s, noise_rms,
                                 current_limits)
     request = tune_request(model_file, settings, config, path_to_write(output_file),

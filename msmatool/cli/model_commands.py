@@ -13,10 +13,10 @@ from msmatool.cli.command_output import (
     emit, handle_errors, json_text, one_stdout_writer, path_to_write, print_outcome, say, warn,
 )
 from msmatool.cli.option_declarations import (
-    FAMILY_PANEL, LOGS_PANEL, ConfigFile, ExecutorFlags, FamilyTemperature,
-    FamilyTemperatureColumn, GainFlags, IdentifyFlags, InputColumn, JsonFlag, ModelArgument,
-    ModelOption, NanPolicy, NoAdapt, OffsetChoice, OutputColumn, Quiet, Rate, Resample,
-    TimeColumn, Warmup, WeightChoice, flags_of, option, output_file_option, takes_flags_of,
+    FAMILY_PANEL, LOGS_PANEL, ConfigFile, FamilyTemperature, FamilyTemperatureColumn, GainFlags,
+    InputColumn, JsonFlag, ModelArgument, ModelOption, NanPolicy, NoAdapt, OffsetChoice,
+    OutputColumn, Quiet, Rate, Resample, TimeColumn, Warmup, WeightChoice, executor_flags, flags_of,
+    identify_flags, option, output_file_option, takes_flags_of,
 )
 from msmatool.cli.option_values import (
     control_settings, executor_spec, identify_options, knot_choice, log_options,
@@ -28,8 +28,8 @@ NO_LOG_SECTION = {"nan": "error", "resample": False}
 
 
 @handle_errors
-@takes_flags_of(ExecutorFlags)
-@takes_flags_of(IdentifyFlags)
+@takes_flags_of(executor_flags)
+@takes_flags_of(identify_flags)
 def identify(
     logs: Annotated[list[str], typer.Argument(
         metavar="LOG...", help="Lab log(s) (CSV, TSV, .dat/.txt, .mat) or - for stdin; "
@@ -69,7 +69,8 @@ def identify(
     from msmatool.workflows.settings import number_list
 
     one_stdout_writer(as_json, output_file)
-    options, config = identify_options(flags_of(IdentifyFlags, group_options))
+    identify_given, executor_given = flags_of(group_options, identify_flags, executor_flags)
+    options, config = identify_options(identify_given)
     knot_values, knot_count = knot_choice(knots)
     options = replace(
         options, offsets=offset.value if offset is not None else None,
@@ -77,7 +78,7 @@ def identify(
         temperatures_c=number_list(temperature, "temperature"),
         temperature_column=temperature_column, knots=knot_values, knot_count=knot_count,
         smoothness=smoothness)
-    executor = executor_spec(ExecutorFlags(**group_options))
+    executor = executor_spec(executor_given)
     request = identify_request(logs, options, config, path_to_write(output_file),
                                executor=executor)
     with StderrProgress("identify", quiet) as progress:

@@ -2,16 +2,18 @@
 
 Declarations only: what a flag is called, its help and its help panel. What its value becomes
 is :mod:`msmatool.cli.option_values`'s; an option that one command alone has is declared in that
-command's signature. An option group (:class:`IdentifyFlags`, :class:`ExecutorFlags`) is a
-frozen dataclass whose fields are the options of several commands; :func:`takes_flags_of` gives
-a command its fields as parameters.
+command's signature. An option group (:func:`identify_flags`, :func:`executor_flags`) is a
+function that is never called: its parameters declare options that several commands share.
+:func:`takes_flags_of` gives a command those parameters, :func:`flags_of` takes their values
+back out of what the command received. (A function, not a dataclass or a named tuple: building
+either class costs ``msmatool --help`` about a millisecond.)
 """
 
 # no ``from __future__ import annotations`` in the CLI's modules: typer would compile and
 # evaluate every option's string annotation on each start (30 ms of ``msmatool --help``)
 import inspect
-from dataclasses import dataclass
 from enum import Enum
+from types import SimpleNamespace
 from typing import Annotated, Optional
 
 import typer
@@ -126,106 +128,108 @@ FamilyTemperatureColumn = Annotated[Optional[str], option(
 
 
 # ----------------------------------------------------------------------------- option groups
-@dataclass(frozen=True)
-class IdentifyFlags:
-    """identify's options, shared with batch identify (the values as given)."""
-
-    config: ConfigFile = None
+def identify_flags(
+    config: ConfigFile = None,
     play_order: Annotated[Optional[int], option(
-        "--play-order", help="N, plays besides the identity play.", panel=MODEL_PANEL)] = None
+        "--play-order", help="N, plays besides the identity play.", panel=MODEL_PANEL)] = None,
     deadzone_order: Annotated[Optional[int], option(
-        "--deadzone-order", help="L, dead zones on each side.", panel=MODEL_PANEL)] = None
+        "--deadzone-order", help="L, dead zones on each side.", panel=MODEL_PANEL)] = None,
     play_thresholds: Annotated[Optional[str], option(
-        "--play-thresholds", help="r0,r1,... in input units (r0 = 0).", panel=MODEL_PANEL)] = None
+        "--play-thresholds", help="r0,r1,... in input units (r0 = 0).", panel=MODEL_PANEL)] = None,
     deadzone_thresholds: Annotated[Optional[str], option(
         "--deadzone-thresholds", help="Breakpoints d' of the static characteristic in output "
         "units relative to the offset, ascending, 2L+1 values with 0 in the middle.",
-        panel=MODEL_PANEL)] = None
+        panel=MODEL_PANEL)] = None,
     input_offset: Annotated[Optional[str], option(
         "--input-offset", help="i0 in input units, or auto (centre of the input range).",
-        panel=MODEL_PANEL)] = None
+        panel=MODEL_PANEL)] = None,
     warmup: Annotated[Optional[str], typer.Option(
         "--warmup", help="Seconds excluded from fit and metrics, or auto (until every play has "
-        "forgotten its initial state).")] = None
+        "forgotten its initial state).")] = None,
     no_refine: Annotated[bool, typer.Option(
-        "--no-refine", help="Keep the QP solution; skip the output-error refinement.")] = False
+        "--no-refine", help="Keep the QP solution; skip the output-error refinement.")] = False,
     thresholds: Annotated[Optional[ThresholdChoice], option(
         "--thresholds", help="Place the thresholds uniformly (docs/design.md §4), from the "
         "log's quantiles, or optimize them with the weights. \\[default: uniform]",
-        panel=MODEL_PANEL)] = None
+        panel=MODEL_PANEL)] = None,
     loss: Annotated[Optional[LossChoice], option(
         "--loss", help="Loss of the output-error refinement; huber resists sensor glitches. "
-        "\\[default: l2]", panel=MODEL_PANEL)] = None
+        "\\[default: l2]", panel=MODEL_PANEL)] = None,
     seed: Annotated[Optional[int], option(
         "--seed", min=0, help="Seed of the refinement's extra starts and of the threshold "
-        "search. \\[default: 0]", panel=MODEL_PANEL)] = None
+        "search. \\[default: 0]", panel=MODEL_PANEL)] = None,
     qp_modeler: Annotated[Optional[QpModeler], option(
         "--qp-modeler", help="Pose the QP for Clarabel directly, or through cvxpy (the readable "
         "statement of the problem; imports cvxpy). \\[default: clarabel]",
-        panel=MODEL_PANEL)] = None
+        panel=MODEL_PANEL)] = None,
     bandwidth_per_s: Annotated[Optional[str], option(
         "--bandwidth-per-s", metavar="LAMBDA|auto|none", help="lambda* of a first-order lag "
         "between the model and the measured displacement (a sensor or actuator lag, 1/s): the "
         "model is fitted to the quasi-static characteristic and predicts through the lag, "
         "which goes into the model file's dynamics block; auto: searched by the output "
-        "error. \\[default: none]", panel=MODEL_PANEL)] = None
+        "error. \\[default: none]", panel=MODEL_PANEL)] = None,
     orders: Annotated[Optional[str], option(
         "--orders", help="auto: choose N and L by the validation error (\\[orders] bounds of "
         "the configuration); without --validate or --split, validates on the last 30 %.",
-        panel=MODEL_PANEL)] = None
+        panel=MODEL_PANEL)] = None,
     max_play_order: Annotated[Optional[int], option(
         "--max-play-order", help="Largest N that --orders auto tries. \\[default: 12]",
-        panel=MODEL_PANEL)] = None
+        panel=MODEL_PANEL)] = None,
     max_deadzone_order: Annotated[Optional[int], option(
         "--max-deadzone-order", help="Largest L that --orders auto tries. \\[default: 6]",
-        panel=MODEL_PANEL)] = None
+        panel=MODEL_PANEL)] = None,
     validate: Annotated[Optional[list[str]], option(
         "--validate", metavar="LOG2", help="Evaluate the model on another log (repeat for "
         "several: each is listed, and --orders auto scores on all of them; same columns "
-        "and units; metrics after its warm-up).", panel=VALIDATION_PANEL)] = None
+        "and units; metrics after its warm-up).", panel=VALIDATION_PANEL)] = None,
     split: Annotated[Optional[float], option(
         "--split", metavar="FRACTION", help="Fit on the first FRACTION of the log, validate on "
-        "the rest (the play state carried across the cut).", panel=VALIDATION_PANEL)] = None
-    input_column: InputColumn = None
-    output_column: OutputColumn = None
-    time_column: TimeColumn = None
-    rate: Rate = None
-    nan: NanPolicy = None
-    resample: Resample = None
-    input_unit: InputUnit = None
-    output_unit: OutputUnit = None
+        "the rest (the play state carried across the cut).", panel=VALIDATION_PANEL)] = None,
+    input_column: InputColumn = None,
+    output_column: OutputColumn = None,
+    time_column: TimeColumn = None,
+    rate: Rate = None,
+    nan: NanPolicy = None,
+    resample: Resample = None,
+    input_unit: InputUnit = None,
+    output_unit: OutputUnit = None,
+) -> None:
+    """identify's options, shared with batch identify (a group: never called)."""
 
 
-@dataclass(frozen=True)
-class ExecutorFlags:
-    """Where a command's independent tasks run (the values as given)."""
-
+def executor_flags(
     executor: Annotated[ExecutorChoice, option(
         "--executor", help="local: a process pool on this machine; dask: the workers of a "
-        "running dask.distributed scheduler.", panel=EXECUTOR_PANEL)] = ExecutorChoice.local
+        "running dask.distributed scheduler.", panel=EXECUTOR_PANEL)] = ExecutorChoice.local,
     scheduler: Annotated[Optional[str], option(
         "--scheduler", metavar="tcp://HOST:PORT", help="The Dask scheduler (with --executor "
-        "dask).", panel=EXECUTOR_PANEL)] = None
+        "dask).", panel=EXECUTOR_PANEL)] = None,
     jobs: Annotated[Optional[int], option(
         "--jobs", help="Local worker processes (1: in this process). \\[default: the core "
-        "count; for tune, \\[tune] jobs]", panel=EXECUTOR_PANEL)] = None
+        "count; for tune, \\[tune] jobs]", panel=EXECUTOR_PANEL)] = None,
+) -> None:
+    """Where a command's independent tasks run (a group: never called)."""
 
 
-def takes_flags_of(group: type):
-    """Give a command the fields of ``group`` (an option group) as keyword parameters, in place
-    of its ``**group_options``; the command takes them back with :func:`flags_of`."""
+def takes_flags_of(group):
+    """Give a command the parameters of ``group`` (an option group) as keyword parameters, in
+    place of its ``**group_options``; the command takes their values with :func:`flags_of`."""
     def decorate(command):
         own = [parameter for parameter in inspect.signature(command, eval_str=True)
                .parameters.values() if parameter.kind is not inspect.Parameter.VAR_KEYWORD]
-        fields = [parameter.replace(kind=inspect.Parameter.KEYWORD_ONLY) for parameter in
-                  inspect.signature(group, eval_str=True).parameters.values()]
-        command.__signature__ = inspect.Signature(own + fields)
+        declared = [parameter.replace(kind=inspect.Parameter.KEYWORD_ONLY) for parameter in
+                    inspect.signature(group, eval_str=True).parameters.values()]
+        command.__signature__ = inspect.Signature(own + declared)
         return command
     return decorate
 
 
-def flags_of(group: type, values: dict):
-    """The ``group`` of the values its fields name, taken out of ``values``: a command that has
-    several groups takes each but the last this way, and passes what is left to the last
-    one's constructor, which refuses anything else."""
-    return group(**{name: values.pop(name) for name in inspect.signature(group).parameters})
+def flags_of(values: dict, *groups) -> list:
+    """The values of each group's options, one namespace per group, taken out of ``values``
+    (a command's ``**group_options``); a value that no group declares is an error."""
+    taken = [SimpleNamespace(**{name: values.pop(name)
+                                for name in inspect.signature(group).parameters})
+             for group in groups]
+    if values:
+        raise TypeError(f"no option group declares {', '.join(sorted(values))}")
+    return taken

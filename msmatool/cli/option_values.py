@@ -10,7 +10,6 @@ functions, so that ``msmatool --help`` imports none of them.
 # no ``from __future__ import annotations`` in the CLI's modules (see option_declarations.py)
 from typing import Optional
 
-from msmatool.cli.option_declarations import ExecutorFlags, IdentifyFlags
 from msmatool.errors import UsageError
 
 
@@ -60,8 +59,9 @@ def log_options(input_column, output_column, time_column, rate, nan, resample,
     return options
 
 
-def identify_options(flags: IdentifyFlags) -> tuple:
-    """identify's options (shared with batch identify): (IdentifyOptions, the -c file)."""
+def identify_options(flags) -> tuple:
+    """identify's options, shared with batch identify (the values of
+    :func:`~msmatool.cli.option_declarations.identify_flags`): (IdentifyOptions, the -c file)."""
     from msmatool.workflows.identify import IdentifyOptions
     from msmatool.workflows.settings import bandwidth_choice, number_list, number_or_auto
 
@@ -87,8 +87,9 @@ def identify_options(flags: IdentifyFlags) -> tuple:
     return options, flags.config
 
 
-def executor_spec(flags: ExecutorFlags):
-    """Where a command's independent tasks run: an ExecutorSpec."""
+def executor_spec(flags):
+    """Where a command's independent tasks run (the values of
+    :func:`~msmatool.cli.option_declarations.executor_flags`): an ExecutorSpec."""
     from msmatool.workflows.executors import ExecutorSpec
 
     return ExecutorSpec(flags.executor.value, flags.jobs, flags.scheduler)
