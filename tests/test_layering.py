@@ -47,7 +47,7 @@ def _lazy_homes(tree) -> dict:
 
 
 def _is_cli(module: str) -> bool:
-    return module in ("msmatool.cli", "msmatool.__main__", "msmatool._lean_help") \
+    return module in ("msmatool.cli", "msmatool.__main__") \
         or module.startswith("msmatool.cli.")
 
 
