@@ -7,8 +7,8 @@ line of its docstring)::
     python docs/gen_layout.py --check  # exit 1 if docs/layout.md is out of date
 
 The tree walks the ``msmatool`` package and the top-level ``configs/``, ``data/``,
-``benchmarks/``, ``tests/`` and ``docs/`` folders, and gives every module the first line of its
-docstring (a package the first line of its ``__init__.py``'s), a Markdown page its title and a
+``benchmarks/``, ``tests/`` and ``docs/`` folders, and gives every module the first sentence of its
+docstring (a package the first sentence of its ``__init__.py``'s), a Markdown page its title and a
 TOML file the first line of its leading comment. Files that say nothing of themselves (data,
 templates) are listed by name, together. Caches and build output are left out, and the order is
 alphabetical, so the page depends only on the tracked sources.
@@ -44,7 +44,7 @@ HEADER = f"""# Layout
      tests/test_docs.py fails when this file and the tree disagree. -->
 
 Every module of the package and every file of `configs/`, `data/`, `benchmarks/`, `tests/` and
-`docs/`, each with the first line of its docstring (a page its title): what that room holds. How the rooms depend on one another (and which way no import may run) is in
+`docs/`, each with the first sentence of its docstring (a page its title): what that room holds. How the rooms depend on one another (and which way no import may run) is in
 [the design page, §8](design.md#8-architecture-and-layout).
 """
 
@@ -70,12 +70,19 @@ def _markdown(line: str) -> str:
     return "".join(pieces).strip()
 
 
+def _first_sentence(docstring: str) -> str:
+    """The docstring's first sentence, or its first paragraph where that has no full stop."""
+    paragraph = " ".join(docstring.strip().split("\n\n")[0].split())
+    end = re.search(r"[.](\s|$)", paragraph)
+    return paragraph[:end.start() + 1] if end else paragraph
+
+
 def _first_line(path: Path) -> str:
     """What a file says of itself in one line, or "" where it says nothing."""
     text = path.read_text(encoding="utf-8") if path.suffix in {".py", ".md", ".toml"} else ""
     if path.suffix == ".py":
         docstring = ast.get_docstring(ast.parse(text)) or ""
-        return _markdown(docstring.strip().splitlines()[0]) if docstring.strip() else ""
+        return _markdown(_first_sentence(docstring)) if docstring.strip() else ""
     if path.suffix == ".md":
         title = next((line[2:] for line in text.splitlines() if line.startswith("# ")), "")
         return _markdown(title.strip())
@@ -122,7 +129,13 @@ def render() -> str:
     """The layout page of the files under ROOT, as text."""
     lines = [HEADER]
     for name in FOLDERS:
-        lines += _tree(ROOT / name, 0)
+        folder = ROOT / name
+        if folder.is_symlink():  # data/ and configs/: the package's own folders, linked
+            target = folder.resolve().relative_to(ROOT).as_posix()
+            lines.append(_entry(name + "/", f"a link to `{target}/` (above), where people "
+                                            "look for it", 0))
+        else:
+            lines += _tree(folder, 0)
     return "\n".join(lines) + "\n"
 
 
