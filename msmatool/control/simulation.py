@@ -453,6 +453,11 @@ def _true_temperature(scenario, time, temperature):
     """The plant's temperature at each step: the scenario's, or the given one (checked)."""
     if temperature is None:
         return scenario.temperature(time)
+    return _checked_temperature(temperature, time)
+
+
+def _checked_temperature(temperature, time) -> np.ndarray:
+    """A temperature of one value per step of ``time`` (n,), every value finite, in °C."""
     temperature = np.ascontiguousarray(temperature, dtype=np.float64)
     if temperature.shape != time.shape:
         raise DataError(f"the temperature has {temperature.size} samples but the run "
@@ -550,14 +555,7 @@ def replay(model, gains: ControllerGains, time, reference, measured, adapt: bool
         temperature = np.asarray(temperature, dtype=np.float64)
         if temperature.ndim == 0:
             temperature = np.full(time.shape, float(temperature))
-        temperature = np.ascontiguousarray(temperature)
-        if temperature.shape != time.shape:
-            raise DataError(f"the temperature has {temperature.size} samples but the run "
-                            f"{time.size}")
-        bad = np.flatnonzero(~np.isfinite(temperature))
-        if bad.size:
-            raise DataError(f"the temperature is not finite at sample {int(bad[0])} (t = "
-                            f"{time[bad[0]]:g} s)")
+        temperature = _checked_temperature(temperature, time)
     else:
         temperature = np.full(time.size, np.nan)
     dt = float((time[-1] - time[0]) / (time.size - 1))
