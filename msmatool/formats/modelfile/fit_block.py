@@ -22,7 +22,7 @@ from msmatool.formats.modelfile.value_checks import (
 @dataclass(frozen=True, eq=False, repr=False)
 class RefinementBlock(TypedBlock):
     """``fit.refinement``: what the output-error refinement did
-    (:class:`~msmatool.hysteresis.identify.RefinementReport`). Every attribute may be None
+    (:class:`~msmatool.hysteresis.identification.RefinementReport`). Every attribute may be None
     (the key is absent); ``initial_rms`` and ``final_rms`` are normalized."""
 
     PATH: ClassVar[str] = "fit.refinement"
@@ -39,7 +39,7 @@ class RefinementBlock(TypedBlock):
 @dataclass(frozen=True, eq=False, repr=False)
 class ThresholdSearchBlock(TypedBlock):
     """``fit.threshold_search``: what ``--thresholds optimize`` did
-    (:class:`~msmatool.hysteresis.identify.ThresholdSearch`); None where absent."""
+    (:class:`~msmatool.hysteresis.identification.ThresholdSearch`); None where absent."""
 
     PATH: ClassVar[str] = "fit.threshold_search"
     evaluations: Optional[int] = block_key(integer)
@@ -66,7 +66,7 @@ class GlitchBlock(TypedBlock):
 
 @dataclass(frozen=True, eq=False, repr=False)
 class GlitchesBlock(TypedBlock):
-    """``fit.glitches`` (:class:`~msmatool.hysteresis.identify.Glitches`): the robust scale and
+    """``fit.glitches`` (:class:`~msmatool.hysteresis.identification.Glitches`): the robust scale and
     threshold (output units), how many samples are beyond it and the first of them."""
 
     PATH: ClassVar[str] = "fit.glitches"
@@ -82,7 +82,7 @@ class FitBlock(TypedBlock):
     """A model file's ``fit`` block: the identification metrics and how they were obtained.
 
     Built by :func:`identified_document` from
-    :meth:`~msmatool.hysteresis.identify.IdentificationResult.fit_dict`, the identified input
+    :meth:`~msmatool.hysteresis.identification.IdentificationResult.fit_dict`, the identified input
     and output ranges and the validation and order blocks; read back by :meth:`from_dict`,
     which checks every key's type. Every attribute is None when the file has no such key (a
     file without a fit block reads as ``FitBlock()``). The block also reads as its JSON object
