@@ -13,6 +13,23 @@ _WORDS = {"micron": "um", "microns": "um", "micrometre": "um", "micrometer": "um
           "amps": "A", "ampere": "A", "amperes": "A"}
 
 
+#: what a unit's text may not hold, as messages say it (:func:`is_unit_text`)
+UNIT_TEXT_REFUSES = ("bracket, parenthesis, comma, semicolon, quote, '#', '/*', '*/' or control "
+                     "character")
+
+
+def is_unit_text(unit) -> bool:
+    """Whether ``unit`` is text a unit may be, wherever it comes from (a log's header, an
+    option, a model file): a CSV header's ``name [unit]`` reads it back as itself (no bracket,
+    parenthesis, comma, semicolon (a run CSV's preamble separates its fields with it), quote,
+    ``#`` or control character, no space at its ends), and a C comment can hold it (no
+    ``/*`` or ``*/``)."""
+    return (isinstance(unit, str) and bool(unit) and unit == unit.strip()
+            and not any(character in '[](),;"#' or not character.isprintable()
+                        for character in unit)
+            and "/*" not in unit and "*/" not in unit)
+
+
 def canonical_unit(unit: Optional[str]) -> Optional[str]:
     """One spelling of a unit, for comparing two: the micro sign (µ, or the Greek μ) as ``u``
     and a unit's name as its symbol (``micron`` as ``um``, ``volts`` as ``V``); otherwise the

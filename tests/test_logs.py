@@ -17,7 +17,7 @@ import pytest
 import scipy.io
 
 from msmatool.workflows.demo import demo_data_path
-from msmatool.errors import DataError, MsmaError
+from msmatool.errors import DataError, MsmaError, UsageError
 from msmatool.formats.logs import Signals, Table, extract_signals, read_table
 
 ROLES = {"input": "current", "output": "displacement"}
@@ -108,7 +108,7 @@ class TestCsv:
         table = read_table(write(tmp_path, "log.csv", self.TEXT))
         signals = extract_signals(table, ROLES, units={"input": "A", "output": None})
         assert signals.units == {"input": "A", "output": "um"}
-        with pytest.raises(DataError) as error:
+        with pytest.raises(UsageError) as error:  # a usage error (exit 2) since issue 28
             extract_signals(table, ROLES, units={"input": "mA", "output": None})
         assert str(error.value) == (f"{table.source}: column 'current' is in A by its header, "
                                     "but the input unit given is mA")

@@ -18,7 +18,7 @@ from msmatool.formats.logs import is_header_unit, read_table
 from msmatool.formats.tables import csv_text, header_row
 from msmatool.units import input_quantity, same_unit
 
-from .cli_helpers import assert_data_error, assert_ok, invoke
+from .cli_helpers import assert_data_error, assert_ok, assert_usage_error, invoke
 
 
 def header(path: Path) -> str:
@@ -88,9 +88,9 @@ def test_a_prediction_re_identified_is_in_the_model_units(folder, prediction):
 
 def test_a_prediction_read_back_refuses_another_unit(folder, prediction):
     path = folder / "never.json"
-    assert_data_error(
+    assert_usage_error(  # a usage error (exit 2) since issue 28
         invoke("identify", prediction, "--input", "input", "--output", "predicted",
-               "--input-unit", "A", "-o", path),
+               "--input-unit", "A", "-o", path), "Invalid value for --input-unit:",
         f"{prediction}: column 'input' is in V by its header, but the input unit given is A")
     assert not path.exists()
 
@@ -165,8 +165,8 @@ def test_the_header_writer_refuses_such_a_unit():
     with pytest.raises(DataError) as caught:
         header_row(["input"], {"input": "A,rms"})
     assert str(caught.value) == ("the unit 'A,rms' of column 'input' cannot be written in a CSV "
-                                 "header (a bracket, parenthesis, comma, semicolon, quote, '#' "
-                                 "or control character)")
+                                 "header (a bracket, parenthesis, comma, semicolon, quote, '#', "
+                                 "'/*', '*/' or control character)")
 
 
 def test_a_model_file_with_such_a_unit_is_one_error_and_nothing_written(folder, volt_model,
@@ -180,11 +180,13 @@ def test_a_model_file_with_such_a_unit_is_one_error_and_nothing_written(folder, 
     bare.write_text("time,drive,stroke\n" + "".join(lines[1:]))
     written = folder / "edited_prediction.csv"
     for output in (written, "-"):
+        # refused where the model is read (issue 28), as a log's header is
         assert_data_error(
             invoke("predict", edited, bare, "--input", "drive", "--output", "stroke",
                    "-o", output, "--quiet"),
-            "the unit 'V,peak' of column 'input' cannot be written in a CSV header (a "
-            "bracket, parenthesis, comma, semicolon, quote, '#' or control character)")
+            f"{edited}: the input unit 'V,peak' is not a unit's text (a unit has no bracket, "
+            "parenthesis, comma, semicolon, quote, '#', '/*', '*/' or control character, and "
+            "no space at its ends)")
     assert not written.exists()
 
 
@@ -284,25 +286,24 @@ def test_a_header_unit_no_output_could_carry_is_refused_where_it_is_read(folder,
     assert_data_error(
         invoke("identify", quoted, "--input", "drive", "--output", "stroke", "-o", model),
         f"{quoted}: column 'stroke': its unit 'nm, filtered' cannot stand in the CSV headers "
-        "msmatool writes (a bracket, parenthesis, comma, semicolon, quote, '#' or control "
-        "character): rename it in the header")
+        "msmatool writes (a bracket, parenthesis, comma, semicolon, quote, '#', '/*', '*/' or "
+        "control character): rename it in the header")
     assert not model.exists()
 
 
-def test_a_model_with_such_a_unit_still_simulates_without_a_csv(folder, volt_model):
-    # (an edited or older model file): the run's CSV is only made when it is written
+def test_a_model_with_such_a_unit_is_refused_where_it_is_read(folder, volt_model):
+    # (an edited or older model file): before issue 28 it simulated, and only the run's CSV
+    # failed; a model file's units now pass the rule of a log header's
     document = json.loads(volt_model.read_text())
     document["units"]["output"] = "nm, filtered"
     edited = folder / "edited_output.json"
     edited.write_text(json.dumps(document))
-    assert_ok(invoke("simulate", "-m", edited, "--bandwidth-per-s", 300, "--duration", 0.2,
-                     "--json", "-q"))
     for command in (["simulate", "-m", edited, "--bandwidth-per-s", 300, "--duration", 0.2],
                     ["simulate", "--open-loop", "--plant", edited, "--bandwidth-per-s", 300,
                      "--temperature", 22, "--duration", 1]):
         written = folder / "edited_run.csv"
         line = assert_data_error(invoke(*command, "-o", written, "-q"))
-        assert "cannot be written in a CSV header" in line
+        assert "the output unit 'nm, filtered' is not a unit's text" in line
         assert not written.exists()
 
 

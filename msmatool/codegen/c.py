@@ -78,8 +78,12 @@ def _literal(value: float) -> str:
 
 
 def _comment_text(text) -> str:
-    """Text safe inside a C block comment on one line."""
-    return str(text).replace("*/", "* /").replace("\n", " ").replace("\r", " ")
+    """Text safe inside a C block comment on one line: no line break, and neither ``*/`` (which
+    would end it) nor ``/*`` (a comment within a comment, an error under ``-Werror``)."""
+    text = re.sub(r"[\n\r\v\f]", " ", str(text))
+    while "/*" in text or "*/" in text:  # "*/*" loses one pair and still holds the other
+        text = text.replace("/*", "/ *").replace("*/", "* /")
+    return text
 
 
 def model_unit(spec_unit: str, units) -> str:

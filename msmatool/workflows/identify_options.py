@@ -30,6 +30,7 @@ class LogOptions:
     resample: Optional[bool] = None
     input_unit: Optional[str] = None
     output_unit: Optional[str] = None
+    time_unit: Optional[str] = None  # None: the time column's header or name, else s
 
     def spec(self, source: str, log_section: dict) -> LogSpec:
         """The LogSpec of ``source``, the ``[log]`` section filling what was not given."""
@@ -40,7 +41,9 @@ class LogOptions:
             time=self.time_column, rate_hz=self.rate_hz,
             nan=self.nan or log_section["nan"],
             resample=log_section["resample"] if self.resample is None else self.resample,
-            units={"input": self.input_unit, "output": self.output_unit},
+            units={"input": self.input_unit, "output": self.output_unit,
+                   # only when given: the fingerprints of a log read without it stay
+                   **({"time": self.time_unit} if self.time_unit is not None else {})},
         )
 
     def check(self) -> None:

@@ -9,8 +9,25 @@ from typing import Mapping, Optional
 
 from msmatool.errors import DataError, UsageError
 
-#: units of a log whose header and options give none
+#: units of a log whose header, names and options give none (its time's: s)
 DEFAULT_UNITS = {"input": "A", "output": "um"}
+
+
+def default_column_units() -> dict:
+    """:data:`DEFAULT_UNITS` as the column units a log's reading falls back to
+    (:class:`~msmatool.formats.logs.ColumnUnit`, source ``default``)."""
+    from msmatool.formats.logs import ColumnUnit
+
+    return {role: ColumnUnit(unit, "default") for role, unit in DEFAULT_UNITS.items()}
+
+
+def model_column_units(document, roles=("input", "output")) -> dict:
+    """A model's units as the column units of a log read with it: ``roles`` (a log's roles:
+    "input", "output", "desired", "reference") map to the model's input, else output unit."""
+    from msmatool.formats.logs import ColumnUnit
+
+    return {role: ColumnUnit(document.units["input" if role == "input" else "output"],
+                             "model") for role in roles}
 
 
 @dataclass(frozen=True)
@@ -32,7 +49,8 @@ class LogSpec:
     resample : bool
         Interpolate non-uniform sampling onto a uniform grid.
     units : mapping role -> unit, optional
-        Units where the header has none.
+        Units given for the roles (``"time"`` too, default s): a column whose header or name
+        gives none is in it; one that gives another is an error.
     content : bytes, optional
         The file's bytes, already read (a log shipped to a worker that may not see the
         file); ``source`` then only names it.
@@ -66,15 +84,32 @@ class LogSpec:
                 # msmatool writes its CSV headers as "name [unit]": they must read back
                 raise UsageError(f"the {role} unit {unit!r} cannot stand in a CSV header: a "
                                  f"unit has no {HEADER_UNIT_REFUSES}", setting=f"{role}_unit")
+        self._check_time_unit()
 
-    def read(self):
-        """The log's signals (:class:`~msmatool.formats.logs.Signals`)."""
+    def _check_time_unit(self) -> None:
+        from msmatool.formats.logs import time_unit_key
+
+        unit = self.units.get("time")
+        if unit is None:
+            return
+        try:
+            time_unit_key(unit)
+        except DataError as exc:
+            raise UsageError(str(exc), setting="time_unit") from None
+        if self.rate_hz is not None:
+            raise UsageError("a time unit is a time column's, but this log's time comes from "
+                             "the sampling rate", setting="time_unit")
+
+    def read(self, defaults: Optional[Mapping] = None):
+        """The log's signals (:class:`~msmatool.formats.logs.Signals`); ``defaults`` (role ->
+        ColumnUnit) are the units of the roles nothing else gives one."""
         from msmatool.formats.logs import extract_signals
 
         return extract_signals(read_table(self.source, self.content), dict(self.columns),
                                time=self.time,
                                rate_hz=self.rate_hz, nan=self.nan, resample=self.resample,
-                               units=dict(self.units) or None)
+                               units=dict(self.units) or None,
+                               defaults=dict(defaults) if defaults else None)
 
     def with_source(self, source: str) -> "LogSpec":
         """The same columns and cleaning for another log (a validation log)."""

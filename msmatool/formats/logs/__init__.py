@@ -9,12 +9,16 @@ bytes) into a :class:`Table` (:mod:`~msmatool.formats.logs.log_table`), through
 :mod:`~msmatool.formats.logs.text_logs` (delimiter, header, pandas) and its compiled pass for
 plain numbers (:mod:`~msmatool.formats.logs.plain_numbers`), or
 :mod:`~msmatool.formats.logs.mat_logs`; :mod:`~msmatool.formats.logs.column_headers` splits a
-header into names and units; :mod:`~msmatool.formats.logs.sampled_signals` takes the
+header into names and units; :mod:`~msmatool.formats.logs.column_units` decides each column's
+unit (header, name, option, default); :mod:`~msmatool.formats.logs.sampled_signals` takes the
 :class:`Signals` from a table (columns by role, time, NaN policy, uniform sampling, units).
 """
 
 from msmatool.formats.logs.column_headers import (
     HEADER_UNIT_REFUSES, is_header_unit, is_number, split_name_unit,
+)
+from msmatool.formats.logs.column_units import (
+    NAME_SUFFIX_UNITS, ColumnUnit, name_suffix_unit, time_unit_key,
 )
 from msmatool.formats.logs.log_files import read_table
 from msmatool.formats.logs.log_table import Table
@@ -25,4 +29,5 @@ from msmatool.formats.logs.sampled_signals import (
 __all__ = [
     "Table", "Signals", "read_table", "extract_signals", "split_name_unit", "is_header_unit",
     "is_number", "HEADER_UNIT_REFUSES", "NAN_POLICIES", "UNIFORM_TOLERANCE", "MAX_RESAMPLED",
+    "ColumnUnit", "NAME_SUFFIX_UNITS", "name_suffix_unit", "time_unit_key",
 ]

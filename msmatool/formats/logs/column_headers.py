@@ -6,6 +6,7 @@ from __future__ import annotations
 import re
 
 from msmatool.errors import DataError
+from msmatool.units import UNIT_TEXT_REFUSES, is_unit_text
 
 _UNIT_PATTERN = re.compile(r"^\s*(?P<name>.*?)\s*[\[(]\s*(?P<unit>[^\])]*?)\s*[\])]\s*$")
 
@@ -20,17 +21,14 @@ def split_name_unit(header: str):
 
 
 #: what a unit written in a header may not hold, as messages say it (:func:`is_header_unit`)
-HEADER_UNIT_REFUSES = "bracket, parenthesis, comma, semicolon, quote, '#' or control character"
+HEADER_UNIT_REFUSES = UNIT_TEXT_REFUSES
 
 
 def is_header_unit(unit: str) -> bool:
     """Whether ``unit`` can stand in a CSV header as ``name [unit]`` and read back as itself:
-    no bracket, parenthesis, comma, semicolon (a run CSV's preamble separates its fields
-    with it), quote, ``#`` or control character, no space at its ends."""
-    return (bool(unit) and unit == unit.strip()
-            and not any(character in '[](),;"#' or not character.isprintable()
-                        for character in unit)
-            and split_name_unit(f"x [{unit}]") == ("x", unit))
+    the one check of a unit's text (:func:`msmatool.units.is_unit_text`), which a model
+    file's units pass too."""
+    return is_unit_text(unit) and split_name_unit(f"x [{unit}]") == ("x", unit)
 
 
 def whitespace_names(fields):

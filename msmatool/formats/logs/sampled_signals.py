@@ -5,13 +5,14 @@ sampling is uniform (or the resampling) and the units."""
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 from typing import Optional
 
 import numpy as np
 
-from msmatool.errors import DataError
+from msmatool.errors import DataError, UsageError
 from msmatool.formats.logs.column_headers import HEADER_UNIT_REFUSES, is_header_unit
+from msmatool.formats.logs.column_units import ColumnUnit, column_unit, columns_line
 from msmatool.formats.logs.log_table import Table, resolved_digest
 
 NAN_POLICIES = ("error", "drop", "interpolate")
@@ -30,9 +31,14 @@ class Signals:
         The table's SHA-256 (read :attr:`sha256`).
     time : (n_samples,) array, s
     values : dict role -> (n_samples,) array
-    names, units : dict role -> str (unit may be None where the file gave none)
+    names, units : dict role -> str (unit may be None where nothing gave one)
     warnings : tuple of str
         What was done to the data on the user's request (rows dropped, interpolated, resampled).
+    column_units : dict role -> ColumnUnit
+        Each role's unit and where it came from, the time's too (before its conversion to
+        seconds) when it is a column.
+    time_name : str or None
+        The time's column; None when the time comes from the sampling rate.
     """
 
     source: str
@@ -42,6 +48,8 @@ class Signals:
     names: dict
     units: dict
     warnings: tuple = ()
+    column_units: dict = field(default_factory=dict)
+    time_name: Optional[str] = None
 
     @property
     def sha256(self) -> str:
@@ -52,21 +60,33 @@ class Signals:
     def sample_rate_hz(self) -> float:
         return float((self.time.size - 1) / (self.time[-1] - self.time[0]))
 
+    def with_default_units(self, defaults) -> "Signals":
+        """These signals with ``defaults`` (role -> :class:`ColumnUnit`) for the roles that
+        nothing gave a unit (a model's units, once the model is read)."""
+        column_units = {role: defaults[role] if unit.unit is None and role in defaults
+                        else unit for role, unit in self.column_units.items()}
+        units = {role: column_units[role].unit if role in column_units else unit
+                 for role, unit in self.units.items()}
+        return replace(self, column_units=column_units, units=units)
 
-_SECONDS_PER = {None: 1.0, "s": 1.0, "sec": 1.0, "ms": 1e-3, "us": 1e-6, "µs": 1e-6,
-                "min": 60.0}
+    def columns_line(self) -> str:
+        """``columns: time t_ms [ms → s, from the name], input U_V [V, from the name], ...``:
+        each column read and its unit, and where that came from."""
+        names = {"time": self.time_name, **self.names}
+        time_from = (None if self.time_name is not None
+                     else f"from the sampling rate {self.sample_rate_hz:g} Hz")
+        return columns_line(names, self.column_units, time_from)
 
-
-def _time_scale(table: Table, index: int) -> float:
-    """Seconds per unit of the time column, from its header's unit."""
-    unit = table.units[index]
-    key = unit.lower() if unit else None
-    if key not in _SECONDS_PER:
-        raise DataError(
-            f"{table.source}: column '{table.names[index]}': unknown time unit '{unit}' "
-            f"(known: s, ms, us, min)"
-        )
-    return _SECONDS_PER[key]
+    def columns_dict(self) -> dict:
+        """Each role's column and unit for ``--json``: ``{"time": {"column": "t_ms", "unit":
+        "ms", "from": "name"}, ...}`` (the time's column None when the rate makes it)."""
+        names = {"time": self.time_name, **self.names}
+        out = {} if self.time_name is not None else {
+            "time": {"column": None, "unit": "s", "from": "rate",
+                     "rate_hz": self.sample_rate_hz}}
+        for role, unit in self.column_units.items():
+            out[role] = {"column": names.get(role), **unit.to_dict()}
+        return out
 
 
 def extract_signals(
@@ -77,6 +97,7 @@ def extract_signals(
     nan: str = "error",
     resample: bool = False,
     units: Optional[dict] = None,
+    defaults: Optional[dict] = None,
 ) -> Signals:
     """Take uniformly sampled signals from a table.
 
@@ -93,7 +114,11 @@ def extract_signals(
     resample : bool
         Interpolate onto a uniform grid instead of rejecting non-uniform sampling.
     units : dict role -> str, optional
-        Units that override (or supply) the header's.
+        Units given for the roles (``"time"`` too): a column whose header or name has none
+        is in it (:func:`~msmatool.formats.logs.column_units.column_unit`).
+    defaults : dict role -> ColumnUnit, optional
+        The unit of a role that neither the column nor ``units`` gives (the time's default
+        is seconds).
 
     Raises
     ------
@@ -101,12 +126,16 @@ def extract_signals(
         With ``remedy`` ``"nan_policy"`` for a NaN or infinite cell in a signal column,
         ``"resample"`` for non-uniform sampling and ``"time_source"`` when the table has no
         time column and no rate is given.
+    UsageError
+        A unit given that differs from the column's header or name.
     """
     if nan not in NAN_POLICIES:
         raise DataError(f"unknown NaN policy '{nan}' (choose from {', '.join(NAN_POLICIES)})")
     if rate_hz is not None and not (np.isfinite(rate_hz) and rate_hz > 0):
         raise DataError(f"the sampling rate must be > 0 Hz, got {rate_hz:g}")
     chosen, time_index = _choose_columns(table, selectors, time, rate_hz)
+    given_units = units or {}
+    column_units = _column_units(table, chosen, time_index, given_units, defaults or {})
     checked = dict(chosen)
     if time_index is not None:
         checked["time"] = time_index
@@ -114,7 +143,7 @@ def extract_signals(
     values = {role: table.columns[index] for role, index in checked.items()}
     bad_rows = _non_finite_rows(table, checked, values, nan)
     if time_index is not None:
-        scale = _time_scale(table, time_index)
+        scale = _time_scale(table, time_index, column_units["time"])
         column = values.pop("time")
         sample_time = column if scale == 1.0 else column * scale
         time_label = f"column '{table.names[time_index]}'"
@@ -130,17 +159,40 @@ def extract_signals(
         raise DataError(f"{table.source}: at least two samples are needed, got {sample_time.size}")
     sample_time, values = _uniform_sampling(
         table, sample_time, values, _Where(table, time_label, kept_rows), resample, notes)
-    given_units = units or {}
-    _check_units(table, chosen, given_units)
+    _check_units(table, chosen)
     return Signals(
         source=table.source,
         digest=table.digest,
         time=sample_time,
         values=values,
         names={role: table.names[index] for role, index in chosen.items()},
-        units={role: given_units.get(role) or table.units[index] for role, index in chosen.items()},
+        units={role: column_units[role].unit for role in chosen},
         warnings=tuple(notes),
+        column_units=column_units,
+        time_name=None if time_index is None else table.names[time_index],
     )
+
+
+def _column_units(table: Table, chosen: dict, time_index: Optional[int], given: dict,
+                  defaults: dict) -> dict:
+    """role -> ColumnUnit of the time (when it is a column) and each chosen role."""
+    if time_index is None and given.get("time"):
+        raise UsageError(f"{table.source}: a time unit was given, but the log's time comes "
+                         "from the sampling rate (a time unit is a time column's)",
+                         setting="time_unit")
+    indices = dict(chosen) if time_index is None else {"time": time_index, **chosen}
+    defaults = {"time": ColumnUnit("s", "default"), **defaults}
+    return {role: column_unit(table.source, table.names[index], table.units[index], role,
+                              given.get(role), defaults.get(role))
+            for role, index in indices.items()}
+
+
+def _time_scale(table: Table, index: int, unit: ColumnUnit) -> float:
+    """Seconds per unit of the time column, from its unit."""
+    try:
+        return unit.seconds_per
+    except DataError as exc:
+        raise DataError(f"{table.source}: column '{table.names[index]}': {exc}") from None
 
 
 def _choose_columns(table: Table, selectors: dict, time: Optional[str],
@@ -284,16 +336,10 @@ def _uniform_sampling(table: Table, sample_time: np.ndarray, values: dict, where
 MAX_RESAMPLED = 10
 
 
-def _check_units(table: Table, chosen: dict, given_units: dict) -> None:
-    """A unit given for a role must agree with the unit in its column's header, if any."""
-    from msmatool.units import same_unit
-
+def _check_units(table: Table, chosen: dict) -> None:
+    """A unit in a chosen column's header must be a unit's text."""
     for role, index in chosen.items():
-        header_unit, given = table.units[index], given_units.get(role)
-        if given and header_unit and not same_unit(given, header_unit):
-            raise DataError(
-                f"{table.source}: column '{table.names[index]}' is in {header_unit} by its "
-                f"header, but the {role} unit given is {given}")
+        header_unit = table.units[index]
         if header_unit and not is_header_unit(header_unit):
             # it would go into the model file, and every CSV written from it would break
             raise DataError(

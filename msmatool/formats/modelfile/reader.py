@@ -15,6 +15,7 @@ from msmatool.formats.modelfile.document import (
 )
 from msmatool.formats.modelfile.fit_block import FitBlock
 from msmatool.formats.modelfile.model_parameters import family_model, single_model
+from msmatool.units import UNIT_TEXT_REFUSES, is_unit_text
 
 
 def read_model(path: str) -> ModelDocument:
@@ -94,6 +95,11 @@ def _document(document: dict) -> ModelDocument:
         isinstance(units.get(role), str) for role in ("input", "output")
     ):
         raise ModelError("'units' must be an object with string 'input' and 'output'")
+    for role in ("input", "output"):
+        if not is_unit_text(units[role]):
+            # it would go into every CSV header and C comment written from the model
+            raise ModelError(f"the {role} unit {units[role]!r} is not a unit's text (a unit has "
+                             f"no {UNIT_TEXT_REFUSES}, and no space at its ends)")
     for key in ("fit", "provenance", "inverse"):
         if key in document and not isinstance(document[key], dict):
             raise ModelError(f"'{key}' must be an object")
