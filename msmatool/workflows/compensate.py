@@ -8,16 +8,17 @@ whole trajectory or a column of the trajectory file, sample by sample and exactl
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Optional
 
 import numpy as np
 
 from msmatool.errors import DataError
 from msmatool.units import input_quantity
+from msmatool.workflows import text
 from msmatool.workflows.inputs import (
-    ColumnsCsv, LogSpec, check_output, check_units, load_model, model_name, read_table,
-    write_output,
+    ColumnsCsv, LogSpec, check_output, check_units, load_model, model_column_units, model_name,
+    read_table, write_output,
 )
 from msmatool.workflows.predict import (
     TEMPERATURE_ROLE, TemperatureUse, check_temperature_options, resolve_temperature,
@@ -76,6 +77,8 @@ class CompensateOutcome(ColumnsCsv):
         The CSV written.
     temperature : TemperatureUse or None
         A family's temperature.
+    log_columns : tuple of LogColumns
+        The trajectory's columns and their units.
     """
 
     document: object
@@ -83,6 +86,7 @@ class CompensateOutcome(ColumnsCsv):
     warnings: tuple
     output_path: Optional[str]
     temperature: Optional[TemperatureUse] = None
+    log_columns: tuple = ()
 
     @property
     def column_units(self) -> dict:
@@ -111,7 +115,7 @@ class CompensateOutcome(ColumnsCsv):
         if self.max_round_trip_error is not None:
             message += (f", max round-trip error {self.max_round_trip_error:.3g} "
                         f"{units['output']}")
-        return message
+        return "\n".join(text.columns_lines(self.log_columns) + [message])
 
 
 def run_compensate(request: CompensateRequest, progress=None) -> CompensateOutcome:
@@ -146,8 +150,10 @@ def run_compensate(request: CompensateRequest, progress=None) -> CompensateOutco
     if request.temperature_column is not None:
         selectors[TEMPERATURE_ROLE] = request.temperature_column
     signals = extract_signals(table, selectors, time=spec.time, rate_hz=spec.rate_hz,
-                              nan=spec.nan, resample=spec.resample)
+                              nan=spec.nan, resample=spec.resample,
+                              units=dict(spec.units) or None)
     document = load_model(request.model)
+    signals = signals.with_default_units(model_column_units(document, ("desired",)))
     check_units("output", signals.units["desired"], document.units["output"], signals.source)
     desired = signals.values["desired"]
     temperature = resolve_temperature(document, model_name(request.model), "compensate",
@@ -193,6 +199,7 @@ def run_compensate(request: CompensateRequest, progress=None) -> CompensateOutco
                         f"leaves the identified input range [{input_range[0]:g}, "
                         f"{input_range[1]:g}] {unit}: beyond what the log drove the actuator "
                         "with (and the limits a plant of this model takes)")
-    outcome = CompensateOutcome(document, columns, tuple(warnings), None, temperature)
+    outcome = CompensateOutcome(document, columns, tuple(warnings), None, temperature,
+                                (signals.columns(),))
     written = write_output(request.output_path, outcome.csv_bytes(report))
-    return CompensateOutcome(document, columns, tuple(warnings), written, temperature)
+    return replace(outcome, output_path=written)

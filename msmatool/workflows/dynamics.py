@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Optional
 
+from msmatool.workflows import text
 from msmatool.workflows.inputs import LogSpec, check_output, require_finite, write_output
 
 
@@ -46,14 +47,17 @@ class DynamicsOutcome:
     source: str
     warnings: tuple
     output_path: Optional[str]
+    log_columns: tuple = ()  # the step log's LogColumns: its columns and their units
 
     def to_dict(self) -> dict:
         return {"lambda": self.fit.lambda_per_s, "unit": "1/s",
-                "fit": self.document.extra["dynamics"]["fit"], "model": self.output_path}
+                "fit": self.document.extra["dynamics"]["fit"], "model": self.output_path,
+                **text.columns_entries(self.log_columns)}
 
     def summary(self) -> str:
         fit, unit = self.fit, self.document.units["output"]
-        return (f"lambda* = {fit.lambda_per_s:.4g} 1/s (time constant "
+        return "".join(line + "\n" for line in text.columns_lines(self.log_columns)) + (
+                f"lambda* = {fit.lambda_per_s:.4g} 1/s (time constant "
                 f"{1e3 / fit.lambda_per_s:.3g} ms) from {self.source}: rms error "
                 f"{fit.rms_error:.4g} {unit} with dynamics, {fit.rms_error_static:.4g} without")
 
@@ -94,4 +98,5 @@ def run_dynamics(request: DynamicsRequest) -> DynamicsOutcome:
             f"1/s, and its fit block scores that lag; its predictions now run through "
             f"{fit.lambda_per_s:.4g} 1/s: identify again with --bandwidth-per-s "
             f"{fit.lambda_per_s:.4g} to fit its loops through this one",)
-    return DynamicsOutcome(updated, fit, signals.source, warnings, written)
+    return DynamicsOutcome(updated, fit, signals.source, warnings, written,
+                           (signals.columns(),))

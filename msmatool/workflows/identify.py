@@ -18,7 +18,8 @@ from msmatool.workflows.identify_options import (  # noqa: F401  (re-exported)
 )
 from msmatool.workflows.identify_outcome import IdentifyOutcome  # noqa: F401  (re-exported)
 from msmatool.workflows.inputs import (
-    DEFAULT_UNITS, check_output, check_units, require_finite, write_output,
+    DEFAULT_UNITS, check_output, check_units, default_column_units, require_finite,
+    write_output,
 )
 
 
@@ -34,7 +35,7 @@ def run_identify(request: IdentifyRequest, progress=None) -> IdentifyOutcome:
     report = progress or (lambda stage, done, total: None)
     check_output(request.output_path, *(spec.source for spec in request.logs),
                  *(spec.source for spec in request.validations))
-    logs = [spec.read() for spec in request.logs]
+    logs = [spec.read(default_column_units()) for spec in request.logs]
     signals = logs[0]
     warnings = []
     for log in logs:
@@ -117,7 +118,13 @@ def run_identify(request: IdentifyRequest, progress=None) -> IdentifyOutcome:
     written = write_output(request.output_path, document.to_json())
     return IdentifyOutcome(document=document, result=result, validation=validation,
                            selection=selection, source=_sources(logs), split=request.split,
-                           warnings=tuple(warnings), output_path=written)
+                           warnings=tuple(warnings), output_path=written,
+                           log_columns=_columns(logs, seconds if second is not None else ()))
+
+
+def _columns(logs, validations) -> tuple:
+    """The columns and units of every log read, the fitted ones first (LogColumns)."""
+    return tuple(log.columns() for log in (*logs, *validations))
 
 
 def _noise_rms_of_logs(logs, fits) -> float:
@@ -174,7 +181,7 @@ def _naming_logs(logs):
 
 def _read_validations(request, signals, units, warnings) -> tuple:
     """Every validation log, read and checked against the fitted log's signals."""
-    seconds = tuple(spec.read() for spec in request.validations)
+    seconds = tuple(spec.read(default_column_units()) for spec in request.validations)
     for log in seconds:
         warnings.extend(log.warnings)
         _check_same_signals(signals, log, units)
@@ -254,7 +261,8 @@ def _run_family(request: IdentifyRequest, logs, units, warnings, report) -> Iden
     written = write_output(request.output_path, document.to_json())
     return IdentifyOutcome(document=document, result=result, validation=validation,
                            selection=None, source=_sources(logs), split=None,
-                           warnings=tuple(warnings), output_path=written)
+                           warnings=tuple(warnings), output_path=written,
+                           log_columns=_columns(logs, seconds))
 
 
 def _select_orders(request: IdentifyRequest, fit_log, check, settings, report):

@@ -26,6 +26,9 @@ class IdentifyOutcome:
     warnings : tuple of str
         In the order they arose.
     output_path : str, optional
+    log_columns : tuple of LogColumns
+        The columns of every log read and their units (the fitted logs first, then the
+        validation logs).
     """
 
     document: object
@@ -36,10 +39,12 @@ class IdentifyOutcome:
     split: Optional[float]
     warnings: tuple
     output_path: Optional[str]
+    log_columns: tuple = ()
 
     def to_dict(self) -> dict:
         document = self.document.to_dict()
-        out = {"model": self.output_path, "fit": document["fit"]}
+        out = {"model": self.output_path, "fit": document["fit"],
+               **text.columns_entries(self.log_columns)}
         if "dynamics" in document:  # the lag the model was identified through
             out["dynamics"] = document["dynamics"]
         return out
@@ -104,6 +109,7 @@ class IdentifyOutcome:
             f"{self.source}{cut} (thresholds {settings.threshold_placement}, warm-up "
             f"{result.warmup_s:g} s, QP {result.status}{refined})", fit,
             self.document.units["output"])]
+        lines[:0] = text.columns_lines(self.log_columns)
         lines.extend(self._per_log_lines())
         lag = self._lag_line()
         if lag:

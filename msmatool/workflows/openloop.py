@@ -17,6 +17,7 @@ import numpy as np
 
 from msmatool.errors import DataError, UsageError
 from msmatool.workflows.control import ControlSettings
+from msmatool.workflows import text
 from msmatool.workflows.inputs import LogSpec, check_output, check_units, write_output
 
 #: the built-in excitation's name (anything else is a file)
@@ -121,6 +122,7 @@ class OpenLoopOutcome:
     units: dict
     plant_description: str
     output_path: Optional[str]
+    log_columns: tuple = ()  # the excitation log's LogColumns, when one was read
 
     def csv(self) -> str:
         from msmatool.formats.tables import csv_text
@@ -134,11 +136,12 @@ class OpenLoopOutcome:
                 "output_range": [float(run.measured.min()), float(run.measured.max())],
                 "temperature_range_c": [float(run.temperature_c.min()),
                                         float(run.temperature_c.max())],
-                "output": self.output_path}
+                "output": self.output_path, **text.columns_entries(self.log_columns)}
 
     def summary(self) -> str:
         values = self.to_dict()
-        return (f"open loop on {self.plant_description}: {values['samples']} samples over "
+        return "".join(line + "\n" for line in text.columns_lines(self.log_columns)) + (
+                f"open loop on {self.plant_description}: {values['samples']} samples over "
                 f"{values['duration_s']:g} s, input {values['input_range'][0]:.4g} .. "
                 f"{values['input_range'][1]:.4g} {self.units['input']}, output "
                 f"{values['output_range'][0]:.4g} .. {values['output_range'][1]:.4g} "
@@ -167,6 +170,7 @@ def run_open_loop(request: OpenLoopRequest) -> OpenLoopOutcome:
     """Build the plant, the excitation and the temperature; drive; write the CSV."""
     from msmatool.control.open_loop_drive import decaying_sine, drive
     from msmatool.workflows.control import plant_for
+    from msmatool.formats.logs import ColumnUnit
 
     settings = request.settings
     inputs = [request.model, settings.plant_spec.source, *settings.config_paths]
@@ -178,6 +182,7 @@ def run_open_loop(request: OpenLoopRequest) -> OpenLoopOutcome:
     room = settings.scenario.room_temperature_c
     temperature = room if request.temperature_c is None else request.temperature_c
     _check_stroke(plant, temperature)
+    log_columns = ()
     if request.excitation == DECAYING_SINE:
         dt = settings.gains.dt_s if request.dt_s is None else request.dt_s
         samples = int(round(settings.scenario.duration_s / dt)) + 1
@@ -187,7 +192,8 @@ def run_open_loop(request: OpenLoopRequest) -> OpenLoopOutcome:
         time_s = np.arange(samples) * dt
         current = decaying_sine(time_s, plant.input_limits, request.frequency_hz)
     else:
-        signals = request.excitation_log.read()
+        signals = request.excitation_log.read({"input": ColumnUnit(units["input"], "plant")})
+        log_columns = (signals.columns(),)
         check_units("input", signals.units["input"], units["input"], signals.source,
                     "the plant's input")
         time_s, current = signals.time - signals.time[0], signals.values["input"]
@@ -200,6 +206,6 @@ def run_open_loop(request: OpenLoopRequest) -> OpenLoopOutcome:
     if not np.all(np.isfinite(run.measured)):
         raise DataError("the plant's output is not finite at this temperature and drive "
                         "(check --temperature and the plant's drift)")
-    outcome = OpenLoopOutcome(run, units, plant.describe(), request.output_path)
+    outcome = OpenLoopOutcome(run, units, plant.describe(), request.output_path, log_columns)
     write_output(request.output_path, outcome.csv())
     return outcome

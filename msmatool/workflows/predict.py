@@ -17,8 +17,8 @@ import numpy as np
 from msmatool.errors import DataError, ModelError, UsageError
 from msmatool.workflows import text
 from msmatool.workflows.inputs import (
-    ColumnsCsv, LogSpec, check_output, check_units, load_model, model_name, require_finite,
-    write_output,
+    ColumnsCsv, LogSpec, check_output, check_units, load_model, model_column_units, model_name,
+    require_finite, write_output,
 )
 
 #: the role of a log's temperature column (°C)
@@ -170,6 +170,7 @@ def read_log_and_model(log: LogSpec, model, command: str, temperature_c: Optiona
     ``command`` names the command in the messages (see :func:`resolve_temperature`)."""
     signals = with_temperature_column(log, temperature_column).read()
     document = load_model(model)
+    signals = signals.with_default_units(model_column_units(document))
     for role in ("input", "output"):
         check_units(role, signals.units[role], document.units[role], signals.source)
     temperature = resolve_temperature(document, model_name(model), command, signals,
@@ -257,10 +258,12 @@ class PredictOutcome(ColumnsCsv):
     warnings: tuple
     output_path: Optional[str]
     temperature: Optional[TemperatureUse] = None
+    log_columns: tuple = ()  # the log's LogColumns: its columns and their units
 
     def to_dict(self) -> dict:
         evaluation = self.evaluation
-        result = {"warmup_s": evaluation.start_s, "metrics": evaluation.fit.to_dict(),
+        result = {**text.columns_entries(self.log_columns),
+                  "warmup_s": evaluation.start_s, "metrics": evaluation.fit.to_dict(),
                   "mean_error": evaluation.mean_error,
                   "nrmse_without_mean_error_percent": evaluation.nrmse_without_mean_error_percent,
                   "glitches": self.glitches.to_dict()}
@@ -284,12 +287,12 @@ class PredictOutcome(ColumnsCsv):
         evaluation = self.evaluation
         bandwidth = quasi_static_lambda(self.document)
         lag = "" if bandwidth is None else f" through its lag (lambda* = {bandwidth:.4g} 1/s)"
-        return text.metrics_lines(
+        return "\n".join(text.columns_lines(self.log_columns) + [text.metrics_lines(
             f"{self.source} with {model_name}"
             f"{'' if self.temperature is None else ' ' + self.temperature.description}{lag} "
             f"(warm-up {evaluation.start_s:g} s)",
             evaluation.fit.to_dict(), self.document.units["output"],
-            [text.mean_error_row(evaluation, self.document.units["output"])])
+            [text.mean_error_row(evaluation, self.document.units["output"])])])
 
 
 def run_predict(request: PredictRequest, progress=None) -> PredictOutcome:
@@ -338,7 +341,8 @@ def run_predict(request: PredictRequest, progress=None) -> PredictOutcome:
                     "error": measured - evaluation.predicted})
     outcome = PredictOutcome(document=document, source=signals.source, evaluation=evaluation,
                              glitches=glitches, columns=columns, warnings=tuple(warnings),
-                             output_path=None, temperature=temperature)
+                             output_path=None, temperature=temperature,
+                             log_columns=(signals.columns(),))
     if request.output_path is None:
         return outcome
     write_output(request.output_path, outcome.csv_bytes(report))

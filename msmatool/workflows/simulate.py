@@ -226,9 +226,11 @@ class SimulateOutcome:
     model_units: dict  # the model's "input" and "output" units, in the run CSV's header
     notes: tuple = ()  # about the plant: what it is, what was assumed
     warnings: tuple = ()  # gains tuned for another model or plant
+    log_columns: tuple = ()  # a recorded reference's LogColumns: its columns and units
 
     def to_dict(self) -> dict:
-        return {"metrics": self.run.metrics, "output": self.output_path}
+        return {"metrics": self.run.metrics, "output": self.output_path,
+                **text.columns_entries(self.log_columns)}
 
     def csv(self) -> str:
         """The run CSV (:func:`run_csv_text`)."""
@@ -236,7 +238,8 @@ class SimulateOutcome:
 
     def summary(self) -> str:
         kind = "adaptive" if self.adapt else "fixed compensator"
-        return text.tracking_lines(
+        return "".join(line + "\n" for line in text.columns_lines(self.log_columns)) + \
+            text.tracking_lines(
             f"{kind} controller, {self.label}, {self.run.settings['steps']} steps of "
             f"{self.run.settings['controller']['dt_s']:g} s", self.run.metrics, self.model_units)
 
@@ -257,11 +260,13 @@ def reference_reach_warnings(reference: np.ndarray, source: str, plant) -> tuple
 
 
 def reference_on_grid(spec: LogSpec, output_unit: str, dt_s: float,
-                      duration_s: Optional[float]) -> np.ndarray:
-    """A recorded reference interpolated onto the controller's step, cut to ``duration_s``."""
+                      duration_s: Optional[float]):
+    """A recorded reference interpolated onto the controller's step, cut to ``duration_s``,
+    and the file's columns and units: ((n,) array, LogColumns)."""
     from msmatool.control.simulation import check_steps
+    from msmatool.formats.logs import ColumnUnit
 
-    signals = spec.read()
+    signals = spec.read({"reference": ColumnUnit(output_unit, "model")})
     check_units("output", signals.units["reference"], output_unit, signals.source)
     span = float(signals.time[-1] - signals.time[0])
     if duration_s is not None:
@@ -270,7 +275,7 @@ def reference_on_grid(spec: LogSpec, output_unit: str, dt_s: float,
     grid = np.arange(signals.time[0], signals.time[0] + span + 0.5 * dt_s, dt_s)
     if duration_s is not None:
         grid = grid[grid - grid[0] < duration_s]
-    return np.interp(grid, signals.time, signals.values["reference"])
+    return np.interp(grid, signals.time, signals.values["reference"]), signals.columns()
 
 
 def run_simulate(request: SimulateRequest, progress=None) -> SimulateOutcome:
@@ -284,12 +289,13 @@ def run_simulate(request: SimulateRequest, progress=None) -> SimulateOutcome:
     sha256 = model_sha256(request.model)
     settings = request.settings
     resolved = resolve_plant(settings, document, model_name(request.model), sha256)
-    reference = None
+    reference, log_columns = None, ()
     if request.reference is not None:
         duration = settings.scenario.duration_s if request.duration_limited else None
-        reference = reference_on_grid(request.reference, document.units["output"],
+        reference, columns = reference_on_grid(request.reference, document.units["output"],
                                       settings.gains.dt_s, duration)
         reach = reference_reach_warnings(reference, request.reference.source, resolved.plant)
+        log_columns = (columns,)
     else:
         reach = ()
     run = simulate(document.model, resolved.gains, settings.scenario, resolved.plant,
@@ -307,7 +313,7 @@ def run_simulate(request: SimulateRequest, progress=None) -> SimulateOutcome:
                                          settings.temperature_noise_rms_c,
                                          run.columns["temperature"]),)
     return SimulateOutcome(run, label, settings, request.adapt, written, sha256, document.units,
-                           notes, resolved.warnings + reach)
+                           notes, resolved.warnings + reach, log_columns)
 
 
 def is_family(document) -> bool:

@@ -52,3 +52,21 @@ def tracking_lines(title: str, metrics: dict, units: dict) -> str:
         return f"{number} {unit}"
 
     return rows(title, [(name, value_text(name, value)) for name, value in metrics.items()])
+
+
+def columns_lines(columns) -> list:
+    """The summary's lines of the logs' columns and units (LogColumns): one ``columns: ...``
+    for one log, one ``columns of LOG: ...`` per log for several."""
+    return [entry.line(named=len(columns) > 1) for entry in columns]
+
+
+def columns_entries(columns) -> dict:
+    """``--json``'s entries of the logs' columns and units: ``columns`` (the first log's,
+    role -> column, unit, from), and ``columns_of_logs`` (every log's) for several logs."""
+    if not columns:
+        return {}
+    out = {"columns": columns[0].to_dict()}
+    if len(columns) > 1:
+        out["columns_of_logs"] = [{"log": entry.source, **entry.to_dict()}
+                                  for entry in columns]
+    return out

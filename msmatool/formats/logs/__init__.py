@@ -18,7 +18,7 @@ from msmatool.formats.logs.column_headers import (
     HEADER_UNIT_REFUSES, is_header_unit, is_number, split_name_unit,
 )
 from msmatool.formats.logs.column_units import (
-    NAME_SUFFIX_UNITS, ColumnUnit, name_suffix_unit, time_unit_key,
+    NAME_SUFFIX_UNITS, ColumnUnit, LogColumns, name_suffix_unit, time_unit_key,
 )
 from msmatool.formats.logs.log_files import read_table
 from msmatool.formats.logs.log_table import Table
@@ -29,5 +29,5 @@ from msmatool.formats.logs.sampled_signals import (
 __all__ = [
     "Table", "Signals", "read_table", "extract_signals", "split_name_unit", "is_header_unit",
     "is_number", "HEADER_UNIT_REFUSES", "NAN_POLICIES", "UNIFORM_TOLERANCE", "MAX_RESAMPLED",
-    "ColumnUnit", "NAME_SUFFIX_UNITS", "name_suffix_unit", "time_unit_key",
+    "ColumnUnit", "LogColumns", "NAME_SUFFIX_UNITS", "name_suffix_unit", "time_unit_key",
 ]

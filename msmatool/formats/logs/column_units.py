@@ -10,8 +10,9 @@ from typing import Mapping, Optional
 from msmatool.errors import DataError, UsageError
 
 #: where a column's unit came from, as :meth:`ColumnUnit.describe` says it
-UNIT_SOURCES = {"header": "from the header", "name": "from the name", "option": "given",
-                "default": "default", "model": "the model's", "none": "none"}
+UNIT_SOURCES = {"header": "from the header", "name": "from the name", "option": "from the option",
+                "default": "default", "model": "the model's", "plant": "the plant's",
+                "none": "none"}
 
 #: seconds per time unit, by the unit's text (a header's is matched without its case)
 SECONDS_PER = {"s": 1.0, "sec": 1.0, "ms": 1e-3, "us": 1e-6, "µs": 1e-6, "μs": 1e-6,
@@ -37,9 +38,9 @@ class ColumnUnit:
     unit : str or None
         As the header, the name or the option wrote it (a time column's before its conversion
         to seconds); None where nothing gave one (``source`` "none").
-    source : {"header", "name", "option", "default", "model", "none"}
+    source : {"header", "name", "option", "default", "model", "plant", "none"}
         The column's header (``t [ms]``), the end of its name (``t_ms``), the unit given for
-        its role, the default unit of its role, the model's unit, or none at all.
+        its role, the default unit of its role, the model's or the plant's unit, or none.
     """
 
     unit: Optional[str]
@@ -137,13 +138,41 @@ def _same_unit(role: str, first: str, second: str) -> bool:
     return same_unit(first, second)
 
 
-def columns_line(names: Mapping[str, str], units: Mapping[str, ColumnUnit],
-                 time_from: Optional[str] = None) -> str:
-    """``columns: time t_ms [ms → s, from the name], input U_V [V, from the name], output disp
-    [um, default]``: each role's column and its unit (``time_from`` in place of the time's
-    column when the time comes from a rate)."""
-    parts = [f"time {time_from}"] if time_from else []
-    for role, unit in units.items():
-        if role in names:
-            parts.append(f"{role} {names[role]} [{unit.describe(time=role == 'time')}]")
-    return "columns: " + ", ".join(parts)
+@dataclass(frozen=True)
+class LogColumns:
+    """The columns a log was read from and their units: what a summary and ``--json`` say.
+
+    Attributes
+    ----------
+    source : str
+        The log's name.
+    names : dict role -> str
+        Each role's column (``time`` too, when the time is a column).
+    units : dict role -> ColumnUnit
+        Each role's unit and where it came from (the time's before its conversion to s).
+    rate_hz : float or None
+        The sampling rate that made the time, when it is not a column.
+    """
+
+    source: str
+    names: Mapping[str, str]
+    units: Mapping[str, ColumnUnit]
+    rate_hz: Optional[float] = None
+
+    def line(self, named: bool = False) -> str:
+        """``columns: time t_ms [ms → s, from the name], input U_V [V, from the name], output
+        disp [um, default]`` (``columns of LOG: ...`` when ``named``)."""
+        parts = [] if self.rate_hz is None else [
+            f"time from the sampling rate {self.rate_hz:g} Hz"]
+        for role, unit in self.units.items():
+            parts.append(f"{role} {self.names[role]} [{unit.describe(time=role == 'time')}]")
+        return (f"columns of {self.source}: " if named else "columns: ") + ", ".join(parts)
+
+    def to_dict(self) -> dict:
+        """``{"time": {"column": "t_ms", "unit": "ms", "from": "name"}, "input": ...}``; a time
+        made by the rate is ``{"column": None, "unit": "s", "from": "rate", "rate_hz": ...}``."""
+        out = {} if self.rate_hz is None else {
+            "time": {"column": None, "unit": "s", "from": "rate", "rate_hz": self.rate_hz}}
+        for role, unit in self.units.items():
+            out[role] = {"column": self.names[role], **unit.to_dict()}
+        return out

@@ -12,7 +12,7 @@ import numpy as np
 
 from msmatool.errors import DataError, UsageError
 from msmatool.formats.logs.column_headers import HEADER_UNIT_REFUSES, is_header_unit
-from msmatool.formats.logs.column_units import ColumnUnit, column_unit, columns_line
+from msmatool.formats.logs.column_units import ColumnUnit, LogColumns, column_unit
 from msmatool.formats.logs.log_table import Table, resolved_digest
 
 NAN_POLICIES = ("error", "drop", "interpolate")
@@ -39,6 +39,8 @@ class Signals:
         seconds) when it is a column.
     time_name : str or None
         The time's column; None when the time comes from the sampling rate.
+    rate_hz : float or None
+        The sampling rate the time came from (None when it is a column), Hz.
     """
 
     source: str
@@ -50,6 +52,7 @@ class Signals:
     warnings: tuple = ()
     column_units: dict = field(default_factory=dict)
     time_name: Optional[str] = None
+    rate_hz: Optional[float] = None
 
     @property
     def sha256(self) -> str:
@@ -69,24 +72,11 @@ class Signals:
                  for role, unit in self.units.items()}
         return replace(self, column_units=column_units, units=units)
 
-    def columns_line(self) -> str:
-        """``columns: time t_ms [ms → s, from the name], input U_V [V, from the name], ...``:
-        each column read and its unit, and where that came from."""
-        names = {"time": self.time_name, **self.names}
-        time_from = (None if self.time_name is not None
-                     else f"from the sampling rate {self.sample_rate_hz:g} Hz")
-        return columns_line(names, self.column_units, time_from)
-
-    def columns_dict(self) -> dict:
-        """Each role's column and unit for ``--json``: ``{"time": {"column": "t_ms", "unit":
-        "ms", "from": "name"}, ...}`` (the time's column None when the rate makes it)."""
-        names = {"time": self.time_name, **self.names}
-        out = {} if self.time_name is not None else {
-            "time": {"column": None, "unit": "s", "from": "rate",
-                     "rate_hz": self.sample_rate_hz}}
-        for role, unit in self.column_units.items():
-            out[role] = {"column": names.get(role), **unit.to_dict()}
-        return out
+    def columns(self) -> LogColumns:
+        """The columns read and their units, and where those came from (for summaries)."""
+        names = dict(self.names) if self.time_name is None else {"time": self.time_name,
+                                                                  **self.names}
+        return LogColumns(self.source, names, dict(self.column_units), self.rate_hz)
 
 
 def extract_signals(
@@ -170,6 +160,7 @@ def extract_signals(
         warnings=tuple(notes),
         column_units=column_units,
         time_name=None if time_index is None else table.names[time_index],
+        rate_hz=rate_hz if time_index is None else None,
     )
 
 
