@@ -385,3 +385,61 @@ def test_a_spec_unit_the_export_cannot_derive_is_an_error():
     assert str(caught.value) == ("the controller's spec writes the unit 'mm/s' with ['mm'], "
                                  "which the C export cannot put in the model's units (it knows "
                                  "'A' and 'um')")
+
+
+@pytest.mark.parametrize("unit", ["um*/ x; /*", "um /* x", "x*/", "V,peak", " um", ""])
+def test_a_model_file_whose_unit_a_header_could_not_carry_is_refused(exported, tmp_path, unit):
+    # issue 28: a model file's units pass the rule of a log header's; before, this unit was
+    # read and export-c wrote a header that fails -Werror (a "/*" within a comment)
+    document = json.loads(exported["model"].read_text())
+    document["units"]["output"] = unit
+    model_path = tmp_path / "odd.json"
+    model_path.write_text(json.dumps(document))
+    result = runner.invoke(app, ["export-c", str(model_path), "-o", str(tmp_path / "c"), "-q"])
+    assert result.exit_code == 1
+    assert result.stderr == (
+        f"Error: {model_path}: the output unit {unit!r} is not a unit's text (a unit has no "
+        "bracket, parenthesis, comma, semicolon, quote, '#', '/*', '*/' or control character, "
+        "and no space at its ends)\n")
+    assert not (tmp_path / "c").exists()
+
+
+@pytest.mark.parametrize("text", ["um*/ x; /*", "*/*", "/*/", "a/**/b", "x\n/* y", "*//*"])
+def test_a_comment_never_holds_an_opening_or_a_closing(text):
+    from msmatool.codegen.c import _comment_text
+
+    written = _comment_text(text)
+    assert "/*" not in written and "*/" not in written and "\n" not in written
+
+
+UNUSUAL_UNITS = [{"input": "V", "output": "µm"}, {"input": "mA", "output": "m/s^2"},
+                 # valid units whose products with the spec's would open and close comments
+                 {"input": "*V", "output": "nm*"}, {"input": "/A", "output": "um/"}]
+
+
+@pytest.mark.parametrize("units", UNUSUAL_UNITS, ids=lambda units: "-".join(units.values()))
+def test_unusual_but_valid_units_are_read_and_written(exported, tmp_path, units):
+    document = json.loads(exported["model"].read_text())
+    document["units"] = units
+    model_path = tmp_path / "unusual.json"
+    model_path.write_text(json.dumps(document, ensure_ascii=False), encoding="utf-8")
+    assert read_model(str(model_path)).units == units
+    result = runner.invoke(app, ["export-c", str(model_path), "-o", str(tmp_path / "c"), "-q"])
+    assert result.exit_code == 0, result.stderr
+    for name in ("msma_model.h", "msma_model.c"):
+        for line in (tmp_path / "c" / name).read_text().splitlines():
+            # a comment's text between its /* and */ holds neither
+            for comment in re.findall(r"/\*(.*?)\*/", line):
+                assert "/*" not in comment and "*/" not in comment, line
+
+
+@needs_compiler
+@pytest.mark.parametrize("units", UNUSUAL_UNITS, ids=lambda units: "-".join(units.values()))
+def test_unusual_but_valid_units_compile_warning_free(exported, tmp_path, units):
+    files = files_in_units(exported, units)
+    for name, text in files.items():
+        (tmp_path / name).write_text(text, encoding="utf-8")
+    result = subprocess.run([COMPILER, *STRICT, "-c", str(tmp_path / "msma_model.c"),
+                             "-o", str(tmp_path / "m.o")], capture_output=True, text=True)
+    assert result.returncode == 0, result.stderr
+    assert result.stderr == ""
