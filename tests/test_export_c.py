@@ -434,8 +434,11 @@ def test_unusual_but_valid_units_are_read_and_written(exported, tmp_path, units)
 
 
 @needs_compiler
-@pytest.mark.parametrize("units", UNUSUAL_UNITS, ids=lambda units: "-".join(units.values()))
-def test_unusual_but_valid_units_compile_warning_free(exported, tmp_path, units):
+@pytest.mark.parametrize("units", UNUSUAL_UNITS + [
+    # refused in a model file, but the writer is safe regardless (a document made in Python)
+    {"input": "A", "output": "um*/ x; /*"}, {"input": "/*V", "output": "nm\n*/"}],
+    ids=lambda units: "-".join(units.values()))
+def test_the_c_of_unusual_units_compiles_warning_free(exported, tmp_path, units):
     files = files_in_units(exported, units)
     for name, text in files.items():
         (tmp_path / name).write_text(text, encoding="utf-8")
