@@ -159,7 +159,7 @@ class TestIdentify:
     def test_json_is_one_document_on_stdout(self, model):
         result = model["result"]
         summary = json.loads(result.stdout)  # fails on anything but exactly one JSON document
-        assert set(summary) == {"model", "fit"}
+        assert set(summary) == {"model", "fit", "columns"}  # the columns' units: issue 28
         assert summary["model"] == str(model["path"])
         assert summary["fit"] == model["document"]["fit"]
 
@@ -545,7 +545,7 @@ class TestPredict:
         result = invoke("predict", model["path"], small_log, "--json")
         assert_ok(result)
         summary = json.loads(result.stdout)
-        assert set(summary) == {"warmup_s", "metrics", "mean_error",
+        assert set(summary) == {"columns", "warmup_s", "metrics", "mean_error",
                                 "nrmse_without_mean_error_percent", "glitches"}
         assert {"samples", "max_error_percent_of_peak", "max_error_percent_of_range",
                 "rms_error", "nrmse_percent", "fit_percent"} <= set(summary["metrics"])

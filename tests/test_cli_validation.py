@@ -180,9 +180,12 @@ class TestValidateLog:
             "runs is not hysteresis)")
         assert "{" not in result.stderr
 
-    def test_json_on_stdout(self, validated):
+    def test_json_on_stdout(self, validated, fit_log, val_log):
         summary = json.loads(validated["result"].stdout)
-        assert set(summary) == {"model", "fit"}
+        # the columns' units of the fitted log, and of each log read (issue 28)
+        assert set(summary) == {"model", "fit", "columns", "columns_of_logs"}
+        assert [entry["log"] for entry in summary["columns_of_logs"]] == [
+            str(fit_log), str(val_log)]
         assert summary["model"] == str(validated["path"])
         assert summary["fit"] == validated["document"]["fit"]
         assert summary["fit"]["validation"]["kind"] == "log"

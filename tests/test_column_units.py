@@ -1,7 +1,9 @@
-"""A log's units are never guessed silently (issue 28): a column's header unit comes first, then
-a unit at the end of its name (``t_ms``, ``U_V``, ``disp_um``), then the unit given for its
-role, then the default; a header or name unit and a given one that differ are a usage error;
-and every command that reads a log says each column's unit and where it came from."""
+"""A log's units are never guessed silently (issue 28).
+
+A column's header unit comes first, then a unit at the end of its name (``t_ms``, ``U_V``,
+``disp_um``), then the unit given for its role, then the default; a header or name unit and a
+given one that differ are a usage error; and every command that reads a log says each
+column's unit and where it came from."""
 
 from __future__ import annotations
 
