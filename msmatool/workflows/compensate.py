@@ -17,7 +17,7 @@ from msmatool.errors import DataError
 from msmatool.units import input_quantity
 from msmatool.workflows.inputs import (
     ColumnsCsv, LogSpec, check_output, check_units, load_model, model_name, read_table,
-    write_output,
+    output_size_warnings, write_output,
 )
 from msmatool.workflows.predict import (
     TEMPERATURE_ROLE, TemperatureUse, check_temperature_options, resolve_temperature,
@@ -137,7 +137,7 @@ def run_compensate(request: CompensateRequest, progress=None) -> CompensateOutco
     # the trajectory before the model, as predict does (the model brings numba's compiled
     # kernels, which would otherwise be resident under the CSV parser's peak)
     spec = request.trajectory
-    table = read_table(spec.source)
+    table = read_table(spec.source, decimal=spec.decimal)
     column = spec.columns.get("desired")
     if column is None:
         names = [name.lower() for name in table.names]
@@ -194,5 +194,6 @@ def run_compensate(request: CompensateRequest, progress=None) -> CompensateOutco
                         f"{input_range[1]:g}] {unit}: beyond what the log drove the actuator "
                         "with (and the limits a plant of this model takes)")
     outcome = CompensateOutcome(document, columns, tuple(warnings), None, temperature)
-    written = write_output(request.output_path, outcome.csv_bytes(report))
-    return CompensateOutcome(document, columns, tuple(warnings), written, temperature)
+    written = write_output(request.output_path, outcome.table(report))
+    return CompensateOutcome(document, columns, tuple(warnings) + output_size_warnings(written),
+                             written, temperature)

@@ -36,6 +36,8 @@ class LogSpec:
     content : bytes, optional
         The file's bytes, already read (a log shipped to a worker that may not see the
         file); ``source`` then only names it.
+    decimal : {".", ","}, optional
+        A text log's decimal mark; None: told from the file.
     """
 
     source: str
@@ -46,6 +48,7 @@ class LogSpec:
     resample: bool = False
     units: Mapping[str, Optional[str]] = field(default_factory=dict)
     content: Optional[bytes] = field(default=None, repr=False, compare=False)
+    decimal: Optional[str] = None
 
     def __post_init__(self):
         import math
@@ -71,7 +74,8 @@ class LogSpec:
         """The log's signals (:class:`~msmatool.formats.logs.Signals`)."""
         from msmatool.formats.logs import extract_signals
 
-        return extract_signals(read_table(self.source, self.content), dict(self.columns),
+        return extract_signals(read_table(self.source, self.content, self.decimal),
+                               dict(self.columns),
                                time=self.time,
                                rate_hz=self.rate_hz, nan=self.nan, resample=self.resample,
                                units=dict(self.units) or None)
@@ -79,7 +83,7 @@ class LogSpec:
     def with_source(self, source: str) -> "LogSpec":
         """The same columns and cleaning for another log (a validation log)."""
         return LogSpec(source, self.columns, self.time, self.rate_hz, self.nan, self.resample,
-                       self.units)
+                       self.units, decimal=self.decimal)
 
 
 def check_time_source(time: Optional[str], rate_hz: Optional[float]) -> None:
@@ -89,17 +93,18 @@ def check_time_source(time: Optional[str], rate_hz: Optional[float]) -> None:
                          setting="rate")
 
 
-def read_table(source: str, content: Optional[bytes] = None):
-    """A table from a path, from stdin for ``-``, or from ``content`` (the file's bytes)."""
+def read_table(source: str, content: Optional[bytes] = None, decimal: Optional[str] = None):
+    """A table from a path, from stdin for ``-``, or from ``content`` (the file's bytes);
+    ``decimal`` a text table's decimal mark (None: told from the file)."""
     from msmatool.formats.logs import read_table as read
 
     if content is not None:
-        return read(source, data=content)
+        return read(source, data=content, decimal=decimal)
     if source != "-":
-        return read(source)
+        return read(source, decimal=decimal)
     if sys.stdin is None or sys.stdin.closed:
         raise DataError("-: standard input is closed")
-    return read(source, stdin=sys.stdin.buffer)
+    return read(source, stdin=sys.stdin.buffer, decimal=decimal)
 
 
 def make_folder(path) -> None:
@@ -144,14 +149,34 @@ def check_output(path: Optional[str], *inputs) -> None:
     check_writable(path)
 
 
-def write_output(path: Optional[str], text: str) -> Optional[str]:
-    """Write ``text`` atomically to ``path`` (if any); the path written, or None."""
+def write_output(path: Optional[str], text) -> Optional[str]:
+    """Write ``text`` atomically to ``path`` (if any); the path written, or None.
+
+    ``text`` is a str or bytes (or chunks of them), or a
+    :class:`~msmatool.formats.table_outputs.TableOutput`, written in the format of the path's
+    suffix (``.csv``, ``.csv.gz``, ``.parquet``); a text for a ``.gz`` path is compressed."""
     if path is None:
         return None
     from msmatool.formats.atomic import write_atomic
+    from msmatool.formats.table_outputs import TableOutput, gzip_chunks, table_bytes, table_format
 
+    if isinstance(text, TableOutput):
+        text = table_bytes(path, text)
+    elif table_format(path) == "parquet":
+        raise DataError(f"{path}: what this command writes is not a table: a Parquet file "
+                        "cannot hold it")
+    elif table_format(path) == "csv.gz":
+        text = gzip_chunks([text] if isinstance(text, (str, bytes)) else text)
     write_atomic(path, text)
     return path
+
+
+def output_size_warnings(path: Optional[str]) -> tuple:
+    """The warning of a plain CSV written over 50 MB
+    (:func:`~msmatool.formats.table_outputs.large_csv_warning`)."""
+    from msmatool.formats.table_outputs import large_csv_warning
+
+    return large_csv_warning(path)
 
 
 class ColumnsCsv:
@@ -164,6 +189,13 @@ class ColumnsCsv:
         from msmatool.formats.tables import csv_chunks
 
         return csv_chunks(self.columns, progress=progress, units=self.column_units)
+
+    def table(self, progress=None):
+        """The table to write, in the format of the output's suffix
+        (:class:`~msmatool.formats.table_outputs.TableOutput`)."""
+        from msmatool.formats.table_outputs import TableOutput
+
+        return TableOutput(self.columns, self.column_units or {}, progress=progress)
 
     def csv_bytes(self, progress=None):
         """The CSV as chunks of bytes, for a file

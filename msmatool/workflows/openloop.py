@@ -123,9 +123,13 @@ class OpenLoopOutcome:
     output_path: Optional[str]
 
     def csv(self) -> str:
-        from msmatool.formats.tables import csv_text
+        return self.table().csv_text()
 
-        return csv_text(self.run.columns(), units=self.run.column_units(self.units))
+    def table(self):
+        """The log to write (:class:`~msmatool.formats.table_outputs.TableOutput`)."""
+        from msmatool.formats.table_outputs import TableOutput
+
+        return TableOutput(self.run.columns(), self.run.column_units(self.units))
 
     def to_dict(self) -> dict:
         run = self.run
@@ -201,5 +205,5 @@ def run_open_loop(request: OpenLoopRequest) -> OpenLoopOutcome:
         raise DataError("the plant's output is not finite at this temperature and drive "
                         "(check --temperature and the plant's drift)")
     outcome = OpenLoopOutcome(run, units, plant.describe(), request.output_path)
-    write_output(request.output_path, outcome.csv())
+    write_output(request.output_path, outcome.table())
     return outcome

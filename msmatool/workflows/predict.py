@@ -18,7 +18,7 @@ from msmatool.errors import DataError, ModelError, UsageError
 from msmatool.workflows import text
 from msmatool.workflows.inputs import (
     ColumnsCsv, LogSpec, check_output, check_units, load_model, model_name, require_finite,
-    write_output,
+    output_size_warnings, write_output,
 )
 
 #: the role of a log's temperature column (°C)
@@ -341,5 +341,6 @@ def run_predict(request: PredictRequest, progress=None) -> PredictOutcome:
                              output_path=None, temperature=temperature)
     if request.output_path is None:
         return outcome
-    write_output(request.output_path, outcome.csv_bytes(report))
-    return replace(outcome, output_path=request.output_path)
+    write_output(request.output_path, outcome.table(report))
+    return replace(outcome, output_path=request.output_path,
+                   warnings=outcome.warnings + output_size_warnings(request.output_path))

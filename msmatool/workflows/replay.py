@@ -14,7 +14,7 @@ from msmatool.workflows.control import (
 )
 from msmatool.workflows.inputs import (
     check_output, check_units, load_model, model_lambda, model_name, model_sha256, read_table,
-    require_finite, write_output,
+    output_size_warnings, require_finite, write_output,
 )
 from msmatool.workflows.predict import (
     TEMPERATURE_ROLE, check_temperature_options, require_celsius,
@@ -22,7 +22,7 @@ from msmatool.workflows.predict import (
 )
 from msmatool.workflows.simulate import (
     PREAMBLE_BYTES, family_controller_note, is_family, is_sha256, read_run_preamble,
-    run_csv_text,
+    run_csv_text, run_table,
 )
 
 
@@ -190,7 +190,7 @@ def run_replay(request: ReplayRequest, progress=None) -> ReplayOutcome:
                               else [("replay", metrics)]):
         require_finite(block, f"{signals.source}: the {block_name} metrics")
     written = (None if request.output_path is None
-               else write_output(request.output_path, run_csv_text(run, sha256, document.units)))
+               else write_output(request.output_path, run_table(run, sha256, document.units)))
     if family:
         notes += (family_controller_note(
             document.model, name,
@@ -198,7 +198,8 @@ def run_replay(request: ReplayRequest, progress=None) -> ReplayOutcome:
             temperature),)
     return ReplayOutcome(run, metrics, signals.source, request.closed_loop, written, sha256,
                          document.units,
-                         notes + provenance_notes, provenance_warnings + tuned_warnings)
+                         notes + provenance_notes,
+                         provenance_warnings + tuned_warnings + output_size_warnings(written))
 
 
 def _read_run(source: str):
@@ -208,12 +209,12 @@ def _read_run(source: str):
     import sys
 
     from msmatool.formats.logs import read_table as read_bytes_table
+    from msmatool.formats.logs.log_files import table_head
 
     if source != "-":
         table = read_table(source)  # the file's errors first: missing, a directory, ...
         try:
-            with open(source, "rb") as stream:
-                return table, stream.read(PREAMBLE_BYTES)
+            return table, table_head(source, PREAMBLE_BYTES)  # a .csv.gz's text, a .parquet's
         except OSError as exc:
             raise DataError(f"{source}: could not be read again ({exc.strerror or exc})") \
                 from None

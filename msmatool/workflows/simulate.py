@@ -13,7 +13,7 @@ from msmatool.workflows import text
 from msmatool.workflows.control import ControlSettings, resolve_plant
 from msmatool.workflows.inputs import (
     LogSpec, check_output, check_units, load_model, model_lambda, model_name, model_sha256,
-    require_finite, write_output,
+    output_size_warnings, require_finite, write_output,
 )
 
 #: the first line of a run CSV, a ``#`` comment that msmatool's reader skips (pandas:
@@ -30,7 +30,12 @@ _SHA256_HEX = re.compile(r"[0-9a-f]{64}")
 
 
 def run_csv_text(run, sha256: str, units: dict) -> str:
-    """A run CSV: its preamble line (:data:`RUN_PREAMBLE`: the model's SHA-256 and the
+    """A run CSV's text (:func:`run_table`'s)."""
+    return run_table(run, sha256, units).csv_text()
+
+
+def run_table(run, sha256: str, units: dict):
+    """A run's table: its preamble line (:data:`RUN_PREAMBLE`: the model's SHA-256 and the
     controller's input limits), then every column of the run with 17 significant digits (so
     that replay reproduces the currents exactly).
 
@@ -48,16 +53,18 @@ def run_csv_text(run, sha256: str, units: dict) -> str:
 
     Returns
     -------
-    str
+    TableOutput
+        Written as a CSV, a ``.csv.gz`` or a ``.parquet`` by the output's suffix
+        (:mod:`~msmatool.formats.table_outputs`); all three replay alike.
     """
     from msmatool.control.simulation import run_column_units
-    from msmatool.formats.tables import csv_text
+    from msmatool.formats.table_outputs import TableOutput
 
     gains = run.settings["controller"]
     preamble = RUN_PREAMBLE.format(sha256=sha256, unit=units["input"],
                                    low=float(gains["input_min"]), high=float(gains["input_max"]))
-    return preamble + csv_text(run.table(), digits=17,
-                               units=run_column_units(units["input"], units["output"]))
+    return TableOutput(run.table(), run_column_units(units["input"], units["output"]),
+                       digits=17, preamble=preamble)
 
 
 @dataclass(frozen=True)
@@ -299,7 +306,7 @@ def run_simulate(request: SimulateRequest, progress=None) -> SimulateOutcome:
                    temperature_noise_rms_c=settings.temperature_noise_rms_c)
     require_finite(run.metrics, "the run's metrics")
     written = (None if request.output_path is None  # a long run's text only when it is wanted
-               else write_output(request.output_path, run_csv_text(run, sha256, document.units)))
+               else write_output(request.output_path, run_table(run, sha256, document.units)))
     label = settings.scenario.kind if reference is None else request.reference.source
     notes = (resolved.plant.describe(),) + resolved.notes
     if is_family(document):
@@ -307,7 +314,7 @@ def run_simulate(request: SimulateRequest, progress=None) -> SimulateOutcome:
                                          settings.temperature_noise_rms_c,
                                          run.columns["temperature"]),)
     return SimulateOutcome(run, label, settings, request.adapt, written, sha256, document.units,
-                           notes, resolved.warnings + reach)
+                           notes, resolved.warnings + reach + output_size_warnings(written))
 
 
 def is_family(document) -> bool:

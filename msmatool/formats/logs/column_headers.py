@@ -58,6 +58,13 @@ def check_unique_names(names, label: str) -> None:
         seen.add(name)
 
 
+def is_header_row(fields) -> bool:
+    """Whether a first content line's cells are a header: a line of numbers and empty cells
+    (``,0.0002,-1.72,0``, as an export without an index name writes) is data."""
+    return not (any(field.strip() for field in fields)
+                and all(is_number(field) or not field.strip() for field in fields))
+
+
 def is_number(text: str) -> bool:
     """Whether ``text`` parses as a float (a header cell does not)."""
     try:

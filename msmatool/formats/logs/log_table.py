@@ -30,6 +30,10 @@ class Table:
         follows (read :attr:`sha256`).
     line_numbers : callable or None
         Maps a 0-based data row to its 1-based line in the file (text tables only).
+    nested : bool
+        The names are paths (``group/channel`` of an HDF5 or TDMS file, ``sheet!column`` of
+        a workbook's other sheets): a column is also found by its last part where that is
+        unique, and columns of different groups may differ in length.
     """
 
     source: str
@@ -39,6 +43,7 @@ class Table:
     has_header: bool
     digest: object
     line_numbers: Optional[object] = None
+    nested: bool = False
 
     @property
     def sha256(self) -> str:
@@ -61,6 +66,10 @@ class Table:
         lowered = [name.lower() for name in self.names]
         if text.lower() in lowered:
             return lowered.index(text.lower())
+        if self.nested:
+            found = self._find_nested(text, lowered, role)
+            if found is not None:
+                return found
         if re.fullmatch(r"\d+", text):
             index = int(text)
             if index < len(self.names):
@@ -74,6 +83,25 @@ class Table:
         raise DataError(
             f"{self.source}: no column '{text}' for the {role} (columns: {listing}){hint}"
         )
+
+
+    def _find_nested(self, text: str, lowered: list, role: str) -> Optional[int]:
+        """The column of a path written from the root (``/run1/current``) or of a last part
+        (``current``) that one column alone has; None when none has it."""
+        key = text.lower().lstrip("/")
+        if key in lowered:
+            return lowered.index(key)
+        matches = [index for index, name in enumerate(lowered) if last_part(name) == key]
+        if len(matches) > 1:
+            listing = ", ".join(self.names[index] for index in matches)
+            raise DataError(f"{self.source}: '{text}' names several columns for the {role} "
+                            f"({listing}): give its path")
+        return matches[0] if matches else None
+
+
+def last_part(name: str) -> str:
+    """A nested column's own name: after its group's ``/`` or its sheet's ``!``."""
+    return re.split(r"[/!]", name)[-1]
 
 
 def resolved_digest(digest, source: str) -> str:

@@ -112,6 +112,8 @@ def extract_signals(
         checked["time"] = time_index
     # the table's own arrays (read-only use below; the interpolation copies before it writes)
     values = {role: table.columns[index] for role, index in checked.items()}
+    if table.nested:
+        _check_lengths(table, checked)
     bad_rows = _non_finite_rows(table, checked, values, nan)
     if time_index is not None:
         scale = _time_scale(table, time_index)
@@ -119,7 +121,8 @@ def extract_signals(
         sample_time = column if scale == 1.0 else column * scale
         time_label = f"column '{table.names[time_index]}'"
     else:
-        sample_time = np.arange(table.n_rows) / rate_hz
+        sample_time = np.arange(next(iter(values.values())).size if values
+                                else table.n_rows) / rate_hz
         time_label = f"time from the sampling rate {rate_hz:g} Hz"
     notes = []
     kept_rows = None  # table row of every kept sample once rows are dropped, for messages
@@ -154,6 +157,8 @@ def _choose_columns(table: Table, selectors: dict, time: Optional[str],
         if rate_hz is not None:
             raise DataError(
                 f"{table.source}: both a time column and a sampling rate were given")
+    elif table.nested and rate_hz is None:
+        time_index = _nested_time(table, chosen)
     elif "time" in lowered:
         if rate_hz is not None:
             raise DataError(f"{table.source}: the log has a 'time' column and a sampling rate "
@@ -174,6 +179,30 @@ def _choose_columns(table: Table, selectors: dict, time: Optional[str],
     return chosen, time_index
 
 
+def _nested_time(table: Table, chosen: dict) -> Optional[int]:
+    """The default time column of a nested table (groups, sheets): the one named ``time`` in
+    the group of the first chosen column, else the only one of that name."""
+    from msmatool.formats.logs.log_table import last_part
+
+    times = [index for index, name in enumerate(table.names) if last_part(name).lower() == "time"]
+    if chosen and len(times) > 1:
+        first = table.names[next(iter(chosen.values()))]
+        group = first[:len(first) - len(last_part(first))]
+        times = [index for index in times if table.names[index][:len(group)] == group
+                 and table.names[index][len(group):].lower() == "time"] or times
+    return times[0] if len(times) == 1 else None
+
+
+def _check_lengths(table: Table, checked: dict) -> None:
+    """Refuse columns of different lengths (of different groups of a nested table)."""
+    sizes = {role: table.columns[index].size for role, index in checked.items()}
+    if len(set(sizes.values())) > 1:
+        listing = ", ".join(f"'{table.names[checked[role]]}' {size}"
+                            for role, size in sizes.items())
+        raise DataError(f"{table.source}: the columns taken have different lengths "
+                        f"({listing} rows): take them from one group")
+
+
 def _non_finite_rows(table: Table, checked: dict, values: dict, nan: str):
     """Rows with a NaN or infinite value in any checked column (None if there is none).
 
@@ -185,6 +214,9 @@ def _non_finite_rows(table: Table, checked: dict, values: dict, nan: str):
         if finite.all():
             continue
         bad = ~finite
+        if np.isnan(values[role]).all():  # no --nan policy makes a signal of it
+            raise DataError(f"{table.source}: column '{table.names[index]}' (the {role}) is "
+                            "empty in every row")
         if nan == "error" or role == "time":
             row = int(np.argmax(bad))
             if first is None or row < first[0]:

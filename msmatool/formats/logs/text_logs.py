@@ -15,7 +15,7 @@ import numpy as np
 
 from msmatool.errors import DataError
 from msmatool.formats.logs.column_headers import (
-    check_unique_names, is_number, split_name_unit, whitespace_names,
+    check_unique_names, is_header_row, is_number, split_name_unit, whitespace_names,
 )
 from msmatool.formats.logs.log_table import Table
 
@@ -25,10 +25,15 @@ SNIFF_BYTES = 65536
 
 def _sniff_delimiter(line: str, head_text: str = "") -> str:
     """The delimiter of a text table by its first content line: a tab, a comma or a
-    semicolon, else runs of whitespace. A tab-separated first line counts as whitespace too
+    semicolon, else runs of whitespace; a semicolon before a comma where every comma is in a
+    number written with a decimal comma (``0,0005;1,234``). A tab-separated first line counts
+    as whitespace too
     when a later line of ``head_text`` separates its cells by spaces alone and no line holds
     an empty cell between tabs (a .dat file written partly with tabs, partly with spaces:
     a real TSV never separates cells by spaces)."""
+    if ";" in line and "," in line and "\t" not in line and all(
+            is_number(cell.replace(",", ".")) or "," not in cell for cell in line.split(";")):
+        return ";"
     for candidate in ("\t", ",", ";"):
         if candidate in line:
             if candidate == "\t" and _tabs_and_spaces_mixed(head_text):
@@ -75,20 +80,27 @@ class _TextLayout:
     merged: Optional[list]
     #: spaces after a delimiter are not part of a cell
     skip_initial_space: bool
+    #: the decimal mark, "." or "," (``0,0005;1,234``)
+    decimal: str = "."
 
 
-def read_text_table(head: bytes, content, label: str, path: Optional[Path]) -> Table:
+def read_text_table(head: bytes, content, label: str, path: Optional[Path],
+                    decimal: Optional[str] = None) -> Table:
     """Parse a text table from its first bytes (``head``, which decide delimiter and header) and
     the whole content (``content()``, read again only where needed: stdin, or to name a line in
     an error). A file of up to 64 MiB of plain numbers is parsed without pandas
     (:func:`_plain_table`); for the others, given a ``path``, pandas reads the file itself,
-    which is faster."""
+    which is faster.
+
+    ``decimal`` is the decimal mark, ``"."`` or ``","``; None: a comma when the cells are
+    separated by semicolons or tabs and the first data row's numbers are written with decimal
+    commas (:func:`_decimal_mark`), else a point."""
     head_text, complete = _head_text(head, label)
-    layout = _text_layout(head_text, complete, content, label)
+    layout = _text_layout(head_text, complete, content, label, decimal)
     line_numbers = _line_numbers(content, layout.has_header)
     size = len(head) if complete else (path.stat().st_size if path is not None
                                        else len(content()))
-    if size <= _PLAIN_PARSE_BYTES:
+    if size <= _PLAIN_PARSE_BYTES and layout.decimal == ".":
         cells = layout.merged or layout.fields
         plain = _plain_table(head if complete else content(), layout.first_number,
                              cells if layout.has_header else None, len(cells),
@@ -115,9 +127,10 @@ def _head_text(head: bytes, label: str):
     return head_text, complete
 
 
-def _text_layout(head_text: str, complete: bool, content, label: str) -> _TextLayout:
-    """The delimiter and the header, from the first line that is neither blank nor a comment
-    (looked for in the whole file when the first bytes hold none)."""
+def _text_layout(head_text: str, complete: bool, content, label: str,
+                 decimal: Optional[str] = None) -> _TextLayout:
+    """The delimiter, the decimal mark and the header, from the first line that is neither
+    blank nor a comment (looked for in the whole file when the first bytes hold none)."""
     first = next(_content_lines(head_text), None)
     if first is None and not complete:
         first = next(_content_lines(content().decode("utf-8", errors="replace")), None)
@@ -126,7 +139,9 @@ def _text_layout(head_text: str, complete: bool, content, label: str) -> _TextLa
     first_number, first_line = first
     delimiter = _sniff_delimiter(first_line, head_text)
     fields = re.split(delimiter, first_line.strip())
-    has_header = not all(is_number(field) for field in fields)
+    mark = _decimal_mark(decimal, delimiter, fields, head_text, label)
+    has_header = is_header_row([field.replace(",", ".") for field in fields] if mark == ","
+                               else fields)
     if has_header:
         names = fields
         if delimiter == r"\s+":
@@ -134,7 +149,42 @@ def _text_layout(head_text: str, complete: bool, content, label: str) -> _TextLa
         check_unique_names([split_name_unit(field)[0].lower() for field in names], label)
     merged = whitespace_names(fields) if has_header and delimiter == r"\s+" else None
     skip_initial_space = delimiter != r"\s+" and (delimiter + " ") in head_text
-    return _TextLayout(first_number, delimiter, fields, has_header, merged, skip_initial_space)
+    return _TextLayout(first_number, delimiter, fields, has_header, merged, skip_initial_space,
+                       mark)
+
+
+#: a number written with a decimal comma (``-0,0005``, ``1,2e-3``)
+_DECIMAL_COMMA = re.compile(r"[+-]?\d*,\d+(?:[eE][+-]?\d+)?|[+-]?\d+,(?:[eE][+-]?\d+)?")
+
+
+def _decimal_mark(decimal: Optional[str], delimiter: str, fields: list, head_text: str,
+                  label: str) -> str:
+    """The decimal mark: ``decimal`` when given (a comma only where the cells are not
+    separated by commas), else a comma when the cells are separated by semicolons or tabs and
+    the first row of numbers (``fields``, or the line after a header) has a number with a
+    decimal comma and none with a point."""
+    if decimal is not None:
+        if decimal not in (".", ","):
+            raise DataError(f"the decimal mark is '.' or ',', got {decimal!r}")
+        if decimal == "," and delimiter == ",":
+            raise DataError(f"{label}: its cells are separated by commas, so a comma cannot "
+                            "be its decimal mark too")
+        return decimal
+    if delimiter not in (";", "\t"):
+        return "."
+    rows = [fields]
+    lines = _content_lines(head_text)
+    next(lines, None)
+    second = next(lines, None)
+    if second is not None:
+        rows.append(re.split(delimiter, second[1].strip()))
+    for cells in rows:
+        cells = [cell.strip() for cell in cells if cell.strip()]
+        if cells and all(is_number(cell.replace(",", ".")) for cell in cells):
+            commas = any(_DECIMAL_COMMA.fullmatch(cell) for cell in cells)
+            points = any("." in cell for cell in cells)
+            return "," if commas and not points else "."
+    return "."
 
 
 def _line_numbers(content, has_header: bool):
@@ -168,6 +218,8 @@ def _pandas_frame(head: bytes, content, label: str, path: Optional[Path], layout
             options["comment"] = "#"
         if layout.skip_initial_space:
             options["skipinitialspace"] = True
+        if layout.decimal != ".":
+            options["decimal"] = layout.decimal
         source = (lambda: io.BytesIO(content())) if path is None else (lambda: path)
         try:
             # all-numeric (the usual log): no type inference, the fastest parse
@@ -220,7 +272,9 @@ def _frame_table(frame, label: str, layout: _TextLayout, line_numbers) -> Table:
         if series.dtype.kind in "fiu":
             columns.append(series.to_numpy(dtype=np.float64))
             continue
-        numeric = pd.to_numeric(series, errors="coerce")
+        numeric = pd.to_numeric(series if layout.decimal == "." else  # "0,5" beside a bad cell
+                                series.where(series.isna(), series.astype(str).str.replace(
+                                    ",", ".", regex=False)), errors="coerce")
         bad = numeric.isna() & series.notna()
         if bad.any():
             row = int(np.argmax(bad.to_numpy()))
