@@ -3,6 +3,7 @@ JSON and the figure files, on the demo's model, open-loop log and runs."""
 
 import base64
 import dataclasses
+import gzip
 import json
 import re
 
@@ -43,6 +44,10 @@ DEMO_PAGE_FIGURES = [
 def demo(tmp_path_factory):
     folder = tmp_path_factory.mktemp("report-demo")
     summary = run_demo(folder)
+    # the demo writes its runs gzipped; these tests edit their text, so each gets a plain
+    # copy beside it (test_the_report_reads_the_demos_gzipped_runs reads the .csv.gz)
+    for packed in folder.glob("run_*.csv.gz"):
+        packed.with_suffix("").write_bytes(gzip.decompress(packed.read_bytes()))
     return folder, summary
 
 
@@ -612,3 +617,21 @@ def test_a_hash_in_the_figures_folder_is_encoded_in_the_links():
     from msmatool.report.markdown import _link
 
     assert _link("run #2", "fit") == "<run %232/fit.png>"
+
+
+def test_the_report_reads_the_demos_gzipped_runs(demo):
+    # the demo writes run_*.csv.gz (issue 28: its folder was 80 MB of CSVs); the report of
+    # a gzipped run is the report of its CSV, but for the name
+    from tests.cli_helpers import assert_ok, invoke
+
+    folder, _ = demo
+    assert sorted(path.name for path in folder.glob("run_*.csv.gz")) == sorted(
+        f"{name}.csv.gz" for name in RUNS + ("run_sines_family", "run_sines_family_no_adapt"))
+    pages = []
+    for run in (folder / "run_steps.csv.gz", folder / "run_steps.csv"):
+        result = invoke("report", folder / "model.json", run, "--format", "json", "-q")
+        assert_ok(result)
+        pages.append(result.stdout.replace("run_steps.csv.gz", "run_steps.csv"))
+    assert pages[0] == pages[1]
+    assert "Run run_steps.csv: commanded current i with the saturation limits -2 / 2 A" in \
+        pages[0]

@@ -84,6 +84,9 @@ InputUnit = Annotated[Optional[str], option(
 OutputUnit = Annotated[Optional[str], option(
     "--output-unit", help="Unit of the output when the header has none. \\[default: um]",
     panel=LOG_PANEL)]
+DecimalMark = Annotated[Optional[str], option(
+    "--decimal", metavar="MARK", help="A text log's decimal mark: . or , (0,0005;1,234). "
+    "\\[default: , for ;- or tab-separated numbers written so, else .]", panel=LOG_PANEL)]
 Warmup = Annotated[Optional[str], typer.Option(
     "--warmup", help="Seconds excluded from the metrics, or auto.")]
 
@@ -193,6 +196,7 @@ def identify_flags(
     resample: Resample = None,
     input_unit: InputUnit = None,
     output_unit: OutputUnit = None,
+    decimal: DecimalMark = None,
 ) -> None:
     """identify's options, shared with batch identify (a group: never called)."""
 

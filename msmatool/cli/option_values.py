@@ -47,14 +47,14 @@ def current_limits(text: Optional[str]) -> Optional[tuple]:
 
 
 def log_options(input_column, output_column, time_column, rate, nan, resample,
-                input_unit=None, output_unit=None):
+                input_unit=None, output_unit=None, decimal=None):
     """The LogOptions of a log's flags, refused before any file is read where they contradict
     themselves."""
     from msmatool.workflows.identify import LogOptions
 
     options = LogOptions(input_column, output_column, time_column, rate,
                          nan.value if nan is not None else None, resample, input_unit,
-                         output_unit)
+                         output_unit, decimal)
     options.check()
     return options
 
@@ -83,7 +83,7 @@ def identify_options(flags) -> tuple:
                                             else tuple(validate)), split=flags.split,
         log=log_options(flags.input_column, flags.output_column, flags.time_column,
                         flags.rate, flags.nan, flags.resample, flags.input_unit,
-                        flags.output_unit))
+                        flags.output_unit, flags.decimal))
     return options, flags.config
 
 

@@ -7,9 +7,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Callable, Iterator, Mapping, Optional
 
-#: gzip's level for a ``.csv.gz``: level 1 writes a run CSV about 3x smaller in a small
-#: fraction of the time of formatting it; 6 saves a few percent more for several times the
-#: time (measured on a simulated run: see the issue 28 report)
+#: gzip's level for a ``.csv.gz``: on a simulated run's CSV, level 1 writes 0.34 of its size
+#: in 2.6 times the plain CSV's write, level 6 writes 0.315 in 7.3 times (levels 2-5 between)
 GZIP_LEVEL = 1
 #: a plain CSV larger than this says its size and how to write a smaller one
 LARGE_CSV_BYTES = 50 * 2**20
@@ -33,6 +32,8 @@ class TableOutput:
         in a Parquet file's metadata.
     progress : callable, optional
         ``progress("write", rows done, rows)``.
+    gzip_level : int
+        The level of a ``.csv.gz`` (:data:`GZIP_LEVEL` unless the size matters more).
     """
 
     columns: Mapping
@@ -40,6 +41,7 @@ class TableOutput:
     digits: int = 12
     preamble: str = ""
     progress: Optional[Callable] = None
+    gzip_level: int = GZIP_LEVEL
 
     def csv_byte_chunks(self) -> Iterator[bytes]:
         """The CSV's bytes as chunks (:func:`~msmatool.formats.tables.csv_byte_chunks`)."""
@@ -71,7 +73,7 @@ def table_bytes(path: str, table: TableOutput):
     if kind == "parquet":
         return parquet_bytes(table, str(path))
     if kind == "csv.gz":
-        return gzip_chunks(table.csv_byte_chunks())
+        return gzip_chunks(table.csv_byte_chunks(), table.gzip_level)
     return table.csv_byte_chunks()
 
 
@@ -134,5 +136,5 @@ def large_csv_warning(path: Optional[str]) -> tuple:
     if size <= LARGE_CSV_BYTES:
         return ()
     stem = str(path)[:-4] if str(path).lower().endswith(".csv") else str(path)
-    return (f"{path}: {size / 2**20:.0f} MB written; {stem}.csv.gz (gzip, about 3 times "
-            f"smaller) or {stem}.parquet (about 4 times) hold the same table and replay alike",)
+    return (f"{path}: {size / 2**20:.0f} MB written; -o {stem}.csv.gz (gzip) or -o "
+            f"{stem}.parquet writes the same table in about a third of it",)

@@ -65,7 +65,8 @@ class _Keys:
         self.used = set()
 
     def stem(self, name: str) -> str:
-        base = re.sub(r"\.(csv|tsv|txt|dat|json|mat)$", "", str(name), flags=re.IGNORECASE)
+        base = re.sub(r"\.(csv|tsv|txt|dat|json|mat|parquet|h5|hdf5|tdms|xlsx)(\.gz)?$", "",
+                      str(name), flags=re.IGNORECASE)
         base = re.sub(r"[^A-Za-z0-9_-]+", "_", base).strip("_-") or "entry"
         stem, number = base, 2
         while stem in self.used:

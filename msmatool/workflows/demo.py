@@ -7,11 +7,11 @@
    with that current (``compensated.csv``): the feedforward error measured on the plant;
 4. the adaptive controller on the synthetic actuator that made the demo logs (``--plant
    synthetic``, the paper's MSMA values of configs/msma.toml): scenario 1 (steps) and scenario 2
-   (heating and cooling), the latter also with the fixed compensator (``run_*.csv``, every
+   (heating and cooling), the latter also with the fixed compensator (``run_*.csv.gz``, every
    10th step);
 5. a temperature family identified from the logs at 22, 37 and 52 °C, validated on the log at
    45 °C (``family.json``), and scenario 2 again with the family as the controller's model,
-   adapting and fixed (``run_sines_family*.csv``);
+   adapting and fixed (``run_sines_family*.csv.gz``);
 6. the report of all of it (``report.html``).
 
 Every file is written at the end, so a demo that fails part-way changes nothing. The demo is a
@@ -31,7 +31,7 @@ from msmatool.formats.modelfile import with_dynamics
 from msmatool.workflows.control import ControlOptions, PlantSpec, control_settings
 from msmatool.workflows.dynamics import DynamicsRequest, run_dynamics
 from msmatool.workflows.identify import identify_request, run_identify
-from msmatool.workflows.inputs import LogSpec, make_folder
+from msmatool.workflows.inputs import LogSpec, make_folder, write_output
 from msmatool.workflows.predict import PredictRequest, run_predict
 from msmatool.workflows.simulate import SimulateRequest, run_simulate
 
@@ -42,6 +42,10 @@ DEMO_FILES = ("msma_openloop.csv", "msma_validation.csv", "msma_steps.csv",
 FAMILY_LOGS = ("msma_22c.csv", "msma_37c.csv", "msma_52c.csv")
 FAMILY_KNOTS_C = (22.0, 37.0, 52.0)
 FAMILY_VALIDATION = "msma_45c.csv"
+#: the suffix of the demo's run files: gzip-compressed CSVs (a third of the plain CSV's size)
+RUN_SUFFIX = ".csv.gz"
+#: their gzip level: 4 keeps the folder under 30 MB (level 1: 31.9 MB) for 2 s more than 1
+RUN_GZIP_LEVEL = 4
 _LOG_COLUMNS = {"input": "current", "output": "displacement"}
 
 
@@ -130,7 +134,6 @@ class DemoSummary:
 def run_demo(folder: Path, progress=None) -> DemoSummary:
     """Run the demo, writing its files into ``folder`` (created if missing)."""
     from msmatool.errors import DataError
-    from msmatool.formats.atomic import write_atomic
     from msmatool.formats.tables import csv_text
     from msmatool.report import ModelEntry, RunEntry, build_report
 
@@ -175,9 +178,11 @@ def run_demo(folder: Path, progress=None) -> DemoSummary:
         run = simulated.run
         label = name if adapt else f"{name}_no_adapt"
         control[label] = run.metrics
-        # as simulate -o writes it: the model's SHA-256 first, which replay checks
-        outputs[f"run_{label}"] = (folder / f"run_{label}.csv", simulated.csv())
-        runs.append(RunEntry.from_result(f"run_{label}.csv", run))
+        # as simulate -o writes it: the model's SHA-256 first, which replay checks; gzipped
+        # (a fifth of the folder's 80 MB as plain CSVs)
+        outputs[f"run_{label}"] = (folder / f"run_{label}{RUN_SUFFIX}",
+                                   replace(simulated.table(), gzip_level=RUN_GZIP_LEVEL))
+        runs.append(RunEntry.from_result(f"run_{label}{RUN_SUFFIX}", run))
 
     report("family", 0, 1)
     family = _identify_family(report)
@@ -193,8 +198,9 @@ def run_demo(folder: Path, progress=None) -> DemoSummary:
         scenario = control_settings(msma, replace(synthetic, scenario="sines", record_every=10))
         simulated = run_simulate(SimulateRequest(family_document, scenario, adapt=adapt))
         control[label] = simulated.run.metrics
-        outputs[f"run_{label}"] = (folder / f"run_{label}.csv", simulated.csv())
-        runs.append(RunEntry.from_result(f"run_{label}.csv", simulated.run))
+        outputs[f"run_{label}"] = (folder / f"run_{label}{RUN_SUFFIX}",
+                                   replace(simulated.table(), gzip_level=RUN_GZIP_LEVEL))
+        runs.append(RunEntry.from_result(f"run_{label}{RUN_SUFFIX}", simulated.run))
 
     report("report", 0, 1)
     log = _log("msma_openloop.csv").read()
@@ -207,7 +213,7 @@ def run_demo(folder: Path, progress=None) -> DemoSummary:
                         error_band=settings.scenario.band_um)
     outputs["report"] = (folder / "report.html", page.html())
     for path, text in outputs.values():
-        write_atomic(path, text)
+        write_output(str(path), text)  # a run's table as its suffix says
     fit = document.fit
     return DemoSummary(
         dynamics=dynamics.fit.to_dict(),

@@ -30,6 +30,7 @@ class LogOptions:
     resample: Optional[bool] = None
     input_unit: Optional[str] = None
     output_unit: Optional[str] = None
+    decimal: Optional[str] = None  # a text log's decimal mark, "." or "," (None: told)
 
     def spec(self, source: str, log_section: dict) -> LogSpec:
         """The LogSpec of ``source``, the ``[log]`` section filling what was not given."""
@@ -41,6 +42,7 @@ class LogOptions:
             nan=self.nan or log_section["nan"],
             resample=log_section["resample"] if self.resample is None else self.resample,
             units={"input": self.input_unit, "output": self.output_unit},
+            decimal=self.decimal,
         )
 
     def check(self) -> None:
@@ -49,6 +51,9 @@ class LogOptions:
         from msmatool.workflows.inputs import check_time_source
 
         check_time_source(self.time_column, self.rate_hz)
+        if self.decimal not in (None, ".", ","):
+            raise UsageError(f"the decimal mark is . or , (got {self.decimal!r})",
+                             setting="decimal")
         if self.input_column is not None and self.input_column == self.output_column:
             raise UsageError(f"column {self.input_column} is the --input column too",
                              setting="output")
@@ -424,7 +429,9 @@ def request_fingerprint(request: IdentifyRequest, log_sha256: str,
 
     def reading(spec: LogSpec) -> dict:
         return {"columns": dict(spec.columns), "time": spec.time, "rate_hz": spec.rate_hz,
-                "nan": spec.nan, "resample": spec.resample, "units": dict(spec.units)}
+                "nan": spec.nan, "resample": spec.resample, "units": dict(spec.units),
+                # only when given: the fingerprints of the requests before it stay as they were
+                **({"decimal": spec.decimal} if spec.decimal else {})}
 
     described = {
         "msmatool": __version__, "log_sha256": log_sha256, "log": reading(request.log),

@@ -241,6 +241,10 @@ class SimulateOutcome:
         """The run CSV (:func:`run_csv_text`)."""
         return run_csv_text(self.run, self.model_sha256, self.model_units)
 
+    def table(self):
+        """The run's table (:func:`run_table`), for a ``.csv``, ``.csv.gz`` or ``.parquet``."""
+        return run_table(self.run, self.model_sha256, self.model_units)
+
     def summary(self) -> str:
         kind = "adaptive" if self.adapt else "fixed compensator"
         return text.tracking_lines(
