@@ -132,3 +132,14 @@ def test_read_output_csv_reads_a_gzipped_table(runs):
     # pandas takes a .csv.gz as it is (compression by the suffix), its # preamble skipped
     frame = read_output_csv(str(runs / "run.csv.gz"))
     assert list(frame.columns)[:3] == ["time", "reference", "desired"]
+
+
+def test_a_parquet_output_without_pyarrow_is_refused_before_the_work(tmp_path, monkeypatch):
+    import sys
+
+    monkeypatch.setitem(sys.modules, "pyarrow", None)
+    path = tmp_path / "run.parquet"
+    assert_data_error(invoke("simulate", "-m", MODEL, "--duration", "1", "-o", path),
+                      f"{path}: writing a Parquet file needs pyarrow, which is not installed "
+                      "(pip install 'msmatool[formats]')")
+    assert not path.exists()

@@ -1,4 +1,5 @@
-"""CSV tables out (results of predict, compensate, simulate and the demo).
+"""CSV tables out (results of predict, compensate, simulate and the demo; written gzipped or
+as Parquet by :mod:`~msmatool.formats.table_outputs`).
 
 The header names each column with its unit where it has one (``input [V]``,
 :func:`header_row`), as msmatool's log reader parses them, so that an output read back as a

@@ -147,6 +147,12 @@ def check_output(path: Optional[str], *inputs) -> None:
             raise DataError(f"{path}: is also an input of this command ({source}); write the "
                             "result to another file")
     check_writable(path)
+    from msmatool.formats.table_outputs import table_format
+
+    if table_format(path) == "parquet":  # its library missing: say so now, not after the work
+        from msmatool.formats.logs.optional_libraries import optional_library
+
+        optional_library("pyarrow", "pyarrow", "writing a Parquet file", path)
 
 
 def write_output(path: Optional[str], text) -> Optional[str]:

@@ -1,5 +1,6 @@
-"""Lab logs in: CSV, TSV, whitespace-separated .dat/.txt (sniffed, header optional) and MATLAB
-.mat files, turned into 1-D signals with their units (docs/design.md §6).
+"""Lab logs in: CSV, TSV, whitespace-separated .dat/.txt (sniffed, header optional, gzipped or
+not), MATLAB .mat, HDF5, TDMS, Parquet and Excel files, turned into 1-D signals with their
+units (docs/design.md §6).
 
 Every problem is a :class:`~msmatool.errors.DataError` whose message names the file, and where
 it applies the line and the column, so the CLI can print it as it is.
@@ -7,8 +8,11 @@ it applies the line and the column, so the CLI can print it as it is.
 **Where things are**: :mod:`~msmatool.formats.logs.log_files` reads a file (a path, stdin or
 bytes) into a :class:`Table` (:mod:`~msmatool.formats.logs.log_table`), through
 :mod:`~msmatool.formats.logs.text_logs` (delimiter, header, pandas) and its compiled pass for
-plain numbers (:mod:`~msmatool.formats.logs.plain_numbers`), or
-:mod:`~msmatool.formats.logs.mat_logs`; :mod:`~msmatool.formats.logs.column_headers` splits a
+plain numbers (:mod:`~msmatool.formats.logs.plain_numbers`), or a binary format's reader
+(:mod:`~msmatool.formats.logs.mat_logs`, ``hdf5_logs``, ``tdms_logs``, ``parquet_logs``,
+``excel_logs``: their libraries are the optional ``msmatool[formats]``, imported through
+:mod:`~msmatool.formats.logs.optional_libraries`);
+:mod:`~msmatool.formats.logs.column_headers` splits a
 header into names and units; :mod:`~msmatool.formats.logs.sampled_signals` takes the
 :class:`Signals` from a table (columns by role, time, NaN policy, uniform sampling, units).
 """

@@ -1,6 +1,7 @@
 """A log file read into a :class:`~msmatool.formats.logs.log_table.Table`: from a path, from
-stdin or from bytes already read, UTF-16 turned into UTF-8, a ``.mat`` or a text table by its
-suffix and first bytes, and its SHA-256 computed beside the work that follows."""
+stdin or from bytes already read, gzip unpacked and UTF-16 turned into UTF-8, a binary format
+(``.mat``, HDF5, TDMS, Parquet, Excel) or a text table by its suffix and first bytes, and its
+SHA-256 computed beside the work that follows."""
 
 from __future__ import annotations
 
