@@ -762,7 +762,7 @@ class TestDemo:
         # its runs gzipped: the folder was 80 MB of CSVs (issue 28)
         assert {name for name, path in summary["files"].items() if path.endswith(".csv.gz")} \
             == {name for name in summary["files"] if name.startswith("run_")}
-        assert sum(path.stat().st_size for path in folder.iterdir()) <= 30 * 2**20
+        assert sum(path.stat().st_size for path in folder.iterdir()) <= 30_000_000
         assert summary["identification"]["fit_percent"] > 80
         assert summary["validation"]["samples"] > 0
         assert (summary["compensation"]["rms_tracking_error_um"]

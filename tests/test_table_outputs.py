@@ -93,7 +93,7 @@ def test_a_large_plain_csv_says_its_size_and_how_to_write_a_smaller_one(tmp_path
     path = tmp_path / "run.csv"
     result = invoke("simulate", "-m", MODEL, "--duration", "1", "-o", path, "-q")
     assert_ok(result)
-    size = path.stat().st_size / 2**20
+    size = path.stat().st_size / 1e6
     stem = str(path)[:-4]
     assert result.stderr == (
         f"Warning: {path}: {size:.0f} MB written; -o {stem}.csv.gz (gzip) or -o "
@@ -101,7 +101,7 @@ def test_a_large_plain_csv_says_its_size_and_how_to_write_a_smaller_one(tmp_path
     # not for a compressed one, nor for one under the limit
     assert invoke("simulate", "-m", MODEL, "--duration", "1", "-o", tmp_path / "run.csv.gz",
                   "-q").stderr == ""
-    monkeypatch.setattr(table_outputs, "LARGE_CSV_BYTES", 50 * 2**20)
+    monkeypatch.setattr(table_outputs, "LARGE_CSV_BYTES", 50_000_000)
     assert invoke("simulate", "-m", MODEL, "--duration", "1", "-o", path, "-q").stderr == ""
 
 

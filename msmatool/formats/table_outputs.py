@@ -11,7 +11,7 @@ from typing import Callable, Iterator, Mapping, Optional
 #: in 2.6 times the plain CSV's write, level 6 writes 0.315 in 7.3 times (levels 2-5 between)
 GZIP_LEVEL = 1
 #: a plain CSV larger than this says its size and how to write a smaller one
-LARGE_CSV_BYTES = 50 * 2**20
+LARGE_CSV_BYTES = 50_000_000
 #: the suffixes of the formats written, as messages list them
 TABLE_SUFFIXES = (".csv", ".csv.gz", ".parquet")
 
@@ -136,5 +136,5 @@ def large_csv_warning(path: Optional[str]) -> tuple:
     if size <= LARGE_CSV_BYTES:
         return ()
     stem = str(path)[:-4] if str(path).lower().endswith(".csv") else str(path)
-    return (f"{path}: {size / 2**20:.0f} MB written; -o {stem}.csv.gz (gzip) or -o "
+    return (f"{path}: {size / 1e6:.0f} MB written; -o {stem}.csv.gz (gzip) or -o "
             f"{stem}.parquet writes the same table in about a third of it",)

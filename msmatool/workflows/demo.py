@@ -44,8 +44,9 @@ FAMILY_KNOTS_C = (22.0, 37.0, 52.0)
 FAMILY_VALIDATION = "msma_45c.csv"
 #: the suffix of the demo's run files: gzip-compressed CSVs (a third of the plain CSV's size)
 RUN_SUFFIX = ".csv.gz"
-#: their gzip level: 4 keeps the folder under 30 MB (level 1: 31.9 MB) for 2 s more than 1
-RUN_GZIP_LEVEL = 4
+#: their gzip level: 6 keeps the folder under 30 MB (29.6 MB; level 1: 31.9 MB, level 4: 30.2
+#: MB) for about 7 s more than level 1 on this project's 2-core machine
+RUN_GZIP_LEVEL = 6
 _LOG_COLUMNS = {"input": "current", "output": "displacement"}
 
 
