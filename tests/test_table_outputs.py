@@ -143,3 +143,12 @@ def test_a_parquet_output_without_pyarrow_is_refused_before_the_work(tmp_path, m
                       f"{path}: writing a Parquet file needs pyarrow, which is not installed "
                       "(pip install 'msmatool[formats]')")
     assert not path.exists()
+
+
+def test_a_gzipped_run_on_stdin_replays_with_its_preamble(runs):
+    result = invoke("replay", "-", "-m", MODEL, "--json",
+                    input=(runs / "run.csv.gz").read_bytes())
+    assert_ok(result)
+    assert "replayed <stdin>" in result.stderr
+    assert "SHA-256" not in result.stderr  # read from the text it holds: no "records no..."
+    assert json.loads(result.stdout)["metrics"]["max_abs_input_difference"] == 0.0

@@ -221,7 +221,12 @@ def _read_run(source: str):
     if sys.stdin is None or sys.stdin.closed:
         raise DataError("-: standard input is closed")
     data = sys.stdin.buffer.read()
-    return read_bytes_table("-", stdin=io.BytesIO(data)), data[:PREAMBLE_BYTES]
+    table = read_bytes_table("-", stdin=io.BytesIO(data))
+    if data[:2] == b"\x1f\x8b":  # a .csv.gz: its preamble is in the text it holds
+        import gzip
+
+        data = gzip.decompress(data)
+    return table, data[:PREAMBLE_BYTES]
 
 
 def _recording_limits(settings: ControlSettings, document, name: str, preamble,
