@@ -15,6 +15,13 @@ from msmatool.formats.logs import read_table
 from .cli_helpers import assert_data_error, assert_ok, invoke, read_output_csv
 
 MODEL = "tests/data/model_files/model_dyn.json"
+#: the first bytes of each format written
+MAGIC = {".csv.gz": b"\x1f\x8b", ".parquet": b"PAR1", ".csv": b"# model_sha256"}
+
+
+def assert_format(path) -> None:
+    suffix = next(suffix for suffix in MAGIC if str(path).endswith(suffix))
+    assert path.read_bytes().startswith(MAGIC[suffix]), path
 LOG = "msmatool/demo_data/msma_validation.csv"
 
 
@@ -57,6 +64,8 @@ def test_each_run_replays_as_its_csv(runs, closed_loop):
         result = invoke("replay", runs / name, "-m", MODEL, "--json", "-q", "-o", out, *flags)
         assert_ok(result)
         assert result.stderr == ""  # its model's SHA-256 was found: no warning, no note
+        assert_format(runs / name)
+        assert_format(out)
         results[name] = (json.loads(result.stdout)["metrics"], read_table(str(out)))
     metrics, table = results["run.csv"]
     if not closed_loop:
@@ -76,6 +85,7 @@ def test_predict_and_compensate_write_by_the_suffix(tmp_path, suffix):
         plain, other = tmp_path / f"{command[0]}.csv", tmp_path / f"{command[0]}{suffix}"
         for path in (plain, other):
             assert_ok(invoke(*command, "-o", path, "-q"))
+        assert other.read_bytes().startswith(MAGIC[suffix])
         expected, table = read_table(str(plain)), read_table(str(other))
         assert (table.names, table.units) == (expected.names, expected.units)
         for ours, theirs in zip(table.columns, expected.columns):
@@ -146,6 +156,7 @@ def test_a_parquet_output_without_pyarrow_is_refused_before_the_work(tmp_path, m
 
 
 def test_a_gzipped_run_on_stdin_replays_with_its_preamble(runs):
+    assert_format(runs / "run.csv.gz")
     result = invoke("replay", "-", "-m", MODEL, "--json",
                     input=(runs / "run.csv.gz").read_bytes())
     assert_ok(result)
