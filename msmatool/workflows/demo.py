@@ -44,9 +44,10 @@ FAMILY_KNOTS_C = (22.0, 37.0, 52.0)
 FAMILY_VALIDATION = "msma_45c.csv"
 #: the suffix of the demo's run files: gzip-compressed CSVs (a third of the plain CSV's size)
 RUN_SUFFIX = ".csv.gz"
-#: their gzip level: 6 keeps the folder under 30 MB (29.6 MB; level 1: 31.9 MB, level 4: 30.2
-#: MB) for about 7 s more than level 1 on this project's 2-core machine
-RUN_GZIP_LEVEL = 6
+#: their significant digits: 12, as predict's; a demo run records every 10th step, so replay
+#: cannot take it and the 17 digits that make replay exact buy nothing (with 17 the folder is
+#: 31.9 MB at gzip's level 1, and under 30 MB only at level 6, which takes 10 s longer)
+RUN_DIGITS = 12
 _LOG_COLUMNS = {"input": "current", "output": "displacement"}
 
 
@@ -179,10 +180,10 @@ def run_demo(folder: Path, progress=None) -> DemoSummary:
         run = simulated.run
         label = name if adapt else f"{name}_no_adapt"
         control[label] = run.metrics
-        # as simulate -o writes it: the model's SHA-256 first, which replay checks; gzipped
-        # (a fifth of the folder's 80 MB as plain CSVs)
+        # as simulate -o writes it (the model's SHA-256 first), gzipped and with 12 digits:
+        # the folder was 84 MB of CSVs
         outputs[f"run_{label}"] = (folder / f"run_{label}{RUN_SUFFIX}",
-                                   replace(simulated.table(), gzip_level=RUN_GZIP_LEVEL))
+                                   replace(simulated.table(), digits=RUN_DIGITS))
         runs.append(RunEntry.from_result(f"run_{label}{RUN_SUFFIX}", run))
 
     report("family", 0, 1)
@@ -200,7 +201,7 @@ def run_demo(folder: Path, progress=None) -> DemoSummary:
         simulated = run_simulate(SimulateRequest(family_document, scenario, adapt=adapt))
         control[label] = simulated.run.metrics
         outputs[f"run_{label}"] = (folder / f"run_{label}{RUN_SUFFIX}",
-                                   replace(simulated.table(), gzip_level=RUN_GZIP_LEVEL))
+                                   replace(simulated.table(), digits=RUN_DIGITS))
         runs.append(RunEntry.from_result(f"run_{label}{RUN_SUFFIX}", simulated.run))
 
     report("report", 0, 1)
