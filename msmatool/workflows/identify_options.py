@@ -31,6 +31,7 @@ class LogOptions:
     input_unit: Optional[str] = None
     output_unit: Optional[str] = None
     time_unit: Optional[str] = None  # None: the time column's header or name, else s
+    decimal: Optional[str] = None  # a text log's decimal mark, "." or "," (None: told)
 
     def spec(self, source: str, log_section: dict) -> LogSpec:
         """The LogSpec of ``source``, the ``[log]`` section filling what was not given."""
@@ -44,6 +45,7 @@ class LogOptions:
             units={"input": self.input_unit, "output": self.output_unit,
                    # only when given: the fingerprints of a log read without it stay
                    **({"time": self.time_unit} if self.time_unit is not None else {})},
+            decimal=self.decimal,
         )
 
     def check(self) -> None:
@@ -52,6 +54,9 @@ class LogOptions:
         from msmatool.workflows.inputs import check_time_source
 
         check_time_source(self.time_column, self.rate_hz)
+        if self.decimal not in (None, ".", ","):
+            raise UsageError(f"the decimal mark is . or , (got {self.decimal!r})",
+                             setting="decimal")
         if self.input_column is not None and self.input_column == self.output_column:
             raise UsageError(f"column {self.input_column} is the --input column too",
                              setting="output")
@@ -427,7 +432,9 @@ def request_fingerprint(request: IdentifyRequest, log_sha256: str,
 
     def reading(spec: LogSpec) -> dict:
         return {"columns": dict(spec.columns), "time": spec.time, "rate_hz": spec.rate_hz,
-                "nan": spec.nan, "resample": spec.resample, "units": dict(spec.units)}
+                "nan": spec.nan, "resample": spec.resample, "units": dict(spec.units),
+                # only when given: the fingerprints of the requests before it stay as they were
+                **({"decimal": spec.decimal} if spec.decimal else {})}
 
     described = {
         "msmatool": __version__, "log_sha256": log_sha256, "log": reading(request.log),

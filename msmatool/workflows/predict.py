@@ -18,7 +18,7 @@ from msmatool.errors import DataError, ModelError, UsageError
 from msmatool.workflows import text
 from msmatool.workflows.inputs import (
     ColumnsCsv, LogSpec, check_output, check_units, load_model, model_column_units, model_name,
-    require_finite, write_output,
+    output_size_warnings, require_finite, write_output,
 )
 
 #: the role of a log's temperature column (°C)
@@ -345,5 +345,6 @@ def run_predict(request: PredictRequest, progress=None) -> PredictOutcome:
                              log_columns=(signals.columns(),))
     if request.output_path is None:
         return outcome
-    write_output(request.output_path, outcome.csv_bytes(report))
-    return replace(outcome, output_path=request.output_path)
+    write_output(request.output_path, outcome.table(report))
+    return replace(outcome, output_path=request.output_path,
+                   warnings=outcome.warnings + output_size_warnings(request.output_path))
