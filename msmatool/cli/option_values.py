@@ -54,7 +54,7 @@ def log_options(input_column, output_column, time_column, rate, nan, resample,
 
     options = LogOptions(input_column, output_column, time_column, rate,
                          nan.value if nan is not None else None, resample, input_unit,
-                         output_unit, decimal)
+                         output_unit, decimal=decimal)
     options.check()
     return options
 
