@@ -109,14 +109,15 @@ class ControllerGains:
     gamma : float
         gamma >= 0: adaptation rate of lambda_hat, 1/(s^2 um^2).
     gamma_b : float
-        gamma_b >= 0: adaptation rate of the bound estimates, 1/s.
+        gamma_b >= 0: adaptation rate of the bound estimates, 1/s^2 (b_L, b_U are in um/s).
     bound_deadzone_um : float
         >= 0: the bound estimates adapt only while |e_F| exceeds this (the dead-zone
         modification: sensor noise alone would otherwise make b_L, b_U grow without end), um.
     lambda_min_per_s : float
         Floor of lambda_hat, > 0, 1/s.
     lambda_initial_per_s : float
-        lambda_hat(0) when the model file has no dynamics block, 1/s.
+        lambda_hat(0), 1/s (the workflows set it from the plant's given lambda* or the model
+        file's dynamics block unless a configuration pins it).
     epsilon : float
         Floor of the partial sums of p_hat and of the slopes of w_hat: epsilon times the
         largest identified one, capped at the smallest identified one (0 < epsilon < 1).

@@ -73,7 +73,7 @@ CONTROLLER_CONSTANTS = (
     ControllerConstant("beta_p", "1/(s A^2)",
                        "adaptation rate of p_hat, weights_rate beta / R_i^2"),
     ControllerConstant("gamma", "1/(s^2 um^2)", "adaptation rate of lambda_hat"),
-    ControllerConstant("gamma_b", "1/s", "adaptation rate of b_L and b_U"),
+    ControllerConstant("gamma_b", "1/s^2", "adaptation rate of b_L and b_U"),
     ControllerConstant("lambda_min", "1/s", "floor of lambda_hat (its projection)"),
     ControllerConstant("play_floor", "p_hat units", "floor of every partial sum of p_hat"),
     ControllerConstant("deadzone_floor", "w_hat units", "floor of every slope of w_hat"),
@@ -116,8 +116,8 @@ SCALAR_STATE = (
     StateSlot("integral", "integral", "um s", "the integral of e_M"),
     StateSlot("sigma", "sigma", "um", "sigma_hat: the offset estimate"),
     StateSlot("lambda", "lambda", "1/s", "lambda_hat: the bandwidth estimate"),
-    StateSlot("b_lower", "bound_lower", "um", "b_L: the lower-bound estimate"),
-    StateSlot("b_upper", "bound_upper", "um", "b_U: the upper-bound estimate"),
+    StateSlot("b_lower", "bound_lower", "um/s", "b_L: the lower-bound estimate"),
+    StateSlot("b_upper", "bound_upper", "um/s", "b_U: the upper-bound estimate"),
 )
 SCALAR_NAMES = tuple(slot.name for slot in SCALAR_STATE)
 N_SCALARS = len(SCALAR_STATE)

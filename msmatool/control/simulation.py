@@ -118,15 +118,22 @@ RUN_INPUT_COLUMNS = ("input",) + tuple(old for old, new in RUN_COLUMN_ALIASES.it
                                        if new == "input")
 
 
-def run_column_units(input_unit: str, output_unit: str) -> dict:
-    """The unit of each recorded column that has one (the weight estimates are left without),
-    for a run CSV's header: the actuator's input and output units, s, 1/s and °C."""
+def run_column_units(input_unit: str, output_unit: str, names=()) -> dict:
+    """The unit of each recorded column, for a run CSV's header: the actuator's input and
+    output units, s, 1/s and °C; of the weight estimates among ``names`` (the run's columns),
+    ``p_hat_*`` in output per input unit (the PIM's output is in the output unit, design §2)
+    and ``w_hat_*`` in ``1`` (the superposition maps output units to output units)."""
     position = ("reference", "desired", "position", "position_true", "u", "e_F", "sigma_hat")
     units = {name: output_unit for name in position}
     units.update({"time": "s", "input": input_unit, "recorded_input": input_unit,
                   "input_difference": input_unit, "lambda_hat": "1/s",
                   "b_L": f"{output_unit}/s", "b_U": f"{output_unit}/s",
                   "temperature": "C", "temperature_measured": "C"})
+    for name in names:
+        if name.startswith("p_hat_"):
+            units[name] = f"{output_unit}/{input_unit}"
+        elif name.startswith("w_hat_"):
+            units[name] = "1"
     return units
 
 

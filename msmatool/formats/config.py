@@ -24,8 +24,9 @@ _OPTIONAL_KEYS = {
     "identify": {"play_thresholds", "deadzone_thresholds"},
     # absolute values in output units, which replace the fractions of the range when given
     "scenario": {"levels_um", "offset_um", "amplitudes_um", "band_um"},
-    # the controller's input limits; without them, the plant's (or the model's identified range)
-    "controller": {"input_min", "input_max"},
+    # the controller's input limits; without them, the plant's (or the model's identified range);
+    # lambda_hat(0); without it, the plant's given lambda* or the model's (control.py)
+    "controller": {"input_min", "input_max", "lambda_initial_per_s"},
 }
 #: sections a file may add that the defaults do not have, with their keys (all strings):
 #: ``[tuned]``, which ``tune`` writes into a gains file, says what the gains were tuned for

@@ -137,13 +137,16 @@ def tuned_for(configuration: dict, config_path: Optional[str]) -> Optional[Tuned
     return None if section is None else TunedFor(config_path=str(config_path), **section)
 
 
-def controller_gains_for(settings: "ControlSettings", document, plant_limits=None):
+def controller_gains_for(settings: "ControlSettings", document, plant_limits=None,
+                         recorded_lambda: Optional[float] = None):
     """The gains for a controller that runs no plant (``export-c``, an open-loop replay): the
     input limits given, else ``plant_limits`` (the plant a run was recorded on), else the
-    model's identified input range."""
+    model's identified input range; lambda_hat(0) by :func:`initial_lambda` (``recorded_lambda``:
+    a replayed run's)."""
     from dataclasses import replace
 
-    gains = settings.gains
+    gains = with_initial_lambda(settings.gains, settings, document, recorded_lambda,
+                                plant_given=False)
     if settings.limits_given:
         return gains
     limits = plant_limits if plant_limits is not None else document.fit.input_range
@@ -189,6 +192,8 @@ class ControlSettings:
     #: [plant] temperature_noise_rms_c: the temperature sensor a family's controller reads, °C
     temperature_noise_rms_c: float = 0.2
     tuned_for: Optional[TunedFor] = None  # the -c file's [tuned] section (a gains file)
+    #: [controller] lambda_initial_per_s was set (by the -c file or a gain option): it wins
+    lambda_initial_given: bool = False
 
     def tuned_warnings(self, controller, controller_name: str, controller_sha256: str,
                        plant=None) -> tuple:
@@ -236,12 +241,67 @@ def control_settings(config_path: Optional[str],
     noise = from_file(lambda: temperature_noise(merged), config_path, "plant")
     limits = ("input_min", "input_max")
     limits_given = any(key in merged["controller"] or key in options.gains for key in limits)
+    lambda_given = any("lambda_initial_per_s" in values
+                       for values in (merged["controller"], options.gains))
     return ControlSettings(gains=gains, plant=plant, scenario=scenario, run=run,
                            tune_section=dict(merged["tune"]), plant_spec=options.plant,
                            drift=drift, limits_given=limits_given,
                            config_paths=() if config_path is None else (config_path,),
                            temperature_noise_rms_c=noise,
-                           tuned_for=tuned_for(merged, config_path))
+                           tuned_for=tuned_for(merged, config_path),
+                           lambda_initial_given=lambda_given)
+
+
+def initial_lambda(settings: ControlSettings, document, recorded: Optional[float] = None,
+                   plant_given: bool = True) -> tuple:
+    """lambda_hat(0), the controller's initial estimate of lambda*, and where it comes from.
+
+    In this order: ``[controller] lambda_initial_per_s`` when the ``-c`` file (or a gain
+    option) sets it; the plant's lambda* when it is given (``plant_spec.bandwidth_per_s``,
+    unless ``plant_given`` is False: no plant is simulated); ``recorded``, the lambda_hat a
+    replayed run recorded at its first sample; the model file's dynamics block; the default
+    (200 1/s).
+
+    Returns
+    -------
+    value : float
+        1/s.
+    source : str
+        Words for a message.
+
+    Raises
+    ------
+    ConfigError
+        The value is below ``lambda_min_per_s`` (a UsageError where it is the given lambda*).
+    """
+    gains = settings.gains
+    if settings.lambda_initial_given:
+        value, source = gains.lambda_initial_per_s, "the configuration's lambda_initial_per_s"
+    elif plant_given and settings.plant_spec.bandwidth_per_s is not None:
+        value, source = settings.plant_spec.bandwidth_per_s, "the plant's given lambda*"
+    elif recorded is not None:
+        value, source = recorded, "the lambda_hat the run recorded at its start"
+    elif model_lambda(document) is not None:
+        value, source = model_lambda(document), "the model file's dynamics block"
+    else:
+        value, source = gains.lambda_initial_per_s, "the default lambda_initial_per_s"
+    if not value >= gains.lambda_min_per_s:
+        message = (f"lambda_hat(0) = {value:g} 1/s ({source}) is below the controller's "
+                   f"lambda_min_per_s = {gains.lambda_min_per_s:g} 1/s: lower lambda_min_per_s "
+                   "or set lambda_initial_per_s")
+        if source == "the plant's given lambda*":
+            raise UsageError(message, setting="bandwidth_per_s")
+        raise ConfigError(message)
+    return float(value), source
+
+
+def with_initial_lambda(gains, settings: ControlSettings, document,
+                        recorded: Optional[float] = None, plant_given: bool = True):
+    """``gains`` with ``lambda_initial_per_s`` set to :func:`initial_lambda`'s value."""
+    from dataclasses import replace
+
+    value, _ = initial_lambda(settings, document, recorded, plant_given)
+    return replace(gains, lambda_initial_per_s=value)
 
 
 @dataclass(frozen=True, eq=False)
@@ -255,8 +315,10 @@ class ResolvedPlant:
 
 
 def resolve_plant(settings: ControlSettings, controller, controller_name: str,
-                  controller_sha256: str) -> ResolvedPlant:
-    """Build the plant of ``settings.plant_spec`` for the controller's model document.
+                  controller_sha256: str, recorded_lambda: Optional[float] = None
+                  ) -> ResolvedPlant:
+    """Build the plant of ``settings.plant_spec`` for the controller's model document; the
+    gains' lambda_hat(0) by :func:`initial_lambda` (``recorded_lambda``: a re-run record's).
 
     Raises
     ------
@@ -272,7 +334,7 @@ def resolve_plant(settings: ControlSettings, controller, controller_name: str,
     plant, notes = plant_for(settings, controller, controller_name)
     require_plant_units(plant.name, plant.units, controller, controller_name)
     warnings = settings.tuned_warnings(controller, controller_name, controller_sha256, plant)
-    gains = settings.gains
+    gains = with_initial_lambda(settings.gains, settings, controller, recorded_lambda)
     if not settings.limits_given:
         low, high = plant.input_limits
         gains = replace(gains, input_min=low, input_max=high)

@@ -11,7 +11,7 @@ from typing import Optional
 
 from msmatool.errors import DataError, UsageError
 from msmatool.workflows.control import controller_gains_for
-from msmatool.workflows.inputs import load_model, model_lambda, model_name, model_sha256
+from msmatool.workflows.inputs import load_model, model_name, model_sha256
 
 
 @dataclass(frozen=True)
@@ -82,12 +82,10 @@ def run_export_c(request: ExportCRequest) -> ExportCOutcome:
     if isinstance(document.model, MPIMFamily):
         files = generate_family_c(document.model, document.units, gains, sha256,
                                   adapt=request.adapt,
-                                  lambda_initial_per_s=model_lambda(document),
                                   quasi_static_per_s=quasi_static_lambda(document))
         knots = knots_text(document.model)
     else:
         files = generate_c(document, gains, sha256, adapt=request.adapt,
-                           lambda_initial_per_s=model_lambda(document),
                            quasi_static_per_s=quasi_static_lambda(document))
         knots = None
     try:

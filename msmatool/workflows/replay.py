@@ -13,7 +13,7 @@ from msmatool.workflows.control import (
     ControlSettings, controller_gains_for, plant_input_limits, resolve_plant,
 )
 from msmatool.workflows.inputs import (
-    check_output, check_units, load_model, model_lambda, model_name, model_sha256, read_table,
+    check_output, check_units, load_model, model_name, model_sha256, read_table,
     require_finite, write_output,
 )
 from msmatool.workflows.predict import (
@@ -174,8 +174,9 @@ def run_replay(request: ReplayRequest, progress=None) -> ReplayOutcome:
         temperature = np.full(signals.time.size, float(request.temperature_c))
     else:
         temperature = None
+    recorded_lambda = _recorded_initial_lambda(table)
     if request.closed_loop:
-        resolved = resolve_plant(request.settings, document, name, sha256)
+        resolved = resolve_plant(request.settings, document, name, sha256, recorded_lambda)
         run, metrics = _closed_loop(request, resolved, document, table, signals, temperature,
                                     progress)
         notes, tuned_warnings = (resolved.plant.describe(),) + resolved.notes, resolved.warnings
@@ -183,7 +184,7 @@ def run_replay(request: ReplayRequest, progress=None) -> ReplayOutcome:
         tuned_warnings = request.settings.tuned_warnings(document, name, sha256)
         limits = _recording_limits(request.settings, document, name, preamble, table.source)
         run, metrics = _open_loop(request, controller_gains_for(request.settings, document,
-                                                                limits),
+                                                                limits, recorded_lambda),
                                   document, signals, temperature)
         notes = ()
     for block_name, block in (metrics.items() if request.closed_loop
@@ -199,6 +200,18 @@ def run_replay(request: ReplayRequest, progress=None) -> ReplayOutcome:
     return ReplayOutcome(run, metrics, signals.source, request.closed_loop, written, sha256,
                          document.units,
                          notes + provenance_notes, provenance_warnings + tuned_warnings)
+
+
+def _recorded_initial_lambda(table) -> Optional[float]:
+    """The lambda_hat a run recorded at its first sample (its controller's lambda_hat(0):
+    every recorded estimate is the one used there), or None without a finite one."""
+    import math
+
+    names = [name.lower() for name in table.names]
+    if "lambda_hat" not in names or table.n_rows == 0:
+        return None
+    value = float(table.columns[names.index("lambda_hat")][0])
+    return value if math.isfinite(value) and value > 0 else None
 
 
 def _read_run(source: str):
@@ -264,7 +277,7 @@ def _open_loop(request, gains, document, signals, temperature):
     _check_every_step(signals, gains.dt_s)
     run = replay(document.model, gains, signals.time, signals.values["reference"],
                  signals.values["position"], adapt=request.adapt,
-                 lambda_initial_per_s=model_lambda(document), temperature=temperature)
+                 temperature=temperature)
     metrics = dict(run.metrics)
     if "input" in signals.values:
         difference = run.columns["input"] - signals.values["input"]
@@ -294,7 +307,6 @@ def _closed_loop(request, resolved, document, table, signals, temperature, progr
     dt = float((signals.time[-1] - signals.time[0]) / (signals.time.size - 1))
     run = simulate(document.model, replace(resolved.gains, dt_s=dt), settings.scenario,
                    resolved.plant, seed=settings.run.seed, adapt=request.adapt,
-                   lambda_initial_per_s=model_lambda(document),
                    reference=signals.values["reference"], progress=progress,
                    temperature_noise_rms_c=settings.temperature_noise_rms_c,
                    temperature=temperature)

@@ -12,7 +12,7 @@ from msmatool.errors import DataError, UsageError
 from msmatool.workflows import text
 from msmatool.workflows.control import ControlSettings, resolve_plant
 from msmatool.workflows.inputs import (
-    LogSpec, check_output, check_units, load_model, model_lambda, model_name, model_sha256,
+    LogSpec, check_output, check_units, load_model, model_name, model_sha256,
     require_finite, write_output,
 )
 
@@ -56,8 +56,9 @@ def run_csv_text(run, sha256: str, units: dict) -> str:
     gains = run.settings["controller"]
     preamble = RUN_PREAMBLE.format(sha256=sha256, unit=units["input"],
                                    low=float(gains["input_min"]), high=float(gains["input_max"]))
-    return preamble + csv_text(run.table(), digits=17,
-                               units=run_column_units(units["input"], units["output"]))
+    table = run.table()
+    return preamble + csv_text(table, digits=17,
+                               units=run_column_units(units["input"], units["output"], table))
 
 
 @dataclass(frozen=True)
@@ -294,7 +295,7 @@ def run_simulate(request: SimulateRequest, progress=None) -> SimulateOutcome:
         reach = ()
     run = simulate(document.model, resolved.gains, settings.scenario, resolved.plant,
                    seed=settings.run.seed, adapt=request.adapt,
-                   lambda_initial_per_s=model_lambda(document), reference=reference,
+                   reference=reference,
                    record_every=settings.run.record_every, progress=progress,
                    temperature_noise_rms_c=settings.temperature_noise_rms_c)
     require_finite(run.metrics, "the run's metrics")

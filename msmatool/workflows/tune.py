@@ -11,7 +11,7 @@ from msmatool.workflows.control import (
     ControlSettings, plant_file_sha256, resolve_plant, scenario_named,
 )
 from msmatool.workflows.inputs import (
-    check_output, load_model, model_lambda, model_name, model_sha256, write_output,
+    check_output, load_model, model_name, model_sha256, write_output,
 )
 from msmatool.workflows.executors import ExecutorSpec, open_executor
 from msmatool.workflows.settings import resolve
@@ -97,8 +97,7 @@ def run_tune(request: TuneRequest, progress=None) -> TuneOutcome:
     resolved = resolve_plant(request.settings, document, model_name(request.model), sha256)
     with open_executor(request.executor) as executor:
         result = tune(document.model, resolved.gains, list(request.scenarios), resolved.plant,
-                      request.tune, progress, lambda_initial_per_s=model_lambda(document),
-                      executor=executor,
+                      request.tune, progress, executor=executor,
                       temperature_noise_rms_c=request.settings.temperature_noise_rms_c)
     plant = resolved.plant
     notes = (plant.describe(),) + resolved.notes
