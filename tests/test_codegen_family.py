@@ -619,10 +619,10 @@ FAMILY_UNIT_LINES = [
      "    msma_real integral;    /* the integral of e_M, nm s */"),
     ("    msma_real sigma;       /* sigma_hat: the offset estimate, um */",
      "    msma_real sigma;       /* sigma_hat: the offset estimate, nm */"),
-    ("    msma_real bound_lower; /* b_L: the lower-bound estimate, um */",
-     "    msma_real bound_lower; /* b_L: the lower-bound estimate, nm */"),
-    ("    msma_real bound_upper; /* b_U: the upper-bound estimate, um */",
-     "    msma_real bound_upper; /* b_U: the upper-bound estimate, nm */"),
+    ("    msma_real bound_lower; /* b_L: the lower-bound estimate, um/s */",
+     "    msma_real bound_lower; /* b_L: the lower-bound estimate, nm/s */"),
+    ("    msma_real bound_upper; /* b_U: the upper-bound estimate, um/s */",
+     "    msma_real bound_upper; /* b_U: the upper-bound estimate, nm/s */"),
 ]
 
 
@@ -636,8 +636,8 @@ def test_a_family_in_volts_and_nanometres_has_its_units_in_every_comment():
     assert re.search(r"\bum\b", text) is None
     assert re.search(r"\[A\]|\bA\^|\bA\)|, A\b| A \*/", text) is None
     units = re.findall(r"^/\* \w+: .* \[([^\]]*)\] \*/$", piezo["msma_model.c"], re.MULTILINE)
-    assert sorted(set(units)) == ["1", "1/(s V^2)", "1/(s nm^2)", "1/(s^2 nm^2)", "1/s", "V",
-                                  "flag", "input unit", "nm", "p_hat units", "s",
+    assert sorted(set(units)) == ["1", "1/(s V^2)", "1/(s nm^2)", "1/(s^2 nm^2)", "1/s",
+                                  "1/s^2", "V", "flag", "input unit", "nm", "p_hat units", "s",
                                   "w_hat units"]
     # the family in A and um keeps its text: the two differ in exactly the lines with units
     changed = set()

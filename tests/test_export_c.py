@@ -276,8 +276,8 @@ UNIT_LINES = {
         "    msma_real support;     /* z: the support variable of the saturated input, um */",
         "    msma_real integral;    /* the integral of e_M, um s */",
         "    msma_real sigma;       /* sigma_hat: the offset estimate, um */",
-        "    msma_real bound_lower; /* b_L: the lower-bound estimate, um */",
-        "    msma_real bound_upper; /* b_U: the upper-bound estimate, um */",
+        "    msma_real bound_lower; /* b_L: the lower-bound estimate, um/s */",
+        "    msma_real bound_upper; /* b_U: the upper-bound estimate, um/s */",
     ],
     ("V", "nm"): [
         "/* beta_w: adaptation rate of w_hat, weights_rate beta / R_x^2 [1/(s nm^2)] */",
@@ -292,8 +292,8 @@ UNIT_LINES = {
         "    msma_real support;     /* z: the support variable of the saturated input, nm */",
         "    msma_real integral;    /* the integral of e_M, nm s */",
         "    msma_real sigma;       /* sigma_hat: the offset estimate, nm */",
-        "    msma_real bound_lower; /* b_L: the lower-bound estimate, nm */",
-        "    msma_real bound_upper; /* b_U: the upper-bound estimate, nm */",
+        "    msma_real bound_lower; /* b_L: the lower-bound estimate, nm/s */",
+        "    msma_real bound_upper; /* b_U: the upper-bound estimate, nm/s */",
     ],
 }
 
@@ -316,8 +316,8 @@ def test_a_model_in_volts_and_nanometres_has_its_units_in_every_comment(exported
     assert "A^2" not in text and "[A]" not in text and "um^2" not in text
     # every bracketed unit of a constant is the model's, or names its role
     units = re.findall(r"^/\* \w+: .* \[([^\]]*)\] \*/$", files["msma_model.c"], re.MULTILINE)
-    assert sorted(set(units)) == ["1", "1/(s V^2)", "1/(s nm^2)", "1/(s^2 nm^2)", "1/s", "V",
-                                  "flag", "input unit", "nm", "p_hat units", "s",
+    assert sorted(set(units)) == ["1", "1/(s V^2)", "1/(s nm^2)", "1/(s^2 nm^2)", "1/s",
+                                  "1/s^2", "V", "flag", "input unit", "nm", "p_hat units", "s",
                                   "w_hat units"]
 
 
