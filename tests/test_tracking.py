@@ -185,6 +185,23 @@ def test_temperature_phases():
         + masks["cooling"].sum() == time.size
 
 
+def test_a_record_one_step_short_of_the_cooling_end_is_back_at_room_temperature():
+    # the demo's heating cycle recorded one step in ten: its last sample is 22.0025 °C, one
+    # step of the ramp above 22 °C; the next sample would be back (issue 28, item 12)
+    time = np.arange(40000) * 0.005
+    cycle = np.interp(time, [0, 80, 140, 200], [22, 22, 52, 22])
+    assert cycle[-1] == pytest.approx(22.0025, abs=1e-12)
+    phases = temperature_phases(time, cycle)
+    assert phases.cooling_end_reached
+    assert phases.cooling_end_s == pytest.approx(200.0, abs=1e-9)
+    assert phases.instants()[-1] == (phases.cooling_end_s, "cooling end")
+    # every sample after the heating end is still in the cooling phase, as without it
+    masks = phases.scenario(time).phase_masks(time)
+    assert masks["cooling"][-1] and not masks["room"][time > 140].any()
+    # two steps short is not back
+    assert not temperature_phases(time[:-1], cycle[:-1]).cooling_end_reached
+
+
 def test_phases_are_plain_data():
     phases = TemperaturePhases(22.0, 40.0, 10.0, 18.0, 25.0, True)
     scenario = phases.scenario(np.arange(0, 30, 0.5))

@@ -342,7 +342,8 @@ class TemperaturePhases:
     heating_end_s : float
         The first sample at the maximum temperature, s.
     cooling_end_s : float
-        The first sample back at the starting temperature after the maximum, s; the last
+        The first sample back at the starting temperature after the maximum, s (one step
+        after the last sample where the record ends within its last step of it); the last
         sample of the record when the temperature does not get back to it
         (``cooling_end_reached`` False).
     cooling_end_reached : bool
@@ -397,7 +398,8 @@ def temperature_phases(time, temperature) -> Optional[TemperaturePhases]:
     the last sample within the tolerance of the start before the temperature first reaches half
     its rise; the heating end the first sample within the tolerance of the maximum; the cooling
     end the first sample back within the tolerance of the start after the temperature has come
-    down through half its rise, else the last sample.
+    down through half its rise (or the sample after the last, where the last step down is at
+    least what is left to the start), else the last sample.
 
     Parameters
     ----------
@@ -432,13 +434,20 @@ def temperature_phases(time, temperature) -> Optional[TemperaturePhases]:
     down = np.flatnonzero(after <= half)
     reached = False
     cooling_end = time.size - 1
+    cooling_end_s = None
     if down.size:
         back = np.flatnonzero(after[down[0]:] <= start + tolerance)
         if back.size:
             reached = True
             cooling_end = heating_end + int(down[0]) + int(back[0])
+        elif temperature[-1] - start <= temperature[-2] - temperature[-1] + tolerance:
+            # a record that ends one sample short of the start (a cooling ramp recorded one
+            # step in k ends at 22.0025 °C): the next sample is back, that is the cooling end
+            reached = True
+            cooling_end_s = float(time[-1] + (time[-1] - time[-2]))
     return TemperaturePhases(
         room_c=start, peak_c=peak, heating_start_s=float(time[heating_start]),
-        heating_end_s=float(time[heating_end]), cooling_end_s=float(time[cooling_end]),
+        heating_end_s=float(time[heating_end]),
+        cooling_end_s=float(time[cooling_end]) if cooling_end_s is None else cooling_end_s,
         cooling_end_reached=reached,
     )

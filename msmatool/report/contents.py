@@ -401,7 +401,8 @@ def _sines_figure(run: RunEntry, analysis: RunAnalysis, stem: str, units: dict,
             min(t_end, phases.heating_start_s + _ZOOM_HALF_WIDTH_S))
     ending = (f"cooling ends at {phases.cooling_end_s:.6g} s" if phases.cooling_end_reached
               else f"the temperature is not back to {phases.room_c:.4g} °C by the end of the "
-                   f"record ({phases.cooling_end_s:.6g} s), which ends the cooling phase")
+                   f"record ({float(columns['temperature'][-1]):.4g} °C at "
+                   f"{phases.cooling_end_s:.6g} s), which ends the cooling phase")
     caption = (
         f"Run {run.name}: sinusoid tracking through a heating cycle, desired x_D, "
         f"{description} and the temperature (top), e_T = x − x_D (middle), zoom on "
