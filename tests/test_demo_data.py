@@ -55,3 +55,35 @@ def test_heating_raises_the_offset():
     cold = plant.open_loop(time, np.zeros(100), temperature_c=22.0).position
     hot = plant.open_loop(time, np.zeros(100), temperature_c=60.0).position
     assert np.all(hot > cold)
+
+
+PIEZO_FILES = ("Model_Vi_Do.dat", "Test_Vi_Do_Di.dat", "LICENSE", "README.md")
+
+
+def shipped_piezo(name: str) -> Path:
+    from importlib import resources
+
+    return Path(str(resources.files("msmatool.demo_data").joinpath("piezo-aye-ang", name)))
+
+
+def test_the_piezo_logs_ship_with_their_licence_and_provenance():
+    # the README's walk-through runs on data/piezo-aye-ang (issue 28, item 14)
+    for name in PIEZO_FILES:
+        assert shipped_piezo(name).is_file(), name
+    licence = shipped_piezo("LICENSE").read_text()
+    assert licence.startswith("MIT License") and "Copyright (c) 2019 Yan Naing Aye" in licence
+    readme = shipped_piezo("README.md").read_text()
+    assert "yan9a/DiscreteBacklashOperator" in readme and "MIT" in readme
+    rows = np.loadtxt(shipped_piezo("Model_Vi_Do.dat"))
+    assert rows.shape == (8027, 7)
+    assert np.loadtxt(shipped_piezo("Test_Vi_Do_Di.dat")).shape == (14155, 11)
+    root = Path(__file__).resolve().parents[1]
+    walk_through = (root / "README.md").read_text()
+    assert "P=data/piezo-aye-ang;" in walk_through and "../shared" not in walk_through
+    assert (root / "data" / "piezo-aye-ang" / "Model_Vi_Do.dat").is_file()
+
+
+def test_the_shipped_piezo_logs_are_the_shared_ones(piezo_dir):
+    # skipped where ../shared/data is absent; byte for byte where it is there
+    for name in ("Model_Vi_Do.dat", "Test_Vi_Do_Di.dat", "LICENSE"):
+        assert shipped_piezo(name).read_bytes() == (piezo_dir / name).read_bytes(), name

@@ -59,3 +59,8 @@ def test_the_wheel_holds_every_sub_package_and_nothing_outside_the_package(wheel
 def test_the_top_level_data_and_configs_are_the_package_s_own():
     assert (ROOT / "data").resolve() == (ROOT / "msmatool" / "demo_data").resolve()
     assert (ROOT / "configs").resolve() == (ROOT / "msmatool" / "configs").resolve()
+
+
+def test_the_wheel_holds_the_piezo_logs_and_their_licence(wheel_names):
+    for name in ("Model_Vi_Do.dat", "Test_Vi_Do_Di.dat", "LICENSE", "README.md"):
+        assert f"msmatool/demo_data/piezo-aye-ang/{name}" in wheel_names, name
