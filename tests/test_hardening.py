@@ -122,9 +122,9 @@ class TestRunRecordsTheModel:
         first = files["run"].read_text().splitlines()[0]
         low, high = read_model(str(files["model"])).fit.input_range  # its own plant's
         assert first == (f"# model_sha256: {sha256_of(files['model'])}; input_min [A]: "
-                         f"{low!r}; input_max [A]: {high!r}")
+                         f"{low!r}; input_max [A]: {high!r}; adapt: true")
         assert read_run_preamble(files["run"].read_bytes(), "run") == RunPreamble(
-            sha256_of(files["model"]), (low, high), "A")
+            sha256_of(files["model"]), (low, high), "A", adapt=True)
 
     def test_a_preamble_of_an_older_msmatool_gives_its_sha256_alone(self, files):
         sha = sha256_of(files["model"])
@@ -139,6 +139,8 @@ class TestRunRecordsTheModel:
                                                   "got 2 and -2"),
         ("input_min [A]: -2; input_max [V]: 2", "its preamble's input limits need one unit"),
         ("input_min: -2; input_max: 2", "its preamble's input limits need one unit"),
+        ("input_min [A]: -2; input_max [A]: 2; adapt: maybe",
+         "its preamble's adapt must be true or false, got 'maybe'"),
     ])
     def test_broken_recorded_limits_are_one_error(self, files, tmp_path, fields, message):
         broken = tmp_path / "limits.csv"

@@ -151,7 +151,8 @@ def test_captions_state_the_numbers(report, model_entry, demo):
     assert f"max|e_T| = {band:.3g} µm, inside the ±2 µm band" in steps
     sines = report.figure("sines-run_sines").caption
     assert "heating starts at 80 s, ends at 140 s" in sines
-    assert "not back to 22 °C by the end of the record" in sines
+    # the record ends one step of the cooling ramp above 22 °C (22.0025): back by then
+    assert "cooling ends at 200 s" in sines and "not back" not in sines
     assert "Every estimate is constant" in report.figure("adaptation-run_sines_no_adapt").caption
     assert "Every estimate is constant" not in report.figure("adaptation-run_sines").caption
     assert "limits -2 / 2 A" in report.figure("current-run_steps").caption
@@ -612,3 +613,114 @@ def test_a_hash_in_the_figures_folder_is_encoded_in_the_links():
     from msmatool.report.markdown import _link
 
     assert _link("run #2", "fit") == "<run %232/fit.png>"
+
+
+# ----------------------------------------------------------------------------- issue 28
+def test_the_model_error_axis_spans_the_scored_samples_and_marks_the_warm_up():
+    # a warm-up spike of -28 (the piezo log's) must not flatten the real error of +-0.3
+    from msmatool.report import figures as draw
+
+    time = np.arange(2000) / 200.0
+    current = np.sin(2 * np.pi * time)
+    predicted = 10 * current
+    error = 0.3 * np.sin(2 * np.pi * 7 * time)
+    error[:50] = np.linspace(-28.0, 0.0, 50)
+    figure = draw.model_fit_figure(time, current, predicted + error, predicted, 1.0,
+                                   {"input": "V", "output": "um"}, "t")
+    axis = figure.axes[1]
+    low, high = axis.get_ylim()
+    assert -0.4 < low < -0.3 and 0.3 < high < 0.4
+    legend = [text.get_text() for text in axis.get_legend().get_texts()]
+    assert legend == ["warm-up (not in the metrics; leaves the axis)"]
+    assert draw.scored_error_limits(error, 200) is not None
+    calm = error.copy()
+    calm[:200] = 0.0
+    assert draw.scored_error_limits(calm, 200) is None  # nothing to clip: the usual axis
+
+
+def test_a_model_on_another_log_names_it_and_gets_a_row(demo):
+    from tests.cli_helpers import assert_ok, invoke
+
+    folder, _ = demo
+    other = demo_data_path("msma_validation.csv")
+    result = invoke("report", folder / "model.json", other, "--format", "json")
+    assert_ok(result)
+    page = json.loads(result.stdout)
+    caption = next(f["caption"] for f in page["figures"] if f["key"] == "fit-model")
+    assert caption.startswith("Model model.json on msma_validation.csv (not its "
+                              "identification log): ")
+    (table,) = [t for t in page["tables"] if t["key"] == "identification"]
+    rows = {row["data"]: row for row in table["rows"]}
+    assert list(rows) == ["identification", "validation", "log: msma_validation.csv"]
+    samples = int(re.search(r"On the (\d+) samples", caption).group(1))
+    assert rows["log: msma_validation.csv"]["samples"] == samples
+    assert "A row 'log: NAME' scores the model on the log" in table["caption"]
+    # on its own identification log: said so, and no row (the fit block's is that one)
+    result = invoke("report", folder / "model.json", demo_data_path("msma_openloop.csv"),
+                    "--format", "json")
+    assert_ok(result)
+    page = json.loads(result.stdout)
+    assert page["figures"][0]["caption"].startswith(
+        "Model model.json on msma_openloop.csv (its identification log): ")
+    assert [row["data"] for row in page["tables"][0]["rows"]] == ["identification",
+                                                                  "validation"]
+
+
+def test_a_fixed_family_run_is_the_fixed_compensator(demo):
+    # its estimates follow the measured temperature: not constant, and still not adaptive
+    from tests.cli_helpers import assert_ok, invoke
+
+    folder, summary = demo
+    names = ["run_sines_family", "run_sines_family_no_adapt", "run_sines_no_adapt"]
+    first_lines = [open(summary.files[name]).readline() for name in names]
+    assert [line.rstrip().rsplit("; ", 1)[1] for line in first_lines] == [
+        "adapt: true", "adapt: false", "adapt: false"]
+    result = invoke("report", folder / "family.json",
+                    *(summary.files[name] for name in names), "--format", "json")
+    assert_ok(result)
+    page = json.loads(result.stdout)
+    tables = {table["key"]: table for table in page["tables"]}
+    estimates = {row["run"]: row["estimates"] for row in tables["tracking"]["rows"]}
+    assert estimates == {"run_sines_family.csv": "adaptive",
+                         "run_sines_family_no_adapt.csv": "fixed",
+                         "run_sines_no_adapt.csv": "fixed"}
+    # the family's adaptive run against the family's fixed one only (the single model's
+    # fixed run has another controller model)
+    pairs = {(row["adaptive_run"], row["fixed_run"]) for row in tables["adaptive_vs_fixed"]["rows"]}
+    assert pairs == {("run_sines_family.csv", "run_sines_family_no_adapt.csv")}
+    captions = {figure["key"]: figure["caption"] for figure in page["figures"]}
+    fixed = captions["adaptation-run_sines_family_no_adapt"]
+    assert fixed.startswith("Run run_sines_family_no_adapt.csv: parameter estimates over time")
+    assert "The fixed compensator (no adaptation): the estimates move only with the measured " \
+        "temperature" in fixed
+    assert captions["adaptation-run_sines_family"].startswith(
+        "Run run_sines_family.csv: parameter adaptation over time")
+    assert "Every estimate is constant" in captions["adaptation-run_sines_no_adapt"]
+
+
+def test_the_demo_s_own_report_labels_its_family_runs(demo):
+    folder, summary = demo
+    page = (folder / "report.html").read_text()
+
+    def table(key):
+        start = page.index(f'<table id="table-{key}">')
+        body = page[start:page.index("</table>", start)]
+        return [re.findall(r"<td[^>]*>(.*?)</td>", row) for row in
+                re.findall(r"<tr><td.*?</tr>", body, re.S)]
+
+    estimates = {row[0]: row[-1] for row in table("tracking")}
+    assert estimates["run_sines_family_no_adapt.csv"] == "fixed"
+    assert estimates["run_sines_family.csv"] == "adaptive"
+    pairs = {(row[0], row[1]) for row in table("adaptive_vs_fixed")}
+    assert pairs == {("run_sines.csv", "run_sines_no_adapt.csv"),
+                     ("run_sines_family.csv", "run_sines_family_no_adapt.csv")}
+    assert "Run run_sines_family_no_adapt.csv: parameter estimates over time" in page
+
+
+def test_the_demo_s_controllers_start_from_the_model_s_lambda(demo):
+    # issue 28, item 9: the demo's runs start from the step log's lambda* in the model files
+    folder, summary = demo
+    expected = read_model(str(folder / "model.json")).extra["dynamics"]["lambda"]
+    assert read_model(str(folder / "family.json")).extra["dynamics"]["lambda"] == expected
+    for name in ("run_steps", "run_sines", "run_sines_family_no_adapt"):
+        assert read_output_csv(summary.files[name])["lambda_hat"].iloc[0] == expected, name

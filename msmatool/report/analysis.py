@@ -123,7 +123,8 @@ class RunAnalysis:
     phases : TemperaturePhases or None
         The heating cycle, when the temperature rises.
     fixed_estimates : bool or None
-        True when every estimate column is constant (the ``--no-adapt`` baseline), None when
+        True for the fixed compensator (the ``--no-adapt`` baseline): as the run records it
+        (:attr:`RunEntry.adapted`), else when every estimate column is constant; None when
         the run has no estimate column.
     samples_beyond_limits : int or None
         Samples whose current exceeds the current limits (None: the limits are unknown).
@@ -142,6 +143,8 @@ class RunAnalysis:
     fixed_estimates: Optional[bool]
     samples_beyond_limits: Optional[int]
     metrics: dict
+    #: every estimate column is constant (None: no estimate column); a fixed family's move
+    constant_estimates: Optional[bool] = None
 
 
 def analyse_run(run: RunEntry, current_limits=(-2.0, 2.0), settle_s: float = 1.0) -> RunAnalysis:
@@ -204,12 +207,13 @@ def analyse_run(run: RunEntry, current_limits=(-2.0, 2.0), settle_s: float = 1.0
         settled = settled_mask(run.time, reference, settle_s)
         metrics["steady_state_band"] = steady_state_band(error, settled)
     estimates = estimate_columns(columns)
-    fixed = None
+    fixed = constant = None
     if estimates:
-        fixed = all(np.ptp(columns[name]) == 0 for name in estimates
-                    if np.all(np.isfinite(columns[name])))
+        constant = all(np.ptp(columns[name]) == 0 for name in estimates
+                       if np.all(np.isfinite(columns[name])))
+        fixed = constant if run.adapted is None else not run.adapted
     return RunAnalysis(position_column=position_column, error=error, steps=steps,
                        settled=settled, phases=phases, fixed_estimates=fixed,
                        samples_beyond_limits=None if limits is None
                        else samples_beyond_limits(current, limits),
-                       metrics=metrics)
+                       metrics=metrics, constant_estimates=constant)

@@ -111,39 +111,65 @@ def _output_range(entry: ModelEntry) -> tuple:
                     "(the model file's fit.output_range, or a log), and there is neither")
 
 
+def _log_evaluation(entry: ModelEntry):
+    """The model on the entry's log, after the model file's warm-up (none if it gives none)
+    and through its lag: (evaluation, warm-up in s, whether the file gives it)."""
+    document = entry.document
+    warmup_given = document.fit.warmup_s is not None  # finite and >= 0: the fit block checks
+    warmup_s = float(document.fit.warmup_s) if warmup_given else 0.0
+    try:
+        evaluation = evaluate_model(document.model, entry.time, entry.current,
+                                    entry.displacement, warmup_s=warmup_s,
+                                    bandwidth_per_s=quasi_static_lambda(document))
+    except DataError as exc:
+        raise DataError(f"model {entry.name!r}: {exc}") from None
+    return evaluation, warmup_s, warmup_given
+
+
+def _log_text(entry: ModelEntry) -> str:
+    """Which log a model is shown on, for its captions: `` on LOG (its identification
+    log)`` and the like; empty where the entry names none."""
+    if entry.log_name is None:
+        return ""
+    known = entry.log_is_identification_log
+    which = ("" if known is None else " (its identification log)" if known
+             else " (not its identification log)")
+    return f" on {entry.log_name}{which}"
+
+
 def _fit_figure(entry: ModelEntry, stem: str, svg: bool) -> Figure:
     """The measured loop against the prediction and the model error, on the entry's log."""
     document = entry.document
     units = document.units
     out = draw.unit_label(units.get("output"))
-    warmup_given = document.fit.warmup_s is not None  # finite and >= 0: the fit block checks
-    warmup_s = float(document.fit.warmup_s) if warmup_given else 0.0
     bandwidth = quasi_static_lambda(document)
-    try:
-        evaluation = evaluate_model(document.model, entry.time, entry.current,
-                                    entry.displacement, warmup_s=warmup_s,
-                                    bandwidth_per_s=bandwidth)
-    except DataError as exc:
-        raise DataError(f"model {entry.name!r}: {exc}") from None
+    evaluation, warmup_s, warmup_given = _log_evaluation(entry)
     fit = evaluation.fit
     through = ("" if bandwidth is None else
                f" through the first-order lag it was identified with (λ* = {_g(bandwidth, 4)} "
                f"1/s)")
     warmup_text = (f"after the model file's {warmup_s:g} s warm-up" if warmup_given
                    else "with no warm-up (the model file gives none)")
+    scored = evaluation.warmup_samples
+    spike = ""
+    error = entry.displacement - evaluation.predicted
+    if 0 < scored < entry.time.size and draw.scored_error_limits(error, scored) is not None:
+        spike = (f" The error axis spans the scored samples; the warm-up (shaded) reaches "
+                 f"max |x − x̂| = {_g(float(np.max(np.abs(error[:scored]))))} {out}, beyond "
+                 "it.")
     caption = (
-        f"Model {entry.name}: measured hysteresis loop (displacement against "
+        f"Model {entry.name}{_log_text(entry)}: measured hysteresis loop (displacement against "
         f"{input_quantity(units.get('input'))}) and the "
         f"MPIM's prediction{through} (left), model error x − x̂ over time (right). On the "
         f"{fit.samples} samples {warmup_text}: percent model error "
         f"100·max|x − x̂|/max|x| = "
         f"{_g(fit.max_error_percent_of_peak)} %, nrmse {_g(fit.nrmse_percent)} % of the "
         f"range (max error {_g(fit.max_error_percent_of_range)} % of the range, rms "
-        f"{_g(fit.rms_error)} {out})."
+        f"{_g(fit.rms_error)} {out}).{spike}"
     )
     figure = draw.model_fit_figure(entry.time, entry.current, entry.displacement,
                                    evaluation.predicted, evaluation.warmup_s, units,
-                                   f"Model {entry.name}: measured and predicted")
+                                   f"Model {entry.name}{_log_text(entry)}: measured and predicted")
     return _rendered(f"fit-{stem}", caption, figure, svg)
 
 
@@ -425,10 +451,17 @@ def _adaptation_figure(run: RunEntry, analysis: RunAnalysis, stem: str, units: d
     columns = run.columns
     panels = draw.estimate_panels(columns, units)
     groups = ", ".join(_PANEL_NAMES[name] for name in _panel_keys(columns))
-    note = (" Every estimate is constant: the fixed compensator (no adaptation)."
-            if analysis.fixed_estimates else "")
+    if not analysis.fixed_estimates:
+        what, note = "parameter adaptation", ""
+    elif analysis.constant_estimates:
+        what, note = "parameter estimates", (" Every estimate is constant: the fixed "
+                                             "compensator (no adaptation).")
+    else:
+        what, note = "parameter estimates", (
+            " The fixed compensator (no adaptation): the estimates move only with the "
+            "measured temperature, as the temperature family's values there.")
     marks = " Dashed lines: the heating and cooling instants." if instants else ""
-    caption = (f"Run {run.name}: parameter adaptation over time, {groups} "
+    caption = (f"Run {run.name}: {what} over time, {groups} "
                f"({len(panels)} panels).{note}{marks}")
     figure = draw.adaptation_figure(run.time, columns, units,
                                     f"Run {run.name}: parameter estimates", instants)
@@ -537,12 +570,20 @@ def _identification_table(models: Sequence[ModelEntry]) -> Table:
             for log in fit.validation.extra.get("logs") or ():
                 rows.append((entry.name, f"validation: {_log_label(log)}")
                             + _logged_metrics(log))
+        if entry.log_name is not None and entry.log_is_identification_log is not True:
+            # the named log the report shows it on, unless it is the one the fit block scores
+            rows.append((entry.name, f"log: {entry.log_name}")
+                        + _fit_metrics(_log_evaluation(entry)[0].fit))
         unit = draw.unit_label(entry.document.units.get("output"))
         if unit not in units:
             units.append(unit)
     caption = (f"Identification metrics from each model file's fit block: percentages of the "
                f"measured range or peak (max_error_percent_of_peak is the paper's percent model "
                f"error), rms_error in {' / '.join(units)}, samples after the warm-up.")
+    if any(row[1].startswith("log: ") for row in rows):
+        caption += (" A row 'log: NAME' scores the model on the log the report shows it on "
+                    "(after its file's warm-up), where that is not known to be the log it was "
+                    "identified from.")
     lagged = [f"{entry.name} (λ* = {_g(bandwidth, 4)} 1/s)" for entry in models
               for bandwidth in (quasi_static_lambda(entry.document),) if bandwidth is not None]
     if lagged:
@@ -620,6 +661,9 @@ def _comparison_table(runs, analyses, units) -> Optional[Table]:
         for fixed, f in zip(runs, analyses):
             if f.fixed_estimates is not True or not _same_reference(adaptive, fixed):
                 continue
+            if None not in (adaptive.model_sha256, fixed.model_sha256) \
+                    and adaptive.model_sha256 != fixed.model_sha256:
+                continue  # another controller model: not this one's baseline
             for metric in ("rms_tracking_error", "rms_room", "rms_heating", "rms_cooling",
                            "steady_state_band"):
                 mine, theirs = a.metrics.get(metric), f.metrics.get(metric)
@@ -629,8 +673,8 @@ def _comparison_table(runs, analyses, units) -> Optional[Table]:
                 rows.append((adaptive.name, fixed.name, metric, mine, theirs, ratio))
     if not rows:
         return None
-    caption = (f"Adaptive against fixed compensator on the same reference (the fixed run's "
-               f"estimates are constant, as with --no-adapt): errors in "
+    caption = (f"Adaptive against fixed compensator (--no-adapt) on the same reference, with "
+               f"the same controller model where the runs record it: errors in "
                f"{draw.unit_label(units.get('output'))}, ratio = adaptive / fixed (below 1: "
                f"adaptation helps).")
     return Table("adaptive_vs_fixed", caption,

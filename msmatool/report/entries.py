@@ -86,6 +86,11 @@ class ModelEntry:
     document : ModelDocument
     time, current, displacement : (n,) arrays, optional
         The log (s, input units, output units): all three or none.
+    log_name : str, optional
+        The log's file name: the captions name it, and the identification table gives the
+        model's metrics on it unless ``log_sha256`` shows it is the identification log.
+    log_sha256 : str, optional
+        The SHA-256 of the log's bytes, compared with the model's provenance.
 
     Raises
     ------
@@ -99,6 +104,8 @@ class ModelEntry:
     time: Optional[np.ndarray] = None
     current: Optional[np.ndarray] = None
     displacement: Optional[np.ndarray] = None
+    log_name: Optional[str] = None
+    log_sha256: Optional[str] = None
 
     def __post_init__(self):
         if not isinstance(self.document, ModelDocument):
@@ -122,6 +129,19 @@ class ModelEntry:
         """True when the entry carries a log."""
         return self.time is not None
 
+    @property
+    def log_is_identification_log(self) -> Optional[bool]:
+        """Whether the log is (one of) the model's identification log(s), by the SHA-256 its
+        provenance records; None where either SHA-256 is unknown."""
+        if not self.has_log or self.log_sha256 is None:
+            return None
+        recorded = self.document.provenance.get("input_sha256")
+        if isinstance(recorded, str):
+            return recorded == self.log_sha256
+        if isinstance(recorded, (list, tuple)) and recorded:
+            return self.log_sha256 in recorded
+        return None
+
 
 @dataclass(frozen=True, eq=False)
 class RunEntry:
@@ -137,6 +157,14 @@ class RunEntry:
         ``position_true``, ``temperature``, ``sigma_hat``, ``lambda_hat``, ``b_L``, ``b_U``,
         ``p_hat_*`` and ``w_hat_*`` where present
         (:data:`msmatool.control.simulation.BASE_COLUMNS`).
+    adapted : bool, optional
+        Whether the run's estimates adapted, as its CSV's preamble (or the simulation's
+        settings) records it: False is the fixed compensator, whose estimates may still move
+        (a temperature family's follow the measured temperature). None: not recorded, the
+        report infers it (constant estimates are the fixed compensator's).
+    model_sha256 : str, optional
+        The SHA-256 of the controller's model file: only runs of one model are compared as
+        adaptive against fixed.
 
     Raises
     ------
@@ -148,8 +176,13 @@ class RunEntry:
     name: str
     time: np.ndarray
     columns: dict
+    adapted: Optional[bool] = None
+    model_sha256: Optional[str] = None
 
     def __post_init__(self):
+        if self.adapted is not None and not isinstance(self.adapted, bool):
+            raise DataError(f"run {self.name!r}: adapted must be True, False or None, got "
+                            f"{self.adapted!r}")
         time = sample_times(self.time, f"run {self.name!r}: time")
         try:
             names = list(self.columns)
@@ -212,6 +245,10 @@ class RunEntry:
         return cls(name=name, time=time, columns=columns)
 
     @classmethod
-    def from_result(cls, name: str, result: RunResult) -> "RunEntry":
-        """A run from :func:`msmatool.control.simulation.simulate` or ``replay``."""
-        return cls(name=name, time=result.time, columns=dict(result.columns))
+    def from_result(cls, name: str, result: RunResult,
+                    model_sha256: Optional[str] = None) -> "RunEntry":
+        """A run from :func:`msmatool.control.simulation.simulate` or ``replay`` (whether it
+        adapted from its settings), of the model file whose SHA-256 is ``model_sha256``."""
+        adapt = result.settings.get("adapt")
+        return cls(name=name, time=result.time, columns=dict(result.columns),
+                   adapted=None if adapt is None else bool(adapt), model_sha256=model_sha256)

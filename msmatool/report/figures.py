@@ -148,6 +148,31 @@ def _mark_instants(axis, instants: Sequence[tuple], label: bool = True):
                                 "pad": 0.8})
 
 
+def scored_error_limits(error, start: int) -> Optional[tuple]:
+    """The model-error axis's limits when the warm-up's error leaves the scored samples' span
+    (a warm-up spike would flatten the real error to a line), else None.
+
+    Parameters
+    ----------
+    error : (n,) array
+        x - x_hat, output units.
+    start : int
+        The first scored sample (the warm-up's length), 0 < start < n.
+
+    Returns
+    -------
+    (low, high) or None
+        The scored samples' span with 8 % of it as margin, and 0.
+    """
+    error = np.asarray(error, dtype=np.float64)
+    low, high = float(np.min(error[start:])), float(np.max(error[start:]))
+    margin = 0.08 * (high - low) or 0.08 * max(abs(low), 1e-12)
+    warm = error[:start]
+    if not (np.min(warm) < low - margin or np.max(warm) > high + margin):
+        return None
+    return min(low - margin, 0.0), max(high + margin, 0.0)
+
+
 def model_fit_figure(time, current, measured, predicted, warmup_s: float, units: dict,
                      title: str) -> Figure:
     """Measured hysteresis loop against the model's prediction, and the error over time.
@@ -159,7 +184,7 @@ def model_fit_figure(time, current, measured, predicted, warmup_s: float, units:
     measured, predicted : (n,) arrays, output units
     warmup_s : float
         Seconds from the start excluded from the metrics; drawn faint in the loop and shaded
-        in the error panel.
+        in the error panel, whose axis spans the scored samples' error (and 0).
     units : dict with "input" and "output"
     title : str
 
@@ -190,10 +215,16 @@ def model_fit_figure(time, current, measured, predicted, warmup_s: float, units:
     loop.legend(loc="upper left", fontsize=8)
     loop.grid(True, alpha=0.3)
 
-    error_axis.plot(time, measured - predicted, color=_COLOURS["error"], linewidth=0.7)
-    if start > 0:
+    error = measured - predicted
+    error_axis.plot(time, error, color=_COLOURS["error"], linewidth=0.7)
+    if 0 < start < n:
+        limits = scored_error_limits(error, start)
+        beyond = limits is not None
+        if beyond:
+            error_axis.set_ylim(*limits)
         error_axis.axvspan(time[0], time[start], color="#cccccc", alpha=0.5, linewidth=0,
-                           label="warm-up (not in the metrics)")
+                           label="warm-up (not in the metrics" + ("; leaves the axis)" if beyond
+                                                                  else ")"))
         error_axis.legend(loc="upper right", fontsize=8)
     error_axis.axhline(0.0, color="#555555", linewidth=0.6)
     error_axis.set_xlabel("time [s]")

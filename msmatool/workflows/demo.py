@@ -177,7 +177,7 @@ def run_demo(folder: Path, progress=None) -> DemoSummary:
         control[label] = run.metrics
         # as simulate -o writes it: the model's SHA-256 first, which replay checks
         outputs[f"run_{label}"] = (folder / f"run_{label}.csv", simulated.csv())
-        runs.append(RunEntry.from_result(f"run_{label}.csv", run))
+        runs.append(RunEntry.from_result(f"run_{label}.csv", run, simulated.model_sha256))
 
     report("family", 0, 1)
     family = _identify_family(report)
@@ -194,13 +194,15 @@ def run_demo(folder: Path, progress=None) -> DemoSummary:
         simulated = run_simulate(SimulateRequest(family_document, scenario, adapt=adapt))
         control[label] = simulated.run.metrics
         outputs[f"run_{label}"] = (folder / f"run_{label}.csv", simulated.csv())
-        runs.append(RunEntry.from_result(f"run_{label}.csv", simulated.run))
+        runs.append(RunEntry.from_result(f"run_{label}.csv", simulated.run,
+                                         simulated.model_sha256))
 
     report("report", 0, 1)
     log = _log("msma_openloop.csv").read()
     page = build_report([ModelEntry(name="model.json", document=document, time=log.time,
                                     current=log.values["input"],
-                                    displacement=log.values["output"]),
+                                    displacement=log.values["output"],
+                                    log_name="msma_openloop.csv", log_sha256=log.sha256),
                          ModelEntry(name="family.json", document=family_document)],
                         runs, title="msmatool demo",
                         current_limits=(settings.gains.input_min, settings.gains.input_max),

@@ -120,8 +120,10 @@ def _read_entries(paths, log_columns: Optional[dict] = None, log_time: Optional[
             columns = dict(zip(table.names, table.columns))
             if "time" not in columns:
                 raise DataError(f"{path}: a run needs a 'time' column")
-            runs.append(RunEntry(name=Path(path).name, time=columns.pop("time"), columns=columns))
-            records.append(_Recorded.of(table, read_run_preamble(head, path)))
+            preamble = read_run_preamble(head, path)
+            runs.append(RunEntry(name=Path(path).name, time=columns.pop("time"), columns=columns,
+                                 adapted=preamble.adapt, model_sha256=preamble.model_sha256))
+            records.append(_Recorded.of(table, preamble))
             continue
         if not models or models[-1].has_log:
             raise DataError(f"{path}: a lab log must follow the model file it belongs to")
@@ -133,7 +135,8 @@ def _read_entries(paths, log_columns: Optional[dict] = None, log_time: Optional[
             check_units(role, log.units[role], models[-1].document.units[role], log.source)
         previous = models[-1]
         models[-1] = ModelEntry(name=previous.name, document=previous.document, time=log.time,
-                                current=log.values["input"], displacement=log.values["output"])
+                                current=log.values["input"], displacement=log.values["output"],
+                                log_name=Path(path).name, log_sha256=log.sha256)
     return models, runs, model_paths, records
 
 

@@ -19,9 +19,10 @@ from msmatool.workflows.inputs import (
 #: the first line of a run CSV, a ``#`` comment that msmatool's reader skips (pandas:
 #: ``read_csv(path, comment="#")``; numpy: ``genfromtxt(path, delimiter=",", names=True,
 #: skip_header=1)``): the SHA-256 of the controller's model file and the controller's input
-#: limits, ``; ``-separated ``name: value`` fields (an older msmatool wrote the first alone)
+#: limits, ``; ``-separated ``name: value`` fields (an older msmatool wrote the first alone),
+#: then whether its estimates adapted (``adapt: true``, ``false`` for ``--no-adapt``)
 RUN_PREAMBLE = ("# model_sha256: {sha256}; input_min [{unit}]: {low!r}; "
-                "input_max [{unit}]: {high!r}\n")
+                "input_max [{unit}]: {high!r}{adapt}\n")
 #: a run CSV's leading comment lines are searched in this many bytes
 PREAMBLE_BYTES = 8192
 _PREAMBLE_FIELD = re.compile(r"(?P<name>[A-Za-z_][A-Za-z0-9_]*)\s*(?:\[(?P<unit>[^\]]*)\])?\s*:\s*"
@@ -54,8 +55,11 @@ def run_csv_text(run, sha256: str, units: dict) -> str:
     from msmatool.formats.tables import csv_text
 
     gains = run.settings["controller"]
+    adapt = run.settings.get("adapt")
     preamble = RUN_PREAMBLE.format(sha256=sha256, unit=units["input"],
-                                   low=float(gains["input_min"]), high=float(gains["input_max"]))
+                                   low=float(gains["input_min"]), high=float(gains["input_max"]),
+                                   adapt="" if adapt is None else
+                                   f"; adapt: {'true' if adapt else 'false'}")
     table = run.table()
     return preamble + csv_text(table, digits=17,
                                units=run_column_units(units["input"], units["output"], table))
@@ -73,11 +77,15 @@ class RunPreamble:
     input_limits : (low, high) or None
         The controller's input limits, in ``input_unit``; None where not recorded.
     input_unit : str or None
+    adapt : bool or None
+        Whether the run's estimates adapted (False: ``--no-adapt``, the fixed compensator);
+        None where not recorded (a run of an older msmatool).
     """
 
     model_sha256: Optional[str] = None
     input_limits: Optional[tuple] = None
     input_unit: Optional[str] = None
+    adapt: Optional[bool] = None
 
 
 def read_run_preamble(head: bytes, source: str) -> RunPreamble:
@@ -110,10 +118,23 @@ def read_run_preamble(head: bytes, source: str) -> RunPreamble:
         if not fields[0] or fields[0].group("name") != "model_sha256":
             continue
         limits = {match.group("name"): match for match in fields[1:] if match}
+        adapt = _recorded_adapt(limits.pop("adapt", None), source)
         if "input_min" not in limits and "input_max" not in limits:
-            return RunPreamble(fields[0].group("value"))
-        return RunPreamble(fields[0].group("value"), *_recorded_limits(limits, source))
+            return RunPreamble(fields[0].group("value"), adapt=adapt)
+        return RunPreamble(fields[0].group("value"), *_recorded_limits(limits, source),
+                           adapt=adapt)
     return RunPreamble()
+
+
+def _recorded_adapt(match, source: str) -> Optional[bool]:
+    """A preamble's ``adapt: true|false`` (None without the field)."""
+    if match is None:
+        return None
+    value = match.group("value").strip().lower()
+    if value not in ("true", "false"):
+        raise DataError(f"{source}: its preamble's adapt must be true or false, got "
+                        f"{match.group('value')[:40]!r}")
+    return value == "true"
 
 
 def _recorded_limits(fields: dict, source: str) -> tuple:
