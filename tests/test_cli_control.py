@@ -145,10 +145,13 @@ class TestSimulate:
 
     def test_csv_header(self, steps_run, model):
         header = steps_run["text"].splitlines()[1]  # after "# model_sha256: ..."
-        assert header == ",".join([BASE_HEADER] + weight_names(model["document"]))
-        # N = 5, L = 3: p_hat_0..p_hat_5, w_hat_-3..w_hat_3
-        assert header.endswith(",p_hat_0,p_hat_1,p_hat_2,p_hat_3,p_hat_4,p_hat_5,"
-                               "w_hat_-3,w_hat_-2,w_hat_-1,w_hat_0,w_hat_1,w_hat_2,w_hat_3")
+        assert header == ",".join([BASE_HEADER] + [
+            f"{name} [{'um/A' if name.startswith('p_hat_') else '1'}]"
+            for name in weight_names(model["document"])])
+        # N = 5, L = 3: p_hat_0..p_hat_5 in um/A, w_hat_-3..w_hat_3 dimensionless
+        assert header.endswith(",p_hat_0 [um/A],p_hat_1 [um/A],p_hat_2 [um/A],p_hat_3 [um/A],"
+                               "p_hat_4 [um/A],p_hat_5 [um/A],w_hat_-3 [1],w_hat_-2 [1],"
+                               "w_hat_-1 [1],w_hat_0 [1],w_hat_1 [1],w_hat_2 [1],w_hat_3 [1]")
 
     def test_csv_rows_and_time(self, steps_run):
         frame = steps_run["frame"]

@@ -118,8 +118,11 @@ def test_a_run_records_its_units(run):
                           "position_true [nm]", "input [V]", "u [nm]", "e_F [nm]",
                           "sigma_hat [nm]", "lambda_hat [1/s]", "b_L [nm/s]", "b_U [nm/s]",
                           "temperature [C]"]
-    assert all("[" not in name for name in names[13:])  # the weight estimates
-    assert names[13] == "p_hat_0"
+    # the weight estimates: p_hat in output per input unit, w_hat dimensionless (design §2)
+    weights = names[13:]
+    assert weights[0] == "p_hat_0 [nm/V]" and weights[-1].startswith("w_hat_")
+    assert all(name.endswith(" [nm/V]") for name in weights if name.startswith("p_hat_"))
+    assert all(name.endswith(" [1]") for name in weights if name.startswith("w_hat_"))
 
 
 def test_a_run_replays_to_the_bit_with_its_units(folder, run, volt_model):
