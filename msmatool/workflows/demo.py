@@ -180,11 +180,12 @@ def run_demo(folder: Path, progress=None) -> DemoSummary:
         run = simulated.run
         label = name if adapt else f"{name}_no_adapt"
         control[label] = run.metrics
-        # as simulate -o writes it (the model's SHA-256 first), gzipped and with 12 digits:
-        # the folder was 84 MB of CSVs
+        # as simulate -o writes it (the model's SHA-256 first, which replay checks), gzipped
+        # and with 12 digits: the folder was 84 MB of CSVs
         outputs[f"run_{label}"] = (folder / f"run_{label}{RUN_SUFFIX}",
                                    replace(simulated.table(), digits=RUN_DIGITS))
-        runs.append(RunEntry.from_result(f"run_{label}{RUN_SUFFIX}", run))
+        runs.append(RunEntry.from_result(f"run_{label}{RUN_SUFFIX}", run,
+                                         simulated.model_sha256))
 
     report("family", 0, 1)
     family = _identify_family(report)
@@ -202,13 +203,15 @@ def run_demo(folder: Path, progress=None) -> DemoSummary:
         control[label] = simulated.run.metrics
         outputs[f"run_{label}"] = (folder / f"run_{label}{RUN_SUFFIX}",
                                    replace(simulated.table(), digits=RUN_DIGITS))
-        runs.append(RunEntry.from_result(f"run_{label}{RUN_SUFFIX}", simulated.run))
+        runs.append(RunEntry.from_result(f"run_{label}{RUN_SUFFIX}", simulated.run,
+                                         simulated.model_sha256))
 
     report("report", 0, 1)
     log = _log("msma_openloop.csv").read()
     page = build_report([ModelEntry(name="model.json", document=document, time=log.time,
                                     current=log.values["input"],
-                                    displacement=log.values["output"]),
+                                    displacement=log.values["output"],
+                                    log_name="msma_openloop.csv", log_sha256=log.sha256),
                          ModelEntry(name="family.json", document=family_document)],
                         runs, title="msmatool demo",
                         current_limits=(settings.gains.input_min, settings.gains.input_max),
