@@ -693,7 +693,7 @@ def test_a_fixed_family_run_is_the_fixed_compensator(demo):
 
     folder, summary = demo
     names = ["run_sines_family", "run_sines_family_no_adapt", "run_sines_no_adapt"]
-    first_lines = [open(summary.files[name]).readline() for name in names]
+    first_lines = [gzip.open(summary.files[name], "rt").readline() for name in names]
     assert [line.rstrip().rsplit("; ", 1)[1] for line in first_lines] == [
         "adapt: true", "adapt: false", "adapt: false"]
     result = invoke("report", folder / "family.json",
@@ -702,20 +702,20 @@ def test_a_fixed_family_run_is_the_fixed_compensator(demo):
     page = json.loads(result.stdout)
     tables = {table["key"]: table for table in page["tables"]}
     estimates = {row["run"]: row["estimates"] for row in tables["tracking"]["rows"]}
-    assert estimates == {"run_sines_family.csv": "adaptive",
-                         "run_sines_family_no_adapt.csv": "fixed",
-                         "run_sines_no_adapt.csv": "fixed"}
+    assert estimates == {"run_sines_family.csv.gz": "adaptive",
+                         "run_sines_family_no_adapt.csv.gz": "fixed",
+                         "run_sines_no_adapt.csv.gz": "fixed"}
     # the family's adaptive run against the family's fixed one only (the single model's
     # fixed run has another controller model)
     pairs = {(row["adaptive_run"], row["fixed_run"]) for row in tables["adaptive_vs_fixed"]["rows"]}
-    assert pairs == {("run_sines_family.csv", "run_sines_family_no_adapt.csv")}
+    assert pairs == {("run_sines_family.csv.gz", "run_sines_family_no_adapt.csv.gz")}
     captions = {figure["key"]: figure["caption"] for figure in page["figures"]}
     fixed = captions["adaptation-run_sines_family_no_adapt"]
-    assert fixed.startswith("Run run_sines_family_no_adapt.csv: parameter estimates over time")
+    assert fixed.startswith("Run run_sines_family_no_adapt.csv.gz: parameter estimates over time")
     assert "The fixed compensator (no adaptation): the estimates move only with the measured " \
         "temperature" in fixed
     assert captions["adaptation-run_sines_family"].startswith(
-        "Run run_sines_family.csv: parameter adaptation over time")
+        "Run run_sines_family.csv.gz: parameter adaptation over time")
     assert "Every estimate is constant" in captions["adaptation-run_sines_no_adapt"]
 
 
@@ -730,12 +730,12 @@ def test_the_demo_s_own_report_labels_its_family_runs(demo):
                 re.findall(r"<tr><td.*?</tr>", body, re.S)]
 
     estimates = {row[0]: row[-1] for row in table("tracking")}
-    assert estimates["run_sines_family_no_adapt.csv"] == "fixed"
-    assert estimates["run_sines_family.csv"] == "adaptive"
+    assert estimates["run_sines_family_no_adapt.csv.gz"] == "fixed"
+    assert estimates["run_sines_family.csv.gz"] == "adaptive"
     pairs = {(row[0], row[1]) for row in table("adaptive_vs_fixed")}
-    assert pairs == {("run_sines.csv", "run_sines_no_adapt.csv"),
-                     ("run_sines_family.csv", "run_sines_family_no_adapt.csv")}
-    assert "Run run_sines_family_no_adapt.csv: parameter estimates over time" in page
+    assert pairs == {("run_sines.csv.gz", "run_sines_no_adapt.csv.gz"),
+                     ("run_sines_family.csv.gz", "run_sines_family_no_adapt.csv.gz")}
+    assert "Run run_sines_family_no_adapt.csv.gz: parameter estimates over time" in page
 
 
 def test_the_demo_s_controllers_start_from_the_model_s_lambda(demo):
@@ -744,4 +744,6 @@ def test_the_demo_s_controllers_start_from_the_model_s_lambda(demo):
     expected = read_model(str(folder / "model.json")).extra["dynamics"]["lambda"]
     assert read_model(str(folder / "family.json")).extra["dynamics"]["lambda"] == expected
     for name in ("run_steps", "run_sines", "run_sines_family_no_adapt"):
-        assert read_output_csv(summary.files[name])["lambda_hat"].iloc[0] == expected, name
+        # the demo writes its runs with 12 significant digits
+        assert read_output_csv(summary.files[name])["lambda_hat"].iloc[0] == float(
+            f"{expected:.12g}"), name

@@ -175,17 +175,11 @@ def run_demo(folder: Path, progress=None) -> DemoSummary:
     control, runs = {}, []
     for name, adapt in (("steps", True), ("sines", True), ("sines", False)):
         report(f"simulate {name}{'' if adapt else ' (fixed)'}", 0, 1)
-        scenario = control_settings(msma, replace(synthetic, scenario=name, record_every=10))
-        simulated = run_simulate(SimulateRequest(document, scenario, adapt=adapt))
-        run = simulated.run
         label = name if adapt else f"{name}_no_adapt"
-        control[label] = run.metrics
-        # as simulate -o writes it (the model's SHA-256 first, which replay checks), gzipped
-        # and with 12 digits: the folder was 84 MB of CSVs
-        outputs[f"run_{label}"] = (folder / f"run_{label}{RUN_SUFFIX}",
-                                   replace(simulated.table(), digits=RUN_DIGITS))
-        runs.append(RunEntry.from_result(f"run_{label}{RUN_SUFFIX}", run,
-                                         simulated.model_sha256))
+        control[label], outputs[f"run_{label}"], entry = _demo_run(
+            folder, label, document, control_settings(
+                msma, replace(synthetic, scenario=name, record_every=10)), adapt)
+        runs.append(entry)
 
     report("family", 0, 1)
     family = _identify_family(report)
@@ -198,13 +192,10 @@ def run_demo(folder: Path, progress=None) -> DemoSummary:
     for adapt in (True, False):
         label = "sines_family" if adapt else "sines_family_no_adapt"
         report(f"simulate sines with the family{'' if adapt else ' (fixed)'}", 0, 1)
-        scenario = control_settings(msma, replace(synthetic, scenario="sines", record_every=10))
-        simulated = run_simulate(SimulateRequest(family_document, scenario, adapt=adapt))
-        control[label] = simulated.run.metrics
-        outputs[f"run_{label}"] = (folder / f"run_{label}{RUN_SUFFIX}",
-                                   replace(simulated.table(), digits=RUN_DIGITS))
-        runs.append(RunEntry.from_result(f"run_{label}{RUN_SUFFIX}", simulated.run,
-                                         simulated.model_sha256))
+        control[label], outputs[f"run_{label}"], entry = _demo_run(
+            folder, label, family_document, control_settings(
+                msma, replace(synthetic, scenario="sines", record_every=10)), adapt)
+        runs.append(entry)
 
     report("report", 0, 1)
     log = _log("msma_openloop.csv").read()
@@ -235,6 +226,20 @@ def run_demo(folder: Path, progress=None) -> DemoSummary:
                                                                   "max_error_percent_of_range")},
                 "validation": family.validation.fit.to_dict(),
                 "knots_c": list(FAMILY_KNOTS_C)})
+
+
+def _demo_run(folder: Path, label: str, document, settings, adapt: bool):
+    """One simulated run of the demo: its metrics, its file (name and table) and its report
+    entry."""
+    from msmatool.report import RunEntry
+
+    simulated = run_simulate(SimulateRequest(document, settings, adapt=adapt))
+    name = f"run_{label}{RUN_SUFFIX}"
+    # as simulate -o writes it (the model's SHA-256 first, which replay checks), gzipped and
+    # with 12 digits: the folder was 84 MB of CSVs
+    output = (folder / name, replace(simulated.table(), digits=RUN_DIGITS))
+    return (simulated.run.metrics, output,
+            RunEntry.from_result(name, simulated.run, simulated.model_sha256))
 
 
 def _identify_family(report):
