@@ -29,10 +29,12 @@ from msmatool import __version__
 from msmatool.cli import (
     batch_commands, control_commands, demo_command, model_commands, report_command,
 )
-from msmatool.cli.help_screens import flowing
+from msmatool.cli.help_screens import HelpCommand, HelpDrawing, HelpGroup, flowing
+from msmatool.cli.option_declarations import OLD_SPELLINGS
 
+HelpDrawing.old_spellings = OLD_SPELLINGS
 app = typer.Typer(
-    name="msmatool",
+    name="msmatool", cls=HelpGroup,
     help="Identify, invert and control hysteretic smart-material actuators "
     "(modified Prandtl–Ishlinskii model).",
     no_args_is_help=True,
@@ -41,7 +43,7 @@ app = typer.Typer(
 )
 batch_app = typer.Typer(
     help="The same work over many logs: one result file and one summary row per log, on "
-    "local processes or a Dask cluster.", no_args_is_help=True)
+    "local processes or a Dask cluster.", no_args_is_help=True, cls=HelpGroup)
 
 # an on/off flag takes no value: show none (typer 0.29 would print "<bool>"; earlier ones show
 # none by themselves and have no such method)
@@ -69,7 +71,7 @@ COMMANDS = (
 app.add_typer(batch_app, name="batch")
 for _typer_app, _name, _command in COMMANDS:
     # a command's help is its docstring, one line a paragraph
-    _typer_app.command(_name, help=flowing(_command.__doc__))(_command)
+    _typer_app.command(_name, help=flowing(_command.__doc__), cls=HelpCommand)(_command)
 
 
 def _version_callback(value: bool):

@@ -12,9 +12,9 @@ import typer
 
 from msmatool.cli.command_output import handle_errors, print_outcome
 from msmatool.cli.option_declarations import (
-    Bandwidth, ConfigFile, CurrentLimits, GainFlags, InputColumn, JsonFlag, ModelArgument,
-    NanPolicy, NoAdapt, NoiseRms, OutputColumn, Quiet, Rate, Resample, TimeColumn, Warmup,
-    executor_flags, flags_of, identify_flags, plant_option, takes_flags_of,
+    Bandwidth, ConfigFile, CurrentLimits, GainFlags, JsonFlag, ModelArgument, NoAdapt, NoiseRms,
+    Quiet, Warmup, executor_flags, flags_of, identify_flags, log_flags, output_option,
+    plant_option, takes_flags_of,
 )
 from msmatool.cli.option_values import (
     control_settings, executor_spec, identify_options, log_options,
@@ -38,11 +38,12 @@ def finish_batch(label: str, run, request, as_json: bool, quiet: bool) -> None:
 @handle_errors
 @takes_flags_of(executor_flags)
 @takes_flags_of(identify_flags)
+@takes_flags_of(log_flags)
 def batch_identify(
     logs: Annotated[Optional[list[str]], typer.Argument(
         metavar="LOG...", help="Lab logs (or give --manifest).", show_default=False)] = None,
-    out: Annotated[str, typer.Option(
-        "--out", help="Folder of the model files (NAME.json) and summary.csv.")] = ...,
+    out: Annotated[str, output_option(
+        "Folder of the model files (NAME.json) and summary.csv.", "--out", "DIR")] = ...,
     manifest: Annotated[Optional[str], typer.Option(
         "--manifest", help="CSV of the logs: a log column, an optional name column and any "
         "identify option as a column (per-log settings).")] = None,
@@ -57,8 +58,9 @@ def batch_identify(
     Exit code 1 if any log failed (its row says why)."""
     from msmatool.workflows.batch import BatchRequest, batch_items, run_batch_identify
 
-    identify_given, executor_given = flags_of(group_options, identify_flags, executor_flags)
-    options, config = identify_options(identify_given)
+    log_given, identify_given, executor_given = flags_of(group_options, log_flags,
+                                                         identify_flags, executor_flags)
+    options, config = identify_options(identify_given, log_given)
     executor = executor_spec(executor_given)
     items = batch_items(logs, manifest, options)
     request = BatchRequest(tuple(items), config, out, executor, resume)
@@ -67,12 +69,13 @@ def batch_identify(
 
 @handle_errors
 @takes_flags_of(executor_flags)
+@takes_flags_of(log_flags)
 def batch_predict(
     model_file: ModelArgument,
     logs: Annotated[Optional[list[str]], typer.Argument(
         metavar="LOG...", help="Lab logs (or give --manifest).", show_default=False)] = None,
-    out: Annotated[str, typer.Option(
-        "--out", help="Folder of summary.csv (and of NAME.csv with --predictions).")] = ...,
+    out: Annotated[str, output_option(
+        "Folder of summary.csv (and of NAME.csv with --predictions).", "--out", "DIR")] = ...,
     manifest: Annotated[Optional[str], typer.Option(
         "--manifest", help="CSV of the logs: a log column, an optional name column, and "
         "warmup and the log options as columns (per-log settings).")] = None,
@@ -80,10 +83,8 @@ def batch_predict(
         "--predictions", help="Write every log's predict CSV (time, input, measured, "
         "predicted, error, each with its unit) as NAME.csv.")] = False,
     warmup: Warmup = None,
-    input_column: InputColumn = None, output_column: OutputColumn = None,
-    time_column: TimeColumn = None, rate: Rate = None, nan: NanPolicy = None,
-    resample: Resample = None, as_json: JsonFlag = False, quiet: Quiet = False,
-    **executor_options,
+    as_json: JsonFlag = False, quiet: Quiet = False,
+    **group_options,
 ):
     """Predict every log with one model: each one's metrics in summary.csv.
 
@@ -95,10 +96,10 @@ def batch_predict(
     from msmatool.workflows.identify import IdentifyOptions
     from msmatool.workflows.settings import number_or_auto
 
-    executor = executor_spec(*flags_of(executor_options, executor_flags))
+    log_given, executor_given = flags_of(group_options, log_flags, executor_flags)
+    executor = executor_spec(executor_given)
     options = IdentifyOptions(
-        warmup_s=number_or_auto(warmup, "warmup_s", minimum=0.0),
-        log=log_options(input_column, output_column, time_column, rate, nan, resample))
+        warmup_s=number_or_auto(warmup, "warmup_s", minimum=0.0), log=log_options(log_given))
     items = batch_items(logs, manifest, options, PREDICT_COLUMNS)
     request = BatchPredictRequest(model_file, tuple(items), out, executor, predictions)
     finish_batch("batch predict", run_batch_predict, request, as_json, quiet)
@@ -110,8 +111,8 @@ def batch_simulate(
     models: Annotated[list[str], typer.Argument(
         metavar="MODEL...", help="Model files: the controller's model, and (without --plant) "
         "the plant too.", show_default=False)],
-    out: Annotated[str, typer.Option(
-        "--out", help="Folder of summary.csv (and of NAME.csv with --runs).")] = ...,
+    out: Annotated[str, output_option(
+        "Folder of summary.csv (and of NAME.csv with --runs).", "--out", "DIR")] = ...,
     runs: Annotated[bool, typer.Option(
         "--runs", help="Write every model's run CSV as NAME.csv.")] = False,
     config: ConfigFile = None,

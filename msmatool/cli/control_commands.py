@@ -14,14 +14,26 @@ from msmatool.cli.command_output import (
 )
 from msmatool.cli.option_declarations import (
     OPEN_LOOP_PANEL, TEMPERATURE_PANEL, Bandwidth, ConfigFile, CurrentLimits, GainFlags,
-    InputColumn, JsonFlag, ModelOption, NoAdapt, NoiseRms, PlantOption, Quiet, Rate, TimeColumn,
-    executor_flags, flags_of, option, output_file_option, takes_flags_of,
+    JsonFlag, ModelOption, NoAdapt, NoiseRms, PlantOption, Quiet, executor_flags, flags_of,
+    log_flags, option, output_option, takes_flags_of,
 )
-from msmatool.cli.option_values import control_settings, executor_spec
+from msmatool.cli.option_values import control_settings, executor_spec, log_options, refuse_flags
+
+#: the log options simulate has no use for: an excitation file drives the plant's input, a
+#: reference file gives the reference (--reference-column)
+SIMULATE_REFUSES = {name: "simulate reads no measured output: an --excitation file gives the "
+                    "input, a --reference file its --reference-column"
+                    for name in ("output_column", "output_unit")}
+#: replay reads a run by the names simulate gives its columns
+REPLAY_REFUSES = {name: "replay reads a run by its own columns (time, reference, position, "
+                  "current), as simulate and replay write them" for name in (
+                      "input_column", "output_column", "time_column", "rate", "nan",
+                      "resample", "input_unit", "output_unit", "time_unit")}
 from msmatool.progress import StderrProgress
 
 
 @handle_errors
+@takes_flags_of(log_flags)
 def simulate(
     model_file: Annotated[Optional[str], typer.Option(
         "--model", "-m", help="The controller's model file (JSON); with --open-loop, the "
@@ -53,12 +65,12 @@ def simulate(
         "the scenario's room temperature]")] = None,
     excitation: Annotated[str, option(
         "--excitation", metavar="decaying-sine|FILE", panel=OPEN_LOOP_PANEL,
-        help="A sine decaying over the plant's input range, or a log whose input column "
-        "(--input, --time or --rate) drives it.")] = "decaying-sine",
-    input_column: InputColumn = None, time_column: TimeColumn = None, rate: Rate = None,
-    output_file: Annotated[Optional[str], output_file_option(
+        help="A sine decaying over the plant's input range, or a log whose --input-column "
+        "drives it.")] = "decaying-sine",
+    output_file: Annotated[Optional[str], output_option(
         "Run CSV to write (- for stdout).")] = None,
     as_json: JsonFlag = False, quiet: Quiet = False,
+    **group_options,
 ):
     """Simulate the adaptive controller on a plant: the model file's (or another's), or the
     demo's synthetic actuator; or (--open-loop) drive the plant alone and log it."""
@@ -68,10 +80,14 @@ def simulate(
     )
 
     one_stdout_writer(as_json, output_file)
+    (log_given,) = flags_of(group_options, log_flags)
+    refuse_flags(log_given, SIMULATE_REFUSES)
+    log_options(log_given)  # its checks
     open_loop_given = {"temperature": temperature is not None,
                        "excitation": excitation != "decaying-sine",
-                       "input": input_column is not None, "time": time_column is not None,
-                       "rate": rate is not None}
+                       **{name: getattr(log_given, name) is not None for name in (
+                           "input_column", "time_column", "rate", "nan", "resample",
+                           "input_unit", "time_unit")}}
     if open_loop:
         from msmatool.workflows.openloop import check_open_loop_options
 
@@ -84,17 +100,20 @@ def simulate(
                                 open_loop_given, dt, duration)
         settings = control_settings(config, None, plant, bandwidth_per_s, noise_rms,
                                     current_limits, duration_s=duration, seed=seed)
-        _open_loop(settings, model_file, excitation, temperature, input_column, time_column,
-                   rate, dt, output_file, as_json, quiet)
+        _open_loop(settings, model_file, excitation, temperature, log_given, dt, output_file,
+                   as_json, quiet)
         return
     check_closed_loop_options(model_file, scenario, reference_file, open_loop_given,
-                              time_column, rate)
+                              log_given.time_column, log_given.rate)
     settings = control_settings(config, gain, plant, bandwidth_per_s, noise_rms,
                                 current_limits, scenario=scenario, dt_s=dt, duration_s=duration,
                                 seed=seed, record_every=record_every)
     reference = (None if reference_file is None
                  else LogSpec(reference_file, {"reference": reference_column},
-                              time=time_column, rate_hz=rate))
+                              time=log_given.time_column, rate_hz=log_given.rate,
+                              nan=_value(log_given.nan) or "error",
+                              resample=bool(log_given.resample),
+                              time_unit=log_given.time_unit or "s"))
     request = SimulateRequest(model_file, settings, adapt=not no_adapt, reference=reference,
                               duration_limited=duration is not None,
                               output_path=path_to_write(output_file))
@@ -104,16 +123,23 @@ def simulate(
                   stdout_text=outcome.csv, warnings=outcome.warnings, notes=outcome.notes)
 
 
-def _open_loop(settings, model_file, excitation, temperature, input_column, time_column, rate,
-               dt, output_file, as_json, quiet):
+def _value(choice):
+    return choice.value if choice is not None else None
+
+
+def _open_loop(settings, model_file, excitation, temperature, log_given, dt, output_file,
+               as_json, quiet):
     """simulate --open-loop: run the workflow, print what the user asked for."""
     from msmatool.workflows.inputs import LogSpec
     from msmatool.workflows.openloop import DECAYING_SINE, OpenLoopRequest, run_open_loop
 
     log = None
     if excitation != DECAYING_SINE:
-        log = LogSpec(excitation, {"input": input_column or "current"}, time=time_column,
-                      rate_hz=rate)
+        log = LogSpec(excitation, {"input": log_given.input_column or "current"},
+                      time=log_given.time_column, rate_hz=log_given.rate,
+                      nan=_value(log_given.nan) or "error", resample=bool(log_given.resample),
+                      units={"input": log_given.input_unit} if log_given.input_unit else {},
+                      time_unit=log_given.time_unit or "s")
     request = OpenLoopRequest(settings, model_file, excitation, log, temperature, dt_s=dt,
                               output_path=path_to_write(output_file))
     outcome = run_open_loop(request)
@@ -122,6 +148,7 @@ def _open_loop(settings, model_file, excitation, temperature, input_column, time
 
 
 @handle_errors
+@takes_flags_of(log_flags)
 def replay(
     run_file: Annotated[str, typer.Argument(metavar="RUN", help="Recorded run (CSV…) or -.")],
     model_file: ModelOption,
@@ -134,16 +161,16 @@ def replay(
     current_limits: CurrentLimits = None,
     temperature_column: Annotated[Optional[str], option(
         "--temperature-column", metavar="COLUMN", panel=TEMPERATURE_PANEL, help="A column "
-        "of the run in °C (name or 0-based index): the measured temperature a temperature "
-        "family's controller reads (a run simulated with a family has it as "
-        "temperature_measured); with --closed-loop, the plant's temperature, by default the "
-        "run's temperature column.")] = None,
+        "of the run, °C: the temperature a family's controller measures (a run simulated "
+        "with a family has it); with --closed-loop, the plant's. \\[default with "
+        "--closed-loop: the run's temperature]")] = None,
     temperature: Annotated[Optional[float], option(
         "--temperature", metavar="DEG_C", panel=TEMPERATURE_PANEL, help="One temperature in "
         "°C for the whole run, instead.")] = None,
-    output_file: Annotated[Optional[str], output_file_option(
+    output_file: Annotated[Optional[str], output_option(
         "CSV to write (- for stdout).")] = None,
     as_json: JsonFlag = False, quiet: Quiet = False,
+    **group_options,
 ):
     """Feed a recorded run's reference and measured position through the controller.
 
@@ -153,6 +180,7 @@ def replay(
     from msmatool.workflows.replay import ReplayRequest, check_replay_options, run_replay
 
     one_stdout_writer(as_json, output_file)
+    refuse_flags(*flags_of(group_options, log_flags), REPLAY_REFUSES)
     check_replay_options(closed_loop, temperature, temperature_column, bandwidth_per_s,
                          noise_rms)
     settings = control_settings(config, gain, plant, bandwidth_per_s, noise_rms,
@@ -170,8 +198,8 @@ def replay(
 @takes_flags_of(executor_flags)
 def tune(
     model_file: ModelOption,
-    output_file: Annotated[str, output_file_option("TOML file of the tuned \\[controller] "
-                                                   "gains (- for stdout).")],
+    output_file: Annotated[str, output_option("TOML file of the tuned \\[controller] gains "
+                                              "(- for stdout).")],
     config: ConfigFile = None,
     scenario: Annotated[Optional[str], typer.Option(
         "--scenario", help="Tune on this scenario only (steps or sines). \\[default: both]")] = None,

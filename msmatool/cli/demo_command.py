@@ -7,16 +7,15 @@ The demo is imported inside the command so that ``msmatool --help`` stays fast.
 from pathlib import Path
 from typing import Annotated
 
-import typer
-
 from msmatool.cli.command_output import emit, handle_errors, json_text, warn
-from msmatool.cli.option_declarations import JsonFlag, Quiet
+from msmatool.cli.option_declarations import JsonFlag, Quiet, output_option
 from msmatool.progress import StderrProgress
 
 
 @handle_errors
 def demo(
-    out: Annotated[str, typer.Option("--out", help="Folder for the demo's files (created).")] = "demo-out",
+    out: Annotated[str, output_option("Folder for the demo's files (created).", "--out",
+                                      "DIR")] = "demo-out",
     as_json: JsonFlag = False, quiet: Quiet = False,
 ):
     """The main job end to end on the shipped demo data: identify, validate, compensate,

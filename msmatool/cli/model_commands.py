@@ -13,13 +13,13 @@ from msmatool.cli.command_output import (
     emit, handle_errors, json_text, one_stdout_writer, path_to_write, print_outcome, say, warn,
 )
 from msmatool.cli.option_declarations import (
-    FAMILY_PANEL, LOGS_PANEL, ConfigFile, FamilyTemperature, FamilyTemperatureColumn, GainFlags,
-    InputColumn, JsonFlag, ModelArgument, ModelOption, NanPolicy, NoAdapt, OffsetChoice,
-    OutputColumn, Quiet, Rate, Resample, TimeColumn, Warmup, WeightChoice, executor_flags, flags_of,
-    identify_flags, option, output_file_option, takes_flags_of,
+    FAMILY_PANEL, LOG_PANEL, LOGS_PANEL, ConfigFile, FamilyTemperature, FamilyTemperatureColumn,
+    GainFlags, JsonFlag, LogArgument, ModelArgument, ModelOption, NoAdapt, OffsetChoice, Quiet,
+    Warmup, WeightChoice, executor_flags, flags_of, identify_flags, log_flags, option,
+    output_option, takes_flags_of,
 )
 from msmatool.cli.option_values import (
-    control_settings, executor_spec, identify_options, knot_choice, log_options,
+    control_settings, executor_spec, identify_options, knot_choice, log_options, refuse_flags,
 )
 from msmatool.progress import StderrProgress
 
@@ -30,33 +30,31 @@ NO_LOG_SECTION = {"nan": "error", "resample": False}
 @handle_errors
 @takes_flags_of(executor_flags)
 @takes_flags_of(identify_flags)
+@takes_flags_of(log_flags)
 def identify(
     logs: Annotated[list[str], typer.Argument(
-        metavar="LOG...", help="Lab log(s) (CSV, TSV, .dat/.txt, .mat) or - for stdin; "
-        "several logs are fitted as one model (or, with a temperature, one family).")],
-    output_file: Annotated[Optional[str], output_file_option(
+        metavar="LOG...", help="Lab logs (CSV, TSV, .dat, .mat…) or - for stdin: several "
+        "are fitted as one model (or family).")],
+    output_file: Annotated[Optional[str], output_option(
         "Model file to write (- for stdout).")] = None,
     offset: Annotated[Optional[OffsetChoice], option(
-        "--offset", help="Several logs: one offset for all, or one per log (the model's is "
-        "their mean). \\[default: shared]", panel=LOGS_PANEL)] = None,
+        "--offset", metavar="HOW", help="shared, or per-log (the model's is their mean). "
+        "\\[default: shared]", panel=LOGS_PANEL)] = None,
     weight: Annotated[Optional[WeightChoice], option(
-        "--weight", help="Several logs: each counts by its samples, or all equally. "
+        "--weight", metavar="HOW", help="Each log by its samples, or all equal. "
         "\\[default: samples]", panel=LOGS_PANEL)] = None,
     temperature: Annotated[Optional[str], option(
-        "--temperature", metavar="T1,T2,...", help="Each log's temperature (°C, one per log): "
-        "identify a temperature family.", panel=FAMILY_PANEL)] = None,
+        "--temperature", metavar="T1,T2,...", help="Each log's temperature, °C: identify a "
+        "family.", panel=FAMILY_PANEL)] = None,
     temperature_column: Annotated[Optional[str], option(
-        "--temperature-column", metavar="NAME", help="Or the logs' temperature column (°C): "
-        "samples are assigned to the knots by linear weights.", panel=FAMILY_PANEL)] = None,
+        "--temperature-column", metavar="COLUMN", help="Or the logs' temperature column, °C "
+        "(linear weights to the knots).", panel=FAMILY_PANEL)] = None,
     knots: Annotated[Optional[str], option(
-        "--knots", metavar="T1,T2,...|auto[:K]", help="The family's knot temperatures, or "
-        "auto: K (default 3) equally spaced over the temperatures seen. \\[default: the "
-        "logs' temperatures, or auto]", panel=FAMILY_PANEL)] = None,
+        "--knots", metavar="KNOTS", help="T1,T2,... (°C), or auto:K, K (3) equally "
+        "spaced. \\[default: the logs' temperatures, or auto]", panel=FAMILY_PANEL)] = None,
     smoothness: Annotated[Optional[float], option(
         "--smoothness", metavar="LAMBDA", help="Penalty on the weights' second differences "
-        "across knots (compares with the mean squared normalized residual), so that sparse "
-        "data at one knot borrows from its neighbours. \\[default: 0]",
-        panel=FAMILY_PANEL)] = None,
+        "across knots. \\[default: 0]", panel=FAMILY_PANEL)] = None,
     as_json: JsonFlag = False, quiet: Quiet = False,
     **group_options,
 ):
@@ -69,8 +67,9 @@ def identify(
     from msmatool.workflows.settings import number_list
 
     one_stdout_writer(as_json, output_file)
-    identify_given, executor_given = flags_of(group_options, identify_flags, executor_flags)
-    options, config = identify_options(identify_given)
+    log_given, identify_given, executor_given = flags_of(group_options, log_flags,
+                                                         identify_flags, executor_flags)
+    options, config = identify_options(identify_given, log_given)
     knot_values, knot_count = knot_choice(knots)
     options = replace(
         options, offsets=offset.value if offset is not None else None,
@@ -90,17 +89,17 @@ def identify(
 
 
 @handle_errors
+@takes_flags_of(log_flags)
 def predict(
     model_file: ModelArgument,
-    log: Annotated[str, typer.Argument(help="Lab log or - for stdin.")],
-    output_file: Annotated[Optional[str], output_file_option(
-        "CSV to write \\[default: stdout].")] = None,
+    log: LogArgument,
+    output_file: Annotated[Optional[str], output_option(
+        "CSV to write. \\[default: stdout]")] = None,
     warmup: Warmup = None,
-    input_column: InputColumn = None, output_column: OutputColumn = None,
-    time_column: TimeColumn = None, rate: Rate = None, nan: NanPolicy = None,
-    resample: Resample = None, as_json: JsonFlag = False, quiet: Quiet = False,
+    as_json: JsonFlag = False, quiet: Quiet = False,
     temperature: FamilyTemperature = None,
     temperature_column: FamilyTemperatureColumn = None,
+    **group_options,
 ):
     """Predict the displacement of a log with a model: CSV time, input, measured, predicted,
     error, each with its unit in the header (with a temperature column after input, for a
@@ -109,8 +108,7 @@ def predict(
     from msmatool.workflows.settings import seconds
 
     one_stdout_writer(as_json, output_file)
-    spec = log_options(input_column, output_column, time_column, rate, nan,
-                       resample).spec(log, NO_LOG_SECTION)
+    spec = log_options(*flags_of(group_options, log_flags)).spec(log, NO_LOG_SECTION)
     request = PredictRequest(model_file, spec, seconds(warmup), path_to_write(output_file),
                              temperature, temperature_column)
     with StderrProgress("predict", quiet) as progress:
@@ -124,31 +122,42 @@ def predict(
     say(outcome.summary(model_file), quiet)
 
 
+#: compensate's trajectory: its one column is the desired output (``--column`` its old name)
+DesiredColumn = Annotated[Optional[str], option(
+    "--output-column", "--column", metavar="COLUMN", panel=LOG_PANEL, help="The desired "
+    "displacement: name or 0-based index. \\[default: displacement, else desired]")]
+#: the log options a trajectory has no use for: it holds the desired output alone
+NO_INPUT = {name: "a trajectory holds the desired displacement alone (its column is "
+            "--output-column): it has no input" for name in ("input_column", "input_unit")}
+
+
 @handle_errors
+@takes_flags_of(log_flags, output_column=DesiredColumn)
 def compensate(
     model_file: ModelArgument,
     trajectory: Annotated[str, typer.Argument(
         metavar="TRAJ", help="Desired displacement (CSV…) or - for stdin.")],
-    output_file: Annotated[Optional[str], output_file_option(
-        "CSV to write \\[default: stdout].")] = None,
-    column: Annotated[Optional[str], typer.Option(
-        "--column", help="Desired-displacement column: name or 0-based index. "
-        "\\[default: displacement, else desired]")] = None,
+    output_file: Annotated[Optional[str], output_option(
+        "CSV to write. \\[default: stdout]")] = None,
     check: Annotated[bool, typer.Option(
         "--check", help="Add the round-trip error model(compensator(desired)) - desired.")] = False,
-    time_column: TimeColumn = None, rate: Rate = None, nan: NanPolicy = None,
-    resample: Resample = None,
     quiet: Quiet = False,
     temperature: FamilyTemperature = None,
     temperature_column: FamilyTemperatureColumn = None,
+    **group_options,
 ):
     """Feedforward compensation: desired displacement -> current through the inverse model
     (of a temperature family, along the temperature given)."""
     from msmatool.workflows.compensate import CompensateRequest, run_compensate
     from msmatool.workflows.inputs import LogSpec
 
-    spec = LogSpec(trajectory, {"desired": column}, time_column, rate,
-                   nan.value if nan else "error", bool(resample))
+    (given,) = flags_of(group_options, log_flags)
+    refuse_flags(given, NO_INPUT)
+    log_options(given)  # its checks
+    spec = LogSpec(trajectory, {"desired": given.output_column}, given.time_column, given.rate,
+                   given.nan.value if given.nan else "error", bool(given.resample),
+                   {"desired": given.output_unit} if given.output_unit else {},
+                   given.time_unit or "s")
     with StderrProgress("compensate", quiet) as progress:
         outcome = run_compensate(CompensateRequest(model_file, spec, check,
                                                    path_to_write(output_file), temperature,
@@ -160,19 +169,19 @@ def compensate(
 
 
 @handle_errors
+@takes_flags_of(log_flags)
 def dynamics(
     step_log: Annotated[str, typer.Argument(metavar="STEP_LOG",
                                             help="Step-response log (current steps) or -.")],
     model_file: ModelOption,
-    output_file: Annotated[Optional[str], output_file_option(
+    output_file: Annotated[Optional[str], output_option(
         "Model file to write with the dynamics block (- for stdout).")] = None,
     warmup: Annotated[Optional[str], typer.Option(
-        "--warmup", help="Seconds at the start left out of the fit.")] = None,
-    input_column: InputColumn = None, output_column: OutputColumn = None,
-    time_column: TimeColumn = None, rate: Rate = None, nan: NanPolicy = None,
-    resample: Resample = None, as_json: JsonFlag = False, quiet: Quiet = False,
+        "--warmup", metavar="S", help="Seconds at the start left out of the fit.")] = None,
+    as_json: JsonFlag = False, quiet: Quiet = False,
     temperature: FamilyTemperature = None,
     temperature_column: FamilyTemperatureColumn = None,
+    **group_options,
 ):
     """Identify lambda* of P(s) = lambda*/(s + lambda*) from a step response, given the model
     (of a temperature family, along the step log's temperature)."""
@@ -180,8 +189,7 @@ def dynamics(
     from msmatool.workflows.settings import seconds
 
     one_stdout_writer(as_json, output_file)
-    spec = log_options(input_column, output_column, time_column, rate, nan,
-                       resample).spec(step_log, NO_LOG_SECTION)
+    spec = log_options(*flags_of(group_options, log_flags)).spec(step_log, NO_LOG_SECTION)
     outcome = run_dynamics(DynamicsRequest(model_file, spec, seconds(warmup) or 0.0,
                                            path_to_write(output_file), temperature,
                                            temperature_column))
@@ -193,8 +201,8 @@ def dynamics(
 @handle_errors
 def export_c(
     model_file: ModelArgument,
-    output_dir: Annotated[str, typer.Option(
-        "--output-dir", "-o", help="Folder for msma_model.h and msma_model.c (created).")],
+    output_dir: Annotated[str, output_option(
+        "Folder for msma_model.h and msma_model.c (created).", "--output-dir", "DIR")],
     config: ConfigFile = None,
     no_adapt: NoAdapt = False, gain: GainFlags = None, quiet: Quiet = False,
 ):

@@ -2,8 +2,9 @@
 
 Declarations only: what a flag is called, its help and its help panel. What its value becomes
 is :mod:`msmatool.cli.option_values`'s; an option that one command alone has is declared in that
-command's signature. An option group (:func:`identify_flags`, :func:`executor_flags`) is a
-function that is never called: its parameters declare options that several commands share.
+command's signature. An option group (:func:`identify_flags`, :func:`log_flags`,
+:func:`executor_flags`) is a function that is never called: its parameters declare options
+that several commands share.
 :func:`takes_flags_of` gives a command those parameters, :func:`flags_of` takes their values
 back out of what the command received. (A function, not a dataclass or a named tuple: building
 either class costs ``msmatool --help`` about a millisecond.)
@@ -18,7 +19,7 @@ from typing import Annotated, Optional
 
 import typer
 
-LOG_PANEL = "Log columns and cleaning"
+LOG_PANEL = "The log: columns, units, cleaning"
 MODEL_PANEL = "Model structure"
 VALIDATION_PANEL = "Validation"
 PLANT_PANEL = "Plant (the actuator simulated)"
@@ -27,6 +28,8 @@ OPEN_LOOP_PANEL = "Open loop (--open-loop: a lab log from the plant)"
 LOGS_PANEL = "Several logs"
 FAMILY_PANEL = "Temperature family"
 TEMPERATURE_PANEL = "Temperature (a temperature-family model)"
+#: the options' old names: they still work, and the help screens no longer show them
+OLD_SPELLINGS = ("--input", "--time", "--output-file", "--output-dir", "--out", "--column")
 
 
 def _choices(name: str, *values: str):
@@ -48,9 +51,10 @@ def option(*names, panel=None, **kwargs):
     return typer.Option(*names, rich_help_panel=panel, **kwargs)
 
 
-def output_file_option(help_text: str):
-    """``-o/--output-file`` with a command's own help."""
-    return typer.Option("--output-file", "-o", help=help_text)
+def output_option(help_text: str, alias: str = "--output-file", metavar: str = "FILE"):
+    """``-o/--output``, what a command writes (its old name ``alias`` still works), with the
+    command's own help."""
+    return typer.Option("--output", "-o", alias, metavar=metavar, help=help_text)
 
 
 def plant_option(default: str):
@@ -63,37 +67,42 @@ def plant_option(default: str):
 
 # ----------------------------------------------------------------------------- a log's reading
 InputColumn = Annotated[Optional[str], option(
-    "--input", help="Input (current) column: name or 0-based index. \\[default: current]",
-    panel=LOG_PANEL)]
+    "--input-column", "--input", metavar="COLUMN", panel=LOG_PANEL,
+    help="The input (current): name or 0-based index. \\[default: current]")]
 OutputColumn = Annotated[Optional[str], option(
-    "--output", help="Output (displacement) column: name or 0-based index. "
-    "\\[default: displacement]", panel=LOG_PANEL)]
+    "--output-column", metavar="COLUMN", panel=LOG_PANEL,
+    help="The output (displacement). \\[default: displacement]")]
 TimeColumn = Annotated[Optional[str], option(
-    "--time", help="Time column in s: name or 0-based index. \\[default: time]", panel=LOG_PANEL)]
+    "--time-column", "--time", metavar="COLUMN", panel=LOG_PANEL,
+    help="The time. \\[default: time]")]
 Rate = Annotated[Optional[float], option(
-    "--rate", help="Sampling rate in Hz, for logs without a time column.", panel=LOG_PANEL)]
+    "--rate", metavar="HZ", panel=LOG_PANEL, help="Sampling rate, for a log without time.")]
 NanPolicy = Annotated[Optional[NanChoice], option(
-    "--nan", help="NaN or infinite cells: error, drop or interpolate. \\[default: error]",
-    panel=LOG_PANEL)]
+    "--nan", metavar="POLICY", panel=LOG_PANEL,
+    help="NaN cells: error, drop or interpolate. \\[default: error]")]
 Resample = Annotated[Optional[bool], option(
-    "--resample/--no-resample", help="Interpolate non-uniform sampling onto a uniform grid "
-    "instead of failing.", panel=LOG_PANEL)]
+    "--resample/--no-resample", panel=LOG_PANEL,
+    help="Interpolate uneven sampling onto a uniform grid.")]
 InputUnit = Annotated[Optional[str], option(
-    "--input-unit", help="Unit of the input when the header has none. \\[default: A]",
-    panel=LOG_PANEL)]
+    "--input-unit", metavar="UNIT", panel=LOG_PANEL,
+    help="Where the header has none. \\[default: A]")]
 OutputUnit = Annotated[Optional[str], option(
-    "--output-unit", help="Unit of the output when the header has none. \\[default: um]",
-    panel=LOG_PANEL)]
+    "--output-unit", metavar="UNIT", panel=LOG_PANEL,
+    help="Where the header has none. \\[default: um]")]
+TimeUnit = Annotated[Optional[str], option(
+    "--time-unit", metavar="UNIT", panel=LOG_PANEL,
+    help="Where the header has none. \\[default: s]")]
 Warmup = Annotated[Optional[str], typer.Option(
-    "--warmup", help="Seconds excluded from the metrics, or auto.")]
+    "--warmup", metavar="S|auto", help="Seconds excluded from the metrics, or auto.")]
 
 # ----------------------------------------------------------------------------- every command's
 JsonFlag = Annotated[bool, typer.Option("--json", help="Print the result as JSON on stdout.")]
 Quiet = Annotated[bool, typer.Option(
     "--quiet", "-q", help="No progress or summary on stderr (warnings and errors still show).")]
 ConfigFile = Annotated[Optional[str], typer.Option(
-    "--config", "-c", help="TOML file overriding configs/default.toml.")]
+    "--config", "-c", metavar="FILE", help="A TOML file of settings, over the defaults.")]
 ModelArgument = Annotated[str, typer.Argument(metavar="MODEL", help="Model file (JSON).")]
+LogArgument = Annotated[str, typer.Argument(metavar="LOG", help="Lab log or - for stdin.")]
 ModelOption = Annotated[str, typer.Option("--model", "-m", help="Identified model file (JSON).")]
 
 # ----------------------------------------------------------------------------- the controller
@@ -131,60 +140,61 @@ FamilyTemperatureColumn = Annotated[Optional[str], option(
 def identify_flags(
     config: ConfigFile = None,
     play_order: Annotated[Optional[int], option(
-        "--play-order", help="N, plays besides the identity play.", panel=MODEL_PANEL)] = None,
-    deadzone_order: Annotated[Optional[int], option(
-        "--deadzone-order", help="L, dead zones on each side.", panel=MODEL_PANEL)] = None,
-    play_thresholds: Annotated[Optional[str], option(
-        "--play-thresholds", help="r0,r1,... in input units (r0 = 0).", panel=MODEL_PANEL)] = None,
-    deadzone_thresholds: Annotated[Optional[str], option(
-        "--deadzone-thresholds", help="Breakpoints d' of the static characteristic in output "
-        "units relative to the offset, ascending, 2L+1 values with 0 in the middle.",
+        "--play-order", metavar="N", help="Plays besides the identity play.",
         panel=MODEL_PANEL)] = None,
+    deadzone_order: Annotated[Optional[int], option(
+        "--deadzone-order", metavar="L", help="Dead zones on each side.",
+        panel=MODEL_PANEL)] = None,
+    play_thresholds: Annotated[Optional[str], option(
+        "--play-thresholds", metavar="R0,R1,...", help="In input units (r0 = 0).",
+        panel=MODEL_PANEL)] = None,
+    deadzone_thresholds: Annotated[Optional[str], option(
+        "--deadzone-thresholds", metavar="D,...", help="2L+1 breakpoints, output units from "
+        "the offset, ascending, 0 in the middle.", panel=MODEL_PANEL)] = None,
     input_offset: Annotated[Optional[str], option(
-        "--input-offset", help="i0 in input units, or auto (centre of the input range).",
+        "--input-offset", metavar="I0|auto", help="In input units; auto: the range's centre.",
         panel=MODEL_PANEL)] = None,
     warmup: Annotated[Optional[str], typer.Option(
-        "--warmup", help="Seconds excluded from fit and metrics, or auto (until every play has "
-        "forgotten its initial state).")] = None,
+        "--warmup", metavar="S|auto", help="Seconds left out of fit and metrics; auto: until "
+        "every play forgot its start.")] = None,
     no_refine: Annotated[bool, typer.Option(
-        "--no-refine", help="Keep the QP solution; skip the output-error refinement.")] = False,
+        "--no-refine", help="Keep the QP solution (no output-error refinement).")] = False,
     thresholds: Annotated[Optional[ThresholdChoice], option(
-        "--thresholds", help="Place the thresholds uniformly (docs/design.md §4), from the "
-        "log's quantiles, or optimize them with the weights. \\[default: uniform]",
-        panel=MODEL_PANEL)] = None,
+        "--thresholds", metavar="HOW", help="uniform (design §4), quantile (of the log) or "
+        "optimize (with the weights). \\[default: uniform]", panel=MODEL_PANEL)] = None,
     loss: Annotated[Optional[LossChoice], option(
-        "--loss", help="Loss of the output-error refinement; huber resists sensor glitches. "
+        "--loss", metavar="LOSS", help="The refinement's: l2 or huber (resists glitches). "
         "\\[default: l2]", panel=MODEL_PANEL)] = None,
     seed: Annotated[Optional[int], option(
-        "--seed", min=0, help="Seed of the refinement's extra starts and of the threshold "
-        "search. \\[default: 0]", panel=MODEL_PANEL)] = None,
+        "--seed", metavar="SEED", min=0, help="Of the extra starts and the threshold search. "
+        "\\[default: 0]", panel=MODEL_PANEL)] = None,
     qp_modeler: Annotated[Optional[QpModeler], option(
-        "--qp-modeler", help="Pose the QP for Clarabel directly, or through cvxpy (the readable "
-        "statement of the problem; imports cvxpy). \\[default: clarabel]",
-        panel=MODEL_PANEL)] = None,
+        "--qp-modeler", metavar="HOW", help="clarabel (direct) or cvxpy (the readable "
+        "statement). \\[default: clarabel]", panel=MODEL_PANEL)] = None,
     bandwidth_per_s: Annotated[Optional[str], option(
-        "--bandwidth-per-s", metavar="LAMBDA|auto|none", help="lambda* of a first-order lag "
-        "between the model and the measured displacement (a sensor or actuator lag, 1/s): the "
-        "model is fitted to the quasi-static characteristic and predicts through the lag, "
-        "which goes into the model file's dynamics block; auto: searched by the output "
-        "error. \\[default: none]", panel=MODEL_PANEL)] = None,
+        "--bandwidth-per-s", metavar="LAMBDA|auto", help="A first-order lag (1/s) before the "
+        "measurement: the model fits through it, and the model file keeps it; auto: searched. "
+        "\\[default: none]", panel=MODEL_PANEL)] = None,
     orders: Annotated[Optional[str], option(
-        "--orders", help="auto: choose N and L by the validation error (\\[orders] bounds of "
-        "the configuration); without --validate or --split, validates on the last 30 %.",
-        panel=MODEL_PANEL)] = None,
+        "--orders", metavar="auto", help="Choose N and L by the validation error (without "
+        "--validate or --split: on the last 30 %).", panel=MODEL_PANEL)] = None,
     max_play_order: Annotated[Optional[int], option(
-        "--max-play-order", help="Largest N that --orders auto tries. \\[default: 12]",
+        "--max-play-order", metavar="N", help="Largest N auto tries. \\[default: 12]",
         panel=MODEL_PANEL)] = None,
     max_deadzone_order: Annotated[Optional[int], option(
-        "--max-deadzone-order", help="Largest L that --orders auto tries. \\[default: 6]",
+        "--max-deadzone-order", metavar="L", help="Largest L auto tries. \\[default: 6]",
         panel=MODEL_PANEL)] = None,
     validate: Annotated[Optional[list[str]], option(
-        "--validate", metavar="LOG2", help="Evaluate the model on another log (repeat for "
-        "several: each is listed, and --orders auto scores on all of them; same columns "
-        "and units; metrics after its warm-up).", panel=VALIDATION_PANEL)] = None,
+        "--validate", metavar="LOG2", help="Evaluate on another log, read as LOG is "
+        "(repeatable; --orders auto scores on all).", panel=VALIDATION_PANEL)] = None,
     split: Annotated[Optional[float], option(
-        "--split", metavar="FRACTION", help="Fit on the first FRACTION of the log, validate on "
-        "the rest (the play state carried across the cut).", panel=VALIDATION_PANEL)] = None,
+        "--split", metavar="FRACTION", help="Fit on the first FRACTION, validate on the rest.",
+        panel=VALIDATION_PANEL)] = None,
+) -> None:
+    """identify's options, shared with batch identify (a group: never called)."""
+
+
+def log_flags(
     input_column: InputColumn = None,
     output_column: OutputColumn = None,
     time_column: TimeColumn = None,
@@ -193,32 +203,41 @@ def identify_flags(
     resample: Resample = None,
     input_unit: InputUnit = None,
     output_unit: OutputUnit = None,
+    time_unit: TimeUnit = None,
 ) -> None:
-    """identify's options, shared with batch identify (a group: never called)."""
+    """How a log is read, the same options on every command that reads one (a group: never
+    called; a command refuses those that mean nothing to it, see
+    :func:`~msmatool.cli.option_values.refuse_flags`)."""
 
 
 def executor_flags(
     executor: Annotated[ExecutorChoice, option(
-        "--executor", help="local: a process pool on this machine; dask: the workers of a "
-        "running dask.distributed scheduler.", panel=EXECUTOR_PANEL)] = ExecutorChoice.local,
+        "--executor", metavar="WHERE", help="local (processes here) or dask (a running "
+        "scheduler's workers).", panel=EXECUTOR_PANEL)] = ExecutorChoice.local,
     scheduler: Annotated[Optional[str], option(
-        "--scheduler", metavar="tcp://HOST:PORT", help="The Dask scheduler (with --executor "
-        "dask).", panel=EXECUTOR_PANEL)] = None,
+        "--scheduler", metavar="tcp://HOST:PORT", help="The Dask scheduler.",
+        panel=EXECUTOR_PANEL)] = None,
     jobs: Annotated[Optional[int], option(
-        "--jobs", help="Local worker processes (1: in this process). \\[default: the core "
-        "count; for tune, \\[tune] jobs]", panel=EXECUTOR_PANEL)] = None,
+        "--jobs", metavar="N", help="Local processes (1: this one). \\[default: the cores; "
+        "tune: \\[tune] jobs]", panel=EXECUTOR_PANEL)] = None,
 ) -> None:
     """Where a command's independent tasks run (a group: never called)."""
 
 
-def takes_flags_of(group):
+def takes_flags_of(group, **redeclared):
     """Give a command the parameters of ``group`` (an option group) as keyword parameters, in
-    place of its ``**group_options``; the command takes their values with :func:`flags_of`."""
+    place of its ``**group_options``; the command takes their values with :func:`flags_of`.
+    ``redeclared`` (a parameter's name -> its annotation) declares one of them anew for this
+    command (its own alias or help)."""
     def decorate(command):
         own = [parameter for parameter in inspect.signature(command, eval_str=True)
                .parameters.values() if parameter.kind is not inspect.Parameter.VAR_KEYWORD]
-        declared = [parameter.replace(kind=inspect.Parameter.KEYWORD_ONLY) for parameter in
-                    inspect.signature(group, eval_str=True).parameters.values()]
+        declared = [parameter.replace(kind=inspect.Parameter.KEYWORD_ONLY,
+                                      annotation=redeclared.pop(parameter.name,
+                                                                parameter.annotation))
+                    for parameter in inspect.signature(group, eval_str=True).parameters.values()]
+        if redeclared:
+            raise TypeError(f"{group.__name__} declares no {', '.join(sorted(redeclared))}")
         command.__signature__ = inspect.Signature(own + declared)
         return command
     return decorate

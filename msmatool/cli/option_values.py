@@ -46,22 +46,31 @@ def current_limits(text: Optional[str]) -> Optional[tuple]:
     return limits
 
 
-def log_options(input_column, output_column, time_column, rate, nan, resample,
-                input_unit=None, output_unit=None):
-    """The LogOptions of a log's flags, refused before any file is read where they contradict
-    themselves."""
+def log_options(flags):
+    """The LogOptions of a log's flags (the values of
+    :func:`~msmatool.cli.option_declarations.log_flags`), refused before any file is read where
+    they contradict themselves."""
     from msmatool.workflows.identify import LogOptions
 
-    options = LogOptions(input_column, output_column, time_column, rate,
-                         nan.value if nan is not None else None, resample, input_unit,
-                         output_unit)
+    options = LogOptions(flags.input_column, flags.output_column, flags.time_column, flags.rate,
+                         _value(flags.nan), flags.resample, flags.input_unit, flags.output_unit,
+                         flags.time_unit)
     options.check()
     return options
 
 
-def identify_options(flags) -> tuple:
+def refuse_flags(flags, refused: dict) -> None:
+    """A usage error naming the first option of ``refused`` (its name in ``flags`` -> why it
+    means nothing to this command) that was given: refused, not silently ignored."""
+    for name, why in refused.items():
+        if getattr(flags, name) is not None:
+            raise UsageError(why, setting=name)
+
+
+def identify_options(flags, log) -> tuple:
     """identify's options, shared with batch identify (the values of
-    :func:`~msmatool.cli.option_declarations.identify_flags`): (IdentifyOptions, the -c file)."""
+    :func:`~msmatool.cli.option_declarations.identify_flags` and of
+    :func:`~msmatool.cli.option_declarations.log_flags`): (IdentifyOptions, the -c file)."""
     from msmatool.workflows.identify import IdentifyOptions
     from msmatool.workflows.settings import bandwidth_choice, number_list, number_or_auto
 
@@ -81,9 +90,7 @@ def identify_options(flags) -> tuple:
         max_deadzone_order=flags.max_deadzone_order,
         validate=None if not validate else (validate[0] if len(validate) == 1
                                             else tuple(validate)), split=flags.split,
-        log=log_options(flags.input_column, flags.output_column, flags.time_column,
-                        flags.rate, flags.nan, flags.resample, flags.input_unit,
-                        flags.output_unit))
+        log=log_options(log))
     return options, flags.config
 
 

@@ -11,19 +11,25 @@ import typer
 
 from msmatool.cli.command_output import emit, handle_errors, path_to_write, say, warn
 from msmatool.cli.option_declarations import (
-    ConfigFile, InputColumn, OutputColumn, Quiet, Rate, ReportFormat, TimeColumn,
-    output_file_option, plant_option,
+    ConfigFile, Quiet, ReportFormat, flags_of, log_flags, output_option, plant_option,
+    takes_flags_of,
 )
-from msmatool.cli.option_values import control_settings
+from msmatool.cli.option_values import control_settings, log_options, refuse_flags
+
+#: the log options the report does not read its logs with yet
+REPORT_REFUSES = {name: "report reads its logs with their columns and --rate only (clean a "
+                  "log with predict first)" for name in ("nan", "resample", "input_unit",
+                                                         "output_unit", "time_unit")}
 
 
 @handle_errors
+@takes_flags_of(log_flags)
 def report(
     inputs: Annotated[Optional[list[str]], typer.Argument(
-        metavar="[MODEL.json] [LOG] [RUN.csv]...",
+        metavar="[MODEL] [LOG] [RUN]...",
         help="Model files (.json); after a model, the lab log it was identified from; run CSVs "
         "written by simulate or replay (columns reference, desired, position, input).")] = None,
-    output_file: Annotated[Optional[str], output_file_option(
+    output_file: Annotated[Optional[str], output_option(
         "Report file to write. \\[default: stdout]")] = None,
     output_format: Annotated[ReportFormat, typer.Option(
         "--format", help="html (one self-contained page), md or json.")] = ReportFormat("html"),
@@ -34,21 +40,23 @@ def report(
     plant: plant_option("each model's own, and a run's recorded model's") = None,
     config: ConfigFile = None,
     quiet: Quiet = False,
-    input_column: InputColumn = None, output_column: OutputColumn = None,
-    time_column: TimeColumn = None, rate: Rate = None,
+    **group_options,
 ):
     """A report with the paper's figures and the metrics of models and runs (the lab logs
-    read with --input, --output, --time or --rate, as identify reads them)."""
+    read with the log's columns and --rate, as identify reads them)."""
     from msmatool.workflows.report import ReportRequest, run_report
 
+    (given,) = flags_of(group_options, log_flags)
+    refuse_flags(given, REPORT_REFUSES)
+    log_options(given)  # its checks
     settings = control_settings(config)
     gains, scenario = settings.gains, settings.scenario
-    columns = {role: column for role, column in (("input", input_column),
-                                                 ("output", output_column)) if column}
+    columns = {role: column for role, column in (("input", given.input_column),
+                                                 ("output", given.output_column)) if column}
     outcome = run_report(ReportRequest(
         tuple(inputs or ()), (gains.input_min, gains.input_max) if settings.limits_given else None,
         output_format.value, title, path_to_write(output_file), figures, scenario.band_um,
-        scenario.band, plant, log_columns=columns, log_time=time_column, log_rate_hz=rate))
+        scenario.band, plant, log_columns=columns, log_time=given.time_column, log_rate_hz=given.rate))
     warn(outcome.warnings)
     if outcome.figures_dir is not None:
         say(f"wrote {len(outcome.figures_written)} figures into {outcome.figures_dir}", quiet)

@@ -17,7 +17,7 @@ from msmatool.errors import DataError
 from msmatool.units import input_quantity
 from msmatool.workflows.inputs import (
     ColumnsCsv, LogSpec, check_output, check_units, load_model, model_name, read_table,
-    write_output,
+    refuse_column_as_output, write_output,
 )
 from msmatool.workflows.predict import (
     TEMPERATURE_ROLE, TemperatureUse, check_temperature_options, resolve_temperature,
@@ -138,6 +138,7 @@ def run_compensate(request: CompensateRequest, progress=None) -> CompensateOutco
     # kernels, which would otherwise be resident under the CSV parser's peak)
     spec = request.trajectory
     table = read_table(spec.source)
+    refuse_column_as_output(request.output_path, table)
     column = spec.columns.get("desired")
     if column is None:
         names = [name.lower() for name in table.names]
@@ -146,7 +147,7 @@ def run_compensate(request: CompensateRequest, progress=None) -> CompensateOutco
     if request.temperature_column is not None:
         selectors[TEMPERATURE_ROLE] = request.temperature_column
     signals = extract_signals(table, selectors, time=spec.time, rate_hz=spec.rate_hz,
-                              nan=spec.nan, resample=spec.resample)
+                              nan=spec.nan, resample=spec.resample, units=dict(spec.units) or None)
     document = load_model(request.model)
     check_units("output", signals.units["desired"], document.units["output"], signals.source)
     desired = signals.values["desired"]

@@ -76,7 +76,7 @@ def run_dynamics(request: DynamicsRequest) -> DynamicsOutcome:
     check_output(request.output_path, request.model, request.step_log.source)
     signals, document, temperature = read_log_and_model(
         request.step_log, request.model, "dynamics", request.temperature_c,
-        request.temperature_column)
+        request.temperature_column, request.output_path)
     current = signals.values["input"]
     model = (document.model if temperature is None
              else FamilyAlongTemperature(document.model, temperature.values))

@@ -34,7 +34,7 @@ def run_identify(request: IdentifyRequest, progress=None) -> IdentifyOutcome:
     report = progress or (lambda stage, done, total: None)
     check_output(request.output_path, *(spec.source for spec in request.logs),
                  *(spec.source for spec in request.validations))
-    logs = [spec.read() for spec in request.logs]
+    logs = [spec.read(request.output_path) for spec in request.logs]
     signals = logs[0]
     warnings = []
     for log in logs:

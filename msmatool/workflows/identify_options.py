@@ -30,6 +30,7 @@ class LogOptions:
     resample: Optional[bool] = None
     input_unit: Optional[str] = None
     output_unit: Optional[str] = None
+    time_unit: Optional[str] = None  # None: s (the header's unit, when it has one, comes first)
 
     def spec(self, source: str, log_section: dict) -> LogSpec:
         """The LogSpec of ``source``, the ``[log]`` section filling what was not given."""
@@ -41,6 +42,7 @@ class LogOptions:
             nan=self.nan or log_section["nan"],
             resample=log_section["resample"] if self.resample is None else self.resample,
             units={"input": self.input_unit, "output": self.output_unit},
+            time_unit=self.time_unit or "s",
         )
 
     def check(self) -> None:
@@ -50,8 +52,8 @@ class LogOptions:
 
         check_time_source(self.time_column, self.rate_hz)
         if self.input_column is not None and self.input_column == self.output_column:
-            raise UsageError(f"column {self.input_column} is the --input column too",
-                             setting="output")
+            raise UsageError(f"column {self.input_column} is the --input-column too",
+                             setting="output_column")
 
 
 @dataclass(frozen=True)

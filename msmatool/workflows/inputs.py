@@ -33,6 +33,8 @@ class LogSpec:
         Interpolate non-uniform sampling onto a uniform grid.
     units : mapping role -> unit, optional
         Units where the header has none.
+    time_unit : str
+        The time column's unit where the header has none (carried, not converted here).
     content : bytes, optional
         The file's bytes, already read (a log shipped to a worker that may not see the
         file); ``source`` then only names it.
@@ -45,6 +47,7 @@ class LogSpec:
     nan: str = "error"
     resample: bool = False
     units: Mapping[str, Optional[str]] = field(default_factory=dict)
+    time_unit: str = "s"
     content: Optional[bytes] = field(default=None, repr=False, compare=False)
 
     def __post_init__(self):
@@ -67,11 +70,15 @@ class LogSpec:
                 raise UsageError(f"the {role} unit {unit!r} cannot stand in a CSV header: a "
                                  f"unit has no {HEADER_UNIT_REFUSES}", setting=f"{role}_unit")
 
-    def read(self):
-        """The log's signals (:class:`~msmatool.formats.logs.Signals`)."""
+    def read(self, output_path: Optional[str] = None):
+        """The log's signals (:class:`~msmatool.formats.logs.Signals`); a UsageError when
+        ``output_path``, the file the command writes, names one of its columns
+        (:func:`refuse_column_as_output`)."""
         from msmatool.formats.logs import extract_signals
 
-        return extract_signals(read_table(self.source, self.content), dict(self.columns),
+        table = read_table(self.source, self.content)
+        refuse_column_as_output(output_path, table)
+        return extract_signals(table, dict(self.columns),
                                time=self.time,
                                rate_hz=self.rate_hz, nan=self.nan, resample=self.resample,
                                units=dict(self.units) or None)
@@ -79,14 +86,33 @@ class LogSpec:
     def with_source(self, source: str) -> "LogSpec":
         """The same columns and cleaning for another log (a validation log)."""
         return LogSpec(source, self.columns, self.time, self.rate_hz, self.nan, self.resample,
-                       self.units)
+                       self.units, self.time_unit)
 
 
 def check_time_source(time: Optional[str], rate_hz: Optional[float]) -> None:
     """Refuse a time column and a sampling rate given together: a log's time is one of them."""
     if time is not None and rate_hz is not None:
-        raise UsageError("a log's time is its --time column or the --rate, not both",
+        raise UsageError("a log's time is its --time-column or the --rate, not both",
                          setting="rate")
+
+
+def refuse_column_as_output(path: Optional[str], table) -> None:
+    """A UsageError when the file to write, ``path``, is a column of the log: one of its
+    header's names (case-insensitive, as columns are chosen), or a bare 0-based index of one
+    of its columns. ``--output`` used to name the displacement column (``identify log.csv
+    --output 4`` meant column 4), and now names the file to write."""
+    if path is None:
+        return
+    text = str(path).strip()
+    if text.isdigit() and int(text) < len(table.names):
+        what = f"{text} is column {text} of {table.source}"
+    elif text.lower() in (name.lower() for name in table.names):
+        what = f"'{text}' is a column of {table.source}"
+    else:
+        return
+    raise UsageError(f"{what}: --output is now the file to write; name the displacement "
+                     "column with --output-column (see CHANGELOG.md), or give ./" + text +
+                     " to write a file of that name", setting="output")
 
 
 def read_table(source: str, content: Optional[bytes] = None):

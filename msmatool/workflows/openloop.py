@@ -88,8 +88,9 @@ def check_open_loop_options(controller_given: Mapping[str, bool], model: Optiona
     model, plant : str, optional
         The ``-m`` model and the plant given: the model is the plant, so not both.
     excitation : str
-    columns_given : mapping "input", "time", "rate" -> bool
-        Which of an excitation file's columns were given.
+    columns_given : mapping setting -> bool
+        Which of the options of an excitation file's reading were given (``input_column``,
+        ``time_column``, ``rate``, ...; besides ``temperature`` and ``excitation``).
     dt_s, duration_s : float, optional
         The decaying sine's sampling and duration (a file's own time gives them).
 
@@ -104,8 +105,8 @@ def check_open_loop_options(controller_given: Mapping[str, bool], model: Optiona
         raise UsageError("with --open-loop the -m model is the plant: give -m or --plant, not "
                          "both", setting="plant")
     if excitation == DECAYING_SINE:
-        for setting in ("input", "time", "rate"):
-            if columns_given[setting]:
+        for setting, given in columns_given.items():
+            if given and setting not in ("temperature", "excitation"):
                 raise UsageError("is for an --excitation file", setting=setting)
     for setting, value in (("dt_s", dt_s), ("duration_s", duration_s)):
         if value is not None and excitation != DECAYING_SINE:

@@ -160,15 +160,16 @@ def resolve_temperature(document, model_source: str, command: str, signals, samp
 
 
 def read_log_and_model(log: LogSpec, model, command: str, temperature_c: Optional[float],
-                       temperature_column: Optional[str]):
+                       temperature_column: Optional[str], output_path: Optional[str] = None):
     """A log (with its temperature column, if one is named), then the model in its units, then
     a family's temperature along it: (Signals, ModelDocument, TemperatureUse or None).
 
     The log is read first: the model and its evaluation bring numba and its compiled kernels,
     which would otherwise be resident under the parser's peak (a 10-million-row log: 0.84 GB
     at most resident instead of 1.01 GB), and a bad log is reported before a bad model.
-    ``command`` names the command in the messages (see :func:`resolve_temperature`)."""
-    signals = with_temperature_column(log, temperature_column).read()
+    ``command`` names the command in the messages (see :func:`resolve_temperature`);
+    ``output_path``, the file it writes, must not name a column of the log."""
+    signals = with_temperature_column(log, temperature_column).read(output_path)
     document = load_model(model)
     for role in ("input", "output"):
         check_units(role, signals.units[role], document.units[role], signals.source)
@@ -308,7 +309,8 @@ def run_predict(request: PredictRequest, progress=None) -> PredictOutcome:
     report = progress or (lambda stage, done, total: None)
     check_output(request.output_path, request.model, request.log.source)
     signals, document, temperature = read_log_and_model(
-        request.log, request.model, "predict", request.temperature_c, request.temperature_column)
+        request.log, request.model, "predict", request.temperature_c, request.temperature_column,
+        request.output_path)
     current, measured = signals.values["input"], signals.values["output"]
     report("model prediction", 0, 1)
     from msmatool.hysteresis.identification import find_glitches

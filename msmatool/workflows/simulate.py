@@ -174,6 +174,10 @@ class SimulateRequest:
     output_path: Optional[str] = None
 
 
+#: the options of a log's reading that a --reference file takes
+READ_WITH_A_REFERENCE = ("time_column", "rate", "nan", "resample", "time_unit")
+
+
 def check_closed_loop_options(model: Optional[str], scenario: Optional[str],
                               reference: Optional[str], open_loop_given: Mapping[str, bool],
                               time: Optional[str], rate_hz: Optional[float]) -> None:
@@ -186,8 +190,9 @@ def check_closed_loop_options(model: Optional[str], scenario: Optional[str],
     scenario, reference : str, optional
         The scenario and a recorded reference's file: one gives the reference, not both.
     open_loop_given : mapping setting -> bool
-        Which of an open-loop run's settings were given (temperature, excitation, input,
-        time, rate); a reference file takes a time column or a rate.
+        Which of an open-loop run's settings were given (temperature, excitation, and the
+        excitation file's reading: input_column, time_column, rate, ...); a reference file is
+        read with those of :data:`READ_WITH_A_REFERENCE`.
     time : str, optional
     rate_hz : float, optional
         The reference file's time column or sampling rate.
@@ -201,9 +206,9 @@ def check_closed_loop_options(model: Optional[str], scenario: Optional[str],
     if reference is not None:
         check_time_source(time, rate_hz)
     for setting, given in open_loop_given.items():
-        if not given or (reference is not None and setting in ("time", "rate")):
+        if not given or (reference is not None and setting in READ_WITH_A_REFERENCE):
             continue  # a headerless reference file takes them as an excitation file does
-        raise UsageError("is for --open-loop" if setting not in ("time", "rate") else
+        raise UsageError("is for --open-loop" if setting not in READ_WITH_A_REFERENCE else
                          "is for --open-loop or a --reference file", setting=setting)
     if model is None:
         raise UsageError("the controller's model is required (or give --open-loop)",
