@@ -47,7 +47,7 @@ from pathlib import Path
 import numpy as np
 
 DEFAULT_DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "piezo-aye-ang"
-PIEZO_COLUMNS = ["--input", "0", "--output", "4", "--rate", "200", "--warmup", "1"]
+PIEZO_COLUMNS = ["--input-column", "0", "--output-column", "4", "--rate", "200", "--warmup", "1"]
 
 
 def make_log(path: Path, samples: int) -> None:

@@ -143,7 +143,7 @@ def test_batch_rows_and_models_equal_single_identifications(tmp_path):
     (tmp_path / "broken.csv").write_text("time,current,displacement\n")
     out = tmp_path / "out"
     result = runner.invoke(app, ["batch", "identify", *logs, str(tmp_path / "broken.csv"),
-                                 "--out", str(out), "--jobs", "2", "--play-order", "3",
+                                 "-o", str(out), "--jobs", "2", "--play-order", "3",
                                  "--json"])
     assert result.exit_code == 1, result.output
     document = json.loads(result.stdout)
@@ -184,7 +184,7 @@ def test_results_do_not_depend_on_the_number_of_jobs(tmp_path):
 def test_resume_redoes_only_what_is_missing_or_changed(tmp_path):
     logs = make_logs(tmp_path, 3)
     out = tmp_path / "out"
-    base = ["batch", "identify", *logs, "--out", str(out), "--jobs", "1", "--play-order", "2"]
+    base = ["batch", "identify", *logs, "-o", str(out), "--jobs", "1", "--play-order", "2"]
     assert runner.invoke(app, base).exit_code == 0
     (out / "log01.json").unlink()  # as an interrupted batch leaves it
     first_mtime = (out / "log00.json").stat().st_mtime_ns
@@ -210,7 +210,7 @@ def test_manifest_gives_per_log_settings_names_and_error_rows(tmp_path):
         f"{Path(logs[2]).name},third,3,0.5,quantile\n")
     out = tmp_path / "out"
     result = runner.invoke(app, ["batch", "identify", "--manifest", str(tmp_path / "logs.csv"),
-                                 "--out", str(out), "--jobs", "1", "--deadzone-order", "1"])
+                                 "-o", str(out), "--jobs", "1", "--deadzone-order", "1"])
     assert result.exit_code == 1
     rows = summary_rows(out)
     assert [row["name"] for row in rows] == ["first", "second", "third"]
@@ -235,7 +235,7 @@ def test_bad_manifests_are_one_line_errors(tmp_path, manifest, message):
     (tmp_path / "m.csv").write_text(manifest)
     out = tmp_path / "out"
     result = runner.invoke(app, ["batch", "identify", "--manifest", str(tmp_path / "m.csv"),
-                                 "--out", str(out)])
+                                 "-o", str(out)])
     assert result.exit_code == 1
     assert result.stdout == ""
     assert message in result.stderr and len(result.stderr.strip().splitlines()) == 1
@@ -246,13 +246,13 @@ def test_bad_batch_invocations(tmp_path):
     logs = make_logs(tmp_path, 1)
     (tmp_path / "file").write_text("")
     cases = [
-        (["--out", str(tmp_path / "file")], 1, "is a file, not a folder"),
-        (["--out", str(tmp_path / "o"), "--jobs", "0"], 2, "must be an integer in 1 .. 256"),
-        (["--out", str(tmp_path / "o"), "--scheduler", "tcp://127.0.0.1:1"], 2,
+        (["-o", str(tmp_path / "file")], 1, "is a file, not a folder"),
+        (["-o", str(tmp_path / "o"), "--jobs", "0"], 2, "must be an integer in 1 .. 256"),
+        (["-o", str(tmp_path / "o"), "--scheduler", "tcp://127.0.0.1:1"], 2,
          "a scheduler address is for --executor dask"),
-        (["--out", str(tmp_path / "o"), "--executor", "dask", "--scheduler", "nowhere"], 2,
+        (["-o", str(tmp_path / "o"), "--executor", "dask", "--scheduler", "nowhere"], 2,
          "must be tcp://HOST:PORT"),
-        (["--out", str(tmp_path / "o"), "--manifest", str(tmp_path / "none.csv")], 2,
+        (["-o", str(tmp_path / "o"), "--manifest", str(tmp_path / "none.csv")], 2,
          "give the logs or --manifest, not both"),
     ]
     for extra, code, text in cases:
@@ -264,7 +264,7 @@ def test_bad_batch_invocations(tmp_path):
     same_name.mkdir()
     (same_name / "log00.csv").write_text(Path(logs[0]).read_text())
     result = runner.invoke(app, ["batch", "identify", logs[0], str(same_name / "log00.csv"),
-                                 "--out", str(tmp_path / "o")])
+                                 "-o", str(tmp_path / "o")])
     assert result.exit_code == 2 and "two logs have the same file name 'log00'" in result.stderr
     assert not (tmp_path / "o").exists()
 
@@ -355,7 +355,7 @@ def test_ctrl_c_keeps_what_finished_and_resume_does_the_rest(tmp_path):
     logs = make_logs(tmp_path, 6, rows=6000)
     for attempt in range(3):
         out = tmp_path / f"out{attempt}"
-        command = [sys.executable, "-m", "msmatool", "batch", "identify", *logs, "--out",
+        command = [sys.executable, "-m", "msmatool", "batch", "identify", *logs, "-o",
                    str(out), "--jobs", "2", "--thresholds", "optimize"]
         interrupted = _interrupted_midway(command, tmp_path / f"stderr{attempt}.txt",
                                           len(logs))
@@ -372,7 +372,7 @@ def test_ctrl_c_keeps_what_finished_and_resume_does_the_rest(tmp_path):
     assert {row["status"] for row in rows} == {"ok", "interrupted"}
     assert sorted(path.stem for path in out.glob("log*.json")) == sorted(done)
     assert not list(out.glob(".*tmp*")) and not list(out.glob("*.tmp"))
-    result = runner.invoke(app, ["batch", "identify", *logs, "--out", str(out), "--jobs", "2",
+    result = runner.invoke(app, ["batch", "identify", *logs, "-o", str(out), "--jobs", "2",
                                  "--thresholds", "optimize", "--resume"])
     assert result.exit_code == 0, result.output
     rows = summary_rows(out)
@@ -388,7 +388,7 @@ def test_batch_predict_gives_predict_s_metrics_and_files(tmp_path):
     (tmp_path / "empty.csv").write_text("")
     out = tmp_path / "out"
     result = runner.invoke(app, ["batch", "predict", str(model), *logs,
-                                 str(tmp_path / "empty.csv"), "--out", str(out),
+                                 str(tmp_path / "empty.csv"), "-o", str(out),
                                  "--predictions", "--jobs", "2", "--warmup", "0.5", "--json"])
     assert result.exit_code == 1, result.output
     rows = summary_rows(out)
@@ -418,13 +418,13 @@ def test_batch_predict_refuses_identify_columns_and_a_bad_model(tmp_path):
     (tmp_path / "m.csv").write_text(f"log,play_order\n{logs[0]},3\n")
     (tmp_path / "model.json").write_text("{}")
     result = runner.invoke(app, ["batch", "predict", str(tmp_path / "model.json"), "--manifest",
-                                 str(tmp_path / "m.csv"), "--out", str(tmp_path / "out")])
+                                 str(tmp_path / "m.csv"), "-o", str(tmp_path / "out")])
     assert result.exit_code == 1 and "unknown manifest column 'play_order'" in result.stderr
     result = runner.invoke(app, ["batch", "predict", str(tmp_path / "model.json"), *logs,
-                                 "--out", str(tmp_path / "out")])
+                                 "-o", str(tmp_path / "out")])
     assert result.exit_code == 1 and result.stderr.startswith("Error: ")
     assert not (tmp_path / "out").exists()
-    result = runner.invoke(app, ["batch", "identify", *logs, "--out", str(tmp_path / "o"),
+    result = runner.invoke(app, ["batch", "identify", *logs, "-o", str(tmp_path / "o"),
                                  "--manifest", str(tmp_path / "m.csv")])
     assert result.exit_code == 2
 
@@ -470,7 +470,7 @@ def test_a_batch_of_mutated_logs_keeps_its_contract(tmp_path_factory, data):
         original = Path(logs[index]).read_bytes()
         Path(logs[index]).write_bytes(data.draw(mutated_csv(Source("log", original))))
     out = folder / "out"
-    result = runner.invoke(app, ["batch", "identify", *logs, "--out", str(out), "--jobs", "1",
+    result = runner.invoke(app, ["batch", "identify", *logs, "-o", str(out), "--jobs", "1",
                                  "--play-order", "2", "--deadzone-order", "1", "-q"])
     assert result.exception is None or isinstance(result.exception, SystemExit), result.output
     assert result.stdout == ""
@@ -501,7 +501,7 @@ def test_batch_simulate_gives_simulate_s_metrics_and_runs(tmp_path):
               "--duration", "4"]
     out = tmp_path / "out"
     result = runner.invoke(app, ["batch", "simulate", *models, str(tmp_path / "broken.json"),
-                                 "--out", str(out), "--runs", "--jobs", "2", *common])
+                                 "-o", str(out), "--runs", "--jobs", "2", *common])
     assert result.exit_code == 1, result.output
     assert "2 of 3 models simulated" in result.stderr
     rows = summary_rows(out)
@@ -525,7 +525,7 @@ def test_a_result_file_never_overwrites_an_input(tmp_path):
                                str(model)]).exit_code == 0
     log = make_logs(tmp_path, 1)[0]
     before = Path(log).read_bytes()
-    result = runner.invoke(app, ["batch", "predict", str(model), log, "--out", str(tmp_path),
+    result = runner.invoke(app, ["batch", "predict", str(model), log, "-o", str(tmp_path),
                                  "--predictions", "-q"])
     assert result.exit_code == 1
     assert Path(log).read_bytes() == before
@@ -557,10 +557,10 @@ def test_one_log_s_unexpected_error_is_its_own_row_in_a_chunk():
 def test_an_earlier_result_of_a_log_that_now_fails_is_named(tmp_path):
     log = make_logs(tmp_path, 1)[0]
     out = tmp_path / "out"
-    assert runner.invoke(app, ["batch", "identify", log, "--out", str(out), "--jobs", "1",
+    assert runner.invoke(app, ["batch", "identify", log, "-o", str(out), "--jobs", "1",
                                "-q"]).exit_code == 0
     Path(log).write_text("time,current,displacement\n")
-    assert runner.invoke(app, ["batch", "identify", log, "--out", str(out), "--jobs", "1",
+    assert runner.invoke(app, ["batch", "identify", log, "-o", str(out), "--jobs", "1",
                                "-q"]).exit_code == 1
     row = summary_rows(out)[0]
     assert row["status"] == "error" and "is left from an earlier run" in row["error"]
@@ -601,11 +601,11 @@ def test_the_batches_guide_gives_the_recommended_dask_settings_as_exports():
 def test_a_batch_does_not_replace_another_kind_of_batch_s_summary(tmp_path):
     logs = make_logs(tmp_path, 2)
     out = tmp_path / "models"
-    assert runner.invoke(app, ["batch", "identify", *logs, "--out", str(out),
+    assert runner.invoke(app, ["batch", "identify", *logs, "-o", str(out),
                                "-q"]).exit_code == 0
     identified = (out / "summary.csv").read_text()
     models = sorted(str(path) for path in out.glob("log*.json"))
-    result = runner.invoke(app, ["batch", "simulate", *models, "--out", str(out), "--plant",
+    result = runner.invoke(app, ["batch", "simulate", *models, "-o", str(out), "--plant",
                                  "synthetic", "--duration", "1", "-q"])
     assert result.exit_code == 1
     assert result.stderr == (f"Error: {out / 'summary.csv'}: is the summary of a batch "
@@ -615,5 +615,5 @@ def test_a_batch_does_not_replace_another_kind_of_batch_s_summary(tmp_path):
     assert sorted(path.name for path in out.iterdir()) == ["log00.json", "log01.json",
                                                            "summary.csv"]
     # a batch of the same kind replaces its own, as ever
-    assert runner.invoke(app, ["batch", "identify", *logs, "--out", str(out),
+    assert runner.invoke(app, ["batch", "identify", *logs, "-o", str(out),
                                "-q"]).exit_code == 0

@@ -356,7 +356,7 @@ class TestIdentify:
         path = tmp_path / "run.dat"
         frame = openloop_frame.iloc[:3000, [2, 1]]  # displacement, current; no time
         frame.to_csv(path, sep=" ", header=False, index=False)
-        result = invoke("identify", path, "--input", 1, "--output", 0, "--rate", 500,
+        result = invoke("identify", path, "--input-column", 1, "--output-column", 0, "--rate", 500,
                         "--input-unit", "A", "--output-unit", "um", "-o", out / "m.json")
         assert_ok(result)
         document = json.loads((out / "m.json").read_text())
@@ -443,20 +443,20 @@ def _bad_logs():
         ("non-uniform", "jitter.csv", small_text(bad={6: (0, "0.0115")}), [],
          "line 8, column 'time': non-uniform sampling (step 0.0015 s, median 0.002 s); "
          "use --resample to interpolate onto a uniform grid"),
-        ("unknown-column", "log.csv", small_text(), ["--input", "voltage"],
+        ("unknown-column", "log.csv", small_text(), ["--input-column", "voltage"],
          "no column 'voltage' for the input (columns: time, current, displacement)"),
         ("index-out-of-range", "run.dat", small_text(header=None, time_column=False),
-         ["--input", "0", "--output", "7", "--rate", "500"],
+         ["--input-column", "0", "--output-column", "7", "--rate", "500"],
          "no column 7 for the output (the file has 2 columns, numbered from 0)"),
         ("binary", "garbage.csv", b"\x1f\x8b\x08\x00\x00\x00\x00\x00\x00\x03garbage", [],
          "not a text table (binary data at byte 3)"),
         ("headerless-without-input", "run.dat", small_text(header=None, time_column=False),
-         ["--output", "1", "--rate", "500"],
+         ["--output-column", "1", "--rate", "500"],
          "no column 'current' for the input (columns: 0, 1); "
          "the file has no header, so give a 0-based index"),
         ("no-time-no-rate", "run.dat", small_text(header=None, time_column=False),
-         ["--input", "0", "--output", "1"],
-         "no 'time' column; name one with --time or give the sampling rate with --rate HZ"),
+         ["--input-column", "0", "--output-column", "1"],
+         "no 'time' column; name one with --time-column or give the sampling rate with --rate HZ"),
     ]
 
 
@@ -721,7 +721,7 @@ class TestCompensate:
 @pytest.fixture(scope="module")
 def demo_run(workdir):
     folder = workdir / "demo-out"
-    return folder, invoke("demo", "--out", folder)
+    return folder, invoke("demo", "-o", folder)
 
 
 class TestDemo:
@@ -748,7 +748,7 @@ class TestDemo:
 
     def test_json(self, tmp_path):
         folder = tmp_path / "demo"
-        result = invoke("demo", "--out", folder, "--json", "-q")
+        result = invoke("demo", "-o", folder, "--json", "-q")
         assert_ok(result)
         summary = json.loads(result.stdout)
         assert set(summary) == {"dynamics", "identification", "validation", "compensation",
@@ -782,7 +782,7 @@ class TestDemo:
     def test_out_is_a_file(self, tmp_path):
         path = tmp_path / "taken"
         path.write_text("x")
-        assert_data_error(invoke("demo", "--out", path), f"{path}: exists and is not a folder")
+        assert_data_error(invoke("demo", "-o", path), f"{path}: exists and is not a folder")
         assert path.read_text() == "x"
 
 

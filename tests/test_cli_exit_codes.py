@@ -72,7 +72,7 @@ USAGE = [
      "--scheduler", "a scheduler address is for --executor dask"),
     (["tune", "-m", "{model}", "--plant", "synthetic", "--seed", "-3"], "--seed",
      "seed must be >= 0"),
-    (["export-c", "{model}", "-o", "-"], "--output-dir", "cannot hold them"),
+    (["export-c", "{model}", "-o", "-"], "--output", "cannot hold them"),
     (["export-c", "{model}", "--gain", "dt_s=0"], "--gain", "dt_s must be > 0"),
     (["report", "{model}", "--format", "pdf"], "--format", ""),
 ]
@@ -119,9 +119,10 @@ def test_the_same_value_in_a_config_file_is_a_data_error(files, tmp_path, text, 
 
 
 @pytest.mark.parametrize("arguments, flag, text", [
-    (["--time", "0", "--rate", "200"], "--rate",
-     "a log's time is its --time column or the --rate, not both"),
-    (["--input", "4", "--output", "4"], "--output", "column 4 is the --input column too"),
+    (["--time-column", "0", "--rate", "200"], "--rate",
+     "a log's time is its --time-column or the --rate, not both"),
+    (["--input-column", "4", "--output-column", "4"], "--output-column",
+     "column 4 is the --input-column too"),
 ])
 @pytest.mark.parametrize("command", ["identify", "predict"])
 def test_log_options_that_contradict_each_other_are_usage_errors(command, arguments, flag,

@@ -19,7 +19,7 @@ from .cli_helpers import read_output_csv
 OPENLOOP = demo_data_path("msma_openloop.csv")
 STEPS = demo_data_path("msma_steps.csv")
 PIEZO = Path(__file__).resolve().parents[2] / "shared" / "data" / "piezo-aye-ang" / "Model_Vi_Do.dat"
-PIEZO_LOG = ["--input", "0", "--output", "4", "--rate", "200", "--input-unit", "V",
+PIEZO_LOG = ["--input-column", "0", "--output-column", "4", "--rate", "200", "--input-unit", "V",
              "--warmup", "1"]
 
 

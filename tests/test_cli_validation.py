@@ -259,8 +259,8 @@ class TestValidateLog:
         other = out.parent / "renamed.csv"
         lines = val_log.read_text().splitlines(keepends=True)
         other.write_text("t [s],coil [A],stroke [um]\n" + "".join(lines[1:]))
-        result = invoke("identify", fit_log, "--validate", other, "--time", 0, "--input", 1,
-                        "--output", 2, "-o", out / "m.json", *SMALL)
+        result = invoke("identify", fit_log, "--validate", other, "--time-column", 0,
+                        "--input-column", 1, "--output-column", 2, "-o", out / "m.json", *SMALL)
         assert_data_error(result, f"{other}: the input is column 'coil' but in {fit_log} it "
                                   "is 'current': a validation log needs the same signals "
                                   "(rename the column so that both headers agree)")

@@ -47,7 +47,7 @@ def local_cluster():
 
 
 def _local_batch(logs, out: Path, *extra):
-    result = runner.invoke(app, ["batch", "identify", *logs, "--out", str(out), "--jobs", "2",
+    result = runner.invoke(app, ["batch", "identify", *logs, "-o", str(out), "--jobs", "2",
                                  "-q", *extra])
     assert result.exit_code == 0, result.output
     return summary_rows(out)
@@ -56,7 +56,7 @@ def _local_batch(logs, out: Path, *extra):
 def test_local_cluster_gives_the_local_batch_summary_and_models(tmp_path, local_cluster):
     logs = make_logs(tmp_path, 4, rows=2000)
     local = _local_batch(logs, tmp_path / "local", "--play-order", "3")
-    result = runner.invoke(app, ["batch", "identify", *logs, "--out", str(tmp_path / "dask"),
+    result = runner.invoke(app, ["batch", "identify", *logs, "-o", str(tmp_path / "dask"),
                                  "--executor", "dask", "--scheduler", local_cluster,
                                  "--play-order", "3", "--json"])
     assert result.exit_code == 0, result.output
@@ -182,7 +182,7 @@ def test_cli_batch_on_a_cluster_survives_a_worker_killed_mid_batch(tmp_path):
         address, _scheduler, workers = _start_cluster(tmp_path, started)
         out = tmp_path / "dask"
         batch = subprocess.Popen(
-            [sys.executable, "-m", "msmatool", "batch", "identify", *logs, "--out", str(out),
+            [sys.executable, "-m", "msmatool", "batch", "identify", *logs, "-o", str(out),
              "--thresholds", "quantile", "--executor", "dask", "--scheduler", address, "-q"],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         started.append(batch)
@@ -210,7 +210,7 @@ def test_local_cluster_batch_with_an_order_search_per_log(tmp_path, local_cluste
     logs = make_logs(tmp_path, 2, rows=2000)
     options = ["--orders", "auto", "--max-play-order", "2", "--max-deadzone-order", "1"]
     local = _local_batch(logs, tmp_path / "local", *options)
-    result = runner.invoke(app, ["batch", "identify", *logs, "--out", str(tmp_path / "dask"),
+    result = runner.invoke(app, ["batch", "identify", *logs, "-o", str(tmp_path / "dask"),
                                  "--executor", "dask", "--scheduler", local_cluster, "-q",
                                  *options])
     assert result.exit_code == 0, result.output
@@ -228,7 +228,7 @@ def test_cli_batch_whose_scheduler_dies_keeps_what_finished(tmp_path):
     try:
         address, scheduler, _workers = _start_cluster(tmp_path, started, workers=1)
         batch = subprocess.Popen(
-            [sys.executable, "-m", "msmatool", "batch", "identify", *logs, "--out", str(out),
+            [sys.executable, "-m", "msmatool", "batch", "identify", *logs, "-o", str(out),
              "--thresholds", "optimize", "--executor", "dask", "--scheduler", address, "-q"],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         started.append(batch)
@@ -246,7 +246,7 @@ def test_cli_batch_whose_scheduler_dies_keeps_what_finished(tmp_path):
     rows = summary_rows(out)
     statuses = {row["status"] for row in rows}
     assert "interrupted" in statuses and statuses <= {"ok", "interrupted"}
-    result = runner.invoke(app, ["batch", "identify", *logs, "--out", str(out), "--jobs", "2",
+    result = runner.invoke(app, ["batch", "identify", *logs, "-o", str(out), "--jobs", "2",
                                  "--thresholds", "optimize", "--resume", "-q"])
     assert result.exit_code == 0, result.output
     rows = summary_rows(out)

@@ -412,7 +412,7 @@ def test_a_batch_manifest_gives_each_log_its_lag(lagged_files, tmp_path):
         f"{lagged_files['log']},broken,quick\n")
     out = tmp_path / "out"
     done = runner.invoke(app, ["batch", "identify", "--manifest", str(tmp_path / "logs.csv"),
-                               "--out", str(out), "--jobs", "1"])
+                               "-o", str(out), "--jobs", "1"])
     assert done.exit_code == 1
     rows = summary_rows(out)
     assert [row["status"] for row in rows] == ["ok", "ok", "ok", "error"]

@@ -687,7 +687,7 @@ class TestColumns:
         )
 
     def test_headerless_file_without_an_index(self, tmp_path):
-        # what the CLI asks for when --input is not given
+        # what the CLI asks for when --input-column is not given
         table = read_table(write(tmp_path, "run.dat", self.DAT))
         with pytest.raises(DataError) as excinfo:
             extract_signals(table, {"input": "current", "output": "2"}, rate_hz=10)

@@ -11,7 +11,7 @@ they come out the same.
     identify msma_openloop.csv --bandwidth-per-s auto -o model_lag.json
     dynamics msma_steps.csv -m model.json -o model_dyn.json
     identify msma_22c.csv msma_37c.csv msma_52c.csv --temperature 22,37,52 -o family.json
-    identify Model_Vi_Do.dat Test_Vi_Do_Di.dat --input 0 --output 4 --rate 200 \\
+    identify Model_Vi_Do.dat Test_Vi_Do_Di.dat --input-column 0 --output-column 4 --rate 200 \\
         --input-unit V --warmup 1 --offset per-log -o stage.json      (../shared/data)
 
 What may differ when a file is made again:

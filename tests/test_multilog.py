@@ -393,12 +393,12 @@ def test_cli_logs_with_other_column_names(family_logs, tmp_path):
                       f"{renamed}: no column 'current' for the input (columns: time, coil, "
                       "displacement, temperature)")
     assert_data_error(
-        invoke("identify", family_logs[0], renamed, "--input", "coil"),
+        invoke("identify", family_logs[0], renamed, "--input-column", "coil"),
         f"{family_logs[0]}: no column 'coil' for the input (columns: time, current, "
         "displacement, temperature)")
     # chosen by index, headers that name other signals are still refused
     assert_data_error(
-        invoke("identify", family_logs[0], renamed, "--input", "1"),
+        invoke("identify", family_logs[0], renamed, "--input-column", "1"),
         f"{renamed}: the input is column 'coil' but in {family_logs[0]} it is 'current': a "
         "log fitted with it needs the same signals (rename the column so that both headers "
         "agree)")

@@ -109,7 +109,7 @@ def test_simulate_open_loop_from_the_command_line(tmp_path):
     excitation.write_text("t,i\n" + "".join(f"{k * 0.01:g},{np.sin(k / 20):.6f}\n"
                                             for k in range(300)))
     result = runner.invoke(app, ["simulate", "--open-loop", "--plant", "synthetic",
-                                 "--excitation", str(excitation), "--input", "i", "--time", "t",
+                                 "--excitation", str(excitation), "--input-column", "i", "--time-column", "t",
                                  "-o", "-", "-q"])
     assert result.exit_code == 0, result.output
     lines = result.stdout.splitlines()
@@ -125,7 +125,7 @@ def test_simulate_open_loop_from_the_command_line(tmp_path):
         (["--open-loop"], "--plant", "name the plant"),
         (["--open-loop", "-m", str(log), "--plant", "synthetic"], "--plant",
          "give -m or --plant, not both"),
-        (["--open-loop", "--plant", "synthetic", "--input", "i"], "--input",
+        (["--open-loop", "--plant", "synthetic", "--input-column", "i"], "--input-column",
          "is for an --excitation file"),
         (["--open-loop", "--plant", "synthetic", "--temperature", "-300"], "--temperature",
          "must be a finite temperature >= -273.15 °C"),

@@ -14,7 +14,7 @@ runner = CliRunner()
 def test_identify_and_compensate_the_piezo_log(piezo_dir, tmp_path):
     model_path = tmp_path / "piezo.json"
     result = runner.invoke(app, [
-        "identify", str(piezo_dir / "Model_Vi_Do.dat"), "--input", "0", "--output", "4",
+        "identify", str(piezo_dir / "Model_Vi_Do.dat"), "--input-column", "0", "--output-column", "4",
         "--rate", "200", "--warmup", "1", "--input-unit", "V", "-o", str(model_path), "--json",
     ])
     assert result.exit_code == 0, result.stderr
@@ -43,7 +43,7 @@ def test_identify_and_compensate_the_piezo_log(piezo_dir, tmp_path):
     # the measured displacement of the tracking log reaches below what the identification
     # drove: the command it takes leaves 0 .. 3.6 V, and compensate says so
     measured = runner.invoke(app, ["compensate", str(model_path),
-                                   str(piezo_dir / "Test_Vi_Do_Di.dat"), "--column", "4",
+                                   str(piezo_dir / "Test_Vi_Do_Di.dat"), "--output-column", "4",
                                    "--rate", "200"])
     assert measured.exit_code == 0, measured.stderr
     command = pd.read_csv(pd.io.common.StringIO(measured.stdout))["input [V]"]
@@ -54,11 +54,11 @@ def test_identify_and_compensate_the_piezo_log(piezo_dir, tmp_path):
 
 def test_predict_the_tracking_log_with_the_model(piezo_dir, tmp_path):
     model_path = tmp_path / "piezo.json"
-    runner.invoke(app, ["identify", str(piezo_dir / "Model_Vi_Do.dat"), "--input", "0",
-                        "--output", "4", "--rate", "200", "--warmup", "1", "--input-unit", "V",
+    runner.invoke(app, ["identify", str(piezo_dir / "Model_Vi_Do.dat"), "--input-column", "0",
+                        "--output-column", "4", "--rate", "200", "--warmup", "1", "--input-unit", "V",
                         "-o", str(model_path), "-q"])
     result = runner.invoke(app, ["predict", str(model_path), str(piezo_dir / "Test_Vi_Do_Di.dat"),
-                                 "--input", "0", "--output", "4", "--rate", "200", "--warmup", "1",
+                                 "--input-column", "0", "--output-column", "4", "--rate", "200", "--warmup", "1",
                                  "--json"])
     assert result.exit_code == 0, result.stderr
     metrics = json.loads(result.stdout)["metrics"]
@@ -73,7 +73,7 @@ def test_cross_run_validation_and_orders_on_the_piezo_logs(piezo_dir, tmp_path):
     which the validation block shows as its mean error."""
     model_path = tmp_path / "auto.json"
     result = runner.invoke(app, [
-        "identify", str(piezo_dir / "Model_Vi_Do.dat"), "--input", "0", "--output", "4",
+        "identify", str(piezo_dir / "Model_Vi_Do.dat"), "--input-column", "0", "--output-column", "4",
         "--rate", "200", "--warmup", "1", "--input-unit", "V",
         "--validate", str(piezo_dir / "Test_Vi_Do_Di.dat"), "--orders", "auto",
         "--max-play-order", "6", "--max-deadzone-order", "3", "-o", str(model_path), "--json",
@@ -94,7 +94,7 @@ def test_cross_run_validation_and_orders_on_the_piezo_logs(piezo_dir, tmp_path):
     assert "<- chosen" in result.stderr
 
 
-PIEZO_LOG = ["--input", "0", "--output", "4", "--rate", "200", "--input-unit", "V",
+PIEZO_LOG = ["--input-column", "0", "--output-column", "4", "--rate", "200", "--input-unit", "V",
              "--output-unit", "um", "--warmup", "1"]
 
 
@@ -114,7 +114,7 @@ def test_both_piezo_runs_one_model_with_their_offsets_and_a_report(piezo_dir, tm
     assert 0.5 < first["offset"] - second["offset"] < 1.5
     assert first["nrmse_percent"] < 1.2 and second["nrmse_percent"] < 1.4
     page = tmp_path / "report.md"
-    result = runner.invoke(app, ["report", str(model), logs[0], "--input", "0", "--output",
+    result = runner.invoke(app, ["report", str(model), logs[0], "--input-column", "0", "--output-column",
                                  "4", "--rate", "200", "--format", "md", "-o", str(page), "-q"])
     assert result.exit_code == 0, result.stderr
     text = page.read_text()

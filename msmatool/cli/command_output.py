@@ -29,7 +29,8 @@ PIPE_PIECE = 1 << 16
 REMEDY_HINTS = {
     "nan_policy": ("nan", " (use --nan drop or --nan interpolate to accept it)"),
     "resample": ("resample", "; use --resample to interpolate onto a uniform grid"),
-    "time_source": ("rate", "; name one with --time or give the sampling rate with --rate HZ"),
+    "time_source": ("rate", "; name one with --time-column or give the sampling rate with "
+                    "--rate HZ"),
     "plant_bandwidth": ("bandwidth_per_s", ": give --bandwidth-per-s, or add it with msmatool "
                         "dynamics STEP_LOG -m MODEL -o MODEL"),
     "plant_noise": ("noise_rms", ": give --noise-rms"),

@@ -70,7 +70,7 @@ def _not_another_batch_s(summary: Path, kind: BatchKind) -> None:
     for other in (IDENTIFY, PREDICT, SIMULATE):
         if other.command != kind.command and header == ",".join(other.columns):
             raise DataError(f"{summary}: is the summary of a batch {other.command}, which this "
-                            f"batch {kind.command} would replace: give another --out")
+                            f"batch {kind.command} would replace: give another -o")
 
 
 def _run_items(kind: BatchKind, items, out: Path, executor, progress, prepare, worker,
@@ -199,7 +199,7 @@ def _overwrites_an_input(item: BatchItem, resolved, target: Path,
         if source != "-" and same_file(source, target):
             return BatchRow(item.name, item.log, status="error", error=(
                 f"{target}: the result would overwrite an input of this batch ({source}); "
-                "give another --out"))
+                "give another -o"))
     return None
 
 

@@ -86,6 +86,10 @@ MANIFEST_OPTIONS = {
     "split": ("split", _number),
 }
 MANIFEST_LOG_OPTIONS = {
+    "input_column": ("input_column", _text),
+    "output_column": ("output_column", _text),
+    "time_column": ("time_column", _text),
+    # their old names, as the options were called before (read as ever)
     "input": ("input_column", _text),
     "output": ("output_column", _text),
     "time": ("time_column", _text),
@@ -94,6 +98,7 @@ MANIFEST_LOG_OPTIONS = {
     "resample": ("resample", _boolean),
     "input_unit": ("input_unit", _text),
     "output_unit": ("output_unit", _text),
+    "time_unit": ("time_unit", _text),
 }
 
 
@@ -185,6 +190,10 @@ def items_from_manifest(path: str, options: IdentifyOptions,
                         f"name and the options: {', '.join(sorted(known - {'log', 'name'}))})")
     if len(set(columns)) != len(columns):
         raise DataError(f"{path}: a manifest column appears twice")
+    for old_name in ("input", "output", "time"):
+        if old_name in columns and f"{old_name}_column" in columns:
+            raise DataError(f"{path}: the columns {old_name} and {old_name}_column are one "
+                            f"option ({old_name}_column is its new name): keep one")
     folder = source.parent
     items = []
     for number, raw in enumerate(reader, start=2):  # line 1 is the header

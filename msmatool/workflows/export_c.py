@@ -71,7 +71,7 @@ def run_export_c(request: ExportCRequest) -> ExportCOutcome:
 
     if request.output_dir == "-":
         raise UsageError("export-c writes two files into a folder: - (stdout) cannot hold them",
-                         setting="output_dir")
+                         setting="output")
     folder = Path(request.output_dir)
     if folder.exists() and not folder.is_dir():
         raise DataError(f"{request.output_dir}: exists and is not a folder")
