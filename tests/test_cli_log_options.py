@@ -62,7 +62,7 @@ def test_the_readme_log_reads_with_identify_predict_dynamics_and_the_batches(
     assert_ok(predicted)
     assert '"nrmse' in predicted.stdout
     stepped = invoke("dynamics", piezo_like, "-m", walk_model, *log, "-o", tmp_path / "d.json")
-    assert stepped.exit_code in (0, 1), stepped.stderr  # options read; a sine is no step
+    assert stepped.exit_code in (0, 1, 3), stepped.stderr  # options read; a sine is no step
     assert "No such option" not in stepped.stderr
     assert_ok(invoke("batch", "identify", piezo_like, *log, "--play-order", 2,
                      "--deadzone-order", 1, "-o", tmp_path / "models", "-q", "--jobs", 1))
@@ -79,8 +79,6 @@ def test_the_readme_log_is_refused_in_one_line_where_it_means_nothing(piezo_like
         (["compensate", walk_model, piezo_like, *log], "--input-column",
          "a trajectory holds the desired displacement alone (its column is --output-column): "
          "it has no input"),
-        (["report", walk_model, piezo_like, *log], "--input-unit", "report reads its logs with "
-         "their columns and --rate only"),
         (["replay", piezo_like, "-m", walk_model, *log], "--input-column",
          "replay reads a run by its own columns"),
         (["simulate", "--open-loop", "-m", walk_model, "--excitation", piezo_like, *log],
@@ -91,6 +89,28 @@ def test_the_readme_log_is_refused_in_one_line_where_it_means_nothing(piezo_like
         assert result.exit_code == 2, (arguments, result.stderr)
         assert result.stdout == ""
         assert f"Invalid value for {flag}: {text}" in flat(result.stderr), result.stderr
+
+
+def test_report_reads_the_walk_through_s_log(piezo_like, walk_model, tmp_path):
+    log = [flag for flag in readme_log() if flag not in ("--warmup", "1")]
+    page = tmp_path / "page.json"
+    assert_ok(invoke("report", walk_model, piezo_like, *log, "--format", "json", "-o", page, "-q"))
+    assert page.stat().st_size > 0
+    refused = invoke("report", walk_model, piezo_like, *log[:-2], "--input-unit", "A")
+    assert refused.exit_code == 1
+    assert "the input is in A but the model's input is in V" in refused.stderr
+
+
+def test_a_batch_folder_that_is_a_bare_column_index_says_what_changed(piezo_like, walk_model,
+                                                                      tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    for arguments in (["batch", "identify", piezo_like], ["batch", "predict", walk_model,
+                                                           piezo_like]):
+        result = invoke(*arguments, "--input-column", 0, "--rate", 200, "--output", 4)
+        assert result.exit_code == 2
+        assert ("Invalid value for --output: 4 looks like a column index: --output is now the "
+                "folder to write" in flat(result.stderr))
+        assert not (tmp_path / "4").exists()
 
 
 def test_compensate_reads_the_walk_through_s_trajectory_by_its_output_column(

@@ -14,12 +14,7 @@ from msmatool.cli.option_declarations import (
     ConfigFile, Quiet, ReportFormat, flags_of, log_flags, output_option, plant_option,
     takes_flags_of,
 )
-from msmatool.cli.option_values import control_settings, log_options, refuse_flags
-
-#: the log options the report does not read its logs with yet
-REPORT_REFUSES = {name: "report reads its logs with their columns and --rate only (clean a "
-                  "log with predict first)" for name in ("nan", "resample", "input_unit",
-                                                         "output_unit", "time_unit")}
+from msmatool.cli.option_values import control_settings, log_options
 
 
 @handle_errors
@@ -43,12 +38,11 @@ def report(
     **group_options,
 ):
     """A report with the paper's figures and the metrics of models and runs (the lab logs
-    read with the log's columns and --rate, as identify reads them)."""
+    read as identify reads them)."""
     from msmatool.workflows.report import ReportRequest, run_report
 
     (given,) = flags_of(group_options, log_flags)
-    refuse_flags(given, REPORT_REFUSES)
-    log_options(given)  # its checks
+    log = log_options(given)
     settings = control_settings(config)
     gains, scenario = settings.gains, settings.scenario
     columns = {role: column for role, column in (("input", given.input_column),
@@ -56,7 +50,10 @@ def report(
     outcome = run_report(ReportRequest(
         tuple(inputs or ()), (gains.input_min, gains.input_max) if settings.limits_given else None,
         output_format.value, title, path_to_write(output_file), figures, scenario.band_um,
-        scenario.band, plant, log_columns=columns, log_time=given.time_column, log_rate_hz=given.rate))
+        scenario.band, plant, log_columns=columns, log_time=log.time_column,
+        log_rate_hz=log.rate_hz, log_nan=log.nan or "error", log_resample=bool(log.resample),
+        log_units={role: unit for role, unit in (("input", log.input_unit),
+                                                 ("output", log.output_unit)) if unit}))
     warn(outcome.warnings)
     if outcome.figures_dir is not None:
         say(f"wrote {len(outcome.figures_written)} figures into {outcome.figures_dir}", quiet)

@@ -40,7 +40,7 @@ from msmatool.workflows.batch_tasks import (  # noqa: F401 - re-exported
 )
 from msmatool.workflows.executors import ExecutorSpec
 from msmatool.workflows.identify import identify_request
-from msmatool.workflows.inputs import LogSpec
+from msmatool.workflows.inputs import LogSpec, refuse_index_as_folder
 
 # ----------------------------------------------------------------------------- requests
 @dataclass(frozen=True)
@@ -126,6 +126,7 @@ def run_batch_identify(request: BatchRequest,
     ----------
     progress : callable (stage, done, total, failed), optional
     """
+    refuse_index_as_folder(request.out_dir)
     out = Path(request.out_dir)
     return _run_batch(IDENTIFY, request.items, out, request.executor, progress,
                       lambda item: _prepare_identify(item, request, out), identify_task)
@@ -148,6 +149,7 @@ def run_batch_predict(request: BatchPredictRequest,
     # every log would need its temperature: a family is refused once, before any work
     require_single(document, "batch predict", str(request.model),
                    "a single model, or predict each log with its temperature")
+    refuse_index_as_folder(request.out_dir)
     out = Path(request.out_dir)
 
     def prepare(item: BatchItem):

@@ -115,6 +115,20 @@ def refuse_column_as_output(path: Optional[str], table) -> None:
                      " to write a file of that name", setting="output")
 
 
+def refuse_index_as_folder(path: str) -> None:
+    """A UsageError when a batch's folder to write is a bare number that is no folder yet: a
+    0-based column index, as the old ``--output 4`` gave one (a batch reads its logs in its
+    workers, so their header names are not checked here)."""
+    from pathlib import Path
+
+    text = str(path).strip()
+    if text.isdigit() and not Path(text).is_dir():
+        raise UsageError(f"{text} looks like a column index: --output is now the folder to "
+                         "write; name the displacement column with --output-column (see "
+                         f"CHANGELOG.md), or give ./{text} for a folder of that name",
+                         setting="output")
+
+
 def read_table(source: str, content: Optional[bytes] = None):
     """A table from a path, from stdin for ``-``, or from ``content`` (the file's bytes)."""
     from msmatool.formats.logs import read_table as read

@@ -41,6 +41,11 @@ class ReportRequest:
         The lab logs' time column (default the one named ``time``).
     log_rate_hz : float, optional
         Their sampling rate, for logs without a time column (a headerless piezo log).
+    log_nan : {"error", "drop", "interpolate"}
+    log_resample : bool
+        The lab logs' NaN policy and resampling, as identify reads a log.
+    log_units : mapping role -> unit, optional
+        The lab logs' input and output units where their headers give none.
     output_format : {"html", "md", "json"}
     title : str
     output_path : str, optional
@@ -61,6 +66,9 @@ class ReportRequest:
     log_columns: Optional[dict] = None
     log_time: Optional[str] = None
     log_rate_hz: Optional[float] = None
+    log_nan: str = "error"
+    log_resample: bool = False
+    log_units: Optional[dict] = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -96,13 +104,15 @@ def report_entries(paths, log_columns: Optional[dict] = None, log_time: Optional
 
 
 def _read_entries(paths, log_columns: Optional[dict] = None, log_time: Optional[str] = None,
-                  log_rate_hz: Optional[float] = None):
+                  log_rate_hz: Optional[float] = None, *, nan: str = "error",
+                  resample: bool = False, units: Optional[dict] = None,
+                  output_path: Optional[str] = None):
     """:func:`report_entries`, and the model files' paths and what each run's CSV records
     of its actuator (:class:`_Recorded`): (models, runs, model paths, records)."""
     from msmatool.formats.logs import extract_signals
     from msmatool.formats.modelfile import read_model, require_single
     from msmatool.report import ModelEntry, RunEntry
-    from msmatool.workflows.inputs import check_units
+    from msmatool.workflows.inputs import check_units, refuse_column_as_output
     from msmatool.workflows.replay import _read_run
     from msmatool.workflows.simulate import read_run_preamble
 
@@ -127,8 +137,10 @@ def _read_entries(paths, log_columns: Optional[dict] = None, log_time: Optional[
             raise DataError(f"{path}: a lab log must follow the model file it belongs to")
         require_single(models[-1].document, f"comparing a model with the lab log {path}",
                        model_path, remedy="the log after a single model's file")
+        refuse_column_as_output(output_path, table)
         log = extract_signals(table, {**DEFAULT_LOG_COLUMNS, **(log_columns or {})},
-                              time=log_time, rate_hz=log_rate_hz)
+                              time=log_time, rate_hz=log_rate_hz, nan=nan, resample=resample,
+                              units=units or None)
         for role in ("input", "output"):  # predict's check, and its message
             check_units(role, log.units[role], models[-1].document.units[role], log.source)
         previous = models[-1]
@@ -219,7 +231,9 @@ def run_report(request: ReportRequest) -> ReportOutcome:
             raise DataError(f"{request.output_path}: is both the page and its figures' folder: "
                             "give --figures another folder")
     models, runs, model_paths, records = _read_entries(
-        request.inputs, request.log_columns, request.log_time, request.log_rate_hz)
+        request.inputs, request.log_columns, request.log_time, request.log_rate_hz,
+        nan=request.log_nan, resample=request.log_resample, units=request.log_units,
+        output_path=request.output_path)
     model_limits, run_settings = _actuators(request, models, model_paths, records)
     page = build_report(models, runs, title=request.title, model_limits=model_limits,
                         run_settings=run_settings)
