@@ -33,7 +33,7 @@ from msmatool.progress import StderrProgress
 
 
 @handle_errors
-@takes_flags_of(log_flags)
+@takes_flags_of(log_flags, hidden=tuple(SIMULATE_REFUSES))
 def simulate(
     model_file: Annotated[Optional[str], typer.Option(
         "--model", "-m", help="The controller's model file (JSON); with --open-loop, the "
@@ -148,7 +148,7 @@ def _open_loop(settings, model_file, excitation, temperature, log_given, dt, out
 
 
 @handle_errors
-@takes_flags_of(log_flags)
+@takes_flags_of(log_flags, hidden=tuple(REPLAY_REFUSES))
 def replay(
     run_file: Annotated[str, typer.Argument(metavar="RUN", help="Recorded run (CSV…) or -.")],
     model_file: ModelOption,

@@ -132,7 +132,7 @@ NO_INPUT = {name: "a trajectory holds the desired displacement alone (its column
 
 
 @handle_errors
-@takes_flags_of(log_flags, output_column=DesiredColumn)
+@takes_flags_of(log_flags, hidden=tuple(NO_INPUT), output_column=DesiredColumn)
 def compensate(
     model_file: ModelArgument,
     trajectory: Annotated[str, typer.Argument(

@@ -103,7 +103,8 @@ ConfigFile = Annotated[Optional[str], typer.Option(
     "--config", "-c", metavar="FILE", help="A TOML file of settings, over the defaults.")]
 ModelArgument = Annotated[str, typer.Argument(metavar="MODEL", help="Model file (JSON).")]
 LogArgument = Annotated[str, typer.Argument(metavar="LOG", help="Lab log or - for stdin.")]
-ModelOption = Annotated[str, typer.Option("--model", "-m", help="Identified model file (JSON).")]
+ModelOption = Annotated[str, typer.Option("--model", "-m", metavar="MODEL",
+                                          help="Identified model file (JSON).")]
 
 # ----------------------------------------------------------------------------- the controller
 NoAdapt = Annotated[bool, typer.Option(
@@ -116,10 +117,10 @@ GainFlags = Annotated[Optional[list[str]], option(
 # ----------------------------------------------------------------------------- the plant
 PlantOption = plant_option("the -m model")
 Bandwidth = Annotated[Optional[float], option(
-    "--bandwidth-per-s", panel=PLANT_PANEL, help="lambda* of the plant, 1/s (for a model file "
+    "--bandwidth-per-s", metavar="LAMBDA", panel=PLANT_PANEL, help="lambda* of the plant, 1/s (for a model file "
     "without a dynamics block, or over the one it has).")]
 NoiseRms = Annotated[Optional[float], option(
-    "--noise-rms", panel=PLANT_PANEL, help="The plant's sensor noise, output units rms. "
+    "--noise-rms", metavar="RMS", panel=PLANT_PANEL, help="The plant's sensor noise, output units rms. "
     "\\[default: the model's fit]")]
 CurrentLimits = Annotated[Optional[str], option(
     "--current-limits", metavar="LO,HI", panel=PLANT_PANEL, help="The plant's (and "
@@ -224,11 +225,15 @@ def executor_flags(
     """Where a command's independent tasks run (a group: never called)."""
 
 
-def takes_flags_of(group, **redeclared):
+def takes_flags_of(group, hidden=(), **redeclared):
     """Give a command the parameters of ``group`` (an option group) as keyword parameters, in
     place of its ``**group_options``; the command takes their values with :func:`flags_of`.
     ``redeclared`` (a parameter's name -> its annotation) declares one of them anew for this
-    command (its own alias or help)."""
+    command (its own alias or help); the options named in ``hidden`` are left out of its help
+    (still parsed, so that the command can refuse them in words of its own)."""
+    for name in hidden:
+        redeclared[name] = _hidden(inspect.signature(group, eval_str=True).parameters[name])
+
     def decorate(command):
         own = [parameter for parameter in inspect.signature(command, eval_str=True)
                .parameters.values() if parameter.kind is not inspect.Parameter.VAR_KEYWORD]
@@ -241,6 +246,15 @@ def takes_flags_of(group, **redeclared):
         command.__signature__ = inspect.Signature(own + declared)
         return command
     return decorate
+
+
+def _hidden(parameter):
+    """The annotation of ``parameter`` with its option left out of the help screens."""
+    import copy
+
+    declared = copy.copy(parameter.annotation.__metadata__[0])
+    declared.hidden = True
+    return Annotated[parameter.annotation.__origin__, declared]
 
 
 def flags_of(values: dict, *groups) -> list:
