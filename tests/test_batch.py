@@ -610,7 +610,7 @@ def test_a_batch_does_not_replace_another_kind_of_batch_s_summary(tmp_path):
     assert result.exit_code == 1
     assert result.stderr == (f"Error: {out / 'summary.csv'}: is the summary of a batch "
                              "identify, which this batch simulate would replace: give another "
-                             "--out\n")
+                             "-o\n")
     assert (out / "summary.csv").read_text() == identified
     assert sorted(path.name for path in out.iterdir()) == ["log00.json", "log01.json",
                                                            "summary.csv"]

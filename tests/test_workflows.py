@@ -109,10 +109,10 @@ def test_conflicts_between_options_are_the_workflows_to_refuse():
     from msmatool.workflows.replay import check_replay_options
     from msmatool.workflows.simulate import check_closed_loop_options
 
-    none_given = dict.fromkeys(("input", "time", "rate"), False)
+    none_given = dict.fromkeys(("input_column", "time_column", "rate"), False)
     calls = [
         (lambda: LogOptions(time_column="t", rate_hz=5.0).check(), "rate"),
-        (lambda: LogOptions(input_column="4", output_column="4").check(), "output"),
+        (lambda: LogOptions(input_column="4", output_column="4").check(), "output_column"),
         (lambda: identify_request("no.csv", SMALL, executor=ExecutorSpec("local", 2)), "jobs"),
         (lambda: batch_items(["no.csv"], "no-manifest.csv", SMALL), "manifest"),
         (lambda: batch_items(["no.csv"], None, IdentifyOptions(validate=("a", "b"))),
@@ -123,10 +123,11 @@ def test_conflicts_between_options_are_the_workflows_to_refuse():
                                          none_given, None, None), "plant"),
         (lambda: check_open_loop_options({}, None, None, "no.csv", none_given, 0.1, None),
          "dt_s"),
-        (lambda: check_closed_loop_options(None, None, None, {"time": False}, None, None),
+        (lambda: check_closed_loop_options(None, None, None, {"time_column": False}, None, None),
          "model"),
-        (lambda: check_closed_loop_options("m.json", None, None, {"time": True}, "t", None),
-         "time"),
+        (lambda: check_closed_loop_options("m.json", None, None, {"time_column": True}, "t",
+                                           None),
+         "time_column"),
         (lambda: check_closed_loop_options("m.json", "steps", "run.csv", {}, None, None),
          "reference"),
         (lambda: check_replay_options(False, None, None, 250.0, None), "bandwidth_per_s"),
@@ -136,7 +137,7 @@ def test_conflicts_between_options_are_the_workflows_to_refuse():
             call()
         assert caught.value.setting == setting
     LogOptions(time_column="t").check()
-    check_closed_loop_options("m.json", None, "run.csv", {"time": True}, "t", None)
+    check_closed_loop_options("m.json", None, "run.csv", {"time_column": True}, "t", None)
     check_replay_options(True, None, None, 250.0, 0.1)
     assert identify_request(OPENLOOP, IdentifyOptions(orders_auto=True), executor=ExecutorSpec(
         "local", 2)).executor == ExecutorSpec("local", 2)
