@@ -109,8 +109,8 @@ def test_simulate_open_loop_from_the_command_line(tmp_path):
     excitation.write_text("t,i\n" + "".join(f"{k * 0.01:g},{np.sin(k / 20):.6f}\n"
                                             for k in range(300)))
     result = runner.invoke(app, ["simulate", "--open-loop", "--plant", "synthetic",
-                                 "--excitation", str(excitation), "--input-column", "i", "--time-column", "t",
-                                 "-o", "-", "-q"])
+                                 "--excitation", str(excitation), "--input-column", "i",
+                                 "--time-column", "t", "-o", "-", "-q"])
     assert result.exit_code == 0, result.output
     lines = result.stdout.splitlines()
     assert lines[0] == "time [s],current [A],displacement [um],temperature [C]"

@@ -20,6 +20,10 @@ from msmatool.units import input_quantity, same_unit
 
 from .cli_helpers import assert_data_error, assert_ok, invoke
 
+#: the volt log's columns, and those of a prediction read back as a log
+DRIVE = ["--input-column", "drive", "--output-column", "stroke"]
+PREDICTED = ["--input-column", "input", "--output-column", "predicted"]
+
 
 def header(path: Path) -> str:
     """The first line that is not a comment."""
@@ -44,7 +48,7 @@ def volt_log(folder) -> Path:
 @pytest.fixture(scope="module")
 def volt_model(folder, volt_log) -> Path:
     path = folder / "stage.json"
-    assert_ok(invoke("identify", volt_log, "--input-column", "drive", "--output-column", "stroke", "-o", path,
+    assert_ok(invoke("identify", volt_log, *DRIVE, "-o", path,
                      "--quiet"))
     assert json.loads(path.read_text())["units"] == {"input": "V", "output": "nm"}
     return path
@@ -53,7 +57,7 @@ def volt_model(folder, volt_log) -> Path:
 @pytest.fixture(scope="module")
 def prediction(folder, volt_model, volt_log) -> Path:
     path = folder / "prediction.csv"
-    assert_ok(invoke("predict", volt_model, volt_log, "--input-column", "drive", "--output-column", "stroke",
+    assert_ok(invoke("predict", volt_model, volt_log, *DRIVE,
                      "-o", path, "--quiet"))
     return path
 
@@ -72,7 +76,7 @@ def test_predict_writes_the_model_units(prediction):
 
 
 def test_predict_on_stdout_writes_them_too(volt_model, volt_log, prediction):
-    result = invoke("predict", volt_model, volt_log, "--input-column", "drive", "--output-column", "stroke",
+    result = invoke("predict", volt_model, volt_log, *DRIVE,
                     "--quiet")
     assert_ok(result)
     assert result.stdout == prediction.read_text()
@@ -81,7 +85,7 @@ def test_predict_on_stdout_writes_them_too(volt_model, volt_log, prediction):
 def test_a_prediction_re_identified_is_in_the_model_units(folder, prediction):
     # before, the header had no units and the model came out in A and um
     path = folder / "again.json"
-    assert_ok(invoke("identify", prediction, "--input-column", "input", "--output-column", "predicted",
+    assert_ok(invoke("identify", prediction, *PREDICTED,
                      "-o", path, "--quiet"))
     assert json.loads(path.read_text())["units"] == {"input": "V", "output": "nm"}
 
@@ -89,7 +93,7 @@ def test_a_prediction_re_identified_is_in_the_model_units(folder, prediction):
 def test_a_prediction_read_back_refuses_another_unit(folder, prediction):
     path = folder / "never.json"
     assert_data_error(
-        invoke("identify", prediction, "--input-column", "input", "--output-column", "predicted",
+        invoke("identify", prediction, *PREDICTED,
                "--input-unit", "A", "-o", path),
         f"{prediction}: column 'input' is in V by its header, but the input unit given is A")
     assert not path.exists()
@@ -181,7 +185,7 @@ def test_a_model_file_with_such_a_unit_is_one_error_and_nothing_written(folder, 
     written = folder / "edited_prediction.csv"
     for output in (written, "-"):
         assert_data_error(
-            invoke("predict", edited, bare, "--input-column", "drive", "--output-column", "stroke",
+            invoke("predict", edited, bare, *DRIVE,
                    "-o", output, "--quiet"),
             "the unit 'V,peak' of column 'input' cannot be written in a CSV header (a "
             "bracket, parenthesis, comma, semicolon, quote, '#' or control character)")
@@ -194,7 +198,7 @@ def test_columns_without_a_unit_stay_bare():
 
 
 def test_the_summaries_give_their_numbers_units(volt_model, volt_log, run):
-    predicted = invoke("predict", volt_model, volt_log, "--input-column", "drive", "--output-column", "stroke",
+    predicted = invoke("predict", volt_model, volt_log, *DRIVE,
                        "-o", "/dev/null")
     assert_ok(predicted)
     rms = [line.split() for line in predicted.stderr.splitlines() if "rms error" in line]
@@ -282,7 +286,7 @@ def test_a_header_unit_no_output_could_carry_is_refused_where_it_is_read(folder,
     quoted.write_text('time [s],drive [V],"stroke [nm, filtered]"\n' + "".join(lines[1:]))
     model = folder / "never_written.json"
     assert_data_error(
-        invoke("identify", quoted, "--input-column", "drive", "--output-column", "stroke", "-o", model),
+        invoke("identify", quoted, *DRIVE, "-o", model),
         f"{quoted}: column 'stroke': its unit 'nm, filtered' cannot stand in the CSV headers "
         "msmatool writes (a bracket, parenthesis, comma, semicolon, quote, '#' or control "
         "character): rename it in the header")
@@ -324,7 +328,7 @@ def test_a_run_in_micro_signs_replays_with_a_model_in_um(folder, volt_log):
     lines = volt_log.read_text().splitlines(keepends=True)
     micro.write_text("time [s],drive [V],stroke [µm]\n" + "".join(lines[1:]))
     micro_model, plain_model = folder / "micro.json", folder / "plain.json"
-    assert_ok(invoke("identify", micro, "--input-column", "drive", "--output-column", "stroke", "-o",
+    assert_ok(invoke("identify", micro, *DRIVE, "-o",
                      micro_model, "-q"))
     assert json.loads(micro_model.read_text())["units"]["output"] == "µm"
     document = json.loads(micro_model.read_text())

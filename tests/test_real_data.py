@@ -14,8 +14,9 @@ runner = CliRunner()
 def test_identify_and_compensate_the_piezo_log(piezo_dir, tmp_path):
     model_path = tmp_path / "piezo.json"
     result = runner.invoke(app, [
-        "identify", str(piezo_dir / "Model_Vi_Do.dat"), "--input-column", "0", "--output-column", "4",
-        "--rate", "200", "--warmup", "1", "--input-unit", "V", "-o", str(model_path), "--json",
+        "identify", str(piezo_dir / "Model_Vi_Do.dat"), "--input-column", "0",
+        "--output-column", "4", "--rate", "200", "--warmup", "1", "--input-unit", "V", "-o",
+        str(model_path), "--json",
     ])
     assert result.exit_code == 0, result.stderr
     fit = json.loads(result.stdout)["fit"]
@@ -55,11 +56,11 @@ def test_identify_and_compensate_the_piezo_log(piezo_dir, tmp_path):
 def test_predict_the_tracking_log_with_the_model(piezo_dir, tmp_path):
     model_path = tmp_path / "piezo.json"
     runner.invoke(app, ["identify", str(piezo_dir / "Model_Vi_Do.dat"), "--input-column", "0",
-                        "--output-column", "4", "--rate", "200", "--warmup", "1", "--input-unit", "V",
-                        "-o", str(model_path), "-q"])
+                        "--output-column", "4", "--rate", "200", "--warmup", "1",
+                        "--input-unit", "V", "-o", str(model_path), "-q"])
     result = runner.invoke(app, ["predict", str(model_path), str(piezo_dir / "Test_Vi_Do_Di.dat"),
-                                 "--input-column", "0", "--output-column", "4", "--rate", "200", "--warmup", "1",
-                                 "--json"])
+                                 "--input-column", "0", "--output-column", "4", "--rate",
+                                 "200", "--warmup", "1", "--json"])
     assert result.exit_code == 0, result.stderr
     metrics = json.loads(result.stdout)["metrics"]
     # cross-run validation: ramps and holds the model never saw (issue 6 works on this figure)
@@ -73,8 +74,8 @@ def test_cross_run_validation_and_orders_on_the_piezo_logs(piezo_dir, tmp_path):
     which the validation block shows as its mean error."""
     model_path = tmp_path / "auto.json"
     result = runner.invoke(app, [
-        "identify", str(piezo_dir / "Model_Vi_Do.dat"), "--input-column", "0", "--output-column", "4",
-        "--rate", "200", "--warmup", "1", "--input-unit", "V",
+        "identify", str(piezo_dir / "Model_Vi_Do.dat"), "--input-column", "0",
+        "--output-column", "4", "--rate", "200", "--warmup", "1", "--input-unit", "V",
         "--validate", str(piezo_dir / "Test_Vi_Do_Di.dat"), "--orders", "auto",
         "--max-play-order", "6", "--max-deadzone-order", "3", "-o", str(model_path), "--json",
     ])
@@ -114,8 +115,9 @@ def test_both_piezo_runs_one_model_with_their_offsets_and_a_report(piezo_dir, tm
     assert 0.5 < first["offset"] - second["offset"] < 1.5
     assert first["nrmse_percent"] < 1.2 and second["nrmse_percent"] < 1.4
     page = tmp_path / "report.md"
-    result = runner.invoke(app, ["report", str(model), logs[0], "--input-column", "0", "--output-column",
-                                 "4", "--rate", "200", "--format", "md", "-o", str(page), "-q"])
+    result = runner.invoke(app, ["report", str(model), logs[0], "--input-column", "0",
+                                 "--output-column", "4", "--rate", "200", "--format", "md", "-o",
+                                 str(page), "-q"])
     assert result.exit_code == 0, result.stderr
     text = page.read_text()
     assert "identification: Model\\_Vi\\_Do.dat" in text and "fit-stage" in text

@@ -117,11 +117,11 @@ GainFlags = Annotated[Optional[list[str]], option(
 # ----------------------------------------------------------------------------- the plant
 PlantOption = plant_option("the -m model")
 Bandwidth = Annotated[Optional[float], option(
-    "--bandwidth-per-s", metavar="LAMBDA", panel=PLANT_PANEL, help="lambda* of the plant, 1/s (for a model file "
-    "without a dynamics block, or over the one it has).")]
+    "--bandwidth-per-s", metavar="LAMBDA", panel=PLANT_PANEL, help="lambda* of the plant, 1/s "
+    "(for a model file without a dynamics block, or over the one it has).")]
 NoiseRms = Annotated[Optional[float], option(
-    "--noise-rms", metavar="RMS", panel=PLANT_PANEL, help="The plant's sensor noise, output units rms. "
-    "\\[default: the model's fit]")]
+    "--noise-rms", metavar="RMS", panel=PLANT_PANEL, help="The plant's sensor noise, output "
+    "units rms. \\[default: the model's fit]")]
 CurrentLimits = Annotated[Optional[str], option(
     "--current-limits", metavar="LO,HI", panel=PLANT_PANEL, help="The plant's (and "
     "controller's) input limits. \\[default: the model's identified input range]")]
