@@ -99,6 +99,9 @@ def whole_words_table():
         class WholeWordsTable(Table):
             def _calculate_column_widths(self, console, options):
                 widths = super()._calculate_column_widths(console, options)
+                if sum(column.width is None and not column.no_wrap
+                       for column in self.columns) < 2:
+                    return widths  # one column shrinks (a list of commands): rich's own way
                 measured = [self._measure_column(console, options, column)
                             for column in self.columns]
                 minima = [self._get_padding_width(column._index) + max(
