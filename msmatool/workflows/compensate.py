@@ -18,7 +18,7 @@ from msmatool.units import input_quantity
 from msmatool.workflows import text
 from msmatool.workflows.inputs import (
     ColumnsCsv, LogSpec, check_output, check_units, load_model, model_column_units, model_name,
-    output_size_warnings, read_table, write_output,
+    output_size_warnings, read_table, refuse_column_as_output, write_output,
 )
 from msmatool.workflows.predict import (
     TEMPERATURE_ROLE, TemperatureUse, check_temperature_options, resolve_temperature,
@@ -142,6 +142,7 @@ def run_compensate(request: CompensateRequest, progress=None) -> CompensateOutco
     # kernels, which would otherwise be resident under the CSV parser's peak)
     spec = request.trajectory
     table = read_table(spec.source, decimal=spec.decimal)
+    refuse_column_as_output(request.output_path, table)
     column = spec.columns.get("desired")
     if column is None:
         names = [name.lower() for name in table.names]

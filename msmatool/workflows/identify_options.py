@@ -58,8 +58,8 @@ class LogOptions:
             raise UsageError(f"the decimal mark is . or , (got {self.decimal!r})",
                              setting="decimal")
         if self.input_column is not None and self.input_column == self.output_column:
-            raise UsageError(f"column {self.input_column} is the --input column too",
-                             setting="output")
+            raise UsageError(f"column {self.input_column} is the --input-column too",
+                             setting="output_column")
 
 
 @dataclass(frozen=True)

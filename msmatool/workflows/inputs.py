@@ -103,13 +103,16 @@ class LogSpec:
             raise UsageError("a time unit is a time column's, but this log's time comes from "
                              "the sampling rate", setting="time_unit")
 
-    def read(self, defaults: Optional[Mapping] = None):
+    def read(self, defaults: Optional[Mapping] = None, output_path: Optional[str] = None):
         """The log's signals (:class:`~msmatool.formats.logs.Signals`); ``defaults`` (role ->
-        ColumnUnit) are the units of the roles nothing else gives one."""
+        ColumnUnit) are the units of the roles nothing else gives one. A UsageError when
+        ``output_path``, the file the command writes, names one of its columns
+        (:func:`refuse_column_as_output`)."""
         from msmatool.formats.logs import extract_signals
 
-        return extract_signals(read_table(self.source, self.content, self.decimal),
-                               dict(self.columns),
+        table = read_table(self.source, self.content, self.decimal)
+        refuse_column_as_output(output_path, table)
+        return extract_signals(table, dict(self.columns),
                                time=self.time,
                                rate_hz=self.rate_hz, nan=self.nan, resample=self.resample,
                                units=dict(self.units) or None,
@@ -124,8 +127,41 @@ class LogSpec:
 def check_time_source(time: Optional[str], rate_hz: Optional[float]) -> None:
     """Refuse a time column and a sampling rate given together: a log's time is one of them."""
     if time is not None and rate_hz is not None:
-        raise UsageError("a log's time is its --time column or the --rate, not both",
+        raise UsageError("a log's time is its --time-column or the --rate, not both",
                          setting="rate")
+
+
+def refuse_column_as_output(path: Optional[str], table) -> None:
+    """A UsageError when the file to write, ``path``, is a column of the log: one of its
+    header's names (case-insensitive, as columns are chosen), or a bare 0-based index of one
+    of its columns. ``--output`` used to name the displacement column (``identify log.csv
+    --output 4`` meant column 4), and now names the file to write."""
+    if path is None:
+        return
+    text = str(path).strip()
+    if text.isdigit() and int(text) < len(table.names):
+        what = f"{text} is column {text} of {table.source}"
+    elif text.lower() in (name.lower() for name in table.names):
+        what = f"'{text}' is a column of {table.source}"
+    else:
+        return
+    raise UsageError(f"{what}: --output is now the file to write; name the displacement "
+                     "column with --output-column (see CHANGELOG.md), or give ./" + text +
+                     " to write a file of that name", setting="output")
+
+
+def refuse_index_as_folder(path: str) -> None:
+    """A UsageError when a batch's folder to write is a bare number that is no folder yet: a
+    0-based column index, as the old ``--output 4`` gave one (a batch reads its logs in its
+    workers, so their header names are not checked here)."""
+    from pathlib import Path
+
+    text = str(path).strip()
+    if text.isdigit() and not Path(text).is_dir():
+        raise UsageError(f"{text} looks like a column index: --output is now the folder to "
+                         "write; name the displacement column with --output-column (see "
+                         f"CHANGELOG.md), or give ./{text} for a folder of that name",
+                         setting="output")
 
 
 def read_table(source: str, content: Optional[bytes] = None, decimal: Optional[str] = None):
