@@ -448,8 +448,11 @@ def _bad_logs():
         ("index-out-of-range", "run.dat", small_text(header=None, time_column=False),
          ["--input-column", "0", "--output-column", "7", "--rate", "500"],
          "no column 7 for the output (the file has 2 columns, numbered from 0)"),
-        ("binary", "garbage.csv", b"\x1f\x8b\x08\x00\x00\x00\x00\x00\x00\x03garbage", [],
-         "not a text table (binary data at byte 3)"),
+        ("binary", "garbage.csv", b"time,current\x00\x01\x02garbage", [],
+         "not a text table (binary data at byte 12)"),
+        # gzip's magic bytes: a log is unpacked first (issue 28), and this one cannot be
+        ("corrupt-gzip", "garbage.csv", b"\x1f\x8b\x08\x00\x00\x00\x00\x00\x00\x03garbage", [],
+         "not a readable gzip file (Error -3 while decompressing data: invalid block type)"),
         ("headerless-without-input", "run.dat", small_text(header=None, time_column=False),
          ["--output-column", "1", "--rate", "500"],
          "no column 'current' for the input (columns: 0, 1); "
