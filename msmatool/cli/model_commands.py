@@ -10,7 +10,8 @@ from typing import Annotated, Optional
 import typer
 
 from msmatool.cli.command_output import (
-    emit, handle_errors, json_text, one_stdout_writer, path_to_write, print_outcome, say, warn,
+    emit, handle_errors, json_text, note, one_stdout_writer, path_to_write, print_outcome, say,
+    warn,
 )
 from msmatool.cli.option_declarations import (
     FAMILY_PANEL, LOGS_PANEL, ConfigFile, FamilyTemperature, FamilyTemperatureColumn, GainFlags,
@@ -104,18 +105,24 @@ def predict(
 ):
     """Predict the displacement of a log with a model: CSV time, input, measured, predicted,
     error, each with its unit in the header (with a temperature column after input, for a
-    temperature family)."""
+    temperature family). A log without a measured displacement (a planned input) gets time,
+    input and predicted, and no metrics."""
+    from dataclasses import replace
+
     from msmatool.workflows.predict import PredictRequest, run_predict
     from msmatool.workflows.settings import seconds
 
     one_stdout_writer(as_json, output_file)
     spec = log_options(input_column, output_column, time_column, rate, nan,
                        resample).spec(log, NO_LOG_SECTION)
+    if output_column is None:  # a measured column not asked for may be absent
+        spec = replace(spec, optional=("output",))
     request = PredictRequest(model_file, spec, seconds(warmup), path_to_write(output_file),
-                             temperature, temperature_column)
+                             temperature, temperature_column, metrics_optional=True)
     with StderrProgress("predict", quiet) as progress:
         outcome = run_predict(request, progress)
         # predict's own tail: the CSV is formatted under the progress bar
+        note(outcome.notes, quiet)
         warn(outcome.warnings)
         if as_json:
             emit(json_text(outcome.to_dict()))

@@ -112,7 +112,8 @@ def predicted_displacement(model, time, current, bandwidth_per_s: Optional[float
     temperature_c : float or (n_samples,) array, optional
         A family's temperature (°C); None for a single model.
     measured : (n_samples,) array, optional
-        The measured displacement (needed with ``bandwidth_per_s``), output units.
+        The measured displacement (needed with ``bandwidth_per_s``, unless ``first_scored``
+        is past the last sample: the lag then runs from rest throughout), output units.
     first_scored : int
         The first sample compared with it (the warm-up's length).
     """
@@ -120,6 +121,6 @@ def predicted_displacement(model, time, current, bandwidth_per_s: Optional[float
         current, temperature_c)
     if bandwidth_per_s is None:
         return static
-    if measured is None:
+    if measured is None and first_scored < static.size:
         raise ValueError("a prediction through the lag needs the measured displacement")
     return predicted_through_lag(time, static, bandwidth_per_s, measured, first_scored)

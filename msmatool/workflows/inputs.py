@@ -36,6 +36,9 @@ class LogSpec:
     content : bytes, optional
         The file's bytes, already read (a log shipped to a worker that may not see the
         file); ``source`` then only names it.
+    optional : tuple of str
+        Roles the log may lack: a column of theirs that the log does not have is left out of
+        the signals (``predict`` of a log without a measured displacement).
     """
 
     source: str
@@ -46,6 +49,7 @@ class LogSpec:
     resample: bool = False
     units: Mapping[str, Optional[str]] = field(default_factory=dict)
     content: Optional[bytes] = field(default=None, repr=False, compare=False)
+    optional: tuple = ()
 
     def __post_init__(self):
         import math
@@ -71,7 +75,10 @@ class LogSpec:
         """The log's signals (:class:`~msmatool.formats.logs.Signals`)."""
         from msmatool.formats.logs import extract_signals
 
-        return extract_signals(read_table(self.source, self.content), dict(self.columns),
+        table = read_table(self.source, self.content)
+        columns = {role: selector for role, selector in self.columns.items()
+                   if role not in self.optional or _has_column(table, selector, role)}
+        return extract_signals(table, columns,
                                time=self.time,
                                rate_hz=self.rate_hz, nan=self.nan, resample=self.resample,
                                units=dict(self.units) or None)
@@ -80,6 +87,15 @@ class LogSpec:
         """The same columns and cleaning for another log (a validation log)."""
         return LogSpec(source, self.columns, self.time, self.rate_hz, self.nan, self.resample,
                        self.units)
+
+
+def _has_column(table, selector, role: str) -> bool:
+    """Whether ``table`` has the column ``selector`` names."""
+    try:
+        table.find(selector, role)
+    except DataError:
+        return False
+    return True
 
 
 def check_time_source(time: Optional[str], rate_hz: Optional[float]) -> None:

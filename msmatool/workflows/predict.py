@@ -171,6 +171,8 @@ def read_log_and_model(log: LogSpec, model, command: str, temperature_c: Optiona
     signals = with_temperature_column(log, temperature_column).read()
     document = load_model(model)
     for role in ("input", "output"):
+        if role not in signals.units:  # a log without a measured displacement
+            continue
         check_units(role, signals.units[role], document.units[role], signals.source)
     temperature = resolve_temperature(document, model_name(model), command, signals,
                                       signals.values["input"].size, temperature_c,
@@ -221,11 +223,16 @@ class PredictRequest:
     output_path : str, optional
         CSV to write: ``time [s],input [V],measured [um],predicted [um],error [um]`` in the
         model's units (:attr:`PredictOutcome.column_units`; a family's with
-        ``temperature [C]`` after the input).
+        ``temperature [C]`` after the input); without a measurement, ``time``, ``input`` and
+        ``predicted`` only (no empty columns, which would not read back as a log).
     temperature_c : float, optional
         The temperature of the whole log, °C (a family only).
     temperature_column : str, optional
         The log's temperature column (°C), name or 0-based index (a family only).
+    metrics_optional : bool
+        Predict without metrics (:attr:`PredictOutcome.metrics_skipped` says why) a log that
+        has no measured displacement (its role ``output`` in ``log.optional``, and the column
+        absent) or a constant one; False: such a log is an error (batch predict).
 
     Raises
     ------
@@ -239,6 +246,7 @@ class PredictRequest:
     output_path: Optional[str] = None
     temperature_c: Optional[float] = None
     temperature_column: Optional[str] = None
+    metrics_optional: bool = False
 
     def __post_init__(self):
         check_temperature_options(self.temperature_c, self.temperature_column)
@@ -247,7 +255,8 @@ class PredictRequest:
 @dataclass(frozen=True, eq=False)
 class PredictOutcome(ColumnsCsv):
     """The evaluation (:class:`~msmatool.hysteresis.validation.Validation`), the glitches, the
-    prediction's columns and what was written."""
+    prediction's columns and what was written; without metrics (``evaluation`` and
+    ``glitches`` None), ``metrics_skipped`` says why."""
 
     document: object
     source: str
@@ -257,13 +266,20 @@ class PredictOutcome(ColumnsCsv):
     warnings: tuple
     output_path: Optional[str]
     temperature: Optional[TemperatureUse] = None
+    metrics_skipped: Optional[str] = None
 
     def to_dict(self) -> dict:
         evaluation = self.evaluation
-        result = {"warmup_s": evaluation.start_s, "metrics": evaluation.fit.to_dict(),
-                  "mean_error": evaluation.mean_error,
-                  "nrmse_without_mean_error_percent": evaluation.nrmse_without_mean_error_percent,
-                  "glitches": self.glitches.to_dict()}
+        if evaluation is None:
+            result = {"warmup_s": None, "metrics": None, "metrics_skipped": self.metrics_skipped,
+                      "mean_error": None, "nrmse_without_mean_error_percent": None,
+                      "glitches": None}
+        else:
+            result = {
+                "warmup_s": evaluation.start_s, "metrics": evaluation.fit.to_dict(),
+                "mean_error": evaluation.mean_error,
+                "nrmse_without_mean_error_percent": evaluation.nrmse_without_mean_error_percent,
+                "glitches": self.glitches.to_dict()}
         if self.temperature is not None:
             values = self.temperature.values
             result["temperature_c"] = {"min": float(values.min()), "max": float(values.max()),
@@ -284,17 +300,49 @@ class PredictOutcome(ColumnsCsv):
         evaluation = self.evaluation
         bandwidth = quasi_static_lambda(self.document)
         lag = "" if bandwidth is None else f" through its lag (lambda* = {bandwidth:.4g} 1/s)"
+        title = (f"{self.source} with {model_name}"
+                 f"{'' if self.temperature is None else ' ' + self.temperature.description}{lag}")
+        if evaluation is None:
+            return text.rows(title, [("samples", f"{self.columns['time'].size}"),
+                                     ("metrics", "none (see above)")])
         return text.metrics_lines(
-            f"{self.source} with {model_name}"
-            f"{'' if self.temperature is None else ' ' + self.temperature.description}{lag} "
-            f"(warm-up {evaluation.start_s:g} s)",
+            f"{title} (warm-up {evaluation.start_s:g} s)",
             evaluation.fit.to_dict(), self.document.units["output"],
             [text.mean_error_row(evaluation, self.document.units["output"])])
+
+    @property
+    def notes(self) -> tuple:
+        """Why no metrics were computed, for a log without a measurement (a constant one is
+        a warning)."""
+        if self.metrics_skipped is None or "measured" in self.columns:
+            return ()
+        return (self.metrics_skipped,)
+
+
+def _why_no_metrics(request: PredictRequest, signals, measured, model) -> Optional[str]:
+    """Why the log is predicted without metrics (None: with them): no measured displacement,
+    or a constant one after the warm-up, when the request allows it."""
+    from msmatool.hysteresis.evaluate import resolve_warmup
+
+    if not request.metrics_optional:
+        return None
+    if measured is None:
+        return (f"{signals.source} has no measured displacement (no column "
+                f"'{request.log.columns['output']}'): the prediction is written without the "
+                "measured and error columns, and no metrics were computed")
+    current = np.asarray(signals.values["input"]) - model.input_offset
+    start, _ = resolve_warmup(signals.time, current, model.play.thresholds, request.warmup_s)
+    if start < measured.size and np.ptp(measured[start:]) != 0.0:
+        return None
+    return (f"the measured displacement (column '{signals.names['output']}') is constant "
+            "after the warm-up: no metrics were computed (they are relative to its range), "
+            "so the prediction cannot be judged on this log; the prediction is written")
 
 
 def run_predict(request: PredictRequest, progress=None) -> PredictOutcome:
     """The model's prediction of the log and its metrics after the warm-up (a family's along
-    the request's temperature).
+    the request's temperature); without metrics where the request allows it
+    (:attr:`PredictRequest.metrics_optional`).
 
     Raises
     ------
@@ -309,21 +357,57 @@ def run_predict(request: PredictRequest, progress=None) -> PredictOutcome:
     check_output(request.output_path, request.model, request.log.source)
     signals, document, temperature = read_log_and_model(
         request.log, request.model, "predict", request.temperature_c, request.temperature_column)
-    current, measured = signals.values["input"], signals.values["output"]
+    current, measured = signals.values["input"], signals.values.get("output")
     report("model prediction", 0, 1)
+    model = (document.model if temperature is None
+             else FamilyAlongTemperature(document.model, temperature.values))
+    warnings = list(signals.warnings)
+    if temperature is not None and temperature.warning:
+        warnings.append(temperature.warning)
+    skipped = _why_no_metrics(request, signals, measured, model)
+    columns = {"time": signals.time, "input": current}
+    if temperature is not None:
+        columns["temperature"] = temperature.values
+    if skipped is None:
+        evaluation, glitches = _evaluated(model, signals, document, request, warnings)
+        columns.update({"measured": measured, "predicted": evaluation.predicted,
+                        "error": measured - evaluation.predicted})
+    else:
+        from msmatool.hysteresis.evaluate import predicted_displacement
+
+        evaluation = glitches = None
+        # nothing scored, so no measured sample to restart a lag from: it runs from rest
+        predicted = predicted_displacement(model, signals.time, current,
+                                           quasi_static_lambda(document), measured=None,
+                                           first_scored=current.size)
+        if measured is None:
+            columns["predicted"] = predicted
+        else:  # constant: a warning (a planned input without a measurement is not one)
+            warnings.append(skipped)
+            columns.update({"measured": measured, "predicted": predicted,
+                            "error": measured - predicted})
+    outcome = PredictOutcome(document=document, source=signals.source, evaluation=evaluation,
+                             glitches=glitches, columns=columns, warnings=tuple(warnings),
+                             output_path=None, temperature=temperature, metrics_skipped=skipped)
+    if request.output_path is None:
+        return outcome
+    write_output(request.output_path, outcome.csv_bytes(report))
+    return replace(outcome, output_path=request.output_path)
+
+
+def _evaluated(model, signals, document, request: PredictRequest, warnings: list):
+    """The evaluation of the model on the log and its glitches; their warnings appended to
+    ``warnings``."""
+    from msmatool.formats.modelfile import quasi_static_lambda
     from msmatool.hysteresis.identification import find_glitches
     from msmatool.hysteresis.validation import validate_log
 
-    model = (document.model if temperature is None
-             else FamilyAlongTemperature(document.model, temperature.values))
+    current, measured = signals.values["input"], signals.values["output"]
     evaluation = validate_log(model, signals.time, current, measured, signals.source,
                               warmup_s=request.warmup_s,
                               bandwidth_per_s=quasi_static_lambda(document))
     require_finite({**evaluation.fit.to_dict(), "mean_error": evaluation.mean_error},
                    f"{signals.source} with the model")
-    warnings = list(signals.warnings)
-    if temperature is not None and temperature.warning:
-        warnings.append(temperature.warning)
     if evaluation.warning:
         warnings.append(evaluation.warning)
     glitches = find_glitches(signals.time, measured, evaluation.predicted,
@@ -331,15 +415,4 @@ def run_predict(request: PredictRequest, progress=None) -> PredictOutcome:
     message = glitches.message(document.units.get("output", ""))
     if message:
         warnings.append(message)
-    columns = {"time": signals.time, "input": current}
-    if temperature is not None:
-        columns["temperature"] = temperature.values
-    columns.update({"measured": measured, "predicted": evaluation.predicted,
-                    "error": measured - evaluation.predicted})
-    outcome = PredictOutcome(document=document, source=signals.source, evaluation=evaluation,
-                             glitches=glitches, columns=columns, warnings=tuple(warnings),
-                             output_path=None, temperature=temperature)
-    if request.output_path is None:
-        return outcome
-    write_output(request.output_path, outcome.csv_bytes(report))
-    return replace(outcome, output_path=request.output_path)
+    return evaluation, glitches
