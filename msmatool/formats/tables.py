@@ -15,7 +15,10 @@ within 1e-14 however many digits (at most 17) are asked for, which decides the r
 last digit, except within :data:`_TIE_MARGIN` of a half (an exact tie, which ``%g`` rounds to
 even, or a value too close to one to tell); those few values, and the ones beyond
 :data:`_SCALED_RANGE` (where the power of ten would leave the double range), are given their
-digits by Python's own correctly rounded ``%e``.
+digits by Python's own correctly rounded ``%e``. Most values need less: for at most
+:data:`_FAST_DIGITS` digits, one product ``a * 10^p`` is within :data:`_PRODUCT_ERROR` of
+``q``, which decides the rounding whenever the fraction is farther than that from a half (for
+12 digits, all but about one value in a thousand); the others take the double-double product.
 
 Long tables are formatted in blocks of :data:`CHUNK_ROWS` rows, so that writing one never holds
 its whole text in memory (a 10-million-row prediction is about 600 MB of text), on a thread per
@@ -26,6 +29,7 @@ from __future__ import annotations
 
 import math
 import os
+import threading
 from collections import deque
 from fractions import Fraction
 from typing import Callable, Iterator, Mapping, Optional
@@ -87,6 +91,71 @@ _DIGIT_PAIRS = np.frombuffer("".join(f"{pair:02d}" for pair in range(100)).encod
                              dtype=np.uint8).copy()
 
 
+#: the fast path's bound on the error of one product a * 10^p (both roundings), relative to it
+_PRODUCT_ERROR = 2.0 ** -51
+#: above this many digits, the one product's error may reach a unit: double-double only
+_FAST_DIGITS = 15
+
+
+@kernel(nogil=True, inline="always")
+def _decide(a, bits, digits, powers_high, powers_low, powers_high_a, powers_high_b,
+            lowest_power, integer_powers, tie_margin, scaled_range):
+    """The ``digits``-digit decimal of a finite ``a`` > 0 (``bits`` its IEEE 754 bits):
+    (mantissa, decimal exponent, decided), the mantissa an integer of exactly ``digits``
+    digits, worth mantissa 10^(exponent - digits + 1); not decided (Python's ``%e`` must give
+    the digits) near a tie or beyond ``scaled_range``."""
+    smallest = integer_powers[digits - 1]
+    past = integer_powers[digits]
+    # floor(log10 a) or one less, from the binary exponent b: 2^b <= a < 2^(b+1)
+    exponent = int(math.floor((((bits >> 52) & 2047) - 1023) * _LOG10_OF_2))
+    if exponent < -scaled_range or exponent > scaled_range:
+        return np.int64(0), 0, False
+    if a >= powers_high[exponent + 1 - lowest_power]:
+        exponent += 1
+    if digits <= _FAST_DIGITS:
+        # one product: within _PRODUCT_ERROR of it, so a fraction that far from a half, and a
+        # product a unit inside the mantissa's range, round as the exact value does
+        product = a * powers_high[digits - 1 - exponent - lowest_power]
+        whole = math.floor(product)
+        fraction = product - whole
+        if smallest + 1 <= product < past - 1 and \
+                abs(fraction - 0.5) > product * _PRODUCT_ERROR:
+            return np.int64(whole) + np.int64(fraction > 0.5), exponent, True
+    integer = np.int64(0)
+    fraction = 0.0
+    for _ in range(3):  # the estimate may miss by one next to a power of ten
+        index = digits - 1 - exponent - lowest_power
+        high = powers_high[index]
+        # a * high exactly, as product + error (Dekker's two-product: no FMA needed)
+        product = a * high
+        scaled = _DEKKER_SPLIT * a
+        a_high = scaled - (scaled - a)
+        a_low = a - a_high
+        high_a = powers_high_a[index]
+        high_b = powers_high_b[index]
+        error = (((a_high * high_a - product) + a_high * high_b) + a_low * high_a) \
+            + a_low * high_b
+        whole = math.floor(product)
+        rest = (product - whole) + (error + a * powers_low[index])
+        carry = math.floor(rest)
+        fraction = rest - carry
+        integer = np.int64(whole) + np.int64(carry)
+        if integer < smallest:
+            exponent -= 1
+        elif integer >= past:
+            exponent += 1
+        else:
+            if abs(fraction - 0.5) < tie_margin:
+                return integer, exponent, False
+            if fraction > 0.5:
+                integer += 1
+                if integer == past:
+                    integer = smallest
+                    exponent += 1
+            return integer, exponent, True
+    return integer, exponent, False
+
+
 @kernel(nogil=True)
 def _decimal_kernel(values, bits, digits, powers_high, powers_low, powers_high_a, powers_high_b,
                     lowest_power, integer_powers, tie_margin, scaled_range, mantissas,
@@ -96,8 +165,6 @@ def _decimal_kernel(values, bits, digits, powers_high, powers_low, powers_high_a
     10^(``exponents[k]`` - digits + 1), and its kind (0 finite,
     1 zero, 2 NaN, 3 infinite); the values this cannot decide are kind 4 (undecided).
     Returns how many there are."""
-    smallest = integer_powers[digits - 1]
-    past = integer_powers[digits]
     undecided = 0
     for k in range(values.shape[0]):
         x = values[k]
@@ -113,54 +180,91 @@ def _decimal_kernel(values, bits, digits, powers_high, powers_low, powers_high_a
         if a == 0.0:
             kinds[k] = 1
             continue
-        # floor(log10 a) or one less, from the binary exponent b: 2^b <= a < 2^(b+1)
-        exponent = int(math.floor((((bits[k] >> 52) & 2047) - 1023) * _LOG10_OF_2))
-        if exponent < -scaled_range or exponent > scaled_range:
+        integer, exponent, decided = _decide(
+            a, bits[k], digits, powers_high, powers_low, powers_high_a, powers_high_b,
+            lowest_power, integer_powers, tie_margin, scaled_range)
+        if not decided:
             kinds[k] = 4
             undecided += 1
             continue
-        if a >= powers_high[exponent + 1 - lowest_power]:
-            exponent += 1
-        decided = False
-        integer = 0
-        fraction = 0.0
-        for _ in range(3):  # the estimate may miss by one next to a power of ten
-            index = digits - 1 - exponent - lowest_power
-            high = powers_high[index]
-            # a * high exactly, as product + error (Dekker's two-product: no FMA needed)
-            product = a * high
-            scaled = _DEKKER_SPLIT * a
-            a_high = scaled - (scaled - a)
-            a_low = a - a_high
-            high_a = powers_high_a[index]
-            high_b = powers_high_b[index]
-            error = (((a_high * high_a - product) + a_high * high_b) + a_low * high_a) \
-                + a_low * high_b
-            whole = math.floor(product)
-            rest = (product - whole) + (error + a * powers_low[index])
-            carry = math.floor(rest)
-            fraction = rest - carry
-            integer = np.int64(whole) + np.int64(carry)
-            if integer < smallest:
-                exponent -= 1
-            elif integer >= past:
-                exponent += 1
-            else:
-                decided = True
-                break
-        if not decided or abs(fraction - 0.5) < tie_margin:
-            kinds[k] = 4
-            undecided += 1
-            continue
-        if fraction > 0.5:
-            integer += 1
-            if integer == past:
-                integer = smallest
-                exponent += 1
         kinds[k] = 0
         mantissas[k] = integer
         exponents[k] = exponent
     return undecided
+
+
+@kernel(nogil=True, inline="always")
+def _write_value(negative, kind, mantissa, exponent, digits, pairs, text, out, position):
+    """One value as ``%.{digits}g`` writes it (its ``kind``, mantissa and exponent as
+    :func:`_decimal_kernel` gives them), into ``out`` from ``position``: the position after
+    it. ``text`` is a work array of :data:`MAX_DIGITS` bytes."""
+    if kind == 2:
+        out[position] = 110  # nan
+        out[position + 1] = 97
+        out[position + 2] = 110
+        return position + 3
+    if negative:  # the sign bit (of -0 too)
+        out[position] = 45  # -
+        position += 1
+    if kind == 3:
+        out[position] = 105  # inf
+        out[position + 1] = 110
+        out[position + 2] = 102
+        return position + 3
+    if kind == 1:
+        out[position] = 48  # 0
+        return position + 1
+    # the mantissa's digits, two per division (unsigned: half the time of a signed one), then
+    # without the trailing zeros that %g drops
+    rest = np.uint64(mantissa)
+    place = digits
+    while place >= 2:
+        quotient = rest // np.uint64(100)
+        pair = np.intp(2 * (rest - quotient * np.uint64(100)))
+        text[place - 2] = pairs[pair]
+        text[place - 1] = pairs[pair + 1]
+        rest = quotient
+        place -= 2
+    if place == 1:
+        text[0] = 48 + np.uint8(rest)
+    count = digits
+    while count > 1 and text[count - 1] == 48:
+        count -= 1
+    # fixed notation: every digit written, at a place computed without a branch (the digits
+    # after ``count`` are zeros, which the length then leaves out)
+    if 0 <= exponent < digits:
+        whole = exponent + 1
+        for place in range(digits):
+            out[position + place + (place >= whole)] = text[place]
+        out[position + whole] = 46  # .
+        return position + (count + 1 if count > whole else whole)
+    if -4 <= exponent < 0:
+        for place in range(6):
+            out[position + place] = 48
+        out[position + 1] = 46  # 0.000
+        shift = position + 1 - exponent
+        for place in range(digits):
+            out[shift + place] = text[place]
+        return shift + count
+    # exponent notation, at least two exponent digits
+    out[position] = text[0]
+    position += 1
+    if count > 1:
+        out[position] = 46
+        position += 1
+        for place in range(1, count):
+            out[position] = text[place]
+            position += 1
+    out[position] = 101  # e
+    out[position + 1] = 45 if exponent < 0 else 43
+    position += 2
+    magnitude = abs(exponent)
+    if magnitude >= 100:
+        out[position] = 48 + magnitude // 100
+        position += 1
+    out[position] = 48 + (magnitude // 10) % 10
+    out[position + 1] = 48 + magnitude % 10
+    return position + 2
 
 
 @kernel(nogil=True)
@@ -169,90 +273,17 @@ def _write_kernel(bits, mantissas, exponents, kinds, columns, digits, pairs, out
     row) as ``%.{digits}g`` bytes into ``out``; returns the number of bytes written."""
     text = np.empty(MAX_DIGITS, dtype=np.uint8)
     position = 0
+    column = 0
     for k in range(bits.shape[0]):
-        if k % columns != 0:
-            out[position] = 44  # ,
-            position += 1
-        kind = kinds[k]
-        if kind == 2:
-            out[position] = 110  # nan
-            out[position + 1] = 97
-            out[position + 2] = 110
-            position += 3
-        else:
-            if bits[k] < 0:  # the sign bit (of -0 too)
-                out[position] = 45  # -
-                position += 1
-            if kind == 3:
-                out[position] = 105  # inf
-                out[position + 1] = 110
-                out[position + 2] = 102
-                position += 3
-            elif kind == 1:
-                out[position] = 48  # 0
-                position += 1
-            else:
-                exponent = exponents[k]
-                # the mantissa's digits, two per division, then without the trailing zeros
-                # that %g drops
-                mantissa = mantissas[k]
-                place = digits
-                while place >= 2:
-                    quotient = mantissa // 100
-                    pair = 2 * (mantissa - quotient * 100)
-                    text[place - 2] = pairs[pair]
-                    text[place - 1] = pairs[pair + 1]
-                    mantissa = quotient
-                    place -= 2
-                if place == 1:
-                    text[0] = 48 + mantissa
-                count = digits
-                while count > 1 and text[count - 1] == 48:
-                    count -= 1
-                if -4 <= exponent < digits:  # fixed notation
-                    if exponent >= 0:
-                        whole = exponent + 1
-                        for place in range(whole):
-                            out[position] = text[place] if place < count else 48
-                            position += 1
-                        if count > whole:
-                            out[position] = 46  # .
-                            position += 1
-                            for place in range(whole, count):
-                                out[position] = text[place]
-                                position += 1
-                    else:
-                        out[position] = 48
-                        out[position + 1] = 46
-                        position += 2
-                        for _ in range(-exponent - 1):
-                            out[position] = 48
-                            position += 1
-                        for place in range(count):
-                            out[position] = text[place]
-                            position += 1
-                else:  # exponent notation, at least two exponent digits
-                    out[position] = text[0]
-                    position += 1
-                    if count > 1:
-                        out[position] = 46
-                        position += 1
-                        for place in range(1, count):
-                            out[position] = text[place]
-                            position += 1
-                    out[position] = 101  # e
-                    out[position + 1] = 45 if exponent < 0 else 43
-                    position += 2
-                    magnitude = abs(exponent)
-                    if magnitude >= 100:
-                        out[position] = 48 + magnitude // 100
-                        position += 1
-                    out[position] = 48 + (magnitude // 10) % 10
-                    out[position + 1] = 48 + magnitude % 10
-                    position += 2
-        if k % columns == columns - 1:
+        position = _write_value(bits[k] < 0, kinds[k], mantissas[k], exponents[k], digits,
+                                pairs, text, out, position)
+        column += 1
+        if column == columns:
             out[position] = 10  # \n
-            position += 1
+            column = 0
+        else:
+            out[position] = 44  # ,
+        position += 1
     return position
 
 
@@ -285,10 +316,8 @@ def format_block(matrix: np.ndarray, digits: int) -> bytes:
     if rows == 0 or columns == 0:
         return b"\n" * rows
     values = np.ascontiguousarray(matrix).ravel()
-    mantissas = np.empty(values.size, dtype=np.int64)
-    exponents = np.empty(values.size, dtype=np.int64)
-    kinds = np.empty(values.size, dtype=np.uint8)
     bits = values.view(np.int64)
+    mantissas, exponents, kinds, out = _work_arrays(values.size, digits)
     undecided = _decimal_kernel(values, bits, digits, *_POWERS, _LOWEST_POWER, _INTEGER_POWERS,
                                 _TIE_MARGIN, _SCALED_RANGE, mantissas, exponents, kinds)
     if undecided:
@@ -298,9 +327,25 @@ def format_block(matrix: np.ndarray, digits: int) -> bytes:
             mantissas[k] = int(significand.replace(".", ""))
             exponents[k] = int(exponent)
             kinds[k] = _FINITE
-    out = np.empty(values.size * (digits + _VALUE_EXTRA_BYTES), dtype=np.uint8)
     size = _write_kernel(bits, mantissas, exponents, kinds, columns, digits, _DIGIT_PAIRS, out)
     return out[:size].tobytes()
+
+
+#: each thread's work arrays, kept from block to block (fresh ones cost a page fault every
+#: 4 KiB, a sixth of the formatting's time)
+_WORK = threading.local()
+
+
+def _work_arrays(values: int, digits: int):
+    """(mantissas, exponents, kinds, out) for ``values`` values of ``digits`` digits: views of
+    this thread's work arrays, grown when too small."""
+    size = values * (digits + _VALUE_EXTRA_BYTES)
+    work = getattr(_WORK, "arrays", None)
+    if work is None or work[0].size < values or work[3].size < size:
+        work = (np.empty(values, dtype=np.int64), np.empty(values, dtype=np.int64),
+                np.empty(values, dtype=np.uint8), np.empty(size, dtype=np.uint8))
+        _WORK.arrays = work
+    return work[0][:values], work[1][:values], work[2][:values], work[3][:size]
 
 
 def format_rows(matrix: np.ndarray, digits: int) -> str:
@@ -364,8 +409,13 @@ def csv_byte_chunks(columns: dict, digits: int = 12,
     starts = range(0, rows, CHUNK_ROWS)
 
     def block(start: int) -> bytes:
-        matrix = np.column_stack([array[start:start + CHUNK_ROWS] for array in arrays])
-        return format_block(matrix, digits)
+        stop = min(start + CHUNK_ROWS, rows)
+        matrix = getattr(_WORK, "matrix", None)
+        if matrix is None or matrix.shape != (CHUNK_ROWS, len(arrays)):
+            matrix = _WORK.matrix = np.empty((CHUNK_ROWS, len(arrays)))
+        for column, array in enumerate(arrays):
+            matrix[:stop - start, column] = array[start:stop]
+        return format_block(matrix[:stop - start], digits)
 
     workers = min(os.cpu_count() or 1, _THREADS, len(starts))
     if workers < 2:
