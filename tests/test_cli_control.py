@@ -339,7 +339,9 @@ class TestSimulate:
         warning = result.stderr.splitlines()[0]
         assert warning.startswith(f"Warning: {far}: the reference (280 .. 5000 um) leaves what "
                                   "synthetic reaches (134.6 .. 461.9 um) at ")
-        assert warning.endswith(" % of its steps: it cannot be tracked there")
+        assert warning.endswith(" % of its steps, where it cannot be tracked: the tracking "
+                                "error there is the plant's limit, not the controller's; keep "
+                                "the reference within the plant's reach")
         assert (out / "x.csv").exists()
 
     def test_missing_reference_column(self, model, reference_file, out):

@@ -12,6 +12,7 @@ import pytest
 
 from msmatool.workflows.demo import demo_data_path
 from msmatool.formats.modelfile import read_model
+from msmatool.warning_texts import warned
 
 from .cli_helpers import assert_data_error, assert_ok, assert_usage_error, flat, invoke
 from .cli_helpers import read_output_csv
@@ -191,10 +192,11 @@ def test_gains_used_for_another_model_or_plant_are_flagged(tuned, model, folder,
                     "--duration", 0.2, "-o", tmp_path / "run.csv")
     assert_ok(result)
     text = flat(result.stderr)
-    assert (f"Warning: {tuned} was tuned for the model {model['plain']}, not {model['lambda']}: "
-            "its gains and input limits are that model's") in text
-    assert f"Warning: {tuned} was tuned on the plant {model['lambda']}; this run's plant is " \
-           "synthetic" in text
+    assert "Warning: " + warned("gains_other_model", f"{tuned} was tuned for the model "
+                                f"{model['plain']}, not {model['lambda']}, so its gains and "
+                                "input limits are that model's") in text
+    assert "Warning: " + warned("gains_other_plant", f"{tuned} was tuned on the plant "
+                                f"{model['lambda']}; this run's plant is synthetic") in text
     # where they were tuned for: nothing to say
     result = invoke("simulate", "-m", model["plain"], "--plant", model["lambda"], "-c", tuned,
                     "--duration", 0.2, "-o", tmp_path / "same.csv")

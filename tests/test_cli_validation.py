@@ -20,6 +20,7 @@ import pytest
 
 from msmatool.workflows.demo import demo_data_path
 from msmatool.formats.modelfile import SCHEMA, read_model
+from msmatool.warning_texts import ADVICE
 
 from .cli_helpers import assert_data_error, assert_ok, assert_usage_error, invoke
 
@@ -582,7 +583,8 @@ class TestLoss:
         assert len(glitch) == 1, result.stderr
         line = glitch[0]
         assert line.startswith("Warning: 5 sample(s) lie beyond 8 robust scales (")
-        assert " um) of the model, sensor glitches?: t = 5 s (measured " in line
+        assert " um) of the model, sensor glitches? t = 5 s (measured " in line
+        assert line.endswith(": " + "; ".join(ADVICE["glitches"]))
         for t in ("5", "5.002", "5.004", "5.006", "5.008"):
             assert f"t = {t} s (measured " in line
         assert "more" not in line

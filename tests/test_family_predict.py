@@ -21,6 +21,7 @@ from msmatool.workflows.demo import demo_data_path
 from msmatool.formats.atomic import write_atomic
 from msmatool.formats.modelfile import ModelDocument, read_model
 from msmatool.hysteresis.family import MPIMFamily
+from msmatool.warning_texts import warned
 
 from .cli_helpers import assert_data_error, assert_ok, assert_usage_error, invoke
 from .cli_helpers import read_output_csv
@@ -198,8 +199,9 @@ def test_a_temperature_outside_the_knots_warns_that_the_model_is_held(models):
     result = invoke("predict", models["family"], LOG_45, "--temperature", "60")
     assert_ok(result)
     warnings = [line for line in result.stderr.splitlines() if line.startswith("Warning")]
-    assert warnings == ["Warning: the temperature 60 °C is outside the family's knots (22 to "
-                        "52 °C): the model is held at the 52 °C knot for all 15000 samples"]
+    assert warnings == ["Warning: " + warned(
+        "outside_knots", "the temperature 60 °C is outside the family's knots (22 to 52 °C), "
+        "so the model is held at the 52 °C knot for all 15000 samples")]
     # held: the same prediction as at the last knot
     at_knot = invoke("predict", models["family"], LOG_45, "--temperature", "52", "-q")
     assert frame(result.stdout)["predicted"].equals(frame(at_knot.stdout)["predicted"])
@@ -214,9 +216,10 @@ def test_a_temperature_column_partly_outside_the_knots_warns_how_many_samples(mo
     result = invoke("predict", models["family"], path, "--temperature-column", "temperature")
     assert_ok(result)
     warnings = [line for line in result.stderr.splitlines() if line.startswith("Warning")]
-    assert warnings == [f"Warning: {outside} of 15000 samples of {path} have a temperature "
-                        f"outside the family's knots (22 to 52 °C; they reach 10 to 60 °C): the "
-                        "model is held at the nearest knot there"]
+    assert warnings == ["Warning: " + warned(
+        "outside_knots", f"{outside} of 15000 samples of {path} have a temperature outside the "
+        "family's knots (22 to 52 °C; they reach 10 to 60 °C), where the model is held at the "
+        "nearest knot")]
     table = frame(result.stdout)
     np.testing.assert_allclose(table["temperature"], temperature, rtol=1e-11)  # 12 digits
     np.testing.assert_allclose(table["predicted"],

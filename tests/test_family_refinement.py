@@ -12,6 +12,7 @@ from msmatool.hysteresis.family_knots import FamilyLayout, KnotRows
 from msmatool.hysteresis.identification import IdentificationSettings
 from msmatool.hysteresis.operators import play_bank_rows
 from msmatool.hysteresis.output_error import Loss
+from msmatool.warning_texts import warned
 
 PLAY_THRESHOLDS = np.array([0.0, 0.3, 0.6, 0.9])
 KNOTS_C = np.array([20.0, 35.0, 50.0])
@@ -181,8 +182,9 @@ def test_a_constant_log_outside_the_knots_is_counted_sample_by_sample():
     truth, logs = _known_logs()
     result = identify_family(logs, [20.0, 35.0, 55.0], truth.temperatures_c,
                              IdentificationSettings(**KNOWN))
-    assert result.warnings == ("1500 sample(s) lie outside the knots 20 to 50 °C: the family "
-                               "is held at the nearest knot there",)
+    assert result.warnings == (warned("outside_knots", "1500 sample(s) lie outside the knots "
+                                      "20 to 50 °C, where the family is held at the nearest "
+                                      "knot"),)
 
 
 def test_the_logs_and_the_lag_speak_for_the_family_the_start_for_itself():
@@ -198,9 +200,10 @@ def test_the_logs_and_the_lag_speak_for_the_family_the_start_for_itself():
                             IdentificationSettings(epsilon=0.45, **KNOWN))
     bounded = [warning for warning in steep.warnings if "sit at their bound" in warning]
     # (the plays' weights fall with temperature: the 50 °C knot's first one reaches ε)
-    assert bounded == ["slope(s) P_0 at 50 °C sit at their bound (epsilon = 0.45, "
-                       "normalized): the characteristic is nearly flat or steep there, and "
-                       "the compensator's gain reaches 1/epsilon of the nominal"]
+    assert bounded == [warned("slopes_at_bound", "slope(s) P_0 at 50 °C sit at their bound "
+                              "(epsilon = 0.45, normalized), where the characteristic is "
+                              "nearly flat or steep and the compensator's gain reaches "
+                              "1/epsilon of the nominal")]
     # a breakpoint no sample reaches is the start's, and the family shares it
     far = dict(KNOWN, deadzone_order=1, deadzone_thresholds=(-1000.0, 0.0, 1000.0))
     unreached = identify_family(logs, list(truth.temperatures_c), truth.temperatures_c,
@@ -216,8 +219,8 @@ def test_a_huber_refinement_stopped_early_is_said():
         loss="huber", max_iterations=4, play_thresholds=tuple(PLAY_THRESHOLDS),
         deadzone_order=0, input_offset=0.0, warmup_s=2.0))
     assert not result.converged and result.iterations > 4
-    assert "the family refinement stopped at max_iterations = 4 before converging" in \
-        result.warnings
+    assert warned("refinement_stopped", "the family refinement stopped at max_iterations = 4 "
+                  "before converging") in result.warnings
 
 
 def test_a_single_huber_refinement_stopped_early_is_said(monkeypatch):
@@ -241,8 +244,8 @@ def test_a_single_huber_refinement_stopped_early_is_said(monkeypatch):
     result = identify(*logs[1], settings)
     assert result.refinement.iterations == plain.refinement.iterations + 5
     assert not result.refinement.converged
-    assert result.warnings == ("the refinement stopped at max_iterations = 200 before "
-                               "converging",)
+    assert result.warnings == (warned("refinement_stopped", "the refinement stopped at "
+                                      "max_iterations = 200 before converging"),)
 
 
 def test_the_searched_lag_is_the_families_own_with_its_smoothness_and_progress():
@@ -284,9 +287,9 @@ def test_what_the_start_says_of_its_samples_reaches_the_family():
     truth, logs = _known_logs(lengths=(210, 210, 210))
     result = identify_family(logs, list(truth.temperatures_c), truth.temperatures_c,
                              IdentificationSettings(**KNOWN))
-    assert ("the single model fitted to all the logs first (the family's start): only 30 "
-            "samples remain after the warm-ups for 5 parameters: the model may not generalize "
-            "(fewer or narrower plays forget sooner)") in result.warnings
+    assert "the single model fitted to all the logs first (the family's start): " + warned(
+        "few_samples", "only 30 samples remain after the warm-ups for 5 parameters, so the "
+        "model may not generalize (fewer or narrower plays forget sooner)") in result.warnings
 
 
 def test_the_demo_family_does_not_warn_of_its_unpolished_start():

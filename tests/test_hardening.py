@@ -31,6 +31,7 @@ from msmatool.formats.logs import read_table
 from msmatool.formats.modelfile import model_from_dict, read_model
 from msmatool.hysteresis.mpim import MPIM, PrandtlIshlinskii, Superposition
 from msmatool.workflows.simulate import RunPreamble, is_sha256, read_run_preamble
+from msmatool.warning_texts import warned
 
 from .cli_helpers import assert_data_error, assert_ok, flat, invoke
 from .cli_helpers import read_output_csv
@@ -209,10 +210,11 @@ class TestReplayChecksTheModel:
         assert_ok(result)
         json.loads(result.stdout)  # stdout: the JSON document alone
         warning = [line for line in result.stderr.splitlines() if line.startswith("Warning:")]
-        expected = (f"Warning: {files['run']} was recorded with another model (SHA-256 "
-                    f"{sha256_of(files['model'])[:12]}…, {files['other']} is "
-                    f"{sha256_of(files['other'])[:12]}…): the replayed currents will not "
-                    "match the record's")
+        expected = "Warning: " + warned(
+            "run_other_model", f"{files['run']} was recorded with another model (SHA-256 "
+            f"{sha256_of(files['model'])[:12]}…, {files['other']} is "
+            f"{sha256_of(files['other'])[:12]}…), so the replayed currents will not match the "
+            "record's")
         assert warning == [expected]
 
     def test_another_model_in_closed_loop(self, files):

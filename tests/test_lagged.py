@@ -622,7 +622,7 @@ def test_a_log_without_a_lag_is_told_so(tmp_path):
         assert done.exit_code == 0, done.stderr
         text = " ".join(done.stderr.split())
         assert "Warning: the logs fit better without a lag (rms error " in text
-        assert "give --bandwidth-per-s none" in text
+        assert "; give --bandwidth-per-s none" in text
         assert "at the edge of the searched range" not in text  # the other advice is moot
         search = json.loads(out.read_text())["dynamics"]["fit"]["search"]
         assert search["rms_error_without_lag"] < min(search["rms_errors"])

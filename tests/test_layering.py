@@ -19,6 +19,7 @@ PACKAGE = Path(msmatool.__file__).resolve().parent
 
 #: the top-level helpers every layer may use; they import none of the sub-packages
 SHARED = frozenset({"msmatool", "msmatool._exports", "msmatool._own_process", "msmatool.errors",
+                    "msmatool.warning_texts",
                     "msmatool.progress", "msmatool.units"})
 
 

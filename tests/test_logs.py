@@ -19,6 +19,7 @@ import scipy.io
 from msmatool.workflows.demo import demo_data_path
 from msmatool.errors import DataError, MsmaError
 from msmatool.formats.logs import Signals, Table, extract_signals, read_table
+from msmatool.warning_texts import warned
 
 ROLES = {"input": "current", "output": "displacement"}
 
@@ -462,14 +463,16 @@ class TestNan:
         np.testing.assert_allclose(signals.time, np.arange(9) * 0.1)
         np.testing.assert_array_equal(signals.values["input"], np.arange(9))
         np.testing.assert_array_equal(signals.values["output"], 10 * np.arange(9))
-        assert signals.warnings == ("dropped 1 rows with NaN or infinite values",)
+        assert signals.warnings == (warned("nan_dropped",
+                                           "dropped 1 rows with NaN or infinite values"),)
 
     def test_drop_leading_rows(self, tmp_path):
         table = self.table(tmp_path, uniform_csv(bad={0: (1, ""), 1: (2, "nan")}))
         signals = extract_signals(table, ROLES, nan="drop")
         np.testing.assert_allclose(signals.time, np.arange(2, 10) * 0.1)
         np.testing.assert_array_equal(signals.values["input"], np.arange(2, 10))
-        assert signals.warnings == ("dropped 2 rows with NaN or infinite values",)
+        assert signals.warnings == (warned("nan_dropped",
+                                           "dropped 2 rows with NaN or infinite values"),)
 
     def test_drop_in_the_middle_then_resample(self, tmp_path):
         table = self.table(tmp_path, uniform_csv(bad={4: (1, "nan")}))
@@ -478,8 +481,10 @@ class TestNan:
         # the dropped row is re-created by linear interpolation of its neighbours
         np.testing.assert_allclose(signals.values["input"], np.arange(10))
         np.testing.assert_allclose(signals.values["output"], 10 * np.arange(10))
-        assert signals.warnings[0] == "dropped 1 rows with NaN or infinite values"
-        assert signals.warnings[1] == "resampled 9 samples onto 10 at a uniform 0.1 s"
+        assert signals.warnings[0] == warned("nan_dropped",
+                                             "dropped 1 rows with NaN or infinite values")
+        assert signals.warnings[1] == warned("resampled",
+                                             "resampled 9 samples onto 10 at a uniform 0.1 s")
 
     def test_drop_in_the_middle_without_resample_names_the_right_line(self, tmp_path):
         # rows 0..9 on lines 2..11; row 4 (line 6) has a NaN and is dropped, so the time jumps
@@ -524,7 +529,8 @@ class TestNan:
         np.testing.assert_allclose(signals.time, np.arange(10) * 0.1)
         np.testing.assert_allclose(signals.values["input"], np.arange(10))
         np.testing.assert_allclose(signals.values["output"], 10 * np.arange(10))
-        assert signals.warnings == ("interpolated 2 rows with NaN or infinite values",)
+        assert signals.warnings == (warned("nan_interpolated",
+                                           "interpolated 2 rows with NaN or infinite values"),)
 
     def test_interpolate_does_not_modify_the_table(self, tmp_path):
         table = self.table(tmp_path, uniform_csv(bad={4: (1, "nan")}))
@@ -629,7 +635,8 @@ class TestTime:
         np.testing.assert_allclose(signals.values["output"], np.interp(grid, times, displacement))
         steps = np.diff(signals.time)
         np.testing.assert_allclose(steps, 0.1, rtol=1e-9)
-        assert signals.warnings == ("resampled 7 samples onto 7 at a uniform 0.1 s",)
+        assert signals.warnings == (warned("resampled",
+                                           "resampled 7 samples onto 7 at a uniform 0.1 s"),)
 
     def test_rounding_jitter_is_accepted_as_uniform(self, tmp_path):
         # printed times rounded to 1e-7 of a 0.002 s step are well inside the tolerance

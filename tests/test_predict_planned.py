@@ -11,6 +11,7 @@ from msmatool.formats.modelfile import quasi_static_lambda, read_model
 from msmatool.hysteresis.lagged import through_lag
 from msmatool.workflows.demo import demo_data_path
 from msmatool.workflows.inputs import LogSpec
+from msmatool.warning_texts import warned
 from msmatool.workflows.predict import PredictRequest, run_predict
 from tests.cli_helpers import assert_ok, invoke
 
@@ -19,10 +20,9 @@ LAG_MODEL = "tests/data/model_files/model_lag.json"
 PLANNED_NOTE = ("Note: {log} has no measured displacement (no column 'displacement'): the "
                 "prediction is written without the measured and error columns, and no metrics "
                 "were computed")
-CONSTANT_WARNING = ("Warning: the measured displacement (column 'displacement') is constant "
-                    "after the warm-up: no metrics were computed (they are relative to its "
-                    "range), so the prediction cannot be judged on this log; the prediction is "
-                    "written")
+CONSTANT_WARNING = "Warning: " + warned(
+    "measured_constant", "the measured displacement (column 'displacement') is constant after "
+    "the warm-up, so no metrics were computed (they are relative to its range)")
 
 
 @pytest.fixture

@@ -423,8 +423,8 @@ def test_a_markdown_page_on_stdout_without_a_figures_folder_has_captions_only(de
     assert _image_links(result.stdout) == []
     assert "**Figure 1.** " in result.stdout
     assert result.stderr.splitlines()[0] == (
-        "Warning: a Markdown page on stdout shows its figures' captions only: give --figures "
-        "FOLDER to write the figures and link them")
+        "Warning: a Markdown page on stdout shows its figures' captions only: the page is "
+        "complete but for its figures; give --figures FOLDER to write the figures and link them")
     assert list(tmp_path.iterdir()) == []  # nothing written
     result = invoke("report", folder / "model.json", "--format", "md", "--figures", "figs", "-q")
     assert_ok(result)

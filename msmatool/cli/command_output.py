@@ -78,7 +78,13 @@ def handle_errors(command):
         except KeyboardInterrupt:
             typer.echo("Interrupted.", err=True)
             raise typer.Exit(130) from None
-        except (OverflowError, ZeroDivisionError, FloatingPointError, MemoryError) as exc:
+        except ZeroDivisionError as exc:
+            # not an input beyond double precision (every division by a value that can be
+            # zero is checked, or gives NaN in the compiled loops): a bug to report
+            typer.echo(f"Error: a division by zero ({exc}): a fault of msmatool, not of the "
+                       "inputs; please report it with the command that raised it", err=True)
+            raise typer.Exit(1) from None
+        except (OverflowError, FloatingPointError, MemoryError) as exc:
             # the last line of defence: values beyond what double precision (or this
             # machine's memory) can hold, which no earlier check caught
             what = "memory" if isinstance(exc, MemoryError) else "double precision"

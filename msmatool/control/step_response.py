@@ -93,7 +93,7 @@ def estimate_bandwidth(model: MPIM, time, current, displacement, warmup_s: float
     displacement = np.asarray(displacement, dtype=np.float64)
     if time.size < 10:
         raise DataError(f"a step-response log needs at least 10 samples, got {time.size}")
-    if np.ptp(current) == 0:
+    if current.max() == current.min():  # not np.ptp: its span may overflow
         raise DataError("the current is constant: there is no step response to fit")
     dt = float((time[-1] - time[0]) / (time.size - 1))
     duration = float(time[-1] - time[0])
@@ -107,7 +107,7 @@ def estimate_bandwidth(model: MPIM, time, current, displacement, warmup_s: float
     rows = time - time[0] >= warmup_s
     if rows.sum() < 10:
         raise DataError(f"fewer than 10 samples remain after the {warmup_s:g} s warm-up")
-    if np.ptp(displacement[rows]) == 0:
+    if displacement[rows].max() == displacement[rows].min():
         after = f" after the {warmup_s:g} s warm-up" if warmup_s > 0 else ""
         raise DataError(f"the displacement is constant{after}: there is no step response to "
                         "fit")

@@ -12,6 +12,7 @@ from msmatool.hysteresis.lagged import predicted_through_lag
 from msmatool.hysteresis.metrics import FitMetrics, fit_metrics
 from msmatool.hysteresis.mpim import MPIM
 from msmatool.hysteresis.operators import forgetting_sample
+from msmatool.warning_texts import warned
 
 
 def resolve_warmup(time, centred_input, thresholds, warmup_s: Optional[float]):
@@ -24,10 +25,10 @@ def resolve_warmup(time, centred_input, thresholds, warmup_s: Optional[float]):
     if warmup_s is None:
         warmup = forgetting_sample(centred_input, thresholds)
         if warmup is None:
-            return 0, (
+            return 0, warned(
+                "warmup_never_forgets",
                 "the input never swings far enough for the widest play to forget its initial "
-                "state; using every sample from the model's initial state"
-            )
+                "state; using every sample from the model's initial state")
         return warmup, None
     return warmup_samples(time, warmup_s), None
 

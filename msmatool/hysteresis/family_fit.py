@@ -60,6 +60,7 @@ from msmatool.hysteresis.metrics import FitMetrics
 from msmatool.hysteresis.mpim import Superposition
 from msmatool.hysteresis.output_error import Loss, bounded_levenberg_marquardt
 from msmatool.hysteresis.threads import single_blas_thread
+from msmatool.warning_texts import warned
 
 
 @dataclass(frozen=True, eq=False)
@@ -244,7 +245,8 @@ def identify_family(
         # refinement polishes every knot from it
         _, start, problem, fitted = fit_with_problem(logs, settings, report, polish=False)
         # what the start's fit says is named as such (its slopes and breakpoints are the
-        # family's start, not the family); what the lag says is the family's too
+        # family's start, not the family); what the lag says is the family's too; each says
+        # what it means and what to do (the family keeps the start's breakpoints)
         warnings = [f"the single model fitted to all the logs first (the family's start): "
                     f"{warning}" for warning in start.warnings] + list(start.lag_warnings)
         knot_samples, lower, fraction = _fitted_rows_at_knots(knots, temperatures, problem)
@@ -262,8 +264,8 @@ def identify_family(
                                                      settings)
         report("family refinement", 1, 1)
     if not converged:
-        warnings.append(f"the family refinement stopped at max_iterations = "
-                        f"{settings.max_iterations} before converging")
+        warnings.append(warned("refinement_stopped", f"the family refinement stopped at "
+                               f"max_iterations = {settings.max_iterations} before converging"))
     lower_bounds, upper_bounds = layout.bounds(settings.epsilon)
     slopes = np.isfinite(lower_bounds)  # every entry but the knots' offsets
     bounded = at_bound_warning(np.array(layout.names)[slopes], theta[slopes],
@@ -280,8 +282,9 @@ def identify_family(
                   * (log.n if np.ndim(temperature) == 0 else 1)
                   for temperature, log in zip(temperatures, problem.logs))
     if outside:
-        warnings.append(f"{outside} sample(s) lie outside the knots {knots[0]:g} to "
-                        f"{knots[-1]:g} °C: the family is held at the nearest knot there")
+        warnings.append(warned("outside_knots", f"{outside} sample(s) lie outside the knots "
+                               f"{knots[0]:g} to {knots[-1]:g} °C, where the family is held "
+                               "at the nearest knot"))
     return FamilyResult(
         model=family, fit=fit, logs=tuple(per_log),
         start=start, smoothness=float(smoothness), knot_samples=knot_samples,

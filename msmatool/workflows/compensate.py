@@ -15,6 +15,7 @@ import numpy as np
 
 from msmatool.errors import DataError
 from msmatool.units import input_quantity
+from msmatool.warning_texts import warned
 from msmatool.workflows.inputs import (
     ColumnsCsv, LogSpec, check_output, check_units, load_model, model_name, read_table,
     write_output,
@@ -184,15 +185,17 @@ def run_compensate(request: CompensateRequest, progress=None) -> CompensateOutco
         warnings.append(temperature.warning)
     output_range = document.fit.output_range
     if output_range and (desired.min() < output_range[0] or desired.max() > output_range[1]):
-        warnings.append(f"the desired displacement [{desired.min():g}, {desired.max():g}] leaves "
-                        f"the identified range [{output_range[0]:g}, {output_range[1]:g}]: the "
-                        "model extrapolates there")
+        warnings.append(warned(
+            "desired_outside_range", f"the desired displacement [{desired.min():g}, "
+            f"{desired.max():g}] leaves the identified range [{output_range[0]:g}, "
+            f"{output_range[1]:g}], where the model extrapolates"))
     input_range, unit = document.fit.input_range, document.units["input"]
     if input_range and (current.min() < input_range[0] or current.max() > input_range[1]):
-        warnings.append(f"the input it commands [{current.min():g}, {current.max():g}] {unit} "
-                        f"leaves the identified input range [{input_range[0]:g}, "
-                        f"{input_range[1]:g}] {unit}: beyond what the log drove the actuator "
-                        "with (and the limits a plant of this model takes)")
+        warnings.append(warned(
+            "input_outside_range", f"the input it commands [{current.min():g}, "
+            f"{current.max():g}] {unit} leaves the identified input range "
+            f"[{input_range[0]:g}, {input_range[1]:g}] {unit}, beyond what the log drove the "
+            "actuator with (and the limits a plant of this model takes)"))
     outcome = CompensateOutcome(document, columns, tuple(warnings), None, temperature)
     written = write_output(request.output_path, outcome.csv_bytes(report))
     return CompensateOutcome(document, columns, tuple(warnings), written, temperature)

@@ -8,6 +8,7 @@ from typing import Mapping, Optional
 
 from msmatool.errors import ConfigError, DataError, UsageError
 from msmatool.units import same_unit
+from msmatool.warning_texts import warned
 from msmatool.workflows.inputs import load_model, model_lambda, model_sha256
 from msmatool.workflows.settings import configuration, from_file, resolve
 
@@ -121,13 +122,16 @@ class TunedFor:
                 "neither the gains nor the input limits carry over (tune again for it)")
         warnings = []
         if controller_sha256 != self.model_sha256:
-            warnings.append(f"{self.config_path} was tuned for the model {self.model}, not "
-                            f"{controller_name}: its gains and input limits are that model's")
+            warnings.append(warned(
+                "gains_other_model", f"{self.config_path} was tuned for the model "
+                f"{self.model}, not {controller_name}, so its gains and input limits are that "
+                "model's"))
         if plant is not None:  # its file's SHA-256 (plant_sha256), else its name: synthetic
             tuned = self.plant_sha256 if self.plant_sha256 != "-" else self.plant
             if (plant_sha256 or plant.name) != tuned:
-                warnings.append(f"{self.config_path} was tuned on the plant {self.plant}; "
-                                f"this run's plant is {plant.name}")
+                warnings.append(warned("gains_other_plant", f"{self.config_path} was tuned on "
+                                       f"the plant {self.plant}; this run's plant is "
+                                       f"{plant.name}"))
         return tuple(warnings)
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Optional
 
+from msmatool.warning_texts import warned
 from msmatool.workflows.inputs import LogSpec, check_output, require_finite, write_output
 
 
@@ -89,9 +90,9 @@ def run_dynamics(request: DynamicsRequest) -> DynamicsOutcome:
         (temperature.warning,) if temperature is not None and temperature.warning else ())
     identified_through = quasi_static_lambda(document)
     if identified_through is not None:
-        warnings += (
-            f"the model was identified through a lag of lambda* = {identified_through:.4g} "
-            f"1/s, and its fit block scores that lag; its predictions now run through "
-            f"{fit.lambda_per_s:.4g} 1/s: identify again with --bandwidth-per-s "
-            f"{fit.lambda_per_s:.4g} to fit its loops through this one",)
+        warnings += (warned(
+            "dynamics_other_lag", f"the model was identified through a lag of lambda* = "
+            f"{identified_through:.4g} 1/s, and its fit block scores that lag; its predictions "
+            f"now run through {fit.lambda_per_s:.4g} 1/s (identify again with "
+            f"--bandwidth-per-s {fit.lambda_per_s:.4g} to fit its loops through this one)"),)
     return DynamicsOutcome(updated, fit, signals.source, warnings, written)

@@ -92,7 +92,7 @@ def run_identify(request: IdentifyRequest, progress=None) -> IdentifyOutcome:
             report("validation", 0, 1)
             validation = check.with_lag(result.settings.bandwidth_per_s)(result.model)
     if validation is not None and validation.warning:
-        warnings.append(f"validation: {validation.warning}")
+        warnings.append("validation: " + validation.warning)  # advised already
     warnings.extend(_named(result.warnings, logs))
     if result.glitches is not None and result.glitches.message(units["output"]):
         warnings.append(result.glitches.message(units["output"]))
@@ -239,7 +239,7 @@ def _run_family(request: IdentifyRequest, logs, units, warnings, report) -> Iden
             for log in seconds]
         validation = parts[0][0] if len(parts) == 1 else combined_validation(parts)
         if validation.warning:
-            warnings.append(f"validation: {validation.warning}")
+            warnings.append("validation: " + validation.warning)  # advised already
     document = identified_document(result, logs if len(logs) > 1 else logs[0], units, {
         "identify": request.settings.to_dict(),
         "family": {"temperatures_c": family.temperatures_c,
@@ -288,7 +288,9 @@ def _check_scale(signals) -> None:
     low, high = _SCALE_LIMITS
     for role in ("input", "output"):
         values = signals.values[role]
-        span, peak = float(np.ptp(values)), float(np.max(np.abs(values)))
+        # in Python floats: a span beyond the double range is inf without numpy's warning
+        span = float(np.max(values)) - float(np.min(values))
+        peak = float(np.max(np.abs(values)))
         if span > 0 and not (low < span and peak < high):
             raise DataError(f"{signals.source}: the {role} spans {span:.3g} (largest "
                             f"|value| {peak:.3g}): values this small or large cannot be "

@@ -15,6 +15,7 @@ from typing import Optional
 import numpy as np
 
 from msmatool.errors import DataError, ModelError, UsageError
+from msmatool.warning_texts import warned
 from msmatool.workflows import text
 from msmatool.workflows.inputs import (
     ColumnsCsv, LogSpec, check_output, check_units, load_model, model_name, require_finite,
@@ -140,9 +141,10 @@ def resolve_temperature(document, model_source: str, command: str, signals, samp
         values = np.full(samples, float(temperature_c))
         outside = samples if bool(family.outside(temperature_c)) else 0
         nearest = low if temperature_c < low else high
-        warning = (f"the temperature {temperature_c:g} °C is outside the family's knots "
-                   f"({low:g} to {high:g} °C): the model is held at the {nearest:g} °C knot "
-                   f"for all {samples} samples" if outside else None)
+        warning = (warned("outside_knots", f"the temperature {temperature_c:g} °C is outside "
+                          f"the family's knots ({low:g} to {high:g} °C), so the model is held "
+                          f"at the {nearest:g} °C knot for all {samples} samples")
+                   if outside else None)
         return TemperatureUse(values, outside, warning, f"at {temperature_c:g} °C")
     require_celsius(signals)
     values = np.asarray(signals.values[TEMPERATURE_ROLE], dtype=np.float64)
@@ -150,10 +152,11 @@ def resolve_temperature(document, model_source: str, command: str, signals, samp
     outside = int(np.count_nonzero(beyond))
     warning = None
     if outside:
-        warning = (f"{outside} of {samples} samples of {signals.source} have a temperature "
-                   f"outside the family's knots ({low:g} to {high:g} °C; they reach "
-                   f"{values[beyond].min():g} to {values[beyond].max():g} °C): the model is "
-                   "held at the nearest knot there")
+        warning = warned("outside_knots", f"{outside} of {samples} samples of "
+                         f"{signals.source} have a temperature outside the family's knots "
+                         f"({low:g} to {high:g} °C; they reach {values[beyond].min():g} to "
+                         f"{values[beyond].max():g} °C), where the model is held at the "
+                         "nearest knot")
     description = (f"along the column '{signals.names[TEMPERATURE_ROLE]}' "
                    f"({values.min():g} to {values.max():g} °C)")
     return TemperatureUse(values, outside, warning, description)
@@ -332,11 +335,11 @@ def _why_no_metrics(request: PredictRequest, signals, measured, model) -> Option
                 "measured and error columns, and no metrics were computed")
     current = np.asarray(signals.values["input"]) - model.input_offset
     start, _ = resolve_warmup(signals.time, current, model.play.thresholds, request.warmup_s)
-    if start < measured.size and np.ptp(measured[start:]) != 0.0:
+    if start < measured.size and measured[start:].max() != measured[start:].min():
         return None
-    return (f"the measured displacement (column '{signals.names['output']}') is constant "
-            "after the warm-up: no metrics were computed (they are relative to its range), "
-            "so the prediction cannot be judged on this log; the prediction is written")
+    return warned("measured_constant", f"the measured displacement (column "
+                  f"'{signals.names['output']}') is constant after the warm-up, so no metrics "
+                  "were computed (they are relative to its range)")
 
 
 def run_predict(request: PredictRequest, progress=None) -> PredictOutcome:

@@ -8,6 +8,7 @@ from typing import Optional
 import numpy as np
 
 from msmatool.errors import DataError, ModelError, UsageError
+from msmatool.warning_texts import warned
 from msmatool.workflows import text
 from msmatool.workflows.control import (
     ControlSettings, controller_gains_for, plant_input_limits, resolve_plant,
@@ -246,14 +247,16 @@ def _check_recorded_model(recorded: Optional[str], sha256: str, source: str, mod
                 f"another tool): whether it was recorded with {model} cannot be checked")
         return (), (note,)
     if not is_sha256(recorded):
-        warning = (f"{source}: its model_sha256 line holds no SHA-256 ({recorded[:70]!r}): "
-                   f"whether it was recorded with {model} cannot be checked")
+        warning = warned("run_sha_unreadable", f"{source}: its model_sha256 line holds no "
+                         f"SHA-256 ({recorded[:70]!r}), so whether it was recorded with {model} "
+                         "cannot be checked")
         return (warning,), ()
     if recorded != sha256:
         consequence = ("the re-run's controller is not the record's" if closed_loop
                        else "the replayed currents will not match the record's")
-        warning = (f"{source} was recorded with another model (SHA-256 {recorded[:12]}…, "
-                   f"{model} is {sha256[:12]}…): {consequence}")
+        warning = warned("run_other_model", f"{source} was recorded with another model "
+                         f"(SHA-256 {recorded[:12]}…, {model} is {sha256[:12]}…), so "
+                         f"{consequence}")
         return (warning,), ()
     return (), ()
 

@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import Optional
 
 from msmatool.errors import DataError
+from msmatool.warning_texts import warned
 
 FORMATS = ("html", "md", "json")
 
@@ -207,8 +208,8 @@ def run_report(request: ReportRequest) -> ReportOutcome:
         if request.output_path is not None:  # the page links them: beside it
             figures = str(Path(request.output_path).parent / "figures")
         else:
-            warnings = ("a Markdown page on stdout shows its figures' captions only: give "
-                        "--figures FOLDER to write the figures and link them",)
+            warnings = (warned("markdown_figures",
+                               "a Markdown page on stdout shows its figures' captions only"),)
     if figures is not None and Path(figures).exists() and not Path(figures).is_dir():
         raise DataError(f"{figures}: exists and is not a folder")
     if request.output_path is not None:  # before any figure is written

@@ -9,6 +9,7 @@ from typing import Mapping, Optional
 import numpy as np
 
 from msmatool.errors import DataError, UsageError
+from msmatool.warning_texts import warned
 from msmatool.workflows import text
 from msmatool.workflows.control import ControlSettings, resolve_plant
 from msmatool.workflows.inputs import (
@@ -251,9 +252,10 @@ def reference_reach_warnings(reference: np.ndarray, source: str, plant) -> tuple
         return ()
     unit = plant.units["output"]
     lowest, highest = float(np.min(reference)), float(np.max(reference))
-    return (f"{source}: the reference ({lowest:.4g} .. {highest:.4g} {unit}) leaves what "
-            f"{plant.name} reaches ({low:.4g} .. {high:.4g} {unit}) at "
-            f"{100.0 * outside.mean():.3g} % of its steps: it cannot be tracked there",)
+    return (warned("reference_unreachable", f"{source}: the reference ({lowest:.4g} .. "
+                   f"{highest:.4g} {unit}) leaves what {plant.name} reaches ({low:.4g} .. "
+                   f"{high:.4g} {unit}) at {100.0 * outside.mean():.3g} % of its steps, where "
+                   "it cannot be tracked"),)
 
 
 def reference_on_grid(spec: LogSpec, output_unit: str, dt_s: float,

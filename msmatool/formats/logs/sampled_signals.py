@@ -13,6 +13,7 @@ import numpy as np
 from msmatool.errors import DataError
 from msmatool.formats.logs.column_headers import HEADER_UNIT_REFUSES, is_header_unit
 from msmatool.formats.logs.log_table import Table, resolved_digest
+from msmatool.warning_texts import warned
 
 NAN_POLICIES = ("error", "drop", "interpolate")
 #: relative spread of the sampling interval accepted as uniform (printed times are rounded)
@@ -207,7 +208,7 @@ def _apply_nan_policy(table: Table, sample_time: np.ndarray, values: dict,
     if nan == "drop":
         kept_rows = np.nonzero(~bad_rows)[0]
         values = {role: v[~bad_rows] for role, v in values.items()}
-        notes.append(f"dropped {count} rows with NaN or infinite values")
+        notes.append(warned("nan_dropped", f"dropped {count} rows with NaN or infinite values"))
         return sample_time[~bad_rows], values, kept_rows
     if (~bad_rows).sum() < 2:
         raise DataError(f"{table.source}: fewer than two finite rows to interpolate from")
@@ -217,7 +218,8 @@ def _apply_nan_policy(table: Table, sample_time: np.ndarray, values: dict,
         v = v.copy()
         v[~finite] = np.interp(sample_time[~finite], sample_time[finite], v[finite])
         filled[role] = v
-    notes.append(f"interpolated {count} rows with NaN or infinite values")
+    notes.append(warned("nan_interpolated",
+                        f"interpolated {count} rows with NaN or infinite values"))
     return sample_time, filled, None
 
 
@@ -276,7 +278,8 @@ def _uniform_sampling(table: Table, sample_time: np.ndarray, values: dict, where
     count = int(math.floor(grid_steps + 1e-9)) + 1
     grid = sample_time[0] + median * np.arange(count)
     values = {role: np.interp(grid, sample_time, v) for role, v in values.items()}
-    notes.append(f"resampled {sample_time.size} samples onto {count} at a uniform {median:g} s")
+    notes.append(warned("resampled", f"resampled {sample_time.size} samples onto {count} at a "
+                                      f"uniform {median:g} s"))
     return grid, values
 
 

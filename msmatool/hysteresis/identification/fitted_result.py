@@ -18,6 +18,7 @@ from msmatool.hysteresis.identification.result_types import (
 )
 from msmatool.hysteresis.metrics import fit_metrics
 from msmatool.hysteresis.mpim import MPIM, PrandtlIshlinskii, Superposition
+from msmatool.warning_texts import warned
 
 
 def identification_result(problem, fitted,
@@ -95,23 +96,22 @@ def fitted_warnings(problem, fitted, at_bound: bool = True) -> tuple:
     status, refinement = fitted.status, fitted.refinement
     lower, upper = slopes.bounds(settings.epsilon)
     if status != "optimal":
-        warnings.append(f"the QP was solved only to status {status}")
+        warnings.append(warned("qp_status", f"the QP was solved only to status {status}"))
     if refinement is not None and not refinement.converged and problem.polish:
-        warnings.append(
-            f"the refinement stopped at max_iterations = {settings.max_iterations} before "
-            "converging"
-        )
+        warnings.append(warned(
+            "refinement_stopped", f"the refinement stopped at max_iterations = "
+            f"{settings.max_iterations} before converging"))
     if not fitted.joint_run[1]:
-        warnings.append(
-            f"the joint refinement of thresholds and weights stopped at max_iterations "
-            f"= {settings.max_iterations} before converging")
+        warnings.append(warned(
+            "refinement_stopped", f"the joint refinement of thresholds and weights stopped "
+            f"at max_iterations = {settings.max_iterations} before converging"))
     theta, unreached = slopes.hold_unreached(fine.plays, theta)
     if unreached:
         breaks = ", ".join(f"{problem.output_scale * b:g}" for b in unreached)
-        warnings.append(
-            f"no sample reaches beyond the dead-zone breakpoint(s) {breaks} (output units "
-            "relative to the offset): the slopes there copy their inner neighbour's"
-        )
+        warnings.append(warned(
+            "unreached_breakpoints", f"no sample reaches beyond the dead-zone breakpoint(s) "
+            f"{breaks} (output units relative to the offset), so the slopes there copy their "
+            "inner neighbour's"))
     bounded = at_bound_warning(slopes.names, theta[:-1], lower[:-1], upper[:-1],
                                settings.epsilon)
     if at_bound and bounded:
@@ -126,9 +126,9 @@ def at_bound_warning(names, slopes, lower, upper, epsilon: float) -> Optional[st
     if not at_bound.any():
         return None
     listed = ", ".join(name for name, bound in zip(names, at_bound) if bound)
-    return (f"slope(s) {listed} sit at their bound (epsilon = {epsilon:g}, normalized): the "
-            "characteristic is nearly flat or steep there, and the compensator's gain reaches "
-            "1/epsilon of the nominal")
+    return warned("slopes_at_bound", f"slope(s) {listed} sit at their bound (epsilon = "
+                  f"{epsilon:g}, normalized), where the characteristic is nearly flat or steep "
+                  "and the compensator's gain reaches 1/epsilon of the nominal")
 
 
 def pooled_fit(logs, per_log, fit_stride: int) -> tuple:

@@ -13,6 +13,7 @@ import numpy as np
 
 from msmatool.hysteresis.metrics import residuals_beyond
 from msmatool.hysteresis.output_error import robust_scale
+from msmatool.warning_texts import warned
 
 #: residuals beyond this many robust scales are reported as glitches
 GLITCH_SCALES = 8.0
@@ -55,8 +56,9 @@ class Glitches:
         shown = ", ".join(f"t = {t:g} s (measured {x:.6g}, residual {r:+.3g})"
                           for _, t, x, r in self.samples[:5])
         more = f" and {self.count - 5} more" if self.count > 5 else ""
-        return (f"{self.count} sample(s) lie beyond {GLITCH_SCALES:g} robust scales "
-                f"({self.threshold:.3g}{unit}) of the model, sensor glitches?: {shown}{more}")
+        return warned("glitches", f"{self.count} sample(s) lie beyond {GLITCH_SCALES:g} "
+                      f"robust scales ({self.threshold:.3g}{unit}) of the model, sensor "
+                      f"glitches? {shown}{more}")
 
 
 #: the least robust scale of the residuals, as a fraction of the output's range

@@ -15,6 +15,7 @@ from msmatool.errors import DataError, SolverError
 from msmatool.hysteresis.identification.fit_settings import ProgressCallback
 from msmatool.hysteresis.identification.prepared_log import checked_log, log_name, median_step
 from msmatool.hysteresis.lagged import BandwidthSearch, search_bandwidth
+from msmatool.warning_texts import warned
 
 
 def search_lag(logs, fit, progress: Optional[ProgressCallback]) -> tuple:
@@ -75,12 +76,12 @@ def bandwidth_search_warnings(search: BandwidthSearch) -> tuple:
     the best lag found, or else that the best lambda* is at the edge of the searched range."""
     without, chosen = search.rms_error_without_lag, search.chosen_rms_error
     if without is not None and without <= chosen:
-        return (f"the logs fit better without a lag (rms error {without:.4g} against "
-                f"{chosen:.4g} through the best lag found, lambda* = "
-                f"{search.chosen_per_s:.4g} 1/s): give --bandwidth-per-s none",)
+        return (warned("lag_none_better", f"the logs fit better without a lag (rms error "
+                       f"{without:.4g} against {chosen:.4g} through the best lag found, "
+                       f"lambda* = {search.chosen_per_s:.4g} 1/s)"),)
     if not search.at_edge:
         return ()
     edge = ("faster than a third of a sample" if search.chosen_per_s >= max(
         search.bandwidths_per_s) else "slower than a hundred samples")
-    return (f"the best lag found, lambda* = {search.chosen_per_s:.4g} 1/s, is at the edge of "
-            f"the searched range (a lag {edge} may fit better): give --bandwidth-per-s",)
+    return (warned("lag_at_edge", f"the best lag found, lambda* = {search.chosen_per_s:.4g} "
+                   f"1/s, is at the edge of the searched range (a lag {edge} may fit better)"),)

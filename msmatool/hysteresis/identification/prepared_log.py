@@ -82,9 +82,20 @@ class PreparedLog:
                                      self.measured, self.warmup)
 
     def fit_to_quasi_static(self, bandwidth_per_s: float):
-        """Fit the model to the lag's input from now on (the measured values kept)."""
+        """Fit the model to the lag's input from now on (the measured values kept); refuses a
+        lag so slow against the sampling that its input is beyond double precision."""
+        # the lag's input divides by 1 - exp(-lambda* dt): zero once lambda* dt underflows
+        slowest = bandwidth_per_s * float(np.min(np.diff(self.time))) if self.n > 1 else 1.0
+        quasi_static = (quasi_static_output(self.time, self.measured, bandwidth_per_s)
+                        if slowest > 0.0 else None)
+        if quasi_static is None or not np.all(np.isfinite(quasi_static)):
+            prefix = "" if self.name == "the log" else f"{self.name}: "
+            raise DataError(f"{prefix}lambda* = {bandwidth_per_s:.4g} 1/s is too slow for the "
+                            "sampling: the quasi-static output the model would be fitted to "
+                            "(the displacement divided by 1 - exp(-lambda* dt)) is beyond "
+                            "double precision; no lag this slow can be identified")
         self.bandwidth_per_s = bandwidth_per_s
-        self.displacement = quasi_static_output(self.time, self.measured, bandwidth_per_s)
+        self.displacement = quasi_static
 
 
 def checked_log(time, current, displacement, name: str) -> PreparedLog:

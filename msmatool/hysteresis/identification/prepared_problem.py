@@ -27,6 +27,7 @@ from msmatool.hysteresis.thresholds import (
     adapted_thresholds, quantile_deadzone_thresholds, quantile_play_thresholds,
     uniform_deadzone_thresholds, uniform_play_thresholds,
 )
+from msmatool.warning_texts import warned
 
 #: samples each of several logs must keep after its warm-up (its metrics need a range)
 _LEAST_SAMPLES_PER_LOG = 10
@@ -275,10 +276,10 @@ class PreparedProblem:
         gain = noise_gain(dt, bandwidth_per_s)
         if not gain > _LAG_NOISE_GAIN_WARNED:
             return []
-        return [f"lambda* = {bandwidth_per_s:.4g} 1/s is slow against the sampling (a time "
-                f"constant of {1.0 / (bandwidth_per_s * dt):.3g} samples): the quasi-static "
-                f"output the model is fitted to amplifies the sensor noise {gain:.3g}x; check "
-                "it (msmatool dynamics on a step response)"]
+        return [warned("lag_slow", f"lambda* = {bandwidth_per_s:.4g} 1/s is slow against the "
+                       f"sampling (a time constant of {1.0 / (bandwidth_per_s * dt):.3g} "
+                       "samples), so the quasi-static output the model is fitted to amplifies "
+                       f"the sensor noise {gain:.3g}x (msmatool dynamics measures lambda*)")]
 
     @property
     def per_log_offsets(self) -> bool:
@@ -323,10 +324,10 @@ class PreparedProblem:
         if settings.bandwidth_per_s is not None:
             elapsed += " (and the last sample, which the lag scores but cannot fit)"
         if n_fit < _SAMPLES_PER_PARAMETER * settings.parameter_count:
-            self.warnings.append(
-                f"only {n_fit} samples remain after {elapsed} for "
-                f"{settings.parameter_count} parameters: the model may not generalize "
-                "(fewer or narrower plays forget sooner)")
+            self.warnings.append(warned(
+                "few_samples", f"only {n_fit} samples remain after {elapsed} for "
+                f"{settings.parameter_count} parameters, so the model may not generalize "
+                "(fewer or narrower plays forget sooner)"))
         if n_fit < settings.parameter_count + 1:
             raise TooFewSamplesError(
                 f"only {n_fit} samples remain after {elapsed}, fewer than the "
