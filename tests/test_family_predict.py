@@ -302,8 +302,9 @@ def test_compensate_refuses_nan_in_the_temperature_column(models, tmp_path):
 def test_compensate_outside_the_knots_warns(models):
     result = invoke("compensate", models["family"], TRAJECTORY, "--temperature", "5")
     assert_ok(result)
-    assert ("Warning: the temperature 5 °C is outside the family's knots (22 to 52 °C): the "
-            "model is held at the 22 °C knot for all 5000 samples") in result.stderr.splitlines()
+    assert "Warning: " + warned(
+        "outside_knots", "the temperature 5 °C is outside the family's knots (22 to 52 °C), so "
+        "the model is held at the 22 °C knot for all 5000 samples") in result.stderr.splitlines()
 
 
 # ----------------------------------------------------------------------------- report
