@@ -61,7 +61,8 @@ ADVICE = {
     "run_other_model": ("the replay does not check this model against the record",
                         "replay with the model the run was recorded with"),
     "run_sha_unreadable": ("the replay runs, unchecked", "check the run file's first line"),
-    # dynamics, predict, report
+    # outputs, dynamics, predict, report
+    "large_csv": ("the table is complete and exact", "write it compressed if its size matters"),
     "dynamics_other_lag": ("the model's loops were fitted through the other lag",
                            "identify again with the new lambda* as the message says"),
     "measured_constant": ("the prediction is written, but nothing on this log judges it",

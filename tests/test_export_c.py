@@ -276,8 +276,8 @@ UNIT_LINES = {
         "    msma_real support;     /* z: the support variable of the saturated input, um */",
         "    msma_real integral;    /* the integral of e_M, um s */",
         "    msma_real sigma;       /* sigma_hat: the offset estimate, um */",
-        "    msma_real bound_lower; /* b_L: the lower-bound estimate, um */",
-        "    msma_real bound_upper; /* b_U: the upper-bound estimate, um */",
+        "    msma_real bound_lower; /* b_L: the lower-bound estimate, um/s */",
+        "    msma_real bound_upper; /* b_U: the upper-bound estimate, um/s */",
     ],
     ("V", "nm"): [
         "/* beta_w: adaptation rate of w_hat, weights_rate beta / R_x^2 [1/(s nm^2)] */",
@@ -292,8 +292,8 @@ UNIT_LINES = {
         "    msma_real support;     /* z: the support variable of the saturated input, nm */",
         "    msma_real integral;    /* the integral of e_M, nm s */",
         "    msma_real sigma;       /* sigma_hat: the offset estimate, nm */",
-        "    msma_real bound_lower; /* b_L: the lower-bound estimate, nm */",
-        "    msma_real bound_upper; /* b_U: the upper-bound estimate, nm */",
+        "    msma_real bound_lower; /* b_L: the lower-bound estimate, nm/s */",
+        "    msma_real bound_upper; /* b_U: the upper-bound estimate, nm/s */",
     ],
 }
 
@@ -316,8 +316,8 @@ def test_a_model_in_volts_and_nanometres_has_its_units_in_every_comment(exported
     assert "A^2" not in text and "[A]" not in text and "um^2" not in text
     # every bracketed unit of a constant is the model's, or names its role
     units = re.findall(r"^/\* \w+: .* \[([^\]]*)\] \*/$", files["msma_model.c"], re.MULTILINE)
-    assert sorted(set(units)) == ["1", "1/(s V^2)", "1/(s nm^2)", "1/(s^2 nm^2)", "1/s", "V",
-                                  "flag", "input unit", "nm", "p_hat units", "s",
+    assert sorted(set(units)) == ["1", "1/(s V^2)", "1/(s nm^2)", "1/(s^2 nm^2)", "1/s",
+                                  "1/s^2", "V", "flag", "input unit", "nm", "p_hat units", "s",
                                   "w_hat units"]
 
 
@@ -385,3 +385,64 @@ def test_a_spec_unit_the_export_cannot_derive_is_an_error():
     assert str(caught.value) == ("the controller's spec writes the unit 'mm/s' with ['mm'], "
                                  "which the C export cannot put in the model's units (it knows "
                                  "'A' and 'um')")
+
+
+@pytest.mark.parametrize("unit", ["um*/ x; /*", "um /* x", "x*/", "V,peak", " um", ""])
+def test_a_model_file_whose_unit_a_header_could_not_carry_is_refused(exported, tmp_path, unit):
+    # issue 28: a model file's units pass the rule of a log header's; before, this unit was
+    # read and export-c wrote a header that fails -Werror (a "/*" within a comment)
+    document = json.loads(exported["model"].read_text())
+    document["units"]["output"] = unit
+    model_path = tmp_path / "odd.json"
+    model_path.write_text(json.dumps(document))
+    result = runner.invoke(app, ["export-c", str(model_path), "-o", str(tmp_path / "c"), "-q"])
+    assert result.exit_code == 1
+    assert result.stderr == (
+        f"Error: {model_path}: the output unit {unit!r} is not a unit's text (a unit has no "
+        "bracket, parenthesis, comma, semicolon, quote, '#', '/*', '*/' or control character, "
+        "and no space at its ends)\n")
+    assert not (tmp_path / "c").exists()
+
+
+@pytest.mark.parametrize("text", ["um*/ x; /*", "*/*", "/*/", "a/**/b", "x\n/* y", "*//*"])
+def test_a_comment_never_holds_an_opening_or_a_closing(text):
+    from msmatool.codegen.c import _comment_text
+
+    written = _comment_text(text)
+    assert "/*" not in written and "*/" not in written and "\n" not in written
+
+
+UNUSUAL_UNITS = [{"input": "V", "output": "µm"}, {"input": "mA", "output": "m/s^2"},
+                 # valid units whose products with the spec's would open and close comments
+                 {"input": "*V", "output": "nm*"}, {"input": "/A", "output": "um/"}]
+
+
+@pytest.mark.parametrize("units", UNUSUAL_UNITS, ids=lambda units: "-".join(units.values()))
+def test_unusual_but_valid_units_are_read_and_written(exported, tmp_path, units):
+    document = json.loads(exported["model"].read_text())
+    document["units"] = units
+    model_path = tmp_path / "unusual.json"
+    model_path.write_text(json.dumps(document, ensure_ascii=False), encoding="utf-8")
+    assert read_model(str(model_path)).units == units
+    result = runner.invoke(app, ["export-c", str(model_path), "-o", str(tmp_path / "c"), "-q"])
+    assert result.exit_code == 0, result.stderr
+    for name in ("msma_model.h", "msma_model.c"):
+        for line in (tmp_path / "c" / name).read_text().splitlines():
+            # a comment's text between its /* and */ holds neither
+            for comment in re.findall(r"/\*(.*?)\*/", line):
+                assert "/*" not in comment and "*/" not in comment, line
+
+
+@needs_compiler
+@pytest.mark.parametrize("units", UNUSUAL_UNITS + [
+    # refused in a model file, but the writer is safe regardless (a document made in Python)
+    {"input": "A", "output": "um*/ x; /*"}, {"input": "/*V", "output": "nm\n*/"}],
+    ids=lambda units: "-".join(units.values()))
+def test_the_c_of_unusual_units_compiles_warning_free(exported, tmp_path, units):
+    files = files_in_units(exported, units)
+    for name, text in files.items():
+        (tmp_path / name).write_text(text, encoding="utf-8")
+    result = subprocess.run([COMPILER, *STRICT, "-c", str(tmp_path / "msma_model.c"),
+                             "-o", str(tmp_path / "m.o")], capture_output=True, text=True)
+    assert result.returncode == 0, result.stderr
+    assert result.stderr == ""

@@ -17,7 +17,7 @@ import pytest
 import scipy.io
 
 from msmatool.workflows.demo import demo_data_path
-from msmatool.errors import DataError, MsmaError
+from msmatool.errors import DataError, MsmaError, UsageError
 from msmatool.formats.logs import Signals, Table, extract_signals, read_table
 from msmatool.warning_texts import warned
 
@@ -109,7 +109,7 @@ class TestCsv:
         table = read_table(write(tmp_path, "log.csv", self.TEXT))
         signals = extract_signals(table, ROLES, units={"input": "A", "output": None})
         assert signals.units == {"input": "A", "output": "um"}
-        with pytest.raises(DataError) as error:
+        with pytest.raises(UsageError) as error:  # a usage error (exit 2) since issue 28
             extract_signals(table, ROLES, units={"input": "mA", "output": None})
         assert str(error.value) == (f"{table.source}: column 'current' is in A by its header, "
                                     "but the input unit given is mA")
@@ -694,7 +694,7 @@ class TestColumns:
         )
 
     def test_headerless_file_without_an_index(self, tmp_path):
-        # what the CLI asks for when --input is not given
+        # what the CLI asks for when --input-column is not given
         table = read_table(write(tmp_path, "run.dat", self.DAT))
         with pytest.raises(DataError) as excinfo:
             extract_signals(table, {"input": "current", "output": "2"}, rate_hz=10)

@@ -18,7 +18,11 @@ from msmatool.formats.logs import is_header_unit, read_table
 from msmatool.formats.tables import csv_text, header_row
 from msmatool.units import input_quantity, same_unit
 
-from .cli_helpers import assert_data_error, assert_ok, invoke
+from .cli_helpers import assert_data_error, assert_ok, assert_usage_error, invoke
+
+#: the volt log's columns, and those of a prediction read back as a log
+DRIVE = ["--input-column", "drive", "--output-column", "stroke"]
+PREDICTED = ["--input-column", "input", "--output-column", "predicted"]
 
 
 def header(path: Path) -> str:
@@ -44,7 +48,7 @@ def volt_log(folder) -> Path:
 @pytest.fixture(scope="module")
 def volt_model(folder, volt_log) -> Path:
     path = folder / "stage.json"
-    assert_ok(invoke("identify", volt_log, "--input", "drive", "--output", "stroke", "-o", path,
+    assert_ok(invoke("identify", volt_log, *DRIVE, "-o", path,
                      "--quiet"))
     assert json.loads(path.read_text())["units"] == {"input": "V", "output": "nm"}
     return path
@@ -53,7 +57,7 @@ def volt_model(folder, volt_log) -> Path:
 @pytest.fixture(scope="module")
 def prediction(folder, volt_model, volt_log) -> Path:
     path = folder / "prediction.csv"
-    assert_ok(invoke("predict", volt_model, volt_log, "--input", "drive", "--output", "stroke",
+    assert_ok(invoke("predict", volt_model, volt_log, *DRIVE,
                      "-o", path, "--quiet"))
     return path
 
@@ -72,7 +76,7 @@ def test_predict_writes_the_model_units(prediction):
 
 
 def test_predict_on_stdout_writes_them_too(volt_model, volt_log, prediction):
-    result = invoke("predict", volt_model, volt_log, "--input", "drive", "--output", "stroke",
+    result = invoke("predict", volt_model, volt_log, *DRIVE,
                     "--quiet")
     assert_ok(result)
     assert result.stdout == prediction.read_text()
@@ -81,23 +85,23 @@ def test_predict_on_stdout_writes_them_too(volt_model, volt_log, prediction):
 def test_a_prediction_re_identified_is_in_the_model_units(folder, prediction):
     # before, the header had no units and the model came out in A and um
     path = folder / "again.json"
-    assert_ok(invoke("identify", prediction, "--input", "input", "--output", "predicted",
+    assert_ok(invoke("identify", prediction, *PREDICTED,
                      "-o", path, "--quiet"))
     assert json.loads(path.read_text())["units"] == {"input": "V", "output": "nm"}
 
 
 def test_a_prediction_read_back_refuses_another_unit(folder, prediction):
     path = folder / "never.json"
-    assert_data_error(
-        invoke("identify", prediction, "--input", "input", "--output", "predicted",
-               "--input-unit", "A", "-o", path),
+    assert_usage_error(  # a usage error (exit 2) since issue 28
+        invoke("identify", prediction, *PREDICTED,
+               "--input-unit", "A", "-o", path), "Invalid value for --input-unit:",
         f"{prediction}: column 'input' is in V by its header, but the input unit given is A")
     assert not path.exists()
 
 
 def test_compensate_writes_the_model_units(folder, volt_model, prediction):
     path = folder / "compensated.csv"
-    assert_ok(invoke("compensate", volt_model, prediction, "--column", "measured", "--check",
+    assert_ok(invoke("compensate", volt_model, prediction, "--output-column", "measured", "--check",
                      "-o", path, "--quiet"))
     assert header(path) == "time [s],desired [nm],input [V],round_trip_error [nm]"
     table = read_table(str(path))
@@ -118,8 +122,11 @@ def test_a_run_records_its_units(run):
                           "position_true [nm]", "input [V]", "u [nm]", "e_F [nm]",
                           "sigma_hat [nm]", "lambda_hat [1/s]", "b_L [nm/s]", "b_U [nm/s]",
                           "temperature [C]"]
-    assert all("[" not in name for name in names[13:])  # the weight estimates
-    assert names[13] == "p_hat_0"
+    # the weight estimates: p_hat in output per input unit, w_hat dimensionless (design §2)
+    weights = names[13:]
+    assert weights[0] == "p_hat_0 [nm/V]" and weights[-1].startswith("w_hat_")
+    assert all(name.endswith(" [nm/V]") for name in weights if name.startswith("p_hat_"))
+    assert all(name.endswith(" [1]") for name in weights if name.startswith("w_hat_"))
 
 
 def test_a_run_replays_to_the_bit_with_its_units(folder, run, volt_model):
@@ -165,8 +172,8 @@ def test_the_header_writer_refuses_such_a_unit():
     with pytest.raises(DataError) as caught:
         header_row(["input"], {"input": "A,rms"})
     assert str(caught.value) == ("the unit 'A,rms' of column 'input' cannot be written in a CSV "
-                                 "header (a bracket, parenthesis, comma, semicolon, quote, '#' "
-                                 "or control character)")
+                                 "header (a bracket, parenthesis, comma, semicolon, quote, '#', "
+                                 "'/*', '*/' or control character)")
 
 
 def test_a_model_file_with_such_a_unit_is_one_error_and_nothing_written(folder, volt_model,
@@ -180,11 +187,13 @@ def test_a_model_file_with_such_a_unit_is_one_error_and_nothing_written(folder, 
     bare.write_text("time,drive,stroke\n" + "".join(lines[1:]))
     written = folder / "edited_prediction.csv"
     for output in (written, "-"):
+        # refused where the model is read (issue 28), as a log's header is
         assert_data_error(
-            invoke("predict", edited, bare, "--input", "drive", "--output", "stroke",
+            invoke("predict", edited, bare, *DRIVE,
                    "-o", output, "--quiet"),
-            "the unit 'V,peak' of column 'input' cannot be written in a CSV header (a "
-            "bracket, parenthesis, comma, semicolon, quote, '#' or control character)")
+            f"{edited}: the input unit 'V,peak' is not a unit's text (a unit has no bracket, "
+            "parenthesis, comma, semicolon, quote, '#', '/*', '*/' or control character, and "
+            "no space at its ends)")
     assert not written.exists()
 
 
@@ -194,7 +203,7 @@ def test_columns_without_a_unit_stay_bare():
 
 
 def test_the_summaries_give_their_numbers_units(volt_model, volt_log, run):
-    predicted = invoke("predict", volt_model, volt_log, "--input", "drive", "--output", "stroke",
+    predicted = invoke("predict", volt_model, volt_log, *DRIVE,
                        "-o", "/dev/null")
     assert_ok(predicted)
     rms = [line.split() for line in predicted.stderr.splitlines() if "rms error" in line]
@@ -219,7 +228,7 @@ def test_what_an_input_unit_names(unit, quantity):
 
 
 def test_a_stage_in_volts_is_said_to_be_driven_by_a_voltage(folder, volt_model, prediction, run):
-    compensated = invoke("compensate", volt_model, prediction, "--column", "measured",
+    compensated = invoke("compensate", volt_model, prediction, "--output-column", "measured",
                          "-o", folder / "words.csv")
     assert_ok(compensated)
     assert "compensated 4000 samples: voltage " in compensated.stderr
@@ -282,27 +291,26 @@ def test_a_header_unit_no_output_could_carry_is_refused_where_it_is_read(folder,
     quoted.write_text('time [s],drive [V],"stroke [nm, filtered]"\n' + "".join(lines[1:]))
     model = folder / "never_written.json"
     assert_data_error(
-        invoke("identify", quoted, "--input", "drive", "--output", "stroke", "-o", model),
+        invoke("identify", quoted, *DRIVE, "-o", model),
         f"{quoted}: column 'stroke': its unit 'nm, filtered' cannot stand in the CSV headers "
-        "msmatool writes (a bracket, parenthesis, comma, semicolon, quote, '#' or control "
-        "character): rename it in the header")
+        "msmatool writes (a bracket, parenthesis, comma, semicolon, quote, '#', '/*', '*/' or "
+        "control character): rename it in the header")
     assert not model.exists()
 
 
-def test_a_model_with_such_a_unit_still_simulates_without_a_csv(folder, volt_model):
-    # (an edited or older model file): the run's CSV is only made when it is written
+def test_a_model_with_such_a_unit_is_refused_where_it_is_read(folder, volt_model):
+    # (an edited or older model file): before issue 28 it simulated, and only the run's CSV
+    # failed; a model file's units now pass the rule of a log header's
     document = json.loads(volt_model.read_text())
     document["units"]["output"] = "nm, filtered"
     edited = folder / "edited_output.json"
     edited.write_text(json.dumps(document))
-    assert_ok(invoke("simulate", "-m", edited, "--bandwidth-per-s", 300, "--duration", 0.2,
-                     "--json", "-q"))
     for command in (["simulate", "-m", edited, "--bandwidth-per-s", 300, "--duration", 0.2],
                     ["simulate", "--open-loop", "--plant", edited, "--bandwidth-per-s", 300,
                      "--temperature", 22, "--duration", 1]):
         written = folder / "edited_run.csv"
         line = assert_data_error(invoke(*command, "-o", written, "-q"))
-        assert "cannot be written in a CSV header" in line
+        assert "the output unit 'nm, filtered' is not a unit's text" in line
         assert not written.exists()
 
 
@@ -324,7 +332,7 @@ def test_a_run_in_micro_signs_replays_with_a_model_in_um(folder, volt_log):
     lines = volt_log.read_text().splitlines(keepends=True)
     micro.write_text("time [s],drive [V],stroke [µm]\n" + "".join(lines[1:]))
     micro_model, plain_model = folder / "micro.json", folder / "plain.json"
-    assert_ok(invoke("identify", micro, "--input", "drive", "--output", "stroke", "-o",
+    assert_ok(invoke("identify", micro, *DRIVE, "-o",
                      micro_model, "-q"))
     assert json.loads(micro_model.read_text())["units"]["output"] == "µm"
     document = json.loads(micro_model.read_text())

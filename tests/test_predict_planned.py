@@ -69,6 +69,7 @@ def test_a_log_without_a_measurement_as_json(planned):
     assert_ok(result)
     assert result.stderr == ""  # -q: the note is silenced, as every note is
     summary = json.loads(result.stdout)
+    assert set(summary.pop("columns")) == {"input", "time"}  # the log's, with their units
     assert summary == {
         "warmup_s": None, "metrics": None, "mean_error": None,
         "nrmse_without_mean_error_percent": None, "glitches": None,

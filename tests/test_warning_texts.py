@@ -66,6 +66,11 @@ def test_no_warning_is_written_without_its_advice():
                 owner = getattr(node.func.value, "id", None) or node.func.value.attr
                 if owner.endswith("warnings") and node.args and _appended_text(node.args[0]):
                     bare.append(f"{path.name}:{node.lineno}")
+            if isinstance(node, ast.FunctionDef) and node.name.endswith(("warning",
+                                                                          "warnings")):
+                bare += [f"{path.name}:{returned.lineno}" for returned in ast.walk(node)
+                         if isinstance(returned, ast.Return) and returned.value is not None
+                         and _appended_text(returned.value)]
             targets = []
             if isinstance(node, (ast.Assign, ast.AugAssign)):
                 targets = node.targets if isinstance(node, ast.Assign) else [node.target]

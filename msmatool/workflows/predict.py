@@ -18,8 +18,8 @@ from msmatool.errors import DataError, ModelError, UsageError
 from msmatool.warning_texts import warned
 from msmatool.workflows import text
 from msmatool.workflows.inputs import (
-    ColumnsCsv, LogSpec, check_output, check_units, load_model, model_name, require_finite,
-    write_output,
+    ColumnsCsv, LogSpec, check_output, check_units, load_model, model_column_units, model_name,
+    output_size_warnings, require_finite, write_output,
 )
 
 #: the role of a log's temperature column (°C)
@@ -163,16 +163,18 @@ def resolve_temperature(document, model_source: str, command: str, signals, samp
 
 
 def read_log_and_model(log: LogSpec, model, command: str, temperature_c: Optional[float],
-                       temperature_column: Optional[str]):
+                       temperature_column: Optional[str], output_path: Optional[str] = None):
     """A log (with its temperature column, if one is named), then the model in its units, then
     a family's temperature along it: (Signals, ModelDocument, TemperatureUse or None).
 
     The log is read first: the model and its evaluation bring numba and its compiled kernels,
     which would otherwise be resident under the parser's peak (a 10-million-row log: 0.84 GB
     at most resident instead of 1.01 GB), and a bad log is reported before a bad model.
-    ``command`` names the command in the messages (see :func:`resolve_temperature`)."""
-    signals = with_temperature_column(log, temperature_column).read()
+    ``command`` names the command in the messages (see :func:`resolve_temperature`);
+    ``output_path``, the file it writes, must not name a column of the log."""
+    signals = with_temperature_column(log, temperature_column).read(output_path=output_path)
     document = load_model(model)
+    signals = signals.with_default_units(model_column_units(document))
     for role in ("input", "output"):
         if role not in signals.units:  # a log without a measured displacement
             continue
@@ -270,15 +272,18 @@ class PredictOutcome(ColumnsCsv):
     output_path: Optional[str]
     temperature: Optional[TemperatureUse] = None
     metrics_skipped: Optional[str] = None
+    log_columns: tuple = ()  # the log's LogColumns: its columns and their units
 
     def to_dict(self) -> dict:
         evaluation = self.evaluation
         if evaluation is None:
-            result = {"warmup_s": None, "metrics": None, "metrics_skipped": self.metrics_skipped,
+            result = {**text.columns_entries(self.log_columns), "warmup_s": None,
+                      "metrics": None, "metrics_skipped": self.metrics_skipped,
                       "mean_error": None, "nrmse_without_mean_error_percent": None,
                       "glitches": None}
         else:
             result = {
+                **text.columns_entries(self.log_columns),
                 "warmup_s": evaluation.start_s, "metrics": evaluation.fit.to_dict(),
                 "mean_error": evaluation.mean_error,
                 "nrmse_without_mean_error_percent": evaluation.nrmse_without_mean_error_percent,
@@ -306,12 +311,13 @@ class PredictOutcome(ColumnsCsv):
         title = (f"{self.source} with {model_name}"
                  f"{'' if self.temperature is None else ' ' + self.temperature.description}{lag}")
         if evaluation is None:
-            return text.rows(title, [("samples", f"{self.columns['time'].size}"),
-                                     ("metrics", "none (see above)")])
-        return text.metrics_lines(
+            return "\n".join(text.columns_lines(self.log_columns) + [text.rows(
+                title, [("samples", f"{self.columns['time'].size}"),
+                        ("metrics", "none (see above)")])])
+        return "\n".join(text.columns_lines(self.log_columns) + [text.metrics_lines(
             f"{title} (warm-up {evaluation.start_s:g} s)",
             evaluation.fit.to_dict(), self.document.units["output"],
-            [text.mean_error_row(evaluation, self.document.units["output"])])
+            [text.mean_error_row(evaluation, self.document.units["output"])])])
 
     @property
     def notes(self) -> tuple:
@@ -359,7 +365,8 @@ def run_predict(request: PredictRequest, progress=None) -> PredictOutcome:
     report = progress or (lambda stage, done, total: None)
     check_output(request.output_path, request.model, request.log.source)
     signals, document, temperature = read_log_and_model(
-        request.log, request.model, "predict", request.temperature_c, request.temperature_column)
+        request.log, request.model, "predict", request.temperature_c, request.temperature_column,
+        request.output_path)
     current, measured = signals.values["input"], signals.values.get("output")
     report("model prediction", 0, 1)
     model = (document.model if temperature is None
@@ -391,11 +398,13 @@ def run_predict(request: PredictRequest, progress=None) -> PredictOutcome:
                             "error": measured - predicted})
     outcome = PredictOutcome(document=document, source=signals.source, evaluation=evaluation,
                              glitches=glitches, columns=columns, warnings=tuple(warnings),
-                             output_path=None, temperature=temperature, metrics_skipped=skipped)
+                             output_path=None, temperature=temperature, metrics_skipped=skipped,
+                             log_columns=(signals.columns(),))
     if request.output_path is None:
         return outcome
-    write_output(request.output_path, outcome.csv_bytes(report))
-    return replace(outcome, output_path=request.output_path)
+    write_output(request.output_path, outcome.table(report))
+    return replace(outcome, output_path=request.output_path,
+                   warnings=outcome.warnings + output_size_warnings(request.output_path))
 
 
 def _evaluated(model, signals, document, request: PredictRequest, warnings: list):

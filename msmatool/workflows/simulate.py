@@ -13,16 +13,17 @@ from msmatool.warning_texts import warned
 from msmatool.workflows import text
 from msmatool.workflows.control import ControlSettings, resolve_plant
 from msmatool.workflows.inputs import (
-    LogSpec, check_output, check_units, load_model, model_lambda, model_name, model_sha256,
-    require_finite, write_output,
+    LogSpec, check_output, check_units, load_model, model_name, model_sha256,
+    output_size_warnings, require_finite, write_output,
 )
 
 #: the first line of a run CSV, a ``#`` comment that msmatool's reader skips (pandas:
 #: ``read_csv(path, comment="#")``; numpy: ``genfromtxt(path, delimiter=",", names=True,
 #: skip_header=1)``): the SHA-256 of the controller's model file and the controller's input
-#: limits, ``; ``-separated ``name: value`` fields (an older msmatool wrote the first alone)
+#: limits, ``; ``-separated ``name: value`` fields (an older msmatool wrote the first alone),
+#: then whether its estimates adapted (``adapt: true``, ``false`` for ``--no-adapt``)
 RUN_PREAMBLE = ("# model_sha256: {sha256}; input_min [{unit}]: {low!r}; "
-                "input_max [{unit}]: {high!r}\n")
+                "input_max [{unit}]: {high!r}{adapt}\n")
 #: a run CSV's leading comment lines are searched in this many bytes
 PREAMBLE_BYTES = 8192
 _PREAMBLE_FIELD = re.compile(r"(?P<name>[A-Za-z_][A-Za-z0-9_]*)\s*(?:\[(?P<unit>[^\]]*)\])?\s*:\s*"
@@ -31,7 +32,12 @@ _SHA256_HEX = re.compile(r"[0-9a-f]{64}")
 
 
 def run_csv_text(run, sha256: str, units: dict) -> str:
-    """A run CSV: its preamble line (:data:`RUN_PREAMBLE`: the model's SHA-256 and the
+    """A run CSV's text (:func:`run_table`'s)."""
+    return run_table(run, sha256, units).csv_text()
+
+
+def run_table(run, sha256: str, units: dict):
+    """A run's table: its preamble line (:data:`RUN_PREAMBLE`: the model's SHA-256 and the
     controller's input limits), then every column of the run with 17 significant digits (so
     that replay reproduces the currents exactly).
 
@@ -49,16 +55,22 @@ def run_csv_text(run, sha256: str, units: dict) -> str:
 
     Returns
     -------
-    str
+    TableOutput
+        Written as a CSV, a ``.csv.gz`` or a ``.parquet`` by the output's suffix
+        (:mod:`~msmatool.formats.table_outputs`); all three replay alike.
     """
     from msmatool.control.simulation import run_column_units
-    from msmatool.formats.tables import csv_text
+    from msmatool.formats.table_outputs import TableOutput
 
     gains = run.settings["controller"]
+    adapt = run.settings.get("adapt")
     preamble = RUN_PREAMBLE.format(sha256=sha256, unit=units["input"],
-                                   low=float(gains["input_min"]), high=float(gains["input_max"]))
-    return preamble + csv_text(run.table(), digits=17,
-                               units=run_column_units(units["input"], units["output"]))
+                                   low=float(gains["input_min"]), high=float(gains["input_max"]),
+                                   adapt="" if adapt is None else
+                                   f"; adapt: {'true' if adapt else 'false'}")
+    table = run.table()
+    return TableOutput(table, run_column_units(units["input"], units["output"], table),
+                       digits=17, preamble=preamble)
 
 
 @dataclass(frozen=True)
@@ -73,11 +85,15 @@ class RunPreamble:
     input_limits : (low, high) or None
         The controller's input limits, in ``input_unit``; None where not recorded.
     input_unit : str or None
+    adapt : bool or None
+        Whether the run's estimates adapted (False: ``--no-adapt``, the fixed compensator);
+        None where not recorded (a run of an older msmatool).
     """
 
     model_sha256: Optional[str] = None
     input_limits: Optional[tuple] = None
     input_unit: Optional[str] = None
+    adapt: Optional[bool] = None
 
 
 def read_run_preamble(head: bytes, source: str) -> RunPreamble:
@@ -110,10 +126,23 @@ def read_run_preamble(head: bytes, source: str) -> RunPreamble:
         if not fields[0] or fields[0].group("name") != "model_sha256":
             continue
         limits = {match.group("name"): match for match in fields[1:] if match}
+        adapt = _recorded_adapt(limits.pop("adapt", None), source)
         if "input_min" not in limits and "input_max" not in limits:
-            return RunPreamble(fields[0].group("value"))
-        return RunPreamble(fields[0].group("value"), *_recorded_limits(limits, source))
+            return RunPreamble(fields[0].group("value"), adapt=adapt)
+        return RunPreamble(fields[0].group("value"), *_recorded_limits(limits, source),
+                           adapt=adapt)
     return RunPreamble()
+
+
+def _recorded_adapt(match, source: str) -> Optional[bool]:
+    """A preamble's ``adapt: true|false`` (None without the field)."""
+    if match is None:
+        return None
+    value = match.group("value").strip().lower()
+    if value not in ("true", "false"):
+        raise DataError(f"{source}: its preamble's adapt must be true or false, got "
+                        f"{match.group('value')[:40]!r}")
+    return value == "true"
 
 
 def _recorded_limits(fields: dict, source: str) -> tuple:
@@ -175,6 +204,10 @@ class SimulateRequest:
     output_path: Optional[str] = None
 
 
+#: the options of a log's reading that a --reference file takes
+READ_WITH_A_REFERENCE = ("time_column", "rate", "nan", "resample", "time_unit")
+
+
 def check_closed_loop_options(model: Optional[str], scenario: Optional[str],
                               reference: Optional[str], open_loop_given: Mapping[str, bool],
                               time: Optional[str], rate_hz: Optional[float]) -> None:
@@ -187,8 +220,9 @@ def check_closed_loop_options(model: Optional[str], scenario: Optional[str],
     scenario, reference : str, optional
         The scenario and a recorded reference's file: one gives the reference, not both.
     open_loop_given : mapping setting -> bool
-        Which of an open-loop run's settings were given (temperature, excitation, input,
-        time, rate); a reference file takes a time column or a rate.
+        Which of an open-loop run's settings were given (temperature, excitation, and the
+        excitation file's reading: input_column, time_column, rate, ...); a reference file is
+        read with those of :data:`READ_WITH_A_REFERENCE`.
     time : str, optional
     rate_hz : float, optional
         The reference file's time column or sampling rate.
@@ -202,9 +236,9 @@ def check_closed_loop_options(model: Optional[str], scenario: Optional[str],
     if reference is not None:
         check_time_source(time, rate_hz)
     for setting, given in open_loop_given.items():
-        if not given or (reference is not None and setting in ("time", "rate")):
+        if not given or (reference is not None and setting in READ_WITH_A_REFERENCE):
             continue  # a headerless reference file takes them as an excitation file does
-        raise UsageError("is for --open-loop" if setting not in ("time", "rate") else
+        raise UsageError("is for --open-loop" if setting not in READ_WITH_A_REFERENCE else
                          "is for --open-loop or a --reference file", setting=setting)
     if model is None:
         raise UsageError("the controller's model is required (or give --open-loop)",
@@ -227,17 +261,24 @@ class SimulateOutcome:
     model_units: dict  # the model's "input" and "output" units, in the run CSV's header
     notes: tuple = ()  # about the plant: what it is, what was assumed
     warnings: tuple = ()  # gains tuned for another model or plant
+    log_columns: tuple = ()  # a recorded reference's LogColumns: its columns and units
 
     def to_dict(self) -> dict:
-        return {"metrics": self.run.metrics, "output": self.output_path}
+        return {"metrics": self.run.metrics, "output": self.output_path,
+                **text.columns_entries(self.log_columns)}
 
     def csv(self) -> str:
         """The run CSV (:func:`run_csv_text`)."""
         return run_csv_text(self.run, self.model_sha256, self.model_units)
 
+    def table(self):
+        """The run's table (:func:`run_table`), for a ``.csv``, ``.csv.gz`` or ``.parquet``."""
+        return run_table(self.run, self.model_sha256, self.model_units)
+
     def summary(self) -> str:
         kind = "adaptive" if self.adapt else "fixed compensator"
-        return text.tracking_lines(
+        return "".join(line + "\n" for line in text.columns_lines(self.log_columns)) + \
+            text.tracking_lines(
             f"{kind} controller, {self.label}, {self.run.settings['steps']} steps of "
             f"{self.run.settings['controller']['dt_s']:g} s", self.run.metrics, self.model_units)
 
@@ -259,11 +300,13 @@ def reference_reach_warnings(reference: np.ndarray, source: str, plant) -> tuple
 
 
 def reference_on_grid(spec: LogSpec, output_unit: str, dt_s: float,
-                      duration_s: Optional[float]) -> np.ndarray:
-    """A recorded reference interpolated onto the controller's step, cut to ``duration_s``."""
+                      duration_s: Optional[float]):
+    """A recorded reference interpolated onto the controller's step, cut to ``duration_s``,
+    and the file's columns and units: ((n,) array, LogColumns)."""
     from msmatool.control.simulation import check_steps
+    from msmatool.formats.logs import ColumnUnit
 
-    signals = spec.read()
+    signals = spec.read({"reference": ColumnUnit(output_unit, "model")})
     check_units("output", signals.units["reference"], output_unit, signals.source)
     span = float(signals.time[-1] - signals.time[0])
     if duration_s is not None:
@@ -272,7 +315,7 @@ def reference_on_grid(spec: LogSpec, output_unit: str, dt_s: float,
     grid = np.arange(signals.time[0], signals.time[0] + span + 0.5 * dt_s, dt_s)
     if duration_s is not None:
         grid = grid[grid - grid[0] < duration_s]
-    return np.interp(grid, signals.time, signals.values["reference"])
+    return np.interp(grid, signals.time, signals.values["reference"]), signals.columns()
 
 
 def run_simulate(request: SimulateRequest, progress=None) -> SimulateOutcome:
@@ -286,22 +329,23 @@ def run_simulate(request: SimulateRequest, progress=None) -> SimulateOutcome:
     sha256 = model_sha256(request.model)
     settings = request.settings
     resolved = resolve_plant(settings, document, model_name(request.model), sha256)
-    reference = None
+    reference, log_columns = None, ()
     if request.reference is not None:
         duration = settings.scenario.duration_s if request.duration_limited else None
-        reference = reference_on_grid(request.reference, document.units["output"],
+        reference, columns = reference_on_grid(request.reference, document.units["output"],
                                       settings.gains.dt_s, duration)
         reach = reference_reach_warnings(reference, request.reference.source, resolved.plant)
+        log_columns = (columns,)
     else:
         reach = ()
     run = simulate(document.model, resolved.gains, settings.scenario, resolved.plant,
                    seed=settings.run.seed, adapt=request.adapt,
-                   lambda_initial_per_s=model_lambda(document), reference=reference,
+                   reference=reference,
                    record_every=settings.run.record_every, progress=progress,
                    temperature_noise_rms_c=settings.temperature_noise_rms_c)
     require_finite(run.metrics, "the run's metrics")
     written = (None if request.output_path is None  # a long run's text only when it is wanted
-               else write_output(request.output_path, run_csv_text(run, sha256, document.units)))
+               else write_output(request.output_path, run_table(run, sha256, document.units)))
     label = settings.scenario.kind if reference is None else request.reference.source
     notes = (resolved.plant.describe(),) + resolved.notes
     if is_family(document):
@@ -309,7 +353,8 @@ def run_simulate(request: SimulateRequest, progress=None) -> SimulateOutcome:
                                          settings.temperature_noise_rms_c,
                                          run.columns["temperature"]),)
     return SimulateOutcome(run, label, settings, request.adapt, written, sha256, document.units,
-                           notes, resolved.warnings + reach)
+                           notes, resolved.warnings + reach + output_size_warnings(written),
+                           log_columns)
 
 
 def is_family(document) -> bool:
