@@ -12,7 +12,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import msmatool.formats.logs as logs
-from msmatool.formats.logs import text_logs
+from msmatool.formats.logs import plain_numbers, text_logs
 from msmatool.errors import DataError
 
 FORMATS = ("%.17g", "%.15g", "%.6g", "%.10f", "%.3e", "%d", "repr")
@@ -98,7 +98,8 @@ def test_plain_logs_read_as_pandas_reads_them(log, monkeypatch):
         assert taken  # a plain log of exact numbers takes the compiled path
 
 
-@pytest.mark.parametrize("text", [
+#: logs the compiled parser leaves to pandas (or must parse as pandas does)
+OTHER_LOGS = [
     "a,b\n1,2\n3,\n",  # an empty cell: NaN to pandas
     "a,b\n1,nan\n3,4\n",
     "a,b\n1,NA\n3,4\n",
@@ -149,10 +150,91 @@ def test_plain_logs_read_as_pandas_reads_them(log, monkeypatch):
     "a\tb\t\n1\t2\n",
     "a\xa0b\n1 2\n",
     "a \u2009 b\n1 2\n",
-])
+]
+
+
+@pytest.mark.parametrize("text", OTHER_LOGS)
 def test_other_logs_are_left_to_pandas_with_the_same_result(text, monkeypatch):
     ours, theirs, _ = _read_both(text.encode(), monkeypatch)
     assert ours == theirs
+
+
+def _read_large_file(data: bytes, folder, piece_bytes: int, monkeypatch):
+    """(the table or error read from a file as a log over 64 MiB is, in pieces of
+    ``piece_bytes``, the same by pandas, whether the pieces gave the first)."""
+    path = folder / "log.csv"
+    path.write_bytes(data)
+    taken = []
+    in_pieces = plain_numbers.parse_plain_file
+
+    def spy(*args):
+        columns = in_pieces(*args)
+        taken.append(columns is not None)
+        return columns
+
+    def read(**source):
+        try:
+            table = logs.read_table(**source)
+        except DataError as exc:
+            return str(exc).replace(str(path), "log.csv")
+        return (table.names, table.units, table.has_header,
+                [column.tobytes() for column in table.columns],
+                [column.flags["C_CONTIGUOUS"] for column in table.columns])
+
+    with monkeypatch.context() as patch:
+        patch.setattr(text_logs, "_PLAIN_PARSE_BYTES", 0)  # every file is "large"
+        patch.setattr(plain_numbers, "FILE_PIECE_BYTES", piece_bytes)
+        patch.setattr(plain_numbers, "parse_plain_file", spy)
+        ours = read(source=str(path))
+    with monkeypatch.context() as patch:
+        patch.setattr(text_logs, "_PLAIN_PARSE_BYTES", -1)  # bytes, not a file: pandas
+        theirs = read(source="log.csv", data=data)
+    return ours, theirs, taken == [True]
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow,
+                                                                  HealthCheck.function_scoped_fixture])
+@given(log=plain_logs(), piece_bytes=st.integers(1, 120))
+def test_a_large_plain_log_file_is_parsed_in_pieces_as_pandas_reads_it(
+        log, piece_bytes, monkeypatch, tmp_path_factory):
+    # over 64 MiB a log file used to go to pandas (3 s of a 10-million-row predict)
+    data, exact = log
+    ours, theirs, taken = _read_large_file(data, tmp_path_factory.mktemp("large"),
+                                           piece_bytes, monkeypatch)
+    assert ours == theirs
+    if exact and not isinstance(ours, str):
+        assert taken
+
+
+@pytest.mark.parametrize("text", OTHER_LOGS)
+def test_a_large_log_file_of_other_cells_reads_as_pandas_reads_it(text, monkeypatch, tmp_path):
+    ours, theirs, _ = _read_large_file(text.encode(), tmp_path, 8, monkeypatch)
+    assert ours == theirs
+
+
+@pytest.mark.parametrize("text, error", [
+    # a fault pieces after the first: pandas names it, as for a file under 64 MiB
+    ("a,b\n1,2\n3,4\n5,6\n7,8\n9,10\n11,x\n13,14\n",
+     "log.csv: line 7, column 'b': not a number: 'x'"),
+    ("a,b\n1,2\n3,4\n5,6\n7,8\n9,10\n11,12,13\n",
+     "log.csv: rows have different numbers of columns at line 7"),
+])
+def test_a_large_log_file_with_a_fault_is_left_to_pandas(text, error, monkeypatch, tmp_path):
+    ours, theirs, taken = _read_large_file(text.encode(), tmp_path, 8, monkeypatch)
+    assert ours == theirs == error
+    assert not taken
+
+
+def test_a_large_log_file_with_blank_lines_and_17_digit_cells_reads_as_pandas(monkeypatch,
+                                                                               tmp_path):
+    rng = np.random.default_rng(7)
+    lines = [",".join("%.17g" % value for value in row) if k % 7 else ""
+             for k, row in enumerate(rng.standard_normal((3000, 3)) * 100)]
+    data = ("# a preamble\ntime,reference,position\n" + "\n".join(lines)).encode()
+    for piece_bytes in (1, 1000, 2**20):  # every line a piece; pieces of lines; one piece
+        ours, theirs, taken = _read_large_file(data, tmp_path, piece_bytes, monkeypatch)
+        assert taken and ours == theirs
+        assert len(ours[3][0]) == 8 * (3000 - 3000 // 7 - 1)
 
 
 def test_a_small_log_is_read_and_identified_without_importing_pandas(tmp_path):

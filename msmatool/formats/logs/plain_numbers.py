@@ -18,6 +18,10 @@ byte for byte).
 
 from __future__ import annotations
 
+import mmap
+import os
+from concurrent.futures import ThreadPoolExecutor
+
 import numpy as np
 
 from msmatool.hysteresis._jit import kernel
@@ -59,9 +63,11 @@ def _after_blanks(data, i):
 
 # long function: one compiled pass; with its number scan in inlined helpers it parsed 5-10 % slower
 @kernel(nogil=True, error_model="numpy")
-def _parse_kernel(data, start, delimiter, skip_initial_space, width, powers, out, pending):
+def _parse_kernel(data, start, delimiter, skip_initial_space, width, powers, out, first_row,
+                  row_end, pending):
     """Cells of ``data[start:]`` into ``out`` (width x rows: a row of ``out`` is a column of
-    the table): (rows, status, cells left to ``pending``).
+    the table) from its column ``first_row`` on, before ``row_end``: (the row after the last
+    one, status, cells left to ``pending``).
 
     ``delimiter`` is a byte, or 0 for runs of spaces and tabs; blank lines are skipped (in
     whitespace mode, lines of spaces too); ``\r`` may only end a line. A plain number this
@@ -70,7 +76,7 @@ def _parse_kernel(data, start, delimiter, skip_initial_space, width, powers, out
     correctly rounded parse; more of them than ``pending`` holds makes the kernel decline."""
     n = data.size
     i = start
-    rows = 0
+    rows = first_row
     column = 0
     waiting = 0
     while i < n:
@@ -96,7 +102,7 @@ def _parse_kernel(data, start, delimiter, skip_initial_space, width, powers, out
             if i >= n:
                 return rows, NOT_PLAIN, waiting
             c = data[i]
-        if rows >= out.shape[1]:
+        if rows >= row_end:
             return rows, RAGGED, waiting
         # the number: [+-] digits [. digits] [(e|E) [+-] digits]
         first = i
@@ -219,9 +225,96 @@ def parse_plain_numbers(data: bytes, start: int, delimiter: str, skip_initial_sp
     pending = np.empty((16 + min(cells, max(int(_PENDING_SHARE * cells), _PENDING_CELLS)), 4),
                        dtype=np.int64)
     rows, status, waiting = _parse_kernel(buffer, start, code, skip_initial_space, width,
-                                          _POWERS_OF_TEN, out, pending)
+                                          _POWERS_OF_TEN, out, 0, capacity, pending)
     if status != PARSED or rows == 0:
         return None
     for column, row, first, end in pending[:waiting].tolist():
         out[column, row] = float(data[first:end])  # correctly rounded, as pandas gives it
     return tuple(out[:, :rows])  # each a contiguous row of ``out``
+
+
+
+#: bytes of a large file parsed at a time by :func:`parse_plain_file` (on a thread per core)
+FILE_PIECE_BYTES = 16 * 2**20
+#: threads of :func:`parse_plain_file` at most
+_FILE_THREADS = 4
+
+
+def _pending_limit(cells: int) -> int:
+    """Cells that may be left to Python's parse in a body of ``cells`` cells."""
+    return min(cells, max(int(_PENDING_SHARE * cells), _PENDING_CELLS))
+
+
+def _piece_bounds(mapped, start: int) -> list:
+    """(first byte, end) of each piece of ``mapped[start:]``: about :data:`FILE_PIECE_BYTES`
+    of whole lines each (the last one maybe without its line break)."""
+    bounds = []
+    while start < len(mapped):
+        end = mapped.find(b"\n", min(start + FILE_PIECE_BYTES, len(mapped)) - 1) + 1
+        end = end or len(mapped)
+        bounds.append((start, end))
+        start = end
+    return bounds
+
+
+def parse_plain_file(path, start: int, delimiter: str, skip_initial_space: bool, width: int):
+    """The columns of the body of a large plain-number log, from byte ``start`` of the file
+    at ``path`` on, or None: :func:`parse_plain_numbers`' doubles and verdicts, parsed from
+    the file mapped in memory (pages of the file, let go piece by piece: not the file's bytes
+    read in beside the columns), in pieces of :data:`FILE_PIECE_BYTES` of whole lines on a
+    thread per core, each into its rows of the columns.
+
+    Returns
+    -------
+    tuple of ``width`` contiguous (n_rows,) float64 arrays, or None (as
+    :func:`parse_plain_numbers`).
+    """
+    code = 0 if delimiter == r"\s+" else ord(delimiter)
+    with open(path, "rb") as stream, mmap.mmap(stream.fileno(), 0, access=mmap.ACCESS_READ) \
+            as mapped:
+        data = np.frombuffer(mapped, dtype=np.uint8)
+        try:
+            return _parse_mapped(mapped, data, start, code, skip_initial_space, width)
+        finally:
+            del data  # the mapping closes only when no array holds it
+
+
+def _parse_mapped(mapped, data, start: int, code: int, skip_initial_space: bool, width: int):
+    """:func:`parse_plain_file` of the mapped file (``data``: its bytes as an array)."""
+    bounds = _piece_bounds(mapped, start)
+    if not bounds:
+        return None
+    threads = max(1, min(os.cpu_count() or 1, _FILE_THREADS, len(bounds)))
+    with ThreadPoolExecutor(threads, thread_name_prefix="msmatool-parse") as pool:
+        # the rows of each piece at most: its line breaks (and the last line's)
+        counts = list(pool.map(lambda bound: int(np.count_nonzero(
+            data[bound[0]:bound[1]] == _LF)), bounds))
+        counts[-1] += 1
+        firsts = np.concatenate([[0], np.cumsum(counts)]).tolist()
+        limit = _pending_limit(firsts[-1] * width)
+        out = np.empty((width, firsts[-1]))
+
+        def parse(index):
+            first, end = bounds[index]
+            pending = np.empty((16 + min(limit, counts[index] * width), 4), dtype=np.int64)
+            row, status, waiting = _parse_kernel(
+                data[first:end], 0, code, skip_initial_space, width, _POWERS_OF_TEN, out,
+                firsts[index], firsts[index + 1], pending)
+            return row, status, pending[:waiting]
+
+        rows = waiting = 0
+        for index, (row, status, pending) in enumerate(pool.map(parse, range(len(bounds)))):
+            first, end = bounds[index]
+            waiting += len(pending)
+            if status != PARSED or waiting > limit:
+                return None  # the pool's other pieces are parsed still, and dropped
+            for column, at, cell, cell_end in pending.tolist():
+                out[column, at] = float(mapped[first + cell:first + cell_end])
+            if firsts[index] != rows:  # blank lines before: move the rows up to the others
+                out[:, rows:rows + row - firsts[index]] = out[:, firsts[index]:row]
+            rows += row - firsts[index]
+            page = first - first % mmap.PAGESIZE
+            mapped.madvise(mmap.MADV_DONTNEED, page, end - page)  # its pages counted no more
+    if rows == 0:
+        return None
+    return tuple(out[:, :rows])

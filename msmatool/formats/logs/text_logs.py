@@ -88,9 +88,9 @@ def read_text_table(head: bytes, content, label: str, path: Optional[Path],
                     decimal: Optional[str] = None) -> Table:
     """Parse a text table from its first bytes (``head``, which decide delimiter and header) and
     the whole content (``content()``, read again only where needed: stdin, or to name a line in
-    an error). A file of up to 64 MiB of plain numbers is parsed without pandas
-    (:func:`_plain_table`); for the others, given a ``path``, pandas reads the file itself,
-    which is faster.
+    an error). A file of plain numbers is parsed without pandas (:func:`_plain_table`; beyond
+    64 MiB, given its ``path``, read in pieces); for the others, given a ``path``, pandas reads
+    the file itself, which is faster.
 
     ``decimal`` is the decimal mark, ``"."`` or ``","``; None: a comma when the cells are
     separated by semicolons or tabs and the first data row's numbers are written with decimal
@@ -100,11 +100,13 @@ def read_text_table(head: bytes, content, label: str, path: Optional[Path],
     line_numbers = _line_numbers(content, layout.has_header)
     size = len(head) if complete else (path.stat().st_size if path is not None
                                        else len(content()))
-    if size <= _PLAIN_PARSE_BYTES and layout.decimal == ".":
+    if layout.decimal == "." and (size <= _PLAIN_PARSE_BYTES or path is not None):
         cells = layout.merged or layout.fields
-        plain = _plain_table(head if complete else content(), layout.first_number,
+        large = size > _PLAIN_PARSE_BYTES  # read from the file in pieces, not as one bytes
+        plain = _plain_table(head if complete or large else content(), layout.first_number,
                              cells if layout.has_header else None, len(cells),
-                             layout.delimiter, layout.skip_initial_space, label, line_numbers)
+                             layout.delimiter, layout.skip_initial_space, label, line_numbers,
+                             path if large else None)
         if plain is not None:
             return plain
     frame = _pandas_frame(head, content, label, path, layout)
@@ -296,10 +298,10 @@ def _frame_table(frame, label: str, layout: _TextLayout, line_numbers) -> Table:
 
 
 #: text logs up to this size whose cells are all plain decimal numbers are parsed by a compiled
-#: pass (plain_numbers.py), without pandas: its import is a fifth of a fresh
-#: ``identify``, more than parsing a million rows; larger logs are left to pandas, which reads
-#: them in chunks (a 10-million-row log's bytes and its columns would not fit in the memory
-#: its parse may use)
+#: pass (plain_numbers.py) from their bytes, without pandas: its import is a fifth of a fresh
+#: ``identify``, more than parsing a million rows; larger log files are parsed from the file
+#: in pieces (a 10-million-row log's bytes and its columns would not fit in the memory its
+#: parse may use), larger logs from stdin by pandas
 _PLAIN_PARSE_BYTES = 64 * 2**20
 #: whitespace other than spaces and tabs: Python's split sees it, pandas' r"\s+" does not
 _UNUSUAL_SPACE = re.compile(r"[^\S \t]")
@@ -309,7 +311,7 @@ _OTHER_BREAKS = re.compile("[\x0b\x0c\x1c-\x1e\x85\u2028\u2029]|\r(?!\n)")
 
 def _plain_table(raw: bytes, first_number: int, header: Optional[list], width: int,
                  delimiter: str, skip_initial_space: bool, label: str,
-                 line_numbers) -> Optional[Table]:
+                 line_numbers, path: Optional[Path] = None) -> Optional[Table]:
     r"""The table of a log whose data rows hold plain decimal numbers only, all rows alike,
     parsed by :func:`msmatool.formats.logs.plain_numbers.parse_plain_numbers`; None for anything
     else, which pandas then parses (and whose faults it names).
@@ -321,7 +323,7 @@ def _plain_table(raw: bytes, first_number: int, header: Optional[list], width: i
     Parameters
     ----------
     raw : bytes
-        The whole file.
+        The whole file; given a ``path``, its first bytes (holding the header).
     first_number : int
         Line number (from 1) of the first line that is neither blank nor a comment: the
         header, or the first data row.
@@ -333,6 +335,9 @@ def _plain_table(raw: bytes, first_number: int, header: Optional[list], width: i
         ``"\t"``, ``","``, ``";"`` or ``r"\s+"``.
     skip_initial_space : bool
         Spaces after a delimiter are not part of a cell.
+    path : Path, optional
+        The file, read in pieces by
+        :func:`~msmatool.formats.logs.plain_numbers.parse_plain_file` (None: ``raw`` is).
     """
     start = 0  # the data's first byte: after the blank lines and the header
     for _ in range(first_number - 1 + (header is not None)):
@@ -360,9 +365,12 @@ def _plain_table(raw: bytes, first_number: int, header: Optional[list], width: i
             return None  # whitespace pandas does not split at (a no-break space, ...)
         if delimiter != r"\s+" and line != line.strip():
             return None  # a leading or trailing delimiter (a tab) is a cell of its own
-    from msmatool.formats.logs.plain_numbers import parse_plain_numbers
+    from msmatool.formats.logs.plain_numbers import parse_plain_file, parse_plain_numbers
 
-    columns = parse_plain_numbers(raw, start, delimiter, skip_initial_space, width)
+    if path is not None:
+        columns = parse_plain_file(path, start, delimiter, skip_initial_space, width)
+    else:
+        columns = parse_plain_numbers(raw, start, delimiter, skip_initial_space, width)
     if columns is None:
         return None
     if header is not None:
