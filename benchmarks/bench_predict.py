@@ -40,11 +40,14 @@ HERE = Path(__file__).resolve().parents[1]
 def run(tree: Path, model: Path, log: Path, out: Path):
     """(wall s, CPU s of the process and its threads) of one fresh ``predict`` in ``tree``."""
     env = dict(os.environ, PYTHONPATH=str(tree))
+    # compiled bytecode as an installed msmatool has it (the uncounted first run writes it):
+    # without, each run compiles every module it imports again (3 s of this one)
+    env.pop("PYTHONDONTWRITEBYTECODE", None)
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     start = time.perf_counter()
     done = subprocess.run([sys.executable, "-m", "msmatool", "predict", str(model), str(log),
                            "-o", str(out), "-q"], env=env, capture_output=True, text=True,
-                          check=False)
+                          check=False, cwd=out.parent)  # not a tree: -m imports from the cwd first
     wall = time.perf_counter() - start
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     if done.returncode != 0:

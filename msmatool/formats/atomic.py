@@ -74,6 +74,27 @@ def _pieces(content):
         yield piece.encode("utf-8") if isinstance(piece, str) else piece
 
 
+#: bytes written between two starts of their write-back to the disk (by :func:`_write_flushing`)
+_WRITE_BACK_BYTES = 32 * 2**20
+
+
+def _write_flushing(stream, pieces) -> None:
+    """Write ``pieces`` to ``stream``, starting the write-back of every
+    :data:`_WRITE_BACK_BYTES` written without waiting for it, so that the disk writes while
+    the pieces are made and the final fsync has little left to wait for (0.6 s of a 570 MB
+    prediction otherwise); Linux starts it on ``POSIX_FADV_DONTNEED``."""
+    advise = getattr(os, "posix_fadvise", None)
+    written = started = 0
+    for piece in pieces:
+        stream.write(piece)
+        written += len(piece)
+        if advise is not None and written - started >= _WRITE_BACK_BYTES:
+            stream.flush()
+            advise(stream.fileno(), started, written - started, os.POSIX_FADV_DONTNEED)
+            started = written
+    stream.flush()
+
+
 def write_atomic(path, content) -> None:
     """Write ``content`` (str or bytes, or an iterable of them written as they come) to
     ``path`` atomically.
@@ -99,9 +120,7 @@ def write_atomic(path, content) -> None:
         raise DataError(f"{path}: cannot write ({exc.strerror})") from None
     try:
         with os.fdopen(handle, "wb") as stream:
-            for piece in _pieces(content):
-                stream.write(piece)
-            stream.flush()
+            _write_flushing(stream, _pieces(content))
             os.fsync(stream.fileno())
         if target.exists():
             os.chmod(temporary, target.stat().st_mode & 0o777)
