@@ -313,8 +313,9 @@ def _parse_mapped(mapped, data, start: int, code: int, skip_initial_space: bool,
             if firsts[index] != rows:  # blank lines before: move the rows up to the others
                 out[:, rows:rows + row - firsts[index]] = out[:, firsts[index]:row]
             rows += row - firsts[index]
-            page = first - first % mmap.PAGESIZE
-            mapped.madvise(mmap.MADV_DONTNEED, page, end - page)  # its pages counted no more
+            if hasattr(mapped, "madvise"):  # not on Windows
+                page = first - first % mmap.PAGESIZE
+                mapped.madvise(mmap.MADV_DONTNEED, page, end - page)  # its pages counted no more
     if rows == 0:
         return None
     return tuple(out[:, :rows])
