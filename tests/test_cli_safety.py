@@ -151,3 +151,18 @@ def test_a_reader_that_stops_reading_ends_the_command_quietly(files, command, li
     assert first[:1].isdigit() or first.startswith(b"time [s],"), first
     assert status == 141, stderr
     assert b"Error" not in stderr and b"Traceback" not in stderr
+
+
+@pytest.mark.skipif(not hasattr(os, "posix_fadvise"), reason="no posix_fadvise here")
+def test_a_long_output_is_sent_to_the_disk_while_it_is_written(tmp_path, monkeypatch):
+    # the fsync of a 570 MB prediction waited 0.6 s for what the disk could have written
+    # while the CSV was being formatted
+    from msmatool.formats import atomic
+
+    started = []
+    monkeypatch.setattr(atomic, "_WRITE_BACK_BYTES", 10)
+    monkeypatch.setattr(os, "posix_fadvise", lambda fd, offset, length, advice: started.append(
+        (offset, length, advice, os.fstat(fd).st_size)))
+    atomic.write_atomic(tmp_path / "out.csv", [b"0123456789", b"abcde", b"fghij", b"k"])
+    assert (tmp_path / "out.csv").read_bytes() == b"0123456789abcdefghijk"
+    assert started == [(0, 10, os.POSIX_FADV_DONTNEED, 10), (10, 10, os.POSIX_FADV_DONTNEED, 20)]
