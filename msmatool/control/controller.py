@@ -183,7 +183,9 @@ def family_table(family: MPIMFamily):
         Row k: knot k's play weights, dead-zone weights and offset.
     """
     table = np.column_stack([family.play_weights, family.deadzone_weights, family.offsets])
-    return (np.ascontiguousarray(family.temperatures_c, dtype=np.float64),
+    # a copy: the family's own array is read-only, a single model's empty one is not, and the
+    # kernels would compile once for each
+    return (np.array(family.temperatures_c, dtype=np.float64),
             np.ascontiguousarray(table, dtype=np.float64))
 
 

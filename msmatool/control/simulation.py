@@ -184,6 +184,14 @@ def _record(rec, row, scalars, play_weights, deadzone_weights, reference, measur
 
 
 @kernel()
+def _copy_into(out, values):
+    """``out[:] = values``, as a loop: numba >= 0.68 compiles a slice assignment from an array
+    with a shape-mismatch message whose string formatting costs a first run ~9 s to compile."""
+    for i in range(values.shape[0]):
+        out[i] = values[i]
+
+
+@kernel()
 def _finite_state(scalars, play_weights, deadzone_weights, out):
     total = out[OUT_CURRENT] + out[OUT_U] + out[OUT_E_F]
     for value in scalars:
@@ -219,9 +227,9 @@ def _closed_loop_kernel(scalars, play_weights, deadzone_weights, play_state, anc
             _follow_family(scalars, play_weights, deadzone_weights, anchor,
                            knot_temperatures, knot_table, constants, measured_temperature[k])
         # recorded: the estimates this step uses (a family's at this temperature)
-        saved[:] = scalars
-        saved_p[:] = play_weights
-        saved_w[:] = deadzone_weights
+        _copy_into(saved, scalars)
+        _copy_into(saved_p, play_weights)
+        _copy_into(saved_w, deadzone_weights)
         desired = scalars[XD]
         _controller_step(scalars, play_weights, deadzone_weights, play_state, play_thresholds,
                          deadzone_thresholds, constants, reference[k], measured, out)
@@ -262,9 +270,9 @@ def _open_loop_kernel(scalars, play_weights, deadzone_weights, play_state, ancho
         if knot_temperatures.shape[0] > 0:  # _controller_step_at, in two parts
             _follow_family(scalars, play_weights, deadzone_weights, anchor,
                            knot_temperatures, knot_table, constants, measured_temperature[k])
-        saved[:] = scalars
-        saved_p[:] = play_weights
-        saved_w[:] = deadzone_weights
+        _copy_into(saved, scalars)
+        _copy_into(saved_p, play_weights)
+        _copy_into(saved_w, deadzone_weights)
         _controller_step(scalars, play_weights, deadzone_weights, play_state, play_thresholds,
                          deadzone_thresholds, constants, reference[k], measured[k], out)
         if not _finite_state(scalars, play_weights, deadzone_weights, out):

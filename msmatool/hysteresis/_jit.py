@@ -167,3 +167,18 @@ def kernel(**options):
                     raise
         return njit(**options)(function)
     return decorate
+
+
+def readonly(values):
+    """A read-only, C-contiguous float64 view of ``values`` (a copy only where a cast or a
+    gather is needed), for a kernel's inputs.
+
+    numba compiles a kernel once per argument type, and an array's read-only flag is part of
+    its type: a model's arrays are read-only, a computed signal is not. A kernel whose inputs
+    all pass through here compiles once where it compiled twice or three times (0.3-4 s each
+    on a first run)."""
+    import numpy as np
+
+    view = np.ascontiguousarray(values, dtype=np.float64).view()
+    view.flags.writeable = False
+    return view

@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 
 import numpy as np
-from msmatool.hysteresis._jit import kernel
+from msmatool.hysteresis._jit import kernel, readonly
 
 
 @dataclass(frozen=True)
@@ -115,7 +115,7 @@ def fit_metrics(measured, predicted) -> FitMetrics:
             "non-empty 1-D arrays"
         )
     max_error, error_squares, low, high, peak, spread_squares = _summary_kernel(
-        measured, predicted)
+        readonly(measured), readonly(predicted))
     output_range = high - low
     rms = float(np.sqrt(error_squares / measured.size))
     spread = float(np.sqrt(spread_squares))

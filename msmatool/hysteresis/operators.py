@@ -10,7 +10,7 @@ plain-numpy reference (``*_reference``) that the tests compare it against.
 from __future__ import annotations
 
 import numpy as np
-from msmatool.hysteresis._jit import kernel
+from msmatool.hysteresis._jit import kernel, readonly
 
 
 # scalar helpers, compiled, shared by the kernels here and by the controller's step
@@ -76,7 +76,7 @@ def _check_bank_args(signal, thresholds, initial_state):
         raise ValueError(
             f"initial_state has shape {initial_state.shape}, thresholds {thresholds.shape}"
         )
-    return signal, thresholds, initial_state
+    return readonly(signal), readonly(thresholds), readonly(initial_state)
 
 
 def play_bank(signal, thresholds, initial_state=None):
@@ -591,10 +591,10 @@ def pim_then_superposition(signal, play_thresholds, play_weights, initial_state,
     final_state = _pim_so_kernel(
         signal,
         play_thresholds,
-        np.ascontiguousarray(play_weights, dtype=np.float64),
+        readonly(play_weights),
         initial_state,
-        np.ascontiguousarray(dz_thresholds, dtype=np.float64),
-        np.ascontiguousarray(dz_weights, dtype=np.float64),
+        readonly(dz_thresholds),
+        readonly(dz_weights),
         float(input_offset),
         float(output_offset),
         out,
@@ -604,12 +604,7 @@ def pim_then_superposition(signal, play_thresholds, play_weights, initial_state,
 
 def superposition_fast(signal, thresholds, weights):
     """Numba version of :func:`superposition` for long signals (no (n, 2L+1) temporary)."""
-    signal = np.ascontiguousarray(signal, dtype=np.float64)
+    signal = readonly(signal)
     out = np.empty(signal.size)
-    _superposition_kernel(
-        signal,
-        np.ascontiguousarray(thresholds, dtype=np.float64),
-        np.ascontiguousarray(weights, dtype=np.float64),
-        out,
-    )
+    _superposition_kernel(signal, readonly(thresholds), readonly(weights), out)
     return out
