@@ -247,6 +247,7 @@ def test_the_family_files_declare_the_t_api_and_carry_their_provenance(exported)
     assert globals_ and all(line.startswith(("static const ", "const ")) for line in globals_)
 
 
+@pytest.mark.heavy
 @pytest.mark.parametrize("flags", [[], ["-DMSMA_FLOAT"]], ids=["double", "float"])
 def test_compiles_warning_free(exported, compiler, tmp_path, flags):
     result = subprocess.run([compiler, *STRICT, *flags, "-c", str(exported["dir"] / "msma_model.c"),
@@ -255,6 +256,7 @@ def test_compiles_warning_free(exported, compiler, tmp_path, flags):
     assert result.stderr == ""
 
 
+@pytest.mark.heavy
 def test_forward_and_inverse_match_the_family(exported, compiler, tmp_path):
     family = exported["family"]
     binary = build(exported, tmp_path)
@@ -275,6 +277,7 @@ def test_forward_and_inverse_match_the_family(exported, compiler, tmp_path):
                                atol=1e-9 * np.ptp(desired))
 
 
+@pytest.mark.heavy
 def test_the_compensator_starts_from_the_initial_play_state(exported, compiler, tmp_path):
     # the trajectory a current starting at 0.8 makes from the family's initial state: the
     # compensator recovers that current only if it starts from the same state (the synthetic
@@ -291,6 +294,7 @@ def test_the_compensator_starts_from_the_initial_play_state(exported, compiler, 
     np.testing.assert_allclose(compensated, current, rtol=0, atol=1e-9)
 
 
+@pytest.mark.heavy
 def test_outside_knots_matches_the_family(exported, compiler, tmp_path):
     family = exported["family"]
     binary = build(exported, tmp_path)
@@ -303,6 +307,7 @@ def test_outside_knots_matches_the_family(exported, compiler, tmp_path):
     assert 0 < flags.mean() < 1
 
 
+@pytest.mark.heavy
 def test_non_finite_samples_return_nan_and_leave_the_state_alone(exported, compiler, tmp_path):
     family = exported["family"]
     binary = build(exported, tmp_path)
@@ -330,6 +335,7 @@ def test_non_finite_samples_return_nan_and_leave_the_state_alone(exported, compi
                                atol=1e-9)
 
 
+@pytest.mark.heavy
 def test_single_precision_build_is_close(exported, compiler, tmp_path):
     family = exported["family"]
     binary = build(exported, tmp_path, ["-DMSMA_FLOAT"])
@@ -356,6 +362,7 @@ def closed_loop_run(family, duration_s=50.0):
     return simulate(family, ControllerGains(), scenario)
 
 
+@pytest.mark.heavy
 def test_controller_matches_the_closed_loop_run(exported, compiler, tmp_path):
     family = exported["family"]
     columns = closed_loop_run(family).columns
@@ -369,6 +376,7 @@ def test_controller_matches_the_closed_loop_run(exported, compiler, tmp_path):
     assert np.max(np.abs(currents_c - columns["input"])) <= 1e-9
 
 
+@pytest.mark.heavy
 def test_controller_matches_replay_on_a_random_trajectory(exported, compiler, tmp_path):
     # a run the controller never closed: the errors are large and keep the adaptation and
     # the projection busy while the temperature wanders across and beyond the knots
@@ -391,6 +399,7 @@ def test_controller_matches_replay_on_a_random_trajectory(exported, compiler, tm
     assert np.max(np.abs(currents_c - expected)) <= 1e-9
 
 
+@pytest.mark.heavy
 def test_controller_skips_a_sample_without_a_temperature(exported, compiler, tmp_path):
     # a NaN or infinite temperature returns NaN and leaves the controller as it was: the run
     # equals a replay of the samples that had one
@@ -412,6 +421,7 @@ def test_controller_skips_a_sample_without_a_temperature(exported, compiler, tmp
     assert np.max(np.abs(currents_c[kept] - expected)) <= 1e-9
 
 
+@pytest.mark.heavy
 def test_controller_init_refuses_a_temperature_that_is_not_finite(exported, compiler,
                                                                    tmp_path):
     program = tmp_path / "init.c"
@@ -439,6 +449,7 @@ int main(void)
                           check=True).stdout == "-1 -1 -1 0\n"
 
 
+@pytest.mark.heavy
 def test_firmware_written_for_a_single_model_does_not_build_on_a_family(exported, compiler,
                                                                          tmp_path):
     # the untimed API does not exist for a family: code that calls it fails to build (no
@@ -464,6 +475,7 @@ int main(void)
                      result.stderr), result.stderr
 
 
+@pytest.mark.heavy
 def test_single_precision_controller_is_close(exported, compiler, tmp_path):
     family = exported["family"]
     columns = closed_loop_run(family).columns
@@ -560,6 +572,7 @@ def test_cli_refuses_a_family_file_with_a_bad_folder(family_file, tmp_path):
     assert taken.read_text() == "x"
 
 
+@pytest.mark.heavy
 def test_a_family_identified_from_three_logs_exports_c_that_matches_it(compiler, tmp_path):
     # the whole path: three logs -> one family file -> export-c -> the firmware's numbers
     family_path = tmp_path / "family.json"

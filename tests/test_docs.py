@@ -58,6 +58,7 @@ def test_ci_runs_the_readme_s_test_command_verbatim():
     assert f"\n{command}\n" in (ROOT / ".ci" / "run").read_text(encoding="utf-8")
 
 
+@pytest.mark.heavy
 def test_the_site_builds_strictly(tmp_path):
     if importlib.util.find_spec("mkdocs") is None:
         if UNDER_CI:

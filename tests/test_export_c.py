@@ -22,7 +22,14 @@ from msmatool.formats.modelfile import ModelDocument, read_model
 
 runner = CliRunner()
 COMPILER = shutil.which("gcc") or shutil.which("cc")
-needs_compiler = pytest.mark.skipif(COMPILER is None, reason="no C compiler on this machine")
+
+
+def needs_compiler(test):
+    """Skipped where no C compiler is installed; a compiler test is heavy (``pytest -m heavy``)."""
+    return pytest.mark.heavy(pytest.mark.skipif(COMPILER is None,
+                                                reason="no C compiler on this machine")(test))
+
+
 STRICT = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic"]
 SAMPLES = 100_000
 

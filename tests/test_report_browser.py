@@ -198,6 +198,7 @@ def test_the_page_loads_nothing_from_outside(report_file):
         == []
 
 
+@pytest.mark.heavy
 def test_page_renders_in_headless_chromium(report_file, figures, tmp_path):
     browser = chromium()
     page = report_file.read_text(encoding="utf-8")
@@ -252,6 +253,7 @@ def test_page_renders_in_headless_chromium(report_file, figures, tmp_path):
         assert np.abs(drawn - embedded).max() < 0.1, key
 
 
+@pytest.mark.heavy
 def test_the_network_log_sees_a_page_that_loads_from_outside(tmp_path):
     """The no-request check is not vacuous: a page that asks for an image and a style sheet on
     (unresolvable, .invalid) hosts shows both requests in the log."""
