@@ -45,7 +45,7 @@ def test_no_kernel_assigns_an_array_into_a_slice():
 _SCRIPT = r"""
 import json
 import numpy as np
-from msmatool.control.controller import ControllerGains, family_values_into, _knot_interval
+from msmatool.control.controller import ControllerGains, family_values_into
 from msmatool.control.scenarios import Scenario
 from msmatool.control.simulation import simulate, _closed_loop_kernel
 from msmatool.hysteresis import metrics, operators
@@ -73,8 +73,10 @@ for values in (signal, frozen):
     operators.superposition_fast(values, [0.0, 0.5], [1.0, 0.1])
     metrics.fit_metrics(values, signal)
     metrics.fit_metrics(signal, values)
+# each called from Python (a kernel that only other kernels call is not loaded where their
+# cached code holds it)
 kernels = {"_closed_loop_kernel": _closed_loop_kernel, "family_values_into": family_values_into,
-           "_knot_interval": _knot_interval, "_forgetting_kernel": operators._forgetting_kernel,
+           "_forgetting_kernel": operators._forgetting_kernel,
            "_pim_so_kernel": operators._pim_so_kernel,
            "_superposition_kernel": operators._superposition_kernel,
            "_summary_kernel": metrics._summary_kernel}

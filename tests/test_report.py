@@ -14,7 +14,7 @@ from .cli_helpers import read_output_csv
 
 from msmatool.control.simulation import RunResult
 from msmatool.control.tracking import is_step_reference, settled_mask, temperature_phases
-from msmatool.workflows.demo import demo_data_path, run_demo
+from msmatool.workflows.demo import demo_data_path
 from msmatool.errors import ConfigError, DataError
 from msmatool.formats.modelfile import read_model
 from msmatool.hysteresis.metrics import fit_metrics
@@ -40,10 +40,8 @@ DEMO_PAGE_FIGURES = [
 
 
 @pytest.fixture(scope="module")
-def demo(tmp_path_factory):
-    folder = tmp_path_factory.mktemp("report-demo")
-    summary = run_demo(folder)
-    return folder, summary
+def demo(demo_output):
+    return demo_output
 
 
 @pytest.fixture(scope="module")

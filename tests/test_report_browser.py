@@ -20,8 +20,6 @@ import matplotlib.image
 import numpy as np
 import pytest
 
-from msmatool.workflows.demo import run_demo
-
 from .test_report import DEMO_PAGE_FIGURES as EXPECTED_FIGURES, PNG_SIGNATURE
 
 WIDTH = 1200  # the window's width in CSS pixels (device scale factor 1: also screen pixels)
@@ -159,10 +157,8 @@ def assert_not_blank(image, what, min_share=0.01):
 
 
 @pytest.fixture(scope="module")
-def report_file(tmp_path_factory):
-    folder = tmp_path_factory.mktemp("browser-demo")
-    run_demo(folder)
-    return folder / "report.html"
+def report_file(demo_output):
+    return demo_output[0] / "report.html"
 
 
 @pytest.fixture(scope="module")
