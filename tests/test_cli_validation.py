@@ -180,9 +180,12 @@ class TestValidateLog:
             "runs is not hysteresis)")
         assert "{" not in result.stderr
 
-    def test_json_on_stdout(self, validated):
+    def test_json_on_stdout(self, validated, fit_log, val_log):
         summary = json.loads(validated["result"].stdout)
-        assert set(summary) == {"model", "fit"}
+        # the columns' units of the fitted log, and of each log read (issue 28)
+        assert set(summary) == {"model", "fit", "columns", "columns_of_logs"}
+        assert [entry["log"] for entry in summary["columns_of_logs"]] == [
+            str(fit_log), str(val_log)]
         assert summary["model"] == str(validated["path"])
         assert summary["fit"] == validated["document"]["fit"]
         assert summary["fit"]["validation"]["kind"] == "log"
@@ -259,8 +262,8 @@ class TestValidateLog:
         other = out.parent / "renamed.csv"
         lines = val_log.read_text().splitlines(keepends=True)
         other.write_text("t [s],coil [A],stroke [um]\n" + "".join(lines[1:]))
-        result = invoke("identify", fit_log, "--validate", other, "--time", 0, "--input", 1,
-                        "--output", 2, "-o", out / "m.json", *SMALL)
+        result = invoke("identify", fit_log, "--validate", other, "--time-column", 0,
+                        "--input-column", 1, "--output-column", 2, "-o", out / "m.json", *SMALL)
         assert_data_error(result, f"{other}: the input is column 'coil' but in {fit_log} it "
                                   "is 'current': a validation log needs the same signals "
                                   "(rename the column so that both headers agree)")

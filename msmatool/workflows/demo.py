@@ -7,11 +7,11 @@
    with that current (``compensated.csv``): the feedforward error measured on the plant;
 4. the adaptive controller on the synthetic actuator that made the demo logs (``--plant
    synthetic``, the paper's MSMA values of configs/msma.toml): scenario 1 (steps) and scenario 2
-   (heating and cooling), the latter also with the fixed compensator (``run_*.csv``, every
+   (heating and cooling), the latter also with the fixed compensator (``run_*.csv.gz``, every
    10th step);
 5. a temperature family identified from the logs at 22, 37 and 52 °C, validated on the log at
    45 °C (``family.json``), and scenario 2 again with the family as the controller's model,
-   adapting and fixed (``run_sines_family*.csv``);
+   adapting and fixed (``run_sines_family*.csv.gz``);
 6. the report of all of it (``report.html``).
 
 Every file is written at the end, so a demo that fails part-way changes nothing. The demo is a
@@ -31,7 +31,7 @@ from msmatool.formats.modelfile import with_dynamics
 from msmatool.workflows.control import ControlOptions, PlantSpec, control_settings
 from msmatool.workflows.dynamics import DynamicsRequest, run_dynamics
 from msmatool.workflows.identify import identify_request, run_identify
-from msmatool.workflows.inputs import LogSpec, make_folder
+from msmatool.workflows.inputs import LogSpec, make_folder, write_output
 from msmatool.workflows.predict import PredictRequest, run_predict
 from msmatool.workflows.simulate import SimulateRequest, run_simulate
 
@@ -42,6 +42,12 @@ DEMO_FILES = ("msma_openloop.csv", "msma_validation.csv", "msma_steps.csv",
 FAMILY_LOGS = ("msma_22c.csv", "msma_37c.csv", "msma_52c.csv")
 FAMILY_KNOTS_C = (22.0, 37.0, 52.0)
 FAMILY_VALIDATION = "msma_45c.csv"
+#: the suffix of the demo's run files: gzip-compressed CSVs (a third of the plain CSV's size)
+RUN_SUFFIX = ".csv.gz"
+#: their significant digits: 12, as predict's; a demo run records every 10th step, so replay
+#: cannot take it and the 17 digits that make replay exact buy nothing (with 17 the folder is
+#: 31.9 MB at gzip's level 1, and under 30 MB only at level 6, which takes 10 s longer)
+RUN_DIGITS = 12
 _LOG_COLUMNS = {"input": "current", "output": "displacement"}
 
 
@@ -130,7 +136,6 @@ class DemoSummary:
 def run_demo(folder: Path, progress=None) -> DemoSummary:
     """Run the demo, writing its files into ``folder`` (created if missing)."""
     from msmatool.errors import DataError
-    from msmatool.formats.atomic import write_atomic
     from msmatool.formats.tables import csv_text
     from msmatool.report import ModelEntry, RunEntry, build_report
 
@@ -170,14 +175,11 @@ def run_demo(folder: Path, progress=None) -> DemoSummary:
     control, runs = {}, []
     for name, adapt in (("steps", True), ("sines", True), ("sines", False)):
         report(f"simulate {name}{'' if adapt else ' (fixed)'}", 0, 1)
-        scenario = control_settings(msma, replace(synthetic, scenario=name, record_every=10))
-        simulated = run_simulate(SimulateRequest(document, scenario, adapt=adapt))
-        run = simulated.run
         label = name if adapt else f"{name}_no_adapt"
-        control[label] = run.metrics
-        # as simulate -o writes it: the model's SHA-256 first, which replay checks
-        outputs[f"run_{label}"] = (folder / f"run_{label}.csv", simulated.csv())
-        runs.append(RunEntry.from_result(f"run_{label}.csv", run))
+        control[label], outputs[f"run_{label}"], entry = _demo_run(
+            folder, label, document, control_settings(
+                msma, replace(synthetic, scenario=name, record_every=10)), adapt)
+        runs.append(entry)
 
     report("family", 0, 1)
     family = _identify_family(report)
@@ -190,24 +192,24 @@ def run_demo(folder: Path, progress=None) -> DemoSummary:
     for adapt in (True, False):
         label = "sines_family" if adapt else "sines_family_no_adapt"
         report(f"simulate sines with the family{'' if adapt else ' (fixed)'}", 0, 1)
-        scenario = control_settings(msma, replace(synthetic, scenario="sines", record_every=10))
-        simulated = run_simulate(SimulateRequest(family_document, scenario, adapt=adapt))
-        control[label] = simulated.run.metrics
-        outputs[f"run_{label}"] = (folder / f"run_{label}.csv", simulated.csv())
-        runs.append(RunEntry.from_result(f"run_{label}.csv", simulated.run))
+        control[label], outputs[f"run_{label}"], entry = _demo_run(
+            folder, label, family_document, control_settings(
+                msma, replace(synthetic, scenario="sines", record_every=10)), adapt)
+        runs.append(entry)
 
     report("report", 0, 1)
     log = _log("msma_openloop.csv").read()
     page = build_report([ModelEntry(name="model.json", document=document, time=log.time,
                                     current=log.values["input"],
-                                    displacement=log.values["output"]),
+                                    displacement=log.values["output"],
+                                    log_name="msma_openloop.csv", log_sha256=log.sha256),
                          ModelEntry(name="family.json", document=family_document)],
                         runs, title="msmatool demo",
                         current_limits=(settings.gains.input_min, settings.gains.input_max),
                         error_band=settings.scenario.band_um)
     outputs["report"] = (folder / "report.html", page.html())
     for path, text in outputs.values():
-        write_atomic(path, text)
+        write_output(str(path), text)  # a run's table as its suffix says
     fit = document.fit
     return DemoSummary(
         dynamics=dynamics.fit.to_dict(),
@@ -224,6 +226,20 @@ def run_demo(folder: Path, progress=None) -> DemoSummary:
                                                                   "max_error_percent_of_range")},
                 "validation": family.validation.fit.to_dict(),
                 "knots_c": list(FAMILY_KNOTS_C)})
+
+
+def _demo_run(folder: Path, label: str, document, settings, adapt: bool):
+    """One simulated run of the demo: its metrics, its file (name and table) and its report
+    entry."""
+    from msmatool.report import RunEntry
+
+    simulated = run_simulate(SimulateRequest(document, settings, adapt=adapt))
+    name = f"run_{label}{RUN_SUFFIX}"
+    # as simulate -o writes it (the model's SHA-256 first, which replay checks), gzipped and
+    # with 12 digits: the folder was 84 MB of CSVs
+    output = (folder / name, replace(simulated.table(), digits=RUN_DIGITS))
+    return (simulated.run.metrics, output,
+            RunEntry.from_result(name, simulated.run, simulated.model_sha256))
 
 
 def _identify_family(report):

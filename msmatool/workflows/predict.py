@@ -17,8 +17,8 @@ import numpy as np
 from msmatool.errors import DataError, ModelError, UsageError
 from msmatool.workflows import text
 from msmatool.workflows.inputs import (
-    ColumnsCsv, LogSpec, check_output, check_units, load_model, model_name, require_finite,
-    write_output,
+    ColumnsCsv, LogSpec, check_output, check_units, load_model, model_column_units, model_name,
+    output_size_warnings, require_finite, write_output,
 )
 
 #: the role of a log's temperature column (°C)
@@ -160,16 +160,18 @@ def resolve_temperature(document, model_source: str, command: str, signals, samp
 
 
 def read_log_and_model(log: LogSpec, model, command: str, temperature_c: Optional[float],
-                       temperature_column: Optional[str]):
+                       temperature_column: Optional[str], output_path: Optional[str] = None):
     """A log (with its temperature column, if one is named), then the model in its units, then
     a family's temperature along it: (Signals, ModelDocument, TemperatureUse or None).
 
     The log is read first: the model and its evaluation bring numba and its compiled kernels,
     which would otherwise be resident under the parser's peak (a 10-million-row log: 0.84 GB
     at most resident instead of 1.01 GB), and a bad log is reported before a bad model.
-    ``command`` names the command in the messages (see :func:`resolve_temperature`)."""
-    signals = with_temperature_column(log, temperature_column).read()
+    ``command`` names the command in the messages (see :func:`resolve_temperature`);
+    ``output_path``, the file it writes, must not name a column of the log."""
+    signals = with_temperature_column(log, temperature_column).read(output_path=output_path)
     document = load_model(model)
+    signals = signals.with_default_units(model_column_units(document))
     for role in ("input", "output"):
         check_units(role, signals.units[role], document.units[role], signals.source)
     temperature = resolve_temperature(document, model_name(model), command, signals,
@@ -257,10 +259,12 @@ class PredictOutcome(ColumnsCsv):
     warnings: tuple
     output_path: Optional[str]
     temperature: Optional[TemperatureUse] = None
+    log_columns: tuple = ()  # the log's LogColumns: its columns and their units
 
     def to_dict(self) -> dict:
         evaluation = self.evaluation
-        result = {"warmup_s": evaluation.start_s, "metrics": evaluation.fit.to_dict(),
+        result = {**text.columns_entries(self.log_columns),
+                  "warmup_s": evaluation.start_s, "metrics": evaluation.fit.to_dict(),
                   "mean_error": evaluation.mean_error,
                   "nrmse_without_mean_error_percent": evaluation.nrmse_without_mean_error_percent,
                   "glitches": self.glitches.to_dict()}
@@ -284,12 +288,12 @@ class PredictOutcome(ColumnsCsv):
         evaluation = self.evaluation
         bandwidth = quasi_static_lambda(self.document)
         lag = "" if bandwidth is None else f" through its lag (lambda* = {bandwidth:.4g} 1/s)"
-        return text.metrics_lines(
+        return "\n".join(text.columns_lines(self.log_columns) + [text.metrics_lines(
             f"{self.source} with {model_name}"
             f"{'' if self.temperature is None else ' ' + self.temperature.description}{lag} "
             f"(warm-up {evaluation.start_s:g} s)",
             evaluation.fit.to_dict(), self.document.units["output"],
-            [text.mean_error_row(evaluation, self.document.units["output"])])
+            [text.mean_error_row(evaluation, self.document.units["output"])])])
 
 
 def run_predict(request: PredictRequest, progress=None) -> PredictOutcome:
@@ -308,7 +312,8 @@ def run_predict(request: PredictRequest, progress=None) -> PredictOutcome:
     report = progress or (lambda stage, done, total: None)
     check_output(request.output_path, request.model, request.log.source)
     signals, document, temperature = read_log_and_model(
-        request.log, request.model, "predict", request.temperature_c, request.temperature_column)
+        request.log, request.model, "predict", request.temperature_c, request.temperature_column,
+        request.output_path)
     current, measured = signals.values["input"], signals.values["output"]
     report("model prediction", 0, 1)
     from msmatool.hysteresis.identification import find_glitches
@@ -338,8 +343,10 @@ def run_predict(request: PredictRequest, progress=None) -> PredictOutcome:
                     "error": measured - evaluation.predicted})
     outcome = PredictOutcome(document=document, source=signals.source, evaluation=evaluation,
                              glitches=glitches, columns=columns, warnings=tuple(warnings),
-                             output_path=None, temperature=temperature)
+                             output_path=None, temperature=temperature,
+                             log_columns=(signals.columns(),))
     if request.output_path is None:
         return outcome
-    write_output(request.output_path, outcome.csv_bytes(report))
-    return replace(outcome, output_path=request.output_path)
+    write_output(request.output_path, outcome.table(report))
+    return replace(outcome, output_path=request.output_path,
+                   warnings=outcome.warnings + output_size_warnings(request.output_path))
