@@ -67,9 +67,9 @@ def main() -> None:
                                              str(args.tree)], env, folder)
         run_env = dict(env, XDG_CACHE_HOME=str(folder / "cache"))
         msmatool = str(venv / "bin" / "msmatool")
-        first = timed("msmatool demo (first)", [msmatool, "demo", "--out", "first"], run_env,
+        first = timed("msmatool demo (first)", [msmatool, "demo", "-o", "first"], run_env,
                       folder)
-        second = timed("msmatool demo (second)", [msmatool, "demo", "--out", "second"],
+        second = timed("msmatool demo (second)", [msmatool, "demo", "-o", "second"],
                        run_env, folder)
         cached = sorted((folder / "cache").rglob("*.nbi"))
         print(f"numba cache: {len(cached)} kernels' index files under $XDG_CACHE_HOME/numba")
