@@ -107,7 +107,8 @@ def test_a_large_plain_csv_says_its_size_and_how_to_write_a_smaller_one(tmp_path
     stem = str(path)[:-4]
     assert result.stderr == (
         f"Warning: {path}: {size:.0f} MB written; -o {stem}.csv.gz (gzip) or -o "
-        f"{stem}.parquet writes the same table in about a third of it\n")
+        f"{stem}.parquet writes the same table in about a third of it: the table is complete "
+        "and exact; write it compressed if its size matters\n")
     # not for a compressed one, nor for one under the limit
     assert invoke("simulate", "-m", MODEL, "--duration", "1", "-o", tmp_path / "run.csv.gz",
                   "-q").stderr == ""

@@ -7,6 +7,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Callable, Iterator, Mapping, Optional
 
+from msmatool.warning_texts import warned
+
 #: gzip's level for a ``.csv.gz``: on a simulated run's CSV, level 1 writes 0.34 of its size
 #: in 2.6 times the plain CSV's write, level 6 writes 0.315 in 7.3 times (levels 2-5 between)
 GZIP_LEVEL = 1
@@ -136,5 +138,5 @@ def large_csv_warning(path: Optional[str]) -> tuple:
     if size <= LARGE_CSV_BYTES:
         return ()
     stem = str(path)[:-4] if str(path).lower().endswith(".csv") else str(path)
-    return (f"{path}: {size / 1e6:.0f} MB written; -o {stem}.csv.gz (gzip) or -o "
-            f"{stem}.parquet writes the same table in about a third of it",)
+    return (warned("large_csv", f"{path}: {size / 1e6:.0f} MB written; -o {stem}.csv.gz "
+                   f"(gzip) or -o {stem}.parquet writes the same table in about a third of it"),)

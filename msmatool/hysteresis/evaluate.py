@@ -12,6 +12,7 @@ from msmatool.hysteresis.lagged import predicted_through_lag
 from msmatool.hysteresis.metrics import FitMetrics, fit_metrics
 from msmatool.hysteresis.mpim import MPIM
 from msmatool.hysteresis.operators import forgetting_sample
+from msmatool.warning_texts import warned
 
 
 def resolve_warmup(time, centred_input, thresholds, warmup_s: Optional[float]):
@@ -24,10 +25,10 @@ def resolve_warmup(time, centred_input, thresholds, warmup_s: Optional[float]):
     if warmup_s is None:
         warmup = forgetting_sample(centred_input, thresholds)
         if warmup is None:
-            return 0, (
+            return 0, warned(
+                "warmup_never_forgets",
                 "the input never swings far enough for the widest play to forget its initial "
-                "state; using every sample from the model's initial state"
-            )
+                "state; using every sample from the model's initial state")
         return warmup, None
     return warmup_samples(time, warmup_s), None
 
@@ -112,7 +113,8 @@ def predicted_displacement(model, time, current, bandwidth_per_s: Optional[float
     temperature_c : float or (n_samples,) array, optional
         A family's temperature (°C); None for a single model.
     measured : (n_samples,) array, optional
-        The measured displacement (needed with ``bandwidth_per_s``), output units.
+        The measured displacement (needed with ``bandwidth_per_s``, unless ``first_scored``
+        is past the last sample: the lag then runs from rest throughout), output units.
     first_scored : int
         The first sample compared with it (the warm-up's length).
     """
@@ -120,6 +122,6 @@ def predicted_displacement(model, time, current, bandwidth_per_s: Optional[float
         current, temperature_c)
     if bandwidth_per_s is None:
         return static
-    if measured is None:
+    if measured is None and first_scored < static.size:
         raise ValueError("a prediction through the lag needs the measured displacement")
     return predicted_through_lag(time, static, bandwidth_per_s, measured, first_scored)

@@ -54,6 +54,9 @@ class LogSpec:
     content : bytes, optional
         The file's bytes, already read (a log shipped to a worker that may not see the
         file); ``source`` then only names it.
+    optional : tuple of str
+        Roles the log may lack: a column of theirs that the log does not have is left out of
+        the signals (``predict`` of a log without a measured displacement).
     decimal : {".", ","}, optional
         A text log's decimal mark; None: told from the file.
     """
@@ -66,6 +69,7 @@ class LogSpec:
     resample: bool = False
     units: Mapping[str, Optional[str]] = field(default_factory=dict)
     content: Optional[bytes] = field(default=None, repr=False, compare=False)
+    optional: tuple = ()
     decimal: Optional[str] = None
 
     def __post_init__(self):
@@ -112,7 +116,9 @@ class LogSpec:
 
         table = read_table(self.source, self.content, self.decimal)
         refuse_column_as_output(output_path, table)
-        return extract_signals(table, dict(self.columns),
+        columns = {role: selector for role, selector in self.columns.items()
+                   if role not in self.optional or _has_column(table, selector, role)}
+        return extract_signals(table, columns,
                                time=self.time,
                                rate_hz=self.rate_hz, nan=self.nan, resample=self.resample,
                                units=dict(self.units) or None,
@@ -122,6 +128,15 @@ class LogSpec:
         """The same columns and cleaning for another log (a validation log)."""
         return LogSpec(source, self.columns, self.time, self.rate_hz, self.nan, self.resample,
                        self.units, decimal=self.decimal)
+
+
+def _has_column(table, selector, role: str) -> bool:
+    """Whether ``table`` has the column ``selector`` names."""
+    try:
+        table.find(selector, role)
+    except DataError:
+        return False
+    return True
 
 
 def check_time_source(time: Optional[str], rate_hz: Optional[float]) -> None:

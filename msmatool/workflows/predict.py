@@ -15,6 +15,7 @@ from typing import Optional
 import numpy as np
 
 from msmatool.errors import DataError, ModelError, UsageError
+from msmatool.warning_texts import warned
 from msmatool.workflows import text
 from msmatool.workflows.inputs import (
     ColumnsCsv, LogSpec, check_output, check_units, load_model, model_column_units, model_name,
@@ -140,9 +141,10 @@ def resolve_temperature(document, model_source: str, command: str, signals, samp
         values = np.full(samples, float(temperature_c))
         outside = samples if bool(family.outside(temperature_c)) else 0
         nearest = low if temperature_c < low else high
-        warning = (f"the temperature {temperature_c:g} °C is outside the family's knots "
-                   f"({low:g} to {high:g} °C): the model is held at the {nearest:g} °C knot "
-                   f"for all {samples} samples" if outside else None)
+        warning = (warned("outside_knots", f"the temperature {temperature_c:g} °C is outside "
+                          f"the family's knots ({low:g} to {high:g} °C), so the model is held "
+                          f"at the {nearest:g} °C knot for all {samples} samples")
+                   if outside else None)
         return TemperatureUse(values, outside, warning, f"at {temperature_c:g} °C")
     require_celsius(signals)
     values = np.asarray(signals.values[TEMPERATURE_ROLE], dtype=np.float64)
@@ -150,10 +152,11 @@ def resolve_temperature(document, model_source: str, command: str, signals, samp
     outside = int(np.count_nonzero(beyond))
     warning = None
     if outside:
-        warning = (f"{outside} of {samples} samples of {signals.source} have a temperature "
-                   f"outside the family's knots ({low:g} to {high:g} °C; they reach "
-                   f"{values[beyond].min():g} to {values[beyond].max():g} °C): the model is "
-                   "held at the nearest knot there")
+        warning = warned("outside_knots", f"{outside} of {samples} samples of "
+                         f"{signals.source} have a temperature outside the family's knots "
+                         f"({low:g} to {high:g} °C; they reach {values[beyond].min():g} to "
+                         f"{values[beyond].max():g} °C), where the model is held at the "
+                         "nearest knot")
     description = (f"along the column '{signals.names[TEMPERATURE_ROLE]}' "
                    f"({values.min():g} to {values.max():g} °C)")
     return TemperatureUse(values, outside, warning, description)
@@ -173,6 +176,8 @@ def read_log_and_model(log: LogSpec, model, command: str, temperature_c: Optiona
     document = load_model(model)
     signals = signals.with_default_units(model_column_units(document))
     for role in ("input", "output"):
+        if role not in signals.units:  # a log without a measured displacement
+            continue
         check_units(role, signals.units[role], document.units[role], signals.source)
     temperature = resolve_temperature(document, model_name(model), command, signals,
                                       signals.values["input"].size, temperature_c,
@@ -223,11 +228,16 @@ class PredictRequest:
     output_path : str, optional
         CSV to write: ``time [s],input [V],measured [um],predicted [um],error [um]`` in the
         model's units (:attr:`PredictOutcome.column_units`; a family's with
-        ``temperature [C]`` after the input).
+        ``temperature [C]`` after the input); without a measurement, ``time``, ``input`` and
+        ``predicted`` only (no empty columns, which would not read back as a log).
     temperature_c : float, optional
         The temperature of the whole log, °C (a family only).
     temperature_column : str, optional
         The log's temperature column (°C), name or 0-based index (a family only).
+    metrics_optional : bool
+        Predict without metrics (:attr:`PredictOutcome.metrics_skipped` says why) a log that
+        has no measured displacement (its role ``output`` in ``log.optional``, and the column
+        absent) or a constant one; False: such a log is an error (batch predict).
 
     Raises
     ------
@@ -241,6 +251,7 @@ class PredictRequest:
     output_path: Optional[str] = None
     temperature_c: Optional[float] = None
     temperature_column: Optional[str] = None
+    metrics_optional: bool = False
 
     def __post_init__(self):
         check_temperature_options(self.temperature_c, self.temperature_column)
@@ -249,7 +260,8 @@ class PredictRequest:
 @dataclass(frozen=True, eq=False)
 class PredictOutcome(ColumnsCsv):
     """The evaluation (:class:`~msmatool.hysteresis.validation.Validation`), the glitches, the
-    prediction's columns and what was written."""
+    prediction's columns and what was written; without metrics (``evaluation`` and
+    ``glitches`` None), ``metrics_skipped`` says why."""
 
     document: object
     source: str
@@ -259,15 +271,23 @@ class PredictOutcome(ColumnsCsv):
     warnings: tuple
     output_path: Optional[str]
     temperature: Optional[TemperatureUse] = None
+    metrics_skipped: Optional[str] = None
     log_columns: tuple = ()  # the log's LogColumns: its columns and their units
 
     def to_dict(self) -> dict:
         evaluation = self.evaluation
-        result = {**text.columns_entries(self.log_columns),
-                  "warmup_s": evaluation.start_s, "metrics": evaluation.fit.to_dict(),
-                  "mean_error": evaluation.mean_error,
-                  "nrmse_without_mean_error_percent": evaluation.nrmse_without_mean_error_percent,
-                  "glitches": self.glitches.to_dict()}
+        if evaluation is None:
+            result = {**text.columns_entries(self.log_columns), "warmup_s": None,
+                      "metrics": None, "metrics_skipped": self.metrics_skipped,
+                      "mean_error": None, "nrmse_without_mean_error_percent": None,
+                      "glitches": None}
+        else:
+            result = {
+                **text.columns_entries(self.log_columns),
+                "warmup_s": evaluation.start_s, "metrics": evaluation.fit.to_dict(),
+                "mean_error": evaluation.mean_error,
+                "nrmse_without_mean_error_percent": evaluation.nrmse_without_mean_error_percent,
+                "glitches": self.glitches.to_dict()}
         if self.temperature is not None:
             values = self.temperature.values
             result["temperature_c"] = {"min": float(values.min()), "max": float(values.max()),
@@ -288,17 +308,50 @@ class PredictOutcome(ColumnsCsv):
         evaluation = self.evaluation
         bandwidth = quasi_static_lambda(self.document)
         lag = "" if bandwidth is None else f" through its lag (lambda* = {bandwidth:.4g} 1/s)"
+        title = (f"{self.source} with {model_name}"
+                 f"{'' if self.temperature is None else ' ' + self.temperature.description}{lag}")
+        if evaluation is None:
+            return "\n".join(text.columns_lines(self.log_columns) + [text.rows(
+                title, [("samples", f"{self.columns['time'].size}"),
+                        ("metrics", "none (see above)")])])
         return "\n".join(text.columns_lines(self.log_columns) + [text.metrics_lines(
-            f"{self.source} with {model_name}"
-            f"{'' if self.temperature is None else ' ' + self.temperature.description}{lag} "
-            f"(warm-up {evaluation.start_s:g} s)",
+            f"{title} (warm-up {evaluation.start_s:g} s)",
             evaluation.fit.to_dict(), self.document.units["output"],
             [text.mean_error_row(evaluation, self.document.units["output"])])])
+
+    @property
+    def notes(self) -> tuple:
+        """Why no metrics were computed, for a log without a measurement (a constant one is
+        a warning)."""
+        if self.metrics_skipped is None or "measured" in self.columns:
+            return ()
+        return (self.metrics_skipped,)
+
+
+def _why_no_metrics(request: PredictRequest, signals, measured, model) -> Optional[str]:
+    """Why the log is predicted without metrics (None: with them): no measured displacement,
+    or a constant one after the warm-up, when the request allows it."""
+    from msmatool.hysteresis.evaluate import resolve_warmup
+
+    if not request.metrics_optional:
+        return None
+    if measured is None:
+        return (f"{signals.source} has no measured displacement (no column "
+                f"'{request.log.columns['output']}'): the prediction is written without the "
+                "measured and error columns, and no metrics were computed")
+    current = np.asarray(signals.values["input"]) - model.input_offset
+    start, _ = resolve_warmup(signals.time, current, model.play.thresholds, request.warmup_s)
+    if start < measured.size and measured[start:].max() != measured[start:].min():
+        return None
+    return warned("measured_constant", f"the measured displacement (column "
+                  f"'{signals.names['output']}') is constant after the warm-up, so no metrics "
+                  "were computed (they are relative to its range)")
 
 
 def run_predict(request: PredictRequest, progress=None) -> PredictOutcome:
     """The model's prediction of the log and its metrics after the warm-up (a family's along
-    the request's temperature).
+    the request's temperature); without metrics where the request allows it
+    (:attr:`PredictRequest.metrics_optional`).
 
     Raises
     ------
@@ -314,21 +367,59 @@ def run_predict(request: PredictRequest, progress=None) -> PredictOutcome:
     signals, document, temperature = read_log_and_model(
         request.log, request.model, "predict", request.temperature_c, request.temperature_column,
         request.output_path)
-    current, measured = signals.values["input"], signals.values["output"]
+    current, measured = signals.values["input"], signals.values.get("output")
     report("model prediction", 0, 1)
+    model = (document.model if temperature is None
+             else FamilyAlongTemperature(document.model, temperature.values))
+    warnings = list(signals.warnings)
+    if temperature is not None and temperature.warning:
+        warnings.append(temperature.warning)
+    skipped = _why_no_metrics(request, signals, measured, model)
+    columns = {"time": signals.time, "input": current}
+    if temperature is not None:
+        columns["temperature"] = temperature.values
+    if skipped is None:
+        evaluation, glitches = _evaluated(model, signals, document, request, warnings)
+        columns.update({"measured": measured, "predicted": evaluation.predicted,
+                        "error": measured - evaluation.predicted})
+    else:
+        from msmatool.hysteresis.evaluate import predicted_displacement
+
+        evaluation = glitches = None
+        # nothing scored, so no measured sample to restart a lag from: it runs from rest
+        predicted = predicted_displacement(model, signals.time, current,
+                                           quasi_static_lambda(document), measured=None,
+                                           first_scored=current.size)
+        if measured is None:
+            columns["predicted"] = predicted
+        else:  # constant: a warning (a planned input without a measurement is not one)
+            warnings.append(skipped)
+            columns.update({"measured": measured, "predicted": predicted,
+                            "error": measured - predicted})
+    outcome = PredictOutcome(document=document, source=signals.source, evaluation=evaluation,
+                             glitches=glitches, columns=columns, warnings=tuple(warnings),
+                             output_path=None, temperature=temperature, metrics_skipped=skipped,
+                             log_columns=(signals.columns(),))
+    if request.output_path is None:
+        return outcome
+    write_output(request.output_path, outcome.table(report))
+    return replace(outcome, output_path=request.output_path,
+                   warnings=outcome.warnings + output_size_warnings(request.output_path))
+
+
+def _evaluated(model, signals, document, request: PredictRequest, warnings: list):
+    """The evaluation of the model on the log and its glitches; their warnings appended to
+    ``warnings``."""
+    from msmatool.formats.modelfile import quasi_static_lambda
     from msmatool.hysteresis.identification import find_glitches
     from msmatool.hysteresis.validation import validate_log
 
-    model = (document.model if temperature is None
-             else FamilyAlongTemperature(document.model, temperature.values))
+    current, measured = signals.values["input"], signals.values["output"]
     evaluation = validate_log(model, signals.time, current, measured, signals.source,
                               warmup_s=request.warmup_s,
                               bandwidth_per_s=quasi_static_lambda(document))
     require_finite({**evaluation.fit.to_dict(), "mean_error": evaluation.mean_error},
                    f"{signals.source} with the model")
-    warnings = list(signals.warnings)
-    if temperature is not None and temperature.warning:
-        warnings.append(temperature.warning)
     if evaluation.warning:
         warnings.append(evaluation.warning)
     glitches = find_glitches(signals.time, measured, evaluation.predicted,
@@ -336,17 +427,4 @@ def run_predict(request: PredictRequest, progress=None) -> PredictOutcome:
     message = glitches.message(document.units.get("output", ""))
     if message:
         warnings.append(message)
-    columns = {"time": signals.time, "input": current}
-    if temperature is not None:
-        columns["temperature"] = temperature.values
-    columns.update({"measured": measured, "predicted": evaluation.predicted,
-                    "error": measured - evaluation.predicted})
-    outcome = PredictOutcome(document=document, source=signals.source, evaluation=evaluation,
-                             glitches=glitches, columns=columns, warnings=tuple(warnings),
-                             output_path=None, temperature=temperature,
-                             log_columns=(signals.columns(),))
-    if request.output_path is None:
-        return outcome
-    write_output(request.output_path, outcome.table(report))
-    return replace(outcome, output_path=request.output_path,
-                   warnings=outcome.warnings + output_size_warnings(request.output_path))
+    return evaluation, glitches
