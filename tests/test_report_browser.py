@@ -20,8 +20,6 @@ import matplotlib.image
 import numpy as np
 import pytest
 
-from msmatool.workflows.demo import run_demo
-
 from .test_report import DEMO_PAGE_FIGURES as EXPECTED_FIGURES, PNG_SIGNATURE
 
 WIDTH = 1200  # the window's width in CSS pixels (device scale factor 1: also screen pixels)
@@ -159,10 +157,8 @@ def assert_not_blank(image, what, min_share=0.01):
 
 
 @pytest.fixture(scope="module")
-def report_file(tmp_path_factory):
-    folder = tmp_path_factory.mktemp("browser-demo")
-    run_demo(folder)
-    return folder / "report.html"
+def report_file(demo_output):
+    return demo_output[0] / "report.html"
 
 
 @pytest.fixture(scope="module")
@@ -198,6 +194,7 @@ def test_the_page_loads_nothing_from_outside(report_file):
         == []
 
 
+@pytest.mark.heavy
 def test_page_renders_in_headless_chromium(report_file, figures, tmp_path):
     browser = chromium()
     page = report_file.read_text(encoding="utf-8")
@@ -252,6 +249,7 @@ def test_page_renders_in_headless_chromium(report_file, figures, tmp_path):
         assert np.abs(drawn - embedded).max() < 0.1, key
 
 
+@pytest.mark.heavy
 def test_the_network_log_sees_a_page_that_loads_from_outside(tmp_path):
     """The no-request check is not vacuous: a page that asks for an image and a style sheet on
     (unresolvable, .invalid) hosts shows both requests in the log."""
