@@ -34,6 +34,13 @@ def flat(text: str) -> str:
     return " ".join(re.sub(r"[│╭╮╰╯─]", " ", text).split())
 
 
+def in_panel(fragment: str, text: str) -> bool:
+    """Whether ``fragment`` is in stderr ``text`` drawn by rich: compared without any
+    whitespace, since rich breaks a token longer than the panel (a long temporary path) at the
+    panel's edge, and :func:`flat` then shows the break as a space."""
+    return "".join(fragment.split()) in "".join(flat(text).split())
+
+
 def assert_ok(result):
     assert result.exit_code == 0, (result.exit_code, result.stdout, result.stderr,
                                    repr(result.exception))
@@ -63,4 +70,4 @@ def assert_usage_error(result, *fragments):
     text = flat(result.stderr)
     assert "Usage:" in text
     for fragment in fragments:
-        assert fragment in text, text
+        assert in_panel(fragment, result.stderr), text

@@ -12,7 +12,7 @@ import pytest
 
 from msmatool.workflows.batch_items import items_from_manifest
 from msmatool.workflows.identify import IdentifyOptions
-from tests.cli_helpers import assert_ok, flat, invoke
+from tests.cli_helpers import assert_ok, flat, in_panel, invoke
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -156,8 +156,8 @@ def test_output_given_a_header_name_says_what_changed(tmp_path, monkeypatch):
         f"{a:.4f},{b:.4f},{3 * b:.4f}\n" for a, b in zip(t, current)))
     result = invoke("identify", log, "--output", "stroke")
     assert result.exit_code == 2
-    assert (f"'stroke' is a column of {log}: --output is now the file to write"
-            in flat(result.stderr))
+    assert in_panel(f"'stroke' is a column of {log}: --output is now the file to write",
+                    result.stderr)
     assert not (tmp_path / "stroke").exists()
     # a path that is not a column name is a file, as ever
     assert_ok(invoke("identify", log, "--output-column", "stroke", "--play-order", 1,

@@ -40,4 +40,11 @@ def test_the_readme_s_command_leaves_the_heavy_cases_out():
 def test_ci_runs_the_heavy_step_after_the_readme_s_command():
     script = (ROOT / ".ci" / "run").read_text(encoding="utf-8").splitlines()
     readme = script.index("python -m pip install -e '.[test]' && python -m pytest")
-    assert "python -m pytest -m heavy" in script[readme + 1:]
+    assert "python -m pytest -m heavy -n 0" in script[readme + 1:]
+
+
+def test_the_readme_s_command_runs_on_every_core():
+    # pytest-xdist: two workers on this project's 2-core machine, 3 minutes instead of 5
+    options = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))
+    addopts = shlex.split(options["tool"]["pytest"]["ini_options"]["addopts"])
+    assert addopts[addopts.index("-n") + 1] == "auto"
