@@ -71,6 +71,14 @@ def main() -> None:
                       folder)
         second = timed("msmatool demo (second)", [msmatool, "demo", "-o", "second"],
                        run_env, folder)
+        # the README's way: the install command runs msmatool warmup, into another empty cache
+        warm_env = dict(env, XDG_CACHE_HOME=str(folder / "cache-warmup"))
+        warmup = timed("msmatool warmup", [msmatool, "warmup"], warm_env, folder)
+        after = timed("msmatool demo (first, after the warm-up)",
+                      [msmatool, "demo", "-o", "after-warmup"], warm_env, folder)
+        print(f"after the warm-up, first / second demo: wall {after[0] / second[0]:.2f} x, "
+              f"CPU {after[1] / second[1]:.2f} x; install + warm-up + first demo "
+              f"{install[0] + warmup[0] + after[0]:.1f} s wall")
         cached = sorted((folder / "cache").rglob("*.nbi"))
         print(f"numba cache: {len(cached)} kernels' index files under $XDG_CACHE_HOME/numba")
         print(f"first / second demo: wall {first[0] / second[0]:.2f} x, "

@@ -64,6 +64,7 @@ COMMANDS = (
     (app, "report", report_command.report),
     (app, "export-c", model_commands.export_c),
     (app, "demo", demo_command.demo),
+    (app, "warmup", demo_command.warmup),
     (batch_app, "identify", batch_commands.batch_identify),
     (batch_app, "predict", batch_commands.batch_predict),
     (batch_app, "simulate", batch_commands.batch_simulate),

@@ -7,7 +7,7 @@ The demo is imported inside the command so that ``msmatool --help`` stays fast.
 from pathlib import Path
 from typing import Annotated
 
-from msmatool.cli.command_output import emit, handle_errors, json_text, warn
+from msmatool.cli.command_output import emit, handle_errors, json_text, say, warn
 from msmatool.cli.option_declarations import JsonFlag, Quiet, output_option
 from msmatool.progress import StderrProgress
 
@@ -26,3 +26,15 @@ def demo(
         summary = run_demo(Path(out), progress)
     warn(summary.warnings)
     emit(json_text(summary.to_dict()) if as_json else summary.table() + "\n")
+
+
+@handle_errors
+def warmup(quiet: Quiet = False):
+    """Compile every kernel the commands use into numba's cache, once after an install (about
+    20 s here), so that no later command waits for the compiler."""
+    from msmatool.workflows.warmup import run_warmup
+
+    with StderrProgress("warmup", quiet) as progress:
+        outcome = run_warmup(progress)
+    if not quiet:
+        say(outcome.summary(), quiet)

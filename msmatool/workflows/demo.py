@@ -24,6 +24,7 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 from importlib import resources
 from pathlib import Path
+from typing import Optional
 
 import numpy as np
 
@@ -133,8 +134,11 @@ class DemoSummary:
         return "\n".join(lines)
 
 
-def run_demo(folder: Path, progress=None) -> DemoSummary:
-    """Run the demo, writing its files into ``folder`` (created if missing)."""
+def run_demo(folder: Path, progress=None,
+             control_duration_s: Optional[float] = None) -> DemoSummary:
+    """Run the demo, writing its files into ``folder`` (created if missing);
+    ``control_duration_s`` shortens its closed-loop runs (the warm-up's: it needs every
+    compiled kernel once, not the runs' metrics)."""
     from msmatool.errors import DataError
     from msmatool.formats.tables import csv_text
     from msmatool.report import ModelEntry, RunEntry, build_report
@@ -178,7 +182,8 @@ def run_demo(folder: Path, progress=None) -> DemoSummary:
         label = name if adapt else f"{name}_no_adapt"
         control[label], outputs[f"run_{label}"], entry = _demo_run(
             folder, label, document, control_settings(
-                msma, replace(synthetic, scenario=name, record_every=10)), adapt)
+                msma, replace(synthetic, scenario=name, record_every=10,
+                                       duration_s=control_duration_s)), adapt)
         runs.append(entry)
 
     report("family", 0, 1)
@@ -194,7 +199,8 @@ def run_demo(folder: Path, progress=None) -> DemoSummary:
         report(f"simulate sines with the family{'' if adapt else ' (fixed)'}", 0, 1)
         control[label], outputs[f"run_{label}"], entry = _demo_run(
             folder, label, family_document, control_settings(
-                msma, replace(synthetic, scenario="sines", record_every=10)), adapt)
+                msma, replace(synthetic, scenario="sines", record_every=10,
+                                       duration_s=control_duration_s)), adapt)
         runs.append(entry)
 
     report("report", 0, 1)
