@@ -18,7 +18,7 @@ from msmatool.cli.option_declarations import (
     log_flags, option, output_option, takes_flags_of,
 )
 from msmatool.cli.option_values import (
-    control_settings, executor_spec, given_units, log_options, refuse_flags,
+    NO_LOG_SECTION, control_settings, executor_spec, log_options, refuse_flags,
 )
 
 #: the log options simulate has no use for: an excitation file drives the plant's input, a
@@ -76,7 +76,6 @@ def simulate(
 ):
     """Simulate the adaptive controller on a plant: the model file's (or another's), or the
     demo's synthetic actuator; or (--open-loop) drive the plant alone and log it."""
-    from msmatool.workflows.inputs import LogSpec
     from msmatool.workflows.simulate import (
         SimulateRequest, check_closed_loop_options, run_simulate,
     )
@@ -84,7 +83,7 @@ def simulate(
     one_stdout_writer(as_json, output_file)
     (log_given,) = flags_of(group_options, log_flags)
     refuse_flags(log_given, SIMULATE_REFUSES)
-    log_options(log_given)  # its checks
+    log = log_options(log_given)
     open_loop_given = {"temperature": temperature is not None,
                        "excitation": excitation != "decaying-sine",
                        **{name: getattr(log_given, name) is not None for name in (
@@ -102,7 +101,7 @@ def simulate(
                                 open_loop_given, dt, duration)
         settings = control_settings(config, None, plant, bandwidth_per_s, noise_rms,
                                     current_limits, duration_s=duration, seed=seed)
-        _open_loop(settings, model_file, excitation, temperature, log_given, dt, output_file,
+        _open_loop(settings, model_file, excitation, temperature, log, dt, output_file,
                    as_json, quiet)
         return
     check_closed_loop_options(model_file, scenario, reference_file, open_loop_given,
@@ -111,12 +110,8 @@ def simulate(
                                 current_limits, scenario=scenario, dt_s=dt, duration_s=duration,
                                 seed=seed, record_every=record_every)
     reference = (None if reference_file is None
-                 else LogSpec(reference_file, {"reference": reference_column},
-                              time=log_given.time_column, rate_hz=log_given.rate,
-                              nan=_value(log_given.nan) or "error",
-                              resample=bool(log_given.resample),
-                              units=given_units({"time": log_given.time_unit}),
-                              decimal=log_given.decimal))
+                 else log.spec_of_roles(reference_file, {"reference": reference_column}, {},
+                                        NO_LOG_SECTION))
     request = SimulateRequest(model_file, settings, adapt=not no_adapt, reference=reference,
                               duration_limited=duration is not None,
                               output_path=path_to_write(output_file))
@@ -126,24 +121,16 @@ def simulate(
                   stdout_text=outcome.csv, warnings=outcome.warnings, notes=outcome.notes)
 
 
-def _value(choice):
-    return choice.value if choice is not None else None
-
-
-def _open_loop(settings, model_file, excitation, temperature, log_given, dt, output_file,
+def _open_loop(settings, model_file, excitation, temperature, options, dt, output_file,
                as_json, quiet):
     """simulate --open-loop: run the workflow, print what the user asked for."""
-    from msmatool.workflows.inputs import LogSpec
     from msmatool.workflows.openloop import DECAYING_SINE, OpenLoopRequest, run_open_loop
 
     log = None
     if excitation != DECAYING_SINE:
-        log = LogSpec(excitation, {"input": log_given.input_column or "current"},
-                      time=log_given.time_column, rate_hz=log_given.rate,
-                      nan=_value(log_given.nan) or "error", resample=bool(log_given.resample),
-                      units=given_units({"input": log_given.input_unit,
-                                          "time": log_given.time_unit}),
-                      decimal=log_given.decimal)
+        log = options.spec_of_roles(
+            excitation, {"input": options.input_column or "current"},
+            {"input": options.input_unit}, NO_LOG_SECTION)
     request = OpenLoopRequest(settings, model_file, excitation, log, temperature, dt_s=dt,
                               output_path=path_to_write(output_file))
     outcome = run_open_loop(request)

@@ -36,5 +36,4 @@ def warmup(quiet: Quiet = False):
 
     with StderrProgress("warmup", quiet) as progress:
         outcome = run_warmup(progress)
-    if not quiet:
-        say(outcome.summary(), quiet)
+    say(outcome.summary(), quiet)

@@ -20,13 +20,10 @@ from msmatool.cli.option_declarations import (
     output_option, takes_flags_of,
 )
 from msmatool.cli.option_values import (
-    control_settings, executor_spec, given_units, identify_options, knot_choice, log_options,
+    NO_LOG_SECTION, control_settings, executor_spec, identify_options, knot_choice, log_options,
     refuse_flags,
 )
 from msmatool.progress import StderrProgress
-
-#: predict and dynamics read their logs without the configuration's [log] section
-NO_LOG_SECTION = {"nan": "error", "resample": False}
 
 
 @handle_errors
@@ -158,15 +155,11 @@ def compensate(
     """Feedforward compensation: desired displacement -> current through the inverse model
     (of a temperature family, along the temperature given)."""
     from msmatool.workflows.compensate import CompensateRequest, run_compensate
-    from msmatool.workflows.inputs import LogSpec
 
     (given,) = flags_of(group_options, log_flags)
     refuse_flags(given, NO_INPUT)
-    log_options(given)  # its checks
-    spec = LogSpec(trajectory, {"desired": given.output_column}, given.time_column, given.rate,
-                   given.nan.value if given.nan else "error", bool(given.resample),
-                   given_units({"desired": given.output_unit, "time": given.time_unit}),
-                   decimal=given.decimal)
+    spec = log_options(given).spec_of_roles(trajectory, {"desired": given.output_column},
+                                            {"desired": given.output_unit}, NO_LOG_SECTION)
     with StderrProgress("compensate", quiet) as progress:
         outcome = run_compensate(CompensateRequest(model_file, spec, check,
                                                    path_to_write(output_file), temperature,

@@ -13,6 +13,10 @@ from typing import Optional
 from msmatool.errors import UsageError
 
 
+#: the commands other than identify read their logs without the configuration's [log] section
+NO_LOG_SECTION = {"nan": "error", "resample": False}
+
+
 def orders_auto(text: Optional[str]) -> bool:
     """``--orders``: whether the orders are chosen (``auto``, the one value it takes)."""
     if text is not None and text.strip().lower() != "auto":
@@ -57,12 +61,6 @@ def log_options(flags):
                          flags.time_unit, flags.decimal)
     options.check()
     return options
-
-
-def given_units(units: dict) -> dict:
-    """The units given on the command line (role -> unit), those not given left out: a role
-    without one takes its column's header, its name's suffix or the default."""
-    return {role: unit for role, unit in units.items() if unit is not None}
 
 
 def refuse_flags(flags, refused: dict) -> None:

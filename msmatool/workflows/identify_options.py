@@ -35,18 +35,30 @@ class LogOptions:
 
     def spec(self, source: str, log_section: dict) -> LogSpec:
         """The LogSpec of ``source``, the ``[log]`` section filling what was not given."""
-        return LogSpec(
-            source=source,
-            columns={"input": self.input_column or "current",
+        return self._spec(
+            source, {"input": self.input_column or "current",
                      "output": self.output_column or "displacement"},
-            time=self.time_column, rate_hz=self.rate_hz,
+            {"input": self.input_unit, "output": self.output_unit,
+             # only when given: the fingerprints of a log read without it stay
+             **({"time": self.time_unit} if self.time_unit is not None else {})},
+            log_section)
+
+    def spec_of_roles(self, source: str, columns: dict, units: dict,
+                      log_section: dict) -> LogSpec:
+        """The LogSpec of a log read for other roles than a lab log's input and output (a
+        trajectory's desired displacement, a reference, an excitation's input): ``columns``
+        role -> selector, ``units`` role -> the unit given (None: not given, left out, as the
+        time unit when it was not given)."""
+        given = {role: unit for role, unit in {**units, "time": self.time_unit}.items()
+                 if unit is not None}
+        return self._spec(source, columns, given, log_section)
+
+    def _spec(self, source: str, columns: dict, units: dict, log_section: dict) -> LogSpec:
+        return LogSpec(
+            source=source, columns=columns, time=self.time_column, rate_hz=self.rate_hz,
             nan=self.nan or log_section["nan"],
             resample=log_section["resample"] if self.resample is None else self.resample,
-            units={"input": self.input_unit, "output": self.output_unit,
-                   # only when given: the fingerprints of a log read without it stay
-                   **({"time": self.time_unit} if self.time_unit is not None else {})},
-            decimal=self.decimal,
-        )
+            units=units, decimal=self.decimal)
 
     def check(self) -> None:
         """Refuse what these options contradict by themselves, before any file is read: a
